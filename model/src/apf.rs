@@ -1,0 +1,1 @@
+//! apf: being written.

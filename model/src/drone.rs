@@ -1,0 +1,1 @@
+//! drone: being written.

@@ -1,0 +1,1 @@
+//! impedance: being written.

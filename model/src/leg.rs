@@ -1,0 +1,1 @@
+//! leg: being written.

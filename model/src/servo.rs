@@ -1,0 +1,1 @@
+//! servo: being written.

@@ -1,0 +1,5 @@
+//! Tuning over the SwarmGear simulators: formation and gait problems solved by simulation in the
+//! loop (argmin), constrained placement (clarabel), parallel sweeps (rayon), and the schedules a
+//! hardware client executes, verified before they are returned.
+
+pub mod schedule;

@@ -1,0 +1,1 @@
+//! The generated swarmgear.v1 contract.
