@@ -124,9 +124,13 @@ impl Default for DroneLimits {
 pub enum Violation {
     #[error("{what}: malformed schedule: {reason}")]
     Malformed { what: String, reason: String },
-    #[error("servo {id} ({joint}) at t = {t:.3} s: goal {goal_rad:.4} rad outside [{min_rad:.4}, {max_rad:.4}]")]
+    #[error(
+        "servo {id} ({joint}) at t = {t:.3} s: goal {goal_rad:.4} rad outside [{min_rad:.4}, {max_rad:.4}]"
+    )]
     JointLimit { id: u8, joint: String, t: f64, goal_rad: f64, min_rad: f64, max_rad: f64 },
-    #[error("servo {id} ({joint}) at t = {t:.3} s: speed {speed_rad_s:.3} rad/s above {limit_rad_s:.3} rad/s")]
+    #[error(
+        "servo {id} ({joint}) at t = {t:.3} s: speed {speed_rad_s:.3} rad/s above {limit_rad_s:.3} rad/s"
+    )]
     ServoSpeed { id: u8, joint: String, t: f64, speed_rad_s: f64, limit_rad_s: f64 },
     #[error("servo {id} ({joint}) at t = {t:.3} s: torque {torque_nm:.3} N·m above {limit_nm:.3} N·m")]
     Torque { id: u8, joint: String, t: f64, torque_nm: f64, limit_nm: f64 },
@@ -148,7 +152,13 @@ fn check_times(what: &str, times: &[f64], len_of_others: &[usize]) -> Result<(),
     }
     for (k, w) in times.windows(2).enumerate() {
         if !(w[0].is_finite() && w[1].is_finite() && w[1] > w[0]) {
-            return Err(malformed(format!("time {} is not after time {} ({} then {})", k + 1, k, w[0], w[1])));
+            return Err(malformed(format!(
+                "time {} is not after time {} ({} then {})",
+                k + 1,
+                k,
+                w[0],
+                w[1]
+            )));
         }
     }
     if !times[0].is_finite() {
@@ -167,11 +177,18 @@ impl ServoSchedule {
             });
         }
         if self.tracks.is_empty() {
-            return Err(Violation::Malformed { what: "servo schedule".into(), reason: "no servo tracks".into() });
+            return Err(Violation::Malformed {
+                what: "servo schedule".into(),
+                reason: "no servo tracks".into(),
+            });
         }
         for track in &self.tracks {
             let what = format!("servo {} ({})", track.id, track.joint);
-            check_times(&what, &track.times, &[track.goal_rad.len(), track.goal_ticks.len(), track.predicted_torque_nm.len()])?;
+            check_times(
+                &what,
+                &track.times,
+                &[track.goal_rad.len(), track.goal_ticks.len(), track.predicted_torque_nm.len()],
+            )?;
             let speed_limit = track.max_speed_rad_s * limits.speed_margin;
             if !(track.profile_velocity_rad_s.is_finite() && track.profile_velocity_rad_s > 0.0)
                 || track.profile_velocity_rad_s > speed_limit
@@ -243,36 +260,48 @@ impl DroneSchedule {
             let what = format!("follower {}", track.follower);
             check_times(&what, &track.times, &[track.position.len(), track.velocity.len()])?;
             if track.times != self.tracks[0].times {
-                return Err(malformed(format!("follower {} is not on the clock of follower {}", track.follower, self.tracks[0].follower)));
+                return Err(malformed(format!(
+                    "follower {} is not on the clock of follower {}",
+                    track.follower, self.tracks[0].follower
+                )));
             }
             for k in 0..track.times.len() {
                 let (t, p) = (track.times[k], track.position[k]);
                 if p.iter().chain(track.velocity[k].iter()).any(|c| !c.is_finite()) {
-                    return Err(malformed(format!("follower {} has a non-finite setpoint at t = {t:.3} s", track.follower)));
+                    return Err(malformed(format!(
+                        "follower {} has a non-finite setpoint at t = {t:.3} s",
+                        track.follower
+                    )));
                 }
                 let v = track.velocity[k];
                 let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
                 if speed > limits.max_speed_m_s {
-                    return Err(Violation::DroneSpeed { follower: track.follower, t, speed_m_s: speed, limit_m_s: limits.max_speed_m_s });
+                    return Err(Violation::DroneSpeed {
+                        follower: track.follower,
+                        t,
+                        speed_m_s: speed,
+                        limit_m_s: limits.max_speed_m_s,
+                    });
                 }
-                if let Some(fence) = &limits.geofence {
-                    if (0..3).any(|i| p[i] < fence.min[i] || p[i] > fence.max[i]) {
-                        return Err(Violation::Geofence { follower: track.follower, t, position: p });
-                    }
+                if let Some(fence) = &limits.geofence
+                    && (0..3).any(|i| p[i] < fence.min[i] || p[i] > fence.max[i])
+                {
+                    return Err(Violation::Geofence { follower: track.follower, t, position: p });
                 }
             }
         }
         let times = &self.tracks[0].times;
-        for k in 0..times.len() {
+        for (k, &t) in times.iter().enumerate() {
             for (i, a) in self.tracks.iter().enumerate() {
                 for b in &self.tracks[i + 1..] {
                     let (pa, pb) = (a.position[k], b.position[k]);
-                    let d = ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt();
+                    let d =
+                        ((pa[0] - pb[0]).powi(2) + (pa[1] - pb[1]).powi(2) + (pa[2] - pb[2]).powi(2)).sqrt();
                     if d < limits.min_separation_m {
                         return Err(Violation::Separation {
                             a: a.follower,
                             b: b.follower,
-                            t: times[k],
+                            t,
                             distance_m: d,
                             limit_m: limits.min_separation_m,
                         });
@@ -281,5 +310,103 @@ impl DroneSchedule {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn servo_track(goals: &[f64]) -> ServoTrack {
+        let n = goals.len();
+        ServoTrack {
+            id: 1,
+            joint: "leg0.shoulder".into(),
+            model: "MX-28".into(),
+            times: (0..n).map(|k| k as f64 * 0.025).collect(),
+            goal_rad: goals.to_vec(),
+            goal_ticks: goals
+                .iter()
+                .map(|g| 2048 + (g * 4096.0 / std::f64::consts::TAU).round() as i32)
+                .collect(),
+            profile_velocity_rad_s: 0.785,
+            min_rad: -1.0,
+            max_rad: 1.0,
+            max_speed_rad_s: 5.76,
+            predicted_torque_nm: vec![0.5; n],
+            stall_torque_nm: 2.5,
+        }
+    }
+
+    fn servo_schedule(track: ServoTrack) -> ServoSchedule {
+        ServoSchedule { command_period_s: 0.025, tracks: vec![track], meta: ScheduleMeta::default() }
+    }
+
+    #[test]
+    fn a_servo_schedule_within_limits_passes() {
+        let s = servo_schedule(servo_track(&[0.0, 0.01, 0.02, 0.03]));
+        assert_eq!(s.verify(&ServoLimits::default()), Ok(()));
+    }
+
+    #[test]
+    fn each_servo_limit_is_named() {
+        let limits = ServoLimits::default();
+        let s = servo_schedule(servo_track(&[0.0, 0.5, 1.2]));
+        assert!(matches!(s.verify(&limits), Err(Violation::ServoSpeed { .. })));
+        let s = servo_schedule(servo_track(&[0.0, 0.1, 0.2, 1.05]));
+        assert!(matches!(
+            s.verify(&limits),
+            Err(Violation::ServoSpeed { .. }) | Err(Violation::JointLimit { .. })
+        ));
+        let mut track = servo_track(&[0.9, 0.95, 1.0, 1.001]);
+        track.max_speed_rad_s = 100.0;
+        assert!(
+            matches!(servo_schedule(track).verify(&limits), Err(Violation::JointLimit { t, .. }) if (t - 0.075).abs() < 1e-12)
+        );
+        let mut track = servo_track(&[0.0, 0.01]);
+        track.predicted_torque_nm[1] = 2.1; // 0.8 × 2.5 = 2.0
+        assert!(matches!(servo_schedule(track).verify(&limits), Err(Violation::Torque { .. })));
+        let mut track = servo_track(&[0.0, 0.01]);
+        track.times[1] = 0.0;
+        assert!(matches!(servo_schedule(track).verify(&limits), Err(Violation::Malformed { .. })));
+        let mut track = servo_track(&[0.0, 0.01]);
+        track.goal_rad[1] = f64::NAN;
+        assert!(matches!(servo_schedule(track).verify(&limits), Err(Violation::JointLimit { .. })));
+    }
+
+    fn drone_schedule(offset_b: [f64; 3], speed: f64) -> DroneSchedule {
+        let times = vec![0.0, 0.1, 0.2];
+        let track = |follower: usize, base: [f64; 3]| DroneTrack {
+            follower,
+            system_id: follower as u8,
+            times: times.clone(),
+            position: times.iter().map(|t| [base[0] + speed * t, base[1], base[2]]).collect(),
+            velocity: vec![[speed, 0.0, 0.0]; 3],
+        };
+        DroneSchedule {
+            period_s: 0.1,
+            tracks: vec![track(1, [0.0, 0.0, 1.0]), track(2, offset_b)],
+            meta: ScheduleMeta::default(),
+        }
+    }
+
+    #[test]
+    fn drone_limits_are_checked() {
+        let limits = DroneLimits::default();
+        assert_eq!(drone_schedule([0.0, 0.5, 1.0], 0.5).verify(&limits), Ok(()));
+        assert!(matches!(
+            drone_schedule([0.0, 0.1, 1.0], 0.5).verify(&limits),
+            Err(Violation::Separation { a: 1, b: 2, .. })
+        ));
+        assert!(matches!(
+            drone_schedule([0.0, 0.5, 1.0], 1.5).verify(&limits),
+            Err(Violation::DroneSpeed { .. })
+        ));
+        let fenced =
+            DroneLimits { geofence: Some(Geofence { min: [-1.0; 3], max: [1.0, 1.0, 0.9] }), ..limits };
+        assert!(matches!(
+            drone_schedule([0.0, 0.5, 1.0], 0.5).verify(&fenced),
+            Err(Violation::Geofence { .. })
+        ));
     }
 }
