@@ -1,1 +1,784 @@
-//! leg: being written.
+//! Geometry of the leader's four 3-DoF legs (SPEC §1): forward and inverse kinematics, the Jacobian,
+//! static joint torques, joint limits, and the standing height and stance extent of paper eqs. 1–2.
+//!
+//! # Frames and sign conventions
+//!
+//! * **Body frame**: origin at the body centre, at the height of the shoulder and upper-arm joints;
+//!   x forward, y left, z up.
+//! * **Mount frame** of leg i: origin on the shoulder-yaw axis at `mount_radius_m` from the centre,
+//!   rotated by the mount yaw φ_i, so x points radially outward and z up.
+//! * `alpha` is the shoulder yaw about the vertical axis (0 = radially outward, positive
+//!   counter-clockwise seen from above). `beta` is the upper-arm pitch **above** the horizontal and
+//!   `gamma` the forearm pitch relative to the upper arm, both in the planar convention of paper eq. 3
+//!   (y up), `gamma ≤ 0` on the IK branch the paper uses.
+//! * The paper's standing angle β_init of eqs. 1–2 is an angle of the upper arm **below** the
+//!   horizontal (that is what makes H = sin β_init·l_UA + l_FA), so the standing pose with the forearm
+//!   vertical is `beta = −β_init`, `gamma = β_init − π/2` (see [`LegGeometry::standing_pose`]).
+//!
+//! ## References
+//!
+//! * SwarmGear paper, §III-C, eqs. 1–3 (`shared/paper/swarmgear.tex`); SPEC §1 and its **Resolved**
+//!   sign of eq. 3.
+//! * J. J. Craig, *Introduction to Robotics: Mechanics and Control*, 3rd ed., ch. 4 (planar two-link
+//!   inverse kinematics) and ch. 5 (static forces, τ = Jᵀ F).
+
+use std::f64::consts::{FRAC_PI_2, PI};
+
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::Vec3;
+
+/// Standard gravity, m/s².
+pub const STANDARD_GRAVITY: f64 = 9.80665;
+
+/// The three joints of one leg.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Joint {
+    /// Shoulder yaw α (vertical axis).
+    Alpha,
+    /// Upper-arm pitch β.
+    Beta,
+    /// Forearm pitch γ.
+    Gamma,
+}
+
+/// One leg's joint angles, rad (conventions in the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct JointAngles {
+    /// Shoulder yaw, rad (0 = radially outward).
+    pub alpha: f64,
+    /// Upper-arm pitch above the horizontal, rad.
+    pub beta: f64,
+    /// Forearm pitch relative to the upper arm, rad (≤ 0 on the paper's branch).
+    pub gamma: f64,
+}
+
+/// A closed interval of joint angles, rad.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AngleRange {
+    /// Lower bound, rad.
+    pub min: f64,
+    /// Upper bound, rad.
+    pub max: f64,
+}
+
+/// Joint limits of one leg.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct JointLimits {
+    /// Shoulder yaw. Default ±60°: neighbouring legs are 90° apart.
+    pub alpha: AngleRange,
+    /// Upper-arm pitch. Default −100° … +100°.
+    pub beta: AngleRange,
+    /// Forearm pitch. Default −160° … 0° (0 = straight leg; the paper's branch has γ ≤ 0).
+    pub gamma: AngleRange,
+}
+
+/// The links and masses of one leg (paper Table 1).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LegGeometry {
+    /// Shoulder link l_SH from the yaw axis to the upper-arm joint, m. Default 0.093.
+    pub shoulder_m: f64,
+    /// Upper arm l_UA, m. Default 0.154.
+    pub upper_arm_m: f64,
+    /// Forearm l_FA, m. Default 0.206.
+    pub forearm_m: f64,
+    /// Wrist / passive footrest l_W, m. Default 0.044. Documented only: the paper's equations ignore
+    /// it, and so do the kinematics unless `foot_offset_m` is set.
+    pub wrist_m: f64,
+    /// Extension of the forearm to the ground contact point, along the forearm, m. Default 0.
+    pub foot_offset_m: f64,
+    /// Mass lumped at the middle of the shoulder link (MX-28 yaw servo, MX-106 housing), kg.
+    /// Default 0.20.
+    pub shoulder_mass_kg: f64,
+    /// Mass at the middle of the upper arm (with the MX-64 elbow servo), kg. Default 0.24.
+    pub upper_arm_mass_kg: f64,
+    /// Mass at the middle of the forearm (forearm, torque sensor, footrest), kg. Default 0.14.
+    /// The three defaults add up to the paper's 0.58 kg per leg; the split is an assumption.
+    pub forearm_mass_kg: f64,
+    /// Joint limits.
+    pub limits: JointLimits,
+}
+
+/// The whole leader: four identical legs on a body.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RobotGeometry {
+    /// The leg (all four are identical).
+    pub leg: LegGeometry,
+    /// Mount yaw φ_i of legs 0–3, rad. Default 45°, 135°, 225°, 315° (between the rotor arms).
+    /// Legs i and i+2 are opposite each other (the diagonal pairs of the gaits).
+    pub mount_yaw_rad: [f64; 4],
+    /// Distance of each shoulder-yaw axis from the body centre, m. Default 0.12 (not in the paper:
+    /// a 3 mm carbon base disk of about 0.25 m diameter carrying the legs at its rim).
+    pub mount_radius_m: f64,
+    /// Body mass without the legs, kg. Default 2.5 (not in the paper: frame, four MN4010 motors with
+    /// ESCs, the 8000 mAh 6S battery of about 1 kg, Raspberry Pi 4 and STM32). With four 0.58 kg
+    /// legs the robot weighs 4.82 kg, within the four rotors' 8.8 kg maximum load.
+    pub body_mass_kg: f64,
+    /// Gravity, m/s². Default 9.80665.
+    pub gravity_m_s2: f64,
+}
+
+/// Why a kinematic or geometric computation failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LegError {
+    /// An input was NaN or infinite.
+    #[error("{what} is not finite: {value}")]
+    NonFinite { what: &'static str, value: f64 },
+    /// The target is outside the leg's annular workspace; `distance_m` is how far outside (m).
+    #[error("target out of reach by {distance_m:.4} m (planar distance {planar_distance_m:.4} m, reach {min_reach_m:.4}–{max_reach_m:.4} m)")]
+    Unreachable { distance_m: f64, planar_distance_m: f64, min_reach_m: f64, max_reach_m: f64 },
+    /// A joint angle is outside its limits.
+    #[error("joint {joint:?} at {value:.4} rad is outside its limits [{min:.4}, {max:.4}]")]
+    JointLimit { joint: Joint, value: f64, min: f64, max: f64 },
+    /// A geometry field is invalid.
+    #[error("invalid geometry: {field} = {value} ({reason})")]
+    InvalidGeometry { field: &'static str, value: f64, reason: &'static str },
+    /// A leg index is not 0–3.
+    #[error("leg index {0} is not in 0..4")]
+    NoSuchLeg(usize),
+}
+
+impl Joint {
+    /// All joints in servo order (α, β, γ).
+    pub const ALL: [Joint; 3] = [Joint::Alpha, Joint::Beta, Joint::Gamma];
+
+    /// Index 0, 1, 2 in servo order.
+    pub fn index(self) -> usize {
+        match self {
+            Joint::Alpha => 0,
+            Joint::Beta => 1,
+            Joint::Gamma => 2,
+        }
+    }
+
+    /// Short name: `"shoulder"`, `"upper_arm"`, `"forearm"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Joint::Alpha => "shoulder",
+            Joint::Beta => "upper_arm",
+            Joint::Gamma => "forearm",
+        }
+    }
+}
+
+impl JointAngles {
+    /// Angles from their components, rad.
+    pub fn new(alpha: f64, beta: f64, gamma: f64) -> Self {
+        Self { alpha, beta, gamma }
+    }
+
+    /// As an array in servo order (α, β, γ).
+    pub fn to_array(self) -> [f64; 3] {
+        [self.alpha, self.beta, self.gamma]
+    }
+
+    /// From an array in servo order (α, β, γ).
+    pub fn from_array(a: [f64; 3]) -> Self {
+        Self { alpha: a[0], beta: a[1], gamma: a[2] }
+    }
+
+    /// The angle of one joint.
+    pub fn get(self, joint: Joint) -> f64 {
+        self.to_array()[joint.index()]
+    }
+
+    /// Whether every angle is finite.
+    pub fn is_finite(self) -> bool {
+        self.alpha.is_finite() && self.beta.is_finite() && self.gamma.is_finite()
+    }
+}
+
+impl AngleRange {
+    /// A range from its bounds, rad.
+    pub fn new(min: f64, max: f64) -> Self {
+        Self { min, max }
+    }
+
+    /// Whether `value` lies in the closed interval.
+    pub fn contains(self, value: f64) -> bool {
+        value >= self.min && value <= self.max
+    }
+}
+
+impl Default for JointLimits {
+    fn default() -> Self {
+        Self {
+            alpha: AngleRange::new(-60f64.to_radians(), 60f64.to_radians()),
+            beta: AngleRange::new(-100f64.to_radians(), 100f64.to_radians()),
+            gamma: AngleRange::new(-160f64.to_radians(), 0.0),
+        }
+    }
+}
+
+impl JointLimits {
+    /// The range of one joint.
+    pub fn get(&self, joint: Joint) -> AngleRange {
+        match joint {
+            Joint::Alpha => self.alpha,
+            Joint::Beta => self.beta,
+            Joint::Gamma => self.gamma,
+        }
+    }
+
+    /// `Ok` if every angle is inside its range, else the first joint that is not.
+    pub fn check(&self, q: &JointAngles) -> Result<(), LegError> {
+        for joint in Joint::ALL {
+            let value = q.get(joint);
+            if !value.is_finite() {
+                return Err(LegError::NonFinite { what: "joint angle", value });
+            }
+            let r = self.get(joint);
+            if !r.contains(value) {
+                return Err(LegError::JointLimit { joint, value, min: r.min, max: r.max });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Default for LegGeometry {
+    fn default() -> Self {
+        Self {
+            shoulder_m: 0.093,
+            upper_arm_m: 0.154,
+            forearm_m: 0.206,
+            wrist_m: 0.044,
+            foot_offset_m: 0.0,
+            shoulder_mass_kg: 0.20,
+            upper_arm_mass_kg: 0.24,
+            forearm_mass_kg: 0.14,
+            limits: JointLimits::default(),
+        }
+    }
+}
+
+impl LegGeometry {
+    /// Check every field: lengths positive (foot offset ≥ 0), masses ≥ 0, limits ordered and finite.
+    pub fn validate(&self) -> Result<(), LegError> {
+        let positive = [
+            ("shoulder_m", self.shoulder_m),
+            ("upper_arm_m", self.upper_arm_m),
+            ("forearm_m", self.forearm_m),
+        ];
+        for (field, value) in positive {
+            if !value.is_finite() || value <= 0.0 {
+                return Err(LegError::InvalidGeometry { field, value, reason: "must be finite and > 0" });
+            }
+        }
+        let non_negative = [
+            ("wrist_m", self.wrist_m),
+            ("foot_offset_m", self.foot_offset_m),
+            ("shoulder_mass_kg", self.shoulder_mass_kg),
+            ("upper_arm_mass_kg", self.upper_arm_mass_kg),
+            ("forearm_mass_kg", self.forearm_mass_kg),
+        ];
+        for (field, value) in non_negative {
+            if !value.is_finite() || value < 0.0 {
+                return Err(LegError::InvalidGeometry { field, value, reason: "must be finite and ≥ 0" });
+            }
+        }
+        for (field, r) in [
+            ("limits.alpha", self.limits.alpha),
+            ("limits.beta", self.limits.beta),
+            ("limits.gamma", self.limits.gamma),
+        ] {
+            if !r.min.is_finite() || !r.max.is_finite() || r.min >= r.max {
+                return Err(LegError::InvalidGeometry { field, value: r.min, reason: "need finite min < max" });
+            }
+        }
+        Ok(())
+    }
+
+    /// Effective forearm length to the contact point, m (`forearm_m + foot_offset_m`).
+    pub fn contact_forearm_m(&self) -> f64 {
+        self.forearm_m + self.foot_offset_m
+    }
+
+    /// Total leg mass, kg.
+    pub fn mass_kg(&self) -> f64 {
+        self.shoulder_mass_kg + self.upper_arm_mass_kg + self.forearm_mass_kg
+    }
+
+    /// Robot height H = sin(β_init)·l_UA + l_FA of paper eq. 1: the height of the upper-arm joint
+    /// above the ground with the forearm vertical, m.
+    pub fn height(&self, beta_init: f64) -> f64 {
+        beta_init.sin() * self.upper_arm_m + self.contact_forearm_m()
+    }
+
+    /// Stance extent x0 = sqrt((l_UA + l_FA)² − H²) of paper eq. 2: the horizontal reach of the
+    /// straightened leg at height H, m.
+    pub fn stance_extent(&self, beta_init: f64) -> f64 {
+        let reach = self.upper_arm_m + self.contact_forearm_m();
+        let h = self.height(beta_init);
+        (reach * reach - h * h).max(0.0).sqrt()
+    }
+
+    /// The standing pose of eqs. 1–2: shoulder outward, upper arm β_init below the horizontal,
+    /// forearm vertical.
+    pub fn standing_pose(&self, beta_init: f64) -> JointAngles {
+        JointAngles { alpha: 0.0, beta: -beta_init, gamma: beta_init - FRAC_PI_2 }
+    }
+
+    /// Planar forward kinematics in the leg's vertical plane: the contact point relative to the
+    /// upper-arm joint, (x outward, y up), m.
+    pub fn planar_forward(&self, beta: f64, gamma: f64) -> (f64, f64) {
+        let l1 = self.upper_arm_m;
+        let l2 = self.contact_forearm_m();
+        let (s1, c1) = beta.sin_cos();
+        let (s12, c12) = (beta + gamma).sin_cos();
+        (l1 * c1 + l2 * c12, l1 * s1 + l2 * s12)
+    }
+
+    /// Planar inverse kinematics, paper eq. 3 with SPEC's resolved sign: returns (β, γ) with γ ≤ 0.
+    ///
+    /// A target outside the annulus |l_UA − l_FA| ≤ r ≤ l_UA + l_FA is
+    /// [`LegError::Unreachable`] with the distance to the annulus.
+    pub fn planar_inverse(&self, x: f64, y: f64) -> Result<(f64, f64), LegError> {
+        for (what, value) in [("planar target x", x), ("planar target y", y)] {
+            if !value.is_finite() {
+                return Err(LegError::NonFinite { what, value });
+            }
+        }
+        let l1 = self.upper_arm_m;
+        let l2 = self.contact_forearm_m();
+        let r = x.hypot(y);
+        let max_reach = l1 + l2;
+        let min_reach = (l1 - l2).abs();
+        let distance_m = if r > max_reach {
+            r - max_reach
+        } else if r < min_reach {
+            min_reach - r
+        } else {
+            0.0
+        };
+        if distance_m > 0.0 {
+            return Err(LegError::Unreachable {
+                distance_m,
+                planar_distance_m: r,
+                min_reach_m: min_reach,
+                max_reach_m: max_reach,
+            });
+        }
+        // Inside the annulus the cosine is within [−1, 1] up to rounding; clamp only the rounding.
+        let cos_g = ((x * x + y * y - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)).clamp(-1.0, 1.0);
+        let s = (1.0 - cos_g * cos_g).sqrt();
+        let gamma = -cos_g.acos();
+        let beta = y.atan2(x) + (l2 * s).atan2(l1 + l2 * cos_g);
+        Ok((wrap_angle(beta), gamma))
+    }
+
+    /// Forward kinematics: the contact point in the leg's mount frame, m.
+    pub fn forward(&self, q: &JointAngles) -> Vec3 {
+        let (u, v) = self.planar_forward(q.beta, q.gamma);
+        let rho = self.shoulder_m + u;
+        let (sa, ca) = q.alpha.sin_cos();
+        Vector3::new(rho * ca, rho * sa, v)
+    }
+
+    /// 3-D inverse kinematics in the mount frame: α from the horizontal direction of the target,
+    /// then the planar IK on (radial distance − l_SH, z). Reach only; see [`JointLimits::check`].
+    pub fn inverse(&self, p: &Vec3) -> Result<JointAngles, LegError> {
+        for value in [p.x, p.y, p.z] {
+            if !value.is_finite() {
+                return Err(LegError::NonFinite { what: "foot target", value });
+            }
+        }
+        let alpha = p.y.atan2(p.x);
+        let rho = p.x.hypot(p.y);
+        let (beta, gamma) = self.planar_inverse(rho - self.shoulder_m, p.z)?;
+        Ok(JointAngles { alpha, beta, gamma })
+    }
+
+    /// Inverse kinematics that also enforces the joint limits.
+    pub fn inverse_within_limits(&self, p: &Vec3) -> Result<JointAngles, LegError> {
+        let q = self.inverse(p)?;
+        self.limits.check(&q)?;
+        Ok(q)
+    }
+
+    /// Jacobian ∂p/∂q of the contact point (mount frame) with respect to (α, β, γ); columns in servo
+    /// order.
+    pub fn jacobian(&self, q: &JointAngles) -> Matrix3<f64> {
+        let l2 = self.contact_forearm_m();
+        let (u, v) = self.planar_forward(q.beta, q.gamma);
+        let rho = self.shoulder_m + u;
+        let (sa, ca) = q.alpha.sin_cos();
+        let (s12, c12) = (q.beta + q.gamma).sin_cos();
+        Matrix3::new(
+            -rho * sa,
+            -v * ca,
+            -l2 * s12 * ca,
+            rho * ca,
+            -v * sa,
+            -l2 * s12 * sa,
+            0.0,
+            u,
+            l2 * c12,
+        )
+    }
+
+    /// Static torques the three servos must apply (N·m, servo order) to hold the leg still while
+    /// the ground pushes the contact point with `ground_force` (mount frame, N), including the
+    /// weight of the links under gravity `g` (m/s²).
+    ///
+    /// Equilibrium of virtual work: τ = ∂V/∂q − Jᵀ F with V the links' potential energy.
+    pub fn static_torques(&self, q: &JointAngles, ground_force: &Vec3, g: f64) -> [f64; 3] {
+        let jt_f = self.jacobian(q).transpose() * ground_force;
+        let l1 = self.upper_arm_m;
+        let l2 = self.forearm_m;
+        let c1 = q.beta.cos();
+        let c12 = (q.beta + q.gamma).cos();
+        // Link centres at mid-length; the shoulder link is horizontal, so its weight loads no joint.
+        let dv_dbeta = g * (self.upper_arm_mass_kg * 0.5 * l1 * c1 + self.forearm_mass_kg * (l1 * c1 + 0.5 * l2 * c12));
+        let dv_dgamma = g * self.forearm_mass_kg * 0.5 * l2 * c12;
+        [-jt_f.x, dv_dbeta - jt_f.y, dv_dgamma - jt_f.z]
+    }
+
+    /// Centre of mass of the leg in its mount frame, m (each link's mass at its mid-length).
+    pub fn centre_of_mass(&self, q: &JointAngles) -> Vec3 {
+        let m = self.mass_kg();
+        if m <= 0.0 {
+            return Vec3::zeros();
+        }
+        let (sa, ca) = q.alpha.sin_cos();
+        let l1 = self.upper_arm_m;
+        let l2 = self.forearm_m;
+        let (s1, c1) = q.beta.sin_cos();
+        let (s12, c12) = (q.beta + q.gamma).sin_cos();
+        let sh = self.shoulder_m;
+        // (radial, vertical) of each link centre in the leg plane.
+        let parts = [
+            (self.shoulder_mass_kg, 0.5 * sh, 0.0),
+            (self.upper_arm_mass_kg, sh + 0.5 * l1 * c1, 0.5 * l1 * s1),
+            (self.forearm_mass_kg, sh + l1 * c1 + 0.5 * l2 * c12, l1 * s1 + 0.5 * l2 * s12),
+        ];
+        let (mut rho, mut z) = (0.0, 0.0);
+        for (mass, r, h) in parts {
+            rho += mass * r;
+            z += mass * h;
+        }
+        Vector3::new(rho / m * ca, rho / m * sa, z / m)
+    }
+}
+
+impl Default for RobotGeometry {
+    fn default() -> Self {
+        Self {
+            leg: LegGeometry::default(),
+            mount_yaw_rad: [45f64.to_radians(), 135f64.to_radians(), 225f64.to_radians(), 315f64.to_radians()],
+            mount_radius_m: 0.12,
+            body_mass_kg: 2.5,
+            gravity_m_s2: STANDARD_GRAVITY,
+        }
+    }
+}
+
+impl RobotGeometry {
+    /// Check the leg and the body fields.
+    pub fn validate(&self) -> Result<(), LegError> {
+        self.leg.validate()?;
+        for value in self.mount_yaw_rad {
+            if !value.is_finite() {
+                return Err(LegError::InvalidGeometry { field: "mount_yaw_rad", value, reason: "must be finite" });
+            }
+        }
+        for (field, value) in [
+            ("mount_radius_m", self.mount_radius_m),
+            ("body_mass_kg", self.body_mass_kg),
+            ("gravity_m_s2", self.gravity_m_s2),
+        ] {
+            if !value.is_finite() || value < 0.0 {
+                return Err(LegError::InvalidGeometry { field, value, reason: "must be finite and ≥ 0" });
+            }
+        }
+        Ok(())
+    }
+
+    /// Total mass of body and four legs, kg.
+    pub fn total_mass_kg(&self) -> f64 {
+        self.body_mass_kg + 4.0 * self.leg.mass_kg()
+    }
+
+    /// Position of leg `leg`'s shoulder-yaw axis in the body frame, m (panics never; leg is taken
+    /// modulo 4 by the callers in this crate, public callers get [`LegError::NoSuchLeg`]).
+    pub fn mount_position(&self, leg: usize) -> Result<Vec3, LegError> {
+        let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
+        Ok(Vector3::new(self.mount_radius_m * phi.cos(), self.mount_radius_m * phi.sin(), 0.0))
+    }
+
+    /// A body-frame point expressed in leg `leg`'s mount frame.
+    pub fn body_to_mount(&self, leg: usize, p: &Vec3) -> Result<Vec3, LegError> {
+        let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
+        Ok(self.body_to_mount_unchecked(phi, p))
+    }
+
+    /// A mount-frame vector of leg `leg` expressed in the body frame (rotation only, no offset).
+    pub fn mount_vector_to_body(&self, leg: usize, v: &Vec3) -> Result<Vec3, LegError> {
+        let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
+        Ok(rotate_z(phi, v))
+    }
+
+    /// Forward kinematics of leg `leg`: its contact point in the body frame, m.
+    pub fn foot_position(&self, leg: usize, q: &JointAngles) -> Result<Vec3, LegError> {
+        let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
+        Ok(self.foot_position_unchecked(phi, q))
+    }
+
+    /// Inverse kinematics of leg `leg` for a body-frame target, enforcing reach and joint limits.
+    pub fn inverse(&self, leg: usize, p: &Vec3) -> Result<JointAngles, LegError> {
+        let local = self.body_to_mount(leg, p)?;
+        self.leg.inverse_within_limits(&local)
+    }
+
+    /// Static servo torques of leg `leg` (N·m, servo order) for a ground force given in the body
+    /// frame (N), with link gravity.
+    pub fn static_torques(&self, leg: usize, q: &JointAngles, ground_force: &Vec3) -> Result<[f64; 3], LegError> {
+        let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
+        let local = rotate_z(-phi, ground_force);
+        Ok(self.leg.static_torques(q, &local, self.gravity_m_s2))
+    }
+
+    /// Centre of mass of the whole robot in the body frame, m (the body's own mass at the origin).
+    pub fn centre_of_mass(&self, q: &[JointAngles; 4]) -> Vec3 {
+        let m_leg = self.leg.mass_kg();
+        let mut acc = Vec3::zeros();
+        for (leg, qi) in q.iter().enumerate() {
+            let phi = self.mount_yaw_rad[leg];
+            let mount = Vector3::new(self.mount_radius_m * phi.cos(), self.mount_radius_m * phi.sin(), 0.0);
+            acc += m_leg * (mount + rotate_z(phi, &self.leg.centre_of_mass(qi)));
+        }
+        let total = self.total_mass_kg();
+        if total > 0.0 { acc / total } else { Vec3::zeros() }
+    }
+
+    pub(crate) fn body_to_mount_unchecked(&self, phi: f64, p: &Vec3) -> Vec3 {
+        let mount = Vector3::new(self.mount_radius_m * phi.cos(), self.mount_radius_m * phi.sin(), 0.0);
+        rotate_z(-phi, &(p - mount))
+    }
+
+    pub(crate) fn foot_position_unchecked(&self, phi: f64, q: &JointAngles) -> Vec3 {
+        let mount = Vector3::new(self.mount_radius_m * phi.cos(), self.mount_radius_m * phi.sin(), 0.0);
+        mount + rotate_z(phi, &self.leg.forward(q))
+    }
+}
+
+/// Rotate a vector about the vertical axis by `angle` rad.
+pub(crate) fn rotate_z(angle: f64, v: &Vec3) -> Vec3 {
+    let (s, c) = angle.sin_cos();
+    Vector3::new(c * v.x - s * v.y, s * v.x + c * v.y, v.z)
+}
+
+/// Wrap an angle to (−π, π].
+pub(crate) fn wrap_angle(a: f64) -> f64 {
+    let mut w = a % (2.0 * PI);
+    if w > PI {
+        w -= 2.0 * PI;
+    } else if w <= -PI {
+        w += 2.0 * PI;
+    }
+    w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn leg() -> LegGeometry {
+        LegGeometry::default()
+    }
+
+    #[test]
+    fn height_and_extent_match_spec_references() {
+        let g = leg();
+        let b30 = 30f64.to_radians();
+        let b45 = 45f64.to_radians();
+        assert!((g.height(b30) - 0.2830).abs() < 5e-5, "H(30°) = {}", g.height(b30));
+        assert!((g.stance_extent(b30) - 0.2225).abs() < 5e-5, "x0(30°) = {}", g.stance_extent(b30));
+        assert!((g.height(b45) - 0.3149).abs() < 5e-5, "H(45°) = {}", g.height(b45));
+        assert!((g.stance_extent(b45) - 0.1745).abs() < 5e-5, "x0(45°) = {}", g.stance_extent(b45));
+    }
+
+    #[test]
+    fn standing_pose_puts_the_foot_at_depth_h_under_the_elbow() {
+        let g = leg();
+        for deg in [30.0f64, 45.0] {
+            let b = deg.to_radians();
+            let q = g.standing_pose(b);
+            let p = g.forward(&q);
+            assert!((p.z + g.height(b)).abs() < 1e-12);
+            assert!((p.x - (g.shoulder_m + g.upper_arm_m * b.cos())).abs() < 1e-12);
+            assert!(p.y.abs() < 1e-12);
+            // The planar IK recovers the same branch.
+            let back = g.inverse(&p).unwrap();
+            assert!((back.beta - q.beta).abs() < 1e-9 && (back.gamma - q.gamma).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn straight_leg_at_height_h_reaches_x0() {
+        let g = leg();
+        let b = 45f64.to_radians();
+        let (beta, gamma) = g.planar_inverse(g.stance_extent(b), -g.height(b)).unwrap();
+        assert!(gamma.abs() < 1e-6, "straight leg: γ = {gamma}");
+        let (x, y) = g.planar_forward(beta, gamma);
+        assert!((x - g.stance_extent(b)).abs() < 1e-9 && (y + g.height(b)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn unreachable_target_reports_the_distance() {
+        let g = leg();
+        let reach = g.upper_arm_m + g.forearm_m;
+        match g.planar_inverse(reach + 0.05, 0.0) {
+            Err(LegError::Unreachable { distance_m, .. }) => assert!((distance_m - 0.05).abs() < 1e-12),
+            other => panic!("expected Unreachable, got {other:?}"),
+        }
+        // Too close: inside the inner radius |l_UA − l_FA| = 0.052 m.
+        match g.planar_inverse(0.02, 0.0) {
+            Err(LegError::Unreachable { distance_m, .. }) => assert!((distance_m - 0.032).abs() < 1e-12),
+            other => panic!("expected Unreachable, got {other:?}"),
+        }
+        // 3-D: radial 0.093 + 0.4 at height 0 → planar 0.4, 0.04 beyond reach.
+        match g.inverse(&Vector3::new(0.093 + 0.4, 0.0, 0.0)) {
+            Err(LegError::Unreachable { distance_m, .. }) => assert!((distance_m - 0.04).abs() < 1e-12),
+            other => panic!("expected Unreachable, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn nan_target_is_an_error() {
+        let g = leg();
+        assert!(matches!(g.inverse(&Vector3::new(f64::NAN, 0.0, -0.3)), Err(LegError::NonFinite { .. })));
+        assert!(matches!(g.planar_inverse(0.1, f64::INFINITY), Err(LegError::NonFinite { .. })));
+    }
+
+    #[test]
+    fn joint_limits_are_enforced() {
+        let g = leg();
+        // A target far to the side needs α = 90°, beyond the ±60° default.
+        let p = Vector3::new(0.0, 0.3, -0.25);
+        assert!(g.inverse(&p).is_ok());
+        match g.inverse_within_limits(&p) {
+            Err(LegError::JointLimit { joint: Joint::Alpha, value, .. }) => {
+                assert!((value - FRAC_PI_2).abs() < 1e-12)
+            }
+            other => panic!("expected an α limit error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let g = leg();
+        let q = JointAngles::new(0.3, -0.7, -1.2);
+        let j = g.jacobian(&q);
+        let h = 1e-6;
+        for (col, joint) in Joint::ALL.iter().enumerate() {
+            let mut a = q.to_array();
+            let mut b = q.to_array();
+            a[joint.index()] += h;
+            b[joint.index()] -= h;
+            let d = (g.forward(&JointAngles::from_array(a)) - g.forward(&JointAngles::from_array(b))) / (2.0 * h);
+            for row in 0..3 {
+                assert!((j[(row, col)] - d[row]).abs() < 1e-8, "J[{row},{col}] = {} vs {}", j[(row, col)], d[row]);
+            }
+        }
+    }
+
+    #[test]
+    fn static_torques_match_virtual_work() {
+        // τ·δq must equal the work of the ground force and gravity on a small displacement δq.
+        let g = leg();
+        let q = JointAngles::new(0.2, -0.8, -0.9);
+        let f = Vector3::new(1.5, -0.5, 12.0);
+        let tau = g.static_torques(&q, &f, STANDARD_GRAVITY);
+        let h = 1e-6;
+        let potential = |q: &JointAngles| {
+            let m = g.mass_kg();
+            m * STANDARD_GRAVITY * g.centre_of_mass(q).z - f.dot(&g.forward(q))
+        };
+        for joint in Joint::ALL {
+            let mut a = q.to_array();
+            let mut b = q.to_array();
+            a[joint.index()] += h;
+            b[joint.index()] -= h;
+            let dv = (potential(&JointAngles::from_array(a)) - potential(&JointAngles::from_array(b))) / (2.0 * h);
+            assert!((tau[joint.index()] - dv).abs() < 1e-6, "{joint:?}: {} vs {}", tau[joint.index()], dv);
+        }
+    }
+
+    #[test]
+    fn standing_on_four_legs_loads_the_upper_arm_by_weight_times_lever() {
+        let robot = RobotGeometry::default();
+        let b = 45f64.to_radians();
+        let q = robot.leg.standing_pose(b);
+        let weight = robot.total_mass_kg() * robot.gravity_m_s2 / 4.0;
+        let tau = robot.static_torques(0, &q, &Vector3::new(0.0, 0.0, weight)).unwrap();
+        // Forearm vertical: the elbow carries only the forearm's own weight, which is vertical too.
+        assert!(tau[2].abs() < 1e-9);
+        let lever = robot.leg.upper_arm_m * b.cos();
+        let link = robot.gravity_m_s2
+            * (robot.leg.upper_arm_mass_kg * 0.5 * lever + robot.leg.forearm_mass_kg * lever);
+        assert!((tau[1] - (link - weight * lever)).abs() < 1e-9);
+        assert!(tau[0].abs() < 1e-12);
+    }
+
+    #[test]
+    fn body_frame_round_trip() {
+        let robot = RobotGeometry::default();
+        let q = JointAngles::new(-0.2, -0.6, -1.1);
+        for leg in 0..4 {
+            let p = robot.foot_position(leg, &q).unwrap();
+            let back = robot.inverse(leg, &p).unwrap();
+            assert!((back.alpha - q.alpha).abs() < 1e-9);
+            assert!((back.beta - q.beta).abs() < 1e-9);
+            assert!((back.gamma - q.gamma).abs() < 1e-9);
+        }
+        assert!(matches!(robot.foot_position(4, &q), Err(LegError::NoSuchLeg(4))));
+    }
+
+    #[test]
+    fn invalid_geometry_is_rejected() {
+        let mut g = leg();
+        g.forearm_m = f64::NAN;
+        assert!(matches!(g.validate(), Err(LegError::InvalidGeometry { field: "forearm_m", .. })));
+        let mut r = RobotGeometry::default();
+        r.body_mass_kg = -1.0;
+        assert!(matches!(r.validate(), Err(LegError::InvalidGeometry { field: "body_mass_kg", .. })));
+        assert!(RobotGeometry::default().validate().is_ok());
+    }
+
+    proptest! {
+        #[test]
+        fn ik_after_fk_is_identity(alpha in -1.5f64..1.5, beta in -1.5f64..1.5, gamma in -3.0f64..-0.05) {
+            let g = leg();
+            let q = JointAngles::new(alpha, beta, gamma);
+            let p = g.forward(&q);
+            // Exclude the degenerate pose with the contact point on the yaw axis (α undefined).
+            prop_assume!(p.x.hypot(p.y) > 1e-3);
+            prop_assume!(g.shoulder_m + g.planar_forward(beta, gamma).0 > 1e-3);
+            let back = g.inverse(&p).unwrap();
+            prop_assert!((wrap_angle(back.alpha - q.alpha)).abs() < 1e-8);
+            prop_assert!((wrap_angle(back.beta - q.beta)).abs() < 1e-8);
+            prop_assert!((back.gamma - q.gamma).abs() < 1e-8);
+        }
+
+        #[test]
+        fn fk_after_ik_is_identity(x in 0.0f64..0.5, y in -0.4f64..0.4, z in -0.4f64..0.2) {
+            let g = leg();
+            let p = Vector3::new(x, y, z);
+            match g.inverse(&p) {
+                Ok(q) => {
+                    let back = g.forward(&q);
+                    prop_assert!((back - p).norm() < 1e-9, "{back:?} vs {p:?}");
+                }
+                Err(LegError::Unreachable { distance_m, planar_distance_m, .. }) => {
+                    prop_assert!(distance_m > 0.0);
+                    let rho = x.hypot(y) - g.shoulder_m;
+                    prop_assert!((rho.hypot(z) - planar_distance_m).abs() < 1e-12);
+                }
+                Err(e) => prop_assert!(false, "unexpected error {e:?}"),
+            }
+        }
+    }
+}

@@ -1,1 +1,520 @@
-//! walker: being written.
+//! The walking-leader simulator (SPEC §2 "Leader locomotion simulation"): a gait's joint schedule
+//! goes through the servo tracking model, the realised joint angles through forward kinematics, and
+//! the body pose is the least-squares fit of the stance-foot constraints (stance feet fixed on the
+//! ground), with the platform sway of [`sway`] on top. Outputs the body trajectory, the realised
+//! joint angles and static torques of all 12 servos, and the walk metrics.
+//!
+//! # One command period
+//!
+//! Command k is sent at t_k = k·T; the servos realise it during the following period, so sample
+//! k + 1 (at t_{k+1}) holds the joint angles produced by command k and the foot contacts that
+//! command scheduled. Per sample: forward kinematics of the four legs; the level pose (x, y, z, yaw)
+//! from the feet that stayed on the ground since the previous sample ([`fit`]), the largest residual
+//! being the foot slip; feet that have just landed are anchored where they are; feet that lifted off
+//! are released. Static torques share the robot's weight equally among the stance feet and add the
+//! links' own weight (τ = ∂V/∂q − Jᵀ F). The sway model leans the body about its support; the
+//! reported position is the level pose moved by the lean times the CoM height.
+//!
+//! The walk starts with the body centre at (0, 0, rest height) and the walking direction along the
+//! world +x axis; the commanded line is the x axis, so the crosstrack error is |y| and the yaw
+//! deviation is the yaw minus its start value. Deterministic for a given seed; no allocation per
+//! command beyond the output vectors ([`simulate_walk_metrics`] has none at all).
+//!
+//! ## References
+//!
+//! * SPEC §2; paper §IV-B and Table IV (the measured 1 m walks).
+//! * J. J. Craig, *Introduction to Robotics*, ch. 5 (static forces in manipulators).
+
+mod fit;
+pub mod sway;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::Vec3;
+use crate::gait::{GaitError, GaitParams, JointSchedule, generate_schedule};
+use crate::leg::{Joint, JointAngles, LegError, RobotGeometry};
+use crate::servo::{JointServos, ServoError, ServoTracker, TrackingSettings};
+use fit::{LevelPose, fit};
+pub use sway::SwaySettings;
+use sway::{SwayFailure, SwayState};
+
+/// Everything about the robot the walker needs besides the gait (plain data; [`Self::validate`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WalkerConfig {
+    /// Legs, mounts and masses.
+    pub robot: RobotGeometry,
+    /// Servo of each joint.
+    pub servos: JointServos,
+    /// Servo imperfections and noise.
+    pub tracking: TrackingSettings,
+    /// Allowed fraction of each servo's stall torque. Range (0, 1]. Default 0.8.
+    pub torque_margin: f64,
+    /// Platform sway model.
+    pub sway: SwaySettings,
+    /// Seed of the servo noise.
+    pub seed: u64,
+}
+
+/// The body pose at one sample.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BodyPose {
+    /// Time, s.
+    pub t: f64,
+    /// Body-centre position in the world, m.
+    pub position: Vec3,
+    /// Yaw, rad (world frame, counter-clockwise from +x).
+    pub yaw: f64,
+    /// Roll from the sway lean, rad (about the body x axis).
+    pub roll: f64,
+    /// Pitch from the sway lean, rad (about the body y axis; positive leans forward).
+    pub pitch: f64,
+}
+
+/// One of the 12 servos.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct ServoId {
+    /// Leg 0–3.
+    pub leg: usize,
+    /// Joint of that leg.
+    pub joint: Joint,
+}
+
+/// Summary of a simulated walk (SI units).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WalkMetrics {
+    /// Mean |crosstrack| error against the commanded straight line, m.
+    pub mean_crosstrack_m: f64,
+    /// Largest |crosstrack| error, m.
+    pub max_crosstrack_m: f64,
+    /// Standard deviation of the yaw deviation, rad.
+    pub yaw_std_rad: f64,
+    /// Largest |yaw deviation|, rad.
+    pub yaw_max_abs_rad: f64,
+    /// Mean body displacement per step, m.
+    pub mean_step_length_m: f64,
+    /// Standard deviation of the step length, m.
+    pub step_length_std_m: f64,
+    /// The step length the geometry predicts, m.
+    pub nominal_step_length_m: f64,
+    /// Distance covered along the commanded line, m.
+    pub distance_m: f64,
+    /// Duration of the walk, s.
+    pub duration_s: f64,
+    /// Duration per metre along the line, s/m (infinite if the robot did not advance).
+    pub time_per_metre_s: f64,
+    /// |Crosstrack| error at the end point, m.
+    pub end_deviation_m: f64,
+    /// Distance from the end point to the planned one (steps × nominal step along the line), m.
+    pub end_error_m: f64,
+    /// Largest stance-foot residual of the pose fit (foot slip), m.
+    pub max_foot_slip_m: f64,
+    /// Largest |static torque| / stall torque over all servos and samples.
+    pub max_torque_ratio: f64,
+    /// Largest |static torque| among all servos, N·m.
+    pub max_torque_nm: f64,
+    /// The servo with the largest torque ratio.
+    pub max_torque_servo: ServoId,
+    /// Whether every torque stayed within stall torque × margin.
+    pub torque_within_margin: bool,
+    /// RMS of the sway lean, rad.
+    pub sway_rms_rad: f64,
+    /// Largest sway lean, rad.
+    pub sway_max_rad: f64,
+    /// Number of samples.
+    pub samples: usize,
+}
+
+/// The full output of [`simulate_walk`]. Per-sample vectors all have the length of `body`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WalkResult {
+    /// The commanded schedule (what to send to the servos).
+    pub schedule: JointSchedule,
+    /// Body pose per sample (sample k at k·period).
+    pub body: Vec<BodyPose>,
+    /// Realised joint angles per sample.
+    pub joints: Vec<[JointAngles; 4]>,
+    /// Static servo torques per sample, N·m, `[leg][joint]`.
+    pub torques_nm: Vec<[[f64; 3]; 4]>,
+    /// Feet on the ground per sample.
+    pub stance: Vec<[bool; 4]>,
+    /// Largest foot-slip residual per sample, m.
+    pub foot_slip_m: Vec<f64>,
+    /// Summary.
+    pub metrics: WalkMetrics,
+}
+
+/// Why a walk could not be simulated.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WalkError {
+    /// A walker setting is out of range.
+    #[error("invalid walker setting {field} = {value}")]
+    Config { field: &'static str, value: f64 },
+    /// The gait is invalid or cannot be built.
+    #[error(transparent)]
+    Gait(#[from] GaitError),
+    /// The servo model rejected a command or setting.
+    #[error(transparent)]
+    Servo(#[from] ServoError),
+    /// The geometry is invalid.
+    #[error(transparent)]
+    Leg(#[from] LegError),
+    /// No foot on the ground at some sample.
+    #[error("no foot on the ground at t = {t_s:.3} s")]
+    LostSupport { t_s: f64 },
+    /// The body leans past the fall limit with no foot to catch it.
+    #[error("the robot tips over at t = {t_s:.3} s (CoM {com_offset_m:.3} m outside its support)")]
+    TipsOver { t_s: f64, com_offset_m: f64 },
+}
+
+impl Default for WalkerConfig {
+    fn default() -> Self {
+        Self {
+            robot: RobotGeometry::default(),
+            servos: JointServos::default(),
+            tracking: TrackingSettings::default(),
+            torque_margin: 0.8,
+            sway: SwaySettings::default(),
+            seed: 0,
+        }
+    }
+}
+
+impl WalkerConfig {
+    /// The defaults without noise, backlash, quantisation or sway: an ideal robot.
+    pub fn ideal() -> Self {
+        Self {
+            tracking: TrackingSettings::ideal(),
+            sway: SwaySettings { enabled: false, ..SwaySettings::default() },
+            ..Self::default()
+        }
+    }
+
+    /// The same configuration with another seed.
+    #[must_use]
+    pub fn with_seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// Check every field.
+    pub fn validate(&self) -> Result<(), WalkError> {
+        self.robot.validate()?;
+        self.tracking.validate()?;
+        if !self.torque_margin.is_finite() || self.torque_margin <= 0.0 || self.torque_margin > 1.0 {
+            return Err(WalkError::Config { field: "torque_margin", value: self.torque_margin });
+        }
+        self.sway.validate().map_err(|(field, value)| WalkError::Config { field, value })?;
+        Ok(())
+    }
+}
+
+impl WalkResult {
+    /// The realised angle series of one servo, rad.
+    pub fn joint_series(&self, servo: ServoId) -> Vec<f64> {
+        self.joints.iter().map(|q| q[servo.leg.min(3)].get(servo.joint)).collect()
+    }
+
+    /// The static torque series of one servo, N·m.
+    pub fn torque_series(&self, servo: ServoId) -> Vec<f64> {
+        self.torques_nm.iter().map(|t| t[servo.leg.min(3)][servo.joint.index()]).collect()
+    }
+}
+
+/// Simulate a walk and keep every sample.
+pub fn simulate_walk(cfg: &WalkerConfig, gait: &GaitParams) -> Result<WalkResult, WalkError> {
+    let schedule = prepare(cfg, gait)?;
+    let n = schedule.len() + 1;
+    let mut rec = Recording {
+        body: Vec::with_capacity(n),
+        joints: Vec::with_capacity(n),
+        torques_nm: Vec::with_capacity(n),
+        stance: Vec::with_capacity(n),
+        foot_slip_m: Vec::with_capacity(n),
+    };
+    let metrics = run(cfg, gait, &schedule, &mut rec)?;
+    Ok(WalkResult {
+        schedule,
+        body: rec.body,
+        joints: rec.joints,
+        torques_nm: rec.torques_nm,
+        stance: rec.stance,
+        foot_slip_m: rec.foot_slip_m,
+        metrics,
+    })
+}
+
+/// Simulate a walk and return only the metrics (no per-sample storage).
+pub fn simulate_walk_metrics(cfg: &WalkerConfig, gait: &GaitParams) -> Result<WalkMetrics, WalkError> {
+    let schedule = prepare(cfg, gait)?;
+    run(cfg, gait, &schedule, &mut NoRecording)
+}
+
+/// Simulate an already generated schedule (it must come from `gait` on `cfg.robot`), metrics only.
+pub fn simulate_schedule_metrics(
+    cfg: &WalkerConfig,
+    gait: &GaitParams,
+    schedule: &JointSchedule,
+) -> Result<WalkMetrics, WalkError> {
+    cfg.validate()?;
+    run(cfg, gait, schedule, &mut NoRecording)
+}
+
+fn prepare(cfg: &WalkerConfig, gait: &GaitParams) -> Result<JointSchedule, WalkError> {
+    cfg.validate()?;
+    Ok(generate_schedule(&cfg.robot, &cfg.servos, gait)?)
+}
+
+trait Recorder {
+    fn record(&mut self, pose: BodyPose, q: &[JointAngles; 4], tau: &[[f64; 3]; 4], stance: [bool; 4], slip: f64);
+}
+
+struct NoRecording;
+
+impl Recorder for NoRecording {
+    fn record(&mut self, _: BodyPose, _: &[JointAngles; 4], _: &[[f64; 3]; 4], _: [bool; 4], _: f64) {}
+}
+
+struct Recording {
+    body: Vec<BodyPose>,
+    joints: Vec<[JointAngles; 4]>,
+    torques_nm: Vec<[[f64; 3]; 4]>,
+    stance: Vec<[bool; 4]>,
+    foot_slip_m: Vec<f64>,
+}
+
+impl Recorder for Recording {
+    fn record(&mut self, pose: BodyPose, q: &[JointAngles; 4], tau: &[[f64; 3]; 4], stance: [bool; 4], slip: f64) {
+        self.body.push(pose);
+        self.joints.push(*q);
+        self.torques_nm.push(*tau);
+        self.stance.push(stance);
+        self.foot_slip_m.push(slip);
+    }
+}
+
+/// Running statistics of the metrics, updated per sample without allocation.
+#[derive(Debug, Default)]
+struct Stats {
+    n: usize,
+    sum_ct: f64,
+    max_ct: f64,
+    yaw_mean: f64,
+    yaw_m2: f64,
+    yaw_max: f64,
+    slip: f64,
+    torque_ratio: f64,
+    torque_nm: f64,
+    torque_servo: Option<ServoId>,
+    sway_sq: f64,
+    sway_max: f64,
+    steps_n: usize,
+    step_sum: f64,
+    step_sq: f64,
+    last_boundary: Option<Vec3>,
+}
+
+fn run<R: Recorder>(
+    cfg: &WalkerConfig,
+    gait: &GaitParams,
+    schedule: &JointSchedule,
+    rec: &mut R,
+) -> Result<WalkMetrics, WalkError> {
+    let robot = &cfg.robot;
+    let dt = schedule.command_period_s;
+    let g = robot.gravity_m_s2;
+    let mass = robot.total_mass_kg();
+    let Some(first) = schedule.joints.first() else {
+        return Err(WalkError::Config { field: "schedule length", value: 0.0 });
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut trackers: [[ServoTracker; 3]; 4] = {
+        let mk = |leg: usize, joint: Joint| {
+            ServoTracker::new(*cfg.servos.get(joint), cfg.tracking, first[leg].get(joint), schedule.servo_speed_rad_s)
+        };
+        [
+            [mk(0, Joint::Alpha)?, mk(0, Joint::Beta)?, mk(0, Joint::Gamma)?],
+            [mk(1, Joint::Alpha)?, mk(1, Joint::Beta)?, mk(1, Joint::Gamma)?],
+            [mk(2, Joint::Alpha)?, mk(2, Joint::Beta)?, mk(2, Joint::Gamma)?],
+            [mk(3, Joint::Alpha)?, mk(3, Joint::Beta)?, mk(3, Joint::Gamma)?],
+        ]
+    };
+    let stall = [
+        cfg.servos.alpha.stall_torque_nm,
+        cfg.servos.beta.stall_torque_nm,
+        cfg.servos.gamma.stall_torque_nm,
+    ];
+    let phis = robot.mount_yaw_rad;
+    let yaw0 = -schedule.walk_direction_rad;
+    let mut pose = LevelPose { x: 0.0, y: 0.0, z: schedule.rest_height_m, yaw: yaw0 };
+    let mut anchors = [Vec3::zeros(); 4];
+    let mut anchored = [false; 4];
+    let mut sway_state = SwayState::default();
+    let mut stats = Stats::default();
+    let n_samples = schedule.len() + 1;
+    let mut boundary = schedule.step_starts.iter().map(|&k| k + 1).peekable();
+    let mut q = [JointAngles::default(); 4];
+
+    for k in 0..n_samples {
+        let t = k as f64 * dt;
+        // Joint angles and contacts of this sample.
+        let cmd = k.saturating_sub(1);
+        for leg in 0..4 {
+            let mut a = [0.0; 3];
+            for (j, slot) in a.iter_mut().enumerate() {
+                *slot = if k == 0 {
+                    trackers[leg][j].position_rad()
+                } else {
+                    let goal = schedule.joints[cmd][leg].to_array()[j];
+                    trackers[leg][j].step(goal, dt, &mut rng)?
+                };
+            }
+            q[leg] = JointAngles::from_array(a);
+        }
+        let stance = schedule.stance[cmd];
+        if !stance.iter().any(|&s| s) {
+            return Err(WalkError::LostSupport { t_s: t });
+        }
+        let mut feet = [Vec3::zeros(); 4];
+        for leg in 0..4 {
+            feet[leg] = robot.foot_position_unchecked(phis[leg], &q[leg]);
+        }
+
+        // Level pose from the feet that stayed on the ground.
+        let mut use_ = [false; 4];
+        for leg in 0..4 {
+            use_[leg] = stance[leg] && anchored[leg];
+        }
+        let slip = if k == 0 {
+            pose.z = -mean_stance_z(&feet, &stance);
+            0.0
+        } else {
+            let (p, r) = fit(&feet, &anchors, &use_, &pose);
+            pose = p;
+            r
+        };
+        for leg in 0..4 {
+            if stance[leg] && !anchored[leg] {
+                let w = pose.apply(&feet[leg]);
+                anchors[leg] = Vec3::new(w.x, w.y, 0.0);
+                anchored[leg] = true;
+            } else if !stance[leg] {
+                anchored[leg] = false;
+            }
+        }
+
+        // Static torques: the weight shared among the stance feet.
+        let n_stance = stance.iter().filter(|&&s| s).count() as f64;
+        let load = Vec3::new(0.0, 0.0, mass * g / n_stance);
+        let mut tau = [[0.0; 3]; 4];
+        for leg in 0..4 {
+            let f = if stance[leg] { load } else { Vec3::zeros() };
+            let local = crate::leg::rotate_z(-phis[leg], &f);
+            tau[leg] = robot.leg.static_torques(&q[leg], &local, g);
+            for j in 0..3 {
+                let ratio = tau[leg][j].abs() / stall[j];
+                if ratio > stats.torque_ratio || stats.torque_servo.is_none() {
+                    stats.torque_ratio = ratio;
+                    stats.torque_servo = Some(ServoId { leg, joint: Joint::ALL[j] });
+                }
+                stats.torque_nm = stats.torque_nm.max(tau[leg][j].abs());
+            }
+        }
+
+        // Sway about the support.
+        let mut shift = [0.0; 2];
+        if cfg.sway.enabled {
+            let com = robot.centre_of_mass(&q);
+            let target = sway::target(&cfg.sway, &feet, &stance, &com, mass, g)
+                .map_err(|SwayFailure::Falls(e)| WalkError::TipsOver { t_s: t, com_offset_m: e })?;
+            if k > 0 {
+                sway::advance(&cfg.sway, &mut sway_state, &target, g, dt);
+            }
+            shift = [sway_state.tilt[0] * target.com_height, sway_state.tilt[1] * target.com_height];
+        }
+        let (s, c) = pose.yaw.sin_cos();
+        let position =
+            Vec3::new(pose.x + c * shift[0] - s * shift[1], pose.y + s * shift[0] + c * shift[1], pose.z);
+        let lean = sway_state.tilt[0].hypot(sway_state.tilt[1]);
+        let body = BodyPose { t, position, yaw: pose.yaw, roll: -sway_state.tilt[1], pitch: sway_state.tilt[0] };
+
+        // Metrics.
+        stats.n += 1;
+        let ct = position.y.abs();
+        stats.sum_ct += ct;
+        stats.max_ct = stats.max_ct.max(ct);
+        let dyaw = crate::leg::wrap_angle(pose.yaw - yaw0);
+        let delta = dyaw - stats.yaw_mean;
+        stats.yaw_mean += delta / stats.n as f64;
+        stats.yaw_m2 += delta * (dyaw - stats.yaw_mean);
+        stats.yaw_max = stats.yaw_max.max(dyaw.abs());
+        stats.slip = stats.slip.max(slip);
+        stats.sway_sq += lean * lean;
+        stats.sway_max = stats.sway_max.max(lean);
+        while boundary.peek().is_some_and(|&b| b.min(n_samples - 1) == k) {
+            boundary.next();
+            if let Some(prev) = stats.last_boundary {
+                let d = (position.x - prev.x).hypot(position.y - prev.y);
+                stats.steps_n += 1;
+                stats.step_sum += d;
+                stats.step_sq += d * d;
+            }
+            stats.last_boundary = Some(position);
+        }
+        rec.record(body, &q, &tau, stance, slip);
+        if k + 1 == n_samples {
+            return Ok(finish(cfg, gait, schedule, &stats, position, t));
+        }
+    }
+    Err(WalkError::Config { field: "schedule length", value: 0.0 })
+}
+
+fn mean_stance_z(feet: &[Vec3; 4], stance: &[bool; 4]) -> f64 {
+    let (mut z, mut n) = (0.0, 0.0);
+    for leg in 0..4 {
+        if stance[leg] {
+            z += feet[leg].z;
+            n += 1.0;
+        }
+    }
+    if n > 0.0 { z / n } else { 0.0 }
+}
+
+fn finish(
+    cfg: &WalkerConfig,
+    gait: &GaitParams,
+    schedule: &JointSchedule,
+    s: &Stats,
+    end: Vec3,
+    duration: f64,
+) -> WalkMetrics {
+    let n = s.n.max(1) as f64;
+    let steps = s.steps_n.max(1) as f64;
+    let mean_step = s.step_sum / steps;
+    let step_var = (s.step_sq / steps - mean_step * mean_step).max(0.0);
+    let distance = end.x;
+    let planned = schedule.nominal_step_length_m * gait.steps as f64;
+    WalkMetrics {
+        mean_crosstrack_m: s.sum_ct / n,
+        max_crosstrack_m: s.max_ct,
+        yaw_std_rad: (s.yaw_m2 / n).max(0.0).sqrt(),
+        yaw_max_abs_rad: s.yaw_max,
+        mean_step_length_m: mean_step,
+        step_length_std_m: step_var.sqrt(),
+        nominal_step_length_m: schedule.nominal_step_length_m,
+        distance_m: distance,
+        duration_s: duration,
+        time_per_metre_s: if distance > 1e-9 { duration / distance } else { f64::INFINITY },
+        end_deviation_m: end.y.abs(),
+        end_error_m: (end.x - planned).hypot(end.y),
+        max_foot_slip_m: s.slip,
+        max_torque_ratio: s.torque_ratio,
+        max_torque_nm: s.torque_nm,
+        max_torque_servo: s.torque_servo.unwrap_or(ServoId { leg: 0, joint: Joint::Alpha }),
+        torque_within_margin: s.torque_ratio <= cfg.torque_margin,
+        sway_rms_rad: (s.sway_sq / n).sqrt(),
+        sway_max_rad: s.sway_max,
+        samples: s.n,
+    }
+}
