@@ -1,1 +1,334 @@
-//! topology: being written.
+//! Formation topologies: which agents are joined by virtual impedance links (SPEC §3), with the
+//! grounded Laplacian and leader-link vector that the networked impedance dynamics use.
+//!
+//! Node 0 is the leader; followers are nodes 1..=n. Laplacian rows and columns are indexed by
+//! follower (0-based, leader excluded), the same indexing as every per-follower slice in the crate.
+//!
+//! ## References
+//! - SPEC §3 "Topologies" (Resolved): a link is a spring K and damper D between two displacements.
+//! - Tsykunov et al., "SwarmTouch", 2019 (the star is their single-link model).
+
+use nalgebra::DMatrix;
+
+/// Which preset a topology came from (for reports; the edges are what matters).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum TopologyKind {
+    /// Every follower linked to the leader only (grounded Laplacian = identity).
+    Star,
+    /// leader–f1–f2–…–fn–leader.
+    Ring,
+    /// A binary tree rooted at f1, which is the only follower linked to the leader.
+    Tree,
+    /// A user-supplied edge list.
+    Custom,
+}
+
+/// Invalid topology input.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TopologyError {
+    /// A topology needs at least one follower.
+    #[error("a topology needs at least one follower")]
+    NoFollowers,
+    /// An edge names a node that does not exist.
+    #[error("edge {edge} names node {node}, but there are only {agents} agents (leader = 0)")]
+    IndexOutOfRange { edge: usize, node: usize, agents: usize },
+    /// An edge joins a node to itself.
+    #[error("edge {edge} links node {node} to itself")]
+    SelfLink { edge: usize, node: usize },
+    /// The same undirected link appears twice.
+    #[error("edge {edge} duplicates the link {a}–{b}")]
+    DuplicateEdge { edge: usize, a: usize, b: usize },
+    /// Some follower has no path to the leader: its displacement would be undetermined.
+    #[error("follower node {node} has no path to the leader")]
+    Disconnected { node: usize },
+}
+
+/// An undirected graph over the agents; validated on construction.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Topology {
+    followers: usize,
+    kind: TopologyKind,
+    /// Undirected edges (a, b) with a < b, in node numbering (leader = 0).
+    edges: Vec<(usize, usize)>,
+}
+
+impl Topology {
+    /// Every follower linked to the leader.
+    pub fn star(followers: usize) -> Result<Self, TopologyError> {
+        let edges = (1..=followers).map(|i| (0, i)).collect();
+        Self::build(followers, TopologyKind::Star, edges)
+    }
+
+    /// The ring leader–f1–…–fn–leader. For one follower the two leader links coincide, so the
+    /// ring degenerates to the single link leader–f1 (the star).
+    pub fn ring(followers: usize) -> Result<Self, TopologyError> {
+        let mut edges: Vec<(usize, usize)> = (0..followers).map(|i| (i, i + 1)).collect();
+        if followers >= 2 {
+            edges.push((0, followers));
+        }
+        Self::build(followers, TopologyKind::Ring, edges)
+    }
+
+    /// A binary tree hanging from f1: leader–f1, and follower k (k ≥ 2) linked to follower ⌊k/2⌋
+    /// (heap numbering). For three followers this is the paper's tree: leader–f1, f1–f2, f1–f3.
+    /// The heap layout keeps the depth at ⌈log₂(n+1)⌉, so the slowest mode does not collapse the way
+    /// a chain's would.
+    pub fn tree(followers: usize) -> Result<Self, TopologyError> {
+        let mut edges = Vec::with_capacity(followers);
+        if followers >= 1 {
+            edges.push((0, 1));
+        }
+        edges.extend((2..=followers).map(|k| (k / 2, k)));
+        Self::build(followers, TopologyKind::Tree, edges)
+    }
+
+    /// A custom graph from undirected edges in node numbering (leader = 0, followers 1..=n).
+    pub fn custom(followers: usize, edges: &[(usize, usize)]) -> Result<Self, TopologyError> {
+        Self::build(followers, TopologyKind::Custom, edges.to_vec())
+    }
+
+    /// Number of followers (the leader is not counted).
+    pub fn followers(&self) -> usize {
+        self.followers
+    }
+
+    /// The preset this topology came from.
+    pub fn kind(&self) -> TopologyKind {
+        self.kind
+    }
+
+    /// Undirected edges (a, b), a < b, leader = node 0.
+    pub fn edges(&self) -> &[(usize, usize)] {
+        &self.edges
+    }
+
+    /// The grounded Laplacian L_g (n × n over followers): follower-to-follower links as in a graph
+    /// Laplacian, and each link to the leader adds 1 on the diagonal.
+    pub fn grounded_laplacian(&self) -> DMatrix<f64> {
+        let n = self.followers;
+        let mut l = DMatrix::zeros(n, n);
+        for &(a, b) in &self.edges {
+            if a == 0 {
+                l[(b - 1, b - 1)] += 1.0;
+            } else {
+                let (i, j) = (a - 1, b - 1);
+                l[(i, i)] += 1.0;
+                l[(j, j)] += 1.0;
+                l[(i, j)] -= 1.0;
+                l[(j, i)] -= 1.0;
+            }
+        }
+        l
+    }
+
+    /// b_i = 1 when follower i (0-based) links to the leader, else 0.
+    pub fn leader_links(&self) -> Vec<f64> {
+        let mut b = vec![0.0; self.followers];
+        for &(a, c) in &self.edges {
+            if a == 0 {
+                b[c - 1] = 1.0;
+            }
+        }
+        b
+    }
+
+    /// Eigenvalues of L_g in nondecreasing order (all positive for a valid topology).
+    pub fn eigenvalues(&self) -> Vec<f64> {
+        self.eigen().0
+    }
+
+    /// Eigenvalues (nondecreasing) and orthonormal eigenvectors (columns) of L_g.
+    pub fn eigen(&self) -> (Vec<f64>, DMatrix<f64>) {
+        let n = self.followers;
+        let l = self.grounded_laplacian();
+        // L_g is symmetric; faer's self-adjoint solver returns sorted eigenvalues. It cannot fail on a
+        // finite symmetric matrix with small integer entries, but fall back to nalgebra rather than
+        // panic if it ever reports non-convergence.
+        let fl = faer::Mat::<f64>::from_fn(n, n, |i, j| l[(i, j)]);
+        if let Ok(evd) = fl.self_adjoint_eigen(faer::Side::Lower) {
+            let s = evd.S().column_vector();
+            let u = evd.U();
+            let vals = (0..n).map(|i| s[i]).collect();
+            let vecs = DMatrix::from_fn(n, n, |i, j| u[(i, j)]);
+            return (vals, vecs);
+        }
+        let se = l.symmetric_eigen();
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&a, &b| se.eigenvalues[a].total_cmp(&se.eigenvalues[b]));
+        let vals = order.iter().map(|&k| se.eigenvalues[k]).collect();
+        let vecs = DMatrix::from_fn(n, n, |i, j| se.eigenvectors[(i, order[j])]);
+        (vals, vecs)
+    }
+
+    /// Follower-to-follower neighbour lists in compressed form (0-based followers): the neighbours
+    /// of follower i are `index[offsets[i]..offsets[i + 1]]`. Used by the sparse simulator path.
+    pub fn follower_adjacency(&self) -> (Vec<usize>, Vec<usize>) {
+        let n = self.followers;
+        let mut deg = vec![0usize; n];
+        for &(a, b) in &self.edges {
+            if a != 0 {
+                deg[a - 1] += 1;
+                deg[b - 1] += 1;
+            }
+        }
+        let mut offsets = Vec::with_capacity(n + 1);
+        offsets.push(0);
+        for d in &deg {
+            let last = offsets[offsets.len() - 1];
+            offsets.push(last + d);
+        }
+        let mut fill = offsets[..n].to_vec();
+        let mut index = vec![0usize; offsets[n]];
+        for &(a, b) in &self.edges {
+            if a != 0 {
+                let (i, j) = (a - 1, b - 1);
+                index[fill[i]] = j;
+                fill[i] += 1;
+                index[fill[j]] = i;
+                fill[j] += 1;
+            }
+        }
+        (offsets, index)
+    }
+
+    fn build(
+        followers: usize,
+        kind: TopologyKind,
+        raw: Vec<(usize, usize)>,
+    ) -> Result<Self, TopologyError> {
+        if followers == 0 {
+            return Err(TopologyError::NoFollowers);
+        }
+        let agents = followers + 1;
+        let mut edges = Vec::with_capacity(raw.len());
+        for (e, &(a, b)) in raw.iter().enumerate() {
+            for node in [a, b] {
+                if node >= agents {
+                    return Err(TopologyError::IndexOutOfRange { edge: e, node, agents });
+                }
+            }
+            if a == b {
+                return Err(TopologyError::SelfLink { edge: e, node: a });
+            }
+            let key = (a.min(b), a.max(b));
+            if edges.contains(&key) {
+                return Err(TopologyError::DuplicateEdge { edge: e, a: key.0, b: key.1 });
+            }
+            edges.push(key);
+        }
+        // Breadth-first search from the leader over the undirected edges.
+        let mut reached = vec![false; agents];
+        reached[0] = true;
+        let mut queue = vec![0usize];
+        while let Some(u) = queue.pop() {
+            for &(a, b) in &edges {
+                let other = if a == u {
+                    b
+                } else if b == u {
+                    a
+                } else {
+                    continue;
+                };
+                if !reached[other] {
+                    reached[other] = true;
+                    queue.push(other);
+                }
+            }
+        }
+        if let Some(node) = reached.iter().position(|r| !r) {
+            return Err(TopologyError::Disconnected { node });
+        }
+        Ok(Self { followers, kind, edges })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: &[f64], b: &[f64], tol: f64) {
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() < tol, "{a:?} vs {b:?}");
+        }
+    }
+
+    #[test]
+    fn star_laplacian_is_identity() {
+        let t = Topology::star(3).unwrap();
+        assert_eq!(t.grounded_laplacian(), DMatrix::identity(3, 3));
+        assert_eq!(t.leader_links(), vec![1.0, 1.0, 1.0]);
+        close(&t.eigenvalues(), &[1.0, 1.0, 1.0], 1e-12);
+    }
+
+    #[test]
+    fn ring_eigenvalues_match_spec() {
+        let t = Topology::ring(3).unwrap();
+        close(&t.eigenvalues(), &[0.586, 2.0, 3.414], 1e-3);
+        assert_eq!(t.leader_links(), vec![1.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn tree_eigenvalues_match_spec() {
+        let t = Topology::tree(3).unwrap();
+        assert_eq!(t.edges(), &[(0, 1), (1, 2), (1, 3)]);
+        close(&t.eigenvalues(), &[0.268, 1.0, 3.732], 1e-3);
+        assert_eq!(t.leader_links(), vec![1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn tree_generalises_as_binary_heap() {
+        let t = Topology::tree(6).unwrap();
+        assert_eq!(t.edges(), &[(0, 1), (1, 2), (1, 3), (2, 4), (2, 5), (3, 6)]);
+        assert!(t.eigenvalues().iter().all(|&l| l > 0.0));
+    }
+
+    #[test]
+    fn ring_of_one_is_a_single_link() {
+        let t = Topology::ring(1).unwrap();
+        assert_eq!(t.edges(), &[(0, 1)]);
+    }
+
+    #[test]
+    fn eigenvectors_diagonalise_laplacian() {
+        let t = Topology::custom(4, &[(0, 2), (1, 2), (2, 3), (3, 4), (1, 4)]).unwrap();
+        let (vals, u) = t.eigen();
+        let l = t.grounded_laplacian();
+        let d = u.transpose() * &l * &u;
+        for i in 0..4 {
+            for j in 0..4 {
+                let want = if i == j { vals[i] } else { 0.0 };
+                assert!((d[(i, j)] - want).abs() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn adjacency_lists_follower_links() {
+        let t = Topology::ring(4).unwrap();
+        let (off, idx) = t.follower_adjacency();
+        assert_eq!(off, vec![0, 1, 3, 5, 6]);
+        assert_eq!(&idx[off[1]..off[2]], &[0, 2]);
+    }
+
+    #[test]
+    fn invalid_topologies_are_rejected() {
+        assert_eq!(Topology::star(0), Err(TopologyError::NoFollowers));
+        assert_eq!(
+            Topology::custom(2, &[(0, 1), (1, 3)]),
+            Err(TopologyError::IndexOutOfRange { edge: 1, node: 3, agents: 3 })
+        );
+        assert_eq!(
+            Topology::custom(2, &[(0, 1), (2, 2)]),
+            Err(TopologyError::SelfLink { edge: 1, node: 2 })
+        );
+        assert_eq!(
+            Topology::custom(2, &[(0, 1), (1, 2), (2, 1)]),
+            Err(TopologyError::DuplicateEdge { edge: 2, a: 1, b: 2 })
+        );
+        assert_eq!(
+            Topology::custom(3, &[(0, 1), (2, 3)]),
+            Err(TopologyError::Disconnected { node: 2 })
+        );
+    }
+}
