@@ -1,1 +1,466 @@
-//! drone: being written.
+//! Follower drones (SPEC §4): closed-loop position-setpoint tracking with latency, velocity and
+//! acceleration limits and seeded position noise, for a whole fleet at once.
+//!
+//! Per axis ẍ = ω_d²(x_cmd(t − τ) − x) − 2ζ_d ω_d ẋ. Setpoints arrive once per control period and
+//! are held over it (zero-order hold, as a radio link delivers them). The latency τ is a ring buffer
+//! of past setpoints; a τ that is not a whole number of periods is interpolated linearly between the
+//! two neighbouring buffered setpoints.
+//!
+//! Integration: each period is split into `substeps` equal steps; in each the linear dynamics are
+//! advanced with their exact transition matrix (stable for any period and exact while no limit is
+//! active). If the step's mean acceleration exceeds `a_max` or the new speed exceeds `v_max`
+//! (Euclidean norms), the velocity change is scaled back onto the limit and the position advances
+//! with the trapezoidal rule instead.
+//!
+//! State is stored as a structure of arrays (one array per axis) so the update loop vectorises.
+//!
+//! ## References
+//! - SPEC §4; defaults from the SwarmTouch Crazyflie fits (ω_d ≈ 3–4.5 rad/s, ζ_d ≈ 0.6,
+//!   τ ≈ 0.03–0.08 s). A later calibration issue replaces them from the flight data.
+
+use nalgebra::Matrix2;
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::Vec3;
+use crate::impedance::expm2;
+
+/// The follower model's parameters (plain data).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DroneParams {
+    /// Closed-loop natural frequency ω_d, rad/s (> 0). Default 3.8.
+    pub omega: f64,
+    /// Closed-loop damping ratio ζ_d (> 0). Default 0.6.
+    pub zeta: f64,
+    /// Setpoint latency τ, s (≥ 0). Default 0.05.
+    pub latency: f64,
+    /// Speed limit, m/s (> 0, Euclidean norm). Default 1.0.
+    pub v_max: f64,
+    /// Acceleration limit, m/s² (> 0, Euclidean norm). Default 4.0.
+    pub a_max: f64,
+    /// Standard deviation of the measured-position noise per axis, m (≥ 0). Default 0.
+    pub noise_std: f64,
+    /// Integration sub-steps per control period (≥ 1). Default 1: the exact transition needs none;
+    /// more resolve limit saturation more finely.
+    pub substeps: usize,
+}
+
+/// Invalid drone input.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DroneError {
+    /// A parameter is NaN or infinite.
+    #[error("drone parameter {name} is not finite ({value})")]
+    NonFinite { name: &'static str, value: f64 },
+    /// A parameter is out of its range.
+    #[error("drone parameter {name} = {value} is out of range ({requirement})")]
+    OutOfRange { name: &'static str, value: f64, requirement: &'static str },
+    /// The control period must be finite and > 0.
+    #[error("control period {dt} s must be finite and > 0")]
+    InvalidPeriod { dt: f64 },
+    /// A slice has the wrong number of drones.
+    #[error("{what} has {got} entries for {drones} drones")]
+    SizeMismatch { what: &'static str, got: usize, drones: usize },
+    /// An initial position is not finite.
+    #[error("initial position of drone {index} is not finite")]
+    NonFiniteInitial { index: usize },
+}
+
+/// A fleet of identical follower drones, stepped together at the control period.
+#[derive(Debug, Clone)]
+pub struct DroneFleet {
+    params: DroneParams,
+    dt: f64,
+    n: usize,
+    /// Exact transition of (x − x_cmd, ẋ) over one sub-step.
+    phi: Matrix2<f64>,
+    h: f64,
+    delay_steps: usize,
+    delay_frac: f64,
+    pos: [Vec<f64>; 3],
+    vel: [Vec<f64>; 3],
+    /// Ring buffer of setpoints: slot s holds drone i at `s * n + i`.
+    history: [Vec<f64>; 3],
+    slots: usize,
+    head: usize,
+    cmd: [Vec<f64>; 3],
+}
+
+impl Default for DroneParams {
+    fn default() -> Self {
+        Self {
+            omega: 3.8,
+            zeta: 0.6,
+            latency: 0.05,
+            v_max: 1.0,
+            a_max: 4.0,
+            noise_std: 0.0,
+            substeps: 1,
+        }
+    }
+}
+
+impl DroneParams {
+    /// Check finiteness and ranges.
+    pub fn validate(&self) -> Result<(), DroneError> {
+        let fields = [
+            ("omega", self.omega, true),
+            ("zeta", self.zeta, true),
+            ("latency", self.latency, false),
+            ("v_max", self.v_max, true),
+            ("a_max", self.a_max, true),
+            ("noise_std", self.noise_std, false),
+        ];
+        for (name, value, strict) in fields {
+            if !value.is_finite() {
+                return Err(DroneError::NonFinite { name, value });
+            }
+            if (strict && value <= 0.0) || value < 0.0 {
+                let requirement = if strict { "> 0" } else { ">= 0" };
+                return Err(DroneError::OutOfRange { name, value, requirement });
+            }
+        }
+        if self.substeps == 0 {
+            return Err(DroneError::OutOfRange { name: "substeps", value: 0.0, requirement: ">= 1" });
+        }
+        Ok(())
+    }
+}
+
+impl DroneFleet {
+    /// A fleet at rest at `initial`, with the latency buffer filled with those positions.
+    pub fn new(params: &DroneParams, dt: f64, initial: &[Vec3]) -> Result<Self, DroneError> {
+        params.validate()?;
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(DroneError::InvalidPeriod { dt });
+        }
+        let n = initial.len();
+        let h = dt / params.substeps as f64;
+        let w = params.omega;
+        let a = Matrix2::new(0.0, 1.0, -w * w, -2.0 * params.zeta * w);
+        let delay = params.latency / dt;
+        // Whole periods of delay and the fraction between them; the buffer keeps one extra slot for
+        // the interpolation and one for the setpoint being pushed.
+        let delay_steps = (delay + 1e-9).floor();
+        let delay_frac = (delay - delay_steps).max(0.0);
+        let delay_steps = delay_steps as usize;
+        let slots = delay_steps + 2;
+        let mut fleet = Self {
+            params: *params,
+            dt,
+            n,
+            phi: expm2(&a, h),
+            h,
+            delay_steps,
+            delay_frac,
+            pos: std::array::from_fn(|_| vec![0.0; n]),
+            vel: std::array::from_fn(|_| vec![0.0; n]),
+            history: std::array::from_fn(|_| vec![0.0; n * slots]),
+            slots,
+            head: 0,
+            cmd: std::array::from_fn(|_| vec![0.0; n]),
+        };
+        fleet.reset(initial)?;
+        Ok(fleet)
+    }
+
+    /// Put every drone at rest at `initial` and fill the latency buffer with those positions.
+    pub fn reset(&mut self, initial: &[Vec3]) -> Result<(), DroneError> {
+        if initial.len() != self.n {
+            return Err(DroneError::SizeMismatch {
+                what: "initial positions",
+                got: initial.len(),
+                drones: self.n,
+            });
+        }
+        if let Some(index) = initial.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+            return Err(DroneError::NonFiniteInitial { index });
+        }
+        for (ax, (pos, vel)) in self.pos.iter_mut().zip(self.vel.iter_mut()).enumerate() {
+            for (i, p) in initial.iter().enumerate() {
+                pos[i] = p[ax];
+                vel[i] = 0.0;
+            }
+            for s in 0..self.slots {
+                for (i, p) in initial.iter().enumerate() {
+                    self.history[ax][s * self.n + i] = p[ax];
+                }
+            }
+        }
+        self.head = 0;
+        Ok(())
+    }
+
+    /// Number of drones.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether the fleet has no drones.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &DroneParams {
+        &self.params
+    }
+
+    /// The control period, s.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// True position of drone i, m.
+    pub fn position(&self, i: usize) -> Vec3 {
+        Vec3::new(self.pos[0][i], self.pos[1][i], self.pos[2][i])
+    }
+
+    /// True velocity of drone i, m/s.
+    pub fn velocity(&self, i: usize) -> Vec3 {
+        Vec3::new(self.vel[0][i], self.vel[1][i], self.vel[2][i])
+    }
+
+    /// Per-axis position arrays (x, y, z), m.
+    pub fn positions_soa(&self) -> &[Vec<f64>; 3] {
+        &self.pos
+    }
+
+    /// Per-axis velocity arrays, m/s.
+    pub fn velocities_soa(&self) -> &[Vec<f64>; 3] {
+        &self.vel
+    }
+
+    /// Copy true positions and velocities out (slices of length `len()`; shorter slices are
+    /// filled as far as they go).
+    pub fn state_into(&self, positions: &mut [Vec3], velocities: &mut [Vec3]) {
+        for (i, p) in positions.iter_mut().enumerate().take(self.n) {
+            *p = Vec3::new(self.pos[0][i], self.pos[1][i], self.pos[2][i]);
+        }
+        for (i, v) in velocities.iter_mut().enumerate().take(self.n) {
+            *v = Vec3::new(self.vel[0][i], self.vel[1][i], self.vel[2][i]);
+        }
+    }
+
+    /// Measured positions: true positions plus seeded Gaussian noise of `noise_std` per axis (no
+    /// draws when it is 0).
+    pub fn measure_into<R: Rng + ?Sized>(&self, rng: &mut R, out: &mut [Vec3]) {
+        let s = self.params.noise_std;
+        for (i, p) in out.iter_mut().enumerate().take(self.n) {
+            *p = Vec3::new(self.pos[0][i], self.pos[1][i], self.pos[2][i]);
+            if s > 0.0 {
+                for c in p.iter_mut() {
+                    let z: f64 = StandardNormal.sample(rng);
+                    *c += s * z;
+                }
+            }
+        }
+    }
+
+    /// Receive this period's setpoints (one per drone) and advance every drone by one period.
+    pub fn step(&mut self, setpoints: &[Vec3]) -> Result<(), DroneError> {
+        if setpoints.len() != self.n {
+            return Err(DroneError::SizeMismatch {
+                what: "setpoints",
+                got: setpoints.len(),
+                drones: self.n,
+            });
+        }
+        let n = self.n;
+        let base = self.head * n;
+        for ax in 0..3 {
+            let slot = &mut self.history[ax][base..base + n];
+            for (h, s) in slot.iter_mut().zip(setpoints) {
+                *h = s[ax];
+            }
+        }
+        self.advance();
+        Ok(())
+    }
+
+    /// Like [`DroneFleet::step`] with per-axis setpoint arrays (each of length `len()`).
+    pub fn step_soa(&mut self, setpoints: [&[f64]; 3]) -> Result<(), DroneError> {
+        let n = self.n;
+        for (ax, s) in setpoints.iter().enumerate() {
+            if s.len() != n {
+                return Err(DroneError::SizeMismatch { what: "setpoints", got: s.len(), drones: n });
+            }
+            let base = self.head * n;
+            self.history[ax][base..base + n].copy_from_slice(s);
+        }
+        self.advance();
+        Ok(())
+    }
+
+    fn advance(&mut self) {
+        let n = self.n;
+        // Delayed command: (1 − f)·c[k − m] + f·c[k − m − 1].
+        let s0 = (self.head + self.slots - self.delay_steps) % self.slots;
+        let s1 = (s0 + self.slots - 1) % self.slots;
+        let f = self.delay_frac;
+        for ax in 0..3 {
+            let h = &self.history[ax];
+            let (c0, c1) = (&h[s0 * n..s0 * n + n], &h[s1 * n..s1 * n + n]);
+            for ((c, &a), &b) in self.cmd[ax].iter_mut().zip(c0).zip(c1) {
+                *c = (1.0 - f) * a + f * b;
+            }
+        }
+        self.head = (self.head + 1) % self.slots;
+        for _ in 0..self.params.substeps {
+            self.substep();
+        }
+    }
+
+    fn substep(&mut self) {
+        let (p00, p01, p10, p11) = (self.phi[(0, 0)], self.phi[(0, 1)], self.phi[(1, 0)], self.phi[(1, 1)]);
+        let h = self.h;
+        let inv_h = 1.0 / h;
+        let a_max = self.params.a_max;
+        let v_max = self.params.v_max;
+        let [px, py, pz] = &mut self.pos;
+        let [vx, vy, vz] = &mut self.vel;
+        let [cx, cy, cz] = &self.cmd;
+        let n = self.n;
+        let (px, py, pz) = (&mut px[..n], &mut py[..n], &mut pz[..n]);
+        let (vx, vy, vz) = (&mut vx[..n], &mut vy[..n], &mut vz[..n]);
+        let (cx, cy, cz) = (&cx[..n], &cy[..n], &cz[..n]);
+        for i in 0..n {
+            let (ex, ey, ez) = (px[i] - cx[i], py[i] - cy[i], pz[i] - cz[i]);
+            let (ux, uy, uz) = (vx[i], vy[i], vz[i]);
+            // Exact unconstrained update.
+            let (nx, ny, nz) = (p10 * ex + p11 * ux, p10 * ey + p11 * uy, p10 * ez + p11 * uz);
+            let (xx, xy, xz) = (
+                cx[i] + p00 * ex + p01 * ux,
+                cy[i] + p00 * ey + p01 * uy,
+                cz[i] + p00 * ez + p01 * uz,
+            );
+            // Limits, branch-free so the loop vectorises: scale the velocity change, then the speed.
+            let (dx, dy, dz) = (nx - ux, ny - uy, nz - uz);
+            let acc = (dx * dx + dy * dy + dz * dz).sqrt() * inv_h;
+            let sa = if acc > a_max { a_max / acc } else { 1.0 };
+            let (lx, ly, lz) = (ux + dx * sa, uy + dy * sa, uz + dz * sa);
+            let speed = (lx * lx + ly * ly + lz * lz).sqrt();
+            let sv = if speed > v_max { v_max / speed } else { 1.0 };
+            let (lx, ly, lz) = (lx * sv, ly * sv, lz * sv);
+            let limited = sa < 1.0 || sv < 1.0;
+            let half = 0.5 * h;
+            px[i] = if limited { px[i] + half * (ux + lx) } else { xx };
+            py[i] = if limited { py[i] + half * (uy + ly) } else { xy };
+            pz[i] = if limited { pz[i] + half * (uz + lz) } else { xz };
+            vx[i] = lx;
+            vy[i] = ly;
+            vz[i] = lz;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn fleet(params: DroneParams, dt: f64) -> DroneFleet {
+        DroneFleet::new(&params, dt, &[Vec3::zeros()]).unwrap()
+    }
+
+    #[test]
+    fn small_step_matches_analytic_second_order_response_after_latency() {
+        // Small step: no limit is reached, so the response is the exact underdamped step response
+        // delayed by τ (two whole periods here).
+        let p = DroneParams::default();
+        let dt = 0.025;
+        let mut f = fleet(p, dt);
+        let target = Vec3::new(0.01, 0.0, 0.0);
+        let (w, z) = (p.omega, p.zeta);
+        let wd = w * (1.0 - z * z).sqrt();
+        for k in 1..=200 {
+            f.step(&[target]).unwrap();
+            let t = k as f64 * dt - p.latency;
+            let want = if t <= 0.0 {
+                0.0
+            } else {
+                let env = (-z * w * t).exp();
+                0.01 * (1.0 - env * ((wd * t).cos() + z / (1.0 - z * z).sqrt() * (wd * t).sin()))
+            };
+            assert!((f.position(0).x - want).abs() < 1e-12, "k = {k}");
+        }
+    }
+
+    #[test]
+    fn fractional_latency_interpolates_commands() {
+        let p = DroneParams { latency: 0.0375, ..DroneParams::default() };
+        let mut f = fleet(p, 0.025);
+        assert_eq!(f.delay_steps, 1);
+        assert!((f.delay_frac - 0.5).abs() < 1e-12);
+        f.step(&[Vec3::new(0.01, 0.0, 0.0)]).unwrap();
+        // The first period still flies the initial setpoint.
+        assert_eq!(f.position(0).x, 0.0);
+        f.step(&[Vec3::new(0.01, 0.0, 0.0)]).unwrap();
+        assert!(f.position(0).x > 0.0);
+    }
+
+    #[test]
+    fn limits_hold_on_large_steps() {
+        let p = DroneParams::default();
+        let mut f = fleet(p, 0.025);
+        let mut prev_v = Vec3::zeros();
+        for _ in 0..400 {
+            f.step(&[Vec3::new(10.0, 5.0, 0.0)]).unwrap();
+            let v = f.velocity(0);
+            assert!(v.norm() <= p.v_max + 1e-12);
+            assert!((v - prev_v).norm() / 0.025 <= p.a_max + 1e-9);
+            prev_v = v;
+        }
+        // 400 periods at ≤ 1 m/s cover at most 10 m: the drone is still cruising at the limit.
+        assert!((f.velocity(0).norm() - p.v_max).abs() < 1e-9);
+    }
+
+    #[test]
+    fn converges_to_a_held_setpoint() {
+        let mut f = fleet(DroneParams::default(), 0.025);
+        for _ in 0..2000 {
+            f.step(&[Vec3::new(1.0, -0.5, 0.3)]).unwrap();
+        }
+        assert!((f.position(0) - Vec3::new(1.0, -0.5, 0.3)).norm() < 1e-9);
+    }
+
+    #[test]
+    fn substeps_do_not_change_the_linear_response() {
+        let mut one = fleet(DroneParams::default(), 0.025);
+        let mut four = fleet(DroneParams { substeps: 4, ..DroneParams::default() }, 0.025);
+        for _ in 0..100 {
+            one.step(&[Vec3::new(0.02, 0.0, 0.0)]).unwrap();
+            four.step(&[Vec3::new(0.02, 0.0, 0.0)]).unwrap();
+        }
+        assert!((one.position(0) - four.position(0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn noise_is_seeded() {
+        let p = DroneParams { noise_std: 0.02, ..DroneParams::default() };
+        let f = fleet(p, 0.025);
+        let mut a = [Vec3::zeros()];
+        let mut b = [Vec3::zeros()];
+        f.measure_into(&mut rand_chacha::ChaCha8Rng::seed_from_u64(7), &mut a);
+        f.measure_into(&mut rand_chacha::ChaCha8Rng::seed_from_u64(7), &mut b);
+        assert_eq!(a, b);
+        assert!(a[0].norm() > 0.0);
+    }
+
+    #[test]
+    fn bad_input_is_rejected() {
+        let bad = DroneParams { omega: f64::NAN, ..DroneParams::default() };
+        assert!(matches!(bad.validate(), Err(DroneError::NonFinite { name: "omega", .. })));
+        let bad = DroneParams { latency: -0.1, ..DroneParams::default() };
+        assert!(matches!(bad.validate(), Err(DroneError::OutOfRange { name: "latency", .. })));
+        assert!(matches!(
+            DroneFleet::new(&DroneParams::default(), 0.0, &[Vec3::zeros()]),
+            Err(DroneError::InvalidPeriod { .. })
+        ));
+        let mut f = fleet(DroneParams::default(), 0.025);
+        assert!(matches!(f.step(&[]), Err(DroneError::SizeMismatch { .. })));
+        assert!(matches!(
+            f.reset(&[Vec3::new(f64::NAN, 0.0, 0.0)]),
+            Err(DroneError::NonFiniteInitial { index: 0 })
+        ));
+    }
+}
