@@ -87,15 +87,7 @@ pub struct DroneFleet {
 
 impl Default for DroneParams {
     fn default() -> Self {
-        Self {
-            omega: 3.8,
-            zeta: 0.6,
-            latency: 0.05,
-            v_max: 1.0,
-            a_max: 4.0,
-            noise_std: 0.0,
-            substeps: 1,
-        }
+        Self { omega: 3.8, zeta: 0.6, latency: 0.05, v_max: 1.0, a_max: 4.0, noise_std: 0.0, substeps: 1 }
     }
 }
 
@@ -259,11 +251,7 @@ impl DroneFleet {
     /// Receive this period's setpoints (one per drone) and advance every drone by one period.
     pub fn step(&mut self, setpoints: &[Vec3]) -> Result<(), DroneError> {
         if setpoints.len() != self.n {
-            return Err(DroneError::SizeMismatch {
-                what: "setpoints",
-                got: setpoints.len(),
-                drones: self.n,
-            });
+            return Err(DroneError::SizeMismatch { what: "setpoints", got: setpoints.len(), drones: self.n });
         }
         let n = self.n;
         let base = self.head * n;
@@ -328,11 +316,8 @@ impl DroneFleet {
             let (ux, uy, uz) = (vx[i], vy[i], vz[i]);
             // Exact unconstrained update.
             let (nx, ny, nz) = (p10 * ex + p11 * ux, p10 * ey + p11 * uy, p10 * ez + p11 * uz);
-            let (xx, xy, xz) = (
-                cx[i] + p00 * ex + p01 * ux,
-                cy[i] + p00 * ey + p01 * uy,
-                cz[i] + p00 * ez + p01 * uz,
-            );
+            let (xx, xy, xz) =
+                (cx[i] + p00 * ex + p01 * ux, cy[i] + p00 * ey + p01 * uy, cz[i] + p00 * ez + p01 * uz);
             // Limits, branch-free so the loop vectorises: scale the velocity change, then the speed.
             let (dx, dy, dz) = (nx - ux, ny - uy, nz - uz);
             let acc = (dx * dx + dy * dy + dz * dz).sqrt() * inv_h;

@@ -166,7 +166,9 @@ impl ImpedanceParams {
         self.validate()?;
         check_period(dt)?;
         let zeta = self.zeta();
-        if !((zeta - 1.0).abs() <= zeta_tolerance) {
+        // Written so that a NaN tolerance also refuses.
+        let within = (zeta - 1.0).abs() <= zeta_tolerance;
+        if !within {
             return Err(ImpedanceError::NotCriticallyDamped { zeta, tolerance: zeta_tolerance });
         }
         Ok(self.paper_closed_form(dt))
@@ -194,11 +196,7 @@ impl Discretization {
 
 impl NetworkModel {
     /// Decompose L_g = U Λ Uᵀ and discretise every mode (M, D λ_k, K λ_k) exactly at period `dt`.
-    pub fn new(
-        params: &ImpedanceParams,
-        topology: &Topology,
-        dt: f64,
-    ) -> Result<Self, ImpedanceError> {
+    pub fn new(params: &ImpedanceParams, topology: &Topology, dt: f64) -> Result<Self, ImpedanceError> {
         params.validate()?;
         check_period(dt)?;
         let (lambdas, u) = topology.eigen();
@@ -256,10 +254,7 @@ impl NetworkModel {
 }
 
 /// Modal analysis of a topology under given link parameters.
-pub fn modal_analysis(
-    params: &ImpedanceParams,
-    topology: &Topology,
-) -> Result<Vec<Mode>, ImpedanceError> {
+pub fn modal_analysis(params: &ImpedanceParams, topology: &Topology) -> Result<Vec<Mode>, ImpedanceError> {
     params.validate()?;
     let (lambdas, u) = topology.eigen();
     let b = topology.leader_links();
@@ -299,11 +294,7 @@ pub fn expm2(a: &Matrix2<f64>, t: f64) -> Matrix2<f64> {
 }
 
 fn check_period(dt: f64) -> Result<(), ImpedanceError> {
-    if dt.is_finite() && dt > 0.0 {
-        Ok(())
-    } else {
-        Err(ImpedanceError::InvalidPeriod { dt })
-    }
+    if dt.is_finite() && dt > 0.0 { Ok(()) } else { Err(ImpedanceError::InvalidPeriod { dt }) }
 }
 
 #[cfg(test)]
@@ -340,9 +331,9 @@ mod tests {
     fn discretisation_matches_spec_reference() {
         let d = ImpedanceParams::default().discretize(0.025).unwrap();
         let want_a = [[0.99675, 0.023011], [-0.25288, 0.84415]];
-        for i in 0..2 {
-            for j in 0..2 {
-                assert!(rel(d.ad[(i, j)], want_a[i][j]) < 1e-4, "{:?}", d.ad);
+        for (i, row) in want_a.iter().enumerate() {
+            for (j, want) in row.iter().enumerate() {
+                assert!(rel(d.ad[(i, j)], *want) < 1e-4, "{:?}", d.ad);
             }
         }
         assert!(rel(d.bd[0], 1.5566e-4) < 1e-4, "{:?}", d.bd);

@@ -191,11 +191,7 @@ impl Topology {
         (offsets, index)
     }
 
-    fn build(
-        followers: usize,
-        kind: TopologyKind,
-        raw: Vec<(usize, usize)>,
-    ) -> Result<Self, TopologyError> {
+    fn build(followers: usize, kind: TopologyKind, raw: Vec<(usize, usize)>) -> Result<Self, TopologyError> {
         if followers == 0 {
             return Err(TopologyError::NoFollowers);
         }
@@ -318,17 +314,11 @@ mod tests {
             Topology::custom(2, &[(0, 1), (1, 3)]),
             Err(TopologyError::IndexOutOfRange { edge: 1, node: 3, agents: 3 })
         );
-        assert_eq!(
-            Topology::custom(2, &[(0, 1), (2, 2)]),
-            Err(TopologyError::SelfLink { edge: 1, node: 2 })
-        );
+        assert_eq!(Topology::custom(2, &[(0, 1), (2, 2)]), Err(TopologyError::SelfLink { edge: 1, node: 2 }));
         assert_eq!(
             Topology::custom(2, &[(0, 1), (1, 2), (2, 1)]),
             Err(TopologyError::DuplicateEdge { edge: 2, a: 1, b: 2 })
         );
-        assert_eq!(
-            Topology::custom(3, &[(0, 1), (2, 3)]),
-            Err(TopologyError::Disconnected { node: 2 })
-        );
+        assert_eq!(Topology::custom(3, &[(0, 1), (2, 3)]), Err(TopologyError::Disconnected { node: 2 }));
     }
 }

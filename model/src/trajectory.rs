@@ -347,10 +347,7 @@ impl Trajectory {
     /// Whether samples are `period` apart (relative tolerance `tol` of a period).
     pub fn is_uniform(&self, period: f64, tol: f64) -> bool {
         let t0 = self.start_time();
-        self.times
-            .iter()
-            .enumerate()
-            .all(|(k, &t)| (t - t0 - k as f64 * period).abs() <= tol * period)
+        self.times.iter().enumerate().all(|(k, &t)| (t - t0 - k as f64 * period).abs() <= tol * period)
     }
 
     /// Segment index i and fraction f ∈ [0, 1] with t between samples i and i + 1.
@@ -433,10 +430,7 @@ pub fn paper_square_corners() -> [Vec3; 5] {
 
 /// Lawnmower coverage: lanes of `length` along +x / −x alternately, `lane_spacing` apart along +y,
 /// covering `width` (the last lane is at y = width even when spacing does not divide it).
-pub fn lawnmower(
-    area: &LawnmowerSettings,
-    profile: &ProfileSettings,
-) -> Result<Trajectory, TrajectoryError> {
+pub fn lawnmower(area: &LawnmowerSettings, profile: &ProfileSettings) -> Result<Trajectory, TrajectoryError> {
     area.validate()?;
     let lanes = (area.width / area.lane_spacing - 1e-9).ceil().max(0.0) as usize + 1;
     let mut points = Vec::with_capacity(2 * lanes);
@@ -623,8 +617,7 @@ mod tests {
 
     #[test]
     fn interpolation_holds_ends_and_is_linear_inside() {
-        let tr = straight_line(Vec3::zeros(), Vec3::new(2.0, 0.0, 0.0), &ProfileSettings::default())
-            .unwrap();
+        let tr = straight_line(Vec3::zeros(), Vec3::new(2.0, 0.0, 0.0), &ProfileSettings::default()).unwrap();
         assert_eq!(tr.position_at(-5.0).unwrap(), Vec3::zeros());
         assert_eq!(tr.position_at(1e6).unwrap(), Vec3::new(2.0, 0.0, 0.0));
         let mid = tr.position_at(0.5 * (tr.times()[10] + tr.times()[11])).unwrap();
@@ -659,8 +652,7 @@ mod tests {
     #[test]
     fn lawnmower_covers_all_lanes() {
         let area = LawnmowerSettings::default();
-        let tr = lawnmower(&area, &ProfileSettings { dwell: 0.5, ..ProfileSettings::default() })
-            .unwrap();
+        let tr = lawnmower(&area, &ProfileSettings { dwell: 0.5, ..ProfileSettings::default() }).unwrap();
         let end = tr.positions()[tr.len() - 1];
         // 5 lanes (y = 0, 0.5, …, 2.0): the odd count ends at the far x end.
         assert!((end - Vec3::new(4.0, 2.0, 1.0)).norm() < 1e-9);
@@ -673,7 +665,10 @@ mod tests {
         let s = |t: f64, yaw: f64| Sample { t, position: Vec3::zeros(), yaw: Some(yaw) };
         let tr = Trajectory::new(&[s(0.0, 3.0), s(1.0, -3.0)]).unwrap();
         let mid = tr.yaw_at(0.5).unwrap().unwrap();
-        assert!((wrap_angle(mid) - std::f64::consts::PI).abs() < 1e-9 || (wrap_angle(mid) + std::f64::consts::PI).abs() < 1e-9);
+        assert!(
+            (wrap_angle(mid) - std::f64::consts::PI).abs() < 1e-9
+                || (wrap_angle(mid) + std::f64::consts::PI).abs() < 1e-9
+        );
     }
 
     #[test]

@@ -1,0 +1,277 @@
+//! The impedance displacement integrators of the swarm simulator: one shared exact state for the
+//! star, exact modal stepping for small coupled topologies, and a sparse RK4 for large ones.
+//!
+//! Star: L_g = I and every follower gets the same input, so all displacements are equal; one
+//! exactly discretised 2-state system per axis serves every follower.
+//!
+//! Modal: z = Uᵀ Δx decouples M z̈ + D Λ ż + K Λ z = K_v v (Uᵀ b); each mode is discretised exactly
+//! (zero-order hold on the leader speed), so the scheme is exact; Δx = U z costs O(n²) per step.
+//!
+//! Sparse: classical RK4 on (Δx, Δẋ) with the Laplacian applied through neighbour lists, O(n) per
+//! step, leader speed held over the period as in the exact schemes. The grounded Laplacian's
+//! eigenvalues are at most 2·(max degree) + 1, which keeps h·|s| well inside RK4's stability region
+//! at the control periods in use; the accuracy against the modal scheme is checked by a test.
+//!
+//! ## References
+//! - SPEC §3 "Topologies" (Resolved); Butcher, "Numerical Methods for ODEs", RK4.
+
+use nalgebra::DMatrix;
+
+use crate::Vec3;
+use crate::impedance::{Discretization, ImpedanceError, ImpedanceParams, NetworkModel};
+use crate::topology::Topology;
+
+/// Which integrator a coupled (non-star) topology uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub enum CoupledScheme {
+    /// Modal for up to [`MODAL_LIMIT`] followers, sparse beyond.
+    #[default]
+    Auto,
+    /// Exact modal stepping (O(n²) per step).
+    Modal,
+    /// Sparse RK4 (O(n) per step).
+    Sparse,
+}
+
+/// Largest follower count for which [`CoupledScheme::Auto`] picks the exact modal scheme.
+pub const MODAL_LIMIT: usize = 48;
+
+#[derive(Debug, Clone)]
+pub(crate) enum Displacement {
+    Star {
+        dis: Discretization,
+        kv: f64,
+        /// (Δx, Δẋ) per axis.
+        state: [[f64; 2]; 3],
+    },
+    Modal {
+        n: usize,
+        dis: Vec<Discretization>,
+        gains: Vec<f64>,
+        /// Eigenvectors, row-major: u[i * n + k].
+        u: Vec<f64>,
+        kv: f64,
+        /// Modal position and velocity per axis.
+        z: [Vec<f64>; 3],
+        zv: [Vec<f64>; 3],
+        /// Δx per axis, refreshed after every step.
+        out: [Vec<f64>; 3],
+    },
+    Sparse(Box<Sparse>),
+}
+
+#[derive(Debug, Clone)]
+pub(crate) struct Sparse {
+    n: usize,
+    offsets: Vec<usize>,
+    index: Vec<usize>,
+    /// Diagonal of L_g.
+    diag: Vec<f64>,
+    /// Leader links b.
+    b: Vec<f64>,
+    d_m: f64,
+    k_m: f64,
+    kv_m: f64,
+    h: f64,
+    x: [Vec<f64>; 3],
+    v: [Vec<f64>; 3],
+    // RK4 scratch.
+    xs: Vec<f64>,
+    vs: Vec<f64>,
+    w: Vec<f64>,
+    ax: Vec<f64>,
+    sum_x: Vec<f64>,
+    sum_v: Vec<f64>,
+}
+
+/// The topology's cached spectral data, so new impedance parameters do not re-decompose L_g.
+#[derive(Debug, Clone)]
+pub(crate) struct Spectral {
+    pub lambdas: Vec<f64>,
+    pub u: DMatrix<f64>,
+    pub b: Vec<f64>,
+}
+
+impl Displacement {
+    pub(crate) fn is_star(topology: &Topology) -> bool {
+        topology.edges().iter().all(|&(a, _)| a == 0) && topology.edges().len() == topology.followers()
+    }
+
+    pub(crate) fn star(params: &ImpedanceParams, dt: f64) -> Result<Self, ImpedanceError> {
+        Ok(Self::Star { dis: params.discretize(dt)?, kv: params.kv, state: [[0.0; 2]; 3] })
+    }
+
+    pub(crate) fn modal(
+        params: &ImpedanceParams,
+        spectral: &Spectral,
+        dt: f64,
+    ) -> Result<Self, ImpedanceError> {
+        let n = spectral.lambdas.len();
+        let net = NetworkModel::from_eigen(params, &spectral.lambdas, spectral.u.clone(), &spectral.b, dt)?;
+        let u = (0..n * n).map(|idx| spectral.u[(idx / n, idx % n)]).collect();
+        Ok(Self::Modal {
+            n,
+            dis: net.discretizations().to_vec(),
+            gains: net.modes().iter().map(|m| m.input_gain).collect(),
+            u,
+            kv: params.kv,
+            z: std::array::from_fn(|_| vec![0.0; n]),
+            zv: std::array::from_fn(|_| vec![0.0; n]),
+            out: std::array::from_fn(|_| vec![0.0; n]),
+        })
+    }
+
+    pub(crate) fn sparse(
+        params: &ImpedanceParams,
+        topology: &Topology,
+        dt: f64,
+    ) -> Result<Self, ImpedanceError> {
+        params.validate()?;
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(ImpedanceError::InvalidPeriod { dt });
+        }
+        let n = topology.followers();
+        let (offsets, index) = topology.follower_adjacency();
+        let b = topology.leader_links();
+        let diag = (0..n).map(|i| (offsets[i + 1] - offsets[i]) as f64 + b[i]).collect();
+        let z = || vec![0.0; n];
+        Ok(Self::Sparse(Box::new(Sparse {
+            n,
+            offsets,
+            index,
+            diag,
+            b,
+            d_m: params.d / params.m,
+            k_m: params.k / params.m,
+            kv_m: params.kv / params.m,
+            h: dt,
+            x: std::array::from_fn(|_| z()),
+            v: std::array::from_fn(|_| z()),
+            xs: z(),
+            vs: z(),
+            w: z(),
+            ax: z(),
+            sum_x: z(),
+            sum_v: z(),
+        })))
+    }
+
+    /// Zero every displacement and velocity.
+    pub(crate) fn reset(&mut self) {
+        match self {
+            Self::Star { state, .. } => *state = [[0.0; 2]; 3],
+            Self::Modal { z, zv, out, .. } => {
+                for a in z.iter_mut().chain(zv.iter_mut()).chain(out.iter_mut()) {
+                    a.fill(0.0);
+                }
+            }
+            Self::Sparse(s) => {
+                for a in s.x.iter_mut().chain(s.v.iter_mut()) {
+                    a.fill(0.0);
+                }
+            }
+        }
+    }
+
+    /// Current displacement of follower i.
+    #[inline]
+    pub(crate) fn get(&self, i: usize) -> Vec3 {
+        match self {
+            Self::Star { state, .. } => Vec3::new(state[0][0], state[1][0], state[2][0]),
+            Self::Modal { out, .. } => Vec3::new(out[0][i], out[1][i], out[2][i]),
+            Self::Sparse(s) => Vec3::new(s.x[0][i], s.x[1][i], s.x[2][i]),
+        }
+    }
+
+    /// Advance one control period under the leader velocity held over it.
+    pub(crate) fn advance(&mut self, leader_velocity: Vec3) {
+        match self {
+            Self::Star { dis, kv, state } => {
+                for (ax, s) in state.iter_mut().enumerate() {
+                    let f = *kv * leader_velocity[ax];
+                    let (x, v) = (s[0], s[1]);
+                    s[0] = dis.ad[(0, 0)] * x + dis.ad[(0, 1)] * v + dis.bd[0] * f;
+                    s[1] = dis.ad[(1, 0)] * x + dis.ad[(1, 1)] * v + dis.bd[1] * f;
+                }
+            }
+            Self::Modal { n, dis, gains, u, kv, z, zv, out } => {
+                let n = *n;
+                for ax in 0..3 {
+                    let f = *kv * leader_velocity[ax];
+                    for k in 0..n {
+                        let d = &dis[k];
+                        let (x, v) = (z[ax][k], zv[ax][k]);
+                        let fk = f * gains[k];
+                        z[ax][k] = d.ad[(0, 0)] * x + d.ad[(0, 1)] * v + d.bd[0] * fk;
+                        zv[ax][k] = d.ad[(1, 0)] * x + d.ad[(1, 1)] * v + d.bd[1] * fk;
+                    }
+                    for i in 0..n {
+                        let row = &u[i * n..i * n + n];
+                        out[ax][i] = row.iter().zip(&z[ax]).map(|(a, b)| a * b).sum();
+                    }
+                }
+            }
+            Self::Sparse(s) => {
+                for ax in 0..3 {
+                    s.rk4_axis(ax, leader_velocity[ax]);
+                }
+            }
+        }
+    }
+}
+
+impl Sparse {
+    /// acc = −L_g (d·vs + k·xs) + c·b into `self.ax`.
+    #[inline]
+    fn acceleration(&mut self, c: f64) {
+        let n = self.n;
+        let (d, k) = (self.d_m, self.k_m);
+        for ((w, &x), &v) in self.w[..n].iter_mut().zip(&self.xs[..n]).zip(&self.vs[..n]) {
+            *w = d * v + k * x;
+        }
+        let w = &self.w[..n];
+        for i in 0..n {
+            let mut lw = self.diag[i] * w[i];
+            for &j in &self.index[self.offsets[i]..self.offsets[i + 1]] {
+                lw -= w[j];
+            }
+            self.ax[i] = c * self.b[i] - lw;
+        }
+    }
+
+    fn rk4_axis(&mut self, ax: usize, leader_speed: f64) {
+        let n = self.n;
+        let h = self.h;
+        let c = self.kv_m * leader_speed;
+        // Stage 1.
+        self.xs[..n].copy_from_slice(&self.x[ax]);
+        self.vs[..n].copy_from_slice(&self.v[ax]);
+        self.acceleration(c);
+        for i in 0..n {
+            self.sum_x[i] = self.vs[i];
+            self.sum_v[i] = self.ax[i];
+        }
+        // Stages 2 and 3 (half steps), then 4 (full step).
+        for (stage, frac, weight) in [(2, 0.5, 2.0), (3, 0.5, 2.0), (4, 1.0, 1.0)] {
+            let _ = stage;
+            let (x0, v0) = (&self.x[ax], &self.v[ax]);
+            for i in 0..n {
+                // The previous stage's derivative: dx = vs (before update), dv = ax.
+                let dx = self.vs[i];
+                let dv = self.ax[i];
+                self.xs[i] = x0[i] + frac * h * dx;
+                self.vs[i] = v0[i] + frac * h * dv;
+            }
+            self.acceleration(c);
+            for i in 0..n {
+                self.sum_x[i] += weight * self.vs[i];
+                self.sum_v[i] += weight * self.ax[i];
+            }
+        }
+        let (x, v) = (&mut self.x[ax], &mut self.v[ax]);
+        for i in 0..n {
+            x[i] += h / 6.0 * self.sum_x[i];
+            v[i] += h / 6.0 * self.sum_v[i];
+        }
+    }
+}

@@ -1,0 +1,428 @@
+//! Streaming metrics of a swarm run: tracking errors against the anchor and the planned path,
+//! speeds, the response delay, minimum separation, overshoot and setpoint rates. Every accumulator
+//! is preallocated by the simulator and updated once per step without allocating.
+//!
+//! ## References
+//! - Paper §IV-A, Tables II–III (mean and max error per axis, max and mean speed, a 1.3 s delay in
+//!   the mean-velocity plot); SPEC §6.
+//! - Douglas & Peucker, 1973 (the planned-path simplification).
+
+use crate::Vec3;
+
+/// Error statistics of positions against a reference, per axis and for the norm.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct ErrorStats {
+    /// Mean absolute error per axis, m.
+    pub mean_abs: Vec3,
+    /// Maximum absolute error per axis, m.
+    pub max_abs: Vec3,
+    /// Root-mean-square error per axis, m.
+    pub rms: Vec3,
+    /// Root-mean-square of the error norm, m.
+    pub rms_norm: f64,
+    /// Maximum error norm, m.
+    pub max_norm: f64,
+}
+
+/// One follower's metrics.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct DroneMetrics {
+    /// Position error against the anchor a_i(t) = p_leader(t) + R o_i (timing included).
+    pub anchor: ErrorStats,
+    /// Position error against the planned path (the anchor's path as a curve, nearest point within
+    /// the time window): the paper's "difference from the expected trajectory". Zero when disabled.
+    pub path: ErrorStats,
+    /// Maximum speed, m/s.
+    pub max_speed: f64,
+    /// Mean speed, m/s.
+    pub mean_speed: f64,
+    /// Lag maximising the cross-correlation of this follower's speed with the leader's, s (None when
+    /// per-drone delays are off or the leader never moves).
+    pub response_delay: Option<f64>,
+    /// Largest excursion past the anchor along the leader's last direction of travel while the
+    /// leader is at rest, m (≥ 0).
+    pub overshoot: f64,
+    /// Maximum setpoint speed (finite difference of the filtered setpoints), m/s.
+    pub max_setpoint_speed: f64,
+    /// Maximum setpoint acceleration (second difference), m/s².
+    pub max_setpoint_accel: f64,
+}
+
+/// Metrics of a whole run.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct SwarmMetrics {
+    /// Per follower, in follower order.
+    pub per_drone: Vec<DroneMetrics>,
+    /// All followers pooled, against the anchors.
+    pub anchor: ErrorStats,
+    /// All followers pooled, against the planned paths.
+    pub path: ErrorStats,
+    /// Pooled RMS of the anchor-error norm over all followers and steps, m.
+    pub overall_rms: f64,
+    /// Maximum follower speed, m/s.
+    pub max_speed: f64,
+    /// Mean follower speed, m/s.
+    pub mean_speed: f64,
+    /// Leader's maximum and mean speed, m/s (the "ground truth" row of Table III).
+    pub leader_max_speed: f64,
+    /// Leader's mean speed, m/s.
+    pub leader_mean_speed: f64,
+    /// Lag maximising the cross-correlation of the followers' mean speed with the leader's, s.
+    pub response_delay: Option<f64>,
+    /// Minimum distance between any two agents (leader included) over the run, m (∞ when disabled
+    /// or with a single agent).
+    pub min_separation: f64,
+    /// Maximum overshoot over followers, m.
+    pub overshoot: f64,
+    /// Maximum setpoint speed over followers, m/s.
+    pub max_setpoint_speed: f64,
+    /// Maximum setpoint acceleration over followers, m/s².
+    pub max_setpoint_accel: f64,
+    /// Number of simulated steps (samples per trace).
+    pub steps: usize,
+}
+
+/// Which of the costlier metrics to compute (plain data).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MetricsOptions {
+    /// Planned-path errors. Default true.
+    pub path_error: bool,
+    /// Half-width of the time window in which the nearest path point is searched, s (> 0). Keeps
+    /// self-crossing paths from matching a far-away pass. Default 5.0.
+    pub path_window: f64,
+    /// Minimum pairwise separation (sweep and prune, near O(n) per step). Default true.
+    pub separation: bool,
+    /// Swarm response delay. Default true.
+    pub response_delay: bool,
+    /// Per-follower response delays (stores every speed: n × steps). Default false.
+    pub per_drone_delay: bool,
+    /// Largest lag searched, s (> 0). Default 3.0, below the paper-square's 5.35 s side period.
+    pub max_delay: f64,
+    /// Leader speed under which the leader counts as at rest (overshoot), m/s. Default 1e−3.
+    pub rest_speed: f64,
+}
+
+impl Default for MetricsOptions {
+    fn default() -> Self {
+        Self {
+            path_error: true,
+            path_window: 5.0,
+            separation: true,
+            response_delay: true,
+            per_drone_delay: false,
+            max_delay: 3.0,
+            rest_speed: 1e-3,
+        }
+    }
+}
+
+/// Accumulates an [`ErrorStats`].
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct ErrorAcc {
+    sum_abs: Vec3,
+    max_abs: Vec3,
+    sum_sq: Vec3,
+    max_norm: f64,
+    count: usize,
+}
+
+impl ErrorAcc {
+    #[inline]
+    pub(crate) fn add(&mut self, e: Vec3) {
+        let a = e.abs();
+        self.sum_abs += a;
+        self.max_abs = self.max_abs.sup(&a);
+        self.sum_sq += e.component_mul(&e);
+        self.max_norm = self.max_norm.max(e.norm());
+        self.count += 1;
+    }
+
+    pub(crate) fn merge(&mut self, o: &Self) {
+        self.sum_abs += o.sum_abs;
+        self.max_abs = self.max_abs.sup(&o.max_abs);
+        self.sum_sq += o.sum_sq;
+        self.max_norm = self.max_norm.max(o.max_norm);
+        self.count += o.count;
+    }
+
+    pub(crate) fn finish(&self) -> ErrorStats {
+        if self.count == 0 {
+            return ErrorStats::default();
+        }
+        let c = self.count as f64;
+        let ms = self.sum_sq / c;
+        ErrorStats {
+            mean_abs: self.sum_abs / c,
+            max_abs: self.max_abs,
+            rms: ms.map(f64::sqrt),
+            rms_norm: (ms.x + ms.y + ms.z).sqrt(),
+            max_norm: self.max_norm,
+        }
+    }
+}
+
+/// A planned path simplified to few segments, with the time of each vertex.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Polyline {
+    pub points: Vec<Vec3>,
+    pub times: Vec<f64>,
+}
+
+/// A cursor over a polyline's segments within a moving time window.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct PathCursor {
+    lo: usize,
+    hi: usize,
+}
+
+impl Polyline {
+    /// Douglas–Peucker simplification of the sampled path with tolerance `tol` (m).
+    pub(crate) fn simplify(times: &[f64], points: &[Vec3], tol: f64) -> Self {
+        let n = points.len();
+        if n < 2 {
+            return Self { points: points.to_vec(), times: times.to_vec() };
+        }
+        let mut keep = vec![false; n];
+        keep[0] = true;
+        keep[n - 1] = true;
+        let mut stack = vec![(0usize, n - 1)];
+        while let Some((a, b)) = stack.pop() {
+            if b <= a + 1 {
+                continue;
+            }
+            let (mut worst, mut at) = (-1.0f64, a);
+            for i in a + 1..b {
+                let d = (points[i] - closest_on_segment(points[a], points[b], points[i])).norm();
+                if d > worst {
+                    worst = d;
+                    at = i;
+                }
+            }
+            if worst > tol {
+                keep[at] = true;
+                stack.push((a, at));
+                stack.push((at, b));
+            }
+        }
+        let mut out = Self::default();
+        for i in (0..n).filter(|&i| keep[i]) {
+            out.points.push(points[i]);
+            out.times.push(times[i]);
+        }
+        out
+    }
+
+    /// Nearest point of the path to `p` among segments overlapping [t − w, t + w]; the cursor must be
+    /// advanced with non-decreasing t.
+    #[inline]
+    pub(crate) fn nearest(&self, cursor: &mut PathCursor, t: f64, w: f64, p: Vec3) -> Vec3 {
+        let segs = self.points.len().saturating_sub(1);
+        if segs == 0 {
+            return self.points.first().copied().unwrap_or(p);
+        }
+        while cursor.lo + 1 < segs && self.times[cursor.lo + 1] < t - w {
+            cursor.lo += 1;
+        }
+        cursor.hi = cursor.hi.max(cursor.lo);
+        while cursor.hi + 1 < segs && self.times[cursor.hi + 1] <= t + w {
+            cursor.hi += 1;
+        }
+        let mut best = self.points[cursor.lo];
+        let mut best_d = f64::INFINITY;
+        for s in cursor.lo..=cursor.hi {
+            let q = closest_on_segment(self.points[s], self.points[s + 1], p);
+            let d = (q - p).norm_squared();
+            if d < best_d {
+                best_d = d;
+                best = q;
+            }
+        }
+        best
+    }
+}
+
+/// The point of segment [a, b] nearest to p.
+#[inline]
+pub(crate) fn closest_on_segment(a: Vec3, b: Vec3, p: Vec3) -> Vec3 {
+    let ab = b - a;
+    let l2 = ab.norm_squared();
+    if l2 == 0.0 {
+        return a;
+    }
+    let s = ((p - a).dot(&ab) / l2).clamp(0.0, 1.0);
+    a + ab * s
+}
+
+/// Minimum pairwise distance by sweep and prune along x. `order` persists between steps, so the
+/// insertion sort costs O(n + swaps) for a formation that moves coherently.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Separation {
+    order: Vec<usize>,
+    pub best: f64,
+}
+
+impl Separation {
+    pub(crate) fn new(agents: usize) -> Self {
+        Self { order: (0..agents).collect(), best: f64::INFINITY }
+    }
+
+    pub(crate) fn reset(&mut self) {
+        for (i, o) in self.order.iter_mut().enumerate() {
+            *o = i;
+        }
+        self.best = f64::INFINITY;
+    }
+
+    /// Update the running minimum with the agents' positions now.
+    pub(crate) fn update(&mut self, pts: &[Vec3]) {
+        let order = &mut self.order;
+        for i in 1..order.len() {
+            let mut j = i;
+            while j > 0 && pts[order[j - 1]].x > pts[order[j]].x {
+                order.swap(j - 1, j);
+                j -= 1;
+            }
+        }
+        // Neighbours in x order bound the minimum from above, which keeps the sweep short.
+        for w in order.windows(2) {
+            self.best = self.best.min((pts[w[0]] - pts[w[1]]).norm());
+        }
+        for a in 0..order.len() {
+            let pa = pts[order[a]];
+            for &ob in &order[a + 1..] {
+                let pb = pts[ob];
+                if pb.x - pa.x >= self.best {
+                    break;
+                }
+                self.best = self.best.min((pb - pa).norm());
+            }
+        }
+    }
+}
+
+/// Lag (s) in [0, max_lag] maximising the raw cross-correlation Σ_k a(k)·b(k + ℓ) of two speed
+/// signals (zero at rest, so no mean is removed and the sum is not renormalised: for a pure shift
+/// the true lag is the maximum by Cauchy–Schwarz). Searched on 4× block sums first, refined at full
+/// resolution around the coarse peak, with a parabolic sub-sample fit. None when either signal is
+/// identically zero.
+pub(crate) fn response_delay(
+    a: &[f64],
+    b: &[f64],
+    dt: f64,
+    max_lag: usize,
+    scratch: &mut Vec<f64>,
+) -> Option<f64> {
+    let n = a.len().min(b.len());
+    if n < 4 {
+        return None;
+    }
+    let (a, b) = (&a[..n], &b[..n]);
+    let energy = |s: &[f64]| s.iter().map(|x| x * x).sum::<f64>();
+    if energy(a) <= 1e-18 || energy(b) <= 1e-18 {
+        return None;
+    }
+    let max_lag = max_lag.min(n / 2);
+    const DEC: usize = 4;
+    let nc = n / DEC;
+    scratch.clear();
+    scratch.extend((0..nc).map(|c| a[c * DEC..c * DEC + DEC].iter().sum::<f64>()));
+    scratch.extend((0..nc).map(|c| b[c * DEC..c * DEC + DEC].iter().sum::<f64>()));
+    let (ca, cb) = scratch.split_at(nc);
+    let coarse_max = (max_lag / DEC).min(nc.saturating_sub(1));
+    let mut best_c = 0;
+    let mut best_v = f64::NEG_INFINITY;
+    for l in 0..=coarse_max {
+        let v: f64 = ca[..nc - l].iter().zip(&cb[l..]).map(|(x, y)| x * y).sum();
+        if v > best_v {
+            best_v = v;
+            best_c = l;
+        }
+    }
+    let corr = |l: usize| -> f64 { a[..n - l].iter().zip(&b[l..]).map(|(x, y)| x * y).sum() };
+    let lo = (best_c * DEC).saturating_sub(DEC);
+    let hi = (best_c * DEC + DEC).min(max_lag);
+    let mut best = lo;
+    let mut best_v = f64::NEG_INFINITY;
+    for l in lo..=hi {
+        let v = corr(l);
+        if v > best_v {
+            best_v = v;
+            best = l;
+        }
+    }
+    let mut lag = best as f64;
+    if best > 0 && best < max_lag {
+        let (ym, y0, yp) = (corr(best - 1), best_v, corr(best + 1));
+        let den = ym - 2.0 * y0 + yp;
+        if den < 0.0 {
+            lag += (0.5 * (ym - yp) / den).clamp(-0.5, 0.5);
+        }
+    }
+    Some(lag * dt)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn error_stats_per_axis() {
+        let mut acc = ErrorAcc::default();
+        acc.add(Vec3::new(1.0, -2.0, 0.0));
+        acc.add(Vec3::new(-3.0, 0.0, 0.0));
+        let s = acc.finish();
+        assert_eq!(s.mean_abs, Vec3::new(2.0, 1.0, 0.0));
+        assert_eq!(s.max_abs, Vec3::new(3.0, 2.0, 0.0));
+        assert!((s.rms.x - 5.0f64.sqrt()).abs() < 1e-15);
+        assert!((s.rms_norm - 7.0f64.sqrt()).abs() < 1e-15);
+        assert_eq!(s.max_norm, 3.0);
+    }
+
+    #[test]
+    fn simplification_keeps_corners_only_on_straight_pieces() {
+        let sq = crate::trajectory::paper_square();
+        let p = Polyline::simplify(sq.times(), sq.positions(), 1e-6);
+        // The four corners and the return to the origin; dwells collapse onto their corner.
+        assert_eq!(p.points.len(), 5, "{:?}", p.points);
+    }
+
+    #[test]
+    fn nearest_point_within_window() {
+        let times = [0.0, 1.0, 2.0];
+        let pts = [Vec3::zeros(), Vec3::new(1.0, 0.0, 0.0), Vec3::new(1.0, 1.0, 0.0)];
+        let poly = Polyline { points: pts.to_vec(), times: times.to_vec() };
+        let mut c = PathCursor::default();
+        let q = poly.nearest(&mut c, 0.5, 5.0, Vec3::new(0.5, 0.2, 0.0));
+        assert!((q - Vec3::new(0.5, 0.0, 0.0)).norm() < 1e-15);
+    }
+
+    #[test]
+    fn separation_matches_brute_force() {
+        let pts: Vec<Vec3> = (0..40)
+            .map(|i| {
+                let f = i as f64;
+                Vec3::new((f * 1.7).sin() * 3.0, (f * 0.9).cos() * 2.0, (f * 0.3).sin())
+            })
+            .collect();
+        let mut s = Separation::new(pts.len());
+        s.update(&pts);
+        let mut brute = f64::INFINITY;
+        for i in 0..pts.len() {
+            for j in i + 1..pts.len() {
+                brute = brute.min((pts[i] - pts[j]).norm());
+            }
+        }
+        assert_eq!(s.best, brute);
+    }
+
+    #[test]
+    fn delay_of_a_shifted_signal() {
+        let dt = 0.025;
+        let f = |t: f64| (-(t - 5.0) * (t - 5.0)).exp() + 0.5 * (-(t - 12.0) * (t - 12.0) / 2.0).exp();
+        let a: Vec<f64> = (0..800).map(|k| f(k as f64 * dt)).collect();
+        let b: Vec<f64> = (0..800).map(|k| f(k as f64 * dt - 1.3)).collect();
+        let d = response_delay(&a, &b, dt, 120, &mut Vec::new()).unwrap();
+        assert!((d - 1.3).abs() < 0.005, "{d}");
+        assert_eq!(response_delay(&[0.0; 50], &b[..50], dt, 10, &mut Vec::new()), None);
+    }
+}

@@ -1,0 +1,311 @@
+//! Tests of the swarm simulator: impedance steady state, scheme accuracy, hook, determinism, errors,
+//! and the paper-square reference scenario (reported, not fitted).
+
+use super::*;
+use crate::command_filter::PassThrough;
+
+fn star_cfg() -> SwarmConfig {
+    SwarmConfig::paper_square(Controller::Impedance {
+        params: ImpedanceParams::default(),
+        topology: Topology::star(3).unwrap(),
+    })
+}
+
+fn constant_speed_leader(v: f64, seconds: f64) -> Trajectory {
+    let n = (seconds / 0.025) as usize + 1;
+    let times: Vec<f64> = (0..n).map(|k| k as f64 * 0.025).collect();
+    let pos = times.iter().map(|&t| Vec3::new(v * t, 0.0, 1.0)).collect();
+    Trajectory::from_parts(times, pos, None).unwrap()
+}
+
+#[test]
+fn star_setpoint_settles_at_kv_v_over_k() {
+    let mut cfg = star_cfg();
+    cfg.leader = constant_speed_leader(0.5, 20.0);
+    let run = simulate(&cfg, &mut PassThrough).unwrap();
+    let p = ImpedanceParams::default();
+    let last = run.times.len() - 1;
+    for i in 0..3 {
+        let dx = run.setpoints[i][last] - run.anchors[i][last];
+        assert!((dx.x - p.kv * 0.5 / p.k).abs() < 1e-9, "{dx}");
+        assert!(dx.y.abs() < 1e-12);
+    }
+    // The drone trails its setpoint by the constant-speed lag of its own loop, 2ζ_d/ω_d·v, plus the
+    // latency and half a period of zero-order hold: (2ζ_d/ω_d + τ + T/2)·v.
+    let d = DroneParams::default();
+    let lag = (run.positions[0][last] - run.setpoints[0][last]).x;
+    let want = -(2.0 * d.zeta / d.omega + d.latency + 0.5 * 0.025) * 0.5;
+    assert!((lag - want).abs() < 1e-6, "{lag} vs {want}");
+}
+
+#[test]
+fn sparse_scheme_matches_exact_modal_scheme() {
+    for (followers, topo) in
+        [(3, Topology::ring(3).unwrap()), (12, Topology::ring(12).unwrap()), (9, Topology::tree(9).unwrap())]
+    {
+        let mut cfg = star_cfg();
+        cfg.offsets = (0..followers)
+            .map(|i| {
+                let a = i as f64 / followers as f64 * std::f64::consts::TAU;
+                Vec3::new(2.0 * a.cos(), 2.0 * a.sin(), 0.0)
+            })
+            .collect();
+        cfg.controller = Controller::Impedance { params: ImpedanceParams::default(), topology: topo };
+        cfg.scheme = CoupledScheme::Modal;
+        let exact = simulate(&cfg, &mut PassThrough).unwrap();
+        cfg.scheme = CoupledScheme::Sparse;
+        let sparse = simulate(&cfg, &mut PassThrough).unwrap();
+        let mut worst = 0.0f64;
+        for i in 0..followers {
+            for (a, b) in exact.setpoints[i].iter().zip(&sparse.setpoints[i]) {
+                worst = worst.max((a - b).norm());
+            }
+        }
+        // RK4 at 0.025 s on modes up to ω ≈ 8 rad/s: a few micrometres at most.
+        assert!(worst < 5e-6, "{followers} followers: sparse deviates by {worst} m");
+        assert!(worst > 0.0, "the two schemes should be distinct computations");
+    }
+}
+
+#[test]
+fn modal_scheme_on_a_star_equals_the_shared_star_state() {
+    let p = ImpedanceParams::default();
+    let topo = Topology::star(4).unwrap();
+    let (lambdas, u) = topo.eigen();
+    let spectral = Spectral { lambdas, u, b: topo.leader_links() };
+    let mut modal = Displacement::modal(&p, &spectral, 0.025).unwrap();
+    let mut star = Displacement::star(&p, 0.025).unwrap();
+    for k in 0..300 {
+        let v = Vec3::new((k as f64 * 0.05).sin(), 0.3, 0.0);
+        modal.advance(v);
+        star.advance(v);
+        for i in 0..4 {
+            assert!((modal.get(i) - star.get(i)).norm() < 1e-12);
+        }
+    }
+}
+
+#[test]
+fn metrics_path_equals_full_path() {
+    let mut sim = Simulator::new(&star_cfg()).unwrap();
+    let m = sim.run_metrics(&mut PassThrough).unwrap();
+    let full = sim.run(&mut PassThrough).unwrap();
+    assert_eq!(m, full.metrics);
+    assert_eq!(full.positions[0].len(), 857);
+    assert_eq!(m.steps, 857);
+}
+
+#[test]
+fn set_impedance_equals_a_fresh_simulator() {
+    let new_params = ImpedanceParams::critically_damped(1.0, 15.0, -5.0).unwrap();
+    for topo in [Topology::star(3).unwrap(), Topology::ring(3).unwrap()] {
+        let mut cfg = star_cfg();
+        cfg.controller = Controller::Impedance { params: ImpedanceParams::default(), topology: topo.clone() };
+        let mut sim = Simulator::new(&cfg).unwrap();
+        sim.set_impedance(&new_params).unwrap();
+        let a = sim.run_metrics(&mut PassThrough).unwrap();
+        cfg.controller = Controller::Impedance { params: new_params, topology: topo };
+        let b = simulate_metrics(&cfg, &mut PassThrough).unwrap();
+        assert_eq!(a, b);
+    }
+}
+
+#[test]
+fn noise_is_deterministic_per_seed() {
+    let mut cfg = star_cfg();
+    cfg.drone.noise_std = 0.02;
+    cfg.seed = 11;
+    let a = simulate_metrics(&cfg, &mut PassThrough).unwrap();
+    let b = simulate_metrics(&cfg, &mut PassThrough).unwrap();
+    assert_eq!(a, b);
+    cfg.seed = 12;
+    let c = simulate_metrics(&cfg, &mut PassThrough).unwrap();
+    assert_ne!(a.overall_rms, c.overall_rms);
+    let clean = simulate_metrics(&star_cfg(), &mut PassThrough).unwrap();
+    assert!(a.overall_rms > clean.overall_rms);
+}
+
+struct Lift {
+    calls: usize,
+    saw_previous: bool,
+}
+
+impl CommandFilter for Lift {
+    fn filter(&mut self, ctx: &FilterContext<'_>, setpoints: &mut [Vec3]) -> Result<(), FilterError> {
+        if self.calls > 0 {
+            // The previous setpoints are the lifted ones of the last step.
+            self.saw_previous &= ctx.previous_setpoints.iter().all(|p| p.z > 1.05);
+        }
+        self.calls += 1;
+        for s in setpoints.iter_mut() {
+            s.z += 0.1;
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn command_filter_is_called_every_step_and_reaches_the_drones() {
+    let mut f = Lift { calls: 0, saw_previous: true };
+    let run = simulate(&star_cfg(), &mut f).unwrap();
+    assert_eq!(f.calls, 857);
+    assert!(f.saw_previous);
+    let last = run.positions[0].len() - 1;
+    assert!((run.positions[0][last].z - 1.1).abs() < 1e-3);
+}
+
+struct Refuse;
+
+impl CommandFilter for Refuse {
+    fn filter(&mut self, ctx: &FilterContext<'_>, _s: &mut [Vec3]) -> Result<(), FilterError> {
+        if ctx.t > 1.0 {
+            Err(FilterError::Infeasible { t: ctx.t, constraint_set: "separation".into() })
+        } else {
+            Ok(())
+        }
+    }
+}
+
+struct Poison;
+
+impl CommandFilter for Poison {
+    fn filter(&mut self, _ctx: &FilterContext<'_>, s: &mut [Vec3]) -> Result<(), FilterError> {
+        s[1].x = f64::NAN;
+        Ok(())
+    }
+}
+
+#[test]
+fn filter_failures_are_reported() {
+    assert!(matches!(
+        simulate_metrics(&star_cfg(), &mut Refuse),
+        Err(SwarmError::Filter(FilterError::Infeasible { .. }))
+    ));
+    assert!(matches!(
+        simulate_metrics(&star_cfg(), &mut Poison),
+        Err(SwarmError::NonFiniteSetpoint { follower: 1, .. })
+    ));
+}
+
+#[test]
+fn bad_configurations_are_rejected() {
+    let mut cfg = star_cfg();
+    cfg.offsets.pop();
+    assert_eq!(Simulator::new(&cfg).err(), Some(SwarmError::OffsetCount { offsets: 2, followers: 3 }));
+    let mut cfg = star_cfg();
+    cfg.offsets[2].y = f64::NAN;
+    assert_eq!(Simulator::new(&cfg).err(), Some(SwarmError::NonFiniteOffset { index: 2 }));
+    let mut cfg = star_cfg();
+    cfg.dt = -1.0;
+    assert!(matches!(Simulator::new(&cfg), Err(SwarmError::InvalidSetting { field: "dt", .. })));
+    let mut cfg = star_cfg();
+    cfg.offsets.clear();
+    assert_eq!(Simulator::new(&cfg).err(), Some(SwarmError::NoFollowers));
+    let mut cfg = star_cfg();
+    cfg.controller = Controller::Apf(ApfParams { v_max: f64::NAN, ..ApfParams::default() });
+    assert!(matches!(Simulator::new(&cfg), Err(SwarmError::Apf(_))));
+    let mut sim = Simulator::new(&SwarmConfig::paper_square(Controller::Apf(ApfParams::default()))).unwrap();
+    assert_eq!(sim.set_impedance(&ImpedanceParams::default()), Err(SwarmError::NotImpedance));
+}
+
+#[test]
+fn heading_frame_rotates_offsets_with_the_leader() {
+    let mut cfg = star_cfg();
+    cfg.frame = OffsetFrame::LeaderHeading;
+    // Leader flies along +y: heading 90°, so an offset (1, 0) ends up at (0, 1).
+    let n = 200;
+    let times: Vec<f64> = (0..n).map(|k| k as f64 * 0.025).collect();
+    let pos = times.iter().map(|&t| Vec3::new(0.0, 0.3 * t, 1.0)).collect();
+    cfg.leader = Trajectory::from_parts(times, pos, None).unwrap();
+    cfg.offsets = vec![Vec3::new(1.0, 0.0, 0.0); 3];
+    let run = simulate(&cfg, &mut PassThrough).unwrap();
+    let a = run.anchors[0][100] - run.leader[100];
+    assert!((a - Vec3::new(0.0, 1.0, 0.0)).norm() < 1e-12, "{a}");
+}
+
+#[test]
+fn leader_speed_metrics_match_the_ground_truth_row() {
+    let m = simulate_metrics(&star_cfg(), &mut PassThrough).unwrap();
+    assert!((m.leader_max_speed - 0.65).abs() < 1e-9);
+    // 4 m in 21.4 s.
+    assert!((m.leader_mean_speed - 4.0 / 21.4).abs() < 2e-3, "{}", m.leader_mean_speed);
+}
+
+#[test]
+fn min_separation_matches_brute_force_over_the_traces() {
+    let run = simulate(&star_cfg(), &mut PassThrough).unwrap();
+    let mut brute = f64::INFINITY;
+    for k in 0..run.times.len() {
+        let mut pts: Vec<Vec3> = run.positions.iter().map(|p| p[k]).collect();
+        pts.push(run.leader[k]);
+        for i in 0..pts.len() {
+            for j in i + 1..pts.len() {
+                brute = brute.min((pts[i] - pts[j]).norm());
+            }
+        }
+    }
+    assert_eq!(run.metrics.min_separation, brute);
+    // At rest the triangle's followers are 0.6 m from the leader.
+    assert!(brute <= 0.6 + 1e-12);
+}
+
+/// The paper-square with the paper's impedance set for star, ring, tree and APF, next to
+/// Tables II–III. Run with `--nocapture` to see the numbers; the assertions only check structure
+/// that follows from the model, never the paper's values.
+#[test]
+fn paper_square_reference_report() {
+    let params = ImpedanceParams::default();
+    let cases: Vec<(&str, Controller, [f64; 6])> = vec![
+        (
+            "ring",
+            Controller::Impedance { params, topology: Topology::ring(3).unwrap() },
+            [0.13, 0.14, 0.35, 0.36, 0.69, 0.24],
+        ),
+        (
+            "tree",
+            Controller::Impedance { params, topology: Topology::tree(3).unwrap() },
+            [0.14, 0.16, 0.35, 0.37, 0.70, 0.24],
+        ),
+        (
+            "star",
+            Controller::Impedance { params, topology: Topology::star(3).unwrap() },
+            [0.10, 0.11, 0.27, 0.29, 0.69, 0.22],
+        ),
+        ("APF", Controller::Apf(ApfParams::default()), [0.22, 0.22, 0.49, 0.45, 0.47, 0.20]),
+    ];
+    println!(
+        "control | mean x (path / anchor) | mean y | max x | max y | max v | mean v | delay s | paper (mean x, y, max x, y, max v, mean v)"
+    );
+    let mut star_rms = 0.0;
+    let mut others = Vec::new();
+    for (name, controller, paper) in cases {
+        let mut cfg = SwarmConfig::paper_square(controller);
+        cfg.metrics.per_drone_delay = true;
+        let m = simulate_metrics(&cfg, &mut PassThrough).unwrap();
+        println!(
+            "{name:5} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} / {:.3} | {:.3} | {:.3} | {:?} | {paper:?}",
+            m.path.mean_abs.x,
+            m.anchor.mean_abs.x,
+            m.path.mean_abs.y,
+            m.anchor.mean_abs.y,
+            m.path.max_abs.x,
+            m.anchor.max_abs.x,
+            m.path.max_abs.y,
+            m.anchor.max_abs.y,
+            m.max_speed,
+            m.mean_speed,
+            m.response_delay,
+        );
+        assert!(
+            m.path.rms_norm <= m.anchor.rms_norm + 1e-12,
+            "{name}: the path error is a nearest-point error"
+        );
+        assert!(m.max_speed > 0.0 && m.mean_speed > 0.0);
+        if name == "star" {
+            star_rms = m.anchor.rms_norm;
+        } else if name != "APF" {
+            others.push(m.anchor.rms_norm);
+        }
+    }
+    assert!(star_rms > 0.0 && others.iter().all(|&r| r > 0.0));
+}
