@@ -2,4 +2,5 @@
 //! loop (argmin), constrained placement (clarabel), parallel sweeps (rayon), and the schedules a
 //! hardware client executes, verified before they are returned.
 
+pub mod placement;
 pub mod schedule;

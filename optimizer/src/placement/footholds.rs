@@ -1,0 +1,1 @@
+//! Foothold placement (SPEC §5).

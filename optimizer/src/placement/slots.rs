@@ -1,0 +1,1 @@
+//! Formation slot placement (SPEC §5).
