@@ -16,6 +16,7 @@ pub mod slots;
 
 
 pub use safety_filter::{SafetyFilter, SafetyFilterSettings, StepReport};
+pub use slots::{SlotPlacement, SlotSettings, place_slots};
 
 
 use serde::{Deserialize, Serialize};

@@ -1,1 +1,354 @@
-//! Formation slot placement (SPEC §5).
+//! Formation slot placement (SPEC §5): given a template shape (offsets from the leader), choose the
+//! followers' slots closest to the template that keep minimum separation, stay within a maximum
+//! range of the leader, outside keep-out regions and within altitude bounds.
+//!
+//! # Formulation
+//!
+//! Variables are the slots relative to the leader, `yᵢ = xᵢ − p_L` (m), so the objective
+//! `Σ‖yᵢ − oᵢ‖²` (m²) stays well conditioned wherever the leader is. Constraints:
+//! - **separation**, linearised about the template directions: for each pair whose template points
+//!   are closer than `neighbourhood`, `nᵢⱼᵀ(yᵢ − yⱼ) ≥ d_min` with `nᵢⱼ = (oᵢ − oⱼ)/‖oᵢ − oⱼ‖`. Since
+//!   `nᵀv ≤ ‖v‖` this is conservative (it implies `‖yᵢ − yⱼ‖ ≥ d_min`) and keeps the problem convex,
+//!   at the price of fixing the pair's side: slots cannot swap. Pairs farther apart in the template
+//!   get no row (the problem stays sparse); the result reports the true minimum separation over
+//!   all pairs so a too-small neighbourhood shows.
+//! - **range**: `‖yᵢ‖ ≤ max_range`, one second-order cone per follower;
+//! - **keep-out**: each half-space `aᵀx ≤ c` (the keep-out region is its complement) for every slot;
+//! - **altitude**: `z_min ≤ x_z ≤ z_max`.
+//!
+//! Active-constraint indices: separation by position in [`SlotPlacement::pairs`]; range by
+//! follower; keep-out by `follower · n_halfspaces + halfspace`; altitude `2·follower` (lower) and
+//! `2·follower + 1` (upper).
+//!
+//! ## References
+//! - Boyd, Vandenberghe, *Convex Optimization*, CUP 2004, §4.4.2 (SOCP) and §8.5 (linear
+//!   separation as a convex restriction).
+//! - Alonso-Mora, Baker, Rus, "Multi-robot formation control and object transport in dynamic
+//!   environments via constrained optimization", IJRR 36(9), 2017.
+
+use serde::{Deserialize, Serialize};
+use swarmgear_model::Vec3;
+
+use super::qp::{Cone, Qp};
+use super::{ConstraintSet, HalfSpace, PlacementError, PlacementOutcome, SolverSettings, check_positive};
+
+/// Settings of slot placement: plain data, validated by [`SlotSettings::validate`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SlotSettings {
+    /// Minimum separation between slots, m. Default 0.4 (the safety filter's default `d_min` plus
+    /// its tracking margin).
+    pub d_min: f64,
+    /// Pairs whose template points are closer than this get a separation row, m. Must exceed `d_min`;
+    /// pairs farther apart are assumed to stay apart. Default 2.0.
+    pub neighbourhood: f64,
+    /// Maximum distance of a slot from the leader, m; `None` disables the range cone. Default
+    /// `Some(5.0)`.
+    pub max_range: Option<f64>,
+    /// Altitude bounds `[z_min, z_max]` in the world frame, m; `None` disables them. Default `None`.
+    pub altitude: Option<[f64; 2]>,
+    /// Half-spaces every slot must satisfy (keep-out regions are their complements). Default none.
+    pub keep_out: Vec<HalfSpace>,
+    /// Interior-point settings. Default [`SolverSettings::default`].
+    pub solver: SolverSettings,
+}
+
+/// Solved slot placement.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SlotPlacement {
+    /// Slot of each follower in the world frame, m.
+    pub slots: Vec<Vec3>,
+    /// The pairs that got a separation row, in row order (the `index` of separation constraints).
+    pub pairs: Vec<(usize, usize)>,
+    /// The smallest distance between any two slots, m (over all pairs, not only `pairs`).
+    pub min_separation: f64,
+    /// The largest distance of a slot from the leader, m.
+    pub max_range: f64,
+}
+
+impl Default for SlotSettings {
+    fn default() -> Self {
+        Self {
+            d_min: 0.4,
+            neighbourhood: 2.0,
+            max_range: Some(5.0),
+            altitude: None,
+            keep_out: Vec::new(),
+            solver: SolverSettings::default(),
+        }
+    }
+}
+
+impl SlotSettings {
+    /// Check every field is in range.
+    pub fn validate(&self) -> Result<(), PlacementError> {
+        check_positive("d_min", self.d_min)?;
+        check_positive("neighbourhood", self.neighbourhood)?;
+        if self.neighbourhood <= self.d_min {
+            return Err(PlacementError::OutOfRange {
+                what: "neighbourhood",
+                value: self.neighbourhood,
+                expected: "> d_min",
+            });
+        }
+        if let Some(r) = self.max_range {
+            check_positive("max_range", r)?;
+        }
+        if let Some([lo, hi]) = self.altitude {
+            if !(lo.is_finite() && hi.is_finite()) {
+                return Err(PlacementError::NonFinite { what: "altitude bounds".into() });
+            }
+            if lo > hi {
+                return Err(PlacementError::OutOfRange { what: "altitude z_min", value: lo, expected: "≤ z_max" });
+            }
+        }
+        for (k, h) in self.keep_out.iter().enumerate() {
+            h.normalised("keep-out half-space", k)?;
+        }
+        self.solver.validate()
+    }
+}
+
+/// Place one slot per template offset around the leader.
+///
+/// `template[i]` is follower i's desired offset from `leader`, m (world frame). Returns the
+/// outcome; bad input (NaN, empty template, coincident neighbouring template points, invalid
+/// settings) is an error.
+pub fn place_slots(
+    leader: Vec3,
+    template: &[Vec3],
+    settings: &SlotSettings,
+) -> Result<PlacementOutcome<SlotPlacement>, PlacementError> {
+    settings.validate()?;
+    if template.is_empty() {
+        return Err(PlacementError::Empty { what: "template" });
+    }
+    if !leader.iter().all(|v| v.is_finite()) {
+        return Err(PlacementError::NonFinite { what: "leader position".into() });
+    }
+    if let Some(i) = template.iter().position(|o| !o.iter().all(|v| v.is_finite())) {
+        return Err(PlacementError::NonFinite { what: format!("template[{i}]") });
+    }
+    let n = template.len();
+    let pairs = neighbour_pairs(template, settings.neighbourhood)?;
+    let mut qp = Qp::new(3 * n);
+    let x = |i: usize, k: usize| 3 * i + k;
+    for (i, o) in template.iter().enumerate() {
+        for k in 0..3 {
+            qp.add_p(x(i, k), x(i, k), 2.0);
+            qp.add_q(x(i, k), -2.0 * o[k]);
+        }
+        qp.add_constant(o.norm_squared());
+    }
+    qp.begin(ConstraintSet::Separation, Cone::Nonneg);
+    let mut coeffs = Vec::with_capacity(6);
+    for &(i, j) in &pairs {
+        let d = template[i] - template[j];
+        let nrm = d / d.norm();
+        coeffs.clear();
+        coeffs.extend((0..3).map(|k| (x(i, k), -nrm[k])));
+        coeffs.extend((0..3).map(|k| (x(j, k), nrm[k])));
+        qp.row(&coeffs, -settings.d_min);
+    }
+    if let Some(r) = settings.max_range {
+        qp.begin(ConstraintSet::Range, Cone::Soc(4));
+        for i in 0..n {
+            qp.row(&[], r);
+            for k in 0..3 {
+                qp.row(&[(x(i, k), -1.0)], 0.0);
+            }
+        }
+    }
+    if !settings.keep_out.is_empty() {
+        let halfspaces: Vec<([f64; 3], f64)> = settings
+            .keep_out
+            .iter()
+            .enumerate()
+            .map(|(k, h)| h.normalised("keep-out half-space", k))
+            .collect::<Result<_, _>>()?;
+        qp.begin(ConstraintSet::KeepOut, Cone::Nonneg);
+        for i in 0..n {
+            for (a, c) in &halfspaces {
+                let rhs = c - (a[0] * leader.x + a[1] * leader.y + a[2] * leader.z);
+                coeffs.clear();
+                coeffs.extend((0..3).map(|k| (x(i, k), a[k])));
+                qp.row(&coeffs, rhs);
+            }
+        }
+    }
+    if let Some([lo, hi]) = settings.altitude {
+        qp.begin(ConstraintSet::Altitude, Cone::Nonneg);
+        for i in 0..n {
+            qp.row(&[(x(i, 2), -1.0)], leader.z - lo);
+            qp.row(&[(x(i, 2), 1.0)], hi - leader.z);
+        }
+    }
+    Ok(match qp.solve(&settings.solver)? {
+        PlacementOutcome::Solved(s) => {
+            let slots: Vec<Vec3> = s.solution.chunks_exact(3).map(|c| leader + Vec3::new(c[0], c[1], c[2])).collect();
+            let max_range = slots.iter().map(|p| (p - leader).norm()).fold(0.0, f64::max);
+            let placement = SlotPlacement { min_separation: min_separation(&slots), max_range, slots, pairs };
+            PlacementOutcome::Solved(super::Solved {
+                solution: placement,
+                objective: s.objective.max(0.0),
+                active: s.active,
+                iterations: s.iterations,
+                reduced_accuracy: s.reduced_accuracy,
+            })
+        }
+        PlacementOutcome::Infeasible { constraint_sets } => PlacementOutcome::Infeasible { constraint_sets },
+        PlacementOutcome::NotConverged { iterations, reason } => PlacementOutcome::NotConverged { iterations, reason },
+    })
+}
+
+/// Pairs closer than `radius` in the template, by sort-and-sweep along x (O(n log n + pairs)).
+fn neighbour_pairs(template: &[Vec3], radius: f64) -> Result<Vec<(usize, usize)>, PlacementError> {
+    let mut order: Vec<usize> = (0..template.len()).collect();
+    order.sort_by(|&a, &b| template[a].x.total_cmp(&template[b].x));
+    let mut pairs = Vec::new();
+    for (k, &a) in order.iter().enumerate() {
+        for &b in &order[k + 1..] {
+            if template[b].x - template[a].x >= radius {
+                break;
+            }
+            let d = (template[a] - template[b]).norm();
+            if d < radius {
+                if d < 1e-9 {
+                    return Err(PlacementError::Coincident { what: "template slots", i: a.min(b), j: a.max(b) });
+                }
+                pairs.push((a.min(b), a.max(b)));
+            }
+        }
+    }
+    pairs.sort_unstable();
+    Ok(pairs)
+}
+
+fn min_separation(points: &[Vec3]) -> f64 {
+    let mut best = f64::INFINITY;
+    for (i, p) in points.iter().enumerate() {
+        for q in &points[i + 1..] {
+            best = best.min((p - q).norm());
+        }
+    }
+    best
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn solved(out: PlacementOutcome<SlotPlacement>) -> super::super::Solved<SlotPlacement> {
+        match out {
+            PlacementOutcome::Solved(s) => s,
+            other => panic!("not solved: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn two_close_followers_are_pushed_apart_symmetrically() {
+        // Template ±0.1 m on x, d_min 0.5: by symmetry the slots are ±0.25 m; the objective is
+        // 2·0.15² = 0.045 m²; stationarity 2(0.25 − 0.1) = μ gives the multiplier μ = 0.3.
+        let leader = Vec3::new(3.0, -2.0, 1.0);
+        let template = [Vec3::new(0.1, 0.0, 0.0), Vec3::new(-0.1, 0.0, 0.0)];
+        let settings = SlotSettings { d_min: 0.5, ..Default::default() };
+        let s = solved(place_slots(leader, &template, &settings).unwrap());
+        assert!((s.solution.slots[0] - (leader + Vec3::new(0.25, 0.0, 0.0))).norm() < 1e-6);
+        assert!((s.solution.slots[1] - (leader + Vec3::new(-0.25, 0.0, 0.0))).norm() < 1e-6);
+        assert!((s.objective - 0.045).abs() < 1e-7);
+        assert!((s.solution.min_separation - 0.5).abs() < 1e-6);
+        assert_eq!(s.solution.pairs, vec![(0, 1)]);
+        assert_eq!(s.active.len(), 1);
+        assert_eq!((s.active[0].set, s.active[0].index), (ConstraintSet::Separation, 0));
+        assert!((s.active[0].multiplier - 0.3).abs() < 1e-5);
+    }
+
+    #[test]
+    fn slot_pulled_inside_range_cone_and_under_ceiling() {
+        // Template (2, 0, 2), range 1.5, ceiling 1: both active, so z = 1, x = sqrt(1.5² − 1) =
+        // 1.1180. KKT: 2(y − o) + z₀·y/R + μ·e_z = 0 gives z₀ = 1.764·1.5/1.118 = 2.3666 and
+        // μ = 2 − z₀/1.5 = 0.4223.
+        let template = [Vec3::new(2.0, 0.0, 2.0)];
+        let settings = SlotSettings { max_range: Some(1.5), altitude: Some([-10.0, 1.0]), ..Default::default() };
+        let s = solved(place_slots(Vec3::zeros(), &template, &settings).unwrap());
+        let x = 1.25_f64.sqrt();
+        assert!((s.solution.slots[0] - Vec3::new(x, 0.0, 1.0)).norm() < 1e-6);
+        assert!((s.objective - ((2.0 - x).powi(2) + 1.0)).abs() < 1e-6);
+        let mult = |set| s.active.iter().find(|c| c.set == set).map(|c| (c.index, c.multiplier));
+        let (ri, rm) = mult(ConstraintSet::Range).unwrap();
+        assert_eq!(ri, 0);
+        assert!((rm - 2.0 * (2.0 - x) * 1.5 / x).abs() < 1e-4, "{rm}");
+        let (ai, am) = mult(ConstraintSet::Altitude).unwrap();
+        assert_eq!(ai, 1);
+        assert!((am - (2.0 - 2.0 * (2.0 - x) / x)).abs() < 1e-4, "{am}");
+    }
+
+    #[test]
+    fn keep_out_projects_onto_its_plane() {
+        // Keep x ≤ 0.5 relative to the world; leader at x = 0.2, template offset x = 1 → slot x = 0.5.
+        let leader = Vec3::new(0.2, 0.0, 1.0);
+        let settings = SlotSettings { keep_out: vec![HalfSpace::new([2.0, 0.0, 0.0], 1.0)], ..Default::default() };
+        let s = solved(place_slots(leader, &[Vec3::new(1.0, 0.3, 0.0)], &settings).unwrap());
+        assert!((s.solution.slots[0] - Vec3::new(0.5, 0.3, 1.0)).norm() < 1e-6);
+        assert_eq!(s.active[0].set, ConstraintSet::KeepOut);
+    }
+
+    #[test]
+    fn range_below_floor_is_infeasible_naming_both_sets() {
+        let settings = SlotSettings {
+            max_range: Some(0.5),
+            altitude: Some([1.0, 3.0]),
+            keep_out: vec![HalfSpace::new([1.0, 0.0, 0.0], 10.0)],
+            ..Default::default()
+        };
+        let out = place_slots(Vec3::zeros(), &[Vec3::new(0.0, 0.0, 1.0)], &settings).unwrap();
+        assert_eq!(
+            out,
+            PlacementOutcome::Infeasible { constraint_sets: vec![ConstraintSet::Range, ConstraintSet::Altitude] }
+        );
+    }
+
+    #[test]
+    fn bad_input_is_rejected() {
+        let s = SlotSettings::default();
+        assert_eq!(place_slots(Vec3::zeros(), &[], &s), Err(PlacementError::Empty { what: "template" }));
+        assert!(matches!(
+            place_slots(Vec3::zeros(), &[Vec3::new(f64::NAN, 0.0, 0.0)], &s),
+            Err(PlacementError::NonFinite { .. })
+        ));
+        assert!(matches!(
+            place_slots(Vec3::zeros(), &[Vec3::x(), Vec3::x()], &s),
+            Err(PlacementError::Coincident { i: 0, j: 1, .. })
+        ));
+        let bad = SlotSettings { altitude: Some([2.0, 1.0]), ..Default::default() };
+        assert!(place_slots(Vec3::zeros(), &[Vec3::x()], &bad).is_err());
+        let bad = SlotSettings { neighbourhood: 0.1, ..Default::default() };
+        assert!(place_slots(Vec3::zeros(), &[Vec3::x()], &bad).is_err());
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(32))]
+        #[test]
+        fn solutions_satisfy_separation_and_range(
+            pts in prop::collection::vec((-1.5f64..1.5, -1.5f64..1.5, -0.3f64..0.3), 2..8)
+        ) {
+            let template: Vec<Vec3> = pts.iter().map(|&(x, y, z)| Vec3::new(x, y, z)).collect();
+            prop_assume!(neighbour_pairs(&template, 0.05).is_ok_and(|p| p.is_empty()));
+            // Without the range cone scaling the template up is always feasible.
+            let free = SlotSettings { d_min: 0.4, neighbourhood: 10.0, max_range: None, ..Default::default() };
+            let s = solved(place_slots(Vec3::zeros(), &template, &free).unwrap());
+            prop_assert!(s.solution.min_separation >= 0.4 - 1e-6);
+            let capped = SlotSettings { max_range: Some(3.0), ..free };
+            match place_slots(Vec3::zeros(), &template, &capped).unwrap() {
+                PlacementOutcome::Solved(s) => {
+                    prop_assert!(s.solution.min_separation >= 0.4 - 1e-6);
+                    prop_assert!(s.solution.max_range <= 3.0 + 1e-6);
+                }
+                PlacementOutcome::Infeasible { constraint_sets } => {
+                    prop_assert_eq!(constraint_sets, vec![ConstraintSet::Separation, ConstraintSet::Range]);
+                }
+                other => prop_assert!(false, "{:?}", other),
+            }
+        }
+    }
+}
