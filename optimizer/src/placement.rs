@@ -12,12 +12,11 @@ mod qp;
 pub mod safety_filter;
 pub mod slots;
 
-
-
-
+pub use footholds::{
+    FootholdPlacement, FootholdProblem, FootholdSettings, LegGeometry, ReachPolygon, SupportCheck, place_footholds,
+};
 pub use safety_filter::{SafetyFilter, SafetyFilterSettings, StepReport};
 pub use slots::{SlotPlacement, SlotSettings, place_slots};
-
 
 use serde::{Deserialize, Serialize};
 
@@ -237,14 +236,6 @@ impl SolverSettings {
             }
         }
         Ok(())
-    }
-}
-
-pub(crate) fn check_finite(values: &[f64], what: impl FnOnce() -> String) -> Result<(), PlacementError> {
-    if values.iter().all(|v| v.is_finite()) {
-        Ok(())
-    } else {
-        Err(PlacementError::NonFinite { what: what() })
     }
 }
 

@@ -85,11 +85,6 @@ impl Qp {
         Self { n, p: Vec::new(), q: vec![0.0; n], constant: 0.0, a: Vec::new(), b: Vec::new(), blocks: Vec::new() }
     }
 
-    /// Number of variables.
-    pub fn n(&self) -> usize {
-        self.n
-    }
-
     /// Add `v` to `P[i][j]` and `P[j][i]` (so the objective gains `v·xᵢxⱼ` for i ≠ j, `½v·xᵢ²` for i = j).
     pub fn add_p(&mut self, i: usize, j: usize, v: f64) {
         self.p.push((i.min(j), i.max(j), v));
