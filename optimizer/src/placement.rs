@@ -1,7 +1,7 @@
 //! Constrained placement solved as convex QPs / SOCPs with clarabel (SPEC §5): the per-step safety
 //! filter that rewrites follower setpoints, formation slot placement and foothold placement.
 //!
-//! Every problem is assembled in [`qp`], the one module that talks to clarabel and checks the
+//! Every problem is assembled in `qp`, the one module that talks to clarabel and checks the
 //! problem's dimensions. A solve ends in a [`PlacementOutcome`]: solved (with the solution, the
 //! objective and the inequality constraints that are active), infeasible (naming the constraint sets
 //! that together admit no solution), or not converged. Bad input is a [`PlacementError`], never a
@@ -13,7 +13,8 @@ pub mod safety_filter;
 pub mod slots;
 
 pub use footholds::{
-    FootholdPlacement, FootholdProblem, FootholdSettings, LegGeometry, ReachPolygon, SupportCheck, place_footholds,
+    FootholdPlacement, FootholdProblem, FootholdSettings, LegGeometry, ReachPolygon, SupportCheck,
+    place_footholds,
 };
 pub use safety_filter::{SafetyFilter, SafetyFilterSettings, StepReport};
 pub use slots::{SlotPlacement, SlotSettings, place_slots};
@@ -187,7 +188,11 @@ impl HalfSpace {
     }
 
     /// The unit normal and matching offset; error on a zero or non-finite normal.
-    pub(crate) fn normalised(&self, what: &'static str, index: usize) -> Result<([f64; 3], f64), PlacementError> {
+    pub(crate) fn normalised(
+        &self,
+        what: &'static str,
+        index: usize,
+    ) -> Result<([f64; 3], f64), PlacementError> {
         if !self.normal.iter().all(|v| v.is_finite()) || !self.offset.is_finite() {
             return Err(PlacementError::NonFinite { what: format!("{what} {index}") });
         }
@@ -222,11 +227,7 @@ impl SolverSettings {
     /// Check every field is in range.
     pub fn validate(&self) -> Result<(), PlacementError> {
         if self.max_iter == 0 {
-            return Err(PlacementError::OutOfRange {
-                what: "max_iter",
-                value: 0.0,
-                expected: "≥ 1",
-            });
+            return Err(PlacementError::OutOfRange { what: "max_iter", value: 0.0, expected: "≥ 1" });
         }
         for (what, value) in
             [("tol_gap", self.tol_gap), ("tol_feas", self.tol_feas), ("active_tol", self.active_tol)]

@@ -144,8 +144,15 @@ impl LegGeometry {
     }
 
     /// Radial reach `[r_in, r_out]` from the yaw axis at `body_height`, m.
-    pub fn radial_reach(&self, leg: usize, body_height: f64, margin: f64) -> Result<[f64; 2], PlacementError> {
-        for (what, v) in [("l_sh", self.l_sh), ("l_ua", self.l_ua), ("l_fa", self.l_fa), ("body_height", body_height)] {
+    pub fn radial_reach(
+        &self,
+        leg: usize,
+        body_height: f64,
+        margin: f64,
+    ) -> Result<[f64; 2], PlacementError> {
+        for (what, v) in
+            [("l_sh", self.l_sh), ("l_ua", self.l_ua), ("l_fa", self.l_fa), ("body_height", body_height)]
+        {
             check_positive(what, v)?;
         }
         let outer = self.l_ua + self.l_fa - margin;
@@ -198,7 +205,8 @@ impl LegGeometry {
             body_xy[1] + sy * self.mount[0] + cy * self.mount[1],
         ];
         let base = body_yaw + self.mount_yaw;
-        let at = |angle: f64, r: f64| [axis[0] + r * (base + angle).cos(), axis[1] + r * (base + angle).sin()];
+        let at =
+            |angle: f64, r: f64| [axis[0] + r * (base + angle).cos(), axis[1] + r * (base + angle).sin()];
         let k = settings.arc_segments;
         let mut vertices = Vec::with_capacity(k + 3);
         vertices.push(at(a0, r_edge));
@@ -218,7 +226,11 @@ impl FootholdSettings {
     /// Check every field is in range.
     pub fn validate(&self) -> Result<(), PlacementError> {
         if !(self.com_margin.is_finite() && self.com_margin >= 0.0) {
-            return Err(PlacementError::OutOfRange { what: "com_margin", value: self.com_margin, expected: "≥ 0" });
+            return Err(PlacementError::OutOfRange {
+                what: "com_margin",
+                value: self.com_margin,
+                expected: "≥ 0",
+            });
         }
         if !(1..=64).contains(&self.arc_segments) {
             return Err(PlacementError::OutOfRange {
@@ -269,7 +281,8 @@ pub fn place_footholds(
     if n == 0 {
         return Err(PlacementError::Empty { what: "legs" });
     }
-    for (what, got) in [("nominal footholds", problem.nominal.len()), ("stance flags", problem.stance.len())] {
+    for (what, got) in [("nominal footholds", problem.nominal.len()), ("stance flags", problem.stance.len())]
+    {
         if got != n {
             return Err(PlacementError::SizeMismatch { what, got, expected: n });
         }
@@ -282,7 +295,9 @@ pub fn place_footholds(
         .legs
         .iter()
         .enumerate()
-        .map(|(i, leg)| leg.reach_polygon(i, problem.body_xy, problem.body_yaw, problem.body_height, settings))
+        .map(|(i, leg)| {
+            leg.reach_polygon(i, problem.body_xy, problem.body_yaw, problem.body_height, settings)
+        })
         .collect::<Result<Vec<_>, _>>()?;
 
     let mut qp = Qp::new(2 * n);
@@ -348,13 +363,19 @@ pub fn place_footholds(
             })
         }
         PlacementOutcome::Infeasible { constraint_sets } => PlacementOutcome::Infeasible { constraint_sets },
-        PlacementOutcome::NotConverged { iterations, reason } => PlacementOutcome::NotConverged { iterations, reason },
+        PlacementOutcome::NotConverged { iterations, reason } => {
+            PlacementOutcome::NotConverged { iterations, reason }
+        }
     })
 }
 
 /// Stance legs in angular order about `c` and the normal after each (between it and the next), or
 /// `None` with fewer than three distinct stance directions.
-fn support_normals(stance: &[usize], nominal: &[[f64; 2]], c: [f64; 2]) -> Option<(Vec<usize>, Vec<[f64; 2]>)> {
+fn support_normals(
+    stance: &[usize],
+    nominal: &[[f64; 2]],
+    c: [f64; 2],
+) -> Option<(Vec<usize>, Vec<[f64; 2]>)> {
     let angle = |i: usize| (nominal[i][1] - c[1]).atan2(nominal[i][0] - c[0]);
     let mut order: Vec<usize> = stance.to_vec();
     order.sort_by(|&a, &b| angle(a).total_cmp(&angle(b)));
@@ -400,7 +421,8 @@ fn support_normals(stance: &[usize], nominal: &[[f64; 2]], c: [f64; 2]) -> Optio
 fn hull_margin(points: &[[f64; 2]], c: [f64; 2]) -> f64 {
     let mut pts = points.to_vec();
     pts.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
-    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    let cross =
+        |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
     let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * pts.len());
     for pass in 0..2 {
         let start = hull.len();
@@ -440,7 +462,9 @@ mod tests {
     const H45: f64 = 0.314_894;
 
     fn nominal(legs: &[LegGeometry], r: f64) -> Vec<[f64; 2]> {
-        legs.iter().map(|l| [l.mount[0] + r * l.mount_yaw.cos(), l.mount[1] + r * l.mount_yaw.sin()]).collect()
+        legs.iter()
+            .map(|l| [l.mount[0] + r * l.mount_yaw.cos(), l.mount[1] + r * l.mount_yaw.sin()])
+            .collect()
     }
 
     fn solved(out: PlacementOutcome<FootholdPlacement>) -> Solved<FootholdPlacement> {
@@ -520,7 +544,8 @@ mod tests {
             stance: &stance,
             com: [0.0, 0.0],
         };
-        let feet = |f: &[[f64; 2]]| stance.iter().zip(f).filter(|(s, _)| **s).map(|(_, f)| *f).collect::<Vec<_>>();
+        let feet =
+            |f: &[[f64; 2]]| stance.iter().zip(f).filter(|(s, _)| **s).map(|(_, f)| *f).collect::<Vec<_>>();
         assert!(hull_margin(&feet(&nom), p.com).abs() < 1e-12);
         let settings = FootholdSettings { com_margin: 0.03, ..Default::default() };
         let s = solved(place_footholds(&p, &settings).unwrap());
@@ -533,7 +558,9 @@ mod tests {
         let out = place_footholds(&p, &FootholdSettings { com_margin: 1.0, ..Default::default() }).unwrap();
         assert_eq!(
             out,
-            PlacementOutcome::Infeasible { constraint_sets: vec![ConstraintSet::Reach, ConstraintSet::SupportMargin] }
+            PlacementOutcome::Infeasible {
+                constraint_sets: vec![ConstraintSet::Reach, ConstraintSet::SupportMargin]
+            }
         );
         p.com = [f64::NAN, 0.0];
         assert!(matches!(place_footholds(&p, &settings), Err(PlacementError::NonFinite { .. })));

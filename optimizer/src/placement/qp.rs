@@ -82,7 +82,15 @@ struct Block {
 impl Qp {
     /// An empty problem over `n` variables.
     pub fn new(n: usize) -> Self {
-        Self { n, p: Vec::new(), q: vec![0.0; n], constant: 0.0, a: Vec::new(), b: Vec::new(), blocks: Vec::new() }
+        Self {
+            n,
+            p: Vec::new(),
+            q: vec![0.0; n],
+            constant: 0.0,
+            a: Vec::new(),
+            b: Vec::new(),
+            blocks: Vec::new(),
+        }
     }
 
     /// Add `v` to `P[i][j]` and `P[j][i]` (so the objective gains `v·xᵢxⱼ` for i ≠ j, `½v·xᵢ²` for i = j).
@@ -179,9 +187,10 @@ impl Qp {
         let mut b = Vec::with_capacity(self.b.len());
         let mut cones = Vec::new();
         for (block, _) in self.blocks.iter().zip(keep).filter(|(_, k)| **k) {
-            for r in block.first_row..block.first_row + block.rows {
-                row_map[r] = b.len();
-                b.push(self.b[r]);
+            let rows = block.first_row..block.first_row + block.rows;
+            for (slot, &rhs) in row_map[rows.clone()].iter_mut().zip(&self.b[rows]) {
+                *slot = b.len();
+                b.push(rhs);
             }
             match block.cone {
                 Cone::Nonneg if block.rows > 0 => cones.push(SupportedConeT::NonnegativeConeT(block.rows)),
@@ -246,7 +255,13 @@ impl Qp {
         Ok(())
     }
 
-    fn collect_active(&self, solver: &DefaultSolver<f64>, keep: &[bool], tol: f64, out: &mut Vec<ActiveConstraint>) {
+    fn collect_active(
+        &self,
+        solver: &DefaultSolver<f64>,
+        keep: &[bool],
+        tol: f64,
+        out: &mut Vec<ActiveConstraint>,
+    ) {
         out.clear();
         let s = &solver.solution.s;
         let z = &solver.solution.z;
@@ -296,7 +311,10 @@ impl Qp {
 impl std::fmt::Debug for ReusableQp {
     // clarabel's solver has no Debug; show the problem instead.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ReusableQp").field("qp", &self.qp).field("settings", &self.settings).finish_non_exhaustive()
+        f.debug_struct("ReusableQp")
+            .field("qp", &self.qp)
+            .field("settings", &self.settings)
+            .finish_non_exhaustive()
     }
 }
 
@@ -343,9 +361,11 @@ impl ReusableQp {
         update.map_err(|e| PlacementError::Solver { reason: e.to_string() })?;
         self.solver.solve();
         Ok(match map_status(&self.solver) {
-            ReusableStatus::Solved { objective, iterations, reduced_accuracy } => {
-                ReusableStatus::Solved { objective: objective + self.qp.constant, iterations, reduced_accuracy }
-            }
+            ReusableStatus::Solved { objective, iterations, reduced_accuracy } => ReusableStatus::Solved {
+                objective: objective + self.qp.constant,
+                iterations,
+                reduced_accuracy,
+            },
             other => other,
         })
     }
@@ -381,11 +401,7 @@ fn map_status(solver: &DefaultSolver<f64>) -> ReusableStatus {
 
 /// Compressed-sparse-column matrix from triplets (duplicates summed), and for each triplet the
 /// index of the stored value it lands in.
-fn csc_with_map(
-    m: usize,
-    n: usize,
-    entries: &[(usize, usize, f64)],
-) -> (CscMatrix<f64>, Vec<usize>) {
+fn csc_with_map(m: usize, n: usize, entries: &[(usize, usize, f64)]) -> (CscMatrix<f64>, Vec<usize>) {
     let mut order: Vec<usize> = (0..entries.len()).collect();
     order.sort_by_key(|&k| (entries[k].1, entries[k].0));
     let mut map = vec![0; entries.len()];
@@ -451,7 +467,9 @@ mod tests {
         let out = qp.solve(&SolverSettings::default()).unwrap();
         assert_eq!(
             out,
-            PlacementOutcome::Infeasible { constraint_sets: vec![ConstraintSet::KeepOut, ConstraintSet::Altitude] }
+            PlacementOutcome::Infeasible {
+                constraint_sets: vec![ConstraintSet::KeepOut, ConstraintSet::Altitude]
+            }
         );
     }
 

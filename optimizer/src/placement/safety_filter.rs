@@ -224,7 +224,11 @@ impl SafetyFilter {
             let diff = prev[i] - prev[j];
             let d = diff.norm();
             if d < 1e-9 {
-                return Err(StepFailure::Input(PlacementError::Coincident { what: "previous setpoints", i, j }));
+                return Err(StepFailure::Input(PlacementError::Coincident {
+                    what: "previous setpoints",
+                    i,
+                    j,
+                }));
             }
             let live = d <= s.pair_range;
             let nrm = diff / d;
@@ -349,7 +353,8 @@ fn build_workspace(
     let mut pairs = Vec::with_capacity(n * n.saturating_sub(1) / 2);
     for i in 0..n {
         for j in i + 1..n {
-            let coeffs: Vec<(usize, f64)> = (0..3).map(|k| (x(i, k), 0.0)).chain((0..3).map(|k| (x(j, k), 0.0))).collect();
+            let coeffs: Vec<(usize, f64)> =
+                (0..3).map(|k| (x(i, k), 0.0)).chain((0..3).map(|k| (x(j, k), 0.0))).collect();
             pairs.push((i, j, qp.row(&coeffs, 1.0)));
         }
     }
@@ -381,7 +386,6 @@ fn build_workspace(
     }
     Ok(Workspace { n, qp: qp.into_reusable(&s.solver)?, pairs, leader, speed, fence: fence_rows })
 }
-
 
 #[cfg(test)]
 mod tests {
@@ -479,7 +483,8 @@ mod tests {
         let nominal = |t: f64, i: usize| ramp(starts[i], centre, t, 2.0);
         let (unfiltered, _) = run(&starts, nominal, None, 200).unwrap();
         assert!(unfiltered < 0.3);
-        let mut f = SafetyFilter::new(SafetyFilterSettings { leader_clearance: None, ..Default::default() }).unwrap();
+        let mut f =
+            SafetyFilter::new(SafetyFilterSettings { leader_clearance: None, ..Default::default() }).unwrap();
         let (min_p, min_s) = run(&starts, nominal, Some(&mut f), 200).unwrap();
         assert!(min_s >= 0.4 - 1e-6, "setpoints {min_s}");
         assert!(min_p >= 0.3, "drones {min_p}");
@@ -522,7 +527,8 @@ mod tests {
     #[test]
     fn geofence_holds_the_setpoint_inside() {
         let fence = vec![HalfSpace::new([0.0, 0.0, 1.0], 2.0)];
-        let mut f = SafetyFilter::new(SafetyFilterSettings { geofence: fence, ..Default::default() }).unwrap();
+        let mut f =
+            SafetyFilter::new(SafetyFilterSettings { geofence: fence, ..Default::default() }).unwrap();
         let mut prev = vec![Vec3::new(0.0, 0.0, 1.9)];
         for _ in 0..100 {
             let mut sp = [prev[0] + Vec3::new(0.0, 0.0, 0.02)];
@@ -538,7 +544,12 @@ mod tests {
         // Two followers on the walls of a 0.2 m corridor, closer than d_min: separation needs them to
         // move apart along x, the corridor forbids it.
         let fence = vec![HalfSpace::new([1.0, 0.0, 0.0], 0.1), HalfSpace::new([-1.0, 0.0, 0.0], 0.1)];
-        let settings = SafetyFilterSettings { geofence: fence, v_max: 5.0, leader_clearance: None, ..Default::default() };
+        let settings = SafetyFilterSettings {
+            geofence: fence,
+            v_max: 5.0,
+            leader_clearance: None,
+            ..Default::default()
+        };
         let mut f = SafetyFilter::new(settings).unwrap();
         let prev = [Vec3::new(-0.1, 0.0, 1.0), Vec3::new(0.1, 0.0, 1.0)];
         let mut sp = prev;

@@ -98,7 +98,11 @@ impl SlotSettings {
                 return Err(PlacementError::NonFinite { what: "altitude bounds".into() });
             }
             if lo > hi {
-                return Err(PlacementError::OutOfRange { what: "altitude z_min", value: lo, expected: "≤ z_max" });
+                return Err(PlacementError::OutOfRange {
+                    what: "altitude z_min",
+                    value: lo,
+                    expected: "≤ z_max",
+                });
             }
         }
         for (k, h) in self.keep_out.iter().enumerate() {
@@ -184,7 +188,8 @@ pub fn place_slots(
     }
     Ok(match qp.solve(&settings.solver)? {
         PlacementOutcome::Solved(s) => {
-            let slots: Vec<Vec3> = s.solution.chunks_exact(3).map(|c| leader + Vec3::new(c[0], c[1], c[2])).collect();
+            let slots: Vec<Vec3> =
+                s.solution.chunks_exact(3).map(|c| leader + Vec3::new(c[0], c[1], c[2])).collect();
             let max_range = slots.iter().map(|p| (p - leader).norm()).fold(0.0, f64::max);
             let placement = SlotPlacement { min_separation: min_separation(&slots), max_range, slots, pairs };
             PlacementOutcome::Solved(super::Solved {
@@ -196,7 +201,9 @@ pub fn place_slots(
             })
         }
         PlacementOutcome::Infeasible { constraint_sets } => PlacementOutcome::Infeasible { constraint_sets },
-        PlacementOutcome::NotConverged { iterations, reason } => PlacementOutcome::NotConverged { iterations, reason },
+        PlacementOutcome::NotConverged { iterations, reason } => {
+            PlacementOutcome::NotConverged { iterations, reason }
+        }
     })
 }
 
@@ -213,7 +220,11 @@ fn neighbour_pairs(template: &[Vec3], radius: f64) -> Result<Vec<(usize, usize)>
             let d = (template[a] - template[b]).norm();
             if d < radius {
                 if d < 1e-9 {
-                    return Err(PlacementError::Coincident { what: "template slots", i: a.min(b), j: a.max(b) });
+                    return Err(PlacementError::Coincident {
+                        what: "template slots",
+                        i: a.min(b),
+                        j: a.max(b),
+                    });
                 }
                 pairs.push((a.min(b), a.max(b)));
             }
@@ -269,7 +280,8 @@ mod tests {
         // 1.1180. KKT: 2(y − o) + z₀·y/R + μ·e_z = 0 gives z₀ = 1.764·1.5/1.118 = 2.3666 and
         // μ = 2 − z₀/1.5 = 0.4223.
         let template = [Vec3::new(2.0, 0.0, 2.0)];
-        let settings = SlotSettings { max_range: Some(1.5), altitude: Some([-10.0, 1.0]), ..Default::default() };
+        let settings =
+            SlotSettings { max_range: Some(1.5), altitude: Some([-10.0, 1.0]), ..Default::default() };
         let s = solved(place_slots(Vec3::zeros(), &template, &settings).unwrap());
         let x = 1.25_f64.sqrt();
         assert!((s.solution.slots[0] - Vec3::new(x, 0.0, 1.0)).norm() < 1e-6);
@@ -287,7 +299,8 @@ mod tests {
     fn keep_out_projects_onto_its_plane() {
         // Keep x ≤ 0.5 relative to the world; leader at x = 0.2, template offset x = 1 → slot x = 0.5.
         let leader = Vec3::new(0.2, 0.0, 1.0);
-        let settings = SlotSettings { keep_out: vec![HalfSpace::new([2.0, 0.0, 0.0], 1.0)], ..Default::default() };
+        let settings =
+            SlotSettings { keep_out: vec![HalfSpace::new([2.0, 0.0, 0.0], 1.0)], ..Default::default() };
         let s = solved(place_slots(leader, &[Vec3::new(1.0, 0.3, 0.0)], &settings).unwrap());
         assert!((s.solution.slots[0] - Vec3::new(0.5, 0.3, 1.0)).norm() < 1e-6);
         assert_eq!(s.active[0].set, ConstraintSet::KeepOut);
@@ -304,7 +317,9 @@ mod tests {
         let out = place_slots(Vec3::zeros(), &[Vec3::new(0.0, 0.0, 1.0)], &settings).unwrap();
         assert_eq!(
             out,
-            PlacementOutcome::Infeasible { constraint_sets: vec![ConstraintSet::Range, ConstraintSet::Altitude] }
+            PlacementOutcome::Infeasible {
+                constraint_sets: vec![ConstraintSet::Range, ConstraintSet::Altitude]
+            }
         );
     }
 
