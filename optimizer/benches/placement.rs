@@ -20,26 +20,45 @@ fn safety_filter_3(c: &mut Criterion) {
     let mut filter = SafetyFilter::new(settings).expect("valid settings");
     let prev = [Vec3::new(0.6, 0.0, 1.0), Vec3::new(-0.3, 0.52, 1.0), Vec3::new(-0.3, 0.08, 1.0)];
     let nominal = [Vec3::new(0.58, 0.0, 1.0), Vec3::new(-0.3, 0.49, 1.0), Vec3::new(-0.3, 0.11, 1.0)];
+    let step = |filter: &mut SafetyFilter, t: f64, nominal: &[Vec3; 3]| {
+        let ctx = FilterContext {
+            t,
+            dt: 0.025,
+            leader_position: Vec3::new(0.0, 0.0, 1.0),
+            positions: &prev,
+            velocities: &prev,
+            previous_setpoints: &prev,
+        };
+        let mut sp = *nominal;
+        filter.filter(&ctx, &mut sp).expect("feasible step");
+        sp
+    };
+    step(&mut filter, 0.0, &nominal);
+    let report = filter.last_report();
+    eprintln!(
+        "safety filter, constrained step: {} iterations, {} active constraints, max correction {:.4} m",
+        report.iterations,
+        report.active.len(),
+        report.max_correction
+    );
     let mut t = 0.0;
-    c.bench_function("safety_filter_3_followers_step", |b| {
+    c.bench_function("safety_filter_3_followers_step_constrained", |b| {
         b.iter(|| {
             t += 0.025;
-            let ctx = FilterContext {
-                t,
-                dt: 0.025,
-                leader_position: Vec3::new(0.0, 0.0, 1.0),
-                positions: &prev,
-                velocities: &prev,
-                previous_setpoints: &prev,
-            };
-            let mut sp = nominal;
-            filter.filter(&ctx, &mut sp).expect("feasible step");
-            black_box(sp)
+            black_box(step(&mut filter, t, black_box(&nominal)))
+        })
+    });
+    // Nominal steps that are already safe (the usual case in formation flight) skip the solver.
+    let safe = [prev[0] + Vec3::new(0.005, 0.0, 0.0), prev[1], prev[2] + Vec3::new(0.0, -0.005, 0.0)];
+    c.bench_function("safety_filter_3_followers_step_safe_nominal", |b| {
+        b.iter(|| {
+            t += 0.025;
+            black_box(step(&mut filter, t, black_box(&safe)))
         })
     });
 }
 
-/// 100 followers on a jittered 10 × 10 grid of 0.5 m pitch, asked to keep 0.6 m apart within 3 m of
+/// 100 followers on a jittered 10 × 10 grid of 0.5 m pitch, asked to keep 0.6 m apart within 4.5 m of
 /// the leader and between 0.5 and 3 m altitude: most neighbour rows and the outer range cones bind.
 fn slots_100(c: &mut Criterion) {
     let template: Vec<Vec3> = (0..100)
@@ -52,7 +71,7 @@ fn slots_100(c: &mut Criterion) {
     let settings = SlotSettings {
         d_min: 0.6,
         neighbourhood: 1.2,
-        max_range: Some(3.0),
+        max_range: Some(4.5),
         altitude: Some([0.5, 3.0]),
         ..Default::default()
     };

@@ -59,6 +59,12 @@ pub(crate) struct ReusableQp {
     a_nz: Vec<f64>,
     q_scratch: Vec<f64>,
     all_blocks: Vec<bool>,
+    // Fast path: a candidate that is feasible and makes the gradient vanish is the optimum.
+    fast: bool,
+    x_fast: Vec<f64>,
+    s_fast: Vec<f64>,
+    z_zero: Vec<f64>,
+    g_scratch: Vec<f64>,
     solver: DefaultSolver<f64>,
     settings: SolverSettings,
 }
@@ -139,7 +145,13 @@ impl Qp {
         match map_status(&solver) {
             ReusableStatus::Solved { objective, iterations, reduced_accuracy } => {
                 let mut active = Vec::new();
-                self.collect_active(&solver, &all, settings.active_tol, &mut active);
+                self.collect_active(
+                    &solver.solution.s,
+                    &solver.solution.z,
+                    &all,
+                    settings.active_tol,
+                    &mut active,
+                );
                 Ok(PlacementOutcome::Solved(Solved {
                     solution: solver.solution.x.clone(),
                     objective: objective + self.constant,
@@ -168,6 +180,11 @@ impl Qp {
         Ok(ReusableQp {
             q_scratch: self.q.clone(),
             all_blocks: vec![true; self.blocks.len()],
+            fast: false,
+            x_fast: vec![0.0; self.n],
+            s_fast: vec![0.0; self.b.len()],
+            z_zero: vec![0.0; self.b.len()],
+            g_scratch: vec![0.0; self.n],
             qp: self,
             a_map,
             a_nz: vec![0.0; a_nz],
@@ -255,16 +272,8 @@ impl Qp {
         Ok(())
     }
 
-    fn collect_active(
-        &self,
-        solver: &DefaultSolver<f64>,
-        keep: &[bool],
-        tol: f64,
-        out: &mut Vec<ActiveConstraint>,
-    ) {
+    fn collect_active(&self, s: &[f64], z: &[f64], keep: &[bool], tol: f64, out: &mut Vec<ActiveConstraint>) {
         out.clear();
-        let s = &solver.solution.s;
-        let z = &solver.solution.z;
         let mut row = 0;
         for (block, _) in self.blocks.iter().zip(keep).filter(|(_, k)| **k) {
             match block.cone {
@@ -345,9 +354,28 @@ impl ReusableQp {
         }
     }
 
-    /// Solve with the current numbers.
-    pub fn solve(&mut self) -> Result<ReusableStatus, PlacementError> {
+    /// Solve with the current numbers. If `candidate` is given, satisfies every constraint and makes
+    /// the objective's gradient vanish, it is the optimum (the problem is convex) and is returned
+    /// without running the interior-point method; the usual case for a safety filter whose nominal
+    /// commands are already safe.
+    pub fn solve(&mut self, candidate: Option<&[f64]>) -> Result<ReusableStatus, PlacementError> {
         self.qp.check()?;
+        self.fast = false;
+        if let Some(x) = candidate
+            && x.len() == self.qp.n
+            && self.is_optimal(x)
+        {
+            self.x_fast.copy_from_slice(x);
+            self.fast = true;
+            let mut objective = self.qp.constant;
+            for (qi, xi) in self.qp.q.iter().zip(x) {
+                objective += qi * xi;
+            }
+            for &(i, j, v) in &self.qp.p {
+                objective += if i == j { 0.5 * v * x[i] * x[i] } else { v * x[i] * x[j] };
+            }
+            return Ok(ReusableStatus::Solved { objective, iterations: 0, reduced_accuracy: false });
+        }
         self.a_nz.iter_mut().for_each(|v| *v = 0.0);
         for (&nz, e) in self.a_map.iter().zip(&self.qp.a) {
             self.a_nz[nz] += e.2;
@@ -372,12 +400,52 @@ impl ReusableQp {
 
     /// The primal solution of the last solve.
     pub fn x(&self) -> &[f64] {
-        &self.solver.solution.x
+        if self.fast { &self.x_fast } else { &self.solver.solution.x }
     }
 
-    /// The active constraints of the last solve, written into `out` (its capacity is reused).
+    /// The active constraints of the last solve, written into `out` (its capacity is reused). On
+    /// the fast path the multipliers are zero (the constraint touches but does not push).
     pub fn active_into(&self, out: &mut Vec<ActiveConstraint>) {
-        self.qp.collect_active(&self.solver, &self.all_blocks, self.settings.active_tol, out);
+        let tol = self.settings.active_tol;
+        if self.fast {
+            self.qp.collect_active(&self.s_fast, &self.z_zero, &self.all_blocks, tol, out);
+        } else {
+            self.qp.collect_active(
+                &self.solver.solution.s,
+                &self.solver.solution.z,
+                &self.all_blocks,
+                tol,
+                out,
+            );
+        }
+    }
+
+    /// Whether `x` is feasible and stationary (‖Px + q‖∞ ≤ 1e-12·(1 + ‖q‖∞)); fills `s_fast`.
+    fn is_optimal(&mut self, x: &[f64]) -> bool {
+        self.g_scratch.copy_from_slice(&self.qp.q);
+        for &(i, j, v) in &self.qp.p {
+            self.g_scratch[i] += v * x[j];
+            if i != j {
+                self.g_scratch[j] += v * x[i];
+            }
+        }
+        let qmax = self.qp.q.iter().fold(0.0_f64, |m, v| m.max(v.abs()));
+        if self.g_scratch.iter().any(|g| g.abs() > 1e-12 * (1.0 + qmax)) {
+            return false;
+        }
+        self.s_fast.copy_from_slice(&self.qp.b);
+        for &(r, c, v) in &self.qp.a {
+            self.s_fast[r] -= v * x[c];
+        }
+        self.qp.blocks.iter().all(|block| {
+            let rows = &self.s_fast[block.first_row..block.first_row + block.rows];
+            match block.cone {
+                Cone::Nonneg => rows.iter().all(|s| *s >= 0.0),
+                Cone::Soc(dim) => {
+                    rows.chunks_exact(dim).all(|c| c[0] >= c[1..].iter().map(|v| v * v).sum::<f64>().sqrt())
+                }
+            }
+        })
     }
 
     /// Trace an infeasible last solve to its constraint sets (allocates; failure path only).
@@ -498,12 +566,16 @@ mod tests {
         for target in [0.5, 3.0, -2.0] {
             re.set_q(0, -target);
             re.set_b(r.row, 1.0);
-            assert!(matches!(re.solve().unwrap(), ReusableStatus::Solved { .. }));
+            assert!(matches!(re.solve(None).unwrap(), ReusableStatus::Solved { .. }));
+            assert!((re.x()[0] - target.min(1.0)).abs() < 1e-6);
+            // The unconstrained minimiser is taken as is only when it is feasible.
+            let status = re.solve(Some(&[target])).unwrap();
+            assert_eq!(matches!(status, ReusableStatus::Solved { iterations: 0, .. }), target <= 1.0);
             assert!((re.x()[0] - target.min(1.0)).abs() < 1e-6);
         }
         re.set_a(r.first_entry, 0.0);
         re.set_b(r.row, -1.0);
-        assert_eq!(re.solve().unwrap(), ReusableStatus::Infeasible);
+        assert_eq!(re.solve(Some(&[-2.0])).unwrap(), ReusableStatus::Infeasible);
         assert_eq!(re.infeasible_sets().unwrap(), vec![ConstraintSet::KeepOut]);
     }
 }

@@ -25,7 +25,8 @@
 //! - **speed**: `‖δᵢ‖ ≤ v_max·dt`, a second-order cone per follower;
 //! - **geofence**: `h = c − aᵀs` for each half-space `aᵀs ≤ c`, so `aᵀδᵢ ≤ γ(c − aᵀsᵢ⁻)`.
 //!
-//! With safe previous setpoints, `δ = 0` satisfies every row except leader separation (the leader
+//! When the nominal step satisfies every row it is returned unchanged without running the solver
+//! (it is then the optimum). With safe previous setpoints, `δ = 0` satisfies every row except leader separation (the leader
 //! moves on its own), so the filter stays feasible step after step unless the leader runs a follower
 //! down faster than `v_max` allows. Pairs out of range keep their rows with zero coefficients and
 //! right-hand side 1, so the sparsity pattern is fixed for a given follower count and the clarabel
@@ -109,6 +110,7 @@ struct Workspace {
     leader: Vec<RowRef>,
     speed: Vec<RowRef>,
     fence: Vec<RowRef>,
+    nominal: Vec<f64>,
 }
 
 impl Default for SafetyFilterSettings {
@@ -215,6 +217,7 @@ impl SafetyFilter {
                 w.qp.set_q(3 * i + k, -2.0 * nominal[k]);
             }
             constant += nominal.norm_squared();
+            w.nominal[3 * i..3 * i + 3].copy_from_slice(nominal.as_slice());
         }
         w.qp.set_constant(constant);
 
@@ -243,7 +246,11 @@ impl SafetyFilter {
             for (i, r) in w.leader.iter().enumerate() {
                 let diff = prev[i] - ctx.leader_position;
                 let d = diff.norm();
-                let live = d <= s.pair_range && d > 1e-9;
+                if d < 1e-9 {
+                    let what = "follower setpoint and the leader";
+                    return Err(StepFailure::Input(PlacementError::Coincident { what, i, j: i }));
+                }
+                let live = d <= s.pair_range;
                 let nrm = if live { diff / d } else { Vec3::zeros() };
                 for k in 0..3 {
                     w.qp.set_a(r.first_entry + k, -nrm[k]);
@@ -262,7 +269,7 @@ impl SafetyFilter {
             w.qp.set_b(r.row, gamma * (c - (a[0] * sp.x + a[1] * sp.y + a[2] * sp.z)));
         }
 
-        match w.qp.solve().map_err(StepFailure::Input)? {
+        match w.qp.solve(Some(&w.nominal)).map_err(StepFailure::Input)? {
             ReusableStatus::Solved { objective, iterations, reduced_accuracy } => {
                 let x = w.qp.x();
                 let mut max_correction = 0.0_f64;
@@ -384,7 +391,15 @@ fn build_workspace(
             }
         }
     }
-    Ok(Workspace { n, qp: qp.into_reusable(&s.solver)?, pairs, leader, speed, fence: fence_rows })
+    Ok(Workspace {
+        n,
+        qp: qp.into_reusable(&s.solver)?,
+        pairs,
+        leader,
+        speed,
+        fence: fence_rows,
+        nominal: vec![0.0; 3 * n],
+    })
 }
 
 #[cfg(test)]
