@@ -24,7 +24,7 @@ fn safety_filter_3(c: &mut Criterion) {
         let ctx = FilterContext {
             t,
             dt: 0.025,
-            leader_position: Vec3::new(0.0, 0.0, 1.0),
+            leader_position: Vec3::new(0.0, 0.0, 0.0),
             positions: &prev,
             velocities: &prev,
             previous_setpoints: &prev,
@@ -41,7 +41,18 @@ fn safety_filter_3(c: &mut Criterion) {
         report.active.len(),
         report.max_correction
     );
-    let mut t = 0.0;
+    // Median of single calls: on a shared, loaded machine criterion's mean includes the time the
+    // thread is preempted, the median of short calls does not.
+    let mut calls: Vec<std::time::Duration> = (0..2000)
+        .map(|k| {
+            let t0 = std::time::Instant::now();
+            black_box(step(&mut filter, 1.0 + k as f64 * 0.025, black_box(&nominal)));
+            t0.elapsed()
+        })
+        .collect();
+    calls.sort();
+    eprintln!("safety filter, constrained step: median of 2000 single calls {:?}", calls[1000]);
+    let mut t = 100.0;
     c.bench_function("safety_filter_3_followers_step_constrained", |b| {
         b.iter(|| {
             t += 0.025;
