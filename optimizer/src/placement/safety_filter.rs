@@ -528,6 +528,7 @@ mod tests {
             assert!((a - b).norm() < 1e-6);
         }
         assert!(f.last_report().objective < 1e-6);
+        assert_eq!(f.last_report().iterations, 0, "a safe nominal step skips the solver");
         // A 1 m jump in one step is cut to v_max·dt along the same direction.
         let mut sp = [Vec3::new(0.0, 1.0, 1.0), Vec3::new(1.0, 0.0, 1.0)];
         f.filter(&ctx_step(&prev, 0.025), &mut sp).unwrap();
