@@ -122,6 +122,11 @@ pub struct WalkMetrics {
     pub sway_rms_rad: f64,
     /// Largest sway lean, rad.
     pub sway_max_rad: f64,
+    /// RMS of the lean across the walking direction (roll about the path: moves the body sideways
+    /// off the line), rad.
+    pub sway_lateral_rms_rad: f64,
+    /// RMS of the lean along the walking direction (pitch about the path), rad.
+    pub sway_longitudinal_rms_rad: f64,
     /// Number of samples.
     pub samples: usize,
 }
@@ -309,6 +314,8 @@ struct Stats {
     torque_servo: Option<ServoId>,
     sway_sq: f64,
     sway_max: f64,
+    sway_lat_sq: f64,
+    sway_lon_sq: f64,
     steps_n: usize,
     step_sum: f64,
     step_sq: f64,
@@ -347,6 +354,7 @@ fn run<R: Recorder>(
     ];
     let phis = robot.mount_yaw_rad;
     let yaw0 = -schedule.walk_direction_rad;
+    let walk_dir = [schedule.walk_direction_rad.cos(), schedule.walk_direction_rad.sin()];
     let mut pose = LevelPose { x: 0.0, y: 0.0, z: schedule.rest_height_m, yaw: yaw0 };
     let mut anchors = [Vec3::zeros(); 4];
     let mut anchored = [false; 4];
@@ -452,6 +460,10 @@ fn run<R: Recorder>(
         stats.slip = stats.slip.max(slip);
         stats.sway_sq += lean * lean;
         stats.sway_max = stats.sway_max.max(lean);
+        let lon = sway_state.tilt[0] * walk_dir[0] + sway_state.tilt[1] * walk_dir[1];
+        let lat = -sway_state.tilt[0] * walk_dir[1] + sway_state.tilt[1] * walk_dir[0];
+        stats.sway_lat_sq += lat * lat;
+        stats.sway_lon_sq += lon * lon;
         while boundary.peek().is_some_and(|&b| b.min(n_samples - 1) == k) {
             boundary.next();
             if let Some(prev) = stats.last_boundary {
@@ -515,6 +527,38 @@ fn finish(
         torque_within_margin: s.torque_ratio <= cfg.torque_margin,
         sway_rms_rad: (s.sway_sq / n).sqrt(),
         sway_max_rad: s.sway_max,
+        sway_lateral_rms_rad: (s.sway_lat_sq / n).sqrt(),
+        sway_longitudinal_rms_rad: (s.sway_lon_sq / n).sqrt(),
         samples: s.n,
+    }
+}
+
+#[cfg(test)]
+mod explore {
+    use super::*;
+    use crate::gait::{GaitType, Type2Compensation};
+
+    #[test]
+    fn print_metrics() {
+        let robot = RobotGeometry::default();
+        let k0 = WalkerConfig::default();
+        let mut k0_1cm = k0;
+        k0_1cm.tracking.noise_std_rad = 0.0;
+        for (name, cfg) in [("k0", k0), ("k0-nonoise", k0_1cm)] {
+            for gt in [GaitType::Type1, GaitType::Type2] {
+                for comp in [Type2Compensation::PaperXi, Type2Compensation::ExactIk] {
+                    for beta in [30.0f64, 45.0] {
+                        let mut g = if gt == GaitType::Type1 { GaitParams::paper_type1() } else { GaitParams::paper_type2() };
+                        g.beta_init_rad = beta.to_radians();
+                        g.type2.compensation = comp;
+                        let g = g.covering(&robot, 1.0).unwrap();
+                        match simulate_walk_metrics(&cfg, &g) {
+                            Ok(m) => println!("{name} {gt:?} {comp:?} b{beta}: {m:?}"),
+                            Err(e) => println!("{name} {gt:?} {comp:?} b{beta}: ERR {e}"),
+                        }
+                    }
+                }
+            }
+        }
     }
 }

@@ -8,10 +8,12 @@
 //! support polygon of three or four feet, the body is held level (target tilt 0). Otherwise the body
 //! tips about the support line (two feet), or the polygon edge nearest to the CoM, towards the CoM:
 //!
-//! * a point-foot support line resists rotation only through the footrest contact patches and the
-//!   legs' compliance, modelled as a torsional stiffness k about the line; gravity destabilises with
-//!   m·g·h (h the CoM height). The quasi-static tilt is θ_free = m·g·e / (k − m·g·h), e the CoM's
-//!   horizontal distance from the line (unbounded if k ≤ m·g·h);
+//! * a rigid robot on two feet can turn freely about the line through them (its joints do not
+//!   resist a rotation about an axis through both contacts); only the footrest pads do. A pad of
+//!   half-width w holds the body level while the CoM is within w of the line; beyond that the
+//!   body tips, resisted by an optional torsional stiffness k about the line (pad compliance) and
+//!   destabilised by gravity, m·g·h (h the CoM height): θ_free = m·g·(e − w) / (k − m·g·h), e the
+//!   CoM's horizontal distance from the line, unbounded if k ≤ m·g·h (the default k = 0);
 //! * the tilt stops where the first lifted foot on the tipping side touches the ground:
 //!   θ_contact = min_j z_j / r_j (z_j its height, r_j its distance from the line).
 //!
@@ -42,9 +44,14 @@ use crate::Vec3;
 pub struct SwaySettings {
     /// Whether to simulate sway at all. Default true.
     pub enabled: bool,
-    /// Torsional stiffness k of a two-foot support line (footrest patches and leg compliance),
-    /// N·m/rad. Default 40 (not measured; chosen so that the 4.8 kg robot with h ≈ 0.33 m, for
-    /// which m·g·h ≈ 16 N·m/rad, leans a few degrees for a few centimetres of CoM offset).
+    /// Half-width w of a footrest's contact pad across the support line, m: the CoM may be this
+    /// far from the line before the body tips. Default 0.01 (not in the paper, whose 44 mm wrist
+    /// carries a rounded footrest; a guess of its flat part).
+    pub footrest_half_width_m: f64,
+    /// Torsional stiffness k about a two-foot support line once the body tips (pad compliance),
+    /// N·m/rad. Default 0: point contact beyond the pad, so a tipping body leans until a lifted
+    /// foot touches the ground. Values above m·g·h (≈ 16 N·m/rad for the default robot) make the
+    /// lean compliance-limited instead.
     pub line_stiffness_nm_per_rad: f64,
     /// Damping ratio of the sway oscillation. Default 0.3.
     pub damping_ratio: f64,
@@ -84,7 +91,8 @@ impl Default for SwaySettings {
     fn default() -> Self {
         Self {
             enabled: true,
-            line_stiffness_nm_per_rad: 40.0,
+            footrest_half_width_m: 0.01,
+            line_stiffness_nm_per_rad: 0.0,
             damping_ratio: 0.3,
             max_tilt_rad: 0.35,
             substeps: 4,
@@ -98,6 +106,10 @@ impl SwaySettings {
         let k = self.line_stiffness_nm_per_rad;
         if !k.is_finite() || k < 0.0 {
             return Err(("sway.line_stiffness_nm_per_rad", k));
+        }
+        let w = self.footrest_half_width_m;
+        if !w.is_finite() || !(0.0..=0.2).contains(&w) {
+            return Err(("sway.footrest_half_width_m", w));
         }
         if !self.damping_ratio.is_finite() || self.damping_ratio < 0.0 {
             return Err(("sway.damping_ratio", self.damping_ratio));
@@ -169,11 +181,12 @@ pub(crate) fn target(
         normal = [-normal[0], -normal[1]];
         e = -e;
     }
-    if e < 1e-9 {
+    let beyond = e - settings.footrest_half_width_m;
+    if beyond <= 1e-9 {
         return Ok(level);
     }
     let k_net = settings.line_stiffness_nm_per_rad - mass * g * com_height;
-    let free = if k_net > 0.0 { mass * g * e / k_net } else { f64::INFINITY };
+    let free = if k_net > 0.0 { mass * g * beyond / k_net } else { f64::INFINITY };
     let mut contact = f64::INFINITY;
     for leg in 0..4 {
         if stance[leg] {
@@ -318,15 +331,17 @@ mod tests {
         f[1].z = -0.3 + 0.01; // leg 1 lifted 1 cm
         f[3].z = -0.3 + 0.05;
         let s = SwaySettings::default();
-        // CoM on leg 1's side of the 0–2 diagonal.
+        // CoM on leg 1's side of the 0–2 diagonal, 2.8 cm from it (beyond the 1 cm pad).
         let com = Vector3::new(-0.02, 0.02, 0.0);
         let t = target(&s, &f, &[true, false, true, false], &com, 5.0, 9.81).unwrap();
         let lean = t.tilt[0].hypot(t.tilt[1]);
         let r1 = 0.2 * 2f64.sqrt();
         assert!((lean - 0.01 / r1).abs() < 1e-9, "contact-limited by leg 1: {lean}");
         assert!(t.tilt[0] < 0.0 && t.tilt[1] > 0.0);
-        // With the CoM on the diagonal there is no lean.
+        // With the CoM on the diagonal, or within the pad's half-width of it, there is no lean.
         let t = target(&s, &f, &[true, false, true, false], &Vector3::zeros(), 5.0, 9.81).unwrap();
+        assert_eq!(t.tilt, [0.0, 0.0]);
+        let t = target(&s, &f, &[true, false, true, false], &Vector3::new(-0.005, 0.005, 0.0), 5.0, 9.81).unwrap();
         assert_eq!(t.tilt, [0.0, 0.0]);
     }
 
@@ -335,10 +350,10 @@ mod tests {
         let mut f = feet();
         f[1].z = 0.0;
         f[3].z = 0.0;
-        let s = SwaySettings::default();
-        let com = Vector3::new(-0.01, 0.01, 0.0);
+        let s = SwaySettings { line_stiffness_nm_per_rad: 40.0, ..SwaySettings::default() };
+        let com = Vector3::new(-0.02, 0.02, 0.0);
         let t = target(&s, &f, &[true, false, true, false], &com, 5.0, 9.81).unwrap();
-        let e = 0.01 * 2f64.sqrt();
+        let e = 0.02 * 2f64.sqrt() - s.footrest_half_width_m;
         let expected = 5.0 * 9.81 * e / (s.line_stiffness_nm_per_rad - 5.0 * 9.81 * 0.3);
         assert!((t.tilt[0].hypot(t.tilt[1]) - expected).abs() < 1e-9);
     }
@@ -346,7 +361,7 @@ mod tests {
     #[test]
     fn no_foot_to_catch_a_large_lean_is_a_fall() {
         let f = feet();
-        let s = SwaySettings { line_stiffness_nm_per_rad: 0.0, ..SwaySettings::default() };
+        let s = SwaySettings::default();
         let r = target(&s, &f, &[true, false, true, false], &Vector3::new(0.0, 0.05, 0.0), 5.0, 9.81);
         // Legs 1 and 3 are at ground height: contact stops the lean at 0 instead of a fall.
         assert_eq!(r.unwrap().tilt, [0.0, 0.0]);
