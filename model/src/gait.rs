@@ -162,7 +162,9 @@ pub enum GaitError {
     #[error("gait parameter {field} = {value} is outside [{min}, {max}]")]
     OutOfRange { field: &'static str, value: f64, min: f64, max: f64 },
     /// The servo speed exceeds a joint servo's no-load speed.
-    #[error("servo speed {requested_rad_s:.4} rad/s exceeds the {joint:?} servo's no-load speed {max_rad_s:.4} rad/s")]
+    #[error(
+        "servo speed {requested_rad_s:.4} rad/s exceeds the {joint:?} servo's no-load speed {max_rad_s:.4} rad/s"
+    )]
     ServoTooFast { joint: Joint, requested_rad_s: f64, max_rad_s: f64 },
     /// A foot target of the gait is out of the leg's reach.
     #[error("leg {leg}: gait target out of reach by {distance_m:.4} m ({phase})")]
@@ -246,7 +248,11 @@ impl GaitParams {
         for joint in Joint::ALL {
             let max = servos.get(joint).no_load_speed_rad_s;
             if self.servo_speed_rad_s > max {
-                return Err(GaitError::ServoTooFast { joint, requested_rad_s: self.servo_speed_rad_s, max_rad_s: max });
+                return Err(GaitError::ServoTooFast {
+                    joint,
+                    requested_rad_s: self.servo_speed_rad_s,
+                    max_rad_s: max,
+                });
             }
         }
         if self.steps == 0 || self.steps > MAX_STEPS {
@@ -286,7 +292,12 @@ impl GaitParams {
         check("distance_m", distance_m, 1e-6, 1e4)?;
         let step = self.nominal_step_length_m(robot);
         if !step.is_finite() || step <= 0.0 {
-            return Err(GaitError::OutOfRange { field: "nominal step length", value: step, min: 0.0, max: f64::MAX });
+            return Err(GaitError::OutOfRange {
+                field: "nominal step length",
+                value: step,
+                min: 0.0,
+                max: f64::MAX,
+            });
         }
         let n = (distance_m / step - 1e-9).ceil().max(1.0);
         if n > MAX_STEPS as f64 {
@@ -357,12 +368,7 @@ impl JointSchedule {
     pub fn max_joint_speed_rad_s(&self) -> f64 {
         let mut max: f64 = 0.0;
         for w in self.joints.windows(2) {
-            for leg in 0..4 {
-                let (a, b) = (w[0][leg].to_array(), w[1][leg].to_array());
-                for j in 0..3 {
-                    max = max.max((b[j] - a[j]).abs());
-                }
-            }
+            max = max.max(max_delta(&w[0], &w[1]));
         }
         max / self.command_period_s
     }
@@ -384,7 +390,9 @@ fn check(field: &'static str, value: f64, min: f64, max: f64) -> Result<(), Gait
 pub(crate) fn ik_error(leg: usize, phase: &'static str, e: LegError) -> GaitError {
     match e {
         LegError::Unreachable { distance_m, .. } => GaitError::Unreachable { leg, phase, distance_m },
-        LegError::JointLimit { joint, value, min, max } => GaitError::JointLimit { leg, phase, joint, value, min, max },
+        LegError::JointLimit { joint, value, min, max } => {
+            GaitError::JointLimit { leg, phase, joint, value, min, max }
+        }
         other => GaitError::Geometry(other),
     }
 }
@@ -405,7 +413,12 @@ pub(crate) struct ScheduleBuilder {
 }
 
 impl ScheduleBuilder {
-    pub fn new(gait: &GaitParams, walk_direction_rad: f64, nominal_step_length_m: f64, rest_height_m: f64) -> Self {
+    pub fn new(
+        gait: &GaitParams,
+        walk_direction_rad: f64,
+        nominal_step_length_m: f64,
+        rest_height_m: f64,
+    ) -> Self {
         Self {
             step_limit_rad: gait.servo_speed_rad_s * gait.command_period_s,
             schedule: JointSchedule {
@@ -449,7 +462,12 @@ impl ScheduleBuilder {
         const PROBES: usize = 48;
         let base = self.schedule.joints.len();
         let Some(&origin) = self.schedule.joints.last() else {
-            return Err(GaitError::OutOfRange { field: "schedule length", value: 0.0, min: 1.0, max: f64::INFINITY });
+            return Err(GaitError::OutOfRange {
+                field: "schedule length",
+                value: 0.0,
+                min: 1.0,
+                max: f64::INFINITY,
+            });
         };
         let mut prev = path(0.0)?;
         let mut max_rate: f64 = 0.0;
@@ -474,8 +492,8 @@ impl ScheduleBuilder {
             if worst <= self.step_limit_rad * (1.0 + 1e-9) {
                 // The shared boundary command: feet on the ground for either phase.
                 let s = &mut self.schedule.stance[base - 1];
-                for leg in 0..4 {
-                    s[leg] |= contact.begin[leg];
+                for (flag, begin) in s.iter_mut().zip(contact.begin) {
+                    *flag |= begin;
                 }
                 return Ok(());
             }
@@ -572,16 +590,25 @@ mod tests {
         assert!(matches!(g.validate_ranges(&s), Err(GaitError::OutOfRange { field: "beta_init_rad", .. })));
         let mut g = GaitParams::paper_type2();
         g.command_period_s = 0.0;
-        assert!(matches!(g.validate_ranges(&s), Err(GaitError::OutOfRange { field: "command_period_s", .. })));
+        assert!(matches!(
+            g.validate_ranges(&s),
+            Err(GaitError::OutOfRange { field: "command_period_s", .. })
+        ));
         let mut g = GaitParams::paper_type2();
         g.steps = 0;
         assert!(matches!(g.validate_ranges(&s), Err(GaitError::OutOfRange { field: "steps", .. })));
         let mut g = GaitParams::paper_type2();
         g.type2.alpha_max_rad = -0.1;
-        assert!(matches!(g.validate_ranges(&s), Err(GaitError::OutOfRange { field: "type2.alpha_max_rad", .. })));
+        assert!(matches!(
+            g.validate_ranges(&s),
+            Err(GaitError::OutOfRange { field: "type2.alpha_max_rad", .. })
+        ));
         let mut g = GaitParams::paper_type1();
         g.type1.stroke_fraction = 1.5;
-        assert!(matches!(g.validate_ranges(&s), Err(GaitError::OutOfRange { field: "type1.stroke_fraction", .. })));
+        assert!(matches!(
+            g.validate_ranges(&s),
+            Err(GaitError::OutOfRange { field: "type1.stroke_fraction", .. })
+        ));
         let mut g = GaitParams::paper_type1();
         g.type1.spiral_compression = f64::INFINITY;
         assert!(matches!(g.validate_ranges(&s), Err(GaitError::NonFinite { .. })));
@@ -600,7 +627,10 @@ mod tests {
             other => panic!("expected ServoTooFast, got {other:?}"),
         }
         g.servo_speed_rad_s = -1.0;
-        assert!(matches!(g.validate_ranges(&s), Err(GaitError::OutOfRange { field: "servo_speed_rad_s", .. })));
+        assert!(matches!(
+            g.validate_ranges(&s),
+            Err(GaitError::OutOfRange { field: "servo_speed_rad_s", .. })
+        ));
     }
 
     #[test]

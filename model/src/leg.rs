@@ -126,7 +126,9 @@ pub enum LegError {
     #[error("{what} is not finite: {value}")]
     NonFinite { what: &'static str, value: f64 },
     /// The target is outside the leg's annular workspace; `distance_m` is how far outside (m).
-    #[error("target out of reach by {distance_m:.4} m (planar distance {planar_distance_m:.4} m, reach {min_reach_m:.4}–{max_reach_m:.4} m)")]
+    #[error(
+        "target out of reach by {distance_m:.4} m (planar distance {planar_distance_m:.4} m, reach {min_reach_m:.4}–{max_reach_m:.4} m)"
+    )]
     Unreachable { distance_m: f64, planar_distance_m: f64, min_reach_m: f64, max_reach_m: f64 },
     /// A joint angle is outside its limits.
     #[error("joint {joint:?} at {value:.4} rad is outside its limits [{min:.4}, {max:.4}]")]
@@ -284,7 +286,11 @@ impl LegGeometry {
             ("limits.gamma", self.limits.gamma),
         ] {
             if !r.min.is_finite() || !r.max.is_finite() || r.min >= r.max {
-                return Err(LegError::InvalidGeometry { field, value: r.min, reason: "need finite min < max" });
+                return Err(LegError::InvalidGeometry {
+                    field,
+                    value: r.min,
+                    reason: "need finite min < max",
+                });
             }
         }
         Ok(())
@@ -405,17 +411,7 @@ impl LegGeometry {
         let rho = self.shoulder_m + u;
         let (sa, ca) = q.alpha.sin_cos();
         let (s12, c12) = (q.beta + q.gamma).sin_cos();
-        Matrix3::new(
-            -rho * sa,
-            -v * ca,
-            -l2 * s12 * ca,
-            rho * ca,
-            -v * sa,
-            -l2 * s12 * sa,
-            0.0,
-            u,
-            l2 * c12,
-        )
+        Matrix3::new(-rho * sa, -v * ca, -l2 * s12 * ca, rho * ca, -v * sa, -l2 * s12 * sa, 0.0, u, l2 * c12)
     }
 
     /// Static torques the three servos must apply (N·m, servo order) to hold the leg still while
@@ -430,7 +426,8 @@ impl LegGeometry {
         let c1 = q.beta.cos();
         let c12 = (q.beta + q.gamma).cos();
         // Link centres at mid-length; the shoulder link is horizontal, so its weight loads no joint.
-        let dv_dbeta = g * (self.upper_arm_mass_kg * 0.5 * l1 * c1 + self.forearm_mass_kg * (l1 * c1 + 0.5 * l2 * c12));
+        let dv_dbeta =
+            g * (self.upper_arm_mass_kg * 0.5 * l1 * c1 + self.forearm_mass_kg * (l1 * c1 + 0.5 * l2 * c12));
         let dv_dgamma = g * self.forearm_mass_kg * 0.5 * l2 * c12;
         [-jt_f.x, dv_dbeta - jt_f.y, dv_dgamma - jt_f.z]
     }
@@ -466,7 +463,12 @@ impl Default for RobotGeometry {
     fn default() -> Self {
         Self {
             leg: LegGeometry::default(),
-            mount_yaw_rad: [45f64.to_radians(), 135f64.to_radians(), 225f64.to_radians(), 315f64.to_radians()],
+            mount_yaw_rad: [
+                45f64.to_radians(),
+                135f64.to_radians(),
+                225f64.to_radians(),
+                315f64.to_radians(),
+            ],
             mount_radius_m: 0.12,
             body_mass_kg: 2.5,
             gravity_m_s2: STANDARD_GRAVITY,
@@ -480,7 +482,11 @@ impl RobotGeometry {
         self.leg.validate()?;
         for value in self.mount_yaw_rad {
             if !value.is_finite() {
-                return Err(LegError::InvalidGeometry { field: "mount_yaw_rad", value, reason: "must be finite" });
+                return Err(LegError::InvalidGeometry {
+                    field: "mount_yaw_rad",
+                    value,
+                    reason: "must be finite",
+                });
             }
         }
         for (field, value) in [
@@ -533,7 +539,12 @@ impl RobotGeometry {
 
     /// Static servo torques of leg `leg` (N·m, servo order) for a ground force given in the body
     /// frame (N), with link gravity.
-    pub fn static_torques(&self, leg: usize, q: &JointAngles, ground_force: &Vec3) -> Result<[f64; 3], LegError> {
+    pub fn static_torques(
+        &self,
+        leg: usize,
+        q: &JointAngles,
+        ground_force: &Vec3,
+    ) -> Result<[f64; 3], LegError> {
         let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
         let local = rotate_z(-phi, ground_force);
         Ok(self.leg.static_torques(q, &local, self.gravity_m_s2))
@@ -678,9 +689,15 @@ mod tests {
             let mut b = q.to_array();
             a[joint.index()] += h;
             b[joint.index()] -= h;
-            let d = (g.forward(&JointAngles::from_array(a)) - g.forward(&JointAngles::from_array(b))) / (2.0 * h);
+            let d =
+                (g.forward(&JointAngles::from_array(a)) - g.forward(&JointAngles::from_array(b))) / (2.0 * h);
             for row in 0..3 {
-                assert!((j[(row, col)] - d[row]).abs() < 1e-8, "J[{row},{col}] = {} vs {}", j[(row, col)], d[row]);
+                assert!(
+                    (j[(row, col)] - d[row]).abs() < 1e-8,
+                    "J[{row},{col}] = {} vs {}",
+                    j[(row, col)],
+                    d[row]
+                );
             }
         }
     }
@@ -702,7 +719,8 @@ mod tests {
             let mut b = q.to_array();
             a[joint.index()] += h;
             b[joint.index()] -= h;
-            let dv = (potential(&JointAngles::from_array(a)) - potential(&JointAngles::from_array(b))) / (2.0 * h);
+            let dv =
+                (potential(&JointAngles::from_array(a)) - potential(&JointAngles::from_array(b))) / (2.0 * h);
             assert!((tau[joint.index()] - dv).abs() < 1e-6, "{joint:?}: {} vs {}", tau[joint.index()], dv);
         }
     }
@@ -742,8 +760,7 @@ mod tests {
         let mut g = leg();
         g.forearm_m = f64::NAN;
         assert!(matches!(g.validate(), Err(LegError::InvalidGeometry { field: "forearm_m", .. })));
-        let mut r = RobotGeometry::default();
-        r.body_mass_kg = -1.0;
+        let r = RobotGeometry { body_mass_kg: -1.0, ..RobotGeometry::default() };
         assert!(matches!(r.validate(), Err(LegError::InvalidGeometry { field: "body_mass_kg", .. })));
         assert!(RobotGeometry::default().validate().is_ok());
     }

@@ -303,7 +303,13 @@ impl Default for TrackingSettings {
 impl TrackingSettings {
     /// An ideal servo: no quantisation, deadband, backlash or noise (rate limit only).
     pub fn ideal() -> Self {
-        Self { quantise: false, deadband: false, backlash_rad: 0.0, noise_std_rad: 0.0, noise_correlation_s: 0.0 }
+        Self {
+            quantise: false,
+            deadband: false,
+            backlash_rad: 0.0,
+            noise_std_rad: 0.0,
+            noise_correlation_s: 0.0,
+        }
     }
 
     /// Check every field is finite and ≥ 0.
@@ -343,7 +349,11 @@ impl ServoTracker {
     /// the end of the period, rad.
     pub fn step<R: Rng + ?Sized>(&mut self, goal_rad: f64, dt: f64, rng: &mut R) -> Result<f64, ServoError> {
         if !dt.is_finite() || dt <= 0.0 {
-            return Err(ServoError::InvalidSetting { field: "dt", value: dt, reason: "must be finite and > 0" });
+            return Err(ServoError::InvalidSetting {
+                field: "dt",
+                value: dt,
+                reason: "must be finite and > 0",
+            });
         }
         let target = if self.settings.quantise {
             self.spec.quantise(goal_rad)?
@@ -409,7 +419,10 @@ mod tests {
         assert!((ServoSpec::mx28().resolution_rad().to_degrees() - 0.087_890_625).abs() < 1e-12);
         assert!((ServoSpec::ax12().resolution_rad().to_degrees() - 300.0 / 1024.0).abs() < 1e-12);
         let d = JointServos::default();
-        assert_eq!((d.alpha.model, d.beta.model, d.gamma.model), (ServoModel::Mx28, ServoModel::Mx106, ServoModel::Mx64));
+        assert_eq!(
+            (d.alpha.model, d.beta.model, d.gamma.model),
+            (ServoModel::Mx28, ServoModel::Mx106, ServoModel::Mx64)
+        );
     }
 
     #[test]
@@ -423,7 +436,10 @@ mod tests {
         assert_eq!(ax.rad_to_ticks(0.0).unwrap(), 512);
         assert_eq!(ax.rad_to_ticks(ax.max_rad()).unwrap(), 1023);
         assert!((ax.max_rad().to_degrees() - 511.0 * 300.0 / 1024.0).abs() < 1e-9);
-        assert!(matches!(ax.rad_to_ticks(150f64.to_radians()), Err(ServoError::OutOfRange { tick: 1024, .. })));
+        assert!(matches!(
+            ax.rad_to_ticks(150f64.to_radians()),
+            Err(ServoError::OutOfRange { tick: 1024, .. })
+        ));
         assert!(matches!(mx.rad_to_ticks(4.0), Err(ServoError::OutOfRange { tick, .. }) if tick > 4095));
         assert!(matches!(mx.rad_to_ticks(f64::NAN), Err(ServoError::NonFinite { .. })));
         // Round trip within half a tick.
@@ -473,7 +489,10 @@ mod tests {
         let ax = ServoSpec::ax12();
         let mut s = ServoTracker::new(ax, settings, 0.0, 5.0).unwrap();
         assert_eq!(s.step(ax.resolution_rad(), 1.0, &mut rng).unwrap(), 0.0);
-        assert!((s.step(2.0 * ax.resolution_rad(), 1.0, &mut rng).unwrap() - 2.0 * ax.resolution_rad()).abs() < 1e-12);
+        assert!(
+            (s.step(2.0 * ax.resolution_rad(), 1.0, &mut rng).unwrap() - 2.0 * ax.resolution_rad()).abs()
+                < 1e-12
+        );
     }
 
     #[test]
@@ -494,7 +513,8 @@ mod tests {
 
     #[test]
     fn noise_is_seeded_and_has_the_requested_spread() {
-        let settings = TrackingSettings { noise_std_rad: 0.01, noise_correlation_s: 0.1, ..TrackingSettings::ideal() };
+        let settings =
+            TrackingSettings { noise_std_rad: 0.01, noise_correlation_s: 0.1, ..TrackingSettings::ideal() };
         let run = |seed| {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let mut s = ServoTracker::new(ServoSpec::mx106(), settings, 0.0, 1.0).unwrap();

@@ -98,7 +98,7 @@ pub struct WalkMetrics {
     pub step_length_std_m: f64,
     /// The step length the geometry predicts, m.
     pub nominal_step_length_m: f64,
-    /// Distance covered along the commanded line, m.
+    /// Distance covered along the commanded line by the level pose at the end, m.
     pub distance_m: f64,
     /// Duration of the walk, s.
     pub duration_s: f64,
@@ -272,7 +272,14 @@ fn prepare(cfg: &WalkerConfig, gait: &GaitParams) -> Result<JointSchedule, WalkE
 }
 
 trait Recorder {
-    fn record(&mut self, pose: BodyPose, q: &[JointAngles; 4], tau: &[[f64; 3]; 4], stance: [bool; 4], slip: f64);
+    fn record(
+        &mut self,
+        pose: BodyPose,
+        q: &[JointAngles; 4],
+        tau: &[[f64; 3]; 4],
+        stance: [bool; 4],
+        slip: f64,
+    );
 }
 
 struct NoRecording;
@@ -290,7 +297,14 @@ struct Recording {
 }
 
 impl Recorder for Recording {
-    fn record(&mut self, pose: BodyPose, q: &[JointAngles; 4], tau: &[[f64; 3]; 4], stance: [bool; 4], slip: f64) {
+    fn record(
+        &mut self,
+        pose: BodyPose,
+        q: &[JointAngles; 4],
+        tau: &[[f64; 3]; 4],
+        stance: [bool; 4],
+        slip: f64,
+    ) {
         self.body.push(pose);
         self.joints.push(*q);
         self.torques_nm.push(*tau);
@@ -338,7 +352,12 @@ fn run<R: Recorder>(
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut trackers: [[ServoTracker; 3]; 4] = {
         let mk = |leg: usize, joint: Joint| {
-            ServoTracker::new(*cfg.servos.get(joint), cfg.tracking, first[leg].get(joint), schedule.servo_speed_rad_s)
+            ServoTracker::new(
+                *cfg.servos.get(joint),
+                cfg.tracking,
+                first[leg].get(joint),
+                schedule.servo_speed_rad_s,
+            )
         };
         [
             [mk(0, Joint::Alpha)?, mk(0, Joint::Beta)?, mk(0, Joint::Gamma)?],
@@ -347,11 +366,8 @@ fn run<R: Recorder>(
             [mk(3, Joint::Alpha)?, mk(3, Joint::Beta)?, mk(3, Joint::Gamma)?],
         ]
     };
-    let stall = [
-        cfg.servos.alpha.stall_torque_nm,
-        cfg.servos.beta.stall_torque_nm,
-        cfg.servos.gamma.stall_torque_nm,
-    ];
+    let stall =
+        [cfg.servos.alpha.stall_torque_nm, cfg.servos.beta.stall_torque_nm, cfg.servos.gamma.stall_torque_nm];
     let phis = robot.mount_yaw_rad;
     let yaw0 = -schedule.walk_direction_rad;
     let walk_dir = [schedule.walk_direction_rad.cos(), schedule.walk_direction_rad.sin()];
@@ -445,7 +461,8 @@ fn run<R: Recorder>(
         let position =
             Vec3::new(pose.x + c * shift[0] - s * shift[1], pose.y + s * shift[0] + c * shift[1], pose.z);
         let lean = sway_state.tilt[0].hypot(sway_state.tilt[1]);
-        let body = BodyPose { t, position, yaw: pose.yaw, roll: -sway_state.tilt[1], pitch: sway_state.tilt[0] };
+        let body =
+            BodyPose { t, position, yaw: pose.yaw, roll: -sway_state.tilt[1], pitch: sway_state.tilt[0] };
 
         // Metrics.
         stats.n += 1;
@@ -466,17 +483,20 @@ fn run<R: Recorder>(
         stats.sway_lon_sq += lon * lon;
         while boundary.peek().is_some_and(|&b| b.min(n_samples - 1) == k) {
             boundary.next();
+            // Steps are measured on the level pose: the sway is a transient lean, not progress.
+            let level = Vec3::new(pose.x, pose.y, pose.z);
             if let Some(prev) = stats.last_boundary {
-                let d = (position.x - prev.x).hypot(position.y - prev.y);
+                let d = (level.x - prev.x).hypot(level.y - prev.y);
                 stats.steps_n += 1;
                 stats.step_sum += d;
                 stats.step_sq += d * d;
             }
-            stats.last_boundary = Some(position);
+            stats.last_boundary = Some(level);
         }
         rec.record(body, &q, &tau, stance, slip);
         if k + 1 == n_samples {
-            return Ok(finish(cfg, gait, schedule, &stats, position, t));
+            // The end point is the level pose: the robot has stopped, its lean is a transient.
+            return Ok(finish(cfg, gait, schedule, &stats, Vec3::new(pose.x, pose.y, pose.z), t));
         }
     }
     Err(WalkError::Config { field: "schedule length", value: 0.0 })
@@ -534,31 +554,226 @@ fn finish(
 }
 
 #[cfg(test)]
-mod explore {
+mod tests {
     use super::*;
-    use crate::gait::{GaitType, Type2Compensation};
+    use crate::gait::{Type2Compensation, type2};
+
+    fn one_metre(gait: GaitParams, cfg: &WalkerConfig) -> GaitParams {
+        gait.covering(&cfg.robot, 1.0).unwrap()
+    }
+
+    fn noise_free() -> WalkerConfig {
+        WalkerConfig { tracking: TrackingSettings::ideal(), ..WalkerConfig::default() }
+    }
 
     #[test]
-    fn print_metrics() {
-        let robot = RobotGeometry::default();
-        let k0 = WalkerConfig::default();
-        let mut k0_1cm = k0;
-        k0_1cm.tracking.noise_std_rad = 0.0;
-        for (name, cfg) in [("k0", k0), ("k0-nonoise", k0_1cm)] {
-            for gt in [GaitType::Type1, GaitType::Type2] {
-                for comp in [Type2Compensation::PaperXi, Type2Compensation::ExactIk] {
-                    for beta in [30.0f64, 45.0] {
-                        let mut g = if gt == GaitType::Type1 { GaitParams::paper_type1() } else { GaitParams::paper_type2() };
-                        g.beta_init_rad = beta.to_radians();
-                        g.type2.compensation = comp;
-                        let g = g.covering(&robot, 1.0).unwrap();
-                        match simulate_walk_metrics(&cfg, &g) {
-                            Ok(m) => println!("{name} {gt:?} {comp:?} b{beta}: {m:?}"),
-                            Err(e) => println!("{name} {gt:?} {comp:?} b{beta}: ERR {e}"),
-                        }
-                    }
-                }
+    fn noise_free_type2_walk_is_straight_with_the_predicted_step() {
+        let cfg = noise_free();
+        for comp in [Type2Compensation::PaperXi, Type2Compensation::ExactIk] {
+            let mut g = GaitParams::paper_type2();
+            g.type2.compensation = comp;
+            let g = one_metre(g, &cfg);
+            let r = simulate_walk(&cfg, &g).unwrap();
+            let m = r.metrics;
+            let predicted = type2::step_length_m(&cfg.robot, &g);
+            assert!(m.max_crosstrack_m < 1e-9, "{comp:?}: crosstrack {}", m.max_crosstrack_m);
+            assert!(m.yaw_max_abs_rad < 1e-9, "{comp:?}: yaw {}", m.yaw_max_abs_rad);
+            assert!(
+                (m.mean_step_length_m - predicted).abs() < 1e-6,
+                "{comp:?}: {} vs {predicted}",
+                m.mean_step_length_m
+            );
+            assert!(m.step_length_std_m < 1e-6);
+            assert!(m.distance_m >= 1.0 && (m.distance_m - predicted * g.steps as f64).abs() < 1e-6);
+            assert!(m.end_error_m < 1e-6);
+            assert_eq!(r.body.len(), r.schedule.len() + 1);
+            assert_eq!(r.joints.len(), r.body.len());
+            assert_eq!(r.torques_nm.len(), r.body.len());
+        }
+        // The step the geometry predicts at the paper's best setting: 2·ρ(30°)·sin 30° = ρ(30°).
+        let g = GaitParams::paper_type2();
+        let rho = 0.093 + 0.154 * (45f64 + 13.826).to_radians().cos();
+        assert!((type2::step_length_m(&cfg.robot, &g) - rho).abs() < 1e-4);
+    }
+
+    #[test]
+    fn quantised_noise_free_walks_stay_within_a_millimetre() {
+        let cfg = WalkerConfig {
+            tracking: TrackingSettings { quantise: true, deadband: true, ..TrackingSettings::ideal() },
+            ..WalkerConfig::default()
+        };
+        let m = simulate_walk_metrics(&cfg, &one_metre(GaitParams::paper_type2(), &cfg)).unwrap();
+        assert!(m.max_crosstrack_m < 1e-3, "{}", m.max_crosstrack_m);
+    }
+
+    #[test]
+    fn ideal_type1_walk_is_straight_with_the_stroke_as_step() {
+        let cfg = WalkerConfig::ideal();
+        let g = one_metre(GaitParams::paper_type1(), &cfg);
+        let m = simulate_walk_metrics(&cfg, &g).unwrap();
+        assert!(m.max_crosstrack_m < 1e-9 && m.yaw_max_abs_rad < 1e-9);
+        assert!(m.max_foot_slip_m < 1e-9, "slip {}", m.max_foot_slip_m);
+        let stroke = 0.8 * 0.9 * cfg.robot.leg.stance_extent(g.beta_init_rad);
+        assert!((m.mean_step_length_m - stroke).abs() < 1e-9);
+        assert_eq!(m.sway_rms_rad, 0.0);
+    }
+
+    #[test]
+    fn servos_realise_each_command_one_period_later() {
+        let cfg = WalkerConfig::ideal();
+        let mut g = GaitParams::paper_type2();
+        g.steps = 1;
+        let r = simulate_walk(&cfg, &g).unwrap();
+        for k in 0..r.schedule.len() {
+            for leg in 0..4 {
+                let (a, b) = (r.schedule.joints[k][leg], r.joints[k + 1][leg]);
+                assert!((a.alpha - b.alpha).abs() < 1e-12 && (a.beta - b.beta).abs() < 1e-12);
+                assert!((a.gamma - b.gamma).abs() < 1e-12);
             }
         }
+    }
+
+    #[test]
+    fn servo_speed_above_a_joint_servo_is_rejected() {
+        let mut cfg = WalkerConfig::ideal();
+        let g = GaitParams::paper_type2();
+        cfg.servos.alpha.no_load_speed_rad_s = 0.5 * g.servo_speed_rad_s;
+        assert!(matches!(
+            simulate_walk(&cfg, &g),
+            Err(WalkError::Gait(GaitError::ServoTooFast { joint: Joint::Alpha, .. }))
+        ));
+    }
+
+    #[test]
+    fn type1_sways_more_than_type2() {
+        let mut t1_lat = 0.0;
+        let mut t2_lat = 0.0;
+        let mut t1_total = 0.0;
+        let mut t2_total = 0.0;
+        for seed in 0..4 {
+            let cfg = WalkerConfig::default().with_seed(seed);
+            let m1 = simulate_walk_metrics(&cfg, &one_metre(GaitParams::paper_type1(), &cfg)).unwrap();
+            let m2 = simulate_walk_metrics(&cfg, &one_metre(GaitParams::paper_type2(), &cfg)).unwrap();
+            t1_lat += m1.sway_lateral_rms_rad / 4.0;
+            t2_lat += m2.sway_lateral_rms_rad / 4.0;
+            t1_total += m1.sway_rms_rad / 4.0;
+            t2_total += m2.sway_rms_rad / 4.0;
+        }
+        // The trot rocks across its path on the diagonal support; the type-2 step leans only along
+        // it, during the push, onto its lifted legs.
+        assert!(t1_lat > 0.01, "type 1 lateral sway {t1_lat}");
+        assert!(t1_lat > 10.0 * t2_lat, "lateral sway: type 1 {t1_lat} vs type 2 {t2_lat}");
+        assert!(t1_total > 0.0 && t2_total > 0.0);
+    }
+
+    #[test]
+    fn type2_lean_is_limited_by_the_swing_height() {
+        let cfg = noise_free();
+        let mut low = one_metre(GaitParams::paper_type2(), &cfg);
+        low.type2.swing_height_m = 0.01;
+        let mut high = low;
+        high.type2.swing_height_m = 0.04;
+        let a = simulate_walk_metrics(&cfg, &low).unwrap();
+        let b = simulate_walk_metrics(&cfg, &high).unwrap();
+        assert!(b.sway_max_rad > 2.0 * a.sway_max_rad, "{} vs {}", b.sway_max_rad, a.sway_max_rad);
+    }
+
+    #[test]
+    fn deterministic_for_a_seed() {
+        let cfg = WalkerConfig::default().with_seed(42);
+        let g = one_metre(GaitParams::paper_type2(), &cfg);
+        let a = simulate_walk(&cfg, &g).unwrap();
+        let b = simulate_walk(&cfg, &g).unwrap();
+        assert_eq!(a, b);
+        let c = simulate_walk(&cfg.with_seed(43), &g).unwrap();
+        assert_ne!(a.body, c.body);
+        assert_eq!(simulate_walk_metrics(&cfg, &g).unwrap(), a.metrics);
+    }
+
+    #[test]
+    fn torques_stay_within_stall_for_the_paper_defaults() {
+        let cfg = WalkerConfig::default();
+        for g in [GaitParams::paper_type2(), GaitParams::paper_type1()] {
+            let g = one_metre(g, &cfg);
+            let r = simulate_walk(&cfg, &g).unwrap();
+            let m = r.metrics;
+            assert!(m.torque_within_margin && m.max_torque_ratio < cfg.torque_margin, "{:?}: {m:?}", g.gait);
+            // The upper arm carries the largest share of the weight.
+            assert_eq!(m.max_torque_servo.joint, Joint::Beta, "{:?}", g.gait);
+            let series = r.torque_series(m.max_torque_servo);
+            let peak = series.iter().fold(0.0f64, |a, t| a.max(t.abs()));
+            assert!((peak - m.max_torque_nm).abs() < 1e-12);
+            assert!(peak / cfg.servos.beta.stall_torque_nm > 0.1, "a real load: {peak} N·m");
+        }
+    }
+
+    #[test]
+    fn paper_xi_slips_where_exact_ik_does_not() {
+        let cfg = WalkerConfig::ideal();
+        let paper = one_metre(GaitParams::paper_type2(), &cfg);
+        let mut exact = paper;
+        exact.type2.compensation = Type2Compensation::ExactIk;
+        let mp = simulate_walk_metrics(&cfg, &paper).unwrap();
+        let me = simulate_walk_metrics(&cfg, &exact).unwrap();
+        assert!(mp.max_foot_slip_m > 0.03, "paper ξ slip {}", mp.max_foot_slip_m);
+        assert!(me.max_foot_slip_m < 1e-9, "exact slip {}", me.max_foot_slip_m);
+    }
+
+    #[test]
+    fn bad_configuration_is_a_typed_error() {
+        let g = GaitParams::paper_type2();
+        let cfg = WalkerConfig { torque_margin: 0.0, ..WalkerConfig::default() };
+        assert!(matches!(simulate_walk(&cfg, &g), Err(WalkError::Config { field: "torque_margin", .. })));
+        let cfg = WalkerConfig { torque_margin: f64::NAN, ..WalkerConfig::default() };
+        assert!(matches!(simulate_walk(&cfg, &g), Err(WalkError::Config { .. })));
+        let mut cfg = WalkerConfig::default();
+        cfg.sway.substeps = 0;
+        assert!(matches!(
+            simulate_walk_metrics(&cfg, &g),
+            Err(WalkError::Config { field: "sway.substeps", .. })
+        ));
+        let mut cfg = WalkerConfig::default();
+        cfg.tracking.noise_std_rad = -1.0;
+        assert!(matches!(simulate_walk(&cfg, &g), Err(WalkError::Servo(_))));
+        let mut bad = g;
+        bad.beta_init_rad = f64::NAN;
+        assert!(matches!(
+            simulate_walk(&WalkerConfig::default(), &bad),
+            Err(WalkError::Gait(GaitError::NonFinite { field: "beta_init_rad", .. }))
+        ));
+        let mut cfg = WalkerConfig::default();
+        cfg.robot.leg.upper_arm_m = -0.1;
+        assert!(matches!(simulate_walk(&cfg, &g), Err(WalkError::Leg(_))));
+    }
+
+    #[test]
+    fn a_lean_past_the_fall_limit_is_reported() {
+        let mut cfg = noise_free();
+        cfg.sway.max_tilt_rad = 1e-4;
+        let g = GaitParams::paper_type1();
+        assert!(matches!(simulate_walk_metrics(&cfg, &g), Err(WalkError::TipsOver { .. })));
+    }
+
+    /// Paper Table IV (1 m, type 2, with noise): mean / max crosstrack 0.027 / 0.104 m at β 30°,
+    /// 0.021 / 0.048 m at β 45°. The simulation is compared, not fitted; the figures are in the
+    /// report. What must hold: finite figures, and the paper's ordering (β 30° worse than 45°).
+    #[test]
+    fn table_iv_comparison() {
+        let mut rows = Vec::new();
+        for beta in [30.0f64, 45.0] {
+            let (mut mean, mut max) = (0.0, 0.0);
+            for seed in 0..4 {
+                let cfg = WalkerConfig::default().with_seed(seed);
+                let mut g = GaitParams::paper_type2();
+                g.beta_init_rad = beta.to_radians();
+                let m = simulate_walk_metrics(&cfg, &one_metre(g, &cfg)).unwrap();
+                assert!(m.mean_crosstrack_m.is_finite() && m.max_crosstrack_m.is_finite());
+                mean += m.mean_crosstrack_m / 4.0;
+                max += m.max_crosstrack_m / 4.0;
+            }
+            println!("Table IV sim, type 2, beta {beta}: mean {mean:.4} m, max {max:.4} m");
+            rows.push((mean, max));
+        }
+        assert!(rows[0].0 > rows[1].0, "β 30° should track worse than 45°: {rows:?}");
     }
 }

@@ -26,7 +26,13 @@ pub fn stroke_m(robot: &RobotGeometry, gait: &GaitParams) -> f64 {
 
 /// The body-frame foot position of leg `leg` at phase `lambda` ∈ [0, 1] of its stance
 /// (`in_stance`) or its swing.
-pub fn foot_target(robot: &RobotGeometry, gait: &GaitParams, leg: usize, in_stance: bool, lambda: f64) -> Vec3 {
+pub fn foot_target(
+    robot: &RobotGeometry,
+    gait: &GaitParams,
+    leg: usize,
+    in_stance: bool,
+    lambda: f64,
+) -> Vec3 {
     let loop_ = Loop::new(robot, gait);
     loop_.foot(robot, leg, in_stance, lambda)
 }
@@ -57,7 +63,10 @@ impl Loop {
         } else {
             let u = 1.0 - lambda;
             let angle = PI - PI * u;
-            (self.x_f - u * self.stroke * angle.cos(), u * self.compression * self.x_f * angle.sin() - self.height)
+            (
+                self.x_f - u * self.stroke * angle.cos(),
+                u * self.compression * self.x_f * angle.sin() - self.height,
+            )
         }
     }
 
@@ -70,7 +79,8 @@ impl Loop {
     fn foot(&self, robot: &RobotGeometry, leg: usize, in_stance: bool, lambda: f64) -> Vec3 {
         let phi = robot.mount_yaw_rad[leg];
         let reach = robot.mount_radius_m + robot.leg.shoulder_m;
-        let (x, z) = if phi.cos() > 0.0 { self.front(in_stance, lambda) } else { self.hind(in_stance, lambda) };
+        let (x, z) =
+            if phi.cos() > 0.0 { self.front(in_stance, lambda) } else { self.hind(in_stance, lambda) };
         Vector3::new(reach * phi.cos() + x, reach * phi.sin(), z)
     }
 }
@@ -110,8 +120,8 @@ pub(crate) fn build(robot: &RobotGeometry, gait: &GaitParams) -> Result<JointSch
         };
         if step == 0 {
             builder.push(path(0.0)?, all);
-            for leg in 0..4 {
-                let p = lp.foot(robot, leg, stance[leg], 0.0);
+            for (leg, &on_ground) in stance.iter().enumerate() {
+                let p = lp.foot(robot, leg, on_ground, 0.0);
                 builder.foothold(0, leg, Vector3::new(p.x, p.y, 0.0));
             }
         }

@@ -15,7 +15,8 @@ use std::f64::consts::FRAC_PI_2;
 use nalgebra::Vector3;
 
 use super::{
-    GaitError, GaitParams, GaitType, JointSchedule, PhaseContact, ScheduleBuilder, Type2Compensation, ik_error, xi,
+    GaitError, GaitParams, GaitType, JointSchedule, PhaseContact, ScheduleBuilder, Type2Compensation,
+    ik_error, xi,
 };
 use crate::Vec3;
 use crate::leg::{JointAngles, RobotGeometry, rotate_z, wrap_angle};
@@ -92,7 +93,13 @@ impl Step<'_> {
 
     /// Joint angles of the front or back leg with its foot `lift` above a ground `height` below
     /// the body.
-    fn lifted(&self, leg: usize, height: f64, lift: f64, phase: &'static str) -> Result<JointAngles, GaitError> {
+    fn lifted(
+        &self,
+        leg: usize,
+        height: f64,
+        lift: f64,
+        phase: &'static str,
+    ) -> Result<JointAngles, GaitError> {
         let rho0 = self.robot.leg.shoulder_m + self.robot.leg.upper_arm_m * self.gait.beta_init_rad.cos();
         let p = Vector3::new(rho0, 0.0, -height + lift);
         self.robot.leg.inverse_within_limits(&p).map_err(|e| ik_error(leg, phase, e))
@@ -232,9 +239,8 @@ mod tests {
         gait.steps = 1;
         let sched = generate_schedule(&robot, &JointServos::default(), &gait).unwrap();
         // During the push the two fulcrum feet keep their distance and height.
-        let pushes: Vec<usize> = (0..sched.len())
-            .filter(|&k| sched.stance[k] == [false, true, false, true])
-            .collect();
+        let pushes: Vec<usize> =
+            (0..sched.len()).filter(|&k| sched.stance[k] == [false, true, false, true]).collect();
         assert!(!pushes.is_empty());
         let dist = |k: usize| {
             let l = robot.foot_position(LEFT, &sched.joints[k][LEFT]).unwrap();
@@ -244,7 +250,9 @@ mod tests {
         let (d0, _, _) = dist(pushes[0]);
         for &k in &pushes {
             let (d, zl, zr) = dist(k);
-            assert!((d - d0).abs() < 1e-9 && (zl + sched.rest_height_m).abs() < 1e-9 && (zr - zl).abs() < 1e-9);
+            assert!(
+                (d - d0).abs() < 1e-9 && (zl + sched.rest_height_m).abs() < 1e-9 && (zr - zl).abs() < 1e-9
+            );
         }
     }
 
@@ -262,9 +270,8 @@ mod tests {
             let r = robot.foot_position(RIGHT, &sched.joints[k][RIGHT]).unwrap();
             (l - r).norm()
         };
-        let pushes: Vec<usize> = (0..sched.len())
-            .filter(|&k| sched.stance[k] == [false, true, false, true])
-            .collect();
+        let pushes: Vec<usize> =
+            (0..sched.len()).filter(|&k| sched.stance[k] == [false, true, false, true]).collect();
         let mid = pushes[pushes.len() / 2];
         assert!(span(mid) > span(pushes[0]) + 0.05, "mid {} vs start {}", span(mid), span(pushes[0]));
     }

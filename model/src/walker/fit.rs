@@ -34,7 +34,12 @@ impl LevelPose {
 
 /// Fit the pose to the feet with `use_[j]` set. With one foot the yaw is kept from `previous`;
 /// with none, `previous` is returned. Returns the pose and the largest residual (m).
-pub(crate) fn fit(body: &[Vec3; 4], world: &[Vec3; 4], use_: &[bool; 4], previous: &LevelPose) -> (LevelPose, f64) {
+pub(crate) fn fit(
+    body: &[Vec3; 4],
+    world: &[Vec3; 4],
+    use_: &[bool; 4],
+    previous: &LevelPose,
+) -> (LevelPose, f64) {
     let mut n = 0.0;
     let (mut bx, mut by, mut ax, mut ay, mut dz) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for j in 0..4 {

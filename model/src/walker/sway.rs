@@ -114,7 +114,10 @@ impl SwaySettings {
         if !self.damping_ratio.is_finite() || self.damping_ratio < 0.0 {
             return Err(("sway.damping_ratio", self.damping_ratio));
         }
-        if !self.max_tilt_rad.is_finite() || self.max_tilt_rad <= 0.0 || self.max_tilt_rad >= std::f64::consts::FRAC_PI_2 {
+        if !self.max_tilt_rad.is_finite()
+            || self.max_tilt_rad <= 0.0
+            || self.max_tilt_rad >= std::f64::consts::FRAC_PI_2
+        {
             return Err(("sway.max_tilt_rad", self.max_tilt_rad));
         }
         if self.substeps == 0 || self.substeps > 1000 {
@@ -276,7 +279,8 @@ fn convex_hull(input: &[[f64; 2]]) -> Hull {
     let n = input.len().min(4);
     p[..n].copy_from_slice(&input[..n]);
     p[..n].sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
-    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
+    let cross =
+        |o: [f64; 2], a: [f64; 2], b: [f64; 2]| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]);
     let mut h = [[0.0; 2]; 8];
     let mut k = 0usize;
     for &pt in &p[..n] {
@@ -316,12 +320,20 @@ mod tests {
 
     #[test]
     fn inside_the_polygon_the_body_stays_level() {
-        let t = target(&SwaySettings::default(), &feet(), &[true; 4], &Vector3::new(0.05, 0.0, 0.0), 5.0, 9.81)
-            .unwrap();
+        let t =
+            target(&SwaySettings::default(), &feet(), &[true; 4], &Vector3::new(0.05, 0.0, 0.0), 5.0, 9.81)
+                .unwrap();
         assert_eq!(t.tilt, [0.0, 0.0]);
         // Three feet, CoM inside the triangle.
-        let t = target(&SwaySettings::default(), &feet(), &[true, true, false, true], &Vector3::new(0.05, 0.0, 0.0), 5.0, 9.81)
-            .unwrap();
+        let t = target(
+            &SwaySettings::default(),
+            &feet(),
+            &[true, true, false, true],
+            &Vector3::new(0.05, 0.0, 0.0),
+            5.0,
+            9.81,
+        )
+        .unwrap();
         assert_eq!(t.tilt, [0.0, 0.0]);
     }
 
@@ -341,7 +353,8 @@ mod tests {
         // With the CoM on the diagonal, or within the pad's half-width of it, there is no lean.
         let t = target(&s, &f, &[true, false, true, false], &Vector3::zeros(), 5.0, 9.81).unwrap();
         assert_eq!(t.tilt, [0.0, 0.0]);
-        let t = target(&s, &f, &[true, false, true, false], &Vector3::new(-0.005, 0.005, 0.0), 5.0, 9.81).unwrap();
+        let t = target(&s, &f, &[true, false, true, false], &Vector3::new(-0.005, 0.005, 0.0), 5.0, 9.81)
+            .unwrap();
         assert_eq!(t.tilt, [0.0, 0.0]);
     }
 
@@ -368,7 +381,9 @@ mod tests {
         let mut high = f;
         high[1].z = 1.0;
         high[3].z = 1.0;
-        assert!(target(&s, &high, &[true, false, true, false], &Vector3::new(0.0, 0.05, 0.0), 5.0, 9.81).is_err());
+        assert!(
+            target(&s, &high, &[true, false, true, false], &Vector3::new(0.0, 0.05, 0.0), 5.0, 9.81).is_err()
+        );
     }
 
     #[test]
