@@ -301,9 +301,10 @@ impl DroneFleet {
     fn substep(&mut self) {
         let (p00, p01, p10, p11) = (self.phi[(0, 0)], self.phi[(0, 1)], self.phi[(1, 0)], self.phi[(1, 1)]);
         let h = self.h;
-        let inv_h = 1.0 / h;
-        let a_max = self.params.a_max;
+        let dv_max = self.params.a_max * h;
+        let dv_max2 = dv_max * dv_max;
         let v_max = self.params.v_max;
+        let v_max2 = v_max * v_max;
         let [px, py, pz] = &mut self.pos;
         let [vx, vy, vz] = &mut self.vel;
         let [cx, cy, cz] = &self.cmd;
@@ -319,12 +320,13 @@ impl DroneFleet {
             let (xx, xy, xz) =
                 (cx[i] + p00 * ex + p01 * ux, cy[i] + p00 * ey + p01 * uy, cz[i] + p00 * ez + p01 * uz);
             // Limits, branch-free so the loop vectorises: scale the velocity change, then the speed.
+            // Compare squared norms; the square root is only needed on the limit.
             let (dx, dy, dz) = (nx - ux, ny - uy, nz - uz);
-            let acc = (dx * dx + dy * dy + dz * dz).sqrt() * inv_h;
-            let sa = if acc > a_max { a_max / acc } else { 1.0 };
+            let dv2 = dx * dx + dy * dy + dz * dz;
+            let sa = if dv2 > dv_max2 { dv_max / dv2.sqrt() } else { 1.0 };
             let (lx, ly, lz) = (ux + dx * sa, uy + dy * sa, uz + dz * sa);
-            let speed = (lx * lx + ly * ly + lz * lz).sqrt();
-            let sv = if speed > v_max { v_max / speed } else { 1.0 };
+            let speed2 = lx * lx + ly * ly + lz * lz;
+            let sv = if speed2 > v_max2 { v_max / speed2.sqrt() } else { 1.0 };
             let (lx, ly, lz) = (lx * sv, ly * sv, lz * sv);
             let limited = sa < 1.0 || sv < 1.0;
             let half = 0.5 * h;

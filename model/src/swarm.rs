@@ -505,6 +505,7 @@ impl Simulator {
         let noise = self.config.drone.noise_std > 0.0;
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed);
         self.reset_state()?;
+        let inv_dt = 1.0 / dt;
         let mut last_dir: Option<Vec3> = None;
         for k in 0..steps {
             let t = self.times[k];
@@ -528,9 +529,8 @@ impl Simulator {
             // Nominal setpoints.
             match &self.control {
                 Control::Impedance(c) => {
-                    for i in 0..n {
-                        self.buf.setpoints[i] = self.buf.anchors[i] + c.displacement.get(i);
-                    }
+                    let b = &mut self.buf;
+                    c.displacement.add_to(&b.anchors, &mut b.setpoints);
                 }
                 Control::Apf(c) => {
                     let b = &mut self.buf;
@@ -583,11 +583,13 @@ impl Simulator {
                 if at_rest && let Some(d) = last_dir {
                     b.overshoot[i] = b.overshoot[i].max(e.dot(&d));
                 }
+                // Squared rates here; square roots once in `finish_metrics`.
                 if k >= 1 {
-                    let v = (b.setpoints[i] - b.prev_setpoints[i]) / dt;
-                    b.sp_speed_max[i] = b.sp_speed_max[i].max(v.norm());
+                    let v = (b.setpoints[i] - b.prev_setpoints[i]) * inv_dt;
+                    b.sp_speed_max[i] = b.sp_speed_max[i].max(v.norm_squared());
                     if k >= 2 {
-                        b.sp_accel_max[i] = b.sp_accel_max[i].max(((v - b.prev_sp_vel[i]) / dt).norm());
+                        let a = (v - b.prev_sp_vel[i]) * inv_dt;
+                        b.sp_accel_max[i] = b.sp_accel_max[i].max(a.norm_squared());
                     }
                     b.prev_sp_vel[i] = v;
                 }
@@ -667,8 +669,8 @@ impl Simulator {
                 mean_speed: b.speed_sum[i] / steps as f64,
                 response_delay: delay,
                 overshoot: b.overshoot[i],
-                max_setpoint_speed: b.sp_speed_max[i],
-                max_setpoint_accel: b.sp_accel_max[i],
+                max_setpoint_speed: b.sp_speed_max[i].sqrt(),
+                max_setpoint_accel: b.sp_accel_max[i].sqrt(),
             });
         }
         let fold = |f: fn(&DroneMetrics) -> f64| per_drone.iter().map(f).fold(0.0, f64::max);

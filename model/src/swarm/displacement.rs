@@ -56,6 +56,8 @@ pub(crate) enum Displacement {
         zv: [Vec<f64>; 3],
         /// Δx per axis, refreshed after every step.
         out: [Vec<f64>; 3],
+        /// Axes that have seen input since the reset (an idle axis stays exactly zero).
+        active: [bool; 3],
     },
     Sparse(Box<Sparse>),
 }
@@ -75,13 +77,16 @@ pub(crate) struct Sparse {
     h: f64,
     x: [Vec<f64>; 3],
     v: [Vec<f64>; 3],
+    /// (lower, upper) coefficients of a tridiagonal L_g, when the links allow it.
+    band: Option<(Vec<f64>, Vec<f64>)>,
     // RK4 scratch.
-    xs: Vec<f64>,
     vs: Vec<f64>,
     w: Vec<f64>,
     ax: Vec<f64>,
     sum_x: Vec<f64>,
     sum_v: Vec<f64>,
+    /// Axes that have seen input since the reset (an idle axis stays exactly zero).
+    active: [bool; 3],
 }
 
 /// The topology's cached spectral data, so new impedance parameters do not re-decompose L_g.
@@ -118,6 +123,7 @@ impl Displacement {
             z: std::array::from_fn(|_| vec![0.0; n]),
             zv: std::array::from_fn(|_| vec![0.0; n]),
             out: std::array::from_fn(|_| vec![0.0; n]),
+            active: [false; 3],
         })
     }
 
@@ -135,6 +141,16 @@ impl Displacement {
         let b = topology.leader_links();
         let diag = (0..n).map(|i| (offsets[i + 1] - offsets[i]) as f64 + b[i]).collect();
         let z = || vec![0.0; n];
+        let banded = topology.edges().iter().all(|&(a, c)| a == 0 || c == a + 1);
+        let band = banded.then(|| {
+            let (mut lo, mut up) = (z(), z());
+            for &(a, _) in topology.edges().iter().filter(|(a, _)| *a != 0) {
+                // Followers a and c = a + 1 are 0-based a − 1 and a.
+                up[a - 1] = 1.0;
+                lo[a] = 1.0;
+            }
+            (lo, up)
+        });
         Ok(Self::Sparse(Box::new(Sparse {
             n,
             offsets,
@@ -145,14 +161,15 @@ impl Displacement {
             k_m: params.k / params.m,
             kv_m: params.kv / params.m,
             h: dt,
+            band,
             x: std::array::from_fn(|_| z()),
             v: std::array::from_fn(|_| z()),
-            xs: z(),
             vs: z(),
             w: z(),
             ax: z(),
             sum_x: z(),
             sum_v: z(),
+            active: [false; 3],
         })))
     }
 
@@ -160,26 +177,42 @@ impl Displacement {
     pub(crate) fn reset(&mut self) {
         match self {
             Self::Star { state, .. } => *state = [[0.0; 2]; 3],
-            Self::Modal { z, zv, out, .. } => {
+            Self::Modal { z, zv, out, active, .. } => {
                 for a in z.iter_mut().chain(zv.iter_mut()).chain(out.iter_mut()) {
                     a.fill(0.0);
                 }
+                *active = [false; 3];
             }
             Self::Sparse(s) => {
                 for a in s.x.iter_mut().chain(s.v.iter_mut()) {
                     a.fill(0.0);
                 }
+                s.active = [false; 3];
             }
         }
     }
 
     /// Current displacement of follower i.
-    #[inline]
+    #[cfg(test)]
     pub(crate) fn get(&self, i: usize) -> Vec3 {
         match self {
             Self::Star { state, .. } => Vec3::new(state[0][0], state[1][0], state[2][0]),
             Self::Modal { out, .. } => Vec3::new(out[0][i], out[1][i], out[2][i]),
             Self::Sparse(s) => Vec3::new(s.x[0][i], s.x[1][i], s.x[2][i]),
+        }
+    }
+
+    /// out_i = anchors_i + Δx_i for every follower.
+    pub(crate) fn add_to(&self, anchors: &[Vec3], out: &mut [Vec3]) {
+        match self {
+            Self::Star { state, .. } => {
+                let d = Vec3::new(state[0][0], state[1][0], state[2][0]);
+                for (o, a) in out.iter_mut().zip(anchors) {
+                    *o = a + d;
+                }
+            }
+            Self::Modal { out: dx, .. } => add_soa(anchors, dx, out),
+            Self::Sparse(s) => add_soa(anchors, &s.x, out),
         }
     }
 
@@ -194,9 +227,13 @@ impl Displacement {
                     s[1] = dis.ad[(1, 0)] * x + dis.ad[(1, 1)] * v + dis.bd[1] * f;
                 }
             }
-            Self::Modal { n, dis, gains, u, kv, z, zv, out } => {
+            Self::Modal { n, dis, gains, u, kv, z, zv, out, active } => {
                 let n = *n;
                 for ax in 0..3 {
+                    active[ax] |= leader_velocity[ax] != 0.0;
+                    if !active[ax] {
+                        continue;
+                    }
                     let f = *kv * leader_velocity[ax];
                     for k in 0..n {
                         let d = &dis[k];
@@ -213,7 +250,10 @@ impl Displacement {
             }
             Self::Sparse(s) => {
                 for ax in 0..3 {
-                    s.rk4_axis(ax, leader_velocity[ax]);
+                    s.active[ax] |= leader_velocity[ax] != 0.0;
+                    if s.active[ax] {
+                        s.rk4_axis(ax, leader_velocity[ax]);
+                    }
                 }
             }
         }
@@ -221,57 +261,90 @@ impl Displacement {
 }
 
 impl Sparse {
-    /// acc = −L_g (d·vs + k·xs) + c·b into `self.ax`.
-    #[inline]
-    fn acceleration(&mut self, c: f64) {
-        let n = self.n;
-        let (d, k) = (self.d_m, self.k_m);
-        for ((w, &x), &v) in self.w[..n].iter_mut().zip(&self.xs[..n]).zip(&self.vs[..n]) {
-            *w = d * v + k * x;
-        }
-        let w = &self.w[..n];
-        for i in 0..n {
-            let mut lw = self.diag[i] * w[i];
-            for &j in &self.index[self.offsets[i]..self.offsets[i + 1]] {
-                lw -= w[j];
-            }
-            self.ax[i] = c * self.b[i] - lw;
-        }
-    }
-
+    /// One RK4 step of one axis. Each stage is an elementwise pass (stage state and w = d·v + k·x)
+    /// and a stencil pass (acc = c·b − L_g w), both free of bounds checks so they vectorise.
     fn rk4_axis(&mut self, ax: usize, leader_speed: f64) {
         let n = self.n;
         let h = self.h;
         let c = self.kv_m * leader_speed;
-        // Stage 1.
-        self.xs[..n].copy_from_slice(&self.x[ax]);
-        self.vs[..n].copy_from_slice(&self.v[ax]);
-        self.acceleration(c);
+        let (d, k) = (self.d_m, self.k_m);
+        let Sparse { x, v, vs, w, ax: acc, sum_x, sum_v, diag, b, offsets, index, band, .. } = self;
+        let (x0, v0) = (&mut x[ax][..n], &mut v[ax][..n]);
+        let (vs, w, acc, sum_x, sum_v) = (&mut vs[..n], &mut w[..n], &mut acc[..n], &mut sum_x[..n], &mut sum_v[..n]);
         for i in 0..n {
-            self.sum_x[i] = self.vs[i];
-            self.sum_v[i] = self.ax[i];
+            w[i] = d * v0[i] + k * x0[i];
         }
-        // Stages 2 and 3 (half steps), then 4 (full step).
-        for (stage, frac, weight) in [(2, 0.5, 2.0), (3, 0.5, 2.0), (4, 1.0, 1.0)] {
-            let _ = stage;
-            let (x0, v0) = (&self.x[ax], &self.v[ax]);
-            for i in 0..n {
-                // The previous stage's derivative: dx = vs (before update), dv = ax.
-                let dx = self.vs[i];
-                let dv = self.ax[i];
-                self.xs[i] = x0[i] + frac * h * dx;
-                self.vs[i] = v0[i] + frac * h * dv;
-            }
-            self.acceleration(c);
-            for i in 0..n {
-                self.sum_x[i] += weight * self.vs[i];
-                self.sum_v[i] += weight * self.ax[i];
-            }
-        }
-        let (x, v) = (&mut self.x[ax], &mut self.v[ax]);
+        laplacian(c, w, acc, diag, b, band.as_ref(), offsets, index);
         for i in 0..n {
-            x[i] += h / 6.0 * self.sum_x[i];
-            v[i] += h / 6.0 * self.sum_v[i];
+            vs[i] = v0[i];
+            sum_x[i] = v0[i];
+            sum_v[i] = acc[i];
+        }
+        for (frac, weight) in [(0.5, 2.0), (0.5, 2.0), (1.0, 1.0)] {
+            let fh = frac * h;
+            for i in 0..n {
+                let xn = x0[i] + fh * vs[i];
+                let vn = v0[i] + fh * acc[i];
+                vs[i] = vn;
+                w[i] = d * vn + k * xn;
+            }
+            laplacian(c, w, acc, diag, b, band.as_ref(), offsets, index);
+            for i in 0..n {
+                sum_x[i] += weight * vs[i];
+                sum_v[i] += weight * acc[i];
+            }
+        }
+        let h6 = h / 6.0;
+        for i in 0..n {
+            x0[i] += h6 * sum_x[i];
+            v0[i] += h6 * sum_v[i];
+        }
+    }
+}
+
+fn add_soa(anchors: &[Vec3], dx: &[Vec<f64>; 3], out: &mut [Vec3]) {
+    let n = out.len().min(anchors.len());
+    let (x, y, z) = (&dx[0][..n], &dx[1][..n], &dx[2][..n]);
+    for i in 0..n {
+        out[i] = anchors[i] + Vec3::new(x[i], y[i], z[i]);
+    }
+}
+
+/// acc = c·b − L_g w. `band` = (lower, upper) neighbour coefficients when every follower link joins
+/// consecutive followers (ring, chain): a tridiagonal stencil; otherwise the neighbour lists.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn laplacian(
+    c: f64,
+    w: &[f64],
+    acc: &mut [f64],
+    diag: &[f64],
+    b: &[f64],
+    band: Option<&(Vec<f64>, Vec<f64>)>,
+    offsets: &[usize],
+    index: &[usize],
+) {
+    let n = w.len();
+    match band {
+        Some((lo, up)) if n >= 3 => {
+            acc[0] = c * b[0] - (diag[0] * w[0] - up[0] * w[1]);
+            acc[n - 1] = c * b[n - 1] - (diag[n - 1] * w[n - 1] - lo[n - 1] * w[n - 2]);
+            let m = n - 2;
+            let (wl, wc, wr) = (&w[..m], &w[1..m + 1], &w[2..m + 2]);
+            let (dg, bb, lo, up) = (&diag[1..m + 1], &b[1..m + 1], &lo[1..m + 1], &up[1..m + 1]);
+            let out = &mut acc[1..m + 1];
+            for i in 0..m {
+                out[i] = c * bb[i] - (dg[i] * wc[i] - lo[i] * wl[i] - up[i] * wr[i]);
+            }
+        }
+        _ => {
+            for i in 0..n {
+                let mut lw = diag[i] * w[i];
+                for &j in &index[offsets[i]..offsets[i + 1]] {
+                    lw -= w[j];
+                }
+                acc[i] = c * b[i] - lw;
+            }
         }
     }
 }

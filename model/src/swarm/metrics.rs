@@ -122,7 +122,8 @@ pub(crate) struct ErrorAcc {
     sum_abs: Vec3,
     max_abs: Vec3,
     sum_sq: Vec3,
-    max_norm: f64,
+    /// Largest squared norm (the square root is taken once, at the end).
+    max_norm_sq: f64,
     count: usize,
 }
 
@@ -132,8 +133,9 @@ impl ErrorAcc {
         let a = e.abs();
         self.sum_abs += a;
         self.max_abs = self.max_abs.sup(&a);
-        self.sum_sq += e.component_mul(&e);
-        self.max_norm = self.max_norm.max(e.norm());
+        let sq = e.component_mul(&e);
+        self.sum_sq += sq;
+        self.max_norm_sq = self.max_norm_sq.max(sq.x + sq.y + sq.z);
         self.count += 1;
     }
 
@@ -141,7 +143,7 @@ impl ErrorAcc {
         self.sum_abs += o.sum_abs;
         self.max_abs = self.max_abs.sup(&o.max_abs);
         self.sum_sq += o.sum_sq;
-        self.max_norm = self.max_norm.max(o.max_norm);
+        self.max_norm_sq = self.max_norm_sq.max(o.max_norm_sq);
         self.count += o.count;
     }
 
@@ -156,7 +158,7 @@ impl ErrorAcc {
             max_abs: self.max_abs,
             rms: ms.map(f64::sqrt),
             rms_norm: (ms.x + ms.y + ms.z).sqrt(),
-            max_norm: self.max_norm,
+            max_norm: self.max_norm_sq.sqrt(),
         }
     }
 }
@@ -166,6 +168,8 @@ impl ErrorAcc {
 pub(crate) struct Polyline {
     pub points: Vec<Vec3>,
     pub times: Vec<f64>,
+    /// 1/|segment|² per segment (0 for a zero-length segment).
+    pub inv_len2: Vec<f64>,
 }
 
 /// A cursor over a polyline's segments within a moving time window.
@@ -180,7 +184,7 @@ impl Polyline {
     pub(crate) fn simplify(times: &[f64], points: &[Vec3], tol: f64) -> Self {
         let n = points.len();
         if n < 2 {
-            return Self { points: points.to_vec(), times: times.to_vec() };
+            return Self::from_vertices(points.to_vec(), times.to_vec());
         }
         let mut keep = vec![false; n];
         keep[0] = true;
@@ -204,12 +208,19 @@ impl Polyline {
                 stack.push((at, b));
             }
         }
-        let mut out = Self::default();
-        for i in (0..n).filter(|&i| keep[i]) {
-            out.points.push(points[i]);
-            out.times.push(times[i]);
-        }
-        out
+        let idx = (0..n).filter(|&i| keep[i]);
+        Self::from_vertices(idx.clone().map(|i| points[i]).collect(), idx.map(|i| times[i]).collect())
+    }
+
+    pub(crate) fn from_vertices(points: Vec<Vec3>, times: Vec<f64>) -> Self {
+        let inv_len2 = points
+            .windows(2)
+            .map(|w| {
+                let l2 = (w[1] - w[0]).norm_squared();
+                if l2 > 0.0 { 1.0 / l2 } else { 0.0 }
+            })
+            .collect();
+        Self { points, times, inv_len2 }
     }
 
     /// Nearest point of the path to `p` among segments overlapping [t − w, t + w]; the cursor must be
@@ -230,7 +241,9 @@ impl Polyline {
         let mut best = self.points[cursor.lo];
         let mut best_d = f64::INFINITY;
         for s in cursor.lo..=cursor.hi {
-            let q = closest_on_segment(self.points[s], self.points[s + 1], p);
+            let a = self.points[s];
+            let ab = self.points[s + 1] - a;
+            let q = a + ab * ((p - a).dot(&ab) * self.inv_len2[s]).clamp(0.0, 1.0);
             let d = (q - p).norm_squared();
             if d < best_d {
                 best_d = d;
@@ -390,7 +403,7 @@ mod tests {
     fn nearest_point_within_window() {
         let times = [0.0, 1.0, 2.0];
         let pts = [Vec3::zeros(), Vec3::new(1.0, 0.0, 0.0), Vec3::new(1.0, 1.0, 0.0)];
-        let poly = Polyline { points: pts.to_vec(), times: times.to_vec() };
+        let poly = Polyline::from_vertices(pts.to_vec(), times.to_vec());
         let mut c = PathCursor::default();
         let q = poly.nearest(&mut c, 0.5, 5.0, Vec3::new(0.5, 0.2, 0.0));
         assert!((q - Vec3::new(0.5, 0.0, 0.0)).norm() < 1e-15);
