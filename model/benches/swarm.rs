@@ -18,11 +18,16 @@ fn paper_square(c: &mut Criterion) {
     });
     let mut sim = Simulator::new(&cfg).expect("valid paper-square config");
     let mut g = c.benchmark_group("paper_square");
-    g.bench_function("star_metrics", |b| b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs"))));
+    g.bench_function("star_metrics", |b| {
+        b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs")))
+    });
     let mut lean = cfg.clone();
-    lean.metrics = MetricsOptions { path_error: false, separation: false, response_delay: false, ..lean.metrics };
+    lean.metrics =
+        MetricsOptions { path_error: false, separation: false, response_delay: false, ..lean.metrics };
     let mut sim = Simulator::new(&lean).expect("valid config");
-    g.bench_function("star_metrics_lean", |b| b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs"))));
+    g.bench_function("star_metrics_lean", |b| {
+        b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs")))
+    });
     g.finish();
 }
 
@@ -64,11 +69,16 @@ fn ring_1000(c: &mut Criterion) {
     g.sample_size(10);
     g.throughput(Throughput::Elements((n * steps) as u64));
     let mut sim = Simulator::new(&cfg).expect("valid ring config");
-    g.bench_function("all_metrics", |b| b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs"))));
+    g.bench_function("all_metrics", |b| {
+        b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs")))
+    });
     let mut lean = cfg.clone();
-    lean.metrics = MetricsOptions { path_error: false, separation: false, response_delay: false, ..lean.metrics };
+    lean.metrics =
+        MetricsOptions { path_error: false, separation: false, response_delay: false, ..lean.metrics };
     let mut sim = Simulator::new(&lean).expect("valid ring config");
-    g.bench_function("lean_metrics", |b| b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs"))));
+    g.bench_function("lean_metrics", |b| {
+        b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs")))
+    });
     g.finish();
 }
 

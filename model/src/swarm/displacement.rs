@@ -270,16 +270,15 @@ impl Sparse {
         let (d, k) = (self.d_m, self.k_m);
         let Sparse { x, v, vs, w, ax: acc, sum_x, sum_v, diag, b, offsets, index, band, .. } = self;
         let (x0, v0) = (&mut x[ax][..n], &mut v[ax][..n]);
-        let (vs, w, acc, sum_x, sum_v) = (&mut vs[..n], &mut w[..n], &mut acc[..n], &mut sum_x[..n], &mut sum_v[..n]);
+        let (vs, w, acc, sum_x, sum_v) =
+            (&mut vs[..n], &mut w[..n], &mut acc[..n], &mut sum_x[..n], &mut sum_v[..n]);
         for i in 0..n {
             w[i] = d * v0[i] + k * x0[i];
         }
         laplacian(c, w, acc, diag, b, band.as_ref(), offsets, index);
-        for i in 0..n {
-            vs[i] = v0[i];
-            sum_x[i] = v0[i];
-            sum_v[i] = acc[i];
-        }
+        vs.copy_from_slice(v0);
+        sum_x.copy_from_slice(v0);
+        sum_v.copy_from_slice(acc);
         for (frac, weight) in [(0.5, 2.0), (0.5, 2.0), (1.0, 1.0)] {
             let fh = frac * h;
             for i in 0..n {

@@ -88,7 +88,8 @@ pub struct MetricsOptions {
     /// Planned-path errors. Default true.
     pub path_error: bool,
     /// Half-width of the time window in which the nearest path point is searched, s (> 0). Keeps
-    /// self-crossing paths from matching a far-away pass. Default 5.0.
+    /// self-crossing paths from matching a far-away pass, and the search short. Default 2.0 (the
+    /// paper-square followers lag about 1 s).
     pub path_window: f64,
     /// Minimum pairwise separation (sweep and prune, near O(n) per step). Default true.
     pub separation: bool,
@@ -106,7 +107,7 @@ impl Default for MetricsOptions {
     fn default() -> Self {
         Self {
             path_error: true,
-            path_window: 5.0,
+            path_window: 2.0,
             separation: true,
             response_delay: true,
             per_drone_delay: false,
@@ -288,6 +289,17 @@ impl Separation {
 
     /// Update the running minimum with the agents' positions now.
     pub(crate) fn update(&mut self, pts: &[Vec3]) {
+        // A handful of agents: all pairs is cheaper than keeping the sort.
+        if pts.len() <= 12 {
+            let mut local = f64::INFINITY;
+            for (i, a) in pts.iter().enumerate() {
+                for b in &pts[i + 1..] {
+                    local = local.min((a - b).norm_squared());
+                }
+            }
+            self.best = self.best.min(local.sqrt());
+            return;
+        }
         let order = &mut self.order;
         for i in 1..order.len() {
             let mut j = i;
