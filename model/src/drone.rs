@@ -281,10 +281,22 @@ impl DroneFleet {
 
     fn advance(&mut self) {
         let n = self.n;
-        // Delayed command: (1 − f)·c[k − m] + f·c[k − m − 1].
-        let s0 = (self.head + self.slots - self.delay_steps) % self.slots;
-        let s1 = (s0 + self.slots - 1) % self.slots;
+        let slots = self.slots;
+        // Delayed command: (1 − f)·c[k − m] + f·c[k − m − 1]; slot arithmetic without division.
+        let wrap = |s: usize| if s >= slots { s - slots } else { s };
+        let s0 = wrap(self.head + slots - self.delay_steps);
+        let s1 = wrap(s0 + slots - 1);
         let f = self.delay_frac;
+        self.head = wrap(self.head + 1);
+        if f == 0.0 {
+            // A whole number of periods: fly the buffered setpoint directly.
+            for _ in 0..self.params.substeps {
+                let [hx, hy, hz] = &self.history;
+                let c = [&hx[s0 * n..s0 * n + n], &hy[s0 * n..s0 * n + n], &hz[s0 * n..s0 * n + n]];
+                substep(self.phi, self.h, &self.params, &mut self.pos, &mut self.vel, c);
+            }
+            return;
+        }
         for ax in 0..3 {
             let h = &self.history[ax];
             let (c0, c1) = (&h[s0 * n..s0 * n + n], &h[s1 * n..s1 * n + n]);
@@ -292,51 +304,58 @@ impl DroneFleet {
                 *c = (1.0 - f) * a + f * b;
             }
         }
-        self.head = (self.head + 1) % self.slots;
         for _ in 0..self.params.substeps {
-            self.substep();
+            let [cx, cy, cz] = &self.cmd;
+            substep(self.phi, self.h, &self.params, &mut self.pos, &mut self.vel, [cx, cy, cz]);
         }
     }
+}
 
-    fn substep(&mut self) {
-        let (p00, p01, p10, p11) = (self.phi[(0, 0)], self.phi[(0, 1)], self.phi[(1, 0)], self.phi[(1, 1)]);
-        let h = self.h;
-        let dv_max = self.params.a_max * h;
-        let dv_max2 = dv_max * dv_max;
-        let v_max = self.params.v_max;
-        let v_max2 = v_max * v_max;
-        let [px, py, pz] = &mut self.pos;
-        let [vx, vy, vz] = &mut self.vel;
-        let [cx, cy, cz] = &self.cmd;
-        let n = self.n;
-        let (px, py, pz) = (&mut px[..n], &mut py[..n], &mut pz[..n]);
-        let (vx, vy, vz) = (&mut vx[..n], &mut vy[..n], &mut vz[..n]);
-        let (cx, cy, cz) = (&cx[..n], &cy[..n], &cz[..n]);
-        for i in 0..n {
-            let (ex, ey, ez) = (px[i] - cx[i], py[i] - cy[i], pz[i] - cz[i]);
-            let (ux, uy, uz) = (vx[i], vy[i], vz[i]);
-            // Exact unconstrained update.
-            let (nx, ny, nz) = (p10 * ex + p11 * ux, p10 * ey + p11 * uy, p10 * ez + p11 * uz);
-            let (xx, xy, xz) =
-                (cx[i] + p00 * ex + p01 * ux, cy[i] + p00 * ey + p01 * uy, cz[i] + p00 * ez + p01 * uz);
-            // Limits, branch-free so the loop vectorises: scale the velocity change, then the speed.
-            // Compare squared norms; the square root is only needed on the limit.
-            let (dx, dy, dz) = (nx - ux, ny - uy, nz - uz);
-            let dv2 = dx * dx + dy * dy + dz * dz;
-            let sa = if dv2 > dv_max2 { dv_max / dv2.sqrt() } else { 1.0 };
-            let (lx, ly, lz) = (ux + dx * sa, uy + dy * sa, uz + dz * sa);
-            let speed2 = lx * lx + ly * ly + lz * lz;
-            let sv = if speed2 > v_max2 { v_max / speed2.sqrt() } else { 1.0 };
-            let (lx, ly, lz) = (lx * sv, ly * sv, lz * sv);
-            let limited = sa < 1.0 || sv < 1.0;
-            let half = 0.5 * h;
-            px[i] = if limited { px[i] + half * (ux + lx) } else { xx };
-            py[i] = if limited { py[i] + half * (uy + ly) } else { xy };
-            pz[i] = if limited { pz[i] + half * (uz + lz) } else { xz };
-            vx[i] = lx;
-            vy[i] = ly;
-            vz[i] = lz;
-        }
+/// One sub-step of every drone towards the commands `c` (per-axis arrays).
+fn substep(
+    phi: Matrix2<f64>,
+    h: f64,
+    params: &DroneParams,
+    pos: &mut [Vec<f64>; 3],
+    vel: &mut [Vec<f64>; 3],
+    c: [&[f64]; 3],
+) {
+    let (p00, p01, p10, p11) = (phi[(0, 0)], phi[(0, 1)], phi[(1, 0)], phi[(1, 1)]);
+    let dv_max = params.a_max * h;
+    let dv_max2 = dv_max * dv_max;
+    let v_max = params.v_max;
+    let v_max2 = v_max * v_max;
+    let [px, py, pz] = pos;
+    let [vx, vy, vz] = vel;
+    let [cx, cy, cz] = c;
+    let n = cx.len();
+    let (px, py, pz) = (&mut px[..n], &mut py[..n], &mut pz[..n]);
+    let (vx, vy, vz) = (&mut vx[..n], &mut vy[..n], &mut vz[..n]);
+    let (cx, cy, cz) = (&cx[..n], &cy[..n], &cz[..n]);
+    for i in 0..n {
+        let (ex, ey, ez) = (px[i] - cx[i], py[i] - cy[i], pz[i] - cz[i]);
+        let (ux, uy, uz) = (vx[i], vy[i], vz[i]);
+        // Exact unconstrained update.
+        let (nx, ny, nz) = (p10 * ex + p11 * ux, p10 * ey + p11 * uy, p10 * ez + p11 * uz);
+        let (xx, xy, xz) =
+            (cx[i] + p00 * ex + p01 * ux, cy[i] + p00 * ey + p01 * uy, cz[i] + p00 * ez + p01 * uz);
+        // Limits, branch-free so the loop vectorises: scale the velocity change, then the speed.
+        // Compare squared norms; the square root is only needed on the limit.
+        let (dx, dy, dz) = (nx - ux, ny - uy, nz - uz);
+        let dv2 = dx * dx + dy * dy + dz * dz;
+        let sa = if dv2 > dv_max2 { dv_max / dv2.sqrt() } else { 1.0 };
+        let (lx, ly, lz) = (ux + dx * sa, uy + dy * sa, uz + dz * sa);
+        let speed2 = lx * lx + ly * ly + lz * lz;
+        let sv = if speed2 > v_max2 { v_max / speed2.sqrt() } else { 1.0 };
+        let (lx, ly, lz) = (lx * sv, ly * sv, lz * sv);
+        let limited = sa < 1.0 || sv < 1.0;
+        let half = 0.5 * h;
+        px[i] = if limited { px[i] + half * (ux + lx) } else { xx };
+        py[i] = if limited { py[i] + half * (uy + ly) } else { xy };
+        pz[i] = if limited { pz[i] + half * (uz + lz) } else { xz };
+        vx[i] = lx;
+        vy[i] = ly;
+        vz[i] = lz;
     }
 }
 
