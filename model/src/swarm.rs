@@ -192,7 +192,6 @@ struct Buffers {
     prev_sp_vel: Vec<Vec3>,
     measured: Vec<Vec3>,
     velocities: Vec<Vec3>,
-    true_pos: Vec<Vec3>,
     agents: Vec<Vec3>,
     separation: Separation,
     anchor_acc: Vec<ErrorAcc>,
@@ -391,8 +390,7 @@ impl Simulator {
             prev_setpoints: z.clone(),
             prev_sp_vel: z.clone(),
             measured: z.clone(),
-            velocities: z.clone(),
-            true_pos: z,
+            velocities: z,
             agents: vec![Vec3::zeros(); n + 1],
             separation: Separation::new(n + 1),
             anchor_acc: vec![ErrorAcc::default(); n],
@@ -516,11 +514,9 @@ impl Simulator {
             // Measured state now.
             {
                 let b = &mut self.buf;
-                self.drones.state_into(&mut b.true_pos, &mut b.velocities);
+                self.drones.state_into(&mut b.measured, &mut b.velocities);
                 if noise {
                     self.drones.measure_into(&mut rng, &mut b.measured);
-                } else {
-                    b.measured.copy_from_slice(&b.true_pos);
                 }
                 if k == 0 {
                     b.prev_setpoints.copy_from_slice(&b.measured);

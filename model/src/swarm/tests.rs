@@ -61,8 +61,9 @@ fn sparse_scheme_matches_exact_modal_scheme() {
                 worst = worst.max((a - b).norm());
             }
         }
-        // RK4 at 0.025 s on modes up to ω ≈ 8 rad/s: a few micrometres at most.
-        assert!(worst < 5e-6, "{followers} followers: sparse deviates by {worst} m");
+        println!("{followers} followers: sparse RK4 vs exact modal, max setpoint difference {worst:.3e} m");
+        // RK4 at 0.025 s on modes up to ω ≈ 8 rad/s: measured 3e−7 … 5e−7 m.
+        assert!(worst < 2e-6, "{followers} followers: sparse deviates by {worst} m");
         assert!(worst > 0.0, "the two schemes should be distinct computations");
     }
 }
