@@ -197,6 +197,7 @@ struct Buffers {
     anchor_acc: Vec<ErrorAcc>,
     path_acc: Vec<ErrorAcc>,
     cursors: Vec<PathCursor>,
+    speed2: Vec<f64>,
     speed_sum: Vec<f64>,
     speed_max: Vec<f64>,
     overshoot: Vec<f64>,
@@ -396,6 +397,7 @@ impl Simulator {
             anchor_acc: vec![ErrorAcc::default(); n],
             path_acc: vec![ErrorAcc::default(); n],
             cursors: vec![PathCursor::default(); n],
+            speed2: vec![0.0; n],
             speed_sum: vec![0.0; n],
             speed_max: vec![0.0; n],
             overshoot: vec![0.0; n],
@@ -508,8 +510,14 @@ impl Simulator {
         for k in 0..steps {
             let t = self.times[k];
             let leader = self.leader_pos[k];
-            for i in 0..n {
-                self.buf.anchors[i] = self.anchor(i, k);
+            if self.heading.is_empty() {
+                for (a, o) in self.buf.anchors.iter_mut().zip(&self.config.offsets) {
+                    *a = leader + o;
+                }
+            } else {
+                for i in 0..n {
+                    self.buf.anchors[i] = self.anchor(i, k);
+                }
             }
             // Measured state now.
             {
@@ -544,8 +552,15 @@ impl Simulator {
                     previous_setpoints: &b.prev_setpoints,
                 };
                 filter.filter(&ctx, &mut b.setpoints)?;
-                if let Some(follower) = b.setpoints.iter().position(|s| !s.iter().all(|c| c.is_finite())) {
+                // 0·c is 0 for a finite c and NaN otherwise: one branch-free pass, then a search
+                // only on failure.
+                let poison: f64 = b.setpoints.iter().map(|s| (s.x + s.y + s.z) * 0.0).sum();
+                // (A huge finite sum can also overflow: the search then finds nothing and the step goes on.)
+                if poison != 0.0
+                    && let Some(follower) = b.setpoints.iter().position(|s| !s.iter().all(|c| c.is_finite()))
+                {
                     return Err(SwarmError::NonFiniteSetpoint { t, follower });
+                });
                 }
             }
             // Metrics of this step.
@@ -569,13 +584,7 @@ impl Simulator {
                     let q = path.nearest(&mut b.cursors[i], t, opts.path_window, query);
                     b.path_acc[i].add(query - q);
                 }
-                let sp = b.velocities[i].norm();
-                b.speed_sum[i] += sp;
-                b.speed_max[i] = b.speed_max[i].max(sp);
-                speed_total += sp;
-                if opts.per_drone_delay {
-                    b.speed_series[i * steps + k] = sp;
-                }
+                b.speed2[i] = b.velocities[i].norm_squared();
                 if at_rest && let Some(d) = last_dir {
                     b.overshoot[i] = b.overshoot[i].max(e.dot(&d));
                 }
@@ -590,7 +599,22 @@ impl Simulator {
                     b.prev_sp_vel[i] = v;
                 }
             }
-            self.buf.mean_speed_series[k] = speed_total / n as f64;
+            {
+                // Square roots in their own loop: it vectorises and does not stall the one above.
+                let b = &mut self.buf;
+                for i in 0..n {
+                    let sp = b.speed2[i].sqrt();
+                    b.speed_sum[i] += sp;
+                    b.speed_max[i] = b.speed_max[i].max(sp);
+                    speed_total += sp;
+                }
+                if opts.per_drone_delay {
+                    for i in 0..n {
+                        b.speed_series[i * steps + k] = b.speed2[i].sqrt();
+                    }
+                }
+                b.mean_speed_series[k] = speed_total / n as f64;
+            }
             if opts.separation {
                 let b = &mut self.buf;
                 b.agents[..n].copy_from_slice(&b.measured);
