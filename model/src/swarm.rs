@@ -560,7 +560,6 @@ impl Simulator {
                     && let Some(follower) = b.setpoints.iter().position(|s| !s.iter().all(|c| c.is_finite()))
                 {
                     return Err(SwarmError::NonFiniteSetpoint { t, follower });
-                });
                 }
             }
             // Metrics of this step.
