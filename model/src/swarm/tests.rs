@@ -297,6 +297,15 @@ fn paper_square_reference_report() {
             m.mean_speed,
             m.response_delay,
         );
+        println!(
+            "      overall RMS {:.3} m, min separation {:.3} m, overshoot {:.3} m, max setpoint speed {:.3} m/s, accel {:.3} m/s², per-drone delays {:?}",
+            m.overall_rms,
+            m.min_separation,
+            m.overshoot,
+            m.max_setpoint_speed,
+            m.max_setpoint_accel,
+            m.per_drone.iter().map(|d| d.response_delay).collect::<Vec<_>>(),
+        );
         assert!(
             m.path.rms_norm <= m.anchor.rms_norm + 1e-12,
             "{name}: the path error is a nearest-point error"
