@@ -61,8 +61,9 @@ fn sparse_scheme_matches_exact_modal_scheme() {
                 worst = worst.max((a - b).norm());
             }
         }
-        // RK4 at 0.025 s on modes up to ω ≈ 8 rad/s: a few micrometres at most.
-        assert!(worst < 5e-6, "{followers} followers: sparse deviates by {worst} m");
+        println!("{followers} followers: sparse RK4 vs exact modal, max setpoint difference {worst:.3e} m");
+        // RK4 at 0.025 s on modes up to ω ≈ 8 rad/s: measured 3e−7 … 5e−7 m.
+        assert!(worst < 2e-6, "{followers} followers: sparse deviates by {worst} m");
         assert!(worst > 0.0, "the two schemes should be distinct computations");
     }
 }
@@ -295,6 +296,15 @@ fn paper_square_reference_report() {
             m.max_speed,
             m.mean_speed,
             m.response_delay,
+        );
+        println!(
+            "      overall RMS {:.3} m, min separation {:.3} m, overshoot {:.3} m, max setpoint speed {:.3} m/s, accel {:.3} m/s², per-drone delays {:?}",
+            m.overall_rms,
+            m.min_separation,
+            m.overshoot,
+            m.max_setpoint_speed,
+            m.max_setpoint_accel,
+            m.per_drone.iter().map(|d| d.response_delay).collect::<Vec<_>>(),
         );
         assert!(
             m.path.rms_norm <= m.anchor.rms_norm + 1e-12,
