@@ -1,0 +1,472 @@
+//! The execution loop: start-up checks, the multi-rate command loop on absolute deadlines,
+//! run-time fault detection and the safe stop after which nothing else is sent.
+//!
+//! Timeline: start-up (ping + model check, configure, wait for every drone's heartbeat, torque
+//! on) at `t_start`; the schedule's t = 0 is `t_start + prestream_s` when drones take part (the
+//! servos move to their first goal during the pre-stream, the drones hold their first setpoint).
+
+use std::fmt;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule};
+
+use super::protocol2::{self as p2};
+use super::telemetry::{Record, Telemetry};
+use super::timing::{sleep_until, FixedRate, JitterRecorder, JitterStats};
+use super::{enu_to_ned, preflight, DroneLink, ExecuteOptions, Fault, HardwareError, NedSetpoint, ServoAbortAction, ServoBus, ServoState};
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub enum RunOutcome {
+    /// The whole schedule was sent; the servos hold the last goal, the drones were told to land.
+    Completed,
+    /// `--dry-run`: nothing was opened or sent.
+    DryRun,
+    /// A fault or the operator stopped the run; the safe stop was sent and then nothing else.
+    SafeStopped {
+        /// What triggered the stop.
+        cause: Fault,
+        /// When, s from the schedule start (negative during the pre-stream).
+        at_s: f64,
+        /// Parts of the safe stop that could not be sent.
+        stop_errors: Vec<Fault>,
+    },
+}
+
+/// What a run did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunSummary {
+    pub outcome: RunOutcome,
+    /// From the first command to the end, s.
+    pub duration_s: f64,
+    pub servo_commands: u64,
+    pub servo_reads: u64,
+    pub setpoints_sent: u64,
+    pub heartbeats_sent: u64,
+    /// Lateness of the Goal Position Sync Writes against their absolute deadlines.
+    pub servo_jitter: JitterStats,
+    /// Lateness of the setpoints against their absolute deadlines.
+    pub setpoint_jitter: JitterStats,
+    /// Largest |goal − present| seen in a Sync Read, rad.
+    pub max_servo_error_rad: f64,
+    /// Largest |setpoint − measured| position distance, m.
+    pub max_drone_error_m: f64,
+    pub telemetry_rows: u64,
+    /// A telemetry write that failed during the run (the run itself was not stopped for it).
+    pub telemetry_error: Option<String>,
+}
+
+impl RunSummary {
+    /// The summary of a dry run.
+    pub fn dry_run() -> Self {
+        Self::empty(RunOutcome::DryRun)
+    }
+
+    fn empty(outcome: RunOutcome) -> Self {
+        Self {
+            outcome,
+            duration_s: 0.0,
+            servo_commands: 0,
+            servo_reads: 0,
+            setpoints_sent: 0,
+            heartbeats_sent: 0,
+            servo_jitter: JitterStats::default(),
+            setpoint_jitter: JitterStats::default(),
+            max_servo_error_rad: 0.0,
+            max_drone_error_m: 0.0,
+            telemetry_rows: 0,
+            telemetry_error: None,
+        }
+    }
+}
+
+impl fmt::Display for RunSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.outcome {
+            RunOutcome::Completed => writeln!(f, "run completed")?,
+            RunOutcome::DryRun => return writeln!(f, "dry run: nothing was sent"),
+            RunOutcome::SafeStopped { cause, at_s, stop_errors } => {
+                writeln!(f, "SAFE STOP at t = {at_s:.3} s: {cause}")?;
+                for e in stop_errors {
+                    writeln!(f, "  safe stop incomplete: {e}")?;
+                }
+            }
+        }
+        writeln!(f, "duration {:.3} s; {} goal writes, {} state reads, {} setpoints, {} heartbeats", self.duration_s, self.servo_commands, self.servo_reads, self.setpoints_sent, self.heartbeats_sent)?;
+        for (name, j) in [("servo command", &self.servo_jitter), ("setpoint", &self.setpoint_jitter)] {
+            if j.samples > 0 {
+                writeln!(f, "{name} jitter over {} ticks: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms", j.samples, j.p50_s * 1e3, j.p99_s * 1e3, j.max_s * 1e3)?;
+            }
+        }
+        writeln!(f, "max tracking error: servos {:.4} rad, drones {:.3} m", self.max_servo_error_rad, self.max_drone_error_m)?;
+        write!(f, "telemetry rows: {}", self.telemetry_rows)?;
+        if let Some(e) = &self.telemetry_error {
+            write!(f, " (telemetry failed: {e})")?;
+        }
+        Ok(())
+    }
+}
+
+/// Run verified schedules on the given transports. `servos` needs `bus`, `drones` needs `link`.
+pub fn run<'a>(
+    servos: Option<&'a ServoSchedule>,
+    drones: Option<&'a DroneSchedule>,
+    bus: Option<&'a mut dyn ServoBus>,
+    link: Option<&'a mut dyn DroneLink>,
+    options: &'a ExecuteOptions,
+    abort: &'a AtomicBool,
+    telemetry: &mut Telemetry,
+) -> Result<RunSummary, HardwareError> {
+    preflight(servos, drones, options)?;
+    let servo = match (servos, bus) {
+        (Some(s), Some(b)) => Some((s, b)),
+        (Some(_), None) => return Err(HardwareError::InvalidOption { field: "servo bus", reason: "a servo schedule needs a servo bus".into() }),
+        (None, _) => None,
+    };
+    let drone = match (drones, link) {
+        (Some(d), Some(l)) => Some((d, l)),
+        (Some(_), None) => return Err(HardwareError::InvalidOption { field: "drone link", reason: "a drone schedule needs a drone link".into() }),
+        (None, _) => None,
+    };
+    let mut exec = Exec::new(servo, drone, options, abort);
+    exec.start_up().map_err(HardwareError::Startup)?;
+    let result = exec.command_loop(telemetry);
+    let outcome = match result {
+        Ok(()) => {
+            let stop_errors = exec.finish_drones();
+            if stop_errors.is_empty() {
+                RunOutcome::Completed
+            } else {
+                RunOutcome::SafeStopped { cause: stop_errors[0].clone(), at_s: exec.sched_time(Instant::now()), stop_errors }
+            }
+        }
+        Err(cause) => {
+            let at_s = exec.sched_time(Instant::now());
+            let stop_errors = exec.safe_stop();
+            RunOutcome::SafeStopped { cause, at_s, stop_errors }
+        }
+    };
+    let mut summary = std::mem::replace(&mut exec.summary, RunSummary::empty(RunOutcome::DryRun));
+    summary.outcome = outcome;
+    summary.duration_s = exec.t_start.elapsed().as_secs_f64();
+    summary.servo_jitter = exec.servo_jitter.stats();
+    summary.setpoint_jitter = exec.setpoint_jitter.stats();
+    summary.telemetry_rows = telemetry.rows();
+    if let Err(e) = telemetry.finish() {
+        summary.telemetry_error.get_or_insert(e.to_string());
+    }
+    Ok(summary)
+}
+
+struct Exec<'a> {
+    servo: Option<(&'a ServoSchedule, &'a mut dyn ServoBus)>,
+    drone: Option<(&'a DroneSchedule, &'a mut dyn DroneLink)>,
+    options: &'a ExecuteOptions,
+    abort: &'a AtomicBool,
+    ids: Vec<u8>,
+    goals: Vec<(u8, i32)>,
+    cursors: Vec<usize>,
+    states: Vec<ServoState>,
+    /// Last measured position per servo, ticks (the hold target of a safe stop).
+    present: Vec<Option<i32>>,
+    /// Last commanded ENU position per drone.
+    commanded: Vec<[f64; 3]>,
+    drone_cursor: usize,
+    t_start: Instant,
+    t_zero: Instant,
+    servo_jitter: JitterRecorder,
+    setpoint_jitter: JitterRecorder,
+    summary: RunSummary,
+}
+
+impl<'a> Exec<'a> {
+    fn new(
+        servo: Option<(&'a ServoSchedule, &'a mut dyn ServoBus)>,
+        drone: Option<(&'a DroneSchedule, &'a mut dyn DroneLink)>,
+        options: &'a ExecuteOptions,
+        abort: &'a AtomicBool,
+    ) -> Self {
+        let ids: Vec<u8> = servo.as_ref().map(|(s, _)| s.tracks.iter().map(|t| t.id).collect()).unwrap_or_default();
+        let n = ids.len();
+        let commanded = drone.as_ref().map(|(d, _)| d.tracks.iter().map(|t| t.position[0]).collect()).unwrap_or_default();
+        let now = Instant::now();
+        Self {
+            servo,
+            drone,
+            options,
+            abort,
+            goals: ids.iter().map(|&id| (id, 2048)).collect(),
+            cursors: vec![0; n],
+            states: vec![ServoState::default(); n],
+            present: vec![None; n],
+            ids,
+            commanded,
+            drone_cursor: 0,
+            t_start: now,
+            t_zero: now,
+            servo_jitter: JitterRecorder::with_capacity(1 << 14),
+            setpoint_jitter: JitterRecorder::with_capacity(1 << 14),
+            summary: RunSummary::empty(RunOutcome::Completed),
+        }
+    }
+
+    fn sched_time(&self, at: Instant) -> f64 {
+        if at >= self.t_zero { (at - self.t_zero).as_secs_f64() } else { -(self.t_zero - at).as_secs_f64() }
+    }
+
+    /// Everything before the first motion; a failure here leaves torque off and nothing moving.
+    fn start_up(&mut self) -> Result<(), Fault> {
+        if let Some((schedule, bus)) = self.servo.as_mut() {
+            for t in &schedule.tracks {
+                let found = bus.ping(t.id)?;
+                // Checked in preflight; a missing model cannot reach this point.
+                let expected = p2::model_number(&t.model).unwrap_or(0);
+                if found != expected {
+                    return Err(Fault::WrongModel { id: t.id, model: t.model.clone(), expected, found });
+                }
+                let status = bus.hardware_error_status(t.id)?;
+                if status != 0 {
+                    return Err(Fault::HardwareError { id: t.id, status });
+                }
+                bus.configure(t.id, p2::profile_velocity_raw(t.profile_velocity_rad_s))?;
+            }
+        }
+        if let Some((schedule, link)) = self.drone.as_mut() {
+            let start = Instant::now();
+            let mut beat = FixedRate::new(start, Duration::from_secs_f64(1.0 / self.options.heartbeat_rate_hz));
+            loop {
+                if self.abort.load(Ordering::Relaxed) {
+                    return Err(Fault::UserAbort);
+                }
+                let now = Instant::now();
+                if beat.poll(now).is_some() {
+                    link.send_heartbeat()?;
+                    self.summary.heartbeats_sent += 1;
+                }
+                link.poll()?;
+                let missing = schedule.tracks.iter().find(|t| link.last_heartbeat(t.system_id).is_none());
+                let Some(missing) = missing else { break };
+                let waited = (now - start).as_secs_f64();
+                if waited > self.options.link_wait_s {
+                    return Err(Fault::DroneLinkTimeout { system_id: missing.system_id, silent_s: waited, limit_s: self.options.link_wait_s });
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        if let Some((_, bus)) = self.servo.as_mut() {
+            bus.set_torque(&self.ids, true)?;
+        }
+        self.t_start = Instant::now();
+        let prestream = if self.drone.is_some() { self.options.prestream_s } else { 0.0 };
+        self.t_zero = self.t_start + Duration::from_secs_f64(prestream);
+        Ok(())
+    }
+
+    fn command_loop(&mut self, telemetry: &mut Telemetry) -> Result<(), Fault> {
+        let o = self.options;
+        let t0 = self.t_start;
+        let servo_period = self.servo.as_ref().map(|(s, _)| s.command_period_s);
+        let mut cmd = servo_period.map(|p| FixedRate::new(t0, Duration::from_secs_f64(p)));
+        let read_period = servo_period.map(|p| (1.0 / o.servo_read_rate_hz).max(p));
+        let mut read = read_period.map(|p| FixedRate::new(t0, Duration::from_secs_f64(p)));
+        let mut setpoint = self.drone.as_ref().map(|_| FixedRate::new(t0, Duration::from_secs_f64(1.0 / o.setpoint_rate_hz)));
+        let mut beat = self.drone.as_ref().map(|_| FixedRate::new(t0, Duration::from_secs_f64(1.0 / o.heartbeat_rate_hz)));
+        let servo_end = self.servo.as_ref().map(|(s, _)| s.tracks.iter().map(|t| t.times[t.times.len() - 1]).fold(0.0, f64::max));
+        let drone_end = self.drone.as_ref().map(|(d, _)| d.tracks[0].times[d.tracks[0].times.len() - 1]);
+        let end = servo_end.into_iter().chain(drone_end).fold(0.0, f64::max);
+        let end_at = self.t_zero + Duration::from_secs_f64(end);
+        let link_timeout = Duration::from_secs_f64(o.link_timeout_s);
+        loop {
+            if self.abort.load(Ordering::Relaxed) {
+                return Err(Fault::UserAbort);
+            }
+            let now = Instant::now();
+            if let Some((schedule, link)) = self.drone.as_mut() {
+                link.poll()?;
+                for t in &schedule.tracks {
+                    let silent = link.last_heartbeat(t.system_id).map_or(Duration::MAX, |h| now.saturating_duration_since(h));
+                    if silent > link_timeout {
+                        return Err(Fault::DroneLinkTimeout { system_id: t.system_id, silent_s: silent.as_secs_f64().min(1e9), limit_s: o.link_timeout_s });
+                    }
+                }
+            }
+            // The last tick is the first one at or after the schedule's end.
+            let mut pending = false;
+            if let Some(r) = cmd.as_mut() {
+                pending |= r.deadline() <= end_at + r_period(servo_period);
+                if let Some((_, late)) = r.poll(now).filter(|_| pending) {
+                    self.servo_jitter.record(late);
+                    self.send_goals(self.sched_time(now - late))?;
+                }
+            }
+            if let Some(r) = read.as_mut() {
+                if r.poll(now).is_some() {
+                    self.read_servos(telemetry)?;
+                }
+            }
+            if let Some(r) = setpoint.as_mut() {
+                let p = 1.0 / o.setpoint_rate_hz;
+                let active = r.deadline() <= end_at + Duration::from_secs_f64(p);
+                pending |= active;
+                if let Some((_, late)) = r.poll(now).filter(|_| active) {
+                    self.setpoint_jitter.record(late);
+                    self.send_setpoints(self.sched_time(now - late), now, telemetry)?;
+                }
+            }
+            if let Some(r) = beat.as_mut() {
+                if r.poll(now).is_some() {
+                    if let Some((_, link)) = self.drone.as_mut() {
+                        link.send_heartbeat()?;
+                        self.summary.heartbeats_sent += 1;
+                    }
+                }
+            }
+            if !pending {
+                return Ok(());
+            }
+            // Wake for the earliest deadline, but at least every 10 ms to watch links and abort.
+            let next = [cmd.as_ref(), read.as_ref(), setpoint.as_ref(), beat.as_ref()]
+                .into_iter()
+                .flatten()
+                .map(FixedRate::deadline)
+                .min()
+                .unwrap_or(now)
+                .min(Instant::now() + Duration::from_millis(10));
+            sleep_until(next);
+        }
+    }
+
+    fn send_goals(&mut self, t: f64) -> Result<(), Fault> {
+        let Some((schedule, bus)) = self.servo.as_mut() else { return Ok(()) };
+        for (k, track) in schedule.tracks.iter().enumerate() {
+            // Zero-order hold: the latest goal whose time has come (the first one before that).
+            let c = &mut self.cursors[k];
+            while *c + 1 < track.times.len() && track.times[*c + 1] <= t + 1e-9 {
+                *c += 1;
+            }
+            self.goals[k] = (track.id, track.goal_ticks[*c]);
+        }
+        bus.write_goals(&self.goals)?;
+        self.summary.servo_commands += 1;
+        Ok(())
+    }
+
+    fn read_servos(&mut self, telemetry: &mut Telemetry) -> Result<(), Fault> {
+        let t = self.sched_time(Instant::now());
+        let Some((_, bus)) = self.servo.as_mut() else { return Ok(()) };
+        bus.read_states(&self.ids, &mut self.states)?;
+        self.summary.servo_reads += 1;
+        for (k, s) in self.states.iter().enumerate() {
+            self.present[k] = Some(s.present_ticks);
+            if s.alert {
+                let status = bus.hardware_error_status(s.id)?;
+                return Err(if status != 0 { Fault::HardwareError { id: s.id, status } } else { Fault::HardwareAlert { id: s.id } });
+            }
+            if s.temperature_c > self.options.max_temperature_c {
+                return Err(Fault::Overheat { id: s.id, temperature_c: s.temperature_c, limit_c: self.options.max_temperature_c });
+            }
+            let goal = self.goals[k].1;
+            let (goal_rad, present_rad) = (p2::ticks_to_rad(goal), p2::ticks_to_rad(s.present_ticks));
+            self.summary.max_servo_error_rad = self.summary.max_servo_error_rad.max((goal_rad - present_rad).abs());
+            let row = Record {
+                t_s: t,
+                kind: "servo",
+                id: s.id,
+                cmd: [goal_rad, 0.0, 0.0],
+                meas: Some([present_rad, 0.0, 0.0]),
+                goal_ticks: Some(goal),
+                present_ticks: Some(s.present_ticks),
+                load_raw: Some(s.load_raw),
+                voltage_v: Some(s.voltage_v),
+                temperature_c: Some(s.temperature_c),
+            };
+            if let Err(e) = telemetry.write(&row) {
+                self.summary.telemetry_error.get_or_insert(e.to_string());
+            }
+        }
+        Ok(())
+    }
+
+    fn send_setpoints(&mut self, t: f64, now: Instant, telemetry: &mut Telemetry) -> Result<(), Fault> {
+        let stamp = u32::try_from((now - self.t_start).as_millis()).unwrap_or(u32::MAX);
+        let Some((schedule, link)) = self.drone.as_mut() else { return Ok(()) };
+        let times = &schedule.tracks[0].times;
+        while self.drone_cursor + 1 < times.len() && times[self.drone_cursor + 1] <= t {
+            self.drone_cursor += 1;
+        }
+        let c = self.drone_cursor;
+        for (i, track) in schedule.tracks.iter().enumerate() {
+            let (p, v) = if t <= times[0] {
+                (track.position[0], [0.0; 3])
+            } else if c + 1 >= times.len() {
+                (track.position[c], [0.0; 3])
+            } else {
+                // Linear interpolation between the two samples around t.
+                let a = (t - times[c]) / (times[c + 1] - times[c]);
+                let lerp = |x: [f64; 3], y: [f64; 3]| [x[0] + a * (y[0] - x[0]), x[1] + a * (y[1] - x[1]), x[2] + a * (y[2] - x[2])];
+                (lerp(track.position[c], track.position[c + 1]), lerp(track.velocity[c], track.velocity[c + 1]))
+            };
+            let sp = NedSetpoint { position: enu_to_ned(p), velocity: enu_to_ned(v) };
+            link.send_setpoint(track.system_id, stamp, &sp)?;
+            self.summary.setpoints_sent += 1;
+            self.commanded[i] = p;
+            let meas = link.measurement(track.system_id).map(|m| m.position_enu);
+            if let Some(m) = meas {
+                let d = ((m[0] - p[0]).powi(2) + (m[1] - p[1]).powi(2) + (m[2] - p[2]).powi(2)).sqrt();
+                self.summary.max_drone_error_m = self.summary.max_drone_error_m.max(d);
+            }
+            let row = Record { t_s: t, kind: "drone", id: track.system_id, cmd: p, meas, goal_ticks: None, present_ticks: None, load_raw: None, voltage_v: None, temperature_c: None };
+            if let Err(e) = telemetry.write(&row) {
+                self.summary.telemetry_error.get_or_insert(e.to_string());
+            }
+        }
+        Ok(())
+    }
+
+    /// Hold (or torque off) every servo, hold and land every drone; then the caller sends nothing.
+    fn safe_stop(&mut self) -> Vec<Fault> {
+        let mut errors = Vec::new();
+        if let Some((_, bus)) = self.servo.as_mut() {
+            let r = match self.options.abort_action {
+                ServoAbortAction::Hold => {
+                    for (k, g) in self.goals.iter_mut().enumerate() {
+                        // Without a reading yet, the last goal sent is the best hold target.
+                        if let Some(p) = self.present[k] {
+                            g.1 = p.clamp(0, p2::MAX_POSITION_TICK);
+                        }
+                    }
+                    bus.write_goals(&self.goals)
+                }
+                ServoAbortAction::TorqueOff => bus.set_torque(&self.ids, false),
+            };
+            errors.extend(r.err());
+        }
+        errors.extend(self.stop_drones());
+        errors
+    }
+
+    /// After a completed schedule the drones hold their last setpoint and land.
+    fn finish_drones(&mut self) -> Vec<Fault> {
+        self.stop_drones()
+    }
+
+    fn stop_drones(&mut self) -> Vec<Fault> {
+        let mut errors = Vec::new();
+        let stamp = u32::try_from(self.t_start.elapsed().as_millis()).unwrap_or(u32::MAX);
+        if let Some((schedule, link)) = self.drone.as_mut() {
+            for (i, track) in schedule.tracks.iter().enumerate() {
+                let here = link.measurement(track.system_id).map_or(self.commanded[i], |m| m.position_enu);
+                let hold = NedSetpoint { position: enu_to_ned(here), velocity: [0.0; 3] };
+                errors.extend(link.send_setpoint(track.system_id, stamp, &hold).err());
+                errors.extend(link.send_land(track.system_id).err());
+            }
+        }
+        errors
+    }
+}
+
+fn r_period(p: Option<f64>) -> Duration {
+    Duration::from_secs_f64(p.unwrap_or(0.0))
+}
