@@ -144,6 +144,7 @@ pub fn run<'a>(
         }
         Err(cause) => {
             let at_s = exec.sched_time(Instant::now());
+            let cause = exec.explain(cause);
             let stop_errors = exec.safe_stop();
             RunOutcome::SafeStopped { cause, at_s, stop_errors }
         }
@@ -423,6 +424,15 @@ impl<'a> Exec<'a> {
             }
         }
         Ok(())
+    }
+
+    /// Replace a bare alert by the Hardware Error Status bits behind it, when they can be read.
+    fn explain(&mut self, cause: Fault) -> Fault {
+        let (Fault::HardwareAlert { id }, Some((_, bus))) = (&cause, self.servo.as_mut()) else { return cause };
+        match bus.hardware_error_status(*id) {
+            Ok(status) if status != 0 => Fault::HardwareError { id: *id, status },
+            _ => cause,
+        }
     }
 
     /// Hold (or torque off) every servo, hold and land every drone; then the caller sends nothing.

@@ -104,7 +104,8 @@ impl DynamixelBus {
                     if error & 0x7F != 0 {
                         return Err(Fault::StatusError { id, instruction: ins, error });
                     }
-                    if error & p2::ALERT_BIT != 0 && ins != instruction::READ {
+                    // Reads carry on (the caller inspects the alert); anything else stops here.
+                    if error & p2::ALERT_BIT != 0 && ins != instruction::READ && ins != instruction::SYNC_READ {
                         return Err(Fault::HardwareAlert { id });
                     }
                     return Ok(());
