@@ -18,9 +18,9 @@ pub mod timing;
 
 use std::sync::atomic::AtomicBool;
 
-pub use drone::{enu_to_ned, DroneLink, DroneMeasurement, MavlinkUdpLink, NedSetpoint};
+pub use drone::{DroneLink, DroneMeasurement, MavlinkUdpLink, NedSetpoint, enu_to_ned};
 pub use options::{Backend, ExecuteOptions, ServoAbortAction, TelemetryFormat};
-pub use run::{run, RunOutcome, RunSummary};
+pub use run::{RunOutcome, RunSummary, run};
 pub use servo::{DynamixelBus, ServoBus, ServoState};
 pub use sim::{SimDroneLink, SimServoBus};
 pub use timing::{FixedRate, JitterStats};
@@ -109,32 +109,57 @@ pub fn execute(
         Backend::Simulation => {
             let mut bus = servos.map(SimServoBus::for_schedule);
             let mut link = drones.map(SimDroneLink::for_schedule);
-            run(servos, drones, bus.as_mut().map(|b| b as &mut dyn ServoBus), link.as_mut().map(|l| l as &mut dyn DroneLink), options, abort, &mut telemetry)
+            run(
+                servos,
+                drones,
+                bus.as_mut().map(|b| b as &mut dyn ServoBus),
+                link.as_mut().map(|l| l as &mut dyn DroneLink),
+                options,
+                abort,
+                &mut telemetry,
+            )
         }
         Backend::Hardware { serial_port, baud_rate, mavlink_bind, mavlink_remote } => {
             let mut bus = match (servos, serial_port) {
                 (Some(_), Some(path)) => Some(
-                    DynamixelBus::open(path, *baud_rate, options.servo_timeout()).map_err(HardwareError::Startup)?,
+                    DynamixelBus::open(path, *baud_rate, options.servo_timeout())
+                        .map_err(HardwareError::Startup)?,
                 ),
                 (Some(_), None) => {
-                    return Err(HardwareError::InvalidOption { field: "serial_port", reason: "a servo schedule needs a serial port".into() });
+                    return Err(HardwareError::InvalidOption {
+                        field: "serial_port",
+                        reason: "a servo schedule needs a serial port".into(),
+                    });
                 }
                 (None, _) => None,
             };
             let mut link = match drones {
                 Some(d) => Some(
-                    MavlinkUdpLink::bind(*mavlink_bind, *mavlink_remote, d, options).map_err(HardwareError::Startup)?,
+                    MavlinkUdpLink::bind(*mavlink_bind, *mavlink_remote, d, options)
+                        .map_err(HardwareError::Startup)?,
                 ),
                 None => None,
             };
-            run(servos, drones, bus.as_mut().map(|b| b as &mut dyn ServoBus), link.as_mut().map(|l| l as &mut dyn DroneLink), options, abort, &mut telemetry)
+            run(
+                servos,
+                drones,
+                bus.as_mut().map(|b| b as &mut dyn ServoBus),
+                link.as_mut().map(|l| l as &mut dyn DroneLink),
+                options,
+                abort,
+                &mut telemetry,
+            )
         }
     }
 }
 
 /// Every check that must pass before a port is opened: options, `verify`, and the client's
 /// own servo-track checks.
-pub fn preflight(servos: Option<&ServoSchedule>, drones: Option<&DroneSchedule>, options: &ExecuteOptions) -> Result<(), HardwareError> {
+pub fn preflight(
+    servos: Option<&ServoSchedule>,
+    drones: Option<&DroneSchedule>,
+    options: &ExecuteOptions,
+) -> Result<(), HardwareError> {
     options.validate()?;
     if servos.is_none() && drones.is_none() {
         return Err(HardwareError::NothingToRun);

@@ -2,21 +2,27 @@
 //! 2.0 emulator on a pseudo-terminal pair, the real MAVLink UDP code against an emulated
 //! autopilot on 127.0.0.1, fault injection, refusal before any port is opened, and dry-run.
 
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use mavlink::dialects::common as mav;
 use serial2::SerialPort;
-use swarmgear_client::hardware::emulator::{AutopilotEmulator, EmulatedServo, LoggedPacket, ServoEmulator, ServoFault};
+use swarmgear_client::hardware::emulator::{
+    AutopilotEmulator, EmulatedServo, LoggedPacket, ServoEmulator, ServoFault,
+};
 use swarmgear_client::hardware::protocol2::{self as p2, instruction, reg};
 use swarmgear_client::hardware::telemetry::Telemetry;
 use swarmgear_client::hardware::{
-    dry_run, execute, run, Backend, DroneLink, DynamixelBus, ExecuteOptions, Fault, HardwareError, MavlinkUdpLink, RunOutcome, RunSummary, ServoAbortAction, ServoBus, TelemetryFormat,
+    Backend, DroneLink, DynamixelBus, ExecuteOptions, Fault, HardwareError, MavlinkUdpLink, RunOutcome,
+    RunSummary, ServoAbortAction, ServoBus, TelemetryFormat, dry_run, execute, run,
 };
-use swarmgear_optimizer::schedule::{DroneSchedule, DroneTrack, ScheduleMeta, ServoSchedule, ServoTrack, Violation};
+use swarmgear_optimizer::schedule::{
+    DroneSchedule, DroneTrack, ScheduleMeta, ServoSchedule, ServoTrack, Violation,
+};
 
-const SERVOS: [(u8, &str, u16, f64); 3] = [(1, "MX-106", 321, 8.4), (2, "MX-64", 311, 6.0), (3, "MX-28", 30, 2.5)];
+const SERVOS: [(u8, &str, u16, f64); 3] =
+    [(1, "MX-106", 321, 8.4), (2, "MX-64", 311, 6.0), (3, "MX-28", 30, 2.5)];
 
 /// Three servos swinging ±0.3 rad at 1 Hz for `duration` s at a 20 ms command period.
 fn servo_schedule(duration: f64) -> ServoSchedule {
@@ -27,7 +33,8 @@ fn servo_schedule(duration: f64) -> ServoSchedule {
         .iter()
         .enumerate()
         .map(|(j, &(id, model, _, stall))| {
-            let goal_rad: Vec<f64> = times.iter().map(|t| 0.3 * (std::f64::consts::TAU * t).sin() + 0.1 * j as f64).collect();
+            let goal_rad: Vec<f64> =
+                times.iter().map(|t| 0.3 * (std::f64::consts::TAU * t).sin() + 0.1 * j as f64).collect();
             ServoTrack {
                 id,
                 joint: format!("leg0.j{j}"),
@@ -66,16 +73,41 @@ fn drone_schedule(duration: f64) -> DroneSchedule {
 }
 
 fn options() -> ExecuteOptions {
-    ExecuteOptions { servo_timeout_ms: 60, servo_read_rate_hz: 25.0, link_timeout_s: 0.5, link_wait_s: 2.0, prestream_s: 1.0, ..Default::default() }
+    ExecuteOptions {
+        servo_timeout_ms: 60,
+        servo_read_rate_hz: 25.0,
+        link_timeout_s: 0.5,
+        link_wait_s: 2.0,
+        prestream_s: 1.0,
+        ..Default::default()
+    }
 }
 
 /// Run `schedule` through the real serial code against an emulator with `faults`.
-fn run_servos(schedule: &ServoSchedule, faults: &[ServoFault], opts: &ExecuteOptions, abort: &AtomicBool) -> (Result<RunSummary, HardwareError>, Vec<LoggedPacket>) {
+fn run_servos(
+    schedule: &ServoSchedule,
+    faults: &[ServoFault],
+    opts: &ExecuteOptions,
+    abort: &AtomicBool,
+) -> (Result<RunSummary, HardwareError>, Vec<LoggedPacket>) {
     let (client_end, emulator_end) = SerialPort::pair().expect("pseudo-terminal pair");
-    let servos: Vec<EmulatedServo> = schedule.tracks.iter().zip(SERVOS).map(|(t, s)| EmulatedServo { id: t.id, model_number: s.2, position_ticks: t.goal_ticks[0] }).collect();
+    let servos: Vec<EmulatedServo> = schedule
+        .tracks
+        .iter()
+        .zip(SERVOS)
+        .map(|(t, s)| EmulatedServo { id: t.id, model_number: s.2, position_ticks: t.goal_ticks[0] })
+        .collect();
     let emulator = ServoEmulator::spawn(emulator_end, &servos, faults).expect("emulator");
     let mut bus = DynamixelBus::from_port(client_end, opts.servo_timeout()).expect("bus");
-    let result = run(Some(schedule), None, Some(&mut bus as &mut dyn ServoBus), None, opts, abort, &mut Telemetry::disabled());
+    let result = run(
+        Some(schedule),
+        None,
+        Some(&mut bus as &mut dyn ServoBus),
+        None,
+        opts,
+        abort,
+        &mut Telemetry::disabled(),
+    );
     // Anything sent after the safe stop would arrive within this window.
     std::thread::sleep(Duration::from_millis(150));
     (result, emulator.log())
@@ -85,7 +117,9 @@ fn goal_writes(log: &[LoggedPacket]) -> Vec<Vec<(u8, i32)>> {
     log.iter()
         .filter_map(LoggedPacket::sync_write_items)
         .filter(|(addr, _)| *addr == reg::GOAL_POSITION.0)
-        .map(|(_, items)| items.into_iter().map(|(id, d)| (id, i32::from_le_bytes([d[0], d[1], d[2], d[3]]))).collect())
+        .map(|(_, items)| {
+            items.into_iter().map(|(id, d)| (id, i32::from_le_bytes([d[0], d[1], d[2], d[3]]))).collect()
+        })
         .collect()
 }
 
@@ -95,21 +129,48 @@ fn servo_run_on_emulated_bus_sends_the_schedule() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("servo.jsonl");
     let (client_end, emulator_end) = SerialPort::pair().unwrap();
-    let servos: Vec<EmulatedServo> = schedule.tracks.iter().zip(SERVOS).map(|(t, s)| EmulatedServo { id: t.id, model_number: s.2, position_ticks: t.goal_ticks[0] }).collect();
+    let servos: Vec<EmulatedServo> = schedule
+        .tracks
+        .iter()
+        .zip(SERVOS)
+        .map(|(t, s)| EmulatedServo { id: t.id, model_number: s.2, position_ticks: t.goal_ticks[0] })
+        .collect();
     let emulator = ServoEmulator::spawn(emulator_end, &servos, &[]).unwrap();
     let opts = ExecuteOptions { telemetry: Some(path.clone()), ..options() };
     let mut bus = DynamixelBus::from_port(client_end, opts.servo_timeout()).unwrap();
     let mut telemetry = Telemetry::create(Some(&path), TelemetryFormat::JsonLines).unwrap();
-    let summary = run(Some(&schedule), None, Some(&mut bus as &mut dyn ServoBus), None, &opts, &AtomicBool::new(false), &mut telemetry).unwrap();
+    let summary = run(
+        Some(&schedule),
+        None,
+        Some(&mut bus as &mut dyn ServoBus),
+        None,
+        &opts,
+        &AtomicBool::new(false),
+        &mut telemetry,
+    )
+    .unwrap();
     assert_eq!(summary.outcome, RunOutcome::Completed, "{summary}");
     let log = emulator.log();
 
     // Start-up order: ping + model check, hardware error status, mode, profile velocity; torque last.
-    let first_torque = log.iter().position(|p| p.sync_write_items().is_some_and(|(a, _)| a == reg::TORQUE_ENABLE.0)).unwrap();
+    let first_torque = log
+        .iter()
+        .position(|p| p.sync_write_items().is_some_and(|(a, _)| a == reg::TORQUE_ENABLE.0))
+        .unwrap();
     for (id, ..) in SERVOS {
         assert!(log[..first_torque].iter().any(|p| p.id == id && p.instruction == instruction::PING));
-        let pv = log[..first_torque].iter().find(|p| p.id == id && p.instruction == instruction::WRITE && p.params[..2] == reg::PROFILE_VELOCITY.0.to_le_bytes()).unwrap();
-        assert_eq!(u32::from_le_bytes([pv.params[2], pv.params[3], pv.params[4], pv.params[5]]), p2::profile_velocity_raw(3.0));
+        let pv = log[..first_torque]
+            .iter()
+            .find(|p| {
+                p.id == id
+                    && p.instruction == instruction::WRITE
+                    && p.params[..2] == reg::PROFILE_VELOCITY.0.to_le_bytes()
+            })
+            .unwrap();
+        assert_eq!(
+            u32::from_le_bytes([pv.params[2], pv.params[3], pv.params[4], pv.params[5]]),
+            p2::profile_velocity_raw(3.0)
+        );
         assert_eq!(emulator.register(id, reg::TORQUE_ENABLE), Some(1));
     }
     let (_, torque) = log[first_torque].sync_write_items().unwrap();
@@ -134,16 +195,29 @@ fn servo_run_on_emulated_bus_sends_the_schedule() {
     let text = std::fs::read_to_string(&path).unwrap();
     let rows: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(rows.len() as u64, 3 * summary.servo_reads);
-    assert!(rows.iter().all(|r| r["voltage_v"].as_f64().is_some_and(|v| (v - 12.0).abs() < 1e-9) && r["temperature_c"] == 35.0));
+    assert!(
+        rows.iter().all(|r| r["voltage_v"].as_f64().is_some_and(|v| (v - 12.0).abs() < 1e-9)
+            && r["temperature_c"] == 35.0)
+    );
     assert_eq!(summary.servo_jitter.samples as u64, summary.servo_commands);
-    assert!(summary.servo_jitter.p50_s <= summary.servo_jitter.p99_s && summary.servo_jitter.p99_s <= summary.servo_jitter.max_s);
+    assert!(
+        summary.servo_jitter.p50_s <= summary.servo_jitter.p99_s
+            && summary.servo_jitter.p99_s <= summary.servo_jitter.max_s
+    );
     assert!(summary.to_string().contains("jitter"), "{summary}");
 }
 
 /// A fault must end in exactly one safe-stop packet, with nothing logged after it.
-fn assert_safe_stop(result: Result<RunSummary, HardwareError>, log: &[LoggedPacket], expect: impl Fn(&Fault) -> bool, action: ServoAbortAction) -> Fault {
+fn assert_safe_stop(
+    result: Result<RunSummary, HardwareError>,
+    log: &[LoggedPacket],
+    expect: impl Fn(&Fault) -> bool,
+    action: ServoAbortAction,
+) -> Fault {
     let summary = result.unwrap();
-    let RunOutcome::SafeStopped { cause, stop_errors, .. } = &summary.outcome else { panic!("no safe stop: {summary}") };
+    let RunOutcome::SafeStopped { cause, stop_errors, .. } = &summary.outcome else {
+        panic!("no safe stop: {summary}")
+    };
     assert!(expect(cause), "unexpected cause {cause}");
     assert!(stop_errors.is_empty(), "{stop_errors:?}");
     let last = log.last().unwrap();
@@ -165,8 +239,18 @@ fn assert_safe_stop(result: Result<RunSummary, HardwareError>, log: &[LoggedPack
 
 #[test]
 fn silent_servo_leads_to_hold() {
-    let (r, log) = run_servos(&servo_schedule(1.0), &[ServoFault::Silent { id: 2, after_sync_reads: 3 }], &options(), &AtomicBool::new(false));
-    let cause = assert_safe_stop(r, &log, |c| matches!(c, Fault::Timeout { id: 2, instruction: 0x82 }), ServoAbortAction::Hold);
+    let (r, log) = run_servos(
+        &servo_schedule(1.0),
+        &[ServoFault::Silent { id: 2, after_sync_reads: 3 }],
+        &options(),
+        &AtomicBool::new(false),
+    );
+    let cause = assert_safe_stop(
+        r,
+        &log,
+        |c| matches!(c, Fault::Timeout { id: 2, instruction: 0x82 }),
+        ServoAbortAction::Hold,
+    );
     assert!(cause.to_string().contains("servo 2"));
     // The hold goal is the last measured position, not a scheduled goal.
     let hold = goal_writes(&log).pop().unwrap();
@@ -175,15 +259,30 @@ fn silent_servo_leads_to_hold() {
 
 #[test]
 fn corrupted_reply_leads_to_safe_stop() {
-    let (r, log) = run_servos(&servo_schedule(1.0), &[ServoFault::CorruptCrc { id: 3, after_sync_reads: 2 }], &options(), &AtomicBool::new(false));
+    let (r, log) = run_servos(
+        &servo_schedule(1.0),
+        &[ServoFault::CorruptCrc { id: 3, after_sync_reads: 2 }],
+        &options(),
+        &AtomicBool::new(false),
+    );
     assert_safe_stop(r, &log, |c| matches!(c, Fault::BadCrc { id: 3, .. }), ServoAbortAction::Hold);
 }
 
 #[test]
 fn hardware_error_bit_leads_to_torque_off() {
     let opts = ExecuteOptions { abort_action: ServoAbortAction::TorqueOff, ..options() };
-    let (r, log) = run_servos(&servo_schedule(1.0), &[ServoFault::HardwareError { id: 1, status: 0x20, after_sync_reads: 2 }], &opts, &AtomicBool::new(false));
-    let cause = assert_safe_stop(r, &log, |c| matches!(c, Fault::HardwareError { id: 1, status: 0x20 }), ServoAbortAction::TorqueOff);
+    let (r, log) = run_servos(
+        &servo_schedule(1.0),
+        &[ServoFault::HardwareError { id: 1, status: 0x20, after_sync_reads: 2 }],
+        &opts,
+        &AtomicBool::new(false),
+    );
+    let cause = assert_safe_stop(
+        r,
+        &log,
+        |c| matches!(c, Fault::HardwareError { id: 1, status: 0x20 }),
+        ServoAbortAction::TorqueOff,
+    );
     assert!(cause.to_string().contains("overload"), "{cause}");
     // The client read Hardware Error Status (70) before stopping.
     assert!(log.iter().any(|p| p.id == 1 && p.instruction == instruction::READ && p.params[..2] == [70, 0]));
@@ -192,7 +291,12 @@ fn hardware_error_bit_leads_to_torque_off() {
 #[test]
 fn overheating_servo_leads_to_safe_stop() {
     let opts = ExecuteOptions { max_temperature_c: 60.0, ..options() };
-    let (r, log) = run_servos(&servo_schedule(1.0), &[ServoFault::Overheat { id: 3, temperature_c: 75, after_sync_reads: 2 }], &opts, &AtomicBool::new(false));
+    let (r, log) = run_servos(
+        &servo_schedule(1.0),
+        &[ServoFault::Overheat { id: 3, temperature_c: 75, after_sync_reads: 2 }],
+        &opts,
+        &AtomicBool::new(false),
+    );
     assert_safe_stop(r, &log, |c| matches!(c, Fault::Overheat { id: 3, .. }), ServoAbortAction::Hold);
 }
 
@@ -254,8 +358,19 @@ fn violating_schedule_is_refused_before_any_port_is_opened() {
 
 #[test]
 fn dry_run_prints_packets_without_opening_ports() {
-    let opts = ExecuteOptions { dry_run: true, backend: Backend::Hardware { serial_port: Some("/nonexistent/ttyUSB9".into()), baud_rate: 1, mavlink_bind: "127.0.0.1:0".parse().unwrap(), mavlink_remote: "127.0.0.1:9".parse().unwrap() }, ..options() };
-    let summary = execute(Some(&servo_schedule(0.2)), Some(&drone_schedule(0.2)), &opts, &AtomicBool::new(false)).unwrap();
+    let opts = ExecuteOptions {
+        dry_run: true,
+        backend: Backend::Hardware {
+            serial_port: Some("/nonexistent/ttyUSB9".into()),
+            baud_rate: 1,
+            mavlink_bind: "127.0.0.1:0".parse().unwrap(),
+            mavlink_remote: "127.0.0.1:9".parse().unwrap(),
+        },
+        ..options()
+    };
+    let summary =
+        execute(Some(&servo_schedule(0.2)), Some(&drone_schedule(0.2)), &opts, &AtomicBool::new(false))
+            .unwrap();
     assert_eq!(summary.outcome, RunOutcome::DryRun);
     let mut out = Vec::new();
     dry_run::print(Some(&servo_schedule(0.2)), Some(&drone_schedule(0.2)), &opts, &mut out).unwrap();
@@ -271,8 +386,15 @@ fn dry_run_prints_packets_without_opening_ports() {
 fn simulation_backend_rehearses_both_schedules() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("sim.csv");
-    let opts = ExecuteOptions { backend: Backend::Simulation, telemetry: Some(path.clone()), telemetry_format: TelemetryFormat::Csv, ..options() };
-    let summary = execute(Some(&servo_schedule(0.5)), Some(&drone_schedule(0.5)), &opts, &AtomicBool::new(false)).unwrap();
+    let opts = ExecuteOptions {
+        backend: Backend::Simulation,
+        telemetry: Some(path.clone()),
+        telemetry_format: TelemetryFormat::Csv,
+        ..options()
+    };
+    let summary =
+        execute(Some(&servo_schedule(0.5)), Some(&drone_schedule(0.5)), &opts, &AtomicBool::new(false))
+            .unwrap();
     assert_eq!(summary.outcome, RunOutcome::Completed, "{summary}");
     let text = std::fs::read_to_string(&path).unwrap();
     assert!(text.lines().any(|l| l.contains(",servo,")) && text.lines().any(|l| l.contains(",drone,")));
@@ -301,17 +423,35 @@ fn setpoints(frames: &[(mavlink::MavHeader, mav::MavMessage)]) -> Vec<Setpoint> 
     frames
         .iter()
         .filter_map(|(_, m)| match m {
-            mav::MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => Some(Setpoint { system_id: d.target_system, stamp_ms: d.time_boot_ms, d: d.clone() }),
+            mav::MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => {
+                Some(Setpoint { system_id: d.target_system, stamp_ms: d.time_boot_ms, d: d.clone() })
+            }
             _ => None,
         })
         .collect()
 }
 
-fn run_drones(schedule: &DroneSchedule, silent: &[(u8, Duration)], opts: &ExecuteOptions) -> (Result<RunSummary, HardwareError>, AutopilotEmulator) {
-    let initial: Vec<(u8, [f64; 3])> = schedule.tracks.iter().map(|t| (t.system_id, swarmgear_client::hardware::enu_to_ned(t.position[0]))).collect();
+fn run_drones(
+    schedule: &DroneSchedule,
+    silent: &[(u8, Duration)],
+    opts: &ExecuteOptions,
+) -> (Result<RunSummary, HardwareError>, AutopilotEmulator) {
+    let initial: Vec<(u8, [f64; 3])> = schedule
+        .tracks
+        .iter()
+        .map(|t| (t.system_id, swarmgear_client::hardware::enu_to_ned(t.position[0])))
+        .collect();
     let ap = AutopilotEmulator::spawn(&initial, Duration::from_millis(100), silent).unwrap();
     let mut link = MavlinkUdpLink::bind("127.0.0.1:0".parse().unwrap(), ap.addr(), schedule, opts).unwrap();
-    let result = run(None, Some(schedule), None, Some(&mut link as &mut dyn DroneLink), opts, &AtomicBool::new(false), &mut Telemetry::disabled());
+    let result = run(
+        None,
+        Some(schedule),
+        None,
+        Some(&mut link as &mut dyn DroneLink),
+        opts,
+        &AtomicBool::new(false),
+        &mut Telemetry::disabled(),
+    );
     std::thread::sleep(Duration::from_millis(150));
     (result, ap)
 }
@@ -350,7 +490,9 @@ fn mavlink_stream_has_prestream_rate_and_ned_values() {
         let sp: Vec<&Setpoint> = all.iter().filter(|s| s.system_id == id).collect();
         let sp = &sp[..sp.len() - 1];
         assert!(sp.iter().all(|s| s.d.coordinate_frame == mav::MavFrame::MAV_FRAME_LOCAL_NED));
-        assert!(sp.iter().all(|s| s.d.type_mask.contains(mav::PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE)));
+        assert!(sp.iter().all(|s| {
+            s.d.type_mask.contains(mav::PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+        }));
         assert!(!sp[0].d.type_mask.contains(mav::PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE));
         // Rate from the stream's own timestamps: ≥ 20 Hz on average, no gap of two 20 Hz periods.
         let span = f64::from(sp[sp.len() - 1].stamp_ms - sp[0].stamp_ms) / 1e3;
@@ -359,8 +501,14 @@ fn mavlink_stream_has_prestream_rate_and_ned_values() {
         let max_gap = sp.windows(2).map(|w| w[1].stamp_ms - w[0].stamp_ms).max().unwrap();
         assert!(max_gap < 100, "gap {max_gap} ms");
         // ENU (0.4 t, north, 1.5) → NED (north, 0.4 t, −1.5); velocity (0.4, 0, 0) → (0, 0.4, 0).
-        assert!(sp.iter().all(|s| (s.d.x - north).abs() < 1e-6 && (s.d.z + 1.5).abs() < 1e-6 && s.d.y >= east0 - 1e-6 && s.d.y <= 0.2 + 1e-6));
-        assert!(sp.iter().all(|s| s.d.vx == 0.0 && s.d.vz == 0.0 && (s.d.vy == 0.0 || (s.d.vy - 0.4).abs() < 1e-6)));
+        assert!(sp.iter().all(|s| (s.d.x - north).abs() < 1e-6
+            && (s.d.z + 1.5).abs() < 1e-6
+            && s.d.y >= east0 - 1e-6
+            && s.d.y <= 0.2 + 1e-6));
+        assert!(
+            sp.iter()
+                .all(|s| s.d.vx == 0.0 && s.d.vz == 0.0 && (s.d.vy == 0.0 || (s.d.vy - 0.4).abs() < 1e-6))
+        );
         // Pre-stream: setpoints held at the first one for ≥ 1 s before the schedule moves.
         let first_move = sp.iter().position(|s| s.d.y > 1e-6 || s.d.vy != 0.0).unwrap();
         let held = f64::from(sp[first_move].stamp_ms - sp[0].stamp_ms) / 1e3;

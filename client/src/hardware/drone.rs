@@ -36,7 +36,12 @@ pub trait DroneLink {
     /// Send our heartbeat (to every drone).
     fn send_heartbeat(&mut self) -> Result<(), Fault>;
     /// Send one position+velocity setpoint to `system_id`.
-    fn send_setpoint(&mut self, system_id: u8, time_boot_ms: u32, setpoint: &NedSetpoint) -> Result<(), Fault>;
+    fn send_setpoint(
+        &mut self,
+        system_id: u8,
+        time_boot_ms: u32,
+        setpoint: &NedSetpoint,
+    ) -> Result<(), Fault>;
     /// Command `system_id` to land where it is.
     fn send_land(&mut self, system_id: u8) -> Result<(), Fault>;
     /// Take in whatever the drones sent since the last call (heartbeats, positions).
@@ -122,7 +127,8 @@ pub fn heartbeat_message(mavtype: mav::MavType, state: mav::MavState) -> mav::Ma
 /// Encode a MAVLink 2 frame into `buf`, returning its length.
 pub fn encode_frame(buf: &mut [u8; 280], header: MavHeader, msg: &mav::MavMessage) -> Result<usize, Fault> {
     let mut w: &mut [u8] = &mut buf[..];
-    mavlink::write_v2_msg(&mut w, header, msg).map_err(|e| Fault::Mavlink { reason: format!("encode {}: {e}", msg.message_name()) })
+    mavlink::write_v2_msg(&mut w, header, msg)
+        .map_err(|e| Fault::Mavlink { reason: format!("encode {}: {e}", msg.message_name()) })
 }
 
 /// Decode one MAVLink 2 frame (a whole UDP datagram), checking STX, length and CRC.
@@ -143,7 +149,8 @@ pub fn decode_frame(frame: &[u8]) -> Result<(MavHeader, mav::MavMessage), String
         return Err(format!("bad CRC on message {msgid}: {got:#06x}, computed {crc:#06x}"));
     }
     let header = MavHeader { system_id: u32::from(frame[5]), component_id: frame[6], sequence: frame[4] };
-    let msg = mav::MavMessage::parse(mavlink::MavlinkVersion::V2, msgid, &frame[10..10 + len]).map_err(|e| format!("message {msgid}: {e}"))?;
+    let msg = mav::MavMessage::parse(mavlink::MavlinkVersion::V2, msgid, &frame[10..10 + len])
+        .map_err(|e| format!("message {msgid}: {e}"))?;
     Ok((header, msg))
 }
 
@@ -166,13 +173,24 @@ struct DroneSlot {
 
 impl MavlinkUdpLink {
     /// Bind `local`, send to `remote`, for the followers of `schedule`.
-    pub fn bind(local: SocketAddr, remote: SocketAddr, schedule: &DroneSchedule, options: &ExecuteOptions) -> Result<Self, Fault> {
+    pub fn bind(
+        local: SocketAddr,
+        remote: SocketAddr,
+        schedule: &DroneSchedule,
+        options: &ExecuteOptions,
+    ) -> Result<Self, Fault> {
         let ids: Vec<u8> = schedule.tracks.iter().map(|t| t.system_id).collect();
         Self::bind_ids(local, remote, &ids, options.gcs_system_id, options.gcs_component_id)
     }
 
     /// Bind `local`, send to `remote`, for the drones `system_ids`.
-    pub fn bind_ids(local: SocketAddr, remote: SocketAddr, system_ids: &[u8], gcs_system_id: u8, gcs_component_id: u8) -> Result<Self, Fault> {
+    pub fn bind_ids(
+        local: SocketAddr,
+        remote: SocketAddr,
+        system_ids: &[u8],
+        gcs_system_id: u8,
+        gcs_component_id: u8,
+    ) -> Result<Self, Fault> {
         let io = |what: &str| {
             let what = what.to_owned();
             move |e: std::io::Error| Fault::Io { what: what.clone(), message: e.to_string() }
@@ -182,15 +200,24 @@ impl MavlinkUdpLink {
         Ok(Self {
             socket,
             remote,
-            header: MavHeader { system_id: u32::from(gcs_system_id), component_id: gcs_component_id, sequence: 0 },
-            drones: system_ids.iter().map(|&system_id| DroneSlot { system_id, heartbeat: None, measurement: None }).collect(),
+            header: MavHeader {
+                system_id: u32::from(gcs_system_id),
+                component_id: gcs_component_id,
+                sequence: 0,
+            },
+            drones: system_ids
+                .iter()
+                .map(|&system_id| DroneSlot { system_id, heartbeat: None, measurement: None })
+                .collect(),
             buf: [0; 280],
         })
     }
 
     /// The address the socket is bound to.
     pub fn local_addr(&self) -> Result<SocketAddr, Fault> {
-        self.socket.local_addr().map_err(|e| Fault::Io { what: "UDP local address".into(), message: e.to_string() })
+        self.socket
+            .local_addr()
+            .map_err(|e| Fault::Io { what: "UDP local address".into(), message: e.to_string() })
     }
 
     fn send(&mut self, msg: &mav::MavMessage) -> Result<(), Fault> {
@@ -212,7 +239,12 @@ impl DroneLink for MavlinkUdpLink {
         self.send(&heartbeat_message(mav::MavType::MAV_TYPE_GCS, mav::MavState::MAV_STATE_ACTIVE))
     }
 
-    fn send_setpoint(&mut self, system_id: u8, time_boot_ms: u32, setpoint: &NedSetpoint) -> Result<(), Fault> {
+    fn send_setpoint(
+        &mut self,
+        system_id: u8,
+        time_boot_ms: u32,
+        setpoint: &NedSetpoint,
+    ) -> Result<(), Fault> {
         self.send(&setpoint_message(system_id, time_boot_ms, setpoint))
     }
 
@@ -227,7 +259,9 @@ impl DroneLink for MavlinkUdpLink {
                 Ok((n, _)) => {
                     // Foreign or damaged datagrams are not ours to act on; skip them.
                     let Ok((header, msg)) = decode_frame(&rx[..n]) else { continue };
-                    let Some(slot) = self.drones.iter_mut().find(|d| u32::from(d.system_id) == header.system_id) else {
+                    let Some(slot) =
+                        self.drones.iter_mut().find(|d| u32::from(d.system_id) == header.system_id)
+                    else {
                         continue;
                     };
                     match msg {

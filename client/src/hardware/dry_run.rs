@@ -7,10 +7,15 @@ use std::io::Write;
 use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule};
 
 use super::protocol2::{self as p2, instruction, reg};
-use super::{enu_to_ned, ExecuteOptions};
+use super::{ExecuteOptions, enu_to_ned};
 
 /// Write the plan of a run to `out`. The schedules must have passed `preflight`.
-pub fn print(servos: Option<&ServoSchedule>, drones: Option<&DroneSchedule>, options: &ExecuteOptions, out: &mut dyn Write) -> std::io::Result<()> {
+pub fn print(
+    servos: Option<&ServoSchedule>,
+    drones: Option<&DroneSchedule>,
+    options: &ExecuteOptions,
+    out: &mut dyn Write,
+) -> std::io::Result<()> {
     let mut pkt = Vec::with_capacity(256);
     let mut params = Vec::with_capacity(256);
     let hex = |p: &[u8]| p.iter().map(|b| format!("{b:02X}")).collect::<Vec<_>>().join(" ");
@@ -19,19 +24,42 @@ pub fn print(servos: Option<&ServoSchedule>, drones: Option<&DroneSchedule>, opt
         writeln!(out, "# servo bus: {} servos, command period {} s", s.tracks.len(), s.command_period_s)?;
         for t in &s.tracks {
             p2::encode_instruction(&mut pkt, t.id, instruction::PING, &[]);
-            writeln!(out, "servo ping id {} (expect model {:?} = {}): {}", t.id, t.model, p2::model_number(&t.model).unwrap_or(0), hex(&pkt))?;
+            writeln!(
+                out,
+                "servo ping id {} (expect model {:?} = {}): {}",
+                t.id,
+                t.model,
+                p2::model_number(&t.model).unwrap_or(0),
+                hex(&pkt)
+            )?;
             let pv = p2::profile_velocity_raw(t.profile_velocity_rad_s);
             params.clear();
             params.extend_from_slice(&reg::PROFILE_VELOCITY.0.to_le_bytes());
             params.extend_from_slice(&pv.to_le_bytes());
             p2::encode_instruction(&mut pkt, t.id, instruction::WRITE, &params);
-            writeln!(out, "servo id {} operating mode {} (if not already), profile velocity {pv}: {}", t.id, p2::POSITION_MODE, hex(&pkt))?;
+            writeln!(
+                out,
+                "servo id {} operating mode {} (if not already), profile velocity {pv}: {}",
+                t.id,
+                p2::POSITION_MODE,
+                hex(&pkt)
+            )?;
         }
-        writeln!(out, "servo torque on (Sync Write 64) for ids {:?}", s.tracks.iter().map(|t| t.id).collect::<Vec<_>>())?;
+        writeln!(
+            out,
+            "servo torque on (Sync Write 64) for ids {:?}",
+            s.tracks.iter().map(|t| t.id).collect::<Vec<_>>()
+        )?;
     }
     let prestream = if drones.is_some() { options.prestream_s } else { 0.0 };
     if let Some(d) = drones {
-        writeln!(out, "# drones: system ids {:?}; heartbeat {} Hz; setpoints {} Hz, streamed {prestream} s before t = 0", d.tracks.iter().map(|t| t.system_id).collect::<Vec<_>>(), options.heartbeat_rate_hz, options.setpoint_rate_hz)?;
+        writeln!(
+            out,
+            "# drones: system ids {:?}; heartbeat {} Hz; setpoints {} Hz, streamed {prestream} s before t = 0",
+            d.tracks.iter().map(|t| t.system_id).collect::<Vec<_>>(),
+            options.heartbeat_rate_hz,
+            options.setpoint_rate_hz
+        )?;
     }
     if let Some(s) = servos {
         let end = s.tracks.iter().map(|t| t.times[t.times.len() - 1]).fold(0.0, f64::max);
@@ -65,7 +93,11 @@ pub fn print(servos: Option<&ServoSchedule>, drones: Option<&DroneSchedule>, opt
                 let v = if t < times[0] || c + 1 >= times.len() { [0.0; 3] } else { track.velocity[c] };
                 let p = enu_to_ned(track.position[c]);
                 let v = enu_to_ned(v);
-                writeln!(out, "t={t:+.3} drone {} SET_POSITION_TARGET_LOCAL_NED x={:.3} y={:.3} z={:.3} vx={:.3} vy={:.3} vz={:.3}", track.system_id, p[0], p[1], p[2], v[0], v[1], v[2])?;
+                writeln!(
+                    out,
+                    "t={t:+.3} drone {} SET_POSITION_TARGET_LOCAL_NED x={:.3} y={:.3} z={:.3} vx={:.3} vy={:.3} vz={:.3}",
+                    track.system_id, p[0], p[1], p[2], v[0], v[1], v[2]
+                )?;
             }
         }
         for track in &d.tracks {

@@ -122,10 +122,8 @@ impl ExecuteOptions {
     pub fn validate(&self) -> Result<(), HardwareError> {
         let bad = |field: &'static str, reason: String| Err(HardwareError::InvalidOption { field, reason });
         let positive = |x: f64| x.is_finite() && x > 0.0;
-        if let Backend::Hardware { baud_rate, .. } = &self.backend {
-            if *baud_rate == 0 {
-                return bad("baud_rate", "must be positive".into());
-            }
+        if let Backend::Hardware { baud_rate: 0, .. } = &self.backend {
+            return bad("baud_rate", "must be positive".into());
         }
         if self.servo_timeout_ms == 0 || self.servo_timeout_ms > 10_000 {
             return bad("servo_timeout_ms", format!("{} ms is outside 1..=10000", self.servo_timeout_ms));
@@ -136,14 +134,23 @@ impl ExecuteOptions {
         if !(self.max_temperature_c.is_finite() && (20.0..=100.0).contains(&self.max_temperature_c)) {
             return bad("max_temperature_c", format!("{} °C is outside 20..=100", self.max_temperature_c));
         }
-        if !(self.setpoint_rate_hz.is_finite() && self.setpoint_rate_hz >= 20.0 && self.setpoint_rate_hz <= 1000.0) {
-            return bad("setpoint_rate_hz", format!("{} Hz is outside 20..=1000 (offboard needs ≥ 20 Hz)", self.setpoint_rate_hz));
+        if !(self.setpoint_rate_hz.is_finite()
+            && self.setpoint_rate_hz >= 20.0
+            && self.setpoint_rate_hz <= 1000.0)
+        {
+            return bad(
+                "setpoint_rate_hz",
+                format!("{} Hz is outside 20..=1000 (offboard needs ≥ 20 Hz)", self.setpoint_rate_hz),
+            );
         }
         if !(positive(self.heartbeat_rate_hz) && self.heartbeat_rate_hz <= 100.0) {
             return bad("heartbeat_rate_hz", format!("{} Hz is outside (0, 100]", self.heartbeat_rate_hz));
         }
         if !(self.prestream_s.is_finite() && self.prestream_s >= 1.0) {
-            return bad("prestream_s", format!("{} s is below the 1 s offboard requirement", self.prestream_s));
+            return bad(
+                "prestream_s",
+                format!("{} s is below the 1 s offboard requirement", self.prestream_s),
+            );
         }
         if !positive(self.link_timeout_s) {
             return bad("link_timeout_s", format!("{} s is not positive", self.link_timeout_s));

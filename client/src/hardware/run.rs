@@ -14,8 +14,11 @@ use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule};
 
 use super::protocol2::{self as p2};
 use super::telemetry::{Record, Telemetry};
-use super::timing::{sleep_until, FixedRate, JitterRecorder, JitterStats};
-use super::{enu_to_ned, preflight, DroneLink, ExecuteOptions, Fault, HardwareError, NedSetpoint, ServoAbortAction, ServoBus, ServoState};
+use super::timing::{FixedRate, JitterRecorder, JitterStats, sleep_until};
+use super::{
+    DroneLink, ExecuteOptions, Fault, HardwareError, NedSetpoint, ServoAbortAction, ServoBus, ServoState,
+    enu_to_ned, preflight,
+};
 
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -94,13 +97,28 @@ impl fmt::Display for RunSummary {
                 }
             }
         }
-        writeln!(f, "duration {:.3} s; {} goal writes, {} state reads, {} setpoints, {} heartbeats", self.duration_s, self.servo_commands, self.servo_reads, self.setpoints_sent, self.heartbeats_sent)?;
+        writeln!(
+            f,
+            "duration {:.3} s; {} goal writes, {} state reads, {} setpoints, {} heartbeats",
+            self.duration_s, self.servo_commands, self.servo_reads, self.setpoints_sent, self.heartbeats_sent
+        )?;
         for (name, j) in [("servo command", &self.servo_jitter), ("setpoint", &self.setpoint_jitter)] {
             if j.samples > 0 {
-                writeln!(f, "{name} jitter over {} ticks: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms", j.samples, j.p50_s * 1e3, j.p99_s * 1e3, j.max_s * 1e3)?;
+                writeln!(
+                    f,
+                    "{name} jitter over {} ticks: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+                    j.samples,
+                    j.p50_s * 1e3,
+                    j.p99_s * 1e3,
+                    j.max_s * 1e3
+                )?;
             }
         }
-        writeln!(f, "max tracking error: servos {:.4} rad, drones {:.3} m", self.max_servo_error_rad, self.max_drone_error_m)?;
+        writeln!(
+            f,
+            "max tracking error: servos {:.4} rad, drones {:.3} m",
+            self.max_servo_error_rad, self.max_drone_error_m
+        )?;
         write!(f, "telemetry rows: {}", self.telemetry_rows)?;
         if let Some(e) = &self.telemetry_error {
             write!(f, " (telemetry failed: {e})")?;
@@ -122,12 +140,22 @@ pub fn run<'a>(
     preflight(servos, drones, options)?;
     let servo = match (servos, bus) {
         (Some(s), Some(b)) => Some((s, b)),
-        (Some(_), None) => return Err(HardwareError::InvalidOption { field: "servo bus", reason: "a servo schedule needs a servo bus".into() }),
+        (Some(_), None) => {
+            return Err(HardwareError::InvalidOption {
+                field: "servo bus",
+                reason: "a servo schedule needs a servo bus".into(),
+            });
+        }
         (None, _) => None,
     };
     let drone = match (drones, link) {
         (Some(d), Some(l)) => Some((d, l)),
-        (Some(_), None) => return Err(HardwareError::InvalidOption { field: "drone link", reason: "a drone schedule needs a drone link".into() }),
+        (Some(_), None) => {
+            return Err(HardwareError::InvalidOption {
+                field: "drone link",
+                reason: "a drone schedule needs a drone link".into(),
+            });
+        }
         (None, _) => None,
     };
     let mut exec = Exec::new(servo, drone, options, abort);
@@ -139,7 +167,11 @@ pub fn run<'a>(
             if stop_errors.is_empty() {
                 RunOutcome::Completed
             } else {
-                RunOutcome::SafeStopped { cause: stop_errors[0].clone(), at_s: exec.sched_time(Instant::now()), stop_errors }
+                RunOutcome::SafeStopped {
+                    cause: stop_errors[0].clone(),
+                    at_s: exec.sched_time(Instant::now()),
+                    stop_errors,
+                }
             }
         }
         Err(cause) => {
@@ -189,9 +221,11 @@ impl<'a> Exec<'a> {
         options: &'a ExecuteOptions,
         abort: &'a AtomicBool,
     ) -> Self {
-        let ids: Vec<u8> = servo.as_ref().map(|(s, _)| s.tracks.iter().map(|t| t.id).collect()).unwrap_or_default();
+        let ids: Vec<u8> =
+            servo.as_ref().map(|(s, _)| s.tracks.iter().map(|t| t.id).collect()).unwrap_or_default();
         let n = ids.len();
-        let commanded = drone.as_ref().map(|(d, _)| d.tracks.iter().map(|t| t.position[0]).collect()).unwrap_or_default();
+        let commanded =
+            drone.as_ref().map(|(d, _)| d.tracks.iter().map(|t| t.position[0]).collect()).unwrap_or_default();
         let now = Instant::now();
         Self {
             servo,
@@ -236,7 +270,8 @@ impl<'a> Exec<'a> {
         }
         if let Some((schedule, link)) = self.drone.as_mut() {
             let start = Instant::now();
-            let mut beat = FixedRate::new(start, Duration::from_secs_f64(1.0 / self.options.heartbeat_rate_hz));
+            let mut beat =
+                FixedRate::new(start, Duration::from_secs_f64(1.0 / self.options.heartbeat_rate_hz));
             loop {
                 if self.abort.load(Ordering::Relaxed) {
                     return Err(Fault::UserAbort);
@@ -251,7 +286,11 @@ impl<'a> Exec<'a> {
                 let Some(missing) = missing else { break };
                 let waited = (now - start).as_secs_f64();
                 if waited > self.options.link_wait_s {
-                    return Err(Fault::DroneLinkTimeout { system_id: missing.system_id, silent_s: waited, limit_s: self.options.link_wait_s });
+                    return Err(Fault::DroneLinkTimeout {
+                        system_id: missing.system_id,
+                        silent_s: waited,
+                        limit_s: self.options.link_wait_s,
+                    });
                 }
                 std::thread::sleep(Duration::from_millis(5));
             }
@@ -272,9 +311,18 @@ impl<'a> Exec<'a> {
         let mut cmd = servo_period.map(|p| FixedRate::new(t0, Duration::from_secs_f64(p)));
         let read_period = servo_period.map(|p| (1.0 / o.servo_read_rate_hz).max(p));
         let mut read = read_period.map(|p| FixedRate::new(t0, Duration::from_secs_f64(p)));
-        let mut setpoint = self.drone.as_ref().map(|_| FixedRate::new(t0, Duration::from_secs_f64(1.0 / o.setpoint_rate_hz)));
-        let mut beat = self.drone.as_ref().map(|_| FixedRate::new(t0, Duration::from_secs_f64(1.0 / o.heartbeat_rate_hz)));
-        let servo_end = self.servo.as_ref().map(|(s, _)| s.tracks.iter().map(|t| t.times[t.times.len() - 1]).fold(0.0, f64::max));
+        let mut setpoint = self
+            .drone
+            .as_ref()
+            .map(|_| FixedRate::new(t0, Duration::from_secs_f64(1.0 / o.setpoint_rate_hz)));
+        let mut beat = self
+            .drone
+            .as_ref()
+            .map(|_| FixedRate::new(t0, Duration::from_secs_f64(1.0 / o.heartbeat_rate_hz)));
+        let servo_end = self
+            .servo
+            .as_ref()
+            .map(|(s, _)| s.tracks.iter().map(|t| t.times[t.times.len() - 1]).fold(0.0, f64::max));
         let drone_end = self.drone.as_ref().map(|(d, _)| d.tracks[0].times[d.tracks[0].times.len() - 1]);
         let end = servo_end.into_iter().chain(drone_end).fold(0.0, f64::max);
         let end_at = self.t_zero + Duration::from_secs_f64(end);
@@ -287,9 +335,15 @@ impl<'a> Exec<'a> {
             if let Some((schedule, link)) = self.drone.as_mut() {
                 link.poll()?;
                 for t in &schedule.tracks {
-                    let silent = link.last_heartbeat(t.system_id).map_or(Duration::MAX, |h| now.saturating_duration_since(h));
+                    let silent = link
+                        .last_heartbeat(t.system_id)
+                        .map_or(Duration::MAX, |h| now.saturating_duration_since(h));
                     if silent > link_timeout {
-                        return Err(Fault::DroneLinkTimeout { system_id: t.system_id, silent_s: silent.as_secs_f64().min(1e9), limit_s: o.link_timeout_s });
+                        return Err(Fault::DroneLinkTimeout {
+                            system_id: t.system_id,
+                            silent_s: silent.as_secs_f64().min(1e9),
+                            limit_s: o.link_timeout_s,
+                        });
                     }
                 }
             }
@@ -302,10 +356,10 @@ impl<'a> Exec<'a> {
                     self.send_goals(self.sched_time(now - late))?;
                 }
             }
-            if let Some(r) = read.as_mut() {
-                if r.poll(now).is_some() {
-                    self.read_servos(telemetry)?;
-                }
+            if let Some(r) = read.as_mut()
+                && r.poll(now).is_some()
+            {
+                self.read_servos(telemetry)?;
             }
             if let Some(r) = setpoint.as_mut() {
                 let p = 1.0 / o.setpoint_rate_hz;
@@ -316,13 +370,12 @@ impl<'a> Exec<'a> {
                     self.send_setpoints(self.sched_time(now - late), now, telemetry)?;
                 }
             }
-            if let Some(r) = beat.as_mut() {
-                if r.poll(now).is_some() {
-                    if let Some((_, link)) = self.drone.as_mut() {
-                        link.send_heartbeat()?;
-                        self.summary.heartbeats_sent += 1;
-                    }
-                }
+            if let Some(r) = beat.as_mut()
+                && r.poll(now).is_some()
+                && let Some((_, link)) = self.drone.as_mut()
+            {
+                link.send_heartbeat()?;
+                self.summary.heartbeats_sent += 1;
             }
             if !pending {
                 return Ok(());
@@ -363,14 +416,23 @@ impl<'a> Exec<'a> {
             self.present[k] = Some(s.present_ticks);
             if s.alert {
                 let status = bus.hardware_error_status(s.id)?;
-                return Err(if status != 0 { Fault::HardwareError { id: s.id, status } } else { Fault::HardwareAlert { id: s.id } });
+                return Err(if status != 0 {
+                    Fault::HardwareError { id: s.id, status }
+                } else {
+                    Fault::HardwareAlert { id: s.id }
+                });
             }
             if s.temperature_c > self.options.max_temperature_c {
-                return Err(Fault::Overheat { id: s.id, temperature_c: s.temperature_c, limit_c: self.options.max_temperature_c });
+                return Err(Fault::Overheat {
+                    id: s.id,
+                    temperature_c: s.temperature_c,
+                    limit_c: self.options.max_temperature_c,
+                });
             }
             let goal = self.goals[k].1;
             let (goal_rad, present_rad) = (p2::ticks_to_rad(goal), p2::ticks_to_rad(s.present_ticks));
-            self.summary.max_servo_error_rad = self.summary.max_servo_error_rad.max((goal_rad - present_rad).abs());
+            self.summary.max_servo_error_rad =
+                self.summary.max_servo_error_rad.max((goal_rad - present_rad).abs());
             let row = Record {
                 t_s: t,
                 kind: "servo",
@@ -406,8 +468,13 @@ impl<'a> Exec<'a> {
             } else {
                 // Linear interpolation between the two samples around t.
                 let a = (t - times[c]) / (times[c + 1] - times[c]);
-                let lerp = |x: [f64; 3], y: [f64; 3]| [x[0] + a * (y[0] - x[0]), x[1] + a * (y[1] - x[1]), x[2] + a * (y[2] - x[2])];
-                (lerp(track.position[c], track.position[c + 1]), lerp(track.velocity[c], track.velocity[c + 1]))
+                let lerp = |x: [f64; 3], y: [f64; 3]| {
+                    [x[0] + a * (y[0] - x[0]), x[1] + a * (y[1] - x[1]), x[2] + a * (y[2] - x[2])]
+                };
+                (
+                    lerp(track.position[c], track.position[c + 1]),
+                    lerp(track.velocity[c], track.velocity[c + 1]),
+                )
             };
             let sp = NedSetpoint { position: enu_to_ned(p), velocity: enu_to_ned(v) };
             link.send_setpoint(track.system_id, stamp, &sp)?;
@@ -418,7 +485,18 @@ impl<'a> Exec<'a> {
                 let d = ((m[0] - p[0]).powi(2) + (m[1] - p[1]).powi(2) + (m[2] - p[2]).powi(2)).sqrt();
                 self.summary.max_drone_error_m = self.summary.max_drone_error_m.max(d);
             }
-            let row = Record { t_s: t, kind: "drone", id: track.system_id, cmd: p, meas, goal_ticks: None, present_ticks: None, load_raw: None, voltage_v: None, temperature_c: None };
+            let row = Record {
+                t_s: t,
+                kind: "drone",
+                id: track.system_id,
+                cmd: p,
+                meas,
+                goal_ticks: None,
+                present_ticks: None,
+                load_raw: None,
+                voltage_v: None,
+                temperature_c: None,
+            };
             if let Err(e) = telemetry.write(&row) {
                 self.summary.telemetry_error.get_or_insert(e.to_string());
             }
@@ -428,7 +506,9 @@ impl<'a> Exec<'a> {
 
     /// Replace a bare alert by the Hardware Error Status bits behind it, when they can be read.
     fn explain(&mut self, cause: Fault) -> Fault {
-        let (Fault::HardwareAlert { id }, Some((_, bus))) = (&cause, self.servo.as_mut()) else { return cause };
+        let (Fault::HardwareAlert { id }, Some((_, bus))) = (&cause, self.servo.as_mut()) else {
+            return cause;
+        };
         match bus.hardware_error_status(*id) {
             Ok(status) if status != 0 => Fault::HardwareError { id: *id, status },
             _ => cause,

@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use serial2::SerialPort;
 
-use super::protocol2::{self as p2, instruction, reg, FrameError, Scan};
 use super::Fault;
+use super::protocol2::{self as p2, FrameError, Scan, instruction, reg};
 
 /// One servo's measured state, from one Sync Read of the state block.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -60,8 +60,10 @@ pub struct DynamixelBus {
 impl DynamixelBus {
     /// Open `path` at `baud` (8N1, raw) with a per-reply `timeout`.
     pub fn open(path: &std::path::Path, baud: u32, timeout: Duration) -> Result<Self, Fault> {
-        let port = SerialPort::open(path, baud)
-            .map_err(|e| Fault::Io { what: format!("open serial port {}", path.display()), message: e.to_string() })?;
+        let port = SerialPort::open(path, baud).map_err(|e| Fault::Io {
+            what: format!("open serial port {}", path.display()),
+            message: e.to_string(),
+        })?;
         Self::from_port(port, timeout)
     }
 
@@ -105,7 +107,8 @@ impl DynamixelBus {
                         return Err(Fault::StatusError { id, instruction: ins, error });
                     }
                     // Reads carry on (the caller inspects the alert); anything else stops here.
-                    if error & p2::ALERT_BIT != 0 && ins != instruction::READ && ins != instruction::SYNC_READ {
+                    if error & p2::ALERT_BIT != 0 && ins != instruction::READ && ins != instruction::SYNC_READ
+                    {
                         return Err(Fault::HardwareAlert { id });
                     }
                     return Ok(());
@@ -125,11 +128,15 @@ impl DynamixelBus {
                 return Err(Fault::Timeout { id, instruction: ins });
             }
             if self.rx_len == self.rx.len() {
-                return Err(Fault::Malformed { id, reason: FrameError::TooLong { capacity: self.rx.len() }.to_string() });
+                return Err(Fault::Malformed {
+                    id,
+                    reason: FrameError::TooLong { capacity: self.rx.len() }.to_string(),
+                });
             }
             match self.port.read(&mut self.rx[self.rx_len..]) {
                 Ok(n) => self.rx_len += n,
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock) => {}
+                Err(e)
+                    if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock) => {}
                 Err(e) => return Err(Fault::Io { what: "serial read".into(), message: e.to_string() }),
             }
         }
@@ -161,12 +168,19 @@ impl DynamixelBus {
     fn expect_len(&self, id: u8, len: usize) -> Result<(), Fault> {
         // body = error byte + data.
         if self.body.len() != len + 1 {
-            return Err(Fault::Malformed { id, reason: format!("{} data bytes, expected {len}", self.body.len().saturating_sub(1)) });
+            return Err(Fault::Malformed {
+                id,
+                reason: format!("{} data bytes, expected {len}", self.body.len().saturating_sub(1)),
+            });
         }
         Ok(())
     }
 
-    fn sync_write(&mut self, (addr, len): (u16, u16), items: impl Iterator<Item = (u8, [u8; 4])>) -> Result<(), Fault> {
+    fn sync_write(
+        &mut self,
+        (addr, len): (u16, u16),
+        items: impl Iterator<Item = (u8, [u8; 4])>,
+    ) -> Result<(), Fault> {
         self.params.clear();
         self.params.extend_from_slice(&addr.to_le_bytes());
         self.params.extend_from_slice(&len.to_le_bytes());

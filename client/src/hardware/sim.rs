@@ -160,7 +160,12 @@ impl SimDroneLink {
             .iter()
             .map(|t| {
                 let p = enu_to_ned(t.position.first().copied().unwrap_or_default());
-                SimDrone { system_id: t.system_id, position: p, velocity: [0.0; 3], target: NedSetpoint { position: p, velocity: [0.0; 3] } }
+                SimDrone {
+                    system_id: t.system_id,
+                    position: p,
+                    velocity: [0.0; 3],
+                    target: NedSetpoint { position: p, velocity: [0.0; 3] },
+                }
             })
             .collect();
         Self { omega_rad_s: 4.0, zeta: 0.8, drones, last: Instant::now() }
@@ -174,7 +179,8 @@ impl SimDroneLink {
         for d in &mut self.drones {
             for _ in 0..n {
                 for i in 0..3 {
-                    let a = w2 * (d.target.position[i] - d.position[i]) + c * (d.target.velocity[i] - d.velocity[i]);
+                    let a = w2 * (d.target.position[i] - d.position[i])
+                        + c * (d.target.velocity[i] - d.velocity[i]);
                     d.velocity[i] += a * h;
                     d.position[i] += d.velocity[i] * h;
                 }
@@ -202,7 +208,12 @@ impl DroneLink for SimDroneLink {
         Ok(())
     }
 
-    fn send_setpoint(&mut self, system_id: u8, _time_boot_ms: u32, setpoint: &NedSetpoint) -> Result<(), Fault> {
+    fn send_setpoint(
+        &mut self,
+        system_id: u8,
+        _time_boot_ms: u32,
+        setpoint: &NedSetpoint,
+    ) -> Result<(), Fault> {
         self.advance();
         self.drone(system_id)?.target = *setpoint;
         Ok(())
@@ -225,10 +236,10 @@ impl DroneLink for SimDroneLink {
     }
 
     fn measurement(&self, system_id: u8) -> Option<DroneMeasurement> {
-        self.drones
-            .iter()
-            .find(|d| d.system_id == system_id)
-            .map(|d| DroneMeasurement { position_enu: ned_to_enu(d.position), velocity_enu: ned_to_enu(d.velocity) })
+        self.drones.iter().find(|d| d.system_id == system_id).map(|d| DroneMeasurement {
+            position_enu: ned_to_enu(d.position),
+            velocity_enu: ned_to_enu(d.velocity),
+        })
     }
 }
 
@@ -253,7 +264,11 @@ mod tests {
             predicted_torque_nm: vec![0.0],
             stall_torque_nm: 6.0,
         };
-        let mut bus = SimServoBus::for_schedule(&ServoSchedule { command_period_s: 0.02, tracks: vec![track], meta: ScheduleMeta::default() });
+        let mut bus = SimServoBus::for_schedule(&ServoSchedule {
+            command_period_s: 0.02,
+            tracks: vec![track],
+            meta: ScheduleMeta::default(),
+        });
         assert_eq!(bus.ping(1).unwrap(), 311);
         bus.servos[0].torque = true;
         bus.servos[0].goal = 2148.0;
@@ -264,8 +279,18 @@ mod tests {
 
     #[test]
     fn drone_settles_on_setpoint() {
-        let track = DroneTrack { follower: 1, system_id: 2, times: vec![0.0], position: vec![[0.0, 0.0, 1.0]], velocity: vec![[0.0; 3]] };
-        let mut link = SimDroneLink::for_schedule(&DroneSchedule { period_s: 0.05, tracks: vec![track], meta: ScheduleMeta::default() });
+        let track = DroneTrack {
+            follower: 1,
+            system_id: 2,
+            times: vec![0.0],
+            position: vec![[0.0, 0.0, 1.0]],
+            velocity: vec![[0.0; 3]],
+        };
+        let mut link = SimDroneLink::for_schedule(&DroneSchedule {
+            period_s: 0.05,
+            tracks: vec![track],
+            meta: ScheduleMeta::default(),
+        });
         link.drones[0].target = NedSetpoint { position: enu_to_ned([1.0, 0.0, 1.0]), velocity: [0.0; 3] };
         link.step(5.0);
         let m = link.measurement(2).unwrap();

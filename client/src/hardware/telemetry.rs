@@ -50,7 +50,8 @@ impl Telemetry {
             return Ok(Self { out: None, format, path: String::new(), rows: 0 });
         };
         let shown = path.display().to_string();
-        let err = |e: std::io::Error| HardwareError::Telemetry { path: shown.clone(), message: e.to_string() };
+        let err =
+            |e: std::io::Error| HardwareError::Telemetry { path: shown.clone(), message: e.to_string() };
         let mut out = BufWriter::new(File::create(path).map_err(err)?);
         if format == TelemetryFormat::Csv {
             writeln!(out, "{CSV_HEADER}").map_err(err)?;
@@ -102,7 +103,8 @@ impl Telemetry {
     /// Flush the file.
     pub fn finish(&mut self) -> Result<(), HardwareError> {
         if let Some(out) = self.out.as_mut() {
-            out.flush().map_err(|e| HardwareError::Telemetry { path: self.path.clone(), message: e.to_string() })?;
+            out.flush()
+                .map_err(|e| HardwareError::Telemetry { path: self.path.clone(), message: e.to_string() })?;
         }
         Ok(())
     }
@@ -134,7 +136,17 @@ mod tests {
             let path = dir.path().join(name);
             let mut t = Telemetry::create(Some(&path), format).unwrap();
             t.write(&row()).unwrap();
-            t.write(&Record { kind: "drone", meas: None, goal_ticks: None, present_ticks: None, load_raw: None, voltage_v: None, temperature_c: None, ..row() }).unwrap();
+            t.write(&Record {
+                kind: "drone",
+                meas: None,
+                goal_ticks: None,
+                present_ticks: None,
+                load_raw: None,
+                voltage_v: None,
+                temperature_c: None,
+                ..row()
+            })
+            .unwrap();
             t.finish().unwrap();
             let text = std::fs::read_to_string(&path).unwrap();
             let lines: Vec<&str> = text.lines().collect();

@@ -23,7 +23,10 @@ impl FixedRate {
 
     /// The next deadline.
     pub fn deadline(&self) -> Instant {
-        self.t0 + Duration::from_nanos(u64::try_from(self.period.as_nanos() * u128::from(self.k)).unwrap_or(u64::MAX))
+        self.t0
+            + Duration::from_nanos(
+                u64::try_from(self.period.as_nanos() * u128::from(self.k)).unwrap_or(u64::MAX),
+            )
     }
 
     /// Index of the next deadline.
@@ -127,7 +130,11 @@ mod tests {
         }
         let s = j.stats();
         assert_eq!(s.samples, 100);
-        assert!((s.p50_s - 0.050).abs() < 1e-12 && (s.p99_s - 0.099).abs() < 1e-12 && (s.max_s - 0.1).abs() < 1e-12);
+        assert!(
+            (s.p50_s - 0.050).abs() < 1e-12
+                && (s.p99_s - 0.099).abs() < 1e-12
+                && (s.max_s - 0.1).abs() < 1e-12
+        );
         assert_eq!(JitterRecorder::with_capacity(0).stats(), JitterStats::default());
     }
 }

@@ -8,8 +8,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use mavlink::dialects::common as mav;
 use mavlink::MavHeader;
+use mavlink::dialects::common as mav;
 
 use crate::hardware::drone::{decode_frame, encode_frame, heartbeat_message};
 
@@ -51,7 +51,11 @@ struct State {
 impl AutopilotEmulator {
     /// Emulate drones `(system_id, initial NED position)`, sending heartbeats every
     /// `heartbeat_period`; `silent_after` makes a drone stop its heartbeats after that time.
-    pub fn spawn(drones: &[(u8, [f64; 3])], heartbeat_period: Duration, silent_after: &[(u8, Duration)]) -> std::io::Result<Self> {
+    pub fn spawn(
+        drones: &[(u8, [f64; 3])],
+        heartbeat_period: Duration,
+        silent_after: &[(u8, Duration)],
+    ) -> std::io::Result<Self> {
         let socket = UdpSocket::bind("127.0.0.1:0")?;
         socket.set_read_timeout(Some(Duration::from_millis(2)))?;
         let addr = socket.local_addr()?;
@@ -127,7 +131,10 @@ fn serve(socket: &UdpSocket, shared: &Mutex<State>, stop: &AtomicBool, heartbeat
         if now >= next_beat {
             next_beat += heartbeat_period;
             for d in s.drones.iter().filter(|d| d.silent_after.is_none_or(|t| now - start < t)) {
-                out.push((header(d.system_id, &mut seq), heartbeat_message(mav::MavType::MAV_TYPE_QUADROTOR, mav::MavState::MAV_STATE_ACTIVE)));
+                out.push((
+                    header(d.system_id, &mut seq),
+                    heartbeat_message(mav::MavType::MAV_TYPE_QUADROTOR, mav::MavState::MAV_STATE_ACTIVE),
+                ));
             }
         }
         if now >= next_position {

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use serial2::SerialPort;
 
-use crate::hardware::protocol2::{self as p2, instruction, reg, Scan};
+use crate::hardware::protocol2::{self as p2, Scan, instruction, reg};
 
 /// One emulated servo at start-up.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,6 +33,9 @@ pub enum ServoFault {
     Overheat { id: u8, temperature_c: u8, after_sync_reads: u32 },
 }
 
+/// One `(id, data)` entry of a Sync Write.
+pub type SyncItem = (u8, Vec<u8>);
+
 /// An instruction packet the emulator received (CRC-valid).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoggedPacket {
@@ -45,13 +48,17 @@ pub struct LoggedPacket {
 
 impl LoggedPacket {
     /// For a Sync Write: `(start address, [(id, data)])`.
-    pub fn sync_write_items(&self) -> Option<(u16, Vec<(u8, Vec<u8>)>)> {
+    pub fn sync_write_items(&self) -> Option<(u16, Vec<SyncItem>)> {
         if self.instruction != instruction::SYNC_WRITE || self.params.len() < 4 {
             return None;
         }
         let addr = u16::from_le_bytes([self.params[0], self.params[1]]);
         let len = usize::from(u16::from_le_bytes([self.params[2], self.params[3]]));
-        let items = self.params[4..].chunks(len + 1).filter(|c| c.len() == len + 1).map(|c| (c[0], c[1..].to_vec())).collect();
+        let items = self.params[4..]
+            .chunks(len + 1)
+            .filter(|c| c.len() == len + 1)
+            .map(|c| (c[0], c[1..].to_vec()))
+            .collect();
         Some((addr, items))
     }
 }
@@ -83,7 +90,11 @@ struct State {
 
 impl ServoEmulator {
     /// Serve `servos` on `port` (the far end of the client's port) in a background thread.
-    pub fn spawn(mut port: SerialPort, servos: &[EmulatedServo], faults: &[ServoFault]) -> std::io::Result<Self> {
+    pub fn spawn(
+        mut port: SerialPort,
+        servos: &[EmulatedServo],
+        faults: &[ServoFault],
+    ) -> std::io::Result<Self> {
         port.set_read_timeout(Duration::from_millis(1))?;
         let servos = servos
             .iter()
@@ -100,7 +111,14 @@ impl ServoEmulator {
                 Servo { id: s.id, table, position: f64::from(s.position_ticks) }
             })
             .collect();
-        let shared = Arc::new(Mutex::new(State { servos, faults: faults.to_vec(), log: Vec::new(), sync_reads: 0, tau_s: 0.03, last: Instant::now() }));
+        let shared = Arc::new(Mutex::new(State {
+            servos,
+            faults: faults.to_vec(),
+            log: Vec::new(),
+            sync_reads: 0,
+            tau_s: 0.03,
+            last: Instant::now(),
+        }));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
             let (shared, stop) = (Arc::clone(&shared), Arc::clone(&stop));
@@ -119,7 +137,12 @@ impl ServoEmulator {
         let s = lock(&self.shared);
         let servo = s.servos.iter().find(|x| x.id == id)?;
         let a = usize::from(addr);
-        Some(servo.table[a..a + usize::from(size)].iter().rev().fold(0u32, |acc, &b| (acc << 8) | u32::from(b)))
+        Some(
+            servo.table[a..a + usize::from(size)]
+                .iter()
+                .rev()
+                .fold(0u32, |acc, &b| (acc << 8) | u32::from(b)),
+        )
     }
 }
 
@@ -207,8 +230,12 @@ fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u
     let mut corrupt = [false; 256];
     for f in s.faults.clone() {
         match f {
-            ServoFault::Silent { id, after_sync_reads } if count > after_sync_reads => silent[usize::from(id)] = true,
-            ServoFault::CorruptCrc { id, after_sync_reads } if count > after_sync_reads => corrupt[usize::from(id)] = true,
+            ServoFault::Silent { id, after_sync_reads } if count > after_sync_reads => {
+                silent[usize::from(id)] = true
+            }
+            ServoFault::CorruptCrc { id, after_sync_reads } if count > after_sync_reads => {
+                corrupt[usize::from(id)] = true
+            }
             ServoFault::HardwareError { id, status, after_sync_reads } if count > after_sync_reads => {
                 if let Some(x) = s.servos.iter_mut().find(|x| x.id == id) {
                     x.table[usize::from(reg::HARDWARE_ERROR_STATUS.0)] = status;
@@ -226,7 +253,8 @@ fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u
         if silent[usize::from(servo.id)] {
             return;
         }
-        let alert = if servo.table[usize::from(reg::HARDWARE_ERROR_STATUS.0)] != 0 { p2::ALERT_BIT } else { 0 };
+        let alert =
+            if servo.table[usize::from(reg::HARDWARE_ERROR_STATUS.0)] != 0 { p2::ALERT_BIT } else { 0 };
         let mut out = Vec::new();
         p2::encode_status(&mut out, servo.id, error | alert, data);
         if corrupt[usize::from(servo.id)] {
@@ -235,7 +263,11 @@ fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u
         }
         replies.push(out);
     };
-    let addr_len = |p: &[u8]| (p.len() >= 4).then(|| (usize::from(u16::from_le_bytes([p[0], p[1]])), usize::from(u16::from_le_bytes([p[2], p[3]]))));
+    let addr_len = |p: &[u8]| {
+        (p.len() >= 4).then(|| {
+            (usize::from(u16::from_le_bytes([p[0], p[1]])), usize::from(u16::from_le_bytes([p[2], p[3]])))
+        })
+    };
     match ins {
         instruction::PING => {
             if let Some(servo) = s.servos.iter().find(|x| x.id == id) {
@@ -273,10 +305,11 @@ fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u
         instruction::SYNC_WRITE => {
             let Some((a, n)) = addr_len(params) else { return };
             for item in params[4..].chunks(n + 1).filter(|c| c.len() == n + 1) {
-                if let Some(servo) = s.servos.iter_mut().find(|x| x.id == item[0]) {
-                    if a + n <= 256 && !silent[usize::from(item[0])] {
-                        servo.table[a..a + n].copy_from_slice(&item[1..]);
-                    }
+                if let Some(servo) = s.servos.iter_mut().find(|x| x.id == item[0])
+                    && a + n <= 256
+                    && !silent[usize::from(item[0])]
+                {
+                    servo.table[a..a + n].copy_from_slice(&item[1..]);
                 }
             }
         }
