@@ -7,6 +7,7 @@ use std::io::Write;
 use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule};
 
 use super::protocol2::{self as p2, instruction, reg};
+use super::run::{drone_setpoint_at, goal_index};
 use super::{ExecuteOptions, enu_to_ned};
 
 /// Write the plan of a run to `out`. The schedules must have passed `preflight`.
@@ -64,18 +65,14 @@ pub fn print(
     if let Some(s) = servos {
         let end = s.tracks.iter().map(|t| t.times[t.times.len() - 1]).fold(0.0, f64::max);
         let n = ((end + prestream) / s.command_period_s).ceil() as u64;
-        let mut cursors = vec![0usize; s.tracks.len()];
         for k in 0..=n {
             let t = k as f64 * s.command_period_s - prestream;
             params.clear();
             params.extend_from_slice(&reg::GOAL_POSITION.0.to_le_bytes());
             params.extend_from_slice(&reg::GOAL_POSITION.1.to_le_bytes());
-            for (track, c) in s.tracks.iter().zip(cursors.iter_mut()) {
-                while *c + 1 < track.times.len() && track.times[*c + 1] <= t + 1e-9 {
-                    *c += 1;
-                }
+            for track in &s.tracks {
                 params.push(track.id);
-                params.extend_from_slice(&track.goal_ticks[*c].to_le_bytes());
+                params.extend_from_slice(&track.goal_ticks[goal_index(&track.times, t)].to_le_bytes());
             }
             p2::encode_instruction(&mut pkt, p2::BROADCAST_ID, instruction::SYNC_WRITE, &params);
             writeln!(out, "t={t:+.3} servo goals: {}", hex(&pkt))?;
@@ -88,11 +85,9 @@ pub fn print(
         let n = ((end + prestream) / period).ceil() as u64;
         for k in 0..=n {
             let t = k as f64 * period - prestream;
-            let c = times.iter().rposition(|&x| x <= t).unwrap_or(0);
             for track in &d.tracks {
-                let v = if t < times[0] || c + 1 >= times.len() { [0.0; 3] } else { track.velocity[c] };
-                let p = enu_to_ned(track.position[c]);
-                let v = enu_to_ned(v);
+                let (p, v) = drone_setpoint_at(track, t);
+                let (p, v) = (enu_to_ned(p), enu_to_ned(v));
                 writeln!(
                     out,
                     "t={t:+.3} drone {} SET_POSITION_TARGET_LOCAL_NED x={:.3} y={:.3} z={:.3} vx={:.3} vy={:.3} vz={:.3}",

@@ -10,7 +10,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
-use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule};
+use swarmgear_optimizer::schedule::{DroneSchedule, DroneTrack, ServoSchedule};
 
 use super::protocol2::{self as p2};
 use super::telemetry::{Record, Telemetry};
@@ -127,6 +127,33 @@ impl fmt::Display for RunSummary {
     }
 }
 
+/// Index of the goal a zero-order hold sends at schedule time `t`, s: the latest sample whose
+/// time has come, or the first one before the schedule starts.
+pub fn goal_index(times: &[f64], t: f64) -> usize {
+    // The tolerance keeps a tick that lands on a sample time from rounding to the previous one.
+    times.partition_point(|&x| x <= t + 1e-9).saturating_sub(1)
+}
+
+/// The ENU setpoint `(position, velocity)` of `track` at schedule time `t`, s: linear
+/// interpolation between samples; before the start and after the end the first/last position
+/// with zero velocity (a hover, as the pre-stream and the end require).
+pub fn drone_setpoint_at(track: &DroneTrack, t: f64) -> ([f64; 3], [f64; 3]) {
+    let times = &track.times;
+    let last = times.len() - 1;
+    if t <= times[0] {
+        return (track.position[0], [0.0; 3]);
+    }
+    if t >= times[last] {
+        return (track.position[last], [0.0; 3]);
+    }
+    let c = goal_index(times, t).min(last - 1);
+    let a = ((t - times[c]) / (times[c + 1] - times[c])).clamp(0.0, 1.0);
+    let lerp = |x: [f64; 3], y: [f64; 3]| {
+        [x[0] + a * (y[0] - x[0]), x[1] + a * (y[1] - x[1]), x[2] + a * (y[2] - x[2])]
+    };
+    (lerp(track.position[c], track.position[c + 1]), lerp(track.velocity[c], track.velocity[c + 1]))
+}
+
 /// Run verified schedules on the given transports. `servos` needs `bus`, `drones` needs `link`.
 pub fn run<'a>(
     servos: Option<&'a ServoSchedule>,
@@ -200,13 +227,11 @@ struct Exec<'a> {
     abort: &'a AtomicBool,
     ids: Vec<u8>,
     goals: Vec<(u8, i32)>,
-    cursors: Vec<usize>,
     states: Vec<ServoState>,
     /// Last measured position per servo, ticks (the hold target of a safe stop).
     present: Vec<Option<i32>>,
     /// Last commanded ENU position per drone.
     commanded: Vec<[f64; 3]>,
-    drone_cursor: usize,
     t_start: Instant,
     t_zero: Instant,
     servo_jitter: JitterRecorder,
@@ -233,12 +258,10 @@ impl<'a> Exec<'a> {
             options,
             abort,
             goals: ids.iter().map(|&id| (id, 2048)).collect(),
-            cursors: vec![0; n],
             states: vec![ServoState::default(); n],
             present: vec![None; n],
             ids,
             commanded,
-            drone_cursor: 0,
             t_start: now,
             t_zero: now,
             servo_jitter: JitterRecorder::with_capacity(1 << 14),
@@ -395,12 +418,7 @@ impl<'a> Exec<'a> {
     fn send_goals(&mut self, t: f64) -> Result<(), Fault> {
         let Some((schedule, bus)) = self.servo.as_mut() else { return Ok(()) };
         for (k, track) in schedule.tracks.iter().enumerate() {
-            // Zero-order hold: the latest goal whose time has come (the first one before that).
-            let c = &mut self.cursors[k];
-            while *c + 1 < track.times.len() && track.times[*c + 1] <= t + 1e-9 {
-                *c += 1;
-            }
-            self.goals[k] = (track.id, track.goal_ticks[*c]);
+            self.goals[k] = (track.id, track.goal_ticks[goal_index(&track.times, t)]);
         }
         bus.write_goals(&self.goals)?;
         self.summary.servo_commands += 1;
@@ -455,27 +473,8 @@ impl<'a> Exec<'a> {
     fn send_setpoints(&mut self, t: f64, now: Instant, telemetry: &mut Telemetry) -> Result<(), Fault> {
         let stamp = u32::try_from((now - self.t_start).as_millis()).unwrap_or(u32::MAX);
         let Some((schedule, link)) = self.drone.as_mut() else { return Ok(()) };
-        let times = &schedule.tracks[0].times;
-        while self.drone_cursor + 1 < times.len() && times[self.drone_cursor + 1] <= t {
-            self.drone_cursor += 1;
-        }
-        let c = self.drone_cursor;
         for (i, track) in schedule.tracks.iter().enumerate() {
-            let (p, v) = if t <= times[0] {
-                (track.position[0], [0.0; 3])
-            } else if c + 1 >= times.len() {
-                (track.position[c], [0.0; 3])
-            } else {
-                // Linear interpolation between the two samples around t.
-                let a = (t - times[c]) / (times[c + 1] - times[c]);
-                let lerp = |x: [f64; 3], y: [f64; 3]| {
-                    [x[0] + a * (y[0] - x[0]), x[1] + a * (y[1] - x[1]), x[2] + a * (y[2] - x[2])]
-                };
-                (
-                    lerp(track.position[c], track.position[c + 1]),
-                    lerp(track.velocity[c], track.velocity[c + 1]),
-                )
-            };
+            let (p, v) = drone_setpoint_at(track, t);
             let sp = NedSetpoint { position: enu_to_ned(p), velocity: enu_to_ned(v) };
             link.send_setpoint(track.system_id, stamp, &sp)?;
             self.summary.setpoints_sent += 1;
@@ -559,4 +558,29 @@ impl<'a> Exec<'a> {
 
 fn r_period(p: Option<f64>) -> Duration {
     Duration::from_secs_f64(p.unwrap_or(0.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_order_hold_and_interpolation() {
+        let times = [0.0, 0.1, 0.2];
+        assert_eq!(goal_index(&times, -1.0), 0);
+        assert_eq!(goal_index(&times, 0.0999999999999), 1);
+        assert_eq!(goal_index(&times, 0.15), 1);
+        assert_eq!(goal_index(&times, 5.0), 2);
+        let track = DroneTrack {
+            follower: 1,
+            system_id: 2,
+            times: times.to_vec(),
+            position: vec![[0.0, 0.0, 1.0], [0.1, 0.0, 1.0], [0.3, 0.0, 1.0]],
+            velocity: vec![[1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]],
+        };
+        assert_eq!(drone_setpoint_at(&track, -0.5), ([0.0, 0.0, 1.0], [0.0; 3]));
+        let (p, v) = drone_setpoint_at(&track, 0.15);
+        assert!((p[0] - 0.2).abs() < 1e-12 && (v[0] - 1.5).abs() < 1e-12);
+        assert_eq!(drone_setpoint_at(&track, 0.2), ([0.3, 0.0, 1.0], [0.0; 3]));
+    }
 }
