@@ -436,6 +436,15 @@ fn run_drones(
     silent: &[(u8, Duration)],
     opts: &ExecuteOptions,
 ) -> (Result<RunSummary, HardwareError>, AutopilotEmulator) {
+    run_drones_with(schedule, silent, opts, &mut Telemetry::disabled())
+}
+
+fn run_drones_with(
+    schedule: &DroneSchedule,
+    silent: &[(u8, Duration)],
+    opts: &ExecuteOptions,
+    telemetry: &mut Telemetry,
+) -> (Result<RunSummary, HardwareError>, AutopilotEmulator) {
     let initial: Vec<(u8, [f64; 3])> = schedule
         .tracks
         .iter()
@@ -450,7 +459,7 @@ fn run_drones(
         Some(&mut link as &mut dyn DroneLink),
         opts,
         &AtomicBool::new(false),
-        &mut Telemetry::disabled(),
+        telemetry,
     );
     std::thread::sleep(Duration::from_millis(150));
     (result, ap)
@@ -475,7 +484,10 @@ fn assert_hold_and_land_tail(frames: &[(mavlink::MavHeader, mav::MavMessage)], i
 fn mavlink_stream_has_prestream_rate_and_ned_values() {
     let schedule = drone_schedule(0.5);
     let opts = ExecuteOptions { heartbeat_rate_hz: 2.0, ..options() };
-    let (r, ap) = run_drones(&schedule, &[], &opts);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("drones.jsonl");
+    let mut telemetry = Telemetry::create(Some(&path), TelemetryFormat::JsonLines).unwrap();
+    let (r, ap) = run_drones_with(&schedule, &[], &opts, &mut telemetry);
     let summary = r.unwrap();
     assert_eq!(summary.outcome, RunOutcome::Completed, "{summary}");
     let frames = frames(&ap);
@@ -517,6 +529,22 @@ fn mavlink_stream_has_prestream_rate_and_ned_values() {
         assert!(sp.iter().any(|s| (s.d.y - 0.2).abs() < 1e-6));
     }
     assert_eq!(summary.setpoint_jitter.samples as u64 * 2, summary.setpoints_sent);
+    // Telemetry: commanded vs measured (the autopilot's LOCAL_POSITION_NED, back in ENU).
+    let rows: Vec<serde_json::Value> =
+        std::fs::read_to_string(&path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(rows.len() as u64, summary.setpoints_sent);
+    let measured: Vec<&serde_json::Value> = rows.iter().filter(|r| !r["meas"].is_null()).collect();
+    assert!(measured.len() * 2 > rows.len(), "most rows carry a measurement");
+    for r in measured {
+        let (c, m) = (&r["cmd"], &r["meas"]);
+        // ENU up stays 1.5 m and north stays on the follower's line: the frame round trip is right.
+        assert!(
+            (m[2].as_f64().unwrap() - 1.5).abs() < 0.05
+                && (m[1].as_f64().unwrap() - c[1].as_f64().unwrap()).abs() < 0.05,
+            "{r}"
+        );
+    }
+    assert!(summary.max_drone_error_m < 0.3, "{summary}");
 }
 
 #[test]
