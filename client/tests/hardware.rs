@@ -189,7 +189,8 @@ fn servo_run_on_emulated_bus_sends_the_schedule() {
     }
     // Sync Reads of the 21-byte state block.
     let reads: Vec<&LoggedPacket> = log.iter().filter(|p| p.instruction == instruction::SYNC_READ).collect();
-    assert_eq!(reads.len() as u64, summary.servo_reads);
+    // One reading at start-up (before torque on), then the in-loop ones.
+    assert_eq!(reads.len() as u64, summary.servo_reads + 1);
     assert!(reads.iter().all(|p| p.params == [126, 0, 21, 0, 1, 2, 3]));
     // Telemetry: one row per servo per read, commanded vs measured; jitter reported.
     let text = std::fs::read_to_string(&path).unwrap();
@@ -320,6 +321,17 @@ fn wrong_model_is_refused_before_torque_on() {
     let (r, log) = run_servos(&schedule, &[], &options(), &AtomicBool::new(false));
     match r {
         Err(HardwareError::Startup(Fault::WrongModel { id: 2, expected: 30, found: 311, .. })) => {}
+        other => panic!("{other:?}"),
+    }
+    assert!(log.iter().all(|p| p.instruction != instruction::SYNC_WRITE), "nothing moved");
+}
+
+#[test]
+fn hot_servo_is_refused_before_torque_on() {
+    let faults = [ServoFault::Overheat { id: 1, temperature_c: 80, after_sync_reads: 0 }];
+    let (r, log) = run_servos(&servo_schedule(0.2), &faults, &options(), &AtomicBool::new(false));
+    match r {
+        Err(HardwareError::Startup(Fault::Overheat { id: 1, .. })) => {}
         other => panic!("{other:?}"),
     }
     assert!(log.iter().all(|p| p.instruction != instruction::SYNC_WRITE), "nothing moved");

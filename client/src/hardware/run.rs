@@ -5,127 +5,21 @@
 //! on) at `t_start`; the schedule's t = 0 is `t_start + prestream_s` when drones take part (the
 //! servos move to their first goal during the pre-stream, the drones hold their first setpoint).
 
-use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use serde::Serialize;
 use swarmgear_optimizer::schedule::{DroneSchedule, DroneTrack, ServoSchedule};
+
+mod summary;
+pub use summary::{RunOutcome, RunSummary};
 
 use super::protocol2::{self as p2};
 use super::telemetry::{Record, Telemetry};
-use super::timing::{FixedRate, JitterRecorder, JitterStats, sleep_until};
+use super::timing::{FixedRate, JitterRecorder, sleep_until};
 use super::{
     DroneLink, ExecuteOptions, Fault, HardwareError, NedSetpoint, ServoAbortAction, ServoBus, ServoState,
     enu_to_ned, preflight,
 };
-
-/// How a run ended.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub enum RunOutcome {
-    /// The whole schedule was sent; the servos hold the last goal, the drones were told to land.
-    Completed,
-    /// `--dry-run`: nothing was opened or sent.
-    DryRun,
-    /// A fault or the operator stopped the run; the safe stop was sent and then nothing else.
-    SafeStopped {
-        /// What triggered the stop.
-        cause: Fault,
-        /// When, s from the schedule start (negative during the pre-stream).
-        at_s: f64,
-        /// Parts of the safe stop that could not be sent.
-        stop_errors: Vec<Fault>,
-    },
-}
-
-/// What a run did.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct RunSummary {
-    pub outcome: RunOutcome,
-    /// From the first command to the end, s.
-    pub duration_s: f64,
-    pub servo_commands: u64,
-    pub servo_reads: u64,
-    pub setpoints_sent: u64,
-    pub heartbeats_sent: u64,
-    /// Lateness of the Goal Position Sync Writes against their absolute deadlines.
-    pub servo_jitter: JitterStats,
-    /// Lateness of the setpoints against their absolute deadlines.
-    pub setpoint_jitter: JitterStats,
-    /// Largest |goal − present| seen in a Sync Read, rad.
-    pub max_servo_error_rad: f64,
-    /// Largest |setpoint − measured| position distance, m.
-    pub max_drone_error_m: f64,
-    pub telemetry_rows: u64,
-    /// A telemetry write that failed during the run (the run itself was not stopped for it).
-    pub telemetry_error: Option<String>,
-}
-
-impl RunSummary {
-    /// The summary of a dry run.
-    pub fn dry_run() -> Self {
-        Self::empty(RunOutcome::DryRun)
-    }
-
-    fn empty(outcome: RunOutcome) -> Self {
-        Self {
-            outcome,
-            duration_s: 0.0,
-            servo_commands: 0,
-            servo_reads: 0,
-            setpoints_sent: 0,
-            heartbeats_sent: 0,
-            servo_jitter: JitterStats::default(),
-            setpoint_jitter: JitterStats::default(),
-            max_servo_error_rad: 0.0,
-            max_drone_error_m: 0.0,
-            telemetry_rows: 0,
-            telemetry_error: None,
-        }
-    }
-}
-
-impl fmt::Display for RunSummary {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match &self.outcome {
-            RunOutcome::Completed => writeln!(f, "run completed")?,
-            RunOutcome::DryRun => return writeln!(f, "dry run: nothing was sent"),
-            RunOutcome::SafeStopped { cause, at_s, stop_errors } => {
-                writeln!(f, "SAFE STOP at t = {at_s:.3} s: {cause}")?;
-                for e in stop_errors {
-                    writeln!(f, "  safe stop incomplete: {e}")?;
-                }
-            }
-        }
-        writeln!(
-            f,
-            "duration {:.3} s; {} goal writes, {} state reads, {} setpoints, {} heartbeats",
-            self.duration_s, self.servo_commands, self.servo_reads, self.setpoints_sent, self.heartbeats_sent
-        )?;
-        for (name, j) in [("servo command", &self.servo_jitter), ("setpoint", &self.setpoint_jitter)] {
-            if j.samples > 0 {
-                writeln!(
-                    f,
-                    "{name} jitter over {} ticks: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
-                    j.samples,
-                    j.p50_s * 1e3,
-                    j.p99_s * 1e3,
-                    j.max_s * 1e3
-                )?;
-            }
-        }
-        writeln!(
-            f,
-            "max tracking error: servos {:.4} rad, drones {:.3} m",
-            self.max_servo_error_rad, self.max_drone_error_m
-        )?;
-        write!(f, "telemetry rows: {}", self.telemetry_rows)?;
-        if let Some(e) = &self.telemetry_error {
-            write!(f, " (telemetry failed: {e})")?;
-        }
-        Ok(())
-    }
-}
 
 /// Index of the goal a zero-order hold sends at schedule time `t`, s: the latest sample whose
 /// time has come, or the first one before the schedule starts.
@@ -251,13 +145,18 @@ impl<'a> Exec<'a> {
         let n = ids.len();
         let commanded =
             drone.as_ref().map(|(d, _)| d.tracks.iter().map(|t| t.position[0]).collect()).unwrap_or_default();
+        // Until the first Sync Write, the first goal is what the servos are about to get.
+        let goals = servo
+            .as_ref()
+            .map(|(s, _)| s.tracks.iter().map(|t| (t.id, t.goal_ticks[0])).collect())
+            .unwrap_or_default();
         let now = Instant::now();
         Self {
             servo,
             drone,
             options,
             abort,
-            goals: ids.iter().map(|&id| (id, 2048)).collect(),
+            goals,
             states: vec![ServoState::default(); n],
             present: vec![None; n],
             ids,
@@ -289,6 +188,19 @@ impl<'a> Exec<'a> {
                     return Err(Fault::HardwareError { id: t.id, status });
                 }
                 bus.configure(t.id, p2::profile_velocity_raw(t.profile_velocity_rad_s))?;
+            }
+            // One reading before torque on: a hot servo is refused, and a safe stop before the
+            // first in-loop reading holds where the servos really are.
+            bus.read_states(&self.ids, &mut self.states)?;
+            for (k, st) in self.states.iter().enumerate() {
+                if st.temperature_c > self.options.max_temperature_c {
+                    return Err(Fault::Overheat {
+                        id: st.id,
+                        temperature_c: st.temperature_c,
+                        limit_c: self.options.max_temperature_c,
+                    });
+                }
+                self.present[k] = Some(st.present_ticks);
             }
         }
         if let Some((schedule, link)) = self.drone.as_mut() {
