@@ -30,13 +30,13 @@ use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule, Violation};
 /// A run-time fault: the reason for a safe stop, or for refusing to start.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, thiserror::Error)]
 pub enum Fault {
-    #[error("servo {id} did not answer instruction {instruction:#04x} in time")]
+    #[error("servo {id} did not answer {} ({instruction:#04x}) in time", protocol2::instruction_name(*instruction))]
     Timeout { id: u8, instruction: u8 },
     #[error("corrupted packet from servo {id}: CRC {received:#06x}, computed {computed:#06x}")]
     BadCrc { id: u8, received: u16, computed: u16 },
     #[error("malformed reply from servo {id}: {reason}")]
     Malformed { id: u8, reason: String },
-    #[error("servo {id} rejected instruction {instruction:#04x} with status error {error:#04x}")]
+    #[error("servo {id} rejected {} ({instruction:#04x}) with status error {error:#04x}", protocol2::instruction_name(*instruction))]
     StatusError { id: u8, instruction: u8, error: u8 },
     #[error("servo {id} raised its hardware-error alert")]
     HardwareAlert { id: u8 },

@@ -252,7 +252,7 @@ fn silent_servo_leads_to_hold() {
         |c| matches!(c, Fault::Timeout { id: 2, instruction: 0x82 }),
         ServoAbortAction::Hold,
     );
-    assert!(cause.to_string().contains("servo 2"));
+    assert_eq!(cause.to_string(), "servo 2 did not answer Sync Read (0x82) in time");
     // The hold goal is the last measured position, not a scheduled goal.
     let hold = goal_writes(&log).pop().unwrap();
     assert!(hold.iter().all(|&(_, t)| (0..=4095).contains(&t)));

@@ -25,6 +25,18 @@ pub mod instruction {
     pub const SYNC_WRITE: u8 = 0x83;
 }
 
+/// The e-manual name of an instruction code.
+pub fn instruction_name(code: u8) -> &'static str {
+    match code {
+        instruction::PING => "Ping",
+        instruction::READ => "Read",
+        instruction::WRITE => "Write",
+        instruction::SYNC_READ => "Sync Read",
+        instruction::SYNC_WRITE => "Sync Write",
+        _ => "an instruction",
+    }
+}
+
 /// Control-table addresses (SPEC §7); `(address, size in bytes)`.
 pub mod reg {
     pub const MODEL_NUMBER: (u16, u16) = (0, 2);
