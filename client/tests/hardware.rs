@@ -149,6 +149,7 @@ fn servo_run_on_emulated_bus_sends_the_schedule() {
         &mut telemetry,
     )
     .unwrap();
+    eprintln!("{summary}");
     assert_eq!(summary.outcome, RunOutcome::Completed, "{summary}");
     let log = emulator.log();
 
@@ -501,6 +502,7 @@ fn mavlink_stream_has_prestream_rate_and_ned_values() {
     let mut telemetry = Telemetry::create(Some(&path), TelemetryFormat::JsonLines).unwrap();
     let (r, ap) = run_drones_with(&schedule, &[], &opts, &mut telemetry);
     let summary = r.unwrap();
+    eprintln!("{summary}");
     assert_eq!(summary.outcome, RunOutcome::Completed, "{summary}");
     let frames = frames(&ap);
     assert!(frames.iter().all(|(h, _)| h.system_id == 255 && h.component_id == 190));
