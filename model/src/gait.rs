@@ -453,12 +453,15 @@ impl ScheduleBuilder {
     }
 
     /// Append a phase: `path(λ)` gives all four legs' joint goals for λ ∈ [0, 1]. The λ = 0 point
-    /// is the current last command (emitted by [`Self::push`] or the previous phase).
+    /// is the current last command (emitted by [`Self::push`] or the previous phase). `hint` is
+    /// the command count of an identical earlier phase (skips the probing; still verified).
+    /// Returns the number of commands used.
     pub fn phase(
         &mut self,
         contact: PhaseContact,
+        hint: Option<usize>,
         path: &dyn Fn(f64) -> Result<[JointAngles; 4], GaitError>,
-    ) -> Result<(), GaitError> {
+    ) -> Result<usize, GaitError> {
         const PROBES: usize = 48;
         let base = self.schedule.joints.len();
         let Some(&origin) = self.schedule.joints.last() else {
@@ -469,14 +472,19 @@ impl ScheduleBuilder {
                 max: f64::INFINITY,
             });
         };
-        let mut prev = path(0.0)?;
-        let mut max_rate: f64 = 0.0;
-        for i in 1..=PROBES {
-            let q = path(i as f64 / PROBES as f64)?;
-            max_rate = max_rate.max(max_delta(&prev, &q) * PROBES as f64);
-            prev = q;
-        }
-        let mut n = ((max_rate / self.step_limit_rad) * 1.0001).ceil().max(1.0) as usize;
+        let mut n = match hint {
+            Some(n) => n.max(1),
+            None => {
+                let mut prev = path(0.0)?;
+                let mut max_rate: f64 = 0.0;
+                for i in 1..=PROBES {
+                    let q = path(i as f64 / PROBES as f64)?;
+                    max_rate = max_rate.max(max_delta(&prev, &q) * PROBES as f64);
+                    prev = q;
+                }
+                ((max_rate / self.step_limit_rad) * 1.0001).ceil().max(1.0) as usize
+            }
+        };
         for _attempt in 0..16 {
             self.schedule.joints.truncate(base);
             self.schedule.stance.truncate(base);
@@ -495,7 +503,7 @@ impl ScheduleBuilder {
                 for (flag, begin) in s.iter_mut().zip(contact.begin) {
                     *flag |= begin;
                 }
-                return Ok(());
+                return Ok(n);
             }
             n = ((n as f64) * worst / self.step_limit_rad * 1.01).ceil() as usize + 1;
         }

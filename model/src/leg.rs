@@ -119,6 +119,20 @@ pub struct RobotGeometry {
     pub gravity_m_s2: f64,
 }
 
+/// Everything the statics need about one leg in one pose, from a single evaluation of its
+/// trigonometry (mount frame). Built by [`LegGeometry::state`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LegState {
+    /// Contact point, m.
+    pub foot: Vec3,
+    /// ∂foot/∂(α, β, γ).
+    pub jacobian: Matrix3<f64>,
+    /// Centre of mass of the leg's links, m.
+    pub com: Vec3,
+    /// ∂(link potential energy)/∂q per unit gravity, kg·m (multiply by g for N·m).
+    pub gravity_torque_per_g: [f64; 3],
+}
+
 /// Why a kinematic or geometric computation failed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LegError {
@@ -432,6 +446,54 @@ impl LegGeometry {
         [-jt_f.x, dv_dbeta - jt_f.y, dv_dgamma - jt_f.z]
     }
 
+    /// Foot, Jacobian, centre of mass and link gravity torques of one pose, sharing one evaluation
+    /// of the joint trigonometry (the walker's inner loop).
+    pub fn state(&self, q: &JointAngles) -> LegState {
+        let (sa, ca) = q.alpha.sin_cos();
+        let (s1, c1) = q.beta.sin_cos();
+        let (s12, c12) = (q.beta + q.gamma).sin_cos();
+        let l1 = self.upper_arm_m;
+        let l2 = self.contact_forearm_m();
+        let lf = self.forearm_m;
+        let sh = self.shoulder_m;
+        let u = l1 * c1 + l2 * c12;
+        let v = l1 * s1 + l2 * s12;
+        let rho = sh + u;
+        let jacobian = Matrix3::new(
+            -rho * sa,
+            -v * ca,
+            -l2 * s12 * ca,
+            rho * ca,
+            -v * sa,
+            -l2 * s12 * sa,
+            0.0,
+            u,
+            l2 * c12,
+        );
+        let (mu, mf) = (self.upper_arm_mass_kg, self.forearm_mass_kg);
+        let m = self.mass_kg();
+        let com = if m > 0.0 {
+            let r = (self.shoulder_mass_kg * 0.5 * sh
+                + mu * (sh + 0.5 * l1 * c1)
+                + mf * (sh + l1 * c1 + 0.5 * lf * c12))
+                / m;
+            let z = (mu * 0.5 * l1 * s1 + mf * (l1 * s1 + 0.5 * lf * s12)) / m;
+            Vector3::new(r * ca, r * sa, z)
+        } else {
+            Vec3::zeros()
+        };
+        LegState {
+            foot: Vector3::new(rho * ca, rho * sa, v),
+            jacobian,
+            com,
+            gravity_torque_per_g: [
+                0.0,
+                mu * 0.5 * l1 * c1 + mf * (l1 * c1 + 0.5 * lf * c12),
+                mf * 0.5 * lf * c12,
+            ],
+        }
+    }
+
     /// Centre of mass of the leg in its mount frame, m (each link's mass at its mid-length).
     pub fn centre_of_mass(&self, q: &JointAngles) -> Vec3 {
         let m = self.mass_kg();
@@ -739,6 +801,22 @@ mod tests {
             * (robot.leg.upper_arm_mass_kg * 0.5 * lever + robot.leg.forearm_mass_kg * lever);
         assert!((tau[1] - (link - weight * lever)).abs() < 1e-9);
         assert!(tau[0].abs() < 1e-12);
+    }
+
+    #[test]
+    fn leg_state_agrees_with_the_separate_functions() {
+        let g = leg();
+        let q = JointAngles::new(0.4, -0.9, -0.7);
+        let st = g.state(&q);
+        assert!((st.foot - g.forward(&q)).norm() < 1e-15);
+        assert!((st.jacobian - g.jacobian(&q)).norm() < 1e-15);
+        assert!((st.com - g.centre_of_mass(&q)).norm() < 1e-15);
+        let f = Vector3::new(0.3, 0.2, 11.0);
+        let tau = g.static_torques(&q, &f, STANDARD_GRAVITY);
+        let jt_f = st.jacobian.transpose() * f;
+        for j in 0..3 {
+            assert!((st.gravity_torque_per_g[j] * STANDARD_GRAVITY - jt_f[j] - tau[j]).abs() < 1e-12);
+        }
     }
 
     #[test]

@@ -105,6 +105,8 @@ pub struct ServoTracker {
     motor_rad: f64,
     output_rad: f64,
     noise_rad: f64,
+    /// (dt, exp(−dt/τ)) of the last step: the period rarely changes, the exponential is costly.
+    noise_decay: (f64, f64),
 }
 
 /// Why a servo conversion or tracking step failed.
@@ -342,7 +344,15 @@ impl ServoTracker {
         if !start.is_finite() {
             return Err(ServoError::NonFinite { what: "initial servo angle", value: initial_rad });
         }
-        Ok(Self { spec, settings, rate_limit_rad_s, motor_rad: start, output_rad: start, noise_rad: 0.0 })
+        Ok(Self {
+            spec,
+            settings,
+            rate_limit_rad_s,
+            motor_rad: start,
+            output_rad: start,
+            noise_rad: 0.0,
+            noise_decay: (f64::NAN, 0.0),
+        })
     }
 
     /// Apply goal `goal_rad` for one command period `dt` (s) and return the realised joint angle at
@@ -375,11 +385,15 @@ impl ServoTracker {
         let half_gap = 0.5 * self.settings.backlash_rad;
         self.output_rad = self.output_rad.clamp(self.motor_rad - half_gap, self.motor_rad + half_gap);
         if self.settings.noise_std_rad > 0.0 {
-            let a = if self.settings.noise_correlation_s > 0.0 {
-                (-dt / self.settings.noise_correlation_s).exp()
-            } else {
-                0.0
-            };
+            if self.noise_decay.0 != dt {
+                let a = if self.settings.noise_correlation_s > 0.0 {
+                    (-dt / self.settings.noise_correlation_s).exp()
+                } else {
+                    0.0
+                };
+                self.noise_decay = (dt, a);
+            }
+            let a = self.noise_decay.1;
             let w: f64 = rng.sample(StandardNormal);
             self.noise_rad = a * self.noise_rad + self.settings.noise_std_rad * (1.0 - a * a).sqrt() * w;
         }

@@ -34,7 +34,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::Vec3;
 use crate::gait::{GaitError, GaitParams, JointSchedule, generate_schedule};
-use crate::leg::{Joint, JointAngles, LegError, RobotGeometry};
+use crate::leg::{Joint, JointAngles, LegError, LegState, RobotGeometry};
 use crate::servo::{JointServos, ServoError, ServoTracker, TrackingSettings};
 use fit::{LevelPose, fit};
 pub use sway::SwaySettings;
@@ -211,6 +211,10 @@ impl WalkerConfig {
             return Err(WalkError::Config { field: "torque_margin", value: self.torque_margin });
         }
         self.sway.validate().map_err(|(field, value)| WalkError::Config { field, value })?;
+        let mass = self.robot.total_mass_kg();
+        if mass <= 0.0 {
+            return Err(WalkError::Config { field: "robot total mass", value: mass });
+        }
         Ok(())
     }
 }
@@ -369,6 +373,9 @@ fn run<R: Recorder>(
     let stall =
         [cfg.servos.alpha.stall_torque_nm, cfg.servos.beta.stall_torque_nm, cfg.servos.gamma.stall_torque_nm];
     let phis = robot.mount_yaw_rad;
+    let mount_trig = phis.map(f64::sin_cos);
+    let mounts = mount_trig.map(|(s, c)| Vec3::new(robot.mount_radius_m * c, robot.mount_radius_m * s, 0.0));
+    let leg_mass = robot.leg.mass_kg();
     let yaw0 = -schedule.walk_direction_rad;
     let walk_dir = [schedule.walk_direction_rad.cos(), schedule.walk_direction_rad.sin()];
     let mut pose = LevelPose { x: 0.0, y: 0.0, z: schedule.rest_height_m, yaw: yaw0 };
@@ -400,10 +407,19 @@ fn run<R: Recorder>(
         if !stance.iter().any(|&s| s) {
             return Err(WalkError::LostSupport { t_s: t });
         }
+        // One evaluation of each leg's trigonometry serves kinematics, CoM and torques.
+        let states: [LegState; 4] = std::array::from_fn(|leg| robot.leg.state(&q[leg]));
         let mut feet = [Vec3::zeros(); 4];
-        for leg in 0..4 {
-            feet[leg] = robot.foot_position_unchecked(phis[leg], &q[leg]);
+        let mut com = Vec3::zeros();
+        for (leg, st) in states.iter().enumerate() {
+            let (s, c) = mount_trig[leg];
+            feet[leg] = mounts[leg]
+                + Vec3::new(c * st.foot.x - s * st.foot.y, s * st.foot.x + c * st.foot.y, st.foot.z);
+            com += leg_mass
+                * (mounts[leg]
+                    + Vec3::new(c * st.com.x - s * st.com.y, s * st.com.x + c * st.com.y, st.com.z));
         }
+        com /= mass;
 
         // Level pose from the feet that stayed on the ground.
         let mut use_ = [false; 4];
@@ -433,9 +449,15 @@ fn run<R: Recorder>(
         let load = Vec3::new(0.0, 0.0, mass * g / n_stance);
         let mut tau = [[0.0; 3]; 4];
         for leg in 0..4 {
+            // A vertical force is the same in the mount frame.
             let f = if stance[leg] { load } else { Vec3::zeros() };
-            let local = crate::leg::rotate_z(-phis[leg], &f);
-            tau[leg] = robot.leg.static_torques(&q[leg], &local, g);
+            let st = &states[leg];
+            let jt_f = st.jacobian.transpose() * f;
+            tau[leg] = [
+                g * st.gravity_torque_per_g[0] - jt_f.x,
+                g * st.gravity_torque_per_g[1] - jt_f.y,
+                g * st.gravity_torque_per_g[2] - jt_f.z,
+            ];
             for j in 0..3 {
                 let ratio = tau[leg][j].abs() / stall[j];
                 if ratio > stats.torque_ratio || stats.torque_servo.is_none() {
@@ -449,7 +471,6 @@ fn run<R: Recorder>(
         // Sway about the support.
         let mut shift = [0.0; 2];
         if cfg.sway.enabled {
-            let com = robot.centre_of_mass(&q);
             let target = sway::target(&cfg.sway, &feet, &stance, &com, mass, g)
                 .map_err(|SwayFailure::Falls(e)| WalkError::TipsOver { t_s: t, com_offset_m: e })?;
             if k > 0 {

@@ -107,6 +107,8 @@ pub(crate) fn build(robot: &RobotGeometry, gait: &GaitParams) -> Result<JointSch
     let pair_a = [true, false, true, false];
     let pair_b = [false, true, false, true];
     let all = [true; 4];
+    // Every half-cycle is the mirror image of the previous one: same duration.
+    let mut hint = None;
     for step in 0..gait.steps {
         let stance = if step % 2 == 0 { pair_a } else { pair_b };
         let path = |lambda: f64| -> Result<[JointAngles; 4], GaitError> {
@@ -126,7 +128,7 @@ pub(crate) fn build(robot: &RobotGeometry, gait: &GaitParams) -> Result<JointSch
             }
         }
         builder.start_step();
-        builder.phase(PhaseContact { begin: all, interior: stance, end: all }, &path)?;
+        hint = Some(builder.phase(PhaseContact { begin: all, interior: stance, end: all }, hint, &path)?);
         // The swinging pair lands at the end of this step, with the body one more stroke ahead.
         let advance = (step + 1) as f64 * lp.stroke;
         for leg in (0..4).filter(|&l| !stance[l]) {

@@ -107,10 +107,8 @@ impl Step<'_> {
 
     /// A fulcrum moved through the air from the end of the push back to its start: `t` ∈ [0, 3],
     /// lift for t ∈ [0, 1], traverse for [1, 2], lower for [2, 3].
-    fn recock(&self, leg: usize, t: f64) -> Result<JointAngles, GaitError> {
-        const PHASE: &str = "type 2 fulcrum return";
-        let end = self.robot.leg.forward(&self.fulcrum(leg, 1.0, PHASE)?);
-        let start = self.robot.leg.forward(&self.fulcrum(leg, -1.0, PHASE)?);
+    fn recock(&self, leg: usize, ends: &(Vec3, Vec3), t: f64) -> Result<JointAngles, GaitError> {
+        let (end, start) = *ends;
         let h = self.gait.type2.swing_height_m;
         let up = Vector3::new(0.0, 0.0, h);
         let p = if t <= 1.0 {
@@ -120,9 +118,18 @@ impl Step<'_> {
         } else {
             start + up * (3.0 - t)
         };
-        self.robot.leg.inverse_within_limits(&p).map_err(|e| ik_error(leg, PHASE, e))
+        self.robot.leg.inverse_within_limits(&p).map_err(|e| ik_error(leg, RECOCK, e))
+    }
+
+    /// Mount-frame feet of fulcrum `leg` at the end and at the start of the push.
+    fn push_ends(&self, leg: usize) -> Result<(Vec3, Vec3), GaitError> {
+        let end = self.robot.leg.forward(&self.fulcrum(leg, 1.0, RECOCK)?);
+        let start = self.robot.leg.forward(&self.fulcrum(leg, -1.0, RECOCK)?);
+        Ok((end, start))
     }
 }
+
+const RECOCK: &str = "type 2 fulcrum return";
 
 /// Build the type-2 schedule.
 pub(crate) fn build(robot: &RobotGeometry, gait: &GaitParams) -> Result<JointSchedule, GaitError> {
@@ -164,8 +171,10 @@ pub(crate) fn build(robot: &RobotGeometry, gait: &GaitParams) -> Result<JointSch
     let lr_at = |s: f64, phase| -> Result<[JointAngles; 2], GaitError> {
         Ok([st.fulcrum(LEFT, s, phase)?, st.fulcrum(RIGHT, s, phase)?])
     };
-    let lr_recock =
-        |t: f64| -> Result<[JointAngles; 2], GaitError> { Ok([st.recock(LEFT, t)?, st.recock(RIGHT, t)?]) };
+    let ends = [st.push_ends(LEFT)?, st.push_ends(RIGHT)?];
+    let lr_recock = |t: f64| -> Result<[JointAngles; 2], GaitError> {
+        Ok([st.recock(LEFT, &ends[0], t)?, st.recock(RIGHT, &ends[1], t)?])
+    };
 
     let rest = pose(fb_at(rest_height, 0.0, "type 2 rest")?, lr_at(-1.0, "type 2 rest")?);
     builder.push(rest, all);
@@ -178,32 +187,53 @@ pub(crate) fn build(robot: &RobotGeometry, gait: &GaitParams) -> Result<JointSch
     for (leg, q) in rest.iter().enumerate() {
         builder.foothold(0, leg, to_walk(leg, q, 0.0)?);
     }
+    // Every step repeats the same six joint paths: time them once.
+    let mut hints: [Option<usize>; 6] = [None; 6];
     for step in 0..gait.steps {
         builder.start_step();
-        builder.phase(PhaseContact { begin: all, interior: fulcrums, end: fulcrums }, &|l| {
-            Ok(pose(fb_at(rest_height, l * h, "type 2 lift")?, lr_at(-1.0, "type 2 lift")?))
-        })?;
-        builder.phase(PhaseContact { begin: fulcrums, interior: fulcrums, end: fulcrums }, &|l| {
-            let s = -1.0 + 2.0 * l;
-            Ok(pose(fb_at(st.carried_height(s)?, h, "type 2 push")?, lr_at(s, "type 2 push")?))
-        })?;
-        builder.phase(PhaseContact { begin: fulcrums, interior: fulcrums, end: all }, &|l| {
-            Ok(pose(fb_at(rest_height, (1.0 - l) * h, "type 2 put down")?, lr_at(1.0, "type 2 put down")?))
-        })?;
+        hints[0] = Some(builder.phase(
+            PhaseContact { begin: all, interior: fulcrums, end: fulcrums },
+            hints[0],
+            &|l| Ok(pose(fb_at(rest_height, l * h, "type 2 lift")?, lr_at(-1.0, "type 2 lift")?)),
+        )?);
+        hints[1] = Some(builder.phase(
+            PhaseContact { begin: fulcrums, interior: fulcrums, end: fulcrums },
+            hints[1],
+            &|l| {
+                let s = -1.0 + 2.0 * l;
+                Ok(pose(fb_at(st.carried_height(s)?, h, "type 2 push")?, lr_at(s, "type 2 push")?))
+            },
+        )?);
+        hints[2] = Some(builder.phase(
+            PhaseContact { begin: fulcrums, interior: fulcrums, end: all },
+            hints[2],
+            &|l| {
+                Ok(pose(
+                    fb_at(rest_height, (1.0 - l) * h, "type 2 put down")?,
+                    lr_at(1.0, "type 2 put down")?,
+                ))
+            },
+        )?);
         let advance = (step + 1) as f64 * d;
         for leg in [FRONT, BACK] {
             builder.foothold(step + 1, leg, to_walk(leg, &rest[leg], advance)?);
         }
         let fb_rest = fb_at(rest_height, 0.0, "type 2 fulcrum return")?;
-        builder.phase(PhaseContact { begin: all, interior: swingers, end: swingers }, &|l| {
-            Ok(pose(fb_rest, lr_recock(l)?))
-        })?;
-        builder.phase(PhaseContact { begin: swingers, interior: swingers, end: swingers }, &|l| {
-            Ok(pose(fb_rest, lr_recock(1.0 + l)?))
-        })?;
-        builder.phase(PhaseContact { begin: swingers, interior: swingers, end: all }, &|l| {
-            Ok(pose(fb_rest, lr_recock(2.0 + l)?))
-        })?;
+        hints[3] = Some(builder.phase(
+            PhaseContact { begin: all, interior: swingers, end: swingers },
+            hints[3],
+            &|l| Ok(pose(fb_rest, lr_recock(l)?)),
+        )?);
+        hints[4] = Some(builder.phase(
+            PhaseContact { begin: swingers, interior: swingers, end: swingers },
+            hints[4],
+            &|l| Ok(pose(fb_rest, lr_recock(1.0 + l)?)),
+        )?);
+        hints[5] = Some(builder.phase(
+            PhaseContact { begin: swingers, interior: swingers, end: all },
+            hints[5],
+            &|l| Ok(pose(fb_rest, lr_recock(2.0 + l)?)),
+        )?);
         for leg in [LEFT, RIGHT] {
             builder.foothold(step + 1, leg, to_walk(leg, &rest[leg], advance)?);
         }
