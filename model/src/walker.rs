@@ -407,17 +407,36 @@ fn run<R: Recorder>(
         if !stance.iter().any(|&s| s) {
             return Err(WalkError::LostSupport { t_s: t });
         }
-        // One evaluation of each leg's trigonometry serves kinematics, CoM and torques.
-        let states: [LegState; 4] = std::array::from_fn(|leg| robot.leg.state(&q[leg]));
+        // One evaluation of each leg's trigonometry serves kinematics, CoM and static torques (the
+        // weight shared among the stance feet; a vertical force is the same in the mount frame).
+        let n_stance = stance.iter().filter(|&&s| s).count() as f64;
+        let load = Vec3::new(0.0, 0.0, mass * g / n_stance);
         let mut feet = [Vec3::zeros(); 4];
         let mut com = Vec3::zeros();
-        for (leg, st) in states.iter().enumerate() {
+        let mut tau = [[0.0; 3]; 4];
+        for leg in 0..4 {
+            let st: LegState = robot.leg.state(&q[leg]);
             let (s, c) = mount_trig[leg];
             feet[leg] = mounts[leg]
                 + Vec3::new(c * st.foot.x - s * st.foot.y, s * st.foot.x + c * st.foot.y, st.foot.z);
             com += leg_mass
                 * (mounts[leg]
                     + Vec3::new(c * st.com.x - s * st.com.y, s * st.com.x + c * st.com.y, st.com.z));
+            let f = if stance[leg] { load } else { Vec3::zeros() };
+            let jt_f = st.jacobian.transpose() * f;
+            tau[leg] = [
+                g * st.gravity_torque_per_g[0] - jt_f.x,
+                g * st.gravity_torque_per_g[1] - jt_f.y,
+                g * st.gravity_torque_per_g[2] - jt_f.z,
+            ];
+            for j in 0..3 {
+                let ratio = tau[leg][j].abs() / stall[j];
+                if ratio > stats.torque_ratio || stats.torque_servo.is_none() {
+                    stats.torque_ratio = ratio;
+                    stats.torque_servo = Some(ServoId { leg, joint: Joint::ALL[j] });
+                }
+                stats.torque_nm = stats.torque_nm.max(tau[leg][j].abs());
+            }
         }
         com /= mass;
 
@@ -441,30 +460,6 @@ fn run<R: Recorder>(
                 anchored[leg] = true;
             } else if !stance[leg] {
                 anchored[leg] = false;
-            }
-        }
-
-        // Static torques: the weight shared among the stance feet.
-        let n_stance = stance.iter().filter(|&&s| s).count() as f64;
-        let load = Vec3::new(0.0, 0.0, mass * g / n_stance);
-        let mut tau = [[0.0; 3]; 4];
-        for leg in 0..4 {
-            // A vertical force is the same in the mount frame.
-            let f = if stance[leg] { load } else { Vec3::zeros() };
-            let st = &states[leg];
-            let jt_f = st.jacobian.transpose() * f;
-            tau[leg] = [
-                g * st.gravity_torque_per_g[0] - jt_f.x,
-                g * st.gravity_torque_per_g[1] - jt_f.y,
-                g * st.gravity_torque_per_g[2] - jt_f.z,
-            ];
-            for j in 0..3 {
-                let ratio = tau[leg][j].abs() / stall[j];
-                if ratio > stats.torque_ratio || stats.torque_servo.is_none() {
-                    stats.torque_ratio = ratio;
-                    stats.torque_servo = Some(ServoId { leg, joint: Joint::ALL[j] });
-                }
-                stats.torque_nm = stats.torque_nm.max(tau[leg][j].abs());
             }
         }
 
