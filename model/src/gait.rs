@@ -643,18 +643,22 @@ mod tests {
 
     #[test]
     fn unreachable_gait_is_reported_with_distance() {
-        // A stance that starts beyond the straight leg (s = 1 leaves no margin, the spiral's overshoot
-        // then leaves the workspace) on a shorter forearm.
-        let mut r = robot();
-        r.leg.forearm_m = 0.12;
+        // s = 1 puts the stance start on the straight leg; the spiral then overshoots it by 14 %
+        // of x_f close to the ground, out of reach.
+        let r = robot();
         let mut g = GaitParams::paper_type1();
         g.type1.stance_start_fraction = 1.0;
         g.type1.spiral_compression = 0.05;
         match g.validate(&r, &JointServos::default()) {
-            Err(GaitError::Unreachable { distance_m, .. }) => assert!(distance_m > 0.0),
-            Err(GaitError::JointLimit { .. }) => {}
+            Err(GaitError::Unreachable { distance_m, phase, .. }) => {
+                assert!(distance_m > 0.0 && distance_m < 0.05, "{distance_m}");
+                assert_eq!(phase, "type 1 swing");
+            }
             other => panic!("expected a reach error, got {other:?}"),
         }
+        // The same gait with the default margin s = 0.9 is reachable.
+        g.type1.stance_start_fraction = 0.9;
+        assert!(g.validate(&r, &JointServos::default()).is_ok());
     }
 
     #[test]

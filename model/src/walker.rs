@@ -20,6 +20,14 @@
 //! deviation is the yaw minus its start value. Deterministic for a given seed; no allocation per
 //! command beyond the output vectors ([`simulate_walk_metrics`] has none at all).
 //!
+//! # Limits
+//!
+//! The lean enters the reported position (and roll and pitch), not the footholds: to first order a
+//! rotation about a line on the ground does not move a foot that is near the ground, so the yaw and
+//! crosstrack drift come from the servo model (noise, backlash, quantisation) alone. Friction-limited
+//! slip, floor compliance and a swinging foot dragged when the body leans onto it are not modelled;
+//! that is why the simulated drift is well below the paper's measured walks (Table IV).
+//!
 //! ## References
 //!
 //! * SPEC §2; paper §IV-B and Table IV (the measured 1 m walks).
