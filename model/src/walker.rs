@@ -34,6 +34,7 @@
 //! * J. J. Craig, *Introduction to Robotics*, ch. 5 (static forces in manipulators).
 
 mod fit;
+mod metrics;
 pub mod sway;
 
 use rand::SeedableRng;
@@ -45,6 +46,7 @@ use crate::gait::{GaitError, GaitParams, JointSchedule, generate_schedule};
 use crate::leg::{Joint, JointAngles, LegError, LegState, RobotGeometry};
 use crate::servo::{JointServos, ServoError, ServoTracker, TrackingSettings};
 use fit::{LevelPose, fit};
+use metrics::{Stats, finish, mean_stance_z};
 pub use sway::SwaySettings;
 use sway::{SwayFailure, SwayState};
 
@@ -325,29 +327,6 @@ impl Recorder for Recording {
     }
 }
 
-/// Running statistics of the metrics, updated per sample without allocation.
-#[derive(Debug, Default)]
-struct Stats {
-    n: usize,
-    sum_ct: f64,
-    max_ct: f64,
-    yaw_mean: f64,
-    yaw_m2: f64,
-    yaw_max: f64,
-    slip: f64,
-    torque_ratio: f64,
-    torque_nm: f64,
-    torque_servo: Option<ServoId>,
-    sway_sq: f64,
-    sway_max: f64,
-    sway_lat_sq: f64,
-    sway_lon_sq: f64,
-    steps_n: usize,
-    step_sum: f64,
-    step_sq: f64,
-    last_boundary: Option<Vec3>,
-}
-
 fn run<R: Recorder>(
     cfg: &WalkerConfig,
     gait: &GaitParams,
@@ -524,57 +503,6 @@ fn run<R: Recorder>(
         }
     }
     Err(WalkError::Config { field: "schedule length", value: 0.0 })
-}
-
-fn mean_stance_z(feet: &[Vec3; 4], stance: &[bool; 4]) -> f64 {
-    let (mut z, mut n) = (0.0, 0.0);
-    for leg in 0..4 {
-        if stance[leg] {
-            z += feet[leg].z;
-            n += 1.0;
-        }
-    }
-    if n > 0.0 { z / n } else { 0.0 }
-}
-
-fn finish(
-    cfg: &WalkerConfig,
-    gait: &GaitParams,
-    schedule: &JointSchedule,
-    s: &Stats,
-    end: Vec3,
-    duration: f64,
-) -> WalkMetrics {
-    let n = s.n.max(1) as f64;
-    let steps = s.steps_n.max(1) as f64;
-    let mean_step = s.step_sum / steps;
-    let step_var = (s.step_sq / steps - mean_step * mean_step).max(0.0);
-    let distance = end.x;
-    let planned = schedule.nominal_step_length_m * gait.steps as f64;
-    WalkMetrics {
-        mean_crosstrack_m: s.sum_ct / n,
-        max_crosstrack_m: s.max_ct,
-        yaw_std_rad: (s.yaw_m2 / n).max(0.0).sqrt(),
-        yaw_max_abs_rad: s.yaw_max,
-        mean_step_length_m: mean_step,
-        step_length_std_m: step_var.sqrt(),
-        nominal_step_length_m: schedule.nominal_step_length_m,
-        distance_m: distance,
-        duration_s: duration,
-        time_per_metre_s: if distance > 1e-9 { duration / distance } else { f64::INFINITY },
-        end_deviation_m: end.y.abs(),
-        end_error_m: (end.x - planned).hypot(end.y),
-        max_foot_slip_m: s.slip,
-        max_torque_ratio: s.torque_ratio,
-        max_torque_nm: s.torque_nm,
-        max_torque_servo: s.torque_servo.unwrap_or(ServoId { leg: 0, joint: Joint::Alpha }),
-        torque_within_margin: s.torque_ratio <= cfg.torque_margin,
-        sway_rms_rad: (s.sway_sq / n).sqrt(),
-        sway_max_rad: s.sway_max,
-        sway_lateral_rms_rad: (s.sway_lat_sq / n).sqrt(),
-        sway_longitudinal_rms_rad: (s.sway_lon_sq / n).sqrt(),
-        samples: s.n,
-    }
 }
 
 #[cfg(test)]
