@@ -44,7 +44,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::Vec3;
 use crate::leg::{Joint, JointAngles, LegError, RobotGeometry};
-use crate::servo::JointServos;
+use crate::servo::{JointServos, ServoError};
 
 /// Which gait.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -364,6 +364,22 @@ impl JointSchedule {
         self.step_starts.len().saturating_sub(1)
     }
 
+    /// The goals as servo position register values (ticks), `[command][leg][joint]`; an angle
+    /// outside a servo's range is an error.
+    pub fn goal_ticks(&self, servos: &JointServos) -> Result<Vec<[[i32; 3]; 4]>, ServoError> {
+        let mut out = Vec::with_capacity(self.joints.len());
+        for q in &self.joints {
+            let mut t = [[0i32; 3]; 4];
+            for (leg, qi) in q.iter().enumerate() {
+                for joint in Joint::ALL {
+                    t[leg][joint.index()] = servos.get(joint).rad_to_ticks(qi.get(joint))?;
+                }
+            }
+            out.push(t);
+        }
+        Ok(out)
+    }
+
     /// The largest joint change between consecutive commands divided by the period, rad/s.
     pub fn max_joint_speed_rad_s(&self) -> f64 {
         let mut max: f64 = 0.0;
@@ -375,6 +391,9 @@ impl JointSchedule {
 }
 
 const MAX_STEPS: usize = 10_000;
+/// At most 10⁶ commands per phase and 10⁷ in a schedule (about 70 h at 0.025 s).
+const MAX_PHASE_COMMANDS: usize = 1_000_000;
+const MAX_COMMANDS: usize = 10_000_000;
 
 fn check(field: &'static str, value: f64, min: f64, max: f64) -> Result<(), GaitError> {
     if !value.is_finite() {
@@ -486,6 +505,15 @@ impl ScheduleBuilder {
             }
         };
         for _attempt in 0..16 {
+            // Guard against schedules too long to hold (a tiny speed with a tiny period).
+            if n > MAX_PHASE_COMMANDS || base + n > MAX_COMMANDS {
+                return Err(GaitError::OutOfRange {
+                    field: "commands in the schedule",
+                    value: (base + n) as f64,
+                    min: 1.0,
+                    max: MAX_COMMANDS as f64,
+                });
+            }
             self.schedule.joints.truncate(base);
             self.schedule.stance.truncate(base);
             let mut last = origin;
@@ -517,7 +545,8 @@ impl ScheduleBuilder {
 
     /// Hold the current posture for `duration_s` (rounded up to whole periods).
     pub fn dwell(&mut self, duration_s: f64) {
-        let n = (duration_s / self.schedule.command_period_s - 1e-9).ceil().max(0.0) as usize;
+        let n = ((duration_s / self.schedule.command_period_s - 1e-9).ceil().max(0.0) as usize)
+            .min(MAX_PHASE_COMMANDS);
         if let (Some(&q), Some(&s)) = (self.schedule.joints.last(), self.schedule.stance.last()) {
             for _ in 0..n {
                 self.schedule.joints.push(q);
@@ -548,6 +577,7 @@ fn max_delta(a: &[JointAngles; 4], b: &[JointAngles; 4]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     fn robot() -> RobotGeometry {
         RobotGeometry::default()
@@ -674,6 +704,67 @@ mod tests {
             assert_eq!(sched.times.len(), sched.joints.len());
             assert_eq!(sched.stance.len(), sched.joints.len());
             assert!(sched.stance[0].iter().all(|&s| s) && sched.stance.last().unwrap().iter().all(|&s| s));
+        }
+    }
+
+    #[test]
+    fn absurdly_long_schedules_are_refused() {
+        let mut g = GaitParams::paper_type2();
+        g.servo_speed_rad_s = 1e-6;
+        g.command_period_s = 0.001;
+        assert!(matches!(
+            generate_schedule(&robot(), &JointServos::default(), &g),
+            Err(GaitError::OutOfRange { field: "commands in the schedule", .. })
+        ));
+    }
+
+    #[test]
+    fn goals_convert_to_ticks() {
+        let s = JointServos::default();
+        let sched = generate_schedule(&robot(), &s, &GaitParams::paper_type2()).unwrap();
+        let ticks = sched.goal_ticks(&s).unwrap();
+        assert_eq!(ticks.len(), sched.len());
+        let q = sched.joints[0][1];
+        assert_eq!(ticks[0][1][1], s.beta.rad_to_ticks(q.beta).unwrap());
+        assert!((s.beta.ticks_to_rad(ticks[0][1][1]) - q.beta).abs() <= 0.5 * s.beta.resolution_rad());
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        /// Any parameters give either a schedule that respects the servo speed and the joint
+        /// limits, or a typed error; never a panic.
+        #[test]
+        fn schedules_are_valid_or_typed_errors(
+            type1 in any::<bool>(),
+            beta_deg in 0.0f64..90.0,
+            speed in 0.05f64..6.0,
+            period in 0.0005f64..0.2,
+            s in 0.5f64..1.1,
+            m in 0.2f64..1.1,
+            c in 0.1f64..1.5,
+            alpha_deg in 0.0f64..70.0,
+            swing in 0.0f64..0.2,
+            exact in any::<bool>(),
+        ) {
+            let mut g = if type1 { GaitParams::paper_type1() } else { GaitParams::paper_type2() };
+            g.steps = 1;
+            g.beta_init_rad = beta_deg.to_radians();
+            g.servo_speed_rad_s = speed;
+            g.command_period_s = period;
+            g.type1 = Type1Params { stance_start_fraction: s, stroke_fraction: m, spiral_compression: c };
+            g.type2.alpha_max_rad = alpha_deg.to_radians();
+            g.type2.swing_height_m = swing;
+            g.type2.compensation = if exact { Type2Compensation::ExactIk } else { Type2Compensation::PaperXi };
+            let r = robot();
+            if let Ok(sched) = generate_schedule(&r, &JointServos::default(), &g) {
+                prop_assert!(sched.max_joint_speed_rad_s() <= speed * (1.0 + 1e-9));
+                for q in &sched.joints {
+                    for qi in q {
+                        prop_assert!(r.leg.limits.check(qi).is_ok());
+                    }
+                }
+                prop_assert!(sched.nominal_step_length_m > 0.0);
+            }
         }
     }
 }

@@ -706,6 +706,35 @@ mod tests {
         assert!(matches!(simulate_walk_metrics(&cfg, &g), Err(WalkError::TipsOver { .. })));
     }
 
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(16))]
+        /// Any gait the generator accepts simulates to finite metrics or a typed error.
+        #[test]
+        fn walks_give_finite_metrics_or_typed_errors(
+            type1 in proptest::bool::ANY,
+            beta_deg in 15.0f64..70.0,
+            alpha_deg in 5.0f64..45.0,
+            swing in 0.005f64..0.08,
+            seed in 0u64..1000,
+        ) {
+            let mut g = if type1 { GaitParams::paper_type1() } else { GaitParams::paper_type2() };
+            g.steps = 2;
+            g.beta_init_rad = beta_deg.to_radians();
+            g.type2.alpha_max_rad = alpha_deg.to_radians();
+            g.type2.swing_height_m = swing;
+            match simulate_walk_metrics(&WalkerConfig::default().with_seed(seed), &g) {
+                Ok(m) => {
+                    for v in [m.mean_crosstrack_m, m.max_crosstrack_m, m.yaw_std_rad, m.mean_step_length_m,
+                              m.distance_m, m.max_foot_slip_m, m.max_torque_ratio, m.sway_rms_rad] {
+                        proptest::prop_assert!(v.is_finite());
+                    }
+                }
+                Err(WalkError::Gait(_) | WalkError::TipsOver { .. }) => {}
+                Err(e) => proptest::prop_assert!(false, "unexpected error {e}"),
+            }
+        }
+    }
+
     /// Paper Table IV (1 m, type 2, with noise): mean / max crosstrack 0.027 / 0.104 m at β 30°,
     /// 0.021 / 0.048 m at β 45°. The simulation is compared, not fitted; the figures are in the
     /// report. What must hold: finite figures, and the paper's ordering (β 30° worse than 45°).
