@@ -53,8 +53,8 @@ impl RobotGeometry {
         self.body_mass_kg + 4.0 * self.leg.mass_kg()
     }
 
-    /// Position of leg `leg`'s shoulder-yaw axis in the body frame, m (panics never; leg is taken
-    /// modulo 4 by the callers in this crate, public callers get [`LegError::NoSuchLeg`]).
+    /// Position of leg `leg`'s shoulder-yaw axis in the body frame, m; a leg index outside 0–3 is
+    /// [`LegError::NoSuchLeg`].
     pub fn mount_position(&self, leg: usize) -> Result<Vec3, LegError> {
         let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
         Ok(Vector3::new(self.mount_radius_m * phi.cos(), self.mount_radius_m * phi.sin(), 0.0))
