@@ -22,6 +22,8 @@
 //! * J. J. Craig, *Introduction to Robotics: Mechanics and Control*, 3rd ed., ch. 4 (planar two-link
 //!   inverse kinematics) and ch. 5 (static forces, τ = Jᵀ F).
 
+mod robot;
+
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use nalgebra::{Matrix3, Vector3};
@@ -117,6 +119,20 @@ pub struct RobotGeometry {
     pub body_mass_kg: f64,
     /// Gravity, m/s². Default 9.80665.
     pub gravity_m_s2: f64,
+}
+
+/// Everything the statics need about one leg in one pose, from a single evaluation of its
+/// trigonometry (mount frame). Built by [`LegGeometry::state`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LegState {
+    /// Contact point, m.
+    pub foot: Vec3,
+    /// ∂foot/∂(α, β, γ).
+    pub jacobian: Matrix3<f64>,
+    /// Centre of mass of the leg's links, m.
+    pub com: Vec3,
+    /// ∂(link potential energy)/∂q per unit gravity, kg·m (multiply by g for N·m).
+    pub gravity_torque_per_g: [f64; 3],
 }
 
 /// Why a kinematic or geometric computation failed.
@@ -432,6 +448,54 @@ impl LegGeometry {
         [-jt_f.x, dv_dbeta - jt_f.y, dv_dgamma - jt_f.z]
     }
 
+    /// Foot, Jacobian, centre of mass and link gravity torques of one pose, sharing one evaluation
+    /// of the joint trigonometry (the walker's inner loop).
+    pub fn state(&self, q: &JointAngles) -> LegState {
+        let (sa, ca) = q.alpha.sin_cos();
+        let (s1, c1) = q.beta.sin_cos();
+        let (s12, c12) = (q.beta + q.gamma).sin_cos();
+        let l1 = self.upper_arm_m;
+        let l2 = self.contact_forearm_m();
+        let lf = self.forearm_m;
+        let sh = self.shoulder_m;
+        let u = l1 * c1 + l2 * c12;
+        let v = l1 * s1 + l2 * s12;
+        let rho = sh + u;
+        let jacobian = Matrix3::new(
+            -rho * sa,
+            -v * ca,
+            -l2 * s12 * ca,
+            rho * ca,
+            -v * sa,
+            -l2 * s12 * sa,
+            0.0,
+            u,
+            l2 * c12,
+        );
+        let (mu, mf) = (self.upper_arm_mass_kg, self.forearm_mass_kg);
+        let m = self.mass_kg();
+        let com = if m > 0.0 {
+            let r = (self.shoulder_mass_kg * 0.5 * sh
+                + mu * (sh + 0.5 * l1 * c1)
+                + mf * (sh + l1 * c1 + 0.5 * lf * c12))
+                / m;
+            let z = (mu * 0.5 * l1 * s1 + mf * (l1 * s1 + 0.5 * lf * s12)) / m;
+            Vector3::new(r * ca, r * sa, z)
+        } else {
+            Vec3::zeros()
+        };
+        LegState {
+            foot: Vector3::new(rho * ca, rho * sa, v),
+            jacobian,
+            com,
+            gravity_torque_per_g: [
+                0.0,
+                mu * 0.5 * l1 * c1 + mf * (l1 * c1 + 0.5 * lf * c12),
+                mf * 0.5 * lf * c12,
+            ],
+        }
+    }
+
     /// Centre of mass of the leg in its mount frame, m (each link's mass at its mid-length).
     pub fn centre_of_mass(&self, q: &JointAngles) -> Vec3 {
         let m = self.mass_kg();
@@ -456,121 +520,6 @@ impl LegGeometry {
             z += mass * h;
         }
         Vector3::new(rho / m * ca, rho / m * sa, z / m)
-    }
-}
-
-impl Default for RobotGeometry {
-    fn default() -> Self {
-        Self {
-            leg: LegGeometry::default(),
-            mount_yaw_rad: [
-                45f64.to_radians(),
-                135f64.to_radians(),
-                225f64.to_radians(),
-                315f64.to_radians(),
-            ],
-            mount_radius_m: 0.12,
-            body_mass_kg: 2.5,
-            gravity_m_s2: STANDARD_GRAVITY,
-        }
-    }
-}
-
-impl RobotGeometry {
-    /// Check the leg and the body fields.
-    pub fn validate(&self) -> Result<(), LegError> {
-        self.leg.validate()?;
-        for value in self.mount_yaw_rad {
-            if !value.is_finite() {
-                return Err(LegError::InvalidGeometry {
-                    field: "mount_yaw_rad",
-                    value,
-                    reason: "must be finite",
-                });
-            }
-        }
-        for (field, value) in [
-            ("mount_radius_m", self.mount_radius_m),
-            ("body_mass_kg", self.body_mass_kg),
-            ("gravity_m_s2", self.gravity_m_s2),
-        ] {
-            if !value.is_finite() || value < 0.0 {
-                return Err(LegError::InvalidGeometry { field, value, reason: "must be finite and ≥ 0" });
-            }
-        }
-        Ok(())
-    }
-
-    /// Total mass of body and four legs, kg.
-    pub fn total_mass_kg(&self) -> f64 {
-        self.body_mass_kg + 4.0 * self.leg.mass_kg()
-    }
-
-    /// Position of leg `leg`'s shoulder-yaw axis in the body frame, m (panics never; leg is taken
-    /// modulo 4 by the callers in this crate, public callers get [`LegError::NoSuchLeg`]).
-    pub fn mount_position(&self, leg: usize) -> Result<Vec3, LegError> {
-        let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
-        Ok(Vector3::new(self.mount_radius_m * phi.cos(), self.mount_radius_m * phi.sin(), 0.0))
-    }
-
-    /// A body-frame point expressed in leg `leg`'s mount frame.
-    pub fn body_to_mount(&self, leg: usize, p: &Vec3) -> Result<Vec3, LegError> {
-        let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
-        Ok(self.body_to_mount_unchecked(phi, p))
-    }
-
-    /// A mount-frame vector of leg `leg` expressed in the body frame (rotation only, no offset).
-    pub fn mount_vector_to_body(&self, leg: usize, v: &Vec3) -> Result<Vec3, LegError> {
-        let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
-        Ok(rotate_z(phi, v))
-    }
-
-    /// Forward kinematics of leg `leg`: its contact point in the body frame, m.
-    pub fn foot_position(&self, leg: usize, q: &JointAngles) -> Result<Vec3, LegError> {
-        let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
-        Ok(self.foot_position_unchecked(phi, q))
-    }
-
-    /// Inverse kinematics of leg `leg` for a body-frame target, enforcing reach and joint limits.
-    pub fn inverse(&self, leg: usize, p: &Vec3) -> Result<JointAngles, LegError> {
-        let local = self.body_to_mount(leg, p)?;
-        self.leg.inverse_within_limits(&local)
-    }
-
-    /// Static servo torques of leg `leg` (N·m, servo order) for a ground force given in the body
-    /// frame (N), with link gravity.
-    pub fn static_torques(
-        &self,
-        leg: usize,
-        q: &JointAngles,
-        ground_force: &Vec3,
-    ) -> Result<[f64; 3], LegError> {
-        let phi = *self.mount_yaw_rad.get(leg).ok_or(LegError::NoSuchLeg(leg))?;
-        let local = rotate_z(-phi, ground_force);
-        Ok(self.leg.static_torques(q, &local, self.gravity_m_s2))
-    }
-
-    /// Centre of mass of the whole robot in the body frame, m (the body's own mass at the origin).
-    pub fn centre_of_mass(&self, q: &[JointAngles; 4]) -> Vec3 {
-        let m_leg = self.leg.mass_kg();
-        let mut acc = Vec3::zeros();
-        for (leg, qi) in q.iter().enumerate() {
-            let phi = self.mount_yaw_rad[leg];
-            let mount = Vector3::new(self.mount_radius_m * phi.cos(), self.mount_radius_m * phi.sin(), 0.0);
-            acc += m_leg * (mount + rotate_z(phi, &self.leg.centre_of_mass(qi)));
-        }
-        let total = self.total_mass_kg();
-        if total > 0.0 { acc / total } else { Vec3::zeros() }
-    }
-
-    pub(crate) fn body_to_mount_unchecked(&self, phi: f64, p: &Vec3) -> Vec3 {
-        let mount = Vector3::new(self.mount_radius_m * phi.cos(), self.mount_radius_m * phi.sin(), 0.0);
-        rotate_z(-phi, &(p - mount))
-    }
-
-    pub(crate) fn foot_position_unchecked(&self, phi: f64, q: &JointAngles) -> Vec3 {
-        let mount = Vector3::new(self.mount_radius_m * phi.cos(), self.mount_radius_m * phi.sin(), 0.0);
-        mount + rotate_z(phi, &self.leg.forward(q))
     }
 }
 
@@ -726,33 +675,19 @@ mod tests {
     }
 
     #[test]
-    fn standing_on_four_legs_loads_the_upper_arm_by_weight_times_lever() {
-        let robot = RobotGeometry::default();
-        let b = 45f64.to_radians();
-        let q = robot.leg.standing_pose(b);
-        let weight = robot.total_mass_kg() * robot.gravity_m_s2 / 4.0;
-        let tau = robot.static_torques(0, &q, &Vector3::new(0.0, 0.0, weight)).unwrap();
-        // Forearm vertical: the elbow carries only the forearm's own weight, which is vertical too.
-        assert!(tau[2].abs() < 1e-9);
-        let lever = robot.leg.upper_arm_m * b.cos();
-        let link = robot.gravity_m_s2
-            * (robot.leg.upper_arm_mass_kg * 0.5 * lever + robot.leg.forearm_mass_kg * lever);
-        assert!((tau[1] - (link - weight * lever)).abs() < 1e-9);
-        assert!(tau[0].abs() < 1e-12);
-    }
-
-    #[test]
-    fn body_frame_round_trip() {
-        let robot = RobotGeometry::default();
-        let q = JointAngles::new(-0.2, -0.6, -1.1);
-        for leg in 0..4 {
-            let p = robot.foot_position(leg, &q).unwrap();
-            let back = robot.inverse(leg, &p).unwrap();
-            assert!((back.alpha - q.alpha).abs() < 1e-9);
-            assert!((back.beta - q.beta).abs() < 1e-9);
-            assert!((back.gamma - q.gamma).abs() < 1e-9);
+    fn leg_state_agrees_with_the_separate_functions() {
+        let g = leg();
+        let q = JointAngles::new(0.4, -0.9, -0.7);
+        let st = g.state(&q);
+        assert!((st.foot - g.forward(&q)).norm() < 1e-15);
+        assert!((st.jacobian - g.jacobian(&q)).norm() < 1e-15);
+        assert!((st.com - g.centre_of_mass(&q)).norm() < 1e-15);
+        let f = Vector3::new(0.3, 0.2, 11.0);
+        let tau = g.static_torques(&q, &f, STANDARD_GRAVITY);
+        let jt_f = st.jacobian.transpose() * f;
+        for j in 0..3 {
+            assert!((st.gravity_torque_per_g[j] * STANDARD_GRAVITY - jt_f[j] - tau[j]).abs() < 1e-12);
         }
-        assert!(matches!(robot.foot_position(4, &q), Err(LegError::NoSuchLeg(4))));
     }
 
     #[test]

@@ -20,12 +20,21 @@
 //! deviation is the yaw minus its start value. Deterministic for a given seed; no allocation per
 //! command beyond the output vectors ([`simulate_walk_metrics`] has none at all).
 //!
+//! # Limits
+//!
+//! The lean enters the reported position (and roll and pitch), not the footholds: to first order a
+//! rotation about a line on the ground does not move a foot that is near the ground, so the yaw and
+//! crosstrack drift come from the servo model (noise, backlash, quantisation) alone. Friction-limited
+//! slip, floor compliance and a swinging foot dragged when the body leans onto it are not modelled;
+//! that is why the simulated drift is well below the paper's measured walks (Table IV).
+//!
 //! ## References
 //!
 //! * SPEC §2; paper §IV-B and Table IV (the measured 1 m walks).
 //! * J. J. Craig, *Introduction to Robotics*, ch. 5 (static forces in manipulators).
 
 mod fit;
+mod metrics;
 pub mod sway;
 
 use rand::SeedableRng;
@@ -34,9 +43,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::Vec3;
 use crate::gait::{GaitError, GaitParams, JointSchedule, generate_schedule};
-use crate::leg::{Joint, JointAngles, LegError, RobotGeometry};
+use crate::leg::{Joint, JointAngles, LegError, LegState, RobotGeometry};
 use crate::servo::{JointServos, ServoError, ServoTracker, TrackingSettings};
 use fit::{LevelPose, fit};
+use metrics::{Stats, finish, mean_stance_z};
 pub use sway::SwaySettings;
 use sway::{SwayFailure, SwayState};
 
@@ -211,6 +221,10 @@ impl WalkerConfig {
             return Err(WalkError::Config { field: "torque_margin", value: self.torque_margin });
         }
         self.sway.validate().map_err(|(field, value)| WalkError::Config { field, value })?;
+        let mass = self.robot.total_mass_kg();
+        if mass <= 0.0 {
+            return Err(WalkError::Config { field: "robot total mass", value: mass });
+        }
         Ok(())
     }
 }
@@ -313,29 +327,6 @@ impl Recorder for Recording {
     }
 }
 
-/// Running statistics of the metrics, updated per sample without allocation.
-#[derive(Debug, Default)]
-struct Stats {
-    n: usize,
-    sum_ct: f64,
-    max_ct: f64,
-    yaw_mean: f64,
-    yaw_m2: f64,
-    yaw_max: f64,
-    slip: f64,
-    torque_ratio: f64,
-    torque_nm: f64,
-    torque_servo: Option<ServoId>,
-    sway_sq: f64,
-    sway_max: f64,
-    sway_lat_sq: f64,
-    sway_lon_sq: f64,
-    steps_n: usize,
-    step_sum: f64,
-    step_sq: f64,
-    last_boundary: Option<Vec3>,
-}
-
 fn run<R: Recorder>(
     cfg: &WalkerConfig,
     gait: &GaitParams,
@@ -369,6 +360,9 @@ fn run<R: Recorder>(
     let stall =
         [cfg.servos.alpha.stall_torque_nm, cfg.servos.beta.stall_torque_nm, cfg.servos.gamma.stall_torque_nm];
     let phis = robot.mount_yaw_rad;
+    let mount_trig = phis.map(f64::sin_cos);
+    let mounts = mount_trig.map(|(s, c)| Vec3::new(robot.mount_radius_m * c, robot.mount_radius_m * s, 0.0));
+    let leg_mass = robot.leg.mass_kg();
     let yaw0 = -schedule.walk_direction_rad;
     let walk_dir = [schedule.walk_direction_rad.cos(), schedule.walk_direction_rad.sin()];
     let mut pose = LevelPose { x: 0.0, y: 0.0, z: schedule.rest_height_m, yaw: yaw0 };
@@ -400,10 +394,38 @@ fn run<R: Recorder>(
         if !stance.iter().any(|&s| s) {
             return Err(WalkError::LostSupport { t_s: t });
         }
+        // One evaluation of each leg's trigonometry serves kinematics, CoM and static torques (the
+        // weight shared among the stance feet; a vertical force is the same in the mount frame).
+        let n_stance = stance.iter().filter(|&&s| s).count() as f64;
+        let load = Vec3::new(0.0, 0.0, mass * g / n_stance);
         let mut feet = [Vec3::zeros(); 4];
+        let mut com = Vec3::zeros();
+        let mut tau = [[0.0; 3]; 4];
         for leg in 0..4 {
-            feet[leg] = robot.foot_position_unchecked(phis[leg], &q[leg]);
+            let st: LegState = robot.leg.state(&q[leg]);
+            let (s, c) = mount_trig[leg];
+            feet[leg] = mounts[leg]
+                + Vec3::new(c * st.foot.x - s * st.foot.y, s * st.foot.x + c * st.foot.y, st.foot.z);
+            com += leg_mass
+                * (mounts[leg]
+                    + Vec3::new(c * st.com.x - s * st.com.y, s * st.com.x + c * st.com.y, st.com.z));
+            let f = if stance[leg] { load } else { Vec3::zeros() };
+            let jt_f = st.jacobian.transpose() * f;
+            tau[leg] = [
+                g * st.gravity_torque_per_g[0] - jt_f.x,
+                g * st.gravity_torque_per_g[1] - jt_f.y,
+                g * st.gravity_torque_per_g[2] - jt_f.z,
+            ];
+            for j in 0..3 {
+                let ratio = tau[leg][j].abs() / stall[j];
+                if ratio > stats.torque_ratio || stats.torque_servo.is_none() {
+                    stats.torque_ratio = ratio;
+                    stats.torque_servo = Some(ServoId { leg, joint: Joint::ALL[j] });
+                }
+                stats.torque_nm = stats.torque_nm.max(tau[leg][j].abs());
+            }
         }
+        com /= mass;
 
         // Level pose from the feet that stayed on the ground.
         let mut use_ = [false; 4];
@@ -428,28 +450,9 @@ fn run<R: Recorder>(
             }
         }
 
-        // Static torques: the weight shared among the stance feet.
-        let n_stance = stance.iter().filter(|&&s| s).count() as f64;
-        let load = Vec3::new(0.0, 0.0, mass * g / n_stance);
-        let mut tau = [[0.0; 3]; 4];
-        for leg in 0..4 {
-            let f = if stance[leg] { load } else { Vec3::zeros() };
-            let local = crate::leg::rotate_z(-phis[leg], &f);
-            tau[leg] = robot.leg.static_torques(&q[leg], &local, g);
-            for j in 0..3 {
-                let ratio = tau[leg][j].abs() / stall[j];
-                if ratio > stats.torque_ratio || stats.torque_servo.is_none() {
-                    stats.torque_ratio = ratio;
-                    stats.torque_servo = Some(ServoId { leg, joint: Joint::ALL[j] });
-                }
-                stats.torque_nm = stats.torque_nm.max(tau[leg][j].abs());
-            }
-        }
-
         // Sway about the support.
         let mut shift = [0.0; 2];
         if cfg.sway.enabled {
-            let com = robot.centre_of_mass(&q);
             let target = sway::target(&cfg.sway, &feet, &stance, &com, mass, g)
                 .map_err(|SwayFailure::Falls(e)| WalkError::TipsOver { t_s: t, com_offset_m: e })?;
             if k > 0 {
@@ -500,57 +503,6 @@ fn run<R: Recorder>(
         }
     }
     Err(WalkError::Config { field: "schedule length", value: 0.0 })
-}
-
-fn mean_stance_z(feet: &[Vec3; 4], stance: &[bool; 4]) -> f64 {
-    let (mut z, mut n) = (0.0, 0.0);
-    for leg in 0..4 {
-        if stance[leg] {
-            z += feet[leg].z;
-            n += 1.0;
-        }
-    }
-    if n > 0.0 { z / n } else { 0.0 }
-}
-
-fn finish(
-    cfg: &WalkerConfig,
-    gait: &GaitParams,
-    schedule: &JointSchedule,
-    s: &Stats,
-    end: Vec3,
-    duration: f64,
-) -> WalkMetrics {
-    let n = s.n.max(1) as f64;
-    let steps = s.steps_n.max(1) as f64;
-    let mean_step = s.step_sum / steps;
-    let step_var = (s.step_sq / steps - mean_step * mean_step).max(0.0);
-    let distance = end.x;
-    let planned = schedule.nominal_step_length_m * gait.steps as f64;
-    WalkMetrics {
-        mean_crosstrack_m: s.sum_ct / n,
-        max_crosstrack_m: s.max_ct,
-        yaw_std_rad: (s.yaw_m2 / n).max(0.0).sqrt(),
-        yaw_max_abs_rad: s.yaw_max,
-        mean_step_length_m: mean_step,
-        step_length_std_m: step_var.sqrt(),
-        nominal_step_length_m: schedule.nominal_step_length_m,
-        distance_m: distance,
-        duration_s: duration,
-        time_per_metre_s: if distance > 1e-9 { duration / distance } else { f64::INFINITY },
-        end_deviation_m: end.y.abs(),
-        end_error_m: (end.x - planned).hypot(end.y),
-        max_foot_slip_m: s.slip,
-        max_torque_ratio: s.torque_ratio,
-        max_torque_nm: s.torque_nm,
-        max_torque_servo: s.torque_servo.unwrap_or(ServoId { leg: 0, joint: Joint::Alpha }),
-        torque_within_margin: s.torque_ratio <= cfg.torque_margin,
-        sway_rms_rad: (s.sway_sq / n).sqrt(),
-        sway_max_rad: s.sway_max,
-        sway_lateral_rms_rad: (s.sway_lat_sq / n).sqrt(),
-        sway_longitudinal_rms_rad: (s.sway_lon_sq / n).sqrt(),
-        samples: s.n,
-    }
 }
 
 #[cfg(test)]
@@ -752,6 +704,35 @@ mod tests {
         cfg.sway.max_tilt_rad = 1e-4;
         let g = GaitParams::paper_type1();
         assert!(matches!(simulate_walk_metrics(&cfg, &g), Err(WalkError::TipsOver { .. })));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(16))]
+        /// Any gait the generator accepts simulates to finite metrics or a typed error.
+        #[test]
+        fn walks_give_finite_metrics_or_typed_errors(
+            type1 in proptest::bool::ANY,
+            beta_deg in 15.0f64..70.0,
+            alpha_deg in 5.0f64..45.0,
+            swing in 0.005f64..0.08,
+            seed in 0u64..1000,
+        ) {
+            let mut g = if type1 { GaitParams::paper_type1() } else { GaitParams::paper_type2() };
+            g.steps = 2;
+            g.beta_init_rad = beta_deg.to_radians();
+            g.type2.alpha_max_rad = alpha_deg.to_radians();
+            g.type2.swing_height_m = swing;
+            match simulate_walk_metrics(&WalkerConfig::default().with_seed(seed), &g) {
+                Ok(m) => {
+                    for v in [m.mean_crosstrack_m, m.max_crosstrack_m, m.yaw_std_rad, m.mean_step_length_m,
+                              m.distance_m, m.max_foot_slip_m, m.max_torque_ratio, m.sway_rms_rad] {
+                        proptest::prop_assert!(v.is_finite());
+                    }
+                }
+                Err(WalkError::Gait(_) | WalkError::TipsOver { .. }) => {}
+                Err(e) => proptest::prop_assert!(false, "unexpected error {e}"),
+            }
+        }
     }
 
     /// Paper Table IV (1 m, type 2, with noise): mean / max crosstrack 0.027 / 0.104 m at β 30°,
