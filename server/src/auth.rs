@@ -1,0 +1,140 @@
+//! The optional bearer-token check: an interceptor in front of `TuningService` that answers
+//! `UNAUTHENTICATED` unless the call carries `authorization: Bearer <token>`.
+//!
+//! Health checking and reflection stay open so that load balancers and grpcurl need no secret.
+
+use std::fmt;
+use std::sync::Arc;
+
+use tonic::service::Interceptor;
+use tonic::{Request, Status};
+
+/// The interceptor; with no token configured every call passes.
+#[derive(Clone, Default)]
+pub struct BearerAuth {
+    expected: Option<Arc<[u8]>>,
+}
+
+/// A token that cannot be used.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TokenError {
+    /// An empty token would accept `Bearer ` with nothing after it.
+    #[error("the bearer token is empty")]
+    Empty,
+    /// Only printable ASCII without spaces can travel in an HTTP/2 header unchanged.
+    #[error("the bearer token has a character that is not printable ASCII at byte {index}")]
+    BadCharacter {
+        /// Byte offset of the first bad character.
+        index: usize,
+    },
+}
+
+impl BearerAuth {
+    /// Requires `token` on every call; `None` disables the check.
+    pub fn new(token: Option<&str>) -> Result<Self, TokenError> {
+        let Some(token) = token else { return Ok(Self::default()) };
+        if token.is_empty() {
+            return Err(TokenError::Empty);
+        }
+        if let Some(index) = token.bytes().position(|b| !b.is_ascii_graphic()) {
+            return Err(TokenError::BadCharacter { index });
+        }
+        Ok(Self { expected: Some(Arc::from(token.as_bytes())) })
+    }
+
+    /// Whether a token is required.
+    pub fn is_enabled(&self) -> bool {
+        self.expected.is_some()
+    }
+}
+
+impl fmt::Debug for BearerAuth {
+    // Never print the secret itself.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("BearerAuth").field("enabled", &self.is_enabled()).finish()
+    }
+}
+
+impl Interceptor for BearerAuth {
+    fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
+        let Some(expected) = &self.expected else { return Ok(request) };
+        let header = request
+            .metadata()
+            .get("authorization")
+            .ok_or_else(|| Status::unauthenticated("missing authorization metadata (Bearer token)"))?;
+        let presented = header
+            .as_bytes()
+            .strip_prefix(b"Bearer ")
+            .ok_or_else(|| Status::unauthenticated("authorization metadata is not a Bearer token"))?;
+        if constant_time_eq(presented, expected) {
+            Ok(request)
+        } else {
+            Err(Status::unauthenticated("wrong bearer token"))
+        }
+    }
+}
+
+/// Compares without an early exit so the time taken does not reveal how much of a guess matched.
+fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
+    let mut diff = a.len() ^ b.len();
+    for i in 0..a.len().max(b.len()) {
+        let x = a.get(i).copied().unwrap_or(0);
+        let y = b.get(i).copied().unwrap_or(0);
+        diff |= usize::from(x ^ y);
+    }
+    diff == 0
+}
+
+#[cfg(test)]
+mod tests {
+    use tonic::Code;
+    use tonic::metadata::MetadataValue;
+
+    use super::*;
+
+    fn call(auth: &mut BearerAuth, header: Option<&'static str>) -> Result<(), Code> {
+        let mut request = Request::new(());
+        if let Some(h) = header {
+            request.metadata_mut().insert("authorization", MetadataValue::from_static(h));
+        }
+        auth.call(request).map(|_| ()).map_err(|s| s.code())
+    }
+
+    #[test]
+    fn disabled_lets_everything_through() {
+        let mut auth = BearerAuth::new(None).expect("no token is fine");
+        assert!(!auth.is_enabled());
+        assert_eq!(call(&mut auth, None), Ok(()));
+        assert_eq!(call(&mut auth, Some("Bearer whatever")), Ok(()));
+    }
+
+    #[test]
+    fn right_token_passes_and_others_are_unauthenticated() {
+        let mut auth = BearerAuth::new(Some("s3cret")).expect("valid token");
+        assert_eq!(call(&mut auth, Some("Bearer s3cret")), Ok(()));
+        assert_eq!(call(&mut auth, None), Err(Code::Unauthenticated));
+        assert_eq!(call(&mut auth, Some("Bearer s3cre")), Err(Code::Unauthenticated));
+        assert_eq!(call(&mut auth, Some("Bearer s3cret2")), Err(Code::Unauthenticated));
+        assert_eq!(call(&mut auth, Some("Basic s3cret")), Err(Code::Unauthenticated));
+        assert_eq!(call(&mut auth, Some("s3cret")), Err(Code::Unauthenticated));
+    }
+
+    #[test]
+    fn unusable_tokens_are_rejected() {
+        assert_eq!(BearerAuth::new(Some("")).map(|_| ()), Err(TokenError::Empty));
+        assert_eq!(BearerAuth::new(Some("ab c")).map(|_| ()), Err(TokenError::BadCharacter { index: 2 }));
+    }
+
+    #[test]
+    fn debug_hides_the_token() {
+        let auth = BearerAuth::new(Some("s3cret")).expect("valid token");
+        assert!(!format!("{auth:?}").contains("s3cret"));
+    }
+
+    #[test]
+    fn constant_time_eq_matches_plain_equality() {
+        for (a, b) in [("", ""), ("a", ""), ("abc", "abc"), ("abc", "abd"), ("abc", "abcd")] {
+            assert_eq!(constant_time_eq(a.as_bytes(), b.as_bytes()), a == b, "{a:?} vs {b:?}");
+        }
+    }
+}
