@@ -1,1 +1,120 @@
-//! Shared helpers for the workspace integration tests.
+//! Shared helpers for the workspace integration tests: the real `swarmgear-server` binary,
+//! started on an ephemeral loopback port, its address read from its first stdout line.
+
+use std::io::{self, BufRead, BufReader};
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::OnceLock;
+use std::sync::mpsc;
+use std::time::Duration;
+
+/// How long the server may take to print its address.
+const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
+/// How long the server may take to exit after SIGTERM (its default grace period is 5 s).
+const STOP_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// A running server; killed on drop unless stopped with [`ServerProcess::stop`].
+#[derive(Debug)]
+pub struct ServerProcess {
+    child: Option<Child>,
+    /// The address it listens on.
+    pub addr: SocketAddr,
+}
+
+impl ServerProcess {
+    /// Starts the server on 127.0.0.1:0 with extra command-line `args` (e.g. `["--token", "t"]`).
+    pub fn start(args: &[&str]) -> io::Result<Self> {
+        let mut child = Command::new(server_binary()?)
+            .args(["--addr", "127.0.0.1:0"])
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()?;
+        let stdout = child.stdout.take().ok_or_else(|| io::Error::other("no stdout pipe"))?;
+        // Read on a thread so a server that never prints cannot hang the test.
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let mut reader = BufReader::new(stdout);
+            let mut line = String::new();
+            let _ = tx.send(reader.read_line(&mut line).map(|_| line));
+            // Keep draining so the server never blocks on a full pipe.
+            let _ = io::copy(&mut reader, &mut io::sink());
+        });
+        let line = match rx.recv_timeout(STARTUP_TIMEOUT) {
+            Ok(line) => line?,
+            Err(_) => {
+                let _ = child.kill();
+                return Err(io::Error::new(io::ErrorKind::TimedOut, "the server did not print its address"));
+            }
+        };
+        let addr = line
+            .trim()
+            .strip_prefix("listening on ")
+            .and_then(|a| a.parse().ok())
+            .ok_or_else(|| io::Error::other(format!("unexpected first line {line:?}")))?;
+        Ok(Self { child: Some(child), addr })
+    }
+
+    /// The `http://` URL a tonic `Channel` connects to.
+    pub fn endpoint(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// Sends SIGTERM and waits for the graceful shutdown to finish.
+    pub fn stop(mut self) -> io::Result<ExitStatus> {
+        let mut child = self.child.take().ok_or_else(|| io::Error::other("already stopped"))?;
+        let status = Command::new("kill").args(["-TERM", &child.id().to_string()]).status()?;
+        if !status.success() {
+            let _ = child.kill();
+        }
+        // The server bounds its own drain by the grace period; this bound only keeps a broken
+        // server from hanging the test run.
+        for _ in 0..(STOP_TIMEOUT.as_millis() / 10) {
+            if let Some(status) = child.try_wait()? {
+                return Ok(status);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        Err(io::Error::new(io::ErrorKind::TimedOut, "the server did not stop after SIGTERM"))
+    }
+}
+
+impl Drop for ServerProcess {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// The server binary, built once per test run with the cargo that runs the tests (a test crate
+/// cannot depend on another package's binary, and `cargo test` does not build it otherwise).
+pub fn server_binary() -> io::Result<PathBuf> {
+    static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    BUILT.get_or_init(build_server).clone().map_err(io::Error::other)
+}
+
+fn build_server() -> Result<PathBuf, String> {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = Command::new(cargo)
+        .args(["build", "--locked", "-p", "swarmgear-server", "--bin", "swarmgear-server", "--manifest-path"])
+        .arg(&manifest)
+        .status()
+        .map_err(|e| format!("running cargo build: {e}"))?;
+    if !status.success() {
+        return Err(format!("cargo build of swarmgear-server failed: {status}"));
+    }
+    // The test executable lives in <target>/debug/deps; the binary in <target>/debug.
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let profile_dir =
+        exe.parent().and_then(Path::parent).ok_or("test executable has no profile directory")?;
+    let binary = profile_dir.join(format!("swarmgear-server{}", std::env::consts::EXE_SUFFIX));
+    if binary.is_file() { Ok(binary) } else { Err(format!("{} was not built", binary.display())) }
+}

@@ -145,8 +145,26 @@ pub async fn serve(
         }
     };
     let incoming = TcpListenerStream::new(listener);
-    let served = router.serve_with_incoming_shutdown(incoming, drain).await;
+    let served = router.serve_with_incoming_shutdown(incoming, drain);
+    // A graceful drain waits for every connection to close, and an idle client may keep its
+    // connection open for ever: past the grace period (plus time for cancelled jobs to answer)
+    // the server stops anyway, dropping what is left.
+    let forced = async {
+        shutdown.cancelled().await;
+        tokio::time::sleep(grace + CANCELLED_JOBS_ANSWER).await;
+    };
+    let result = tokio::select! {
+        served = served => served,
+        () = forced => {
+            tracing::warn!("connections still open after the grace period; closing them");
+            Ok(())
+        }
+    };
     jobs_root.cancel();
     tracing::info!("stopped");
-    Ok(served?)
+    Ok(result?)
 }
+
+/// Time between cancelling the jobs left at the end of the grace period and closing the
+/// connections, so their callers receive CANCELLED rather than a reset stream.
+const CANCELLED_JOBS_ANSWER: Duration = Duration::from_millis(500);
