@@ -367,7 +367,8 @@ fn sampled(field: &str, s: &v1::SampledTrajectory, limits: &Limits, report: &mut
     for (k, sample) in s.samples.iter().enumerate() {
         let values = [sample.t, sample.x, sample.y, sample.z, sample.yaw];
         let non_finite = values.iter().any(|v| !v.is_finite());
-        let not_after = k > 0 && !(sample.t > s.samples[k - 1].t);
+        // A NaN time is reported as non-finite on its own sample, so `<=` suffices here.
+        let not_after = k > 0 && sample.t <= s.samples[k - 1].t;
         if non_finite || not_after {
             bad += 1;
             if bad <= MAX_SAMPLE_REPORTS {
