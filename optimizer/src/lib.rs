@@ -2,5 +2,9 @@
 //! loop (argmin), constrained placement (clarabel), parallel sweeps (rayon), and the schedules a
 //! hardware client executes, verified before they are returned.
 
+pub mod error;
+pub mod formation;
 pub mod placement;
+pub mod run_control;
 pub mod schedule;
+pub mod sweep;

@@ -1,0 +1,438 @@
+//! The formation objective as an argmin [`CostFunction`]: decision coordinates → controller
+//! parameters → one swarm simulation (optionally with a command filter in the loop) → the weighted
+//! objective, counted by the run's [`EvaluationMeter`], with the best candidate kept.
+
+use std::sync::{Mutex, PoisonError};
+
+use argmin::core::{CostFunction, Error as ArgminError};
+use swarmgear_model::apf::ApfParams;
+use swarmgear_model::command_filter::PassThrough;
+use swarmgear_model::impedance::ImpedanceParams;
+use swarmgear_model::swarm::{Controller, MetricsOptions, Simulator, SwarmConfig, SwarmError, SwarmMetrics};
+
+use super::{
+    ACTIVE_BOUND_TOLERANCE, ActiveBound, Bounds, ControllerFamily, FilterFactory, FormationRequest, Interval,
+    ObjectiveTerms, Side, SolverChoice, Term, Variable,
+};
+use crate::error::OptimizerError;
+use crate::run_control::{EvaluationMeter, Phase};
+
+/// How a solver's parameter vector maps onto the bounded variables.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Coordinates {
+    /// u ∈ ℝ², x = lo + (hi − lo)(1 + sin u)/2 on each variable's scale (Nelder–Mead).
+    Sine,
+    /// s ∈ [0, 1]², x = lo + (hi − lo)s on each variable's scale (particle swarm).
+    Unit,
+}
+
+/// The parameters of one candidate controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CandidateParams {
+    /// An impedance link (any ζ: the paper's reference set is 1.0002).
+    Impedance(ImpedanceParams),
+    /// APF gains.
+    Apf(ApfParams),
+}
+
+/// One simulation-in-the-loop objective over a scenario it borrows. Owns its simulator (behind a
+/// lock, as argmin's `cost` takes `&self`), so each start builds its own and they run in parallel.
+pub struct FormationProblem<'a> {
+    request: &'a FormationRequest,
+    filter: Option<&'a FilterFactory>,
+    meter: &'a EvaluationMeter<'a>,
+    phase: Phase,
+    budget: usize,
+    coordinates: Coordinates,
+    space: [Axis; 2],
+    state: Mutex<ProblemState>,
+}
+
+/// Why an evaluation was refused or failed, carried through argmin's error channel.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub(super) enum Stop {
+    #[error("cancelled")]
+    Cancelled,
+    #[error("evaluation budget exhausted")]
+    BudgetExhausted,
+}
+
+/// One bounded variable and its search scale.
+#[derive(Debug, Clone, Copy)]
+struct Axis {
+    variable: Variable,
+    interval: Interval,
+    log: bool,
+}
+
+struct ProblemState {
+    sim: Simulator,
+    used: usize,
+    failures: usize,
+    last_failure: Option<SwarmError>,
+    best: Option<(CandidateParams, f64)>,
+}
+
+impl<'a> FormationProblem<'a> {
+    /// A problem over `request`'s scenario whose evaluations count against `budget` in `meter`.
+    /// `simulator` must have been built from [`metrics_config`] of the same request.
+    pub fn new(
+        request: &'a FormationRequest,
+        simulator: Simulator,
+        filter: Option<&'a FilterFactory>,
+        meter: &'a EvaluationMeter<'a>,
+        phase: Phase,
+        budget: usize,
+        coordinates: Coordinates,
+    ) -> Self {
+        let b = &request.bounds;
+        let space = match request.controller {
+            ControllerFamily::Impedance { .. } => [
+                Axis { variable: Variable::OmegaN, interval: b.omega_n, log: true },
+                Axis { variable: Variable::Kv, interval: b.kv, log: false },
+            ],
+            ControllerFamily::Apf { .. } => [
+                Axis { variable: Variable::KAtt, interval: b.k_att, log: true },
+                Axis { variable: Variable::ApfVMax, interval: b.apf_v_max, log: false },
+            ],
+        };
+        let state = ProblemState { sim: simulator, used: 0, failures: 0, last_failure: None, best: None };
+        Self { request, filter, meter, phase, budget, coordinates, space, state: Mutex::new(state) }
+    }
+
+    /// The physical decision values (ω_n, K_v) or (k_att, v_max) of solver coordinates `p`.
+    pub fn decode(&self, p: &[f64]) -> [f64; 2] {
+        [0, 1].map(|i| self.space[i].decode(self.coordinates, p.get(i).copied().unwrap_or(0.0)))
+    }
+
+    /// Solver coordinates of physical decision values (clamped into the bounds).
+    pub fn encode(&self, x: [f64; 2]) -> Vec<f64> {
+        (0..2).map(|i| self.space[i].encode(self.coordinates, x[i])).collect()
+    }
+
+    /// The candidate controller of physical decision values.
+    pub fn candidate(&self, x: [f64; 2]) -> Result<CandidateParams, OptimizerError> {
+        match self.request.controller {
+            ControllerFamily::Impedance { mass, .. } => {
+                let k = mass * x[0] * x[0];
+                let p = ImpedanceParams::critically_damped(mass, k, x[1]).map_err(SwarmError::from)?;
+                Ok(CandidateParams::Impedance(p))
+            }
+            ControllerFamily::Apf { k_rep, d0 } => {
+                Ok(CandidateParams::Apf(ApfParams { k_att: x[0], k_rep, d0, v_max: x[1] }))
+            }
+        }
+    }
+
+    /// Evaluate one candidate: Err only when refused (cancelled or this problem's budget spent); a
+    /// simulator failure scores +∞ and is counted.
+    pub(super) fn evaluate(&self, c: &CandidateParams) -> Result<f64, Stop> {
+        let mut s = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        self.meter.begin(s.used, self.budget).map_err(|r| match r {
+            crate::run_control::Refusal::Cancelled => Stop::Cancelled,
+            crate::run_control::Refusal::BudgetExhausted => Stop::BudgetExhausted,
+        })?;
+        s.used += 1;
+        let value = match simulate(&mut s.sim, c, self.filter) {
+            Ok(m) => objective_terms(self.request, &m).total,
+            Err(e) => {
+                s.failures += 1;
+                s.last_failure = Some(e);
+                f64::INFINITY
+            }
+        };
+        if value < s.best.as_ref().map_or(f64::INFINITY, |b| b.1) {
+            s.best = Some((*c, value));
+        }
+        drop(s);
+        self.meter.finish(value, self.phase);
+        Ok(value)
+    }
+
+    /// Bounds the physical decision values `x` sit on.
+    pub fn active_bounds(&self, x: [f64; 2]) -> Vec<ActiveBound> {
+        let mut out = Vec::new();
+        for (axis, &v) in self.space.iter().zip(&x) {
+            let (lo, hi) = (axis.interval.lo, axis.interval.hi);
+            let scaled = |t: f64| if axis.log { t.ln() } else { t };
+            let tol = ACTIVE_BOUND_TOLERANCE * (scaled(hi) - scaled(lo));
+            for (side, bound) in [(Side::Lower, lo), (Side::Upper, hi)] {
+                if (scaled(v) - scaled(bound)).abs() <= tol {
+                    out.push(ActiveBound { variable: axis.variable, side, bound, value: v });
+                }
+            }
+        }
+        out
+    }
+
+    /// Evaluations used, failures, and the last failure.
+    pub(super) fn usage(&self) -> (usize, usize, Option<SwarmError>) {
+        let s = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        (s.used, s.failures, s.last_failure.clone())
+    }
+
+    /// The best candidate evaluated so far and its objective.
+    pub fn best(&self) -> Option<(CandidateParams, f64)> {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner).best
+    }
+}
+
+impl CostFunction for &FormationProblem<'_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, p: &Self::Param) -> Result<f64, ArgminError> {
+        let c = self.candidate(self.decode(p))?;
+        Ok(self.evaluate(&c)?)
+    }
+}
+
+impl std::fmt::Debug for FormationProblem<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FormationProblem")
+            .field("phase", &self.phase)
+            .field("budget", &self.budget)
+            .field("coordinates", &self.coordinates)
+            .field("filter", &self.filter.map(|_| "<factory>"))
+            .finish_non_exhaustive()
+    }
+}
+
+impl Axis {
+    fn scaled(&self) -> (f64, f64) {
+        let Interval { lo, hi } = self.interval;
+        if self.log { (lo.ln(), hi.ln()) } else { (lo, hi) }
+    }
+
+    fn decode(&self, coordinates: Coordinates, u: f64) -> f64 {
+        let s = match coordinates {
+            Coordinates::Sine => 0.5 * (1.0 + u.sin()),
+            Coordinates::Unit => u.clamp(0.0, 1.0),
+        };
+        let (a, b) = self.scaled();
+        let y = a + (b - a) * s;
+        // Rounding must not step outside the interval, or a bound would read as violated.
+        let x = if self.log { y.exp() } else { y };
+        x.clamp(self.interval.lo, self.interval.hi)
+    }
+
+    fn encode(&self, coordinates: Coordinates, x: f64) -> f64 {
+        let (a, b) = self.scaled();
+        let y = if self.log { x.max(self.interval.lo).ln() } else { x };
+        let s = ((y - a) / (b - a)).clamp(0.0, 1.0);
+        match coordinates {
+            Coordinates::Sine => (2.0 * s - 1.0).asin(),
+            Coordinates::Unit => s,
+        }
+    }
+}
+
+/// The scenario's swarm configuration with `controller`, and the metrics the objective needs.
+pub(super) fn metrics_config(request: &FormationRequest, controller: Controller, full: bool) -> SwarmConfig {
+    let metrics = if full {
+        MetricsOptions::default()
+    } else {
+        // The path error and the response delay are not in the objective; they cost about a
+        // quarter of a run.
+        MetricsOptions {
+            path_error: false,
+            response_delay: false,
+            per_drone_delay: false,
+            ..Default::default()
+        }
+    };
+    SwarmConfig {
+        leader: request.leader.clone(),
+        offsets: request.offsets.clone(),
+        frame: request.frame,
+        controller,
+        drone: request.drone,
+        dt: request.dt,
+        seed: request.seed,
+        scheme: Default::default(),
+        metrics,
+    }
+}
+
+/// The model controller of a candidate over the request's topology.
+pub(super) fn controller_of(request: &FormationRequest, c: &CandidateParams) -> Controller {
+    match (c, &request.controller) {
+        (CandidateParams::Impedance(p), ControllerFamily::Impedance { topology, .. }) => {
+            Controller::Impedance { params: *p, topology: topology.clone() }
+        }
+        // The reference set is impedance over the request's topology; an APF request has none.
+        (CandidateParams::Impedance(p), ControllerFamily::Apf { .. }) => Controller::Impedance {
+            params: *p,
+            topology: swarmgear_model::topology::Topology::star(request.offsets.len().max(1))
+                .unwrap_or_else(|_| unreachable!("star with ≥ 1 follower is valid")),
+        },
+        (CandidateParams::Apf(p), _) => Controller::Apf(*p),
+    }
+}
+
+/// Run `sim` with candidate `c` (its controller kind must match the simulator's).
+pub(super) fn simulate(
+    sim: &mut Simulator,
+    c: &CandidateParams,
+    filter: Option<&FilterFactory>,
+) -> Result<SwarmMetrics, SwarmError> {
+    match c {
+        CandidateParams::Impedance(p) => sim.set_impedance(p)?,
+        CandidateParams::Apf(p) => {
+            // APF gains live in the controller, which only a rebuild replaces; set-up is a few
+            // buffers for one run (the APF path is not the tight 200-evaluation target).
+            let mut config = sim.config().clone();
+            config.controller = Controller::Apf(*p);
+            *sim = Simulator::new(&config)?;
+        }
+    }
+    match filter {
+        Some(factory) => sim.run_metrics(factory().as_mut()),
+        None => sim.run_metrics(&mut PassThrough),
+    }
+}
+
+/// The objective of `m` under the request's weights and limits, term by term.
+pub(super) fn objective_terms(request: &FormationRequest, m: &SwarmMetrics) -> ObjectiveTerms {
+    let w = &request.weights;
+    let l = &request.limits;
+    let a_lim = l.accel_fraction * request.drone.a_max;
+    let v_lim = l.speed_fraction * request.drone.v_max;
+    let excess = |x: f64, lim: f64| (x / lim - 1.0).max(0.0);
+    let accel = excess(m.max_setpoint_accel, a_lim);
+    let speed = excess(m.max_setpoint_speed, v_lim);
+    let deficit = ((l.d_min - m.min_separation) / l.d_min).max(0.0);
+    let t = ObjectiveTerms {
+        rms: Term { raw: m.overall_rms, weighted: w.rms * m.overall_rms },
+        max: Term { raw: m.anchor.max_norm, weighted: w.max * m.anchor.max_norm },
+        accel_excess: Term { raw: accel, weighted: w.accel * accel * accel },
+        speed_excess: Term { raw: speed, weighted: w.speed * speed * speed },
+        separation_deficit: Term { raw: deficit, weighted: w.separation * deficit * deficit },
+        overshoot: Term { raw: m.overshoot, weighted: w.overshoot * m.overshoot },
+        total: 0.0,
+    };
+    let total = t.rms.weighted
+        + t.max.weighted
+        + t.accel_excess.weighted
+        + t.speed_excess.weighted
+        + t.separation_deficit.weighted
+        + t.overshoot.weighted;
+    // A NaN metric (it cannot come from a finite run, but never let it poison the solver's ordering).
+    ObjectiveTerms { total: if total.is_nan() { f64::INFINITY } else { total }, ..t }
+}
+
+/// Check the request's search settings.
+pub(super) fn validate_request(r: &FormationRequest) -> Result<(), OptimizerError> {
+    validate_bounds(&r.bounds)?;
+    let w = &r.weights;
+    let weights = [
+        ("weights.rms", w.rms),
+        ("weights.max", w.max),
+        ("weights.accel", w.accel),
+        ("weights.speed", w.speed),
+        ("weights.separation", w.separation),
+        ("weights.overshoot", w.overshoot),
+    ];
+    for (field, value) in weights {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(OptimizerError::InvalidSetting { field, value, requirement: "finite and >= 0" });
+        }
+    }
+    if weights.iter().all(|(_, v)| *v == 0.0) {
+        return Err(OptimizerError::InvalidSetting {
+            field: "weights",
+            value: 0.0,
+            requirement: "at least one weight > 0",
+        });
+    }
+    let l = &r.limits;
+    for (field, value) in [
+        ("limits.accel_fraction", l.accel_fraction),
+        ("limits.speed_fraction", l.speed_fraction),
+        ("limits.d_min", l.d_min),
+    ] {
+        positive(field, value)?;
+    }
+    match r.controller {
+        ControllerFamily::Impedance { mass, .. } => positive("controller.mass", mass)?,
+        ControllerFamily::Apf { k_rep, d0 } => {
+            positive("controller.d0", d0)?;
+            if !(k_rep.is_finite() && k_rep >= 0.0) {
+                return Err(OptimizerError::InvalidSetting {
+                    field: "controller.k_rep",
+                    value: k_rep,
+                    requirement: "finite and >= 0",
+                });
+            }
+        }
+    }
+    let b = &r.budget;
+    if b.starts == 0 {
+        return Err(OptimizerError::EmptyBudget { field: "budget.starts", value: 0, minimum: 1 });
+    }
+    let per_start = match r.solver {
+        SolverChoice::NelderMead { sd_tolerance } => {
+            positive("solver.sd_tolerance", sd_tolerance)?;
+            // The initial simplex alone takes three evaluations.
+            4
+        }
+        SolverChoice::ParticleSwarm { particles } => {
+            if particles < 2 {
+                return Err(OptimizerError::EmptyBudget {
+                    field: "solver.particles",
+                    value: particles,
+                    minimum: 2,
+                });
+            }
+            particles
+        }
+    };
+    let minimum = per_start * b.starts;
+    if b.max_evaluations < minimum {
+        return Err(OptimizerError::EmptyBudget {
+            field: "budget.max_evaluations",
+            value: b.max_evaluations,
+            minimum,
+        });
+    }
+    if b.reference_evaluations > 0 && b.reference_evaluations < 3 {
+        return Err(OptimizerError::EmptyBudget {
+            field: "budget.reference_evaluations",
+            value: b.reference_evaluations,
+            minimum: 3,
+        });
+    }
+    Ok(())
+}
+
+fn validate_bounds(b: &Bounds) -> Result<(), OptimizerError> {
+    let cases = [
+        ("omega_n", b.omega_n, true),
+        ("kv", b.kv, false),
+        ("k_att", b.k_att, true),
+        ("apf_v_max", b.apf_v_max, true),
+    ];
+    for (variable, Interval { lo, hi }, must_be_positive) in cases {
+        let requirement = if !(lo.is_finite() && hi.is_finite()) {
+            Some("finite")
+        } else if lo >= hi {
+            Some("lo < hi")
+        } else if must_be_positive && lo <= 0.0 {
+            Some("lo > 0")
+        } else {
+            None
+        };
+        if let Some(requirement) = requirement {
+            return Err(OptimizerError::InvalidBounds { variable, lo, hi, requirement });
+        }
+    }
+    Ok(())
+}
+
+fn positive(field: &'static str, value: f64) -> Result<(), OptimizerError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(OptimizerError::InvalidSetting { field, value, requirement: "finite and > 0" })
+    }
+}

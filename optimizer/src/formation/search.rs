@@ -1,0 +1,288 @@
+//! The tuning run: parallel seeded starts (Nelder–Mead or particle swarm through argmin's
+//! executor), their reduction in index order, the 1-D Brent search of K_v for the paper's set, and
+//! the final full-metrics evaluation of both.
+
+use argmin::core::{CostFunction, Error as ArgminError, Executor, State, TerminationReason};
+use argmin::solver::brent::BrentOpt;
+use argmin::solver::neldermead::NelderMead;
+use argmin::solver::particleswarm::ParticleSwarm;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use swarmgear_model::apf::ApfParams;
+use swarmgear_model::command_filter::PassThrough;
+use swarmgear_model::impedance::ImpedanceParams;
+use swarmgear_model::swarm::{Controller, Simulator, SwarmError};
+
+use super::problem::{Stop, controller_of, metrics_config, objective_terms};
+use super::{
+    CandidateParams, ControllerFamily, Coordinates, Evaluated, FilterFactory, FormationProblem,
+    FormationRequest, FormationResult, ImpedanceReport, ReferenceResult, SolverChoice, StartSummary,
+    TunedParams,
+};
+use crate::error::OptimizerError;
+use crate::run_control::{EvaluationMeter, Phase, RunControl, RunStatus, split_budget};
+
+/// Half-width of Nelder–Mead's initial simplex in sine coordinates (the full interval spans π).
+const SIMPLEX_STEP: f64 = 0.4;
+
+/// Absolute tolerance of the 1-D K_v search, N·s/m.
+const KV_TOLERANCE: f64 = 1e-3;
+
+struct StartOutcome {
+    best: Option<(CandidateParams, f64)>,
+    initial: CandidateParams,
+    used: usize,
+    failures: usize,
+    last_failure: Option<SwarmError>,
+    status: RunStatus,
+}
+
+/// The paper's set along the K_v line: the 1-D problem Brent solves.
+struct KvLine<'p, 'a> {
+    problem: &'p FormationProblem<'a>,
+    base: ImpedanceParams,
+}
+
+impl CostFunction for KvLine<'_, '_> {
+    type Param = f64;
+    type Output = f64;
+
+    fn cost(&self, kv: &f64) -> Result<f64, ArgminError> {
+        Ok(self.problem.evaluate(&CandidateParams::Impedance(ImpedanceParams { kv: *kv, ..self.base }))?)
+    }
+}
+
+pub(super) fn tune(
+    request: &FormationRequest,
+    filter: Option<&FilterFactory>,
+    control: RunControl<'_>,
+) -> Result<FormationResult, OptimizerError> {
+    tune_metered(request, filter, &EvaluationMeter::new(control))
+}
+
+/// [`tune`] counting into a meter shared with other runs (a sweep's candidates).
+pub(crate) fn tune_metered(
+    request: &FormationRequest,
+    filter: Option<&FilterFactory>,
+    meter: &EvaluationMeter<'_>,
+) -> Result<FormationResult, OptimizerError> {
+    request.validate()?;
+    let initial_controller = match &request.controller {
+        ControllerFamily::Impedance { topology, mass } => Controller::Impedance {
+            params: ImpedanceParams { m: *mass, ..ImpedanceParams::default() },
+            topology: topology.clone(),
+        },
+        ControllerFamily::Apf { k_rep, d0 } => Controller::Apf(ApfParams {
+            k_att: request.bounds.k_att.lo,
+            k_rep: *k_rep,
+            d0: *d0,
+            v_max: request.bounds.apf_v_max.hi,
+        }),
+    };
+    let simulator = Simulator::new(&metrics_config(request, initial_controller, false))?;
+    let shares = split_budget(request.budget.max_evaluations, request.budget.starts);
+    let starts = shares.len();
+    let (outcomes, reference) = rayon::join(
+        || {
+            shares
+                .par_iter()
+                .enumerate()
+                .map(|(i, &budget)| run_start(request, &simulator, filter, meter, i, starts, budget))
+                .collect::<Result<Vec<_>, _>>()
+        },
+        || reference_search(request, &simulator, filter, meter),
+    );
+    let outcomes = outcomes?;
+    let reference = reference?;
+
+    let mut status = RunStatus::Converged;
+    let (mut evaluations, mut failed) = (0, 0);
+    let mut best: Option<(CandidateParams, f64)> = None;
+    let mut last_failure = None;
+    for o in &outcomes {
+        status = status.combine(o.status);
+        evaluations += o.used;
+        failed += o.failures;
+        if o.last_failure.is_some() {
+            last_failure.clone_from(&o.last_failure);
+        }
+        if let Some((c, v)) = o.best
+            && best.as_ref().is_none_or(|b| v < b.1)
+        {
+            best = Some((c, v));
+        }
+    }
+    let chosen = match (best, status) {
+        (Some((c, v)), _) if v.is_finite() => c,
+        // Cancelled before anything finite was found: report start 0's initial point.
+        (_, RunStatus::Cancelled) => outcomes[0].initial,
+        _ => {
+            return Err(match last_failure {
+                Some(last) => OptimizerError::NoFeasibleEvaluation { failures: failed, last },
+                None => OptimizerError::Solver { reason: "no evaluation produced a finite objective".into() },
+            });
+        }
+    };
+    let best = evaluate_full(request, &chosen, filter)?;
+    let probe =
+        FormationProblem::new(request, simulator, filter, meter, Phase::Reference, 0, Coordinates::Unit);
+    let active_bounds = probe.active_bounds(decision_values(&chosen));
+    let starts = outcomes
+        .iter()
+        .map(|o| StartSummary {
+            objective: o.best.map_or(f64::INFINITY, |b| b.1),
+            evaluations: o.used,
+            status: o.status,
+        })
+        .collect();
+    Ok(FormationResult {
+        best,
+        active_bounds,
+        evaluations,
+        failed_evaluations: failed,
+        starts,
+        status,
+        reference,
+    })
+}
+
+/// The physical decision values of a candidate: (ω_n, K_v) or (k_att, v_max).
+pub(super) fn decision_values(c: &CandidateParams) -> [f64; 2] {
+    match c {
+        CandidateParams::Impedance(p) => [p.omega_n(), p.kv],
+        CandidateParams::Apf(p) => [p.k_att, p.v_max],
+    }
+}
+
+/// Simulate a candidate with every metric and score it.
+pub(super) fn evaluate_full(
+    request: &FormationRequest,
+    c: &CandidateParams,
+    filter: Option<&FilterFactory>,
+) -> Result<Evaluated, OptimizerError> {
+    let mut sim = Simulator::new(&metrics_config(request, controller_of(request, c), true))?;
+    let metrics = match filter {
+        Some(factory) => sim.run_metrics(factory().as_mut())?,
+        None => sim.run_metrics(&mut PassThrough)?,
+    };
+    let terms = objective_terms(request, &metrics);
+    let params = match c {
+        CandidateParams::Impedance(p) => TunedParams::Impedance(ImpedanceReport::new(p)),
+        CandidateParams::Apf(p) => TunedParams::Apf(*p),
+    };
+    Ok(Evaluated { params, metrics, terms })
+}
+
+fn run_start<'a>(
+    request: &'a FormationRequest,
+    simulator: &Simulator,
+    filter: Option<&'a FilterFactory>,
+    meter: &'a EvaluationMeter<'a>,
+    index: usize,
+    starts: usize,
+    budget: usize,
+) -> Result<StartOutcome, OptimizerError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(request.seed);
+    rng.set_stream(index as u64);
+    let phase = Phase::Search { start: index, starts };
+    let s0 = [rng.random::<f64>(), rng.random::<f64>()];
+    let coordinates = match request.solver {
+        SolverChoice::NelderMead { .. } => Coordinates::Sine,
+        SolverChoice::ParticleSwarm { .. } => Coordinates::Unit,
+    };
+    let problem =
+        FormationProblem::new(request, simulator.clone(), filter, meter, phase, budget, coordinates);
+    let p0: Vec<f64> = match coordinates {
+        Coordinates::Sine => s0.iter().map(|s| (2.0 * s - 1.0).asin()).collect(),
+        Coordinates::Unit => s0.to_vec(),
+    };
+    let initial = problem.candidate(problem.decode(&p0))?;
+    let iters = budget as u64 + 1;
+    let run = match request.solver {
+        SolverChoice::NelderMead { sd_tolerance } => {
+            let u0 = p0;
+            let mut simplex = vec![u0.clone()];
+            for d in 0..2 {
+                let mut v = u0.clone();
+                v[d] += SIMPLEX_STEP;
+                simplex.push(v);
+            }
+            let solver = NelderMead::new(simplex).with_sd_tolerance(sd_tolerance).map_err(solver_error)?;
+            Executor::new(&problem, solver)
+                .configure(|s| s.max_iters(iters))
+                .timer(false)
+                .run()
+                .map(|r| r.state().get_termination_reason().cloned())
+        }
+        SolverChoice::ParticleSwarm { particles } => {
+            let solver = ParticleSwarm::new((vec![0.0; 2], vec![1.0; 2]), particles).with_rng_generator(rng);
+            Executor::new(&problem, solver)
+                .configure(|s| s.max_iters(iters))
+                .timer(false)
+                .run()
+                .map(|r| r.state().get_termination_reason().cloned())
+        }
+    };
+    let status = run_status(run)?;
+    let (used, failures, last_failure) = problem.usage();
+    Ok(StartOutcome { best: problem.best(), initial, used, failures, last_failure, status })
+}
+
+/// The paper's M, D, K with the K_v that minimises the same objective (impedance requests only).
+fn reference_search(
+    request: &FormationRequest,
+    simulator: &Simulator,
+    filter: Option<&FilterFactory>,
+    meter: &EvaluationMeter<'_>,
+) -> Result<Option<ReferenceResult>, OptimizerError> {
+    let budget = request.budget.reference_evaluations;
+    if budget == 0 || !matches!(request.controller, ControllerFamily::Impedance { .. }) {
+        return Ok(None);
+    }
+    let problem = FormationProblem::new(
+        request,
+        simulator.clone(),
+        filter,
+        meter,
+        Phase::Reference,
+        budget,
+        Coordinates::Unit,
+    );
+    let line = KvLine { problem: &problem, base: ImpedanceParams::paper(0.0) };
+    let kv = request.bounds.kv;
+    let solver = BrentOpt::new(kv.lo, kv.hi).set_tolerance(f64::EPSILON.sqrt(), KV_TOLERANCE);
+    let run = Executor::new(line, solver)
+        .configure(|s| s.max_iters(budget as u64 + 1))
+        .timer(false)
+        .run()
+        .map(|r| r.state().get_termination_reason().cloned());
+    let status = run_status(run)?;
+    let (evaluations, ..) = problem.usage();
+    match problem.best() {
+        Some((c, v)) if v.is_finite() => {
+            Ok(Some(ReferenceResult { best: evaluate_full(request, &c, filter)?, evaluations, status }))
+        }
+        _ => Ok(None),
+    }
+}
+
+/// Map an executor outcome onto a run status; errors other than our own stops are solver errors.
+fn run_status(run: Result<Option<TerminationReason>, ArgminError>) -> Result<RunStatus, OptimizerError> {
+    match run {
+        Ok(Some(TerminationReason::SolverConverged)) => Ok(RunStatus::Converged),
+        Ok(_) => Ok(RunStatus::BudgetExhausted),
+        Err(e) => match e.downcast_ref::<Stop>() {
+            Some(Stop::Cancelled) => Ok(RunStatus::Cancelled),
+            Some(Stop::BudgetExhausted) => Ok(RunStatus::BudgetExhausted),
+            None => match e.downcast::<OptimizerError>() {
+                Ok(inner) => Err(inner),
+                Err(e) => Err(solver_error(e)),
+            },
+        },
+    }
+}
+
+fn solver_error(e: ArgminError) -> OptimizerError {
+    OptimizerError::Solver { reason: format!("{e:#}") }
+}

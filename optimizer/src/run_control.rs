@@ -1,0 +1,262 @@
+//! Run control shared by every tuner: a cancellation token checked between evaluations, a progress
+//! sink that sees monotone evaluation counts, and the status a tuner returns with its data.
+//!
+//! A tuner counts its objective evaluations through an [`EvaluationMeter`]: one call to
+//! [`EvaluationMeter::begin`] before each evaluation (it refuses once the token is cancelled or the
+//! budget is spent) and one to [`EvaluationMeter::finish`] after it (it updates the best objective
+//! and reports progress). The meter serialises progress reports under a lock, so a sink sees the
+//! evaluation count rise by exactly one per report even when starts run on several threads.
+//!
+//! Determinism does not depend on the meter: parallel starts each get their own budget share and
+//! the shared meter only reports. The best objective in a [`Progress`] report is the best seen so
+//! far over all threads, so its sequence may differ between runs; the tuner's result does not.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, PoisonError};
+
+/// A cheaply clonable cancellation flag: every clone sees the same flag.
+#[derive(Debug, Clone, Default)]
+pub struct CancelToken(Arc<AtomicBool>);
+
+/// Which part of a run an evaluation belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Phase {
+    /// Start `start` (0-based) of `starts` of a multi-start search.
+    Search {
+        /// Index of the start.
+        start: usize,
+        /// Number of starts.
+        starts: usize,
+    },
+    /// Evaluating a reference parameter set for comparison (e.g. the paper's).
+    Reference,
+    /// Candidate `index` (0-based) of `candidates` in a sweep.
+    Candidate {
+        /// Index of the candidate.
+        index: usize,
+        /// Number of candidates.
+        candidates: usize,
+    },
+}
+
+/// One progress report.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Progress {
+    /// Evaluations finished so far in this run (all phases and threads); rises by one per report.
+    pub evaluations: usize,
+    /// The lowest objective seen so far (∞ before the first finite one).
+    pub best_objective: f64,
+    /// The phase of the evaluation just finished.
+    pub phase: Phase,
+}
+
+/// How a tuner's run ended. Every tuner returns it with its data (the best found so far).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum RunStatus {
+    /// The solver met its convergence criterion (in every start).
+    Converged,
+    /// The evaluation budget ran out before convergence (in at least one start).
+    BudgetExhausted,
+    /// The caller cancelled the run; the data are the best found before cancellation.
+    Cancelled,
+}
+
+/// Receives progress reports. Implemented for every `Fn(&Progress) + Sync` closure.
+pub trait ProgressSink: Sync {
+    /// Called once after each evaluation, with monotone evaluation counts.
+    fn report(&self, progress: &Progress);
+}
+
+/// What a run is told from outside: cancellation and an optional progress sink.
+#[derive(Clone, Copy, Default)]
+pub struct RunControl<'a> {
+    /// Checked before every evaluation.
+    pub cancel: Option<&'a CancelToken>,
+    /// Called after every evaluation.
+    pub progress: Option<&'a dyn ProgressSink>,
+}
+
+/// Why the meter refused another evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// The token was cancelled.
+    Cancelled,
+    /// The budget given to [`EvaluationMeter::begin`] is spent.
+    BudgetExhausted,
+}
+
+/// Counts evaluations for one run, shared by all its threads.
+pub struct EvaluationMeter<'a> {
+    control: RunControl<'a>,
+    state: Mutex<MeterState>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct MeterState {
+    evaluations: usize,
+    best: f64,
+}
+
+impl CancelToken {
+    /// A token that is not cancelled.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Ask every holder of a clone to stop at its next check.
+    pub fn cancel(&self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether [`CancelToken::cancel`] was called on any clone.
+    pub fn is_cancelled(&self) -> bool {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+impl<F: Fn(&Progress) + Sync> ProgressSink for F {
+    fn report(&self, progress: &Progress) {
+        self(progress);
+    }
+}
+
+impl std::fmt::Debug for RunControl<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RunControl")
+            .field("cancel", &self.cancel)
+            .field("progress", &self.progress.map(|_| "<sink>"))
+            .finish()
+    }
+}
+
+impl RunStatus {
+    /// The status of several independent parts (starts, candidates) together: cancelled if any was
+    /// cancelled, else budget exhausted if any ran out, else converged.
+    pub fn combine(self, other: Self) -> Self {
+        use RunStatus::*;
+        match (self, other) {
+            (Cancelled, _) | (_, Cancelled) => Cancelled,
+            (BudgetExhausted, _) | (_, BudgetExhausted) => BudgetExhausted,
+            _ => Converged,
+        }
+    }
+}
+
+impl<'a> EvaluationMeter<'a> {
+    /// A meter with no evaluations yet.
+    pub fn new(control: RunControl<'a>) -> Self {
+        Self { control, state: Mutex::new(MeterState { evaluations: 0, best: f64::INFINITY }) }
+    }
+
+    /// Whether the run was cancelled.
+    pub fn is_cancelled(&self) -> bool {
+        self.control.cancel.is_some_and(CancelToken::is_cancelled)
+    }
+
+    /// Permission for one more evaluation, given how many the caller's own budget share has used
+    /// (`used`) out of `budget`. Refuses when cancelled or when `used >= budget`.
+    pub fn begin(&self, used: usize, budget: usize) -> Result<(), Refusal> {
+        if self.is_cancelled() {
+            Err(Refusal::Cancelled)
+        } else if used >= budget {
+            Err(Refusal::BudgetExhausted)
+        } else {
+            Ok(())
+        }
+    }
+
+    /// Record one finished evaluation with objective `value` and report progress.
+    pub fn finish(&self, value: f64, phase: Phase) {
+        // The state is two plain numbers: a panic in another thread's sink cannot leave it torn.
+        let mut s = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        s.evaluations += 1;
+        if value < s.best {
+            s.best = value;
+        }
+        if let Some(sink) = self.control.progress {
+            sink.report(&Progress { evaluations: s.evaluations, best_objective: s.best, phase });
+        }
+    }
+
+    /// Evaluations finished so far.
+    pub fn evaluations(&self) -> usize {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner).evaluations
+    }
+}
+
+impl std::fmt::Debug for EvaluationMeter<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let s = *self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        f.debug_struct("EvaluationMeter")
+            .field("control", &self.control)
+            .field("evaluations", &s.evaluations)
+            .field("best", &s.best)
+            .finish()
+    }
+}
+
+/// Split `total` into `parts` shares that differ by at most one, larger shares first. Tuners use it
+/// to give each start a fixed budget so the result does not depend on thread scheduling.
+pub fn split_budget(total: usize, parts: usize) -> Vec<usize> {
+    if parts == 0 {
+        return Vec::new();
+    }
+    let (q, r) = (total / parts, total % parts);
+    (0..parts).map(|i| q + usize::from(i < r)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn token_clones_share_the_flag() {
+        let a = CancelToken::new();
+        let b = a.clone();
+        assert!(!b.is_cancelled());
+        a.cancel();
+        assert!(b.is_cancelled());
+    }
+
+    #[test]
+    fn meter_refuses_when_cancelled_or_spent() {
+        let token = CancelToken::new();
+        let meter = EvaluationMeter::new(RunControl { cancel: Some(&token), progress: None });
+        assert_eq!(meter.begin(0, 2), Ok(()));
+        assert_eq!(meter.begin(2, 2), Err(Refusal::BudgetExhausted));
+        token.cancel();
+        assert_eq!(meter.begin(0, 2), Err(Refusal::Cancelled));
+    }
+
+    #[test]
+    fn meter_reports_monotone_counts_and_best() {
+        let seen = Mutex::new(Vec::new());
+        let sink = |p: &Progress| seen.lock().unwrap().push(*p);
+        let meter = EvaluationMeter::new(RunControl { cancel: None, progress: Some(&sink) });
+        let phase = Phase::Reference;
+        for v in [3.0, 1.0, 2.0] {
+            meter.finish(v, phase);
+        }
+        let seen = seen.into_inner().unwrap();
+        let counts: Vec<usize> = seen.iter().map(|p| p.evaluations).collect();
+        let best: Vec<f64> = seen.iter().map(|p| p.best_objective).collect();
+        assert_eq!(counts, vec![1, 2, 3]);
+        assert_eq!(best, vec![3.0, 1.0, 1.0]);
+        assert_eq!(meter.evaluations(), 3);
+    }
+
+    #[test]
+    fn status_combination_prefers_the_worst() {
+        use RunStatus::*;
+        assert_eq!(Converged.combine(Converged), Converged);
+        assert_eq!(Converged.combine(BudgetExhausted), BudgetExhausted);
+        assert_eq!(BudgetExhausted.combine(Cancelled), Cancelled);
+    }
+
+    #[test]
+    fn budget_split_sums_and_is_balanced() {
+        assert_eq!(split_budget(200, 3), vec![67, 67, 66]);
+        assert_eq!(split_budget(5, 0), Vec::<usize>::new());
+        assert_eq!(split_budget(7, 7).iter().sum::<usize>(), 7);
+    }
+}
