@@ -1,0 +1,251 @@
+//! The multi-start Nelder–Mead driver of the gait tuner: one argmin run per start (in parallel),
+//! each with its own share of the evaluation budget, the best *feasible* evaluation tracked outside
+//! argmin, results reduced in start order.
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use argmin::core::{CostFunction, Error, Executor, State, TerminationReason, TerminationStatus};
+use argmin::solver::neldermead::NelderMead;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use swarmgear_model::gait::GaitType;
+
+use super::problem::{DIM, Space, evaluate, mix};
+use super::{
+    GaitEvaluation, GaitTuningRequest, GaitTuningResult, GaitTuningStatus, GaitTypeResult, TuningControl,
+    TuningProgress,
+};
+
+/// Progress shared by all starts of a run.
+struct Shared<'a> {
+    control: &'a dyn TuningControl,
+    evaluations: AtomicUsize,
+    best: Mutex<f64>,
+}
+
+/// Why a start stopped before argmin decided to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stop {
+    Cancelled,
+    Budget,
+}
+
+#[derive(Debug, Default)]
+struct StartState {
+    evaluations: usize,
+    infeasible: usize,
+    best: Option<GaitEvaluation>,
+    stop: Option<Stop>,
+}
+
+/// One start's cost function: borrows the request, the space and its state.
+struct StartProblem<'a> {
+    request: &'a GaitTuningRequest,
+    space: &'a Space,
+    shared: &'a Shared<'a>,
+    phase: &'static str,
+    budget: usize,
+    state: &'a Mutex<StartState>,
+}
+
+impl CostFunction for StartProblem<'_> {
+    type Param = Vec<f64>;
+    type Output = f64;
+
+    fn cost(&self, x: &Vec<f64>) -> Result<f64, Error> {
+        let stop = |s: &Mutex<StartState>, why: Stop| {
+            if let Ok(mut st) = s.lock() {
+                st.stop = Some(why);
+            }
+            Err(Error::msg(match why {
+                Stop::Cancelled => "cancelled",
+                Stop::Budget => "evaluation budget exhausted",
+            }))
+        };
+        if self.shared.control.is_cancelled() {
+            return stop(self.state, Stop::Cancelled);
+        }
+        if self.state.lock().map(|s| s.evaluations).unwrap_or(usize::MAX) >= self.budget {
+            return stop(self.state, Stop::Budget);
+        }
+        let ev = evaluate(self.request, &self.space.to_params(x));
+        let cost = ev.cost;
+        if let Ok(mut st) = self.state.lock() {
+            st.evaluations += 1;
+            if ev.infeasible.is_some() {
+                st.infeasible += 1;
+            } else if st.best.as_ref().is_none_or(|b| ev.cost < b.cost) {
+                st.best = Some(ev);
+            }
+        }
+        self.shared.report(self.phase, (cost < super::INFEASIBLE_COST).then_some(cost));
+        Ok(cost)
+    }
+}
+
+impl Shared<'_> {
+    fn report(&self, phase: &'static str, feasible_cost: Option<f64>) {
+        let evaluations = self.evaluations.fetch_add(1, Ordering::SeqCst) + 1;
+        let best_objective = match self.best.lock() {
+            Ok(mut b) => {
+                if let Some(c) = feasible_cost {
+                    *b = b.min(c);
+                }
+                *b
+            }
+            Err(_) => f64::INFINITY,
+        };
+        self.control.on_progress(&TuningProgress { evaluations, best_objective, phase });
+    }
+}
+
+/// Run every gait type of a validated request.
+pub(super) fn run(request: &GaitTuningRequest, control: &dyn TuningControl) -> GaitTuningResult {
+    let shared = Shared { control, evaluations: AtomicUsize::new(0), best: Mutex::new(f64::INFINITY) };
+    let paper = request.paper_best_params();
+    let paper_best = evaluate(request, &paper);
+    shared.report("paper best", paper_best.infeasible.is_none().then_some(paper_best.cost));
+    let type2_space = Space::new(request, GaitType::Type2);
+    let paper_best_in_bounds = type2_space.contains(&paper);
+
+    let mut per_gait = Vec::with_capacity(request.gaits.len());
+    for &gait in &request.gaits {
+        per_gait.push(tune_type(request, gait, &shared));
+    }
+    let best = per_gait
+        .iter()
+        .filter_map(|r| r.best.as_ref())
+        .fold(None::<&GaitEvaluation>, |acc, e| match acc {
+            Some(a) if a.cost <= e.cost => Some(a),
+            _ => Some(e),
+        })
+        .cloned();
+    let status = if per_gait.iter().any(|r| r.status == GaitTuningStatus::Cancelled) {
+        GaitTuningStatus::Cancelled
+    } else if per_gait.iter().any(|r| r.status == GaitTuningStatus::BudgetExhausted) {
+        GaitTuningStatus::BudgetExhausted
+    } else {
+        GaitTuningStatus::Converged
+    };
+    GaitTuningResult {
+        best,
+        per_gait,
+        paper_best,
+        paper_best_in_bounds,
+        evaluations: shared.evaluations.load(Ordering::SeqCst),
+        status,
+        seed: request.seed,
+    }
+}
+
+fn tune_type(request: &GaitTuningRequest, gait: GaitType, shared: &Shared<'_>) -> GaitTypeResult {
+    let space = Space::new(request, gait);
+    let phase = match gait {
+        GaitType::Type1 => "gait type 1",
+        GaitType::Type2 => "gait type 2",
+    };
+    let budget = &request.budget;
+    let per_start = budget.max_evaluations / budget.starts;
+    let starts = start_points(request, &space);
+    let outcomes: Vec<(StartState, GaitTuningStatus)> = starts
+        .into_par_iter()
+        .map(|x0| {
+            let state = Mutex::new(StartState::default());
+            let problem = StartProblem { request, space: &space, shared, phase, budget: per_start, state: &state };
+            let status = run_start(problem, x0, budget.initial_step, budget.sd_tolerance, per_start);
+            let mut st = state.into_inner().unwrap_or_default();
+            let status = match st.stop.take() {
+                Some(Stop::Cancelled) => GaitTuningStatus::Cancelled,
+                Some(Stop::Budget) => GaitTuningStatus::BudgetExhausted,
+                None => status,
+            };
+            (st, status)
+        })
+        .collect();
+    let mut result = GaitTypeResult {
+        gait,
+        best: None,
+        active_bounds: Default::default(),
+        evaluations: 0,
+        infeasible_evaluations: 0,
+        status: GaitTuningStatus::Converged,
+    };
+    for (st, status) in outcomes {
+        result.evaluations += st.evaluations;
+        result.infeasible_evaluations += st.infeasible;
+        if let Some(b) = st.best
+            && result.best.as_ref().is_none_or(|r| b.cost < r.cost)
+        {
+            result.best = Some(b);
+        }
+        result.status = match (result.status, status) {
+            (GaitTuningStatus::Cancelled, _) | (_, GaitTuningStatus::Cancelled) => GaitTuningStatus::Cancelled,
+            (GaitTuningStatus::BudgetExhausted, _) | (_, GaitTuningStatus::BudgetExhausted) => {
+                GaitTuningStatus::BudgetExhausted
+            }
+            _ => GaitTuningStatus::Converged,
+        };
+    }
+    if let Some(b) = &result.best {
+        result.active_bounds = space.active_bounds(&b.params);
+    }
+    result
+}
+
+/// Run argmin's Nelder–Mead from `x0`; the status argmin reached on its own.
+fn run_start(problem: StartProblem<'_>, x0: Vec<f64>, step: f64, tol: f64, budget: usize) -> GaitTuningStatus {
+    let mut simplex = Vec::with_capacity(DIM + 1);
+    simplex.push(x0.clone());
+    for i in 0..DIM {
+        let mut v = x0.clone();
+        // Step towards the box centre (x = 0) so no vertex starts pinned against a bound.
+        v[i] += if x0[i] > 0.0 { -step } else { step };
+        simplex.push(v);
+    }
+    let Ok(solver) = NelderMead::new(simplex).with_sd_tolerance(tol) else {
+        return GaitTuningStatus::Converged;
+    };
+    match Executor::new(problem, solver).configure(|s| s.max_iters(budget as u64)).run() {
+        Ok(res) => match res.state().get_termination_status() {
+            TerminationStatus::Terminated(TerminationReason::SolverConverged) => GaitTuningStatus::Converged,
+            _ => GaitTuningStatus::BudgetExhausted,
+        },
+        // The cost function stopped the run (cancel or budget); the start state says which.
+        Err(_) => GaitTuningStatus::BudgetExhausted,
+    }
+}
+
+/// Start 0: the paper's best for type 2 (when inside the box; else its projection), the base gait
+/// at the paper's speed and period for type 1. Further starts: seeded uniform in the middle 70 %
+/// of the box.
+fn start_points(request: &GaitTuningRequest, space: &Space) -> Vec<Vec<f64>> {
+    let first = match space.gait {
+        GaitType::Type2 => request.paper_best_params(),
+        GaitType::Type1 => super::GaitParams {
+            beta_init_rad: 45f64.to_radians(),
+            servo_speed_rad_s: 45f64.to_radians(),
+            command_period_s: 0.025,
+            ..request.base_type1
+        },
+    };
+    let mut u0 = space.unit(&first);
+    for u in &mut u0 {
+        *u = u.clamp(0.02, 0.98);
+    }
+    let gait_index = match space.gait {
+        GaitType::Type1 => 1,
+        GaitType::Type2 => 2,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(mix(request.seed, 1000 + gait_index));
+    let mut out = vec![space.internal_from_unit(&u0)];
+    for _ in 1..request.budget.starts {
+        let mut u = [0.0; DIM];
+        for ui in &mut u {
+            *ui = rng.random_range(0.15..0.85);
+        }
+        out.push(space.internal_from_unit(&u));
+    }
+    out
+}
