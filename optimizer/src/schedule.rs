@@ -2,6 +2,8 @@
 //! for the drones, with the metadata that produced them and a `verify` that every consumer (server,
 //! CLI, hardware client) runs before anything moves.
 
+pub mod build;
+
 use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
