@@ -5,7 +5,9 @@
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use argmin::core::{CostFunction, Error, Executor, State, TerminationReason, TerminationStatus};
+use argmin::core::{
+    CostFunction, Error, Executor, IterState, KV, Problem, Solver, State, TerminationReason, TerminationStatus,
+};
 use argmin::solver::neldermead::NelderMead;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -55,49 +57,90 @@ impl CostFunction for StartProblem<'_> {
     type Output = f64;
 
     fn cost(&self, x: &Vec<f64>) -> Result<f64, Error> {
-        let stop = |s: &Mutex<StartState>, why: Stop| {
-            if let Ok(mut st) = s.lock() {
-                st.stop = Some(why);
-            }
-            Err(Error::msg(match why {
-                Stop::Cancelled => "cancelled",
-                Stop::Budget => "evaluation budget exhausted",
-            }))
+        // argmin's Nelder–Mead unwraps cost errors during its initial simplex, so a stop is not an
+        // error: the start is flagged, [`Guarded`] ends the run after this iteration, and the
+        // placeholder cost below (worse than any evaluation) is never recorded.
+        const STOPPED: f64 = 10.0 * super::INFEASIBLE_COST;
+        let Ok(mut st) = self.state.lock() else {
+            return Ok(STOPPED);
         };
+        if st.stop.is_some() {
+            return Ok(STOPPED);
+        }
         if self.shared.control.is_cancelled() {
-            return stop(self.state, Stop::Cancelled);
+            st.stop = Some(Stop::Cancelled);
+            return Ok(STOPPED);
         }
-        if self.state.lock().map(|s| s.evaluations).unwrap_or(usize::MAX) >= self.budget {
-            return stop(self.state, Stop::Budget);
+        if st.evaluations >= self.budget {
+            st.stop = Some(Stop::Budget);
+            return Ok(STOPPED);
         }
+        drop(st);
         let ev = evaluate(self.request, &self.space.to_params(x));
         let cost = ev.cost;
+        let feasible = ev.infeasible.is_none();
         if let Ok(mut st) = self.state.lock() {
             st.evaluations += 1;
-            if ev.infeasible.is_some() {
+            if !feasible {
                 st.infeasible += 1;
             } else if st.best.as_ref().is_none_or(|b| ev.cost < b.cost) {
                 st.best = Some(ev);
             }
         }
-        self.shared.report(self.phase, (cost < super::INFEASIBLE_COST).then_some(cost));
+        self.shared.report(self.phase, feasible.then_some(cost));
         Ok(cost)
     }
 }
 
+type NmState = IterState<Vec<f64>, (), (), (), (), f64>;
+
+/// Nelder–Mead that also terminates once its start is flagged (cancelled or out of budget).
+struct Guarded<'a> {
+    inner: NelderMead<Vec<f64>, f64>,
+    state: &'a Mutex<StartState>,
+}
+
+impl<'a> Solver<StartProblem<'a>, NmState> for Guarded<'a> {
+    fn name(&self) -> &str {
+        "Nelder-Mead (guarded)"
+    }
+
+    fn init(
+        &mut self,
+        problem: &mut Problem<StartProblem<'a>>,
+        state: NmState,
+    ) -> Result<(NmState, Option<KV>), Error> {
+        self.inner.init(problem, state)
+    }
+
+    fn next_iter(
+        &mut self,
+        problem: &mut Problem<StartProblem<'a>>,
+        state: NmState,
+    ) -> Result<(NmState, Option<KV>), Error> {
+        self.inner.next_iter(problem, state)
+    }
+
+    fn terminate(&mut self, state: &NmState) -> TerminationStatus {
+        if self.state.lock().map(|s| s.stop.is_some()).unwrap_or(true) {
+            return TerminationStatus::Terminated(TerminationReason::SolverExit("stopped".into()));
+        }
+        Solver::<StartProblem<'a>, NmState>::terminate(&mut self.inner, state)
+    }
+}
+
 impl Shared<'_> {
+    /// Count one evaluation and report it. The count rises under the lock that also serialises
+    /// the callback, so a callback sees counts rising by one per call even across threads.
     fn report(&self, phase: &'static str, feasible_cost: Option<f64>) {
-        let evaluations = self.evaluations.fetch_add(1, Ordering::SeqCst) + 1;
-        let best_objective = match self.best.lock() {
-            Ok(mut b) => {
-                if let Some(c) = feasible_cost {
-                    *b = b.min(c);
-                }
-                *b
-            }
-            Err(_) => f64::INFINITY,
+        let Ok(mut best) = self.best.lock() else {
+            return;
         };
-        self.control.on_progress(&TuningProgress { evaluations, best_objective, phase });
+        if let Some(c) = feasible_cost {
+            *best = best.min(c);
+        }
+        let evaluations = self.evaluations.fetch_add(1, Ordering::SeqCst) + 1;
+        self.control.on_progress(&TuningProgress { evaluations, best_objective: *best, phase });
     }
 }
 
@@ -154,7 +197,7 @@ fn tune_type(request: &GaitTuningRequest, gait: GaitType, shared: &Shared<'_>) -
         .map(|x0| {
             let state = Mutex::new(StartState::default());
             let problem = StartProblem { request, space: &space, shared, phase, budget: per_start, state: &state };
-            let status = run_start(problem, x0, budget.initial_step, budget.sd_tolerance, per_start);
+            let status = run_start(problem, &state, x0, budget.initial_step, budget.sd_tolerance, per_start);
             let mut st = state.into_inner().unwrap_or_default();
             let status = match st.stop.take() {
                 Some(Stop::Cancelled) => GaitTuningStatus::Cancelled,
@@ -195,7 +238,14 @@ fn tune_type(request: &GaitTuningRequest, gait: GaitType, shared: &Shared<'_>) -
 }
 
 /// Run argmin's Nelder–Mead from `x0`; the status argmin reached on its own.
-fn run_start(problem: StartProblem<'_>, x0: Vec<f64>, step: f64, tol: f64, budget: usize) -> GaitTuningStatus {
+fn run_start<'a>(
+    problem: StartProblem<'a>,
+    state: &'a Mutex<StartState>,
+    x0: Vec<f64>,
+    step: f64,
+    tol: f64,
+    budget: usize,
+) -> GaitTuningStatus {
     let mut simplex = Vec::with_capacity(DIM + 1);
     simplex.push(x0.clone());
     for i in 0..DIM {
@@ -204,15 +254,16 @@ fn run_start(problem: StartProblem<'_>, x0: Vec<f64>, step: f64, tol: f64, budge
         v[i] += if x0[i] > 0.0 { -step } else { step };
         simplex.push(v);
     }
-    let Ok(solver) = NelderMead::new(simplex).with_sd_tolerance(tol) else {
+    let Ok(inner) = NelderMead::new(simplex).with_sd_tolerance(tol) else {
         return GaitTuningStatus::Converged;
     };
+    let solver = Guarded { inner, state };
     match Executor::new(problem, solver).configure(|s| s.max_iters(budget as u64)).run() {
         Ok(res) => match res.state().get_termination_status() {
             TerminationStatus::Terminated(TerminationReason::SolverConverged) => GaitTuningStatus::Converged,
             _ => GaitTuningStatus::BudgetExhausted,
         },
-        // The cost function stopped the run (cancel or budget); the start state says which.
+        // Not produced by this cost function; treat as a start that did not finish.
         Err(_) => GaitTuningStatus::BudgetExhausted,
     }
 }
