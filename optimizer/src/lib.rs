@@ -3,5 +3,6 @@
 //! hardware client executes, verified before they are returned.
 
 pub mod gait_tuning;
+pub mod mission;
 pub mod placement;
 pub mod schedule;
