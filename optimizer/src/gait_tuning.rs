@@ -366,10 +366,20 @@ impl GaitBounds {
         ];
         for (name, b, lo, hi) in ranges {
             if !(b.min.is_finite() && b.max.is_finite()) {
-                return Err(GaitTuningError::InvalidBound { name, min: b.min, max: b.max, reason: "not finite" });
+                return Err(GaitTuningError::InvalidBound {
+                    name,
+                    min: b.min,
+                    max: b.max,
+                    reason: "not finite",
+                });
             }
             if b.min >= b.max {
-                return Err(GaitTuningError::InvalidBound { name, min: b.min, max: b.max, reason: "need min < max" });
+                return Err(GaitTuningError::InvalidBound {
+                    name,
+                    min: b.min,
+                    max: b.max,
+                    reason: "need min < max",
+                });
             }
             if b.min < lo || b.max > hi {
                 return Err(GaitTuningError::InvalidBound {
@@ -426,7 +436,9 @@ impl GaitBudget {
                 requirement: ">= 6 per start (the initial simplex)",
             });
         }
-        for (field, value) in [("budget.sd_tolerance", self.sd_tolerance), ("budget.initial_step", self.initial_step)] {
+        for (field, value) in
+            [("budget.sd_tolerance", self.sd_tolerance), ("budget.initial_step", self.initial_step)]
+        {
             if !(value.is_finite() && value > 0.0) {
                 return Err(GaitTuningError::InvalidSetting { field, value, requirement: "finite and > 0" });
             }
@@ -463,10 +475,14 @@ impl GaitTuningRequest {
             if base.gait != gait {
                 return Err(GaitTuningError::BaseGait {
                     gait,
-                    source: GaitError::MountLayout { gait: base.gait, reason: "base gait has the other type" },
+                    source: GaitError::MountLayout {
+                        gait: base.gait,
+                        reason: "base gait has the other type",
+                    },
                 });
             }
-            base.validate_ranges(&self.walker.servos).map_err(|source| GaitTuningError::BaseGait { gait, source })?;
+            base.validate_ranges(&self.walker.servos)
+                .map_err(|source| GaitTuningError::BaseGait { gait, source })?;
         }
         Ok(())
     }
@@ -496,7 +512,10 @@ impl GaitTuningResult {
 }
 
 /// Evaluate one gait on the request's simulator and trials (steps set to cover `distance_m`).
-pub fn evaluate_gait(request: &GaitTuningRequest, params: &GaitParams) -> Result<GaitEvaluation, GaitTuningError> {
+pub fn evaluate_gait(
+    request: &GaitTuningRequest,
+    params: &GaitParams,
+) -> Result<GaitEvaluation, GaitTuningError> {
     request.validate()?;
     Ok(problem::evaluate(request, params))
 }

@@ -80,7 +80,11 @@ pub struct FormationChoice {
 /// The second stage of a mission: choose formation parameters on the mission scenario.
 pub trait FormationStage: Sync {
     /// Choose the parameters for `scenario` (its controller holds the stage's starting point).
-    fn choose(&self, scenario: &SwarmConfig, control: &dyn TuningControl) -> Result<FormationChoice, MissionError>;
+    fn choose(
+        &self,
+        scenario: &SwarmConfig,
+        control: &dyn TuningControl,
+    ) -> Result<FormationChoice, MissionError>;
 }
 
 /// Fly fixed parameters (no tuning).
@@ -217,7 +221,11 @@ impl MissionRequest {
 }
 
 impl FormationStage for FixedFormation {
-    fn choose(&self, _scenario: &SwarmConfig, _control: &dyn TuningControl) -> Result<FormationChoice, MissionError> {
+    fn choose(
+        &self,
+        _scenario: &SwarmConfig,
+        _control: &dyn TuningControl,
+    ) -> Result<FormationChoice, MissionError> {
         self.0.validate().map_err(|e| MissionError::Formation(e.to_string()))?;
         Ok(FormationChoice { params: self.0, source: "fixed".into(), evaluations: 0 })
     }
@@ -261,9 +269,9 @@ pub fn swarm_figures(run: &SwarmRun, offsets: &[Vec3], start: Vec3) -> SwarmFigu
         (sq, points.len(), max)
     };
     let leader = acc(&run.leader, &Vec3::zeros());
-    let followers: Vec<_> =
-        run.positions.iter().zip(offsets).map(|(points, o)| acc(points, o)).collect();
-    let figure = |(sq, n, max): (f64, usize, f64)| ErrorFigure { rmse_m: (sq / n.max(1) as f64).sqrt(), max_m: max };
+    let followers: Vec<_> = run.positions.iter().zip(offsets).map(|(points, o)| acc(points, o)).collect();
+    let figure =
+        |(sq, n, max): (f64, usize, f64)| ErrorFigure { rmse_m: (sq / n.max(1) as f64).sqrt(), max_m: max };
     let pool = |parts: &[(f64, usize, f64)]| {
         parts.iter().fold((0.0, 0, 0.0f64), |(s, n, m), &(s2, n2, m2)| (s + s2, n + n2, m.max(m2)))
     };
@@ -279,7 +287,10 @@ pub fn swarm_figures(run: &SwarmRun, offsets: &[Vec3], start: Vec3) -> SwarmFigu
 }
 
 /// Walk `gait` with the mission's walker and seed: the leader trajectory it gives.
-pub fn mission_leader(request: &MissionRequest, gait: &GaitParams) -> Result<(WalkMetrics, Trajectory), MissionError> {
+pub fn mission_leader(
+    request: &MissionRequest,
+    gait: &GaitParams,
+) -> Result<(WalkMetrics, Trajectory), MissionError> {
     let walk = simulate_walk(&request.gait.walker.with_seed(request.seed), gait)?;
     let leader = leader_trajectory(&walk, request.altitude_offset_m)?;
     Ok((walk.metrics, leader))
@@ -369,7 +380,8 @@ mod tests {
         let start = Vec3::new(0.0, 0.0, 1.0);
         let times = vec![0.0, 0.1, 0.2];
         let leader: Vec<Vec3> = times.iter().map(|t| Vec3::new(*t, 0.0, 1.0)).collect();
-        let positions: Vec<Vec<Vec3>> = offsets.iter().map(|o| leader.iter().map(|p| p + o).collect()).collect();
+        let positions: Vec<Vec<Vec3>> =
+            offsets.iter().map(|o| leader.iter().map(|p| p + o).collect()).collect();
         let mut run = SwarmRun {
             times,
             leader: leader.clone(),
@@ -409,14 +421,8 @@ mod tests {
             }
             assert!(f.overall.max_m >= f.leader.max_m && f.overall.max_m >= f.followers_overall.max_m);
             assert!(w.walk.distance_m > 0.9, "walked {} m", w.walk.distance_m);
-            let sim = [
-                f.leader,
-                f.followers[0],
-                f.followers[1],
-                f.followers[2],
-                f.followers_overall,
-                f.overall,
-            ];
+            let sim =
+                [f.leader, f.followers[0], f.followers[1], f.followers[2], f.followers_overall, f.overall];
             for (name, (s, p)) in ["leader", "follower 1", "follower 2", "follower 3", "followers", "overall"]
                 .iter()
                 .zip(sim.iter().zip(paper))
@@ -446,7 +452,10 @@ mod tests {
         assert!(r.tuned.figures.overall.rmse_m.is_finite());
         eprintln!(
             "tuned {:?}: leader {:?} followers {:?} overall {:?}; paper gait overall {:?}",
-            best.params.gait, r.tuned.figures.leader, r.tuned.figures.followers_overall, r.tuned.figures.overall,
+            best.params.gait,
+            r.tuned.figures.leader,
+            r.tuned.figures.followers_overall,
+            r.tuned.figures.overall,
             r.paper_gait.figures.overall
         );
     }
@@ -466,7 +475,10 @@ mod tests {
         req.gait.gaits = vec![GaitType::Type2];
         assert!(matches!(tune_mission(&req, &Failing, &NoControl), Err(MissionError::Formation(_))));
         let bad = MissionRequest { altitude_offset_m: -1.0, ..req.clone() };
-        assert!(matches!(bad.validate(), Err(MissionError::InvalidSetting { field: "altitude_offset_m", .. })));
+        assert!(matches!(
+            bad.validate(),
+            Err(MissionError::InvalidSetting { field: "altitude_offset_m", .. })
+        ));
         let bad = MissionRequest { dt: 0.0, ..req.clone() };
         assert!(matches!(bad.validate(), Err(MissionError::Swarm(_))));
         let bad = MissionRequest { offsets: vec![], ..req.clone() };

@@ -30,14 +30,38 @@ impl Space {
         match gait {
             GaitType::Type1 => Self {
                 gait,
-                names: ["beta_init_rad", "stroke_fraction", "spiral_compression", "servo_speed_rad_s", "command_period_s"],
-                bounds: [b.beta_init_rad, b.stroke_fraction, b.spiral_compression, b.servo_speed_rad_s, b.command_period_s],
+                names: [
+                    "beta_init_rad",
+                    "stroke_fraction",
+                    "spiral_compression",
+                    "servo_speed_rad_s",
+                    "command_period_s",
+                ],
+                bounds: [
+                    b.beta_init_rad,
+                    b.stroke_fraction,
+                    b.spiral_compression,
+                    b.servo_speed_rad_s,
+                    b.command_period_s,
+                ],
                 base: request.base_type1,
             },
             GaitType::Type2 => Self {
                 gait,
-                names: ["beta_init_rad", "alpha_max_rad", "swing_height_m", "servo_speed_rad_s", "command_period_s"],
-                bounds: [b.beta_init_rad, b.alpha_max_rad, b.swing_height_m, b.servo_speed_rad_s, b.command_period_s],
+                names: [
+                    "beta_init_rad",
+                    "alpha_max_rad",
+                    "swing_height_m",
+                    "servo_speed_rad_s",
+                    "command_period_s",
+                ],
+                bounds: [
+                    b.beta_init_rad,
+                    b.alpha_max_rad,
+                    b.swing_height_m,
+                    b.servo_speed_rad_s,
+                    b.command_period_s,
+                ],
                 base: request.base_type2,
             },
         }
@@ -85,12 +109,11 @@ impl Space {
     /// The logistic map from the solver's coordinates into the box.
     pub fn to_params(&self, x: &[f64]) -> GaitParams {
         let mut v = [0.0; DIM];
-        for i in 0..DIM {
+        for (i, (vi, b)) in v.iter_mut().zip(&self.bounds).enumerate() {
             let xi = x.get(i).copied().unwrap_or(0.0);
             // A NaN coordinate (never produced by Nelder–Mead from finite costs) maps to the centre.
             let s = if xi.is_finite() { 1.0 / (1.0 + (-xi).exp()) } else { 0.5 };
-            let b = self.bounds[i];
-            v[i] = b.min + (b.max - b.min) * s;
+            *vi = b.min + (b.max - b.min) * s;
         }
         self.with_values(&v)
     }

@@ -6,7 +6,8 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use argmin::core::{
-    CostFunction, Error, Executor, IterState, KV, Problem, Solver, State, TerminationReason, TerminationStatus,
+    CostFunction, Error, Executor, IterState, KV, Problem, Solver, State, TerminationReason,
+    TerminationStatus,
 };
 use argmin::solver::neldermead::NelderMead;
 use rand::{Rng, SeedableRng};
@@ -196,7 +197,8 @@ fn tune_type(request: &GaitTuningRequest, gait: GaitType, shared: &Shared<'_>) -
         .into_par_iter()
         .map(|x0| {
             let state = Mutex::new(StartState::default());
-            let problem = StartProblem { request, space: &space, shared, phase, budget: per_start, state: &state };
+            let problem =
+                StartProblem { request, space: &space, shared, phase, budget: per_start, state: &state };
             let status = run_start(problem, &state, x0, budget.initial_step, budget.sd_tolerance, per_start);
             let mut st = state.into_inner().unwrap_or_default();
             let status = match st.stop.take() {
@@ -224,7 +226,9 @@ fn tune_type(request: &GaitTuningRequest, gait: GaitType, shared: &Shared<'_>) -
             result.best = Some(b);
         }
         result.status = match (result.status, status) {
-            (GaitTuningStatus::Cancelled, _) | (_, GaitTuningStatus::Cancelled) => GaitTuningStatus::Cancelled,
+            (GaitTuningStatus::Cancelled, _) | (_, GaitTuningStatus::Cancelled) => {
+                GaitTuningStatus::Cancelled
+            }
             (GaitTuningStatus::BudgetExhausted, _) | (_, GaitTuningStatus::BudgetExhausted) => {
                 GaitTuningStatus::BudgetExhausted
             }

@@ -54,7 +54,12 @@ fn the_paper_best_is_representable_evaluated_and_not_beaten_by_a_worse_tuned_res
 
     let best = r.best.as_ref().expect("a feasible tuned gait");
     assert_feasible_and_in_bounds(&req, best);
-    assert!(best.terms.total <= r.paper_best.terms.total, "{} vs {}", best.terms.total, r.paper_best.terms.total);
+    assert!(
+        best.terms.total <= r.paper_best.terms.total,
+        "{} vs {}",
+        best.terms.total,
+        r.paper_best.terms.total
+    );
     assert!(r.improvement_over_paper().is_some_and(|d| d <= 0.0));
     assert_eq!(r.per_gait.len(), 2);
     for g in &r.per_gait {
@@ -164,7 +169,10 @@ fn bad_requests_get_typed_errors() {
     assert!(ok.validate().is_ok());
     let mut r = ok.clone();
     r.bounds.beta_init_rad = Bound::new(0.9, 0.5);
-    assert!(matches!(tune_gait(&r, &NoControl), Err(GaitTuningError::InvalidBound { name: "beta_init_rad", .. })));
+    assert!(matches!(
+        tune_gait(&r, &NoControl),
+        Err(GaitTuningError::InvalidBound { name: "beta_init_rad", .. })
+    ));
     let mut r = ok.clone();
     r.bounds.servo_speed_rad_s.max = 6.0; // above the MX-106's 4.71 rad/s
     assert!(matches!(r.validate(), Err(GaitTuningError::InvalidBound { name: "servo_speed_rad_s", .. })));
@@ -187,7 +195,10 @@ fn bad_requests_get_typed_errors() {
     assert!(matches!(r.validate(), Err(GaitTuningError::InvalidSetting { field: "weights", .. })));
     let mut r = ok.clone();
     r.budget.max_evaluations = 5;
-    assert!(matches!(r.validate(), Err(GaitTuningError::InvalidSetting { field: "budget.max_evaluations", .. })));
+    assert!(matches!(
+        r.validate(),
+        Err(GaitTuningError::InvalidSetting { field: "budget.max_evaluations", .. })
+    ));
     let mut r = ok.clone();
     r.gaits.clear();
     assert!(matches!(r.validate(), Err(GaitTuningError::NoGaits)));

@@ -28,7 +28,9 @@ use swarmgear_model::servo::{JointServos, ServoError};
 use swarmgear_model::swarm::SwarmRun;
 use swarmgear_model::walker::WalkResult;
 
-use super::{DroneLimits, DroneSchedule, DroneTrack, ScheduleMeta, ServoLimits, ServoSchedule, ServoTrack, Violation};
+use super::{
+    DroneLimits, DroneSchedule, DroneTrack, ScheduleMeta, ServoLimits, ServoSchedule, ServoTrack, Violation,
+};
 
 /// Why a schedule could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -199,7 +201,13 @@ pub fn drone_schedule_from_run(
                 [v.x, v.y, v.z]
             })
             .collect();
-        tracks.push(DroneTrack { follower: i + 1, system_id: system_ids[i], times: times.clone(), position, velocity });
+        tracks.push(DroneTrack {
+            follower: i + 1,
+            system_id: system_ids[i],
+            times: times.clone(),
+            position,
+            velocity,
+        });
     }
     let m = &run.metrics;
     let mut meta = meta;
@@ -235,10 +243,10 @@ fn stamp(meta: &mut ScheduleMeta) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use swarmgear_model::command_filter::PassThrough;
     use swarmgear_model::gait::GaitParams;
     use swarmgear_model::impedance::ImpedanceParams;
     use swarmgear_model::swarm::{Controller, SwarmConfig, simulate};
-    use swarmgear_model::command_filter::PassThrough;
     use swarmgear_model::topology::Topology;
     use swarmgear_model::walker::{WalkerConfig, simulate_walk};
 
@@ -251,8 +259,14 @@ mod tests {
     #[test]
     fn servo_schedule_has_12_verified_tracks_in_the_documented_order() {
         let (cfg, w) = walk();
-        let s = servo_schedule_from_walk(&w, &cfg.robot, &cfg.servos, ScheduleMeta::default(), &ServoLimits::default())
-            .unwrap();
+        let s = servo_schedule_from_walk(
+            &w,
+            &cfg.robot,
+            &cfg.servos,
+            ScheduleMeta::default(),
+            &ServoLimits::default(),
+        )
+        .unwrap();
         assert_eq!(s.verify(&ServoLimits::default()), Ok(()));
         assert_eq!(s.tracks.len(), 12);
         for (k, t) in s.tracks.iter().enumerate() {
@@ -281,12 +295,24 @@ mod tests {
         // A servo speed beyond the MX-106's 4.71 rad/s, forced past the gait's validation.
         let mut fast = w.clone();
         fast.schedule.servo_speed_rad_s = 6.0;
-        let r = servo_schedule_from_walk(&fast, &cfg.robot, &cfg.servos, ScheduleMeta::default(), &ServoLimits::default());
+        let r = servo_schedule_from_walk(
+            &fast,
+            &cfg.robot,
+            &cfg.servos,
+            ScheduleMeta::default(),
+            &ServoLimits::default(),
+        );
         assert!(matches!(r, Err(ScheduleBuildError::Unverified(Violation::ServoSpeed { .. }))), "{r:?}");
         // Goals that jump faster than the servo can move between two commands.
         let mut jump = w.clone();
         jump.schedule.joints[10][1].beta += 0.5;
-        let r = servo_schedule_from_walk(&jump, &cfg.robot, &cfg.servos, ScheduleMeta::default(), &ServoLimits::default());
+        let r = servo_schedule_from_walk(
+            &jump,
+            &cfg.robot,
+            &cfg.servos,
+            ScheduleMeta::default(),
+            &ServoLimits::default(),
+        );
         assert!(matches!(r, Err(ScheduleBuildError::Unverified(Violation::ServoSpeed { .. }))), "{r:?}");
         // A torque margin the walk's static torques exceed.
         let tight = ServoLimits { torque_margin: 0.05, ..ServoLimits::default() };
@@ -297,24 +323,44 @@ mod tests {
         for q in &mut bent.schedule.joints {
             q[0].alpha = 1.2; // limit ±60° = ±1.047 rad
         }
-        let r = servo_schedule_from_walk(&bent, &cfg.robot, &cfg.servos, ScheduleMeta::default(), &ServoLimits::default());
-        assert!(matches!(r, Err(ScheduleBuildError::Unverified(Violation::JointLimit { id: 1, .. }))), "{r:?}");
+        let r = servo_schedule_from_walk(
+            &bent,
+            &cfg.robot,
+            &cfg.servos,
+            ScheduleMeta::default(),
+            &ServoLimits::default(),
+        );
+        assert!(
+            matches!(r, Err(ScheduleBuildError::Unverified(Violation::JointLimit { id: 1, .. }))),
+            "{r:?}"
+        );
         // A goal outside the register range is a typed conversion error.
         let mut wild = w;
         wild.schedule.joints[0][3].gamma = 4.0;
-        let r = servo_schedule_from_walk(&wild, &cfg.robot, &cfg.servos, ScheduleMeta::default(), &ServoLimits::default());
+        let r = servo_schedule_from_walk(
+            &wild,
+            &cfg.robot,
+            &cfg.servos,
+            ScheduleMeta::default(),
+            &ServoLimits::default(),
+        );
         assert!(matches!(r, Err(ScheduleBuildError::Servo { id: 12, .. })), "{r:?}");
     }
 
     fn swarm_run() -> SwarmRun {
-        let controller = Controller::Impedance { params: ImpedanceParams::paper(-12.0), topology: Topology::star(3).unwrap() };
+        let controller = Controller::Impedance {
+            params: ImpedanceParams::paper(-12.0),
+            topology: Topology::star(3).unwrap(),
+        };
         simulate(&SwarmConfig::paper_square(controller), &mut PassThrough).unwrap()
     }
 
     #[test]
     fn drone_schedule_follows_the_setpoints_and_verifies() {
         let run = swarm_run();
-        let s = drone_schedule_from_run(&run, &[11, 12, 13], ScheduleMeta::default(), &DroneLimits::default()).unwrap();
+        let s =
+            drone_schedule_from_run(&run, &[11, 12, 13], ScheduleMeta::default(), &DroneLimits::default())
+                .unwrap();
         assert_eq!(s.verify(&DroneLimits::default()), Ok(()));
         assert_eq!(s.tracks.len(), 3);
         assert!((s.period_s - 0.025).abs() < 1e-12);
