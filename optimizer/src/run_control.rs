@@ -237,12 +237,13 @@ mod tests {
         for v in [3.0, 1.0, 2.0] {
             meter.finish(v, phase);
         }
+        assert_eq!(meter.evaluations(), 3);
+        drop(meter);
         let seen = seen.into_inner().unwrap();
         let counts: Vec<usize> = seen.iter().map(|p| p.evaluations).collect();
         let best: Vec<f64> = seen.iter().map(|p| p.best_objective).collect();
         assert_eq!(counts, vec![1, 2, 3]);
         assert_eq!(best, vec![3.0, 1.0, 1.0]);
-        assert_eq!(meter.evaluations(), 3);
     }
 
     #[test]

@@ -436,3 +436,68 @@ fn positive(field: &'static str, value: f64) -> Result<(), OptimizerError> {
         Err(OptimizerError::InvalidSetting { field, value, requirement: "finite and > 0" })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+
+    fn axis(lo: f64, hi: f64, log: bool) -> Axis {
+        Axis { variable: Variable::Kv, interval: Interval::new(lo, hi), log }
+    }
+
+    proptest! {
+        #[test]
+        fn decoded_values_stay_in_bounds(u in -100.0f64..100.0, lo in 0.01f64..10.0, w in 0.01f64..50.0, log: bool) {
+            let a = axis(lo, lo + w, log);
+            for c in [Coordinates::Sine, Coordinates::Unit] {
+                let x = a.decode(c, u);
+                prop_assert!(x >= lo && x <= lo + w);
+            }
+        }
+
+        #[test]
+        fn encode_inverts_decode(s in 0.0f64..1.0, lo in 0.01f64..10.0, w in 0.01f64..50.0, log: bool) {
+            let a = axis(lo, lo + w, log);
+            let x = a.decode(Coordinates::Unit, s);
+            for c in [Coordinates::Sine, Coordinates::Unit] {
+                let back = a.decode(c, a.encode(c, x));
+                prop_assert!((back - x).abs() <= 1e-9 * (1.0 + x.abs()), "{c:?}: {back} vs {x}");
+            }
+        }
+    }
+
+    #[test]
+    fn sine_transform_reaches_both_bounds_exactly() {
+        let a = axis(-200.0, 200.0, false);
+        assert_eq!(a.decode(Coordinates::Sine, -std::f64::consts::FRAC_PI_2), -200.0);
+        assert_eq!(a.decode(Coordinates::Sine, std::f64::consts::FRAC_PI_2), 200.0);
+        let g = axis(0.5, 20.0, true);
+        assert!((g.decode(Coordinates::Sine, 0.0) - (0.5f64 * 20.0).sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn hinge_terms_vanish_within_the_limits_and_grow_quadratically() {
+        let request = FormationRequest::default();
+        let mut m = SwarmMetrics {
+            overall_rms: 0.1,
+            max_setpoint_accel: 1.0,
+            max_setpoint_speed: 0.5,
+            min_separation: 0.5,
+            ..Default::default()
+        };
+        m.anchor.max_norm = 0.2;
+        let t = objective_terms(&request, &m);
+        assert_eq!((t.accel_excess.raw, t.speed_excess.raw, t.separation_deficit.raw), (0.0, 0.0, 0.0));
+        assert!((t.total - (0.1 + 0.25 * 0.2)).abs() < 1e-15);
+        // a_lim = 0.5·4 = 2 m/s²: 3 m/s² is a 50 % excess; d_min 0.3 m: 0.15 m is a 50 % deficit.
+        m.max_setpoint_accel = 3.0;
+        m.min_separation = 0.15;
+        m.max_setpoint_speed = 1.2;
+        let t = objective_terms(&request, &m);
+        assert!((t.accel_excess.raw - 0.5).abs() < 1e-12 && (t.accel_excess.weighted - 2.5).abs() < 1e-12);
+        assert!((t.separation_deficit.raw - 0.5).abs() < 1e-12);
+        assert!((t.speed_excess.raw - 0.2).abs() < 1e-12 && (t.speed_excess.weighted - 0.4).abs() < 1e-12);
+    }
+}

@@ -1,1 +1,285 @@
-//! Unit tests of formation tuning.
+//! Unit tests of formation tuning on the paper-square: ζ = 1 by construction, the comparison with
+//! the paper's set, determinism over thread counts, run control, validation, and the filter hook.
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use swarmgear_model::Vec3;
+use swarmgear_model::command_filter::{CommandFilter, FilterContext, FilterError};
+use swarmgear_model::topology::Topology;
+
+use super::*;
+use crate::run_control::{CancelToken, Phase, Progress};
+
+fn star_request() -> FormationRequest {
+    FormationRequest::default()
+}
+
+fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap()
+}
+
+fn impedance(p: &TunedParams) -> ImpedanceReport {
+    match p {
+        TunedParams::Impedance(r) => *r,
+        TunedParams::Apf(_) => panic!("expected impedance parameters"),
+    }
+}
+
+#[test]
+fn paper_square_star_is_critically_damped_and_beats_the_paper_set() {
+    let r = tune_formation(&star_request(), None, RunControl::default()).unwrap();
+    let tuned = impedance(&r.best.params);
+    assert!((tuned.zeta - 1.0).abs() < 1e-12, "ζ = {}", tuned.zeta);
+    assert!((tuned.d - 2.0 * (tuned.m * tuned.k).sqrt()).abs() < 1e-12 * tuned.d);
+    assert_eq!(tuned.m, 1.9);
+    assert!((tuned.omega_n - (tuned.k / tuned.m).sqrt()).abs() < 1e-12);
+
+    let reference = r.reference.as_ref().expect("impedance requests compare with the paper's set");
+    let paper = impedance(&reference.best.params);
+    assert_eq!((paper.m, paper.d, paper.k), (1.9, 12.6, 20.88));
+    // SPEC §3: ω_n = 3.315 rad/s, ζ = 1.0002.
+    assert!((paper.omega_n - 3.315).abs() < 1e-3);
+    assert!((paper.zeta - 1.0002).abs() < 1e-4);
+    assert!(reference.evaluations >= 3 && reference.evaluations <= star_request().budget.reference_evaluations);
+
+    let (tuned_rms, paper_rms) = (r.best.metrics.overall_rms, reference.best.metrics.overall_rms);
+    assert!(tuned_rms < paper_rms, "tuned {tuned_rms} vs paper {paper_rms}");
+    assert!(r.best.terms.total < reference.best.terms.total);
+    // A finite, positive error: the drones' lag cannot be led away entirely.
+    assert!(tuned_rms > 0.01 && tuned_rms < 0.2);
+    assert!(r.evaluations <= 200 && r.evaluations >= 8);
+    assert_eq!(r.starts.len(), 2);
+    assert_eq!(r.starts.iter().map(|s| s.evaluations).sum::<usize>(), r.evaluations);
+}
+
+#[test]
+fn terms_add_up_and_match_the_metrics() {
+    let mut req = star_request();
+    req.budget = Budget { max_evaluations: 12, starts: 1, reference_evaluations: 0 };
+    let r = tune_formation(&req, None, RunControl::default()).unwrap();
+    let t = &r.best.terms;
+    let sum = t.rms.weighted
+        + t.max.weighted
+        + t.accel_excess.weighted
+        + t.speed_excess.weighted
+        + t.separation_deficit.weighted
+        + t.overshoot.weighted;
+    assert!((sum - t.total).abs() < 1e-12);
+    assert_eq!(t.rms.raw, r.best.metrics.overall_rms);
+    assert_eq!(t.max.raw, r.best.metrics.anchor.max_norm);
+    let a_lim = 0.5 * req.drone.a_max;
+    let expected = (r.best.metrics.max_setpoint_accel / a_lim - 1.0).max(0.0);
+    assert!((t.accel_excess.raw - expected).abs() < 1e-12);
+    assert!(r.reference.is_none());
+    assert_eq!(r.status, RunStatus::BudgetExhausted);
+    assert_eq!(r.evaluations, 12);
+}
+
+#[test]
+fn same_seed_same_result_on_one_and_two_threads() {
+    for solver in [SolverChoice::default(), SolverChoice::ParticleSwarm { particles: 6 }] {
+        let mut req = star_request();
+        req.solver = solver;
+        req.seed = 7;
+        req.budget = Budget { max_evaluations: 48, starts: 3, reference_evaluations: 10 };
+        let one = pool(1).install(|| tune_formation(&req, None, RunControl::default())).unwrap();
+        let two = pool(2).install(|| tune_formation(&req, None, RunControl::default())).unwrap();
+        assert_eq!(one, two, "{solver:?}");
+        // A different seed starts elsewhere.
+        req.seed = 8;
+        let other = pool(2).install(|| tune_formation(&req, None, RunControl::default())).unwrap();
+        assert_ne!(one.starts, other.starts);
+    }
+}
+
+#[test]
+fn particle_swarm_spends_its_budget_within_bounds() {
+    let mut req = star_request();
+    req.solver = SolverChoice::ParticleSwarm { particles: 5 };
+    req.bounds.omega_n = Interval::new(1.0, 6.0);
+    req.bounds.kv = Interval::new(-20.0, 40.0);
+    req.budget = Budget { max_evaluations: 40, starts: 2, reference_evaluations: 0 };
+    let r = tune_formation(&req, None, RunControl::default()).unwrap();
+    assert_eq!(r.status, RunStatus::BudgetExhausted);
+    assert_eq!(r.evaluations, 40);
+    let p = impedance(&r.best.params);
+    assert!((1.0..=6.0).contains(&p.omega_n) && (-20.0..=40.0).contains(&p.kv));
+    assert!((p.zeta - 1.0).abs() < 1e-12);
+}
+
+#[test]
+fn a_tight_bound_is_reported_active() {
+    // The unconstrained optimum is near ω_n ≈ 14 rad/s; cap it at 3.
+    let mut req = star_request();
+    req.bounds.omega_n = Interval::new(0.5, 3.0);
+    req.budget.reference_evaluations = 0;
+    let r = tune_formation(&req, None, RunControl::default()).unwrap();
+    let p = impedance(&r.best.params);
+    assert!((p.omega_n - 3.0).abs() < 0.01, "ω_n = {}", p.omega_n);
+    assert!(
+        r.active_bounds.iter().any(|b| b.variable == Variable::OmegaN && b.side == Side::Upper && b.bound == 3.0),
+        "{:?}",
+        r.active_bounds
+    );
+    assert!(r.active_bounds.iter().all(|b| b.variable != Variable::Kv));
+}
+
+#[test]
+fn cancelled_token_stops_promptly() {
+    let token = CancelToken::new();
+    token.cancel();
+    let control = RunControl { cancel: Some(&token), progress: None };
+    let r = tune_formation(&star_request(), None, control).unwrap();
+    assert_eq!(r.status, RunStatus::Cancelled);
+    assert_eq!(r.evaluations, 0);
+    assert!(r.reference.is_none());
+    assert!(r.starts.iter().all(|s| s.status == RunStatus::Cancelled));
+
+    // Cancelled from the progress sink after ten evaluations: at most the in-flight ones follow.
+    let token = CancelToken::new();
+    let sink = |p: &Progress| {
+        if p.evaluations >= 10 {
+            token.cancel();
+        }
+    };
+    let control = RunControl { cancel: Some(&token), progress: Some(&sink) };
+    let r = tune_formation(&star_request(), None, control).unwrap();
+    assert_eq!(r.status, RunStatus::Cancelled);
+    let total = r.evaluations + r.reference.as_ref().map_or(0, |x| x.evaluations);
+    assert!((10..=13).contains(&total), "{total} evaluations");
+    assert!(r.best.terms.total.is_finite());
+}
+
+#[test]
+fn progress_counts_rise_by_one_to_the_total() {
+    let seen = Mutex::new(Vec::new());
+    let sink = |p: &Progress| seen.lock().unwrap().push(*p);
+    let mut req = star_request();
+    req.budget = Budget { max_evaluations: 30, starts: 2, reference_evaluations: 10 };
+    let r = tune_formation(&req, None, RunControl { cancel: None, progress: Some(&sink) }).unwrap();
+    let seen = seen.into_inner().unwrap();
+    let counts: Vec<usize> = seen.iter().map(|p| p.evaluations).collect();
+    assert_eq!(counts, (1..=counts.len()).collect::<Vec<_>>());
+    let reference = r.reference.as_ref().map_or(0, |x| x.evaluations);
+    assert_eq!(counts.len(), r.evaluations + reference);
+    assert!(seen.windows(2).all(|w| w[1].best_objective <= w[0].best_objective));
+    assert!(seen.iter().any(|p| p.phase == Phase::Reference));
+    assert!(seen.iter().any(|p| p.phase == Phase::Search { start: 1, starts: 2 }));
+}
+
+/// A test double that counts its steps and can refuse every step.
+struct CountingFilter {
+    steps: &'static AtomicUsize,
+    infeasible: bool,
+}
+
+impl CommandFilter for CountingFilter {
+    fn filter(&mut self, ctx: &FilterContext<'_>, _setpoints: &mut [Vec3]) -> Result<(), FilterError> {
+        self.steps.fetch_add(1, Ordering::Relaxed);
+        if self.infeasible {
+            return Err(FilterError::Infeasible { t: ctx.t, constraint_set: "test".into() });
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn the_filter_runs_in_the_loop_of_every_evaluation() {
+    static STEPS: AtomicUsize = AtomicUsize::new(0);
+    let factory = || Box::new(CountingFilter { steps: &STEPS, infeasible: false }) as Box<dyn CommandFilter>;
+    let mut req = star_request();
+    req.budget = Budget { max_evaluations: 8, starts: 1, reference_evaluations: 0 };
+    let r = tune_formation(&req, Some(&factory), RunControl::default()).unwrap();
+    // Every search evaluation plus the final full-metrics run simulates every step once.
+    assert_eq!(STEPS.load(Ordering::Relaxed), (r.evaluations + 1) * r.best.metrics.steps);
+
+    static REFUSED: AtomicUsize = AtomicUsize::new(0);
+    let refusing = || Box::new(CountingFilter { steps: &REFUSED, infeasible: true }) as Box<dyn CommandFilter>;
+    match tune_formation(&req, Some(&refusing), RunControl::default()) {
+        Err(OptimizerError::NoFeasibleEvaluation { failures, .. }) => assert_eq!(failures, 8),
+        other => panic!("expected NoFeasibleEvaluation, got {other:?}"),
+    }
+}
+
+#[test]
+fn the_qp_safety_filter_can_be_in_the_loop() {
+    use crate::placement::{SafetyFilter, SafetyFilterSettings};
+    let factory = || -> Box<dyn CommandFilter> {
+        Box::new(SafetyFilter::new(SafetyFilterSettings::default()).expect("default settings are valid"))
+    };
+    let mut req = star_request();
+    req.budget = Budget { max_evaluations: 6, starts: 1, reference_evaluations: 0 };
+    let r = tune_formation(&req, Some(&factory), RunControl::default()).unwrap();
+    assert_eq!(r.evaluations, 6);
+    assert!(r.best.terms.total.is_finite());
+    assert!(r.best.metrics.min_separation >= 0.3 - 0.05);
+}
+
+#[test]
+fn apf_family_tunes_gain_and_speed() {
+    let mut req = FormationRequest::paper_square(ControllerFamily::apf());
+    req.budget = Budget { max_evaluations: 30, starts: 1, reference_evaluations: 40 };
+    let r = tune_formation(&req, None, RunControl::default()).unwrap();
+    match r.best.params {
+        TunedParams::Apf(p) => {
+            assert!((0.2..=10.0).contains(&p.k_att) && (0.1..=1.5).contains(&p.v_max));
+            assert_eq!((p.k_rep, p.d0), (0.02, 0.5));
+        }
+        TunedParams::Impedance(_) => panic!("expected APF gains"),
+    }
+    // No paper set for APF.
+    assert!(r.reference.is_none());
+}
+
+#[test]
+fn bad_requests_are_typed_errors() {
+    let base = star_request();
+    let run = |r: &FormationRequest| tune_formation(r, None, RunControl::default()).unwrap_err();
+
+    let mut r = base.clone();
+    r.bounds.omega_n = Interval::new(5.0, 5.0);
+    assert!(matches!(run(&r), OptimizerError::InvalidBounds { variable: "omega_n", .. }));
+    r.bounds.omega_n = Interval::new(0.0, 5.0);
+    assert!(matches!(run(&r), OptimizerError::InvalidBounds { requirement: "lo > 0", .. }));
+    let mut r = base.clone();
+    r.bounds.kv = Interval::new(f64::NAN, 1.0);
+    assert!(matches!(run(&r), OptimizerError::InvalidBounds { variable: "kv", .. }));
+
+    let mut r = base.clone();
+    r.budget.starts = 0;
+    assert!(matches!(run(&r), OptimizerError::EmptyBudget { field: "budget.starts", .. }));
+    let mut r = base.clone();
+    r.budget.max_evaluations = 7;
+    assert!(matches!(run(&r), OptimizerError::EmptyBudget { field: "budget.max_evaluations", minimum: 8, .. }));
+    let mut r = base.clone();
+    r.budget.reference_evaluations = 2;
+    assert!(matches!(run(&r), OptimizerError::EmptyBudget { field: "budget.reference_evaluations", .. }));
+    let mut r = base.clone();
+    r.solver = SolverChoice::ParticleSwarm { particles: 1 };
+    assert!(matches!(run(&r), OptimizerError::EmptyBudget { field: "solver.particles", .. }));
+    let mut r = base.clone();
+    r.solver = SolverChoice::NelderMead { sd_tolerance: -1.0 };
+    assert!(matches!(run(&r), OptimizerError::InvalidSetting { field: "solver.sd_tolerance", .. }));
+
+    let mut r = base.clone();
+    r.weights.rms = -1.0;
+    assert!(matches!(run(&r), OptimizerError::InvalidSetting { field: "weights.rms", .. }));
+    let mut r = base.clone();
+    r.weights = Weights { rms: 0.0, max: 0.0, accel: 0.0, speed: 0.0, separation: 0.0, overshoot: 0.0 };
+    assert!(matches!(run(&r), OptimizerError::InvalidSetting { field: "weights", .. }));
+    let mut r = base.clone();
+    r.limits.d_min = f64::NAN;
+    assert!(matches!(run(&r), OptimizerError::InvalidSetting { field: "limits.d_min", .. }));
+    let mut r = base.clone();
+    r.controller = ControllerFamily::Impedance { topology: Topology::star(3).unwrap(), mass: 0.0 };
+    assert!(matches!(run(&r), OptimizerError::InvalidSetting { field: "controller.mass", .. }));
+
+    // The scenario: a topology of 4 followers for 3 offsets.
+    let mut r = base.clone();
+    r.controller = ControllerFamily::impedance(Topology::star(4).unwrap());
+    assert!(matches!(run(&r), OptimizerError::Scenario(_)));
+    let mut r = base;
+    r.dt = -0.025;
+    assert!(matches!(run(&r), OptimizerError::Scenario(_)));
+}
