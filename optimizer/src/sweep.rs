@@ -138,3 +138,95 @@ pub fn sweep(
     entries.sort_by(|a, b| a.result.best.terms.total.total_cmp(&b.result.best.terms.total));
     Ok(SweepResult { entries, evaluations, status })
 }
+
+#[cfg(test)]
+mod tests {
+    use swarmgear_model::command_filter::PassThrough;
+    use swarmgear_model::impedance::ImpedanceParams;
+    use swarmgear_model::swarm::{Controller, SwarmConfig, simulate_metrics};
+
+    use super::*;
+    use crate::formation::Budget;
+
+    fn base() -> FormationRequest {
+        let mut b = FormationRequest::default();
+        b.budget = Budget { max_evaluations: 200, starts: 2, reference_evaluations: 0 };
+        b
+    }
+
+    fn pool(threads: usize) -> rayon::ThreadPool {
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap()
+    }
+
+    fn objective(s: &SweepResult, name: &str) -> f64 {
+        s.entries.iter().find(|e| e.name == name).map(|e| e.result.best.terms.total).unwrap()
+    }
+
+    /// What the model does on paper-square once every candidate is tuned (not what the paper found;
+    /// see the module docs of `formation` and the report): the tuned APF beats every impedance
+    /// topology, and tree edges out star.
+    #[test]
+    fn paper_square_sweep_ranks_every_candidate() {
+        let request = SweepRequest::standard(base()).unwrap();
+        let s = sweep(&request, None, RunControl::default()).unwrap();
+        assert_eq!(s.entries.len(), 4);
+        let totals: Vec<f64> = s.entries.iter().map(|e| e.result.best.terms.total).collect();
+        assert!(totals.windows(2).all(|w| w[0] <= w[1]), "{totals:?}");
+        let names: Vec<&str> = s.entries.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(names[0], "apf", "{names:?}");
+        assert!(objective(&s, "tree") < objective(&s, "star"));
+        // The impedance topologies end within 10 % of each other once tuned.
+        let (star, ring, tree) = (objective(&s, "star"), objective(&s, "ring"), objective(&s, "tree"));
+        assert!(star.max(ring).max(tree) < 1.1 * star.min(ring).min(tree));
+        assert_eq!(s.evaluations, s.entries.iter().map(|e| e.result.evaluations).sum::<usize>());
+    }
+
+    /// At the paper's fixed set (its best star K_v), star beats ring and tree, as in the paper's
+    /// Tables II–III; with K_v = 0 the topology makes no difference at all (no force, no displacement).
+    #[test]
+    fn at_the_paper_set_star_beats_ring_and_tree() {
+        let n = 3;
+        let rms = |topology: Topology, kv: f64| {
+            let config = SwarmConfig::paper_square(Controller::Impedance { params: ImpedanceParams::paper(kv), topology });
+            simulate_metrics(&config, &mut PassThrough).unwrap().overall_rms
+        };
+        let kv = 5.32;
+        let star = rms(Topology::star(n).unwrap(), kv);
+        let ring = rms(Topology::ring(n).unwrap(), kv);
+        let tree = rms(Topology::tree(n).unwrap(), kv);
+        assert!(star < ring && ring < tree, "star {star}, ring {ring}, tree {tree}");
+        let star0 = rms(Topology::star(n).unwrap(), 0.0);
+        let tree0 = rms(Topology::tree(n).unwrap(), 0.0);
+        assert!((star0 - tree0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sweep_is_deterministic_over_thread_counts_and_takes_custom_graphs() {
+        let mut b = base();
+        b.budget.max_evaluations = 24;
+        let request = SweepRequest::standard(b).unwrap().with_custom("chain", &[(0, 1), (1, 2), (2, 3)]).unwrap();
+        assert_eq!(request.candidates.len(), 5);
+        let one = pool(1).install(|| sweep(&request, None, RunControl::default())).unwrap();
+        let two = pool(2).install(|| sweep(&request, None, RunControl::default())).unwrap();
+        assert_eq!(one, two);
+        assert!(one.entries.iter().any(|e| e.name == "chain"));
+    }
+
+    #[test]
+    fn bad_sweeps_are_errors() {
+        let empty = SweepRequest { base: base(), candidates: Vec::new() };
+        assert_eq!(sweep(&empty, None, RunControl::default()).unwrap_err(), OptimizerError::NoCandidates);
+        let disconnected = SweepRequest::standard(base()).unwrap().with_custom("island", &[(0, 1), (2, 3)]);
+        assert!(matches!(disconnected, Err(OptimizerError::Scenario(SwarmError::Topology(_)))));
+    }
+
+    #[test]
+    fn a_cancelled_sweep_reports_cancelled() {
+        let token = crate::run_control::CancelToken::new();
+        token.cancel();
+        let request = SweepRequest::standard(base()).unwrap();
+        let s = sweep(&request, None, RunControl { cancel: Some(&token), progress: None }).unwrap();
+        assert_eq!(s.status, RunStatus::Cancelled);
+        assert_eq!(s.evaluations, 0);
+    }
+}

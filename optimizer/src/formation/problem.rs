@@ -2,6 +2,7 @@
 //! parameters → one swarm simulation (optionally with a command filter in the loop) → the weighted
 //! objective, counted by the run's [`EvaluationMeter`], with the best candidate kept.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError};
 
 use argmin::core::{CostFunction, Error as ArgminError};
@@ -45,6 +46,9 @@ pub struct FormationProblem<'a> {
     budget: usize,
     coordinates: Coordinates,
     space: [Axis; 2],
+    /// The first `grace` calls of `cost` never return an error (see [`FormationProblem::with_grace`]).
+    grace: usize,
+    calls: AtomicUsize,
     state: Mutex<ProblemState>,
 }
 
@@ -97,7 +101,28 @@ impl<'a> FormationProblem<'a> {
             ],
         };
         let state = ProblemState { sim: simulator, used: 0, failures: 0, last_failure: None, best: None };
-        Self { request, filter, meter, phase, budget, coordinates, space, state: Mutex::new(state) }
+        Self {
+            request,
+            filter,
+            meter,
+            phase,
+            budget,
+            coordinates,
+            space,
+            grace: 0,
+            calls: AtomicUsize::new(0),
+            state: Mutex::new(state),
+        }
+    }
+
+    /// Make the first `calls` calls of argmin's `cost` score a refused or failed evaluation as +∞
+    /// instead of returning an error. argmin 0.11's Nelder–Mead unwraps the cost of its initial
+    /// simplex (`init`), so an error there (a cancellation) would panic; the refusal then surfaces
+    /// at the solver's next evaluation instead, which propagates errors.
+    #[must_use]
+    pub fn with_grace(mut self, calls: usize) -> Self {
+        self.grace = calls;
+        self
     }
 
     /// The physical decision values (ω_n, K_v) or (k_att, v_max) of solver coordinates `p`.
@@ -182,8 +207,15 @@ impl CostFunction for &FormationProblem<'_> {
     type Output = f64;
 
     fn cost(&self, p: &Self::Param) -> Result<f64, ArgminError> {
-        let c = self.candidate(self.decode(p))?;
-        Ok(self.evaluate(&c)?)
+        let call = self.calls.fetch_add(1, Ordering::Relaxed);
+        let value = self
+            .candidate(self.decode(p))
+            .map_err(ArgminError::new)
+            .and_then(|c| self.evaluate(&c).map_err(ArgminError::new));
+        match value {
+            Err(_) if call < self.grace => Ok(f64::INFINITY),
+            other => other,
+        }
     }
 }
 

@@ -191,7 +191,7 @@ fn run_start<'a>(
         SolverChoice::NelderMead { .. } => Coordinates::Sine,
         SolverChoice::ParticleSwarm { .. } => Coordinates::Unit,
     };
-    let problem =
+    let mut problem =
         FormationProblem::new(request, simulator.clone(), filter, meter, phase, budget, coordinates);
     let p0: Vec<f64> = match coordinates {
         Coordinates::Sine => s0.iter().map(|s| (2.0 * s - 1.0).asin()).collect(),
@@ -209,6 +209,7 @@ fn run_start<'a>(
                 simplex.push(v);
             }
             let solver = NelderMead::new(simplex).with_sd_tolerance(sd_tolerance).map_err(solver_error)?;
+            problem = problem.with_grace(3);
             Executor::new(&problem, solver)
                 .configure(|s| s.max_iters(iters))
                 .timer(false)
