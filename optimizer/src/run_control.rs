@@ -238,7 +238,6 @@ mod tests {
             meter.finish(v, phase);
         }
         assert_eq!(meter.evaluations(), 3);
-        drop(meter);
         let seen = seen.into_inner().unwrap();
         let counts: Vec<usize> = seen.iter().map(|p| p.evaluations).collect();
         let best: Vec<f64> = seen.iter().map(|p| p.best_objective).collect();

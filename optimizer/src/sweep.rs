@@ -149,9 +149,10 @@ mod tests {
     use crate::formation::Budget;
 
     fn base() -> FormationRequest {
-        let mut b = FormationRequest::default();
-        b.budget = Budget { max_evaluations: 200, starts: 2, reference_evaluations: 0 };
-        b
+        FormationRequest {
+            budget: Budget { max_evaluations: 200, starts: 2, reference_evaluations: 0 },
+            ..Default::default()
+        }
     }
 
     fn pool(threads: usize) -> rayon::ThreadPool {

@@ -1,0 +1,49 @@
+//! Benchmarks of formation tuning on paper-square: one topology at a 200-evaluation budget
+//! (target ≤ 50 ms on 2 cores), the same with the QP safety filter in the loop, and the
+//! topology-and-controller sweep (target ≤ 0.5 s).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use swarmgear_model::command_filter::CommandFilter;
+use swarmgear_optimizer::formation::{Budget, FormationRequest, SolverChoice, tune_formation};
+use swarmgear_optimizer::placement::{SafetyFilter, SafetyFilterSettings};
+use swarmgear_optimizer::run_control::RunControl;
+use swarmgear_optimizer::sweep::{SweepRequest, sweep};
+
+/// Exactly 200 search evaluations: a tolerance Nelder–Mead cannot meet before the budget.
+fn full_budget() -> FormationRequest {
+    FormationRequest {
+        budget: Budget { max_evaluations: 200, starts: 2, reference_evaluations: 0 },
+        solver: SolverChoice::NelderMead { sd_tolerance: 1e-300 },
+        ..Default::default()
+    }
+}
+
+fn tuning(c: &mut Criterion) {
+    let mut g = c.benchmark_group("formation");
+    g.sample_size(20);
+    let request = full_budget();
+    g.bench_function("paper_square_star_200_evaluations", |b| {
+        b.iter(|| tune_formation(&request, None, RunControl::default()))
+    });
+    let default = FormationRequest::default();
+    g.bench_function("paper_square_star_default_request", |b| {
+        b.iter(|| tune_formation(&default, None, RunControl::default()))
+    });
+    let factory = || -> Box<dyn CommandFilter> {
+        Box::new(SafetyFilter::new(SafetyFilterSettings::default()).expect("default settings are valid"))
+    };
+    g.sample_size(10);
+    g.bench_function("paper_square_star_200_evaluations_safety_filter", |b| {
+        b.iter(|| tune_formation(&request, Some(&factory), RunControl::default()))
+    });
+    let mut base = FormationRequest::default();
+    base.budget.reference_evaluations = 0;
+    let sweep_request = SweepRequest::standard(base).expect("paper-square has three followers");
+    g.bench_function("paper_square_sweep_star_ring_tree_apf", |b| {
+        b.iter(|| sweep(&sweep_request, None, RunControl::default()))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, tuning);
+criterion_main!(benches);
