@@ -188,7 +188,10 @@ mod tests {
     fn at_the_paper_set_star_beats_ring_and_tree() {
         let n = 3;
         let rms = |topology: Topology, kv: f64| {
-            let config = SwarmConfig::paper_square(Controller::Impedance { params: ImpedanceParams::paper(kv), topology });
+            let config = SwarmConfig::paper_square(Controller::Impedance {
+                params: ImpedanceParams::paper(kv),
+                topology,
+            });
             simulate_metrics(&config, &mut PassThrough).unwrap().overall_rms
         };
         let kv = 5.32;
@@ -205,7 +208,8 @@ mod tests {
     fn sweep_is_deterministic_over_thread_counts_and_takes_custom_graphs() {
         let mut b = base();
         b.budget.max_evaluations = 24;
-        let request = SweepRequest::standard(b).unwrap().with_custom("chain", &[(0, 1), (1, 2), (2, 3)]).unwrap();
+        let request =
+            SweepRequest::standard(b).unwrap().with_custom("chain", &[(0, 1), (1, 2), (2, 3)]).unwrap();
         assert_eq!(request.candidates.len(), 5);
         let one = pool(1).install(|| sweep(&request, None, RunControl::default())).unwrap();
         let two = pool(2).install(|| sweep(&request, None, RunControl::default())).unwrap();

@@ -41,7 +41,9 @@ fn paper_square_star_is_critically_damped_and_beats_the_paper_set() {
     // SPEC §3: ω_n = 3.315 rad/s, ζ = 1.0002.
     assert!((paper.omega_n - 3.315).abs() < 1e-3);
     assert!((paper.zeta - 1.0002).abs() < 1e-4);
-    assert!(reference.evaluations >= 3 && reference.evaluations <= star_request().budget.reference_evaluations);
+    assert!(
+        reference.evaluations >= 3 && reference.evaluations <= star_request().budget.reference_evaluations
+    );
 
     let (tuned_rms, paper_rms) = (r.best.metrics.overall_rms, reference.best.metrics.overall_rms);
     assert!(tuned_rms < paper_rms, "tuned {tuned_rms} vs paper {paper_rms}");
@@ -118,7 +120,9 @@ fn a_tight_bound_is_reported_active() {
     let p = impedance(&r.best.params);
     assert!((p.omega_n - 3.0).abs() < 0.01, "ω_n = {}", p.omega_n);
     assert!(
-        r.active_bounds.iter().any(|b| b.variable == Variable::OmegaN && b.side == Side::Upper && b.bound == 3.0),
+        r.active_bounds
+            .iter()
+            .any(|b| b.variable == Variable::OmegaN && b.side == Side::Upper && b.bound == 3.0),
         "{:?}",
         r.active_bounds
     );
@@ -195,7 +199,8 @@ fn the_filter_runs_in_the_loop_of_every_evaluation() {
     assert_eq!(STEPS.load(Ordering::Relaxed), (r.evaluations + 1) * r.best.metrics.steps);
 
     static REFUSED: AtomicUsize = AtomicUsize::new(0);
-    let refusing = || Box::new(CountingFilter { steps: &REFUSED, infeasible: true }) as Box<dyn CommandFilter>;
+    let refusing =
+        || Box::new(CountingFilter { steps: &REFUSED, infeasible: true }) as Box<dyn CommandFilter>;
     match tune_formation(&req, Some(&refusing), RunControl::default()) {
         Err(OptimizerError::NoFeasibleEvaluation { failures, .. }) => assert_eq!(failures, 8),
         other => panic!("expected NoFeasibleEvaluation, got {other:?}"),
@@ -251,7 +256,10 @@ fn bad_requests_are_typed_errors() {
     assert!(matches!(run(&r), OptimizerError::EmptyBudget { field: "budget.starts", .. }));
     let mut r = base.clone();
     r.budget.max_evaluations = 7;
-    assert!(matches!(run(&r), OptimizerError::EmptyBudget { field: "budget.max_evaluations", minimum: 8, .. }));
+    assert!(matches!(
+        run(&r),
+        OptimizerError::EmptyBudget { field: "budget.max_evaluations", minimum: 8, .. }
+    ));
     let mut r = base.clone();
     r.budget.reference_evaluations = 2;
     assert!(matches!(run(&r), OptimizerError::EmptyBudget { field: "budget.reference_evaluations", .. }));
