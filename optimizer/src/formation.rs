@@ -86,13 +86,14 @@ pub struct Interval {
 /// Search bounds (plain data; defaults documented per field).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Bounds {
-    /// Link natural frequency ω_n, rad/s (lo > 0). Default [0.5, 20]: from a link much slower than
-    /// the drones (ω_d ≈ 3.8) to one five times faster, beyond which it only adds setpoint
-    /// acceleration; ω_n·dt = 0.5 at 20 rad/s and 25 ms.
+    /// Link natural frequency ω_n, rad/s (lo > 0). Default [0.5, 8]: from a link much slower than
+    /// the drones (ω_d ≈ 3.8) to one about twice as fast. A virtual link far stiffer than the
+    /// drones can follow is the degenerate optimum (a stiff link plus a large K_v that merely
+    /// leads the drones' lag, which over-fits the drone model); widen it deliberately if wanted.
     pub omega_n: Interval,
-    /// Leader-speed gain K_v, N·s/m, either sign. Default [−200, 200] (for M = 1.9): room for
-    /// K_v/K = 0.37 s, the drones' lag, up to ω_n ≈ 17 rad/s, and for a trailing swarm as in
-    /// SwarmTouch (−12). Scale it with M.
+    /// Leader-speed gain K_v, N·s/m, either sign. Default [−30, 30] (for M = 1.9): a steady
+    /// lead or lag |K_v/K| of up to 0.25 s at the paper's K = 20.88 (the drones' own lag is about
+    /// 0.37 s), and room for a trailing swarm as in SwarmTouch (−12). Scale it with M.
     pub kv: Interval,
     /// APF attraction gain k_att, 1/s (lo > 0). Default [0.2, 10].
     pub k_att: Interval,
@@ -360,8 +361,8 @@ impl Interval {
 impl Default for Bounds {
     fn default() -> Self {
         Self {
-            omega_n: Interval::new(0.5, 20.0),
-            kv: Interval::new(-200.0, 200.0),
+            omega_n: Interval::new(0.5, 8.0),
+            kv: Interval::new(-30.0, 30.0),
             k_att: Interval::new(0.2, 10.0),
             apf_v_max: Interval::new(0.1, 1.5),
         }

@@ -2,6 +2,7 @@
 //! parameters → one swarm simulation (optionally with a command filter in the loop) → the weighted
 //! objective, counted by the run's [`EvaluationMeter`], with the best candidate kept.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError};
 
 use argmin::core::{CostFunction, Error as ArgminError};
@@ -45,6 +46,9 @@ pub struct FormationProblem<'a> {
     budget: usize,
     coordinates: Coordinates,
     space: [Axis; 2],
+    /// The first `grace` calls of `cost` never return an error (see [`FormationProblem::with_grace`]).
+    grace: usize,
+    calls: AtomicUsize,
     state: Mutex<ProblemState>,
 }
 
@@ -97,7 +101,28 @@ impl<'a> FormationProblem<'a> {
             ],
         };
         let state = ProblemState { sim: simulator, used: 0, failures: 0, last_failure: None, best: None };
-        Self { request, filter, meter, phase, budget, coordinates, space, state: Mutex::new(state) }
+        Self {
+            request,
+            filter,
+            meter,
+            phase,
+            budget,
+            coordinates,
+            space,
+            grace: 0,
+            calls: AtomicUsize::new(0),
+            state: Mutex::new(state),
+        }
+    }
+
+    /// Make the first `calls` calls of argmin's `cost` score a refused or failed evaluation as +∞
+    /// instead of returning an error. argmin 0.11's Nelder–Mead unwraps the cost of its initial
+    /// simplex (`init`), so an error there (a cancellation) would panic; the refusal then surfaces
+    /// at the solver's next evaluation instead, which propagates errors.
+    #[must_use]
+    pub fn with_grace(mut self, calls: usize) -> Self {
+        self.grace = calls;
+        self
     }
 
     /// The physical decision values (ω_n, K_v) or (k_att, v_max) of solver coordinates `p`.
@@ -182,8 +207,15 @@ impl CostFunction for &FormationProblem<'_> {
     type Output = f64;
 
     fn cost(&self, p: &Self::Param) -> Result<f64, ArgminError> {
-        let c = self.candidate(self.decode(p))?;
-        Ok(self.evaluate(&c)?)
+        let call = self.calls.fetch_add(1, Ordering::Relaxed);
+        let value = self
+            .candidate(self.decode(p))
+            .map_err(ArgminError::new)
+            .and_then(|c| self.evaluate(&c).map_err(ArgminError::new));
+        match value {
+            Err(_) if call < self.grace => Ok(f64::INFINITY),
+            other => other,
+        }
     }
 }
 
@@ -434,5 +466,70 @@ fn positive(field: &'static str, value: f64) -> Result<(), OptimizerError> {
         Ok(())
     } else {
         Err(OptimizerError::InvalidSetting { field, value, requirement: "finite and > 0" })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+
+    fn axis(lo: f64, hi: f64, log: bool) -> Axis {
+        Axis { variable: Variable::Kv, interval: Interval::new(lo, hi), log }
+    }
+
+    proptest! {
+        #[test]
+        fn decoded_values_stay_in_bounds(u in -100.0f64..100.0, lo in 0.01f64..10.0, w in 0.01f64..50.0, log: bool) {
+            let a = axis(lo, lo + w, log);
+            for c in [Coordinates::Sine, Coordinates::Unit] {
+                let x = a.decode(c, u);
+                prop_assert!(x >= lo && x <= lo + w);
+            }
+        }
+
+        #[test]
+        fn encode_inverts_decode(s in 0.0f64..1.0, lo in 0.01f64..10.0, w in 0.01f64..50.0, log: bool) {
+            let a = axis(lo, lo + w, log);
+            let x = a.decode(Coordinates::Unit, s);
+            for c in [Coordinates::Sine, Coordinates::Unit] {
+                let back = a.decode(c, a.encode(c, x));
+                prop_assert!((back - x).abs() <= 1e-9 * (1.0 + x.abs()), "{c:?}: {back} vs {x}");
+            }
+        }
+    }
+
+    #[test]
+    fn sine_transform_reaches_both_bounds_exactly() {
+        let a = axis(-200.0, 200.0, false);
+        assert_eq!(a.decode(Coordinates::Sine, -std::f64::consts::FRAC_PI_2), -200.0);
+        assert_eq!(a.decode(Coordinates::Sine, std::f64::consts::FRAC_PI_2), 200.0);
+        let g = axis(0.5, 20.0, true);
+        assert!((g.decode(Coordinates::Sine, 0.0) - (0.5f64 * 20.0).sqrt()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn hinge_terms_vanish_within_the_limits_and_grow_quadratically() {
+        let request = FormationRequest::default();
+        let mut m = SwarmMetrics {
+            overall_rms: 0.1,
+            max_setpoint_accel: 1.0,
+            max_setpoint_speed: 0.5,
+            min_separation: 0.5,
+            ..Default::default()
+        };
+        m.anchor.max_norm = 0.2;
+        let t = objective_terms(&request, &m);
+        assert_eq!((t.accel_excess.raw, t.speed_excess.raw, t.separation_deficit.raw), (0.0, 0.0, 0.0));
+        assert!((t.total - (0.1 + 0.25 * 0.2)).abs() < 1e-15);
+        // a_lim = 0.5·4 = 2 m/s²: 3 m/s² is a 50 % excess; d_min 0.3 m: 0.15 m is a 50 % deficit.
+        m.max_setpoint_accel = 3.0;
+        m.min_separation = 0.15;
+        m.max_setpoint_speed = 1.2;
+        let t = objective_terms(&request, &m);
+        assert!((t.accel_excess.raw - 0.5).abs() < 1e-12 && (t.accel_excess.weighted - 2.5).abs() < 1e-12);
+        assert!((t.separation_deficit.raw - 0.5).abs() < 1e-12);
+        assert!((t.speed_excess.raw - 0.2).abs() < 1e-12 && (t.speed_excess.weighted - 0.4).abs() < 1e-12);
     }
 }
