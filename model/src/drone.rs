@@ -265,6 +265,20 @@ impl DroneFleet {
         Ok(())
     }
 
+    /// The coming period's setpoint slot of the latency buffer, per axis (length `len()` each):
+    /// the swarm loop writes its setpoints here directly, then calls [`DroneFleet::advance_period`].
+    pub(crate) fn next_slot_mut(&mut self) -> [&mut [f64]; 3] {
+        let n = self.n;
+        let base = self.head * n;
+        let [hx, hy, hz] = &mut self.history;
+        [&mut hx[base..base + n], &mut hy[base..base + n], &mut hz[base..base + n]]
+    }
+
+    /// Advance every drone by one period with the setpoints written by [`DroneFleet::next_slot_mut`].
+    pub(crate) fn advance_period(&mut self) {
+        self.advance();
+    }
+
     /// Like [`DroneFleet::step`] with per-axis setpoint arrays (each of length `len()`).
     pub fn step_soa(&mut self, setpoints: [&[f64]; 3]) -> Result<(), DroneError> {
         let n = self.n;

@@ -189,24 +189,33 @@ struct Buffers {
     anchors: Vec<Vec3>,
     setpoints: Vec<Vec3>,
     prev_setpoints: Vec<Vec3>,
-    prev_sp_vel: Vec<Vec3>,
     measured: Vec<Vec3>,
     velocities: Vec<Vec3>,
     agents: Vec<Vec3>,
     separation: Separation,
-    anchor_acc: Vec<ErrorAcc>,
-    path_acc: Vec<ErrorAcc>,
-    cursors: Vec<PathCursor>,
-    speed2: Vec<f64>,
-    speed_sum: Vec<f64>,
-    speed_max: Vec<f64>,
-    overshoot: Vec<f64>,
-    sp_speed_max: Vec<f64>,
-    sp_accel_max: Vec<f64>,
+    /// One record per follower: a single array keeps the metrics pass to one bounds check and one
+    /// cache stream.
+    acc: Vec<FollowerAcc>,
     mean_speed_series: Vec<f64>,
     /// Per-drone speed series, follower-major (only with per-drone delays).
     speed_series: Vec<f64>,
     scratch: Vec<f64>,
+}
+
+/// One follower's running metrics.
+#[derive(Debug, Clone, Copy, Default)]
+struct FollowerAcc {
+    anchor: ErrorAcc,
+    path: ErrorAcc,
+    cursor: PathCursor,
+    /// Previous setpoint velocity (finite difference), m/s.
+    prev_sp_vel: Vec3,
+    speed_sum: f64,
+    speed_max: f64,
+    overshoot: f64,
+    /// Squared maxima; square roots once in `finish_metrics`.
+    sp_speed_max2: f64,
+    sp_accel_max2: f64,
 }
 
 /// Receives each step's data; the metrics path uses a no-op.
@@ -389,20 +398,11 @@ impl Simulator {
             anchors: z.clone(),
             setpoints: z.clone(),
             prev_setpoints: z.clone(),
-            prev_sp_vel: z.clone(),
             measured: z.clone(),
             velocities: z,
             agents: vec![Vec3::zeros(); n + 1],
             separation: Separation::new(n + 1),
-            anchor_acc: vec![ErrorAcc::default(); n],
-            path_acc: vec![ErrorAcc::default(); n],
-            cursors: vec![PathCursor::default(); n],
-            speed2: vec![0.0; n],
-            speed_sum: vec![0.0; n],
-            speed_max: vec![0.0; n],
-            overshoot: vec![0.0; n],
-            sp_speed_max: vec![0.0; n],
-            sp_accel_max: vec![0.0; n],
+            acc: vec![FollowerAcc::default(); n],
             mean_speed_series: vec![0.0; steps],
             speed_series: if config.metrics.per_drone_delay { vec![0.0; n * steps] } else { Vec::new() },
             scratch: Vec::with_capacity(2 * steps),
@@ -507,24 +507,36 @@ impl Simulator {
         self.reset_state()?;
         let inv_dt = 1.0 / dt;
         let mut last_dir: Option<Vec3> = None;
+        let world = self.heading.is_empty();
         for k in 0..steps {
             let t = self.times[k];
             let leader = self.leader_pos[k];
-            if self.heading.is_empty() {
-                for (a, o) in self.buf.anchors.iter_mut().zip(&self.config.offsets) {
-                    *a = leader + o;
-                }
-            } else {
-                for i in 0..n {
-                    self.buf.anchors[i] = self.anchor(i, k);
-                }
-            }
-            // Measured state now.
+            // Anchors and the measured state, in one pass over the fleet's per-axis arrays.
             {
                 let b = &mut self.buf;
-                self.drones.state_into(&mut b.measured, &mut b.velocities);
+                let (anchors, measured, velocities) =
+                    (&mut b.anchors[..n], &mut b.measured[..n], &mut b.velocities[..n]);
+                let [px, py, pz] = self.drones.positions_soa();
+                let [vx, vy, vz] = self.drones.velocities_soa();
+                let (px, py, pz, vx, vy, vz) = (&px[..n], &py[..n], &pz[..n], &vx[..n], &vy[..n], &vz[..n]);
+                let offsets = &self.config.offsets[..n];
+                for i in 0..n {
+                    measured[i] = Vec3::new(px[i], py[i], pz[i]);
+                    velocities[i] = Vec3::new(vx[i], vy[i], vz[i]);
+                }
+                if world {
+                    for i in 0..n {
+                        anchors[i] = leader + offsets[i];
+                    }
+                } else {
+                    let (c, sn) = self.heading[k];
+                    for i in 0..n {
+                        let o = offsets[i];
+                        anchors[i] = leader + Vec3::new(c * o.x - sn * o.y, sn * o.x + c * o.y, o.z);
+                    }
+                }
                 if noise {
-                    self.drones.measure_into(&mut rng, &mut b.measured);
+                    self.drones.measure_into(&mut rng, measured);
                 }
                 if k == 0 {
                     b.prev_setpoints.copy_from_slice(&b.measured);
@@ -552,67 +564,70 @@ impl Simulator {
                     previous_setpoints: &b.prev_setpoints,
                 };
                 filter.filter(&ctx, &mut b.setpoints)?;
-                // 0·c is 0 for a finite c and NaN otherwise: one branch-free pass, then a search
-                // only on failure.
-                let poison: f64 = b.setpoints.iter().map(|s| (s.x + s.y + s.z) * 0.0).sum();
-                // (A huge finite sum can also overflow: the search then finds nothing and the step goes on.)
-                if poison != 0.0
-                    && let Some(follower) = b.setpoints.iter().position(|s| !s.iter().all(|c| c.is_finite()))
-                {
-                    return Err(SwarmError::NonFiniteSetpoint { t, follower });
-                }
             }
-            // Metrics of this step.
+            // Metrics of this step, fused with the hand-over of the setpoints to the drones.
             let lspeed = self.leader_speed[k];
             if lspeed > opts.rest_speed {
                 last_dir = Some(self.leader_vel[k] / lspeed);
             }
-            let at_rest = lspeed <= opts.rest_speed;
+            let rest_dir = if lspeed <= opts.rest_speed { last_dir } else { None };
             let mut speed_total = 0.0;
-            for i in 0..n {
-                let b = &mut self.buf;
-                let x = b.measured[i];
-                let e = x - b.anchors[i];
-                b.anchor_acc[i].add(e);
-                if opts.path_error {
-                    let (path, query) = if self.heading.is_empty() {
-                        (&self.paths[0], x - self.config.offsets[i])
-                    } else {
-                        (&self.paths[i], x)
-                    };
-                    let q = path.nearest(&mut b.cursors[i], t, opts.path_window, query);
-                    b.path_acc[i].add(query - q);
-                }
-                b.speed2[i] = b.velocities[i].norm_squared();
-                if at_rest && let Some(d) = last_dir {
-                    b.overshoot[i] = b.overshoot[i].max(e.dot(&d));
-                }
-                // Squared rates here; square roots once in `finish_metrics`.
-                if k >= 1 {
-                    let v = (b.setpoints[i] - b.prev_setpoints[i]) * inv_dt;
-                    b.sp_speed_max[i] = b.sp_speed_max[i].max(v.norm_squared());
-                    if k >= 2 {
-                        let a = (v - b.prev_sp_vel[i]) * inv_dt;
-                        b.sp_accel_max[i] = b.sp_accel_max[i].max(a.norm_squared());
-                    }
-                    b.prev_sp_vel[i] = v;
-                }
-            }
+            // 0·c is 0 for a finite c and NaN otherwise: accumulated branch-free, then a search
+            // only on failure. (A huge finite sum can also overflow: the search then finds nothing
+            // and the step goes on.)
+            let mut poison = 0.0;
             {
-                // Square roots in their own loop: it vectorises and does not stall the one above.
                 let b = &mut self.buf;
+                let (anchors, measured, velocities) = (&b.anchors[..n], &b.measured[..n], &b.velocities[..n]);
+                let (setpoints, prev_setpoints) = (&b.setpoints[..n], &mut b.prev_setpoints[..n]);
+                let acc = &mut b.acc[..n];
+                let offsets = &self.config.offsets[..n];
+                let [hx, hy, hz] = self.drones.next_slot_mut();
+                let (hx, hy, hz) = (&mut hx[..n], &mut hy[..n], &mut hz[..n]);
                 for i in 0..n {
-                    let sp = b.speed2[i].sqrt();
-                    b.speed_sum[i] += sp;
-                    b.speed_max[i] = b.speed_max[i].max(sp);
+                    let s = setpoints[i];
+                    poison += (s.x + s.y + s.z) * 0.0;
+                    let a = &mut acc[i];
+                    let x = measured[i];
+                    let e = x - anchors[i];
+                    a.anchor.add(e);
+                    if opts.path_error {
+                        let (path, query) = if world { (&self.paths[0], x - offsets[i]) } else { (&self.paths[i], x) };
+                        let q = path.nearest(&mut a.cursor, t, opts.path_window, query);
+                        a.path.add(query - q);
+                    }
+                    let sp = velocities[i].norm_squared().sqrt();
+                    a.speed_sum += sp;
+                    a.speed_max = a.speed_max.max(sp);
                     speed_total += sp;
+                    if let Some(d) = rest_dir {
+                        a.overshoot = a.overshoot.max(e.dot(&d));
+                    }
+                    if k >= 1 {
+                        let v = (s - prev_setpoints[i]) * inv_dt;
+                        a.sp_speed_max2 = a.sp_speed_max2.max(v.norm_squared());
+                        if k >= 2 {
+                            let acc2 = (v - a.prev_sp_vel) * inv_dt;
+                            a.sp_accel_max2 = a.sp_accel_max2.max(acc2.norm_squared());
+                        }
+                        a.prev_sp_vel = v;
+                    }
+                    prev_setpoints[i] = s;
+                    hx[i] = s.x;
+                    hy[i] = s.y;
+                    hz[i] = s.z;
                 }
                 if opts.per_drone_delay {
                     for i in 0..n {
-                        b.speed_series[i * steps + k] = b.speed2[i].sqrt();
+                        b.speed_series[i * steps + k] = velocities[i].norm_squared().sqrt();
                     }
                 }
                 b.mean_speed_series[k] = speed_total / n as f64;
+            }
+            if poison != 0.0
+                && let Some(follower) = self.buf.setpoints.iter().position(|s| !s.iter().all(|c| c.is_finite()))
+            {
+                return Err(SwarmError::NonFiniteSetpoint { t, follower });
             }
             if opts.separation {
                 let b = &mut self.buf;
@@ -622,12 +637,10 @@ impl Simulator {
             }
             rec.record(leader, &self.buf);
             // Advance.
-            self.drones.step(&self.buf.setpoints)?;
+            self.drones.advance_period();
             if let Control::Impedance(c) = &mut self.control {
                 c.displacement.advance(self.leader_vel[k]);
             }
-            let b = &mut self.buf;
-            b.prev_setpoints.copy_from_slice(&b.setpoints);
         }
         Ok(self.finish_metrics())
     }
@@ -643,17 +656,7 @@ impl Simulator {
         }
         let b = &mut self.buf;
         b.separation.reset();
-        for i in 0..n {
-            b.anchor_acc[i] = ErrorAcc::default();
-            b.path_acc[i] = ErrorAcc::default();
-            b.cursors[i] = PathCursor::default();
-            b.speed_sum[i] = 0.0;
-            b.speed_max[i] = 0.0;
-            b.overshoot[i] = 0.0;
-            b.sp_speed_max[i] = 0.0;
-            b.sp_accel_max[i] = 0.0;
-            b.prev_sp_vel[i] = Vec3::zeros();
-        }
+        b.acc.fill(FollowerAcc::default());
         Ok(())
     }
 
@@ -668,8 +671,9 @@ impl Simulator {
         let mut path = ErrorAcc::default();
         let mut per_drone = Vec::with_capacity(n);
         for i in 0..n {
-            anchor.merge(&b.anchor_acc[i]);
-            path.merge(&b.path_acc[i]);
+            let a = b.acc[i];
+            anchor.merge(&a.anchor);
+            path.merge(&a.path);
             let delay = if opts.per_drone_delay {
                 metrics::response_delay(
                     &self.leader_speed,
@@ -682,14 +686,14 @@ impl Simulator {
                 None
             };
             per_drone.push(DroneMetrics {
-                anchor: b.anchor_acc[i].finish(),
-                path: b.path_acc[i].finish(),
-                max_speed: b.speed_max[i],
-                mean_speed: b.speed_sum[i] / steps as f64,
+                anchor: a.anchor.finish(),
+                path: a.path.finish(),
+                max_speed: a.speed_max,
+                mean_speed: a.speed_sum / steps as f64,
                 response_delay: delay,
-                overshoot: b.overshoot[i],
-                max_setpoint_speed: b.sp_speed_max[i].sqrt(),
-                max_setpoint_accel: b.sp_accel_max[i].sqrt(),
+                overshoot: a.overshoot,
+                max_setpoint_speed: a.sp_speed_max2.sqrt(),
+                max_setpoint_accel: a.sp_accel_max2.sqrt(),
             });
         }
         let fold = |f: fn(&DroneMetrics) -> f64| per_drone.iter().map(f).fold(0.0, f64::max);
