@@ -319,3 +319,62 @@ fn paper_square_reference_report() {
     }
     assert!(star_rms > 0.0 && others.iter().all(|&r| r > 0.0));
 }
+
+/// The fused per-step metrics pass against the same metrics recomputed naively from the recorded
+/// traces (which come from the same run), for a noisy heading-frame ring of 14 followers (sweep and
+/// prune separation) and the world-frame star.
+#[test]
+fn streamed_metrics_equal_metrics_recomputed_from_traces() {
+    let n = 14;
+    let mut ring = star_cfg();
+    ring.offsets = (0..n)
+        .map(|i| {
+            let a = i as f64 / n as f64 * std::f64::consts::TAU;
+            Vec3::new(1.5 * a.cos(), 1.5 * a.sin(), 0.1 * (i % 3) as f64)
+        })
+        .collect();
+    ring.controller = Controller::Impedance { params: ImpedanceParams::default(), topology: Topology::ring(n).unwrap() };
+    ring.frame = OffsetFrame::LeaderHeading;
+    ring.drone.noise_std = 0.01;
+    ring.seed = 7;
+    for cfg in [star_cfg(), ring] {
+        let run = simulate(&cfg, &mut PassThrough).unwrap();
+        let lean = Simulator::new(&cfg).unwrap().run_metrics(&mut PassThrough).unwrap();
+        assert_eq!(lean, run.metrics, "metrics path and traced path differ");
+        let m = &run.metrics;
+        let steps = run.times.len();
+        let dt = cfg.dt;
+        let close = |a: f64, b: f64, what: &str| assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{what}: {a} vs {b}");
+        let mut min_sep = f64::INFINITY;
+        for k in 0..steps {
+            let mut pts: Vec<Vec3> = (0..cfg.offsets.len()).map(|i| run.positions[i][k]).collect();
+            pts.push(run.leader[k]);
+            for a in 0..pts.len() {
+                for b in a + 1..pts.len() {
+                    min_sep = min_sep.min((pts[a] - pts[b]).norm());
+                }
+            }
+        }
+        close(m.min_separation, min_sep, "min separation");
+        for (i, d) in m.per_drone.iter().enumerate() {
+            let errs: Vec<Vec3> = (0..steps).map(|k| run.positions[i][k] - run.anchors[i][k]).collect();
+            for ax in 0..3 {
+                let mean = errs.iter().map(|e| e[ax].abs()).sum::<f64>() / steps as f64;
+                let max = errs.iter().map(|e| e[ax].abs()).fold(0.0, f64::max);
+                let rms = (errs.iter().map(|e| e[ax] * e[ax]).sum::<f64>() / steps as f64).sqrt();
+                close(d.anchor.mean_abs[ax], mean, "mean abs");
+                close(d.anchor.max_abs[ax], max, "max abs");
+                close(d.anchor.rms[ax], rms, "rms");
+            }
+            close(d.anchor.max_norm, errs.iter().map(|e| e.norm()).fold(0.0, f64::max), "max norm");
+            let speeds: Vec<f64> = run.velocities[i].iter().map(|v| v.norm()).collect();
+            close(d.max_speed, speeds.iter().copied().fold(0.0, f64::max), "max speed");
+            close(d.mean_speed, speeds.iter().sum::<f64>() / steps as f64, "mean speed");
+            let sp = &run.setpoints[i];
+            let vel: Vec<Vec3> = sp.windows(2).map(|w| (w[1] - w[0]) / dt).collect();
+            close(d.max_setpoint_speed, vel.iter().map(|v| v.norm()).fold(0.0, f64::max), "setpoint speed");
+            let acc = vel.windows(2).map(|w| ((w[1] - w[0]) / dt).norm()).fold(0.0, f64::max);
+            close(d.max_setpoint_accel, acc, "setpoint accel");
+        }
+    }
+}
