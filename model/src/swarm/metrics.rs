@@ -267,24 +267,22 @@ pub(crate) fn closest_on_segment(a: Vec3, b: Vec3, p: Vec3) -> Vec3 {
     a + ab * s
 }
 
-/// Minimum pairwise distance by sweep and prune along x. The x-sorted order persists between
-/// steps, so the insertion sort costs O(n + swaps) for a formation that moves coherently; it is kept
-/// as contiguous (x, agent) keys so the sort and the prune test read one array in order and only the
-/// surviving candidate pairs gather full positions.
+/// Minimum pairwise distance by sweep and prune along x. `order` persists between steps, so the
+/// insertion sort costs O(n + swaps) for a formation that moves coherently.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Separation {
-    keys: Vec<(f64, usize)>,
+    order: Vec<usize>,
     pub best: f64,
 }
 
 impl Separation {
     pub(crate) fn new(agents: usize) -> Self {
-        Self { keys: (0..agents).map(|i| (0.0, i)).collect(), best: f64::INFINITY }
+        Self { order: (0..agents).collect(), best: f64::INFINITY }
     }
 
     pub(crate) fn reset(&mut self) {
-        for (i, k) in self.keys.iter_mut().enumerate() {
-            *k = (0.0, i);
+        for (i, o) in self.order.iter_mut().enumerate() {
+            *o = i;
         }
         self.best = f64::INFINITY;
     }
@@ -302,42 +300,28 @@ impl Separation {
             self.best = self.best.min(local.sqrt());
             return;
         }
-        let keys = &mut self.keys;
-        if keys.len() != pts.len() {
-            *keys = (0..pts.len()).map(|i| (0.0, i)).collect();
-        }
-        for k in keys.iter_mut() {
-            k.0 = pts[k.1].x;
-        }
-        for i in 1..keys.len() {
+        let order = &mut self.order;
+        for i in 1..order.len() {
             let mut j = i;
-            while j > 0 && keys[j - 1].0 > keys[j].0 {
-                keys.swap(j - 1, j);
+            while j > 0 && pts[order[j - 1]].x > pts[order[j]].x {
+                order.swap(j - 1, j);
                 j -= 1;
             }
         }
-        // This step's minimum in squared distances (one square root at the end: sqrt is monotone
-        // and correctly rounded, so the result equals the minimum of the norms). Neighbours in x
-        // order bound it from above, which keeps the sweep short; a pair is pruned once its x gap
-        // alone reaches the running or this step's minimum (fl(gap²) ≤ fl(d²), so no closer pair
-        // is lost to rounding).
-        let best = self.best;
-        let mut local2 = f64::INFINITY;
-        for w in keys.windows(2) {
-            local2 = local2.min((pts[w[0].1] - pts[w[1].1]).norm_squared());
+        // Neighbours in x order bound the minimum from above, which keeps the sweep short.
+        for w in order.windows(2) {
+            self.best = self.best.min((pts[w[0]] - pts[w[1]]).norm());
         }
-        for a in 0..keys.len() {
-            let (xa, ia) = keys[a];
-            let pa = pts[ia];
-            for &(xb, ib) in &keys[a + 1..] {
-                let gap = xb - xa;
-                if gap >= best || gap * gap >= local2 {
+        for a in 0..order.len() {
+            let pa = pts[order[a]];
+            for &ob in &order[a + 1..] {
+                let pb = pts[ob];
+                if pb.x - pa.x >= self.best {
                     break;
                 }
-                local2 = local2.min((pts[ib] - pa).norm_squared());
+                self.best = self.best.min((pb - pa).norm());
             }
         }
-        self.best = best.min(local2.sqrt());
     }
 }
 
