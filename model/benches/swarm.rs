@@ -1,5 +1,12 @@
 //! Swarm simulator speed: the paper-square star run (3 followers, 857 steps, with drones, metrics
 //! path; target ≤ 50 µs) and a 1000-follower ring for 60 s (target ≥ 60 million follower-steps/s).
+//!
+//! Every scenario runs `Simulator::run_metrics` with three metric sets:
+//! - `all_metrics`: `MetricsOptions::default()` (anchor and planned-path errors, speeds, overshoot,
+//!   setpoint rates, minimum separation, swarm response delay);
+//! - `optimizer_metrics`: what the formation optimizer requests per evaluation (path errors and
+//!   response delay off; anchor errors, speeds, overshoot, setpoint rates and separation on);
+//! - `lean_metrics`: also without separation (anchor errors, speeds, overshoot, setpoint rates).
 
 use std::hint::black_box;
 
@@ -11,6 +18,14 @@ use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, Simulato
 use swarmgear_model::topology::Topology;
 use swarmgear_model::trajectory::{ProfileSettings, waypoints};
 
+fn optimizer(m: MetricsOptions) -> MetricsOptions {
+    MetricsOptions { path_error: false, response_delay: false, per_drone_delay: false, ..m }
+}
+
+fn lean(m: MetricsOptions) -> MetricsOptions {
+    MetricsOptions { separation: false, ..optimizer(m) }
+}
+
 fn paper_square(c: &mut Criterion) {
     let cfg = SwarmConfig::paper_square(Controller::Impedance {
         params: ImpedanceParams::default(),
@@ -18,16 +33,15 @@ fn paper_square(c: &mut Criterion) {
     });
     let mut sim = Simulator::new(&cfg).expect("valid paper-square config");
     let mut g = c.benchmark_group("paper_square");
-    g.bench_function("star_metrics", |b| {
+    g.bench_function("all_metrics", |b| {
         b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs")))
     });
-    let mut lean = cfg.clone();
-    lean.metrics =
-        MetricsOptions { path_error: false, separation: false, response_delay: false, ..lean.metrics };
-    let mut sim = Simulator::new(&lean).expect("valid config");
-    g.bench_function("star_metrics_lean", |b| {
-        b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs")))
-    });
+    for (name, metrics) in
+        [("optimizer_metrics", optimizer(cfg.metrics)), ("lean_metrics", lean(cfg.metrics))]
+    {
+        let mut sim = Simulator::new(&SwarmConfig { metrics, ..cfg.clone() }).expect("valid config");
+        g.bench_function(name, |b| b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs"))));
+    }
     g.finish();
 }
 
@@ -72,13 +86,12 @@ fn ring_1000(c: &mut Criterion) {
     g.bench_function("all_metrics", |b| {
         b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs")))
     });
-    let mut lean = cfg.clone();
-    lean.metrics =
-        MetricsOptions { path_error: false, separation: false, response_delay: false, ..lean.metrics };
-    let mut sim = Simulator::new(&lean).expect("valid ring config");
-    g.bench_function("lean_metrics", |b| {
-        b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs")))
-    });
+    for (name, metrics) in
+        [("optimizer_metrics", optimizer(cfg.metrics)), ("lean_metrics", lean(cfg.metrics))]
+    {
+        let mut sim = Simulator::new(&SwarmConfig { metrics, ..cfg.clone() }).expect("valid ring config");
+        g.bench_function(name, |b| b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs"))));
+    }
     g.finish();
 }
 

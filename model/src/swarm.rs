@@ -592,7 +592,8 @@ impl Simulator {
                     let e = x - anchors[i];
                     a.anchor.add(e);
                     if opts.path_error {
-                        let (path, query) = if world { (&self.paths[0], x - offsets[i]) } else { (&self.paths[i], x) };
+                        let (path, query) =
+                            if world { (&self.paths[0], x - offsets[i]) } else { (&self.paths[i], x) };
                         let q = path.nearest(&mut a.cursor, t, opts.path_window, query);
                         a.path.add(query - q);
                     }
@@ -618,14 +619,15 @@ impl Simulator {
                     hz[i] = s.z;
                 }
                 if opts.per_drone_delay {
-                    for i in 0..n {
-                        b.speed_series[i * steps + k] = velocities[i].norm_squared().sqrt();
+                    for (i, v) in velocities.iter().enumerate() {
+                        b.speed_series[i * steps + k] = v.norm_squared().sqrt();
                     }
                 }
                 b.mean_speed_series[k] = speed_total / n as f64;
             }
             if poison != 0.0
-                && let Some(follower) = self.buf.setpoints.iter().position(|s| !s.iter().all(|c| c.is_finite()))
+                && let Some(follower) =
+                    self.buf.setpoints.iter().position(|s| !s.iter().all(|c| c.is_finite()))
             {
                 return Err(SwarmError::NonFiniteSetpoint { t, follower });
             }

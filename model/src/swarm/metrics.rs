@@ -450,7 +450,11 @@ mod tests {
             let pts: Vec<Vec3> = (0..30)
                 .map(|i| {
                     let f = i as f64;
-                    Vec3::new((f * 1.3 + t * (1.0 + f * 0.1)).sin() * 4.0, (f * 0.7 - t).cos() * 3.0, f * 0.01)
+                    Vec3::new(
+                        (f * 1.3 + t * (1.0 + f * 0.1)).sin() * 4.0,
+                        (f * 0.7 - t).cos() * 3.0,
+                        f * 0.01,
+                    )
                 })
                 .collect();
             s.update(&pts);

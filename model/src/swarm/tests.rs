@@ -333,7 +333,8 @@ fn streamed_metrics_equal_metrics_recomputed_from_traces() {
             Vec3::new(1.5 * a.cos(), 1.5 * a.sin(), 0.1 * (i % 3) as f64)
         })
         .collect();
-    ring.controller = Controller::Impedance { params: ImpedanceParams::default(), topology: Topology::ring(n).unwrap() };
+    ring.controller =
+        Controller::Impedance { params: ImpedanceParams::default(), topology: Topology::ring(n).unwrap() };
     ring.frame = OffsetFrame::LeaderHeading;
     ring.drone.noise_std = 0.01;
     ring.seed = 7;
@@ -344,7 +345,9 @@ fn streamed_metrics_equal_metrics_recomputed_from_traces() {
         let m = &run.metrics;
         let steps = run.times.len();
         let dt = cfg.dt;
-        let close = |a: f64, b: f64, what: &str| assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{what}: {a} vs {b}");
+        let close = |a: f64, b: f64, what: &str| {
+            assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{what}: {a} vs {b}")
+        };
         let mut min_sep = f64::INFINITY;
         for k in 0..steps {
             let mut pts: Vec<Vec3> = (0..cfg.offsets.len()).map(|i| run.positions[i][k]).collect();
