@@ -441,6 +441,33 @@ mod tests {
     }
 
     #[test]
+    fn separation_over_moving_steps_matches_brute_force() {
+        // Agents that overtake each other in x between steps exercise the persistent sort.
+        let mut s = Separation::new(30);
+        let mut brute = f64::INFINITY;
+        for step in 0..25 {
+            let t = step as f64 * 0.37;
+            let pts: Vec<Vec3> = (0..30)
+                .map(|i| {
+                    let f = i as f64;
+                    Vec3::new(
+                        (f * 1.3 + t * (1.0 + f * 0.1)).sin() * 4.0,
+                        (f * 0.7 - t).cos() * 3.0,
+                        f * 0.01,
+                    )
+                })
+                .collect();
+            s.update(&pts);
+            for i in 0..pts.len() {
+                for j in i + 1..pts.len() {
+                    brute = brute.min((pts[i] - pts[j]).norm());
+                }
+            }
+            assert_eq!(s.best, brute, "step {step}");
+        }
+    }
+
+    #[test]
     fn delay_of_a_shifted_signal() {
         let dt = 0.025;
         let f = |t: f64| (-(t - 5.0) * (t - 5.0)).exp() + 0.5 * (-(t - 12.0) * (t - 12.0) / 2.0).exp();
