@@ -29,6 +29,10 @@
 //!
 //! * SwarmGear paper §IV-C, Tables V and VI; SPEC §6.
 
+mod tuned_formation;
+
+pub use tuned_formation::TunedFormation;
+
 use serde::{Deserialize, Serialize};
 use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::PassThrough;

@@ -165,7 +165,9 @@ mod tests {
 
     /// What the model does on paper-square once every candidate is tuned (not what the paper found;
     /// see the module docs of `formation` and the report): the tuned APF beats every impedance
-    /// topology, and tree edges out star.
+    /// topology (it closes the loop on measured positions; the impedance link is feed-forward on
+    /// the leader's velocity), and within the default bounds star beats ring, which beats tree,
+    /// as in the paper. Every impedance candidate ends on the K_v upper bound (reported active).
     #[test]
     fn paper_square_sweep_ranks_every_candidate() {
         let request = SweepRequest::standard(base()).unwrap();
@@ -175,7 +177,11 @@ mod tests {
         assert!(totals.windows(2).all(|w| w[0] <= w[1]), "{totals:?}");
         let names: Vec<&str> = s.entries.iter().map(|e| e.name.as_str()).collect();
         assert_eq!(names[0], "apf", "{names:?}");
-        assert!(objective(&s, "tree") < objective(&s, "star"));
+        assert!(objective(&s, "star") < objective(&s, "ring"));
+        assert!(objective(&s, "ring") < objective(&s, "tree"));
+        for e in s.entries.iter().filter(|e| e.name != "apf") {
+            assert!(!e.result.active_bounds.is_empty(), "{}: the K_v bound should be active", e.name);
+        }
         // The impedance topologies end within 10 % of each other once tuned.
         let (star, ring, tree) = (objective(&s, "star"), objective(&s, "ring"), objective(&s, "tree"));
         assert!(star.max(ring).max(tree) < 1.1 * star.min(ring).min(tree));
