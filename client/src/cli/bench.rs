@@ -1,0 +1,114 @@
+//! `swarmgear bench`: headline speed figures on this machine as one JSON object (or a short table):
+//! swarm simulation steps per second (paper-square and a 100-follower ring), QP safety-filter time
+//! per step, walker run time. Each figure is the median of `--repeat` runs.
+
+use std::time::Instant;
+
+use serde::Serialize;
+use swarmgear_model::Vec3;
+use swarmgear_model::command_filter::PassThrough;
+use swarmgear_model::gait::GaitParams;
+use swarmgear_model::impedance::ImpedanceParams;
+use swarmgear_model::swarm::{Controller, SwarmConfig, Simulator};
+use swarmgear_model::topology::Topology;
+use swarmgear_model::walker::{WalkerConfig, simulate_walk_metrics};
+use swarmgear_optimizer::placement::{SafetyFilter, SafetyFilterSettings};
+
+use super::simulate::swarm_error;
+use super::{BenchArgs, CliError, Reporter};
+
+/// The figures `bench --json` prints.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// Swarm steps per second, paper-square (3 followers, star, metrics only).
+    pub paper_square_steps_per_s: f64,
+    /// Follower-steps per second on a 100-follower ring (steps × followers / s).
+    pub ring100_follower_steps_per_s: f64,
+    /// Steps per second on the 100-follower ring.
+    pub ring100_steps_per_s: f64,
+    /// Mean QP safety-filter time per control step on paper-square, µs.
+    pub safety_filter_us_per_step: f64,
+    /// One 1 m type-2 walk (metrics only), ms.
+    pub walker_1m_type2_ms: f64,
+    /// Formation tuning on paper-square (200 evaluations), s: null until the formation tuner is
+    /// part of this build.
+    pub formation_tuning_200_evals_s: Option<f64>,
+    /// Repetitions behind each median.
+    pub repeat: u32,
+    /// Threads rayon may use.
+    pub threads: usize,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn time<F: FnMut() -> Result<(), CliError>>(repeat: u32, mut f: F) -> Result<f64, CliError> {
+    let mut v = Vec::with_capacity(repeat as usize);
+    for _ in 0..repeat {
+        let t = Instant::now();
+        f()?;
+        v.push(t.elapsed().as_secs_f64());
+    }
+    Ok(median(v))
+}
+
+pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
+    if args.repeat == 0 {
+        return Err(CliError::Usage("--repeat must be at least 1".into()));
+    }
+    let bar = rep.progress(4, "bench");
+    let star = |n| Topology::star(n).map_err(|e| CliError::input("topology", e));
+    let square = SwarmConfig::paper_square(Controller::Impedance { params: ImpedanceParams::default(), topology: star(3)? });
+    let mut sim = Simulator::new(&square).map_err(swarm_error)?;
+    let steps = sim.steps() as f64;
+    let t_square = time(args.repeat, || sim.run_metrics(&mut PassThrough).map(|_| ()).map_err(swarm_error))?;
+    bar.inc(1);
+
+    let n = 100;
+    let offsets: Vec<Vec3> = (0..n)
+        .map(|i| {
+            let a = std::f64::consts::TAU * i as f64 / n as f64;
+            Vec3::new(5.0 * a.cos(), 5.0 * a.sin(), 0.0)
+        })
+        .collect();
+    let ring_topology = Topology::ring(n).map_err(|e| CliError::input("topology", e))?;
+    let ring = SwarmConfig {
+        offsets,
+        ..SwarmConfig::paper_square(Controller::Impedance { params: ImpedanceParams::default(), topology: ring_topology })
+    };
+    let mut ring_sim = Simulator::new(&ring).map_err(swarm_error)?;
+    let ring_steps = ring_sim.steps() as f64;
+    let t_ring = time(args.repeat, || ring_sim.run_metrics(&mut PassThrough).map(|_| ()).map_err(swarm_error))?;
+    bar.inc(1);
+
+    let t_filter = time(args.repeat, || {
+        let mut f = SafetyFilter::new(SafetyFilterSettings::default()).map_err(|e| CliError::input("safety filter", e))?;
+        sim.run_metrics(&mut f).map(|_| ()).map_err(swarm_error)
+    })?;
+    bar.inc(1);
+
+    let walker = WalkerConfig::default();
+    let gait = GaitParams::paper_type2().covering(&walker.robot, 1.0).map_err(|e| CliError::input("gait", e))?;
+    let t_walk = time(args.repeat, || simulate_walk_metrics(&walker, &gait).map(|_| ()).map_err(|e| CliError::input("walk", e)))?;
+    bar.finish_and_clear();
+
+    let report = BenchReport {
+        paper_square_steps_per_s: steps / t_square,
+        ring100_follower_steps_per_s: ring_steps * n as f64 / t_ring,
+        ring100_steps_per_s: ring_steps / t_ring,
+        // The filter run includes the simulation itself; subtract it to leave the QP's share.
+        safety_filter_us_per_step: ((t_filter - t_square).max(0.0) / steps) * 1e6,
+        walker_1m_type2_ms: t_walk * 1e3,
+        formation_tuning_200_evals_s: None,
+        repeat: args.repeat,
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    rep.say(format!("paper-square        {:>12.0} steps/s", report.paper_square_steps_per_s));
+    rep.say(format!("ring of 100         {:>12.0} steps/s ({:.0} follower-steps/s)", report.ring100_steps_per_s, report.ring100_follower_steps_per_s));
+    rep.say(format!("QP safety filter    {:>12.1} µs/step", report.safety_filter_us_per_step));
+    rep.say(format!("walker, 1 m type 2  {:>12.2} ms", report.walker_1m_type2_ms));
+    rep.say("formation tuning    not in this build");
+    rep.emit(&serde_json::to_value(&report).map_err(|e| CliError::Model { context: "bench".into(), message: e.to_string(), bad_input: false })?)
+}
