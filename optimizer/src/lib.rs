@@ -4,6 +4,8 @@
 
 pub mod error;
 pub mod formation;
+pub mod gait_tuning;
+pub mod mission;
 pub mod placement;
 pub mod run_control;
 pub mod schedule;
