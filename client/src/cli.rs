@@ -5,6 +5,7 @@ mod bench;
 mod place;
 mod reproduce;
 mod simulate;
+mod tune;
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -62,6 +63,15 @@ pub struct GlobalArgs {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Tune a scenario: `formation`, `gait` or `mission` (gait, then formation on the walk).
+    Tune {
+        /// What to tune.
+        #[arg(value_enum)]
+        target: tune::Target,
+        /// Scenario and outputs.
+        #[command(flatten)]
+        args: RunArgs,
+    },
     /// Simulate a scenario (swarm and/or walk) and report its metrics.
     Simulate(RunArgs),
     /// Place formation slots around the leader (QP with separation, range, altitude, keep-in).
@@ -213,6 +223,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         )));
     }
     match cli.command {
+        Command::Tune { target, args } => tune::run(target, &args, rep),
         Command::Simulate(a) => simulate::run(&a, rep),
         Command::Place(a) => place::run(&a, rep),
         Command::Reproduce(a) => reproduce::run(&a, rep),

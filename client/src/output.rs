@@ -1,8 +1,5 @@
 //! What `--out DIR` writes: the JSON result (parameters, metrics, candidates, run metadata) and the
-//! executable schedules as JSON and CSV, plus the conversion of simulated runs into verified
-//! schedules.
-
-mod schedule;
+//! executable schedules (built and verified by the optimizer's `schedule::build`) as JSON and CSV.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -10,7 +7,6 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule};
 
-pub use schedule::{ScheduleError, drone_schedule, servo_schedule};
 
 /// Why an output could not be written.
 #[derive(Debug, thiserror::Error)]

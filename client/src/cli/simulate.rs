@@ -11,7 +11,8 @@ use swarmgear_model::gait::GaitType;
 use swarmgear_model::swarm::{Controller, SwarmError, SwarmMetrics, SwarmRun, simulate};
 use swarmgear_model::walker::{WalkMetrics, WalkResult, simulate_walk};
 use swarmgear_optimizer::placement::SafetyFilter;
-use swarmgear_optimizer::schedule::ScheduleMeta;
+use swarmgear_optimizer::schedule::build::{ScheduleBuildError, drone_schedule_from_run, servo_schedule_from_walk};
+use swarmgear_optimizer::schedule::{ScheduleMeta, ServoLimits};
 
 use super::{CliError, Reporter, RunArgs, load, meta};
 use crate::output::{self, RunResult};
@@ -47,20 +48,7 @@ pub(super) fn run(args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
     let mut files = Vec::new();
     if let Some(dir) = &args.out {
         output::ensure_dir(dir)?;
-        let smeta = ScheduleMeta {
-            parameters: parameters.clone(),
-            predicted_metrics: predicted(&result),
-            seed: sc.seed,
-            software_version: env!("CARGO_PKG_VERSION").into(),
-        };
-        if let Some(r) = &swarm {
-            let s = output::drone_schedule(r, smeta.clone(), &sc.drone_limits).map_err(|e| CliError::Infeasible(e.to_string()))?;
-            files.extend(output::write_drone_schedule(dir, &s)?);
-        }
-        if let (Some(w), Some(setup)) = (&walk, &sc.walk) {
-            let s = output::servo_schedule(w, &setup.walker, smeta).map_err(|e| CliError::Infeasible(e.to_string()))?;
-            files.extend(output::write_servo_schedule(dir, &s)?);
-        }
+        files.extend(write_schedules(dir, &sc, &parameters, swarm.as_ref(), walk.as_ref())?);
     }
     if let Some(plot) = &args.plot {
         files.extend(draw(plot, &sc, swarm.as_ref(), walk.as_ref())?);
@@ -100,6 +88,38 @@ pub(crate) fn run_walk(w: &WalkSetup) -> Result<WalkResult, CliError> {
     simulate_walk(&w.walker, &w.gait).map_err(|e| CliError::input("walk simulation", e))
 }
 
+/// Build, verify and write the drone and servo schedules of a run (a limit broken is exit 3).
+pub(crate) fn write_schedules(
+    dir: &Path,
+    sc: &Scenario,
+    parameters: &BTreeMap<String, f64>,
+    swarm: Option<&SwarmRun>,
+    walk: Option<&WalkResult>,
+) -> Result<Vec<String>, CliError> {
+    let meta = ScheduleMeta {
+        parameters: parameters.clone(),
+        predicted_metrics: BTreeMap::new(),
+        seed: sc.seed,
+        software_version: env!("CARGO_PKG_VERSION").into(),
+    };
+    let refused = |e: ScheduleBuildError| match e {
+        ScheduleBuildError::Unverified(v) => CliError::Infeasible(format!("the schedule breaks a limit: {v}")),
+        other => CliError::Model { context: "schedule".into(), message: other.to_string(), bad_input: false },
+    };
+    let mut files = Vec::new();
+    if let Some(r) = swarm {
+        let ids: Vec<u8> = (0..r.setpoints.len()).map(|i| u8::try_from(i + 2).unwrap_or(u8::MAX)).collect();
+        let s = drone_schedule_from_run(r, &ids, meta.clone(), &sc.drone_limits).map_err(refused)?;
+        files.extend(output::write_drone_schedule(dir, &s)?);
+    }
+    if let (Some(w), Some(setup)) = (walk, &sc.walk) {
+        let limits = ServoLimits { torque_margin: setup.walker.torque_margin, ..ServoLimits::default() };
+        let s = servo_schedule_from_walk(w, &setup.walker.robot, &setup.walker.servos, meta, &limits).map_err(refused)?;
+        files.extend(output::write_servo_schedule(dir, &s)?);
+    }
+    Ok(files)
+}
+
 fn parameters(sc: &Scenario) -> BTreeMap<String, f64> {
     let mut p = BTreeMap::new();
     if let Some(s) = &sc.swarm {
@@ -131,23 +151,6 @@ fn parameters(sc: &Scenario) -> BTreeMap<String, f64> {
         p.insert("gait.steps".into(), g.steps as f64);
     }
     p
-}
-
-fn predicted(r: &SimulateResult) -> BTreeMap<String, f64> {
-    let mut m = BTreeMap::new();
-    if let Some(s) = &r.swarm {
-        m.insert("overall_rms_m".into(), s.overall_rms);
-        m.insert("max_speed_m_s".into(), s.max_speed);
-        if s.min_separation.is_finite() {
-            m.insert("min_separation_m".into(), s.min_separation);
-        }
-    }
-    if let Some(w) = &r.walk {
-        m.insert("mean_crosstrack_m".into(), w.mean_crosstrack_m);
-        m.insert("max_crosstrack_m".into(), w.max_crosstrack_m);
-        m.insert("max_torque_ratio".into(), w.max_torque_ratio);
-    }
-    m
 }
 
 fn summary(sc: &Scenario, r: &SimulateResult, rep: Reporter, elapsed: f64) {
@@ -186,7 +189,7 @@ fn summary(sc: &Scenario, r: &SimulateResult, rep: Reporter, elapsed: f64) {
 }
 
 /// Draw the swarm to `plot` and the walk beside it (`<stem>-walk.<ext>` when both exist).
-fn draw(plot: &Path, sc: &Scenario, swarm: Option<&SwarmRun>, walk: Option<&WalkResult>) -> Result<Vec<String>, CliError> {
+pub(crate) fn draw(plot: &Path, sc: &Scenario, swarm: Option<&SwarmRun>, walk: Option<&WalkResult>) -> Result<Vec<String>, CliError> {
     crate::plot::Format::of(plot)?;
     let mut files = Vec::new();
     if let Some(r) = swarm {
