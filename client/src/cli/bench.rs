@@ -1,6 +1,6 @@
 //! `swarmgear bench`: headline speed figures on this machine as one JSON object (or a short table):
 //! swarm simulation steps per second (paper-square and a 100-follower ring), QP safety-filter time
-//! per step, walker run time. Each figure is the median of `--repeat` runs.
+//! per step, walker run time, formation tuning time on paper-square. Each figure is the median of `--repeat` runs.
 
 use std::time::Instant;
 
@@ -12,7 +12,9 @@ use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{Controller, SwarmConfig, Simulator};
 use swarmgear_model::topology::Topology;
 use swarmgear_model::walker::{WalkerConfig, simulate_walk_metrics};
+use swarmgear_optimizer::formation::{FormationRequest, tune_formation};
 use swarmgear_optimizer::placement::{SafetyFilter, SafetyFilterSettings};
+use swarmgear_optimizer::run_control::RunControl;
 
 use super::simulate::swarm_error;
 use super::{BenchArgs, CliError, Reporter};
@@ -30,9 +32,11 @@ pub struct BenchReport {
     pub safety_filter_us_per_step: f64,
     /// One 1 m type-2 walk (metrics only), ms.
     pub walker_1m_type2_ms: f64,
-    /// Formation tuning on paper-square (200 evaluations), s: null until the formation tuner is
-    /// part of this build.
-    pub formation_tuning_200_evals_s: Option<f64>,
+    /// Formation tuning on paper-square (200 evaluations, 2 starts in parallel, no reference
+    /// search), s; one run, not a median.
+    pub formation_tuning_200_evals_s: f64,
+    /// Evaluations that tuning run actually spent (it may converge before 200).
+    pub formation_tuning_evaluations: usize,
     /// Repetitions behind each median.
     pub repeat: u32,
     /// Threads rayon may use.
@@ -58,7 +62,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     if args.repeat == 0 {
         return Err(CliError::Usage("--repeat must be at least 1".into()));
     }
-    let bar = rep.progress(4, "bench");
+    let bar = rep.progress(5, "bench");
     let star = |n| Topology::star(n).map_err(|e| CliError::input("topology", e));
     let square = SwarmConfig::paper_square(Controller::Impedance { params: ImpedanceParams::default(), topology: star(3)? });
     let mut sim = Simulator::new(&square).map_err(swarm_error)?;
@@ -92,6 +96,13 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     let walker = WalkerConfig::default();
     let gait = GaitParams::paper_type2().covering(&walker.robot, 1.0).map_err(|e| CliError::input("gait", e))?;
     let t_walk = time(args.repeat, || simulate_walk_metrics(&walker, &gait).map(|_| ()).map_err(|e| CliError::input("walk", e)))?;
+    bar.inc(1);
+
+    let mut request = FormationRequest::default();
+    request.budget.reference_evaluations = 0;
+    let t = Instant::now();
+    let tuned = tune_formation(&request, None, RunControl::default()).map_err(|e| CliError::input("formation tuning", e))?;
+    let t_tune = t.elapsed().as_secs_f64();
     bar.finish_and_clear();
 
     let report = BenchReport {
@@ -101,7 +112,8 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         // The filter run includes the simulation itself; subtract it to leave the QP's share.
         safety_filter_us_per_step: ((t_filter - t_square).max(0.0) / steps) * 1e6,
         walker_1m_type2_ms: t_walk * 1e3,
-        formation_tuning_200_evals_s: None,
+        formation_tuning_200_evals_s: t_tune,
+        formation_tuning_evaluations: tuned.evaluations,
         repeat: args.repeat,
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
@@ -109,6 +121,6 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     rep.say(format!("ring of 100         {:>12.0} steps/s ({:.0} follower-steps/s)", report.ring100_steps_per_s, report.ring100_follower_steps_per_s));
     rep.say(format!("QP safety filter    {:>12.1} µs/step", report.safety_filter_us_per_step));
     rep.say(format!("walker, 1 m type 2  {:>12.2} ms", report.walker_1m_type2_ms));
-    rep.say("formation tuning    not in this build");
+    rep.say(format!("formation tuning    {:>12.2} s ({} evaluations)", report.formation_tuning_200_evals_s, report.formation_tuning_evaluations));
     rep.emit(&serde_json::to_value(&report).map_err(|e| CliError::Model { context: "bench".into(), message: e.to_string(), bad_input: false })?)
 }

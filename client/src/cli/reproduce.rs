@@ -106,6 +106,7 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
         ("Potential field", None, [0.22, 0.22, 0.49, 0.45], [0.47, 0.20]),
     ];
     let mut t2 = Vec::new();
+    let mut t2b = Vec::new();
     let mut t3 = Vec::new();
     let mut leader_speed = [0.0, 0.0];
     let mut delays = Vec::new();
@@ -115,6 +116,7 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
             None => Controller::Apf(model.apf),
         };
         let mut acc = [0.0; 6];
+        let mut anchor = [0.0; 4];
         let mut delay = 0.0;
         for trial in 1..=args.trials {
             let cfg = SwarmConfig { drone: model.drone, seed: u64::from(trial), ..SwarmConfig::paper_square(controller.clone()) };
@@ -123,6 +125,10 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
             let v = [m.path.mean_abs.x, m.path.mean_abs.y, m.path.max_abs.x, m.path.max_abs.y, m.max_speed, m.mean_speed];
             for (a, x) in acc.iter_mut().zip(v) {
                 *a += x / f64::from(args.trials);
+            }
+            let a = [m.anchor.mean_abs.x, m.anchor.mean_abs.y, m.anchor.max_abs.x, m.anchor.max_abs.y];
+            for (o, x) in anchor.iter_mut().zip(a) {
+                *o += x / f64::from(args.trials);
             }
             delay += m.response_delay.unwrap_or(f64::NAN) / f64::from(args.trials);
             leader_speed = [m.leader_max_speed, m.leader_mean_speed];
@@ -133,6 +139,7 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
         }
         delays.push((label, delay));
         t2.push(Row { label: label.into(), paper: p2.map(Some).to_vec(), simulated: acc[..4].to_vec() });
+        t2b.push(Row { label: label.into(), paper: p2.map(Some).to_vec(), simulated: anchor.to_vec() });
         t3.push(Row { label: label.into(), paper: p3.map(Some).to_vec(), simulated: acc[4..].to_vec() });
     }
     t3.push(Row { label: "Ground truth (leader)".into(), paper: vec![Some(0.65), Some(0.18)], simulated: leader_speed.to_vec() });
@@ -210,6 +217,11 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
             title: "Table II — positional error (against the planned path), paper-square".into(),
             columns: vec!["mean x, m".into(), "mean y, m".into(), "max x, m".into(), "max y, m".into()],
             rows: t2,
+        },
+        Table {
+            title: "Table II, read as the error against the anchor (timing included: the trailing lag counts)".into(),
+            columns: vec!["mean x, m".into(), "mean y, m".into(), "max x, m".into(), "max y, m".into()],
+            rows: t2b,
         },
         Table {
             title: "Table III — follower speed, paper-square".into(),

@@ -112,7 +112,7 @@ fn formation_request(sc: &Scenario, config: &SwarmConfig, tune: &TuneSpec) -> Re
     let budget = Budget {
         max_evaluations: tune.evaluations.unwrap_or(d.max_evaluations),
         starts: tune.starts.unwrap_or(d.starts),
-        reference_evaluations: d.reference_evaluations,
+        reference_evaluations: tune.reference_evaluations.unwrap_or(d.reference_evaluations),
     };
     let request = FormationRequest {
         leader: config.leader.clone(),

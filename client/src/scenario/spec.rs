@@ -298,6 +298,8 @@ pub struct TuneSpec {
     pub evaluations: Option<usize>,
     /// Independent starts. Default: the tuner's.
     pub starts: Option<usize>,
+    /// Formation: evaluations of the paper's-set comparison (0 disables it). Default 40.
+    pub reference_evaluations: Option<usize>,
     /// Parameter bounds `name = [min, max]`.
     pub bounds: Option<BTreeMap<String, [f64; 2]>>,
     /// Objective weights `name = w`.

@@ -1,1 +1,132 @@
+//! Scenario parsing: the examples load, bad input names its key and line.
 
+use std::path::{Path, PathBuf};
+
+use swarmgear_model::swarm::{Controller, paper_square_offsets};
+use swarmgear_model::topology::TopologyKind;
+
+use super::{Scenario, ScenarioError};
+
+fn examples() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples")
+}
+
+fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+    Scenario::parse(text, Path::new("/tmp/test.toml"))
+}
+
+fn invalid(text: &str) -> (String, usize, String) {
+    match parse(text) {
+        Err(ScenarioError::Invalid { key, line, message, .. }) => (key, line, message),
+        other => panic!("expected an Invalid error, got {other:?}"),
+    }
+}
+
+#[test]
+fn paper_square_example_is_the_spec_scenario() {
+    let s = Scenario::load(&examples().join("paper-square.toml")).expect("loads");
+    let sw = s.swarm.expect("a swarm");
+    assert_eq!(sw.leader.len(), 857);
+    assert_eq!(sw.offsets.len(), 3);
+    for (a, b) in sw.offsets.iter().zip(paper_square_offsets()) {
+        assert!((a - b).norm() < 1e-12, "{a:?} vs {b:?}");
+    }
+    assert!((sw.dt - 0.025).abs() < 1e-12);
+    match sw.controller {
+        Controller::Impedance { params, topology } => {
+            assert_eq!(topology.kind(), TopologyKind::Star);
+            assert!((params.m - 1.9).abs() < 1e-12 && (params.d - 12.6).abs() < 1e-12);
+            assert!((params.k - 20.88).abs() < 1e-12 && (params.kv + 12.0).abs() < 1e-12);
+        }
+        Controller::Apf(_) => panic!("impedance expected"),
+    }
+    assert_eq!(s.tune.evaluations, Some(200));
+}
+
+#[test]
+fn every_example_loads() {
+    for name in ["paper-square", "walk-type1", "walk-type2", "lawnmower-12", "mission-walk-star"] {
+        let s = Scenario::load(&examples().join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(s.name, name);
+    }
+    let lawn = Scenario::load(&examples().join("lawnmower-12.toml")).expect("loads");
+    assert_eq!(lawn.swarm.expect("swarm").offsets.len(), 12);
+    assert!(lawn.safety.is_some());
+}
+
+#[test]
+fn unknown_key_names_the_key_and_line() {
+    let err = parse("seed = 1\n[drone]\nomega = 3.0\nomegaa = 2.0\n").expect_err("unknown key");
+    let msg = err.to_string();
+    assert!(msg.contains("omegaa"), "{msg}");
+    assert!(msg.contains("line 4"), "{msg}");
+}
+
+#[test]
+fn nan_and_infinity_are_rejected_with_their_key() {
+    let (key, line, _) = invalid("[leader]\ngenerator = \"paper_square\"\n[formation]\noffsets = [[0.0, nan, 0.0]]\n");
+    assert_eq!((key.as_str(), line), ("formation.offsets[0][1]", 4));
+    let (key, line, _) = invalid("[gait]\nbeta_init_deg = inf\n");
+    assert_eq!((key.as_str(), line), ("gait.beta_init_deg", 2));
+}
+
+#[test]
+fn out_of_range_values_name_their_key() {
+    let base = "[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"circle\"\ncount = 3\nradius = 0.6\n";
+    let (key, line, msg) = invalid(&format!("{base}[drone]\nomega = -1.0\n"));
+    assert_eq!((key.as_str(), line), ("drone.omega", 8), "{msg}");
+    let (key, _, _) = invalid(&format!("{base}[controller]\nkind = \"impedance\"\nk_att = 1.0\n"));
+    assert_eq!(key, "controller.k_att");
+    let (key, _, _) = invalid("[gait]\ntype = 3\n");
+    assert_eq!(key, "gait.type");
+    let (key, _, _) = invalid("[gait]\nbeta_init_deg = 5.0\n");
+    assert_eq!(key, "gait.beta_init_deg");
+    let (key, _, _) = invalid("[leader]\ngenerator = \"line\"\nstart = [0.0, 0.0, 1.0]\n[formation]\nshape = \"circle\"\ncount = 2\nradius = 1.0\n");
+    assert_eq!(key, "leader.end");
+    let (key, _, _) = invalid("[leader]\ngenerator = \"paper_square\"\nlength = 3.0\n[formation]\noffsets = [[1.0, 0.0, 0.0]]\n");
+    assert_eq!(key, "leader.length");
+    let (key, _, _) = invalid("[leader]\ngenerator = \"spiral\"\n[formation]\noffsets = [[1.0, 0.0, 0.0]]\n");
+    assert_eq!(key, "leader.generator");
+}
+
+#[test]
+fn csv_trajectories_load_and_report_bad_lines() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let good = dir.path().join("mocap.csv");
+    std::fs::write(&good, "t,x,y,z,yaw\n0.0,0,0,1,0\n0.5,0.1,0,1,0.1\n1.0,0.2,0,1,0.2\n").expect("write");
+    let sc = dir.path().join("s.toml");
+    let toml = "[leader]\ngenerator = \"csv\"\npath = \"mocap.csv\"\n[formation]\noffsets = [[0.0, 1.0, 0.0]]\n";
+    std::fs::write(&sc, toml).expect("write");
+    let s = Scenario::load(&sc).expect("loads");
+    let leader = &s.swarm.expect("swarm").leader;
+    assert_eq!(leader.len(), 3);
+    assert!(leader.yaws().is_some());
+
+    std::fs::write(&good, "t,x,y,z\n0.0,0,0,1\n0.5,0.1,0,1\n0.4,0.2,0,1\n").expect("write");
+    match Scenario::load(&sc) {
+        Err(ScenarioError::Csv { line, message, .. }) => {
+            assert_eq!(line, 4, "{message}");
+            assert!(message.contains("increase"), "{message}");
+        }
+        other => panic!("expected a CSV error, got {other:?}"),
+    }
+    std::fs::write(&good, "0.0,0,0,1\n0.5,NaN,0,1\n").expect("write");
+    match Scenario::load(&sc) {
+        Err(ScenarioError::Csv { line, message, .. }) => assert_eq!(line, 2, "{message}"),
+        other => panic!("expected a CSV error, got {other:?}"),
+    }
+}
+
+#[test]
+fn shapes_make_the_expected_offsets() {
+    let s = parse("[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"grid\"\ncount = 5\ncolumns = 3\nspacing = 1.0\naltitude = 0.5\n").expect("ok");
+    let o = s.swarm.expect("swarm").offsets;
+    assert_eq!(o.len(), 5);
+    assert!(o.iter().all(|p| (p.z - 0.5).abs() < 1e-12));
+    // Pairwise at least one spacing apart.
+    for i in 0..o.len() {
+        for j in i + 1..o.len() {
+            assert!((o[i] - o[j]).norm() >= 1.0 - 1e-12);
+        }
+    }
+}
