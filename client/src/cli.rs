@@ -1,7 +1,10 @@
 //! The `swarmgear` command line: arguments (clap), the subcommands, and the mapping of every
 //! failure to an exit code (0 ok, 2 bad input, 3 infeasible, 4 cancelled, 1 internal error).
+//! A schedule that `execute` refuses (a limit broken, a bad option) is bad input (2); a safe stop
+//! on a run-time fault is 1, on Ctrl-C 4.
 
 mod bench;
+mod execute;
 mod place;
 mod reproduce;
 mod simulate;
@@ -80,6 +83,8 @@ pub enum Command {
     Reproduce(ReproduceArgs),
     /// Measure the headline speed figures on this machine.
     Bench(BenchArgs),
+    /// Execute schedules on servos and drones (or rehearse with --simulate, or --dry-run).
+    Execute(execute::ExecuteArgs),
 }
 
 /// A scenario run with outputs.
@@ -228,6 +233,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Place(a) => place::run(&a, rep),
         Command::Reproduce(a) => reproduce::run(&a, rep),
         Command::Bench(a) => bench::run(&a, rep),
+        Command::Execute(a) => execute::run(&a, rep),
     }
 }
 

@@ -217,3 +217,26 @@ fn bench_json_has_the_headline_figures() {
 fn help_documents_the_exit_codes() {
     bin().arg("--help").assert().success().stdout(predicate::str::contains("Exit codes").and(predicate::str::contains("3 infeasible")));
 }
+
+#[test]
+fn execute_dry_run_rehearsal_and_refusal() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let sc = dir.path().join("short.toml");
+    std::fs::write(
+        &sc,
+        "[leader]\ngenerator = \"line\"\nstart = [0.0, 0.0, 1.0]\nend = [0.3, 0.0, 1.0]\n[leader.profile]\ndwell = 0.1\n[formation]\nshape = \"circle\"\ncount = 2\nradius = 0.6\n",
+    )
+    .expect("write");
+    let out = dir.path().join("out");
+    bin().args(["simulate", sc.to_str().expect("utf8"), "--quiet", "--out"]).arg(&out).assert().success();
+    bin().arg("execute").arg(&out).arg("--dry-run").assert().success().stdout(predicate::str::contains("dry run"));
+    let v = json_stdout(bin().arg("execute").arg(&out).args(["--simulate", "--json"]));
+    assert_eq!(v["outcome"], "Completed");
+    assert!(v["setpoints_sent"].as_u64().expect("count") > 0);
+    // A setpoint moved 10 m in one period breaks the speed limit: refused before anything opens.
+    let path = out.join("drones.json");
+    let mut s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json");
+    s["tracks"][0]["position"][5][0] = serde_json::json!(10.0);
+    std::fs::write(&path, s.to_string()).expect("write");
+    bin().arg("execute").arg(&out).arg("--simulate").assert().code(2).stderr(predicate::str::contains("refused"));
+}
