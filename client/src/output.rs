@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule};
 
-
 /// Why an output could not be written.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
@@ -112,7 +111,8 @@ pub fn write_servo_schedule(dir: &Path, s: &ServoSchedule) -> Result<Vec<String>
 }
 
 fn csv_writer(path: &Path) -> Result<csv::Writer<std::fs::File>, OutputError> {
-    let f = std::fs::File::create(path).map_err(|source| OutputError::Io { path: path.to_owned(), source })?;
+    let f =
+        std::fs::File::create(path).map_err(|source| OutputError::Io { path: path.to_owned(), source })?;
     Ok(csv::Writer::from_writer(f))
 }
 

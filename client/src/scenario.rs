@@ -119,8 +119,10 @@ impl Scenario {
 
     /// Parse and validate scenario text; `path` names it in errors and anchors relative CSV paths.
     pub fn parse(text: &str, path: &Path) -> Result<Self, ScenarioError> {
-        let file: ScenarioFile = toml::from_str(text)
-            .map_err(|e| ScenarioError::Parse { path: path.to_owned(), message: e.to_string().trim_end().to_owned() })?;
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            path: path.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
         let locator = Locator::new(text);
         if let Some(bad) = locator.first_non_finite() {
             return Err(ScenarioError::Invalid {
@@ -140,7 +142,9 @@ impl Scenario {
 
     /// The swarm configuration or an error naming the missing sections.
     pub fn require_swarm(&self) -> Result<&SwarmConfig, ScenarioError> {
-        self.swarm.as_ref().ok_or_else(|| self.invalid("leader", "this command needs [leader] and [formation] sections"))
+        self.swarm
+            .as_ref()
+            .ok_or_else(|| self.invalid("leader", "this command needs [leader] and [formation] sections"))
     }
 
     /// The walk set-up or an error naming the missing section.
@@ -149,7 +153,12 @@ impl Scenario {
     }
 }
 
-pub(crate) fn invalid_at(locator: &Locator, path: &Path, key: &str, message: impl Into<String>) -> ScenarioError {
+pub(crate) fn invalid_at(
+    locator: &Locator,
+    path: &Path,
+    key: &str,
+    message: impl Into<String>,
+) -> ScenarioError {
     ScenarioError::Invalid {
         path: path.to_owned(),
         key: key.to_owned(),

@@ -47,7 +47,9 @@ fn svg_texts(path: &Path) -> Vec<String> {
     loop {
         match reader.read_event().expect("well-formed XML") {
             quick_xml::events::Event::Start(e) if e.name().as_ref() == b"svg" => saw_svg = true,
-            quick_xml::events::Event::Text(t) => texts.push(String::from_utf8_lossy(t.as_ref()).trim().to_owned()),
+            quick_xml::events::Event::Text(t) => {
+                texts.push(String::from_utf8_lossy(t.as_ref()).trim().to_owned())
+            }
             quick_xml::events::Event::Eof => break,
             _ => {}
         }
@@ -69,11 +71,15 @@ fn simulate_paper_square_writes_result_schedules_and_plots() {
         .assert()
         .success()
         .stdout(predicate::str::contains("paper-square").and(predicate::str::contains("path error")));
-    let result: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).expect("result")).expect("json");
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).expect("result"))
+            .expect("json");
     assert_eq!(result["meta"]["command"], "simulate");
     assert_eq!(result["result"]["swarm"]["steps"], 857);
     assert!((result["parameters"]["impedance.k"].as_f64().expect("k") - 20.88).abs() < 1e-12);
-    let drones: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("drones.json")).expect("drones")).expect("json");
+    let drones: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("drones.json")).expect("drones"))
+            .expect("json");
     assert_eq!(drones["tracks"].as_array().expect("tracks").len(), 3);
     let csv = std::fs::read_to_string(out.join("drones.csv")).expect("csv");
     assert!(csv.starts_with("follower,system_id,t,x,y,z,vx,vy,vz"));
@@ -85,9 +91,16 @@ fn simulate_paper_square_writes_result_schedules_and_plots() {
 fn svg_plot_is_xml_with_the_series_names() {
     let dir = tempfile::tempdir().expect("tempdir");
     let svg = dir.path().join("square.svg");
-    bin().args(["simulate", examples().join("paper-square.toml").to_str().expect("utf8"), "--quiet", "--plot"]).arg(&svg).assert().success().stdout("");
+    bin()
+        .args(["simulate", examples().join("paper-square.toml").to_str().expect("utf8"), "--quiet", "--plot"])
+        .arg(&svg)
+        .assert()
+        .success()
+        .stdout("");
     let texts = svg_texts(&svg);
-    for name in ["leader", "follower 1", "anchor 3", "error follower 2", "leader speed", "mean follower speed"] {
+    for name in
+        ["leader", "follower 1", "anchor 3", "error follower 2", "leader speed", "mean follower speed"]
+    {
         assert!(texts.iter().any(|t| t == name), "series {name} missing in {texts:?}");
     }
 }
@@ -98,10 +111,18 @@ fn walks_write_servo_schedules_and_foot_plots() {
     for example in ["walk-type1.toml", "walk-type2.toml"] {
         let out = dir.path().join(example);
         let svg = dir.path().join(format!("{example}.svg"));
-        let v = json_stdout(bin().args(["simulate", examples().join(example).to_str().expect("utf8"), "--json", "--out"]).arg(&out).arg("--plot").arg(&svg));
+        let v = json_stdout(
+            bin()
+                .args(["simulate", examples().join(example).to_str().expect("utf8"), "--json", "--out"])
+                .arg(&out)
+                .arg("--plot")
+                .arg(&svg),
+        );
         let walk = &v["result"]["walk"];
         assert!(walk["distance_m"].as_f64().expect("distance") >= 1.0, "{walk}");
-        let servos: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("servos.json")).expect("servos")).expect("json");
+        let servos: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("servos.json")).expect("servos"))
+                .expect("json");
         assert_eq!(servos["tracks"].as_array().expect("tracks").len(), 12);
         let texts = svg_texts(&svg);
         for name in ["foot leg 0", "foot leg 3", "body path"] {
@@ -113,10 +134,23 @@ fn walks_write_servo_schedules_and_foot_plots() {
 #[test]
 fn mission_and_lawnmower_simulate() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let v = json_stdout(bin().args(["simulate", examples().join("mission-walk-star.toml").to_str().expect("utf8"), "--json", "--out"]).arg(dir.path().join("m")));
+    let v = json_stdout(
+        bin()
+            .args([
+                "simulate",
+                examples().join("mission-walk-star.toml").to_str().expect("utf8"),
+                "--json",
+                "--out",
+            ])
+            .arg(dir.path().join("m")),
+    );
     assert!(v["result"]["swarm"].is_object() && v["result"]["walk"].is_object());
     assert!(dir.path().join("m/servos.csv").exists() && dir.path().join("m/drones.csv").exists());
-    let v = json_stdout(bin().args(["simulate", examples().join("lawnmower-12.toml").to_str().expect("utf8"), "--json"]));
+    let v = json_stdout(bin().args([
+        "simulate",
+        examples().join("lawnmower-12.toml").to_str().expect("utf8"),
+        "--json",
+    ]));
     assert_eq!(v["result"]["swarm"]["per_drone"].as_array().expect("drones").len(), 12);
     assert_eq!(v["result"]["safety_filter"], true);
     // The QP filter keeps the 0.3 m separation (with its tracking margin) between followers.
@@ -127,9 +161,15 @@ fn mission_and_lawnmower_simulate() {
 fn tune_formation_small_budget() {
     let dir = tempfile::tempdir().expect("tempdir");
     let sc = variant(dir.path(), "paper-square.toml", "");
-    let text = std::fs::read_to_string(&sc).expect("read").replace("evaluations = 200", "evaluations = 16\nstarts = 2\nreference_evaluations = 5");
+    let text = std::fs::read_to_string(&sc)
+        .expect("read")
+        .replace("evaluations = 200", "evaluations = 16\nstarts = 2\nreference_evaluations = 5");
     std::fs::write(&sc, text).expect("write");
-    let v = json_stdout(bin().args(["tune", "formation", sc.to_str().expect("utf8"), "--json", "--out"]).arg(dir.path().join("t")));
+    let v = json_stdout(
+        bin()
+            .args(["tune", "formation", sc.to_str().expect("utf8"), "--json", "--out"])
+            .arg(dir.path().join("t")),
+    );
     assert_eq!(v["meta"]["command"], "tune formation");
     let zeta = v["parameters"]["impedance.zeta"].as_f64().expect("zeta");
     assert!((zeta - 1.0).abs() < 1e-6, "ζ = 1 by construction, got {zeta}");
@@ -145,11 +185,23 @@ fn tune_formation_small_budget() {
 fn tune_gait_and_mission_small_budget() {
     let dir = tempfile::tempdir().expect("tempdir");
     let gait = dir.path().join("g.toml");
-    std::fs::write(&gait, "[gait]\ntype = 2\ndistance = 0.4\n[tune]\nevaluations = 6\nstarts = 1\ngaits = [2]\n").expect("write");
-    let v = json_stdout(bin().args(["tune", "gait", gait.to_str().expect("utf8"), "--json", "--out"]).arg(dir.path().join("g")));
+    std::fs::write(
+        &gait,
+        "[gait]\ntype = 2\ndistance = 0.4\n[tune]\nevaluations = 6\nstarts = 1\ngaits = [2]\n",
+    )
+    .expect("write");
+    let v = json_stdout(
+        bin()
+            .args(["tune", "gait", gait.to_str().expect("utf8"), "--json", "--out"])
+            .arg(dir.path().join("g")),
+    );
     assert!(v["result"]["best"].is_object());
     assert!(dir.path().join("g/servos.csv").exists());
-    let mission = variant(dir.path(), "mission-walk-star.toml", "[tune]\nevaluations = 6\nstarts = 1\ngaits = [2]\nreference_evaluations = 0\n");
+    let mission = variant(
+        dir.path(),
+        "mission-walk-star.toml",
+        "[tune]\nevaluations = 6\nstarts = 1\ngaits = [2]\nreference_evaluations = 0\n",
+    );
     let text = std::fs::read_to_string(&mission).expect("read").replace("distance = 1.0", "distance = 0.4");
     std::fs::write(&mission, text).expect("write");
     let v = json_stdout(bin().args(["tune", "mission", mission.to_str().expect("utf8"), "--json"]));
@@ -158,7 +210,11 @@ fn tune_gait_and_mission_small_budget() {
 
 #[test]
 fn place_solves_and_infeasible_exits_3() {
-    let v = json_stdout(bin().args(["place", examples().join("lawnmower-12.toml").to_str().expect("utf8"), "--json"]));
+    let v = json_stdout(bin().args([
+        "place",
+        examples().join("lawnmower-12.toml").to_str().expect("utf8"),
+        "--json",
+    ]));
     let sep = v["result"]["placement"]["min_separation"].as_f64().expect("sep");
     assert!(sep >= 0.6 - 1e-6, "{sep}");
     let dir = tempfile::tempdir().expect("tempdir");
@@ -168,7 +224,11 @@ fn place_solves_and_infeasible_exits_3() {
         "[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"circle\"\ncount = 3\nradius = 0.6\n[place]\nmax_range = 0.5\naltitude = [3.0, 4.0]\n",
     )
     .expect("write");
-    bin().args(["place", sc.to_str().expect("utf8")]).assert().code(3).stderr(predicate::str::contains("infeasible"));
+    bin()
+        .args(["place", sc.to_str().expect("utf8")])
+        .assert()
+        .code(3)
+        .stderr(predicate::str::contains("infeasible"));
 }
 
 #[test]
@@ -176,28 +236,58 @@ fn bad_files_exit_2_with_key_and_line() {
     let dir = tempfile::tempdir().expect("tempdir");
     let sc = dir.path().join("bad.toml");
     std::fs::write(&sc, "[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"circle\"\ncount = 3\nradius = 0.6\nradiuss = 1.0\n").expect("write");
-    bin().args(["simulate", sc.to_str().expect("utf8")]).assert().code(2).stderr(predicate::str::contains("radiuss").and(predicate::str::contains("line 7")));
-    std::fs::write(&sc, "[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"circle\"\ncount = 3\nradius = nan\n").expect("write");
-    bin().args(["simulate", sc.to_str().expect("utf8")]).assert().code(2).stderr(predicate::str::contains("formation.radius").and(predicate::str::contains("line 6")));
+    bin()
+        .args(["simulate", sc.to_str().expect("utf8")])
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("radiuss").and(predicate::str::contains("line 7")));
+    std::fs::write(
+        &sc,
+        "[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"circle\"\ncount = 3\nradius = nan\n",
+    )
+    .expect("write");
+    bin()
+        .args(["simulate", sc.to_str().expect("utf8")])
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("formation.radius").and(predicate::str::contains("line 6")));
     let csv = dir.path().join("t.csv");
     std::fs::write(&csv, "t,x,y,z\n0,0,0,1\n1,1,0,1\n1,2,0,1\n").expect("write");
-    std::fs::write(&sc, "[leader]\ngenerator = \"csv\"\npath = \"t.csv\"\n[formation]\noffsets = [[0.0, 1.0, 0.0]]\n").expect("write");
-    bin().args(["simulate", sc.to_str().expect("utf8")]).assert().code(2).stderr(predicate::str::contains("t.csv, line 4"));
+    std::fs::write(
+        &sc,
+        "[leader]\ngenerator = \"csv\"\npath = \"t.csv\"\n[formation]\noffsets = [[0.0, 1.0, 0.0]]\n",
+    )
+    .expect("write");
+    bin()
+        .args(["simulate", sc.to_str().expect("utf8")])
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("t.csv, line 4"));
     bin().args(["simulate", dir.path().join("missing.toml").to_str().expect("utf8")]).assert().code(2);
-    bin().args(["simulate", "--plot", "x.gif", examples().join("paper-square.toml").to_str().expect("utf8")]).assert().code(2);
+    bin()
+        .args(["simulate", "--plot", "x.gif", examples().join("paper-square.toml").to_str().expect("utf8")])
+        .assert()
+        .code(2);
     bin().args(["frobnicate"]).assert().code(2);
-    bin().args(["--server", "http://127.0.0.1:1", "simulate", examples().join("paper-square.toml").to_str().expect("utf8")]).assert().code(2);
+    bin()
+        .args([
+            "--server",
+            "http://127.0.0.1:1",
+            "simulate",
+            examples().join("paper-square.toml").to_str().expect("utf8"),
+        ])
+        .assert()
+        .code(2);
 }
 
 #[test]
 fn reproduce_prints_the_tables_and_writes_plots() {
     let dir = tempfile::tempdir().expect("tempdir");
-    bin()
-        .args(["reproduce", "--trials", "1", "--out"])
-        .arg(dir.path())
-        .assert()
-        .success()
-        .stdout(predicate::str::contains("Table II").and(predicate::str::contains("Table VI")).and(predicate::str::contains("0.027 /")));
+    bin().args(["reproduce", "--trials", "1", "--out"]).arg(dir.path()).assert().success().stdout(
+        predicate::str::contains("Table II")
+            .and(predicate::str::contains("Table VI"))
+            .and(predicate::str::contains("0.027 /")),
+    );
     let md = std::fs::read_to_string(dir.path().join("report.md")).expect("report");
     assert!(md.contains("| Impedance, star |"));
     assert_png(&dir.path().join("square-star.png"));
@@ -207,7 +297,13 @@ fn reproduce_prints_the_tables_and_writes_plots() {
 #[test]
 fn bench_json_has_the_headline_figures() {
     let v = json_stdout(bin().args(["bench", "--repeat", "1", "--json"]));
-    for key in ["paper_square_steps_per_s", "ring100_steps_per_s", "safety_filter_us_per_step", "walker_1m_type2_ms", "formation_tuning_200_evals_s"] {
+    for key in [
+        "paper_square_steps_per_s",
+        "ring100_steps_per_s",
+        "safety_filter_us_per_step",
+        "walker_1m_type2_ms",
+        "formation_tuning_200_evals_s",
+    ] {
         assert!(v.get(key).is_some(), "{key} missing in {v}");
     }
     assert!(v["paper_square_steps_per_s"].as_f64().expect("number") > 0.0);
@@ -215,7 +311,11 @@ fn bench_json_has_the_headline_figures() {
 
 #[test]
 fn help_documents_the_exit_codes() {
-    bin().arg("--help").assert().success().stdout(predicate::str::contains("Exit codes").and(predicate::str::contains("3 infeasible")));
+    bin()
+        .arg("--help")
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("Exit codes").and(predicate::str::contains("3 infeasible")));
 }
 
 #[test]
@@ -229,14 +329,27 @@ fn execute_dry_run_rehearsal_and_refusal() {
     .expect("write");
     let out = dir.path().join("out");
     bin().args(["simulate", sc.to_str().expect("utf8"), "--quiet", "--out"]).arg(&out).assert().success();
-    bin().arg("execute").arg(&out).arg("--dry-run").assert().success().stdout(predicate::str::contains("dry run"));
+    bin()
+        .arg("execute")
+        .arg(&out)
+        .arg("--dry-run")
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("dry run"));
     let v = json_stdout(bin().arg("execute").arg(&out).args(["--simulate", "--json"]));
     assert_eq!(v["outcome"], "Completed");
     assert!(v["setpoints_sent"].as_u64().expect("count") > 0);
-    // A setpoint moved 10 m in one period breaks the speed limit: refused before anything opens.
+    // A 10 m/s setpoint velocity breaks the 1 m/s limit: refused before anything opens.
     let path = out.join("drones.json");
-    let mut s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json");
-    s["tracks"][0]["position"][5][0] = serde_json::json!(10.0);
+    let mut s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).expect("read")).expect("json");
+    s["tracks"][0]["velocity"][5][0] = serde_json::json!(10.0);
     std::fs::write(&path, s.to_string()).expect("write");
-    bin().arg("execute").arg(&out).arg("--simulate").assert().code(2).stderr(predicate::str::contains("refused"));
+    bin()
+        .arg("execute")
+        .arg(&out)
+        .arg("--simulate")
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("refused"));
 }

@@ -9,7 +9,7 @@ use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::PassThrough;
 use swarmgear_model::gait::GaitParams;
 use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{Controller, SwarmConfig, Simulator};
+use swarmgear_model::swarm::{Controller, Simulator, SwarmConfig};
 use swarmgear_model::topology::Topology;
 use swarmgear_model::walker::{WalkerConfig, simulate_walk_metrics};
 use swarmgear_optimizer::formation::{FormationRequest, tune_formation};
@@ -64,7 +64,10 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     }
     let bar = rep.progress(5, "bench");
     let star = |n| Topology::star(n).map_err(|e| CliError::input("topology", e));
-    let square = SwarmConfig::paper_square(Controller::Impedance { params: ImpedanceParams::default(), topology: star(3)? });
+    let square = SwarmConfig::paper_square(Controller::Impedance {
+        params: ImpedanceParams::default(),
+        topology: star(3)?,
+    });
     let mut sim = Simulator::new(&square).map_err(swarm_error)?;
     let steps = sim.steps() as f64;
     let t_square = time(args.repeat, || sim.run_metrics(&mut PassThrough).map(|_| ()).map_err(swarm_error))?;
@@ -80,28 +83,37 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     let ring_topology = Topology::ring(n).map_err(|e| CliError::input("topology", e))?;
     let ring = SwarmConfig {
         offsets,
-        ..SwarmConfig::paper_square(Controller::Impedance { params: ImpedanceParams::default(), topology: ring_topology })
+        ..SwarmConfig::paper_square(Controller::Impedance {
+            params: ImpedanceParams::default(),
+            topology: ring_topology,
+        })
     };
     let mut ring_sim = Simulator::new(&ring).map_err(swarm_error)?;
     let ring_steps = ring_sim.steps() as f64;
-    let t_ring = time(args.repeat, || ring_sim.run_metrics(&mut PassThrough).map(|_| ()).map_err(swarm_error))?;
+    let t_ring =
+        time(args.repeat, || ring_sim.run_metrics(&mut PassThrough).map(|_| ()).map_err(swarm_error))?;
     bar.inc(1);
 
     let t_filter = time(args.repeat, || {
-        let mut f = SafetyFilter::new(SafetyFilterSettings::default()).map_err(|e| CliError::input("safety filter", e))?;
+        let mut f = SafetyFilter::new(SafetyFilterSettings::default())
+            .map_err(|e| CliError::input("safety filter", e))?;
         sim.run_metrics(&mut f).map(|_| ()).map_err(swarm_error)
     })?;
     bar.inc(1);
 
     let walker = WalkerConfig::default();
-    let gait = GaitParams::paper_type2().covering(&walker.robot, 1.0).map_err(|e| CliError::input("gait", e))?;
-    let t_walk = time(args.repeat, || simulate_walk_metrics(&walker, &gait).map(|_| ()).map_err(|e| CliError::input("walk", e)))?;
+    let gait =
+        GaitParams::paper_type2().covering(&walker.robot, 1.0).map_err(|e| CliError::input("gait", e))?;
+    let t_walk = time(args.repeat, || {
+        simulate_walk_metrics(&walker, &gait).map(|_| ()).map_err(|e| CliError::input("walk", e))
+    })?;
     bar.inc(1);
 
     let mut request = FormationRequest::default();
     request.budget.reference_evaluations = 0;
     let t = Instant::now();
-    let tuned = tune_formation(&request, None, RunControl::default()).map_err(|e| CliError::input("formation tuning", e))?;
+    let tuned = tune_formation(&request, None, RunControl::default())
+        .map_err(|e| CliError::input("formation tuning", e))?;
     let t_tune = t.elapsed().as_secs_f64();
     bar.finish_and_clear();
 
@@ -118,9 +130,19 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     rep.say(format!("paper-square        {:>12.0} steps/s", report.paper_square_steps_per_s));
-    rep.say(format!("ring of 100         {:>12.0} steps/s ({:.0} follower-steps/s)", report.ring100_steps_per_s, report.ring100_follower_steps_per_s));
+    rep.say(format!(
+        "ring of 100         {:>12.0} steps/s ({:.0} follower-steps/s)",
+        report.ring100_steps_per_s, report.ring100_follower_steps_per_s
+    ));
     rep.say(format!("QP safety filter    {:>12.1} µs/step", report.safety_filter_us_per_step));
     rep.say(format!("walker, 1 m type 2  {:>12.2} ms", report.walker_1m_type2_ms));
-    rep.say(format!("formation tuning    {:>12.2} s ({} evaluations)", report.formation_tuning_200_evals_s, report.formation_tuning_evaluations));
-    rep.emit(&serde_json::to_value(&report).map_err(|e| CliError::Model { context: "bench".into(), message: e.to_string(), bad_input: false })?)
+    rep.say(format!(
+        "formation tuning    {:>12.2} s ({} evaluations)",
+        report.formation_tuning_200_evals_s, report.formation_tuning_evaluations
+    ));
+    rep.emit(&serde_json::to_value(&report).map_err(|e| CliError::Model {
+        context: "bench".into(),
+        message: e.to_string(),
+        bad_input: false,
+    })?)
 }

@@ -12,7 +12,9 @@ use serde::de::DeserializeOwned;
 use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule};
 
 use super::{CliError, Reporter};
-use crate::hardware::{self, Backend, ExecuteOptions, Fault, HardwareError, RunOutcome, ServoAbortAction, TelemetryFormat};
+use crate::hardware::{
+    self, Backend, ExecuteOptions, Fault, HardwareError, RunOutcome, ServoAbortAction, TelemetryFormat,
+};
 
 /// `execute` options.
 #[derive(Debug, Clone, Args)]
@@ -64,8 +66,10 @@ pub enum AbortArg {
 }
 
 fn read<T: DeserializeOwned>(path: &Path) -> Result<T, CliError> {
-    let text = std::fs::read_to_string(path).map_err(|e| CliError::Usage(format!("cannot read {}: {e}", path.display())))?;
-    serde_json::from_str(&text).map_err(|e| CliError::Usage(format!("{}: not a schedule: {e}", path.display())))
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::Usage(format!("cannot read {}: {e}", path.display())))?;
+    serde_json::from_str(&text)
+        .map_err(|e| CliError::Usage(format!("{}: not a schedule: {e}", path.display())))
 }
 
 pub(super) fn run(args: &ExecuteArgs, rep: Reporter) -> Result<(), CliError> {
@@ -102,21 +106,31 @@ pub(super) fn run(args: &ExecuteArgs, rep: Reporter) -> Result<(), CliError> {
             flag.store(true, Ordering::SeqCst);
         }
     });
-    let summary = hardware::execute(servos.as_ref(), drones.as_ref(), &options, &abort).map_err(|e| match e {
-        HardwareError::Refused(_) | HardwareError::BadServoTrack { .. } | HardwareError::InvalidOption { .. } | HardwareError::NothingToRun => {
-            CliError::Usage(e.to_string())
-        }
-        other => CliError::Model { context: "execute".into(), message: other.to_string(), bad_input: false },
-    })?;
+    let summary =
+        hardware::execute(servos.as_ref(), drones.as_ref(), &options, &abort).map_err(|e| match e {
+            HardwareError::Refused(_)
+            | HardwareError::BadServoTrack { .. }
+            | HardwareError::InvalidOption { .. }
+            | HardwareError::NothingToRun => CliError::Usage(e.to_string()),
+            other => {
+                CliError::Model { context: "execute".into(), message: other.to_string(), bad_input: false }
+            }
+        })?;
     if !args.dry_run {
         rep.say(summary.to_string());
     }
-    rep.emit(&serde_json::to_value(&summary).map_err(|e| CliError::Model { context: "summary".into(), message: e.to_string(), bad_input: false })?)?;
+    rep.emit(&serde_json::to_value(&summary).map_err(|e| CliError::Model {
+        context: "summary".into(),
+        message: e.to_string(),
+        bad_input: false,
+    })?)?;
     match &summary.outcome {
         RunOutcome::Completed | RunOutcome::DryRun => Ok(()),
         RunOutcome::SafeStopped { cause: Fault::UserAbort, .. } => Err(CliError::Cancelled),
-        RunOutcome::SafeStopped { cause, at_s, .. } => {
-            Err(CliError::Model { context: "execute".into(), message: format!("safe stop at t = {at_s:.3} s: {cause}"), bad_input: false })
-        }
+        RunOutcome::SafeStopped { cause, at_s, .. } => Err(CliError::Model {
+            context: "execute".into(),
+            message: format!("safe stop at t = {at_s:.3} s: {cause}"),
+            bad_input: false,
+        }),
     }
 }

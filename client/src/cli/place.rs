@@ -33,7 +33,8 @@ pub(super) fn run(args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
         None => swarm.leader.positions()[0],
     };
     let start = Instant::now();
-    let outcome = place_slots(leader, &swarm.offsets, &sc.place).map_err(|e| CliError::input("slot placement", e))?;
+    let outcome =
+        place_slots(leader, &swarm.offsets, &sc.place).map_err(|e| CliError::input("slot placement", e))?;
     let solved = match outcome {
         PlacementOutcome::Solved(s) => s,
         PlacementOutcome::Infeasible { constraint_sets } => {
@@ -55,7 +56,14 @@ pub(super) fn run(args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
     for (i, (o, t)) in offsets.iter().zip(&swarm.offsets).enumerate() {
         rep.say(format!(
             "  follower {}: [{:.3}, {:.3}, {:.3}] (template [{:.3}, {:.3}, {:.3}], moved {:.3} m)",
-            i + 1, o.x, o.y, o.z, t.x, t.y, t.z, (o - t).norm()
+            i + 1,
+            o.x,
+            o.y,
+            o.z,
+            t.x,
+            t.y,
+            t.z,
+            (o - t).norm()
         ));
     }
     rep.say(format!(
@@ -71,10 +79,19 @@ pub(super) fn run(args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
         offsets,
         objective: solved.objective,
     };
-    let full = RunResult { meta: meta("place", &sc, elapsed), parameters: Default::default(), result, files: vec![] };
+    let full = RunResult {
+        meta: meta("place", &sc, elapsed),
+        parameters: Default::default(),
+        result,
+        files: vec![],
+    };
     if let Some(dir) = &args.out {
         output::ensure_dir(dir)?;
         output::write_json(&dir.join("result.json"), &full)?;
     }
-    rep.emit(&serde_json::to_value(&full).map_err(|e| CliError::Model { context: "result".into(), message: e.to_string(), bad_input: false })?)
+    rep.emit(&serde_json::to_value(&full).map_err(|e| CliError::Model {
+        context: "result".into(),
+        message: e.to_string(),
+        bad_input: false,
+    })?)
 }

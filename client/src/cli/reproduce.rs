@@ -26,7 +26,7 @@ use swarmgear_model::trajectory::Trajectory;
 use swarmgear_model::walker::{WalkResult, WalkerConfig, simulate_walk};
 
 use super::simulate::swarm_error;
-use super::{CliError, ReproduceArgs, Reporter};
+use super::{CliError, Reporter, ReproduceArgs};
 use crate::output;
 
 /// The one parameter set every experiment uses.
@@ -112,17 +112,31 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
     let mut delays = Vec::new();
     for (label, topo, p2, p3) in controllers {
         let controller = match topo {
-            Some(t) => Controller::Impedance { params: model.impedance, topology: t.map_err(|e| CliError::input(label, e))? },
+            Some(t) => Controller::Impedance {
+                params: model.impedance,
+                topology: t.map_err(|e| CliError::input(label, e))?,
+            },
             None => Controller::Apf(model.apf),
         };
         let mut acc = [0.0; 6];
         let mut anchor = [0.0; 4];
         let mut delay = 0.0;
         for trial in 1..=args.trials {
-            let cfg = SwarmConfig { drone: model.drone, seed: u64::from(trial), ..SwarmConfig::paper_square(controller.clone()) };
+            let cfg = SwarmConfig {
+                drone: model.drone,
+                seed: u64::from(trial),
+                ..SwarmConfig::paper_square(controller.clone())
+            };
             let run = simulate(&cfg, &mut PassThrough).map_err(swarm_error)?;
             let m = &run.metrics;
-            let v = [m.path.mean_abs.x, m.path.mean_abs.y, m.path.max_abs.x, m.path.max_abs.y, m.max_speed, m.mean_speed];
+            let v = [
+                m.path.mean_abs.x,
+                m.path.mean_abs.y,
+                m.path.max_abs.x,
+                m.path.max_abs.y,
+                m.max_speed,
+                m.mean_speed,
+            ];
             for (a, x) in acc.iter_mut().zip(v) {
                 *a += x / f64::from(args.trials);
             }
@@ -133,7 +147,7 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
             delay += m.response_delay.unwrap_or(f64::NAN) / f64::from(args.trials);
             leader_speed = [m.leader_max_speed, m.leader_mean_speed];
             if trial == 1 {
-                plots.push((format!("square-{}", slug(label)), Plot::Swarm(run)));
+                plots.push((format!("square-{}", slug(label)), Plot::Swarm(Box::new(run))));
             }
             bar.inc(1);
         }
@@ -142,10 +156,18 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
         t2b.push(Row { label: label.into(), paper: p2.map(Some).to_vec(), simulated: anchor.to_vec() });
         t3.push(Row { label: label.into(), paper: p3.map(Some).to_vec(), simulated: acc[4..].to_vec() });
     }
-    t3.push(Row { label: "Ground truth (leader)".into(), paper: vec![Some(0.65), Some(0.18)], simulated: leader_speed.to_vec() });
+    t3.push(Row {
+        label: "Ground truth (leader)".into(),
+        paper: vec![Some(0.65), Some(0.18)],
+        simulated: leader_speed.to_vec(),
+    });
     let delay_rows = delays
         .iter()
-        .map(|(l, d)| Row { label: (*l).into(), paper: vec![if l.starts_with("Imp") { Some(1.3) } else { None }], simulated: vec![*d] })
+        .map(|(l, d)| Row {
+            label: (*l).into(),
+            paper: vec![if l.starts_with("Imp") { Some(1.3) } else { None }],
+            simulated: vec![*d],
+        })
         .collect();
 
     // Table IV: type-2 walks of 1 m at β_init 30° and 45°.
@@ -175,12 +197,22 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
         let paper = paper4.get(trial as usize - 1).map_or(vec![None; 4], |p| p.1.map(Some).to_vec());
         t4.push(Row { label: format!("Trial {trial}"), paper, simulated: v.to_vec() });
     }
-    t4.push(Row { label: "Overall".into(), paper: [0.027, 0.021, 0.104, 0.048].map(Some).to_vec(), simulated: overall.to_vec() });
+    t4.push(Row {
+        label: "Overall".into(),
+        paper: [0.027, 0.021, 0.104, 0.048].map(Some).to_vec(),
+        simulated: overall.to_vec(),
+    });
 
     // Tables V and VI: walking leader (type 1, type 2) + star formation over 1 m.
     let paper56 = [
-        (1u8, [[0.033, 0.090], [0.029, 0.066], [0.049, 0.112], [0.059, 0.129], [0.046, 0.129], [0.039, 0.129]]),
-        (2u8, [[0.022, 0.053], [0.026, 0.072], [0.049, 0.104], [0.055, 0.131], [0.043, 0.131], [0.033, 0.131]]),
+        (
+            1u8,
+            [[0.033, 0.090], [0.029, 0.066], [0.049, 0.112], [0.059, 0.129], [0.046, 0.129], [0.039, 0.129]],
+        ),
+        (
+            2u8,
+            [[0.022, 0.053], [0.026, 0.072], [0.049, 0.104], [0.055, 0.131], [0.043, 0.131], [0.033, 0.131]],
+        ),
     ];
     let mut t56 = Vec::new();
     for (gait, paper) in paper56 {
@@ -194,18 +226,28 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
                 a[1] += x[1] / f64::from(args.trials);
             }
             if trial == 1 {
-                plots.push((format!("swarm-gait{gait}"), Plot::Swarm(run)));
+                plots.push((format!("swarm-gait{gait}"), Plot::Swarm(Box::new(run))));
             }
             bar.inc(1);
         }
-        let labels = ["Leader drone", "Follower drone 1", "Follower drone 2", "Follower drone 3", "Followers overall", "Overall"];
+        let labels = [
+            "Leader drone",
+            "Follower drone 1",
+            "Follower drone 2",
+            "Follower drone 3",
+            "Followers overall",
+            "Overall",
+        ];
         let rows = labels
             .iter()
             .zip(paper.iter().zip(acc))
             .map(|(l, (p, s))| Row { label: (*l).into(), paper: p.map(Some).to_vec(), simulated: s.to_vec() })
             .collect();
         t56.push(Table {
-            title: format!("Table {} — positional error of the swarm, gait type {gait}, star formation", if gait == 1 { "V" } else { "VI" }),
+            title: format!(
+                "Table {} — positional error of the swarm, gait type {gait}, star formation",
+                if gait == 1 { "V" } else { "VI" }
+            ),
             columns: vec!["RMSE, m".into(), "Max error, m".into()],
             rows,
         });
@@ -219,7 +261,9 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
             rows: t2,
         },
         Table {
-            title: "Table II, read as the error against the anchor (timing included: the trailing lag counts)".into(),
+            title:
+                "Table II, read as the error against the anchor (timing included: the trailing lag counts)"
+                    .into(),
             columns: vec!["mean x, m".into(), "mean y, m".into(), "max x, m".into(), "max y, m".into()],
             rows: t2b,
         },
@@ -228,10 +272,19 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
             columns: vec!["max v, m/s".into(), "mean v, m/s".into()],
             rows: t3,
         },
-        Table { title: "Response delay of the mean follower speed (paper: 1.3 s for impedance)".into(), columns: vec!["delay, s".into()], rows: delay_rows },
+        Table {
+            title: "Response delay of the mean follower speed (paper: 1.3 s for impedance)".into(),
+            columns: vec!["delay, s".into()],
+            rows: delay_rows,
+        },
         Table {
             title: "Table IV — crosstrack error of 1 m type-2 walks".into(),
-            columns: vec!["mean β=30°, m".into(), "mean β=45°, m".into(), "max β=30°, m".into(), "max β=45°, m".into()],
+            columns: vec![
+                "mean β=30°, m".into(),
+                "mean β=45°, m".into(),
+                "max β=30°, m".into(),
+                "max β=45°, m".into(),
+            ],
             rows: t4,
         },
     ];
@@ -241,18 +294,23 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
     rep.say(&md);
     if let Some(dir) = &args.out {
         output::ensure_dir(dir)?;
-        std::fs::write(dir.join("report.md"), &md).map_err(|source| output::OutputError::Io { path: dir.join("report.md"), source })?;
+        std::fs::write(dir.join("report.md"), &md)
+            .map_err(|source| output::OutputError::Io { path: dir.join("report.md"), source })?;
         output::write_json(&dir.join("report.json"), &report)?;
         for (name, plot) in &plots {
             write_plot(dir, name, plot, &model)?;
         }
         rep.say(format!("wrote {} (report.md, report.json, {} plots)", dir.display(), plots.len()));
     }
-    rep.emit(&serde_json::to_value(&report).map_err(|e| CliError::Model { context: "report".into(), message: e.to_string(), bad_input: false })?)
+    rep.emit(&serde_json::to_value(&report).map_err(|e| CliError::Model {
+        context: "report".into(),
+        message: e.to_string(),
+        bad_input: false,
+    })?)
 }
 
 enum Plot {
-    Swarm(SwarmRun),
+    Swarm(Box<SwarmRun>),
     Walk(Box<WalkResult>),
 }
 
@@ -276,15 +334,18 @@ fn walk(model: &ModelSet, gait: u8, beta_deg: f64, seed: u64) -> Result<WalkResu
     let params = GaitParams { beta_init_rad: beta_deg.to_radians(), ..base }
         .covering(&cfg.robot, 1.0)
         .map_err(|e| CliError::input("1 m walk", e))?;
-    simulate_walk(&cfg, &params).map_err(|e| CliError::input(format!("1 m walk, gait type {gait}, β_init {beta_deg}°"), e))
+    simulate_walk(&cfg, &params)
+        .map_err(|e| CliError::input(format!("1 m walk, gait type {gait}, β_init {beta_deg}°"), e))
 }
 
 /// Star formation on the paper's triangle, flying `walk_altitude_m` above the walking body.
 fn walk_swarm(model: &ModelSet, w: &WalkResult, seed: u64) -> Result<SwarmRun, CliError> {
     let times = w.body.iter().map(|b| b.t).collect();
     let positions = w.body.iter().map(|b| b.position).collect();
-    let leader = Trajectory::from_parts(times, positions, None).map_err(|e| CliError::input("walk trajectory", e))?;
-    let offsets = paper_square_offsets().into_iter().map(|o| o + Vec3::new(0.0, 0.0, model.walk_altitude_m)).collect();
+    let leader =
+        Trajectory::from_parts(times, positions, None).map_err(|e| CliError::input("walk trajectory", e))?;
+    let offsets =
+        paper_square_offsets().into_iter().map(|o| o + Vec3::new(0.0, 0.0, model.walk_altitude_m)).collect();
     let cfg = SwarmConfig {
         leader,
         offsets,
@@ -323,7 +384,14 @@ fn markdown(r: &Report) -> String {
         s,
         "Fixed model: drones ω_d {:.2} rad/s, ζ_d {:.2}, τ {:.3} s, noise {:.3} m; impedance M {} D {} K {} K_v {}; \
          walker defaults (servo noise, backlash, sway). No per-row fitting. Each cell: paper / simulated (Δ = simulated − paper).\n",
-        r.model.drone.omega, r.model.drone.zeta, r.model.drone.latency, r.model.drone.noise_std, r.model.impedance.m, r.model.impedance.d, r.model.impedance.k, r.model.impedance.kv
+        r.model.drone.omega,
+        r.model.drone.zeta,
+        r.model.drone.latency,
+        r.model.drone.noise_std,
+        r.model.impedance.m,
+        r.model.impedance.d,
+        r.model.impedance.k,
+        r.model.impedance.kv
     );
     for t in &r.tables {
         let _ = writeln!(s, "## {}\n", t.title);

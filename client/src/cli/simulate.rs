@@ -11,7 +11,9 @@ use swarmgear_model::gait::GaitType;
 use swarmgear_model::swarm::{Controller, SwarmError, SwarmMetrics, SwarmRun, simulate};
 use swarmgear_model::walker::{WalkMetrics, WalkResult, simulate_walk};
 use swarmgear_optimizer::placement::SafetyFilter;
-use swarmgear_optimizer::schedule::build::{ScheduleBuildError, drone_schedule_from_run, servo_schedule_from_walk};
+use swarmgear_optimizer::schedule::build::{
+    ScheduleBuildError, drone_schedule_from_run, servo_schedule_from_walk,
+};
 use swarmgear_optimizer::schedule::{ScheduleMeta, ServoLimits};
 
 use super::{CliError, Reporter, RunArgs, load, meta};
@@ -32,10 +34,12 @@ pub struct SimulateResult {
 pub(super) fn run(args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
     let sc = load(args)?;
     let start = Instant::now();
-    let walk = sc.walk.as_ref().map(|w| run_walk(w)).transpose()?;
+    let walk = sc.walk.as_ref().map(run_walk).transpose()?;
     let swarm = sc.swarm.as_ref().map(|_| run_swarm(&sc)).transpose()?;
     if walk.is_none() && swarm.is_none() {
-        return Err(sc.invalid("leader", "nothing to simulate: give [leader] + [formation] and/or [gait]").into());
+        return Err(sc
+            .invalid("leader", "nothing to simulate: give [leader] + [formation] and/or [gait]")
+            .into());
     }
     let elapsed = start.elapsed().as_secs_f64();
     let parameters = parameters(&sc);
@@ -58,7 +62,11 @@ pub(super) fn run(args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
         output::write_json(&dir.join("result.json"), &full)?;
         rep.say(format!("wrote {}", dir.join("result.json").display()));
     }
-    rep.emit(&serde_json::to_value(&full).map_err(|e| CliError::Model { context: "result".into(), message: e.to_string(), bad_input: false })?)
+    rep.emit(&serde_json::to_value(&full).map_err(|e| CliError::Model {
+        context: "result".into(),
+        message: e.to_string(),
+        bad_input: false,
+    })?)
 }
 
 /// Run the scenario's swarm with its filter; filter infeasibility is exit 3.
@@ -79,7 +87,9 @@ pub(crate) fn run_swarm(sc: &Scenario) -> Result<SwarmRun, CliError> {
 pub(crate) fn swarm_error(e: SwarmError) -> CliError {
     match e {
         SwarmError::Filter(FilterError::Infeasible { .. }) => CliError::Infeasible(e.to_string()),
-        SwarmError::Filter(_) => CliError::Model { context: "safety filter".into(), message: e.to_string(), bad_input: false },
+        SwarmError::Filter(_) => {
+            CliError::Model { context: "safety filter".into(), message: e.to_string(), bad_input: false }
+        }
         other => CliError::input("swarm simulation", other),
     }
 }
@@ -103,7 +113,9 @@ pub(crate) fn write_schedules(
         software_version: env!("CARGO_PKG_VERSION").into(),
     };
     let refused = |e: ScheduleBuildError| match e {
-        ScheduleBuildError::Unverified(v) => CliError::Infeasible(format!("the schedule breaks a limit: {v}")),
+        ScheduleBuildError::Unverified(v) => {
+            CliError::Infeasible(format!("the schedule breaks a limit: {v}"))
+        }
         other => CliError::Model { context: "schedule".into(), message: other.to_string(), bad_input: false },
     };
     let mut files = Vec::new();
@@ -114,7 +126,8 @@ pub(crate) fn write_schedules(
     }
     if let (Some(w), Some(setup)) = (walk, &sc.walk) {
         let limits = ServoLimits { torque_margin: setup.walker.torque_margin, ..ServoLimits::default() };
-        let s = servo_schedule_from_walk(w, &setup.walker.robot, &setup.walker.servos, meta, &limits).map_err(refused)?;
+        let s = servo_schedule_from_walk(w, &setup.walker.robot, &setup.walker.servos, meta, &limits)
+            .map_err(refused)?;
         files.extend(output::write_servo_schedule(dir, &s)?);
     }
     Ok(files)
@@ -184,12 +197,21 @@ fn summary(sc: &Scenario, r: &SimulateResult, rep: Reporter, elapsed: f64) {
             w.mean_step_length_m,
             w.end_deviation_m
         ));
-        rep.say(format!("  max torque {:.0}% of stall (within margin: {})", 100.0 * w.max_torque_ratio, w.torque_within_margin));
+        rep.say(format!(
+            "  max torque {:.0}% of stall (within margin: {})",
+            100.0 * w.max_torque_ratio,
+            w.torque_within_margin
+        ));
     }
 }
 
 /// Draw the swarm to `plot` and the walk beside it (`<stem>-walk.<ext>` when both exist).
-pub(crate) fn draw(plot: &Path, sc: &Scenario, swarm: Option<&SwarmRun>, walk: Option<&WalkResult>) -> Result<Vec<String>, CliError> {
+pub(crate) fn draw(
+    plot: &Path,
+    sc: &Scenario,
+    swarm: Option<&SwarmRun>,
+    walk: Option<&WalkResult>,
+) -> Result<Vec<String>, CliError> {
     crate::plot::Format::of(plot)?;
     let mut files = Vec::new();
     if let Some(r) = swarm {

@@ -11,13 +11,15 @@ use swarmgear_model::gait::{GaitParams, GaitType};
 use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{Controller, SwarmConfig};
 use swarmgear_optimizer::formation::{
-    Bounds, Budget, ControllerFamily, FilterFactory, FormationRequest, FormationResult, Interval, TunedParams, Weights,
-    tune_formation,
+    Bounds, Budget, ControllerFamily, FilterFactory, FormationRequest, FormationResult, Interval,
+    TunedParams, Weights, tune_formation,
 };
 use swarmgear_optimizer::gait_tuning::{
     Bound, GaitTuningRequest, GaitTuningResult, GaitTuningStatus, TuningControl, TuningProgress, tune_gait,
 };
-use swarmgear_optimizer::mission::{FormationChoice, FormationStage, MissionError, MissionRequest, MissionResult, tune_mission};
+use swarmgear_optimizer::mission::{
+    FormationChoice, FormationStage, MissionError, MissionRequest, MissionResult, tune_mission,
+};
 use swarmgear_optimizer::placement::SafetyFilter;
 use swarmgear_optimizer::run_control::{CancelToken, Progress, RunControl, RunStatus};
 
@@ -71,9 +73,15 @@ fn watch_ctrl_c(token: CancelToken) {
     });
 }
 
-fn formation_request(sc: &Scenario, config: &SwarmConfig, tune: &TuneSpec) -> Result<FormationRequest, CliError> {
+fn formation_request(
+    sc: &Scenario,
+    config: &SwarmConfig,
+    tune: &TuneSpec,
+) -> Result<FormationRequest, CliError> {
     let controller = match &config.controller {
-        Controller::Impedance { params, topology } => ControllerFamily::Impedance { topology: topology.clone(), mass: params.m },
+        Controller::Impedance { params, topology } => {
+            ControllerFamily::Impedance { topology: topology.clone(), mass: params.m }
+        }
         Controller::Apf(a) => ControllerFamily::Apf { k_rep: a.k_rep, d0: a.d0 },
     };
     let mut bounds = Bounds::default();
@@ -85,7 +93,10 @@ fn formation_request(sc: &Scenario, config: &SwarmConfig, tune: &TuneSpec) -> Re
             "apf_v_max" => &mut bounds.apf_v_max,
             other => {
                 return Err(sc
-                    .invalid(&format!("tune.bounds.{other}"), "unknown formation bound; expected omega_n, kv, k_att or apf_v_max")
+                    .invalid(
+                        &format!("tune.bounds.{other}"),
+                        "unknown formation bound; expected omega_n, kv, k_att or apf_v_max",
+                    )
                     .into());
             }
         };
@@ -102,7 +113,10 @@ fn formation_request(sc: &Scenario, config: &SwarmConfig, tune: &TuneSpec) -> Re
             "overshoot" => &mut weights.overshoot,
             other => {
                 return Err(sc
-                    .invalid(&format!("tune.weights.{other}"), "unknown formation weight; expected rms, max, accel, speed, separation or overshoot")
+                    .invalid(
+                        &format!("tune.weights.{other}"),
+                        "unknown formation weight; expected rms, max, accel, speed, separation or overshoot",
+                    )
                     .into());
             }
         };
@@ -134,9 +148,10 @@ fn formation_request(sc: &Scenario, config: &SwarmConfig, tune: &TuneSpec) -> Re
 /// The formation result's best parameters as the simulator's controller.
 fn best_controller(result: &FormationResult, config: &SwarmConfig) -> Controller {
     match (&result.best.params, &config.controller) {
-        (TunedParams::Impedance(r), Controller::Impedance { topology, .. }) => {
-            Controller::Impedance { params: ImpedanceParams { m: r.m, d: r.d, k: r.k, kv: r.kv }, topology: topology.clone() }
-        }
+        (TunedParams::Impedance(r), Controller::Impedance { topology, .. }) => Controller::Impedance {
+            params: ImpedanceParams { m: r.m, d: r.d, k: r.k, kv: r.kv },
+            topology: topology.clone(),
+        },
         (TunedParams::Apf(a), _) => Controller::Apf(*a),
         (_, c) => c.clone(),
     }
@@ -162,8 +177,12 @@ fn formation(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken)
         }) as Box<FilterFactory>
     });
     let start = Instant::now();
-    let result = tune_formation(&request, factory.as_deref(), RunControl { cancel: Some(cancel), progress: Some(&sink) })
-        .map_err(|e| CliError::input("formation tuning", e))?;
+    let result = tune_formation(
+        &request,
+        factory.as_deref(),
+        RunControl { cancel: Some(cancel), progress: Some(&sink) },
+    )
+    .map_err(|e| CliError::input("formation tuning", e))?;
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
     let tuned = SwarmConfig { controller: best_controller(&result, config), ..config.clone() };
@@ -174,10 +193,15 @@ fn formation(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken)
     let mut params = BTreeMap::new();
     match &result.best.params {
         TunedParams::Impedance(r) => {
-            for (k, v) in [("m", r.m), ("d", r.d), ("k", r.k), ("kv", r.kv), ("omega_n", r.omega_n), ("zeta", r.zeta)] {
+            for (k, v) in
+                [("m", r.m), ("d", r.d), ("k", r.k), ("kv", r.kv), ("omega_n", r.omega_n), ("zeta", r.zeta)]
+            {
                 params.insert(format!("impedance.{k}"), v);
             }
-            rep.say(format!("best impedance: M {:.3}  D {:.3}  K {:.3}  K_v {:.3}  (ω_n {:.3} rad/s, ζ {:.4})", r.m, r.d, r.k, r.kv, r.omega_n, r.zeta));
+            rep.say(format!(
+                "best impedance: M {:.3}  D {:.3}  K {:.3}  K_v {:.3}  (ω_n {:.3} rad/s, ζ {:.4})",
+                r.m, r.d, r.k, r.kv, r.omega_n, r.zeta
+            ));
         }
         TunedParams::Apf(a) => {
             params.insert("apf.k_att".into(), a.k_att);
@@ -220,14 +244,15 @@ fn gait_request(sc: &Scenario, tune: &TuneSpec) -> Result<GaitTuningRequest, Cli
         r.distance_m = w.distance_m.unwrap_or(r.distance_m);
     }
     if let Some(g) = &tune.gaits {
-        r.gaits = g
-            .iter()
-            .map(|t| match t {
-                1 => Ok(GaitType::Type1),
-                2 => Ok(GaitType::Type2),
-                other => Err(sc.invalid("tune.gaits", format!("gait type {other} does not exist; expected 1 or 2"))),
-            })
-            .collect::<Result<_, _>>()?;
+        r.gaits =
+            g.iter()
+                .map(|t| match t {
+                    1 => Ok(GaitType::Type1),
+                    2 => Ok(GaitType::Type2),
+                    other => Err(sc
+                        .invalid("tune.gaits", format!("gait type {other} does not exist; expected 1 or 2"))),
+                })
+                .collect::<Result<_, _>>()?;
     }
     for (name, [lo, hi]) in tune.bounds.iter().flatten() {
         let (slot, scale) = match name.as_str() {
@@ -329,7 +354,11 @@ fn gait(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -> R
         }
         return Err(CliError::Infeasible(format!("no feasible gait in {} evaluations", result.evaluations)));
     };
-    let setup = crate::scenario::WalkSetup { walker: request.walker, gait: best.params, distance_m: Some(request.distance_m) };
+    let setup = crate::scenario::WalkSetup {
+        walker: request.walker,
+        gait: best.params,
+        distance_m: Some(request.distance_m),
+    };
     let walk = run_walk(&setup)?;
     let params = gait_parameters(&best.params);
     let mut tuned_sc = sc.clone();
@@ -356,8 +385,13 @@ struct TunerStage<'a> {
 }
 
 impl FormationStage for TunerStage<'_> {
-    fn choose(&self, scenario: &SwarmConfig, _control: &dyn TuningControl) -> Result<FormationChoice, MissionError> {
-        let request = formation_request(self.sc, scenario, &self.sc.tune).map_err(|e| MissionError::Formation(e.to_string()))?;
+    fn choose(
+        &self,
+        scenario: &SwarmConfig,
+        _control: &dyn TuningControl,
+    ) -> Result<FormationChoice, MissionError> {
+        let request = formation_request(self.sc, scenario, &self.sc.tune)
+            .map_err(|e| MissionError::Formation(e.to_string()))?;
         let result = tune_formation(&request, None, RunControl { cancel: Some(self.cancel), progress: None })
             .map_err(|e| MissionError::Formation(e.to_string()))?;
         match result.best.params {
@@ -366,7 +400,9 @@ impl FormationStage for TunerStage<'_> {
                 source: "formation tuner".into(),
                 evaluations: result.evaluations,
             }),
-            TunedParams::Apf(_) => Err(MissionError::Formation("a mission flies impedance links; the scenario asks for APF".into())),
+            TunedParams::Apf(_) => Err(MissionError::Formation(
+                "a mission flies impedance links; the scenario asks for APF".into(),
+            )),
         }
     }
 }
@@ -374,11 +410,15 @@ impl FormationStage for TunerStage<'_> {
 fn mission(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -> Result<(), CliError> {
     let config = sc.require_swarm()?;
     if sc.file.leader.as_ref().map(|l| l.generator.as_str()) != Some("walk") {
-        return Err(sc.invalid("leader.generator", "a mission needs generator = \"walk\" (the leader walks the [gait])").into());
+        return Err(sc
+            .invalid("leader.generator", "a mission needs generator = \"walk\" (the leader walks the [gait])")
+            .into());
     }
     let topology = match &config.controller {
         Controller::Impedance { topology, .. } => topology.clone(),
-        Controller::Apf(_) => return Err(sc.invalid("controller.kind", "a mission flies impedance links").into()),
+        Controller::Apf(_) => {
+            return Err(sc.invalid("controller.kind", "a mission flies impedance links").into());
+        }
     };
     let request = MissionRequest {
         gait: gait_request(sc, &sc.tune)?,
@@ -389,24 +429,33 @@ fn mission(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -
         dt: config.dt,
         seed: sc.seed,
     };
-    let bar = rep.progress((request.gait.budget.max_evaluations * request.gait.gaits.len() + 1) as u64, "mission");
+    let bar =
+        rep.progress((request.gait.budget.max_evaluations * request.gait.gaits.len() + 1) as u64, "mission");
     let control = GaitControl { cancel, bar: &bar };
     let start = Instant::now();
-    let result: MissionResult = tune_mission(&request, &TunerStage { sc, cancel }, &control).map_err(|e| match e {
-        MissionError::NoFeasibleGait { .. } => CliError::Infeasible(e.to_string()),
-        other => CliError::input("mission tuning", other),
-    })?;
+    let result: MissionResult =
+        tune_mission(&request, &TunerStage { sc, cancel }, &control).map_err(|e| match e {
+            MissionError::NoFeasibleGait { .. } => CliError::Infeasible(e.to_string()),
+            other => CliError::input("mission tuning", other),
+        })?;
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
     print_gait(rep, &result.gait);
     let f = &result.formation.params;
-    rep.say(format!("formation ({}): M {:.3} D {:.3} K {:.3} K_v {:.3}", result.formation.source, f.m, f.d, f.k, f.kv));
+    rep.say(format!(
+        "formation ({}): M {:.3} D {:.3} K {:.3} K_v {:.3}",
+        result.formation.source, f.m, f.d, f.k, f.kv
+    ));
     let fig = &result.tuned.figures;
     rep.say(format!(
         "  walking swarm: leader RMSE {:.3} m, followers {:.3} m, overall {:.3} m (max {:.3} m); paper's gait overall {:.3} m",
         fig.leader.rmse_m, fig.followers_overall.rmse_m, fig.overall.rmse_m, fig.overall.max_m, result.paper_gait.figures.overall.rmse_m
     ));
-    let setup = crate::scenario::WalkSetup { walker: request.gait.walker, gait: result.tuned.gait, distance_m: Some(request.gait.distance_m) };
+    let setup = crate::scenario::WalkSetup {
+        walker: request.gait.walker,
+        gait: result.tuned.gait,
+        distance_m: Some(request.gait.distance_m),
+    };
     let walk = run_walk(&setup)?;
     let mut tuned_sc = sc.clone();
     tuned_sc.swarm = Some(result.tuned.scenario.clone());
@@ -447,5 +496,9 @@ fn finish<T: Serialize>(
         output::write_json(&dir.join("result.json"), &full)?;
         rep.say(format!("wrote {}", dir.join("result.json").display()));
     }
-    rep.emit(&serde_json::to_value(&full).map_err(|e| CliError::Model { context: "result".into(), message: e.to_string(), bad_input: false })?)
+    rep.emit(&serde_json::to_value(&full).map_err(|e| CliError::Model {
+        context: "result".into(),
+        message: e.to_string(),
+        bad_input: false,
+    })?)
 }

@@ -55,7 +55,11 @@ fn range(values: impl Iterator<Item = f64>, pad_frac: f64) -> std::ops::Range<f6
     (lo - pad)..(hi + pad)
 }
 
-fn swarm<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &swarmgear_model::swarm::SwarmRun, title: &str) -> Res {
+fn swarm<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    run: &swarmgear_model::swarm::SwarmRun,
+    title: &str,
+) -> Res {
     let root = root.titled(title, (FONT, 22)).map_err(s)?;
     let panels = root.split_evenly((1, 3));
     let n = run.positions.len();
@@ -76,17 +80,27 @@ fn swarm<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &swarmgear_mode
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(2)));
     for i in 0..n {
         let c = colour(i);
-        xy.draw_series(DashedLineSeries::new(decimate(&run.anchors[i]).map(|p| (p.x, p.y)), 4, 3, c.mix(0.6).stroke_width(1)))
-            .map_err(s)?
-            .label(format!("anchor {}", i + 1))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.mix(0.6)));
+        xy.draw_series(DashedLineSeries::new(
+            decimate(&run.anchors[i]).map(|p| (p.x, p.y)),
+            4,
+            3,
+            c.mix(0.6).stroke_width(1),
+        ))
+        .map_err(s)?
+        .label(format!("anchor {}", i + 1))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.mix(0.6)));
         xy.draw_series(LineSeries::new(decimate(&run.positions[i]).map(|p| (p.x, p.y)), c.stroke_width(2)))
             .map_err(s)?
             .label(format!("follower {}", i + 1))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
     }
     if n <= 6 {
-        xy.configure_series_labels().label_font((FONT, 11)).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(s)?;
+        xy.configure_series_labels()
+            .label_font((FONT, 11))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(s)?;
     }
 
     // Tracking error (against the anchor) over time.
@@ -117,7 +131,12 @@ fn swarm<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &swarmgear_mode
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c));
     }
     if n <= 6 {
-        err.configure_series_labels().label_font((FONT, 11)).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(s)?;
+        err.configure_series_labels()
+            .label_font((FONT, 11))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(s)?;
     }
 
     // Speeds: the leader's against the followers' mean (the paper's velocity figure).
@@ -146,7 +165,12 @@ fn swarm<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, run: &swarmgear_mode
         .map_err(s)?
         .label("mean follower speed")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
-    sp.configure_series_labels().label_font((FONT, 11)).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(s)?;
+    sp.configure_series_labels()
+        .label_font((FONT, 11))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(s)?;
     Ok(())
 }
 
@@ -183,7 +207,10 @@ fn walk_fig<DB: DrawingBackend>(
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(50)
-        .build_cartesian_2d(range(feet.iter().flatten().map(|p| p.0), 0.08), range(feet.iter().flatten().map(|p| p.1), 0.15))
+        .build_cartesian_2d(
+            range(feet.iter().flatten().map(|p| p.0), 0.08),
+            range(feet.iter().flatten().map(|p| p.1), 0.15),
+        )
         .map_err(s)?;
     ft.configure_mesh().x_desc("x [m]").y_desc("z [m]").label_style((FONT, 12)).draw().map_err(s)?;
     for (leg, f) in feet.iter().enumerate() {
@@ -193,7 +220,12 @@ fn walk_fig<DB: DrawingBackend>(
             .label(format!("foot leg {leg}"))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
     }
-    ft.configure_series_labels().label_font((FONT, 11)).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(s)?;
+    ft.configure_series_labels()
+        .label_font((FONT, 11))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(s)?;
 
     let body: Vec<(f64, f64)> = walk.body.iter().map(|b| (b.position.x, b.position.y)).collect();
     let x_end = body.iter().map(|p| p.0).fold(0.0, f64::max);
@@ -202,7 +234,10 @@ fn walk_fig<DB: DrawingBackend>(
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(50)
-        .build_cartesian_2d(range(body.iter().map(|p| p.0), 0.05), range(body.iter().map(|p| p.1).chain([0.0]), 0.5))
+        .build_cartesian_2d(
+            range(body.iter().map(|p| p.0), 0.05),
+            range(body.iter().map(|p| p.1).chain([0.0]), 0.5),
+        )
         .map_err(s)?;
     bp.configure_mesh().x_desc("x [m]").y_desc("y [m]").label_style((FONT, 12)).draw().map_err(s)?;
     bp.draw_series(DashedLineSeries::new([(0.0, 0.0), (x_end, 0.0)], 5, 4, BLACK.stroke_width(1)))
@@ -214,6 +249,11 @@ fn walk_fig<DB: DrawingBackend>(
         .map_err(s)?
         .label("body path")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
-    bp.configure_series_labels().label_font((FONT, 11)).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(s)?;
+    bp.configure_series_labels()
+        .label_font((FONT, 11))
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(s)?;
     Ok(())
 }

@@ -97,11 +97,17 @@ fn swarm_config(
         "ring" => Topology::ring(n),
         "tree" => Topology::tree(n),
         "custom" => {
-            let edges = f.edges.as_ref().ok_or_else(|| cx.err("formation.topology", "`custom` needs `edges`"))?;
+            let edges =
+                f.edges.as_ref().ok_or_else(|| cx.err("formation.topology", "`custom` needs `edges`"))?;
             let edges: Vec<(usize, usize)> = edges.iter().map(|e| (e[0], e[1])).collect();
             Topology::custom(n, &edges)
         }
-        other => return Err(cx.err("formation.topology", format!("unknown topology `{other}`; expected star, ring, tree or custom"))),
+        other => {
+            return Err(cx.err(
+                "formation.topology",
+                format!("unknown topology `{other}`; expected star, ring, tree or custom"),
+            ));
+        }
     }
     .map_err(|e| cx.err("formation.topology", e))?;
     if f.edges.is_some() && f.topology.as_deref() != Some("custom") {
@@ -110,7 +116,12 @@ fn swarm_config(
     let frame = match f.frame.as_deref().unwrap_or("world") {
         "world" => OffsetFrame::World,
         "leader_heading" => OffsetFrame::LeaderHeading,
-        other => return Err(cx.err("formation.frame", format!("unknown frame `{other}`; expected world or leader_heading"))),
+        other => {
+            return Err(cx.err(
+                "formation.frame",
+                format!("unknown frame `{other}`; expected world or leader_heading"),
+            ));
+        }
     };
     let controller = controller(cx, file.controller.as_ref(), topology)?;
     let drone = drone(cx, file.drone.as_ref())?;
@@ -124,7 +135,17 @@ fn swarm_config(
         path_error: sim.path_error.unwrap_or(true),
         ..MetricsOptions::default()
     };
-    let config = SwarmConfig { leader, offsets, frame, controller, drone, dt, seed, scheme: CoupledScheme::Auto, metrics };
+    let config = SwarmConfig {
+        leader,
+        offsets,
+        frame,
+        controller,
+        drone,
+        dt,
+        seed,
+        scheme: CoupledScheme::Auto,
+        metrics,
+    };
     config.validate().map_err(|e| cx.err(if sim.dt.is_some() { "simulation.dt" } else { "formation" }, e))?;
     Ok(config)
 }
@@ -151,14 +172,18 @@ fn offsets(cx: &Ctx<'_>, f: &FormationSpec) -> Result<Vec<Vec3>, ScenarioError> 
             return Err(cx.err("formation.shape", "give either `offsets` or `shape`, not both"));
         }
         if let Some((k, _)) = template_keys.iter().find(|(_, s)| *s) {
-            return Err(cx.err(&format!("formation.{k}"), format!("`{k}` belongs to a `shape` template, not explicit `offsets`")));
+            return Err(cx.err(
+                &format!("formation.{k}"),
+                format!("`{k}` belongs to a `shape` template, not explicit `offsets`"),
+            ));
         }
         if explicit.is_empty() {
             return Err(cx.err("formation.offsets", "at least one follower is needed"));
         }
         return Ok(explicit.iter().map(|o| Vec3::new(o[0], o[1], o[2])).collect());
     }
-    let shape = f.shape.as_deref().ok_or_else(|| cx.err("formation", "give `offsets` or a `shape` template"))?;
+    let shape =
+        f.shape.as_deref().ok_or_else(|| cx.err("formation", "give `offsets` or a `shape` template"))?;
     let count = f.count.ok_or_else(|| cx.err("formation.count", "a `shape` needs `count`"))?;
     if count == 0 {
         return Err(cx.err("formation.count", "count must be at least 1"));
@@ -172,8 +197,13 @@ fn offsets(cx: &Ctx<'_>, f: &FormationSpec) -> Result<Vec<Vec3>, ScenarioError> 
         }
     };
     let only = |allowed: &[&str]| -> Result<(), ScenarioError> {
-        match template_keys.iter().find(|(k, s)| *s && *k != "count" && *k != "altitude" && !allowed.contains(k)) {
-            Some((k, _)) => Err(cx.err(&format!("formation.{k}"), format!("`{k}` is not used by shape `{shape}`"))),
+        match template_keys
+            .iter()
+            .find(|(k, s)| *s && *k != "count" && *k != "altitude" && !allowed.contains(k))
+        {
+            Some((k, _)) => {
+                Err(cx.err(&format!("formation.{k}"), format!("`{k}` is not used by shape `{shape}`")))
+            }
             None => Ok(()),
         }
     };
@@ -209,19 +239,38 @@ fn offsets(cx: &Ctx<'_>, f: &FormationSpec) -> Result<Vec<Vec3>, ScenarioError> 
                 .map(|i| Vec3::new((i % cols) as f64 * s - hx * s, (i / cols) as f64 * s - hy * s, z))
                 .collect())
         }
-        other => Err(cx.err("formation.shape", format!("unknown shape `{other}`; expected circle, line or grid"))),
+        other => {
+            Err(cx.err("formation.shape", format!("unknown shape `{other}`; expected circle, line or grid")))
+        }
     }
 }
 
-fn controller(cx: &Ctx<'_>, spec: Option<&ControllerSpec>, topology: Topology) -> Result<Controller, ScenarioError> {
+fn controller(
+    cx: &Ctx<'_>,
+    spec: Option<&ControllerSpec>,
+    topology: Topology,
+) -> Result<Controller, ScenarioError> {
     let s = spec.cloned().unwrap_or_default();
-    let imp = [("m", s.m.is_some()), ("d", s.d.is_some()), ("k", s.k.is_some()), ("kv", s.kv.is_some()), ("critical", s.critical.is_some())];
-    let apf = [("k_att", s.k_att.is_some()), ("k_rep", s.k_rep.is_some()), ("d0", s.d0.is_some()), ("v_max", s.v_max.is_some())];
+    let imp = [
+        ("m", s.m.is_some()),
+        ("d", s.d.is_some()),
+        ("k", s.k.is_some()),
+        ("kv", s.kv.is_some()),
+        ("critical", s.critical.is_some()),
+    ];
+    let apf = [
+        ("k_att", s.k_att.is_some()),
+        ("k_rep", s.k_rep.is_some()),
+        ("d0", s.d0.is_some()),
+        ("v_max", s.v_max.is_some()),
+    ];
     let kind = s.kind.as_deref().unwrap_or("impedance");
     match kind {
         "impedance" => {
             if let Some(k) = stray(&apf) {
-                return Err(cx.err(&format!("controller.{k}"), format!("`{k}` is an APF gain; kind is impedance")));
+                return Err(
+                    cx.err(&format!("controller.{k}"), format!("`{k}` is an APF gain; kind is impedance"))
+                );
             }
             let d = ImpedanceParams::default();
             let (m, k, kv) = (s.m.unwrap_or(d.m), s.k.unwrap_or(d.k), s.kv.unwrap_or(d.kv));
@@ -238,7 +287,10 @@ fn controller(cx: &Ctx<'_>, spec: Option<&ControllerSpec>, topology: Topology) -
         }
         "apf" => {
             if let Some(k) = stray(&imp) {
-                return Err(cx.err(&format!("controller.{k}"), format!("`{k}` is an impedance parameter; kind is apf")));
+                return Err(cx.err(
+                    &format!("controller.{k}"),
+                    format!("`{k}` is an impedance parameter; kind is apf"),
+                ));
             }
             let d = ApfParams::default();
             let p = ApfParams {
@@ -255,7 +307,9 @@ fn controller(cx: &Ctx<'_>, spec: Option<&ControllerSpec>, topology: Topology) -
             })?;
             Ok(Controller::Apf(p))
         }
-        other => Err(cx.err("controller.kind", format!("unknown controller `{other}`; expected impedance or apf"))),
+        other => {
+            Err(cx.err("controller.kind", format!("unknown controller `{other}`; expected impedance or apf")))
+        }
     }
 }
 
@@ -294,7 +348,10 @@ fn drone(cx: &Ctx<'_>, spec: Option<&DroneSpec>) -> Result<DroneParams, Scenario
     Ok(p)
 }
 
-fn safety(cx: &Ctx<'_>, spec: Option<&SafetySpec>) -> Result<(Option<SafetyFilterSettings>, DroneLimits), ScenarioError> {
+fn safety(
+    cx: &Ctx<'_>,
+    spec: Option<&SafetySpec>,
+) -> Result<(Option<SafetyFilterSettings>, DroneLimits), ScenarioError> {
     let Some(s) = spec else {
         return Ok((None, DroneLimits::default()));
     };
@@ -302,7 +359,10 @@ fn safety(cx: &Ctx<'_>, spec: Option<&SafetySpec>) -> Result<(Option<SafetyFilte
     let geofence = match (s.geofence_min, s.geofence_max) {
         (Some(min), Some(max)) => {
             if (0..3).any(|i| min[i] >= max[i]) {
-                return Err(cx.err("safety.geofence_max", "every coordinate of geofence_max must exceed geofence_min"));
+                return Err(cx.err(
+                    "safety.geofence_max",
+                    "every coordinate of geofence_max must exceed geofence_min",
+                ));
             }
             Some(Geofence { min, max })
         }
@@ -326,7 +386,11 @@ fn safety(cx: &Ctx<'_>, spec: Option<&SafetySpec>) -> Result<(Option<SafetyFilte
         pair_range: s.pair_range.unwrap_or(d.pair_range),
         barrier_rate: s.barrier_rate.unwrap_or(d.barrier_rate),
         v_max: s.v_max.unwrap_or(d.v_max),
-        leader_clearance: if s.leader.unwrap_or(true) { Some(s.leader_clearance.unwrap_or(0.3)) } else { None },
+        leader_clearance: if s.leader.unwrap_or(true) {
+            Some(s.leader_clearance.unwrap_or(0.3))
+        } else {
+            None
+        },
         geofence: halfspaces,
         solver: d.solver,
     };
@@ -362,14 +426,23 @@ fn place(cx: &Ctx<'_>, spec: Option<&PlaceSpec>) -> Result<SlotSettings, Scenari
     Ok(settings)
 }
 
-fn servo(cx: &Ctx<'_>, key: &str, name: Option<&str>, default: ServoSpec) -> Result<ServoSpec, ScenarioError> {
+fn servo(
+    cx: &Ctx<'_>,
+    key: &str,
+    name: Option<&str>,
+    default: ServoSpec,
+) -> Result<ServoSpec, ScenarioError> {
     let Some(name) = name else { return Ok(default) };
     let model = match name.to_ascii_uppercase().replace('_', "-").as_str() {
         "MX-106" => ServoModel::Mx106,
         "MX-64" => ServoModel::Mx64,
         "MX-28" => ServoModel::Mx28,
         "AX-12" | "AX-12A" => ServoModel::Ax12,
-        _ => return Err(cx.err(key, format!("unknown servo `{name}`; expected MX-106, MX-64, MX-28 or AX-12"))),
+        _ => {
+            return Err(
+                cx.err(key, format!("unknown servo `{name}`; expected MX-106, MX-64, MX-28 or AX-12"))
+            );
+        }
     };
     Ok(ServoSpec::of(model))
 }
@@ -381,7 +454,11 @@ fn walk_setup(
     w: Option<&WalkerSpec>,
     seed: u64,
 ) -> Result<WalkSetup, ScenarioError> {
-    let mut cfg = if w.and_then(|w| w.ideal).unwrap_or(false) { WalkerConfig::ideal() } else { WalkerConfig::default() };
+    let mut cfg = if w.and_then(|w| w.ideal).unwrap_or(false) {
+        WalkerConfig::ideal()
+    } else {
+        WalkerConfig::default()
+    };
     cfg.seed = seed;
     if let Some(r) = robot {
         let leg = &mut cfg.robot.leg;
@@ -412,14 +489,21 @@ fn walk_setup(
     let gait_type = match g.gait_type.unwrap_or(2) {
         1 => GaitType::Type1,
         2 => GaitType::Type2,
-        other => return Err(cx.err("gait.type", format!("gait type {other} does not exist; expected 1 or 2"))),
+        other => {
+            return Err(cx.err("gait.type", format!("gait type {other} does not exist; expected 1 or 2")));
+        }
     };
     let mut p = match gait_type {
         GaitType::Type1 => GaitParams::paper_type1(),
         GaitType::Type2 => GaitParams::paper_type2(),
     };
-    let type1_keys = [("stance_start_fraction", g.stance_start_fraction), ("stroke_fraction", g.stroke_fraction), ("spiral_compression", g.spiral_compression)];
-    let type2_keys = [("alpha_max_deg", g.alpha_max_deg), ("swing_height", g.swing_height), ("dwell", g.dwell)];
+    let type1_keys = [
+        ("stance_start_fraction", g.stance_start_fraction),
+        ("stroke_fraction", g.stroke_fraction),
+        ("spiral_compression", g.spiral_compression),
+    ];
+    let type2_keys =
+        [("alpha_max_deg", g.alpha_max_deg), ("swing_height", g.swing_height), ("dwell", g.dwell)];
     let (foreign, other) = match gait_type {
         GaitType::Type1 => (&type2_keys, 2),
         GaitType::Type2 => (&type1_keys, 1),
@@ -443,7 +527,12 @@ fn walk_setup(
     p.type2.compensation = match g.compensation.as_deref() {
         None | Some("paper_xi") => Type2Compensation::PaperXi,
         Some("exact_ik") => Type2Compensation::ExactIk,
-        Some(other) => return Err(cx.err("gait.compensation", format!("unknown compensation `{other}`; expected paper_xi or exact_ik"))),
+        Some(other) => {
+            return Err(cx.err(
+                "gait.compensation",
+                format!("unknown compensation `{other}`; expected paper_xi or exact_ik"),
+            ));
+        }
     };
     p.validate_ranges(&cfg.servos).map_err(|e| cx.err(&gait_key(&e), e))?;
     if let Some(dist) = g.distance {

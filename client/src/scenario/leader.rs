@@ -24,12 +24,14 @@ pub enum LeaderIssue {
 }
 
 /// The names the `generator` key accepts.
-pub const GENERATORS: [&str; 7] = ["paper_square", "line", "waypoints", "lawnmower", "samples", "csv", "walk"];
+pub const GENERATORS: [&str; 7] =
+    ["paper_square", "line", "waypoints", "lawnmower", "samples", "csv", "walk"];
 
 /// Build the leader trajectory (every generator but `walk`, which the caller handles).
 pub fn build(spec: &LeaderSpec, base_dir: &Path) -> Result<Trajectory, LeaderIssue> {
     reject_unused(spec)?;
-    let key = |key: &str, e: &dyn std::fmt::Display| LeaderIssue::Key { key: key.into(), message: e.to_string() };
+    let key =
+        |key: &str, e: &dyn std::fmt::Display| LeaderIssue::Key { key: key.into(), message: e.to_string() };
     let profile = profile(spec.profile.as_ref()).map_err(|e| key("profile", &e))?;
     let need = |name: &str| LeaderIssue::Key {
         key: name.into(),
@@ -43,7 +45,8 @@ pub fn build(spec: &LeaderSpec, base_dir: &Path) -> Result<Trajectory, LeaderIss
             trajectory::straight_line(v(start), v(end), &profile).map_err(|e| key("end", &e))
         }
         "waypoints" => {
-            let points: Vec<Vec3> = spec.points.as_ref().ok_or_else(|| need("points"))?.iter().map(|p| v(*p)).collect();
+            let points: Vec<Vec3> =
+                spec.points.as_ref().ok_or_else(|| need("points"))?.iter().map(|p| v(*p)).collect();
             trajectory::waypoints(&points, &profile).map_err(|e| key("points", &e))
         }
         "lawnmower" => {
@@ -69,7 +72,9 @@ pub fn build(spec: &LeaderSpec, base_dir: &Path) -> Result<Trajectory, LeaderIss
             let rel = spec.path.as_ref().ok_or_else(|| need("path"))?;
             load_csv(&base_dir.join(rel)).map_err(LeaderIssue::Error)
         }
-        "walk" => Err(LeaderIssue::Key { key: "generator".into(), message: "`walk` is built from [gait]".into() }),
+        "walk" => {
+            Err(LeaderIssue::Key { key: "generator".into(), message: "`walk` is built from [gait]".into() })
+        }
         other => Err(LeaderIssue::Key {
             key: "generator".into(),
             message: format!("unknown generator `{other}`; expected one of {}", GENERATORS.join(", ")),
@@ -79,10 +84,14 @@ pub fn build(spec: &LeaderSpec, base_dir: &Path) -> Result<Trajectory, LeaderIss
 
 /// Read a `t,x,y,z[,yaw]` CSV; a first row that does not parse as numbers is a header.
 pub fn load_csv(path: &Path) -> Result<Trajectory, ScenarioError> {
-    let text =
-        std::fs::read_to_string(path).map_err(|source| ScenarioError::Io { path: path.to_owned(), source })?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|source| ScenarioError::Io { path: path.to_owned(), source })?;
     let csv_err = |line: usize, message: String| ScenarioError::Csv { path: path.to_owned(), line, message };
-    let mut reader = csv::ReaderBuilder::new().has_headers(false).trim(csv::Trim::All).comment(Some(b'#')).from_reader(text.as_bytes());
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .trim(csv::Trim::All)
+        .comment(Some(b'#'))
+        .from_reader(text.as_bytes());
     let mut samples: Vec<Sample> = Vec::new();
     let mut width = None;
     for (i, record) in reader.records().enumerate() {
@@ -111,7 +120,10 @@ pub fn load_csv(path: &Path) -> Result<Trajectory, ScenarioError> {
         if let Some(prev) = samples.last()
             && sample.t <= prev.t
         {
-            return Err(csv_err(line, format!("time {} does not follow {} (times must increase)", sample.t, prev.t)));
+            return Err(csv_err(
+                line,
+                format!("time {} does not follow {} (times must increase)", sample.t, prev.t),
+            ));
         }
         samples.push(sample);
     }

@@ -67,11 +67,8 @@ impl Locator {
 
 fn scan_table(table: &DeTable<'_>, prefix: &str, hit: &mut dyn FnMut(String, usize, &str)) {
     for (key, value) in table.iter() {
-        let path = if prefix.is_empty() {
-            key.get_ref().to_string()
-        } else {
-            format!("{prefix}.{}", key.get_ref())
-        };
+        let path =
+            if prefix.is_empty() { key.get_ref().to_string() } else { format!("{prefix}.{}", key.get_ref()) };
         scan_value(value.get_ref(), value.span().start, &path, hit);
     }
 }
@@ -98,7 +95,8 @@ fn scan_value(value: &DeValue<'_>, offset: usize, path: &str, hit: &mut dyn FnMu
 mod tests {
     use super::*;
 
-    const DOC: &str = "seed = 1\n\n[drone]\nomega = 3.8\nzeta = nan\n\n[formation]\noffsets = [[0.0, 1.0, inf]]\n";
+    const DOC: &str =
+        "seed = 1\n\n[drone]\nomega = 3.8\nzeta = nan\n\n[formation]\noffsets = [[0.0, 1.0, inf]]\n";
 
     #[test]
     fn finds_lines_of_keys_and_sections() {
@@ -117,7 +115,8 @@ mod tests {
         assert_eq!(hit.key, "drone.zeta");
         assert_eq!(hit.line, 5);
         assert_eq!(hit.literal, "nan");
-        let arr = Locator::new("[formation]\noffsets = [[0.0, 1.0, -inf]]\n").first_non_finite().expect("inf");
+        let arr =
+            Locator::new("[formation]\noffsets = [[0.0, 1.0, -inf]]\n").first_non_finite().expect("inf");
         assert_eq!(arr.key, "formation.offsets[0][2]");
         assert_eq!(arr.line, 2);
         assert!(Locator::new("a = 1.0\n").first_non_finite().is_none());

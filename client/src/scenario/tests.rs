@@ -46,7 +46,8 @@ fn paper_square_example_is_the_spec_scenario() {
 #[test]
 fn every_example_loads() {
     for name in ["paper-square", "walk-type1", "walk-type2", "lawnmower-12", "mission-walk-star"] {
-        let s = Scenario::load(&examples().join(format!("{name}.toml"))).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let s = Scenario::load(&examples().join(format!("{name}.toml")))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(s.name, name);
     }
     let lawn = Scenario::load(&examples().join("lawnmower-12.toml")).expect("loads");
@@ -64,7 +65,8 @@ fn unknown_key_names_the_key_and_line() {
 
 #[test]
 fn nan_and_infinity_are_rejected_with_their_key() {
-    let (key, line, _) = invalid("[leader]\ngenerator = \"paper_square\"\n[formation]\noffsets = [[0.0, nan, 0.0]]\n");
+    let (key, line, _) =
+        invalid("[leader]\ngenerator = \"paper_square\"\n[formation]\noffsets = [[0.0, nan, 0.0]]\n");
     assert_eq!((key.as_str(), line), ("formation.offsets[0][1]", 4));
     let (key, line, _) = invalid("[gait]\nbeta_init_deg = inf\n");
     assert_eq!((key.as_str(), line), ("gait.beta_init_deg", 2));
@@ -72,7 +74,8 @@ fn nan_and_infinity_are_rejected_with_their_key() {
 
 #[test]
 fn out_of_range_values_name_their_key() {
-    let base = "[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"circle\"\ncount = 3\nradius = 0.6\n";
+    let base =
+        "[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"circle\"\ncount = 3\nradius = 0.6\n";
     let (key, line, msg) = invalid(&format!("{base}[drone]\nomega = -1.0\n"));
     assert_eq!((key.as_str(), line), ("drone.omega", 8), "{msg}");
     let (key, _, _) = invalid(&format!("{base}[controller]\nkind = \"impedance\"\nk_att = 1.0\n"));
@@ -81,9 +84,13 @@ fn out_of_range_values_name_their_key() {
     assert_eq!(key, "gait.type");
     let (key, _, _) = invalid("[gait]\nbeta_init_deg = 5.0\n");
     assert_eq!(key, "gait.beta_init_deg");
-    let (key, _, _) = invalid("[leader]\ngenerator = \"line\"\nstart = [0.0, 0.0, 1.0]\n[formation]\nshape = \"circle\"\ncount = 2\nradius = 1.0\n");
+    let (key, _, _) = invalid(
+        "[leader]\ngenerator = \"line\"\nstart = [0.0, 0.0, 1.0]\n[formation]\nshape = \"circle\"\ncount = 2\nradius = 1.0\n",
+    );
     assert_eq!(key, "leader.end");
-    let (key, _, _) = invalid("[leader]\ngenerator = \"paper_square\"\nlength = 3.0\n[formation]\noffsets = [[1.0, 0.0, 0.0]]\n");
+    let (key, _, _) = invalid(
+        "[leader]\ngenerator = \"paper_square\"\nlength = 3.0\n[formation]\noffsets = [[1.0, 0.0, 0.0]]\n",
+    );
     assert_eq!(key, "leader.length");
     let (key, _, _) = invalid("[leader]\ngenerator = \"spiral\"\n[formation]\noffsets = [[1.0, 0.0, 0.0]]\n");
     assert_eq!(key, "leader.generator");
@@ -95,7 +102,8 @@ fn csv_trajectories_load_and_report_bad_lines() {
     let good = dir.path().join("mocap.csv");
     std::fs::write(&good, "t,x,y,z,yaw\n0.0,0,0,1,0\n0.5,0.1,0,1,0.1\n1.0,0.2,0,1,0.2\n").expect("write");
     let sc = dir.path().join("s.toml");
-    let toml = "[leader]\ngenerator = \"csv\"\npath = \"mocap.csv\"\n[formation]\noffsets = [[0.0, 1.0, 0.0]]\n";
+    let toml =
+        "[leader]\ngenerator = \"csv\"\npath = \"mocap.csv\"\n[formation]\noffsets = [[0.0, 1.0, 0.0]]\n";
     std::fs::write(&sc, toml).expect("write");
     let s = Scenario::load(&sc).expect("loads");
     let leader = &s.swarm.expect("swarm").leader;
