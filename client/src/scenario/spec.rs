@@ -175,7 +175,7 @@ pub struct SafetySpec {
     pub barrier_rate: Option<f64>,
     /// Setpoint speed limit, m/s. Default 1.
     pub v_max: Option<f64>,
-    /// Clearance from the leader, m (negative or absent = default 0.3; set `leader = false` to drop).
+    /// Clearance kept from the leader, m. Default 0.3 (`leader = false` drops the leader set).
     pub leader_clearance: Option<f64>,
     /// Keep clear of the leader. Default true.
     pub leader: Option<bool>,
