@@ -1,4 +1,9 @@
-//! The swarmgear client library: the hardware client that executes verified schedules on
-//! Dynamixel servos and MAVLink drones (the CLI in `main.rs` adds its own modules).
+//! The swarmgear client library: the `swarmgear` CLI (scenario files, in-process runs, outputs,
+//! plots, the paper reproduction and the benchmarks) and the hardware client that executes
+//! verified schedules on Dynamixel servos and MAVLink drones.
 
+pub mod cli;
 pub mod hardware;
+pub mod output;
+pub mod plot;
+pub mod scenario;
