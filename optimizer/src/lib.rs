@@ -2,5 +2,6 @@
 //! loop (argmin), constrained placement (clarabel), parallel sweeps (rayon), and the schedules a
 //! hardware client executes, verified before they are returned.
 
+pub mod calibration;
 pub mod placement;
 pub mod schedule;

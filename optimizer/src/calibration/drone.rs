@@ -1,0 +1,614 @@
+//! Identification of the follower-drone tracking model (SPEC §4) from setpoint and position logs.
+//!
+//! # Method (output error)
+//!
+//! Each log is cut to its steady segment ([`super::segment`]). The model — [`DroneFleet`] itself, so
+//! the fit is of exactly the simulator the tuner runs — is started at rest at the first measured
+//! position of the segment and driven by the logged setpoints, held between samples (zero-order
+//! hold), on a grid of `sim_dt`. The setpoint pushed for a grid step is the one in force at the
+//! step's midpoint, so the grid adds no mean delay of its own and the fitted τ is the drone's. The
+//! simulated position, interpolated to each measurement time after the first `warmup_s` (where the
+//! unknown initial velocity and the latency buffer still matter), is compared with the measurement;
+//! the cost is the RMS 3-D position error, pooled over all logs of the fit.
+//!
+//! Nelder–Mead (argmin) minimises it over (ln ω_d, ln ζ_d, τ) with the limits off, restarting once
+//! from its best point. The limits are then tried: a second search over all five parameters starts
+//! with v_max and a_max just below the peak speed and acceleration the linear fit demands. A limit is
+//! reported as fitted only if the five-parameter fit lowers the RMS by at least
+//! `limit_min_improvement` (relative) and the limit is below the linear fit's peak demand (it
+//! saturates somewhere); otherwise the data do not constrain it, the report says so with the peak
+//! demand (a lower bound for the limit), and the model gets the larger of that peak and the prior.
+//!
+//! The naive model "the drone is at its setpoint" is scored on the same samples, after aligning the
+//! clocks: the setpoint track shifted by the delay (searched on a grid) that minimises its RMS.
+//!
+//! ## References
+//! - L. Ljung, *System Identification: Theory for the User*, 2nd ed. (1999), §7.3 (output-error
+//!   methods).
+//! - J. A. Nelder, R. Mead, "A simplex method for function minimization", Computer Journal 7 (1965).
+
+use rayon::prelude::*;
+use swarmgear_model::Vec3;
+use swarmgear_model::drone::{DroneFleet, DroneParams};
+
+use super::segment::{Segment, SegmentSettings, segment_steady};
+use super::{CalibrationError, DroneLog, check_setting, nelder_mead};
+
+/// How drone models are fitted (plain data).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DroneFitSettings {
+    /// Steady-segment detection.
+    pub segment: SegmentSettings,
+    /// Simulation grid step, s (> 0, ≤ 0.05). Default 0.005.
+    pub sim_dt: f64,
+    /// Start of each segment not scored, s (≥ 0). Default 2.0.
+    pub warmup_s: f64,
+    /// Starting point of the search (ω_d, ζ_d, τ) and the limits used where the data do not
+    /// constrain them (raised to the peak demand). Default ω 4 rad/s, ζ 0.7, τ 0.05 s, v_max 1 m/s,
+    /// a_max 4 m/s², no noise, 1 substep.
+    pub initial: DroneParams,
+    /// Largest latency searched, s (> 0). Default 0.5.
+    pub max_latency_s: f64,
+    /// Try to fit v_max and a_max. Default true.
+    pub fit_limits: bool,
+    /// Relative RMS improvement a limit must bring to count as constrained by the data. Default 0.01.
+    pub limit_min_improvement: f64,
+    /// Nelder–Mead iterations per search (≥ 10). Default 300.
+    pub max_iters: u64,
+    /// Largest clock offset tried for the naive model, s (≥ 0). Default 1.0.
+    pub naive_max_delay_s: f64,
+    /// Clock-offset grid step for the naive model, s (> 0). Default 0.005.
+    pub naive_delay_step_s: f64,
+}
+
+/// A fitted speed or acceleration limit, or why there is none.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "status", rename_all = "snake_case")]
+pub enum LimitEstimate {
+    /// The data constrain the limit; its value (m/s or m/s²).
+    Fitted { value: f64 },
+    /// The data do not constrain it: the linear model never needs more than `peak_demand`, so the
+    /// limit is at least that (or has no visible effect).
+    NotConstrained { peak_demand: f64 },
+}
+
+/// The naive model's error: "the drone is at its setpoint", clocks aligned.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NaiveFit {
+    /// The clock offset that minimises the naive RMS, s.
+    pub delay_s: f64,
+    /// RMS 3-D position error at that offset, m.
+    pub rms_m: f64,
+    /// RMS 3-D position error without the offset, m.
+    pub rms_unaligned_m: f64,
+}
+
+/// One fitted drone model (per drone or pooled) and how well it explains its logs.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DroneFit {
+    /// The fitted model; `noise_std` is the residual per-axis RMS (what the model leaves
+    /// unexplained), the limits are fitted or fallbacks (see `v_max`, `a_max`).
+    pub params: DroneParams,
+    /// RMS 3-D position error of the fitted model, m.
+    pub rms_m: f64,
+    /// RMS error per axis (x, y, z), m.
+    pub rms_axis_m: [f64; 3],
+    /// RMS error of the linear model (limits off), m.
+    pub linear_rms_m: f64,
+    /// The naive model on the same samples.
+    pub naive: NaiveFit,
+    /// `rms_m / naive.rms_m`.
+    pub ratio_to_naive: f64,
+    /// Speed limit estimate.
+    pub v_max: LimitEstimate,
+    /// Acceleration limit estimate.
+    pub a_max: LimitEstimate,
+    /// Measurements scored.
+    pub samples: usize,
+    /// Steady flight used, s (sum over logs).
+    pub duration_s: f64,
+    /// Nelder–Mead iterations used (all searches).
+    pub iterations: u64,
+}
+
+/// A fit with the name of its log (`flight/drone`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct NamedDroneFit {
+    /// `flight/drone`.
+    pub name: String,
+    /// The steady segment used.
+    pub segment: Segment,
+    /// The fit.
+    pub fit: DroneFit,
+}
+
+/// One leave-one-flight-out fold.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FoldResult {
+    /// The held-out flight.
+    pub held_out: String,
+    /// Model fitted on all other flights.
+    pub params: DroneParams,
+    /// RMS 3-D position error of that model on the held-out flight, m.
+    pub held_out_rms_m: f64,
+    /// The naive model on the held-out flight (clocks aligned on that flight).
+    pub naive: NaiveFit,
+    /// `held_out_rms_m / naive.rms_m`.
+    pub ratio: f64,
+}
+
+/// Leave-one-flight-out cross-validation.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CrossValidation {
+    /// One fold per flight.
+    pub folds: Vec<FoldResult>,
+    /// Largest held-out ratio to naive.
+    pub worst_ratio: f64,
+    /// Mean held-out ratio to naive.
+    pub mean_ratio: f64,
+}
+
+/// Everything a drone calibration reports.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct DroneCalibration {
+    /// One fit per log.
+    pub per_drone: Vec<NamedDroneFit>,
+    /// One fit over all logs: the model to use.
+    pub pooled: DroneFit,
+    /// Leave-one-flight-out validation, when asked for and there are ≥ 2 flights.
+    pub cross_validation: Option<CrossValidation>,
+}
+
+impl Default for DroneFitSettings {
+    fn default() -> Self {
+        Self {
+            segment: SegmentSettings::default(),
+            sim_dt: 0.005,
+            warmup_s: 2.0,
+            initial: DroneParams {
+                omega: 4.0,
+                zeta: 0.7,
+                latency: 0.05,
+                v_max: 1.0,
+                a_max: 4.0,
+                noise_std: 0.0,
+                substeps: 1,
+            },
+            max_latency_s: 0.5,
+            fit_limits: true,
+            limit_min_improvement: 0.01,
+            max_iters: 300,
+            naive_max_delay_s: 1.0,
+            naive_delay_step_s: 0.005,
+        }
+    }
+}
+
+impl DroneFitSettings {
+    /// Check every field.
+    pub fn validate(&self) -> Result<(), CalibrationError> {
+        self.segment.validate()?;
+        self.initial.validate().map_err(|e| CalibrationError::Simulation(format!("initial model: {e}")))?;
+        check_setting("sim_dt", self.sim_dt, self.sim_dt > 0.0 && self.sim_dt <= 0.05, "in (0, 0.05]")?;
+        check_setting("warmup_s", self.warmup_s, self.warmup_s >= 0.0, ">= 0")?;
+        check_setting("max_latency_s", self.max_latency_s, self.max_latency_s > 0.0, "> 0")?;
+        check_setting(
+            "initial.latency",
+            self.initial.latency,
+            self.initial.latency <= self.max_latency_s,
+            "<= max_latency_s",
+        )?;
+        check_setting(
+            "limit_min_improvement",
+            self.limit_min_improvement,
+            (0.0..1.0).contains(&self.limit_min_improvement),
+            "in [0, 1)",
+        )?;
+        check_setting("max_iters", self.max_iters as f64, self.max_iters >= 10, ">= 10")?;
+        check_setting("naive_max_delay_s", self.naive_max_delay_s, self.naive_max_delay_s >= 0.0, ">= 0")?;
+        check_setting("naive_delay_step_s", self.naive_delay_step_s, self.naive_delay_step_s > 0.0, "> 0")?;
+        Ok(())
+    }
+}
+
+/// Fit one model to all `logs` together (one log: a per-drone fit).
+pub fn fit_drones(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<DroneFit, CalibrationError> {
+    settings.validate()?;
+    if logs.is_empty() {
+        return Err(CalibrationError::NoLogs { what: "drone" });
+    }
+    let prepared = logs.iter().map(|l| Prepared::new(l, settings)).collect::<Result<Vec<_>, _>>()?;
+    fit_prepared(&prepared, settings)
+}
+
+/// RMS 3-D position error of `params` on the steady segment of `log` (after the warm-up), m.
+pub fn simulate_rms(log: &DroneLog, params: &DroneParams, settings: &DroneFitSettings) -> Result<f64, CalibrationError> {
+    settings.validate()?;
+    params.validate().map_err(|e| CalibrationError::Simulation(e.to_string()))?;
+    let p = Prepared::new(log, settings)?;
+    let s = p.simulate(params).ok_or_else(|| CalibrationError::Simulation(format!("{}: model rejected", p.name)))?;
+    Ok(s.rms())
+}
+
+/// The naive model's error on `logs` pooled (clock offset shared by all logs).
+pub fn naive_error(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<NaiveFit, CalibrationError> {
+    settings.validate()?;
+    if logs.is_empty() {
+        return Err(CalibrationError::NoLogs { what: "drone" });
+    }
+    let prepared = logs.iter().map(|l| Prepared::new(l, settings)).collect::<Result<Vec<_>, _>>()?;
+    Ok(naive_prepared(&prepared, settings))
+}
+
+/// Leave-one-flight-out: for each flight, fit on the others and score on it.
+pub fn cross_validate(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<CrossValidation, CalibrationError> {
+    settings.validate()?;
+    let prepared = logs.iter().map(|l| Prepared::new(l, settings)).collect::<Result<Vec<_>, _>>()?;
+    cross_validate_prepared(&prepared, settings)
+}
+
+/// Per-drone fits, the pooled fit and (when `with_cross_validation` and ≥ 2 flights) the
+/// leave-one-flight-out validation.
+pub fn calibrate_drones(
+    logs: &[DroneLog],
+    settings: &DroneFitSettings,
+    with_cross_validation: bool,
+) -> Result<DroneCalibration, CalibrationError> {
+    settings.validate()?;
+    if logs.is_empty() {
+        return Err(CalibrationError::NoLogs { what: "drone" });
+    }
+    let prepared = logs.iter().map(|l| Prepared::new(l, settings)).collect::<Result<Vec<_>, _>>()?;
+    let per_drone = prepared
+        .par_iter()
+        .map(|p| {
+            let fit = fit_prepared(std::slice::from_ref(p), settings)?;
+            Ok(NamedDroneFit { name: p.name.clone(), segment: p.segment, fit })
+        })
+        .collect::<Result<Vec<_>, CalibrationError>>()?;
+    let pooled = fit_prepared(&prepared, settings)?;
+    let flights = flight_names(&prepared).len();
+    let cross_validation =
+        if with_cross_validation && flights >= 2 { Some(cross_validate_prepared(&prepared, settings)?) } else { None };
+    Ok(DroneCalibration { per_drone, pooled, cross_validation })
+}
+
+/// A log ready for repeated simulation: grid setpoints and the scored measurements.
+#[derive(Debug, Clone)]
+struct Prepared {
+    name: String,
+    flight: String,
+    segment: Segment,
+    dt: f64,
+    start: Vec3,
+    /// Setpoint pushed at each grid step.
+    cmd: Vec<Vec3>,
+    /// Scored measurements: grid interval index, fraction within it, position.
+    obs: Vec<(usize, f64, [f64; 3])>,
+    /// Setpoint track (for the naive model) and scored measurement times.
+    setpoints: super::Track,
+    obs_t: Vec<f64>,
+}
+
+/// Sums of one simulation.
+#[derive(Debug, Clone, Copy, Default)]
+struct SimSums {
+    sse: f64,
+    sse_axis: [f64; 3],
+    n: usize,
+    peak_speed: f64,
+    peak_accel: f64,
+}
+
+impl Prepared {
+    fn new(log: &DroneLog, settings: &DroneFitSettings) -> Result<Self, CalibrationError> {
+        let segment = segment_steady(log, &settings.segment)?;
+        let h = settings.sim_dt;
+        let t0 = segment.t_start;
+        let steps = ((segment.t_end - t0) / h).floor() as usize + 1;
+        let sp = &log.setpoints;
+        let cmd = (0..steps)
+            .map(|j| {
+                let p = sp.p[sp.index_at(t0 + (j as f64 + 0.5) * h)];
+                Vec3::new(p[0], p[1], p[2])
+            })
+            .collect();
+        let pos = &log.positions;
+        let mut obs = Vec::new();
+        let mut obs_t = Vec::new();
+        for (&t, &p) in pos.t.iter().zip(&pos.p) {
+            if t < t0 + settings.warmup_s || t > segment.t_end {
+                continue;
+            }
+            let x = (t - t0) / h;
+            let j = (x.floor() as usize).min(steps - 1);
+            obs.push((j, x - j as f64, p));
+            obs_t.push(t);
+        }
+        if obs.len() < 10 {
+            return Err(CalibrationError::TooFewSamples { what: format!("{} scored positions", log.name()), got: obs.len(), need: 10 });
+        }
+        let s = pos.lerp_at(t0);
+        Ok(Self {
+            name: log.name(),
+            flight: log.flight.clone(),
+            segment,
+            dt: h,
+            start: Vec3::new(s[0], s[1], s[2]),
+            cmd,
+            obs,
+            setpoints: sp.clone(),
+            obs_t,
+        })
+    }
+
+    /// Simulate `params` over the segment; `None` if the model rejects them.
+    fn simulate(&self, params: &DroneParams) -> Option<SimSums> {
+        let mut fleet = DroneFleet::new(params, self.dt, &[self.start]).ok()?;
+        let mut sums = SimSums::default();
+        let (mut prev, mut prev_v) = (self.start, Vec3::zeros());
+        let mut k = 0;
+        let inv_h = 1.0 / self.dt;
+        for (j, c) in self.cmd.iter().enumerate() {
+            fleet.step(std::slice::from_ref(c)).ok()?;
+            let cur = fleet.position(0);
+            let v = fleet.velocity(0);
+            sums.peak_speed = sums.peak_speed.max(v.norm());
+            sums.peak_accel = sums.peak_accel.max((v - prev_v).norm() * inv_h);
+            while let Some(&(oj, f, m)) = self.obs.get(k) {
+                if oj != j {
+                    break;
+                }
+                let mut e2 = 0.0;
+                for ax in 0..3 {
+                    let e = prev[ax] + f * (cur[ax] - prev[ax]) - m[ax];
+                    sums.sse_axis[ax] += e * e;
+                    e2 += e * e;
+                }
+                sums.sse += e2;
+                sums.n += 1;
+                k += 1;
+            }
+            prev = cur;
+            prev_v = v;
+        }
+        Some(sums)
+    }
+
+    /// Naive sums at clock offset `delay`: measurement compared with the setpoint in force at t − delay.
+    fn naive_sse(&self, delay: f64) -> f64 {
+        self.obs
+            .iter()
+            .zip(&self.obs_t)
+            .map(|(&(_, _, m), &t)| {
+                let s = self.setpoints.p[self.setpoints.index_at(t - delay)];
+                (0..3).map(|a| (s[a] - m[a]).powi(2)).sum::<f64>()
+            })
+            .sum()
+    }
+}
+
+impl SimSums {
+    fn add(mut self, o: SimSums) -> SimSums {
+        self.sse += o.sse;
+        for a in 0..3 {
+            self.sse_axis[a] += o.sse_axis[a];
+        }
+        self.n += o.n;
+        self.peak_speed = self.peak_speed.max(o.peak_speed);
+        self.peak_accel = self.peak_accel.max(o.peak_accel);
+        self
+    }
+
+    fn rms(&self) -> f64 {
+        (self.sse / self.n.max(1) as f64).sqrt()
+    }
+}
+
+/// Pooled simulation of all logs; `None` if the model rejects the parameters.
+fn simulate_all(logs: &[Prepared], params: &DroneParams) -> Option<SimSums> {
+    logs.par_iter().map(|l| l.simulate(params)).reduce(|| Some(SimSums::default()), |a, b| Some(a?.add(b?)))
+}
+
+/// Decode a search vector: [ln ω, ln ζ, τ, (ln v_max, ln a_max)]; `None` outside the search box.
+fn decode(x: &[f64], base: &DroneParams, max_latency: f64) -> Option<DroneParams> {
+    let (omega, zeta, latency) = (x[0].exp(), x[1].exp(), x[2]);
+    let ok = (0.1..=100.0).contains(&omega) && (0.01..=10.0).contains(&zeta) && (0.0..=max_latency).contains(&latency);
+    if !ok {
+        return None;
+    }
+    let mut p = DroneParams { omega, zeta, latency, noise_std: 0.0, ..*base };
+    if x.len() == 5 {
+        p.v_max = x[3].exp();
+        p.a_max = x[4].exp();
+        if !(p.v_max > 1e-3 && p.a_max > 1e-3 && p.v_max.is_finite() && p.a_max.is_finite()) {
+            return None;
+        }
+    }
+    Some(p)
+}
+
+fn fit_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Result<DroneFit, CalibrationError> {
+    let init = settings.initial;
+    // Limits far above anything a flight demands: the linear model.
+    let unlimited = DroneParams { v_max: 1e6, a_max: 1e9, ..init };
+    let cost = |x: &[f64]| {
+        decode(x, &unlimited, settings.max_latency_s).and_then(|p| simulate_all(logs, &p)).map_or(f64::INFINITY, |s| s.rms())
+    };
+    let x0 = [init.omega.ln(), init.zeta.ln(), init.latency];
+    let mut iterations = 0;
+    let (x, _, it) = nelder_mead(cost, &x0, &[0.3, 0.3, 0.03], settings.max_iters)?;
+    iterations += it;
+    let (x, _, it) = nelder_mead(cost, &x, &[0.05, 0.05, 0.005], settings.max_iters)?;
+    iterations += it;
+    let linear = decode(&x, &unlimited, settings.max_latency_s)
+        .ok_or_else(|| CalibrationError::Optimiser("linear fit left the search box".into()))?;
+    let lin = simulate_all(logs, &linear).ok_or_else(|| CalibrationError::Simulation("linear fit".into()))?;
+    let linear_rms = lin.rms();
+
+    let mut v_max = LimitEstimate::NotConstrained { peak_demand: lin.peak_speed };
+    let mut a_max = LimitEstimate::NotConstrained { peak_demand: lin.peak_accel };
+    let mut params = DroneParams { v_max: init.v_max.max(lin.peak_speed), a_max: init.a_max.max(lin.peak_accel), ..linear };
+    if settings.fit_limits && lin.peak_speed > 0.0 && lin.peak_accel > 0.0 {
+        let x5 = [x[0], x[1], x[2], (0.9 * lin.peak_speed).ln(), (0.9 * lin.peak_accel).ln()];
+        let (y, rms5, it) = nelder_mead(cost, &x5, &[0.05, 0.05, 0.005, 0.2, 0.2], settings.max_iters)?;
+        iterations += it;
+        if rms5 <= linear_rms * (1.0 - settings.limit_min_improvement)
+            && let Some(p5) = decode(&y, &unlimited, settings.max_latency_s)
+        {
+            params = DroneParams { omega: p5.omega, zeta: p5.zeta, latency: p5.latency, ..params };
+            if p5.v_max < lin.peak_speed {
+                v_max = LimitEstimate::Fitted { value: p5.v_max };
+                params.v_max = p5.v_max;
+            }
+            if p5.a_max < lin.peak_accel {
+                a_max = LimitEstimate::Fitted { value: p5.a_max };
+                params.a_max = p5.a_max;
+            }
+        }
+    }
+    let fin = simulate_all(logs, &params).ok_or_else(|| CalibrationError::Simulation("final fit".into()))?;
+    let n = fin.n.max(1) as f64;
+    let rms_axis_m = fin.sse_axis.map(|s| (s / n).sqrt());
+    params.noise_std = (fin.sse / (3.0 * n)).sqrt();
+    let naive = naive_prepared(logs, settings);
+    Ok(DroneFit {
+        params,
+        rms_m: fin.rms(),
+        rms_axis_m,
+        linear_rms_m: linear_rms,
+        naive,
+        ratio_to_naive: fin.rms() / naive.rms_m,
+        v_max,
+        a_max,
+        samples: fin.n,
+        duration_s: logs.iter().map(|l| l.segment.duration()).sum(),
+        iterations,
+    })
+}
+
+fn naive_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> NaiveFit {
+    let n: usize = logs.iter().map(|l| l.obs.len()).sum();
+    let rms = |d: f64| (logs.iter().map(|l| l.naive_sse(d)).sum::<f64>() / n.max(1) as f64).sqrt();
+    let steps = (settings.naive_max_delay_s / settings.naive_delay_step_s).floor() as usize;
+    let (delay_s, rms_m) = (0..=steps)
+        .into_par_iter()
+        .map(|k| {
+            let d = k as f64 * settings.naive_delay_step_s;
+            (d, rms(d))
+        })
+        .reduce(|| (0.0, f64::INFINITY), |a, b| if b.1 < a.1 || (b.1 == a.1 && b.0 < a.0) { b } else { a });
+    NaiveFit { delay_s, rms_m, rms_unaligned_m: rms(0.0) }
+}
+
+fn flight_names(logs: &[Prepared]) -> Vec<String> {
+    let mut names: Vec<String> = logs.iter().map(|l| l.flight.clone()).collect();
+    names.sort();
+    names.dedup();
+    names
+}
+
+fn cross_validate_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Result<CrossValidation, CalibrationError> {
+    let flights = flight_names(logs);
+    if flights.len() < 2 {
+        return Err(CalibrationError::TooFewFlights { flights: flights.len() });
+    }
+    let folds = flights
+        .iter()
+        .map(|f| {
+            let (test, train): (Vec<Prepared>, Vec<Prepared>) = logs.iter().cloned().partition(|l| &l.flight == f);
+            let fit = fit_prepared(&train, settings)?;
+            let s = simulate_all(&test, &fit.params).ok_or_else(|| CalibrationError::Simulation(format!("fold {f}")))?;
+            let naive = naive_prepared(&test, settings);
+            Ok(FoldResult { held_out: f.clone(), params: fit.params, held_out_rms_m: s.rms(), naive, ratio: s.rms() / naive.rms_m })
+        })
+        .collect::<Result<Vec<_>, CalibrationError>>()?;
+    let worst_ratio = folds.iter().map(|f| f.ratio).fold(0.0, f64::max);
+    let mean_ratio = folds.iter().map(|f| f.ratio).sum::<f64>() / folds.len() as f64;
+    Ok(CrossValidation { folds, worst_ratio, mean_ratio })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
+
+    fn truth() -> DroneParams {
+        DroneParams { omega: 3.6, zeta: 0.62, latency: 0.065, v_max: 50.0, a_max: 500.0, noise_std: 0.0, substeps: 1 }
+    }
+
+    fn rel(a: f64, b: f64) -> f64 {
+        (a - b).abs() / b.abs()
+    }
+
+    #[test]
+    fn synthetic_logs_recover_the_true_parameters() {
+        let shape = SyntheticDrone { duration_s: 40.0, ..SyntheticDrone::default() };
+        let logs: Vec<DroneLog> =
+            (0..2).map(|s| synthetic_drone_log(&truth(), &shape, "synthetic", &format!("d{s}"), s).unwrap()).collect();
+        let fit = fit_drones(&logs, &DroneFitSettings::default()).unwrap();
+        let p = fit.params;
+        let t = truth();
+        assert!(rel(p.omega, t.omega) < 0.02, "omega {} vs {}", p.omega, t.omega);
+        assert!(rel(p.zeta, t.zeta) < 0.02, "zeta {} vs {}", p.zeta, t.zeta);
+        assert!(rel(p.latency, t.latency) < 0.02, "latency {} vs {}", p.latency, t.latency);
+        // Limits far above the flight's demands: reported as not constrained.
+        assert!(matches!(fit.v_max, LimitEstimate::NotConstrained { .. }), "{:?}", fit.v_max);
+        assert!(matches!(fit.a_max, LimitEstimate::NotConstrained { .. }), "{:?}", fit.a_max);
+        assert!(fit.rms_m < 0.1 * fit.naive.rms_m, "{} vs naive {}", fit.rms_m, fit.naive.rms_m);
+    }
+
+    #[test]
+    fn measurement_noise_shows_up_as_the_residual() {
+        let shape = SyntheticDrone { duration_s: 30.0, ..SyntheticDrone::default() };
+        let noisy = DroneParams { noise_std: 0.01, ..truth() };
+        let log = synthetic_drone_log(&noisy, &shape, "synthetic", "n", 7).unwrap();
+        let fit = fit_drones(&[log], &DroneFitSettings::default()).unwrap();
+        assert!(rel(fit.params.noise_std, 0.01) < 0.05, "noise {}", fit.params.noise_std);
+        assert!(rel(fit.params.omega, 3.6) < 0.03 && rel(fit.params.latency, 0.065) < 0.05, "{:?}", fit.params);
+    }
+
+    #[test]
+    fn an_active_speed_limit_is_detected() {
+        let shape = SyntheticDrone { duration_s: 40.0, amplitude_m: 1.5, ..SyntheticDrone::default() };
+        let limited = DroneParams { v_max: 0.6, ..truth() };
+        let log = synthetic_drone_log(&limited, &shape, "synthetic", "v", 3).unwrap();
+        let fit = fit_drones(&[log], &DroneFitSettings::default()).unwrap();
+        match fit.v_max {
+            LimitEstimate::Fitted { value } => assert!(rel(value, 0.6) < 0.02, "v_max {value}"),
+            other => panic!("speed limit not detected: {other:?}"),
+        }
+        assert!(rel(fit.params.omega, 3.6) < 0.02, "{:?}", fit.params);
+    }
+
+    #[test]
+    fn naive_model_finds_the_clock_offset_of_a_delayed_copy() {
+        // Positions are the setpoints 0.2 s late: the naive model with that offset is exact.
+        let t: Vec<f64> = (0..3000).map(|i| i as f64 * 0.01).collect();
+        let f = |t: f64| [0.5 * (0.7 * t).sin(), 0.3 * (0.4 * t).cos(), 1.0];
+        let setpoints = Track { t: t.clone(), p: t.iter().map(|&s| f(s)).collect() };
+        let positions = Track { t: t.clone(), p: t.iter().map(|&s| f(s - 0.2)).collect() };
+        let log = DroneLog { flight: "f".into(), drone: "d".into(), setpoints, positions };
+        let n = naive_error(&[log], &DroneFitSettings::default()).unwrap();
+        assert!((n.delay_s - 0.2).abs() < 1e-9 && n.rms_m < 1e-9, "{n:?}");
+        assert!(n.rms_unaligned_m > 0.05);
+    }
+
+    #[test]
+    fn bad_input_is_rejected() {
+        let s = DroneFitSettings::default();
+        assert!(matches!(fit_drones(&[], &s), Err(CalibrationError::NoLogs { .. })));
+        let bad = DroneFitSettings { sim_dt: 0.0, ..s };
+        assert!(matches!(bad.validate(), Err(CalibrationError::InvalidSetting { field: "sim_dt", .. })));
+        let bad = DroneFitSettings { limit_min_improvement: f64::NAN, ..s };
+        assert!(bad.validate().is_err());
+        let shape = SyntheticDrone { duration_s: 20.0, ..SyntheticDrone::default() };
+        let mut log = synthetic_drone_log(&truth(), &shape, "f", "d", 1).unwrap();
+        log.positions.t[10] = log.positions.t[9];
+        assert!(matches!(fit_drones(&[log.clone()], &s), Err(CalibrationError::NonMonotonic { index: 10, .. })));
+        log.positions.t.iter_mut().for_each(|t| *t += 100.0);
+        assert!(matches!(fit_drones(&[log], &s), Err(CalibrationError::NoOverlap { .. })));
+        let one = synthetic_drone_log(&truth(), &shape, "only", "d", 2).unwrap();
+        assert!(matches!(cross_validate(&[one], &s), Err(CalibrationError::TooFewFlights { flights: 1 })));
+    }
+}
