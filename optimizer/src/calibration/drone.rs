@@ -15,7 +15,7 @@
 //! from its best point. The limits are then tried: a second search over all five parameters starts
 //! with v_max and a_max just below the peak speed and acceleration the linear fit demands. A limit is
 //! reported as fitted only if the five-parameter fit lowers the RMS by at least
-//! `limit_min_improvement` (relative) and the limit is below the linear fit's peak demand (it
+//! `limit_min_improvement` (relative) and `limit_min_improvement_m` (absolute), and the limit is below the linear fit's peak demand (it
 //! saturates somewhere); otherwise the data do not constrain it, the report says so with the peak
 //! demand (a lower bound for the limit), and the model gets the larger of that peak and the prior.
 //!
@@ -53,6 +53,9 @@ pub struct DroneFitSettings {
     pub fit_limits: bool,
     /// Relative RMS improvement a limit must bring to count as constrained by the data. Default 0.01.
     pub limit_min_improvement: f64,
+    /// Absolute RMS improvement a limit must also bring, m (≥ 0); keeps numerical noise of a
+    /// near-perfect fit from posing as a limit. Default 0.0005.
+    pub limit_min_improvement_m: f64,
     /// Nelder–Mead iterations per search (≥ 10). Default 300.
     pub max_iters: u64,
     /// Largest clock offset tried for the naive model, s (≥ 0). Default 1.0.
@@ -177,6 +180,7 @@ impl Default for DroneFitSettings {
             max_latency_s: 0.5,
             fit_limits: true,
             limit_min_improvement: 0.01,
+            limit_min_improvement_m: 0.0005,
             max_iters: 300,
             naive_max_delay_s: 1.0,
             naive_delay_step_s: 0.005,
@@ -203,6 +207,12 @@ impl DroneFitSettings {
             self.limit_min_improvement,
             (0.0..1.0).contains(&self.limit_min_improvement),
             "in [0, 1)",
+        )?;
+        check_setting(
+            "limit_min_improvement_m",
+            self.limit_min_improvement_m,
+            self.limit_min_improvement_m >= 0.0,
+            ">= 0",
         )?;
         check_setting("max_iters", self.max_iters as f64, self.max_iters >= 10, ">= 10")?;
         check_setting("naive_max_delay_s", self.naive_max_delay_s, self.naive_max_delay_s >= 0.0, ">= 0")?;
@@ -454,6 +464,7 @@ fn fit_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Result<DroneF
         let (y, rms5, it) = nelder_mead(cost, &x5, &[0.05, 0.05, 0.005, 0.2, 0.2], settings.max_iters)?;
         iterations += it;
         if rms5 <= linear_rms * (1.0 - settings.limit_min_improvement)
+            && rms5 <= linear_rms - settings.limit_min_improvement_m
             && let Some(p5) = decode(&y, &unlimited, settings.max_latency_s)
         {
             params = DroneParams { omega: p5.omega, zeta: p5.zeta, latency: p5.latency, ..params };
@@ -531,6 +542,7 @@ fn cross_validate_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::calibration::Track;
     use crate::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
 
     fn truth() -> DroneParams {
@@ -590,7 +602,8 @@ mod tests {
         let positions = Track { t: t.clone(), p: t.iter().map(|&s| f(s - 0.2)).collect() };
         let log = DroneLog { flight: "f".into(), drone: "d".into(), setpoints, positions };
         let n = naive_error(&[log], &DroneFitSettings::default()).unwrap();
-        assert!((n.delay_s - 0.2).abs() < 1e-9 && n.rms_m < 1e-9, "{n:?}");
+        // Setpoints every 0.01 s held: any offset in (0.19, 0.2] picks the same samples.
+        assert!(n.delay_s > 0.19 && n.delay_s <= 0.2 + 1e-9 && n.rms_m < 1e-9, "{n:?}");
         assert!(n.rms_unaligned_m > 0.05);
     }
 
@@ -604,8 +617,9 @@ mod tests {
         assert!(bad.validate().is_err());
         let shape = SyntheticDrone { duration_s: 20.0, ..SyntheticDrone::default() };
         let mut log = synthetic_drone_log(&truth(), &shape, "f", "d", 1).unwrap();
-        log.positions.t[10] = log.positions.t[9];
-        assert!(matches!(fit_drones(&[log.clone()], &s), Err(CalibrationError::NonMonotonic { index: 10, .. })));
+        let mut repeated = log.clone();
+        repeated.positions.t[10] = repeated.positions.t[9];
+        assert!(matches!(fit_drones(&[repeated], &s), Err(CalibrationError::NonMonotonic { index: 10, .. })));
         log.positions.t.iter_mut().for_each(|t| *t += 100.0);
         assert!(matches!(fit_drones(&[log], &s), Err(CalibrationError::NoOverlap { .. })));
         let one = synthetic_drone_log(&truth(), &shape, "only", "d", 2).unwrap();

@@ -104,7 +104,9 @@ pub fn synthetic_drone_log(
 }
 
 /// A servo log: `duration_s` of telemetry at `period_s` from [`ServoTracker`] with `spec`,
-/// `settings` and `rate_rad_s`, the goal reaching the servo `latency_periods` periods late.
+/// `settings` and `rate_rad_s`, the goal reaching the servo `latency_periods` periods late. With
+/// quantisation on, the commanded column holds the goal on the tick grid, as the hardware client's
+/// telemetry does.
 pub fn synthetic_servo_log(
     spec: ServoSpec,
     settings: TrackingSettings,
@@ -137,7 +139,8 @@ pub fn synthetic_servo_log(
     let mut log = ServoLog { servo: format!("{:?}", spec.model), t: vec![], commanded: vec![], measured: vec![] };
     for k in 0..n {
         log.t.push(k as f64 * period_s);
-        log.commanded.push(goals[k]);
+        // The hardware client logs the goal register, i.e. the goal on the tick grid.
+        log.commanded.push(if settings.quantise { spec.quantise(goals[k]).map_err(err)? } else { goals[k] });
         log.measured.push(servo.position_rad());
         // Before the first delayed goal arrives the servo already holds the first one (as the fit
         // assumes for times before the log).
