@@ -258,7 +258,7 @@ impl DroneCalibrationReport {
             let p = &f.params;
             let _ = writeln!(
                 s,
-                "{name:<46} ω {:5.2} ζ {:4.2} τ {:5.3} s  rms {:6.4} m  naive {:6.4} m (τ {:4.2} s)  ratio {:4.2}",
+                "{name:<46} ω {:6.3} ζ {:5.3} τ {:5.3} s  rms {:6.4} m  naive {:6.4} m (τ {:4.2} s)  ratio {:4.2}",
                 p.omega, p.zeta, p.latency, f.rms_m, f.naive.rms_m, f.naive.delay_s, f.ratio_to_naive
             );
         };

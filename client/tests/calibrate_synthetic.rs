@@ -69,7 +69,11 @@ fn drone_telemetry_csv_and_jsonl_recover_the_model() {
     println!("{}", report.summary());
     let p = report.calibration.pooled.params;
     let t = truth();
-    assert!(rel(p.omega, t.omega) < 0.02 && rel(p.zeta, t.zeta) < 0.02 && rel(p.latency, t.latency) < 0.02, "{p:?}");
+    // The rows re-sample the setpoints onto the 10 ms position clock, which shows each setpoint
+    // change on average 5 ms late: the latency seen in these files is the truth minus 5 ms.
+    let seen = t.latency - 0.005;
+    assert!(rel(p.omega, t.omega) < 0.02 && rel(p.zeta, t.zeta) < 0.02, "{p:?}");
+    assert!((p.latency - seen).abs() < 0.02 * t.latency, "{p:?}");
     assert_eq!(report.calibration.per_drone.len(), 2);
     let cv = report.calibration.cross_validation.as_ref().unwrap();
     assert!(cv.worst_ratio < 0.2, "{cv:?}");

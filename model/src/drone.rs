@@ -15,8 +15,9 @@
 //! State is stored as a structure of arrays (one array per axis) so the update loop vectorises.
 //!
 //! ## References
-//! - SPEC §4; defaults from the SwarmTouch Crazyflie fits (ω_d ≈ 3–4.5 rad/s, ζ_d ≈ 0.6,
-//!   τ ≈ 0.03–0.08 s). A later calibration issue replaces them from the flight data.
+//! - SPEC §4; defaults from the pooled calibration of the SwarmTouch Crazyflie flights
+//!   (`swarmgear_optimizer::calibration`): ω_d 3.22 rad/s, ζ_d 0.57, τ 0 (SPEC quotes
+//!   ω_d ≈ 3–4.5, ζ_d ≈ 0.6, τ ≈ 0.03–0.08 s), 0.039 m RMS left unexplained.
 
 use nalgebra::Matrix2;
 use rand::Rng;
@@ -28,15 +29,18 @@ use crate::impedance::expm2;
 /// The follower model's parameters (plain data).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DroneParams {
-    /// Closed-loop natural frequency ω_d, rad/s (> 0). Default 3.8.
+    /// Closed-loop natural frequency ω_d, rad/s (> 0). Default 3.22 (pooled SwarmTouch fit).
     pub omega: f64,
-    /// Closed-loop damping ratio ζ_d (> 0). Default 0.6.
+    /// Closed-loop damping ratio ζ_d (> 0). Default 0.57 (pooled SwarmTouch fit).
     pub zeta: f64,
-    /// Setpoint latency τ, s (≥ 0). Default 0.05.
+    /// Setpoint latency τ, s (≥ 0). Default 0: the pooled SwarmTouch fit sits on the lower bound
+    /// (the logged setpoints carry no latency beyond the loop's own lag).
     pub latency: f64,
-    /// Speed limit, m/s (> 0, Euclidean norm). Default 1.0.
+    /// Speed limit, m/s (> 0, Euclidean norm). Default 1.0 (not constrained by the SwarmTouch
+    /// flights, which never need more than 0.62 m/s).
     pub v_max: f64,
-    /// Acceleration limit, m/s² (> 0, Euclidean norm). Default 4.0.
+    /// Acceleration limit, m/s² (> 0, Euclidean norm). Default 4.0 (not constrained by the
+    /// SwarmTouch flights, which never need more than 2.6 m/s²).
     pub a_max: f64,
     /// Standard deviation of the measured-position noise per axis, m (≥ 0). Default 0.
     pub noise_std: f64,
@@ -87,7 +91,12 @@ pub struct DroneFleet {
 
 impl Default for DroneParams {
     fn default() -> Self {
-        Self { omega: 3.8, zeta: 0.6, latency: 0.05, v_max: 1.0, a_max: 4.0, noise_std: 0.0, substeps: 1 }
+        // Pooled fit of the 12 SwarmTouch drone logs (4 flights × 3 Crazyflies, 462.6 s of steady
+        // flight, 26 315 Vicon samples; `swarmgear calibrate drones`): ω 3.2205 rad/s, ζ 0.5696,
+        // τ 0 s, RMS 3-D error 0.0387 m (x 0.032, y 0.021, z 0.006; 0.0223 m per axis unexplained)
+        // against 0.0400 m for "at the setpoint 0.365 s late". Noise stays 0 by default so that
+        // simulations are deterministic unless asked.
+        Self { omega: 3.22, zeta: 0.57, latency: 0.0, v_max: 1.0, a_max: 4.0, noise_std: 0.0, substeps: 1 }
     }
 }
 
