@@ -156,8 +156,14 @@ pub fn run_calibrate_drones(args: &CalibrateDronesArgs) -> anyhow::Result<DroneC
                 logs: names.clone(),
                 rms_m: pooled.rms_m,
                 naive_rms_m: pooled.naive.rms_m,
-                v_max_fitted: matches!(pooled.v_max, swarmgear_optimizer::calibration::LimitEstimate::Fitted { .. }),
-                a_max_fitted: matches!(pooled.a_max, swarmgear_optimizer::calibration::LimitEstimate::Fitted { .. }),
+                v_max_fitted: matches!(
+                    pooled.v_max,
+                    swarmgear_optimizer::calibration::LimitEstimate::Fitted { .. }
+                ),
+                a_max_fitted: matches!(
+                    pooled.a_max,
+                    swarmgear_optimizer::calibration::LimitEstimate::Fitted { .. }
+                ),
                 cross_validation_worst_ratio: calibration.cross_validation.as_ref().map(|c| c.worst_ratio),
             },
         };
@@ -276,7 +282,8 @@ impl DroneCalibrationReport {
                     f.held_out, f.held_out_rms_m, f.naive.rms_m, f.ratio
                 );
             }
-            let _ = writeln!(s, "cross-validation: worst ratio {:.3}, mean {:.3}", cv.worst_ratio, cv.mean_ratio);
+            let _ =
+                writeln!(s, "cross-validation: worst ratio {:.3}, mean {:.3}", cv.worst_ratio, cv.mean_ratio);
         }
         s
     }
@@ -291,7 +298,8 @@ impl ServoCalibrationReport {
 
 /// The drone logs of one flight folder (empty if it holds no pairs).
 fn read_flight(dir: &Path) -> anyhow::Result<Vec<DroneLog>> {
-    let flight = dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
+    let flight =
+        dir.file_name().map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into_owned());
     let mut names: Vec<String> = std::fs::read_dir(dir)
         .with_context(|| format!("reading {}", dir.display()))?
         .filter_map(|e| e.ok())
@@ -317,7 +325,10 @@ fn read_xyz_csv(path: &Path) -> anyhow::Result<Track> {
     let mut r = csv::Reader::from_path(path).with_context(|| format!("opening {}", path.display()))?;
     let headers = r.headers().with_context(|| format!("{}: no header", path.display()))?.clone();
     let col = |name: &str| {
-        headers.iter().position(|h| h.trim() == name).with_context(|| format!("{}: no column {name:?}", path.display()))
+        headers
+            .iter()
+            .position(|h| h.trim() == name)
+            .with_context(|| format!("{}: no column {name:?}", path.display()))
     };
     let cols = [col("t")?, col("x")?, col("y")?, col("z")?];
     let mut track = Track::default();
@@ -357,7 +368,9 @@ fn read_telemetry_rows(path: &Path) -> anyhow::Result<Vec<TelemetryRow>> {
             .lines()
             .enumerate()
             .filter(|(_, l)| !l.trim().is_empty())
-            .map(|(i, l)| serde_json::from_str(l).with_context(|| format!("{}: line {}", path.display(), i + 1)))
+            .map(|(i, l)| {
+                serde_json::from_str(l).with_context(|| format!("{}: line {}", path.display(), i + 1))
+            })
             .collect();
     }
     let mut r = csv::Reader::from_reader(text.as_bytes());
@@ -390,7 +403,8 @@ fn read_telemetry_rows(path: &Path) -> anyhow::Result<Vec<TelemetryRow>> {
 /// has not changed since the previous row is stale (no new measurement arrived) and is dropped, so
 /// that repeats do not pose as a late response.
 pub fn read_drone_telemetry(path: &Path) -> anyhow::Result<Vec<DroneLog>> {
-    let flight = path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned());
+    let flight =
+        path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned());
     let mut by_id: BTreeMap<u32, DroneLog> = BTreeMap::new();
     for row in read_telemetry_rows(path)?.into_iter().filter(|r| r.kind == "drone") {
         let log = by_id.entry(row.id).or_insert_with(|| DroneLog {
@@ -434,7 +448,10 @@ pub fn read_servo_telemetry(path: &Path) -> anyhow::Result<Vec<ServoLog>> {
         let mut r = csv::Reader::from_path(path).with_context(|| format!("opening {}", path.display()))?;
         let headers = r.headers()?.clone();
         let col = |name: &str| {
-            headers.iter().position(|h| h.trim() == name).with_context(|| format!("{}: no column {name:?}", path.display()))
+            headers
+                .iter()
+                .position(|h| h.trim() == name)
+                .with_context(|| format!("{}: no column {name:?}", path.display()))
         };
         let cols = [col("t")?, col("servo_id")?, col("commanded_rad")?, col("measured_rad")?];
         for (i, rec) in r.records().enumerate() {
@@ -456,7 +473,8 @@ pub fn read_servo_telemetry(path: &Path) -> anyhow::Result<Vec<ServoLog>> {
 }
 
 fn write_model<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
-    let text = if is_json(path) { serde_json::to_string_pretty(value)? } else { toml::to_string_pretty(value)? };
+    let text =
+        if is_json(path) { serde_json::to_string_pretty(value)? } else { toml::to_string_pretty(value)? };
     std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }
 

@@ -4,13 +4,16 @@
 
 use std::path::PathBuf;
 
-use swarmgear_client::calibrate::{CalibrateDronesArgs, read_dataset, read_drone_model, run_calibrate_drones};
+use swarmgear_client::calibrate::{
+    CalibrateDronesArgs, read_dataset, read_drone_model, run_calibrate_drones,
+};
 
 /// `$SWARMGEAR_SHARED/data/swarmtouch`, else `../shared/data/swarmtouch` beside the workspace root
 /// (or beside the folder holding it, for git worktrees kept one level down).
 fn dataset() -> Option<PathBuf> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let mut candidates: Vec<PathBuf> = std::env::var_os("SWARMGEAR_SHARED").map(PathBuf::from).into_iter().collect();
+    let mut candidates: Vec<PathBuf> =
+        std::env::var_os("SWARMGEAR_SHARED").map(PathBuf::from).into_iter().collect();
     candidates.extend([root.join("../shared"), root.join("../../shared")]);
     let found = candidates.iter().map(|c| c.join("data/swarmtouch")).find(|p| p.is_dir());
     if found.is_none() {

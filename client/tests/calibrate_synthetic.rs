@@ -14,11 +14,18 @@ use swarmgear_model::servo::{ServoSpec, TrackingSettings};
 use swarmgear_optimizer::calibration::DroneLog;
 use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, synthetic_drone_log, synthetic_servo_log};
 
-const HEADER: &str =
-    "t_s,kind,id,cmd_x,cmd_y,cmd_z,meas_x,meas_y,meas_z,goal_ticks,present_ticks,load_raw,voltage_v,temperature_c";
+const HEADER: &str = "t_s,kind,id,cmd_x,cmd_y,cmd_z,meas_x,meas_y,meas_z,goal_ticks,present_ticks,load_raw,voltage_v,temperature_c";
 
 fn truth() -> DroneParams {
-    DroneParams { omega: 4.2, zeta: 0.55, latency: 0.045, v_max: 50.0, a_max: 500.0, noise_std: 0.0, substeps: 1 }
+    DroneParams {
+        omega: 4.2,
+        zeta: 0.55,
+        latency: 0.045,
+        v_max: 50.0,
+        a_max: 500.0,
+        noise_std: 0.0,
+        substeps: 1,
+    }
 }
 
 /// One telemetry row per position sample, carrying the setpoint in force then (as the hardware
@@ -33,7 +40,8 @@ fn drone_rows(log: &DroneLog, id: u8, json: bool, out: &mut String) {
                 c[0], c[1], c[2], p[0], p[1], p[2]
             );
         } else {
-            let _ = writeln!(out, "{t},drone,{id},{},{},{},{},{},{},,,,,", c[0], c[1], c[2], p[0], p[1], p[2]);
+            let _ =
+                writeln!(out, "{t},drone,{id},{},{},{},{},{},{},,,,,", c[0], c[1], c[2], p[0], p[1], p[2]);
         }
     }
 }
@@ -90,12 +98,17 @@ fn servo_telemetry_recovers_the_model_and_writes_toml() {
     let log = synthetic_servo_log(spec, settings, 1.5, 2, 0.025, 90.0, 4).unwrap();
     let mut csv = format!("{HEADER}\n");
     for k in 0..log.t.len() {
-        let _ = writeln!(csv, "{},servo,7,{},0,0,{},0,0,,,,12,35", log.t[k], log.commanded[k], log.measured[k]);
+        let _ =
+            writeln!(csv, "{},servo,7,{},0,0,{},0,0,,,,12,35", log.t[k], log.commanded[k], log.measured[k]);
     }
     let path = dir.path().join("servo.csv");
     std::fs::write(&path, csv).unwrap();
     let out = dir.path().join("servo.toml");
-    let args = CalibrateServosArgs { telemetry: vec![path], output: Some(out.clone()), ..CalibrateServosArgs::default() };
+    let args = CalibrateServosArgs {
+        telemetry: vec![path],
+        output: Some(out.clone()),
+        ..CalibrateServosArgs::default()
+    };
     let report = run_calibrate_servos(&args).unwrap();
     let fit = &report.calibration.servos[0];
     assert_eq!(fit.servo, "servo7");
@@ -138,14 +151,19 @@ fn malformed_inputs_are_errors() {
     let back = write(
         d,
         "back.csv",
-        &format!("{HEADER}\n0,drone,1,0,0,1,0,0,1,,,,,\n1,drone,1,0,0,1,0.1,0,1,,,,,\n0.5,drone,1,0,0,1,0.2,0,1,,,,,\n"),
+        &format!(
+            "{HEADER}\n0,drone,1,0,0,1,0,0,1,,,,,\n1,drone,1,0,0,1,0.1,0,1,,,,,\n0.5,drone,1,0,0,1,0.2,0,1,,,,,\n"
+        ),
     );
     let args = CalibrateDronesArgs { telemetry: vec![back], ..CalibrateDronesArgs::default() };
     let e = run_calibrate_drones(&args).unwrap_err();
     assert!(format!("{e:#}").contains("does not increase"), "{e:#}");
     let args = CalibrateDronesArgs::default();
     assert!(run_calibrate_drones(&args).is_err());
-    let args = CalibrateServosArgs { telemetry: vec![write(d, "e.csv", &format!("{HEADER}\n"))], ..Default::default() };
+    let args = CalibrateServosArgs {
+        telemetry: vec![write(d, "e.csv", &format!("{HEADER}\n"))],
+        ..Default::default()
+    };
     assert!(format!("{:#}", run_calibrate_servos(&args).unwrap_err()).contains("no servo rows"));
     let wrong = write(d, "w.toml", "kind = \"something\"\nversion = 1\nservos = []\n");
     assert!(read_servo_model(&wrong).is_err());

@@ -7,15 +7,25 @@ use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, synthetic_dron
 use swarmgear_optimizer::calibration::{DroneFitSettings, fit_drones, simulate_rms};
 
 fn bench(c: &mut Criterion) {
-    let truth = DroneParams { omega: 3.6, zeta: 0.62, latency: 0.065, v_max: 50.0, a_max: 500.0, ..DroneParams::default() };
-    let log = synthetic_drone_log(&truth, &SyntheticDrone::default(), "bench", "d", 1).expect("synthetic log");
+    let truth = DroneParams {
+        omega: 3.6,
+        zeta: 0.62,
+        latency: 0.065,
+        v_max: 50.0,
+        a_max: 500.0,
+        ..DroneParams::default()
+    };
+    let log =
+        synthetic_drone_log(&truth, &SyntheticDrone::default(), "bench", "d", 1).expect("synthetic log");
     let settings = DroneFitSettings::default();
     c.bench_function("drone_simulate_rms_60s", |b| {
         b.iter(|| simulate_rms(std::hint::black_box(&log), &truth, &settings).expect("simulate"))
     });
     let mut g = c.benchmark_group("fit");
     g.sample_size(10);
-    g.bench_function("drone_fit_60s", |b| b.iter(|| fit_drones(std::slice::from_ref(&log), &settings).expect("fit")));
+    g.bench_function("drone_fit_60s", |b| {
+        b.iter(|| fit_drones(std::slice::from_ref(&log), &settings).expect("fit"))
+    });
     g.finish();
 }
 

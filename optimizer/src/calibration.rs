@@ -197,7 +197,12 @@ fn check_setting(
 
 /// Minimise `cost` with argmin's Nelder–Mead from `x0` with initial simplex steps `steps`;
 /// returns the best point, its cost and the iterations used.
-fn nelder_mead<F>(cost: F, x0: &[f64], steps: &[f64], max_iters: u64) -> Result<(Vec<f64>, f64, u64), CalibrationError>
+fn nelder_mead<F>(
+    cost: F,
+    x0: &[f64],
+    steps: &[f64],
+    max_iters: u64,
+) -> Result<(Vec<f64>, f64, u64), CalibrationError>
 where
     F: Fn(&[f64]) -> f64,
 {

@@ -232,11 +232,17 @@ pub fn fit_drones(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<Dron
 }
 
 /// RMS 3-D position error of `params` on the steady segment of `log` (after the warm-up), m.
-pub fn simulate_rms(log: &DroneLog, params: &DroneParams, settings: &DroneFitSettings) -> Result<f64, CalibrationError> {
+pub fn simulate_rms(
+    log: &DroneLog,
+    params: &DroneParams,
+    settings: &DroneFitSettings,
+) -> Result<f64, CalibrationError> {
     settings.validate()?;
     params.validate().map_err(|e| CalibrationError::Simulation(e.to_string()))?;
     let p = Prepared::new(log, settings)?;
-    let s = p.simulate(params).ok_or_else(|| CalibrationError::Simulation(format!("{}: model rejected", p.name)))?;
+    let s = p
+        .simulate(params)
+        .ok_or_else(|| CalibrationError::Simulation(format!("{}: model rejected", p.name)))?;
     Ok(s.rms())
 }
 
@@ -251,7 +257,10 @@ pub fn naive_error(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<Nai
 }
 
 /// Leave-one-flight-out: for each flight, fit on the others and score on it.
-pub fn cross_validate(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<CrossValidation, CalibrationError> {
+pub fn cross_validate(
+    logs: &[DroneLog],
+    settings: &DroneFitSettings,
+) -> Result<CrossValidation, CalibrationError> {
     settings.validate()?;
     let prepared = logs.iter().map(|l| Prepared::new(l, settings)).collect::<Result<Vec<_>, _>>()?;
     cross_validate_prepared(&prepared, settings)
@@ -278,8 +287,11 @@ pub fn calibrate_drones(
         .collect::<Result<Vec<_>, CalibrationError>>()?;
     let pooled = fit_prepared(&prepared, settings)?;
     let flights = flight_names(&prepared).len();
-    let cross_validation =
-        if with_cross_validation && flights >= 2 { Some(cross_validate_prepared(&prepared, settings)?) } else { None };
+    let cross_validation = if with_cross_validation && flights >= 2 {
+        Some(cross_validate_prepared(&prepared, settings)?)
+    } else {
+        None
+    };
     Ok(DroneCalibration { per_drone, pooled, cross_validation })
 }
 
@@ -336,7 +348,11 @@ impl Prepared {
             obs_t.push(t);
         }
         if obs.len() < 10 {
-            return Err(CalibrationError::TooFewSamples { what: format!("{} scored positions", log.name()), got: obs.len(), need: 10 });
+            return Err(CalibrationError::TooFewSamples {
+                what: format!("{} scored positions", log.name()),
+                got: obs.len(),
+                need: 10,
+            });
         }
         let s = pos.lerp_at(t0);
         Ok(Self {
@@ -423,7 +439,9 @@ fn simulate_all(logs: &[Prepared], params: &DroneParams) -> Option<SimSums> {
 /// Decode a search vector: [ln ω, ln ζ, τ, (ln v_max, ln a_max)]; `None` outside the search box.
 fn decode(x: &[f64], base: &DroneParams, max_latency: f64) -> Option<DroneParams> {
     let (omega, zeta, latency) = (x[0].exp(), x[1].exp(), x[2]);
-    let ok = (0.1..=100.0).contains(&omega) && (0.01..=10.0).contains(&zeta) && (0.0..=max_latency).contains(&latency);
+    let ok = (0.1..=100.0).contains(&omega)
+        && (0.01..=10.0).contains(&zeta)
+        && (0.0..=max_latency).contains(&latency);
     if !ok {
         return None;
     }
@@ -443,7 +461,9 @@ fn fit_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Result<DroneF
     // Limits far above anything a flight demands: the linear model.
     let unlimited = DroneParams { v_max: 1e6, a_max: 1e9, ..init };
     let cost = |x: &[f64]| {
-        decode(x, &unlimited, settings.max_latency_s).and_then(|p| simulate_all(logs, &p)).map_or(f64::INFINITY, |s| s.rms())
+        decode(x, &unlimited, settings.max_latency_s)
+            .and_then(|p| simulate_all(logs, &p))
+            .map_or(f64::INFINITY, |s| s.rms())
     };
     let x0 = [init.omega.ln(), init.zeta.ln(), init.latency];
     let mut iterations = 0;
@@ -458,7 +478,11 @@ fn fit_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Result<DroneF
 
     let mut v_max = LimitEstimate::NotConstrained { peak_demand: lin.peak_speed };
     let mut a_max = LimitEstimate::NotConstrained { peak_demand: lin.peak_accel };
-    let mut params = DroneParams { v_max: init.v_max.max(lin.peak_speed), a_max: init.a_max.max(lin.peak_accel), ..linear };
+    let mut params = DroneParams {
+        v_max: init.v_max.max(lin.peak_speed),
+        a_max: init.a_max.max(lin.peak_accel),
+        ..linear
+    };
     if settings.fit_limits && lin.peak_speed > 0.0 && lin.peak_accel > 0.0 {
         let x5 = [x[0], x[1], x[2], (0.9 * lin.peak_speed).ln(), (0.9 * lin.peak_accel).ln()];
         let (y, rms5, it) = nelder_mead(cost, &x5, &[0.05, 0.05, 0.005, 0.2, 0.2], settings.max_iters)?;
@@ -519,7 +543,10 @@ fn flight_names(logs: &[Prepared]) -> Vec<String> {
     names
 }
 
-fn cross_validate_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Result<CrossValidation, CalibrationError> {
+fn cross_validate_prepared(
+    logs: &[Prepared],
+    settings: &DroneFitSettings,
+) -> Result<CrossValidation, CalibrationError> {
     let flights = flight_names(logs);
     if flights.len() < 2 {
         return Err(CalibrationError::TooFewFlights { flights: flights.len() });
@@ -527,11 +554,19 @@ fn cross_validate_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Re
     let folds = flights
         .iter()
         .map(|f| {
-            let (test, train): (Vec<Prepared>, Vec<Prepared>) = logs.iter().cloned().partition(|l| &l.flight == f);
+            let (test, train): (Vec<Prepared>, Vec<Prepared>) =
+                logs.iter().cloned().partition(|l| &l.flight == f);
             let fit = fit_prepared(&train, settings)?;
-            let s = simulate_all(&test, &fit.params).ok_or_else(|| CalibrationError::Simulation(format!("fold {f}")))?;
+            let s = simulate_all(&test, &fit.params)
+                .ok_or_else(|| CalibrationError::Simulation(format!("fold {f}")))?;
             let naive = naive_prepared(&test, settings);
-            Ok(FoldResult { held_out: f.clone(), params: fit.params, held_out_rms_m: s.rms(), naive, ratio: s.rms() / naive.rms_m })
+            Ok(FoldResult {
+                held_out: f.clone(),
+                params: fit.params,
+                held_out_rms_m: s.rms(),
+                naive,
+                ratio: s.rms() / naive.rms_m,
+            })
         })
         .collect::<Result<Vec<_>, CalibrationError>>()?;
     let worst_ratio = folds.iter().map(|f| f.ratio).fold(0.0, f64::max);
@@ -546,7 +581,15 @@ mod tests {
     use crate::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
 
     fn truth() -> DroneParams {
-        DroneParams { omega: 3.6, zeta: 0.62, latency: 0.065, v_max: 50.0, a_max: 500.0, noise_std: 0.0, substeps: 1 }
+        DroneParams {
+            omega: 3.6,
+            zeta: 0.62,
+            latency: 0.065,
+            v_max: 50.0,
+            a_max: 500.0,
+            noise_std: 0.0,
+            substeps: 1,
+        }
     }
 
     fn rel(a: f64, b: f64) -> f64 {
@@ -556,8 +599,9 @@ mod tests {
     #[test]
     fn synthetic_logs_recover_the_true_parameters() {
         let shape = SyntheticDrone { duration_s: 40.0, ..SyntheticDrone::default() };
-        let logs: Vec<DroneLog> =
-            (0..2).map(|s| synthetic_drone_log(&truth(), &shape, "synthetic", &format!("d{s}"), s).unwrap()).collect();
+        let logs: Vec<DroneLog> = (0..2)
+            .map(|s| synthetic_drone_log(&truth(), &shape, "synthetic", &format!("d{s}"), s).unwrap())
+            .collect();
         let fit = fit_drones(&logs, &DroneFitSettings::default()).unwrap();
         let p = fit.params;
         let t = truth();
@@ -577,7 +621,11 @@ mod tests {
         let log = synthetic_drone_log(&noisy, &shape, "synthetic", "n", 7).unwrap();
         let fit = fit_drones(&[log], &DroneFitSettings::default()).unwrap();
         assert!(rel(fit.params.noise_std, 0.01) < 0.05, "noise {}", fit.params.noise_std);
-        assert!(rel(fit.params.omega, 3.6) < 0.03 && rel(fit.params.latency, 0.065) < 0.05, "{:?}", fit.params);
+        assert!(
+            rel(fit.params.omega, 3.6) < 0.03 && rel(fit.params.latency, 0.065) < 0.05,
+            "{:?}",
+            fit.params
+        );
     }
 
     #[test]

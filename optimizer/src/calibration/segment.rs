@@ -42,7 +42,13 @@ pub struct Segment {
 
 impl Default for SegmentSettings {
     fn default() -> Self {
-        Self { min_altitude_m: 0.3, altitude_tolerance_m: 0.15, max_gap_s: 0.5, trim_s: 0.5, min_duration_s: 5.0 }
+        Self {
+            min_altitude_m: 0.3,
+            altitude_tolerance_m: 0.15,
+            max_gap_s: 0.5,
+            trim_s: 0.5,
+            min_duration_s: 5.0,
+        }
     }
 }
 
@@ -50,7 +56,12 @@ impl SegmentSettings {
     /// Check every field is finite and in range.
     pub fn validate(&self) -> Result<(), CalibrationError> {
         check_setting("min_altitude_m", self.min_altitude_m, true, "finite")?;
-        check_setting("altitude_tolerance_m", self.altitude_tolerance_m, self.altitude_tolerance_m > 0.0, "> 0")?;
+        check_setting(
+            "altitude_tolerance_m",
+            self.altitude_tolerance_m,
+            self.altitude_tolerance_m > 0.0,
+            "> 0",
+        )?;
         check_setting("max_gap_s", self.max_gap_s, self.max_gap_s > 0.0, "> 0")?;
         check_setting("trim_s", self.trim_s, self.trim_s >= 0.0, ">= 0")?;
         check_setting("min_duration_s", self.min_duration_s, self.min_duration_s > 0.0, "> 0")?;
@@ -112,7 +123,11 @@ pub fn segment_steady(log: &DroneLog, settings: &SegmentSettings) -> Result<Segm
     };
     let found_s = (t_end - t_start).max(0.0);
     if found_s < settings.min_duration_s {
-        return Err(CalibrationError::NoSteadySegment { what: log.name(), found_s, need_s: settings.min_duration_s });
+        return Err(CalibrationError::NoSteadySegment {
+            what: log.name(),
+            found_s,
+            need_s: settings.min_duration_s,
+        });
     }
     let span = pos.t[pos.t.len() - 1] - pos.t[0];
     Ok(Segment { t_start, t_end, excluded_s: span - (t_end - t_start) })
@@ -171,7 +186,10 @@ mod tests {
         let long = SegmentSettings { min_duration_s: 40.0, ..SegmentSettings::default() };
         assert!(matches!(segment_steady(&log, &long), Err(CalibrationError::NoSteadySegment { .. })));
         let bad = SegmentSettings { trim_s: f64::NAN, ..SegmentSettings::default() };
-        assert!(matches!(segment_steady(&log, &bad), Err(CalibrationError::InvalidSetting { field: "trim_s", .. })));
+        assert!(matches!(
+            segment_steady(&log, &bad),
+            Err(CalibrationError::InvalidSetting { field: "trim_s", .. })
+        ));
         let mut ground = log.clone();
         ground.positions.p.iter_mut().for_each(|p| p[2] = 0.0);
         assert!(matches!(

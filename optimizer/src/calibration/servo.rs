@@ -95,8 +95,18 @@ impl ServoFitSettings {
     /// Check every field.
     pub fn validate(&self) -> Result<(), CalibrationError> {
         check_setting("max_latency_s", self.max_latency_s, self.max_latency_s > 0.0, "> 0")?;
-        check_setting("latency_grid_step_s", self.latency_grid_step_s, self.latency_grid_step_s > 0.0, "> 0")?;
-        check_setting("motion_threshold_rad", self.motion_threshold_rad, self.motion_threshold_rad > 0.0, "> 0")?;
+        check_setting(
+            "latency_grid_step_s",
+            self.latency_grid_step_s,
+            self.latency_grid_step_s > 0.0,
+            "> 0",
+        )?;
+        check_setting(
+            "motion_threshold_rad",
+            self.motion_threshold_rad,
+            self.motion_threshold_rad > 0.0,
+            "> 0",
+        )?;
         check_setting(
             "rate_min_improvement",
             self.rate_min_improvement,
@@ -109,7 +119,10 @@ impl ServoFitSettings {
 }
 
 /// Fit every log (in parallel).
-pub fn calibrate_servos(logs: &[ServoLog], settings: &ServoFitSettings) -> Result<ServoCalibration, CalibrationError> {
+pub fn calibrate_servos(
+    logs: &[ServoLog],
+    settings: &ServoFitSettings,
+) -> Result<ServoCalibration, CalibrationError> {
     settings.validate()?;
     if logs.is_empty() {
         return Err(CalibrationError::NoLogs { what: "servo" });
@@ -125,8 +138,9 @@ pub fn fit_servo(log: &ServoLog, settings: &ServoFitSettings) -> Result<ServoFit
     let n = log.t.len();
     let moved: Vec<bool> =
         log.measured.windows(2).map(|w| (w[1] - w[0]).abs() > settings.motion_threshold_rad).collect();
-    let mut slews: Vec<f64> =
-        (0..n - 1).map(|k| (log.measured[k + 1] - log.measured[k]).abs() / (log.t[k + 1] - log.t[k])).collect();
+    let mut slews: Vec<f64> = (0..n - 1)
+        .map(|k| (log.measured[k + 1] - log.measured[k]).abs() / (log.t[k + 1] - log.t[k]))
+        .collect();
     slews.sort_by(f64::total_cmp);
     let r0 = slews[((slews.len() - 1) as f64 * 0.99).round() as usize].max(1e-6);
 
@@ -155,7 +169,8 @@ pub fn fit_servo(log: &ServoLog, settings: &ServoFitSettings) -> Result<ServoFit
         let mut g = vec![0.0; n];
         eval(rate, tau, &mut g).0
     };
-    let (x, _, _) = nelder_mead(cost, &[r0.ln(), tau0], &[0.1, settings.latency_grid_step_s], settings.max_iters)?;
+    let (x, _, _) =
+        nelder_mead(cost, &[r0.ln(), tau0], &[0.1, settings.latency_grid_step_s], settings.max_iters)?;
     let (x, _, _) = nelder_mead(cost, &x, &[0.02, 0.2 * settings.latency_grid_step_s], settings.max_iters)?;
     let (rate, latency_s) = (x[0].exp(), x[1].clamp(0.0, settings.max_latency_s));
     let (rms_rad, db) = eval(rate, latency_s, &mut goals);
@@ -279,16 +294,27 @@ mod tests {
         let db = spec.resolution_rad();
         assert!(rel(fit.rate_limit_rad_s, rate) < 0.02, "rate {}", fit.rate_limit_rad_s);
         assert!(rel(fit.latency_s, periods as f64 * dt) < 0.02, "latency {}", fit.latency_s);
-        assert!(rel(fit.deadband_rad, db) < 0.02, "deadband {} vs {db} ({:?})", fit.deadband_rad, fit.deadband_interval_rad);
+        assert!(
+            rel(fit.deadband_rad, db) < 0.02,
+            "deadband {} vs {db} ({:?})",
+            fit.deadband_rad,
+            fit.deadband_interval_rad
+        );
         assert!(fit.deadband_interval_rad[0] <= db && db <= fit.deadband_interval_rad[1]);
         assert!(matches!(fit.rate, LimitEstimate::Fitted { .. }));
-        assert!(fit.rms_rad < 1e-3 * fit.naive_rms_rad.max(1e-9) + 1e-9, "{} vs {}", fit.rms_rad, fit.naive_rms_rad);
+        assert!(
+            fit.rms_rad < 1e-3 * fit.naive_rms_rad.max(1e-9) + 1e-9,
+            "{} vs {}",
+            fit.rms_rad,
+            fit.naive_rms_rad
+        );
     }
 
     #[test]
     fn an_mx_servo_with_noise_and_ticks_is_fitted_closely() {
         let spec = ServoSpec::mx106();
-        let settings = TrackingSettings { noise_std_rad: 0.0, backlash_rad: 0.0, ..TrackingSettings::default() };
+        let settings =
+            TrackingSettings { noise_std_rad: 0.0, backlash_rad: 0.0, ..TrackingSettings::default() };
         let log = synthetic_servo_log(spec, settings, 0.8, 2, 0.02, 60.0, 5).unwrap();
         let fit = fit_servo(&log, &ServoFitSettings::default()).unwrap();
         assert!(rel(fit.rate_limit_rad_s, 0.8) < 0.02, "rate {}", fit.rate_limit_rad_s);
@@ -300,10 +326,12 @@ mod tests {
     #[test]
     fn bad_input_is_rejected() {
         let s = ServoFitSettings::default();
-        let log = ServoLog { servo: "1".into(), t: vec![0.0; 3], commanded: vec![0.0; 3], measured: vec![0.0; 3] };
+        let log =
+            ServoLog { servo: "1".into(), t: vec![0.0; 3], commanded: vec![0.0; 3], measured: vec![0.0; 3] };
         assert!(matches!(fit_servo(&log, &s), Err(CalibrationError::TooFewSamples { .. })));
         let t: Vec<f64> = (0..50).map(|i| i as f64 * 0.02).collect();
-        let mut log = ServoLog { servo: "1".into(), t: t.clone(), commanded: vec![0.0; 50], measured: vec![0.0; 50] };
+        let mut log =
+            ServoLog { servo: "1".into(), t: t.clone(), commanded: vec![0.0; 50], measured: vec![0.0; 50] };
         log.measured[7] = f64::NAN;
         assert!(matches!(fit_servo(&log, &s), Err(CalibrationError::NonFinite { index: 7, .. })));
         log.measured[7] = 0.0;

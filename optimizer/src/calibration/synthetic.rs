@@ -57,7 +57,8 @@ pub fn synthetic_drone_log(
     seed: u64,
 ) -> Result<DroneLog, CalibrationError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let phases: [[f64; 3]; 2] = std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(0.0..6.283)));
+    let phases: [[f64; 3]; 2] =
+        std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(0.0..6.283)));
     let freqs = [0.07, 0.19, 0.43];
     let a = shape.amplitude_m;
     // Steps of up to ±a/3 every 2–5 s exercise the fast dynamics.
@@ -98,7 +99,9 @@ pub fn synthetic_drone_log(
         }
         // Midpoint of the fine step: the hold is exact to well under a millisecond.
         let c = sp.p[sp.index_at((k as f64 + 0.5) * h)];
-        fleet.step(&[Vec3::new(c[0], c[1], c[2])]).map_err(|e| CalibrationError::Simulation(e.to_string()))?;
+        fleet
+            .step(&[Vec3::new(c[0], c[1], c[2])])
+            .map_err(|e| CalibrationError::Simulation(e.to_string()))?;
     }
     Ok(DroneLog { flight: flight.into(), drone: drone.into(), setpoints: sp, positions: pos })
 }
@@ -136,7 +139,8 @@ pub fn synthetic_servo_log(
         g += creep * period_s;
         goals.push(g);
     }
-    let mut log = ServoLog { servo: format!("{:?}", spec.model), t: vec![], commanded: vec![], measured: vec![] };
+    let mut log =
+        ServoLog { servo: format!("{:?}", spec.model), t: vec![], commanded: vec![], measured: vec![] };
     for k in 0..n {
         log.t.push(k as f64 * period_s);
         // The hardware client logs the goal register, i.e. the goal on the tick grid.
