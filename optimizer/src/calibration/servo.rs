@@ -262,13 +262,13 @@ fn classify_deadband(log: &ServoLog, goals: &[f64], moved: &[bool]) -> Deadband 
 fn simulate(log: &ServoLog, goals: &[f64], rate: f64, deadband: f64) -> f64 {
     let mut m = log.measured[0];
     let mut sse = 0.0;
-    for k in 0..log.t.len() - 1 {
-        let err = goals[k] - m;
+    for ((g, t), next) in goals.iter().zip(log.t.windows(2)).zip(&log.measured[1..]) {
+        let err = g - m;
         if err.abs() > deadband {
-            let step = rate * (log.t[k + 1] - log.t[k]);
+            let step = rate * (t[1] - t[0]);
             m += err.clamp(-step, step);
         }
-        sse += (m - log.measured[k + 1]).powi(2);
+        sse += (m - next).powi(2);
     }
     (sse / (log.t.len() - 1) as f64).sqrt()
 }

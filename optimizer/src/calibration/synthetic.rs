@@ -58,7 +58,7 @@ pub fn synthetic_drone_log(
 ) -> Result<DroneLog, CalibrationError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let phases: [[f64; 3]; 2] =
-        std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(0.0..6.283)));
+        std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(0.0..std::f64::consts::TAU)));
     let freqs = [0.07, 0.19, 0.43];
     let a = shape.amplitude_m;
     // Steps of up to ±a/3 every 2–5 s exercise the fast dynamics.
@@ -71,7 +71,11 @@ pub fn synthetic_drone_log(
     let reference = |t: f64| {
         let mut p = [0.0, 0.0, shape.altitude_m];
         for ax in 0..2 {
-            p[ax] = freqs.iter().zip(&phases[ax]).map(|(f, ph)| a / 3.0 * (6.283 * f * t + ph).sin()).sum();
+            p[ax] = freqs
+                .iter()
+                .zip(&phases[ax])
+                .map(|(f, ph)| a / 3.0 * (std::f64::consts::TAU * f * t + ph).sin())
+                .sum();
             p[ax] += steps.iter().filter(|s| s.0 <= t).map(|s| s.1[ax]).sum::<f64>();
         }
         p
@@ -129,7 +133,7 @@ pub fn synthetic_servo_log(
     let (mut g, mut creep) = (0.0, 0.0);
     for k in 0..n {
         if k % phase == 0 {
-            if (k / phase) % 2 == 0 {
+            if (k / phase).is_multiple_of(2) {
                 g = rng.random_range(-0.6..0.6);
                 creep = 0.0;
             } else {
