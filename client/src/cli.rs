@@ -4,6 +4,7 @@
 //! on a run-time fault is 1, on Ctrl-C 4.
 
 mod bench;
+mod calibrate;
 mod execute;
 mod place;
 mod reproduce;
@@ -85,6 +86,9 @@ pub enum Command {
     Bench(BenchArgs),
     /// Execute schedules on servos and drones (or rehearse with --simulate, or --dry-run).
     Execute(execute::ExecuteArgs),
+    /// Identify the drone or servo model from logs and write a model file.
+    #[command(subcommand)]
+    Calibrate(calibrate::CalibrateTarget),
 }
 
 /// A scenario run with outputs.
@@ -234,6 +238,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Reproduce(a) => reproduce::run(&a, rep),
         Command::Bench(a) => bench::run(&a, rep),
         Command::Execute(a) => execute::run(&a, rep),
+        Command::Calibrate(t) => calibrate::run(&t, rep),
     }
 }
 

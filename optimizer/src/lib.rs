@@ -2,6 +2,7 @@
 //! loop (argmin), constrained placement (clarabel), parallel sweeps (rayon), and the schedules a
 //! hardware client executes, verified before they are returned.
 
+pub mod calibration;
 pub mod error;
 pub mod formation;
 pub mod gait_tuning;

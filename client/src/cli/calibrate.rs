@@ -1,0 +1,100 @@
+//! `swarmgear calibrate drones|servos`: identify the follower-drone and servo tracking models from
+//! logs (the SwarmTouch data set's CSV layout, or the hardware client's telemetry) and write a model
+//! file that scenarios and requests can use.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+
+use super::{CliError, Reporter};
+use crate::calibrate::{
+    CalibrateDronesArgs, CalibrateServosArgs, run_calibrate_drones, run_calibrate_servos,
+};
+
+/// What to calibrate.
+#[derive(Debug, Clone, Subcommand)]
+pub enum CalibrateTarget {
+    /// The follower-drone model (ω_d, ζ_d, latency, limits where the data constrain them).
+    Drones(DronesArgs),
+    /// The servo model (rate limit, deadband, latency) from hardware-client telemetry.
+    Servos(ServosArgs),
+}
+
+/// `calibrate drones` options.
+#[derive(Debug, Clone, Args)]
+pub struct DronesArgs {
+    /// Data-set flight folders (or roots holding them), e.g. ../shared/data/swarmtouch.
+    #[arg(long = "dataset", value_name = "DIR")]
+    pub dataset: Vec<PathBuf>,
+    /// Hardware-client telemetry files (CSV or JSON lines) with drone rows.
+    #[arg(long = "telemetry", value_name = "FILE")]
+    pub telemetry: Vec<PathBuf>,
+    /// Write the fitted model here (.toml or .json).
+    #[arg(long = "model-out", value_name = "FILE")]
+    pub model_out: Option<PathBuf>,
+    /// Leave-one-flight-out cross-validation (needs at least two flights).
+    #[arg(long)]
+    pub cross_validate: bool,
+}
+
+/// `calibrate servos` options.
+#[derive(Debug, Clone, Args)]
+pub struct ServosArgs {
+    /// Telemetry files (hardware-client CSV/JSON lines, or `t,servo_id,commanded_rad,measured_rad`).
+    #[arg(long = "telemetry", value_name = "FILE", required = true)]
+    pub telemetry: Vec<PathBuf>,
+    /// Write the fitted model here (.toml or .json).
+    #[arg(long = "model-out", value_name = "FILE")]
+    pub model_out: Option<PathBuf>,
+}
+
+/// Run `calibrate`.
+pub fn run(target: &CalibrateTarget, rep: Reporter) -> Result<(), CliError> {
+    // Reading logs and fitting fail only on the input: unreadable, malformed or too short logs.
+    let bad = |e: anyhow::Error| CliError::Model {
+        context: "calibrate".into(),
+        message: format!("{e:#}"),
+        bad_input: true,
+    };
+    let internal = |e: anyhow::Error| CliError::Model {
+        context: "calibrate".into(),
+        message: format!("{e:#}"),
+        bad_input: false,
+    };
+    match target {
+        CalibrateTarget::Drones(a) => {
+            if a.dataset.is_empty() && a.telemetry.is_empty() {
+                return Err(CliError::Usage(
+                    "calibrate drones needs --dataset DIR or --telemetry FILE".into(),
+                ));
+            }
+            let report = run_calibrate_drones(&CalibrateDronesArgs {
+                dataset: a.dataset.clone(),
+                telemetry: a.telemetry.clone(),
+                output: a.model_out.clone(),
+                cross_validate: a.cross_validate,
+                settings: Default::default(),
+            })
+            .map_err(bad)?;
+            if rep.json {
+                println!("{}", report.to_json().map_err(internal)?);
+            } else {
+                rep.say(report.summary());
+            }
+        }
+        CalibrateTarget::Servos(a) => {
+            let report = run_calibrate_servos(&CalibrateServosArgs {
+                telemetry: a.telemetry.clone(),
+                output: a.model_out.clone(),
+                settings: Default::default(),
+            })
+            .map_err(bad)?;
+            if rep.json {
+                println!("{}", report.to_json().map_err(internal)?);
+            } else {
+                rep.say(report.to_json().map_err(internal)?);
+            }
+        }
+    }
+    Ok(())
+}
