@@ -1,6 +1,8 @@
 //! The generated swarmgear.v1 contract: prost messages, the tonic client and server of
 //! `TuningService`, and the encoded file descriptor set that server reflection serves.
 
+pub mod convert;
+
 /// Package `swarmgear.v1`, generated from `proto/swarmgear/v1/swarmgear.proto`.
 pub mod v1 {
     #![allow(clippy::all, missing_debug_implementations)]
