@@ -9,6 +9,8 @@ use std::sync::OnceLock;
 use std::sync::mpsc;
 use std::time::Duration;
 
+use swarmgear_proto::v1;
+
 /// How long the server may take to print its address.
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
 /// How long the server may take to exit after SIGTERM (its default grace period is 5 s).
@@ -28,7 +30,7 @@ impl ServerProcess {
         let mut child = Command::new(server_binary()?)
             .args(["--addr", "127.0.0.1:0"])
             .args(args)
-            .env("RUST_LOG", "warn")
+            .env("RUST_LOG", std::env::var("SWARMGEAR_TEST_LOG").unwrap_or_else(|_| "warn".into()))
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -117,4 +119,60 @@ fn build_server() -> Result<PathBuf, String> {
         exe.parent().and_then(Path::parent).ok_or("test executable has no profile directory")?;
     let binary = profile_dir.join(format!("swarmgear-server{}", std::env::consts::EXE_SUFFIX));
     if binary.is_file() { Ok(binary) } else { Err(format!("{} was not built", binary.display())) }
+}
+
+/// Fixture: `Simulate` on the SPEC's paper-square with the paper's link (M 1.9, D 12.6, K 20.88,
+/// K_v −12) over the star of three followers.
+pub fn paper_square_simulate(seed: u64) -> v1::SimulateRequest {
+    use v1::{simulate_request, swarm_simulation};
+    v1::SimulateRequest {
+        scenario: Some(simulate_request::Scenario::Swarm(v1::SwarmSimulation {
+            leader: Some(paper_square()),
+            swarm: Some(star_setup(3)),
+            controller: Some(swarm_simulation::Controller::Impedance(v1::ImpedanceParams {
+                mass_kg: 1.9,
+                damping_n_s_m: 12.6,
+                stiffness_n_m: 20.88,
+                velocity_gain_n_s_m: -12.0,
+                ..Default::default()
+            })),
+        })),
+        seed,
+        include_trace: false,
+    }
+}
+
+/// Fixture: the paper-square leader trajectory (generator defaults).
+pub fn paper_square() -> v1::Trajectory {
+    v1::Trajectory {
+        kind: Some(v1::trajectory::Kind::PaperSquare(v1::PaperSquare::default())),
+        sample_period_s: None,
+    }
+}
+
+/// Fixture: a star of `n` followers with the default formation and drones.
+pub fn star_setup(n: u32) -> v1::SwarmSetup {
+    v1::SwarmSetup {
+        topology: Some(v1::Topology {
+            kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
+                preset: v1::TopologyPreset::Star as i32,
+                followers: n,
+            })),
+        }),
+        ..Default::default()
+    }
+}
+
+/// Fixture: a formation tuning on paper-square with `evaluations` evaluations in one start.
+pub fn paper_square_tuning(evaluations: u32, seed: u64) -> v1::TuneFormationRequest {
+    v1::TuneFormationRequest {
+        leader: Some(paper_square()),
+        swarm: Some(star_setup(3)),
+        tuning: Some(v1::FormationTuning {
+            budget: Some(v1::Budget { evaluations: Some(evaluations), starts: Some(1), solver: 0 }),
+            ..Default::default()
+        }),
+        seed,
+        schedule: None,
+    }
 }

@@ -1,5 +1,7 @@
 //! Workspace integration tests: the real server binary on loopback, called with tonic clients.
 
+mod rpc;
+
 use swarmgear_proto::SERVICE_NAME;
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, SimulateRequest};

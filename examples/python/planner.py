@@ -7,9 +7,6 @@ standard health, that bad input is rejected with INVALID_ARGUMENT naming the fie
 Simulate on the SPEC's paper-square scenario.
 
 Usage: planner.py --addr 127.0.0.1:50051 [--token TOKEN]
-
-SWARMGEAR_INTEROP_ALLOW_UNIMPLEMENTED=1 accepts UNIMPLEMENTED from Simulate (reported as
-skipped) while the server is not yet wired to the optimizer. TEMPORARY: to be removed.
 """
 
 import argparse
@@ -96,15 +93,10 @@ def check_bad_input(pb, stub, metadata):
 
 
 def check_simulate(pb, stub, metadata):
-    """Returns True when checked, False when skipped as allowed UNIMPLEMENTED."""
-    try:
-        reply = stub.Simulate(paper_square_request(pb), timeout=TIMEOUT_S, metadata=metadata)
-    except grpc.RpcError as err:
-        allowed = os.environ.get("SWARMGEAR_INTEROP_ALLOW_UNIMPLEMENTED") == "1"
-        if err.code() == grpc.StatusCode.UNIMPLEMENTED and allowed:
-            print(f"simulate: SKIPPED (UNIMPLEMENTED allowed by env): {err.details()}")
-            return False
-        raise
+    """Simulates paper-square and checks the metrics are plausible (SPEC section 6)."""
+    reply = stub.Simulate(paper_square_request(pb), timeout=TIMEOUT_S, metadata=metadata)
+    if reply.WhichOneof("result") != "swarm":
+        raise AssertionError(f"expected a swarm result, got {reply.WhichOneof('result')}")
     metrics = reply.swarm.metrics
     if len(metrics.drones) != 3:
         raise AssertionError(f"expected metrics for 3 followers, got {len(metrics.drones)}")
@@ -113,6 +105,12 @@ def check_simulate(pb, stub, metadata):
         raise AssertionError(f"implausible metrics: {metrics}")
     if metrics.max_error_m < metrics.rms_error_m:
         raise AssertionError("max error below RMS error")
+    # The paper's link keeps the followers within decimetres of their anchors, and the leader
+    # cruises at the profile's 0.65 m/s.
+    if metrics.rms_error_m > 0.3:
+        raise AssertionError(f"formation RMS error {metrics.rms_error_m} m is implausibly large")
+    if abs(metrics.leader_max_speed_m_s - 0.65) > 0.05:
+        raise AssertionError(f"leader peak speed {metrics.leader_max_speed_m_s} m/s, expected 0.65")
     print(f"simulate paper-square (star): rms {metrics.rms_error_m:.4f} m, "
           f"max {metrics.max_error_m:.4f} m, max speed {metrics.max_speed_m_s:.3f} m/s, "
           f"delay {metrics.delay_s:.2f} s")

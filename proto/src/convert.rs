@@ -18,7 +18,7 @@ pub use formation::{
     FormationCall, drone_limits, drone_schedule_to_proto, formation_progress, formation_request,
     formation_response, impedance_report_from_proto,
 };
-pub use metrics::{formation_metrics, objective_from_terms, run_info, termination};
+pub use metrics::{formation_metrics, objective_from_terms, run_info, swarm_trace, termination};
 pub use swarm::{
     SwarmScenario, apf_from_proto, apf_to_proto, drone_params, impedance_from_proto, impedance_to_proto,
     offsets, safety_filter_settings, swarm_simulation, topology,

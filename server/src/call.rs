@@ -42,8 +42,11 @@ pub struct CallService<S> {
 pub const REQUEST_ID_HEADER: &str = "x-request-id";
 
 /// How much earlier than the client's deadline the server answers `DEADLINE_EXCEEDED`: tonic's
-/// own timer on the same header answers `CANCELLED` at the deadline, so ours must fire first.
-const DEADLINE_LEAD: Duration = Duration::from_millis(2);
+/// client-side timer on the same header answers `CANCELLED` at the deadline, so ours must arrive
+/// first. 2 ms and 10 ms both lost that race on a loaded two-core machine (the timer fired ~4 ms
+/// late and the answer took a few ms more to reach the client); 20 ms wins it, and a job that
+/// would need the last 20 ms of its deadline could not have returned its result in time anyway.
+const DEADLINE_LEAD: Duration = Duration::from_millis(20);
 
 impl CallLayer {
     /// A layer whose generated ids count from 1.

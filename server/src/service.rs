@@ -1,6 +1,10 @@
 //! The `TuningService` implementation: thin handlers that validate the request, take a job slot
-//! where the call is a tuning job, and (once the domain crates land) convert, run the domain code
-//! on the blocking pool and convert back.
+//! where the call is a tuning job, convert, run the domain code on the blocking pool (with the
+//! call's cancellation wired into the optimizer) and convert back.
+
+mod runs;
+
+pub use runs::{simulate_swarm, tune_formation_job};
 
 use swarmgear_proto::v1::tuning_service_server::TuningService;
 use swarmgear_proto::v1::{
@@ -9,9 +13,12 @@ use swarmgear_proto::v1::{
     TuneGaitEvent, TuneGaitRequest, TuneGaitResponse, TuneMissionEvent, TuneMissionRequest,
     TuneMissionResponse,
 };
-use tonic::{Request, Response, Status};
+use swarmgear_proto::convert::{self, ConvertError};
+use swarmgear_proto::v1::{simulate_request, tune_formation_event};
+use tonic::{Code, Request, Response, Status};
+use tonic_types::{ErrorDetails, StatusExt};
 
-use crate::jobs::{JobLimiter, JobStream};
+use crate::jobs::{JobLimiter, JobStream, run_blocking, run_streaming};
 use crate::limits::Limits;
 use crate::validate;
 
@@ -39,13 +46,24 @@ impl Tuner {
     }
 }
 
-/// TEMPORARY until the model and optimizer crates are merged: every RPC validates its request
-/// and then answers UNIMPLEMENTED. The lead replaces this with the domain calls.
-fn not_wired(method: &str) -> Status {
-    Status::unimplemented(format!(
-        "{method}: the request is valid, but this server build is not yet wired to the optimizer \
-         (the handlers land with the domain crates)"
-    ))
+/// A bad field as `INVALID_ARGUMENT` with a `google.rpc.BadRequest` naming it.
+pub fn invalid(field: &str, description: &str) -> Status {
+    let details = ErrorDetails::with_bad_request_violation(field, description);
+    Status::with_error_details(Code::InvalidArgument, format!("invalid request: {field}: {description}"), details)
+}
+
+/// A conversion error as a status: bad fields are `INVALID_ARGUMENT` with field violations; a
+/// well-formed feature this server does not run is `UNIMPLEMENTED`, naming the field.
+pub fn convert_status(e: &ConvertError) -> Status {
+    match e {
+        ConvertError::Unsupported { .. } => Status::unimplemented(e.to_string()),
+        _ => invalid(e.field(), &e.description()),
+    }
+}
+
+/// A feature of the contract this build does not serve (reported as a gap, never faked).
+fn not_served(method: &str, what: &str) -> Status {
+    Status::unimplemented(format!("{method}: {what} is not wired to the domain crates in this server build"))
 }
 
 #[tonic::async_trait]
@@ -59,7 +77,19 @@ impl TuningService for Tuner {
         request: Request<SimulateRequest>,
     ) -> Result<Response<SimulateResponse>, Status> {
         validate::simulate(request.get_ref(), &self.limits)?;
-        Err(not_wired("Simulate"))
+        let ctx = self.jobs.context(&request);
+        let req = request.into_inner();
+        match req.scenario {
+            Some(simulate_request::Scenario::Swarm(sim)) => {
+                let scenario = convert::swarm_simulation("swarm", &sim, req.seed).map_err(|e| convert_status(&e))?;
+                runs::check_filter("swarm.swarm.safety_filter", scenario.safety_filter.as_ref())?;
+                let (trace, seed) = (req.include_trace, req.seed);
+                let reply = run_blocking(ctx, None, move |_| simulate_swarm(&scenario, trace, seed)).await?;
+                Ok(Response::new(reply))
+            }
+            Some(simulate_request::Scenario::Walk(_)) => Err(not_served("Simulate", "the walk scenario")),
+            None => Err(invalid("scenario", "is required")),
+        }
     }
 
     async fn tune_formation(
@@ -67,7 +97,11 @@ impl TuningService for Tuner {
         request: Request<TuneFormationRequest>,
     ) -> Result<Response<TuneFormationResponse>, Status> {
         validate::tune_formation(request.get_ref(), &self.limits)?;
-        Err(not_wired("TuneFormation"))
+        let permit = self.jobs.try_acquire()?;
+        let ctx = self.jobs.context(&request);
+        let call = convert::formation_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let reply = run_blocking(ctx, Some(permit), move |token| tune_formation_job(&call, token, &|_| {})).await?;
+        Ok(Response::new(reply))
     }
 
     async fn tune_formation_stream(
@@ -75,7 +109,20 @@ impl TuningService for Tuner {
         request: Request<TuneFormationRequest>,
     ) -> Result<Response<Self::TuneFormationStreamStream>, Status> {
         validate::tune_formation(request.get_ref(), &self.limits)?;
-        Err(not_wired("TuneFormationStream"))
+        let permit = self.jobs.try_acquire()?;
+        let ctx = self.jobs.context(&request);
+        let call = convert::formation_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let budget = call.request.budget.max_evaluations;
+        let stream = run_streaming(ctx, Some(permit), move |token, sink| {
+            let started = std::time::Instant::now();
+            let on_progress = |p: &swarmgear_optimizer::run_control::Progress| {
+                let progress = convert::formation_progress(p, budget, "formation", started.elapsed());
+                sink.send(TuneFormationEvent { event: Some(tune_formation_event::Event::Progress(progress)) });
+            };
+            let result = tune_formation_job(&call, token, &on_progress)?;
+            Ok(TuneFormationEvent { event: Some(tune_formation_event::Event::Result(result)) })
+        });
+        Ok(Response::new(stream))
     }
 
     async fn tune_gait(
@@ -83,7 +130,7 @@ impl TuningService for Tuner {
         request: Request<TuneGaitRequest>,
     ) -> Result<Response<TuneGaitResponse>, Status> {
         validate::tune_gait(request.get_ref(), &self.limits)?;
-        Err(not_wired("TuneGait"))
+        Err(not_served("TuneGait", "this call"))
     }
 
     async fn tune_gait_stream(
@@ -91,7 +138,7 @@ impl TuningService for Tuner {
         request: Request<TuneGaitRequest>,
     ) -> Result<Response<Self::TuneGaitStreamStream>, Status> {
         validate::tune_gait(request.get_ref(), &self.limits)?;
-        Err(not_wired("TuneGaitStream"))
+        Err(not_served("TuneGaitStream", "this call"))
     }
 
     async fn tune_mission(
@@ -99,7 +146,7 @@ impl TuningService for Tuner {
         request: Request<TuneMissionRequest>,
     ) -> Result<Response<TuneMissionResponse>, Status> {
         validate::tune_mission(request.get_ref(), &self.limits)?;
-        Err(not_wired("TuneMission"))
+        Err(not_served("TuneMission", "this call"))
     }
 
     async fn tune_mission_stream(
@@ -107,7 +154,7 @@ impl TuningService for Tuner {
         request: Request<TuneMissionRequest>,
     ) -> Result<Response<Self::TuneMissionStreamStream>, Status> {
         validate::tune_mission(request.get_ref(), &self.limits)?;
-        Err(not_wired("TuneMissionStream"))
+        Err(not_served("TuneMissionStream", "this call"))
     }
 
     async fn plan_placement(
@@ -115,7 +162,7 @@ impl TuningService for Tuner {
         request: Request<PlanPlacementRequest>,
     ) -> Result<Response<PlanPlacementResponse>, Status> {
         validate::plan_placement(request.get_ref(), &self.limits)?;
-        Err(not_wired("PlanPlacement"))
+        Err(not_served("PlanPlacement", "this call"))
     }
 
     async fn calibrate_drones(
@@ -123,6 +170,6 @@ impl TuningService for Tuner {
         request: Request<CalibrateDronesRequest>,
     ) -> Result<Response<CalibrateDronesResponse>, Status> {
         validate::calibrate_drones(request.get_ref(), &self.limits)?;
-        Err(not_wired("CalibrateDrones"))
+        Err(not_served("CalibrateDrones", "this call"))
     }
 }

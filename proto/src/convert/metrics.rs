@@ -97,3 +97,21 @@ pub fn run_info(evaluations: u64, status: RunStatus, seed: u64, elapsed: Duratio
         elapsed_s: elapsed.as_secs_f64(),
     }
 }
+
+/// A swarm run's time series on the wire.
+pub fn swarm_trace(run: &swarmgear_model::swarm::SwarmRun) -> v1::SwarmTrace {
+    let points = |ps: &[swarmgear_model::Vec3]| ps.iter().map(super::vec3_to_proto).collect::<Vec<_>>();
+    v1::SwarmTrace {
+        times_s: run.times.clone(),
+        leader: points(&run.leader),
+        followers: (0..run.positions.len())
+            .map(|i| v1::FollowerTrace {
+                follower: i as u32 + 1,
+                anchor: points(&run.anchors[i]),
+                setpoint: points(&run.setpoints[i]),
+                position: points(&run.positions[i]),
+                velocity: points(&run.velocities[i]),
+            })
+            .collect(),
+    }
+}
