@@ -5,19 +5,22 @@
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
+use prost::Message;
 use swarmgear_proto::convert;
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, simulate_request, trajectory, tune_formation_event};
 use swarmgear_tests::{ServerProcess, paper_square_simulate, paper_square_tuning};
-use prost::Message;
 use tokio_util::sync::CancellationToken;
 use tonic::Code;
 use tonic::transport::Channel;
 use tonic_types::StatusExt;
 
 async fn client(server: &ServerProcess) -> TuningServiceClient<Channel> {
-    let channel =
-        Channel::from_shared(server.endpoint()).expect("valid URL").connect().await.expect("server reachable");
+    let channel = Channel::from_shared(server.endpoint())
+        .expect("valid URL")
+        .connect()
+        .await
+        .expect("server reachable");
     TuningServiceClient::new(channel)
 }
 
@@ -71,7 +74,11 @@ async fn tune_formation_and_its_stream_equal_the_in_process_optimizer() {
     for r in [&mut remote, &mut local] {
         r.run.as_mut().expect("run info").elapsed_s = 0.0;
     }
-    let zeta_in_meta = remote.schedule.as_ref().and_then(|s| s.meta.as_ref()).and_then(|m| m.parameters.get("zeta").copied());
+    let zeta_in_meta = remote
+        .schedule
+        .as_ref()
+        .and_then(|s| s.meta.as_ref())
+        .and_then(|m| m.parameters.get("zeta").copied());
     same_response(&mut remote, &mut local.clone());
     let params = remote.params.as_ref().expect("params");
     assert!((params.zeta - 1.0).abs() < 1e-9, "ζ = 1 by construction, got {}", params.zeta);
@@ -191,7 +198,10 @@ async fn every_bad_input_names_its_field_and_the_server_keeps_serving() {
     let status = client.tune_formation(request).await.expect_err("bounds");
     assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
     let bad = status.get_details_bad_request().expect("BadRequest details");
-    assert!(bad.field_violations.iter().any(|v| v.field.starts_with("tuning.bounds.omega_n_rad_s")), "{bad:?}");
+    assert!(
+        bad.field_violations.iter().any(|v| v.field.starts_with("tuning.bounds.omega_n_rad_s")),
+        "{bad:?}"
+    );
     client.simulate(paper_square_simulate(1)).await.expect("still serving");
 }
 
@@ -225,7 +235,9 @@ async fn a_50_ms_deadline_stops_a_long_tuning_promptly() {
                 admitted = true;
                 break;
             }
-            Err(s) if s.code() == Code::ResourceExhausted => tokio::time::sleep(Duration::from_millis(20)).await,
+            Err(s) if s.code() == Code::ResourceExhausted => {
+                tokio::time::sleep(Duration::from_millis(20)).await
+            }
             Err(s) => panic!("unexpected {s:?}"),
         }
     }
@@ -236,7 +248,8 @@ async fn a_50_ms_deadline_stops_a_long_tuning_promptly() {
 async fn one_job_more_than_the_limit_is_resource_exhausted() {
     let server = ServerProcess::start(&["--max-concurrent-jobs", "1"]).expect("server starts");
     let mut client = client(&server).await;
-    let mut running = client.tune_formation_stream(paper_square_tuning(50_000, 1)).await.expect("admitted").into_inner();
+    let mut running =
+        client.tune_formation_stream(paper_square_tuning(50_000, 1)).await.expect("admitted").into_inner();
     // The first event proves the job holds its slot.
     running.message().await.expect("stream ok").expect("an event");
     let status = client.tune_formation(paper_square_tuning(12, 1)).await.expect_err("over the limit");

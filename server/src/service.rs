@@ -6,6 +6,7 @@ mod runs;
 
 pub use runs::{simulate_swarm, tune_formation_job};
 
+use swarmgear_proto::convert::{self, ConvertError};
 use swarmgear_proto::v1::tuning_service_server::TuningService;
 use swarmgear_proto::v1::{
     CalibrateDronesRequest, CalibrateDronesResponse, PlanPlacementRequest, PlanPlacementResponse,
@@ -13,7 +14,6 @@ use swarmgear_proto::v1::{
     TuneGaitEvent, TuneGaitRequest, TuneGaitResponse, TuneMissionEvent, TuneMissionRequest,
     TuneMissionResponse,
 };
-use swarmgear_proto::convert::{self, ConvertError};
 use swarmgear_proto::v1::{simulate_request, tune_formation_event};
 use tonic::{Code, Request, Response, Status};
 use tonic_types::{ErrorDetails, StatusExt};
@@ -49,7 +49,11 @@ impl Tuner {
 /// A bad field as `INVALID_ARGUMENT` with a `google.rpc.BadRequest` naming it.
 pub fn invalid(field: &str, description: &str) -> Status {
     let details = ErrorDetails::with_bad_request_violation(field, description);
-    Status::with_error_details(Code::InvalidArgument, format!("invalid request: {field}: {description}"), details)
+    Status::with_error_details(
+        Code::InvalidArgument,
+        format!("invalid request: {field}: {description}"),
+        details,
+    )
 }
 
 /// A conversion error as a status: bad fields are `INVALID_ARGUMENT` with field violations; a
@@ -81,7 +85,8 @@ impl TuningService for Tuner {
         let req = request.into_inner();
         match req.scenario {
             Some(simulate_request::Scenario::Swarm(sim)) => {
-                let scenario = convert::swarm_simulation("swarm", &sim, req.seed).map_err(|e| convert_status(&e))?;
+                let scenario =
+                    convert::swarm_simulation("swarm", &sim, req.seed).map_err(|e| convert_status(&e))?;
                 runs::check_filter("swarm.swarm.safety_filter", scenario.safety_filter.as_ref())?;
                 let (trace, seed) = (req.include_trace, req.seed);
                 let reply = run_blocking(ctx, None, move |_| simulate_swarm(&scenario, trace, seed)).await?;
@@ -100,7 +105,8 @@ impl TuningService for Tuner {
         let permit = self.jobs.try_acquire()?;
         let ctx = self.jobs.context(&request);
         let call = convert::formation_request(request.get_ref()).map_err(|e| convert_status(&e))?;
-        let reply = run_blocking(ctx, Some(permit), move |token| tune_formation_job(&call, token, &|_| {})).await?;
+        let reply =
+            run_blocking(ctx, Some(permit), move |token| tune_formation_job(&call, token, &|_| {})).await?;
         Ok(Response::new(reply))
     }
 
@@ -117,7 +123,9 @@ impl TuningService for Tuner {
             let started = std::time::Instant::now();
             let on_progress = |p: &swarmgear_optimizer::run_control::Progress| {
                 let progress = convert::formation_progress(p, budget, "formation", started.elapsed());
-                sink.send(TuneFormationEvent { event: Some(tune_formation_event::Event::Progress(progress)) });
+                sink.send(TuneFormationEvent {
+                    event: Some(tune_formation_event::Event::Progress(progress)),
+                });
             };
             let result = tune_formation_job(&call, token, &on_progress)?;
             Ok(TuneFormationEvent { event: Some(tune_formation_event::Event::Result(result)) })

@@ -83,7 +83,10 @@ pub fn drone_limits(
     let o = o.unwrap_or(&default);
     let ids: Vec<u8> = if o.system_ids.is_empty() {
         (1..=followers)
-            .map(|i| u8::try_from(i).map_err(|_| ConvertError::invalid(path(field, "system_ids"), "more than 255 followers")))
+            .map(|i| {
+                u8::try_from(i)
+                    .map_err(|_| ConvertError::invalid(path(field, "system_ids"), "more than 255 followers"))
+            })
             .collect::<Result<_, _>>()?
     } else {
         if o.system_ids.len() != followers {
@@ -97,7 +100,10 @@ pub fn drone_limits(
             .enumerate()
             .map(|(i, &id)| match u8::try_from(id) {
                 Ok(v) if v >= 1 => Ok(v),
-                _ => Err(ConvertError::invalid(format!("{field}.system_ids[{i}]"), format!("must be in 1..=255, got {id}"))),
+                _ => Err(ConvertError::invalid(
+                    format!("{field}.system_ids[{i}]"),
+                    format!("must be in 1..=255, got {id}"),
+                )),
             })
             .collect::<Result<_, _>>()?
     };
@@ -124,7 +130,11 @@ pub fn drone_limits(
         None => None,
     };
     let limits = DroneLimits {
-        min_separation_m: positive_or(&path(field, "min_separation_m"), o.min_separation_m, d.min_separation_m)?,
+        min_separation_m: positive_or(
+            &path(field, "min_separation_m"),
+            o.min_separation_m,
+            d.min_separation_m,
+        )?,
         max_speed_m_s: positive_or(&path(field, "max_speed_m_s"), o.max_speed_m_s, d.max_speed_m_s)?,
         geofence,
     };
@@ -151,7 +161,11 @@ fn bounds(field: &str, b: Option<&v1::FormationBounds>) -> Result<Bounds, Conver
             format!("must be > 0, got {}", omega_n.lo),
         ));
     }
-    Ok(Bounds { omega_n, kv: interval(&path(field, "velocity_gain_n_s_m"), b.velocity_gain_n_s_m.as_ref(), d.kv)?, ..d })
+    Ok(Bounds {
+        omega_n,
+        kv: interval(&path(field, "velocity_gain_n_s_m"), b.velocity_gain_n_s_m.as_ref(), d.kv)?,
+        ..d
+    })
 }
 
 fn weights(field: &str, w: Option<&v1::FormationWeights>) -> Result<Weights, ConvertError> {

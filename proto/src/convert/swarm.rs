@@ -40,7 +40,12 @@ pub fn topology(field: &str, t: Option<&v1::Topology>) -> Result<Topology, Conve
                 Ok(v1::TopologyPreset::Star) => Topology::star(n),
                 Ok(v1::TopologyPreset::Ring) => Topology::ring(n),
                 Ok(v1::TopologyPreset::Tree) => Topology::tree(n),
-                _ => return Err(ConvertError::invalid(path(&f, "preset"), format!("unknown preset {}", p.preset))),
+                _ => {
+                    return Err(ConvertError::invalid(
+                        path(&f, "preset"),
+                        format!("unknown preset {}", p.preset),
+                    ));
+                }
             };
             built.map_err(|e| ConvertError::invalid(path(&f, "followers"), e))
         }
@@ -142,7 +147,10 @@ pub fn impedance_from_proto(field: &str, p: &v1::ImpedanceParams) -> Result<Impe
         kv: finite(&path(field, "velocity_gain_n_s_m"), p.velocity_gain_n_s_m)?,
     };
     if params.d < 0.0 {
-        return Err(ConvertError::invalid(path(field, "damping_n_s_m"), format!("must be >= 0, got {}", params.d)));
+        return Err(ConvertError::invalid(
+            path(field, "damping_n_s_m"),
+            format!("must be >= 0, got {}", params.d),
+        ));
     }
     params.validate().map_err(|e| ConvertError::invalid(field, e))?;
     Ok(params)
@@ -241,7 +249,11 @@ pub(crate) fn setup(field: &str, s: Option<&v1::SwarmSetup>) -> Result<Setup, Co
 }
 
 /// A `SwarmSimulation` (at `field`, e.g. `swarm`) as a runnable scenario with the given seed.
-pub fn swarm_simulation(field: &str, s: &v1::SwarmSimulation, seed: u64) -> Result<SwarmScenario, ConvertError> {
+pub fn swarm_simulation(
+    field: &str,
+    s: &v1::SwarmSimulation,
+    seed: u64,
+) -> Result<SwarmScenario, ConvertError> {
     let leader = trajectory(&path(field, "leader"), s.leader.as_ref())?;
     let setup = setup(&path(field, "swarm"), s.swarm.as_ref())?;
     let controller = match s.controller.as_ref() {
@@ -249,7 +261,9 @@ pub fn swarm_simulation(field: &str, s: &v1::SwarmSimulation, seed: u64) -> Resu
             params: impedance_from_proto(&path(field, "impedance"), p)?,
             topology: setup.topology,
         },
-        Some(v1::swarm_simulation::Controller::Apf(p)) => Controller::Apf(apf_from_proto(&path(field, "apf"), p)?),
+        Some(v1::swarm_simulation::Controller::Apf(p)) => {
+            Controller::Apf(apf_from_proto(&path(field, "apf"), p)?)
+        }
         None => return Err(ConvertError::missing(path(field, "controller"))),
     };
     let config = SwarmConfig {

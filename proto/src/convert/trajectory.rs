@@ -17,7 +17,10 @@ pub fn trajectory(field: &str, t: Option<&v1::Trajectory>) -> Result<Trajectory,
     let kind = t.kind.as_ref().ok_or_else(|| ConvertError::missing(path(field, "kind")))?;
     let period = match t.sample_period_s {
         Some(p) if !(p.is_finite() && p > 0.0) => {
-            return Err(ConvertError::invalid(path(field, "sample_period_s"), format!("must be > 0, got {p}")));
+            return Err(ConvertError::invalid(
+                path(field, "sample_period_s"),
+                format!("must be > 0, got {p}"),
+            ));
         }
         Some(p) => p,
         None => ProfileSettings::default().period,
@@ -89,7 +92,8 @@ pub fn trajectory(field: &str, t: Option<&v1::Trajectory>) -> Result<Trajectory,
             let mut points = Vec::with_capacity(2 * l.lanes as usize);
             for lane in 0..l.lanes {
                 let base = origin + left * (f64::from(lane) * spacing);
-                let (a, b) = if lane % 2 == 0 { (base, base + along * length) } else { (base + along * length, base) };
+                let (a, b) =
+                    if lane % 2 == 0 { (base, base + along * length) } else { (base + along * length, base) };
                 points.push(a);
                 points.push(b);
             }
@@ -154,7 +158,11 @@ fn profile(field: &str, p: Option<&v1::SpeedProfile>, period: f64) -> Result<Pro
 }
 
 pub(crate) fn positive(field: &str, v: f64) -> Result<f64, ConvertError> {
-    if v.is_finite() && v > 0.0 { Ok(v) } else { Err(ConvertError::invalid(field, format!("must be > 0, got {v}"))) }
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(ConvertError::invalid(field, format!("must be > 0, got {v}")))
+    }
 }
 
 pub(crate) fn positive_or(field: &str, v: Option<f64>, default: f64) -> Result<f64, ConvertError> {

@@ -7,7 +7,9 @@ use std::time::Instant;
 use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::{CommandFilter, FilterContext, FilterError, PassThrough};
 use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, SwarmConfig, SwarmError, SwarmRun, simulate};
+use swarmgear_model::swarm::{
+    Controller, CoupledScheme, MetricsOptions, SwarmConfig, SwarmError, SwarmRun, simulate,
+};
 use swarmgear_optimizer::error::OptimizerError;
 use swarmgear_optimizer::formation::{
     ControllerFamily, FilterFactory, FormationRequest, TunedParams, tune_formation,
@@ -54,15 +56,19 @@ pub fn check_filter(field: &str, settings: Option<&SafetyFilterSettings>) -> Res
 /// constraint set; anything else the scenario's fault (INVALID_ARGUMENT on `field`).
 pub fn swarm_status(field: &str, e: &SwarmError) -> Status {
     match e {
-        SwarmError::Filter(FilterError::Infeasible { t, constraint_set }) => Status::failed_precondition(format!(
-            "the safety filter is infeasible at t = {t:.3} s (constraint set: {constraint_set})"
-        )),
+        SwarmError::Filter(FilterError::Infeasible { t, constraint_set }) => Status::failed_precondition(
+            format!("the safety filter is infeasible at t = {t:.3} s (constraint set: {constraint_set})"),
+        ),
         other => crate::service::invalid(field, &other.to_string()),
     }
 }
 
 /// Simulates one swarm scenario; the response for `Simulate`.
-pub fn simulate_swarm(s: &SwarmScenario, include_trace: bool, seed: u64) -> Result<v1::SimulateResponse, Status> {
+pub fn simulate_swarm(
+    s: &SwarmScenario,
+    include_trace: bool,
+    seed: u64,
+) -> Result<v1::SimulateResponse, Status> {
     let started = Instant::now();
     let mut filter = new_filter(s.safety_filter.as_ref());
     let run = simulate(&s.config, filter.as_mut()).map_err(|e| swarm_status("swarm", &e))?;
@@ -129,7 +135,8 @@ pub fn tune_formation_job(
     }
     let settings = call.safety_filter.clone();
     let factory = move || new_filter(settings.as_ref());
-    let factory_ref: Option<&FilterFactory> = if call.safety_filter.is_some() { Some(&factory) } else { None };
+    let factory_ref: Option<&FilterFactory> =
+        if call.safety_filter.is_some() { Some(&factory) } else { None };
     let control = RunControl { cancel: Some(&cancel), progress: Some(&sink) };
     let result = tune_formation(&call.request, factory_ref, control).map_err(|e| optimizer_status(&e))?;
     if result.status == RunStatus::Cancelled || token.is_cancelled() {
@@ -157,7 +164,11 @@ pub fn tune_formation_job(
         seed: call.request.seed,
         ..ScheduleMeta::default()
     };
-    let schedule = drone_schedule_from_run(&run, &call.system_ids, meta, &call.schedule_limits)
-        .map_err(|e| Status::failed_precondition(format!("the tuned formation's drone schedule fails verification: {e}")))?;
+    let schedule =
+        drone_schedule_from_run(&run, &call.system_ids, meta, &call.schedule_limits).map_err(|e| {
+            Status::failed_precondition(format!(
+                "the tuned formation's drone schedule fails verification: {e}"
+            ))
+        })?;
     Ok(convert::formation_response(&call.request, &result, &schedule, started.elapsed()))
 }
