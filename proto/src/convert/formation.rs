@@ -314,3 +314,84 @@ pub fn formation_progress(p: &Progress, budget: usize, stage: &str, elapsed: Dur
         elapsed_s: elapsed.as_secs_f64(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn request() -> v1::TuneFormationRequest {
+        v1::TuneFormationRequest {
+            leader: Some(v1::Trajectory {
+                kind: Some(v1::trajectory::Kind::PaperSquare(v1::PaperSquare::default())),
+                sample_period_s: None,
+            }),
+            swarm: Some(v1::SwarmSetup {
+                topology: Some(v1::Topology {
+                    kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
+                        preset: v1::TopologyPreset::Star as i32,
+                        followers: 3,
+                    })),
+                }),
+                ..Default::default()
+            }),
+            tuning: None,
+            seed: 9,
+            schedule: None,
+        }
+    }
+
+    #[test]
+    fn absent_tuning_takes_the_optimizer_defaults_on_paper_square() {
+        let call = formation_request(&request()).expect("valid");
+        let d = FormationRequest::default();
+        let mut expected =
+            FormationRequest { seed: 9, budget: Budget { reference_evaluations: 0, ..d.budget }, ..d };
+        // The polygon's offsets equal the paper triangle up to rounding of the angles.
+        for (a, b) in call.request.offsets.iter().zip(&expected.offsets) {
+            assert!((a - b).norm() < 1e-12, "{a:?} vs {b:?}");
+        }
+        expected.offsets.clone_from(&call.request.offsets);
+        assert_eq!(call.request, expected);
+        assert_eq!(call.system_ids, [1, 2, 3]);
+        assert_eq!(call.schedule_limits, DroneLimits::default());
+        assert!(call.safety_filter.is_none());
+    }
+
+    #[test]
+    fn bad_tuning_fields_are_named() {
+        let with = |t: v1::FormationTuning| v1::TuneFormationRequest { tuning: Some(t), ..request() };
+        let range = |min, max| Some(v1::Range { min, max });
+        let bounds = v1::FormationBounds { omega_n_rad_s: range(3.0, 1.0), velocity_gain_n_s_m: None };
+        let e = formation_request(&with(v1::FormationTuning { bounds: Some(bounds), ..Default::default() }));
+        assert_eq!(e.expect_err("empty range").field(), "tuning.bounds.omega_n_rad_s");
+        let bounds = v1::FormationBounds { omega_n_rad_s: range(0.0, 1.0), velocity_gain_n_s_m: None };
+        let e = formation_request(&with(v1::FormationTuning { bounds: Some(bounds), ..Default::default() }));
+        assert_eq!(e.expect_err("ω_n = 0").field(), "tuning.bounds.omega_n_rad_s.min");
+        let budget = v1::Budget { evaluations: Some(3), starts: Some(1), solver: 0 };
+        let e = formation_request(&with(v1::FormationTuning { budget: Some(budget), ..Default::default() }));
+        assert_eq!(e.expect_err("too few").field(), "tuning.budget.evaluations");
+        let zero = v1::FormationWeights {
+            rms_error: Some(0.0),
+            max_error: Some(0.0),
+            speed_excess: Some(0.0),
+            accel_excess: Some(0.0),
+            separation: Some(0.0),
+            overshoot: Some(0.0),
+        };
+        let e = formation_request(&with(v1::FormationTuning { weights: Some(zero), ..Default::default() }));
+        assert_eq!(e.expect_err("all zero").field(), "tuning.weights");
+        let sweep = v1::FormationTuning { sweep: Some(v1::FormationSweep::default()), ..Default::default() };
+        assert!(matches!(formation_request(&with(sweep)), Err(ConvertError::Unsupported { .. })));
+    }
+
+    #[test]
+    fn schedule_ids_are_checked() {
+        let mut r = request();
+        r.schedule = Some(v1::DroneScheduleOptions { system_ids: vec![4, 0, 6], ..Default::default() });
+        assert_eq!(formation_request(&r).expect_err("id 0").field(), "schedule.system_ids[1]");
+        r.schedule = Some(v1::DroneScheduleOptions { system_ids: vec![4, 5], ..Default::default() });
+        assert_eq!(formation_request(&r).expect_err("count").field(), "schedule.system_ids");
+        r.schedule = Some(v1::DroneScheduleOptions { system_ids: vec![7, 8, 9], ..Default::default() });
+        assert_eq!(formation_request(&r).expect("valid").system_ids, [7, 8, 9]);
+    }
+}
