@@ -6,6 +6,7 @@
 mod bench;
 mod execute;
 mod place;
+mod remote;
 mod reproduce;
 mod simulate;
 mod tune;
@@ -61,6 +62,9 @@ pub struct GlobalArgs {
     /// Run against a swarmgear-server at this URL instead of in-process.
     #[arg(long, global = true, env = "SWARMGEAR_SERVER", value_name = "URL")]
     pub server: Option<String>,
+    /// Bearer token for `--server`.
+    #[arg(long, global = true, env = "SWARMGEAR_TOKEN", value_name = "TOKEN", requires = "server")]
+    pub token: Option<String>,
 }
 
 /// The subcommands.
@@ -223,9 +227,7 @@ impl Reporter {
 pub fn run(cli: Cli) -> Result<(), CliError> {
     let rep = Reporter { quiet: cli.global.quiet, json: cli.global.json };
     if let Some(url) = &cli.global.server {
-        return Err(CliError::Usage(format!(
-            "--server {url}: remote mode is not available in this build (the server's domain conversion has not landed); run without --server"
-        )));
+        return remote::run(url, cli.global.token.as_deref(), &cli.command, rep);
     }
     match cli.command {
         Command::Tune { target, args } => tune::run(target, &args, rep),
