@@ -1,5 +1,6 @@
 //! Workspace integration tests: the real server binary on loopback, called with tonic clients.
 
+mod cli_remote;
 mod rpc;
 
 use swarmgear_proto::SERVICE_NAME;

@@ -9,6 +9,7 @@
 use std::time::Instant;
 
 use swarmgear_model::swarm::{Controller, OffsetFrame, SwarmConfig};
+use swarmgear_model::topology::{Topology, TopologyKind};
 use swarmgear_proto::convert::{apf_to_proto, impedance_to_proto, vec3_to_proto};
 use swarmgear_proto::v1;
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
@@ -75,10 +76,7 @@ pub fn swarm_simulation_to_proto(c: &SwarmConfig) -> v1::SwarmSimulation {
     let followers = c.offsets.len() as u32;
     let (topology, controller) = match &c.controller {
         Controller::Impedance { params, topology } => (
-            v1::topology::Kind::Edges(v1::EdgeList {
-                followers: topology.followers() as u32,
-                edges: topology.edges().iter().map(|&(a, b)| v1::Edge { a: a as u32, b: b as u32 }).collect(),
-            }),
+            topology_to_proto(topology),
             v1::swarm_simulation::Controller::Impedance(impedance_to_proto(params)),
         ),
         Controller::Apf(a) => (
@@ -113,6 +111,21 @@ pub fn swarm_simulation_to_proto(c: &SwarmConfig) -> v1::SwarmSimulation {
     v1::SwarmSimulation { leader: Some(leader), swarm: Some(swarm), controller: Some(controller) }
 }
 
+/// A preset by name (the server rebuilds the same graph), a custom graph as its edge list.
+fn topology_to_proto(t: &Topology) -> v1::topology::Kind {
+    let followers = t.followers() as u32;
+    let preset = |p: v1::TopologyPreset| v1::topology::Kind::Preset(v1::PresetTopology { preset: p as i32, followers });
+    match t.kind() {
+        TopologyKind::Star => preset(v1::TopologyPreset::Star),
+        TopologyKind::Ring => preset(v1::TopologyPreset::Ring),
+        TopologyKind::Tree => preset(v1::TopologyPreset::Tree),
+        _ => v1::topology::Kind::Edges(v1::EdgeList {
+            followers,
+            edges: t.edges().iter().map(|&(a, b)| v1::Edge { a: a as u32, b: b as u32 }).collect(),
+        }),
+    }
+}
+
 fn simulate(url: &str, token: Option<&str>, args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
     let sc = load(args)?;
     if sc.safety.is_some() || sc.walk.is_some() {
@@ -121,6 +134,13 @@ fn simulate(url: &str, token: Option<&str>, args: &RunArgs, rep: Reporter) -> Re
         )));
     }
     let config = sc.require_swarm()?;
+    // The wire always carries a yaw per sample; a heading-frame formation on a yaw-less leader
+    // would get heading 0 on the server instead of the model's fallback, so refuse it.
+    if config.frame == OffsetFrame::LeaderHeading && config.leader.yaws().is_none() {
+        return Err(CliError::Usage(format!(
+            "--server {url}: a leader-heading formation needs leader yaws to run remotely; run without --server"
+        )));
+    }
     let request = v1::SimulateRequest {
         scenario: Some(v1::simulate_request::Scenario::Swarm(swarm_simulation_to_proto(config))),
         seed: sc.seed,
@@ -231,7 +251,8 @@ mod tests {
         let config = SwarmConfig::paper_square(Controller::Impedance { params, topology });
         let wire = swarm_simulation_to_proto(&config);
         let back = swarmgear_proto::convert::swarm_simulation("swarm", &wire, config.seed).expect("converts");
-        assert_eq!(back.config.leader, config.leader);
+        assert_eq!(back.config.leader.times(), config.leader.times());
+        assert_eq!(back.config.leader.positions(), config.leader.positions());
         assert_eq!(back.config.offsets, config.offsets);
         assert_eq!(back.config.controller, config.controller);
         assert_eq!(back.config.drone, config.drone);
