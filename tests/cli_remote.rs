@@ -15,7 +15,15 @@ fn cli_binary() -> PathBuf {
             let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
             let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
             let status = Command::new(cargo)
-                .args(["build", "--locked", "-p", "swarmgear-client", "--bin", "swarmgear", "--manifest-path"])
+                .args([
+                    "build",
+                    "--locked",
+                    "-p",
+                    "swarmgear-client",
+                    "--bin",
+                    "swarmgear",
+                    "--manifest-path",
+                ])
                 .arg(&manifest)
                 .status()
                 .expect("cargo runs");
@@ -55,7 +63,8 @@ fn remote_simulate_matches_in_process() {
     let sc = sc.to_str().expect("utf-8 path");
     let (code, local, err) = run(&["simulate", sc, "--seed", "7", "--json"]);
     assert_eq!(code, 0, "in-process failed: {err}");
-    let (code, remote, err) = run(&["simulate", sc, "--seed", "7", "--json", "--server", &url, "--token", "t0k"]);
+    let (code, remote, err) =
+        run(&["simulate", sc, "--seed", "7", "--json", "--server", &url, "--token", "t0k"]);
     assert_eq!(code, 0, "remote failed: {err}");
     assert!(remote["meta"]["engine"].as_str().is_some_and(|e| e.starts_with("remote")));
     for path in [

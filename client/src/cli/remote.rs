@@ -42,7 +42,12 @@ pub fn status_error(s: &tonic::Status) -> CliError {
 }
 
 /// Run `command` against the server at `url`.
-pub(super) fn run(url: &str, token: Option<&str>, command: &super::Command, rep: Reporter) -> Result<(), CliError> {
+pub(super) fn run(
+    url: &str,
+    token: Option<&str>,
+    command: &super::Command,
+    rep: Reporter,
+) -> Result<(), CliError> {
     match command {
         super::Command::Simulate(a) => simulate(url, token, a, rep),
         _ => Err(CliError::Usage(format!(
@@ -80,7 +85,10 @@ pub fn swarm_simulation_to_proto(c: &SwarmConfig) -> v1::SwarmSimulation {
             v1::swarm_simulation::Controller::Impedance(impedance_to_proto(params)),
         ),
         Controller::Apf(a) => (
-            v1::topology::Kind::Preset(v1::PresetTopology { preset: v1::TopologyPreset::Star as i32, followers }),
+            v1::topology::Kind::Preset(v1::PresetTopology {
+                preset: v1::TopologyPreset::Star as i32,
+                followers,
+            }),
             v1::swarm_simulation::Controller::Apf(apf_to_proto(a)),
         ),
     };
@@ -114,7 +122,9 @@ pub fn swarm_simulation_to_proto(c: &SwarmConfig) -> v1::SwarmSimulation {
 /// A preset by name (the server rebuilds the same graph), a custom graph as its edge list.
 fn topology_to_proto(t: &Topology) -> v1::topology::Kind {
     let followers = t.followers() as u32;
-    let preset = |p: v1::TopologyPreset| v1::topology::Kind::Preset(v1::PresetTopology { preset: p as i32, followers });
+    let preset = |p: v1::TopologyPreset| {
+        v1::topology::Kind::Preset(v1::PresetTopology { preset: p as i32, followers })
+    };
     match t.kind() {
         TopologyKind::Star => preset(v1::TopologyPreset::Star),
         TopologyKind::Ring => preset(v1::TopologyPreset::Ring),
@@ -205,10 +215,9 @@ where
     F: FnOnce(TuningServiceClient<tonic::transport::Channel>, tonic::Request<Req>) -> Fut,
     Fut: std::future::Future<Output = Result<tonic::Response<Resp>, tonic::Status>>,
 {
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .map_err(|e| CliError::Model { context: "tokio runtime".into(), message: e.to_string(), bad_input: false })?;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| {
+        CliError::Model { context: "tokio runtime".into(), message: e.to_string(), bad_input: false }
+    })?;
     let mut req = tonic::Request::new(request);
     if let Some(t) = token {
         let value = format!("Bearer {t}")
@@ -224,7 +233,10 @@ where
             message: e.to_string(),
             bad_input: false,
         })?;
-        f(TuningServiceClient::new(channel), req).await.map(tonic::Response::into_inner).map_err(|s| status_error(&s))
+        f(TuningServiceClient::new(channel), req)
+            .await
+            .map(tonic::Response::into_inner)
+            .map_err(|s| status_error(&s))
     })
 }
 
