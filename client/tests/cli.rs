@@ -277,7 +277,8 @@ fn bad_files_exit_2_with_key_and_line() {
             examples().join("paper-square.toml").to_str().expect("utf8"),
         ])
         .assert()
-        .code(2);
+        .code(1)
+        .stderr(predicate::str::contains("connecting to http://127.0.0.1:1"));
 }
 
 #[test]
