@@ -209,7 +209,12 @@ async fn every_bad_input_names_its_field_and_the_server_keeps_serving() {
 async fn a_50_ms_deadline_stops_a_long_tuning_promptly() {
     let server = ServerProcess::start(&["--max-concurrent-jobs", "1"]).expect("server starts");
     let mut client = client(&server).await;
-    let mut request = tonic::Request::new(paper_square_tuning(50_000, 1));
+    // Particle swarm spends its whole budget (Nelder–Mead may converge before the deadline).
+    let mut long = paper_square_tuning(50_000, 1);
+    if let Some(budget) = long.tuning.as_mut().and_then(|t| t.budget.as_mut()) {
+        budget.solver = v1::Solver::ParticleSwarm as i32;
+    }
+    let mut request = tonic::Request::new(long);
     // The header alone, without tonic's client-side timer, so the code seen is the server's.
     request.metadata_mut().insert("grpc-timeout", "50m".parse().expect("ascii"));
     let started = Instant::now();
@@ -248,8 +253,11 @@ async fn a_50_ms_deadline_stops_a_long_tuning_promptly() {
 async fn one_job_more_than_the_limit_is_resource_exhausted() {
     let server = ServerProcess::start(&["--max-concurrent-jobs", "1"]).expect("server starts");
     let mut client = client(&server).await;
-    let mut running =
-        client.tune_formation_stream(paper_square_tuning(50_000, 1)).await.expect("admitted").into_inner();
+    let mut long = paper_square_tuning(50_000, 1);
+    if let Some(budget) = long.tuning.as_mut().and_then(|t| t.budget.as_mut()) {
+        budget.solver = v1::Solver::ParticleSwarm as i32; // spends its whole budget
+    }
+    let mut running = client.tune_formation_stream(long).await.expect("admitted").into_inner();
     // The first event proves the job holds its slot.
     running.message().await.expect("stream ok").expect("an event");
     let status = client.tune_formation(paper_square_tuning(12, 1)).await.expect_err("over the limit");
