@@ -6,7 +6,7 @@ mod rpc;
 use swarmgear_proto::SERVICE_NAME;
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, SimulateRequest};
-use swarmgear_tests::ServerProcess;
+use swarmgear_tests::{ServerProcess, paper_square_simulate};
 use tonic::Code;
 use tonic::metadata::MetadataValue;
 use tonic::transport::Channel;
@@ -22,38 +22,20 @@ async fn connect(server: &ServerProcess) -> Channel {
     Channel::from_shared(server.endpoint()).expect("valid URL").connect().await.expect("server reachable")
 }
 
-/// A Simulate request whose leader goes back in time at sample 1.
+/// The paper-square Simulate request with a leader that goes back in time at sample 1.
 fn non_monotonic_simulate() -> SimulateRequest {
-    use v1::{simulate_request, swarm_simulation, topology, trajectory};
+    use v1::{simulate_request, trajectory};
     let sample = |t: f64| v1::TrajectorySample { t, x: 0.0, y: 0.0, z: 1.0, yaw: 0.0 };
-    SimulateRequest {
-        scenario: Some(simulate_request::Scenario::Swarm(v1::SwarmSimulation {
-            leader: Some(v1::Trajectory {
-                kind: Some(trajectory::Kind::Samples(v1::SampledTrajectory {
-                    samples: vec![sample(0.0), sample(-1.0)],
-                })),
-                sample_period_s: None,
-            }),
-            swarm: Some(v1::SwarmSetup {
-                topology: Some(v1::Topology {
-                    kind: Some(topology::Kind::Preset(v1::PresetTopology {
-                        preset: v1::TopologyPreset::Star as i32,
-                        followers: 3,
-                    })),
-                }),
-                ..Default::default()
-            }),
-            controller: Some(swarm_simulation::Controller::Impedance(v1::ImpedanceParams {
-                mass_kg: 1.9,
-                damping_n_s_m: 12.6,
-                stiffness_n_m: 20.88,
-                velocity_gain_n_s_m: -12.0,
-                ..Default::default()
+    let mut request = paper_square_simulate(1);
+    if let Some(simulate_request::Scenario::Swarm(swarm)) = request.scenario.as_mut() {
+        swarm.leader = Some(v1::Trajectory {
+            kind: Some(trajectory::Kind::Samples(v1::SampledTrajectory {
+                samples: vec![sample(0.0), sample(-1.0)],
             })),
-        })),
-        seed: 1,
-        include_trace: false,
+            sample_period_s: None,
+        });
     }
+    request
 }
 
 #[tokio::test]

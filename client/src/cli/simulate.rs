@@ -16,8 +16,8 @@ use swarmgear_optimizer::schedule::build::{
 };
 use swarmgear_optimizer::schedule::{ScheduleMeta, ServoLimits};
 
-use super::{CliError, Reporter, RunArgs, load, meta};
-use crate::output::{self, RunResult};
+use super::{CliError, Reporter, RunArgs, load};
+use crate::output;
 use crate::scenario::{Scenario, WalkSetup};
 
 /// The `result` part of `simulate`'s JSON.
@@ -49,24 +49,17 @@ pub(super) fn run(args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
         safety_filter: sc.safety.is_some(),
     };
     summary(&sc, &result, rep, elapsed);
-    let mut files = Vec::new();
-    if let Some(dir) = &args.out {
-        output::ensure_dir(dir)?;
-        files.extend(write_schedules(dir, &sc, &parameters, swarm.as_ref(), walk.as_ref())?);
-    }
-    if let Some(plot) = &args.plot {
-        files.extend(draw(plot, &sc, swarm.as_ref(), walk.as_ref())?);
-    }
-    let full = RunResult { meta: meta("simulate", &sc, elapsed), parameters, result, files };
-    if let Some(dir) = &args.out {
-        output::write_json(&dir.join("result.json"), &full)?;
-        rep.say(format!("wrote {}", dir.join("result.json").display()));
-    }
-    rep.emit(&serde_json::to_value(&full).map_err(|e| CliError::Model {
-        context: "result".into(),
-        message: e.to_string(),
-        bad_input: false,
-    })?)
+    super::tune::finish(
+        &sc,
+        args,
+        rep,
+        "simulate",
+        elapsed,
+        parameters,
+        &result,
+        swarm.as_ref(),
+        walk.as_ref(),
+    )
 }
 
 /// Run the scenario's swarm with its filter; filter infeasibility is exit 3.

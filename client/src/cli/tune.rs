@@ -470,9 +470,9 @@ fn mission(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -
     if cancelled { Err(CliError::Cancelled) } else { Ok(()) }
 }
 
-/// Write the result, schedules and plots of a tuning run, and the JSON to stdout.
+/// Write the result, schedules and plots of a run (tuning or simulation), and the JSON to stdout.
 #[allow(clippy::too_many_arguments)]
-fn finish<T: Serialize>(
+pub(super) fn finish<T: Serialize>(
     sc: &Scenario,
     args: &RunArgs,
     rep: Reporter,
