@@ -39,6 +39,13 @@ pub enum FilterError {
 pub trait CommandFilter {
     /// Replace `setpoints` (nominal on entry, one per follower) by the filtered ones.
     fn filter(&mut self, ctx: &FilterContext<'_>, setpoints: &mut [Vec3]) -> Result<(), FilterError>;
+
+    /// Whether [`CommandFilter::filter`] never changes anything, so the simulator may skip building
+    /// its context and calling it (it then keeps its state in per-axis arrays throughout). Default
+    /// false; only return true for a filter that is a no-op on every input.
+    fn passes_through(&self) -> bool {
+        false
+    }
 }
 
 /// The filter that changes nothing: the simulator's default.
@@ -48,5 +55,9 @@ pub struct PassThrough;
 impl CommandFilter for PassThrough {
     fn filter(&mut self, _ctx: &FilterContext<'_>, _setpoints: &mut [Vec3]) -> Result<(), FilterError> {
         Ok(())
+    }
+
+    fn passes_through(&self) -> bool {
+        true
     }
 }

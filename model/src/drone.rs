@@ -274,16 +274,42 @@ impl DroneFleet {
         Ok(())
     }
 
-    /// The coming period's setpoint slot of the latency buffer, per axis (length `len()` each):
-    /// the swarm loop writes its setpoints here directly, then calls [`DroneFleet::advance_period`].
-    pub(crate) fn next_slot_mut(&mut self) -> [&mut [f64]; 3] {
+    /// True positions, velocities and the coming period's setpoint slot at once (per axis, length
+    /// `len()` each), for a loop that reads the state while it writes the setpoints.
+    pub(crate) fn state_and_slot(&mut self) -> ([&[f64]; 3], [&[f64]; 3], [&mut [f64]; 3]) {
         let n = self.n;
         let base = self.head * n;
         let [hx, hy, hz] = &mut self.history;
-        [&mut hx[base..base + n], &mut hy[base..base + n], &mut hz[base..base + n]]
+        let slot = [&mut hx[base..base + n], &mut hy[base..base + n], &mut hz[base..base + n]];
+        let pos = [&self.pos[0][..n], &self.pos[1][..n], &self.pos[2][..n]];
+        let vel = [&self.vel[0][..n], &self.vel[1][..n], &self.vel[2][..n]];
+        (pos, vel, slot)
     }
 
-    /// Advance every drone by one period with the setpoints written by [`DroneFleet::next_slot_mut`].
+    /// Measured positions into per-axis arrays: like [`DroneFleet::measure_into`], with the same
+    /// draws in the same order (follower by follower, x, y, z).
+    pub fn measure_soa_into<R: Rng + ?Sized>(&self, rng: &mut R, out: [&mut [f64]; 3]) {
+        let s = self.params.noise_std;
+        let [ox, oy, oz] = out;
+        let n = self.n.min(ox.len()).min(oy.len()).min(oz.len());
+        let (ox, oy, oz) = (&mut ox[..n], &mut oy[..n], &mut oz[..n]);
+        ox.copy_from_slice(&self.pos[0][..n]);
+        oy.copy_from_slice(&self.pos[1][..n]);
+        oz.copy_from_slice(&self.pos[2][..n]);
+        if s > 0.0 {
+            let mut draw = || -> f64 {
+                let z: f64 = StandardNormal.sample(&mut *rng);
+                s * z
+            };
+            for i in 0..n {
+                ox[i] += draw();
+                oy[i] += draw();
+                oz[i] += draw();
+            }
+        }
+    }
+
+    /// Advance every drone by one period with the setpoints written into [`DroneFleet::state_and_slot`]'s slot.
     pub(crate) fn advance_period(&mut self) {
         self.advance();
     }
@@ -343,42 +369,84 @@ fn substep(
     vel: &mut [Vec<f64>; 3],
     c: [&[f64]; 3],
 ) {
-    let (p00, p01, p10, p11) = (phi[(0, 0)], phi[(0, 1)], phi[(1, 0)], phi[(1, 1)]);
-    let dv_max = params.a_max * h;
-    let dv_max2 = dv_max * dv_max;
-    let v_max = params.v_max;
-    let v_max2 = v_max * v_max;
+    let lim = Limits::new(phi, h, params);
     let [px, py, pz] = pos;
     let [vx, vy, vz] = vel;
     let [cx, cy, cz] = c;
     let n = cx.len();
+    if n == 1 {
+        // One drone (the symmetric star): scalar code without the vector loop's set-up.
+        let (p, v) = lim.track([px[0], py[0], pz[0]], [vx[0], vy[0], vz[0]], [cx[0], cy[0], cz[0]]);
+        (px[0], py[0], pz[0]) = (p[0], p[1], p[2]);
+        (vx[0], vy[0], vz[0]) = (v[0], v[1], v[2]);
+        return;
+    }
     let (px, py, pz) = (&mut px[..n], &mut py[..n], &mut pz[..n]);
     let (vx, vy, vz) = (&mut vx[..n], &mut vy[..n], &mut vz[..n]);
     let (cx, cy, cz) = (&cx[..n], &cy[..n], &cz[..n]);
     for i in 0..n {
-        let (ex, ey, ez) = (px[i] - cx[i], py[i] - cy[i], pz[i] - cz[i]);
-        let (ux, uy, uz) = (vx[i], vy[i], vz[i]);
+        let (p, v) = lim.track([px[i], py[i], pz[i]], [vx[i], vy[i], vz[i]], [cx[i], cy[i], cz[i]]);
+        (px[i], py[i], pz[i]) = (p[0], p[1], p[2]);
+        (vx[i], vy[i], vz[i]) = (v[0], v[1], v[2]);
+    }
+}
+
+/// The per-sub-step constants of [`substep`].
+#[derive(Debug, Clone, Copy)]
+struct Limits {
+    p00: f64,
+    p01: f64,
+    p10: f64,
+    p11: f64,
+    dv_max: f64,
+    dv_max2: f64,
+    v_max: f64,
+    v_max2: f64,
+    half: f64,
+}
+
+impl Limits {
+    fn new(phi: Matrix2<f64>, h: f64, params: &DroneParams) -> Self {
+        let dv_max = params.a_max * h;
+        Self {
+            p00: phi[(0, 0)],
+            p01: phi[(0, 1)],
+            p10: phi[(1, 0)],
+            p11: phi[(1, 1)],
+            dv_max,
+            dv_max2: dv_max * dv_max,
+            v_max: params.v_max,
+            v_max2: params.v_max * params.v_max,
+            half: 0.5 * h,
+        }
+    }
+
+    /// One drone's sub-step from position `p`, velocity `u` towards command `c`.
+    #[inline(always)]
+    fn track(&self, p: [f64; 3], u: [f64; 3], c: [f64; 3]) -> ([f64; 3], [f64; 3]) {
+        let (ex, ey, ez) = (p[0] - c[0], p[1] - c[1], p[2] - c[2]);
+        let (ux, uy, uz) = (u[0], u[1], u[2]);
+        let (p00, p01, p10, p11) = (self.p00, self.p01, self.p10, self.p11);
         // Exact unconstrained update.
         let (nx, ny, nz) = (p10 * ex + p11 * ux, p10 * ey + p11 * uy, p10 * ez + p11 * uz);
-        let (xx, xy, xz) =
-            (cx[i] + p00 * ex + p01 * ux, cy[i] + p00 * ey + p01 * uy, cz[i] + p00 * ez + p01 * uz);
+        let (xx, xy, xz) = (c[0] + p00 * ex + p01 * ux, c[1] + p00 * ey + p01 * uy, c[2] + p00 * ez + p01 * uz);
         // Limits, branch-free so the loop vectorises: scale the velocity change, then the speed.
         // Compare squared norms; the square root is only needed on the limit.
         let (dx, dy, dz) = (nx - ux, ny - uy, nz - uz);
         let dv2 = dx * dx + dy * dy + dz * dz;
-        let sa = if dv2 > dv_max2 { dv_max / dv2.sqrt() } else { 1.0 };
+        let sa = if dv2 > self.dv_max2 { self.dv_max / dv2.sqrt() } else { 1.0 };
         let (lx, ly, lz) = (ux + dx * sa, uy + dy * sa, uz + dz * sa);
         let speed2 = lx * lx + ly * ly + lz * lz;
-        let sv = if speed2 > v_max2 { v_max / speed2.sqrt() } else { 1.0 };
+        let sv = if speed2 > self.v_max2 { self.v_max / speed2.sqrt() } else { 1.0 };
         let (lx, ly, lz) = (lx * sv, ly * sv, lz * sv);
         let limited = sa < 1.0 || sv < 1.0;
-        let half = 0.5 * h;
-        px[i] = if limited { px[i] + half * (ux + lx) } else { xx };
-        py[i] = if limited { py[i] + half * (uy + ly) } else { xy };
-        pz[i] = if limited { pz[i] + half * (uz + lz) } else { xz };
-        vx[i] = lx;
-        vy[i] = ly;
-        vz[i] = lz;
+        let half = self.half;
+        let pos = [
+            if limited { p[0] + half * (ux + lx) } else { xx },
+            if limited { p[1] + half * (uy + ly) } else { xy },
+            if limited { p[2] + half * (uz + lz) } else { xz },
+        ];
+        (pos, [lx, ly, lz])
     }
 }
 

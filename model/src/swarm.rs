@@ -25,6 +25,7 @@
 //! ## References
 //! - SPEC §3, §4, §6; paper §III-E and §IV-A; Tsykunov et al., "SwarmTouch", 2019.
 
+mod accum;
 mod displacement;
 mod metrics;
 
@@ -41,8 +42,9 @@ use crate::drone::{DroneError, DroneFleet, DroneParams};
 use crate::impedance::{ImpedanceError, ImpedanceParams};
 use crate::topology::{Topology, TopologyError};
 use crate::trajectory::{Trajectory, TrajectoryError, paper_square};
+use accum::{Axes, FollowerAccs, OneAcc, StepView};
 use displacement::{Displacement, Spectral};
-use metrics::{ErrorAcc, PathCursor, Polyline, Separation};
+use metrics::{ErrorAcc, Polyline, Separation};
 
 /// The frame the formation offsets are given in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -164,6 +166,8 @@ pub struct Simulator {
     heading: Vec<(f64, f64)>,
     control: Control,
     drones: DroneFleet,
+    /// One drone standing for the whole fleet in a symmetric star run (see [`Simulator::symmetric`]).
+    single: DroneFleet,
     /// World frame: one path (the leader's); heading frame: one per follower (its anchor's).
     paths: Vec<Polyline>,
     buf: Buffers,
@@ -183,9 +187,22 @@ struct ImpedanceControl {
     topology: Topology,
 }
 
-/// Per-step buffers and metric accumulators, allocated once.
+/// Per-step buffers and metric accumulators, allocated once. The step works on per-axis arrays;
+/// the array-of-`Vec3` buffers are filled only for a command filter, the APF controller or the
+/// separation sweep.
 #[derive(Debug, Clone, Default)]
 struct Buffers {
+    /// Offsets per axis.
+    offsets: Axes,
+    /// A single zero offset (the symmetric star's one simulated drone).
+    zero_offset: Axes,
+    /// Every follower's measured position, velocity, anchor and setpoint rebuilt from the one
+    /// simulated drone of a symmetric star run (for recording; sized on first use).
+    expanded: [Axes; 4],
+    /// This step's anchors per axis.
+    anchors_soa: Axes,
+    /// This step's measured positions per axis (with noise only; else the true positions are used).
+    measured_soa: Axes,
     anchors: Vec<Vec3>,
     setpoints: Vec<Vec3>,
     prev_setpoints: Vec<Vec3>,
@@ -193,41 +210,26 @@ struct Buffers {
     velocities: Vec<Vec3>,
     agents: Vec<Vec3>,
     separation: Separation,
-    /// One record per follower: a single array keeps the metrics pass to one bounds check and one
-    /// cache stream.
-    acc: Vec<FollowerAcc>,
+    acc: FollowerAccs,
     mean_speed_series: Vec<f64>,
     /// Per-drone speed series, follower-major (only with per-drone delays).
     speed_series: Vec<f64>,
     scratch: Vec<f64>,
 }
 
-/// One follower's running metrics.
-#[derive(Debug, Clone, Copy, Default)]
-struct FollowerAcc {
-    anchor: ErrorAcc,
-    path: ErrorAcc,
-    cursor: PathCursor,
-    /// Previous setpoint velocity (finite difference), m/s.
-    prev_sp_vel: Vec3,
-    speed_sum: f64,
-    speed_max: f64,
-    overshoot: f64,
-    /// Squared maxima; square roots once in `finish_metrics`.
-    sp_speed_max2: f64,
-    sp_accel_max2: f64,
-}
-
 /// Receives each step's data; the metrics path uses a no-op.
 trait Recorder {
-    fn record(&mut self, leader: Vec3, b: &Buffers);
+    /// Whether `record` needs every follower's data.
+    const RECORDS: bool;
+    fn record(&mut self, leader: Vec3, st: &StepView<'_>);
 }
 
 struct NoRecord;
 
 impl Recorder for NoRecord {
+    const RECORDS: bool = false;
     #[inline(always)]
-    fn record(&mut self, _leader: Vec3, _b: &Buffers) {}
+    fn record(&mut self, _leader: Vec3, _st: &StepView<'_>) {}
 }
 
 struct FullRecord {
@@ -239,13 +241,15 @@ struct FullRecord {
 }
 
 impl Recorder for FullRecord {
-    fn record(&mut self, leader: Vec3, b: &Buffers) {
+    const RECORDS: bool = true;
+    fn record(&mut self, leader: Vec3, st: &StepView<'_>) {
         self.leader.push(leader);
-        for i in 0..b.anchors.len() {
-            self.anchors[i].push(b.anchors[i]);
-            self.setpoints[i].push(b.setpoints[i]);
-            self.positions[i].push(b.measured[i]);
-            self.velocities[i].push(b.velocities[i]);
+        let at = |a: &[&[f64]; 3], i: usize| Vec3::new(a[0][i], a[1][i], a[2][i]);
+        for i in 0..self.anchors.len() {
+            self.anchors[i].push(at(&st.a, i));
+            self.setpoints[i].push(at(&st.s, i));
+            self.positions[i].push(at(&st.x, i));
+            self.velocities[i].push(at(&st.v, i));
         }
     }
 }
@@ -379,6 +383,7 @@ impl Simulator {
             heading,
             control,
             drones: DroneFleet::new(&config.drone, dt, &vec![Vec3::zeros(); n])?,
+            single: DroneFleet::new(&config.drone, dt, &[Vec3::zeros()])?,
             paths: Vec::new(),
             buf: Buffers::default(),
         };
@@ -394,7 +399,13 @@ impl Simulator {
             };
         }
         let z = vec![Vec3::zeros(); n];
+        let soa = || -> Axes { std::array::from_fn(|_| vec![0.0; n]) };
         sim.buf = Buffers {
+            offsets: std::array::from_fn(|ax| config.offsets.iter().map(|o| o[ax]).collect()),
+            zero_offset: [vec![0.0], vec![0.0], vec![0.0]],
+            expanded: Default::default(),
+            anchors_soa: soa(),
+            measured_soa: if config.drone.noise_std > 0.0 { soa() } else { Axes::default() },
             anchors: z.clone(),
             setpoints: z.clone(),
             prev_setpoints: z.clone(),
@@ -402,7 +413,7 @@ impl Simulator {
             velocities: z,
             agents: vec![Vec3::zeros(); n + 1],
             separation: Separation::new(n + 1),
-            acc: vec![FollowerAcc::default(); n],
+            acc: FollowerAccs::new(n, config.metrics.path_error),
             mean_speed_series: vec![0.0; steps],
             speed_series: if config.metrics.per_drone_delay { vec![0.0; n * steps] } else { Vec::new() },
             scratch: Vec::with_capacity(2 * steps),
@@ -446,6 +457,7 @@ impl Simulator {
     /// Replace the drone model.
     pub fn set_drone(&mut self, params: &DroneParams) -> Result<(), SwarmError> {
         self.drones = DroneFleet::new(params, self.config.dt, &vec![Vec3::zeros(); self.n])?;
+        self.single = DroneFleet::new(params, self.config.dt, &[Vec3::zeros()])?;
         if let Control::Apf(c) = &mut self.control {
             *c = ApfController::new(c.params(), params)?;
         }
@@ -503,58 +515,81 @@ impl Simulator {
         let dt = self.config.dt;
         let opts = self.config.metrics;
         let noise = self.config.drone.noise_std > 0.0;
+        let through = filter.passes_through();
+        let sym = self.symmetric(through);
+        // Simulated drones: one for a symmetric star, else every follower.
+        let m = if sym { 1 } else { n };
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed);
-        self.reset_state()?;
+        self.reset_state(sym)?;
         let inv_dt = 1.0 / dt;
         let mut last_dir: Option<Vec3> = None;
         let world = self.heading.is_empty();
+        let Self {
+            times, leader_pos, leader_vel, leader_speed, heading, control, drones, single, paths, buf: b, ..
+        } = self;
+        let drones = if sym { single } else { drones };
+        if sym && R::RECORDS {
+            for a in b.expanded.iter_mut().flatten() {
+                a.resize(n, 0.0);
+            }
+        }
+        let aos = |dst: &mut [Vec3], src: [&[f64]; 3]| {
+            for (i, d) in dst.iter_mut().enumerate() {
+                *d = Vec3::new(src[0][i], src[1][i], src[2][i]);
+            }
+        };
+        let mut one = OneAcc::default();
         for k in 0..steps {
-            let t = self.times[k];
-            let leader = self.leader_pos[k];
-            // Anchors and the measured state, in one pass over the fleet's per-axis arrays.
+            let t = times[k];
+            let leader = leader_pos[k];
+            // Anchors (of the simulated drones).
             {
-                let b = &mut self.buf;
-                let (anchors, measured, velocities) =
-                    (&mut b.anchors[..n], &mut b.measured[..n], &mut b.velocities[..n]);
-                let [px, py, pz] = self.drones.positions_soa();
-                let [vx, vy, vz] = self.drones.velocities_soa();
-                let (px, py, pz, vx, vy, vz) = (&px[..n], &py[..n], &pz[..n], &vx[..n], &vy[..n], &vz[..n]);
-                let offsets = &self.config.offsets[..n];
-                for i in 0..n {
-                    measured[i] = Vec3::new(px[i], py[i], pz[i]);
-                    velocities[i] = Vec3::new(vx[i], vy[i], vz[i]);
-                }
+                let [ox, oy, oz] = if sym { soa(&b.zero_offset, 1) } else { soa(&b.offsets, n) };
+                let [ax, ay, az] = b.anchors_soa.each_mut().map(|a| &mut a[..m]);
                 if world {
-                    for i in 0..n {
-                        anchors[i] = leader + offsets[i];
+                    for i in 0..m {
+                        ax[i] = leader.x + ox[i];
+                        ay[i] = leader.y + oy[i];
+                        az[i] = leader.z + oz[i];
                     }
                 } else {
-                    let (c, sn) = self.heading[k];
+                    let (c, sn) = heading[k];
                     for i in 0..n {
-                        let o = offsets[i];
-                        anchors[i] = leader + Vec3::new(c * o.x - sn * o.y, sn * o.x + c * o.y, o.z);
+                        ax[i] = leader.x + (c * ox[i] - sn * oy[i]);
+                        ay[i] = leader.y + (sn * ox[i] + c * oy[i]);
+                        az[i] = leader.z + oz[i];
                     }
                 }
-                if noise {
-                    self.drones.measure_into(&mut rng, measured);
+            }
+            if noise {
+                let [mx, my, mz] = &mut b.measured_soa;
+                drones.measure_soa_into(&mut rng, [&mut mx[..], &mut my[..], &mut mz[..]]);
+            }
+            let (pos, vel, slot) = drones.state_and_slot();
+            let meas = if noise { soa(&b.measured_soa, n) } else { pos };
+            let anchors = soa(&b.anchors_soa, m);
+            // Nominal setpoints, written straight into the drones' latency buffer.
+            let [sx, sy, sz] = slot;
+            match &*control {
+                Control::Impedance(c) => c.displacement.add_to_soa(anchors, [&mut *sx, &mut *sy, &mut *sz]),
+                Control::Apf(c) => {
+                    aos(&mut b.anchors, anchors);
+                    aos(&mut b.measured, meas);
+                    c.setpoints(&b.anchors, &b.measured, leader, &mut b.setpoints)?;
+                    for (i, p) in b.setpoints.iter().enumerate() {
+                        (sx[i], sy[i], sz[i]) = (p.x, p.y, p.z);
+                    }
                 }
+            }
+            if !through {
+                aos(&mut b.measured, meas);
+                aos(&mut b.velocities, vel);
                 if k == 0 {
                     b.prev_setpoints.copy_from_slice(&b.measured);
+                } else {
+                    aos(&mut b.prev_setpoints, soa(&b.acc.prev_sp, n));
                 }
-            }
-            // Nominal setpoints.
-            match &self.control {
-                Control::Impedance(c) => {
-                    let b = &mut self.buf;
-                    c.displacement.add_to(&b.anchors, &mut b.setpoints);
-                }
-                Control::Apf(c) => {
-                    let b = &mut self.buf;
-                    c.setpoints(&b.anchors, &b.measured, leader, &mut b.setpoints)?;
-                }
-            }
-            {
-                let b = &mut self.buf;
+                aos(&mut b.setpoints, [&*sx, &*sy, &*sz]);
                 let ctx = FilterContext {
                     t,
                     dt,
@@ -564,105 +599,128 @@ impl Simulator {
                     previous_setpoints: &b.prev_setpoints,
                 };
                 filter.filter(&ctx, &mut b.setpoints)?;
+                for (i, p) in b.setpoints.iter().enumerate() {
+                    (sx[i], sy[i], sz[i]) = (p.x, p.y, p.z);
+                }
             }
-            // Metrics of this step, fused with the hand-over of the setpoints to the drones.
-            let lspeed = self.leader_speed[k];
+            let st = StepView { x: meas, v: vel, a: anchors, s: [&*sx, &*sy, &*sz] };
+            // Metrics of this step.
+            let lspeed = leader_speed[k];
             if lspeed > opts.rest_speed {
-                last_dir = Some(self.leader_vel[k] / lspeed);
+                last_dir = Some(leader_vel[k] / lspeed);
             }
-            let rest_dir = if lspeed <= opts.rest_speed { last_dir } else { None };
-            let mut speed_total = 0.0;
             // 0·c is 0 for a finite c and NaN otherwise: accumulated branch-free, then a search
             // only on failure. (A huge finite sum can also overflow: the search then finds nothing
             // and the step goes on.)
-            let mut poison = 0.0;
+            let (speed_total, poison) =
+                if sym { one.update(k, inv_dt, &st) } else { b.acc.update(k, inv_dt, &st) };
+            if lspeed <= opts.rest_speed
+                && let Some(d) = last_dir
             {
-                let b = &mut self.buf;
-                let (anchors, measured, velocities) = (&b.anchors[..n], &b.measured[..n], &b.velocities[..n]);
-                let (setpoints, prev_setpoints) = (&b.setpoints[..n], &mut b.prev_setpoints[..n]);
-                let acc = &mut b.acc[..n];
-                let offsets = &self.config.offsets[..n];
-                let [hx, hy, hz] = self.drones.next_slot_mut();
-                let (hx, hy, hz) = (&mut hx[..n], &mut hy[..n], &mut hz[..n]);
-                for i in 0..n {
-                    let s = setpoints[i];
-                    poison += (s.x + s.y + s.z) * 0.0;
-                    let a = &mut acc[i];
-                    let x = measured[i];
-                    let e = x - anchors[i];
-                    a.anchor.add(e);
-                    if opts.path_error {
-                        let (path, query) =
-                            if world { (&self.paths[0], x - offsets[i]) } else { (&self.paths[i], x) };
-                        let q = path.nearest(&mut a.cursor, t, opts.path_window, query);
-                        a.path.add(query - q);
-                    }
-                    let sp = velocities[i].norm_squared().sqrt();
-                    a.speed_sum += sp;
-                    a.speed_max = a.speed_max.max(sp);
-                    speed_total += sp;
-                    if let Some(d) = rest_dir {
-                        a.overshoot = a.overshoot.max(e.dot(&d));
-                    }
-                    if k >= 1 {
-                        let v = (s - prev_setpoints[i]) * inv_dt;
-                        a.sp_speed_max2 = a.sp_speed_max2.max(v.norm_squared());
-                        if k >= 2 {
-                            let acc2 = (v - a.prev_sp_vel) * inv_dt;
-                            a.sp_accel_max2 = a.sp_accel_max2.max(acc2.norm_squared());
-                        }
-                        a.prev_sp_vel = v;
-                    }
-                    prev_setpoints[i] = s;
-                    hx[i] = s.x;
-                    hy[i] = s.y;
-                    hz[i] = s.z;
-                }
-                if opts.per_drone_delay {
-                    for (i, v) in velocities.iter().enumerate() {
-                        b.speed_series[i * steps + k] = v.norm_squared().sqrt();
-                    }
-                }
-                b.mean_speed_series[k] = speed_total / n as f64;
+                b.acc.overshoot(d, &st);
             }
+            if opts.path_error {
+                let off = if sym { &b.zero_offset } else { &b.offsets };
+                for i in 0..m {
+                    let x = Vec3::new(meas[0][i], meas[1][i], meas[2][i]);
+                    let (path, query) = if world {
+                        (&paths[0], x - Vec3::new(off[0][i], off[1][i], off[2][i]))
+                    } else {
+                        (&paths[i], x)
+                    };
+                    let q = path.nearest(&mut b.acc.cursor[i], t, opts.path_window, query);
+                    b.acc.path.add(i, query - q);
+                }
+            }
+            if opts.per_drone_delay {
+                for i in 0..m {
+                    b.speed_series[i * steps + k] =
+                        Vec3::new(vel[0][i], vel[1][i], vel[2][i]).norm_squared().sqrt();
+                }
+            }
+            b.mean_speed_series[k] = speed_total / m as f64;
             if poison != 0.0
                 && let Some(follower) =
-                    self.buf.setpoints.iter().position(|s| !s.iter().all(|c| c.is_finite()))
+                    (0..m).position(|i| ![st.s[0][i], st.s[1][i], st.s[2][i]].iter().all(|c| c.is_finite()))
             {
                 return Err(SwarmError::NonFiniteSetpoint { t, follower });
             }
             if opts.separation {
-                let b = &mut self.buf;
-                b.agents[..n].copy_from_slice(&b.measured);
+                if sym {
+                    let q = Vec3::new(meas[0][0], meas[1][0], meas[2][0]);
+                    let off = &b.offsets;
+                    for (i, a) in b.agents[..n].iter_mut().enumerate() {
+                        *a = q + Vec3::new(off[0][i], off[1][i], off[2][i]);
+                    }
+                } else {
+                    aos(&mut b.agents[..n], meas);
+                }
                 b.agents[n] = leader;
                 b.separation.update(&b.agents);
             }
-            rec.record(leader, &self.buf);
+            if sym && R::RECORDS {
+                // Follower i is the simulated drone shifted by its offset.
+                let [ex, ev, ea, es] = &mut b.expanded;
+                for ax in 0..3 {
+                    let o = &b.offsets[ax][..n];
+                    let (x0, v0, a0, s0) = (st.x[ax][0], st.v[ax][0], st.a[ax][0], st.s[ax][0]);
+                    for i in 0..n {
+                        ex[ax][i] = x0 + o[i];
+                        ev[ax][i] = v0;
+                        ea[ax][i] = a0 + o[i];
+                        es[ax][i] = s0 + o[i];
+                    }
+                }
+                let full = StepView { x: soa(ex, n), v: soa(ev, n), a: soa(ea, n), s: soa(es, n) };
+                rec.record(leader, &full);
+            } else {
+                rec.record(leader, &st);
+            }
             // Advance.
-            self.drones.advance_period();
-            if let Control::Impedance(c) = &mut self.control {
-                c.displacement.advance(self.leader_vel[k]);
+            drones.advance_period();
+            if let Control::Impedance(c) = control {
+                c.displacement.advance(leader_vel[k]);
             }
         }
-        Ok(self.finish_metrics())
+        if sym {
+            self.buf.acc.store_one(&one);
+        }
+        Ok(self.finish_metrics(sym))
     }
 
-    fn reset_state(&mut self) -> Result<(), SwarmError> {
+    /// Whether this run may simulate one drone for all: a star of impedance links gives every
+    /// follower the same displacement, so with identical noise-free drones that start at rest on
+    /// their anchors, a pass-through filter and world-frame offsets, follower i's state is exactly
+    /// a common state shifted by its offset o_i (the drone dynamics and limits are invariant under
+    /// translation). One drone then stands for the fleet; only the separations use the offsets.
+    /// Rounding differs from simulating each drone (about 1 ulp of the offset per step).
+    fn symmetric(&self, through: bool) -> bool {
+        through
+            && self.heading.is_empty()
+            && self.config.drone.noise_std == 0.0
+            && matches!(&self.control, Control::Impedance(c) if matches!(c.displacement, Displacement::Star { .. }))
+    }
+
+    fn reset_state(&mut self, sym: bool) -> Result<(), SwarmError> {
         let n = self.n;
-        for i in 0..n {
-            self.buf.anchors[i] = self.anchor(i, 0);
+        if sym {
+            self.single.reset(&[self.leader_pos[0]])?;
+        } else {
+            for i in 0..n {
+                self.buf.anchors[i] = self.anchor(i, 0);
+            }
+            self.drones.reset(&self.buf.anchors)?;
         }
-        self.drones.reset(&self.buf.anchors)?;
         if let Control::Impedance(c) = &mut self.control {
             c.displacement.reset();
         }
         let b = &mut self.buf;
         b.separation.reset();
-        b.acc.fill(FollowerAcc::default());
+        b.acc.reset();
         Ok(())
     }
 
-    fn finish_metrics(&mut self) -> SwarmMetrics {
+    fn finish_metrics(&mut self, sym: bool) -> SwarmMetrics {
         let n = self.n;
         let steps = self.steps();
         let dt = self.config.dt;
@@ -672,10 +730,15 @@ impl Simulator {
         let mut anchor = ErrorAcc::default();
         let mut path = ErrorAcc::default();
         let mut per_drone = Vec::with_capacity(n);
-        for i in 0..n {
-            let a = b.acc[i];
-            anchor.merge(&a.anchor);
-            path.merge(&a.path);
+        let acc = &b.acc;
+        let path_on = opts.path_error;
+        for f in 0..n {
+            // The accumulator standing for follower f.
+            let i = if sym { 0 } else { f };
+            let a_anchor = acc.anchor.get(i, steps);
+            let a_path = if path_on { acc.path.get(i, steps) } else { ErrorAcc::default() };
+            anchor.merge(&a_anchor);
+            path.merge(&a_path);
             let delay = if opts.per_drone_delay {
                 metrics::response_delay(
                     &self.leader_speed,
@@ -688,14 +751,14 @@ impl Simulator {
                 None
             };
             per_drone.push(DroneMetrics {
-                anchor: a.anchor.finish(),
-                path: a.path.finish(),
-                max_speed: a.speed_max,
-                mean_speed: a.speed_sum / steps as f64,
+                anchor: a_anchor.finish(),
+                path: a_path.finish(),
+                max_speed: acc.speed_max[i],
+                mean_speed: acc.speed_sum[i] / steps as f64,
                 response_delay: delay,
-                overshoot: a.overshoot,
-                max_setpoint_speed: a.sp_speed_max2.sqrt(),
-                max_setpoint_accel: a.sp_accel_max2.sqrt(),
+                overshoot: acc.overshoot[i],
+                max_setpoint_speed: acc.sp_speed_max2[i].sqrt(),
+                max_setpoint_accel: acc.sp_accel_max2[i].sqrt(),
             });
         }
         let fold = |f: fn(&DroneMetrics) -> f64| per_drone.iter().map(f).fold(0.0, f64::max);
@@ -774,6 +837,12 @@ fn headings(leader: &Trajectory, vel: &[Vec3]) -> Vec<(f64, f64)> {
             (psi.cos(), psi.sin())
         })
         .collect()
+}
+
+/// Per-axis slices of length n.
+#[inline]
+fn soa(a: &Axes, n: usize) -> [&[f64]; 3] {
+    [&a[0][..n], &a[1][..n], &a[2][..n]]
 }
 
 #[cfg(test)]

@@ -202,17 +202,21 @@ impl Displacement {
         }
     }
 
-    /// out_i = anchors_i + Δx_i for every follower.
-    pub(crate) fn add_to(&self, anchors: &[Vec3], out: &mut [Vec3]) {
-        match self {
-            Self::Star { state, .. } => {
-                let d = Vec3::new(state[0][0], state[1][0], state[2][0]);
-                for (o, a) in out.iter_mut().zip(anchors) {
-                    *o = a + d;
+    /// out_i = anchors_i + Δx_i for every follower, per axis.
+    pub(crate) fn add_to_soa(&self, anchors: [&[f64]; 3], out: [&mut [f64]; 3]) {
+        for (ax, (o, a)) in out.into_iter().zip(anchors).enumerate() {
+            let n = o.len().min(a.len());
+            let (o, a) = (&mut o[..n], &a[..n]);
+            match self {
+                Self::Star { state, .. } => {
+                    let d = state[ax][0];
+                    for i in 0..n {
+                        o[i] = a[i] + d;
+                    }
                 }
+                Self::Modal { out: dx, .. } => add_axis(a, &dx[ax][..n], o),
+                Self::Sparse(s) => add_axis(a, &s.x[ax][..n], o),
             }
-            Self::Modal { out: dx, .. } => add_soa(anchors, dx, out),
-            Self::Sparse(s) => add_soa(anchors, &s.x, out),
         }
     }
 
@@ -301,11 +305,9 @@ impl Sparse {
     }
 }
 
-fn add_soa(anchors: &[Vec3], dx: &[Vec<f64>; 3], out: &mut [Vec3]) {
-    let n = out.len().min(anchors.len());
-    let (x, y, z) = (&dx[0][..n], &dx[1][..n], &dx[2][..n]);
-    for i in 0..n {
-        out[i] = anchors[i] + Vec3::new(x[i], y[i], z[i]);
+fn add_axis(a: &[f64], d: &[f64], out: &mut [f64]) {
+    for ((o, a), d) in out.iter_mut().zip(a).zip(d) {
+        *o = a + d;
     }
 }
 

@@ -129,6 +129,11 @@ pub(crate) struct ErrorAcc {
 }
 
 impl ErrorAcc {
+    pub(crate) fn from_parts(sum_abs: Vec3, max_abs: Vec3, sum_sq: Vec3, max_norm_sq: f64, count: usize) -> Self {
+        Self { sum_abs, max_abs, sum_sq, max_norm_sq, count }
+    }
+
+    #[cfg(test)]
     #[inline]
     pub(crate) fn add(&mut self, e: Vec3) {
         let a = e.abs();
