@@ -79,12 +79,18 @@ pub(crate) struct Sparse {
     v: [Vec<f64>; 3],
     /// (lower, upper) coefficients of a tridiagonal L_g, when the links allow it.
     band: Option<(Vec<f64>, Vec<f64>)>,
+    /// The diagonal of L_g on rows 1..n−1 when those rows are all the same chain stencil
+    /// (−1, diag, −1, no leader link), as in a ring or a chain: the fused RK4 applies it without
+    /// coefficient arrays.
+    uniform: Option<f64>,
     // RK4 scratch.
     vs: Vec<f64>,
     w: Vec<f64>,
     ax: Vec<f64>,
     sum_x: Vec<f64>,
     sum_v: Vec<f64>,
+    /// Second stage-w buffer of the fused RK4 (stages alternate between `w` and `w2`).
+    w2: Vec<f64>,
     /// Axes that have seen input since the reset (an idle axis stays exactly zero).
     active: [bool; 3],
 }
@@ -139,7 +145,7 @@ impl Displacement {
         let n = topology.followers();
         let (offsets, index) = topology.follower_adjacency();
         let b = topology.leader_links();
-        let diag = (0..n).map(|i| (offsets[i + 1] - offsets[i]) as f64 + b[i]).collect();
+        let diag: Vec<f64> = (0..n).map(|i| (offsets[i + 1] - offsets[i]) as f64 + b[i]).collect();
         let z = || vec![0.0; n];
         let banded = topology.edges().iter().all(|&(a, c)| a == 0 || c == a + 1);
         let band = banded.then(|| {
@@ -151,7 +157,17 @@ impl Displacement {
             }
             (lo, up)
         });
+        let uniform = match &band {
+            Some((lo, up)) if n >= 3 => {
+                let d1: f64 = diag[1];
+                let same = (1..n - 1).all(|i| diag[i] == d1 && b[i] == 0.0 && lo[i] == 1.0 && up[i] == 1.0);
+                same.then_some(d1)
+            }
+            _ => None,
+        };
         Ok(Self::Sparse(Box::new(Sparse {
+            uniform,
+            w2: z(),
             n,
             offsets,
             index,
@@ -256,7 +272,10 @@ impl Displacement {
                 for ax in 0..3 {
                     s.active[ax] |= leader_velocity[ax] != 0.0;
                     if s.active[ax] {
-                        s.rk4_axis(ax, leader_velocity[ax]);
+                        match s.uniform {
+                            Some(dg) => s.rk4_axis_uniform(ax, leader_velocity[ax], dg),
+                            None => s.rk4_axis(ax, leader_velocity[ax]),
+                        }
                     }
                 }
             }
@@ -302,6 +321,81 @@ impl Sparse {
             x0[i] += h6 * sum_x[i];
             v0[i] += h6 * sum_v[i];
         }
+    }
+}
+
+/// The per-element work of stage `J` (0-based) of the fused RK4, given a_J = `a` at row i: add the
+/// stage to the weighted sums and form stage J + 1's velocity and w (the last stage instead
+/// completes the step). The arithmetic and its order are those of [`Sparse::rk4_axis`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn stage_body<const J: usize>(
+    i: usize,
+    a: f64,
+    (h, d, k): (f64, f64, f64),
+    x0: &mut [f64],
+    v0: &mut [f64],
+    vs: &mut [f64],
+    sum_x: &mut [f64],
+    sum_v: &mut [f64],
+    next_w: &mut [f64],
+) {
+    let vj = if J == 0 { v0[i] } else { vs[i] };
+    if J == 0 {
+        sum_x[i] = vj;
+        sum_v[i] = a;
+    } else {
+        let weight = if J == 3 { 1.0 } else { 2.0 };
+        sum_x[i] += weight * vj;
+        sum_v[i] += weight * a;
+    }
+    if J < 3 {
+        let fh = if J == 2 { h } else { 0.5 * h };
+        let xn = x0[i] + fh * vj;
+        let vn = v0[i] + fh * a;
+        vs[i] = vn;
+        next_w[i] = d * vn + k * xn;
+    } else {
+        let h6 = h / 6.0;
+        x0[i] += h6 * sum_x[i];
+        v0[i] += h6 * sum_v[i];
+    }
+}
+
+impl Sparse {
+    /// [`Sparse::rk4_axis`] for a uniform chain stencil (`uniform`): each stage is one pass that
+    /// applies the stencil and forms the next stage, so the step reads and writes every array four
+    /// times instead of about a dozen. Same arithmetic in the same order per element.
+    fn rk4_axis_uniform(&mut self, ax: usize, leader_speed: f64, dg: f64) {
+        let n = self.n;
+        let c = self.kv_m * leader_speed;
+        let hdk = (self.h, self.d_m, self.k_m);
+        let Sparse { x, v, vs, w, w2, sum_x, sum_v, diag, b, band, .. } = self;
+        let Some((lo, up)) = band.as_ref() else { return self.rk4_axis(ax, leader_speed) };
+        let (x0, v0) = (&mut x[ax][..n], &mut v[ax][..n]);
+        let (vs, sum_x, sum_v) = (&mut vs[..n], &mut sum_x[..n], &mut sum_v[..n]);
+        let (mut cur, mut next) = (&mut w[..n], &mut w2[..n]);
+        for i in 0..n {
+            cur[i] = hdk.1 * v0[i] + hdk.2 * x0[i];
+        }
+        macro_rules! pass {
+            ($j:literal) => {{
+                let a0 = c * b[0] - (diag[0] * cur[0] - up[0] * cur[1]);
+                stage_body::<$j>(0, a0, hdk, x0, v0, vs, sum_x, sum_v, next);
+                for i in 1..n - 1 {
+                    let a = -(dg * cur[i] - cur[i - 1] - cur[i + 1]);
+                    stage_body::<$j>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
+                }
+                let l = n - 1;
+                let al = c * b[l] - (diag[l] * cur[l] - lo[l] * cur[l - 1]);
+                stage_body::<$j>(l, al, hdk, x0, v0, vs, sum_x, sum_v, next);
+                std::mem::swap(&mut cur, &mut next);
+            }};
+        }
+        pass!(0);
+        pass!(1);
+        pass!(2);
+        pass!(3);
     }
 }
 
