@@ -443,3 +443,34 @@ fn laplacian(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fused_rk4_equals_the_stage_by_stage_rk4() {
+        // Same arithmetic in the same order: equal up to the sign of zero, so exactly equal values.
+        let p = ImpedanceParams::default();
+        for topo in [Topology::ring(3).unwrap(), Topology::ring(64).unwrap(), Topology::ring(1000).unwrap()] {
+            let mut fused = Displacement::sparse(&p, &topo, 0.025).unwrap();
+            let mut plain = fused.clone();
+            let Displacement::Sparse(s) = &mut plain else { panic!("sparse") };
+            assert!(s.uniform.is_some());
+            s.uniform = None;
+            let n = topo.followers();
+            for k in 0..400 {
+                let t = k as f64 * 0.025;
+                fused.advance(Vec3::new(0.5 * t.sin(), 0.3 * (2.0 * t).cos(), 0.0));
+                plain.advance(Vec3::new(0.5 * t.sin(), 0.3 * (2.0 * t).cos(), 0.0));
+            }
+            for i in 0..n {
+                assert_eq!(fused.get(i), plain.get(i), "follower {i} of {n}");
+            }
+            assert!(fused.get(n - 1).norm() > 0.0);
+        }
+        // A tree has no uniform stencil.
+        let tree = Displacement::sparse(&p, &Topology::tree(9).unwrap(), 0.025).unwrap();
+        assert!(matches!(&tree, Displacement::Sparse(s) if s.uniform.is_none()));
+    }
+}

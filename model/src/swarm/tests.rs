@@ -40,9 +40,14 @@ fn star_setpoint_settles_at_kv_v_over_k() {
 
 #[test]
 fn sparse_scheme_matches_exact_modal_scheme() {
-    for (followers, topo) in
-        [(3, Topology::ring(3).unwrap()), (12, Topology::ring(12).unwrap()), (9, Topology::tree(9).unwrap())]
-    {
+    // ring(64) runs the fused RK4 of the uniform chain stencil over many blocks (ring(3) and
+    // ring(12) take it too); the tree takes the neighbour-list stencil.
+    for (followers, topo) in [
+        (3, Topology::ring(3).unwrap()),
+        (12, Topology::ring(12).unwrap()),
+        (9, Topology::tree(9).unwrap()),
+        (64, Topology::ring(64).unwrap()),
+    ] {
         let mut cfg = star_cfg();
         cfg.offsets = (0..followers)
             .map(|i| {
@@ -83,6 +88,65 @@ fn modal_scheme_on_a_star_equals_the_shared_star_state() {
         for i in 0..4 {
             assert!((modal.get(i) - star.get(i)).norm() < 1e-12);
         }
+    }
+}
+
+/// A filter that changes nothing but does not say so: the simulator must take its general path.
+struct Opaque;
+
+impl CommandFilter for Opaque {
+    fn filter(&mut self, _ctx: &FilterContext<'_>, _s: &mut [Vec3]) -> Result<(), FilterError> {
+        Ok(())
+    }
+}
+
+#[test]
+fn symmetric_star_equals_simulating_every_drone() {
+    // Paper square, and a limited case (fast leader, tight drone limits) so the limits are active.
+    let mut fast = star_cfg();
+    fast.leader = constant_speed_leader(2.0, 6.0);
+    fast.drone.v_max = 0.8;
+    fast.drone.a_max = 1.5;
+    fast.drone.latency = 0.0375;
+    for cfg in [star_cfg(), fast] {
+        let mut sim = Simulator::new(&cfg).unwrap();
+        assert!(sim.symmetric(PassThrough.passes_through()));
+        assert!(!sim.symmetric(Opaque.passes_through()));
+        let one = sim.run(&mut PassThrough).unwrap();
+        let all = sim.run(&mut Opaque).unwrap();
+        let close = |a: f64, b: f64, what: &str| assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{what}: {a} vs {b}");
+        for (a, b) in [(&one.positions, &all.positions), (&one.setpoints, &all.setpoints), (&one.velocities, &all.velocities)] {
+            for (ta, tb) in a.iter().zip(b) {
+                for (pa, pb) in ta.iter().zip(tb) {
+                    close((pa - pb).norm(), 0.0, "trace");
+                }
+            }
+        }
+        let (m, w) = (&one.metrics, &all.metrics);
+        for (da, db) in m.per_drone.iter().zip(&w.per_drone) {
+            close(da.anchor.rms_norm, db.anchor.rms_norm, "rms");
+            close(da.anchor.max_norm, db.anchor.max_norm, "max");
+            close(da.path.rms_norm, db.path.rms_norm, "path rms");
+            close(da.max_speed, db.max_speed, "max speed");
+            close(da.mean_speed, db.mean_speed, "mean speed");
+            close(da.overshoot, db.overshoot, "overshoot");
+            close(da.max_setpoint_speed, db.max_setpoint_speed, "setpoint speed");
+            close(da.max_setpoint_accel, db.max_setpoint_accel, "setpoint accel");
+        }
+        close(m.overall_rms, w.overall_rms, "overall rms");
+        close(m.min_separation, w.min_separation, "separation");
+        close(m.response_delay.unwrap_or(0.0), w.response_delay.unwrap_or(0.0), "delay");
+        assert!(m.max_speed > 0.0);
+    }
+    // Noise, the heading frame or a coupled topology each break the symmetry.
+    let mut noisy = star_cfg();
+    noisy.drone.noise_std = 0.01;
+    let mut heading = star_cfg();
+    heading.frame = OffsetFrame::LeaderHeading;
+    let mut ring = star_cfg();
+    ring.controller = Controller::Impedance { params: ImpedanceParams::default(), topology: Topology::ring(3).unwrap() };
+    for cfg in [noisy, heading, ring] {
+        assert!(!Simulator::new(&cfg).unwrap().symmetric(true));
     }
 }
 
