@@ -328,6 +328,45 @@ impl DroneFleet {
         Ok(())
     }
 
+    /// Drone 0's true position and velocity, per axis.
+    #[inline]
+    pub(crate) fn state_one(&self) -> ([f64; 3], [f64; 3]) {
+        let (p, v) = (&self.pos, &self.vel);
+        ([p[0][0], p[1][0], p[2][0]], [v[0][0], v[1][0], v[2][0]])
+    }
+
+    /// [`DroneFleet::step`] for a fleet of one drone, as scalar code: the same buffer, delay and
+    /// sub-step arithmetic as the fleet path without its per-array set-up. (Callers guarantee
+    /// `len() == 1`; a larger fleet only has drone 0 stepped.)
+    #[inline]
+    pub(crate) fn step_one(&mut self, setpoint: [f64; 3]) {
+        let slots = self.slots;
+        let n = self.n;
+        let wrap = |s: usize| if s >= slots { s - slots } else { s };
+        for (h, sp) in self.history.iter_mut().zip(setpoint) {
+            h[self.head * n] = sp;
+        }
+        let s0 = wrap(self.head + slots - self.delay_steps);
+        let s1 = wrap(s0 + slots - 1);
+        let f = self.delay_frac;
+        self.head = wrap(self.head + 1);
+        let h = &self.history;
+        let c: [f64; 3] = if f == 0.0 {
+            std::array::from_fn(|ax| h[ax][s0 * n])
+        } else {
+            std::array::from_fn(|ax| (1.0 - f) * h[ax][s0 * n] + f * h[ax][s1 * n])
+        };
+        let lim = Limits::new(self.phi, self.h, &self.params);
+        let (mut p, mut v) = self.state_one();
+        for _ in 0..self.params.substeps {
+            (p, v) = lim.track(p, v, c);
+        }
+        for ax in 0..3 {
+            self.pos[ax][0] = p[ax];
+            self.vel[ax][0] = v[ax];
+        }
+    }
+
     fn advance(&mut self) {
         let n = self.n;
         let slots = self.slots;

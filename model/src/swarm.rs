@@ -28,6 +28,7 @@
 mod accum;
 mod displacement;
 mod metrics;
+mod star;
 
 pub use displacement::{CoupledScheme, MODAL_LIMIT};
 pub use metrics::{DroneMetrics, ErrorStats, MetricsOptions, SwarmMetrics};
@@ -42,7 +43,7 @@ use crate::drone::{DroneError, DroneFleet, DroneParams};
 use crate::impedance::{ImpedanceError, ImpedanceParams};
 use crate::topology::{Topology, TopologyError};
 use crate::trajectory::{Trajectory, TrajectoryError, paper_square};
-use accum::{Axes, FollowerAccs, OneAcc, StepView};
+use accum::{Axes, FollowerAccs, StepView};
 use displacement::{Displacement, Spectral};
 use metrics::{ErrorAcc, Polyline, Separation};
 
@@ -194,8 +195,6 @@ struct ImpedanceControl {
 struct Buffers {
     /// Offsets per axis.
     offsets: Axes,
-    /// A single zero offset (the symmetric star's one simulated drone).
-    zero_offset: Axes,
     /// Every follower's measured position, velocity, anchor and setpoint rebuilt from the one
     /// simulated drone of a symmetric star run (for recording; sized on first use).
     expanded: [Axes; 4],
@@ -402,7 +401,6 @@ impl Simulator {
         let soa = || -> Axes { std::array::from_fn(|_| vec![0.0; n]) };
         sim.buf = Buffers {
             offsets: std::array::from_fn(|ax| config.offsets.iter().map(|o| o[ax]).collect()),
-            zero_offset: [vec![0.0], vec![0.0], vec![0.0]],
             expanded: Default::default(),
             anchors_soa: soa(),
             measured_soa: if config.drone.noise_std > 0.0 { soa() } else { Axes::default() },
@@ -516,38 +514,30 @@ impl Simulator {
         let opts = self.config.metrics;
         let noise = self.config.drone.noise_std > 0.0;
         let through = filter.passes_through();
-        let sym = self.symmetric(through);
-        // Simulated drones: one for a symmetric star, else every follower.
-        let m = if sym { 1 } else { n };
+        if self.symmetric(through) {
+            return self.execute_symmetric(rec);
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed);
-        self.reset_state(sym)?;
+        self.reset_state(false)?;
         let inv_dt = 1.0 / dt;
         let mut last_dir: Option<Vec3> = None;
         let world = self.heading.is_empty();
-        let Self {
-            times, leader_pos, leader_vel, leader_speed, heading, control, drones, single, paths, buf: b, ..
-        } = self;
-        let drones = if sym { single } else { drones };
-        if sym && R::RECORDS {
-            for a in b.expanded.iter_mut().flatten() {
-                a.resize(n, 0.0);
-            }
-        }
+        let Self { times, leader_pos, leader_vel, leader_speed, heading, control, drones, paths, buf: b, .. } =
+            self;
         let aos = |dst: &mut [Vec3], src: [&[f64]; 3]| {
             for (i, d) in dst.iter_mut().enumerate() {
                 *d = Vec3::new(src[0][i], src[1][i], src[2][i]);
             }
         };
-        let mut one = OneAcc::default();
         for k in 0..steps {
             let t = times[k];
             let leader = leader_pos[k];
-            // Anchors (of the simulated drones).
+            // Anchors.
             {
-                let [ox, oy, oz] = if sym { soa(&b.zero_offset, 1) } else { soa(&b.offsets, n) };
-                let [ax, ay, az] = b.anchors_soa.each_mut().map(|a| &mut a[..m]);
+                let [ox, oy, oz] = soa(&b.offsets, n);
+                let [ax, ay, az] = b.anchors_soa.each_mut().map(|a| &mut a[..n]);
                 if world {
-                    for i in 0..m {
+                    for i in 0..n {
                         ax[i] = leader.x + ox[i];
                         ay[i] = leader.y + oy[i];
                         az[i] = leader.z + oz[i];
@@ -567,7 +557,7 @@ impl Simulator {
             }
             let (pos, vel, slot) = drones.state_and_slot();
             let meas = if noise { soa(&b.measured_soa, n) } else { pos };
-            let anchors = soa(&b.anchors_soa, m);
+            let anchors = soa(&b.anchors_soa, n);
             // Nominal setpoints, written straight into the drones' latency buffer.
             let [sx, sy, sz] = slot;
             match &*control {
@@ -612,16 +602,15 @@ impl Simulator {
             // 0·c is 0 for a finite c and NaN otherwise: accumulated branch-free, then a search
             // only on failure. (A huge finite sum can also overflow: the search then finds nothing
             // and the step goes on.)
-            let (speed_total, poison) =
-                if sym { one.update(k, inv_dt, &st) } else { b.acc.update(k, inv_dt, &st) };
+            let (speed_total, poison) = b.acc.update(k, inv_dt, &st);
             if lspeed <= opts.rest_speed
                 && let Some(d) = last_dir
             {
                 b.acc.overshoot(d, &st);
             }
             if opts.path_error {
-                let off = if sym { &b.zero_offset } else { &b.offsets };
-                for i in 0..m {
+                let off = &b.offsets;
+                for i in 0..n {
                     let x = Vec3::new(meas[0][i], meas[1][i], meas[2][i]);
                     let (path, query) = if world {
                         (&paths[0], x - Vec3::new(off[0][i], off[1][i], off[2][i]))
@@ -633,59 +622,31 @@ impl Simulator {
                 }
             }
             if opts.per_drone_delay {
-                for i in 0..m {
+                for i in 0..n {
                     b.speed_series[i * steps + k] =
                         Vec3::new(vel[0][i], vel[1][i], vel[2][i]).norm_squared().sqrt();
                 }
             }
-            b.mean_speed_series[k] = speed_total / m as f64;
+            b.mean_speed_series[k] = speed_total / n as f64;
             if poison != 0.0
                 && let Some(follower) =
-                    (0..m).position(|i| ![st.s[0][i], st.s[1][i], st.s[2][i]].iter().all(|c| c.is_finite()))
+                    (0..n).position(|i| ![st.s[0][i], st.s[1][i], st.s[2][i]].iter().all(|c| c.is_finite()))
             {
                 return Err(SwarmError::NonFiniteSetpoint { t, follower });
             }
             if opts.separation {
-                if sym {
-                    let q = Vec3::new(meas[0][0], meas[1][0], meas[2][0]);
-                    let off = &b.offsets;
-                    for (i, a) in b.agents[..n].iter_mut().enumerate() {
-                        *a = q + Vec3::new(off[0][i], off[1][i], off[2][i]);
-                    }
-                } else {
-                    aos(&mut b.agents[..n], meas);
-                }
+                aos(&mut b.agents[..n], meas);
                 b.agents[n] = leader;
                 b.separation.update(&b.agents);
             }
-            if sym && R::RECORDS {
-                // Follower i is the simulated drone shifted by its offset.
-                let [ex, ev, ea, es] = &mut b.expanded;
-                for ax in 0..3 {
-                    let o = &b.offsets[ax][..n];
-                    let (x0, v0, a0, s0) = (st.x[ax][0], st.v[ax][0], st.a[ax][0], st.s[ax][0]);
-                    for i in 0..n {
-                        ex[ax][i] = x0 + o[i];
-                        ev[ax][i] = v0;
-                        ea[ax][i] = a0 + o[i];
-                        es[ax][i] = s0 + o[i];
-                    }
-                }
-                let full = StepView { x: soa(ex, n), v: soa(ev, n), a: soa(ea, n), s: soa(es, n) };
-                rec.record(leader, &full);
-            } else {
-                rec.record(leader, &st);
-            }
+            rec.record(leader, &st);
             // Advance.
             drones.advance_period();
             if let Control::Impedance(c) = control {
                 c.displacement.advance(leader_vel[k]);
             }
         }
-        if sym {
-            self.buf.acc.store_one(&one);
-        }
-        Ok(self.finish_metrics(sym))
+        Ok(self.finish_metrics(false))
     }
 
     /// Whether this run may simulate one drone for all: a star of impedance links gives every

@@ -77,6 +77,7 @@ pub(crate) struct OneAcc {
     speed_max: f64,
     sp_speed_max2: f64,
     sp_accel_max2: f64,
+    overshoot: f64,
 }
 
 /// [`FollowerAccs::update`]'s arrays, each cut to the follower count.
@@ -218,9 +219,7 @@ impl ErrorSoa {
 impl OneAcc {
     /// [`FollowerAccs::update`] for the one drone: same arithmetic, same order.
     #[inline]
-    pub(crate) fn update(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64) {
-        let at = |a: &[&[f64]; 3]| [a[0][0], a[1][0], a[2][0]];
-        let (x, v, a, s) = (at(&st.x), at(&st.v), at(&st.a), at(&st.s));
+    pub(crate) fn update(&mut self, k: usize, inv_dt: f64, [x, v, a, s]: [[f64; 3]; 4]) -> (f64, f64) {
         let mut n2 = 0.0;
         for ax in 0..3 {
             let c = x[ax] - a[ax];
@@ -246,6 +245,13 @@ impl OneAcc {
         }
         self.prev_sp = s;
         (sp, poison)
+    }
+
+    /// [`FollowerAccs::overshoot`] for the one drone at `x` with anchor `a`.
+    #[inline]
+    pub(crate) fn overshoot(&mut self, d: Vec3, x: [f64; 3], a: [f64; 3]) {
+        let along = (x[0] - a[0]) * d.x + (x[1] - a[1]) * d.y + (x[2] - a[2]) * d.z;
+        self.overshoot = fmax(self.overshoot, along);
     }
 }
 
@@ -340,6 +346,7 @@ impl FollowerAccs {
         self.speed_max[0] = o.speed_max;
         self.sp_speed_max2[0] = o.sp_speed_max2;
         self.sp_accel_max2[0] = o.sp_accel_max2;
+        self.overshoot[0] = o.overshoot;
     }
 
     /// Overshoot along the leader's last direction `d` while it rests.

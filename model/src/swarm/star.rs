@@ -1,0 +1,98 @@
+//! The symmetric star run: one drone simulated for the whole fleet (see
+//! [`Simulator::symmetric`]), as straight scalar code per step.
+//!
+//! Follower i's measured position is the common state q plus o_i, its anchor p_leader + o_i and its
+//! setpoint p_leader + Δx + o_i, so every per-follower metric is the common one; only the
+//! separations involve the offsets (q + o_i against each other and the leader). Both
+//! [`Simulator::run`] and [`Simulator::run_metrics`] come here, so traces and metrics agree exactly.
+//!
+//! ## References
+//! - SPEC §3 (star: L_g = I, one shared displacement), §4 (drones), §6 (metrics).
+
+use super::accum::{OneAcc, StepView};
+use super::displacement::Displacement;
+use super::{Control, Recorder, Simulator, SwarmError, SwarmMetrics, soa};
+use crate::Vec3;
+
+impl Simulator {
+    /// The run of a symmetric star (the caller checked [`Simulator::symmetric`]).
+    pub(super) fn execute_symmetric<R: Recorder>(&mut self, rec: &mut R) -> Result<SwarmMetrics, SwarmError> {
+        let n = self.n;
+        let steps = self.steps();
+        let dt = self.config.dt;
+        let opts = self.config.metrics;
+        let inv_dt = 1.0 / dt;
+        self.reset_state(true)?;
+        let Self { times, leader_pos, leader_vel, leader_speed, control, single, paths, buf: b, .. } = self;
+        let Control::Impedance(c) = control else {
+            return Err(SwarmError::NotImpedance);
+        };
+        if R::RECORDS {
+            for a in b.expanded.iter_mut().flatten() {
+                a.resize(n, 0.0);
+            }
+        }
+        let mut one = OneAcc::default();
+        let mut last_dir: Option<Vec3> = None;
+        for k in 0..steps {
+            let t = times[k];
+            let leader = leader_pos[k];
+            let (q, v) = single.state_one();
+            let a = [leader.x, leader.y, leader.z];
+            let d = match &c.displacement {
+                Displacement::Star { state, .. } => [state[0][0], state[1][0], state[2][0]],
+                _ => return Err(SwarmError::NotImpedance),
+            };
+            let s = [a[0] + d[0], a[1] + d[1], a[2] + d[2]];
+            let (sp, poison) = one.update(k, inv_dt, [q, v, a, s]);
+            let lspeed = leader_speed[k];
+            if lspeed > opts.rest_speed {
+                last_dir = Some(leader_vel[k] / lspeed);
+            }
+            if lspeed <= opts.rest_speed
+                && let Some(dir) = last_dir
+            {
+                one.overshoot(dir, q, a);
+            }
+            let x = Vec3::new(q[0], q[1], q[2]);
+            if opts.path_error {
+                let near = paths[0].nearest(&mut b.acc.cursor[0], t, opts.path_window, x);
+                b.acc.path.add(0, x - near);
+            }
+            if opts.per_drone_delay {
+                b.speed_series[k] = sp;
+            }
+            b.mean_speed_series[k] = sp;
+            if poison != 0.0 && !s.iter().all(|c| c.is_finite()) {
+                return Err(SwarmError::NonFiniteSetpoint { t, follower: 0 });
+            }
+            if opts.separation {
+                let off = &b.offsets;
+                for (i, p) in b.agents[..n].iter_mut().enumerate() {
+                    *p = x + Vec3::new(off[0][i], off[1][i], off[2][i]);
+                }
+                b.agents[n] = leader;
+                b.separation.update(&b.agents);
+            }
+            if R::RECORDS {
+                // Follower i is the simulated drone shifted by its offset.
+                let [ex, ev, ea, es] = &mut b.expanded;
+                for ax in 0..3 {
+                    let o = &b.offsets[ax][..n];
+                    for i in 0..n {
+                        ex[ax][i] = q[ax] + o[i];
+                        ev[ax][i] = v[ax];
+                        ea[ax][i] = a[ax] + o[i];
+                        es[ax][i] = s[ax] + o[i];
+                    }
+                }
+                let full = StepView { x: soa(ex, n), v: soa(ev, n), a: soa(ea, n), s: soa(es, n) };
+                rec.record(leader, &full);
+            }
+            single.step_one(s);
+            c.displacement.advance(leader_vel[k]);
+        }
+        b.acc.store_one(&one);
+        Ok(self.finish_metrics(true))
+    }
+}
