@@ -273,22 +273,34 @@ pub(crate) fn closest_on_segment(a: Vec3, b: Vec3, p: Vec3) -> Vec3 {
 }
 
 /// Minimum pairwise distance by sweep and prune along x. `order` persists between steps, so the
-/// insertion sort costs O(n + swaps) for a formation that moves coherently.
+/// insertion sort costs O(n + swaps) for a formation that moves coherently. The sweep runs on the
+/// sorted coordinates copied into contiguous arrays and compares squared distances; the square
+/// root is taken once per step (min and √ commute, so the result is the same as comparing norms).
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Separation {
     order: Vec<usize>,
+    /// Coordinates in x order (scratch).
+    sorted: [Vec<f64>; 3],
+    /// Running minimum of the squared distance.
+    best2: f64,
     pub best: f64,
 }
 
 impl Separation {
     pub(crate) fn new(agents: usize) -> Self {
-        Self { order: (0..agents).collect(), best: f64::INFINITY }
+        Self {
+            order: (0..agents).collect(),
+            sorted: std::array::from_fn(|_| vec![0.0; agents]),
+            best2: f64::INFINITY,
+            best: f64::INFINITY,
+        }
     }
 
     pub(crate) fn reset(&mut self) {
         for (i, o) in self.order.iter_mut().enumerate() {
             *o = i;
         }
+        self.best2 = f64::INFINITY;
         self.best = f64::INFINITY;
     }
 
@@ -302,7 +314,8 @@ impl Separation {
                     local = local.min((a - b).norm_squared());
                 }
             }
-            self.best = self.best.min(local.sqrt());
+            self.best2 = self.best2.min(local);
+            self.best = self.best2.sqrt();
             return;
         }
         let order = &mut self.order;
@@ -313,20 +326,36 @@ impl Separation {
                 j -= 1;
             }
         }
-        // Neighbours in x order bound the minimum from above, which keeps the sweep short.
-        for w in order.windows(2) {
-            self.best = self.best.min((pts[w[0]] - pts[w[1]]).norm());
+        let m = order.len().min(pts.len());
+        let [xs, ys, zs] = &mut self.sorted;
+        let (xs, ys, zs) = (&mut xs[..m], &mut ys[..m], &mut zs[..m]);
+        for (j, &o) in order[..m].iter().enumerate() {
+            let p = pts[o];
+            (xs[j], ys[j], zs[j]) = (p.x, p.y, p.z);
         }
-        for a in 0..order.len() {
-            let pa = pts[order[a]];
-            for &ob in &order[a + 1..] {
-                let pb = pts[ob];
-                if pb.x - pa.x >= self.best {
+        let d2 = |a: usize, b: usize| {
+            let (dx, dy, dz) = (xs[b] - xs[a], ys[b] - ys[a], zs[b] - zs[a]);
+            dx * dx + dy * dy + dz * dz
+        };
+        // A plain select (one SIMD min) rather than f64::min: positions are finite here.
+        let min = |a: f64, b: f64| if b < a { b } else { a };
+        let mut best2 = self.best2;
+        // Neighbours in x order bound the minimum from above, which keeps the sweep short.
+        for a in 1..m {
+            best2 = min(best2, d2(a - 1, a));
+        }
+        for a in 0..m {
+            for b in a + 1..m {
+                let dx = xs[b] - xs[a];
+                // Sorted by x: dx ≥ 0 and grows with b, so no later pair can do better.
+                if dx * dx >= best2 {
                     break;
                 }
-                self.best = self.best.min((pb - pa).norm());
+                best2 = min(best2, d2(a, b));
             }
         }
+        self.best2 = best2;
+        self.best = best2.sqrt();
     }
 }
 
