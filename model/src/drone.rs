@@ -69,6 +69,10 @@ pub enum DroneError {
     NonFiniteInitial { index: usize },
 }
 
+/// Per-axis positions and velocities, and the setpoint slot to write, of
+/// [`DroneFleet::state_and_slot`].
+pub(crate) type StateAndSlot<'a> = ([&'a [f64]; 3], [&'a [f64]; 3], [&'a mut [f64]; 3]);
+
 /// A fleet of identical follower drones, stepped together at the control period.
 #[derive(Debug, Clone)]
 pub struct DroneFleet {
@@ -276,7 +280,7 @@ impl DroneFleet {
 
     /// True positions, velocities and the coming period's setpoint slot at once (per axis, length
     /// `len()` each), for a loop that reads the state while it writes the setpoints.
-    pub(crate) fn state_and_slot(&mut self) -> ([&[f64]; 3], [&[f64]; 3], [&mut [f64]; 3]) {
+    pub(crate) fn state_and_slot(&mut self) -> StateAndSlot<'_> {
         let n = self.n;
         let base = self.head * n;
         let [hx, hy, hz] = &mut self.history;
@@ -468,7 +472,8 @@ impl Limits {
         let (p00, p01, p10, p11) = (self.p00, self.p01, self.p10, self.p11);
         // Exact unconstrained update.
         let (nx, ny, nz) = (p10 * ex + p11 * ux, p10 * ey + p11 * uy, p10 * ez + p11 * uz);
-        let (xx, xy, xz) = (c[0] + p00 * ex + p01 * ux, c[1] + p00 * ey + p01 * uy, c[2] + p00 * ez + p01 * uz);
+        let (xx, xy, xz) =
+            (c[0] + p00 * ex + p01 * ux, c[1] + p00 * ey + p01 * uy, c[2] + p00 * ez + p01 * uz);
         // Limits, branch-free so the loop vectorises: scale the velocity change, then the speed.
         // Compare squared norms; the square root is only needed on the limit.
         let (dx, dy, dz) = (nx - ux, ny - uy, nz - uz);

@@ -522,8 +522,9 @@ impl Simulator {
         let inv_dt = 1.0 / dt;
         let mut last_dir: Option<Vec3> = None;
         let world = self.heading.is_empty();
-        let Self { times, leader_pos, leader_vel, leader_speed, heading, control, drones, paths, buf: b, .. } =
-            self;
+        let Self {
+            times, leader_pos, leader_vel, leader_speed, heading, control, drones, paths, buf: b, ..
+        } = self;
         let aos = |dst: &mut [Vec3], src: [&[f64]; 3]| {
             for (i, d) in dst.iter_mut().enumerate() {
                 *d = Vec3::new(src[0][i], src[1][i], src[2][i]);
@@ -622,9 +623,8 @@ impl Simulator {
                 }
             }
             if opts.per_drone_delay {
-                for i in 0..n {
-                    b.speed_series[i * steps + k] =
-                        Vec3::new(vel[0][i], vel[1][i], vel[2][i]).norm_squared().sqrt();
+                for (i, ((x, y), z)) in vel[0].iter().zip(vel[1]).zip(vel[2]).enumerate() {
+                    b.speed_series[i * steps + k] = Vec3::new(*x, *y, *z).norm_squared().sqrt();
                 }
             }
             b.mean_speed_series[k] = speed_total / n as f64;

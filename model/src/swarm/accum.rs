@@ -115,6 +115,7 @@ impl Lanes<'_> {
         let e: [[f64; W]; 3] = std::array::from_fn(|ax| lanes::<W>(|j| x[ax][j] - a[ax][j]));
         let mut n2 = [0.0; W];
         let acc = self;
+        #[allow(clippy::needless_range_loop)] // indexes five arrays per axis
         for ax in 0..3 {
             let (sa, ma, sq) = (ld(acc.sum_abs[ax]), ld(acc.max_abs[ax]), ld(acc.sum_sq[ax]));
             let q = lanes::<W>(|j| e[ax][j] * e[ax][j]);
@@ -141,7 +142,8 @@ impl Lanes<'_> {
             st3(acc.sp_speed_max2, lanes::<W>(|j| fmax(vm[j], w2[j])));
             if k >= 2 {
                 let pv = acc.prev_sp_vel.each_ref().map(|a| ld(a));
-                let c: [[f64; W]; 3] = std::array::from_fn(|ax| lanes::<W>(|j| (w[ax][j] - pv[ax][j]) * inv_dt));
+                let c: [[f64; W]; 3] =
+                    std::array::from_fn(|ax| lanes::<W>(|j| (w[ax][j] - pv[ax][j]) * inv_dt));
                 let am = ld(acc.sp_accel_max2);
                 let a2 = lanes::<W>(|j| c[0][j] * c[0][j] + c[1][j] * c[1][j] + c[2][j] * c[2][j]);
                 st3(acc.sp_accel_max2, lanes::<W>(|j| fmax(am[j], a2[j])));
@@ -155,7 +157,6 @@ impl Lanes<'_> {
         }
         bad
     }
-
 }
 
 fn cut<'a>(n: usize, a: &[&'a [f64]; 3]) -> [&'a [f64]; 3] {

@@ -129,7 +129,13 @@ pub(crate) struct ErrorAcc {
 }
 
 impl ErrorAcc {
-    pub(crate) fn from_parts(sum_abs: Vec3, max_abs: Vec3, sum_sq: Vec3, max_norm_sq: f64, count: usize) -> Self {
+    pub(crate) fn from_parts(
+        sum_abs: Vec3,
+        max_abs: Vec3,
+        sum_sq: Vec3,
+        max_norm_sq: f64,
+        count: usize,
+    ) -> Self {
         Self { sum_abs, max_abs, sum_sq, max_norm_sq, count }
     }
 

@@ -114,8 +114,14 @@ fn symmetric_star_equals_simulating_every_drone() {
         assert!(!sim.symmetric(Opaque.passes_through()));
         let one = sim.run(&mut PassThrough).unwrap();
         let all = sim.run(&mut Opaque).unwrap();
-        let close = |a: f64, b: f64, what: &str| assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{what}: {a} vs {b}");
-        for (a, b) in [(&one.positions, &all.positions), (&one.setpoints, &all.setpoints), (&one.velocities, &all.velocities)] {
+        let close = |a: f64, b: f64, what: &str| {
+            assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{what}: {a} vs {b}")
+        };
+        for (a, b) in [
+            (&one.positions, &all.positions),
+            (&one.setpoints, &all.setpoints),
+            (&one.velocities, &all.velocities),
+        ] {
             for (ta, tb) in a.iter().zip(b) {
                 for (pa, pb) in ta.iter().zip(tb) {
                     close((pa - pb).norm(), 0.0, "trace");
@@ -144,7 +150,8 @@ fn symmetric_star_equals_simulating_every_drone() {
     let mut heading = star_cfg();
     heading.frame = OffsetFrame::LeaderHeading;
     let mut ring = star_cfg();
-    ring.controller = Controller::Impedance { params: ImpedanceParams::default(), topology: Topology::ring(3).unwrap() };
+    ring.controller =
+        Controller::Impedance { params: ImpedanceParams::default(), topology: Topology::ring(3).unwrap() };
     for cfg in [noisy, heading, ring] {
         assert!(!Simulator::new(&cfg).unwrap().symmetric(true));
     }
