@@ -7,6 +7,10 @@
 //! - `optimizer_metrics`: what the formation optimizer requests per evaluation (path errors and
 //!   response delay off; anchor errors, speeds, overshoot, setpoint rates and separation on);
 //! - `lean_metrics`: also without separation (anchor errors, speeds, overshoot, setpoint rates).
+//!
+//! The paper-square runs take the symmetric-star kernel (pass-through filter, noise-free drones,
+//! world frame); the ring runs the fused RK4. For load-independent instruction counts of the same
+//! scenarios use `examples/profile_swarm.rs` under `valgrind --tool=callgrind`.
 
 use std::hint::black_box;
 

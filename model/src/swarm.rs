@@ -22,6 +22,13 @@
 //! simplification, buffers); [`Simulator::run_metrics`] then allocates nothing per step, which is
 //! the path for optimisation loops. [`simulate`] builds one and records full traces.
 //!
+//! Speed: the step works on per-axis arrays (the drones' own layout), with the setpoints written
+//! straight into the drones' latency buffer and the metrics accumulated in one blocked pass
+//! (`accum`); the `Vec3` copies a [`FilterContext`] needs are built only for a filter that does not
+//! declare [`CommandFilter::passes_through`]. A star with a pass-through filter, noise-free drones
+//! and world-frame offsets simulates one drone for all (`star`): every follower is the same
+//! state shifted by its offset, exactly in real arithmetic and to rounding in floating point.
+//!
 //! ## References
 //! - SPEC §3, §4, §6; paper §III-E and §IV-A; Tsykunov et al., "SwarmTouch", 2019.
 

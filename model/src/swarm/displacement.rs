@@ -11,6 +11,9 @@
 //! step, leader speed held over the period as in the exact schemes. The grounded Laplacian's
 //! eigenvalues are at most 2·(max degree) + 1, which keeps h·|s| well inside RK4's stability region
 //! at the control periods in use; the accuracy against the modal scheme is checked by a test.
+//! When rows 1..n−1 of L_g are all the chain stencil (−1, d, −1, no leader link: a ring or a
+//! chain) the step is fused: one pass per stage applies the stencil and forms the next stage, with
+//! no coefficient arrays (same arithmetic, same order, so the same numbers as the general RK4).
 //!
 //! ## References
 //! - SPEC §3 "Topologies" (Resolved); Butcher, "Numerical Methods for ODEs", RK4.
