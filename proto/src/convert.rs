@@ -11,6 +11,7 @@
 
 mod formation;
 mod metrics;
+mod placement;
 mod swarm;
 mod trajectory;
 
@@ -19,6 +20,11 @@ pub use formation::{
     formation_response, impedance_report_from_proto,
 };
 pub use metrics::{formation_metrics, objective_from_terms, run_info, swarm_trace, termination};
+pub use placement::{
+    FootholdRequest, PlacementProblem, PlacementRequest, PlacementSolution, SafetyStep, SlotProblem,
+    constraint_set_from_name, constraint_set_name, constraint_sets_label, infeasible_detail,
+    placement_request, placement_request_to_proto, placement_response, placement_response_from_proto,
+};
 pub use swarm::{
     SwarmScenario, apf_from_proto, apf_to_proto, drone_params, impedance_from_proto, impedance_to_proto,
     offsets, safety_filter_settings, swarm_simulation, topology,
