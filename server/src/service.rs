@@ -2,6 +2,7 @@
 //! where the call is a tuning job, convert, run the domain code on the blocking pool (with the
 //! call's cancellation wired into the optimizer) and convert back.
 
+mod placement;
 mod runs;
 
 pub use runs::{simulate_swarm, tune_formation_job};
@@ -170,7 +171,10 @@ impl TuningService for Tuner {
         request: Request<PlanPlacementRequest>,
     ) -> Result<Response<PlanPlacementResponse>, Status> {
         validate::plan_placement(request.get_ref(), &self.limits)?;
-        Err(not_served("PlanPlacement", "this call"))
+        let ctx = self.jobs.context(&request);
+        let call = convert::placement_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let reply = run_blocking(ctx, None, move |_| placement::plan_placement(&call)).await?;
+        Ok(Response::new(reply))
     }
 
     async fn calibrate_drones(

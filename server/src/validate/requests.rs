@@ -621,6 +621,7 @@ mod tests {
                 keep_out: vec![v1::HalfSpace { normal: Some(v1::Vec3::default()), offset: 1.0 }],
                 min_altitude_m: Some(2.0),
                 max_altitude_m: Some(1.0),
+                neighbourhood_m: None,
             })),
             infeasible_as_status: false,
         };
