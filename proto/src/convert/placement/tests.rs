@@ -15,7 +15,7 @@ fn safety_wire() -> v1::PlanPlacementRequest {
                 min_separation_m: 0.3,
                 max_speed_m_s: 1.0,
                 activation_range_m: None,
-                barrier_rate: Some(2.0),
+                barrier_rate: Some(0.8),
                 geofence: Some(v1::Box { min: Some(v(-5.0, -5.0, 0.2)), max: Some(v(5.0, 5.0, 3.0)) }),
             }),
             period_s: 0.025,
@@ -77,7 +77,7 @@ fn safety_filter_problem_round_trips_with_the_simulator_settings() {
     assert_eq!(s.nominal_velocities[1], Vec3::new(-0.5, 0.0, 0.0));
     assert_eq!(s.settings.d_min, 0.3);
     assert_eq!(s.settings.pair_range, 3.0 * 0.3, "default activation range 3·d_min");
-    assert_eq!(s.settings.barrier_rate, 2.0);
+    assert_eq!(s.settings.barrier_rate, 0.8);
     assert_eq!(s.settings.leader_clearance, None, "no leader in the problem");
     assert_eq!(s.settings.geofence.len(), 6);
     assert_eq!(s.period_s, 0.025);
