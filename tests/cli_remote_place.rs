@@ -15,7 +15,15 @@ fn cli() -> PathBuf {
             let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
             let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
             let status = Command::new(cargo)
-                .args(["build", "--locked", "-p", "swarmgear-client", "--bin", "swarmgear", "--manifest-path"])
+                .args([
+                    "build",
+                    "--locked",
+                    "-p",
+                    "swarmgear-client",
+                    "--bin",
+                    "swarmgear",
+                    "--manifest-path",
+                ])
                 .arg(&manifest)
                 .status()
                 .expect("cargo runs");

@@ -135,8 +135,12 @@ async fn every_problem_kind_equals_the_in_process_solver() {
 
     // Slots: a 4-slot template squeezed by the range cone, a keep-in half-space and altitude.
     let leader = Vec3::new(1.0, -2.0, 1.5);
-    let template =
-        vec![Vec3::new(-1.2, 1.0, 0.0), Vec3::new(-1.2, -1.0, 0.0), Vec3::new(-2.0, 0.0, 0.3), Vec3::new(0.0, 1.8, -0.4)];
+    let template = vec![
+        Vec3::new(-1.2, 1.0, 0.0),
+        Vec3::new(-1.2, -1.0, 0.0),
+        Vec3::new(-2.0, 0.0, 0.3),
+        Vec3::new(0.0, 1.8, -0.4),
+    ];
     let wire = v1::SlotPlacementProblem {
         leader: Some(w(leader)),
         template_offsets: template.iter().copied().map(w).collect(),
@@ -147,11 +151,8 @@ async fn every_problem_kind_equals_the_in_process_solver() {
         max_altitude_m: Some(1.7),
         neighbourhood_m: Some(2.5),
     };
-    let reply = client
-        .plan_placement(request(Problem::Slots(wire), false))
-        .await
-        .expect("slots solve")
-        .into_inner();
+    let reply =
+        client.plan_placement(request(Problem::Slots(wire), false)).await.expect("slots solve").into_inner();
     assert_solved(&reply);
     let settings = SlotSettings {
         d_min: 0.5,
@@ -271,8 +272,7 @@ async fn infeasible_is_failed_precondition_naming_the_sets_and_the_next_call_is_
     let server = ServerProcess::start(&[]).expect("server starts");
     let mut client = client(&server).await;
     for _ in 0..2 {
-        let status =
-            client.plan_placement(request(infeasible_slots(), false)).await.expect_err("infeasible");
+        let status = client.plan_placement(request(infeasible_slots(), false)).await.expect_err("infeasible");
         assert_eq!(status.code(), Code::FailedPrecondition, "{status:?}");
         assert!(status.message().contains("range + altitude"), "{}", status.message());
         let failure = status.get_details_precondition_failure().expect("PreconditionFailure details");

@@ -3,7 +3,10 @@
 //!
 //! Run with `cargo bench -p swarmgear-server --bench load` (release profile). Settings through
 //! the environment: `LOAD_CALLS` (default 400), `LOAD_CONCURRENCY` (default 16),
-//! `LOAD_MAX_SECONDS` (default 60; the run stops issuing calls after it).
+//! `LOAD_MAX_SECONDS` (default 60; the run stops issuing calls after it). With `-- --quick` the
+//! defaults shrink to 100 calls and 20 s (an explicit environment setting still wins). The line
+//! printed ends with the machine's 1-minute load average, since wall-clock latencies on a shared
+//! machine mean little without it.
 
 use std::time::{Duration, Instant};
 
@@ -52,14 +55,23 @@ fn percentile(sorted: &[Duration], q: f64) -> Duration {
     sorted.get(i).copied().unwrap_or_default()
 }
 
+/// The 1-minute load average (Linux `/proc/loadavg`), or "unknown".
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().map(str::to_owned))
+        .unwrap_or_else(|| "unknown".into())
+}
+
 fn main() -> anyhow::Result<()> {
     // `cargo bench` passes `--bench`; a `--list` from a test harness must not start a server.
     if std::env::args().any(|a| a == "--list") {
         return Ok(());
     }
-    let calls = setting("LOAD_CALLS", 400) as usize;
+    let quick = std::env::args().any(|a| a == "--quick");
+    let calls = setting("LOAD_CALLS", if quick { 100 } else { 400 }) as usize;
     let concurrency = setting("LOAD_CONCURRENCY", 16).max(1) as usize;
-    let max_time = Duration::from_secs(setting("LOAD_MAX_SECONDS", 60));
+    let max_time = Duration::from_secs(setting("LOAD_MAX_SECONDS", if quick { 20 } else { 60 }));
     let runtime = tokio::runtime::Runtime::new()?;
     runtime.block_on(async move {
         let listener = TcpListener::bind("127.0.0.1:0").await?;
@@ -104,12 +116,13 @@ fn main() -> anyhow::Result<()> {
         let done = latencies.len();
         println!(
             "load: {done} Simulate(paper-square) calls ok, {errors} failed, concurrency {concurrency}, \
-             {:.2} s wall, {:.1} calls/s, p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms",
+             {:.2} s wall, {:.1} calls/s, p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms, load average {}",
             wall.as_secs_f64(),
             done as f64 / wall.as_secs_f64(),
             percentile(&latencies, 0.50).as_secs_f64() * 1e3,
             percentile(&latencies, 0.99).as_secs_f64() * 1e3,
             latencies.last().copied().unwrap_or_default().as_secs_f64() * 1e3,
+            load_average(),
         );
         shutdown.cancel();
         server.await??;

@@ -408,8 +408,9 @@ fn slot_problem(p: &v1::SlotPlacementProblem) -> Result<SlotProblem, ConvertErro
 
 fn slot_problem_to_proto(s: &SlotProblem) -> Result<v1::SlotPlacementProblem, ConvertError> {
     let st = &s.settings;
-    let max_range_m =
-        st.max_range.ok_or_else(|| ConvertError::unsupported("slots.max_range_m", "the range cone is required"))?;
+    let max_range_m = st
+        .max_range
+        .ok_or_else(|| ConvertError::unsupported("slots.max_range_m", "the range cone is required"))?;
     if st.solver != SlotSettings::default().solver {
         return Err(ConvertError::unsupported("slots", "solver settings are not on the wire"));
     }
@@ -476,7 +477,10 @@ fn foothold_request(p: &v1::FootholdProblem) -> Result<FootholdRequest, ConvertE
     let defaults = FootholdSettings::default();
     let com_margin = p.com_margin_m.unwrap_or(defaults.com_margin);
     if !(com_margin.is_finite() && com_margin >= 0.0) {
-        return Err(ConvertError::invalid(path(f, "com_margin_m"), format!("must be >= 0, got {com_margin}")));
+        return Err(ConvertError::invalid(
+            path(f, "com_margin_m"),
+            format!("must be >= 0, got {com_margin}"),
+        ));
     }
     let sides = p.reach_polygon_sides.unwrap_or(DEFAULT_REACH_POLYGON_SIDES);
     if sides <= NON_ARC_SIDES {

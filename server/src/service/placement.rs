@@ -42,8 +42,8 @@ pub fn solve(problem: &PlacementProblem) -> Result<PlacementOutcome<PlacementSol
     match problem {
         PlacementProblem::SafetyFilter(step) => safety_step(step),
         PlacementProblem::Slots(s) => {
-            let outcome = place_slots(s.leader, &s.template, &s.settings)
-                .map_err(|e| placement_error("slots", &e))?;
+            let outcome =
+                place_slots(s.leader, &s.template, &s.settings).map_err(|e| placement_error("slots", &e))?;
             Ok(map_solved(outcome, PlacementSolution::Slots))
         }
         PlacementProblem::Footholds(f) => footholds(f),
@@ -116,7 +116,9 @@ fn safety_step(step: &SafetyStep) -> Result<PlacementOutcome<PlacementSolution>,
         Err(FilterError::Solver { reason, .. }) if reason.starts_with("invalid input") => {
             Err(invalid(field, &reason))
         }
-        Err(FilterError::Solver { reason, .. }) => Ok(PlacementOutcome::NotConverged { iterations: 0, reason }),
+        Err(FilterError::Solver { reason, .. }) => {
+            Ok(PlacementOutcome::NotConverged { iterations: 0, reason })
+        }
     }
 }
 
@@ -217,11 +219,8 @@ mod tests {
 
     #[test]
     fn infeasible_slots_fail_with_the_sets_unless_asked_for_a_status() {
-        let settings = SlotSettings {
-            max_range: Some(1.0),
-            altitude: Some([5.0, 6.0]),
-            ..SlotSettings::default()
-        };
+        let settings =
+            SlotSettings { max_range: Some(1.0), altitude: Some([5.0, 6.0]), ..SlotSettings::default() };
         let problem = PlacementProblem::Slots(SlotProblem {
             leader: Vec3::new(0.0, 0.0, 1.0),
             template: vec![Vec3::new(-1.0, 0.0, 0.0)],

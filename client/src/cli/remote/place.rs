@@ -30,8 +30,7 @@ pub(super) fn run(url: &str, token: Option<&str>, args: &RunArgs, rep: Reporter)
     let request = convert::placement_request_to_proto(&domain)
         .map_err(|e| CliError::Usage(format!("--server {url}: {e}; run without --server")))?;
     let start = Instant::now();
-    let reply =
-        call(url, token, |mut client, req| async move { client.plan_placement(req).await }, request)?;
+    let reply = call(url, token, |mut client, req| async move { client.plan_placement(req).await }, request)?;
     let elapsed = start.elapsed().as_secs_f64();
     let outcome = convert::placement_response_from_proto(&reply).map_err(|e| CliError::Model {
         context: "remote".into(),

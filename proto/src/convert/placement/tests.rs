@@ -141,7 +141,7 @@ fn bad_fields_name_their_path() {
 
     let mut r = safety_wire();
     if let Some(wire_problem::Problem::SafetyFilter(p)) = r.problem.as_mut() {
-        p.positions[2] = p.positions[0].clone();
+        p.positions[2] = p.positions[0];
     }
     assert_eq!(field_of(&r), "safety_filter.positions[2]");
 
