@@ -1,7 +1,9 @@
 //! Workspace integration tests: the real server binary on loopback, called with tonic clients.
 
 mod cli_remote;
+mod cli_remote_place;
 mod rpc;
+mod rpc_placement;
 
 use swarmgear_proto::SERVICE_NAME;
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
