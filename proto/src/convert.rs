@@ -10,7 +10,10 @@
 //! proto file; protobuf types never leave this layer.
 
 mod formation;
+mod gait;
 mod metrics;
+mod mission;
+mod robot;
 mod swarm;
 mod trajectory;
 
@@ -18,7 +21,20 @@ pub use formation::{
     FormationCall, drone_limits, drone_schedule_to_proto, formation_progress, formation_request,
     formation_response, impedance_report_from_proto,
 };
+pub use gait::{
+    GaitCall, gait_objective, gait_progress, gait_request, gait_request_to_proto, gait_response,
+    gait_result_from_proto, gait_tuning, gait_tuning_to_proto, servo_limits, servo_limits_to_proto,
+    servo_schedule_from_proto, servo_schedule_to_proto,
+};
 pub use metrics::{formation_metrics, objective_from_terms, run_info, swarm_trace, termination};
+pub use mission::{
+    MissionCall, mission_figures_from_proto, mission_metrics, mission_request, mission_request_to_proto,
+    swarm_setup_to_proto,
+};
+pub use robot::{
+    WalkSetting, gait_params, gait_params_to_proto, robot_to_proto, servo_to_proto, trial_metrics_from_proto,
+    trial_metrics_to_proto, walk_metrics_to_proto, walk_scenario, walk_scenario_to_proto, walk_trace,
+};
 pub use swarm::{
     SwarmScenario, apf_from_proto, apf_to_proto, drone_params, impedance_from_proto, impedance_to_proto,
     offsets, safety_filter_settings, swarm_simulation, topology,

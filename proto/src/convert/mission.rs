@@ -1,0 +1,340 @@
+//! Mission tuning on the wire: a `TuneMissionRequest` as the optimizer's `MissionRequest` with
+//! its formation stage (`TunedFormation`) and schedule options, and back; the walking-swarm
+//! figures (paper Tables V–VI) as `MissionMetrics` and back.
+
+use swarmgear_model::swarm::OffsetFrame;
+use swarmgear_model::topology::{Topology, TopologyKind};
+use swarmgear_optimizer::formation::{ControllerFamily, Limits, SolverChoice};
+use swarmgear_optimizer::mission::{
+    ErrorFigure, FixedFormation, MissionRequest, SwarmFigures, TunedFormation,
+};
+use swarmgear_optimizer::schedule::{DroneLimits, ServoLimits};
+
+use super::formation::formation_request;
+use super::gait::{gait_tuning, gait_tuning_to_proto, servo_limits, servo_limits_to_proto};
+use super::{ConvertError, vec3_to_proto};
+use crate::v1;
+
+/// Everything a mission-tuning call needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MissionCall {
+    /// The optimizer's mission request (gait stage, followers, seed).
+    pub request: MissionRequest,
+    /// The formation stage run on the tuned gait's walk.
+    pub formation: TunedFormation,
+    /// Limits the returned servo schedule is verified against.
+    pub servo_limits: ServoLimits,
+    /// MAVLink system id per follower of the returned drone schedule.
+    pub system_ids: Vec<u8>,
+    /// Limits the returned drone schedule is verified against.
+    pub drone_limits: DroneLimits,
+}
+
+/// A `TuneMissionRequest` as a mission call. The formation part is read by the formation
+/// converter (same defaults and checks as `TuneFormation`); what the mission cannot fly is
+/// `Unsupported`: a safety filter, a heading-frame formation, a mass gauge other than 1.9 kg.
+pub fn mission_request(r: &v1::TuneMissionRequest) -> Result<MissionCall, ConvertError> {
+    let gait = gait_tuning("walk", r.walk.as_ref(), "gait", r.gait.as_ref(), r.seed)?;
+    // The leader is the tuned walk, unknown before the run: a placeholder line stands in so the
+    // formation converter can read the rest; it never reaches the optimizer.
+    let placeholder = v1::Trajectory {
+        kind: Some(v1::trajectory::Kind::Line(v1::Line {
+            start: Some(v1::Vec3 { x: 0.0, y: 0.0, z: 0.0 }),
+            end: Some(v1::Vec3 { x: 1.0, y: 0.0, z: 0.0 }),
+            profile: None,
+        })),
+        sample_period_s: None,
+    };
+    let as_formation = v1::TuneFormationRequest {
+        leader: Some(placeholder),
+        swarm: r.swarm.clone(),
+        tuning: r.formation.clone(),
+        seed: r.seed,
+        schedule: r.drone_schedule.clone(),
+    };
+    let call = formation_request(&as_formation).map_err(rename)?;
+    if call.safety_filter.is_some() {
+        return Err(ConvertError::unsupported(
+            "swarm.safety_filter",
+            "the mission flies without the safety filter",
+        ));
+    }
+    if call.request.frame != OffsetFrame::World {
+        return Err(ConvertError::unsupported(
+            "swarm.formation.frame",
+            "the mission's offsets are world-frame",
+        ));
+    }
+    let ControllerFamily::Impedance { topology, mass } = call.request.controller.clone() else {
+        return Err(ConvertError::invalid("formation", "a mission tunes impedance links"));
+    };
+    let gauge = FixedFormation::default().0.m;
+    if mass != gauge {
+        return Err(ConvertError::unsupported(
+            "formation.mass_kg",
+            format!("the mission's formation stage uses the gauge M = {gauge} kg"),
+        ));
+    }
+    let altitude_offset_m = match r.altitude_offset_m {
+        None => MissionRequest::default().altitude_offset_m,
+        Some(a) if a.is_finite() && a >= 0.0 => a,
+        Some(a) => {
+            return Err(ConvertError::invalid(
+                "altitude_offset_m",
+                format!("must be finite and >= 0, got {a}"),
+            ));
+        }
+    };
+    let f = &call.request;
+    let request = MissionRequest {
+        gait,
+        offsets: f.offsets.clone(),
+        altitude_offset_m,
+        topology,
+        drone: f.drone,
+        dt: f.dt,
+        seed: r.seed,
+    };
+    request.validate().map_err(|e| ConvertError::invalid("swarm", e))?;
+    let formation = TunedFormation {
+        bounds: f.bounds,
+        weights: f.weights,
+        limits: f.limits,
+        budget: f.budget,
+        solver: f.solver,
+        seed: r.seed,
+    };
+    Ok(MissionCall {
+        request,
+        formation,
+        servo_limits: servo_limits("servo_schedule", r.servo_schedule.as_ref())?,
+        system_ids: call.system_ids,
+        drone_limits: call.schedule_limits,
+    })
+}
+
+/// The formation converter's paths as the mission request's.
+fn rename(e: ConvertError) -> ConvertError {
+    let fix = |f: &str| {
+        if let Some(rest) = f.strip_prefix("tuning") {
+            format!("formation{rest}")
+        } else if let Some(rest) = f.strip_prefix("schedule") {
+            format!("drone_schedule{rest}")
+        } else {
+            f.to_owned()
+        }
+    };
+    match e {
+        ConvertError::Missing { field } => ConvertError::Missing { field: fix(&field) },
+        ConvertError::Invalid { field, reason } => ConvertError::Invalid { field: fix(&field), reason },
+        ConvertError::Unsupported { field, reason } => {
+            ConvertError::Unsupported { field: fix(&field), reason }
+        }
+    }
+}
+
+/// A mission call on the wire (what a remote client sends). The formation stage's reference
+/// search (`budget.reference_evaluations`) is not carried: the server does not run it, and it
+/// does not change the chosen parameters.
+pub fn mission_request_to_proto(call: &MissionCall) -> Result<v1::TuneMissionRequest, ConvertError> {
+    let r = &call.request;
+    let (walk, gait) = gait_tuning_to_proto(&r.gait)?;
+    let f = &call.formation;
+    if f.seed != r.seed {
+        return Err(ConvertError::unsupported("seed", "the formation stage uses the mission's seed"));
+    }
+    if f.limits.accel_fraction != Limits::default().accel_fraction
+        || f.limits.speed_fraction != Limits::default().speed_fraction
+    {
+        return Err(ConvertError::unsupported("formation", "only the default setpoint limits are carried"));
+    }
+    let solver = match f.solver {
+        s if s == SolverChoice::default() => v1::Solver::NelderMead,
+        SolverChoice::ParticleSwarm { particles: 10 } => v1::Solver::ParticleSwarm,
+        _ => {
+            return Err(ConvertError::unsupported(
+                "formation.budget.solver",
+                "only the default solver settings are carried",
+            ));
+        }
+    };
+    let range = |i: swarmgear_optimizer::formation::Interval| Some(v1::Range { min: i.lo, max: i.hi });
+    let w = &f.weights;
+    let formation = v1::FormationTuning {
+        bounds: Some(v1::FormationBounds {
+            omega_n_rad_s: range(f.bounds.omega_n),
+            velocity_gain_n_s_m: range(f.bounds.kv),
+        }),
+        weights: Some(v1::FormationWeights {
+            rms_error: Some(w.rms),
+            max_error: Some(w.max),
+            speed_excess: Some(w.speed),
+            accel_excess: Some(w.accel),
+            separation: Some(w.separation),
+            overshoot: Some(w.overshoot),
+        }),
+        budget: Some(v1::Budget {
+            evaluations: Some(u32::try_from(f.budget.max_evaluations).unwrap_or(u32::MAX)),
+            starts: Some(u32::try_from(f.budget.starts).unwrap_or(u32::MAX)),
+            solver: solver as i32,
+        }),
+        mass_kg: Some(FixedFormation::default().0.m),
+        initial: None,
+        baseline: None,
+        sweep: None,
+        min_separation_m: Some(f.limits.d_min),
+    };
+    let dl = &call.drone_limits;
+    Ok(v1::TuneMissionRequest {
+        walk: Some(walk),
+        gait: Some(gait),
+        swarm: Some(swarm_setup_to_proto(&r.topology, &r.offsets, r.drone, r.dt)),
+        formation: Some(formation),
+        seed: r.seed,
+        servo_schedule: Some(servo_limits_to_proto(&call.servo_limits)),
+        drone_schedule: Some(v1::DroneScheduleOptions {
+            system_ids: call.system_ids.iter().map(|&i| u32::from(i)).collect(),
+            period_s: None,
+            min_separation_m: Some(dl.min_separation_m),
+            max_speed_m_s: Some(dl.max_speed_m_s),
+            geofence: dl.geofence.map(|g| v1::Box {
+                min: Some(v1::Vec3 { x: g.min[0], y: g.min[1], z: g.min[2] }),
+                max: Some(v1::Vec3 { x: g.max[0], y: g.max[1], z: g.max[2] }),
+            }),
+        }),
+        altitude_offset_m: Some(r.altitude_offset_m),
+    })
+}
+
+/// A world-frame swarm (topology, explicit offsets, drones, period) on the wire, no filter.
+pub fn swarm_setup_to_proto(
+    t: &Topology,
+    offsets: &[swarmgear_model::Vec3],
+    d: swarmgear_model::drone::DroneParams,
+    dt: f64,
+) -> v1::SwarmSetup {
+    let followers = t.followers() as u32;
+    let preset = |p: v1::TopologyPreset| {
+        v1::topology::Kind::Preset(v1::PresetTopology { preset: p as i32, followers })
+    };
+    let kind = match t.kind() {
+        TopologyKind::Star => preset(v1::TopologyPreset::Star),
+        TopologyKind::Ring => preset(v1::TopologyPreset::Ring),
+        TopologyKind::Tree => preset(v1::TopologyPreset::Tree),
+        _ => v1::topology::Kind::Edges(v1::EdgeList {
+            followers,
+            edges: t.edges().iter().map(|&(a, b)| v1::Edge { a: a as u32, b: b as u32 }).collect(),
+        }),
+    };
+    v1::SwarmSetup {
+        topology: Some(v1::Topology { kind: Some(kind) }),
+        formation: Some(v1::Formation {
+            kind: Some(v1::formation::Kind::Offsets(v1::OffsetList {
+                offsets: offsets.iter().map(vec3_to_proto).collect(),
+            })),
+            frame: v1::OffsetFrame::World as i32,
+        }),
+        drone: Some(v1::DroneModel {
+            omega_d_rad_s: Some(d.omega),
+            zeta_d: Some(d.zeta),
+            latency_s: Some(d.latency),
+            v_max_m_s: Some(d.v_max),
+            a_max_m_s2: Some(d.a_max),
+            noise_std_m: Some(d.noise_std),
+        }),
+        control_period_s: Some(dt),
+        safety_filter: None,
+    }
+}
+
+/// The Table V–VI figures on the wire.
+pub fn mission_metrics(f: &SwarmFigures) -> v1::MissionMetrics {
+    v1::MissionMetrics {
+        leader_rmse_m: f.leader.rmse_m,
+        followers_rmse_m: f.followers_overall.rmse_m,
+        followers_max_error_m: f.followers_overall.max_m,
+        overall_rmse_m: f.overall.rmse_m,
+        leader_max_error_m: f.leader.max_m,
+        overall_max_error_m: f.overall.max_m,
+        followers: f.followers.iter().map(|e| v1::LineError { rmse_m: e.rmse_m, max_m: e.max_m }).collect(),
+    }
+}
+
+/// The Table V–VI figures from the wire.
+pub fn mission_figures_from_proto(m: &v1::MissionMetrics) -> SwarmFigures {
+    SwarmFigures {
+        leader: ErrorFigure { rmse_m: m.leader_rmse_m, max_m: m.leader_max_error_m },
+        followers: m.followers.iter().map(|e| ErrorFigure { rmse_m: e.rmse_m, max_m: e.max_m }).collect(),
+        followers_overall: ErrorFigure { rmse_m: m.followers_rmse_m, max_m: m.followers_max_error_m },
+        overall: ErrorFigure { rmse_m: m.overall_rmse_m, max_m: m.overall_max_error_m },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use swarmgear_optimizer::formation::Budget;
+    use swarmgear_optimizer::gait_tuning::GaitBudget;
+
+    use super::*;
+
+    fn call() -> MissionCall {
+        let mut request = MissionRequest { seed: 4, altitude_offset_m: 0.5, ..MissionRequest::default() };
+        request.gait.seed = 4;
+        request.gait.budget = GaitBudget { max_evaluations: 12, starts: 1, ..GaitBudget::default() };
+        let formation = TunedFormation {
+            budget: Budget { max_evaluations: 20, starts: 1, reference_evaluations: 0 },
+            seed: 4,
+            ..TunedFormation::default()
+        };
+        MissionCall {
+            request,
+            formation,
+            servo_limits: ServoLimits::default(),
+            system_ids: vec![3, 4, 5],
+            drone_limits: DroneLimits::default(),
+        }
+    }
+
+    #[test]
+    fn requests_round_trip_exactly() {
+        let c = call();
+        let wire = mission_request_to_proto(&c).expect("carried");
+        let back = mission_request(&wire).expect("converts");
+        assert_eq!(back.request.offsets.len(), 3);
+        for (a, b) in back.request.offsets.iter().zip(&c.request.offsets) {
+            assert_eq!(a, b);
+        }
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn bad_fields_use_the_mission_paths() {
+        let mut wire = mission_request_to_proto(&call()).expect("carried");
+        if let Some(b) = wire.formation.as_mut().and_then(|f| f.budget.as_mut()) {
+            b.evaluations = Some(2);
+        }
+        assert_eq!(mission_request(&wire).expect_err("budget").field(), "formation.budget.evaluations");
+        let mut wire = mission_request_to_proto(&call()).expect("carried");
+        wire.drone_schedule = Some(v1::DroneScheduleOptions { system_ids: vec![1], ..Default::default() });
+        assert_eq!(mission_request(&wire).expect_err("ids").field(), "drone_schedule.system_ids");
+        let mut wire = mission_request_to_proto(&call()).expect("carried");
+        wire.altitude_offset_m = Some(-1.0);
+        assert_eq!(mission_request(&wire).expect_err("altitude").field(), "altitude_offset_m");
+        let mut wire = mission_request_to_proto(&call()).expect("carried");
+        if let Some(f) = wire.formation.as_mut() {
+            f.mass_kg = Some(2.0);
+        }
+        assert!(matches!(mission_request(&wire), Err(ConvertError::Unsupported { .. })));
+    }
+
+    #[test]
+    fn figures_round_trip() {
+        let f = SwarmFigures {
+            leader: ErrorFigure { rmse_m: 0.01, max_m: 0.02 },
+            followers: vec![ErrorFigure { rmse_m: 0.03, max_m: 0.05 }; 3],
+            followers_overall: ErrorFigure { rmse_m: 0.03, max_m: 0.05 },
+            overall: ErrorFigure { rmse_m: 0.025, max_m: 0.05 },
+        };
+        assert_eq!(mission_figures_from_proto(&mission_metrics(&f)), f);
+    }
+}
