@@ -33,7 +33,8 @@ pub use mission::{
 };
 pub use robot::{
     WalkSetting, gait_params, gait_params_to_proto, robot_to_proto, servo_to_proto, trial_metrics_from_proto,
-    trial_metrics_to_proto, walk_metrics_to_proto, walk_scenario, walk_scenario_to_proto, walk_trace,
+    trial_metrics_to_proto, walk_metrics_to_proto, walk_scenario, walk_scenario_to_proto, walk_simulation,
+    walk_simulation_to_proto, walk_trace,
 };
 pub use swarm::{
     SwarmScenario, apf_from_proto, apf_to_proto, drone_params, impedance_from_proto, impedance_to_proto,

@@ -2,8 +2,10 @@
 //! where the call is a tuning job, convert, run the domain code on the blocking pool (with the
 //! call's cancellation wired into the optimizer) and convert back.
 
+mod gait;
 mod runs;
 
+pub use gait::{simulate_walk_job, tune_gait_job, tune_mission_job};
 pub use runs::{simulate_swarm, tune_formation_job};
 
 use swarmgear_proto::convert::{self, ConvertError};
@@ -14,7 +16,7 @@ use swarmgear_proto::v1::{
     TuneGaitEvent, TuneGaitRequest, TuneGaitResponse, TuneMissionEvent, TuneMissionRequest,
     TuneMissionResponse,
 };
-use swarmgear_proto::v1::{simulate_request, tune_formation_event};
+use swarmgear_proto::v1::{simulate_request, tune_formation_event, tune_gait_event, tune_mission_event};
 use tonic::{Code, Request, Response, Status};
 use tonic_types::{ErrorDetails, StatusExt};
 
@@ -92,7 +94,14 @@ impl TuningService for Tuner {
                 let reply = run_blocking(ctx, None, move |_| simulate_swarm(&scenario, trace, seed)).await?;
                 Ok(Response::new(reply))
             }
-            Some(simulate_request::Scenario::Walk(_)) => Err(not_served("Simulate", "the walk scenario")),
+            Some(simulate_request::Scenario::Walk(sim)) => {
+                let (walker, gait) =
+                    convert::walk_simulation("walk", &sim).map_err(|e| convert_status(&e))?;
+                let (trace, seed) = (req.include_trace, req.seed);
+                let reply =
+                    run_blocking(ctx, None, move |_| simulate_walk_job(&walker, &gait, trace, seed)).await?;
+                Ok(Response::new(reply))
+            }
             None => Err(invalid("scenario", "is required")),
         }
     }
@@ -138,7 +147,12 @@ impl TuningService for Tuner {
         request: Request<TuneGaitRequest>,
     ) -> Result<Response<TuneGaitResponse>, Status> {
         validate::tune_gait(request.get_ref(), &self.limits)?;
-        Err(not_served("TuneGait", "this call"))
+        let permit = self.jobs.try_acquire()?;
+        let ctx = self.jobs.context(&request);
+        let call = convert::gait_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let reply =
+            run_blocking(ctx, Some(permit), move |token| tune_gait_job(&call, token, &|_| {})).await?;
+        Ok(Response::new(reply))
     }
 
     async fn tune_gait_stream(
@@ -146,7 +160,17 @@ impl TuningService for Tuner {
         request: Request<TuneGaitRequest>,
     ) -> Result<Response<Self::TuneGaitStreamStream>, Status> {
         validate::tune_gait(request.get_ref(), &self.limits)?;
-        Err(not_served("TuneGaitStream", "this call"))
+        let permit = self.jobs.try_acquire()?;
+        let ctx = self.jobs.context(&request);
+        let call = convert::gait_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let stream = run_streaming(ctx, Some(permit), move |token, sink| {
+            let on_progress = |p: swarmgear_proto::v1::Progress| {
+                sink.send(TuneGaitEvent { event: Some(tune_gait_event::Event::Progress(p)) });
+            };
+            let result = tune_gait_job(&call, token, &on_progress)?;
+            Ok(TuneGaitEvent { event: Some(tune_gait_event::Event::Result(result)) })
+        });
+        Ok(Response::new(stream))
     }
 
     async fn tune_mission(
@@ -154,7 +178,12 @@ impl TuningService for Tuner {
         request: Request<TuneMissionRequest>,
     ) -> Result<Response<TuneMissionResponse>, Status> {
         validate::tune_mission(request.get_ref(), &self.limits)?;
-        Err(not_served("TuneMission", "this call"))
+        let permit = self.jobs.try_acquire()?;
+        let ctx = self.jobs.context(&request);
+        let call = convert::mission_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let reply =
+            run_blocking(ctx, Some(permit), move |token| tune_mission_job(&call, token, &|_| {})).await?;
+        Ok(Response::new(reply))
     }
 
     async fn tune_mission_stream(
@@ -162,7 +191,17 @@ impl TuningService for Tuner {
         request: Request<TuneMissionRequest>,
     ) -> Result<Response<Self::TuneMissionStreamStream>, Status> {
         validate::tune_mission(request.get_ref(), &self.limits)?;
-        Err(not_served("TuneMissionStream", "this call"))
+        let permit = self.jobs.try_acquire()?;
+        let ctx = self.jobs.context(&request);
+        let call = convert::mission_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let stream = run_streaming(ctx, Some(permit), move |token, sink| {
+            let on_progress = |p: swarmgear_proto::v1::Progress| {
+                sink.send(TuneMissionEvent { event: Some(tune_mission_event::Event::Progress(p)) });
+            };
+            let result = tune_mission_job(&call, token, &on_progress)?;
+            Ok(TuneMissionEvent { event: Some(tune_mission_event::Event::Result(result)) })
+        });
+        Ok(Response::new(stream))
     }
 
     async fn plan_placement(

@@ -72,6 +72,36 @@ pub fn walk_scenario(field: &str, w: Option<&v1::WalkScenario>) -> Result<WalkSe
     Ok(WalkSetting { walker, distance_m, trials })
 }
 
+/// A `WalkSimulation` (at `field`, e.g. `walk`) as the walker and the gait to walk. Simulate
+/// walks once, so `trials` must be absent or 1.
+pub fn walk_simulation(
+    field: &str,
+    s: &v1::WalkSimulation,
+) -> Result<(WalkerConfig, GaitParams), ConvertError> {
+    let w = walk_scenario(&path(field, "walk"), s.walk.as_ref())?;
+    if w.trials.is_some_and(|t| t != 1) {
+        return Err(ConvertError::unsupported(
+            path(field, "walk.trials"),
+            "Simulate walks once (trials = 1)",
+        ));
+    }
+    let g = s.gait.as_ref().ok_or_else(|| ConvertError::missing(path(field, "gait")))?;
+    let gait = gait_params(&path(field, "gait"), g, &w.walker.robot, w.distance_m)?;
+    Ok((w.walker, gait))
+}
+
+/// A walk simulation on the wire (domain → wire).
+pub fn walk_simulation_to_proto(
+    walker: &WalkerConfig,
+    gait: &GaitParams,
+    distance_m: f64,
+) -> Result<v1::WalkSimulation, ConvertError> {
+    Ok(v1::WalkSimulation {
+        walk: Some(walk_scenario_to_proto(walker, distance_m, None)?),
+        gait: Some(gait_params_to_proto(gait, &walker.robot)),
+    })
+}
+
 /// The walker setting on the wire (every field explicit). Sway details other than on/off, a
 /// non-standard gravity and the walker's own seed are not carried (the call's seed is).
 pub fn walk_scenario_to_proto(

@@ -1,0 +1,316 @@
+//! The blocking work behind the walking leader's calls: one walk for `Simulate`, gait tuning and
+//! mission tuning on the domain crates, with the call's cancellation token polled by the
+//! optimizer through `TuningControl` (before every evaluation) and progress reported as
+//! monotone wire events. Runs on the blocking pool, never on the async runtime.
+
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use swarmgear_model::command_filter::PassThrough;
+use swarmgear_model::gait::{GaitError, GaitParams};
+use swarmgear_model::impedance::ImpedanceParams;
+use swarmgear_model::swarm::{SwarmConfig, simulate};
+use swarmgear_model::walker::{WalkError, WalkResult, WalkerConfig, simulate_walk};
+use swarmgear_optimizer::formation::{FormationRequest, FormationResult, TunedParams, tune_formation};
+use swarmgear_optimizer::gait_tuning::{
+    GaitTuningResult, GaitTuningStatus, TuningControl, TuningProgress, tune_gait,
+};
+use swarmgear_optimizer::mission::{
+    FormationChoice, FormationStage, MissionError, TunedFormation, tune_mission,
+};
+use swarmgear_optimizer::run_control::{CancelToken, Progress, RunControl, RunStatus};
+use swarmgear_optimizer::schedule::build::{drone_schedule_from_run, servo_schedule_from_walk};
+use swarmgear_optimizer::schedule::{ScheduleMeta, ServoLimits, ServoSchedule};
+use swarmgear_proto::convert::{self, GaitCall, MissionCall};
+use swarmgear_proto::v1;
+use tokio_util::sync::CancellationToken;
+use tonic::Status;
+
+use crate::service::invalid;
+
+/// A progress callback on the wire (the stream variants send it; unary calls drop it).
+pub type ProgressFn<'a> = &'a (dyn Fn(v1::Progress) + Sync);
+
+/// The call's token and progress sink as the tuner's control. Reports arrive from worker
+/// threads in any order; only ones that advance the evaluation count are passed on, so the
+/// events are monotone. A later stage (the mission's formation) continues the gait's count.
+struct CallControl<'a> {
+    token: &'a CancellationToken,
+    started: Instant,
+    budget: usize,
+    gait_evaluations: AtomicUsize,
+    last_sent: Mutex<usize>,
+    sink: ProgressFn<'a>,
+}
+
+impl<'a> CallControl<'a> {
+    fn new(token: &'a CancellationToken, budget: usize, sink: ProgressFn<'a>) -> Self {
+        Self {
+            token,
+            started: Instant::now(),
+            budget,
+            gait_evaluations: AtomicUsize::new(0),
+            last_sent: Mutex::new(0),
+            sink,
+        }
+    }
+}
+
+impl TuningControl for CallControl<'_> {
+    fn is_cancelled(&self) -> bool {
+        self.token.is_cancelled()
+    }
+
+    fn on_progress(&self, p: &TuningProgress) {
+        let offset = if p.phase == "formation" {
+            self.gait_evaluations.load(Ordering::Relaxed)
+        } else {
+            self.gait_evaluations.fetch_max(p.evaluations, Ordering::Relaxed);
+            0
+        };
+        let done = offset + p.evaluations;
+        // A poisoned lock only means another report panicked; the count is still usable.
+        let mut last = self.last_sent.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if done > *last {
+            *last = done;
+            (self.sink)(convert::gait_progress(p, offset, self.budget, self.started.elapsed()));
+        }
+    }
+}
+
+/// A walk failure: a bad walker or gait is the request's fault (named at `field`); a walk that
+/// falls over or loses support is infeasible.
+fn walk_status(walker_field: &str, gait_field: &str, e: &WalkError) -> Status {
+    match e {
+        WalkError::LostSupport { .. } | WalkError::TipsOver { .. } => {
+            Status::failed_precondition(format!("the walk is infeasible: {e}"))
+        }
+        WalkError::Gait(g) => gait_status(gait_field, g),
+        WalkError::Config { .. } | WalkError::Servo(_) | WalkError::Leg(_) => {
+            invalid(walker_field, &e.to_string())
+        }
+    }
+}
+
+/// A gait the model refuses, on the gait field it is about.
+fn gait_status(field: &str, e: &GaitError) -> Status {
+    let sub = match e {
+        GaitError::NonFinite { field, .. } | GaitError::OutOfRange { field, .. } => Some(*field),
+        GaitError::ServoTooFast { .. } => Some("servo_speed_rad_s"),
+        // Reach and joint limits depend on the whole gait and robot: the gait is named.
+        _ => None,
+    };
+    let name = match sub {
+        Some(f) => format!("{field}.{}", f.rsplit('.').next().unwrap_or(f)),
+        None => field.to_owned(),
+    };
+    invalid(&name, &e.to_string())
+}
+
+/// One walk with the request's seed; the response for `Simulate`.
+pub fn simulate_walk_job(
+    walker: &WalkerConfig,
+    gait: &GaitParams,
+    include_trace: bool,
+    seed: u64,
+) -> Result<v1::SimulateResponse, Status> {
+    let started = Instant::now();
+    gait.validate(&walker.robot, &walker.servos).map_err(|e| gait_status("walk.gait", &e))?;
+    let walk = simulate_walk(&walker.with_seed(seed), gait)
+        .map_err(|e| walk_status("walk.walk.robot", "walk.gait", &e))?;
+    let result = v1::WalkSimulationResult {
+        metrics: Some(convert::walk_metrics_to_proto(&walk.metrics, &walk.foot_slip_m)),
+        trace: include_trace.then(|| convert::walk_trace(&walk, &walker.robot)),
+    };
+    Ok(v1::SimulateResponse {
+        result: Some(v1::simulate_response::Result::Walk(result)),
+        run: Some(convert::run_info(1, RunStatus::Converged, seed, started.elapsed())),
+    })
+}
+
+/// Why no gait was returned: the rejections per gait type and the baseline's reason.
+fn infeasible_gait(r: &GaitTuningResult) -> Status {
+    let per: Vec<String> = r
+        .per_gait
+        .iter()
+        .map(|g| {
+            format!("{:?}: {} of {} evaluations rejected", g.gait, g.infeasible_evaluations, g.evaluations)
+        })
+        .collect();
+    let baseline =
+        r.paper_best.infeasible.as_ref().map_or_else(String::new, |i| format!("; the paper's best: {i:?}"));
+    Status::failed_precondition(format!(
+        "no feasible gait: every candidate broke the reach, joint, torque or walk limits ({}){baseline}",
+        per.join(", ")
+    ))
+}
+
+/// The walk of a tuned gait and its verified servo schedule.
+fn servo_schedule(
+    walker: &WalkerConfig,
+    gait: &GaitParams,
+    seed: u64,
+    limits: &ServoLimits,
+) -> Result<(WalkResult, ServoSchedule), Status> {
+    let walk = simulate_walk(&walker.with_seed(seed), gait)
+        .map_err(|e| Status::failed_precondition(format!("the tuned gait cannot be walked: {e}")))?;
+    let meta = ScheduleMeta { seed, ..ScheduleMeta::default() };
+    let schedule =
+        servo_schedule_from_walk(&walk, &walker.robot, &walker.servos, meta, limits).map_err(|e| {
+            Status::failed_precondition(format!("the tuned gait's servo schedule fails verification: {e}"))
+        })?;
+    Ok((walk, schedule))
+}
+
+fn cancelled(token: &CancellationToken, status: GaitTuningStatus) -> Result<(), Status> {
+    if status == GaitTuningStatus::Cancelled || token.is_cancelled() {
+        Err(Status::cancelled("the tuning was cancelled"))
+    } else {
+        Ok(())
+    }
+}
+
+/// Tunes a gait and builds its verified servo schedule. `token` is the call's; the tuner polls
+/// it before every evaluation. `on_progress` sees monotone progress events.
+pub fn tune_gait_job(
+    call: &GaitCall,
+    token: &CancellationToken,
+    on_progress: ProgressFn<'_>,
+) -> Result<v1::TuneGaitResponse, Status> {
+    let started = Instant::now();
+    let r = &call.request;
+    let budget = r.budget.max_evaluations * r.gaits.len() + 1;
+    let control = CallControl::new(token, budget, on_progress);
+    let result = tune_gait(r, &control).map_err(|e| invalid("tuning", &e.to_string()))?;
+    cancelled(token, result.status)?;
+    let Some(best) = &result.best else { return Err(infeasible_gait(&result)) };
+    let (_, schedule) = servo_schedule(&r.walker, &best.params, r.seed, &call.schedule_limits)?;
+    convert::gait_response(r, &result, &schedule, started.elapsed())
+        .ok_or_else(|| Status::internal("the gait tuning lost its best candidate"))
+}
+
+/// The formation stage of a mission: the optimizer's `TunedFormation`, keeping the formation
+/// tuner's full result for the response.
+struct RecordingStage<'a> {
+    stage: &'a TunedFormation,
+    record: Mutex<Option<(FormationRequest, FormationResult)>>,
+}
+
+impl FormationStage for RecordingStage<'_> {
+    fn choose(
+        &self,
+        scenario: &SwarmConfig,
+        control: &dyn TuningControl,
+    ) -> Result<FormationChoice, MissionError> {
+        let request = self.stage.request(scenario)?;
+        let cancel = CancelToken::new();
+        let sink = |p: &Progress| {
+            control.on_progress(&TuningProgress {
+                evaluations: p.evaluations,
+                best_objective: p.best_objective,
+                phase: "formation",
+            });
+            if control.is_cancelled() {
+                cancel.cancel();
+            }
+        };
+        if control.is_cancelled() {
+            cancel.cancel();
+        }
+        let result =
+            tune_formation(&request, None, RunControl { cancel: Some(&cancel), progress: Some(&sink) })
+                .map_err(|e| MissionError::Formation(e.to_string()))?;
+        let TunedParams::Impedance(p) = result.best.params else {
+            return Err(MissionError::Formation("the formation tuner returned APF gains".into()));
+        };
+        let choice = FormationChoice {
+            params: ImpedanceParams { m: p.m, d: p.d, k: p.k, kv: p.kv },
+            source: format!("formation tuner ({:?}, {:?})", self.stage.solver, result.status),
+            evaluations: result.evaluations,
+        };
+        *self.record.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some((request, result));
+        Ok(choice)
+    }
+}
+
+fn mission_status(e: &MissionError) -> Status {
+    match e {
+        MissionError::NoFeasibleGait { .. } => Status::failed_precondition(e.to_string()),
+        MissionError::Gait(g) => invalid("gait", &g.to_string()),
+        MissionError::InvalidSetting { field, .. } => invalid(field, &e.to_string()),
+        MissionError::Walk(w) => walk_status("walk.robot", "gait", w),
+        MissionError::Swarm(s) => crate::service::runs::swarm_status("swarm", s),
+        MissionError::Trajectory(_) | MissionError::Formation(_) => {
+            Status::failed_precondition(e.to_string())
+        }
+    }
+}
+
+/// Tunes a mission: the gait, then the formation on the tuned gait's walk; returns both
+/// verified schedules and the walking swarm's figures.
+pub fn tune_mission_job(
+    call: &MissionCall,
+    token: &CancellationToken,
+    on_progress: ProgressFn<'_>,
+) -> Result<v1::TuneMissionResponse, Status> {
+    let started = Instant::now();
+    let r = &call.request;
+    let g = &r.gait;
+    let budget = g.budget.max_evaluations * g.gaits.len() + 1 + call.formation.budget.max_evaluations;
+    let control = CallControl::new(token, budget, on_progress);
+    let stage = RecordingStage { stage: &call.formation, record: Mutex::new(None) };
+    let result = tune_mission(r, &stage, &control);
+    if token.is_cancelled() {
+        return Err(Status::cancelled("the tuning was cancelled"));
+    }
+    let result = result.map_err(|e| mission_status(&e))?;
+    cancelled(token, result.gait.status)?;
+    let (_, servos) = servo_schedule(&g.walker, &result.tuned.gait, r.seed, &call.servo_limits)?;
+    let gait = convert::gait_response(g, &result.gait, &servos, started.elapsed())
+        .ok_or_else(|| Status::internal("the mission's gait stage lost its best candidate"))?;
+    let record = stage.record.lock().unwrap_or_else(std::sync::PoisonError::into_inner).take();
+    let Some((formation_request, formation_result)) = record else {
+        return Err(Status::internal("the mission's formation stage left no result"));
+    };
+    if formation_result.status == RunStatus::Cancelled {
+        return Err(Status::cancelled("the tuning was cancelled"));
+    }
+    let run = simulate(&result.tuned.scenario, &mut PassThrough)
+        .map_err(|e| crate::service::runs::swarm_status("swarm", &e))?;
+    let p = &result.formation.params;
+    let meta = ScheduleMeta {
+        parameters: [
+            ("mass_kg", p.m),
+            ("damping_n_s_m", p.d),
+            ("stiffness_n_m", p.k),
+            ("velocity_gain_n_s_m", p.kv),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v))
+        .collect(),
+        seed: r.seed,
+        ..ScheduleMeta::default()
+    };
+    let drones = drone_schedule_from_run(&run, &call.system_ids, meta, &call.drone_limits).map_err(|e| {
+        Status::failed_precondition(format!("the tuned formation's drone schedule fails verification: {e}"))
+    })?;
+    let elapsed = started.elapsed();
+    let formation = convert::formation_response(&formation_request, &formation_result, &drones, elapsed);
+    let evaluations = result.gait.evaluations + result.formation.evaluations;
+    let status = match result.gait.status {
+        GaitTuningStatus::Converged if formation_result.status == RunStatus::Converged => {
+            RunStatus::Converged
+        }
+        _ => RunStatus::BudgetExhausted,
+    };
+    Ok(v1::TuneMissionResponse {
+        gait: Some(gait),
+        formation: Some(formation),
+        metrics: Some(convert::mission_metrics(&result.tuned.figures)),
+        run: Some(convert::run_info(evaluations as u64, status, r.seed, elapsed)),
+        formation_source: result.formation.source.clone(),
+        paper_gait_metrics: Some(convert::mission_metrics(&result.paper_gait.figures)),
+        walk_metrics: Some(convert::walk_metrics_to_proto(&result.tuned.walk, &[])),
+    })
+}
