@@ -176,3 +176,43 @@ pub fn paper_square_tuning(evaluations: u32, seed: u64) -> v1::TuneFormationRequ
         schedule: None,
     }
 }
+
+/// Fixture: a small gait tuning as the domain call — the shoulder-step gait only, one noise
+/// trial per evaluation, a 0.5 m walk, `evaluations` evaluations in one start.
+pub fn small_gait_call(evaluations: usize, seed: u64) -> swarmgear_proto::convert::GaitCall {
+    use swarmgear_optimizer::gait_tuning::{GaitBudget, GaitTuningRequest};
+    let request = GaitTuningRequest {
+        gaits: vec![swarmgear_model::gait::GaitType::Type2],
+        trials: 1,
+        distance_m: 0.5,
+        budget: GaitBudget { max_evaluations: evaluations, starts: 1, ..GaitBudget::default() },
+        seed,
+        ..GaitTuningRequest::default()
+    };
+    swarmgear_proto::convert::GaitCall { request, schedule_limits: Default::default() }
+}
+
+/// Fixture: a small mission as the domain call — [`small_gait_call`]'s gait stage, the star of
+/// three on the paper triangle, `formation_evaluations` formation evaluations in one start.
+pub fn small_mission_call(
+    gait_evaluations: usize,
+    formation_evaluations: usize,
+    seed: u64,
+) -> swarmgear_proto::convert::MissionCall {
+    use swarmgear_optimizer::formation::Budget;
+    use swarmgear_optimizer::mission::{MissionRequest, TunedFormation};
+    let gait = small_gait_call(gait_evaluations, seed).request;
+    let request = MissionRequest { gait, seed, ..MissionRequest::default() };
+    let formation = TunedFormation {
+        budget: Budget { max_evaluations: formation_evaluations, starts: 1, reference_evaluations: 0 },
+        seed,
+        ..TunedFormation::default()
+    };
+    swarmgear_proto::convert::MissionCall {
+        request,
+        formation,
+        servo_limits: Default::default(),
+        system_ids: vec![1, 2, 3],
+        drone_limits: Default::default(),
+    }
+}
