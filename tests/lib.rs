@@ -216,3 +216,36 @@ pub fn small_mission_call(
         drone_limits: Default::default(),
     }
 }
+
+/// The `swarmgear` CLI binary, built once per test run with the cargo that runs the tests.
+pub fn swarmgear_binary() -> io::Result<PathBuf> {
+    static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
+            let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+            let status = Command::new(cargo)
+                .args([
+                    "build",
+                    "--locked",
+                    "-p",
+                    "swarmgear-client",
+                    "--bin",
+                    "swarmgear",
+                    "--manifest-path",
+                ])
+                .arg(&manifest)
+                .status()
+                .map_err(|e| format!("running cargo build: {e}"))?;
+            if !status.success() {
+                return Err(format!("cargo build of swarmgear failed: {status}"));
+            }
+            let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+            let profile_dir =
+                exe.parent().and_then(Path::parent).ok_or("test executable has no profile directory")?;
+            let binary = profile_dir.join(format!("swarmgear{}", std::env::consts::EXE_SUFFIX));
+            if binary.is_file() { Ok(binary) } else { Err(format!("{} was not built", binary.display())) }
+        })
+        .clone()
+        .map_err(io::Error::other)
+}

@@ -1,6 +1,7 @@
 //! Workspace integration tests: the real server binary on loopback, called with tonic clients.
 
 mod cli_remote;
+mod cli_remote_gait;
 mod rpc;
 mod rpc_gait;
 

@@ -6,6 +6,8 @@
 //! a `[safety]` filter or a `[gait]`) is refused as bad input with the reason, never silently run
 //! in-process.
 
+mod gait;
+
 use std::time::Instant;
 
 use swarmgear_model::swarm::{Controller, OffsetFrame, SwarmConfig};
@@ -50,6 +52,7 @@ pub(super) fn run(
 ) -> Result<(), CliError> {
     match command {
         super::Command::Simulate(a) => simulate(url, token, a, rep),
+        super::Command::Tune { target, args } => gait::tune(url, token, *target, args, rep),
         _ => Err(CliError::Usage(format!(
             "--server {url}: only `simulate` runs remotely in this build; run without --server"
         ))),

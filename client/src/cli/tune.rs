@@ -73,7 +73,7 @@ fn watch_ctrl_c(token: CancelToken) {
     });
 }
 
-fn formation_request(
+pub(super) fn formation_request(
     sc: &Scenario,
     config: &SwarmConfig,
     tune: &TuneSpec,
@@ -233,7 +233,7 @@ fn formation(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken)
     if status == RunStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
 }
 
-fn gait_request(sc: &Scenario, tune: &TuneSpec) -> Result<GaitTuningRequest, CliError> {
+pub(super) fn gait_request(sc: &Scenario, tune: &TuneSpec) -> Result<GaitTuningRequest, CliError> {
     let mut r = GaitTuningRequest { seed: sc.seed, ..GaitTuningRequest::default() };
     if let Some(w) = &sc.walk {
         r.walker = w.walker;
@@ -310,7 +310,7 @@ impl TuningControl for GaitControl<'_> {
     }
 }
 
-fn print_gait(rep: Reporter, r: &GaitTuningResult) {
+pub(super) fn print_gait(rep: Reporter, r: &GaitTuningResult) {
     match &r.best {
         Some(b) => {
             let p = &b.params;
@@ -347,7 +347,21 @@ fn gait(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -> R
     let result = tune_gait(&request, &control).map_err(|e| CliError::input("gait tuning", e))?;
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
-    print_gait(rep, &result);
+    gait_outputs(sc, args, rep, &request, &result, elapsed, None)
+}
+
+/// Print a gait tuning's result, walk the best gait and write the outputs (in-process or, with
+/// `engine`, a remote run's result converted back).
+pub(super) fn gait_outputs(
+    sc: &Scenario,
+    args: &RunArgs,
+    rep: Reporter,
+    request: &GaitTuningRequest,
+    result: &GaitTuningResult,
+    elapsed: f64,
+    engine: Option<&str>,
+) -> Result<(), CliError> {
+    print_gait(rep, result);
     let Some(best) = &result.best else {
         if result.status == GaitTuningStatus::Cancelled {
             return Err(CliError::Cancelled);
@@ -364,7 +378,7 @@ fn gait(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -> R
     let mut tuned_sc = sc.clone();
     tuned_sc.walk = Some(setup);
     let status = result.status;
-    finish(&tuned_sc, args, rep, "tune gait", elapsed, params, &result, None, Some(&walk))?;
+    finish_on(engine, &tuned_sc, args, rep, "tune gait", elapsed, params, result, None, Some(&walk))?;
     if status == GaitTuningStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
 }
 
@@ -407,7 +421,8 @@ impl FormationStage for TunerStage<'_> {
     }
 }
 
-fn mission(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -> Result<(), CliError> {
+/// The scenario's mission request (its `[gait]`, `[tune]` and followers).
+pub(super) fn mission_request(sc: &Scenario) -> Result<MissionRequest, CliError> {
     let config = sc.require_swarm()?;
     if sc.file.leader.as_ref().map(|l| l.generator.as_str()) != Some("walk") {
         return Err(sc
@@ -429,6 +444,11 @@ fn mission(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -
         dt: config.dt,
         seed: sc.seed,
     };
+    Ok(request)
+}
+
+fn mission(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -> Result<(), CliError> {
+    let request = mission_request(sc)?;
     let bar =
         rep.progress((request.gait.budget.max_evaluations * request.gait.gaits.len() + 1) as u64, "mission");
     let control = GaitControl { cancel, bar: &bar };
@@ -440,6 +460,20 @@ fn mission(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -
         })?;
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
+    mission_outputs(sc, args, rep, &request, &result, elapsed, None)
+}
+
+/// Print a mission's result, rerun the tuned walk and swarm and write the outputs (in-process
+/// or, with `engine`, a remote run's result converted back).
+pub(super) fn mission_outputs(
+    sc: &Scenario,
+    args: &RunArgs,
+    rep: Reporter,
+    request: &MissionRequest,
+    result: &MissionResult,
+    elapsed: f64,
+    engine: Option<&str>,
+) -> Result<(), CliError> {
     print_gait(rep, &result.gait);
     let f = &result.formation.params;
     rep.say(format!(
@@ -466,13 +500,41 @@ fn mission(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -
         params.insert(format!("impedance.{k}"), v);
     }
     let cancelled = result.gait.status == GaitTuningStatus::Cancelled;
-    finish(&tuned_sc, args, rep, "tune mission", elapsed, params, &result, Some(&run), Some(&walk))?;
+    finish_on(
+        engine,
+        &tuned_sc,
+        args,
+        rep,
+        "tune mission",
+        elapsed,
+        params,
+        result,
+        Some(&run),
+        Some(&walk),
+    )?;
     if cancelled { Err(CliError::Cancelled) } else { Ok(()) }
 }
 
 /// Write the result, schedules and plots of a run (tuning or simulation), and the JSON to stdout.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn finish<T: Serialize>(
+    sc: &Scenario,
+    args: &RunArgs,
+    rep: Reporter,
+    command: &str,
+    elapsed: f64,
+    parameters: BTreeMap<String, f64>,
+    result: &T,
+    run: Option<&swarmgear_model::swarm::SwarmRun>,
+    walk: Option<&swarmgear_model::walker::WalkResult>,
+) -> Result<(), CliError> {
+    finish_on(None, sc, args, rep, command, elapsed, parameters, result, run, walk)
+}
+
+/// [`finish`], with the engine recorded in the metadata when the run was remote.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn finish_on<T: Serialize>(
+    engine: Option<&str>,
     sc: &Scenario,
     args: &RunArgs,
     rep: Reporter,
@@ -491,7 +553,11 @@ pub(super) fn finish<T: Serialize>(
     if let Some(plot) = &args.plot {
         files.extend(super::simulate::draw(plot, sc, run, walk)?);
     }
-    let full = RunResult { meta: meta(command, sc, elapsed), parameters, result, files };
+    let mut meta = meta(command, sc, elapsed);
+    if let Some(e) = engine {
+        meta.engine = e.to_owned();
+    }
+    let full = RunResult { meta, parameters, result, files };
     if let Some(dir) = &args.out {
         output::write_json(&dir.join("result.json"), &full)?;
         rep.say(format!("wrote {}", dir.join("result.json").display()));
