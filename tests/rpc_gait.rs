@@ -262,6 +262,14 @@ async fn bad_gait_fields_are_named_and_the_server_keeps_serving() {
     let mut sim = good.clone();
     sim.gait.as_mut().expect("gait").alpha_max_rad = Some(1.2);
     expect_field(client.simulate(simulate(sim)).await.expect_err("α_max 69°"), "walk.gait.alpha_max_rad");
+    // Foot targets out of reach (SPEC §2: s = 1 with a flat spiral overshoots the straight leg).
+    let mut trot = GaitParams::paper_type1();
+    trot.type1.stance_start_fraction = 1.0;
+    trot.type1.spiral_compression = 0.05;
+    let sim = convert::walk_simulation_to_proto(&walker, &trot, 0.5).expect("carried");
+    let status = client.simulate(simulate(sim)).await.expect_err("unreachable");
+    assert!(status.message().contains("out of reach"), "{}", status.message());
+    expect_field(status, "walk.gait");
     // A tuning bound below the model's β range.
     let mut request = convert::gait_request_to_proto(&call).expect("carried");
     if let Some(b) = request.tuning.as_mut().and_then(|t| t.bounds.as_mut()) {

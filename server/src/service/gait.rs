@@ -314,3 +314,58 @@ pub fn tune_mission_job(
         walk_metrics: Some(convert::walk_metrics_to_proto(&result.tuned.walk, &[])),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Mutex;
+
+    use tonic::Code;
+    use tonic_types::StatusExt;
+
+    use super::*;
+
+    fn field(status: &Status) -> String {
+        assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
+        status.get_details_bad_request().expect("BadRequest").field_violations[0].field.clone()
+    }
+
+    #[test]
+    fn progress_is_monotone_and_the_formation_continues_the_count() {
+        let token = CancellationToken::new();
+        let seen = Mutex::new(Vec::new());
+        let sink = |p: v1::Progress| seen.lock().expect("lock").push((p.evaluations_done, p.stage));
+        let control = CallControl::new(&token, 30, &sink);
+        let report = |evaluations, phase| {
+            control.on_progress(&TuningProgress { evaluations, best_objective: 1.0, phase });
+        };
+        report(2, "gait type 2");
+        report(1, "gait type 2"); // late report from another worker: dropped
+        report(5, "gait type 2");
+        report(1, "formation");
+        report(3, "formation");
+        let seen = seen.lock().expect("lock").clone();
+        let counts: Vec<u64> = seen.iter().map(|(n, _)| *n).collect();
+        assert_eq!(counts, [2, 5, 6, 8]);
+        assert_eq!(seen[0].1, "gait:gait type 2");
+        assert_eq!(seen[3].1, "formation");
+        assert!(!control.is_cancelled());
+        token.cancel();
+        assert!(control.is_cancelled(), "the call's token reaches the tuner");
+    }
+
+    #[test]
+    fn model_gait_errors_name_the_gait_field() {
+        let walker = WalkerConfig::default();
+        let mut g = GaitParams::paper_type2();
+        g.servo_speed_rad_s = 100.0;
+        let e = simulate_walk_job(&walker, &g, false, 0).expect_err("too fast");
+        assert_eq!(field(&e), "walk.gait.servo_speed_rad_s");
+        let mut g = GaitParams::paper_type1();
+        g.type1.stance_start_fraction = 1.0;
+        g.type1.spiral_compression = 0.05;
+        let e = simulate_walk_job(&walker, &g, false, 0).expect_err("unreachable");
+        assert_eq!(field(&e), "walk.gait");
+        let e = walk_status("w", "g", &WalkError::TipsOver { t_s: 1.0, com_offset_m: 0.1 });
+        assert_eq!(e.code(), Code::FailedPrecondition);
+    }
+}
