@@ -231,7 +231,7 @@ async fn tune_mission_and_its_stream_equal_the_in_process_optimizer() {
         previous = p.evaluations_done;
         stages.push(p.stage.clone());
     }
-    assert!(stages.iter().any(|s| s.starts_with("gait")), "{stages:?}");
+    assert!(stages.iter().any(|s| s == "gait"), "{stages:?}");
     assert!(stages.iter().any(|s| s == "formation"), "{stages:?}");
 }
 

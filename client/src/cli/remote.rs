@@ -2,9 +2,9 @@
 //! over gRPC, the reply printed and written like an in-process run, and gRPC status codes mapped
 //! to the CLI's exit codes.
 //!
-//! Only the swarm part of `simulate` is remote so far; every other subcommand (and a scenario with
-//! a `[safety]` filter or a `[gait]`) is refused as bad input with the reason, never silently run
-//! in-process.
+//! Remote so far: the swarm part of `simulate`, and `tune gait|mission` ([`gait`]); every other
+//! subcommand (and a `simulate` scenario with a `[safety]` filter or a `[gait]`) is refused as bad
+//! input with the reason, never silently run in-process.
 
 mod gait;
 
@@ -54,7 +54,7 @@ pub(super) fn run(
         super::Command::Simulate(a) => simulate(url, token, a, rep),
         super::Command::Tune { target, args } => gait::tune(url, token, *target, args, rep),
         _ => Err(CliError::Usage(format!(
-            "--server {url}: only `simulate` runs remotely in this build; run without --server"
+            "--server {url}: only `simulate` and `tune gait|mission` run remotely in this build; run without --server"
         ))),
     }
 }

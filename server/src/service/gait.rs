@@ -346,7 +346,7 @@ mod tests {
         let seen = seen.lock().expect("lock").clone();
         let counts: Vec<u64> = seen.iter().map(|(n, _)| *n).collect();
         assert_eq!(counts, [2, 5, 6, 8]);
-        assert_eq!(seen[0].1, "gait:gait type 2");
+        assert_eq!(seen[0].1, "gait");
         assert_eq!(seen[3].1, "formation");
         assert!(!control.is_cancelled());
         token.cancel();

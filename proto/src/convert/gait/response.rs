@@ -376,7 +376,9 @@ pub fn gait_progress(p: &TuningProgress, offset: usize, budget: usize, elapsed: 
         evaluations_done: (offset + p.evaluations) as u64,
         evaluations_budget: budget as u64,
         best_objective: p.best_objective,
-        stage: if p.phase == "formation" { "formation".to_owned() } else { format!("gait:{}", p.phase) },
+        // The contract names stages "gait" and "formation"; the tuner's phases (gait type 1,
+        // type 2, the paper's best) are all the gait stage.
+        stage: if p.phase == "formation" { "formation" } else { "gait" }.to_owned(),
         elapsed_s: elapsed.as_secs_f64(),
     }
 }
