@@ -745,4 +745,43 @@ mod tests {
         };
         assert_eq!(trial_metrics_from_proto("m", &trial_metrics_to_proto(&m)).expect("converts"), m);
     }
+
+    proptest::proptest! {
+        #[test]
+        fn any_carried_walker_and_gait_round_trip(
+            beta in 0.2f64..1.3,
+            speed in 0.1f64..4.0,
+            period in 0.005f64..0.2,
+            steps in 1usize..40,
+            shape in (0.1f64..1.0, 0.1f64..1.0, 0.05f64..2.0),
+            alpha in 0.05f64..1.0,
+            dwell in 0.0f64..3.0,
+            trot in proptest::bool::ANY,
+            legs in (0.05f64..0.3, 0.05f64..0.3, 0.0f64..0.05, 0.0f64..1.0),
+            tracking in (proptest::bool::ANY, 0.0f64..0.01, 0.0f64..0.01, 0.0f64..2.0),
+            margin in 0.05f64..1.0,
+        ) {
+            let mut w = WalkerConfig::default();
+            (w.robot.leg.upper_arm_m, w.robot.leg.forearm_m, w.robot.leg.foot_offset_m, w.robot.leg.forearm_mass_kg) = legs;
+            (w.tracking.quantise, w.tracking.backlash_rad, w.tracking.noise_std_rad, w.tracking.noise_correlation_s) =
+                tracking;
+            w.torque_margin = margin;
+            let wire = walk_scenario_to_proto(&w, 1.0, None).expect("carried");
+            let back = walk_scenario("walk", Some(&wire)).expect("converts");
+            proptest::prop_assert_eq!(back.walker, w);
+
+            let mut p = if trot { GaitParams::paper_type1() } else { GaitParams::paper_type2() };
+            (p.beta_init_rad, p.servo_speed_rad_s, p.command_period_s, p.steps) = (beta, speed, period, steps);
+            if trot {
+                (p.type1.stance_start_fraction, p.type1.stroke_fraction, p.type1.spiral_compression) = shape;
+            } else {
+                (p.type2.alpha_max_rad, p.type2.swing_height_m, p.type2.dwell_s) = (alpha, shape.0 * 0.1, dwell);
+            }
+            let robot = w.robot;
+            if robot.leg.stance_extent(beta) > 0.0 {
+                let wire = gait_params_to_proto(&p, &robot);
+                proptest::prop_assert_eq!(gait_params("gait", &wire, &robot, 1.0).expect("converts"), p);
+            }
+        }
+    }
 }
