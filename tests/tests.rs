@@ -1,8 +1,10 @@
 //! Workspace integration tests: the real server binary on loopback, called with tonic clients.
 
 mod cli_remote;
+mod cli_remote_gait;
 mod cli_remote_place;
 mod rpc;
+mod rpc_gait;
 mod rpc_placement;
 
 use swarmgear_proto::SERVICE_NAME;
