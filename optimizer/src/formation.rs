@@ -458,5 +458,30 @@ pub fn tune_formation(
     filter: Option<&FilterFactory>,
     control: RunControl<'_>,
 ) -> Result<FormationResult, OptimizerError> {
-    search::tune(request, filter, control)
+    search::tune(request, None, filter, control)
+}
+
+/// [`tune_formation`] with the first start beginning at `initial`, the physical decision values
+/// (ω_n rad/s, K_v N·s/m) for impedance or (k_att 1/s, v_max m/s) for APF, instead of its seeded
+/// draw; the other starts keep theirs. `initial` must be finite and within the request's bounds
+/// (an [`OptimizerError::InvalidSetting`] otherwise, never a clamp).
+pub fn tune_formation_from(
+    request: &FormationRequest,
+    initial: [f64; 2],
+    filter: Option<&FilterFactory>,
+    control: RunControl<'_>,
+) -> Result<FormationResult, OptimizerError> {
+    search::tune(request, Some(initial), filter, control)
+}
+
+/// Simulate one parameter set on `request`'s scenario (impedance over the request's topology, or
+/// APF) with every metric, scored by the request's objective: the comparison a caller's own
+/// baseline gets. A simulator failure (e.g. the filter infeasible) is an error here, not +∞.
+pub fn evaluate_params(
+    request: &FormationRequest,
+    params: &CandidateParams,
+    filter: Option<&FilterFactory>,
+) -> Result<Evaluated, OptimizerError> {
+    request.validate()?;
+    search::evaluate_full(request, params, filter)
 }

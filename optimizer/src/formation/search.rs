@@ -55,10 +55,11 @@ impl CostFunction for KvLine<'_, '_> {
 
 pub(super) fn tune(
     request: &FormationRequest,
+    initial: Option<[f64; 2]>,
     filter: Option<&FilterFactory>,
     control: RunControl<'_>,
 ) -> Result<FormationResult, OptimizerError> {
-    tune_metered(request, filter, &EvaluationMeter::new(control))
+    tune_metered_from(request, initial, filter, &EvaluationMeter::new(control))
 }
 
 /// [`tune`] counting into a meter shared with other runs (a sweep's candidates).
@@ -67,7 +68,20 @@ pub(crate) fn tune_metered(
     filter: Option<&FilterFactory>,
     meter: &EvaluationMeter<'_>,
 ) -> Result<FormationResult, OptimizerError> {
+    tune_metered_from(request, None, filter, meter)
+}
+
+/// [`tune_metered`] with start 0 beginning at the physical decision values `initial`.
+fn tune_metered_from(
+    request: &FormationRequest,
+    initial: Option<[f64; 2]>,
+    filter: Option<&FilterFactory>,
+    meter: &EvaluationMeter<'_>,
+) -> Result<FormationResult, OptimizerError> {
     request.validate()?;
+    if let Some(x) = initial {
+        check_initial(request, x)?;
+    }
     let initial_controller = match &request.controller {
         ControllerFamily::Impedance { topology, mass } => Controller::Impedance {
             params: ImpedanceParams { m: *mass, ..ImpedanceParams::default() },
@@ -88,7 +102,10 @@ pub(crate) fn tune_metered(
             shares
                 .par_iter()
                 .enumerate()
-                .map(|(i, &budget)| run_start(request, &simulator, filter, meter, i, starts, budget))
+                .map(|(i, &budget)| {
+                    let start = if i == 0 { initial } else { None };
+                    run_start(request, &simulator, filter, meter, (i, start), starts, budget)
+                })
                 .collect::<Result<Vec<_>, _>>()
         },
         || reference_search(request, &simulator, filter, meter),
@@ -147,6 +164,25 @@ pub(crate) fn tune_metered(
     })
 }
 
+/// A given start point must be finite and inside the request's bounds (never silently clamped).
+fn check_initial(request: &FormationRequest, x: [f64; 2]) -> Result<(), OptimizerError> {
+    let b = &request.bounds;
+    let (names, intervals) = match request.controller {
+        ControllerFamily::Impedance { .. } => (["initial.omega_n", "initial.kv"], [b.omega_n, b.kv]),
+        ControllerFamily::Apf { .. } => (["initial.k_att", "initial.apf_v_max"], [b.k_att, b.apf_v_max]),
+    };
+    for i in 0..2 {
+        if !(x[i].is_finite() && intervals[i].lo <= x[i] && x[i] <= intervals[i].hi) {
+            return Err(OptimizerError::InvalidSetting {
+                field: names[i],
+                value: x[i],
+                requirement: "a start point must be finite and within the bounds",
+            });
+        }
+    }
+    Ok(())
+}
+
 /// The physical decision values of a candidate: (ω_n, K_v) or (k_att, v_max).
 pub(super) fn decision_values(c: &CandidateParams) -> [f64; 2] {
     match c {
@@ -179,7 +215,7 @@ fn run_start<'a>(
     simulator: &Simulator,
     filter: Option<&'a FilterFactory>,
     meter: &'a EvaluationMeter<'a>,
-    index: usize,
+    (index, initial): (usize, Option<[f64; 2]>),
     starts: usize,
     budget: usize,
 ) -> Result<StartOutcome, OptimizerError> {
@@ -193,9 +229,12 @@ fn run_start<'a>(
     };
     let mut problem =
         FormationProblem::new(request, simulator.clone(), filter, meter, phase, budget, coordinates);
-    let p0: Vec<f64> = match coordinates {
-        Coordinates::Sine => s0.iter().map(|s| (2.0 * s - 1.0).asin()).collect(),
-        Coordinates::Unit => s0.to_vec(),
+    // The draw is made even when `initial` replaces it, so the particle swarm's stream is the
+    // same with and without a given start point.
+    let p0: Vec<f64> = match (initial, coordinates) {
+        (Some(x), _) => problem.encode(x),
+        (None, Coordinates::Sine) => s0.iter().map(|s| (2.0 * s - 1.0).asin()).collect(),
+        (None, Coordinates::Unit) => s0.to_vec(),
     };
     let initial = problem.candidate(problem.decode(&p0))?;
     let iters = budget as u64 + 1;
