@@ -15,10 +15,16 @@ mod swarm;
 mod trajectory;
 
 pub use formation::{
-    FormationCall, drone_limits, drone_schedule_to_proto, formation_progress, formation_request,
-    formation_response, impedance_report_from_proto,
+    BaselineReport, CandidateReport, FormationCall, FormationReply, WIRE_PARTICLES, candidate_name,
+    drone_limits, drone_model_to_proto, drone_schedule_from_proto, drone_schedule_to_proto,
+    formation_call_to_proto, formation_progress, formation_reply_from_proto, formation_request,
+    formation_request_to_proto, formation_response, impedance_report_from_proto, safety_filter_to_proto,
+    sweep_response, topology_to_proto, trajectory_to_proto,
 };
-pub use metrics::{formation_metrics, objective_from_terms, run_info, swarm_trace, termination};
+pub use metrics::{
+    formation_metrics, objective_from_terms, run_info, run_status_from_proto, swarm_metrics_from_proto,
+    swarm_trace, terms_from_objective, termination,
+};
 pub use swarm::{
     SwarmScenario, apf_from_proto, apf_to_proto, drone_params, impedance_from_proto, impedance_to_proto,
     offsets, safety_filter_settings, swarm_simulation, topology,

@@ -1,28 +1,50 @@
 //! Formation tuning: a `TuneFormationRequest` as the optimizer's `FormationRequest` (with the
-//! safety filter and drone-schedule options beside it), and a `FormationResult` with its verified
-//! drone schedule as a `TuneFormationResponse`.
+//! start point, baseline, sweep, safety filter and drone-schedule options beside it) and back
+//! ([`to_proto`]), and a `FormationResult` (or a sweep's best candidate) with its verified drone
+//! schedule as a `TuneFormationResponse` and back ([`response`]).
 
-use std::time::Duration;
+mod response;
+#[cfg(test)]
+mod tests;
+mod to_proto;
 
+pub use response::{
+    BaselineReport, CandidateReport, FormationReply, drone_schedule_from_proto, drone_schedule_to_proto, formation_progress,
+    formation_reply_from_proto, formation_response, impedance_report_from_proto, sweep_response,
+};
+pub use to_proto::{
+    drone_model_to_proto, formation_call_to_proto, formation_request_to_proto, safety_filter_to_proto,
+    topology_to_proto, trajectory_to_proto,
+};
+
+use swarmgear_model::impedance::ImpedanceParams;
+use swarmgear_model::topology::{Topology, TopologyKind};
 use swarmgear_optimizer::formation::{
-    ActiveBound, Bounds, Budget, ControllerFamily, FormationRequest, FormationResult, ImpedanceReport,
-    Interval, Limits, Side, SolverChoice, TunedParams, Variable, Weights,
+    Bounds, Budget, ControllerFamily, FormationRequest, Interval, Limits, SolverChoice, Weights,
 };
 use swarmgear_optimizer::placement::SafetyFilterSettings;
-use swarmgear_optimizer::run_control::Progress;
-use swarmgear_optimizer::schedule::{DroneLimits, DroneSchedule, Geofence};
+use swarmgear_optimizer::schedule::{DroneLimits, Geofence};
+use swarmgear_optimizer::sweep::{SweepCandidate, SweepRequest};
 
-use super::metrics::{formation_metrics, objective_from_terms, run_info};
-use super::swarm::setup;
+use super::swarm::{impedance_from_proto, setup, topology};
 use super::trajectory::{positive, positive_or, trajectory};
 use super::{ConvertError, finite, path, vec3};
 use crate::v1;
 
+/// Particles per swarm of `SOLVER_PARTICLE_SWARM` (the wire has no field for it).
+pub const WIRE_PARTICLES: usize = 10;
+
 /// Everything a formation-tuning call needs beyond the optimizer's request.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FormationCall {
-    /// The optimizer's request.
+    /// The optimizer's request (for a sweep: the base every candidate shares).
     pub request: FormationRequest,
+    /// Start point of the first start, (ω_n rad/s, K_v N·s/m); `None` = seeded draws only.
+    pub initial: Option<[f64; 2]>,
+    /// Parameters simulated beside the result for comparison; `None` = none.
+    pub baseline: Option<ImpedanceParams>,
+    /// A sweep over topologies and controllers instead of one tuning; `None` = one tuning.
+    pub sweep: Option<SweepRequest>,
     /// The QP safety filter in the loop of every evaluation; `None` = none.
     pub safety_filter: Option<SafetyFilterSettings>,
     /// MAVLink system id per follower of the returned schedule.
@@ -39,17 +61,10 @@ pub fn formation_request(r: &v1::TuneFormationRequest) -> Result<FormationCall, 
     let followers = s.topology.followers();
     let default_tuning = v1::FormationTuning::default();
     let t = r.tuning.as_ref().unwrap_or(&default_tuning);
-    if t.initial.is_some() {
-        return Err(ConvertError::unsupported("tuning.initial", "the optimizer draws its own start points"));
-    }
-    if t.baseline.is_some() {
-        return Err(ConvertError::unsupported("tuning.baseline", "baseline comparison is not wired yet"));
-    }
-    if t.sweep.is_some() {
-        return Err(ConvertError::unsupported("tuning.sweep", "sweeps are not wired yet"));
-    }
     let mass = positive_or("tuning.mass_kg", t.mass_kg, 1.9)?;
-    let request = FormationRequest {
+    let topology = s.topology.clone();
+    let dl = Limits::default();
+    let mut request = FormationRequest {
         leader,
         offsets: s.offsets,
         frame: s.frame,
@@ -59,16 +74,140 @@ pub fn formation_request(r: &v1::TuneFormationRequest) -> Result<FormationCall, 
         bounds: bounds("tuning.bounds", t.bounds.as_ref())?,
         weights: weights("tuning.weights", t.weights.as_ref())?,
         limits: Limits {
-            d_min: positive_or("tuning.min_separation_m", t.min_separation_m, Limits::default().d_min)?,
-            ..Limits::default()
+            d_min: positive_or("tuning.min_separation_m", t.min_separation_m, dl.d_min)?,
+            accel_fraction: positive_or("tuning.accel_limit_fraction", t.accel_limit_fraction, dl.accel_fraction)?,
+            speed_fraction: positive_or("tuning.speed_limit_fraction", t.speed_limit_fraction, dl.speed_fraction)?,
         },
         budget: budget("tuning.budget", t.budget.as_ref())?,
         solver: solver("tuning.budget.solver", t.budget.as_ref())?,
         seed: r.seed,
     };
+    if let Some(n) = t.reference_evaluations {
+        request.budget.reference_evaluations = n as usize;
+    }
     request.validate().map_err(|e| ConvertError::invalid("tuning", e))?;
+    let sweep = t.sweep.as_ref().map(|sw| sweep("tuning.sweep", sw, &request, &topology, mass)).transpose()?;
+    let initial = match (&t.initial, &sweep) {
+        (Some(_), Some(_)) => {
+            return Err(ConvertError::invalid(
+                "tuning.initial",
+                "a start point applies to one tuning, not to a sweep's candidates",
+            ));
+        }
+        (Some(p), None) => Some(initial("tuning.initial", p, &request.bounds)?),
+        (None, _) => None,
+    };
+    let baseline = t.baseline.as_ref().map(|p| impedance_from_proto("tuning.baseline", p)).transpose()?;
     let (system_ids, schedule_limits) = drone_limits("schedule", r.schedule.as_ref(), followers, s.dt)?;
-    Ok(FormationCall { request, safety_filter: s.safety_filter, system_ids, schedule_limits })
+    Ok(FormationCall {
+        request,
+        initial,
+        baseline,
+        sweep,
+        safety_filter: s.safety_filter,
+        system_ids,
+        schedule_limits,
+    })
+}
+
+/// The label of a sweep's impedance candidate: the preset's name, else `edges<index>`.
+pub fn candidate_name(topology: &Topology, index: usize) -> String {
+    match topology.kind() {
+        TopologyKind::Star => "star".to_owned(),
+        TopologyKind::Ring => "ring".to_owned(),
+        TopologyKind::Tree => "tree".to_owned(),
+        TopologyKind::Custom => format!("edges{index}"),
+    }
+}
+
+/// The first start's point (ω_n = sqrt(K/M), K_v), which must lie within the bounds.
+fn initial(field: &str, p: &v1::ImpedanceParams, b: &Bounds) -> Result<[f64; 2], ConvertError> {
+    let m = positive(&path(field, "mass_kg"), p.mass_kg)?;
+    let k = positive(&path(field, "stiffness_n_m"), p.stiffness_n_m)?;
+    let kv = finite(&path(field, "velocity_gain_n_s_m"), p.velocity_gain_n_s_m)?;
+    let omega_n = (k / m).sqrt();
+    if !(b.omega_n.lo <= omega_n && omega_n <= b.omega_n.hi) {
+        return Err(ConvertError::invalid(
+            path(field, "stiffness_n_m"),
+            format!(
+                "ω_n = sqrt(K/M) = {omega_n} rad/s is outside the bounds [{}, {}]",
+                b.omega_n.lo, b.omega_n.hi
+            ),
+        ));
+    }
+    if !(b.kv.lo <= kv && kv <= b.kv.hi) {
+        return Err(ConvertError::invalid(
+            path(field, "velocity_gain_n_s_m"),
+            format!("{kv} is outside the bounds [{}, {}]", b.kv.lo, b.kv.hi),
+        ));
+    }
+    Ok([omega_n, kv])
+}
+
+/// The sweep's candidates: every topology (default the request's) for IMPEDANCE, one for APF.
+fn sweep(
+    field: &str,
+    sw: &v1::FormationSweep,
+    base: &FormationRequest,
+    request_topology: &Topology,
+    mass: f64,
+) -> Result<SweepRequest, ConvertError> {
+    let topologies: Vec<(Topology, usize)> = if sw.topologies.is_empty() {
+        vec![(request_topology.clone(), 0)]
+    } else {
+        sw.topologies
+            .iter()
+            .enumerate()
+            .map(|(i, t)| {
+                let f = format!("{field}.topologies[{i}]");
+                let topo = topology(&f, Some(t))?;
+                if topo.followers() != request_topology.followers() {
+                    return Err(ConvertError::invalid(
+                        f,
+                        format!(
+                            "has {} followers; the swarm has {}",
+                            topo.followers(),
+                            request_topology.followers()
+                        ),
+                    ));
+                }
+                Ok((topo, i))
+            })
+            .collect::<Result<_, _>>()?
+    };
+    let apf = swarmgear_model::apf::ApfParams::default();
+    let k_rep = sw.apf_repulsion_gain_m3_s.unwrap_or(apf.k_rep);
+    if !(k_rep.is_finite() && k_rep >= 0.0) {
+        return Err(ConvertError::invalid(path(field, "apf_repulsion_gain_m3_s"), format!("must be >= 0, got {k_rep}")));
+    }
+    let d0 = positive_or(&path(field, "apf_repulsion_range_m"), sw.apf_repulsion_range_m, apf.d0)?;
+    let controllers =
+        if sw.controllers.is_empty() { vec![v1::ControllerKind::Impedance as i32] } else { sw.controllers.clone() };
+    let mut candidates = Vec::new();
+    for (i, &c) in controllers.iter().enumerate() {
+        let f = format!("{field}.controllers[{i}]");
+        if controllers[..i].contains(&c) {
+            return Err(ConvertError::invalid(f, "is listed twice"));
+        }
+        match v1::ControllerKind::try_from(c) {
+            Ok(v1::ControllerKind::Impedance) => {
+                candidates.extend(topologies.iter().map(|(t, k)| SweepCandidate {
+                    name: candidate_name(t, *k),
+                    controller: ControllerFamily::Impedance { topology: t.clone(), mass },
+                }));
+            }
+            Ok(v1::ControllerKind::Apf) => candidates
+                .push(SweepCandidate { name: "apf".to_owned(), controller: ControllerFamily::Apf { k_rep, d0 } }),
+            _ => return Err(ConvertError::invalid(f, format!("must be IMPEDANCE or APF, got {c}"))),
+        }
+    }
+    let sweep = SweepRequest { base: base.clone(), candidates };
+    for c in &sweep.candidates {
+        FormationRequest { controller: c.controller.clone(), ..base.clone() }
+            .validate()
+            .map_err(|e| ConvertError::invalid(field, format!("candidate {}: {e}", c.name)))?;
+    }
+    Ok(sweep)
 }
 
 /// The schedule options: system ids (default 1..=n) and the limits the schedule must keep.
@@ -154,17 +293,21 @@ fn interval(field: &str, r: Option<&v1::Range>, default: Interval) -> Result<Int
 fn bounds(field: &str, b: Option<&v1::FormationBounds>) -> Result<Bounds, ConvertError> {
     let d = Bounds::default();
     let Some(b) = b else { return Ok(d) };
-    let omega_n = interval(&path(field, "omega_n_rad_s"), b.omega_n_rad_s.as_ref(), d.omega_n)?;
-    if omega_n.lo <= 0.0 {
-        return Err(ConvertError::invalid(
-            path(field, "omega_n_rad_s.min"),
-            format!("must be > 0, got {}", omega_n.lo),
-        ));
-    }
+    let positive_interval = |name: &str, r: Option<&v1::Range>, default: Interval| {
+        let i = interval(&path(field, name), r, default)?;
+        if i.lo <= 0.0 {
+            return Err(ConvertError::invalid(
+                format!("{field}.{name}.min"),
+                format!("must be > 0, got {}", i.lo),
+            ));
+        }
+        Ok(i)
+    };
     Ok(Bounds {
-        omega_n,
+        omega_n: positive_interval("omega_n_rad_s", b.omega_n_rad_s.as_ref(), d.omega_n)?,
         kv: interval(&path(field, "velocity_gain_n_s_m"), b.velocity_gain_n_s_m.as_ref(), d.kv)?,
-        ..d
+        k_att: positive_interval("attraction_gain_1_s", b.attraction_gain_1_s.as_ref(), d.k_att)?,
+        apf_v_max: positive_interval("apf_v_max_m_s", b.apf_v_max_m_s.as_ref(), d.apf_v_max)?,
     })
 }
 
@@ -196,7 +339,7 @@ fn weights(field: &str, w: Option<&v1::FormationWeights>) -> Result<Weights, Con
 
 fn budget(field: &str, b: Option<&v1::Budget>) -> Result<Budget, ConvertError> {
     let d = Budget::default();
-    let Some(b) = b else { return Ok(Budget { reference_evaluations: 0, ..d }) };
+    let Some(b) = b else { return Ok(d) };
     let evaluations = b.evaluations.map_or(d.max_evaluations, |v| v as usize);
     let starts = b.starts.map_or(d.starts, |v| v as usize);
     if starts == 0 {
@@ -208,190 +351,14 @@ fn budget(field: &str, b: Option<&v1::Budget>) -> Result<Budget, ConvertError> {
             format!("needs at least 4 per start ({} for {starts} starts), got {evaluations}", 4 * starts),
         ));
     }
-    // The paper-set reference search answers a different question than the request's
-    // `baseline`; the server does not run it.
-    Ok(Budget { max_evaluations: evaluations, starts, reference_evaluations: 0 })
+    Ok(Budget { max_evaluations: evaluations, starts, reference_evaluations: d.reference_evaluations })
 }
 
 fn solver(field: &str, b: Option<&v1::Budget>) -> Result<SolverChoice, ConvertError> {
     match b.map(|b| v1::Solver::try_from(b.solver)) {
         None | Some(Ok(v1::Solver::Unspecified | v1::Solver::NelderMead)) => Ok(SolverChoice::default()),
-        Some(Ok(v1::Solver::ParticleSwarm)) => Ok(SolverChoice::ParticleSwarm { particles: 10 }),
+        Some(Ok(v1::Solver::ParticleSwarm)) => Ok(SolverChoice::ParticleSwarm { particles: WIRE_PARTICLES }),
         Some(Err(_)) => Err(ConvertError::invalid(field, "unknown solver")),
     }
 }
 
-/// A tuned link's report from the wire (for clients comparing results).
-pub fn impedance_report_from_proto(p: &v1::ImpedanceParams) -> ImpedanceReport {
-    ImpedanceReport {
-        m: p.mass_kg,
-        d: p.damping_n_s_m,
-        k: p.stiffness_n_m,
-        kv: p.velocity_gain_n_s_m,
-        omega_n: p.omega_n_rad_s,
-        zeta: p.zeta,
-    }
-}
-
-/// A verified drone schedule on the wire.
-pub fn drone_schedule_to_proto(s: &DroneSchedule) -> v1::DroneSchedule {
-    let v = |p: &[f64; 3]| v1::Vec3 { x: p[0], y: p[1], z: p[2] };
-    v1::DroneSchedule {
-        period_s: s.period_s,
-        tracks: s
-            .tracks
-            .iter()
-            .map(|t| v1::DroneTrack {
-                follower: t.follower as u32,
-                system_id: u32::from(t.system_id),
-                times_s: t.times.clone(),
-                position: t.position.iter().map(v).collect(),
-                velocity: t.velocity.iter().map(v).collect(),
-            })
-            .collect(),
-        meta: Some(v1::ScheduleMeta {
-            parameters: s.meta.parameters.iter().map(|(k, v)| (k.clone(), *v)).collect(),
-            predicted_metrics: s.meta.predicted_metrics.iter().map(|(k, v)| (k.clone(), *v)).collect(),
-            seed: s.meta.seed,
-            software_version: s.meta.software_version.clone(),
-        }),
-    }
-}
-
-fn active_bound(a: &ActiveBound) -> v1::ActiveBound {
-    let variable = match a.variable {
-        Variable::OmegaN => "omega_n_rad_s",
-        Variable::Kv => "velocity_gain_n_s_m",
-        Variable::KAtt => "attraction_gain_1_s",
-        Variable::ApfVMax => "v_max_m_s",
-    };
-    let side = match a.side {
-        Side::Lower => v1::BoundSide::Lower,
-        Side::Upper => v1::BoundSide::Upper,
-    };
-    v1::ActiveBound { variable: variable.to_owned(), side: side as i32, value: a.bound }
-}
-
-/// A finished (not cancelled) formation tuning as a response, with its verified schedule.
-pub fn formation_response(
-    request: &FormationRequest,
-    result: &FormationResult,
-    schedule: &DroneSchedule,
-    elapsed: Duration,
-) -> v1::TuneFormationResponse {
-    let params = match &result.best.params {
-        TunedParams::Impedance(r) => Some(v1::ImpedanceParams {
-            mass_kg: r.m,
-            damping_n_s_m: r.d,
-            stiffness_n_m: r.k,
-            velocity_gain_n_s_m: r.kv,
-            omega_n_rad_s: r.omega_n,
-            zeta: r.zeta,
-        }),
-        // `params` holds impedance links only; tuned APF gains are reported as sweep candidates.
-        TunedParams::Apf(_) => None,
-    };
-    v1::TuneFormationResponse {
-        params,
-        metrics: Some(formation_metrics(&result.best.metrics)),
-        objective: Some(objective_from_terms(&result.best.terms, &request.weights)),
-        active_bounds: result.active_bounds.iter().map(active_bound).collect(),
-        candidates: Vec::new(),
-        schedule: Some(drone_schedule_to_proto(schedule)),
-        baseline_metrics: None,
-        baseline_objective: None,
-        run: Some(run_info(result.evaluations as u64, result.status, request.seed, elapsed)),
-    }
-}
-
-/// A progress report of a formation stage on the wire.
-pub fn formation_progress(p: &Progress, budget: usize, stage: &str, elapsed: Duration) -> v1::Progress {
-    v1::Progress {
-        evaluations_done: p.evaluations as u64,
-        evaluations_budget: budget as u64,
-        best_objective: p.best_objective,
-        stage: stage.to_owned(),
-        elapsed_s: elapsed.as_secs_f64(),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn request() -> v1::TuneFormationRequest {
-        v1::TuneFormationRequest {
-            leader: Some(v1::Trajectory {
-                kind: Some(v1::trajectory::Kind::PaperSquare(v1::PaperSquare::default())),
-                sample_period_s: None,
-            }),
-            swarm: Some(v1::SwarmSetup {
-                topology: Some(v1::Topology {
-                    kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
-                        preset: v1::TopologyPreset::Star as i32,
-                        followers: 3,
-                    })),
-                }),
-                ..Default::default()
-            }),
-            tuning: None,
-            seed: 9,
-            schedule: None,
-        }
-    }
-
-    #[test]
-    fn absent_tuning_takes_the_optimizer_defaults_on_paper_square() {
-        let call = formation_request(&request()).expect("valid");
-        let d = FormationRequest::default();
-        let mut expected =
-            FormationRequest { seed: 9, budget: Budget { reference_evaluations: 0, ..d.budget }, ..d };
-        // The polygon's offsets equal the paper triangle up to rounding of the angles.
-        for (a, b) in call.request.offsets.iter().zip(&expected.offsets) {
-            assert!((a - b).norm() < 1e-12, "{a:?} vs {b:?}");
-        }
-        expected.offsets.clone_from(&call.request.offsets);
-        assert_eq!(call.request, expected);
-        assert_eq!(call.system_ids, [1, 2, 3]);
-        assert_eq!(call.schedule_limits, DroneLimits::default());
-        assert!(call.safety_filter.is_none());
-    }
-
-    #[test]
-    fn bad_tuning_fields_are_named() {
-        let with = |t: v1::FormationTuning| v1::TuneFormationRequest { tuning: Some(t), ..request() };
-        let range = |min, max| Some(v1::Range { min, max });
-        let bounds = v1::FormationBounds { omega_n_rad_s: range(3.0, 1.0), velocity_gain_n_s_m: None };
-        let e = formation_request(&with(v1::FormationTuning { bounds: Some(bounds), ..Default::default() }));
-        assert_eq!(e.expect_err("empty range").field(), "tuning.bounds.omega_n_rad_s");
-        let bounds = v1::FormationBounds { omega_n_rad_s: range(0.0, 1.0), velocity_gain_n_s_m: None };
-        let e = formation_request(&with(v1::FormationTuning { bounds: Some(bounds), ..Default::default() }));
-        assert_eq!(e.expect_err("ω_n = 0").field(), "tuning.bounds.omega_n_rad_s.min");
-        let budget = v1::Budget { evaluations: Some(3), starts: Some(1), solver: 0 };
-        let e = formation_request(&with(v1::FormationTuning { budget: Some(budget), ..Default::default() }));
-        assert_eq!(e.expect_err("too few").field(), "tuning.budget.evaluations");
-        let zero = v1::FormationWeights {
-            rms_error: Some(0.0),
-            max_error: Some(0.0),
-            speed_excess: Some(0.0),
-            accel_excess: Some(0.0),
-            separation: Some(0.0),
-            overshoot: Some(0.0),
-        };
-        let e = formation_request(&with(v1::FormationTuning { weights: Some(zero), ..Default::default() }));
-        assert_eq!(e.expect_err("all zero").field(), "tuning.weights");
-        let sweep = v1::FormationTuning { sweep: Some(v1::FormationSweep::default()), ..Default::default() };
-        assert!(matches!(formation_request(&with(sweep)), Err(ConvertError::Unsupported { .. })));
-    }
-
-    #[test]
-    fn schedule_ids_are_checked() {
-        let mut r = request();
-        r.schedule = Some(v1::DroneScheduleOptions { system_ids: vec![4, 0, 6], ..Default::default() });
-        assert_eq!(formation_request(&r).expect_err("id 0").field(), "schedule.system_ids[1]");
-        r.schedule = Some(v1::DroneScheduleOptions { system_ids: vec![4, 5], ..Default::default() });
-        assert_eq!(formation_request(&r).expect_err("count").field(), "schedule.system_ids");
-        r.schedule = Some(v1::DroneScheduleOptions { system_ids: vec![7, 8, 9], ..Default::default() });
-        assert_eq!(formation_request(&r).expect("valid").system_ids, [7, 8, 9]);
-    }
-}
