@@ -192,7 +192,7 @@ async fn every_bad_input_names_its_field_and_the_server_keeps_serving() {
     if let Some(t) = &mut request.tuning {
         t.bounds = Some(v1::FormationBounds {
             omega_n_rad_s: Some(v1::Range { min: 5.0, max: 1.0 }),
-            velocity_gain_n_s_m: None,
+            ..Default::default()
         });
     }
     let status = client.tune_formation(request).await.expect_err("bounds");

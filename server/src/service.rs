@@ -105,6 +105,7 @@ impl TuningService for Tuner {
         let permit = self.jobs.try_acquire()?;
         let ctx = self.jobs.context(&request);
         let call = convert::formation_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        runs::check_work(&call, self.limits.max_evaluations)?;
         let reply =
             run_blocking(ctx, Some(permit), move |token| tune_formation_job(&call, token, &|_| {})).await?;
         Ok(Response::new(reply))
@@ -118,7 +119,9 @@ impl TuningService for Tuner {
         let permit = self.jobs.try_acquire()?;
         let ctx = self.jobs.context(&request);
         let call = convert::formation_request(request.get_ref()).map_err(|e| convert_status(&e))?;
-        let budget = call.request.budget.max_evaluations;
+        runs::check_work(&call, self.limits.max_evaluations)?;
+        // Everything the meter counts: every candidate's search and reference evaluations.
+        let budget = runs::evaluation_budget(&call) as usize;
         let stream = run_streaming(ctx, Some(permit), move |token, sink| {
             let started = std::time::Instant::now();
             let on_progress = |p: &swarmgear_optimizer::run_control::Progress| {

@@ -1,6 +1,8 @@
-//! The blocking work behind the handlers: swarm simulations and formation tunings on the domain
-//! crates, with the call's cancellation token bridged into the optimizer's and progress reported
-//! through a callback. Runs on the blocking pool, never on the async runtime.
+//! The blocking work behind the handlers: swarm simulations and formation tunings (one tuning from
+//! seeded or given starts, or a sweep over topologies and controllers, with the request's baseline
+//! evaluated beside it) on the domain crates, with the call's cancellation token bridged into the
+//! optimizer's and progress reported through a callback. Runs on the blocking pool, never on the
+//! async runtime.
 
 use std::time::Instant;
 
@@ -12,8 +14,10 @@ use swarmgear_model::swarm::{
 };
 use swarmgear_optimizer::error::OptimizerError;
 use swarmgear_optimizer::formation::{
-    ControllerFamily, FilterFactory, FormationRequest, TunedParams, tune_formation,
+    CandidateParams, ControllerFamily, Evaluated, FilterFactory, FormationRequest, TunedParams,
+    evaluate_params, tune_formation, tune_formation_from,
 };
+use swarmgear_optimizer::sweep::sweep;
 use swarmgear_optimizer::placement::{SafetyFilter, SafetyFilterSettings};
 use swarmgear_optimizer::run_control::{CancelToken, Progress, RunControl, RunStatus};
 use swarmgear_optimizer::schedule::ScheduleMeta;
@@ -82,16 +86,54 @@ pub fn simulate_swarm(
     })
 }
 
-/// The swarm configuration a formation request's tuned link flies.
-pub fn tuned_config(request: &FormationRequest, params: &ImpedanceParams) -> Result<SwarmConfig, Status> {
-    let ControllerFamily::Impedance { topology, .. } = &request.controller else {
-        return Err(Status::internal("only impedance formations are tuned by this server"));
+/// Every simulator evaluation a call may make: the search budget of each tuning (each sweep
+/// candidate) plus the paper-set reference search of each impedance tuning.
+pub fn evaluation_budget(call: &FormationCall) -> u64 {
+    let b = &call.request.budget;
+    let per = |c: &ControllerFamily| {
+        let reference = if matches!(c, ControllerFamily::Impedance { .. }) { b.reference_evaluations } else { 0 };
+        (b.max_evaluations + reference) as u64
+    };
+    match &call.sweep {
+        Some(s) => s.candidates.iter().map(|c| per(&c.controller)).sum(),
+        None => per(&call.request.controller),
+    }
+}
+
+/// A call whose total evaluations (sweep candidates and reference searches included) pass the
+/// server's limit is RESOURCE_EXHAUSTED with a `QuotaFailure`, before any work starts.
+pub fn check_work(call: &FormationCall, max_evaluations: u64) -> Result<(), Status> {
+    let total = evaluation_budget(call);
+    if total <= max_evaluations {
+        return Ok(());
+    }
+    let description = format!(
+        "{total} evaluations (budget × candidates + reference searches); the limit is {max_evaluations}"
+    );
+    let details = tonic_types::ErrorDetails::with_quota_failure_violation("max_evaluations: tuning", &description);
+    Err(<Status as tonic_types::StatusExt>::with_error_details(
+        tonic::Code::ResourceExhausted,
+        format!("over the server limit: {description}"),
+        details,
+    ))
+}
+
+/// The swarm configuration a formation request flies with tuned `params` (impedance links over
+/// the request's topology, or APF gains).
+pub fn tuned_config(request: &FormationRequest, params: &TunedParams) -> Result<SwarmConfig, Status> {
+    let controller = match (params, &request.controller) {
+        (TunedParams::Impedance(r), ControllerFamily::Impedance { topology, .. }) => Controller::Impedance {
+            params: ImpedanceParams { m: r.m, d: r.d, k: r.k, kv: r.kv },
+            topology: topology.clone(),
+        },
+        (TunedParams::Apf(a), ControllerFamily::Apf { .. }) => Controller::Apf(*a),
+        _ => return Err(Status::internal("the tuned parameters do not match the request's controller")),
     };
     Ok(SwarmConfig {
         leader: request.leader.clone(),
         offsets: request.offsets.clone(),
         frame: request.frame,
-        controller: Controller::Impedance { params: *params, topology: topology.clone() },
+        controller,
         drone: request.drone,
         dt: request.dt,
         seed: request.seed,
@@ -114,8 +156,9 @@ pub fn optimizer_status(e: &OptimizerError) -> Status {
     }
 }
 
-/// Tunes a formation and builds its verified drone schedule. `token` is the call's; its
-/// cancellation reaches the optimizer at the next evaluation. `on_progress` sees every report.
+/// Tunes a formation (or runs the call's sweep), evaluates the call's baseline and builds the
+/// verified drone schedule of the best parameters. `token` is the call's; its cancellation
+/// reaches the optimizer at the next evaluation. `on_progress` sees every report.
 pub fn tune_formation_job(
     call: &FormationCall,
     token: &CancellationToken,
@@ -138,37 +181,74 @@ pub fn tune_formation_job(
     let factory_ref: Option<&FilterFactory> =
         if call.safety_filter.is_some() { Some(&factory) } else { None };
     let control = RunControl { cancel: Some(&cancel), progress: Some(&sink) };
-    let result = tune_formation(&call.request, factory_ref, control).map_err(|e| optimizer_status(&e))?;
-    if result.status == RunStatus::Cancelled || token.is_cancelled() {
-        return Err(Status::cancelled("the tuning was cancelled"));
-    }
-    let TunedParams::Impedance(report) = result.best.params else {
-        return Err(Status::internal("the impedance tuning returned APF gains"));
+    let cancelled = |status: RunStatus| {
+        if status == RunStatus::Cancelled || token.is_cancelled() {
+            Err(Status::cancelled("the tuning was cancelled"))
+        } else {
+            Ok(())
+        }
     };
-    let params = ImpedanceParams { m: report.m, d: report.d, k: report.k, kv: report.kv };
-    let config = tuned_config(&call.request, &params)?;
+    let baseline = || -> Result<Option<Evaluated>, Status> {
+        call.baseline
+            .map(|p| evaluate_params(&call.request, &CandidateParams::Impedance(p), factory_ref))
+            .transpose()
+            .map_err(|e| optimizer_status(&e))
+    };
+    match &call.sweep {
+        None => {
+            let result = match call.initial {
+                Some(x) => tune_formation_from(&call.request, x, factory_ref, control),
+                None => tune_formation(&call.request, factory_ref, control),
+            }
+            .map_err(|e| optimizer_status(&e))?;
+            cancelled(result.status)?;
+            let schedule = schedule(call, &call.request, &result.best.params)?;
+            let baseline = baseline()?;
+            Ok(convert::formation_response(&call.request, &result, &schedule, baseline.as_ref(), started.elapsed()))
+        }
+        Some(s) => {
+            let result = sweep(s, factory_ref, control).map_err(|e| optimizer_status(&e))?;
+            cancelled(result.status)?;
+            let best = result.entries.first().ok_or_else(|| Status::internal("the sweep returned no candidate"))?;
+            let request = FormationRequest { controller: best.controller.clone(), ..call.request.clone() };
+            let schedule = schedule(call, &request, &best.result.best.params)?;
+            let baseline = baseline()?;
+            Ok(convert::sweep_response(&call.request, &result, &schedule, baseline.as_ref(), started.elapsed()))
+        }
+    }
+}
+
+/// The verified drone schedule of `request` flown with `params` (the call's filter in the loop).
+fn schedule(
+    call: &FormationCall,
+    request: &FormationRequest,
+    params: &TunedParams,
+) -> Result<swarmgear_optimizer::schedule::DroneSchedule, Status> {
+    let config = tuned_config(request, params)?;
     let mut filter = new_filter(call.safety_filter.as_ref());
     let run: SwarmRun = simulate(&config, filter.as_mut()).map_err(|e| swarm_status("swarm", &e))?;
+    let parameters: Vec<(&str, f64)> = match params {
+        TunedParams::Impedance(r) => vec![
+            ("mass_kg", r.m),
+            ("damping_n_s_m", r.d),
+            ("stiffness_n_m", r.k),
+            ("velocity_gain_n_s_m", r.kv),
+            ("omega_n_rad_s", r.omega_n),
+            ("zeta", r.zeta),
+        ],
+        TunedParams::Apf(a) => vec![
+            ("attraction_gain_1_s", a.k_att),
+            ("repulsion_gain_m3_s", a.k_rep),
+            ("repulsion_range_m", a.d0),
+            ("v_max_m_s", a.v_max),
+        ],
+    };
     let meta = ScheduleMeta {
-        parameters: [
-            ("mass_kg", report.m),
-            ("damping_n_s_m", report.d),
-            ("stiffness_n_m", report.k),
-            ("velocity_gain_n_s_m", report.kv),
-            ("omega_n_rad_s", report.omega_n),
-            ("zeta", report.zeta),
-        ]
-        .into_iter()
-        .map(|(k, v)| (k.to_owned(), v))
-        .collect(),
-        seed: call.request.seed,
+        parameters: parameters.into_iter().map(|(k, v)| (k.to_owned(), v)).collect(),
+        seed: request.seed,
         ..ScheduleMeta::default()
     };
-    let schedule =
-        drone_schedule_from_run(&run, &call.system_ids, meta, &call.schedule_limits).map_err(|e| {
-            Status::failed_precondition(format!(
-                "the tuned formation's drone schedule fails verification: {e}"
-            ))
-        })?;
-    Ok(convert::formation_response(&call.request, &result, &schedule, started.elapsed()))
+    drone_schedule_from_run(&run, &call.system_ids, meta, &call.schedule_limits).map_err(|e| {
+        Status::failed_precondition(format!("the tuned formation's drone schedule fails verification: {e}"))
+    })
 }

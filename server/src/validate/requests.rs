@@ -541,6 +541,7 @@ mod tests {
                 sweep: Some(FormationSweep {
                     topologies: vec![star(3), star(4)],
                     controllers: vec![ControllerKind::Impedance as i32, ControllerKind::Impedance as i32],
+                    ..FormationSweep::default()
                 }),
                 ..FormationTuning::default()
             }),
