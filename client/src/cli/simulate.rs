@@ -126,7 +126,7 @@ pub(crate) fn write_schedules(
     Ok(files)
 }
 
-fn parameters(sc: &Scenario) -> BTreeMap<String, f64> {
+pub(super) fn parameters(sc: &Scenario) -> BTreeMap<String, f64> {
     let mut p = BTreeMap::new();
     if let Some(s) = &sc.swarm {
         match &s.controller {
@@ -159,7 +159,7 @@ fn parameters(sc: &Scenario) -> BTreeMap<String, f64> {
     p
 }
 
-fn summary(sc: &Scenario, r: &SimulateResult, rep: Reporter, elapsed: f64) {
+pub(super) fn summary(sc: &Scenario, r: &SimulateResult, rep: Reporter, elapsed: f64) {
     rep.say(format!("scenario {} (seed {}), simulated in {:.2} s", sc.name, sc.seed, elapsed));
     if let Some(s) = &r.swarm {
         let filt = if r.safety_filter { ", QP safety filter in the loop" } else { "" };

@@ -73,7 +73,7 @@ fn watch_ctrl_c(token: CancelToken) {
     });
 }
 
-fn formation_request(
+pub(super) fn formation_request(
     sc: &Scenario,
     config: &SwarmConfig,
     tune: &TuneSpec,
@@ -146,7 +146,7 @@ fn formation_request(
 }
 
 /// The formation result's best parameters as the simulator's controller.
-fn best_controller(result: &FormationResult, config: &SwarmConfig) -> Controller {
+pub(super) fn best_controller(result: &FormationResult, config: &SwarmConfig) -> Controller {
     match (&result.best.params, &config.controller) {
         (TunedParams::Impedance(r), Controller::Impedance { topology, .. }) => Controller::Impedance {
             params: ImpedanceParams { m: r.m, d: r.d, k: r.k, kv: r.kv },
@@ -190,6 +190,15 @@ fn formation(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken)
     tuned_sc.swarm = Some(tuned);
     let run = super::simulate::run_swarm(&tuned_sc)?;
 
+    let params = report_formation(rep, &result, elapsed);
+    let status = result.status;
+    finish(sc, args, rep, "tune formation", elapsed, params, &result, Some(&run), None)?;
+    if status == RunStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
+}
+
+/// Print a formation result's summary and return its parameters as the result's
+/// `parameters` map (shared by the in-process and the remote `tune formation`).
+pub(super) fn report_formation(rep: Reporter, result: &FormationResult, elapsed: f64) -> BTreeMap<String, f64> {
     let mut params = BTreeMap::new();
     match &result.best.params {
         TunedParams::Impedance(r) => {
@@ -228,9 +237,7 @@ fn formation(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken)
         result.status,
         result.active_bounds.len()
     ));
-    let status = result.status;
-    finish(sc, args, rep, "tune formation", elapsed, params, &result, Some(&run), None)?;
-    if status == RunStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
+    params
 }
 
 fn gait_request(sc: &Scenario, tune: &TuneSpec) -> Result<GaitTuningRequest, CliError> {
@@ -483,6 +490,21 @@ pub(super) fn finish<T: Serialize>(
     run: Option<&swarmgear_model::swarm::SwarmRun>,
     walk: Option<&swarmgear_model::walker::WalkResult>,
 ) -> Result<(), CliError> {
+    finish_meta(meta(command, sc, elapsed), sc, args, rep, parameters, result, run, walk)
+}
+
+/// [`finish`] with the run metadata given (the remote mode names its engine).
+#[allow(clippy::too_many_arguments)]
+pub(super) fn finish_meta<T: Serialize>(
+    meta: crate::output::RunMeta,
+    sc: &Scenario,
+    args: &RunArgs,
+    rep: Reporter,
+    parameters: BTreeMap<String, f64>,
+    result: &T,
+    run: Option<&swarmgear_model::swarm::SwarmRun>,
+    walk: Option<&swarmgear_model::walker::WalkResult>,
+) -> Result<(), CliError> {
     let mut files = Vec::new();
     if let Some(dir) = &args.out {
         output::ensure_dir(dir)?;
@@ -491,7 +513,7 @@ pub(super) fn finish<T: Serialize>(
     if let Some(plot) = &args.plot {
         files.extend(super::simulate::draw(plot, sc, run, walk)?);
     }
-    let full = RunResult { meta: meta(command, sc, elapsed), parameters, result, files };
+    let full = RunResult { meta, parameters, result, files };
     if let Some(dir) = &args.out {
         output::write_json(&dir.join("result.json"), &full)?;
         rep.say(format!("wrote {}", dir.join("result.json").display()));

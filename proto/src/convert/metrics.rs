@@ -226,3 +226,37 @@ pub fn swarm_trace(run: &swarmgear_model::swarm::SwarmRun) -> v1::SwarmTrace {
             .collect(),
     }
 }
+
+/// A wire trace with its run's metrics as the model's [`SwarmRun`](swarmgear_model::swarm::SwarmRun)
+/// (the inverse of [`swarm_trace`]); a follower series of another length than the times names
+/// its field.
+pub fn swarm_run_from_proto(
+    field: &str,
+    t: &v1::SwarmTrace,
+    metrics: SwarmMetrics,
+) -> Result<swarmgear_model::swarm::SwarmRun, ConvertError> {
+    let n = t.times_s.len();
+    let points = |f: String, ps: &[v1::Vec3]| {
+        if ps.len() != n {
+            return Err(ConvertError::invalid(f, format!("has {} points for {n} times", ps.len())));
+        }
+        Ok(ps.iter().map(|p| Vec3::new(p.x, p.y, p.z)).collect::<Vec<_>>())
+    };
+    let mut run = swarmgear_model::swarm::SwarmRun {
+        times: t.times_s.clone(),
+        leader: points(path(field, "leader"), &t.leader)?,
+        anchors: Vec::with_capacity(t.followers.len()),
+        setpoints: Vec::with_capacity(t.followers.len()),
+        positions: Vec::with_capacity(t.followers.len()),
+        velocities: Vec::with_capacity(t.followers.len()),
+        metrics,
+    };
+    for (i, f) in t.followers.iter().enumerate() {
+        let at = |name: &str| format!("{field}.followers[{i}].{name}");
+        run.anchors.push(points(at("anchor"), &f.anchor)?);
+        run.setpoints.push(points(at("setpoint"), &f.setpoint)?);
+        run.positions.push(points(at("position"), &f.position)?);
+        run.velocities.push(points(at("velocity"), &f.velocity)?);
+    }
+    Ok(run)
+}
