@@ -6,7 +6,13 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use prost::Message;
-use swarmgear_proto::convert;
+use swarmgear_model::impedance::ImpedanceParams;
+use swarmgear_optimizer::formation::{
+    Budget, CandidateParams, FormationRequest, evaluate_params, tune_formation_from,
+};
+use swarmgear_optimizer::run_control::RunControl;
+use swarmgear_optimizer::sweep::{SweepRequest, sweep};
+use swarmgear_proto::convert::{self, BaselineReport, FormationCall};
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, simulate_request, trajectory, tune_formation_event};
 use swarmgear_tests::{ServerProcess, paper_square_simulate, paper_square_tuning};
@@ -96,7 +102,8 @@ async fn tune_formation_and_its_stream_equal_the_in_process_optimizer() {
         match event.event.expect("event") {
             tune_formation_event::Event::Progress(p) => {
                 assert!(result.is_none(), "progress after the result");
-                assert!(p.evaluations_done > last_done && p.evaluations_budget == 12, "{p:?}");
+                // 12 search evaluations and the default 40 of the paper-set reference search.
+                assert!(p.evaluations_done > last_done && p.evaluations_budget == 52, "{p:?}");
                 last_done = p.evaluations_done;
                 progress += 1;
             }
@@ -110,8 +117,7 @@ async fn tune_formation_and_its_stream_equal_the_in_process_optimizer() {
 }
 
 /// Asserts two responses are equal. The schedule's metadata maps are compared as sorted maps (a
-/// prost map is a `HashMap`, encoded in its iteration order), the rest as encoded bytes: a
-/// per-follower delay the run cannot measure is NaN, which `PartialEq` never equates.
+/// prost map is a `HashMap`, encoded in its iteration order), the rest as encoded bytes.
 fn same_response(a: &mut v1::TuneFormationResponse, b: &mut v1::TuneFormationResponse) {
     let maps = |r: &mut v1::TuneFormationResponse| {
         let meta = r.schedule.as_mut().and_then(|s| s.meta.as_mut()).expect("schedule meta");
@@ -265,4 +271,111 @@ async fn one_job_more_than_the_limit_is_resource_exhausted() {
     // Not a tuning job: Simulate is still served.
     client.simulate(paper_square_simulate(1)).await.expect("simulate is not a job");
     drop(running);
+}
+
+/// A start point, a baseline and the paper-set reference over gRPC equal the optimizer run
+/// in-process on the same domain request (sent domain → wire, so the server's request is it).
+#[tokio::test]
+async fn start_point_baseline_and_reference_equal_the_in_process_optimizer() {
+    let server = ServerProcess::start(&[]).expect("server starts");
+    let mut client = client(&server).await;
+    let request = FormationRequest {
+        budget: Budget { max_evaluations: 16, starts: 2, reference_evaluations: 6 },
+        seed: 11,
+        ..FormationRequest::default()
+    };
+    let initial = [3.0, 4.5];
+    let paper = ImpedanceParams { m: 1.9, d: 12.6, k: 20.88, kv: -12.0 };
+    let call = FormationCall {
+        initial: Some(initial),
+        baseline: Some(paper),
+        ..convert::formation_request(&convert::formation_request_to_proto(&request).expect("wire"))
+            .expect("back")
+    };
+    let wire = convert::formation_call_to_proto(&call).expect("representable");
+    let remote = client.tune_formation(wire).await.expect("tunes").into_inner();
+    let reply = convert::formation_reply_from_proto(&remote).expect("reads back");
+
+    let local = tune_formation_from(&call.request, initial, None, RunControl::default()).expect("in process");
+    assert_eq!(reply.result, local);
+    let reference = local.reference.as_ref().expect("reference_evaluations > 0 runs the paper set");
+    assert_eq!(reference.evaluations, 6);
+    let baseline = evaluate_params(&call.request, &CandidateParams::Impedance(paper), None).expect("runs");
+    assert_eq!(reply.baseline, Some(BaselineReport { metrics: baseline.metrics, terms: baseline.terms }));
+    // The baseline is the paper's own link; the tuned one is at least as good on the same objective.
+    assert!(local.best.terms.total <= baseline.terms.total + 1e-12);
+    assert!(remote.metrics.iter().flat_map(|m| &m.drones).all(|d| d.delay_s.is_none()));
+
+    // Without a reference budget the comparison is absent.
+    let mut off = call.clone();
+    off.request.budget.reference_evaluations = 0;
+    off.baseline = None;
+    let remote =
+        client.tune_formation(convert::formation_call_to_proto(&off).expect("wire")).await.expect("tunes");
+    let remote = remote.into_inner();
+    assert!(remote.reference.is_none() && remote.baseline_metrics.is_none());
+}
+
+/// A sweep over gRPC equals `optimizer::sweep` in-process: the same candidates, ranked the same,
+/// with the same tuned gains, metrics and objectives.
+#[tokio::test]
+async fn a_sweep_equals_the_in_process_sweep() {
+    let server = ServerProcess::start(&[]).expect("server starts");
+    let mut client = client(&server).await;
+    let base = FormationRequest {
+        budget: Budget { max_evaluations: 10, starts: 1, reference_evaluations: 0 },
+        seed: 2,
+        ..FormationRequest::default()
+    };
+    let request = SweepRequest::standard(base.clone()).expect("standard sweep");
+    let call = FormationCall {
+        sweep: Some(request.clone()),
+        ..convert::formation_request(&paper_square_tuning(10, 2)).expect("call")
+    };
+    let call = FormationCall { request: base, ..call };
+    let wire = convert::formation_call_to_proto(&call).expect("representable");
+    let remote = client.tune_formation(wire).await.expect("sweeps").into_inner();
+    let reply = convert::formation_reply_from_proto(&remote).expect("reads back");
+    let local = sweep(&request, None, RunControl::default()).expect("in process");
+
+    assert_eq!(reply.candidates.len(), 4);
+    for (r, l) in reply.candidates.iter().zip(&local.entries) {
+        assert_eq!(r.name, l.name);
+        assert_eq!(r.controller, l.controller);
+        assert_eq!(r.best, l.result.best, "{}", r.name);
+        assert_eq!(r.active_bounds, l.result.active_bounds, "{}", r.name);
+        assert_eq!(r.evaluations, l.result.evaluations);
+    }
+    assert_eq!(reply.result.best, local.entries[0].result.best);
+    assert_eq!(reply.result.evaluations, local.evaluations);
+    assert_eq!(remote.run.as_ref().map(|r| r.evaluations), Some(40));
+    assert!(remote.schedule.is_some_and(|s| s.tracks.len() == 3));
+}
+
+/// A sweep whose total work passes the server's evaluation limit is refused before it starts.
+#[tokio::test]
+async fn a_sweep_over_the_evaluation_limit_is_resource_exhausted() {
+    let server = ServerProcess::start(&[]).expect("server starts");
+    let mut client = client(&server).await;
+    let mut request = paper_square_tuning(30_000, 1);
+    if let Some(t) = request.tuning.as_mut() {
+        t.sweep = Some(v1::FormationSweep {
+            controllers: vec![v1::ControllerKind::Impedance as i32, v1::ControllerKind::Apf as i32],
+            ..Default::default()
+        });
+        t.reference_evaluations = Some(0);
+    }
+    // Three topologies and the APF: 4 candidates × 30 000 passes the default limit of 100 000,
+    // though each budget alone is within it.
+    if let Some(t) = request.tuning.as_mut().and_then(|t| t.sweep.as_mut()) {
+        t.topologies = [v1::TopologyPreset::Star, v1::TopologyPreset::Ring, v1::TopologyPreset::Tree]
+            .map(|p| v1::Topology {
+                kind: Some(v1::topology::Kind::Preset(v1::PresetTopology { preset: p as i32, followers: 3 })),
+            })
+            .to_vec();
+    }
+    let status = client.tune_formation(request).await.expect_err("over the limit");
+    assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
+    assert!(status.message().contains("120000"), "{}", status.message());
+    client.simulate(paper_square_simulate(1)).await.expect("still serving");
 }

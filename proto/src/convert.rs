@@ -23,7 +23,7 @@ pub use formation::{
 };
 pub use metrics::{
     formation_metrics, objective_from_terms, run_info, run_status_from_proto, swarm_metrics_from_proto,
-    swarm_run_from_proto, swarm_trace, terms_from_objective, termination,
+    swarm_run_from_proto, swarm_trace, termination, terms_from_objective,
 };
 pub use swarm::{
     SwarmScenario, apf_from_proto, apf_to_proto, drone_params, impedance_from_proto, impedance_to_proto,

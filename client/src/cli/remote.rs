@@ -63,7 +63,9 @@ pub(super) fn run(
     let server = Server { url, token };
     match command {
         super::Command::Simulate(a) => simulate::run(&server, a, rep),
-        super::Command::Tune { target: super::tune::Target::Formation, args } => formation::run(&server, args, rep),
+        super::Command::Tune { target: super::tune::Target::Formation, args } => {
+            formation::run(&server, args, rep)
+        }
         _ => Err(CliError::Usage(format!(
             "--server {url}: only `simulate` and `tune formation` run remotely in this build; run without --server"
         ))),
@@ -117,7 +119,11 @@ impl Server<'_> {
 
     /// The server's reply could not be read back.
     fn bad_reply(&self, e: &ConvertError) -> CliError {
-        CliError::Model { context: format!("the reply of {}", self.url), message: e.to_string(), bad_input: false }
+        CliError::Model {
+            context: format!("the reply of {}", self.url),
+            message: e.to_string(),
+            bad_input: false,
+        }
     }
 }
 
@@ -146,9 +152,10 @@ pub fn swarm_simulation_to_proto(
     }
     let followers = c.offsets.len() as u32;
     let (topology, controller) = match &c.controller {
-        Controller::Impedance { params, topology } => {
-            (topology_to_proto(topology), v1::swarm_simulation::Controller::Impedance(impedance_to_proto(params)))
-        }
+        Controller::Impedance { params, topology } => (
+            topology_to_proto(topology),
+            v1::swarm_simulation::Controller::Impedance(impedance_to_proto(params)),
+        ),
         // The APF has no link graph; the wire still wants one with the follower count.
         Controller::Apf(a) => (
             v1::Topology {
@@ -201,11 +208,16 @@ async fn remote_run(
     let Some(v1::simulate_response::Result::Swarm(swarm)) = reply.result else {
         return Err(server.bad_reply(&ConvertError::Missing { field: "result.swarm".into() }));
     };
-    let metrics = swarm.metrics.ok_or_else(|| server.bad_reply(&ConvertError::Missing { field: "result.swarm.metrics".into() }))?;
+    let metrics = swarm
+        .metrics
+        .ok_or_else(|| server.bad_reply(&ConvertError::Missing { field: "result.swarm.metrics".into() }))?;
     let metrics = swarmgear_proto::convert::swarm_metrics_from_proto("swarm.metrics", &metrics)
         .map_err(|e| server.bad_reply(&e))?;
-    let trace = swarm.trace.ok_or_else(|| server.bad_reply(&ConvertError::Missing { field: "result.swarm.trace".into() }))?;
-    swarmgear_proto::convert::swarm_run_from_proto("swarm.trace", &trace, metrics).map_err(|e| server.bad_reply(&e))
+    let trace = swarm
+        .trace
+        .ok_or_else(|| server.bad_reply(&ConvertError::Missing { field: "result.swarm.trace".into() }))?;
+    swarmgear_proto::convert::swarm_run_from_proto("swarm.trace", &trace, metrics)
+        .map_err(|e| server.bad_reply(&e))
 }
 
 #[cfg(test)]
@@ -222,7 +234,8 @@ mod tests {
         let e = status_error(&tonic::Status::invalid_argument("swarm.dt: must be > 0"));
         assert_eq!(e.exit_code(), 2);
         assert!(e.to_string().contains("swarm.dt"));
-        let mut details = tonic_types::ErrorDetails::with_bad_request_violation("tuning.mass_kg", "must be > 0");
+        let mut details =
+            tonic_types::ErrorDetails::with_bad_request_violation("tuning.mass_kg", "must be > 0");
         details.add_bad_request_violation("swarm.drone.zeta_d", "must be > 0, got -1");
         let s = tonic::Status::with_error_details(tonic::Code::InvalidArgument, "invalid request", details);
         let e = status_error(&s);

@@ -198,7 +198,11 @@ fn formation(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken)
 
 /// Print a formation result's summary and return its parameters as the result's
 /// `parameters` map (shared by the in-process and the remote `tune formation`).
-pub(super) fn report_formation(rep: Reporter, result: &FormationResult, elapsed: f64) -> BTreeMap<String, f64> {
+pub(super) fn report_formation(
+    rep: Reporter,
+    result: &FormationResult,
+    elapsed: f64,
+) -> BTreeMap<String, f64> {
     let mut params = BTreeMap::new();
     match &result.best.params {
         TunedParams::Impedance(r) => {

@@ -9,8 +9,9 @@ mod tests;
 mod to_proto;
 
 pub use response::{
-    BaselineReport, CandidateReport, FormationReply, drone_schedule_from_proto, drone_schedule_to_proto, formation_progress,
-    formation_reply_from_proto, formation_response, impedance_report_from_proto, sweep_response,
+    BaselineReport, CandidateReport, FormationReply, drone_schedule_from_proto, drone_schedule_to_proto,
+    formation_progress, formation_reply_from_proto, formation_response, impedance_report_from_proto,
+    sweep_response,
 };
 pub use to_proto::{
     drone_model_to_proto, formation_call_to_proto, formation_request_to_proto, safety_filter_to_proto,
@@ -75,8 +76,16 @@ pub fn formation_request(r: &v1::TuneFormationRequest) -> Result<FormationCall, 
         weights: weights("tuning.weights", t.weights.as_ref())?,
         limits: Limits {
             d_min: positive_or("tuning.min_separation_m", t.min_separation_m, dl.d_min)?,
-            accel_fraction: positive_or("tuning.accel_limit_fraction", t.accel_limit_fraction, dl.accel_fraction)?,
-            speed_fraction: positive_or("tuning.speed_limit_fraction", t.speed_limit_fraction, dl.speed_fraction)?,
+            accel_fraction: positive_or(
+                "tuning.accel_limit_fraction",
+                t.accel_limit_fraction,
+                dl.accel_fraction,
+            )?,
+            speed_fraction: positive_or(
+                "tuning.speed_limit_fraction",
+                t.speed_limit_fraction,
+                dl.speed_fraction,
+            )?,
         },
         budget: budget("tuning.budget", t.budget.as_ref())?,
         solver: solver("tuning.budget.solver", t.budget.as_ref())?,
@@ -86,7 +95,8 @@ pub fn formation_request(r: &v1::TuneFormationRequest) -> Result<FormationCall, 
         request.budget.reference_evaluations = n as usize;
     }
     request.validate().map_err(|e| ConvertError::invalid("tuning", e))?;
-    let sweep = t.sweep.as_ref().map(|sw| sweep("tuning.sweep", sw, &request, &topology, mass)).transpose()?;
+    let sweep =
+        t.sweep.as_ref().map(|sw| sweep("tuning.sweep", sw, &request, &topology, mass)).transpose()?;
     let initial = match (&t.initial, &sweep) {
         (Some(_), Some(_)) => {
             return Err(ConvertError::invalid(
@@ -178,11 +188,17 @@ fn sweep(
     let apf = swarmgear_model::apf::ApfParams::default();
     let k_rep = sw.apf_repulsion_gain_m3_s.unwrap_or(apf.k_rep);
     if !(k_rep.is_finite() && k_rep >= 0.0) {
-        return Err(ConvertError::invalid(path(field, "apf_repulsion_gain_m3_s"), format!("must be >= 0, got {k_rep}")));
+        return Err(ConvertError::invalid(
+            path(field, "apf_repulsion_gain_m3_s"),
+            format!("must be >= 0, got {k_rep}"),
+        ));
     }
     let d0 = positive_or(&path(field, "apf_repulsion_range_m"), sw.apf_repulsion_range_m, apf.d0)?;
-    let controllers =
-        if sw.controllers.is_empty() { vec![v1::ControllerKind::Impedance as i32] } else { sw.controllers.clone() };
+    let controllers = if sw.controllers.is_empty() {
+        vec![v1::ControllerKind::Impedance as i32]
+    } else {
+        sw.controllers.clone()
+    };
     let mut candidates = Vec::new();
     for (i, &c) in controllers.iter().enumerate() {
         let f = format!("{field}.controllers[{i}]");
@@ -196,8 +212,10 @@ fn sweep(
                     controller: ControllerFamily::Impedance { topology: t.clone(), mass },
                 }));
             }
-            Ok(v1::ControllerKind::Apf) => candidates
-                .push(SweepCandidate { name: "apf".to_owned(), controller: ControllerFamily::Apf { k_rep, d0 } }),
+            Ok(v1::ControllerKind::Apf) => candidates.push(SweepCandidate {
+                name: "apf".to_owned(),
+                controller: ControllerFamily::Apf { k_rep, d0 },
+            }),
             _ => return Err(ConvertError::invalid(f, format!("must be IMPEDANCE or APF, got {c}"))),
         }
     }
@@ -361,4 +379,3 @@ fn solver(field: &str, b: Option<&v1::Budget>) -> Result<SolverChoice, ConvertEr
         Some(Err(_)) => Err(ConvertError::invalid(field, "unknown solver")),
     }
 }
-

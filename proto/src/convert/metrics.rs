@@ -31,7 +31,9 @@ fn error_stats_from(
     rms_norm: f64,
     max_norm: f64,
 ) -> Result<ErrorStats, ConvertError> {
-    let get = |name: &str, a: Option<&v1::AxisStats>| a.cloned().ok_or_else(|| ConvertError::missing(path(field, name)));
+    let get = |name: &str, a: Option<&v1::AxisStats>| {
+        a.cloned().ok_or_else(|| ConvertError::missing(path(field, name)))
+    };
     let (x, y, z) = (get("x", x)?, get("y", y)?, get("z", z)?);
     Ok(ErrorStats {
         mean_abs: Vec3::new(x.mean_m, y.mean_m, z.mean_m),
@@ -108,7 +110,12 @@ pub fn swarm_metrics_from_proto(field: &str, m: &v1::FormationMetrics) -> Result
         .map(|(i, d)| {
             let f = format!("{field}.drones[{i}]");
             Ok(DroneMetrics {
-                anchor: error_stats_from(&f, [d.x.as_ref(), d.y.as_ref(), d.z.as_ref()], d.rms_error_m, d.max_error_m)?,
+                anchor: error_stats_from(
+                    &f,
+                    [d.x.as_ref(), d.y.as_ref(), d.z.as_ref()],
+                    d.rms_error_m,
+                    d.max_error_m,
+                )?,
                 path: error_stats_from_proto(&path(&f, "path"), d.path.as_ref())?,
                 max_speed: d.max_speed_m_s,
                 mean_speed: d.mean_speed_m_s,
@@ -121,7 +128,12 @@ pub fn swarm_metrics_from_proto(field: &str, m: &v1::FormationMetrics) -> Result
         .collect::<Result<_, ConvertError>>()?;
     Ok(SwarmMetrics {
         per_drone,
-        anchor: error_stats_from(field, [m.x.as_ref(), m.y.as_ref(), m.z.as_ref()], m.rms_error_m, m.max_error_m)?,
+        anchor: error_stats_from(
+            field,
+            [m.x.as_ref(), m.y.as_ref(), m.z.as_ref()],
+            m.rms_error_m,
+            m.max_error_m,
+        )?,
         path: error_stats_from_proto(&path(field, "path"), m.path.as_ref())?,
         overall_rms: m.rms_error_m,
         max_speed: m.max_speed_m_s,

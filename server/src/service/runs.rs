@@ -17,11 +17,11 @@ use swarmgear_optimizer::formation::{
     CandidateParams, ControllerFamily, Evaluated, FilterFactory, FormationRequest, TunedParams,
     evaluate_params, tune_formation, tune_formation_from,
 };
-use swarmgear_optimizer::sweep::sweep;
 use swarmgear_optimizer::placement::{SafetyFilter, SafetyFilterSettings};
 use swarmgear_optimizer::run_control::{CancelToken, Progress, RunControl, RunStatus};
 use swarmgear_optimizer::schedule::ScheduleMeta;
 use swarmgear_optimizer::schedule::build::drone_schedule_from_run;
+use swarmgear_optimizer::sweep::sweep;
 use swarmgear_proto::convert::{self, FormationCall, SwarmScenario};
 use swarmgear_proto::v1;
 use tokio_util::sync::CancellationToken;
@@ -91,7 +91,8 @@ pub fn simulate_swarm(
 pub fn evaluation_budget(call: &FormationCall) -> u64 {
     let b = &call.request.budget;
     let per = |c: &ControllerFamily| {
-        let reference = if matches!(c, ControllerFamily::Impedance { .. }) { b.reference_evaluations } else { 0 };
+        let reference =
+            if matches!(c, ControllerFamily::Impedance { .. }) { b.reference_evaluations } else { 0 };
         (b.max_evaluations + reference) as u64
     };
     match &call.sweep {
@@ -110,7 +111,8 @@ pub fn check_work(call: &FormationCall, max_evaluations: u64) -> Result<(), Stat
     let description = format!(
         "{total} evaluations (budget × candidates + reference searches); the limit is {max_evaluations}"
     );
-    let details = tonic_types::ErrorDetails::with_quota_failure_violation("max_evaluations: tuning", &description);
+    let details =
+        tonic_types::ErrorDetails::with_quota_failure_violation("max_evaluations: tuning", &description);
     Err(<Status as tonic_types::StatusExt>::with_error_details(
         tonic::Code::ResourceExhausted,
         format!("over the server limit: {description}"),
@@ -204,16 +206,29 @@ pub fn tune_formation_job(
             cancelled(result.status)?;
             let schedule = schedule(call, &call.request, &result.best.params)?;
             let baseline = baseline()?;
-            Ok(convert::formation_response(&call.request, &result, &schedule, baseline.as_ref(), started.elapsed()))
+            Ok(convert::formation_response(
+                &call.request,
+                &result,
+                &schedule,
+                baseline.as_ref(),
+                started.elapsed(),
+            ))
         }
         Some(s) => {
             let result = sweep(s, factory_ref, control).map_err(|e| optimizer_status(&e))?;
             cancelled(result.status)?;
-            let best = result.entries.first().ok_or_else(|| Status::internal("the sweep returned no candidate"))?;
+            let best =
+                result.entries.first().ok_or_else(|| Status::internal("the sweep returned no candidate"))?;
             let request = FormationRequest { controller: best.controller.clone(), ..call.request.clone() };
             let schedule = schedule(call, &request, &best.result.best.params)?;
             let baseline = baseline()?;
-            Ok(convert::sweep_response(&call.request, &result, &schedule, baseline.as_ref(), started.elapsed()))
+            Ok(convert::sweep_response(
+                &call.request,
+                &result,
+                &schedule,
+                baseline.as_ref(),
+                started.elapsed(),
+            ))
         }
     }
 }

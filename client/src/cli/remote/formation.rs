@@ -42,8 +42,11 @@ pub(super) fn run(server: &Server<'_>, args: &RunArgs, rep: Reporter) -> Result<
     let start = Instant::now();
     let (response, run) = runtime()?.block_on(async {
         let mut client = server.connect().await?;
-        let mut stream =
-            client.tune_formation_stream(server.request(wire)?).await.map_err(|s| status_error(&s))?.into_inner();
+        let mut stream = client
+            .tune_formation_stream(server.request(wire)?)
+            .await
+            .map_err(|s| status_error(&s))?
+            .into_inner();
         let mut result = None;
         while let Some(event) = stream.message().await.map_err(|s| status_error(&s))? {
             match event.event {

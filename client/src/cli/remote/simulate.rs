@@ -4,6 +4,8 @@
 
 use std::time::Instant;
 
+use swarmgear_model::swarm::MetricsOptions;
+
 use super::super::simulate::{SimulateResult, parameters, summary};
 use super::super::tune::finish_meta;
 use super::super::{CliError, Reporter, RunArgs, load, meta};
@@ -18,6 +20,15 @@ pub(super) fn run(server: &Server<'_>, args: &RunArgs, rep: Reporter) -> Result<
         )));
     }
     let config = sc.require_swarm()?;
+    // The server measures every metric (per-follower delays and path errors included); a
+    // scenario that turns some off would get a different result, so it stays in-process.
+    let served = MetricsOptions { per_drone_delay: true, ..MetricsOptions::default() };
+    if config.metrics != served {
+        return Err(CliError::Usage(format!(
+            "--server {}: the server computes every metric; [simulation] per_drone_delay/path_error = false run only without --server",
+            server.url
+        )));
+    }
     let start = Instant::now();
     let run = runtime()?.block_on(async {
         let mut client = server.connect().await?;

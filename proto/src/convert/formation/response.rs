@@ -17,7 +17,7 @@ use swarmgear_optimizer::sweep::SweepResult;
 use super::to_proto::topology_to_proto;
 use crate::convert::metrics::{
     formation_metrics, objective_from_terms, run_info, run_status_from_proto, swarm_metrics_from_proto,
-    terms_from_objective, termination,
+    termination, terms_from_objective,
 };
 use crate::convert::swarm::{apf_to_proto, topology};
 use crate::convert::{ConvertError, path};
@@ -114,7 +114,10 @@ pub fn drone_schedule_from_proto(field: &str, s: &v1::DroneSchedule) -> Result<D
         .enumerate()
         .map(|(i, t)| {
             let system_id = u8::try_from(t.system_id).map_err(|_| {
-                ConvertError::invalid(format!("{field}.tracks[{i}].system_id"), format!("{} > 255", t.system_id))
+                ConvertError::invalid(
+                    format!("{field}.tracks[{i}].system_id"),
+                    format!("{} > 255", t.system_id),
+                )
             })?;
             Ok(DroneTrack {
                 follower: t.follower as usize,
@@ -155,15 +158,18 @@ fn active_bound(a: &ActiveBound) -> v1::ActiveBound {
 }
 
 fn active_bound_from(field: &str, a: &v1::ActiveBound) -> Result<ActiveBound, ConvertError> {
-    let variable = VARIABLES
-        .iter()
-        .find(|(_, n)| *n == a.variable)
-        .map(|(v, _)| *v)
-        .ok_or_else(|| ConvertError::invalid(path(field, "variable"), format!("unknown variable {:?}", a.variable)))?;
+    let variable = VARIABLES.iter().find(|(_, n)| *n == a.variable).map(|(v, _)| *v).ok_or_else(|| {
+        ConvertError::invalid(path(field, "variable"), format!("unknown variable {:?}", a.variable))
+    })?;
     let side = match v1::BoundSide::try_from(a.side) {
         Ok(v1::BoundSide::Lower) => Side::Lower,
         Ok(v1::BoundSide::Upper) => Side::Upper,
-        _ => return Err(ConvertError::invalid(path(field, "side"), format!("must be LOWER or UPPER, got {}", a.side))),
+        _ => {
+            return Err(ConvertError::invalid(
+                path(field, "side"),
+                format!("must be LOWER or UPPER, got {}", a.side),
+            ));
+        }
     };
     Ok(ActiveBound { variable, side, bound: a.value, value: a.optimum })
 }
@@ -307,10 +313,10 @@ fn candidate_from(field: &str, c: &v1::Candidate) -> Result<CandidateReport, Con
     let (params, controller) = match &c.gains {
         Some(v1::candidate::Gains::Impedance(p)) => {
             let t = topology(&path(field, "topology"), c.topology.as_ref())?;
-            (TunedParams::Impedance(impedance_report_from_proto(p)), ControllerFamily::Impedance {
-                topology: t,
-                mass: p.mass_kg,
-            })
+            (
+                TunedParams::Impedance(impedance_report_from_proto(p)),
+                ControllerFamily::Impedance { topology: t, mass: p.mass_kg },
+            )
         }
         Some(v1::candidate::Gains::Apf(a)) => {
             let params = swarmgear_model::apf::ApfParams {

@@ -10,11 +10,11 @@ use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::OffsetFrame;
 use swarmgear_model::topology::Topology;
 use swarmgear_model::trajectory::{Sample, Trajectory};
+use swarmgear_optimizer::formation::CandidateParams;
 use swarmgear_optimizer::formation::{FormationResult, SolverChoice, evaluate_params, tune_formation};
 use swarmgear_optimizer::placement::HalfSpace;
 use swarmgear_optimizer::run_control::RunControl;
 use swarmgear_optimizer::schedule::{DroneSchedule, DroneTrack, ScheduleMeta};
-use swarmgear_optimizer::formation::CandidateParams;
 
 use super::*;
 
@@ -75,9 +75,15 @@ fn reference_evaluations_are_honoured() {
 fn bad_tuning_fields_are_named() {
     let range = |min, max| Some(v1::Range { min, max });
     let bounds = |omega| v1::FormationBounds { omega_n_rad_s: omega, ..Default::default() };
-    let e = formation_request(&with(v1::FormationTuning { bounds: Some(bounds(range(3.0, 1.0))), ..Default::default() }));
+    let e = formation_request(&with(v1::FormationTuning {
+        bounds: Some(bounds(range(3.0, 1.0))),
+        ..Default::default()
+    }));
     assert_eq!(e.expect_err("empty range").field(), "tuning.bounds.omega_n_rad_s");
-    let e = formation_request(&with(v1::FormationTuning { bounds: Some(bounds(range(0.0, 1.0))), ..Default::default() }));
+    let e = formation_request(&with(v1::FormationTuning {
+        bounds: Some(bounds(range(0.0, 1.0))),
+        ..Default::default()
+    }));
     assert_eq!(e.expect_err("ω_n = 0").field(), "tuning.bounds.omega_n_rad_s.min");
     let budget = v1::Budget { evaluations: Some(3), starts: Some(1), solver: 0 };
     let e = formation_request(&with(v1::FormationTuning { budget: Some(budget), ..Default::default() }));
@@ -100,11 +106,20 @@ fn bad_tuning_fields_are_named() {
         velocity_gain_n_s_m: kv,
         ..Default::default()
     };
-    let e = formation_request(&with(v1::FormationTuning { initial: Some(link(100.0, 0.0)), ..Default::default() }));
+    let e = formation_request(&with(v1::FormationTuning {
+        initial: Some(link(100.0, 0.0)),
+        ..Default::default()
+    }));
     assert_eq!(e.expect_err("ω_n = 10").field(), "tuning.initial.stiffness_n_m");
-    let e = formation_request(&with(v1::FormationTuning { initial: Some(link(4.0, 31.0)), ..Default::default() }));
+    let e = formation_request(&with(v1::FormationTuning {
+        initial: Some(link(4.0, 31.0)),
+        ..Default::default()
+    }));
     assert_eq!(e.expect_err("K_v = 31").field(), "tuning.initial.velocity_gain_n_s_m");
-    let ok = formation_request(&with(v1::FormationTuning { initial: Some(link(4.0, -3.0)), ..Default::default() }));
+    let ok = formation_request(&with(v1::FormationTuning {
+        initial: Some(link(4.0, -3.0)),
+        ..Default::default()
+    }));
     assert_eq!(ok.expect("valid").initial, Some([2.0, -3.0]));
     let both = v1::FormationTuning {
         initial: Some(link(4.0, 0.0)),
@@ -127,7 +142,10 @@ fn bad_tuning_fields_are_named() {
 #[test]
 fn sweeps_default_to_the_requests_topology_and_label_their_candidates() {
     let ring = v1::Topology {
-        kind: Some(v1::topology::Kind::Preset(v1::PresetTopology { preset: v1::TopologyPreset::Ring as i32, followers: 3 })),
+        kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
+            preset: v1::TopologyPreset::Ring as i32,
+            followers: 3,
+        })),
     };
     let chain = v1::Topology {
         kind: Some(v1::topology::Kind::Edges(v1::EdgeList {
@@ -140,11 +158,16 @@ fn sweeps_default_to_the_requests_topology_and_label_their_candidates() {
         controllers: vec![v1::ControllerKind::Impedance as i32, v1::ControllerKind::Apf as i32],
         ..Default::default()
     };
-    let call = formation_request(&with(v1::FormationTuning { sweep: Some(sweep), ..Default::default() })).expect("valid");
-    let names: Vec<_> = call.sweep.as_ref().expect("sweep").candidates.iter().map(|c| c.name.as_str()).collect();
-    assert_eq!(names, ["ring", "edges1", "apf"]);
-    let call = formation_request(&with(v1::FormationTuning { sweep: Some(Default::default()), ..Default::default() }))
+    let call = formation_request(&with(v1::FormationTuning { sweep: Some(sweep), ..Default::default() }))
         .expect("valid");
+    let names: Vec<_> =
+        call.sweep.as_ref().expect("sweep").candidates.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, ["ring", "edges1", "apf"]);
+    let call = formation_request(&with(v1::FormationTuning {
+        sweep: Some(Default::default()),
+        ..Default::default()
+    }))
+    .expect("valid");
     let s = call.sweep.expect("sweep");
     assert_eq!(s.candidates.len(), 1);
     assert_eq!(s.candidates[0].controller, call.request.controller);
@@ -187,7 +210,8 @@ fn full_call() -> FormationCall {
     request.budget = Budget { max_evaluations: 60, starts: 3, reference_evaluations: 5 };
     request.solver = SolverChoice::ParticleSwarm { particles: WIRE_PARTICLES };
     request.drone.noise_std = 0.01;
-    let mut filter = SafetyFilterSettings { d_min: 0.35, barrier_rate: 0.8, ..SafetyFilterSettings::default() };
+    let mut filter =
+        SafetyFilterSettings { d_min: 0.35, barrier_rate: 0.8, ..SafetyFilterSettings::default() };
     for axis in 0..3 {
         let mut n = [0.0; 3];
         n[axis] = 1.0;
@@ -237,11 +261,13 @@ fn a_whole_call_round_trips_through_the_wire() {
 #[test]
 fn a_sweep_round_trips_and_unrepresentable_requests_are_refused() {
     // A leader with yaws, so the base comes back identical.
-    let base = FormationRequest { leader: full_call().request.leader, seed: 4, ..FormationRequest::default() };
+    let base =
+        FormationRequest { leader: full_call().request.leader, seed: 4, ..FormationRequest::default() };
     let sweep = SweepRequest::standard(base.clone()).expect("standard");
     let call = FormationCall { request: base, sweep: Some(sweep), initial: None, ..full_call() };
     let back = formation_request(&formation_call_to_proto(&call).expect("representable")).expect("back");
-    let names: Vec<_> = back.sweep.as_ref().expect("sweep").candidates.iter().map(|c| c.name.clone()).collect();
+    let names: Vec<_> =
+        back.sweep.as_ref().expect("sweep").candidates.iter().map(|c| c.name.clone()).collect();
     assert_eq!(names, ["star", "ring", "tree", "apf"]);
     assert_eq!(back.sweep, call.sweep);
 
@@ -272,7 +298,8 @@ fn a_result_round_trips_through_the_wire() {
     let result: FormationResult = tune_formation(&request, None, RunControl::default()).expect("tunes");
     assert!(result.reference.is_some());
     let baseline =
-        evaluate_params(&request, &CandidateParams::Impedance(ImpedanceParams::paper(-12.0)), None).expect("runs");
+        evaluate_params(&request, &CandidateParams::Impedance(ImpedanceParams::paper(-12.0)), None)
+            .expect("runs");
     let schedule = DroneSchedule {
         period_s: 0.025,
         tracks: vec![DroneTrack {

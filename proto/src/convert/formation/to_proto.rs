@@ -27,10 +27,15 @@ use crate::v1;
 
 /// `request` alone as a wire request: no start point, baseline or sweep, no safety filter, and
 /// the default schedule options (system ids 1..=n, [`DroneLimits::default`]).
-pub fn formation_request_to_proto(request: &FormationRequest) -> Result<v1::TuneFormationRequest, ConvertError> {
+pub fn formation_request_to_proto(
+    request: &FormationRequest,
+) -> Result<v1::TuneFormationRequest, ConvertError> {
     let n = request.offsets.len();
     let system_ids = (1..=n)
-        .map(|i| u8::try_from(i).map_err(|_| ConvertError::unsupported("schedule.system_ids", "more than 255 followers")))
+        .map(|i| {
+            u8::try_from(i)
+                .map_err(|_| ConvertError::unsupported("schedule.system_ids", "more than 255 followers"))
+        })
         .collect::<Result<_, _>>()?;
     formation_call_to_proto(&FormationCall {
         request: request.clone(),
@@ -66,12 +71,15 @@ pub fn formation_call_to_proto(call: &FormationCall) -> Result<v1::TuneFormation
         other => {
             return Err(ConvertError::unsupported(
                 "tuning.budget.solver",
-                format!("{other:?}: the wire carries Nelder–Mead at its default tolerance or {WIRE_PARTICLES} particles"),
+                format!(
+                    "{other:?}: the wire carries Nelder–Mead at its default tolerance or {WIRE_PARTICLES} particles"
+                ),
             ));
         }
     };
     let count = |field: &str, v: usize| {
-        u32::try_from(v).map_err(|_| ConvertError::unsupported(field, format!("{v} does not fit the wire's uint32")))
+        u32::try_from(v)
+            .map_err(|_| ConvertError::unsupported(field, format!("{v} does not fit the wire's uint32")))
     };
     let range = |i: &Interval| Some(v1::Range { min: i.lo, max: i.hi });
     let w = &r.weights;
@@ -166,8 +174,9 @@ pub fn trajectory_to_proto(t: &Trajectory) -> v1::Trajectory {
 /// A preset by name (the server rebuilds the same graph), a custom graph as its edge list.
 pub fn topology_to_proto(t: &Topology) -> v1::Topology {
     let followers = t.followers() as u32;
-    let preset =
-        |p: v1::TopologyPreset| v1::topology::Kind::Preset(v1::PresetTopology { preset: p as i32, followers });
+    let preset = |p: v1::TopologyPreset| {
+        v1::topology::Kind::Preset(v1::PresetTopology { preset: p as i32, followers })
+    };
     let kind = match t.kind() {
         TopologyKind::Star => preset(v1::TopologyPreset::Star),
         TopologyKind::Ring => preset(v1::TopologyPreset::Ring),
@@ -203,7 +212,10 @@ pub fn safety_filter_to_proto(s: &SafetyFilterSettings) -> Result<v1::SafetyFilt
     let f = "swarm.safety_filter";
     let d = SafetyFilterSettings::default();
     let refuse = |what: &str| {
-        Err(ConvertError::unsupported(f, format!("{what} differs from the default and the wire has no field for it")))
+        Err(ConvertError::unsupported(
+            f,
+            format!("{what} differs from the default and the wire has no field for it"),
+        ))
     };
     if s.tracking_margin != d.tracking_margin {
         return refuse("the tracking margin");
