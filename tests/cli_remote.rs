@@ -151,7 +151,9 @@ fn remote_tune_formation_matches_in_process() {
     same_json(&local["parameters"], &remote["parameters"], "parameters");
     same_json(&local["result"], &remote["result"], "result");
     assert!(num(&remote, &["result", "reference", "best", "terms", "total"]) > 0.0, "paper set compared");
-    assert_eq!(num(&remote, &["result", "evaluations"]), 200.0);
+    // Nelder–Mead may converge before the scenario's 200 evaluations.
+    let evaluations = num(&remote, &["result", "evaluations"]);
+    assert!(evaluations > 0.0 && evaluations <= 200.0, "{evaluations} evaluations");
     // Same files, same schedule (built from the same run by the same code).
     let names = |v: &serde_json::Value| -> Vec<String> {
         v["files"]
