@@ -291,3 +291,34 @@ fn bad_requests_are_typed_errors() {
     r.dt = -0.025;
     assert!(matches!(run(&r), OptimizerError::Scenario(_)));
 }
+
+/// A given start point is where start 0 begins (its first evaluation is that point, so the start
+/// can only improve on it), the other starts keep their seeded draws, and a point outside the
+/// bounds is an error, never a clamp.
+#[test]
+fn a_given_start_point_begins_the_first_start() {
+    let request = FormationRequest {
+        budget: Budget { max_evaluations: 24, starts: 2, reference_evaluations: 0 },
+        seed: 5,
+        ..star_request()
+    };
+    let x = [2.5, 6.0];
+    let from = tune_formation_from(&request, x, None, RunControl::default()).unwrap();
+    let mass = 1.9;
+    let at = ImpedanceParams::critically_damped(mass, mass * x[0] * x[0], x[1]).unwrap();
+    let start = evaluate_params(&request, &CandidateParams::Impedance(at), None).unwrap();
+    assert!(
+        from.starts[0].objective <= start.terms.total + 1e-12,
+        "{:?} vs {}",
+        from.starts[0],
+        start.terms.total
+    );
+    let drawn = tune_formation(&request, None, RunControl::default()).unwrap();
+    assert_eq!(from.starts[1], drawn.starts[1], "start 1 keeps its seeded draw");
+    assert_ne!(from.starts[0], drawn.starts[0]);
+
+    for bad in [[9.0, 0.0], [2.0, -31.0], [f64::NAN, 0.0]] {
+        let e = tune_formation_from(&request, bad, None, RunControl::default()).unwrap_err();
+        assert!(matches!(e, OptimizerError::InvalidSetting { .. }), "{bad:?}: {e:?}");
+    }
+}
