@@ -19,15 +19,21 @@ mod swarm;
 mod trajectory;
 
 pub use formation::{
-    FormationCall, drone_limits, drone_schedule_to_proto, formation_progress, formation_request,
-    formation_response, impedance_report_from_proto,
+    BaselineReport, CandidateReport, FormationCall, FormationReply, WIRE_PARTICLES, candidate_name,
+    drone_limits, drone_model_to_proto, drone_schedule_from_proto, drone_schedule_to_proto,
+    formation_call_to_proto, formation_progress, formation_reply_from_proto, formation_request,
+    formation_request_to_proto, formation_response, impedance_report_from_proto, safety_filter_to_proto,
+    sweep_response, topology_to_proto, trajectory_to_proto,
 };
 pub use gait::{
     GaitCall, gait_objective, gait_progress, gait_request, gait_request_to_proto, gait_response,
     gait_result_from_proto, gait_tuning, gait_tuning_to_proto, servo_limits, servo_limits_to_proto,
     servo_schedule_from_proto, servo_schedule_to_proto,
 };
-pub use metrics::{formation_metrics, objective_from_terms, run_info, swarm_trace, termination};
+pub use metrics::{
+    formation_metrics, objective_from_terms, run_info, run_status_from_proto, swarm_metrics_from_proto,
+    swarm_run_from_proto, swarm_trace, termination, terms_from_objective,
+};
 pub use mission::{
     MissionCall, mission_figures_from_proto, mission_metrics, mission_request, mission_request_to_proto,
     swarm_setup_to_proto,

@@ -4,7 +4,7 @@
 
 use swarmgear_model::swarm::OffsetFrame;
 use swarmgear_model::topology::{Topology, TopologyKind};
-use swarmgear_optimizer::formation::{ControllerFamily, Limits, SolverChoice};
+use swarmgear_optimizer::formation::{ControllerFamily, SolverChoice};
 use swarmgear_optimizer::mission::{
     ErrorFigure, FixedFormation, MissionRequest, SwarmFigures, TunedFormation,
 };
@@ -133,20 +133,14 @@ fn rename(e: ConvertError) -> ConvertError {
     }
 }
 
-/// A mission call on the wire (what a remote client sends). The formation stage's reference
-/// search (`budget.reference_evaluations`) is not carried: the server does not run it, and it
-/// does not change the chosen parameters.
+/// A mission call on the wire (what a remote client sends), the formation stage's reference
+/// search and setpoint-limit fractions included.
 pub fn mission_request_to_proto(call: &MissionCall) -> Result<v1::TuneMissionRequest, ConvertError> {
     let r = &call.request;
     let (walk, gait) = gait_tuning_to_proto(&r.gait)?;
     let f = &call.formation;
     if f.seed != r.seed {
         return Err(ConvertError::unsupported("seed", "the formation stage uses the mission's seed"));
-    }
-    if f.limits.accel_fraction != Limits::default().accel_fraction
-        || f.limits.speed_fraction != Limits::default().speed_fraction
-    {
-        return Err(ConvertError::unsupported("formation", "only the default setpoint limits are carried"));
     }
     let solver = match f.solver {
         s if s == SolverChoice::default() => v1::Solver::NelderMead,
@@ -164,7 +158,12 @@ pub fn mission_request_to_proto(call: &MissionCall) -> Result<v1::TuneMissionReq
         bounds: Some(v1::FormationBounds {
             omega_n_rad_s: range(f.bounds.omega_n),
             velocity_gain_n_s_m: range(f.bounds.kv),
+            attraction_gain_1_s: None,
+            apf_v_max_m_s: None,
         }),
+        reference_evaluations: Some(u32::try_from(f.budget.reference_evaluations).unwrap_or(u32::MAX)),
+        accel_limit_fraction: Some(f.limits.accel_fraction),
+        speed_limit_fraction: Some(f.limits.speed_fraction),
         weights: Some(v1::FormationWeights {
             rms_error: Some(w.rms),
             max_error: Some(w.max),

@@ -513,25 +513,8 @@ fn foothold_request_to_proto(r: &FootholdRequest) -> Result<v1::FootholdProblem,
             "the extension margin and solver settings are not on the wire",
         ));
     }
-    if r.robot.leg.limits != RobotGeometry::default().leg.limits {
-        return Err(ConvertError::unsupported("footholds.robot.legs", "joint limits are not on the wire"));
-    }
-    let leg = &r.robot.leg;
     Ok(v1::FootholdProblem {
-        robot: Some(v1::Robot {
-            legs: Some(v1::LegGeometry {
-                shoulder_m: Some(leg.shoulder_m),
-                upper_arm_m: Some(leg.upper_arm_m),
-                forearm_m: Some(leg.forearm_m),
-                wrist_m: Some(leg.wrist_m),
-                mount_radius_m: Some(r.robot.mount_radius_m),
-                mount_yaw_rad: r.robot.mount_yaw_rad.to_vec(),
-                leg_mass_kg: Some(leg.mass_kg()),
-            }),
-            servos: None,
-            servo_ids: Vec::new(),
-            body_mass_kg: Some(r.robot.body_mass_kg),
-        }),
+        robot: Some(super::robot::robot_geometry_to_proto(&r.robot)),
         body: Some(vec3_to_proto(&r.body)),
         body_yaw_rad: r.body_yaw,
         nominal: r.nominal.iter().map(vec3_to_proto).collect(),
@@ -546,43 +529,9 @@ fn foothold_request_to_proto(r: &FootholdRequest) -> Result<v1::FootholdProblem,
 /// servos do not shape the reach regions and are not read here).
 fn robot_geometry(field: &str, r: Option<&v1::Robot>) -> Result<RobotGeometry, ConvertError> {
     let mut g = RobotGeometry::default();
-    let Some(r) = r else { return Ok(g) };
-    if let Some(l) = &r.legs {
-        let lf = path(field, "legs");
-        let leg = &mut g.leg;
-        leg.shoulder_m = positive_or(&path(&lf, "shoulder_m"), l.shoulder_m, leg.shoulder_m)?;
-        leg.upper_arm_m = positive_or(&path(&lf, "upper_arm_m"), l.upper_arm_m, leg.upper_arm_m)?;
-        leg.forearm_m = positive_or(&path(&lf, "forearm_m"), l.forearm_m, leg.forearm_m)?;
-        if let Some(w) = l.wrist_m {
-            if !(w.is_finite() && w >= 0.0) {
-                return Err(ConvertError::invalid(path(&lf, "wrist_m"), format!("must be >= 0, got {w}")));
-            }
-            leg.wrist_m = w;
-        }
-        if let Some(m) = l.leg_mass_kg {
-            // The model splits a leg's mass over its links; keep the split, scale the total.
-            let scale = positive(&path(&lf, "leg_mass_kg"), m)? / leg.mass_kg();
-            leg.shoulder_mass_kg *= scale;
-            leg.upper_arm_mass_kg *= scale;
-            leg.forearm_mass_kg *= scale;
-        }
-        g.mount_radius_m = positive_or(&path(&lf, "mount_radius_m"), l.mount_radius_m, g.mount_radius_m)?;
-        match l.mount_yaw_rad.len() {
-            0 => {}
-            4 => {
-                for (k, &v) in l.mount_yaw_rad.iter().enumerate() {
-                    g.mount_yaw_rad[k] = finite(&format!("{lf}.mount_yaw_rad[{k}]"), v)?;
-                }
-            }
-            n => {
-                return Err(ConvertError::invalid(
-                    path(&lf, "mount_yaw_rad"),
-                    format!("needs 4 values (one per leg) or none, got {n}"),
-                ));
-            }
-        }
+    if let Some(r) = r {
+        super::robot::robot_geometry(field, r, &mut g)?;
     }
-    g.body_mass_kg = positive_or(&path(field, "body_mass_kg"), r.body_mass_kg, g.body_mass_kg)?;
     g.validate().map_err(|e| ConvertError::invalid(field, e))?;
     Ok(g)
 }

@@ -139,6 +139,18 @@ pub fn walk_scenario_to_proto(
 
 /// The robot geometry and servos on the wire (every field explicit; default bus ids).
 pub fn robot_to_proto(r: &RobotGeometry, s: &JointServos) -> v1::Robot {
+    v1::Robot {
+        servos: Some(v1::ServoSet {
+            shoulder: Some(servo_to_proto(&s.alpha)),
+            upper_arm: Some(servo_to_proto(&s.beta)),
+            forearm: Some(servo_to_proto(&s.gamma)),
+        }),
+        ..robot_geometry_to_proto(r)
+    }
+}
+
+/// The robot geometry on the wire, without servos (every geometry field explicit).
+pub fn robot_geometry_to_proto(r: &RobotGeometry) -> v1::Robot {
     let l = &r.leg;
     let range = |a: AngleRange| Some(v1::Range { min: a.min, max: a.max });
     v1::Robot {
@@ -160,11 +172,7 @@ pub fn robot_to_proto(r: &RobotGeometry, s: &JointServos) -> v1::Robot {
                 gamma_rad: range(l.limits.gamma),
             }),
         }),
-        servos: Some(v1::ServoSet {
-            shoulder: Some(servo_to_proto(&s.alpha)),
-            upper_arm: Some(servo_to_proto(&s.beta)),
-            forearm: Some(servo_to_proto(&s.gamma)),
-        }),
+        servos: None,
         servo_ids: Vec::new(),
         body_mass_kg: Some(r.body_mass_kg),
     }
@@ -215,9 +223,13 @@ fn angle_range(field: &str, r: Option<&v1::Range>, default: AngleRange) -> Resul
     Ok(AngleRange::new(lo, hi))
 }
 
-fn robot(field: &str, r: Option<&v1::Robot>, walker: &mut WalkerConfig) -> Result<(), ConvertError> {
-    let Some(r) = r else { return Ok(()) };
-    let geo = &mut walker.robot;
+/// The robot's legs, mounts and body mass from the wire into `geo` (absent fields keep `geo`'s
+/// values; the servos are read by the caller that needs them).
+pub(crate) fn robot_geometry(
+    field: &str,
+    r: &v1::Robot,
+    geo: &mut RobotGeometry,
+) -> Result<(), ConvertError> {
     if let Some(l) = &r.legs {
         let lf = |name: &str| path(&path(field, "legs"), name);
         let d = LegGeometry::default();
@@ -263,6 +275,12 @@ fn robot(field: &str, r: Option<&v1::Robot>, walker: &mut WalkerConfig) -> Resul
         }
     }
     geo.body_mass_kg = positive_opt(&path(field, "body_mass_kg"), r.body_mass_kg, geo.body_mass_kg)?;
+    Ok(())
+}
+
+fn robot(field: &str, r: Option<&v1::Robot>, walker: &mut WalkerConfig) -> Result<(), ConvertError> {
+    let Some(r) = r else { return Ok(()) };
+    robot_geometry(field, r, &mut walker.robot)?;
     if !r.servo_ids.is_empty() && r.servo_ids.iter().copied().ne(1..=12u32) {
         return Err(ConvertError::unsupported(
             path(field, "servo_ids"),

@@ -296,7 +296,8 @@ pub fn tune_mission_job(
         Status::failed_precondition(format!("the tuned formation's drone schedule fails verification: {e}"))
     })?;
     let elapsed = started.elapsed();
-    let formation = convert::formation_response(&formation_request, &formation_result, &drones, elapsed);
+    let formation =
+        convert::formation_response(&formation_request, &formation_result, &drones, None, elapsed);
     let evaluations = result.gait.evaluations + result.formation.evaluations;
     let status = match result.gait.status {
         GaitTuningStatus::Converged if formation_result.status == RunStatus::Converged => {

@@ -154,10 +154,11 @@ fn bound_value(b: &GaitBounds, name: &str, upper: bool) -> f64 {
 }
 
 fn active_bounds(a: &ActiveBounds, b: &GaitBounds) -> Vec<v1::ActiveBound> {
-    let one = |name: &String, side: v1::BoundSide, upper| v1::ActiveBound {
-        variable: name.clone(),
-        side: side as i32,
-        value: bound_value(b, name, upper),
+    // The gait tuner reports which bounds the optimum sits on, not its raw value there, so the
+    // optimum is the bound itself.
+    let one = |name: &String, side: v1::BoundSide, upper| {
+        let value = bound_value(b, name, upper);
+        v1::ActiveBound { variable: name.clone(), side: side as i32, value, optimum: value }
     };
     a.at_min
         .iter()
