@@ -2,6 +2,7 @@
 
 mod cli_remote;
 mod rpc;
+mod rpc_calibrate;
 
 use swarmgear_proto::SERVICE_NAME;
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;

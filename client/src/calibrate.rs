@@ -92,8 +92,13 @@ pub struct DroneModelProvenance {
     pub logs: Vec<String>,
     /// RMS 3-D position error of the model on them, m.
     pub rms_m: f64,
-    /// RMS error of the naive model (drone at its setpoint, clocks aligned), m.
+    /// RMS error of the naive model (drone at its setpoint, at the logs' own timestamps), m.
     pub naive_rms_m: f64,
+    /// RMS error of the naive model at its best clock offset, m (a stricter baseline).
+    pub naive_best_delay_rms_m: f64,
+    /// Setpoint clock offset of the fit, s (≤ 0; not part of the drone model: it belongs to the
+    /// logging pipeline).
+    pub clock_offset_s: f64,
     /// Whether v_max / a_max were constrained by the data (else fallbacks).
     pub v_max_fitted: bool,
     /// See `v_max_fitted`.
@@ -156,6 +161,8 @@ pub fn run_calibrate_drones(args: &CalibrateDronesArgs) -> anyhow::Result<DroneC
                 logs: names.clone(),
                 rms_m: pooled.rms_m,
                 naive_rms_m: pooled.naive.rms_m,
+                naive_best_delay_rms_m: pooled.naive.best_delay_rms_m,
+                clock_offset_s: pooled.clock_offset_s,
                 v_max_fitted: matches!(
                     pooled.v_max,
                     swarmgear_optimizer::calibration::LimitEstimate::Fitted { .. }
@@ -264,8 +271,18 @@ impl DroneCalibrationReport {
             let p = &f.params;
             let _ = writeln!(
                 s,
-                "{name:<46} ω {:6.3} ζ {:5.3} τ {:5.3} s  rms {:6.4} m  naive {:6.4} m (τ {:4.2} s)  ratio {:4.2}",
-                p.omega, p.zeta, p.latency, f.rms_m, f.naive.rms_m, f.naive.delay_s, f.ratio_to_naive
+                "{name:<46} ω {:6.3} ζ {:5.3} τ {:5.3} s  c {:6.3} s  rms {:6.4} m  naive {:6.4} m  ratio {:4.2}  \
+                 best-offset naive {:6.4} m ({:4.2} s)  ratio {:4.2}",
+                p.omega,
+                p.zeta,
+                p.latency,
+                f.clock_offset_s,
+                f.rms_m,
+                f.naive.rms_m,
+                f.ratio_to_naive,
+                f.naive.best_delay_rms_m,
+                f.naive.best_delay_s,
+                f.ratio_to_best_delay_naive
             );
         };
         for d in &self.calibration.per_drone {
@@ -278,12 +295,21 @@ impl DroneCalibrationReport {
             for f in &cv.folds {
                 let _ = writeln!(
                     s,
-                    "held out {:<40} rms {:6.4} m  naive {:6.4} m  ratio {:4.2}",
-                    f.held_out, f.held_out_rms_m, f.naive.rms_m, f.ratio
+                    "held out {:<40} rms {:6.4} m  naive {:6.4} m  ratio {:5.3}  best-offset naive {:6.4} m  ratio {:5.3}",
+                    f.held_out,
+                    f.held_out_rms_m,
+                    f.naive.rms_m,
+                    f.ratio,
+                    f.naive.best_delay_rms_m,
+                    f.ratio_best_delay
                 );
             }
-            let _ =
-                writeln!(s, "cross-validation: worst ratio {:.3}, mean {:.3}", cv.worst_ratio, cv.mean_ratio);
+            let _ = writeln!(
+                s,
+                "cross-validation: worst ratio {:.3}, mean {:.3} (naive without offset); worst {:.3} against the \
+                 best-offset naive",
+                cv.worst_ratio, cv.mean_ratio, cv.worst_ratio_best_delay
+            );
         }
         s
     }

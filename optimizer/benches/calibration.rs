@@ -19,7 +19,7 @@ fn bench(c: &mut Criterion) {
         synthetic_drone_log(&truth, &SyntheticDrone::default(), "bench", "d", 1).expect("synthetic log");
     let settings = DroneFitSettings::default();
     c.bench_function("drone_simulate_rms_60s", |b| {
-        b.iter(|| simulate_rms(std::hint::black_box(&log), &truth, &settings).expect("simulate"))
+        b.iter(|| simulate_rms(std::hint::black_box(&log), &truth, 0.0, &settings).expect("simulate"))
     });
     let mut g = c.benchmark_group("fit");
     g.sample_size(10);

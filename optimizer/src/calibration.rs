@@ -6,9 +6,11 @@
 //! plain data that serialises to JSON/TOML. Reading files is the client's job.
 //!
 //! - [`segment`] finds the steady part of a flight (take-off and landing removed).
-//! - [`drone`] fits ω_d, ζ_d, τ (and v_max/a_max when the data constrains them) by Nelder–Mead on
-//!   the RMS error of the simulated positions, beside the naive "the drone is at its setpoint"
-//!   model; [`drone::cross_validate`] runs leave-one-flight-out validation.
+//! - [`drone`] fits ω_d, ζ_d, the delay (latency τ ≥ 0 or a setpoint clock offset ≤ 0) and v_max/a_max
+//!   when the data constrain them, by Nelder–Mead on the RMS error of the freely simulated
+//!   positions, beside the naive "the drone is at its setpoint" model.
+//! - [`holdout`] predicts flights the fit has not seen: leave-one-flight-out cross-validation and
+//!   explicitly held-out flights.
 //! - [`servo`] fits the servo's rate limit, deadband and latency.
 //!
 //! ## References
@@ -16,13 +18,18 @@
 //! - L. Ljung, *System Identification: Theory for the User*, 2nd ed. (1999), §7 (output-error models).
 
 pub mod drone;
+pub mod holdout;
 pub mod segment;
 pub mod servo;
 pub mod synthetic;
 
 pub use drone::{
-    CrossValidation, DroneCalibration, DroneFit, DroneFitSettings, FoldResult, LimitEstimate, NaiveFit,
-    NamedDroneFit, calibrate_drones, cross_validate, fit_drones, naive_error, simulate_rms,
+    DroneCalibration, DroneFit, DroneFitSettings, LimitEstimate, NaiveFit, NamedDroneFit, calibrate_drones,
+    fit_drones, naive_error, simulate_rms,
+};
+pub use holdout::{
+    CrossValidation, DroneNameFit, FoldResult, HeldOutLog, HoldoutCalibration, calibrate_holdout,
+    cross_validate,
 };
 pub use segment::{Segment, SegmentSettings, segment_steady};
 pub use servo::{ServoCalibration, ServoFit, ServoFitSettings, calibrate_servos, fit_servo};
@@ -98,6 +105,12 @@ pub enum CalibrationError {
     /// The optimiser failed.
     #[error("optimiser failed: {0}")]
     Optimiser(String),
+    /// A held-out flight is not the flight of any log.
+    #[error("held-out flight {flight:?} is not the flight of any log")]
+    UnknownFlight { flight: String },
+    /// The caller cancelled the fit.
+    #[error("the calibration was cancelled")]
+    Cancelled,
 }
 
 impl Track {
@@ -196,12 +209,14 @@ fn check_setting(
 }
 
 /// Minimise `cost` with argmin's Nelder–Mead from `x0` with initial simplex steps `steps`;
-/// returns the best point, its cost and the iterations used.
+/// returns the best point, its cost and the iterations used. `cancel` is polled before every
+/// evaluation.
 fn nelder_mead<F>(
     cost: F,
     x0: &[f64],
     steps: &[f64],
     max_iters: u64,
+    cancel: Option<&crate::run_control::CancelToken>,
 ) -> Result<(Vec<f64>, f64, u64), CalibrationError>
 where
     F: Fn(&[f64]) -> f64,
@@ -209,13 +224,20 @@ where
     use argmin::core::{CostFunction, Error, Executor, State};
     use argmin::solver::neldermead::NelderMead;
 
-    struct Problem<F>(F);
-    impl<F: Fn(&[f64]) -> f64> CostFunction for Problem<F> {
+    struct Problem<'a, F>(F, Option<&'a crate::run_control::CancelToken>);
+    impl<F: Fn(&[f64]) -> f64> CostFunction for Problem<'_, F> {
         type Param = Vec<f64>;
         type Output = f64;
         fn cost(&self, p: &Self::Param) -> Result<f64, Error> {
+            if self.1.is_some_and(|c| c.is_cancelled()) {
+                return Err(Error::msg("cancelled"));
+            }
             Ok((self.0)(p))
         }
+    }
+    let cancelled = || cancel.is_some_and(|c| c.is_cancelled());
+    if cancelled() {
+        return Err(CalibrationError::Cancelled);
     }
 
     let mut simplex = vec![x0.to_vec()];
@@ -227,10 +249,10 @@ where
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(1e-10)
         .map_err(|e| CalibrationError::Optimiser(e.to_string()))?;
-    let res = Executor::new(Problem(cost), solver)
+    let res = Executor::new(Problem(cost, cancel), solver)
         .configure(|s| s.max_iters(max_iters))
         .run()
-        .map_err(|e| CalibrationError::Optimiser(e.to_string()))?;
+        .map_err(|e| if cancelled() { CalibrationError::Cancelled } else { CalibrationError::Optimiser(e.to_string()) })?;
     let state = res.state();
     let best = state.get_best_param().cloned().unwrap_or_else(|| x0.to_vec());
     Ok((best, state.get_best_cost(), state.get_iter()))
@@ -266,7 +288,7 @@ mod tests {
     #[test]
     fn nelder_mead_finds_a_quadratic_minimum() {
         let (x, c, _) =
-            nelder_mead(|p| (p[0] - 1.5).powi(2) + 3.0 * (p[1] + 0.5).powi(2), &[0.0, 0.0], &[0.5, 0.5], 500)
+            nelder_mead(|p| (p[0] - 1.5).powi(2) + 3.0 * (p[1] + 0.5).powi(2), &[0.0, 0.0], &[0.5, 0.5], 500, None)
                 .unwrap();
         assert!((x[0] - 1.5).abs() < 1e-4 && (x[1] + 0.5).abs() < 1e-4 && c < 1e-8, "{x:?} {c}");
     }

@@ -9,11 +9,16 @@
 //! clients that print and compare them. Absent optional fields take the defaults documented in the
 //! proto file; protobuf types never leave this layer.
 
+mod calibration;
 mod formation;
 mod metrics;
 mod swarm;
 mod trajectory;
 
+pub use calibration::{
+    CalibrationCall, calibration_request, calibration_response, drone_fit_to_proto, drone_model_to_proto,
+    flight_log, flight_log_to_proto, holdout_to_proto,
+};
 pub use formation::{
     FormationCall, drone_limits, drone_schedule_to_proto, formation_progress, formation_request,
     formation_response, impedance_report_from_proto,

@@ -2,8 +2,10 @@
 //! where the call is a tuning job, convert, run the domain code on the blocking pool (with the
 //! call's cancellation wired into the optimizer) and convert back.
 
+mod calibrate;
 mod runs;
 
+pub use calibrate::{calibrate_drones_job, calibration_status};
 pub use runs::{simulate_swarm, tune_formation_job};
 
 use swarmgear_proto::convert::{self, ConvertError};
@@ -178,6 +180,10 @@ impl TuningService for Tuner {
         request: Request<CalibrateDronesRequest>,
     ) -> Result<Response<CalibrateDronesResponse>, Status> {
         validate::calibrate_drones(request.get_ref(), &self.limits)?;
-        Err(not_served("CalibrateDrones", "this call"))
+        let permit = self.jobs.try_acquire()?;
+        let ctx = self.jobs.context(&request);
+        let call = convert::calibration_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let reply = run_blocking(ctx, Some(permit), move |token| calibrate_drones_job(&call, token)).await?;
+        Ok(Response::new(reply))
     }
 }

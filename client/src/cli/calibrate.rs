@@ -35,6 +35,10 @@ pub struct DronesArgs {
     /// Leave-one-flight-out cross-validation (needs at least two flights).
     #[arg(long)]
     pub cross_validate: bool,
+    /// Largest setpoint clock offset searched, s (the fitted delay may go down to −S; 0 keeps
+    /// the fit causal). Default 0.
+    #[arg(long = "max-clock-offset", value_name = "S")]
+    pub max_clock_offset: Option<f64>,
 }
 
 /// `calibrate servos` options.
@@ -68,12 +72,16 @@ pub fn run(target: &CalibrateTarget, rep: Reporter) -> Result<(), CliError> {
                     "calibrate drones needs --dataset DIR or --telemetry FILE".into(),
                 ));
             }
+            let mut settings = swarmgear_optimizer::calibration::DroneFitSettings::default();
+            if let Some(c) = a.max_clock_offset {
+                settings.max_clock_offset_s = c;
+            }
             let report = run_calibrate_drones(&CalibrateDronesArgs {
                 dataset: a.dataset.clone(),
                 telemetry: a.telemetry.clone(),
                 output: a.model_out.clone(),
                 cross_validate: a.cross_validate,
-                settings: Default::default(),
+                settings,
             })
             .map_err(bad)?;
             if rep.json {

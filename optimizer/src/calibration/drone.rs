@@ -6,21 +6,45 @@
 //! the fit is of exactly the simulator the tuner runs — is started at rest at the first measured
 //! position of the segment and driven by the logged setpoints, held between samples (zero-order
 //! hold), on a grid of `sim_dt`. The setpoint pushed for a grid step is the one in force at the
-//! step's midpoint, so the grid adds no mean delay of its own and the fitted τ is the drone's. The
-//! simulated position, interpolated to each measurement time after the first `warmup_s` (where the
-//! unknown initial velocity and the latency buffer still matter), is compared with the measurement;
-//! the cost is the RMS 3-D position error, pooled over all logs of the fit.
+//! step's midpoint, so the grid adds no mean delay of its own. The simulated position, interpolated
+//! to each measurement time after the first `warmup_s` (where the unknown initial velocity and the
+//! latency buffer still matter), is compared with the measurement; the cost is the RMS 3-D position
+//! error, pooled over all logs of the fit. The simulation runs free over the whole segment: it is
+//! never reset to the measurements, so the score is a prediction, not a one-step fit.
 //!
-//! Nelder–Mead (argmin) minimises it over (ln ω_d, ln ζ_d, τ) with the limits off, restarting once
-//! from its best point. The limits are then tried: a second search over all five parameters starts
-//! with v_max and a_max just below the peak speed and acceleration the linear fit demands. A limit is
-//! reported as fitted only if the five-parameter fit lowers the RMS by at least
-//! `limit_min_improvement` (relative) and `limit_min_improvement_m` (absolute), and the limit is below the linear fit's peak demand (it
-//! saturates somewhere); otherwise the data do not constrain it, the report says so with the peak
-//! demand (a lower bound for the limit), and the model gets the larger of that peak and the prior.
+//! # Delay: latency and setpoint clock offset
 //!
-//! The naive model "the drone is at its setpoint" is scored on the same samples, after aligning the
-//! clocks: the setpoint track shifted by the delay (searched on a grid) that minimises its RMS.
+//! The only delay the data identify is the total one, d, between a setpoint's logged time and the
+//! drone's reaction to it. A drone's latency τ cannot be negative, but the logs' clocks can be off:
+//! a setpoint logged after it was sent makes the drone seem to react before its logged time. The
+//! search therefore runs over d ∈ [−`max_clock_offset_s`, `max_latency_s`] and splits it as
+//! τ = max(d, 0) (a property of the drone, it goes into the model) and a setpoint clock offset
+//! c = min(d, 0) (a property of the log, reported beside the model and applied when the same
+//! logging pipeline is predicted, never put into the simulator). A negative c is realised by
+//! comparing each measurement at t with the simulation at t − c.
+//!
+//! The offset is off by default (`max_clock_offset_s` = 0). On the SwarmTouch flights it does not
+//! settle at a plausible clock error: with a bound of 0.3 s the pooled fit sits on the bound with
+//! ω_d ≈ 1.7 rad/s, with 1 s at c ≈ −0.83 s and ω_d ≈ 1.0 rad/s — a slower, look-ahead smoother of the
+//! setpoints that predicts better but is no drone model. The data's real structure is per axis
+//! (y lags its setpoint about 0.2 s more than x in every log), which SPEC §4's one ω_d, ζ_d cannot
+//! express.
+//!
+//! Nelder–Mead (argmin) minimises the cost over (ln ω_d, ln ζ_d, d) with the limits off, restarting
+//! once from its best point. The limits are then tried: a second search over all five parameters
+//! starts with v_max and a_max just below the peak speed and acceleration the linear fit demands. A
+//! limit is reported as fitted only if the five-parameter fit lowers the RMS by at least
+//! `limit_min_improvement` (relative) and `limit_min_improvement_m` (absolute), and the limit is
+//! below the linear fit's peak demand (it saturates somewhere); otherwise the data do not constrain
+//! it, the report says so with the peak demand (a lower bound for the limit), and the model gets the
+//! larger of that peak and the prior.
+//!
+//! # Baseline
+//!
+//! The naive model "the drone is at its setpoint" is scored on the same samples at the log's own
+//! timestamps (no clock offset): that is the baseline of the ratios. As a stricter second baseline
+//! the same model is also scored with the setpoint track shifted by the delay (searched on a grid)
+//! that minimises its RMS — a delay that the naive model can only get from the data it is scored on.
 //!
 //! ## References
 //! - L. Ljung, *System Identification: Theory for the User*, 2nd ed. (1999), §7.3 (output-error
@@ -33,6 +57,7 @@ use swarmgear_model::drone::{DroneFleet, DroneParams};
 
 use super::segment::{Segment, SegmentSettings, segment_steady};
 use super::{CalibrationError, DroneLog, check_setting, nelder_mead};
+use crate::run_control::CancelToken;
 
 /// How drone models are fitted (plain data).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -49,6 +74,11 @@ pub struct DroneFitSettings {
     pub initial: DroneParams,
     /// Largest latency searched, s (> 0). Default 0.5.
     pub max_latency_s: f64,
+    /// Largest setpoint clock offset searched, s (in [0, 5]; the offset is searched in
+    /// [−max_clock_offset_s, 0]). Default 0: the fit stays causal, so the fitted model is exactly
+    /// what the simulator runs. On the SwarmTouch flights a free offset does not settle at a clock
+    /// error but runs to its bound, trading bandwidth for look-ahead (see the module docs).
+    pub max_clock_offset_s: f64,
     /// Try to fit v_max and a_max. Default true.
     pub fit_limits: bool,
     /// Relative RMS improvement a limit must bring to count as constrained by the data. Default 0.01.
@@ -58,9 +88,9 @@ pub struct DroneFitSettings {
     pub limit_min_improvement_m: f64,
     /// Nelder–Mead iterations per search (≥ 10). Default 300.
     pub max_iters: u64,
-    /// Largest clock offset tried for the naive model, s (≥ 0). Default 1.0.
+    /// Largest clock offset tried for the best-offset naive model, s (≥ 0). Default 1.0.
     pub naive_max_delay_s: f64,
-    /// Clock-offset grid step for the naive model, s (> 0). Default 0.005.
+    /// Clock-offset grid step for the best-offset naive model, s (> 0). Default 0.005.
     pub naive_delay_step_s: f64,
 }
 
@@ -75,15 +105,15 @@ pub enum LimitEstimate {
     NotConstrained { peak_demand: f64 },
 }
 
-/// The naive model's error: "the drone is at its setpoint", clocks aligned.
+/// The naive model's error: "the drone is at its setpoint".
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NaiveFit {
-    /// The clock offset that minimises the naive RMS, s.
-    pub delay_s: f64,
-    /// RMS 3-D position error at that offset, m.
+    /// RMS 3-D position error at the log's own timestamps (no clock offset), m: the baseline.
     pub rms_m: f64,
-    /// RMS 3-D position error without the offset, m.
-    pub rms_unaligned_m: f64,
+    /// The clock offset that minimises the naive RMS on the scored data itself, s.
+    pub best_delay_s: f64,
+    /// RMS 3-D position error at that offset, m (the stricter baseline).
+    pub best_delay_rms_m: f64,
 }
 
 /// One fitted drone model (per drone or pooled) and how well it explains its logs.
@@ -92,6 +122,9 @@ pub struct DroneFit {
     /// The fitted model; `noise_std` is the residual per-axis RMS (what the model leaves
     /// unexplained), the limits are fitted or fallbacks (see `v_max`, `a_max`).
     pub params: DroneParams,
+    /// Setpoint clock offset, s (≤ 0): the part of the fitted delay below zero, which belongs to
+    /// the logs' clocks rather than the drone (see the module docs). Total delay = latency + this.
+    pub clock_offset_s: f64,
     /// RMS 3-D position error of the fitted model, m.
     pub rms_m: f64,
     /// RMS error per axis (x, y, z), m.
@@ -100,8 +133,10 @@ pub struct DroneFit {
     pub linear_rms_m: f64,
     /// The naive model on the same samples.
     pub naive: NaiveFit,
-    /// `rms_m / naive.rms_m`.
+    /// `rms_m / naive.rms_m` (against the naive model without clock offset).
     pub ratio_to_naive: f64,
+    /// `rms_m / naive.best_delay_rms_m` (against the naive model at its best clock offset).
+    pub ratio_to_best_delay_naive: f64,
     /// Speed limit estimate.
     pub v_max: LimitEstimate,
     /// Acceleration limit estimate.
@@ -112,6 +147,11 @@ pub struct DroneFit {
     pub duration_s: f64,
     /// Nelder–Mead iterations used (all searches).
     pub iterations: u64,
+    /// Cost evaluations (simulations of every log of the fit) used, all searches.
+    pub evaluations: u64,
+    /// Whether a final search (the restart, or the limits search) stopped on `max_iters` rather
+    /// than converging (the first, coarse search is always restarted, so its limit does not count).
+    pub budget_exhausted: bool,
 }
 
 /// A fit with the name of its log (`flight/drone`).
@@ -125,32 +165,6 @@ pub struct NamedDroneFit {
     pub fit: DroneFit,
 }
 
-/// One leave-one-flight-out fold.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct FoldResult {
-    /// The held-out flight.
-    pub held_out: String,
-    /// Model fitted on all other flights.
-    pub params: DroneParams,
-    /// RMS 3-D position error of that model on the held-out flight, m.
-    pub held_out_rms_m: f64,
-    /// The naive model on the held-out flight (clocks aligned on that flight).
-    pub naive: NaiveFit,
-    /// `held_out_rms_m / naive.rms_m`.
-    pub ratio: f64,
-}
-
-/// Leave-one-flight-out cross-validation.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct CrossValidation {
-    /// One fold per flight.
-    pub folds: Vec<FoldResult>,
-    /// Largest held-out ratio to naive.
-    pub worst_ratio: f64,
-    /// Mean held-out ratio to naive.
-    pub mean_ratio: f64,
-}
-
 /// Everything a drone calibration reports.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DroneCalibration {
@@ -159,7 +173,7 @@ pub struct DroneCalibration {
     /// One fit over all logs: the model to use.
     pub pooled: DroneFit,
     /// Leave-one-flight-out validation, when asked for and there are ≥ 2 flights.
-    pub cross_validation: Option<CrossValidation>,
+    pub cross_validation: Option<super::CrossValidation>,
 }
 
 impl Default for DroneFitSettings {
@@ -178,6 +192,7 @@ impl Default for DroneFitSettings {
                 substeps: 1,
             },
             max_latency_s: 0.5,
+            max_clock_offset_s: 0.0,
             fit_limits: true,
             limit_min_improvement: 0.01,
             limit_min_improvement_m: 0.0005,
@@ -196,6 +211,12 @@ impl DroneFitSettings {
         check_setting("sim_dt", self.sim_dt, self.sim_dt > 0.0 && self.sim_dt <= 0.05, "in (0, 0.05]")?;
         check_setting("warmup_s", self.warmup_s, self.warmup_s >= 0.0, ">= 0")?;
         check_setting("max_latency_s", self.max_latency_s, self.max_latency_s > 0.0, "> 0")?;
+        check_setting(
+            "max_clock_offset_s",
+            self.max_clock_offset_s,
+            (0.0..=5.0).contains(&self.max_clock_offset_s),
+            "in [0, 5]",
+        )?;
         check_setting(
             "initial.latency",
             self.initial.latency,
@@ -223,47 +244,37 @@ impl DroneFitSettings {
 
 /// Fit one model to all `logs` together (one log: a per-drone fit).
 pub fn fit_drones(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<DroneFit, CalibrationError> {
-    settings.validate()?;
-    if logs.is_empty() {
-        return Err(CalibrationError::NoLogs { what: "drone" });
-    }
-    let prepared = logs.iter().map(|l| Prepared::new(l, settings)).collect::<Result<Vec<_>, _>>()?;
-    fit_prepared(&prepared, settings)
+    let prepared = prepare(logs, settings)?;
+    fit_prepared(&prepared, settings, None)
 }
 
-/// RMS 3-D position error of `params` on the steady segment of `log` (after the warm-up), m.
+/// RMS 3-D position error of `params` (with setpoint clock offset `clock_offset_s` ≤ 0) on the
+/// steady segment of `log` (after the warm-up), m.
 pub fn simulate_rms(
     log: &DroneLog,
     params: &DroneParams,
+    clock_offset_s: f64,
     settings: &DroneFitSettings,
 ) -> Result<f64, CalibrationError> {
     settings.validate()?;
     params.validate().map_err(|e| CalibrationError::Simulation(e.to_string()))?;
+    check_setting(
+        "clock_offset_s",
+        clock_offset_s,
+        (-settings.max_clock_offset_s..=0.0).contains(&clock_offset_s),
+        "in [-max_clock_offset_s, 0]",
+    )?;
     let p = Prepared::new(log, settings)?;
     let s = p
-        .simulate(params)
+        .simulate(params, -clock_offset_s)
         .ok_or_else(|| CalibrationError::Simulation(format!("{}: model rejected", p.name)))?;
     Ok(s.rms())
 }
 
-/// The naive model's error on `logs` pooled (clock offset shared by all logs).
+/// The naive model's error on `logs` pooled (best clock offset shared by all logs).
 pub fn naive_error(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<NaiveFit, CalibrationError> {
-    settings.validate()?;
-    if logs.is_empty() {
-        return Err(CalibrationError::NoLogs { what: "drone" });
-    }
-    let prepared = logs.iter().map(|l| Prepared::new(l, settings)).collect::<Result<Vec<_>, _>>()?;
+    let prepared = prepare(logs, settings)?;
     Ok(naive_prepared(&prepared, settings))
-}
-
-/// Leave-one-flight-out: for each flight, fit on the others and score on it.
-pub fn cross_validate(
-    logs: &[DroneLog],
-    settings: &DroneFitSettings,
-) -> Result<CrossValidation, CalibrationError> {
-    settings.validate()?;
-    let prepared = logs.iter().map(|l| Prepared::new(l, settings)).collect::<Result<Vec<_>, _>>()?;
-    cross_validate_prepared(&prepared, settings)
 }
 
 /// Per-drone fits, the pooled fit and (when `with_cross_validation` and ≥ 2 flights) the
@@ -273,22 +284,18 @@ pub fn calibrate_drones(
     settings: &DroneFitSettings,
     with_cross_validation: bool,
 ) -> Result<DroneCalibration, CalibrationError> {
-    settings.validate()?;
-    if logs.is_empty() {
-        return Err(CalibrationError::NoLogs { what: "drone" });
-    }
-    let prepared = logs.iter().map(|l| Prepared::new(l, settings)).collect::<Result<Vec<_>, _>>()?;
+    let prepared = prepare(logs, settings)?;
     let per_drone = prepared
         .par_iter()
         .map(|p| {
-            let fit = fit_prepared(std::slice::from_ref(p), settings)?;
+            let fit = fit_prepared(std::slice::from_ref(p), settings, None)?;
             Ok(NamedDroneFit { name: p.name.clone(), segment: p.segment, fit })
         })
         .collect::<Result<Vec<_>, CalibrationError>>()?;
-    let pooled = fit_prepared(&prepared, settings)?;
-    let flights = flight_names(&prepared).len();
+    let pooled = fit_prepared(&prepared, settings, None)?;
+    let flights = super::holdout::flight_names(&prepared).len();
     let cross_validation = if with_cross_validation && flights >= 2 {
-        Some(cross_validate_prepared(&prepared, settings)?)
+        Some(super::holdout::cross_validate_prepared(&prepared, settings)?)
     } else {
         None
     };
@@ -297,16 +304,18 @@ pub fn calibrate_drones(
 
 /// A log ready for repeated simulation: grid setpoints and the scored measurements.
 #[derive(Debug, Clone)]
-struct Prepared {
-    name: String,
-    flight: String,
-    segment: Segment,
+pub(super) struct Prepared {
+    pub(super) name: String,
+    pub(super) flight: String,
+    pub(super) drone: String,
+    pub(super) segment: Segment,
     dt: f64,
     start: Vec3,
-    /// Setpoint pushed at each grid step.
+    /// Setpoint pushed at each grid step (the grid runs `max_clock_offset_s` past the segment so
+    /// that a shifted measurement time still falls on it).
     cmd: Vec<Vec3>,
-    /// Scored measurements: grid interval index, fraction within it, position.
-    obs: Vec<(usize, f64, [f64; 3])>,
+    /// Scored measurements: time since the segment start, s, and position.
+    obs: Vec<(f64, [f64; 3])>,
     /// Setpoint track (for the naive model) and scored measurement times.
     setpoints: super::Track,
     obs_t: Vec<f64>,
@@ -314,12 +323,21 @@ struct Prepared {
 
 /// Sums of one simulation.
 #[derive(Debug, Clone, Copy, Default)]
-struct SimSums {
+pub(super) struct SimSums {
     sse: f64,
     sse_axis: [f64; 3],
-    n: usize,
+    pub(super) n: usize,
     peak_speed: f64,
     peak_accel: f64,
+}
+
+/// Validate the settings and prepare every log.
+pub(super) fn prepare(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<Vec<Prepared>, CalibrationError> {
+    settings.validate()?;
+    if logs.is_empty() {
+        return Err(CalibrationError::NoLogs { what: "drone" });
+    }
+    logs.iter().map(|l| Prepared::new(l, settings)).collect()
 }
 
 impl Prepared {
@@ -327,7 +345,7 @@ impl Prepared {
         let segment = segment_steady(log, &settings.segment)?;
         let h = settings.sim_dt;
         let t0 = segment.t_start;
-        let steps = ((segment.t_end - t0) / h).floor() as usize + 1;
+        let steps = ((segment.t_end - t0 + settings.max_clock_offset_s) / h).floor() as usize + 1;
         let sp = &log.setpoints;
         let cmd = (0..steps)
             .map(|j| {
@@ -342,9 +360,7 @@ impl Prepared {
             if t < t0 + settings.warmup_s || t > segment.t_end {
                 continue;
             }
-            let x = (t - t0) / h;
-            let j = (x.floor() as usize).min(steps - 1);
-            obs.push((j, x - j as f64, p));
+            obs.push((t - t0, p));
             obs_t.push(t);
         }
         if obs.len() < 10 {
@@ -358,6 +374,7 @@ impl Prepared {
         Ok(Self {
             name: log.name(),
             flight: log.flight.clone(),
+            drone: log.drone.clone(),
             segment,
             dt: h,
             start: Vec3::new(s[0], s[1], s[2]),
@@ -368,23 +385,29 @@ impl Prepared {
         })
     }
 
-    /// Simulate `params` over the segment; `None` if the model rejects them.
-    fn simulate(&self, params: &DroneParams) -> Option<SimSums> {
+    /// Simulate `params` over the segment, comparing the measurement at t with the simulation at
+    /// t + `lead` (lead = −clock offset ≥ 0); `None` if the model rejects the parameters.
+    pub(super) fn simulate(&self, params: &DroneParams, lead: f64) -> Option<SimSums> {
         let mut fleet = DroneFleet::new(params, self.dt, &[self.start]).ok()?;
         let mut sums = SimSums::default();
         let (mut prev, mut prev_v) = (self.start, Vec3::zeros());
         let mut k = 0;
         let inv_h = 1.0 / self.dt;
+        let last = self.cmd.len() - 1;
         for (j, c) in self.cmd.iter().enumerate() {
             fleet.step(std::slice::from_ref(c)).ok()?;
             let cur = fleet.position(0);
             let v = fleet.velocity(0);
             sums.peak_speed = sums.peak_speed.max(v.norm());
             sums.peak_accel = sums.peak_accel.max((v - prev_v).norm() * inv_h);
-            while let Some(&(oj, f, m)) = self.obs.get(k) {
+            // Measurements whose (shifted) time falls in this step's interval [j h, (j + 1) h].
+            while let Some(&(tr, m)) = self.obs.get(k) {
+                let x = (tr + lead) * inv_h;
+                let oj = (x.floor() as usize).min(last);
                 if oj != j {
                     break;
                 }
+                let f = x - j as f64;
                 let mut e2 = 0.0;
                 for ax in 0..3 {
                     let e = prev[ax] + f * (cur[ax] - prev[ax]) - m[ax];
@@ -401,12 +424,13 @@ impl Prepared {
         Some(sums)
     }
 
-    /// Naive sums at clock offset `delay`: measurement compared with the setpoint in force at t − delay.
+    /// Naive squared-error sum at clock offset `delay`: each measurement against the setpoint in
+    /// force at t − delay.
     fn naive_sse(&self, delay: f64) -> f64 {
         self.obs
             .iter()
             .zip(&self.obs_t)
-            .map(|(&(_, _, m), &t)| {
+            .map(|(&(_, m), &t)| {
                 let s = self.setpoints.p[self.setpoints.index_at(t - delay)];
                 (0..3).map(|a| (s[a] - m[a]).powi(2)).sum::<f64>()
             })
@@ -426,26 +450,33 @@ impl SimSums {
         self
     }
 
-    fn rms(&self) -> f64 {
+    pub(super) fn rms(&self) -> f64 {
         (self.sse / self.n.max(1) as f64).sqrt()
     }
 }
 
-/// Pooled simulation of all logs; `None` if the model rejects the parameters.
-fn simulate_all(logs: &[Prepared], params: &DroneParams) -> Option<SimSums> {
-    logs.par_iter().map(|l| l.simulate(params)).reduce(|| Some(SimSums::default()), |a, b| Some(a?.add(b?)))
+/// Pooled simulation of all logs; `None` if the model rejects the parameters. The logs run in
+/// parallel but are summed in order, so the result does not depend on the thread count (a server
+/// and an in-process fit agree to the last bit).
+pub(super) fn simulate_all(logs: &[Prepared], params: &DroneParams, lead: f64) -> Option<SimSums> {
+    if let [one] = logs {
+        return one.simulate(params, lead);
+    }
+    let sums: Vec<SimSums> = logs.par_iter().map(|l| l.simulate(params, lead)).collect::<Option<_>>()?;
+    Some(sums.into_iter().fold(SimSums::default(), SimSums::add))
 }
 
-/// Decode a search vector: [ln ω, ln ζ, τ, (ln v_max, ln a_max)]; `None` outside the search box.
-fn decode(x: &[f64], base: &DroneParams, max_latency: f64) -> Option<DroneParams> {
-    let (omega, zeta, latency) = (x[0].exp(), x[1].exp(), x[2]);
+/// Decode a search vector [ln ω, ln ζ, d, (ln v_max, ln a_max)] into the model and the lead
+/// (−clock offset); `None` outside the search box.
+fn decode(x: &[f64], base: &DroneParams, settings: &DroneFitSettings) -> Option<(DroneParams, f64)> {
+    let (omega, zeta, delay) = (x[0].exp(), x[1].exp(), x[2]);
     let ok = (0.1..=100.0).contains(&omega)
         && (0.01..=10.0).contains(&zeta)
-        && (0.0..=max_latency).contains(&latency);
+        && (-settings.max_clock_offset_s..=settings.max_latency_s).contains(&delay);
     if !ok {
         return None;
     }
-    let mut p = DroneParams { omega, zeta, latency, noise_std: 0.0, ..*base };
+    let mut p = DroneParams { omega, zeta, latency: delay.max(0.0), noise_std: 0.0, ..*base };
     if x.len() == 5 {
         p.v_max = x[3].exp();
         p.a_max = x[4].exp();
@@ -453,27 +484,36 @@ fn decode(x: &[f64], base: &DroneParams, max_latency: f64) -> Option<DroneParams
             return None;
         }
     }
-    Some(p)
+    Some((p, (-delay).max(0.0)))
 }
 
-fn fit_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Result<DroneFit, CalibrationError> {
+/// Fit one model to `logs`; stops with [`CalibrationError::Cancelled`] when `cancel` fires.
+pub(super) fn fit_prepared(
+    logs: &[Prepared],
+    settings: &DroneFitSettings,
+    cancel: Option<&CancelToken>,
+) -> Result<DroneFit, CalibrationError> {
     let init = settings.initial;
     // Limits far above anything a flight demands: the linear model.
     let unlimited = DroneParams { v_max: 1e6, a_max: 1e9, ..init };
+    let evaluations = std::cell::Cell::new(0_u64);
     let cost = |x: &[f64]| {
-        decode(x, &unlimited, settings.max_latency_s)
-            .and_then(|p| simulate_all(logs, &p))
+        evaluations.set(evaluations.get() + 1);
+        decode(x, &unlimited, settings)
+            .and_then(|(p, lead)| simulate_all(logs, &p, lead))
             .map_or(f64::INFINITY, |s| s.rms())
     };
     let x0 = [init.omega.ln(), init.zeta.ln(), init.latency];
-    let mut iterations = 0;
-    let (x, _, it) = nelder_mead(cost, &x0, &[0.3, 0.3, 0.03], settings.max_iters)?;
+    let (mut iterations, mut budget_exhausted) = (0, false);
+    let (x, _, it) = nelder_mead(cost, &x0, &[0.3, 0.3, 0.03], settings.max_iters, cancel)?;
     iterations += it;
-    let (x, _, it) = nelder_mead(cost, &x, &[0.05, 0.05, 0.005], settings.max_iters)?;
+    let (x, _, it) = nelder_mead(cost, &x, &[0.05, 0.05, 0.005], settings.max_iters, cancel)?;
     iterations += it;
-    let linear = decode(&x, &unlimited, settings.max_latency_s)
+    budget_exhausted |= it >= settings.max_iters;
+    let (linear, lin_lead) = decode(&x, &unlimited, settings)
         .ok_or_else(|| CalibrationError::Optimiser("linear fit left the search box".into()))?;
-    let lin = simulate_all(logs, &linear).ok_or_else(|| CalibrationError::Simulation("linear fit".into()))?;
+    let lin = simulate_all(logs, &linear, lin_lead)
+        .ok_or_else(|| CalibrationError::Simulation("linear fit".into()))?;
     let linear_rms = lin.rms();
 
     let mut v_max = LimitEstimate::NotConstrained { peak_demand: lin.peak_speed };
@@ -483,15 +523,19 @@ fn fit_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Result<DroneF
         a_max: init.a_max.max(lin.peak_accel),
         ..linear
     };
+    let mut lead = lin_lead;
     if settings.fit_limits && lin.peak_speed > 0.0 && lin.peak_accel > 0.0 {
         let x5 = [x[0], x[1], x[2], (0.9 * lin.peak_speed).ln(), (0.9 * lin.peak_accel).ln()];
-        let (y, rms5, it) = nelder_mead(cost, &x5, &[0.05, 0.05, 0.005, 0.2, 0.2], settings.max_iters)?;
+        let (y, rms5, it) =
+            nelder_mead(cost, &x5, &[0.05, 0.05, 0.005, 0.2, 0.2], settings.max_iters, cancel)?;
         iterations += it;
+        budget_exhausted |= it >= settings.max_iters;
         if rms5 <= linear_rms * (1.0 - settings.limit_min_improvement)
             && rms5 <= linear_rms - settings.limit_min_improvement_m
-            && let Some(p5) = decode(&y, &unlimited, settings.max_latency_s)
+            && let Some((p5, lead5)) = decode(&y, &unlimited, settings)
         {
             params = DroneParams { omega: p5.omega, zeta: p5.zeta, latency: p5.latency, ..params };
+            lead = lead5;
             if p5.v_max < lin.peak_speed {
                 v_max = LimitEstimate::Fitted { value: p5.v_max };
                 params.v_max = p5.v_max;
@@ -502,76 +546,44 @@ fn fit_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> Result<DroneF
             }
         }
     }
-    let fin = simulate_all(logs, &params).ok_or_else(|| CalibrationError::Simulation("final fit".into()))?;
+    let fin =
+        simulate_all(logs, &params, lead).ok_or_else(|| CalibrationError::Simulation("final fit".into()))?;
     let n = fin.n.max(1) as f64;
     let rms_axis_m = fin.sse_axis.map(|s| (s / n).sqrt());
     params.noise_std = (fin.sse / (3.0 * n)).sqrt();
     let naive = naive_prepared(logs, settings);
     Ok(DroneFit {
         params,
+        clock_offset_s: if lead > 0.0 { -lead } else { 0.0 },
         rms_m: fin.rms(),
         rms_axis_m,
         linear_rms_m: linear_rms,
         naive,
         ratio_to_naive: fin.rms() / naive.rms_m,
+        ratio_to_best_delay_naive: fin.rms() / naive.best_delay_rms_m,
         v_max,
         a_max,
         samples: fin.n,
         duration_s: logs.iter().map(|l| l.segment.duration()).sum(),
         iterations,
+        evaluations: evaluations.get(),
+        budget_exhausted,
     })
 }
 
-fn naive_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> NaiveFit {
+/// The naive model on `logs` pooled: at no offset, and at the best offset shared by all logs.
+pub(super) fn naive_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> NaiveFit {
     let n: usize = logs.iter().map(|l| l.obs.len()).sum();
     let rms = |d: f64| (logs.iter().map(|l| l.naive_sse(d)).sum::<f64>() / n.max(1) as f64).sqrt();
     let steps = (settings.naive_max_delay_s / settings.naive_delay_step_s).floor() as usize;
-    let (delay_s, rms_m) = (0..=steps)
+    let (best_delay_s, best_delay_rms_m) = (0..=steps)
         .into_par_iter()
         .map(|k| {
             let d = k as f64 * settings.naive_delay_step_s;
             (d, rms(d))
         })
         .reduce(|| (0.0, f64::INFINITY), |a, b| if b.1 < a.1 || (b.1 == a.1 && b.0 < a.0) { b } else { a });
-    NaiveFit { delay_s, rms_m, rms_unaligned_m: rms(0.0) }
-}
-
-fn flight_names(logs: &[Prepared]) -> Vec<String> {
-    let mut names: Vec<String> = logs.iter().map(|l| l.flight.clone()).collect();
-    names.sort();
-    names.dedup();
-    names
-}
-
-fn cross_validate_prepared(
-    logs: &[Prepared],
-    settings: &DroneFitSettings,
-) -> Result<CrossValidation, CalibrationError> {
-    let flights = flight_names(logs);
-    if flights.len() < 2 {
-        return Err(CalibrationError::TooFewFlights { flights: flights.len() });
-    }
-    let folds = flights
-        .iter()
-        .map(|f| {
-            let (test, train): (Vec<Prepared>, Vec<Prepared>) =
-                logs.iter().cloned().partition(|l| &l.flight == f);
-            let fit = fit_prepared(&train, settings)?;
-            let s = simulate_all(&test, &fit.params)
-                .ok_or_else(|| CalibrationError::Simulation(format!("fold {f}")))?;
-            let naive = naive_prepared(&test, settings);
-            Ok(FoldResult {
-                held_out: f.clone(),
-                params: fit.params,
-                held_out_rms_m: s.rms(),
-                naive,
-                ratio: s.rms() / naive.rms_m,
-            })
-        })
-        .collect::<Result<Vec<_>, CalibrationError>>()?;
-    let worst_ratio = folds.iter().map(|f| f.ratio).fold(0.0, f64::max);
-    let mean_ratio = folds.iter().map(|f| f.ratio).sum::<f64>() / folds.len() as f64;
-    Ok(CrossValidation { folds, worst_ratio, mean_ratio })
+    NaiveFit { rms_m: rms(0.0), best_delay_s, best_delay_rms_m }
 }
 
 #[cfg(test)]
@@ -608,10 +620,34 @@ mod tests {
         assert!(rel(p.omega, t.omega) < 0.02, "omega {} vs {}", p.omega, t.omega);
         assert!(rel(p.zeta, t.zeta) < 0.02, "zeta {} vs {}", p.zeta, t.zeta);
         assert!(rel(p.latency, t.latency) < 0.02, "latency {} vs {}", p.latency, t.latency);
+        assert_eq!(fit.clock_offset_s, 0.0, "a positive delay is all latency");
         // Limits far above the flight's demands: reported as not constrained.
         assert!(matches!(fit.v_max, LimitEstimate::NotConstrained { .. }), "{:?}", fit.v_max);
         assert!(matches!(fit.a_max, LimitEstimate::NotConstrained { .. }), "{:?}", fit.a_max);
         assert!(fit.rms_m < 0.1 * fit.naive.rms_m, "{} vs naive {}", fit.rms_m, fit.naive.rms_m);
+        assert!(fit.naive.best_delay_rms_m <= fit.naive.rms_m);
+    }
+
+    #[test]
+    fn late_setpoint_timestamps_are_recovered_as_a_clock_offset() {
+        // Latency 0.02 s, setpoints logged 0.07 s after they were sent: total delay −0.05 s.
+        let shape = SyntheticDrone { duration_s: 40.0, ..SyntheticDrone::default() };
+        let t = DroneParams { latency: 0.02, ..truth() };
+        let logs: Vec<DroneLog> = (0..2)
+            .map(|s| {
+                let mut log = synthetic_drone_log(&t, &shape, "synthetic", &format!("d{s}"), 10 + s).unwrap();
+                log.setpoints.t.iter_mut().for_each(|x| *x += 0.07);
+                log
+            })
+            .collect();
+        let settings = DroneFitSettings { max_clock_offset_s: 0.3, ..DroneFitSettings::default() };
+        let fit = fit_drones(&logs, &settings).unwrap();
+        assert!(rel(fit.params.omega, t.omega) < 0.02, "{:?}", fit.params);
+        assert!(rel(fit.params.zeta, t.zeta) < 0.02, "{:?}", fit.params);
+        assert_eq!(fit.params.latency, 0.0);
+        assert!(rel(fit.clock_offset_s, -0.05) < 0.02, "clock offset {}", fit.clock_offset_s);
+        let rms = simulate_rms(&logs[0], &fit.params, fit.clock_offset_s, &settings).unwrap();
+        assert!(rms < 0.1 * fit.naive.rms_m, "{rms}");
     }
 
     #[test]
@@ -651,8 +687,8 @@ mod tests {
         let log = DroneLog { flight: "f".into(), drone: "d".into(), setpoints, positions };
         let n = naive_error(&[log], &DroneFitSettings::default()).unwrap();
         // Setpoints every 0.01 s held: any offset in (0.19, 0.2] picks the same samples.
-        assert!(n.delay_s > 0.19 && n.delay_s <= 0.2 + 1e-9 && n.rms_m < 1e-9, "{n:?}");
-        assert!(n.rms_unaligned_m > 0.05);
+        assert!(n.best_delay_s > 0.19 && n.best_delay_s <= 0.2 + 1e-9 && n.best_delay_rms_m < 1e-9, "{n:?}");
+        assert!(n.rms_m > 0.05, "no offset: {n:?}");
     }
 
     #[test]
@@ -663,14 +699,21 @@ mod tests {
         assert!(matches!(bad.validate(), Err(CalibrationError::InvalidSetting { field: "sim_dt", .. })));
         let bad = DroneFitSettings { limit_min_improvement: f64::NAN, ..s };
         assert!(bad.validate().is_err());
+        let bad = DroneFitSettings { max_clock_offset_s: -0.1, ..s };
+        assert!(matches!(
+            bad.validate(),
+            Err(CalibrationError::InvalidSetting { field: "max_clock_offset_s", .. })
+        ));
         let shape = SyntheticDrone { duration_s: 20.0, ..SyntheticDrone::default() };
         let mut log = synthetic_drone_log(&truth(), &shape, "f", "d", 1).unwrap();
+        assert!(matches!(
+            simulate_rms(&log, &truth(), 0.1, &s),
+            Err(CalibrationError::InvalidSetting { field: "clock_offset_s", .. })
+        ));
         let mut repeated = log.clone();
         repeated.positions.t[10] = repeated.positions.t[9];
         assert!(matches!(fit_drones(&[repeated], &s), Err(CalibrationError::NonMonotonic { index: 10, .. })));
         log.positions.t.iter_mut().for_each(|t| *t += 100.0);
         assert!(matches!(fit_drones(&[log], &s), Err(CalibrationError::NoOverlap { .. })));
-        let one = synthetic_drone_log(&truth(), &shape, "only", "d", 2).unwrap();
-        assert!(matches!(cross_validate(&[one], &s), Err(CalibrationError::TooFewFlights { flights: 1 })));
     }
 }

@@ -1,0 +1,61 @@
+//! The blocking work behind `CalibrateDrones`: the optimizer's held-out drone calibration, with
+//! the call's cancellation token bridged into the fit (polled before every model evaluation).
+
+use std::time::Instant;
+
+use swarmgear_optimizer::calibration::{CalibrationError, calibrate_holdout};
+use swarmgear_optimizer::run_control::{CancelToken, RunStatus};
+use swarmgear_proto::convert::{self, CalibrationCall};
+use swarmgear_proto::v1;
+use tokio_util::sync::CancellationToken;
+use tonic::Status;
+
+/// Fits the request's logs (held-out flights predicted, not fitted); the `CalibrateDrones`
+/// response. Runs on the blocking pool inside a tokio runtime (the token is watched by a task).
+pub fn calibrate_drones_job(
+    call: &CalibrationCall,
+    token: &CancellationToken,
+) -> Result<v1::CalibrateDronesResponse, Status> {
+    let started = Instant::now();
+    let cancel = CancelToken::new();
+    let watcher = tokio::runtime::Handle::try_current().ok().map(|handle| {
+        let (token, cancel) = (token.clone(), cancel.clone());
+        handle.spawn(async move {
+            token.cancelled().await;
+            cancel.cancel();
+        })
+    });
+    if token.is_cancelled() {
+        cancel.cancel();
+    }
+    let result = calibrate_holdout(&call.logs, &call.holdout_flights, &call.settings, Some(&cancel));
+    if let Some(w) = watcher {
+        w.abort();
+    }
+    let calibration = result.map_err(|e| calibration_status(&e))?;
+    let fits = std::iter::once(&calibration.pooled).chain(calibration.per_drone.iter().map(|d| &d.fit));
+    let (evaluations, exhausted) =
+        fits.fold((0, false), |(n, x), f| (n + f.evaluations, x || f.budget_exhausted));
+    let status = if exhausted { RunStatus::BudgetExhausted } else { RunStatus::Converged };
+    let run = convert::run_info(evaluations, status, call.seed, started.elapsed());
+    Ok(convert::calibration_response(&calibration, run))
+}
+
+/// A calibration failure as a status: the logs' fault is `INVALID_ARGUMENT` naming the field it
+/// can be traced to; a log without usable steady flight is `FAILED_PRECONDITION`.
+pub fn calibration_status(e: &CalibrationError) -> Status {
+    use CalibrationError as E;
+    match e {
+        E::Cancelled => Status::cancelled("the calibration was cancelled"),
+        E::NoSteadySegment { .. } | E::TooFewSamples { .. } | E::NoOverlap { .. } => {
+            Status::failed_precondition(e.to_string())
+        }
+        E::UnknownFlight { .. } => crate::service::invalid("holdout_flights", &e.to_string()),
+        E::NoLogs { .. } | E::TooFewFlights { .. } => crate::service::invalid("logs", &e.to_string()),
+        E::LengthMismatch { .. } | E::NonFinite { .. } | E::NonMonotonic { .. } => {
+            crate::service::invalid("logs", &e.to_string())
+        }
+        E::InvalidSetting { .. } => crate::service::invalid("budget", &e.to_string()),
+        E::Simulation(_) | E::Optimiser(_) => Status::internal(e.to_string()),
+    }
+}

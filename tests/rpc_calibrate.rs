@@ -1,0 +1,145 @@
+//! `CalibrateDrones` against the real server binary: synthetic logs flown by the model itself give
+//! the same fit over gRPC as in-process, bad logs name their field, oversized logs hit the limit.
+
+use swarmgear_model::drone::DroneParams;
+use swarmgear_optimizer::calibration::calibrate_holdout;
+use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
+use swarmgear_proto::convert;
+use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
+use swarmgear_proto::v1::{self, CalibrateDronesRequest};
+use swarmgear_tests::ServerProcess;
+use tonic::Code;
+use tonic::transport::Channel;
+use tonic_types::StatusExt;
+
+async fn client(server: &ServerProcess) -> TuningServiceClient<Channel> {
+    let channel =
+        Channel::from_shared(server.endpoint()).expect("valid URL").connect().await.expect("server reachable");
+    TuningServiceClient::new(channel)
+}
+
+fn truth() -> DroneParams {
+    DroneParams { omega: 3.4, zeta: 0.6, latency: 0.04, v_max: 50.0, a_max: 500.0, noise_std: 0.0, substeps: 1 }
+}
+
+/// Two flights of two drones, 20 s each; flight "b" held out.
+fn request() -> CalibrateDronesRequest {
+    let shape = SyntheticDrone { duration_s: 20.0, ..SyntheticDrone::default() };
+    let mut logs = Vec::new();
+    for (k, flight) in ["a", "b"].iter().enumerate() {
+        for (j, drone) in ["cf1", "cf2"].iter().enumerate() {
+            let log = synthetic_drone_log(&truth(), &shape, flight, drone, 10 * k as u64 + j as u64)
+                .expect("synthetic log");
+            logs.push(convert::flight_log_to_proto(&log));
+        }
+    }
+    CalibrateDronesRequest { logs, holdout_flights: vec!["b".into()], seed: 5, ..Default::default() }
+}
+
+fn close(a: f64, b: f64, what: &str) {
+    assert!((a - b).abs() <= 1e-9 * (1.0 + b.abs()), "{what}: server {a} vs in-process {b}");
+}
+
+fn same_fit(server: &v1::DroneFit, local: &v1::DroneFit) {
+    assert_eq!(server.drone, local.drone);
+    assert_eq!(server.samples, local.samples);
+    let (m, l) = (server.model.expect("model"), local.model.expect("model"));
+    for (a, b, what) in [
+        (m.omega_d_rad_s, l.omega_d_rad_s, "omega"),
+        (m.zeta_d, l.zeta_d, "zeta"),
+        (m.latency_s, l.latency_s, "latency"),
+        (m.v_max_m_s, l.v_max_m_s, "v_max"),
+        (m.a_max_m_s2, l.a_max_m_s2, "a_max"),
+        (m.noise_std_m, l.noise_std_m, "noise"),
+    ] {
+        close(a.expect(what), b.expect(what), what);
+    }
+    close(server.rms_error_m, local.rms_error_m, "rms");
+    close(server.naive_rms_error_m, local.naive_rms_error_m, "naive rms");
+    close(server.naive_best_offset_rms_error_m, local.naive_best_offset_rms_error_m, "best-offset naive");
+    close(server.setpoint_clock_offset_s, local.setpoint_clock_offset_s, "clock offset");
+}
+
+#[tokio::test]
+async fn calibrate_drones_equals_the_in_process_fit() {
+    let server = ServerProcess::start(&[]).expect("server starts");
+    let mut client = client(&server).await;
+    let req = request();
+    let reply = client.calibrate_drones(req.clone()).await.expect("calibrates").into_inner();
+
+    let call = convert::calibration_request(&req).expect("converts");
+    let cal = calibrate_holdout(&call.logs, &call.holdout_flights, &call.settings, None).expect("fits");
+    let run = reply.run.clone().expect("run info");
+    let local = convert::calibration_response(&cal, run.clone());
+
+    assert_eq!(reply.per_drone.len(), 2);
+    for (s, l) in reply.per_drone.iter().zip(&local.per_drone) {
+        same_fit(s, l);
+    }
+    same_fit(reply.pooled.as_ref().expect("pooled"), local.pooled.as_ref().expect("pooled"));
+    assert_eq!(reply.holdout.len(), 2);
+    for (s, l) in reply.holdout.iter().zip(&local.holdout) {
+        assert_eq!((&s.flight, &s.drone, s.samples), (&l.flight, &l.drone, l.samples));
+        close(s.rms_error_m, l.rms_error_m, "held-out rms");
+        close(s.naive_rms_error_m, l.naive_rms_error_m, "held-out naive");
+    }
+    assert_eq!(run.seed, 5);
+    assert!(run.evaluations > 0);
+
+    // The fit recovers the model that flew the logs, and predicts the held-out flight.
+    let pooled = reply.pooled.expect("pooled");
+    let m = pooled.model.expect("model");
+    assert!((m.omega_d_rad_s.expect("omega") / 3.4 - 1.0).abs() < 0.02, "{m:?}");
+    assert!((m.latency_s.expect("latency") / 0.04 - 1.0).abs() < 0.02, "{m:?}");
+    for h in &reply.holdout {
+        assert_eq!(h.flight, "b");
+        assert!(h.rms_error_m < 0.2 * h.naive_rms_error_m, "{h:?}");
+    }
+}
+
+fn violations(status: &tonic::Status) -> Vec<String> {
+    let bad = status.get_details_bad_request().expect("BadRequest details");
+    bad.field_violations.iter().map(|v| v.field.clone()).collect()
+}
+
+#[tokio::test]
+async fn bad_logs_name_their_field_and_oversized_logs_hit_the_limit() {
+    let server = ServerProcess::start(&["--max-trajectory-samples", "1500"]).expect("server starts");
+    let mut client = client(&server).await;
+    let base = CalibrateDronesRequest { holdout_flights: vec![], ..request() };
+
+    let mut nan = base.clone();
+    nan.logs[0].setpoints.as_mut().expect("setpoints").points[3].x = f64::NAN;
+    let status = client.calibrate_drones(nan).await.expect_err("NaN rejected");
+    assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
+    assert_eq!(violations(&status), ["logs[0].setpoints.points[3]"]);
+
+    let mut back = base.clone();
+    let t = &mut back.logs[1].positions.as_mut().expect("positions").times_s;
+    t[7] = t[6];
+    let status = client.calibrate_drones(back).await.expect_err("non-monotonic rejected");
+    assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
+    assert_eq!(violations(&status), ["logs[1].positions.times_s[7]"]);
+
+    let mut empty = base.clone();
+    empty.logs[0].positions = Some(v1::TimedPoints::default());
+    let status = client.calibrate_drones(empty).await.expect_err("empty rejected");
+    assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
+    assert_eq!(violations(&status), ["logs[0].positions.times_s"]);
+
+    // 20 s at 100 Hz is 2000 position samples, over the limit of 1500.
+    let status = client.calibrate_drones(base).await.expect_err("over the limit");
+    assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
+    let quota = status.get_details_quota_failure().expect("QuotaFailure detail");
+    assert_eq!(quota.violations[0].subject, "max_trajectory_samples: logs[0].positions");
+
+    // The server keeps serving.
+    let mut short = request();
+    short.logs.iter_mut().for_each(|l| {
+        let p = l.positions.as_mut().expect("positions");
+        p.times_s.truncate(1400);
+        p.points.truncate(1400);
+    });
+    let reply = client.calibrate_drones(short).await.expect("calibrates under the limit").into_inner();
+    assert_eq!(reply.per_drone.len(), 2);
+}
