@@ -106,7 +106,14 @@ fn violations(status: &tonic::Status) -> Vec<String> {
 async fn bad_logs_name_their_field_and_oversized_logs_hit_the_limit() {
     let server = ServerProcess::start(&["--max-trajectory-samples", "1500"]).expect("server starts");
     let mut client = client(&server).await;
-    let base = CalibrateDronesRequest { holdout_flights: vec![], ..request() };
+    // 14 s of the 20 s logs: 1400 position samples, under the limit of 1500.
+    let mut short = request();
+    short.logs.iter_mut().for_each(|l| {
+        let p = l.positions.as_mut().expect("positions");
+        p.times_s.truncate(1400);
+        p.points.truncate(1400);
+    });
+    let base = CalibrateDronesRequest { holdout_flights: vec![], ..short.clone() };
 
     let mut nan = base.clone();
     nan.logs[0].setpoints.as_mut().expect("setpoints").points[3].x = f64::NAN;
@@ -128,18 +135,12 @@ async fn bad_logs_name_their_field_and_oversized_logs_hit_the_limit() {
     assert_eq!(violations(&status), ["logs[0].positions.times_s"]);
 
     // 20 s at 100 Hz is 2000 position samples, over the limit of 1500.
-    let status = client.calibrate_drones(base).await.expect_err("over the limit");
+    let status = client.calibrate_drones(request()).await.expect_err("over the limit");
     assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
     let quota = status.get_details_quota_failure().expect("QuotaFailure detail");
     assert_eq!(quota.violations[0].subject, "max_trajectory_samples: logs[0].positions");
 
     // The server keeps serving.
-    let mut short = request();
-    short.logs.iter_mut().for_each(|l| {
-        let p = l.positions.as_mut().expect("positions");
-        p.times_s.truncate(1400);
-        p.points.truncate(1400);
-    });
     let reply = client.calibrate_drones(short).await.expect("calibrates under the limit").into_inner();
     assert_eq!(reply.per_drone.len(), 2);
 }

@@ -59,6 +59,17 @@ fn dataset_calibration_and_cross_validation() {
     // SPEC §4 expects ω_d ≈ 3–4.5 rad/s and ζ_d ≈ 0.6 from this data set; the clock offset lets
     // the fit trade bandwidth for look-ahead, so only the damping and the total lag are pinned.
     assert!((0.4..0.8).contains(&pooled.params.zeta), "{pooled:?}");
+    // Diagnostic: per-axis models (not what the simulator runs) on the same folds.
+    let axis = swarmgear_optimizer::calibration::cross_validate_per_axis(&logs, &args.settings).unwrap();
+    println!("per-axis model: held-out flight | rms | naive (no offset) | ratio | (ω, ζ, delay) x; y");
+    for f in &axis {
+        let [x, y, _] = f.axes;
+        println!(
+            "{} | {:.4} | {:.4} | {:.3} | ({:.2}, {:.2}, {:.3}); ({:.2}, {:.2}, {:.3})",
+            f.held_out, f.held_out_rms_m, f.naive_rms_m, f.ratio, x.omega, x.zeta, x.delay_s, y.omega, y.zeta, y.delay_s
+        );
+        assert!(f.ratio < 0.7, "per-axis held-out {} ratio {:.3}", f.held_out, f.ratio);
+    }
     let params = read_drone_model(&out).unwrap();
     assert_eq!(params, pooled.params);
 }

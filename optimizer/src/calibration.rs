@@ -11,18 +11,22 @@
 //!   positions, beside the naive "the drone is at its setpoint" model.
 //! - [`holdout`] predicts flights the fit has not seen: leave-one-flight-out cross-validation and
 //!   explicitly held-out flights.
+//! - [`axis`] is a diagnostic: the model fitted per axis, to measure what SPEC §4's shared ω_d, ζ_d
+//!   leave unexplained.
 //! - [`servo`] fits the servo's rate limit, deadband and latency.
 //!
 //! ## References
 //! - J. A. Nelder, R. Mead, "A simplex method for function minimization", Computer Journal 7 (1965).
 //! - L. Ljung, *System Identification: Theory for the User*, 2nd ed. (1999), §7 (output-error models).
 
+pub mod axis;
 pub mod drone;
 pub mod holdout;
 pub mod segment;
 pub mod servo;
 pub mod synthetic;
 
+pub use axis::{AxisFit, AxisFold, cross_validate_per_axis, fit_per_axis};
 pub use drone::{
     DroneCalibration, DroneFit, DroneFitSettings, LimitEstimate, NaiveFit, NamedDroneFit, calibrate_drones,
     fit_drones, naive_error, simulate_rms,

@@ -325,7 +325,7 @@ pub(super) struct Prepared {
 #[derive(Debug, Clone, Copy, Default)]
 pub(super) struct SimSums {
     sse: f64,
-    sse_axis: [f64; 3],
+    pub(super) sse_axis: [f64; 3],
     pub(super) n: usize,
     peak_speed: f64,
     peak_accel: f64,
@@ -468,7 +468,11 @@ pub(super) fn simulate_all(logs: &[Prepared], params: &DroneParams, lead: f64) -
 
 /// Decode a search vector [ln ω, ln ζ, d, (ln v_max, ln a_max)] into the model and the lead
 /// (−clock offset); `None` outside the search box.
-fn decode(x: &[f64], base: &DroneParams, settings: &DroneFitSettings) -> Option<(DroneParams, f64)> {
+pub(super) fn decode(
+    x: &[f64],
+    base: &DroneParams,
+    settings: &DroneFitSettings,
+) -> Option<(DroneParams, f64)> {
     let (omega, zeta, delay) = (x[0].exp(), x[1].exp(), x[2]);
     let ok = (0.1..=100.0).contains(&omega)
         && (0.01..=10.0).contains(&zeta)
