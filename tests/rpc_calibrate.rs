@@ -13,13 +13,24 @@ use tonic::transport::Channel;
 use tonic_types::StatusExt;
 
 async fn client(server: &ServerProcess) -> TuningServiceClient<Channel> {
-    let channel =
-        Channel::from_shared(server.endpoint()).expect("valid URL").connect().await.expect("server reachable");
+    let channel = Channel::from_shared(server.endpoint())
+        .expect("valid URL")
+        .connect()
+        .await
+        .expect("server reachable");
     TuningServiceClient::new(channel)
 }
 
 fn truth() -> DroneParams {
-    DroneParams { omega: 3.4, zeta: 0.6, latency: 0.04, v_max: 50.0, a_max: 500.0, noise_std: 0.0, substeps: 1 }
+    DroneParams {
+        omega: 3.4,
+        zeta: 0.6,
+        latency: 0.04,
+        v_max: 50.0,
+        a_max: 500.0,
+        noise_std: 0.0,
+        substeps: 1,
+    }
 }
 
 /// Two flights of two drones, 20 s each; flight "b" held out.

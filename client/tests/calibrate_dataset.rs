@@ -50,10 +50,20 @@ fn dataset_calibration_and_cross_validation() {
     for f in &cv.folds {
         println!(
             "{} | {:.4} | {:.4} | {:.3} | {:.4} | {:.3}",
-            f.held_out, f.held_out_rms_m, f.naive.rms_m, f.ratio, f.naive.best_delay_rms_m, f.ratio_best_delay
+            f.held_out,
+            f.held_out_rms_m,
+            f.naive.rms_m,
+            f.ratio,
+            f.naive.best_delay_rms_m,
+            f.ratio_best_delay
         );
         assert!(f.ratio < 0.7, "held-out {} ratio {:.3} to the naive model", f.held_out, f.ratio);
-        assert!(f.ratio_best_delay < 1.0, "held-out {} ratio {:.3} to the best-offset naive", f.held_out, f.ratio_best_delay);
+        assert!(
+            f.ratio_best_delay < 1.0,
+            "held-out {} ratio {:.3} to the best-offset naive",
+            f.held_out,
+            f.ratio_best_delay
+        );
     }
     assert!(pooled.ratio_to_naive < 0.7 && pooled.ratio_to_best_delay_naive < 1.0, "{pooled:?}");
     // SPEC §4 expects ω_d ≈ 3–4.5 rad/s and ζ_d ≈ 0.6 from this data set; the clock offset lets
@@ -66,7 +76,16 @@ fn dataset_calibration_and_cross_validation() {
         let [x, y, _] = f.axes;
         println!(
             "{} | {:.4} | {:.4} | {:.3} | ({:.2}, {:.2}, {:.3}); ({:.2}, {:.2}, {:.3})",
-            f.held_out, f.held_out_rms_m, f.naive_rms_m, f.ratio, x.omega, x.zeta, x.delay_s, y.omega, y.zeta, y.delay_s
+            f.held_out,
+            f.held_out_rms_m,
+            f.naive_rms_m,
+            f.ratio,
+            x.omega,
+            x.zeta,
+            x.delay_s,
+            y.omega,
+            y.zeta,
+            y.delay_s
         );
         assert!(f.ratio < 0.7, "per-axis held-out {} ratio {:.3}", f.held_out, f.ratio);
     }

@@ -256,7 +256,9 @@ where
     let res = Executor::new(Problem(cost, cancel), solver)
         .configure(|s| s.max_iters(max_iters))
         .run()
-        .map_err(|e| if cancelled() { CalibrationError::Cancelled } else { CalibrationError::Optimiser(e.to_string()) })?;
+        .map_err(|e| {
+            if cancelled() { CalibrationError::Cancelled } else { CalibrationError::Optimiser(e.to_string()) }
+        })?;
     let state = res.state();
     let best = state.get_best_param().cloned().unwrap_or_else(|| x0.to_vec());
     Ok((best, state.get_best_cost(), state.get_iter()))
@@ -291,9 +293,14 @@ mod tests {
 
     #[test]
     fn nelder_mead_finds_a_quadratic_minimum() {
-        let (x, c, _) =
-            nelder_mead(|p| (p[0] - 1.5).powi(2) + 3.0 * (p[1] + 0.5).powi(2), &[0.0, 0.0], &[0.5, 0.5], 500, None)
-                .unwrap();
+        let (x, c, _) = nelder_mead(
+            |p| (p[0] - 1.5).powi(2) + 3.0 * (p[1] + 0.5).powi(2),
+            &[0.0, 0.0],
+            &[0.5, 0.5],
+            500,
+            None,
+        )
+        .unwrap();
         assert!((x[0] - 1.5).abs() < 1e-4 && (x[1] + 0.5).abs() < 1e-4 && c < 1e-8, "{x:?} {c}");
     }
 }

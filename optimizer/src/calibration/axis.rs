@@ -46,7 +46,10 @@ pub struct AxisFold {
 }
 
 /// Fit each axis on all `logs` together.
-pub fn fit_per_axis(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<[AxisFit; 3], CalibrationError> {
+pub fn fit_per_axis(
+    logs: &[DroneLog],
+    settings: &DroneFitSettings,
+) -> Result<[AxisFit; 3], CalibrationError> {
     let prepared = prepare(logs, settings)?;
     fit_axes(&prepared, settings)
 }
@@ -123,8 +126,15 @@ mod tests {
 
     #[test]
     fn a_shared_model_is_recovered_on_the_horizontal_axes() {
-        let truth =
-            DroneParams { omega: 3.6, zeta: 0.62, latency: 0.065, v_max: 50.0, a_max: 500.0, noise_std: 0.0, substeps: 1 };
+        let truth = DroneParams {
+            omega: 3.6,
+            zeta: 0.62,
+            latency: 0.065,
+            v_max: 50.0,
+            a_max: 500.0,
+            noise_std: 0.0,
+            substeps: 1,
+        };
         let shape = SyntheticDrone { duration_s: 30.0, ..SyntheticDrone::default() };
         let logs: Vec<DroneLog> = ["a", "b"]
             .iter()

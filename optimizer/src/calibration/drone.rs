@@ -332,7 +332,10 @@ pub(super) struct SimSums {
 }
 
 /// Validate the settings and prepare every log.
-pub(super) fn prepare(logs: &[DroneLog], settings: &DroneFitSettings) -> Result<Vec<Prepared>, CalibrationError> {
+pub(super) fn prepare(
+    logs: &[DroneLog],
+    settings: &DroneFitSettings,
+) -> Result<Vec<Prepared>, CalibrationError> {
     settings.validate()?;
     if logs.is_empty() {
         return Err(CalibrationError::NoLogs { what: "drone" });

@@ -195,7 +195,15 @@ mod tests {
     use crate::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
 
     fn truth() -> DroneParams {
-        DroneParams { omega: 3.4, zeta: 0.6, latency: 0.04, v_max: 50.0, a_max: 500.0, noise_std: 0.0, substeps: 1 }
+        DroneParams {
+            omega: 3.4,
+            zeta: 0.6,
+            latency: 0.04,
+            v_max: 50.0,
+            a_max: 500.0,
+            noise_std: 0.0,
+            substeps: 1,
+        }
     }
 
     fn logs() -> Vec<DroneLog> {
@@ -231,7 +239,8 @@ mod tests {
 
     #[test]
     fn cross_validation_reports_both_baselines() {
-        let cv = cross_validate(&logs(), &DroneFitSettings { fit_limits: false, ..Default::default() }).unwrap();
+        let cv =
+            cross_validate(&logs(), &DroneFitSettings { fit_limits: false, ..Default::default() }).unwrap();
         assert_eq!(cv.folds.len(), 3);
         for f in &cv.folds {
             assert!(f.ratio < 0.1 && f.ratio <= f.ratio_best_delay, "{f:?}");

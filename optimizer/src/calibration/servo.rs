@@ -171,7 +171,8 @@ pub fn fit_servo(log: &ServoLog, settings: &ServoFitSettings) -> Result<ServoFit
     };
     let (x, _, _) =
         nelder_mead(cost, &[r0.ln(), tau0], &[0.1, settings.latency_grid_step_s], settings.max_iters, None)?;
-    let (x, _, _) = nelder_mead(cost, &x, &[0.02, 0.2 * settings.latency_grid_step_s], settings.max_iters, None)?;
+    let (x, _, _) =
+        nelder_mead(cost, &x, &[0.02, 0.2 * settings.latency_grid_step_s], settings.max_iters, None)?;
     let (rate, latency_s) = (x[0].exp(), x[1].clamp(0.0, settings.max_latency_s));
     let (rms_rad, db) = eval(rate, latency_s, &mut goals);
     let unlimited = simulate(log, &goals, f64::INFINITY, db.value);

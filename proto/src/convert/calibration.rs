@@ -7,7 +7,9 @@
 //! it (the last one before `start_s` included, since it is held).
 
 use swarmgear_model::drone::DroneParams;
-use swarmgear_optimizer::calibration::{DroneFit, DroneFitSettings, DroneLog, HeldOutLog, HoldoutCalibration, Track};
+use swarmgear_optimizer::calibration::{
+    DroneFit, DroneFitSettings, DroneLog, HeldOutLog, HoldoutCalibration, Track,
+};
 
 use super::{ConvertError, finite, path, vec3};
 use crate::v1;
@@ -50,7 +52,10 @@ pub fn calibration_request(req: &v1::CalibrateDronesRequest) -> Result<Calibrati
         if let Some(s) = b.starts
             && s != 1
         {
-            return Err(ConvertError::unsupported("budget.starts", format!("calibration runs 1 start, got {s}")));
+            return Err(ConvertError::unsupported(
+                "budget.starts",
+                format!("calibration runs 1 start, got {s}"),
+            ));
         }
         if b.solver() == v1::Solver::ParticleSwarm {
             return Err(ConvertError::unsupported("budget.solver", "calibration uses Nelder–Mead"));
@@ -71,7 +76,10 @@ pub fn calibration_request(req: &v1::CalibrateDronesRequest) -> Result<Calibrati
         }
     }
     if logs.iter().all(|l| req.holdout_flights.contains(&l.flight)) {
-        return Err(ConvertError::invalid("holdout_flights", "holds out every flight, leaving nothing to fit"));
+        return Err(ConvertError::invalid(
+            "holdout_flights",
+            "holds out every flight, leaving nothing to fit",
+        ));
     }
     Ok(CalibrationCall { logs, holdout_flights: req.holdout_flights.clone(), settings, seed: req.seed })
 }
@@ -90,7 +98,10 @@ pub fn flight_log(field: &str, l: &v1::FlightLog) -> Result<DroneLog, ConvertErr
     if let (Some(s), Some(e)) = (start, end)
         && s >= e
     {
-        return Err(ConvertError::invalid(path(field, "start_s"), format!("{s} s is not before end_s {e} s")));
+        return Err(ConvertError::invalid(
+            path(field, "start_s"),
+            format!("{s} s is not before end_s {e} s"),
+        ));
     }
     let (lo, hi) = (start.unwrap_or(f64::NEG_INFINITY), end.unwrap_or(f64::INFINITY));
     let setpoints = track(&path(field, "setpoints"), l.setpoints.as_ref())?;
