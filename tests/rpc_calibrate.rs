@@ -155,3 +155,39 @@ async fn bad_logs_name_their_field_and_oversized_logs_hit_the_limit() {
     let reply = client.calibrate_drones(short).await.expect("calibrates under the limit").into_inner();
     assert_eq!(reply.per_drone.len(), 2);
 }
+
+#[tokio::test]
+async fn a_deadline_stops_the_fit_and_frees_its_slot() {
+    use std::time::{Duration, Instant};
+    let server = ServerProcess::start(&["--max-concurrent-jobs", "1"]).expect("server starts");
+    let mut client = client(&server).await;
+    let mut long = tonic::Request::new(request());
+    // The header alone, without tonic's client-side timer, so the code seen is the server's.
+    long.metadata_mut().insert("grpc-timeout", "100m".parse().expect("ascii"));
+    let started = Instant::now();
+    let status = client.calibrate_drones(long).await.expect_err("deadline");
+    let client_timer = status.code() == Code::Cancelled && status.message() == "Timeout expired";
+    assert!(
+        status.code() == Code::DeadlineExceeded || client_timer,
+        "{status:?} after {:?}",
+        started.elapsed()
+    );
+    // The fit (seconds long) really stopped: with one slot, the next call is admitted at once.
+    let mut small = request();
+    small.logs.truncate(1);
+    small.holdout_flights.clear();
+    let mut admitted = false;
+    for _ in 0..100 {
+        match client.calibrate_drones(small.clone()).await {
+            Ok(_) => {
+                admitted = true;
+                break;
+            }
+            Err(s) if s.code() == Code::ResourceExhausted => {
+                tokio::time::sleep(Duration::from_millis(20)).await
+            }
+            Err(s) => panic!("unexpected {s:?}"),
+        }
+    }
+    assert!(admitted, "the cancelled calibration never released its slot");
+}
