@@ -4,6 +4,7 @@ mod cli_remote;
 mod cli_remote_gait;
 mod cli_remote_place;
 mod rpc;
+mod rpc_calibrate;
 mod rpc_gait;
 mod rpc_placement;
 

@@ -9,6 +9,7 @@
 //! clients that print and compare them. Absent optional fields take the defaults documented in the
 //! proto file; protobuf types never leave this layer.
 
+mod calibration;
 mod formation;
 mod gait;
 mod metrics;
@@ -18,6 +19,10 @@ mod robot;
 mod swarm;
 mod trajectory;
 
+pub use calibration::{
+    CalibrationCall, calibration_request, calibration_response, drone_fit_to_proto, flight_log,
+    flight_log_to_proto, holdout_to_proto,
+};
 pub use formation::{
     BaselineReport, CandidateReport, FormationCall, FormationReply, WIRE_PARTICLES, candidate_name,
     drone_limits, drone_model_to_proto, drone_schedule_from_proto, drone_schedule_to_proto,

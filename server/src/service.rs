@@ -2,10 +2,12 @@
 //! where the call is a tuning job, convert, run the domain code on the blocking pool (with the
 //! call's cancellation wired into the optimizer) and convert back.
 
+mod calibrate;
 mod gait;
 mod placement;
 mod runs;
 
+pub use calibrate::{calibrate_drones_job, calibration_status};
 pub use gait::{simulate_walk_job, tune_gait_job, tune_mission_job};
 pub use runs::{simulate_swarm, tune_formation_job};
 
@@ -66,11 +68,6 @@ pub fn convert_status(e: &ConvertError) -> Status {
         ConvertError::Unsupported { .. } => Status::unimplemented(e.to_string()),
         _ => invalid(e.field(), &e.description()),
     }
-}
-
-/// A feature of the contract this build does not serve (reported as a gap, never faked).
-fn not_served(method: &str, what: &str) -> Status {
-    Status::unimplemented(format!("{method}: {what} is not wired to the domain crates in this server build"))
 }
 
 #[tonic::async_trait]
@@ -224,6 +221,10 @@ impl TuningService for Tuner {
         request: Request<CalibrateDronesRequest>,
     ) -> Result<Response<CalibrateDronesResponse>, Status> {
         validate::calibrate_drones(request.get_ref(), &self.limits)?;
-        Err(not_served("CalibrateDrones", "this call"))
+        let permit = self.jobs.try_acquire()?;
+        let ctx = self.jobs.context(&request);
+        let call = convert::calibration_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let reply = run_blocking(ctx, Some(permit), move |token| calibrate_drones_job(&call, token)).await?;
+        Ok(Response::new(reply))
     }
 }

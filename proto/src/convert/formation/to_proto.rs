@@ -197,14 +197,20 @@ pub fn drone_model_to_proto(d: &DroneParams) -> Result<v1::DroneModel, ConvertEr
             format!("{} integration sub-steps: the wire has no field for them", d.substeps),
         ));
     }
-    Ok(v1::DroneModel {
+    Ok(drone_model_fields(d))
+}
+
+/// The drone model's wire fields (the sub-step count has none; callers that may carry a
+/// non-default one use [`drone_model_to_proto`]).
+pub(crate) fn drone_model_fields(d: &DroneParams) -> v1::DroneModel {
+    v1::DroneModel {
         omega_d_rad_s: Some(d.omega),
         zeta_d: Some(d.zeta),
         latency_s: Some(d.latency),
         v_max_m_s: Some(d.v_max),
         a_max_m_s2: Some(d.a_max),
         noise_std_m: Some(d.noise_std),
-    })
+    }
 }
 
 /// The safety filter's settings on the wire, when the wire can carry them exactly.
