@@ -175,22 +175,26 @@ fn remote_tune_formation_matches_in_process() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A scenario value the CLI accepts but the server refuses: INVALID_ARGUMENT, exit 2, and the
-/// violation printed as `field: description`.
+/// A scenario the CLI accepts but this server refuses (a follower limit below the scenario's
+/// three): the quota violation is printed as `limit: description` and the exit is an error, not a
+/// silent local run. The same scenario with a `[safety]` barrier rate above 1 1/s (the model's λ)
+/// goes over the wire and runs.
 #[test]
-fn a_value_the_server_refuses_is_exit_2_with_the_field_printed() {
+fn a_server_limit_is_printed_and_a_safety_filter_goes_remote() {
+    let server = ServerProcess::start(&["--max-followers", "2"]).expect("server starts");
+    let url = server.endpoint();
+    let (code, _, err) = run(&["tune", "formation", scenario().to_str().expect("utf-8"), "--server", &url]);
+    assert_eq!(code, 1, "{err}");
+    assert!(err.contains("ResourceExhausted"), "{err}");
+    assert!(err.lines().any(|l| l.starts_with("max_followers: ")), "no quota line in {err:?}");
+
     let server = ServerProcess::start(&[]).expect("server starts");
     let url = server.endpoint();
-    // The model's barrier rate is λ in 1/s (any > 0); the wire's is documented as γ in (0, 1].
     let text = read(&scenario()) + "\n[safety]\nd_min = 0.3\nbarrier_rate = 2.0\n";
-    let path = std::env::temp_dir().join(format!("swarmgear-bad-safety-{}.toml", std::process::id()));
+    let path = std::env::temp_dir().join(format!("swarmgear-safety-{}.toml", std::process::id()));
     std::fs::write(&path, text).expect("writes the scenario");
     let p = path.to_str().expect("utf-8 path");
-    let (code, _, err) = run(&["tune", "formation", p, "--server", &url]);
-    assert_eq!(code, 2, "{err}");
-    assert!(
-        err.lines().any(|l| l.starts_with("swarm.safety_filter.barrier_rate: must be in (0, 1]")),
-        "no violation line in {err:?}"
-    );
+    let (code, _, err) = run(&["simulate", p, "--server", &url]);
+    assert_eq!(code, 0, "{err}");
     let _ = std::fs::remove_file(&path);
 }

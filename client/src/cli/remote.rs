@@ -37,12 +37,18 @@ pub fn exit_code(code: tonic::Code) -> u8 {
 }
 
 /// A gRPC status as the CLI error whose exit code [`exit_code`] gives, keeping the message and
-/// adding one `field: description` line per `google.rpc.BadRequest` field violation.
+/// adding one `field: description` line per `google.rpc.BadRequest` field violation and one
+/// `limit: description` line per `google.rpc.QuotaFailure` violation.
 pub fn status_error(s: &tonic::Status) -> CliError {
     let mut message = format!("server: {:?}: {}", s.code(), s.message());
     if let Some(bad) = s.get_details_bad_request() {
         for v in &bad.field_violations {
             message.push_str(&format!("\n{}: {}", v.field, v.description));
+        }
+    }
+    if let Some(quota) = s.get_details_quota_failure() {
+        for v in &quota.violations {
+            message.push_str(&format!("\n{}: {}", v.subject, v.description));
         }
     }
     match exit_code(s.code()) {

@@ -201,7 +201,11 @@ pub fn safety_filter_settings(
         d_min,
         v_max: positive(&path(field, "max_speed_m_s"), s.max_speed_m_s)?,
         pair_range: positive_or(&path(field, "activation_range_m"), s.activation_range_m, 3.0 * d_min)?,
-        barrier_rate: positive_or(&path(field, "barrier_rate"), s.barrier_rate, 0.5)?,
+        barrier_rate: positive_or(
+            &path(field, "barrier_rate"),
+            s.barrier_rate,
+            SafetyFilterSettings::default().barrier_rate,
+        )?,
         ..SafetyFilterSettings::default()
     };
     if let Some(b) = &s.geofence {

@@ -290,10 +290,10 @@ pub(crate) fn safety_filter(field: &str, s: &SafetyFilterSettings, report: &mut 
             format!("{r} m must exceed min_separation_m {} m", s.min_separation_m),
         );
     }
-    if let Some(g) = s.barrier_rate
-        && !(g.is_finite() && g > 0.0 && g <= 1.0)
+    if let Some(l) = s.barrier_rate
+        && !(l.is_finite() && l > 0.0)
     {
-        report.invalid(path(field, "barrier_rate"), format!("must be in (0, 1], got {g}"));
+        report.invalid(path(field, "barrier_rate"), format!("must be a finite rate > 0 1/s, got {l}"));
     }
     if let Some(b) = &s.geofence {
         geofence(&path(field, "geofence"), b, report);
@@ -597,7 +597,7 @@ mod tests {
             min_separation_m: 0.5,
             max_speed_m_s: 1.0,
             activation_range_m: Some(0.4),
-            barrier_rate: Some(1.5),
+            barrier_rate: Some(-1.5),
             geofence: None,
         };
         let mut report = Report::new();
