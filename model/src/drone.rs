@@ -332,43 +332,34 @@ impl DroneFleet {
         Ok(())
     }
 
-    /// Drone 0's true position and velocity, per axis.
-    #[inline]
-    pub(crate) fn state_one(&self) -> ([f64; 3], [f64; 3]) {
-        let (p, v) = (&self.pos, &self.vel);
-        ([p[0][0], p[1][0], p[2][0]], [v[0][0], v[1][0], v[2][0]])
+    /// Drone 0 taken out as plain scalars (state, latency buffer, limits) for a tight loop that
+    /// simulates one drone for a whole symmetric fleet; [`DroneFleet::put_one`] writes it back.
+    pub(crate) fn take_one(&self) -> OneDrone {
+        let n = self.n;
+        OneDrone {
+            p: std::array::from_fn(|ax| self.pos[ax][0]),
+            v: std::array::from_fn(|ax| self.vel[ax][0]),
+            history: (0..self.slots).map(|s| std::array::from_fn(|ax| self.history[ax][s * n])).collect(),
+            head: self.head,
+            delay_steps: self.delay_steps,
+            delay_frac: self.delay_frac,
+            lim: Limits::new(self.phi, self.h, &self.params),
+            substeps: self.params.substeps,
+        }
     }
 
-    /// [`DroneFleet::step`] for a fleet of one drone, as scalar code: the same buffer, delay and
-    /// sub-step arithmetic as the fleet path without its per-array set-up. (Callers guarantee
-    /// `len() == 1`; a larger fleet only has drone 0 stepped.)
-    #[inline]
-    pub(crate) fn step_one(&mut self, setpoint: [f64; 3]) {
-        let slots = self.slots;
+    /// Drone 0's state and latency buffer from `one` (taken from this fleet by
+    /// [`DroneFleet::take_one`]).
+    pub(crate) fn put_one(&mut self, one: &OneDrone) {
         let n = self.n;
-        let wrap = |s: usize| if s >= slots { s - slots } else { s };
-        for (h, sp) in self.history.iter_mut().zip(setpoint) {
-            h[self.head * n] = sp;
-        }
-        let s0 = wrap(self.head + slots - self.delay_steps);
-        let s1 = wrap(s0 + slots - 1);
-        let f = self.delay_frac;
-        self.head = wrap(self.head + 1);
-        let h = &self.history;
-        let c: [f64; 3] = if f == 0.0 {
-            std::array::from_fn(|ax| h[ax][s0 * n])
-        } else {
-            std::array::from_fn(|ax| (1.0 - f) * h[ax][s0 * n] + f * h[ax][s1 * n])
-        };
-        let lim = Limits::new(self.phi, self.h, &self.params);
-        let (mut p, mut v) = self.state_one();
-        for _ in 0..self.params.substeps {
-            (p, v) = lim.track(p, v, c);
-        }
         for ax in 0..3 {
-            self.pos[ax][0] = p[ax];
-            self.vel[ax][0] = v[ax];
+            self.pos[ax][0] = one.p[ax];
+            self.vel[ax][0] = one.v[ax];
+            for (s, h) in one.history.iter().enumerate() {
+                self.history[ax][s * n] = h[ax];
+            }
         }
+        self.head = one.head;
     }
 
     fn advance(&mut self) {
@@ -431,6 +422,56 @@ fn substep(
         let (p, v) = lim.track([px[i], py[i], pz[i]], [vx[i], vy[i], vz[i]], [cx[i], cy[i], cz[i]]);
         (px[i], py[i], pz[i]) = (p[0], p[1], p[2]);
         (vx[i], vy[i], vz[i]) = (v[0], v[1], v[2]);
+    }
+}
+
+/// One drone as plain scalars: the same buffer, delay and sub-step arithmetic as
+/// [`DroneFleet::step`] without its per-array set-up, for a fleet of one.
+#[derive(Debug, Clone)]
+pub(crate) struct OneDrone {
+    p: [f64; 3],
+    v: [f64; 3],
+    /// Ring buffer of setpoints, one slot per period.
+    history: Vec<[f64; 3]>,
+    head: usize,
+    delay_steps: usize,
+    delay_frac: f64,
+    lim: Limits,
+    substeps: usize,
+}
+
+impl OneDrone {
+    /// True position and velocity, per axis.
+    #[inline]
+    pub(crate) fn state(&self) -> ([f64; 3], [f64; 3]) {
+        (self.p, self.v)
+    }
+
+    /// One control period towards `setpoint` (delayed through the buffer, as the fleet does).
+    #[inline]
+    pub(crate) fn step(&mut self, setpoint: [f64; 3]) {
+        let slots = self.history.len();
+        let wrap = |s: usize| if s >= slots { s - slots } else { s };
+        let head = self.head;
+        if let Some(h) = self.history.get_mut(head) {
+            *h = setpoint;
+        }
+        let s0 = wrap(head + slots - self.delay_steps);
+        let s1 = wrap(s0 + slots - 1);
+        self.head = wrap(head + 1);
+        let f = self.delay_frac;
+        let c0 = self.history.get(s0).copied().unwrap_or(setpoint);
+        let c = if f == 0.0 {
+            c0
+        } else {
+            let c1 = self.history.get(s1).copied().unwrap_or(setpoint);
+            std::array::from_fn(|ax| (1.0 - f) * c0[ax] + f * c1[ax])
+        };
+        let (mut p, mut v) = (self.p, self.v);
+        for _ in 0..self.substeps {
+            (p, v) = self.lim.track(p, v, c);
+        }
+        (self.p, self.v) = (p, v);
     }
 }
 

@@ -33,11 +33,12 @@ impl Simulator {
             }
         }
         let mut one = OneAcc::default();
+        let mut drone = single.take_one();
         let mut last_dir: Option<Vec3> = None;
         for k in 0..steps {
             let t = times[k];
             let leader = leader_pos[k];
-            let (q, v) = single.state_one();
+            let (q, v) = drone.state();
             let a = [leader.x, leader.y, leader.z];
             let d = match &c.displacement {
                 Displacement::Star { state, .. } => [state[0][0], state[1][0], state[2][0]],
@@ -89,9 +90,10 @@ impl Simulator {
                 let full = StepView { x: soa(ex, n), v: soa(ev, n), a: soa(ea, n), s: soa(es, n) };
                 rec.record(leader, &full);
             }
-            single.step_one(s);
+            drone.step(s);
             c.displacement.advance(leader_vel[k]);
         }
+        single.put_one(&drone);
         b.acc.store_one(&one);
         Ok(self.finish_metrics(true))
     }
