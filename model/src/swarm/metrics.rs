@@ -310,6 +310,16 @@ impl Separation {
         self.best = f64::INFINITY;
     }
 
+    /// Fold one squared pair distance into the running minimum (for callers that know which
+    /// pairs can be closest, such as the symmetric star).
+    #[inline]
+    pub(crate) fn fold2(&mut self, d2: f64) {
+        if d2 < self.best2 {
+            self.best2 = d2;
+            self.best = d2.sqrt();
+        }
+    }
+
     /// Update the running minimum with the agents' positions now.
     pub(crate) fn update(&mut self, pts: &[Vec3]) {
         // A handful of agents: all pairs is cheaper than keeping the sort.

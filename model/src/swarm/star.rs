@@ -3,7 +3,8 @@
 //!
 //! Follower i's measured position is the common state q plus o_i, its anchor p_leader + o_i and its
 //! setpoint p_leader + Δx + o_i, so every per-follower metric is the common one; only the
-//! separations involve the offsets (q + o_i against each other and the leader). Both
+//! separations involve the offsets: o_i − o_j between followers (constant, folded once) and
+//! q + o_i against the leader. Both
 //! [`Simulator::run`] and [`Simulator::run_metrics`] come here, so traces and metrics agree exactly.
 //!
 //! ## References
@@ -34,6 +35,15 @@ impl Simulator {
         }
         let mut one = OneAcc::default();
         let mut drone = single.take_one();
+        if opts.separation {
+            let off = &b.offsets;
+            for i in 0..n {
+                for j in i + 1..n {
+                    let d = [off[0][i] - off[0][j], off[1][i] - off[1][j], off[2][i] - off[2][j]];
+                    b.separation.fold2(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                }
+            }
+        }
         let mut last_dir: Option<Vec3> = None;
         for k in 0..steps {
             let t = times[k];
@@ -68,12 +78,17 @@ impl Simulator {
                 return Err(SwarmError::NonFiniteSetpoint { t, follower: 0 });
             }
             if opts.separation {
-                let off = &b.offsets;
-                for (i, p) in b.agents[..n].iter_mut().enumerate() {
-                    *p = x + Vec3::new(off[0][i], off[1][i], off[2][i]);
+                // Followers keep their offsets between each other (folded once, before the loop);
+                // only their distances to the leader change.
+                let [ox, oy, oz] = &b.offsets;
+                let rel = [q[0] - a[0], q[1] - a[1], q[2] - a[2]];
+                let mut near2 = f64::INFINITY;
+                for ((x, y), z) in ox[..n].iter().zip(&oy[..n]).zip(&oz[..n]) {
+                    let (dx, dy, dz) = (rel[0] + x, rel[1] + y, rel[2] + z);
+                    let d2 = dx * dx + dy * dy + dz * dz;
+                    near2 = if d2 < near2 { d2 } else { near2 };
                 }
-                b.agents[n] = leader;
-                b.separation.update(&b.agents);
+                b.separation.fold2(near2);
             }
             if R::RECORDS {
                 // Follower i is the simulated drone shifted by its offset.
