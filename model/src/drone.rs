@@ -98,7 +98,8 @@ impl Default for DroneParams {
         // Pooled fit of the 12 SwarmTouch drone logs (4 flights × 3 Crazyflies, 462.6 s of steady
         // flight, 26 315 Vicon samples; `swarmgear calibrate drones`): ω 3.2205 rad/s, ζ 0.5696,
         // τ 0 s, RMS 3-D error 0.0387 m (x 0.032, y 0.021, z 0.006; 0.0223 m per axis unexplained)
-        // against 0.0400 m for "at the setpoint 0.365 s late". Noise stays 0 by default so that
+        // against 0.0630 m for the naive "at the setpoint" (0.0400 m if it is granted its best
+        // clock offset, 0.365 s). Noise stays 0 by default so that
         // simulations are deterministic unless asked.
         Self { omega: 3.22, zeta: 0.57, latency: 0.0, v_max: 1.0, a_max: 4.0, noise_std: 0.0, substeps: 1 }
     }
