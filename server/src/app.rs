@@ -6,7 +6,6 @@ use std::time::Duration;
 use swarmgear_proto::v1::tuning_service_server::TuningServiceServer;
 use swarmgear_proto::{FILE_DESCRIPTOR_SET, SERVICE_NAME};
 use tokio::net::TcpListener;
-use tokio_stream::wrappers::TcpListenerStream;
 use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Identity, Server, ServerTlsConfig};
@@ -144,7 +143,8 @@ pub async fn serve(
             });
         }
     };
-    let incoming = TcpListenerStream::new(listener);
+    // TCP_NODELAY: without it small unary replies wait for the peer's delayed ACK (~40 ms each).
+    let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
     let served = router.serve_with_incoming_shutdown(incoming, drain);
     // A graceful drain waits for every connection to close, and an idle client may keep its
     // connection open for ever: past the grace period (plus time for cancelled jobs to answer)
