@@ -5,36 +5,12 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
 
 use swarmgear_tests::ServerProcess;
 
-/// Builds the `swarmgear` binary once (the same way `server_binary` builds the server).
+/// The `swarmgear` binary (built once per test run, shared with the other CLI tests).
 fn cli_binary() -> PathBuf {
-    static BUILT: OnceLock<PathBuf> = OnceLock::new();
-    BUILT
-        .get_or_init(|| {
-            let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
-            let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-            let status = Command::new(cargo)
-                .args([
-                    "build",
-                    "--locked",
-                    "-p",
-                    "swarmgear-client",
-                    "--bin",
-                    "swarmgear",
-                    "--manifest-path",
-                ])
-                .arg(&manifest)
-                .status()
-                .expect("cargo runs");
-            assert!(status.success(), "building swarmgear failed: {status}");
-            let target = std::env::var_os("CARGO_TARGET_DIR")
-                .map_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../target"), PathBuf::from);
-            target.join("debug").join(format!("swarmgear{}", std::env::consts::EXE_SUFFIX))
-        })
-        .clone()
+    swarmgear_tests::swarmgear_binary().expect("the swarmgear binary builds")
 }
 
 fn scenario() -> PathBuf {
