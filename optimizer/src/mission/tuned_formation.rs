@@ -7,8 +7,8 @@ use swarmgear_model::swarm::{Controller, SwarmConfig};
 
 use super::{FormationChoice, FormationStage, MissionError};
 use crate::formation::{
-    Bounds, Budget, ControllerFamily, FormationRequest, Limits, SolverChoice, TunedParams, Weights,
-    tune_formation,
+    Bounds, Budget, ControllerFamily, FormationRequest, FormationResult, Limits, SolverChoice, TunedParams,
+    Weights, tune_formation,
 };
 use crate::gait_tuning::{TuningControl, TuningProgress};
 use crate::run_control::{CancelToken, Progress, RunControl};
@@ -41,6 +41,49 @@ impl Default for TunedFormation {
 }
 
 impl TunedFormation {
+    /// Run this stage's formation tuning on `scenario` with the mission's control bridged in
+    /// (progress as phase "formation"; cancellation reaches the tuner one evaluation later at most):
+    /// the request it ran and the tuner's whole result, for callers that report more than the choice.
+    pub fn tune(
+        &self,
+        scenario: &SwarmConfig,
+        control: &dyn TuningControl,
+    ) -> Result<(FormationRequest, FormationResult), MissionError> {
+        let request = self.request(scenario)?;
+        let cancel = CancelToken::new();
+        let sink = |p: &Progress| {
+            control.on_progress(&TuningProgress {
+                evaluations: p.evaluations,
+                best_objective: p.best_objective,
+                phase: "formation",
+            });
+            if control.is_cancelled() {
+                cancel.cancel();
+            }
+        };
+        if control.is_cancelled() {
+            cancel.cancel();
+        }
+        let result =
+            tune_formation(&request, None, RunControl { cancel: Some(&cancel), progress: Some(&sink) })
+                .map_err(|e| MissionError::Formation(e.to_string()))?;
+        Ok((request, result))
+    }
+
+    /// The mission's formation choice from a tuning result of this stage.
+    pub fn choice(&self, result: &FormationResult) -> Result<FormationChoice, MissionError> {
+        let TunedParams::Impedance(p) = result.best.params else {
+            return Err(MissionError::Formation(
+                "the formation tuner returned APF gains for an impedance scenario".into(),
+            ));
+        };
+        Ok(FormationChoice {
+            params: ImpedanceParams { m: p.m, d: p.d, k: p.k, kv: p.kv },
+            source: format!("formation tuner ({:?}, {:?})", self.solver, result.status),
+            evaluations: result.evaluations,
+        })
+    }
+
     /// The formation request this stage runs on `scenario`.
     pub fn request(&self, scenario: &SwarmConfig) -> Result<FormationRequest, MissionError> {
         let Controller::Impedance { params, topology } = &scenario.controller else {
@@ -71,36 +114,8 @@ impl FormationStage for TunedFormation {
         scenario: &SwarmConfig,
         control: &dyn TuningControl,
     ) -> Result<FormationChoice, MissionError> {
-        let request = self.request(scenario)?;
-        // The mission's control is polled after each evaluation: cancellation reaches the formation
-        // tuner through its own token one evaluation later at most.
-        let cancel = CancelToken::new();
-        let sink = |p: &Progress| {
-            control.on_progress(&TuningProgress {
-                evaluations: p.evaluations,
-                best_objective: p.best_objective,
-                phase: "formation",
-            });
-            if control.is_cancelled() {
-                cancel.cancel();
-            }
-        };
-        if control.is_cancelled() {
-            cancel.cancel();
-        }
-        let result =
-            tune_formation(&request, None, RunControl { cancel: Some(&cancel), progress: Some(&sink) })
-                .map_err(|e| MissionError::Formation(e.to_string()))?;
-        let TunedParams::Impedance(p) = result.best.params else {
-            return Err(MissionError::Formation(
-                "the formation tuner returned APF gains for an impedance scenario".into(),
-            ));
-        };
-        Ok(FormationChoice {
-            params: ImpedanceParams { m: p.m, d: p.d, k: p.k, kv: p.kv },
-            source: format!("formation tuner ({:?}, {:?})", self.solver, result.status),
-            evaluations: result.evaluations,
-        })
+        let (_, result) = self.tune(scenario, control)?;
+        self.choice(&result)
     }
 }
 

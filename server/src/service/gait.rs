@@ -9,17 +9,16 @@ use std::time::Instant;
 
 use swarmgear_model::command_filter::PassThrough;
 use swarmgear_model::gait::{GaitError, GaitParams};
-use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{SwarmConfig, simulate};
 use swarmgear_model::walker::{WalkError, WalkResult, WalkerConfig, simulate_walk};
-use swarmgear_optimizer::formation::{FormationRequest, FormationResult, TunedParams, tune_formation};
+use swarmgear_optimizer::formation::{FormationRequest, FormationResult};
 use swarmgear_optimizer::gait_tuning::{
     GaitTuningResult, GaitTuningStatus, TuningControl, TuningProgress, tune_gait,
 };
 use swarmgear_optimizer::mission::{
     FormationChoice, FormationStage, MissionError, TunedFormation, tune_mission,
 };
-use swarmgear_optimizer::run_control::{CancelToken, Progress, RunControl, RunStatus};
+use swarmgear_optimizer::run_control::RunStatus;
 use swarmgear_optimizer::schedule::build::{drone_schedule_from_run, servo_schedule_from_walk};
 use swarmgear_optimizer::schedule::{ScheduleMeta, ServoLimits, ServoSchedule};
 use swarmgear_proto::convert::{self, GaitCall, MissionCall};
@@ -203,32 +202,8 @@ impl FormationStage for RecordingStage<'_> {
         scenario: &SwarmConfig,
         control: &dyn TuningControl,
     ) -> Result<FormationChoice, MissionError> {
-        let request = self.stage.request(scenario)?;
-        let cancel = CancelToken::new();
-        let sink = |p: &Progress| {
-            control.on_progress(&TuningProgress {
-                evaluations: p.evaluations,
-                best_objective: p.best_objective,
-                phase: "formation",
-            });
-            if control.is_cancelled() {
-                cancel.cancel();
-            }
-        };
-        if control.is_cancelled() {
-            cancel.cancel();
-        }
-        let result =
-            tune_formation(&request, None, RunControl { cancel: Some(&cancel), progress: Some(&sink) })
-                .map_err(|e| MissionError::Formation(e.to_string()))?;
-        let TunedParams::Impedance(p) = result.best.params else {
-            return Err(MissionError::Formation("the formation tuner returned APF gains".into()));
-        };
-        let choice = FormationChoice {
-            params: ImpedanceParams { m: p.m, d: p.d, k: p.k, kv: p.kv },
-            source: format!("formation tuner ({:?}, {:?})", self.stage.solver, result.status),
-            evaluations: result.evaluations,
-        };
+        let (request, result) = self.stage.tune(scenario, control)?;
+        let choice = self.stage.choice(&result)?;
         *self.record.lock().unwrap_or_else(std::sync::PoisonError::into_inner) = Some((request, result));
         Ok(choice)
     }
