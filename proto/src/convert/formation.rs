@@ -13,7 +13,7 @@ pub use response::{
     formation_progress, formation_reply_from_proto, formation_response, impedance_report_from_proto,
     sweep_response,
 };
-pub(crate) use to_proto::drone_model_fields;
+pub(crate) use to_proto::{drone_model_fields, search_to_proto};
 pub use to_proto::{
     drone_model_to_proto, formation_call_to_proto, formation_request_to_proto, safety_filter_to_proto,
     topology_to_proto, trajectory_to_proto,

@@ -4,13 +4,13 @@
 
 use swarmgear_model::swarm::OffsetFrame;
 use swarmgear_model::topology::{Topology, TopologyKind};
-use swarmgear_optimizer::formation::{ControllerFamily, SolverChoice};
+use swarmgear_optimizer::formation::{ControllerFamily, FormationRequest};
 use swarmgear_optimizer::mission::{
     ErrorFigure, FixedFormation, MissionRequest, SwarmFigures, TunedFormation,
 };
 use swarmgear_optimizer::schedule::{DroneLimits, ServoLimits};
 
-use super::formation::formation_request;
+use super::formation::{formation_request, search_to_proto};
 use super::gait::{gait_tuning, gait_tuning_to_proto, servo_limits, servo_limits_to_proto};
 use super::{ConvertError, vec3_to_proto};
 use crate::v1;
@@ -142,47 +142,15 @@ pub fn mission_request_to_proto(call: &MissionCall) -> Result<v1::TuneMissionReq
     if f.seed != r.seed {
         return Err(ConvertError::unsupported("seed", "the formation stage uses the mission's seed"));
     }
-    let solver = match f.solver {
-        s if s == SolverChoice::default() => v1::Solver::NelderMead,
-        SolverChoice::ParticleSwarm { particles: 10 } => v1::Solver::ParticleSwarm,
-        _ => {
-            return Err(ConvertError::unsupported(
-                "formation.budget.solver",
-                "only the default solver settings are carried",
-            ));
-        }
+    let search = FormationRequest {
+        bounds: f.bounds,
+        weights: f.weights,
+        limits: f.limits,
+        budget: f.budget,
+        solver: f.solver,
+        ..FormationRequest::default()
     };
-    let range = |i: swarmgear_optimizer::formation::Interval| Some(v1::Range { min: i.lo, max: i.hi });
-    let w = &f.weights;
-    let formation = v1::FormationTuning {
-        bounds: Some(v1::FormationBounds {
-            omega_n_rad_s: range(f.bounds.omega_n),
-            velocity_gain_n_s_m: range(f.bounds.kv),
-            attraction_gain_1_s: None,
-            apf_v_max_m_s: None,
-        }),
-        reference_evaluations: Some(u32::try_from(f.budget.reference_evaluations).unwrap_or(u32::MAX)),
-        accel_limit_fraction: Some(f.limits.accel_fraction),
-        speed_limit_fraction: Some(f.limits.speed_fraction),
-        weights: Some(v1::FormationWeights {
-            rms_error: Some(w.rms),
-            max_error: Some(w.max),
-            speed_excess: Some(w.speed),
-            accel_excess: Some(w.accel),
-            separation: Some(w.separation),
-            overshoot: Some(w.overshoot),
-        }),
-        budget: Some(v1::Budget {
-            evaluations: Some(u32::try_from(f.budget.max_evaluations).unwrap_or(u32::MAX)),
-            starts: Some(u32::try_from(f.budget.starts).unwrap_or(u32::MAX)),
-            solver: solver as i32,
-        }),
-        mass_kg: Some(FixedFormation::default().0.m),
-        initial: None,
-        baseline: None,
-        sweep: None,
-        min_separation_m: Some(f.limits.d_min),
-    };
+    let formation = search_to_proto("formation", &search, FixedFormation::default().0.m)?;
     let dl = &call.drone_limits;
     Ok(v1::TuneMissionRequest {
         walk: Some(walk),

@@ -63,57 +63,14 @@ pub fn formation_call_to_proto(call: &FormationCall) -> Result<v1::TuneFormation
             "a leader-heading formation needs leader yaws on the wire (samples always carry one)",
         ));
     }
-    let solver = match r.solver {
-        SolverChoice::NelderMead { sd_tolerance } if sd_tolerance == nelder_mead_tolerance() => {
-            v1::Solver::NelderMead
-        }
-        SolverChoice::ParticleSwarm { particles } if particles == WIRE_PARTICLES => v1::Solver::ParticleSwarm,
-        other => {
-            return Err(ConvertError::unsupported(
-                "tuning.budget.solver",
-                format!(
-                    "{other:?}: the wire carries Nelder–Mead at its default tolerance or {WIRE_PARTICLES} particles"
-                ),
-            ));
-        }
-    };
-    let count = |field: &str, v: usize| {
-        u32::try_from(v)
-            .map_err(|_| ConvertError::unsupported(field, format!("{v} does not fit the wire's uint32")))
-    };
-    let range = |i: &Interval| Some(v1::Range { min: i.lo, max: i.hi });
-    let w = &r.weights;
     let tuning = v1::FormationTuning {
-        bounds: Some(v1::FormationBounds {
-            omega_n_rad_s: range(&r.bounds.omega_n),
-            velocity_gain_n_s_m: range(&r.bounds.kv),
-            attraction_gain_1_s: range(&r.bounds.k_att),
-            apf_v_max_m_s: range(&r.bounds.apf_v_max),
-        }),
-        weights: Some(v1::FormationWeights {
-            rms_error: Some(w.rms),
-            max_error: Some(w.max),
-            speed_excess: Some(w.speed),
-            accel_excess: Some(w.accel),
-            separation: Some(w.separation),
-            overshoot: Some(w.overshoot),
-        }),
-        budget: Some(v1::Budget {
-            evaluations: Some(count("tuning.budget.evaluations", r.budget.max_evaluations)?),
-            starts: Some(count("tuning.budget.starts", r.budget.starts)?),
-            solver: solver as i32,
-        }),
-        mass_kg: Some(*mass),
         initial: call.initial.map(|[omega_n, kv]| {
             let k = mass * omega_n * omega_n;
             impedance_to_proto(&ImpedanceParams { m: *mass, d: 2.0 * (mass * k).sqrt(), k, kv })
         }),
         baseline: call.baseline.as_ref().map(impedance_to_proto),
         sweep: call.sweep.as_ref().map(|s| sweep_to_proto(s, r, *mass)).transpose()?,
-        min_separation_m: Some(r.limits.d_min),
-        reference_evaluations: Some(count("tuning.reference_evaluations", r.budget.reference_evaluations)?),
-        accel_limit_fraction: Some(r.limits.accel_fraction),
-        speed_limit_fraction: Some(r.limits.speed_fraction),
+        ..search_to_proto("tuning", r, *mass)?
     };
     let frame = match r.frame {
         OffsetFrame::World => v1::OffsetFrame::World,
@@ -187,6 +144,67 @@ pub fn topology_to_proto(t: &Topology) -> v1::Topology {
         }),
     };
     v1::Topology { kind: Some(kind) }
+}
+
+/// The search settings of a formation request on the wire (bounds, weights, budget, solver,
+/// limits, reference search; gauge `mass`), `prefix` naming the `FormationTuning` in errors. Start
+/// point, baseline and sweep are the caller's.
+pub(crate) fn search_to_proto(
+    prefix: &str,
+    r: &FormationRequest,
+    mass: f64,
+) -> Result<v1::FormationTuning, ConvertError> {
+    let field = |name: &str| super::super::path(prefix, name);
+    let solver = match r.solver {
+        SolverChoice::NelderMead { sd_tolerance } if sd_tolerance == nelder_mead_tolerance() => {
+            v1::Solver::NelderMead
+        }
+        SolverChoice::ParticleSwarm { particles } if particles == WIRE_PARTICLES => v1::Solver::ParticleSwarm,
+        other => {
+            return Err(ConvertError::unsupported(
+                field("budget.solver"),
+                format!(
+                    "{other:?}: the wire carries Nelder–Mead at its default tolerance or {WIRE_PARTICLES} particles"
+                ),
+            ));
+        }
+    };
+    let count = |name: &str, v: usize| {
+        u32::try_from(v).map_err(|_| {
+            ConvertError::unsupported(field(name), format!("{v} does not fit the wire's uint32"))
+        })
+    };
+    let range = |i: &Interval| Some(v1::Range { min: i.lo, max: i.hi });
+    let w = &r.weights;
+    Ok(v1::FormationTuning {
+        bounds: Some(v1::FormationBounds {
+            omega_n_rad_s: range(&r.bounds.omega_n),
+            velocity_gain_n_s_m: range(&r.bounds.kv),
+            attraction_gain_1_s: range(&r.bounds.k_att),
+            apf_v_max_m_s: range(&r.bounds.apf_v_max),
+        }),
+        weights: Some(v1::FormationWeights {
+            rms_error: Some(w.rms),
+            max_error: Some(w.max),
+            speed_excess: Some(w.speed),
+            accel_excess: Some(w.accel),
+            separation: Some(w.separation),
+            overshoot: Some(w.overshoot),
+        }),
+        budget: Some(v1::Budget {
+            evaluations: Some(count("budget.evaluations", r.budget.max_evaluations)?),
+            starts: Some(count("budget.starts", r.budget.starts)?),
+            solver: solver as i32,
+        }),
+        mass_kg: Some(mass),
+        initial: None,
+        baseline: None,
+        sweep: None,
+        min_separation_m: Some(r.limits.d_min),
+        reference_evaluations: Some(count("reference_evaluations", r.budget.reference_evaluations)?),
+        accel_limit_fraction: Some(r.limits.accel_fraction),
+        speed_limit_fraction: Some(r.limits.speed_fraction),
+    })
 }
 
 /// The follower model on the wire (every field explicit).
