@@ -25,6 +25,7 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::Vec3;
 use crate::impedance::expm2;
+use crate::simd::avx2_dispatch;
 
 /// The follower model's parameters (plain data).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -395,8 +396,22 @@ impl DroneFleet {
     }
 }
 
-/// One sub-step of every drone towards the commands `c` (per-axis arrays).
-fn substep(
+avx2_dispatch! {
+    /// One sub-step of every drone towards the commands `c` (per-axis arrays), AVX2 where the CPU
+    /// has it (see [`crate::simd`]).
+    fn substep(
+        phi: Matrix2<f64>,
+        h: f64,
+        params: &DroneParams,
+        pos: &mut [Vec<f64>; 3],
+        vel: &mut [Vec<f64>; 3],
+        c: [&[f64]; 3],
+    ) => substep_kernel
+}
+
+/// The body of [`substep`].
+#[inline(always)]
+fn substep_kernel(
     phi: Matrix2<f64>,
     h: f64,
     params: &DroneParams,

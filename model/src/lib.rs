@@ -11,6 +11,7 @@ pub mod gait;
 pub mod impedance;
 pub mod leg;
 pub mod servo;
+mod simd;
 pub mod swarm;
 pub mod topology;
 pub mod trajectory;

@@ -12,6 +12,7 @@
 
 use super::metrics::{ErrorAcc, PathCursor};
 use crate::Vec3;
+use crate::simd::avx2_dispatch;
 
 /// Followers per block of the vectorised passes (two SSE2 or one AVX2 register of f64 each way).
 pub(crate) const LANES: usize = 4;
@@ -159,6 +160,12 @@ impl Lanes<'_> {
     }
 }
 
+avx2_dispatch! {
+    /// [`FollowerAccs::update`], AVX2 where the CPU has it (see [`crate::simd`]).
+    fn update_followers(acc: &mut FollowerAccs, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64)
+        => FollowerAccs::update_kernel
+}
+
 fn cut<'a>(n: usize, a: &[&'a [f64]; 3]) -> [&'a [f64]; 3] {
     [&a[0][..n], &a[1][..n], &a[2][..n]]
 }
@@ -300,6 +307,12 @@ impl FollowerAccs {
     /// dozen arrays (a plain indexed loop over that many arrays stays scalar).
     #[inline]
     pub(crate) fn update(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64) {
+        update_followers(self, k, inv_dt, st)
+    }
+
+    /// The body of [`FollowerAccs::update`].
+    #[inline(always)]
+    fn update_kernel(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64) {
         let n = st.a[0].len();
         // Every array cut to n up front, so the blocks' slicing needs no bounds checks.
         let mut l = Lanes {

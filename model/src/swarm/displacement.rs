@@ -22,6 +22,7 @@ use nalgebra::DMatrix;
 
 use crate::Vec3;
 use crate::impedance::{Discretization, ImpedanceError, ImpedanceParams, NetworkModel};
+use crate::simd::avx2_dispatch;
 use crate::topology::Topology;
 
 /// Which integrator a coupled (non-star) topology uses.
@@ -276,8 +277,8 @@ impl Displacement {
                     s.active[ax] |= leader_velocity[ax] != 0.0;
                     if s.active[ax] {
                         match s.uniform {
-                            Some(dg) => s.rk4_axis_uniform(ax, leader_velocity[ax], dg),
-                            None => s.rk4_axis(ax, leader_velocity[ax]),
+                            Some(dg) => rk4_uniform(s, ax, leader_velocity[ax], dg),
+                            None => rk4_general(s, ax, leader_velocity[ax]),
                         }
                     }
                 }
@@ -286,9 +287,20 @@ impl Displacement {
     }
 }
 
+avx2_dispatch! {
+    /// [`Sparse::rk4_axis`], AVX2 where the CPU has it (see [`crate::simd`]).
+    fn rk4_general(s: &mut Sparse, ax: usize, leader_speed: f64) => Sparse::rk4_axis
+}
+
+avx2_dispatch! {
+    /// [`Sparse::rk4_axis_uniform`], AVX2 where the CPU has it (see [`crate::simd`]).
+    fn rk4_uniform(s: &mut Sparse, ax: usize, leader_speed: f64, dg: f64) => Sparse::rk4_axis_uniform
+}
+
 impl Sparse {
     /// One RK4 step of one axis. Each stage is an elementwise pass (stage state and w = d·v + k·x)
     /// and a stencil pass (acc = c·b − L_g w), both free of bounds checks so they vectorise.
+    #[inline(always)]
     fn rk4_axis(&mut self, ax: usize, leader_speed: f64) {
         let n = self.n;
         let h = self.h;
@@ -369,6 +381,7 @@ impl Sparse {
     /// [`Sparse::rk4_axis`] for a uniform chain stencil (`uniform`): each stage is one pass that
     /// applies the stencil and forms the next stage, so the step reads and writes every array four
     /// times instead of about a dozen. Same arithmetic in the same order per element.
+    #[inline(always)]
     fn rk4_axis_uniform(&mut self, ax: usize, leader_speed: f64, dg: f64) {
         let n = self.n;
         let c = self.kv_m * leader_speed;
@@ -378,16 +391,25 @@ impl Sparse {
         let (x0, v0) = (&mut x[ax][..n], &mut v[ax][..n]);
         let (vs, sum_x, sum_v) = (&mut vs[..n], &mut sum_x[..n], &mut sum_v[..n]);
         let (mut cur, mut next) = (&mut w[..n], &mut w2[..n]);
-        for i in 0..n {
-            cur[i] = hdk.1 * v0[i] + hdk.2 * x0[i];
+        for ((w, v), x) in cur.iter_mut().zip(&*v0).zip(&*x0) {
+            *w = hdk.1 * v + hdk.2 * x;
         }
         macro_rules! pass {
             ($j:literal) => {{
                 let a0 = c * b[0] - (diag[0] * cur[0] - up[0] * cur[1]);
                 stage_body::<$j>(0, a0, hdk, x0, v0, vs, sum_x, sum_v, next);
-                for i in 1..n - 1 {
-                    let a = -(dg * cur[i] - cur[i - 1] - cur[i + 1]);
-                    stage_body::<$j>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
+                {
+                    // Rows 1..n−1 as slices of exactly m elements, so the loop has no bounds checks
+                    // and vectorises.
+                    let m = n - 2;
+                    let (wl, wc, wr) = (&cur[..m], &cur[1..][..m], &cur[2..][..m]);
+                    let (x0, v0, vs) = (&mut x0[1..][..m], &mut v0[1..][..m], &mut vs[1..][..m]);
+                    let (sum_x, sum_v) = (&mut sum_x[1..][..m], &mut sum_v[1..][..m]);
+                    let next = &mut next[1..][..m];
+                    for i in 0..m {
+                        let a = -(dg * wc[i] - wl[i] - wr[i]);
+                        stage_body::<$j>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
+                    }
                 }
                 let l = n - 1;
                 let al = c * b[l] - (diag[l] * cur[l] - lo[l] * cur[l - 1]);
@@ -411,7 +433,7 @@ fn add_axis(a: &[f64], d: &[f64], out: &mut [f64]) {
 /// acc = c·b − L_g w. `band` = (lower, upper) neighbour coefficients when every follower link joins
 /// consecutive followers (ring, chain): a tridiagonal stencil; otherwise the neighbour lists.
 #[allow(clippy::too_many_arguments)]
-#[inline]
+#[inline(always)]
 fn laplacian(
     c: f64,
     w: &[f64],

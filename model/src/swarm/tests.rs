@@ -452,3 +452,37 @@ fn streamed_metrics_equal_metrics_recomputed_from_traces() {
         }
     }
 }
+
+/// The AVX2 copies of the kernels (ring RK4, general sparse RK4, drone sub-step, metric update)
+/// give the portable copies' results bit for bit: a ring and a tree with limits that bite, noise
+/// and latency between periods, compared through their full traces and metrics.
+#[test]
+fn avx2_kernels_equal_the_portable_kernels_bit_for_bit() {
+    let n = 37; // not a multiple of the vector widths, so the remainder loops run too
+    for topology in [Topology::ring(n).unwrap(), Topology::tree(n).unwrap()] {
+        let mut cfg = star_cfg();
+        cfg.offsets = (0..n)
+            .map(|i| {
+                let a = i as f64 / n as f64 * std::f64::consts::TAU;
+                Vec3::new(2.0 * a.cos(), 2.0 * a.sin(), 0.05 * (i % 4) as f64)
+            })
+            .collect();
+        cfg.controller = Controller::Impedance { params: ImpedanceParams::default(), topology };
+        cfg.scheme = CoupledScheme::Sparse;
+        cfg.drone.a_max = 1.5;
+        cfg.drone.v_max = 0.6;
+        cfg.drone.latency = 0.037;
+        cfg.drone.noise_std = 0.005;
+        cfg.seed = 11;
+        let run = |portable| {
+            crate::simd::with_portable_kernels(portable, || {
+                let traced = simulate(&cfg, &mut PassThrough).unwrap();
+                let metrics = Simulator::new(&cfg).unwrap().run_metrics(&mut PassThrough).unwrap();
+                format!("{traced:?} {metrics:?}")
+            })
+        };
+        let (portable, dispatched) = (run(true), run(false));
+        assert!(portable.len() > 10_000);
+        assert!(portable == dispatched, "the AVX2 and portable kernels differ");
+    }
+}
