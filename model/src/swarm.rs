@@ -35,6 +35,7 @@
 mod accum;
 mod displacement;
 mod metrics;
+mod separation;
 mod star;
 
 pub use displacement::{CoupledScheme, MODAL_LIMIT};
@@ -52,7 +53,8 @@ use crate::topology::{Topology, TopologyError};
 use crate::trajectory::{Trajectory, TrajectoryError, paper_square};
 use accum::{Axes, FollowerAccs, StepView};
 use displacement::{Displacement, Spectral};
-use metrics::{ErrorAcc, Polyline, Separation};
+use metrics::{ErrorAcc, Polyline};
+use separation::Separation;
 
 /// The frame the formation offsets are given in.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]

@@ -91,7 +91,8 @@ pub struct MetricsOptions {
     /// self-crossing paths from matching a far-away pass, and the search short. Default 2.0 (the
     /// paper-square followers lag about 1 s).
     pub path_window: f64,
-    /// Minimum pairwise separation (sweep and prune, near O(n) per step). Default true.
+    /// Minimum pairwise separation (neighbour list over sweep and prune, near O(n) per step).
+    /// Default true.
     pub separation: bool,
     /// Swarm response delay. Default true.
     pub response_delay: bool,
@@ -278,103 +279,6 @@ pub(crate) fn closest_on_segment(a: Vec3, b: Vec3, p: Vec3) -> Vec3 {
     a + ab * s
 }
 
-/// Minimum pairwise distance by sweep and prune along x. `order` persists between steps, so the
-/// insertion sort costs O(n + swaps) for a formation that moves coherently. The sweep runs on the
-/// sorted coordinates copied into contiguous arrays and compares squared distances; the square
-/// root is taken once per step (min and √ commute, so the result is the same as comparing norms).
-#[derive(Debug, Clone, Default)]
-pub(crate) struct Separation {
-    order: Vec<usize>,
-    /// Coordinates in x order (scratch).
-    sorted: [Vec<f64>; 3],
-    /// Running minimum of the squared distance.
-    best2: f64,
-    pub best: f64,
-}
-
-impl Separation {
-    pub(crate) fn new(agents: usize) -> Self {
-        Self {
-            order: (0..agents).collect(),
-            sorted: std::array::from_fn(|_| vec![0.0; agents]),
-            best2: f64::INFINITY,
-            best: f64::INFINITY,
-        }
-    }
-
-    pub(crate) fn reset(&mut self) {
-        for (i, o) in self.order.iter_mut().enumerate() {
-            *o = i;
-        }
-        self.best2 = f64::INFINITY;
-        self.best = f64::INFINITY;
-    }
-
-    /// Fold one squared pair distance into the running minimum (for callers that know which
-    /// pairs can be closest, such as the symmetric star).
-    #[inline]
-    pub(crate) fn fold2(&mut self, d2: f64) {
-        if d2 < self.best2 {
-            self.best2 = d2;
-            self.best = d2.sqrt();
-        }
-    }
-
-    /// Update the running minimum with the agents' positions now.
-    pub(crate) fn update(&mut self, pts: &[Vec3]) {
-        // A handful of agents: all pairs is cheaper than keeping the sort.
-        if pts.len() <= 12 {
-            let mut local = f64::INFINITY;
-            for (i, a) in pts.iter().enumerate() {
-                for b in &pts[i + 1..] {
-                    local = local.min((a - b).norm_squared());
-                }
-            }
-            self.best2 = self.best2.min(local);
-            self.best = self.best2.sqrt();
-            return;
-        }
-        let order = &mut self.order;
-        for i in 1..order.len() {
-            let mut j = i;
-            while j > 0 && pts[order[j - 1]].x > pts[order[j]].x {
-                order.swap(j - 1, j);
-                j -= 1;
-            }
-        }
-        let m = order.len().min(pts.len());
-        let [xs, ys, zs] = &mut self.sorted;
-        let (xs, ys, zs) = (&mut xs[..m], &mut ys[..m], &mut zs[..m]);
-        for (j, &o) in order[..m].iter().enumerate() {
-            let p = pts[o];
-            (xs[j], ys[j], zs[j]) = (p.x, p.y, p.z);
-        }
-        let d2 = |a: usize, b: usize| {
-            let (dx, dy, dz) = (xs[b] - xs[a], ys[b] - ys[a], zs[b] - zs[a]);
-            dx * dx + dy * dy + dz * dz
-        };
-        // A plain select (one SIMD min) rather than f64::min: positions are finite here.
-        let min = |a: f64, b: f64| if b < a { b } else { a };
-        let mut best2 = self.best2;
-        // Neighbours in x order bound the minimum from above, which keeps the sweep short.
-        for a in 1..m {
-            best2 = min(best2, d2(a - 1, a));
-        }
-        for a in 0..m {
-            for b in a + 1..m {
-                let dx = xs[b] - xs[a];
-                // Sorted by x: dx ≥ 0 and grows with b, so no later pair can do better.
-                if dx * dx >= best2 {
-                    break;
-                }
-                best2 = min(best2, d2(a, b));
-            }
-        }
-        self.best2 = best2;
-        self.best = best2.sqrt();
-    }
-}
-
 /// Lag (s) in [0, max_lag] maximising the raw cross-correlation Σ_k a(k)·b(k + ℓ) of two speed
 /// signals (zero at rest, so no mean is removed and the sum is not renormalised: for a pure shift
 /// the true lag is the maximum by Cauchy–Schwarz). Searched on 4× block sums first, refined at full
@@ -469,52 +373,6 @@ mod tests {
         let mut c = PathCursor::default();
         let q = poly.nearest(&mut c, 0.5, 5.0, Vec3::new(0.5, 0.2, 0.0));
         assert!((q - Vec3::new(0.5, 0.0, 0.0)).norm() < 1e-15);
-    }
-
-    #[test]
-    fn separation_matches_brute_force() {
-        let pts: Vec<Vec3> = (0..40)
-            .map(|i| {
-                let f = i as f64;
-                Vec3::new((f * 1.7).sin() * 3.0, (f * 0.9).cos() * 2.0, (f * 0.3).sin())
-            })
-            .collect();
-        let mut s = Separation::new(pts.len());
-        s.update(&pts);
-        let mut brute = f64::INFINITY;
-        for i in 0..pts.len() {
-            for j in i + 1..pts.len() {
-                brute = brute.min((pts[i] - pts[j]).norm());
-            }
-        }
-        assert_eq!(s.best, brute);
-    }
-
-    #[test]
-    fn separation_over_moving_steps_matches_brute_force() {
-        // Agents that overtake each other in x between steps exercise the persistent sort.
-        let mut s = Separation::new(30);
-        let mut brute = f64::INFINITY;
-        for step in 0..25 {
-            let t = step as f64 * 0.37;
-            let pts: Vec<Vec3> = (0..30)
-                .map(|i| {
-                    let f = i as f64;
-                    Vec3::new(
-                        (f * 1.3 + t * (1.0 + f * 0.1)).sin() * 4.0,
-                        (f * 0.7 - t).cos() * 3.0,
-                        f * 0.01,
-                    )
-                })
-                .collect();
-            s.update(&pts);
-            for i in 0..pts.len() {
-                for j in i + 1..pts.len() {
-                    brute = brute.min((pts[i] - pts[j]).norm());
-                }
-            }
-            assert_eq!(s.best, brute, "step {step}");
-        }
     }
 
     #[test]
