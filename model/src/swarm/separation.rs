@@ -286,7 +286,7 @@ mod tests {
         let mut listed_steps = 0;
         for step in 0..400 {
             let t = step as f64 * 0.025;
-            let shift = Vec3::new(3.0 * t, -1.0 * t, 0.2 * t);
+            let shift = Vec3::new(3.0 * t, -t, 0.2 * t);
             let mut pts: Vec<Vec3> = (0..n)
                 .map(|i| {
                     let a = i as f64 / n as f64 * std::f64::consts::TAU;
