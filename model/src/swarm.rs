@@ -223,6 +223,10 @@ struct Buffers {
     /// Per-drone speed series, follower-major (only with per-drone delays).
     speed_series: Vec<f64>,
     scratch: Vec<f64>,
+    /// This step's planned-path errors per axis, and the squared distances of their search
+    /// (only with path errors).
+    path_err: Axes,
+    path_best: Vec<f64>,
 }
 
 /// Receives each step's data; the metrics path uses a no-op.
@@ -424,6 +428,8 @@ impl Simulator {
             mean_speed_series: vec![0.0; steps],
             speed_series: if config.metrics.per_drone_delay { vec![0.0; n * steps] } else { Vec::new() },
             scratch: Vec::with_capacity(2 * steps),
+            path_err: if config.metrics.path_error { soa() } else { Axes::default() },
+            path_best: if config.metrics.path_error { vec![0.0; n] } else { Vec::new() },
         };
         Ok(sim)
     }
@@ -619,17 +625,22 @@ impl Simulator {
                 b.acc.overshoot(d, &st);
             }
             if opts.path_error {
-                let off = &b.offsets;
-                for i in 0..n {
-                    let x = Vec3::new(meas[0][i], meas[1][i], meas[2][i]);
-                    let (path, query) = if world {
-                        (&paths[0], x - Vec3::new(off[0][i], off[1][i], off[2][i]))
-                    } else {
-                        (&paths[i], x)
-                    };
-                    let q = path.nearest(&mut b.acc.cursor[i], t, opts.path_window, query);
-                    b.acc.path.add(i, query - q);
+                let [ex, ey, ez] = &mut b.path_err;
+                let e = [&mut ex[..n], &mut ey[..n], &mut ez[..n]];
+                if world {
+                    // One path and one time for all: the errors of every follower in one pass.
+                    let off = soa(&b.offsets, n);
+                    let w = (t, opts.path_window);
+                    paths[0].errors_soa(&mut b.acc.cursor[0], w, meas, off, e, &mut b.path_best[..n]);
+                } else {
+                    let [e0, e1, e2] = e;
+                    for i in 0..n {
+                        let x = Vec3::new(meas[0][i], meas[1][i], meas[2][i]);
+                        let q = paths[i].nearest(&mut b.acc.cursor[i], t, opts.path_window, x);
+                        (e0[i], e1[i], e2[i]) = (x.x - q.x, x.y - q.y, x.z - q.z);
+                    }
                 }
+                b.acc.path.add_soa(soa(&b.path_err, n));
             }
             if opts.per_drone_delay {
                 for (i, ((x, y), z)) in vel[0].iter().zip(vel[1]).zip(vel[2]).enumerate() {

@@ -166,6 +166,11 @@ avx2_dispatch! {
         => FollowerAccs::update_kernel
 }
 
+avx2_dispatch! {
+    /// [`ErrorSoa::add_soa`], AVX2 where the CPU has it (see [`crate::simd`]).
+    fn add_errors(acc: &mut ErrorSoa, e: [&[f64]; 3]) => ErrorSoa::add_soa_kernel
+}
+
 fn cut<'a>(n: usize, a: &[&'a [f64]; 3]) -> [&'a [f64]; 3] {
     [&a[0][..n], &a[1][..n], &a[2][..n]]
 }
@@ -215,6 +220,34 @@ impl ErrorSoa {
             n2 += sq;
         }
         self.max_norm_sq[i] = fmax(self.max_norm_sq[i], n2);
+    }
+
+    /// Add the errors e_i (per axis, one per follower) to every follower: the arithmetic of
+    /// [`ErrorSoa::add`] per follower, as one pass per axis that vectorises.
+    pub(crate) fn add_soa(&mut self, e: [&[f64]; 3]) {
+        add_errors(self, e);
+    }
+
+    #[inline(always)]
+    fn add_soa_kernel(&mut self, e: [&[f64]; 3]) {
+        let n = self.max_norm_sq.len().min(e[0].len()).min(e[1].len()).min(e[2].len());
+        let n2 = &mut self.max_norm_sq[..n];
+        let [e0, e1, e2] = e.map(|a| &a[..n]);
+        for ax in 0..3 {
+            let (sa, ma, sq) =
+                (&mut self.sum_abs[ax][..n], &mut self.max_abs[ax][..n], &mut self.sum_sq[ax][..n]);
+            let c = [e0, e1, e2][ax];
+            for i in 0..n {
+                sa[i] += c[i].abs();
+                ma[i] = fmax(ma[i], c[i].abs());
+                sq[i] += c[i] * c[i];
+            }
+        }
+        for i in 0..n {
+            // (0 + qx + qy) + qz, as in `add`.
+            let q = 0.0 + e0[i] * e0[i] + e1[i] * e1[i] + e2[i] * e2[i];
+            n2[i] = fmax(n2[i], q);
+        }
     }
 
     /// Follower i's accumulator after `count` additions.

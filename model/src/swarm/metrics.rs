@@ -8,6 +8,7 @@
 //! - Douglas & Peucker, 1973 (the planned-path simplification).
 
 use crate::Vec3;
+use crate::simd::avx2_dispatch;
 
 /// Error statistics of positions against a reference, per axis and for the norm.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
@@ -240,9 +241,33 @@ impl Polyline {
     /// advanced with non-decreasing t.
     #[inline]
     pub(crate) fn nearest(&self, cursor: &mut PathCursor, t: f64, w: f64, p: Vec3) -> Vec3 {
+        let Some((lo, hi)) = self.window(cursor, t, w) else {
+            return self.points.first().copied().unwrap_or(p);
+        };
+        let (mut best, mut best_d) = (self.points[lo], f64::INFINITY);
+        for s in lo..=hi {
+            let (a, b) = (self.points[s], self.points[s + 1]);
+            let (q, d) = candidate(
+                [a.x, a.y, a.z],
+                [b.x - a.x, b.y - a.y, b.z - a.z],
+                self.inv_len2[s],
+                [p.x, p.y, p.z],
+            );
+            if d < best_d {
+                best_d = d;
+                best = Vec3::new(q[0], q[1], q[2]);
+            }
+        }
+        best
+    }
+
+    /// The segments lo..=hi overlapping [t − w, t + w] (None for a path without segments); the
+    /// cursor must be advanced with non-decreasing t.
+    #[inline]
+    pub(crate) fn window(&self, cursor: &mut PathCursor, t: f64, w: f64) -> Option<(usize, usize)> {
         let segs = self.points.len().saturating_sub(1);
         if segs == 0 {
-            return self.points.first().copied().unwrap_or(p);
+            return None;
         }
         while cursor.lo + 1 < segs && self.times[cursor.lo + 1] < t - w {
             cursor.lo += 1;
@@ -251,20 +276,103 @@ impl Polyline {
         while cursor.hi + 1 < segs && self.times[cursor.hi + 1] <= t + w {
             cursor.hi += 1;
         }
-        let mut best = self.points[cursor.lo];
-        let mut best_d = f64::INFINITY;
-        for s in cursor.lo..=cursor.hi {
-            let a = self.points[s];
-            let ab = self.points[s + 1] - a;
-            let q = a + ab * ((p - a).dot(&ab) * self.inv_len2[s]).clamp(0.0, 1.0);
-            let d = (q - p).norm_squared();
-            if d < best_d {
-                best_d = d;
-                best = q;
+        Some((cursor.lo, cursor.hi))
+    }
+
+    /// [`Polyline::nearest`] for many points at once, all at time t (one cursor): the error
+    /// e_i = p_i − nearest(p_i) per axis, where p_i = x_i − o_i. The same arithmetic per point as
+    /// `nearest`, as a loop over the points per segment that vectorises.
+    pub(crate) fn errors_soa(
+        &self,
+        cursor: &mut PathCursor,
+        (t, w): (f64, f64),
+        x: [&[f64]; 3],
+        o: [&[f64]; 3],
+        e: [&mut [f64]; 3],
+        best_d: &mut [f64],
+    ) {
+        let window = self.window(cursor, t, w);
+        errors_soa_dispatch(self, window, x, o, e, best_d);
+    }
+
+    #[inline(always)]
+    fn errors_soa_kernel(
+        &self,
+        window: Option<(usize, usize)>,
+        x: [&[f64]; 3],
+        o: [&[f64]; 3],
+        e: [&mut [f64]; 3],
+        best_d: &mut [f64],
+    ) {
+        let n = best_d.len();
+        let [x0, x1, x2] = x.map(|a| &a[..n]);
+        let [o0, o1, o2] = o.map(|a| &a[..n]);
+        let [e0, e1, e2] = e;
+        let (e0, e1, e2) = (&mut e0[..n], &mut e1[..n], &mut e2[..n]);
+        let Some((lo, hi)) = window else {
+            // No segment: the nearest point is the path's only vertex (or the point itself).
+            let v = self.points.first().copied();
+            for i in 0..n {
+                let p = [x0[i] - o0[i], x1[i] - o1[i], x2[i] - o2[i]];
+                let q = v.map_or(p, |v| [v.x, v.y, v.z]);
+                (e0[i], e1[i], e2[i]) = (p[0] - q[0], p[1] - q[1], p[2] - q[2]);
+            }
+            return;
+        };
+        // e holds p − best so far; best_d its squared distance (strictly smaller wins, as in
+        // `nearest`, which starts from the first vertex at distance ∞).
+        let first = self.points[lo];
+        best_d.fill(f64::INFINITY);
+        for i in 0..n {
+            let p = [x0[i] - o0[i], x1[i] - o1[i], x2[i] - o2[i]];
+            (e0[i], e1[i], e2[i]) = (p[0] - first.x, p[1] - first.y, p[2] - first.z);
+        }
+        for s in lo..=hi {
+            let (a, b) = (self.points[s], self.points[s + 1]);
+            let (a, ab, inv) = ([a.x, a.y, a.z], [b.x - a.x, b.y - a.y, b.z - a.z], self.inv_len2[s]);
+            for i in 0..n {
+                let p = [x0[i] - o0[i], x1[i] - o1[i], x2[i] - o2[i]];
+                let (q, d) = candidate(a, ab, inv, p);
+                let better = d < best_d[i];
+                best_d[i] = if better { d } else { best_d[i] };
+                e0[i] = if better { p[0] - q[0] } else { e0[i] };
+                e1[i] = if better { p[1] - q[1] } else { e1[i] };
+                e2[i] = if better { p[2] - q[2] } else { e2[i] };
             }
         }
-        best
     }
+}
+
+avx2_dispatch! {
+    /// [`Polyline::errors_soa_kernel`], AVX2 where the CPU has it (see [`crate::simd`]).
+    fn errors_soa_dispatch(
+        path: &Polyline,
+        window: Option<(usize, usize)>,
+        x: [&[f64]; 3],
+        o: [&[f64]; 3],
+        e: [&mut [f64]; 3],
+        best_d: &mut [f64],
+    ) => Polyline::errors_soa_kernel
+}
+
+/// The point q of the segment from `a` along `ab` (1/|ab|² = `inv`, 0 for a point) nearest to `p`,
+/// and |q − p|²: the one formula of [`Polyline::nearest`] and [`Polyline::errors_soa`], so the two
+/// agree to the bit.
+#[inline(always)]
+fn candidate(a: [f64; 3], ab: [f64; 3], inv: f64, p: [f64; 3]) -> ([f64; 3], f64) {
+    let dot = (p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1] + (p[2] - a[2]) * ab[2];
+    let f = dot * inv;
+    // f64::clamp without its assertion (NaN passes through as in clamp).
+    let f = if f < 0.0 {
+        0.0
+    } else if f > 1.0 {
+        1.0
+    } else {
+        f
+    };
+    let q = [a[0] + ab[0] * f, a[1] + ab[1] * f, a[2] + ab[2] * f];
+    let (d0, d1, d2) = (q[0] - p[0], q[1] - p[1], q[2] - p[2]);
+    (q, d0 * d0 + d1 * d1 + d2 * d2)
 }
 
 /// The point of segment [a, b] nearest to p.
