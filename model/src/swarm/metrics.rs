@@ -362,14 +362,8 @@ avx2_dispatch! {
 fn candidate(a: [f64; 3], ab: [f64; 3], inv: f64, p: [f64; 3]) -> ([f64; 3], f64) {
     let dot = (p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1] + (p[2] - a[2]) * ab[2];
     let f = dot * inv;
-    // f64::clamp without its assertion (NaN passes through as in clamp).
-    let f = if f < 0.0 {
-        0.0
-    } else if f > 1.0 {
-        1.0
-    } else {
-        f
-    };
+    // The segment parameter of the foot of the perpendicular, kept on the segment.
+    let f = f.clamp(0.0, 1.0);
     let q = [a[0] + ab[0] * f, a[1] + ab[1] * f, a[2] + ab[2] * f];
     let (d0, d1, d2) = (q[0] - p[0], q[1] - p[1], q[2] - p[2]);
     (q, d0 * d0 + d1 * d1 + d2 * d2)
