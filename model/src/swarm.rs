@@ -49,6 +49,7 @@ use crate::apf::{ApfController, ApfError, ApfParams};
 use crate::command_filter::{CommandFilter, FilterContext, FilterError};
 use crate::drone::{DroneError, DroneFleet, DroneParams};
 use crate::impedance::{ImpedanceError, ImpedanceParams};
+use crate::simd::avx2_dispatch;
 use crate::topology::{Topology, TopologyError};
 use crate::trajectory::{Trajectory, TrajectoryError, paper_square};
 use accum::{Axes, FollowerAccs, StepView};
@@ -530,6 +531,9 @@ impl Simulator {
         let noise = self.config.drone.noise_std > 0.0;
         let through = filter.passes_through();
         if self.symmetric(through) {
+            if !R::RECORDS {
+                return symmetric_metrics(self);
+            }
             return self.execute_symmetric(rec);
         }
         let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed);
@@ -818,6 +822,11 @@ fn headings(leader: &Trajectory, vel: &[Vec3]) -> Vec<(f64, f64)> {
             (psi.cos(), psi.sin())
         })
         .collect()
+}
+
+avx2_dispatch! {
+    /// The symmetric-star run without recording, AVX2 where the CPU has it (see [`crate::simd`]).
+    fn symmetric_metrics(sim: &mut Simulator) -> Result<SwarmMetrics, SwarmError> => Simulator::symmetric_no_record
 }
 
 /// Per-axis slices of length n.

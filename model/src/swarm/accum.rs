@@ -207,23 +207,8 @@ impl ErrorSoa {
         self.max_norm_sq.fill(0.0);
     }
 
-    /// Add one error e_i to follower i (out-of-loop use: the path errors).
-    #[inline]
-    pub(crate) fn add(&mut self, i: usize, e: Vec3) {
-        let mut n2 = 0.0;
-        for ax in 0..3 {
-            let c = e[ax];
-            self.sum_abs[ax][i] += c.abs();
-            self.max_abs[ax][i] = fmax(self.max_abs[ax][i], c.abs());
-            let sq = c * c;
-            self.sum_sq[ax][i] += sq;
-            n2 += sq;
-        }
-        self.max_norm_sq[i] = fmax(self.max_norm_sq[i], n2);
-    }
-
     /// Add the errors e_i (per axis, one per follower) to every follower: the arithmetic of
-    /// [`ErrorSoa::add`] per follower, as one pass per axis that vectorises.
+    /// [`ErrorAcc::add`] per follower, as one pass per axis that vectorises.
     pub(crate) fn add_soa(&mut self, e: [&[f64]; 3]) {
         add_errors(self, e);
     }
@@ -248,6 +233,17 @@ impl ErrorSoa {
             let q = 0.0 + e0[i] * e0[i] + e1[i] * e1[i] + e2[i] * e2[i];
             n2[i] = fmax(n2[i], q);
         }
+    }
+
+    /// Set follower i's sums to those of `acc` (a single drone's, accumulated in registers).
+    pub(crate) fn store(&mut self, i: usize, acc: &ErrorAcc) {
+        let (sum_abs, max_abs, sum_sq, max_norm_sq) = acc.parts();
+        for ax in 0..3 {
+            self.sum_abs[ax][i] = sum_abs[ax];
+            self.max_abs[ax][i] = max_abs[ax];
+            self.sum_sq[ax][i] = sum_sq[ax];
+        }
+        self.max_norm_sq[i] = max_norm_sq;
     }
 
     /// Follower i's accumulator after `count` additions.

@@ -141,7 +141,11 @@ impl ErrorAcc {
         Self { sum_abs, max_abs, sum_sq, max_norm_sq, count }
     }
 
-    #[cfg(test)]
+    /// (Σ|e|, max|e|, Σe², max |e|²) per axis.
+    pub(crate) fn parts(&self) -> (Vec3, Vec3, Vec3, f64) {
+        (self.sum_abs, self.max_abs, self.sum_sq, self.max_norm_sq)
+    }
+
     #[inline]
     pub(crate) fn add(&mut self, e: Vec3) {
         let a = e.abs();
@@ -413,13 +417,13 @@ pub(crate) fn response_delay(
     let mut best_c = 0;
     let mut best_v = f64::NEG_INFINITY;
     for l in 0..=coarse_max {
-        let v: f64 = ca[..nc - l].iter().zip(&cb[l..]).map(|(x, y)| x * y).sum();
+        let v = dot(&ca[..nc - l], &cb[l..]);
         if v > best_v {
             best_v = v;
             best_c = l;
         }
     }
-    let corr = |l: usize| -> f64 { a[..n - l].iter().zip(&b[l..]).map(|(x, y)| x * y).sum() };
+    let corr = |l: usize| -> f64 { dot(&a[..n - l], &b[l..]) };
     let lo = (best_c * DEC).saturating_sub(DEC);
     let hi = (best_c * DEC + DEC).min(max_lag);
     let mut best = lo;
@@ -442,9 +446,41 @@ pub(crate) fn response_delay(
     Some(lag * dt)
 }
 
+avx2_dispatch! {
+    /// Σ a_i·b_i over the shorter length, in four interleaved partial sums (a fixed order, so the
+    /// same result on every CPU and either copy, free of the one long dependency chain of a
+    /// sequential sum); AVX2 where the CPU has it (see [`crate::simd`]).
+    fn dot(a: &[f64], b: &[f64]) -> f64 => dot_kernel
+}
+
+#[inline(always)]
+fn dot_kernel(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    let mut acc = [0.0f64; 4];
+    for (x, y) in ca.zip(cb) {
+        for j in 0..4 {
+            acc[j] += x[j] * y[j];
+        }
+    }
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + tail
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn interleaved_dot_product_equals_the_plain_sum() {
+        for n in [0, 1, 3, 4, 7, 64, 857] {
+            let a: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+            let b: Vec<f64> = (0..n + 2).map(|i| (i as f64 * 0.11).cos()).collect();
+            let plain: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+            assert!((dot(&a, &b) - plain).abs() <= 1e-12 * (1.0 + plain.abs()), "n = {n}");
+        }
+    }
 
     #[test]
     fn error_stats_per_axis() {

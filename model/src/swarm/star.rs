@@ -12,11 +12,19 @@
 
 use super::accum::{OneAcc, StepView};
 use super::displacement::Displacement;
+use super::metrics::ErrorAcc;
 use super::{Control, Recorder, Simulator, SwarmError, SwarmMetrics, soa};
 use crate::Vec3;
 
 impl Simulator {
+    /// [`Simulator::execute_symmetric`] without a recorder.
+    #[inline(always)]
+    pub(super) fn symmetric_no_record(&mut self) -> Result<SwarmMetrics, SwarmError> {
+        self.execute_symmetric(&mut super::NoRecord)
+    }
+
     /// The run of a symmetric star (the caller checked [`Simulator::symmetric`]).
+    #[inline(always)]
     pub(super) fn execute_symmetric<R: Recorder>(&mut self, rec: &mut R) -> Result<SwarmMetrics, SwarmError> {
         let n = self.n;
         let steps = self.steps();
@@ -34,6 +42,7 @@ impl Simulator {
             }
         }
         let mut one = OneAcc::default();
+        let mut path_acc = ErrorAcc::default();
         let mut drone = single.take_one();
         if opts.separation {
             let off = &b.offsets;
@@ -68,7 +77,7 @@ impl Simulator {
             let x = Vec3::new(q[0], q[1], q[2]);
             if opts.path_error {
                 let near = paths[0].nearest(&mut b.acc.cursor[0], t, opts.path_window, x);
-                b.acc.path.add(0, x - near);
+                path_acc.add(x - near);
             }
             if opts.per_drone_delay {
                 b.speed_series[k] = sp;
@@ -110,6 +119,9 @@ impl Simulator {
         }
         single.put_one(&drone);
         b.acc.store_one(&one);
+        if opts.path_error {
+            b.acc.path.store(0, &path_acc);
+        }
         Ok(self.finish_metrics(true))
     }
 }
