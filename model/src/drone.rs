@@ -464,7 +464,7 @@ impl OneDrone {
     }
 
     /// One control period towards `setpoint` (delayed through the buffer, as the fleet does).
-    #[inline]
+    #[inline(always)]
     pub(crate) fn step(&mut self, setpoint: [f64; 3]) {
         let slots = self.history.len();
         let wrap = |s: usize| if s >= slots { s - slots } else { s };

@@ -240,17 +240,20 @@ impl Displacement {
         }
     }
 
+    /// [`Displacement::advance`] inlined into the caller when this is a star (the symmetric-star
+    /// loop); other kinds take the general call.
+    #[inline(always)]
+    pub(crate) fn advance_star(&mut self, leader_velocity: Vec3) {
+        match self {
+            Self::Star { dis, kv, state } => star_step(dis, *kv, state, leader_velocity),
+            _ => self.advance(leader_velocity),
+        }
+    }
+
     /// Advance one control period under the leader velocity held over it.
     pub(crate) fn advance(&mut self, leader_velocity: Vec3) {
         match self {
-            Self::Star { dis, kv, state } => {
-                for (ax, s) in state.iter_mut().enumerate() {
-                    let f = *kv * leader_velocity[ax];
-                    let (x, v) = (s[0], s[1]);
-                    s[0] = dis.ad[(0, 0)] * x + dis.ad[(0, 1)] * v + dis.bd[0] * f;
-                    s[1] = dis.ad[(1, 0)] * x + dis.ad[(1, 1)] * v + dis.bd[1] * f;
-                }
-            }
+            Self::Star { dis, kv, state } => star_step(dis, *kv, state, leader_velocity),
             Self::Modal { n, dis, gains, u, kv, z, zv, out, active } => {
                 let n = *n;
                 for ax in 0..3 {
@@ -295,6 +298,17 @@ avx2_dispatch! {
 avx2_dispatch! {
     /// [`Sparse::rk4_axis_uniform`], AVX2 where the CPU has it (see [`crate::simd`]).
     fn rk4_uniform(s: &mut Sparse, ax: usize, leader_speed: f64, dg: f64) => Sparse::rk4_axis_uniform
+}
+
+/// The exact zero-order-hold step of the star's shared state, per axis.
+#[inline(always)]
+fn star_step(dis: &Discretization, kv: f64, state: &mut [[f64; 2]; 3], leader_velocity: Vec3) {
+    for (ax, s) in state.iter_mut().enumerate() {
+        let f = kv * leader_velocity[ax];
+        let (x, v) = (s[0], s[1]);
+        s[0] = dis.ad[(0, 0)] * x + dis.ad[(0, 1)] * v + dis.bd[0] * f;
+        s[1] = dis.ad[(1, 0)] * x + dis.ad[(1, 1)] * v + dis.bd[1] * f;
+    }
 }
 
 impl Sparse {

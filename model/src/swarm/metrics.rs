@@ -243,7 +243,7 @@ impl Polyline {
 
     /// Nearest point of the path to `p` among segments overlapping [t − w, t + w]; the cursor must be
     /// advanced with non-decreasing t.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn nearest(&self, cursor: &mut PathCursor, t: f64, w: f64, p: Vec3) -> Vec3 {
         let Some((lo, hi)) = self.window(cursor, t, w) else {
             return self.points.first().copied().unwrap_or(p);
@@ -428,16 +428,20 @@ pub(crate) fn response_delay(
     let hi = (best_c * DEC + DEC).min(max_lag);
     let mut best = lo;
     let mut best_v = f64::NEG_INFINITY;
+    // The fine window's correlations, kept for the parabola's neighbours (hi − lo ≤ 2·DEC).
+    let mut fine = [0.0f64; 2 * DEC + 1];
     for l in lo..=hi {
         let v = corr(l);
+        fine[l - lo] = v;
         if v > best_v {
             best_v = v;
             best = l;
         }
     }
+    let at = |l: usize| if (lo..=hi).contains(&l) { fine[l - lo] } else { corr(l) };
     let mut lag = best as f64;
     if best > 0 && best < max_lag {
-        let (ym, y0, yp) = (corr(best - 1), best_v, corr(best + 1));
+        let (ym, y0, yp) = (at(best - 1), best_v, at(best + 1));
         let den = ym - 2.0 * y0 + yp;
         if den < 0.0 {
             lag += (0.5 * (ym - yp) / den).clamp(-0.5, 0.5);

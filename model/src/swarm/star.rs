@@ -115,7 +115,7 @@ impl Simulator {
                 rec.record(leader, &full);
             }
             drone.step(s);
-            c.displacement.advance(leader_vel[k]);
+            c.displacement.advance_star(leader_vel[k]);
         }
         single.put_one(&drone);
         b.acc.store_one(&one);
