@@ -1,6 +1,6 @@
 //! Per-follower metric accumulators of the swarm simulator, stored as a structure of arrays (one
-//! array per quantity and axis) so the per-step update is one branch-free pass the compiler can
-//! vectorise across followers.
+//! array per quantity and axis) so the per-step update is a few branch-free passes the compiler
+//! vectorises across followers.
 //!
 //! The arithmetic per follower is that of [`ErrorAcc::add`] and the former array-of-structs loop, in
 //! the same order, so per-drone and pooled results are unchanged. Maxima use `if b > a { b } else
@@ -10,12 +10,11 @@
 //! ## References
 //! - Paper §IV-A, Tables II–III; SPEC §6 (which metrics).
 
+mod passes;
+
 use super::metrics::{ErrorAcc, PathCursor};
 use crate::Vec3;
 use crate::simd::avx2_dispatch;
-
-/// Followers per block of the vectorised passes (two SSE2 or one AVX2 register of f64 each way).
-pub(crate) const LANES: usize = 4;
 
 /// Three per-axis arrays.
 pub(crate) type Axes = [Vec<f64>; 3];
@@ -48,6 +47,8 @@ pub(crate) struct FollowerAccs {
     /// This step's speeds (summed after the pass, which keeps the pass free of a floating-point
     /// reduction that would pin it to scalar order).
     pub speeds: Vec<f64>,
+    /// This step's squared anchor-error norms (scratch of the passes).
+    n2: Vec<f64>,
 }
 
 /// One step's inputs to [`FollowerAccs::update`] (per-axis slices, one entry per simulated drone;
@@ -81,85 +82,6 @@ pub(crate) struct OneAcc {
     overshoot: f64,
 }
 
-/// [`FollowerAccs::update`]'s arrays, each cut to the follower count.
-struct Lanes<'a> {
-    x: [&'a [f64]; 3],
-    v: [&'a [f64]; 3],
-    a: [&'a [f64]; 3],
-    s: [&'a [f64]; 3],
-    sum_abs: [&'a mut [f64]; 3],
-    max_abs: [&'a mut [f64]; 3],
-    sum_sq: [&'a mut [f64]; 3],
-    max_norm_sq: &'a mut [f64],
-    prev_sp: [&'a mut [f64]; 3],
-    prev_sp_vel: [&'a mut [f64]; 3],
-    speed_sum: &'a mut [f64],
-    speed_max: &'a mut [f64],
-    sp_speed_max2: &'a mut [f64],
-    sp_accel_max2: &'a mut [f64],
-    speeds: &'a mut [f64],
-}
-
-impl Lanes<'_> {
-    /// Followers i0..i0 + W of [`FollowerAccs::update`]; true if a setpoint is not finite.
-    #[inline(always)]
-    fn block<const W: usize>(&mut self, i0: usize, k: usize, inv_dt: f64) -> bool {
-        let ld = |s: &[f64]| -> [f64; W] {
-            let s = &s[i0..i0 + W];
-            std::array::from_fn(|j| s[j])
-        };
-        let st3 = |s: &mut [f64], v: [f64; W]| s[i0..i0 + W].copy_from_slice(&v);
-        let x = self.x.map(ld);
-        let v = self.v.map(ld);
-        let a = self.a.map(ld);
-        let s = self.s.map(ld);
-        let e: [[f64; W]; 3] = std::array::from_fn(|ax| lanes::<W>(|j| x[ax][j] - a[ax][j]));
-        let mut n2 = [0.0; W];
-        let acc = self;
-        #[allow(clippy::needless_range_loop)] // indexes five arrays per axis
-        for ax in 0..3 {
-            let (sa, ma, sq) = (ld(acc.sum_abs[ax]), ld(acc.max_abs[ax]), ld(acc.sum_sq[ax]));
-            let q = lanes::<W>(|j| e[ax][j] * e[ax][j]);
-            st3(acc.sum_abs[ax], lanes::<W>(|j| sa[j] + e[ax][j].abs()));
-            st3(acc.max_abs[ax], lanes::<W>(|j| fmax(ma[j], e[ax][j].abs())));
-            st3(acc.sum_sq[ax], lanes::<W>(|j| sq[j] + q[j]));
-            // (qx + qy) + qz, as the scalar sum.
-            n2 = if ax == 0 { q } else { lanes::<W>(|j| n2[j] + q[j]) };
-        }
-        let mn = ld(acc.max_norm_sq);
-        st3(acc.max_norm_sq, lanes::<W>(|j| fmax(mn[j], n2[j])));
-        let sp = lanes::<W>(|j| (v[0][j] * v[0][j] + v[1][j] * v[1][j] + v[2][j] * v[2][j]).sqrt());
-        let (ss, sm) = (ld(acc.speed_sum), ld(acc.speed_max));
-        st3(acc.speed_sum, lanes::<W>(|j| ss[j] + sp[j]));
-        st3(acc.speed_max, lanes::<W>(|j| fmax(sm[j], sp[j])));
-        st3(acc.speeds, sp);
-        // 0·c is 0 for a finite c and NaN otherwise.
-        let bad = (0..W).any(|j| (s[0][j] + s[1][j] + s[2][j]) * 0.0 != 0.0);
-        if k >= 1 {
-            let p = acc.prev_sp.each_ref().map(|a| ld(a));
-            let w: [[f64; W]; 3] = std::array::from_fn(|ax| lanes::<W>(|j| (s[ax][j] - p[ax][j]) * inv_dt));
-            let vm = ld(acc.sp_speed_max2);
-            let w2 = lanes::<W>(|j| w[0][j] * w[0][j] + w[1][j] * w[1][j] + w[2][j] * w[2][j]);
-            st3(acc.sp_speed_max2, lanes::<W>(|j| fmax(vm[j], w2[j])));
-            if k >= 2 {
-                let pv = acc.prev_sp_vel.each_ref().map(|a| ld(a));
-                let c: [[f64; W]; 3] =
-                    std::array::from_fn(|ax| lanes::<W>(|j| (w[ax][j] - pv[ax][j]) * inv_dt));
-                let am = ld(acc.sp_accel_max2);
-                let a2 = lanes::<W>(|j| c[0][j] * c[0][j] + c[1][j] * c[1][j] + c[2][j] * c[2][j]);
-                st3(acc.sp_accel_max2, lanes::<W>(|j| fmax(am[j], a2[j])));
-            }
-            for (ax, w) in w.into_iter().enumerate() {
-                st3(acc.prev_sp_vel[ax], w);
-            }
-        }
-        for (ax, s) in s.into_iter().enumerate() {
-            st3(acc.prev_sp[ax], s);
-        }
-        bad
-    }
-}
-
 avx2_dispatch! {
     /// [`FollowerAccs::update`], AVX2 where the CPU has it (see [`crate::simd`]).
     fn update_followers(acc: &mut FollowerAccs, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64)
@@ -178,12 +100,6 @@ fn cut<'a>(n: usize, a: &[&'a [f64]; 3]) -> [&'a [f64]; 3] {
 fn cut_mut(n: usize, a: &mut Axes) -> [&mut [f64]; 3] {
     let [x, y, z] = a;
     [&mut x[..n], &mut y[..n], &mut z[..n]]
-}
-
-/// `[f(0), …, f(W − 1)]` (generic, so it inlines into straight-line lane code).
-#[inline(always)]
-fn lanes<const W: usize>(f: impl Fn(usize) -> f64) -> [f64; W] {
-    std::array::from_fn(f)
 }
 
 fn axes(n: usize) -> Axes {
@@ -306,6 +222,7 @@ impl FollowerAccs {
             sp_speed_max2: vec![0.0; n],
             sp_accel_max2: vec![0.0; n],
             speeds: vec![0.0; n],
+            n2: vec![0.0; n],
         }
     }
 
@@ -331,9 +248,9 @@ impl FollowerAccs {
     /// rates, and the hand-over of the setpoints into `prev_sp`. Also returns 0 for finite
     /// setpoints, NaN if any component is not finite.
     ///
-    /// Followers go in blocks of [`LANES`]: each block loads into local arrays, computes and stores,
-    /// which the compiler turns into vector code without run-time alias checks across the two
-    /// dozen arrays (a plain indexed loop over that many arrays stays scalar).
+    /// One small loop per quantity ([`passes`]), each over a few arrays passed as separate `&mut`
+    /// slices, which the compiler vectorises without run-time alias checks (one indexed loop over
+    /// all two dozen arrays stays scalar).
     #[inline]
     pub(crate) fn update(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64) {
         update_followers(self, k, inv_dt, st)
@@ -342,37 +259,30 @@ impl FollowerAccs {
     /// The body of [`FollowerAccs::update`].
     #[inline(always)]
     fn update_kernel(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64) {
-        let n = st.a[0].len();
-        // Every array cut to n up front, so the blocks' slicing needs no bounds checks.
-        let mut l = Lanes {
-            x: cut(n, &st.x),
-            v: cut(n, &st.v),
-            a: cut(n, &st.a),
-            s: cut(n, &st.s),
-            sum_abs: cut_mut(n, &mut self.anchor.sum_abs),
-            max_abs: cut_mut(n, &mut self.anchor.max_abs),
-            sum_sq: cut_mut(n, &mut self.anchor.sum_sq),
-            max_norm_sq: &mut self.anchor.max_norm_sq[..n],
-            prev_sp: cut_mut(n, &mut self.prev_sp),
-            prev_sp_vel: cut_mut(n, &mut self.prev_sp_vel),
-            speed_sum: &mut self.speed_sum[..n],
-            speed_max: &mut self.speed_max[..n],
-            sp_speed_max2: &mut self.sp_speed_max2[..n],
-            sp_accel_max2: &mut self.sp_accel_max2[..n],
-            speeds: &mut self.speeds[..n],
-        };
-        let mut bad = false;
-        let mut i = 0;
-        while i + LANES <= n {
-            bad |= l.block::<LANES>(i, k, inv_dt);
-            i += LANES;
+        let n = st.a[0].len().min(self.n2.len());
+        let (x, v, a, s) = (cut(n, &st.x), cut(n, &st.v), cut(n, &st.a), cut(n, &st.s));
+        let n2 = &mut self.n2[..n];
+        let e = &mut self.anchor;
+        for ax in 0..3 {
+            let (sa, ma, sq) = (&mut e.sum_abs[ax], &mut e.max_abs[ax], &mut e.sum_sq[ax]);
+            passes::anchor_axis(x[ax], a[ax], sa, ma, sq, n2, ax == 0);
         }
-        while i < n {
-            bad |= l.block::<1>(i, k, inv_dt);
-            i += 1;
-        }
-        let speed_total = l.speeds.iter().sum::<f64>();
-        (speed_total, if bad { f64::NAN } else { 0.0 })
+        passes::max_into(&mut e.max_norm_sq[..n], n2);
+        let speeds = &mut self.speeds[..n];
+        passes::speeds(v, speeds, &mut self.speed_sum, &mut self.speed_max);
+        let poison = passes::poison(s);
+        let (sm, am) = (&mut self.sp_speed_max2[..n], &mut self.sp_accel_max2);
+        passes::setpoint_rates(
+            s,
+            cut_mut(n, &mut self.prev_sp),
+            cut_mut(n, &mut self.prev_sp_vel),
+            sm,
+            am,
+            k,
+            inv_dt,
+        );
+        let speed_total = speeds.iter().sum::<f64>();
+        (speed_total, if poison.is_nan() { f64::NAN } else { 0.0 })
     }
 
     /// Store a single drone's accumulators as follower 0's.

@@ -1,0 +1,115 @@
+//! The passes of [`super::FollowerAccs::update`]: one small loop per quantity, each a function of
+//! a few slices so that the compiler knows they do not overlap (`&mut` parameters) and vectorises
+//! every loop without run-time alias checks. Per follower the arithmetic and its order are those of
+//! [`super::OneAcc::update`], so the fleet and the single drone agree to the bit.
+
+/// Anchor errors of one axis: e = x − a into Σ|e|, max|e|, Σe², and e² into `n2` (set on the
+/// first axis, added on the others: (qx + qy) + qz as in the scalar sum).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn anchor_axis(
+    x: &[f64],
+    a: &[f64],
+    sum_abs: &mut [f64],
+    max_abs: &mut [f64],
+    sum_sq: &mut [f64],
+    n2: &mut [f64],
+    first: bool,
+) {
+    let n = n2.len();
+    let (x, a, sum_abs, max_abs, sum_sq) =
+        (&x[..n], &a[..n], &mut sum_abs[..n], &mut max_abs[..n], &mut sum_sq[..n]);
+    for i in 0..n {
+        let e = x[i] - a[i];
+        let q = e * e;
+        sum_abs[i] += e.abs();
+        max_abs[i] = fmax(max_abs[i], e.abs());
+        sum_sq[i] += q;
+        n2[i] = if first { q } else { n2[i] + q };
+    }
+}
+
+/// max |e|² per follower.
+#[inline(always)]
+pub(super) fn max_into(max: &mut [f64], v: &[f64]) {
+    let n = max.len();
+    let v = &v[..n];
+    for i in 0..n {
+        max[i] = fmax(max[i], v[i]);
+    }
+}
+
+/// Speeds |v| into `speeds`, their sum and maximum per follower.
+#[inline(always)]
+pub(super) fn speeds(v: [&[f64]; 3], speeds: &mut [f64], sum: &mut [f64], max: &mut [f64]) {
+    let n = speeds.len();
+    let (vx, vy, vz) = (&v[0][..n], &v[1][..n], &v[2][..n]);
+    let (sum, max) = (&mut sum[..n], &mut max[..n]);
+    for i in 0..n {
+        let sp = (vx[i] * vx[i] + vy[i] * vy[i] + vz[i] * vz[i]).sqrt();
+        speeds[i] = sp;
+        sum[i] += sp;
+        max[i] = fmax(max[i], sp);
+    }
+}
+
+/// 0 if every setpoint component is finite, NaN otherwise (0·c is NaN exactly for a non-finite
+/// c), in four partial sums so the loop vectorises.
+#[inline(always)]
+pub(super) fn poison(s: [&[f64]; 3]) -> f64 {
+    let n = s[0].len().min(s[1].len()).min(s[2].len());
+    let (sx, sy, sz) = (&s[0][..n], &s[1][..n], &s[2][..n]);
+    let mut acc = [0.0f64; 4];
+    let whole = n - n % 4;
+    for i in (0..whole).step_by(4) {
+        for j in 0..4 {
+            acc[j] += (sx[i + j] + sy[i + j] + sz[i + j]) * 0.0;
+        }
+    }
+    for i in whole..n {
+        acc[0] += (sx[i] + sy[i] + sz[i]) * 0.0;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
+/// Setpoint velocity w = (s − s_prev)/dt per axis into `w`, |w|² maxima, and (from the third
+/// step) the acceleration (w − w_prev)/dt's |·|² maxima; then w_prev = w and s_prev = s.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn setpoint_rates(
+    s: [&[f64]; 3],
+    prev_sp: [&mut [f64]; 3],
+    prev_vel: [&mut [f64]; 3],
+    speed_max2: &mut [f64],
+    accel_max2: &mut [f64],
+    k: usize,
+    inv_dt: f64,
+) {
+    let n = speed_max2.len();
+    let (s0, s1, s2) = (&s[0][..n], &s[1][..n], &s[2][..n]);
+    let [p0, p1, p2] = prev_sp;
+    let (p0, p1, p2) = (&mut p0[..n], &mut p1[..n], &mut p2[..n]);
+    let [q0, q1, q2] = prev_vel;
+    let (q0, q1, q2) = (&mut q0[..n], &mut q1[..n], &mut q2[..n]);
+    let accel_max2 = &mut accel_max2[..n];
+    if k >= 1 {
+        for i in 0..n {
+            let w = [(s0[i] - p0[i]) * inv_dt, (s1[i] - p1[i]) * inv_dt, (s2[i] - p2[i]) * inv_dt];
+            speed_max2[i] = fmax(speed_max2[i], w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+            if k >= 2 {
+                let c = [(w[0] - q0[i]) * inv_dt, (w[1] - q1[i]) * inv_dt, (w[2] - q2[i]) * inv_dt];
+                accel_max2[i] = fmax(accel_max2[i], c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+            }
+            (q0[i], q1[i], q2[i]) = (w[0], w[1], w[2]);
+        }
+    }
+    p0.copy_from_slice(s0);
+    p1.copy_from_slice(s1);
+    p2.copy_from_slice(s2);
+}
+
+/// `if b > a { b } else { a }`: one SIMD max (the values are finite or the run stops).
+#[inline(always)]
+fn fmax(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
+}
