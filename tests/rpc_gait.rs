@@ -130,7 +130,7 @@ async fn simulate_walk_equals_the_model() {
         (m.yaw_std_rad, l.yaw_std_rad, "yaw std"),
         (m.step_length_m, l.mean_step_length_m, "step"),
         (m.distance_m, l.distance_m, "distance"),
-        (m.duration_s, l.duration_s, "duration"),
+        (m.duration_s.expect("a single walk has a duration"), l.duration_s, "duration"),
         (m.max_torque_ratio, l.max_torque_ratio, "torque"),
     ] {
         close(a, b, what);

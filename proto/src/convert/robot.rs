@@ -565,11 +565,8 @@ pub fn servo_id(field: &str, leg: u32, joint_name: &str) -> Result<ServoId, Conv
 
 /// One simulated walk's metrics on the wire; `foot_slip_m` is the walk's per-sample slip.
 pub fn walk_metrics_to_proto(m: &WalkMetrics, foot_slip_m: &[f64]) -> v1::WalkMetrics {
-    let slip_rms = if foot_slip_m.is_empty() {
-        f64::NAN
-    } else {
-        (foot_slip_m.iter().map(|s| s * s).sum::<f64>() / foot_slip_m.len() as f64).sqrt()
-    };
+    let slip_rms = (!foot_slip_m.is_empty())
+        .then(|| (foot_slip_m.iter().map(|s| s * s).sum::<f64>() / foot_slip_m.len() as f64).sqrt());
     v1::WalkMetrics {
         mean_crosstrack_m: m.mean_crosstrack_m,
         max_crosstrack_m: m.max_crosstrack_m,
@@ -579,10 +576,11 @@ pub fn walk_metrics_to_proto(m: &WalkMetrics, foot_slip_m: &[f64]) -> v1::WalkMe
         time_per_metre_s: m.time_per_metre_s,
         max_torque_ratio: m.max_torque_ratio,
         foot_slip_rms_m: slip_rms,
-        // The model reports the crosstrack error, not a separate body-position error.
-        body_rms_error_m: f64::NAN,
+        // The model reports the body's error as crosstrack, not as a separate field.
+        #[allow(deprecated)]
+        body_rms_error_m: None,
         distance_m: m.distance_m,
-        duration_s: m.duration_s,
+        duration_s: Some(m.duration_s),
         worst_crosstrack_m: m.max_crosstrack_m,
         max_foot_slip_m: m.max_foot_slip_m,
         max_torque_leg: Some(m.max_torque_servo.leg as u32),
@@ -601,10 +599,11 @@ pub fn trial_metrics_to_proto(m: &swarmgear_optimizer::gait_tuning::TrialMetrics
         step_length_m: m.mean_step_length_m,
         time_per_metre_s: m.time_per_metre_s,
         max_torque_ratio: m.max_torque_ratio,
-        foot_slip_rms_m: f64::NAN,
-        body_rms_error_m: f64::NAN,
+        foot_slip_rms_m: None,
+        #[allow(deprecated)]
+        body_rms_error_m: None,
         distance_m: m.distance_m,
-        duration_s: f64::NAN,
+        duration_s: None,
         worst_crosstrack_m: m.worst_crosstrack_m,
         max_foot_slip_m: m.max_foot_slip_m,
         max_torque_leg: m.max_torque_servo.map(|s| s.leg as u32),
