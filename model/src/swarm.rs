@@ -199,8 +199,7 @@ struct ImpedanceControl {
 }
 
 /// Per-step buffers and metric accumulators, allocated once. The step works on per-axis arrays;
-/// the array-of-`Vec3` buffers are filled only for a command filter, the APF controller or the
-/// separation sweep.
+/// the array-of-`Vec3` buffers are filled only for a command filter or the APF controller.
 #[derive(Debug, Clone, Default)]
 struct Buffers {
     /// Offsets per axis.
@@ -217,7 +216,6 @@ struct Buffers {
     prev_setpoints: Vec<Vec3>,
     measured: Vec<Vec3>,
     velocities: Vec<Vec3>,
-    agents: Vec<Vec3>,
     separation: Separation,
     acc: FollowerAccs,
     mean_speed_series: Vec<f64>,
@@ -423,7 +421,6 @@ impl Simulator {
             prev_setpoints: z.clone(),
             measured: z.clone(),
             velocities: z,
-            agents: vec![Vec3::zeros(); n + 1],
             separation: Separation::new(n + 1),
             acc: FollowerAccs::new(n, config.metrics.path_error),
             mean_speed_series: vec![0.0; steps],
@@ -659,9 +656,7 @@ impl Simulator {
                 return Err(SwarmError::NonFiniteSetpoint { t, follower });
             }
             if opts.separation {
-                aos(&mut b.agents[..n], meas);
-                b.agents[n] = leader;
-                b.separation.update(&b.agents);
+                b.separation.update_soa(meas, leader);
             }
             rec.record(leader, &st);
             // Advance.

@@ -24,7 +24,7 @@ use crate::simd::avx2_dispatch;
 
 avx2_dispatch! {
     /// [`Separation::list_step_kernel`], AVX2 where the CPU has it (see [`crate::simd`]).
-    fn list_step(s: &mut Separation, pts: &[Vec3]) -> bool => Separation::list_step_kernel
+    fn list_step(s: &mut Separation) -> bool => Separation::list_step_kernel
 }
 
 /// Below this many agents all pairs are cheaper than the sort and the list.
@@ -35,13 +35,17 @@ const SKIN_FRACTION: f64 = 0.5;
 
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Separation {
+    /// This step's agent positions per axis (followers, then the reference agent), and the same
+    /// as points for the listed pairs' gathers (one index check per end instead of three).
+    pos: [Vec<f64>; 3],
+    points: Vec<[f64; 3]>,
     order: Vec<usize>,
     /// Coordinates in x order (scratch of the sweep).
     sorted: [Vec<f64>; 3],
     /// Listed pairs (agent indices).
     pairs: Vec<(u32, u32)>,
-    /// Agents' positions relative to the reference agent when the list was built.
-    built_rel: Vec<Vec3>,
+    /// Agents' positions relative to the reference agent when the list was built, per axis.
+    built_rel: [Vec<f64>; 3],
     /// (s/2)² of the list in force; `None` when there is no valid list.
     half_skin2: Option<f64>,
     /// Running minimum of the squared distance.
@@ -51,11 +55,14 @@ pub(crate) struct Separation {
 
 impl Separation {
     pub(crate) fn new(agents: usize) -> Self {
+        let axes = || -> [Vec<f64>; 3] { std::array::from_fn(|_| vec![0.0; agents]) };
         Self {
+            pos: axes(),
+            points: vec![[0.0; 3]; agents],
             order: (0..agents).collect(),
-            sorted: std::array::from_fn(|_| vec![0.0; agents]),
+            sorted: axes(),
             pairs: Vec::new(),
-            built_rel: vec![Vec3::zeros(); agents],
+            built_rel: axes(),
             half_skin2: None,
             best2: f64::INFINITY,
             best: f64::INFINITY,
@@ -82,15 +89,42 @@ impl Separation {
         }
     }
 
-    /// Update the running minimum with the agents' positions now (the last point is the
-    /// reference agent of the neighbour list; any agent would do, the leader moves the least
-    /// relative to the formation).
+    /// Update the running minimum with the followers at `x` (per axis) and the leader, the
+    /// reference agent of the neighbour list (any agent would do; the leader moves the least
+    /// relative to the formation). The agent count is the one given to [`Separation::new`].
+    pub(crate) fn update_soa(&mut self, x: [&[f64]; 3], leader: Vec3) {
+        let m = self.order.len();
+        if m == 0 {
+            return;
+        }
+        for ax in 0..3 {
+            let n = (m - 1).min(x[ax].len());
+            self.pos[ax][..n].copy_from_slice(&x[ax][..n]);
+            self.pos[ax][m - 1] = leader[ax];
+        }
+        self.fold_positions();
+    }
+
+    /// [`Separation::update_soa`] from points (the last is the reference agent).
+    #[cfg(test)]
     pub(crate) fn update(&mut self, pts: &[Vec3]) {
-        if pts.len() <= ALL_PAIRS_MAX {
+        let m = self.order.len().min(pts.len());
+        for (i, p) in pts[..m].iter().enumerate() {
+            for ax in 0..3 {
+                self.pos[ax][i] = p[ax];
+            }
+        }
+        self.fold_positions();
+    }
+
+    fn fold_positions(&mut self) {
+        let m = self.order.len();
+        if m <= ALL_PAIRS_MAX {
+            let p = |i: usize| Vec3::new(self.pos[0][i], self.pos[1][i], self.pos[2][i]);
             let mut local = f64::INFINITY;
-            for (i, a) in pts.iter().enumerate() {
-                for b in &pts[i + 1..] {
-                    local = local.min((a - b).norm_squared());
+            for i in 0..m {
+                for j in i + 1..m {
+                    local = local.min((p(i) - p(j)).norm_squared());
                 }
             }
             self.best2 = self.best2.min(local);
@@ -100,22 +134,29 @@ impl Separation {
         if self.best2 == 0.0 {
             return; // nothing can be closer
         }
-        if !list_step(self, pts) {
-            self.rebuild(pts);
+        if !list_step(self) {
+            self.rebuild();
         }
         self.best = self.best2.sqrt();
     }
 
     /// Fold the listed pairs if the list is still valid (false otherwise).
     #[inline(always)]
-    fn list_step_kernel(&mut self, pts: &[Vec3]) -> bool {
-        if !self.list_still_valid(pts) {
+    fn list_step_kernel(&mut self) -> bool {
+        if !self.list_still_valid() {
             return false;
+        }
+        let m = self.order.len();
+        let [px, py, pz] = self.pos.each_ref().map(|a| &a[..m]);
+        for (p, ((x, y), z)) in self.points.iter_mut().zip(px.iter().zip(py).zip(pz)) {
+            *p = [*x, *y, *z];
         }
         let mut best2 = self.best2;
         for &(a, b) in &self.pairs {
-            let (Some(p), Some(q)) = (pts.get(a as usize), pts.get(b as usize)) else { return false };
-            let (dx, dy, dz) = (p.x - q.x, p.y - q.y, p.z - q.z);
+            let (Some(p), Some(q)) = (self.points.get(a as usize), self.points.get(b as usize)) else {
+                return false;
+            };
+            let (dx, dy, dz) = (p[0] - q[0], p[1] - q[1], p[2] - q[2]);
             let d2 = dx * dx + dy * dy + dz * dz;
             best2 = if d2 < best2 { d2 } else { best2 };
         }
@@ -126,68 +167,61 @@ impl Separation {
     /// True while a list exists and no agent has moved more than half the skin relative to the
     /// reference agent since it was built.
     #[inline(always)]
-    fn list_still_valid(&self, pts: &[Vec3]) -> bool {
-        let (Some(h2), Some(&reference)) = (self.half_skin2, pts.last()) else { return false };
-        if self.built_rel.len() != pts.len() {
-            return false;
+    fn list_still_valid(&self) -> bool {
+        let Some(h2) = self.half_skin2 else { return false };
+        let m = self.order.len();
+        let [px, py, pz] = self.pos.each_ref().map(|a| &a[..m]);
+        let [bx, by, bz] = self.built_rel.each_ref().map(|a| &a[..m]);
+        let (rx, ry, rz) = (px[m - 1], py[m - 1], pz[m - 1]);
+        // A count rather than a maximum: an integer sum vectorises, a floating-point max does not.
+        let mut moved_too_far = 0u32;
+        for i in 0..m {
+            let (dx, dy, dz) = (px[i] - rx - bx[i], py[i] - ry - by[i], pz[i] - rz - bz[i]);
+            moved_too_far += u32::from(dx * dx + dy * dy + dz * dz >= h2);
         }
-        // Four independent running maxima (no loop-carried chain through one register), folded
-        // at the end.
-        let moved2 = |p: &Vec3, b: &Vec3| {
-            let (dx, dy, dz) = (p.x - reference.x - b.x, p.y - reference.y - b.y, p.z - reference.z - b.z);
-            dx * dx + dy * dy + dz * dz
-        };
-        let mut worst = [0.0f64; 4];
-        let (pc, bc) = (pts.chunks_exact(4), self.built_rel.chunks_exact(4));
-        let (pr, br) = (pc.remainder(), bc.remainder());
-        for (p, b) in pc.zip(bc) {
-            for j in 0..4 {
-                let d2 = moved2(&p[j], &b[j]);
-                worst[j] = if d2 > worst[j] { d2 } else { worst[j] };
-            }
-        }
-        for (p, b) in pr.iter().zip(br) {
-            worst[0] = worst[0].max(moved2(p, b));
-        }
-        worst.iter().all(|&w| w < h2)
+        moved_too_far == 0
     }
 
     /// Fold this step's minimum by a sweep that also lists every pair closer than
     /// r = (1 + skin fraction)·b, b the running minimum before this step (on the first step a plain
     /// sweep finds b first). The skin is r minus the minimum after this step.
-    fn rebuild(&mut self, pts: &[Vec3]) {
+    fn rebuild(&mut self) {
         if !self.best2.is_finite() {
-            self.sweep(pts, None);
+            self.sweep(None);
         }
         let r = (1.0 + SKIN_FRACTION) * self.best2.sqrt();
         let mut pairs = std::mem::take(&mut self.pairs);
         pairs.clear();
-        self.sweep(pts, Some((r * r, &mut pairs)));
+        self.sweep(Some((r * r, &mut pairs)));
         self.pairs = pairs;
         let skin = r - self.best2.sqrt();
         self.half_skin2 = (r.is_finite() && skin > 0.0).then_some(0.25 * skin * skin);
-        let reference = pts[pts.len() - 1];
-        self.built_rel.clear();
-        self.built_rel.extend(pts.iter().map(|p| p - reference));
+        let m = self.order.len();
+        for ax in 0..3 {
+            let reference = self.pos[ax][m - 1];
+            for (b, p) in self.built_rel[ax][..m].iter_mut().zip(&self.pos[ax][..m]) {
+                *b = p - reference;
+            }
+        }
     }
 
     /// Sweep and prune: fold this step's minimum into `best2`; with `collect = (r², list)`, also
     /// list every pair closer than r (the sweep then runs to r instead of the running minimum).
-    fn sweep(&mut self, pts: &[Vec3], mut collect: Option<(f64, &mut Vec<(u32, u32)>)>) {
+    fn sweep(&mut self, mut collect: Option<(f64, &mut Vec<(u32, u32)>)>) {
+        let [px, py, pz] = &self.pos;
         let order = &mut self.order;
-        for i in 1..order.len() {
+        let m = order.len();
+        for i in 1..m {
             let mut j = i;
-            while j > 0 && pts[order[j - 1]].x > pts[order[j]].x {
+            while j > 0 && px[order[j - 1]] > px[order[j]] {
                 order.swap(j - 1, j);
                 j -= 1;
             }
         }
-        let m = order.len().min(pts.len());
         let [xs, ys, zs] = &mut self.sorted;
         let (xs, ys, zs) = (&mut xs[..m], &mut ys[..m], &mut zs[..m]);
         for (j, &o) in order[..m].iter().enumerate() {
-            let p = pts[o];
-            (xs[j], ys[j], zs[j]) = (p.x, p.y, p.z);
+            (xs[j], ys[j], zs[j]) = (px[o], py[o], pz[o]);
         }
         let d2 = |a: usize, b: usize| {
             let (dx, dy, dz) = (xs[b] - xs[a], ys[b] - ys[a], zs[b] - zs[a]);
@@ -299,7 +333,15 @@ mod tests {
             pts[1] = pts[1] + (pts[0] - pts[1]) * (0.8 * t / 10.0);
             pts[30] = shift + (pts[30] - shift).normalize() * (5.0 - 0.5 * t);
             pts.push(shift); // the leader at the centre
-            let valid_before = s.half_skin2.is_some() && s.list_still_valid(&pts);
+            let valid_before = {
+                let mut probe = s.clone();
+                for (i, p) in pts.iter().enumerate() {
+                    for ax in 0..3 {
+                        probe.pos[ax][i] = p[ax];
+                    }
+                }
+                probe.list_still_valid()
+            };
             s.update(&pts);
             listed_steps += usize::from(valid_before);
             running = running.min(brute(&pts));
