@@ -89,6 +89,28 @@ fn dataset_calibration_and_cross_validation() {
         );
         assert!(f.ratio < 0.7, "per-axis held-out {} ratio {:.3}", f.held_out, f.ratio);
     }
+    // Diagnostic outside SPEC §4: setpoint-velocity feed-forward. The flights follow the slow drift
+    // with little lag and quick moves with much more, which SPEC §4's single lag cannot express;
+    // the feed-forward model can, and predicts every held-out flight better.
+    let ff = swarmgear_optimizer::calibration::cross_validate_feedforward(&logs, &args.settings).unwrap();
+    println!("feed-forward model: held-out flight | rms | naive (no offset) | ratio | ω, ζ, τ, k, ramp lag");
+    for (f, spec) in ff.iter().zip(&cv.folds) {
+        let p = &f.fit;
+        println!(
+            "{} | {:.4} | {:.4} | {:.3} | {:.3}, {:.3}, {:.3}, {:.3}, {:.3}",
+            f.held_out,
+            f.held_out_rms_m,
+            f.naive_rms_m,
+            f.ratio,
+            p.omega,
+            p.zeta,
+            p.latency_s,
+            p.velocity_gain,
+            p.ramp_lag_s
+        );
+        assert_eq!(f.held_out, spec.held_out);
+        assert!(f.ratio < spec.ratio, "feed-forward {} ratio {:.3} vs SPEC {:.3}", f.held_out, f.ratio, spec.ratio);
+    }
     let params = read_drone_model(&out).unwrap();
     assert_eq!(params, pooled.params);
 }

@@ -13,6 +13,8 @@
 //!   explicitly held-out flights.
 //! - [`axis`] is a diagnostic: the model fitted per axis, to measure what SPEC §4's shared ω_d, ζ_d
 //!   leave unexplained.
+//! - [`feedforward`] is a second diagnostic, outside SPEC §4: the model with setpoint-velocity
+//!   feed-forward, to measure how much of the misfit is SPEC §4's ramp lag.
 //! - [`servo`] fits the servo's rate limit, deadband and latency.
 //!
 //! ## References
@@ -21,6 +23,7 @@
 
 pub mod axis;
 pub mod drone;
+pub mod feedforward;
 pub mod holdout;
 pub mod segment;
 pub mod servo;
@@ -31,6 +34,7 @@ pub use drone::{
     DroneCalibration, DroneFit, DroneFitSettings, LimitEstimate, NaiveFit, NamedDroneFit, calibrate_drones,
     fit_drones, naive_error, simulate_rms,
 };
+pub use feedforward::{FeedForwardFit, FeedForwardFold, cross_validate_feedforward, fit_feedforward};
 pub use holdout::{
     CrossValidation, DroneNameFit, FoldResult, HeldOutLog, HoldoutCalibration, calibrate_holdout,
     cross_validate,

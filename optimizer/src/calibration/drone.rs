@@ -391,16 +391,30 @@ impl Prepared {
     /// Simulate `params` over the segment, comparing the measurement at t with the simulation at
     /// t + `lead` (lead = −clock offset ≥ 0); `None` if the model rejects the parameters.
     pub(super) fn simulate(&self, params: &DroneParams, lead: f64) -> Option<SimSums> {
+        self.simulate_read_ahead(params, lead, 0.0)
+    }
+
+    /// As [`Self::simulate`], but compares each measurement with the simulated position read
+    /// `read_ahead_s` seconds ahead along the simulated velocity (x + c·ẋ): the output of the
+    /// out-of-SPEC feed-forward diagnostic ([`super::feedforward`]); 0 is the SPEC §4 model.
+    pub(super) fn simulate_read_ahead(
+        &self,
+        params: &DroneParams,
+        lead: f64,
+        read_ahead_s: f64,
+    ) -> Option<SimSums> {
         let mut fleet = DroneFleet::new(params, self.dt, &[self.start]).ok()?;
         let mut sums = SimSums::default();
-        let (mut prev, mut prev_v) = (self.start, Vec3::zeros());
+        let mut prev_v = Vec3::zeros();
+        // Read-out at the previous grid point (x + c·ẋ; the start is at rest).
+        let mut prev = self.start;
         let mut k = 0;
         let inv_h = 1.0 / self.dt;
         let last = self.cmd.len() - 1;
         for (j, c) in self.cmd.iter().enumerate() {
             fleet.step(std::slice::from_ref(c)).ok()?;
-            let cur = fleet.position(0);
             let v = fleet.velocity(0);
+            let cur = fleet.position(0) + v * read_ahead_s;
             sums.peak_speed = sums.peak_speed.max(v.norm());
             sums.peak_accel = sums.peak_accel.max((v - prev_v).norm() * inv_h);
             // Measurements whose (shifted) time falls in this step's interval [j h, (j + 1) h].
@@ -442,7 +456,7 @@ impl Prepared {
 }
 
 impl SimSums {
-    fn add(mut self, o: SimSums) -> SimSums {
+    pub(super) fn add(mut self, o: SimSums) -> SimSums {
         self.sse += o.sse;
         for a in 0..3 {
             self.sse_axis[a] += o.sse_axis[a];
@@ -455,6 +469,11 @@ impl SimSums {
 
     pub(super) fn rms(&self) -> f64 {
         (self.sse / self.n.max(1) as f64).sqrt()
+    }
+
+    /// RMS error per axis, m.
+    pub(super) fn rms_axis(&self) -> [f64; 3] {
+        self.sse_axis.map(|s| (s / self.n.max(1) as f64).sqrt())
     }
 }
 
