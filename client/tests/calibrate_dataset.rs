@@ -89,6 +89,16 @@ fn dataset_calibration_and_cross_validation() {
         );
         assert!(f.ratio < 0.7, "per-axis held-out {} ratio {:.3}", f.held_out, f.ratio);
     }
+    // SPEC §4 quotes τ ≈ 0.03–0.08 s; the fit puts τ at 0. The latency profile shows the data do
+    // not tell them apart: ω_d rises with τ along a valley flat to about a millimetre.
+    let taus = [0.0, 0.03, 0.05, 0.08];
+    let profile =
+        swarmgear_optimizer::calibration::latency_profile(&logs, &args.settings, &taus).unwrap();
+    println!("latency profile (pooled): τ | ω | ζ | rms");
+    for p in &profile {
+        println!("{:.3} | {:.3} | {:.3} | {:.5}", p.latency_s, p.omega, p.zeta, p.rms_m);
+        assert!(p.rms_m < pooled.linear_rms_m + 0.001, "{p:?} vs {}", pooled.linear_rms_m);
+    }
     // Diagnostic outside SPEC §4: setpoint-velocity feed-forward. The flights follow the slow drift
     // with little lag and quick moves with much more, which SPEC §4's single lag cannot express;
     // the feed-forward model can, and predicts every held-out flight better.

@@ -15,6 +15,7 @@
 //!   leave unexplained.
 //! - [`feedforward`] is a second diagnostic, outside SPEC §4: the model with setpoint-velocity
 //!   feed-forward, to measure how much of the misfit is SPEC §4's ramp lag.
+//! - [`latency`] profiles the fit over a fixed latency: how well the data identify τ.
 //! - [`servo`] fits the servo's rate limit, deadband and latency.
 //!
 //! ## References
@@ -25,6 +26,7 @@ pub mod axis;
 pub mod drone;
 pub mod feedforward;
 pub mod holdout;
+pub mod latency;
 pub mod segment;
 pub mod servo;
 pub mod synthetic;
@@ -39,6 +41,7 @@ pub use holdout::{
     CrossValidation, DroneNameFit, FoldResult, HeldOutLog, HoldoutCalibration, calibrate_holdout,
     cross_validate,
 };
+pub use latency::{LatencyPoint, latency_profile};
 pub use segment::{Segment, SegmentSettings, segment_steady};
 pub use servo::{ServoCalibration, ServoFit, ServoFitSettings, calibrate_servos, fit_servo};
 
