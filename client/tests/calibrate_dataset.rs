@@ -92,8 +92,7 @@ fn dataset_calibration_and_cross_validation() {
     // SPEC §4 quotes τ ≈ 0.03–0.08 s; the fit puts τ at 0. The latency profile shows the data do
     // not tell them apart: ω_d rises with τ along a valley flat to about a millimetre.
     let taus = [0.0, 0.03, 0.05, 0.08];
-    let profile =
-        swarmgear_optimizer::calibration::latency_profile(&logs, &args.settings, &taus).unwrap();
+    let profile = swarmgear_optimizer::calibration::latency_profile(&logs, &args.settings, &taus).unwrap();
     println!("latency profile (pooled): τ | ω | ζ | rms");
     for p in &profile {
         println!("{:.3} | {:.3} | {:.3} | {:.5}", p.latency_s, p.omega, p.zeta, p.rms_m);
@@ -119,7 +118,13 @@ fn dataset_calibration_and_cross_validation() {
             p.ramp_lag_s
         );
         assert_eq!(f.held_out, spec.held_out);
-        assert!(f.ratio < spec.ratio, "feed-forward {} ratio {:.3} vs SPEC {:.3}", f.held_out, f.ratio, spec.ratio);
+        assert!(
+            f.ratio < spec.ratio,
+            "feed-forward {} ratio {:.3} vs SPEC {:.3}",
+            f.held_out,
+            f.ratio,
+            spec.ratio
+        );
     }
     let params = read_drone_model(&out).unwrap();
     assert_eq!(params, pooled.params);

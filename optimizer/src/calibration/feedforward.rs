@@ -15,9 +15,10 @@
 //! No second simulator is needed: if w is SPEC §4's response to the same delayed setpoint, then
 //! y = w + c ẇ with c = 2ζk/ω satisfies ÿ + 2ζω ẏ + ω² y = ω² u + 2ζωk u̇ (differentiate the
 //! equation of w once and add c times it), i.e. the feed-forward model. So the fit runs the model
-//! crate's own simulator and reads its position `c` seconds ahead along its velocity. The start is
-//! the measured position at rest in w, which differs from a start at rest in y only inside the
-//! scored-out warm-up. With k = 0 the fit is exactly the SPEC model's.
+//! crate's own simulator and reads its position `c` seconds ahead along its velocity. With k = 0
+//! the fit is exactly the SPEC model's. The start is w at rest at the measured position, so y
+//! starts there too but with velocity cω²(x_cmd − x); when the loop has a slow mode (as the
+//! SwarmTouch fit does) that start error outlasts the warm-up, which can only raise the scores.
 //!
 //! ## References
 //! - K. J. Åström, R. M. Murray, *Feedback Systems*, 2nd ed. (2021), §12.4 (feedforward design) and
@@ -25,6 +26,7 @@
 //! - L. Ljung, *System Identification: Theory for the User*, 2nd ed. (1999), §16 (model structure
 //!   validation).
 
+use rayon::prelude::*;
 use swarmgear_model::drone::DroneParams;
 
 use super::drone::{DroneFitSettings, Prepared, SimSums, naive_prepared, prepare};
@@ -131,14 +133,20 @@ fn decode_ff(x: &[f64], settings: &DroneFitSettings) -> Option<FeedForwardFit> {
 fn simulate_ff(logs: &[Prepared], fit: &FeedForwardFit, settings: &DroneFitSettings) -> Option<SimSums> {
     let p = linear(settings, fit.omega, fit.zeta, fit.latency_s);
     let c = 2.0 * fit.zeta * fit.velocity_gain / fit.omega;
-    logs.iter()
-        .map(|l| l.simulate_read_ahead(&p, 0.0, c))
-        .try_fold(SimSums::default(), |acc, s| s.map(|s| acc.add(s)))
+    // In parallel, summed in order (the result does not depend on the thread count).
+    let sums: Vec<SimSums> =
+        logs.par_iter().map(|l| l.simulate_read_ahead(&p, 0.0, c)).collect::<Option<_>>()?;
+    Some(sums.into_iter().fold(SimSums::default(), SimSums::add))
 }
 
-fn fit_prepared_ff(logs: &[Prepared], settings: &DroneFitSettings) -> Result<FeedForwardFit, CalibrationError> {
+fn fit_prepared_ff(
+    logs: &[Prepared],
+    settings: &DroneFitSettings,
+) -> Result<FeedForwardFit, CalibrationError> {
     let cost = |x: &[f64]| {
-        decode_ff(x, settings).and_then(|f| simulate_ff(logs, &f, settings)).map_or(f64::INFINITY, |s| s.rms())
+        decode_ff(x, settings)
+            .and_then(|f| simulate_ff(logs, &f, settings))
+            .map_or(f64::INFINITY, |s| s.rms())
     };
     let i = settings.initial;
     // Two starts, the SPEC model (k = 0) and full feed-forward (k = 1); the better one wins.
@@ -197,7 +205,7 @@ mod tests {
             if t > end {
                 break;
             }
-            if j % 100 == 0 {
+            if j.is_multiple_of(100) {
                 pos.t.push(t);
                 pos.p.push(x);
             }

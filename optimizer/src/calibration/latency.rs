@@ -43,7 +43,11 @@ pub fn latency_profile(
     latencies_s.iter().map(|&t| fit_at(&prepared, settings, t)).collect()
 }
 
-fn fit_at(logs: &[Prepared], settings: &DroneFitSettings, latency: f64) -> Result<LatencyPoint, CalibrationError> {
+fn fit_at(
+    logs: &[Prepared],
+    settings: &DroneFitSettings,
+    latency: f64,
+) -> Result<LatencyPoint, CalibrationError> {
     let params = |x: &[f64]| {
         let (omega, zeta) = (x[0].exp(), x[1].exp());
         ((0.1..=100.0).contains(&omega) && (0.01..=10.0).contains(&zeta)).then_some(DroneParams {
