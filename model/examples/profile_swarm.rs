@@ -1,7 +1,8 @@
 //! Profiling driver for the swarm simulator: runs one benchmark scenario a given number of times so
 //! that `valgrind --tool=callgrind` or `perf stat -e instructions` give load-independent counts.
 //!
-//! Usage: `profile_swarm <paper|ring> <all|optimizer|lean> [runs]` (release build). The scenarios
+//! Usage: `profile_swarm <paper|ring> <all|optimizer|lean> [runs] [ring followers]` (release
+//! build); it also prints the wall time per run (use criterion for benchmark figures). The scenarios
 //! and metric sets are those of `benches/swarm.rs`; per-follower-step figures divide by
 //! followers × steps × runs.
 
@@ -32,8 +33,7 @@ fn paper_square() -> SwarmConfig {
     })
 }
 
-fn ring_1000() -> Result<SwarmConfig, Box<dyn std::error::Error>> {
-    let n = 1000;
+fn ring(n: usize) -> Result<SwarmConfig, Box<dyn std::error::Error>> {
     let corners = [
         Vec3::new(0.0, 0.0, 1.0),
         Vec3::new(12.0, 0.0, 1.0),
@@ -65,7 +65,8 @@ fn ring_1000() -> Result<SwarmConfig, Box<dyn std::error::Error>> {
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().collect();
-    let usage = "usage: profile_swarm <paper|ring> <all|optimizer|lean> [runs]";
+    let usage =
+        "usage: profile_swarm <paper|ring> <all|optimizer|lean> [runs] [ring followers, default 1000]";
     let (Some(scenario), Some(set)) = (args.get(1), args.get(2)) else {
         eprintln!("{usage}");
         return ExitCode::FAILURE;
@@ -78,9 +79,17 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
+    let followers: usize = match args.get(4).map(|s| s.parse()) {
+        None => 1000,
+        Some(Ok(n)) => n,
+        Some(Err(e)) => {
+            eprintln!("bad follower count: {e}\n{usage}");
+            return ExitCode::FAILURE;
+        }
+    };
     let base = match scenario.as_str() {
         "paper" => Ok(paper_square()),
-        "ring" => ring_1000(),
+        "ring" => ring(followers),
         other => Err(format!("unknown scenario {other}").into()),
     };
     let mut cfg = match base {
@@ -103,6 +112,7 @@ fn main() -> ExitCode {
         }
     };
     let mut last = None;
+    let start = std::time::Instant::now();
     for _ in 0..runs {
         match sim.run_metrics(&mut PassThrough) {
             Ok(m) => last = Some(black_box(m)),
@@ -112,6 +122,13 @@ fn main() -> ExitCode {
             }
         }
     }
+    let elapsed = start.elapsed().as_secs_f64();
+    let follower_steps = (sim.followers() * sim.steps() * runs) as f64;
+    println!(
+        "wall {:.3} ms per run, {:.1} M follower-steps/s",
+        1e3 * elapsed / runs.max(1) as f64,
+        follower_steps / elapsed / 1e6
+    );
     if let Some(m) = last {
         println!(
             "{scenario}/{set}: {} followers x {} steps x {runs} runs; overall RMS {:.9} m, max speed {:.9} m/s, min separation {:.9} m",

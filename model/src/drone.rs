@@ -25,7 +25,7 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::Vec3;
 use crate::impedance::expm2;
-use crate::simd::avx2_dispatch;
+use crate::simd::simd_dispatch;
 
 /// The follower model's parameters (plain data).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -396,9 +396,9 @@ impl DroneFleet {
     }
 }
 
-avx2_dispatch! {
-    /// One sub-step of every drone towards the commands `c` (per-axis arrays), AVX2 where the CPU
-    /// has it (see [`crate::simd`]).
+simd_dispatch! {
+    /// One sub-step of every drone towards the commands `c` (per-axis arrays), in the widest
+    /// vector copy the CPU runs (see [`crate::simd`]).
     fn substep(
         phi: Matrix2<f64>,
         h: f64,

@@ -1,14 +1,17 @@
 //! Run-time CPU dispatch for the swarm simulator's vectorised kernels.
 //!
-//! The kernels (fused ring RK4, the drone fleet's sub-step, the per-follower metric update) are
-//! written as plain loops the compiler vectorises. The portable x86-64 baseline only has SSE2
-//! (two f64 per register); [`avx2_dispatch!`] compiles a kernel a second time with AVX2 enabled
-//! (four f64 per register) and picks that copy when the running CPU has AVX2.
+//! The kernels (fused ring RK4, the drone fleet's sub-step, the per-follower metric passes, the
+//! path errors, the neighbour-list check, the delay's correlations, the symmetric-star run) are
+//! written as plain loops the compiler vectorises. The portable x86-64 baseline only has SSE2 (two
+//! f64 per register); [`simd_dispatch!`] compiles a kernel twice more, with AVX2 (four f64) and with
+//! AVX-512F (eight f64), and calls the widest copy the running CPU executes.
 //!
-//! Both copies give bit-identical results: only AVX2 is enabled, not FMA, and Rust never contracts
-//! a multiply and an add into a fused one on its own, so every lane performs the same IEEE
-//! operations in the same order as the SSE2 copy (the kernels also avoid vector reductions, whose
-//! order would depend on the width). A test runs each kernel both ways and compares the bits.
+//! Every copy gives the same bits: Rust never contracts a multiply and an add into a fused one (no
+//! fast-math flags reach LLVM, so the FMA instructions that AVX-512F brings are not used for
+//! `a * b + c`), division and square root are correctly rounded at every width, and the kernels
+//! avoid vector reductions, whose order would depend on the width. So every lane performs the same
+//! IEEE operations in the same order as the scalar code. A test runs scenarios with each copy and
+//! compares the full traces bit for bit.
 //!
 //! This module holds the workspace's only `unsafe`: calling a `#[target_feature]` function is
 //! unsafe because the CPU might lack the feature; the call happens only after
@@ -17,43 +20,58 @@
 //! ## References
 //! - The Rust Reference, "The `target_feature` attribute" and `std::arch::is_x86_feature_detected`.
 
-#[cfg(test)]
-use std::sync::atomic::{AtomicBool, Ordering};
-
-/// Set by tests to force the portable copy, so both copies can be compared on one machine.
-#[cfg(test)]
-static FORCE_PORTABLE: AtomicBool = AtomicBool::new(false);
-
-/// True when the AVX2 copies of the kernels may run on this CPU.
-#[inline]
-pub(crate) fn avx2_available() -> bool {
-    #[cfg(test)]
-    if FORCE_PORTABLE.load(Ordering::Relaxed) {
-        return false;
-    }
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+/// The instruction sets a kernel copy may use, narrowest first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub(crate) enum Tier {
+    Portable,
+    Avx2,
+    Avx512,
 }
 
-/// Run `f` with the AVX2 copies disabled (or enabled again), for the equality tests.
 #[cfg(test)]
-pub(crate) fn with_portable_kernels<T>(portable: bool, f: impl FnOnce() -> T) -> T {
-    let before = FORCE_PORTABLE.swap(portable, Ordering::SeqCst);
+static TEST_LIMIT: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(Tier::Avx512 as u8);
+
+/// The widest copy this CPU runs (tests may lower it with [`with_tier_limit`]).
+#[inline]
+pub(crate) fn tier() -> Tier {
+    #[cfg(target_arch = "x86_64")]
+    let best = if std::arch::is_x86_feature_detected!("avx512f") {
+        Tier::Avx512
+    } else if std::arch::is_x86_feature_detected!("avx2") {
+        Tier::Avx2
+    } else {
+        Tier::Portable
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let best = Tier::Portable;
+    #[cfg(test)]
+    let best = {
+        let limit = match TEST_LIMIT.load(std::sync::atomic::Ordering::SeqCst) {
+            0 => Tier::Portable,
+            1 => Tier::Avx2,
+            _ => Tier::Avx512,
+        };
+        best.min(limit)
+    };
+    best
+}
+
+/// Run `f` with no kernel copy wider than `limit`, for the equality tests. Copies only change
+/// speed, never results, so tests running at the same time are not disturbed.
+#[cfg(test)]
+pub(crate) fn with_tier_limit<T>(limit: Tier, f: impl FnOnce() -> T) -> T {
+    use std::sync::atomic::Ordering;
+    let before = TEST_LIMIT.swap(limit as u8, Ordering::SeqCst);
     let out = f();
-    FORCE_PORTABLE.store(before, Ordering::SeqCst);
+    TEST_LIMIT.store(before, Ordering::SeqCst);
     out
 }
 
-/// `avx2_dispatch!(fn name(args) -> ret => kernel)` defines `name`, which calls `kernel(args)`
-/// compiled with AVX2 when the CPU has it, and the portable `kernel(args)` otherwise. `kernel` must
-/// be `#[inline(always)]` so that its body (and what it inlines) is compiled inside the AVX2 copy.
-macro_rules! avx2_dispatch {
+/// `simd_dispatch!(fn name(args) -> ret => kernel)` defines `name`, which calls `kernel(args)`
+/// compiled with AVX-512F or AVX2 when the CPU has them, and the portable `kernel(args)`
+/// otherwise. `kernel` must be `#[inline(always)]` so that its body (and what it inlines) is
+/// compiled inside each copy.
+macro_rules! simd_dispatch {
     ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)? => $kernel:path) => {
         $(#[$meta])*
         $vis fn $name($($arg: $ty),*) $(-> $ret)? {
@@ -63,10 +81,18 @@ macro_rules! avx2_dispatch {
                 fn avx2($($arg: $ty),*) $(-> $ret)? {
                     $kernel($($arg),*)
                 }
-                if $crate::simd::avx2_available() {
-                    // SAFETY: `avx2_available` has just confirmed that this CPU executes AVX2.
+                #[target_feature(enable = "avx512f")]
+                fn avx512($($arg: $ty),*) $(-> $ret)? {
+                    $kernel($($arg),*)
+                }
+                match $crate::simd::tier() {
+                    // SAFETY: `tier` has just confirmed that this CPU executes AVX-512F.
                     #[allow(unsafe_code)]
-                    return unsafe { avx2($($arg),*) };
+                    $crate::simd::Tier::Avx512 => return unsafe { avx512($($arg),*) },
+                    // SAFETY: `tier` has just confirmed that this CPU executes AVX2.
+                    #[allow(unsafe_code)]
+                    $crate::simd::Tier::Avx2 => return unsafe { avx2($($arg),*) },
+                    $crate::simd::Tier::Portable => {}
                 }
             }
             $kernel($($arg),*)
@@ -74,4 +100,4 @@ macro_rules! avx2_dispatch {
     };
 }
 
-pub(crate) use avx2_dispatch;
+pub(crate) use simd_dispatch;

@@ -49,7 +49,7 @@ use crate::apf::{ApfController, ApfError, ApfParams};
 use crate::command_filter::{CommandFilter, FilterContext, FilterError};
 use crate::drone::{DroneError, DroneFleet, DroneParams};
 use crate::impedance::{ImpedanceError, ImpedanceParams};
-use crate::simd::avx2_dispatch;
+use crate::simd::simd_dispatch;
 use crate::topology::{Topology, TopologyError};
 use crate::trajectory::{Trajectory, TrajectoryError, paper_square};
 use accum::{Axes, FollowerAccs, StepView};
@@ -819,8 +819,8 @@ fn headings(leader: &Trajectory, vel: &[Vec3]) -> Vec<(f64, f64)> {
         .collect()
 }
 
-avx2_dispatch! {
-    /// The symmetric-star run without recording, AVX2 where the CPU has it (see [`crate::simd`]).
+simd_dispatch! {
+    /// The symmetric-star run without recording, the widest vector copy the CPU runs (see [`crate::simd`]).
     fn symmetric_metrics(sim: &mut Simulator) -> Result<SwarmMetrics, SwarmError> => Simulator::symmetric_no_record
 }
 

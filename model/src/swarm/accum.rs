@@ -14,7 +14,7 @@ mod passes;
 
 use super::metrics::{ErrorAcc, PathCursor};
 use crate::Vec3;
-use crate::simd::avx2_dispatch;
+use crate::simd::simd_dispatch;
 
 /// Three per-axis arrays.
 pub(crate) type Axes = [Vec<f64>; 3];
@@ -82,14 +82,14 @@ pub(crate) struct OneAcc {
     overshoot: f64,
 }
 
-avx2_dispatch! {
-    /// [`FollowerAccs::update`], AVX2 where the CPU has it (see [`crate::simd`]).
+simd_dispatch! {
+    /// [`FollowerAccs::update`], the widest vector copy the CPU runs (see [`crate::simd`]).
     fn update_followers(acc: &mut FollowerAccs, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64)
         => FollowerAccs::update_kernel
 }
 
-avx2_dispatch! {
-    /// [`ErrorSoa::add_soa`], AVX2 where the CPU has it (see [`crate::simd`]).
+simd_dispatch! {
+    /// [`ErrorSoa::add_soa`], the widest vector copy the CPU runs (see [`crate::simd`]).
     fn add_errors(acc: &mut ErrorSoa, e: [&[f64]; 3]) => ErrorSoa::add_soa_kernel
 }
 

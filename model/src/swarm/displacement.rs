@@ -22,7 +22,7 @@ use nalgebra::DMatrix;
 
 use crate::Vec3;
 use crate::impedance::{Discretization, ImpedanceError, ImpedanceParams, NetworkModel};
-use crate::simd::avx2_dispatch;
+use crate::simd::simd_dispatch;
 use crate::topology::Topology;
 
 /// Which integrator a coupled (non-star) topology uses.
@@ -224,6 +224,11 @@ impl Displacement {
 
     /// out_i = anchors_i + Δx_i for every follower, per axis.
     pub(crate) fn add_to_soa(&self, anchors: [&[f64]; 3], out: [&mut [f64]; 3]) {
+        add_displacements(self, anchors, out);
+    }
+
+    #[inline(always)]
+    fn add_to_soa_kernel(&self, anchors: [&[f64]; 3], out: [&mut [f64]; 3]) {
         for (ax, (o, a)) in out.into_iter().zip(anchors).enumerate() {
             let n = o.len().min(a.len());
             let (o, a) = (&mut o[..n], &a[..n]);
@@ -290,13 +295,13 @@ impl Displacement {
     }
 }
 
-avx2_dispatch! {
-    /// [`Sparse::rk4_axis`], AVX2 where the CPU has it (see [`crate::simd`]).
+simd_dispatch! {
+    /// [`Sparse::rk4_axis`], the widest vector copy the CPU runs (see [`crate::simd`]).
     fn rk4_general(s: &mut Sparse, ax: usize, leader_speed: f64) => Sparse::rk4_axis
 }
 
-avx2_dispatch! {
-    /// [`Sparse::rk4_axis_uniform`], AVX2 where the CPU has it (see [`crate::simd`]).
+simd_dispatch! {
+    /// [`Sparse::rk4_axis_uniform`], the widest vector copy the CPU runs (see [`crate::simd`]).
     fn rk4_uniform(s: &mut Sparse, ax: usize, leader_speed: f64, dg: f64) => Sparse::rk4_axis_uniform
 }
 
@@ -438,6 +443,12 @@ impl Sparse {
     }
 }
 
+simd_dispatch! {
+    /// [`Displacement::add_to_soa`], the widest vector copy the CPU runs (see [`crate::simd`]).
+    fn add_displacements(d: &Displacement, anchors: [&[f64]; 3], out: [&mut [f64]; 3]) => Displacement::add_to_soa_kernel
+}
+
+#[inline(always)]
 fn add_axis(a: &[f64], d: &[f64], out: &mut [f64]) {
     for ((o, a), d) in out.iter_mut().zip(a).zip(d) {
         *o = a + d;

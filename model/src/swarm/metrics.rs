@@ -8,7 +8,7 @@
 //! - Douglas & Peucker, 1973 (the planned-path simplification).
 
 use crate::Vec3;
-use crate::simd::avx2_dispatch;
+use crate::simd::simd_dispatch;
 
 /// Error statistics of positions against a reference, per axis and for the norm.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
@@ -347,8 +347,8 @@ impl Polyline {
     }
 }
 
-avx2_dispatch! {
-    /// [`Polyline::errors_soa_kernel`], AVX2 where the CPU has it (see [`crate::simd`]).
+simd_dispatch! {
+    /// [`Polyline::errors_soa_kernel`], the widest vector copy the CPU runs (see [`crate::simd`]).
     fn errors_soa_dispatch(
         path: &Polyline,
         window: Option<(usize, usize)>,
@@ -450,10 +450,10 @@ pub(crate) fn response_delay(
     Some(lag * dt)
 }
 
-avx2_dispatch! {
+simd_dispatch! {
     /// Σ a_i·b_i over the shorter length, in four interleaved partial sums (a fixed order, so the
     /// same result on every CPU and either copy, free of the one long dependency chain of a
-    /// sequential sum); AVX2 where the CPU has it (see [`crate::simd`]).
+    /// sequential sum); the widest vector copy the CPU runs (see [`crate::simd`]).
     fn dot(a: &[f64], b: &[f64]) -> f64 => dot_kernel
 }
 

@@ -20,10 +20,10 @@
 //!   Baraff, "Dynamic simulation of non-penetrating rigid bodies" (1992) (sweep and prune).
 
 use crate::Vec3;
-use crate::simd::avx2_dispatch;
+use crate::simd::simd_dispatch;
 
-avx2_dispatch! {
-    /// [`Separation::list_step_kernel`], AVX2 where the CPU has it (see [`crate::simd`]).
+simd_dispatch! {
+    /// [`Separation::list_step_kernel`], the widest vector copy the CPU runs (see [`crate::simd`]).
     fn list_step(s: &mut Separation) -> bool => Separation::list_step_kernel
 }
 

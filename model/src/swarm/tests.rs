@@ -453,12 +453,16 @@ fn streamed_metrics_equal_metrics_recomputed_from_traces() {
     }
 }
 
-/// The AVX2 copies of the kernels (ring RK4, general sparse RK4, drone sub-step, metric update)
-/// give the portable copies' results bit for bit: a ring and a tree with limits that bite, noise
-/// and latency between periods, compared through their full traces and metrics.
+/// The AVX2 and AVX-512 copies of the kernels (ring RK4, general sparse RK4, drone sub-step,
+/// metric passes, path errors, separation list) give the portable copies' results bit for bit: a
+/// ring and a tree with limits that bite, noise and latency between periods, and the symmetric
+/// star, compared through their full traces and metrics. (On a CPU without AVX2 or AVX-512 the
+/// wider runs take the portable copy too.)
 #[test]
-fn avx2_kernels_equal_the_portable_kernels_bit_for_bit() {
+fn vector_kernels_equal_the_portable_kernels_bit_for_bit() {
+    use crate::simd::{Tier, with_tier_limit};
     let n = 37; // not a multiple of the vector widths, so the remainder loops run too
+    let mut configs = vec![star_cfg()];
     for topology in [Topology::ring(n).unwrap(), Topology::tree(n).unwrap()] {
         let mut cfg = star_cfg();
         cfg.offsets = (0..n)
@@ -474,15 +478,20 @@ fn avx2_kernels_equal_the_portable_kernels_bit_for_bit() {
         cfg.drone.latency = 0.037;
         cfg.drone.noise_std = 0.005;
         cfg.seed = 11;
-        let run = |portable| {
-            crate::simd::with_portable_kernels(portable, || {
-                let traced = simulate(&cfg, &mut PassThrough).unwrap();
-                let metrics = Simulator::new(&cfg).unwrap().run_metrics(&mut PassThrough).unwrap();
+        configs.push(cfg);
+    }
+    for cfg in &configs {
+        let run = |limit| {
+            with_tier_limit(limit, || {
+                let traced = simulate(cfg, &mut PassThrough).unwrap();
+                let metrics = Simulator::new(cfg).unwrap().run_metrics(&mut PassThrough).unwrap();
                 format!("{traced:?} {metrics:?}")
             })
         };
-        let (portable, dispatched) = (run(true), run(false));
+        let portable = run(Tier::Portable);
         assert!(portable.len() > 10_000);
-        assert!(portable == dispatched, "the AVX2 and portable kernels differ");
+        for limit in [Tier::Avx2, Tier::Avx512] {
+            assert!(portable == run(limit), "the {limit:?} and portable kernels differ");
+        }
     }
 }

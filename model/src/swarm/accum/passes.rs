@@ -92,20 +92,22 @@ pub(super) fn setpoint_rates(
     let [q0, q1, q2] = prev_vel;
     let (q0, q1, q2) = (&mut q0[..n], &mut q1[..n], &mut q2[..n]);
     let accel_max2 = &mut accel_max2[..n];
-    if k >= 1 {
-        for i in 0..n {
-            let w = [(s0[i] - p0[i]) * inv_dt, (s1[i] - p1[i]) * inv_dt, (s2[i] - p2[i]) * inv_dt];
-            speed_max2[i] = fmax(speed_max2[i], w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-            if k >= 2 {
-                let c = [(w[0] - q0[i]) * inv_dt, (w[1] - q1[i]) * inv_dt, (w[2] - q2[i]) * inv_dt];
-                accel_max2[i] = fmax(accel_max2[i], c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
-            }
-            (q0[i], q1[i], q2[i]) = (w[0], w[1], w[2]);
-        }
+    if k == 0 {
+        p0.copy_from_slice(s0);
+        p1.copy_from_slice(s1);
+        p2.copy_from_slice(s2);
+        return;
     }
-    p0.copy_from_slice(s0);
-    p1.copy_from_slice(s1);
-    p2.copy_from_slice(s2);
+    for i in 0..n {
+        let w = [(s0[i] - p0[i]) * inv_dt, (s1[i] - p1[i]) * inv_dt, (s2[i] - p2[i]) * inv_dt];
+        speed_max2[i] = fmax(speed_max2[i], w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+        if k >= 2 {
+            let c = [(w[0] - q0[i]) * inv_dt, (w[1] - q1[i]) * inv_dt, (w[2] - q2[i]) * inv_dt];
+            accel_max2[i] = fmax(accel_max2[i], c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+        }
+        (q0[i], q1[i], q2[i]) = (w[0], w[1], w[2]);
+        (p0[i], p1[i], p2[i]) = (s0[i], s1[i], s2[i]);
+    }
 }
 
 /// `if b > a { b } else { a }`: one SIMD max (the values are finite or the run stops).
