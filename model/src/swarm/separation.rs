@@ -38,7 +38,7 @@ pub(crate) struct Separation {
     /// This step's agent positions per axis (followers, then the reference agent), and the same
     /// as points for the listed pairs' gathers (one index check per end instead of three).
     pos: [Vec<f64>; 3],
-    points: Vec<[f64; 3]>,
+    points: Vec<[f64; 4]>,
     order: Vec<usize>,
     /// Coordinates in x order (scratch of the sweep).
     sorted: [Vec<f64>; 3],
@@ -58,7 +58,7 @@ impl Separation {
         let axes = || -> [Vec<f64>; 3] { std::array::from_fn(|_| vec![0.0; agents]) };
         Self {
             pos: axes(),
-            points: vec![[0.0; 3]; agents],
+            points: vec![[0.0; 4]; agents],
             order: (0..agents).collect(),
             sorted: axes(),
             pairs: Vec::new(),
@@ -149,15 +149,15 @@ impl Separation {
         let m = self.order.len();
         let [px, py, pz] = self.pos.each_ref().map(|a| &a[..m]);
         for (p, ((x, y), z)) in self.points.iter_mut().zip(px.iter().zip(py).zip(pz)) {
-            *p = [*x, *y, *z];
+            *p = [*x, *y, *z, 0.0];
         }
         let mut best2 = self.best2;
         for &(a, b) in &self.pairs {
             let (Some(p), Some(q)) = (self.points.get(a as usize), self.points.get(b as usize)) else {
                 return false;
             };
-            let (dx, dy, dz) = (p[0] - q[0], p[1] - q[1], p[2] - q[2]);
-            let d2 = dx * dx + dy * dy + dz * dz;
+            let d: [f64; 4] = std::array::from_fn(|j| p[j] - q[j]);
+            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
             best2 = if d2 < best2 { d2 } else { best2 };
         }
         self.best2 = best2;
