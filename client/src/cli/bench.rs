@@ -137,8 +137,9 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     rep.say(format!("QP safety filter    {:>12.1} µs/step", report.safety_filter_us_per_step));
     rep.say(format!("walker, 1 m type 2  {:>12.2} ms", report.walker_1m_type2_ms));
     rep.say(format!(
-        "formation tuning    {:>12.2} s ({} evaluations)",
-        report.formation_tuning_200_evals_s, report.formation_tuning_evaluations
+        "formation tuning    {:>12.2} ms ({} evaluations)",
+        report.formation_tuning_200_evals_s * 1e3,
+        report.formation_tuning_evaluations
     ));
     rep.emit(&serde_json::to_value(&report).map_err(|e| CliError::Model {
         context: "bench".into(),
