@@ -12,6 +12,15 @@
 //! (Euclidean norms), the velocity change is scaled back onto the limit and the position advances
 //! with the trapezoidal rule instead.
 //!
+//! Optional setpoint-velocity feed-forward (outside SPEC §4, off by default): with gain k the loop
+//! is a PD on the error, ẍ = ω_d²(u − x) + 2ζ_d ω_d(k·u̇ − ẋ) with u = x_cmd(t − τ) and
+//! u̇ = (u_k − u_{k−1})/T, the delayed command's change over the last period T. As u and u̇ are
+//! held over the period, this is exactly SPEC §4's loop tracking u_eff = u + (2ζ_d k/ω_d)·u̇, so the
+//! same exact update and limits run on u_eff. A setpoint ramp at speed v is followed
+//! (2ζ_d(1 − k)/ω_d + τ + T/2)·v behind instead of (2ζ_d/ω_d + τ + T/2)·v: the SwarmTouch
+//! Crazyflies follow slow drifts with far less lag than SPEC §4's loop has on fast moves, which
+//! k expresses. k = 0 is SPEC §4 exactly (the same code path, bit for bit).
+//!
 //! State is stored as a structure of arrays (one array per axis) so the update loop vectorises.
 //!
 //! ## References
@@ -48,6 +57,11 @@ pub struct DroneParams {
     /// Integration sub-steps per control period (≥ 1). Default 1: the exact transition needs none;
     /// more resolve limit saturation more finely.
     pub substeps: usize,
+    /// Setpoint-velocity feed-forward gain k, dimensionless (in [0, 2]). Default 0: SPEC §4's
+    /// model exactly. With k > 0 the loop is ẍ = ω_d²(u − x) + 2ζ_d ω_d(k·u̇ − ẋ) (see the module
+    /// docs): k = 1 removes the loop's own ramp lag 2ζ_d/ω_d. Absent in old model files (0).
+    #[serde(default)]
+    pub velocity_feedforward: f64,
 }
 
 /// Invalid drone input.
@@ -92,6 +106,8 @@ pub struct DroneFleet {
     slots: usize,
     head: usize,
     cmd: [Vec<f64>; 3],
+    /// Feed-forward coefficient on u_k − u_{k−1}: 2ζk/(ωT) (0: SPEC §4's path).
+    ff: f64,
 }
 
 impl Default for DroneParams {
@@ -102,7 +118,16 @@ impl Default for DroneParams {
         // against 0.0630 m for the naive "at the setpoint" (0.0400 m if it is granted its best
         // clock offset, 0.365 s). Noise stays 0 by default so that
         // simulations are deterministic unless asked.
-        Self { omega: 3.22, zeta: 0.57, latency: 0.0, v_max: 1.0, a_max: 4.0, noise_std: 0.0, substeps: 1 }
+        Self {
+            omega: 3.22,
+            zeta: 0.57,
+            latency: 0.0,
+            v_max: 1.0,
+            a_max: 4.0,
+            noise_std: 0.0,
+            substeps: 1,
+            velocity_feedforward: 0.0,
+        }
     }
 }
 
@@ -129,6 +154,17 @@ impl DroneParams {
         if self.substeps == 0 {
             return Err(DroneError::OutOfRange { name: "substeps", value: 0.0, requirement: ">= 1" });
         }
+        let k = self.velocity_feedforward;
+        if !k.is_finite() {
+            return Err(DroneError::NonFinite { name: "velocity_feedforward", value: k });
+        }
+        if !(0.0..=2.0).contains(&k) {
+            return Err(DroneError::OutOfRange {
+                name: "velocity_feedforward",
+                value: k,
+                requirement: "in [0, 2]",
+            });
+        }
         Ok(())
     }
 }
@@ -146,11 +182,14 @@ impl DroneFleet {
         let a = Matrix2::new(0.0, 1.0, -w * w, -2.0 * params.zeta * w);
         let delay = params.latency / dt;
         // Whole periods of delay and the fraction between them; the buffer keeps one extra slot for
-        // the interpolation and one for the setpoint being pushed.
+        // the interpolation and one for the setpoint being pushed, and with feed-forward one more
+        // for the previous period's delayed command (u_{k−1}, interpolated like u_k).
         let delay_steps = (delay + 1e-9).floor();
         let delay_frac = (delay - delay_steps).max(0.0);
         let delay_steps = delay_steps as usize;
-        let slots = delay_steps + 2;
+        let k = params.velocity_feedforward;
+        let slots = delay_steps + if k > 0.0 { 3 } else { 2 };
+        let ff = if k > 0.0 { 2.0 * params.zeta * k / (params.omega * dt) } else { 0.0 };
         let mut fleet = Self {
             params: *params,
             dt,
@@ -165,6 +204,7 @@ impl DroneFleet {
             slots,
             head: 0,
             cmd: std::array::from_fn(|_| vec![0.0; n]),
+            ff,
         };
         fleet.reset(initial)?;
         Ok(fleet)
@@ -347,6 +387,7 @@ impl DroneFleet {
             delay_frac: self.delay_frac,
             lim: Limits::new(self.phi, self.h, &self.params),
             substeps: self.params.substeps,
+            ff: self.ff,
         }
     }
 
@@ -373,6 +414,10 @@ impl DroneFleet {
         let s1 = wrap(s0 + slots - 1);
         let f = self.delay_frac;
         self.head = wrap(self.head + 1);
+        if self.ff != 0.0 {
+            self.advance_feedforward(s0, s1, wrap(s1 + slots - 1));
+            return;
+        }
         if f == 0.0 {
             // A whole number of periods: fly the buffered setpoint directly.
             for _ in 0..self.params.substeps {
@@ -394,6 +439,39 @@ impl DroneFleet {
             substep(self.phi, self.h, &self.params, &mut self.pos, &mut self.vel, [cx, cy, cz]);
         }
     }
+
+    /// One period with feed-forward: u_eff = u_k + g·(u_k − u_{k−1}) into the scratch commands
+    /// (u from slots `s0`, `s1`; u_{k−1} from `s1`, `s2`, interpolated alike), then the SPEC update.
+    fn advance_feedforward(&mut self, s0: usize, s1: usize, s2: usize) {
+        let n = self.n;
+        let (f, g) = (self.delay_frac, self.ff);
+        for ax in 0..3 {
+            let h = &self.history[ax];
+            let (c0, c1, c2) = (&h[s0 * n..s0 * n + n], &h[s1 * n..s1 * n + n], &h[s2 * n..s2 * n + n]);
+            let out = &mut self.cmd[ax][..n];
+            if f == 0.0 {
+                for i in 0..n {
+                    out[i] = feedforward(c0[i], c1[i], g);
+                }
+            } else {
+                for i in 0..n {
+                    let u = (1.0 - f) * c0[i] + f * c1[i];
+                    let prev = (1.0 - f) * c1[i] + f * c2[i];
+                    out[i] = feedforward(u, prev, g);
+                }
+            }
+        }
+        for _ in 0..self.params.substeps {
+            let [cx, cy, cz] = &self.cmd;
+            substep(self.phi, self.h, &self.params, &mut self.pos, &mut self.vel, [cx, cy, cz]);
+        }
+    }
+}
+
+/// The command SPEC §4's loop tracks to realise feed-forward gain `g` = 2ζk/(ωT): u + g·(u − u_prev).
+#[inline(always)]
+fn feedforward(u: f64, prev: f64, g: f64) -> f64 {
+    u + g * (u - prev)
 }
 
 simd_dispatch! {
@@ -454,6 +532,8 @@ pub(crate) struct OneDrone {
     delay_frac: f64,
     lim: Limits,
     substeps: usize,
+    /// Feed-forward coefficient, as the fleet's (0: SPEC §4's path).
+    ff: f64,
 }
 
 impl OneDrone {
@@ -483,11 +563,27 @@ impl OneDrone {
             let c1 = self.history.get(s1).copied().unwrap_or(setpoint);
             std::array::from_fn(|ax| (1.0 - f) * c0[ax] + f * c1[ax])
         };
+        let c = if self.ff == 0.0 { c } else { self.feedforward_command(c, s1, wrap(s1 + slots - 1)) };
         let (mut p, mut v) = (self.p, self.v);
         for _ in 0..self.substeps {
             (p, v) = self.lim.track(p, v, c);
         }
         (self.p, self.v) = (p, v);
+    }
+
+    /// u_eff from the delayed command `u` and the previous period's (slots `s1`, `s2`), as
+    /// [`DroneFleet`] computes it.
+    #[inline(always)]
+    fn feedforward_command(&self, u: [f64; 3], s1: usize, s2: usize) -> [f64; 3] {
+        let f = self.delay_frac;
+        let c1 = self.history.get(s1).copied().unwrap_or(u);
+        let prev = if f == 0.0 {
+            c1
+        } else {
+            let c2 = self.history.get(s2).copied().unwrap_or(u);
+            std::array::from_fn(|ax| (1.0 - f) * c1[ax] + f * c2[ax])
+        };
+        std::array::from_fn(|ax| feedforward(u[ax], prev[ax], self.ff))
     }
 }
 
@@ -642,6 +738,99 @@ mod tests {
         f.measure_into(&mut rand_chacha::ChaCha8Rng::seed_from_u64(7), &mut b);
         assert_eq!(a, b);
         assert!(a[0].norm() > 0.0);
+    }
+
+    #[test]
+    fn zero_feedforward_is_the_spec_model_bit_for_bit() {
+        // Several drones (the vector path), a fractional latency and sub-steps: every branch of the
+        // SPEC update. k = 0 spelled out must fly exactly as the default parameters.
+        let base = DroneParams { latency: 0.0375, substeps: 2, ..DroneParams::default() };
+        let starts = [Vec3::zeros(), Vec3::new(0.1, -0.2, 1.0), Vec3::new(-0.3, 0.0, 0.5)];
+        let mut spec = DroneFleet::new(&base, 0.025, &starts).unwrap();
+        let k0 = DroneParams { velocity_feedforward: 0.0, ..base };
+        let mut zero = DroneFleet::new(&k0, 0.025, &starts).unwrap();
+        assert_eq!(zero.slots, spec.slots);
+        assert_eq!(zero.ff, 0.0);
+        for j in 0..300 {
+            let t = j as f64 * 0.025;
+            let sp: Vec<Vec3> = starts.iter().map(|s| s + Vec3::new(0.4 * t.sin(), 0.2 * t, 0.0)).collect();
+            spec.step(&sp).unwrap();
+            zero.step(&sp).unwrap();
+            assert_eq!(spec.positions_soa(), zero.positions_soa(), "period {j}");
+            assert_eq!(spec.velocities_soa(), zero.velocities_soa(), "period {j}");
+        }
+    }
+
+    /// Steady lag behind a setpoint ramp at speed `v` (position of the ramp at the end of the
+    /// period minus the drone's), after the transient has died.
+    fn ramp_lag(p: DroneParams, dt: f64, v: f64) -> f64 {
+        let mut f = fleet(p, dt);
+        let periods = 4000;
+        for n in 1..=periods {
+            // The setpoint sent at the start of period n is the ramp at (n − 1)·T, held over it.
+            f.step(&[Vec3::new(v * (n - 1) as f64 * dt, 0.0, 0.0)]).unwrap();
+        }
+        v * periods as f64 * dt - f.position(0).x
+    }
+
+    #[test]
+    fn feedforward_shortens_the_ramp_lag_as_derived() {
+        // For a ramp u = v·t, SPEC §4's loop tracking u_eff = u + (2ζk/ω)·u̇ settles where
+        // ω²(u_eff − x) = 2ζω·v, i.e. x = u − (2ζ(1 − k)/ω)·v; the latency delays u by τ and the
+        // zero-order hold by T/2 on average. So the lag is (2ζ(1 − k)/ω + τ + T/2)·v, up to the
+        // hold's ripple (O(ω²T²) of the lag at the sample instants).
+        let dt = 0.025;
+        let v = 0.01; // far below the limits
+        for (latency, k) in [(0.05, 0.0), (0.05, 0.5), (0.05, 1.0), (0.0375, 0.8), (0.0, 2.0)] {
+            let p = DroneParams { latency, velocity_feedforward: k, ..DroneParams::default() };
+            let want = (2.0 * p.zeta * (1.0 - k) / p.omega + latency + 0.5 * dt) * v;
+            let got = ramp_lag(p, dt, v);
+            assert!((got - want).abs() < 2e-3 * v, "τ {latency} k {k}: lag {got} vs {want}");
+        }
+        // k = 1 removes the loop's own lag: what is left is the latency and the hold.
+        let p = DroneParams { latency: 0.05, velocity_feedforward: 1.0, ..DroneParams::default() };
+        let spec = DroneParams { velocity_feedforward: 0.0, ..p };
+        assert!(ramp_lag(p, dt, v) < 0.3 * ramp_lag(spec, dt, v));
+    }
+
+    #[test]
+    fn one_drone_equals_the_fleet_with_feedforward() {
+        for latency in [0.05, 0.0375] {
+            let p = DroneParams { latency, velocity_feedforward: 0.8, substeps: 2, ..DroneParams::default() };
+            let start = Vec3::new(0.2, -0.1, 1.0);
+            let mut fleet = DroneFleet::new(&p, 0.025, &[start]).unwrap();
+            let mut one = fleet.take_one();
+            for j in 0..400 {
+                let t = j as f64 * 0.025;
+                // Large moves too, so the limits engage on u_eff.
+                let sp = start + Vec3::new(1.5 * (0.8 * t).sin(), 0.3 * t, 0.2 * (2.0 * t).cos());
+                fleet.step(&[sp]).unwrap();
+                one.step([sp.x, sp.y, sp.z]);
+                let (pos, vel) = one.state();
+                assert_eq!(pos, [fleet.pos[0][0], fleet.pos[1][0], fleet.pos[2][0]], "τ {latency} period {j}");
+                assert_eq!(vel, [fleet.vel[0][0], fleet.vel[1][0], fleet.vel[2][0]], "τ {latency} period {j}");
+            }
+            // Written back, the fleet carries on from the single drone's state and buffer.
+            let mut other = fleet.clone();
+            other.put_one(&one);
+            assert_eq!(other.positions_soa(), fleet.positions_soa());
+        }
+    }
+
+    #[test]
+    fn feedforward_gain_is_validated() {
+        for (k, nonfinite) in [(f64::NAN, true), (f64::INFINITY, true), (-0.1, false), (2.01, false)] {
+            let p = DroneParams { velocity_feedforward: k, ..DroneParams::default() };
+            let e = p.validate().unwrap_err();
+            if nonfinite {
+                assert!(matches!(e, DroneError::NonFinite { name: "velocity_feedforward", .. }), "{e}");
+            } else {
+                assert!(matches!(e, DroneError::OutOfRange { name: "velocity_feedforward", .. }), "{e}");
+            }
+            assert!(DroneFleet::new(&p, 0.025, &[Vec3::zeros()]).is_err());
+        }
+        let ok = DroneParams { velocity_feedforward: 2.0, ..DroneParams::default() };
+        assert!(ok.validate().is_ok());
     }
 
     #[test]
