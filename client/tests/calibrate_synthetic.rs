@@ -25,6 +25,7 @@ fn truth() -> DroneParams {
         a_max: 500.0,
         noise_std: 0.0,
         substeps: 1,
+        velocity_feedforward: 0.0,
     }
 }
 

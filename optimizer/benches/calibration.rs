@@ -1,5 +1,5 @@
 //! Calibration speed: one model evaluation over a 60 s synthetic flight (the inner cost of the
-//! Nelder–Mead search) and a whole per-drone fit.
+//! Nelder–Mead search), the same with setpoint-velocity feed-forward, and a whole per-drone fit.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use swarmgear_model::drone::DroneParams;
@@ -20,6 +20,10 @@ fn bench(c: &mut Criterion) {
     let settings = DroneFitSettings::default();
     c.bench_function("drone_simulate_rms_60s", |b| {
         b.iter(|| simulate_rms(std::hint::black_box(&log), &truth, 0.0, &settings).expect("simulate"))
+    });
+    let ff = DroneParams { velocity_feedforward: 0.7, ..truth };
+    c.bench_function("drone_simulate_rms_60s_feedforward", |b| {
+        b.iter(|| simulate_rms(std::hint::black_box(&log), &ff, 0.0, &settings).expect("simulate"))
     });
     let mut g = c.benchmark_group("fit");
     g.sample_size(10);

@@ -7,14 +7,13 @@
 //!
 //! - [`segment`] finds the steady part of a flight (take-off and landing removed).
 //! - [`drone`] fits ω_d, ζ_d, the delay (latency τ ≥ 0 or a setpoint clock offset ≤ 0) and v_max/a_max
-//!   when the data constrain them, by Nelder–Mead on the RMS error of the freely simulated
-//!   positions, beside the naive "the drone is at its setpoint" model.
+//!   when the data constrain them, and on request the model's setpoint-velocity feed-forward gain
+//!   (outside SPEC §4; it removes SPEC §4's ramp lag), by Nelder–Mead on the RMS error of the
+//!   freely simulated positions, beside the naive "the drone is at its setpoint" model.
 //! - [`holdout`] predicts flights the fit has not seen: leave-one-flight-out cross-validation and
 //!   explicitly held-out flights.
 //! - [`axis`] is a diagnostic: the model fitted per axis, to measure what SPEC §4's shared ω_d, ζ_d
 //!   leave unexplained.
-//! - [`feedforward`] is a second diagnostic, outside SPEC §4: the model with setpoint-velocity
-//!   feed-forward, to measure how much of the misfit is SPEC §4's ramp lag.
 //! - [`latency`] profiles the fit over a fixed latency: how well the data identify τ.
 //! - [`servo`] fits the servo's rate limit, deadband and latency.
 //!
@@ -24,7 +23,6 @@
 
 pub mod axis;
 pub mod drone;
-pub mod feedforward;
 pub mod holdout;
 pub mod latency;
 pub mod segment;
@@ -34,9 +32,8 @@ pub mod synthetic;
 pub use axis::{AxisFit, AxisFold, cross_validate_per_axis, fit_per_axis};
 pub use drone::{
     DroneCalibration, DroneFit, DroneFitSettings, LimitEstimate, NaiveFit, NamedDroneFit, calibrate_drones,
-    fit_drones, naive_error, simulate_rms,
+    fit_drones, naive_error, ramp_lag_s, simulate_rms,
 };
-pub use feedforward::{FeedForwardFit, FeedForwardFold, cross_validate_feedforward, fit_feedforward};
 pub use holdout::{
     CrossValidation, DroneNameFit, FoldResult, HeldOutLog, HoldoutCalibration, calibrate_holdout,
     cross_validate,

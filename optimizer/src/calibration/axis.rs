@@ -134,6 +134,7 @@ mod tests {
             a_max: 500.0,
             noise_std: 0.0,
             substeps: 1,
+            velocity_feedforward: 0.0,
         };
         let shape = SyntheticDrone { duration_s: 30.0, ..SyntheticDrone::default() };
         let logs: Vec<DroneLog> = ["a", "b"]

@@ -31,13 +31,28 @@
 //! express.
 //!
 //! Nelder–Mead (argmin) minimises the cost over (ln ω_d, ln ζ_d, d) with the limits off, restarting
-//! once from its best point. The limits are then tried: a second search over all five parameters
+//! once from its best point. With `fit_velocity_feedforward` the search also runs over the model's
+//! setpoint-velocity feed-forward gain k ∈ [0, 2] (outside SPEC §4, see
+//! `swarmgear_model::drone`), from two starts (the initial k and full feed-forward, k = 1; the
+//! better wins), still through [`DroneFleet`] itself. The limits are then tried: a second search over all five parameters
 //! starts with v_max and a_max just below the peak speed and acceleration the linear fit demands. A
 //! limit is reported as fitted only if the five-parameter fit lowers the RMS by at least
 //! `limit_min_improvement` (relative) and `limit_min_improvement_m` (absolute), and the limit is
 //! below the linear fit's peak demand (it saturates somewhere); otherwise the data do not constrain
 //! it, the report says so with the peak demand (a lower bound for the limit), and the model gets the
 //! larger of that peak and the prior.
+//!
+//! # Feed-forward: why it is an option
+//!
+//! SPEC §4's loop follows a setpoint ramp at speed v a fixed (2ζ_d/ω_d + τ)·v behind, the same lag
+//! with which it follows fast moves. The SwarmTouch Crazyflies follow the formation's slow drift
+//! with far less lag than their quick moves; the SPEC fit compromises and leaves a residual that
+//! grows with the drift speed (held-out ratios 0.55–0.67 to the naive model). The gain k makes the
+//! ramp lag 2ζ_d(1 − k)/ω_d + τ independent of the fast-move dynamics. Off by default: the default
+//! model stays SPEC §4's fit. The model's u̇ is the delayed command's change over one period, so a
+//! setpoint jump is fed forward over one grid step: on a coarser grid it arrives half a step later
+//! and the fit takes that out of τ (synthetic logs flown on 1 ms and fitted on the default 5 ms grid
+//! give τ 2 ms short, ω_d, ζ_d and k within 1 %).
 //!
 //! # Baseline
 //!
@@ -81,6 +96,10 @@ pub struct DroneFitSettings {
     pub max_clock_offset_s: f64,
     /// Try to fit v_max and a_max. Default true.
     pub fit_limits: bool,
+    /// Also fit the setpoint-velocity feed-forward gain k ∈ [0, 2] (outside SPEC §4). Default false:
+    /// k is held at `initial.velocity_feedforward` (0 by default, SPEC §4's model).
+    #[serde(default)]
+    pub fit_velocity_feedforward: bool,
     /// Relative RMS improvement a limit must bring to count as constrained by the data. Default 0.01.
     pub limit_min_improvement: f64,
     /// Absolute RMS improvement a limit must also bring, m (≥ 0); keeps numerical noise of a
@@ -190,10 +209,12 @@ impl Default for DroneFitSettings {
                 a_max: 4.0,
                 noise_std: 0.0,
                 substeps: 1,
+                velocity_feedforward: 0.0,
             },
             max_latency_s: 0.5,
             max_clock_offset_s: 0.0,
             fit_limits: true,
+            fit_velocity_feedforward: false,
             limit_min_improvement: 0.01,
             limit_min_improvement_m: 0.0005,
             max_iters: 300,
@@ -391,22 +412,10 @@ impl Prepared {
     /// Simulate `params` over the segment, comparing the measurement at t with the simulation at
     /// t + `lead` (lead = −clock offset ≥ 0); `None` if the model rejects the parameters.
     pub(super) fn simulate(&self, params: &DroneParams, lead: f64) -> Option<SimSums> {
-        self.simulate_read_ahead(params, lead, 0.0)
-    }
-
-    /// As [`Self::simulate`], but compares each measurement with the simulated position read
-    /// `read_ahead_s` seconds ahead along the simulated velocity (x + c·ẋ): the output of the
-    /// out-of-SPEC feed-forward diagnostic ([`super::feedforward`]); 0 is the SPEC §4 model.
-    pub(super) fn simulate_read_ahead(
-        &self,
-        params: &DroneParams,
-        lead: f64,
-        read_ahead_s: f64,
-    ) -> Option<SimSums> {
         let mut fleet = DroneFleet::new(params, self.dt, &[self.start]).ok()?;
         let mut sums = SimSums::default();
         let mut prev_v = Vec3::zeros();
-        // Read-out at the previous grid point (x + c·ẋ; the start is at rest).
+        // Position at the previous grid point (the start is at rest).
         let mut prev = self.start;
         let mut k = 0;
         let inv_h = 1.0 / self.dt;
@@ -414,7 +423,7 @@ impl Prepared {
         for (j, c) in self.cmd.iter().enumerate() {
             fleet.step(std::slice::from_ref(c)).ok()?;
             let v = fleet.velocity(0);
-            let cur = fleet.position(0) + v * read_ahead_s;
+            let cur = fleet.position(0);
             sums.peak_speed = sums.peak_speed.max(v.norm());
             sums.peak_accel = sums.peak_accel.max((v - prev_v).norm() * inv_h);
             // Measurements whose (shifted) time falls in this step's interval [j h, (j + 1) h].
@@ -470,11 +479,6 @@ impl SimSums {
     pub(super) fn rms(&self) -> f64 {
         (self.sse / self.n.max(1) as f64).sqrt()
     }
-
-    /// RMS error per axis, m.
-    pub(super) fn rms_axis(&self) -> [f64; 3] {
-        self.sse_axis.map(|s| (s / self.n.max(1) as f64).sqrt())
-    }
 }
 
 /// Pooled simulation of all logs; `None` if the model rejects the parameters. The logs run in
@@ -488,8 +492,15 @@ pub(super) fn simulate_all(logs: &[Prepared], params: &DroneParams, lead: f64) -
     Some(sums.into_iter().fold(SimSums::default(), SimSums::add))
 }
 
-/// Decode a search vector [ln ω, ln ζ, d, (ln v_max, ln a_max)] into the model and the lead
-/// (−clock offset); `None` outside the search box.
+/// The lag behind a setpoint ramp per m/s of its speed, s: 2ζ_d(1 − k)/ω_d + τ (SPEC §4's loop
+/// has k = 0). The zero-order hold of the setpoints adds half their period on top.
+pub fn ramp_lag_s(params: &DroneParams) -> f64 {
+    2.0 * params.zeta * (1.0 - params.velocity_feedforward) / params.omega + params.latency
+}
+
+/// Decode a search vector [ln ω, ln ζ, d, (k), (ln v_max, ln a_max)] into the model and the lead
+/// (−clock offset): 3 entries SPEC §4, 4 with the feed-forward gain k, 5 or 6 with the limits;
+/// `None` outside the search box.
 pub(super) fn decode(
     x: &[f64],
     base: &DroneParams,
@@ -503,9 +514,18 @@ pub(super) fn decode(
         return None;
     }
     let mut p = DroneParams { omega, zeta, latency: delay.max(0.0), noise_std: 0.0, ..*base };
-    if x.len() == 5 {
-        p.v_max = x[3].exp();
-        p.a_max = x[4].exp();
+    let core = if x.len() == 4 || x.len() == 6 {
+        p.velocity_feedforward = x[3];
+        if !(0.0..=2.0).contains(&x[3]) {
+            return None;
+        }
+        4
+    } else {
+        3
+    };
+    if x.len() == core + 2 {
+        p.v_max = x[core].exp();
+        p.a_max = x[core + 1].exp();
         if !(p.v_max > 1e-3 && p.a_max > 1e-3 && p.v_max.is_finite() && p.a_max.is_finite()) {
             return None;
         }
@@ -529,13 +549,35 @@ pub(super) fn fit_prepared(
             .and_then(|(p, lead)| simulate_all(logs, &p, lead))
             .map_or(f64::INFINITY, |s| s.rms())
     };
-    let x0 = [init.omega.ln(), init.zeta.ln(), init.latency];
     let (mut iterations, mut budget_exhausted) = (0, false);
-    let (x, _, it) = nelder_mead(cost, &x0, &[0.3, 0.3, 0.03], settings.max_iters, cancel)?;
-    iterations += it;
-    let (x, _, it) = nelder_mead(cost, &x, &[0.05, 0.05, 0.005], settings.max_iters, cancel)?;
-    iterations += it;
-    budget_exhausted |= it >= settings.max_iters;
+    let mut x0 = vec![init.omega.ln(), init.zeta.ln(), init.latency];
+    let (mut coarse, mut fine) = (vec![0.3, 0.3, 0.03], vec![0.05, 0.05, 0.005]);
+    // Feed-forward: the gain joins the search, from the initial gain and from k = 1 (a fit started
+    // at SPEC §4's k = 0 can stall on the bound).
+    let mut starts = vec![init.velocity_feedforward];
+    if settings.fit_velocity_feedforward {
+        x0.push(init.velocity_feedforward);
+        coarse.push(0.2);
+        fine.push(0.05);
+        if init.velocity_feedforward != 1.0 {
+            starts.push(1.0);
+        }
+    }
+    let mut best: Option<(Vec<f64>, f64)> = None;
+    for k in starts {
+        if settings.fit_velocity_feedforward {
+            x0[3] = k;
+        }
+        let (x, _, it) = nelder_mead(cost, &x0, &coarse, settings.max_iters, cancel)?;
+        iterations += it;
+        let (x, c, it) = nelder_mead(cost, &x, &fine, settings.max_iters, cancel)?;
+        iterations += it;
+        budget_exhausted |= it >= settings.max_iters;
+        if best.as_ref().is_none_or(|b| c < b.1) {
+            best = Some((x, c));
+        }
+    }
+    let (x, _) = best.ok_or_else(|| CalibrationError::Optimiser("no start".into()))?;
     let (linear, lin_lead) = decode(&x, &unlimited, settings)
         .ok_or_else(|| CalibrationError::Optimiser("linear fit left the search box".into()))?;
     let lin = simulate_all(logs, &linear, lin_lead)
@@ -551,16 +593,24 @@ pub(super) fn fit_prepared(
     };
     let mut lead = lin_lead;
     if settings.fit_limits && lin.peak_speed > 0.0 && lin.peak_accel > 0.0 {
-        let x5 = [x[0], x[1], x[2], (0.9 * lin.peak_speed).ln(), (0.9 * lin.peak_accel).ln()];
-        let (y, rms5, it) =
-            nelder_mead(cost, &x5, &[0.05, 0.05, 0.005, 0.2, 0.2], settings.max_iters, cancel)?;
+        let mut x5 = x.clone();
+        x5.extend([(0.9 * lin.peak_speed).ln(), (0.9 * lin.peak_accel).ln()]);
+        let mut steps = fine.clone();
+        steps.extend([0.2, 0.2]);
+        let (y, rms5, it) = nelder_mead(cost, &x5, &steps, settings.max_iters, cancel)?;
         iterations += it;
         budget_exhausted |= it >= settings.max_iters;
         if rms5 <= linear_rms * (1.0 - settings.limit_min_improvement)
             && rms5 <= linear_rms - settings.limit_min_improvement_m
             && let Some((p5, lead5)) = decode(&y, &unlimited, settings)
         {
-            params = DroneParams { omega: p5.omega, zeta: p5.zeta, latency: p5.latency, ..params };
+            params = DroneParams {
+                omega: p5.omega,
+                zeta: p5.zeta,
+                latency: p5.latency,
+                velocity_feedforward: p5.velocity_feedforward,
+                ..params
+            };
             lead = lead5;
             if p5.v_max < lin.peak_speed {
                 v_max = LimitEstimate::Fitted { value: p5.v_max };
@@ -627,6 +677,7 @@ mod tests {
             a_max: 500.0,
             noise_std: 0.0,
             substeps: 1,
+            velocity_feedforward: 0.0,
         }
     }
 
@@ -652,6 +703,73 @@ mod tests {
         assert!(matches!(fit.a_max, LimitEstimate::NotConstrained { .. }), "{:?}", fit.a_max);
         assert!(fit.rms_m < 0.1 * fit.naive.rms_m, "{} vs naive {}", fit.rms_m, fit.naive.rms_m);
         assert!(fit.naive.best_delay_rms_m <= fit.naive.rms_m);
+    }
+
+    #[test]
+    fn synthetic_feedforward_logs_recover_all_four_parameters() {
+        // Limits far out of reach: fed forward, each setpoint jump is an acceleration impulse of
+        // ω²·(2ζk/ω)·jump/T, which a 1 ms generator grid makes hundreds of m/s².
+        let t = DroneParams { velocity_feedforward: 0.7, v_max: 1e3, a_max: 1e6, ..truth() };
+        let shape = SyntheticDrone { duration_s: 40.0, ..SyntheticDrone::default() };
+        let logs: Vec<DroneLog> = (0..2)
+            .map(|s| synthetic_drone_log(&t, &shape, &format!("f{s}"), "d", 40 + s).unwrap())
+            .collect();
+        // On the generator's own 1 ms grid the fit is of exactly the model that made the logs.
+        let settings = DroneFitSettings {
+            fit_velocity_feedforward: true,
+            sim_dt: 0.001,
+            ..DroneFitSettings::default()
+        };
+        let fit = fit_drones(&logs, &settings).unwrap();
+        let p = fit.params;
+        assert!(rel(p.omega, t.omega) < 0.02, "omega {} vs {}", p.omega, t.omega);
+        assert!(rel(p.zeta, t.zeta) < 0.02, "zeta {} vs {}", p.zeta, t.zeta);
+        assert!(rel(p.latency, t.latency) < 0.02, "latency {} vs {}", p.latency, t.latency);
+        assert!(rel(p.velocity_feedforward, 0.7) < 0.02, "k {}", p.velocity_feedforward);
+        assert!(rel(ramp_lag_s(&p), ramp_lag_s(&t)) < 0.02, "{p:?}");
+        assert!(fit.rms_m < 0.1 * fit.naive.rms_m, "{} vs naive {}", fit.rms_m, fit.naive.rms_m);
+        // On the default 5 ms grid the fed-forward impulse of a jump is held 5 ms instead of 1 ms,
+        // i.e. arrives 2 ms later on average; the fit takes that out of τ, the rest stays put.
+        let coarse = DroneFitSettings { sim_dt: 0.005, ..settings };
+        let c = fit_drones(&logs, &coarse).unwrap().params;
+        assert!(rel(c.omega, t.omega) < 0.02 && rel(c.zeta, t.zeta) < 0.02, "{c:?}");
+        assert!(rel(c.velocity_feedforward, 0.7) < 0.02, "{c:?}");
+        assert!((c.latency - (t.latency - 0.002)).abs() < 0.001, "{c:?}");
+        // SPEC §4's model (k held at 0) cannot express the short ramp lag: it explains them worse.
+        let spec_settings = DroneFitSettings { fit_velocity_feedforward: false, ..settings };
+        let spec = fit_drones(&logs, &spec_settings).unwrap();
+        assert_eq!(spec.params.velocity_feedforward, 0.0);
+        assert!(fit.rms_m < 0.5 * spec.rms_m, "{} vs SPEC {}", fit.rms_m, spec.rms_m);
+        // The held-out folds fit k too, and predict the other flight better than SPEC §4's folds.
+        let cv = crate::calibration::cross_validate(&logs, &settings).unwrap();
+        let cv_spec = crate::calibration::cross_validate(&logs, &spec_settings).unwrap();
+        for (f, g) in cv.folds.iter().zip(&cv_spec.folds) {
+            assert!(rel(f.params.velocity_feedforward, 0.7) < 0.02, "{f:?}");
+            assert!(f.ratio < g.ratio, "{} vs {}", f.ratio, g.ratio);
+        }
+    }
+
+    #[test]
+    fn spec_logs_fit_no_feedforward() {
+        // Logs of SPEC §4's model: the free gain stays at (or within noise of) 0 and the fit is the
+        // SPEC fit's, no worse.
+        let shape = SyntheticDrone { duration_s: 30.0, ..SyntheticDrone::default() };
+        let log = synthetic_drone_log(&truth(), &shape, "f", "d", 5).unwrap();
+        let spec_settings = DroneFitSettings { fit_limits: false, ..DroneFitSettings::default() };
+        let settings = DroneFitSettings { fit_velocity_feedforward: true, ..spec_settings };
+        let fit = fit_drones(std::slice::from_ref(&log), &settings).unwrap();
+        let spec = fit_drones(std::slice::from_ref(&log), &spec_settings).unwrap();
+        assert!(fit.params.velocity_feedforward < 0.01, "{:?}", fit.params);
+        assert!(rel(fit.params.omega, 3.6) < 0.02 && rel(fit.params.zeta, 0.62) < 0.02, "{:?}", fit.params);
+        assert!(fit.rms_m <= spec.rms_m * 1.0001, "{} vs SPEC {}", fit.rms_m, spec.rms_m);
+        // Without the option the gain is held at the initial one: k = 0.3 fixed, not fitted.
+        let fixed = DroneFitSettings {
+            initial: DroneParams { velocity_feedforward: 0.3, ..spec_settings.initial },
+            ..spec_settings
+        };
+        let held = fit_drones(std::slice::from_ref(&log), &fixed).unwrap();
+        assert_eq!(held.params.velocity_feedforward, 0.3);
+        assert!(held.rms_m > spec.rms_m);
     }
 
     #[test]

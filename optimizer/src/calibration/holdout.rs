@@ -203,6 +203,7 @@ mod tests {
             a_max: 500.0,
             noise_std: 0.0,
             substeps: 1,
+            velocity_feedforward: 0.0,
         }
     }
 

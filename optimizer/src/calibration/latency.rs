@@ -83,6 +83,7 @@ mod tests {
             a_max: 500.0,
             noise_std: 0.0,
             substeps: 1,
+            velocity_feedforward: 0.0,
         };
         let shape = SyntheticDrone { duration_s: 25.0, ..SyntheticDrone::default() };
         let log = synthetic_drone_log(&truth, &shape, "f", "d", 9).unwrap();
