@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use swarmgear_model::drone::DroneParams;
 use swarmgear_optimizer::calibration::{
     DroneCalibration, DroneFitSettings, DroneLog, ServoCalibration, ServoFitSettings, ServoLog, Track,
-    calibrate_drones, calibrate_servos,
+    calibrate_drones, calibrate_servos, ramp_lag_s,
 };
 
 /// Arguments of `swarmgear calibrate drones`.
@@ -59,6 +59,11 @@ pub struct DroneCalibrationReport {
     pub logs: Vec<String>,
     /// The fits.
     pub calibration: DroneCalibration,
+    /// Whether the setpoint-velocity feed-forward gain k was fitted (else held at the initial
+    /// model's, 0: SPEC §4's model).
+    pub velocity_feedforward_fitted: bool,
+    /// The pooled model's ramp lag 2ζ_d(1 − k)/ω_d + τ, s per m/s of setpoint speed.
+    pub ramp_lag_s: f64,
     /// The model file written, if any.
     pub model_file: Option<PathBuf>,
 }
@@ -99,6 +104,13 @@ pub struct DroneModelProvenance {
     /// Setpoint clock offset of the fit, s (≤ 0; not part of the drone model: it belongs to the
     /// logging pipeline).
     pub clock_offset_s: f64,
+    /// Whether the model's velocity feed-forward gain was fitted (`drone.velocity_feedforward`);
+    /// false: held at 0, SPEC §4's model. Absent in older files.
+    #[serde(default)]
+    pub velocity_feedforward_fitted: bool,
+    /// The model's ramp lag 2ζ_d(1 − k)/ω_d + τ, s per m/s. Absent (0) in older files.
+    #[serde(default)]
+    pub ramp_lag_s: f64,
     /// Whether v_max / a_max were constrained by the data (else fallbacks).
     pub v_max_fitted: bool,
     /// See `v_max_fitted`.
@@ -163,6 +175,8 @@ pub fn run_calibrate_drones(args: &CalibrateDronesArgs) -> anyhow::Result<DroneC
                 naive_rms_m: pooled.naive.rms_m,
                 naive_best_delay_rms_m: pooled.naive.best_delay_rms_m,
                 clock_offset_s: pooled.clock_offset_s,
+                velocity_feedforward_fitted: args.settings.fit_velocity_feedforward,
+                ramp_lag_s: ramp_lag_s(&pooled.params),
                 v_max_fitted: matches!(
                     pooled.v_max,
                     swarmgear_optimizer::calibration::LimitEstimate::Fitted { .. }
@@ -176,7 +190,14 @@ pub fn run_calibrate_drones(args: &CalibrateDronesArgs) -> anyhow::Result<DroneC
         };
         write_model(out, &file)?;
     }
-    Ok(DroneCalibrationReport { logs: names, calibration, model_file: args.output.clone() })
+    let ramp_lag = ramp_lag_s(&calibration.pooled.params);
+    Ok(DroneCalibrationReport {
+        logs: names,
+        calibration,
+        velocity_feedforward_fitted: args.settings.fit_velocity_feedforward,
+        ramp_lag_s: ramp_lag,
+        model_file: args.output.clone(),
+    })
 }
 
 /// Read the telemetry, fit every servo, write the model file.
@@ -271,11 +292,13 @@ impl DroneCalibrationReport {
             let p = &f.params;
             let _ = writeln!(
                 s,
-                "{name:<46} ω {:6.3} ζ {:5.3} τ {:5.3} s  c {:6.3} s  rms {:6.4} m  naive {:6.4} m  ratio {:4.2}  \
-                 best-offset naive {:6.4} m ({:4.2} s)  ratio {:4.2}",
+                "{name:<46} ω {:6.3} ζ {:5.3} τ {:5.3} s  k {:5.3}  ramp lag {:5.3} s  c {:6.3} s  rms {:6.4} m  \
+                 naive {:6.4} m  ratio {:4.2}  best-offset naive {:6.4} m ({:4.2} s)  ratio {:4.2}",
                 p.omega,
                 p.zeta,
                 p.latency,
+                p.velocity_feedforward,
+                ramp_lag_s(p),
                 f.clock_offset_s,
                 f.rms_m,
                 f.naive.rms_m,
@@ -291,17 +314,29 @@ impl DroneCalibrationReport {
         let pooled = &self.calibration.pooled;
         row(&mut s, "pooled", pooled);
         let _ = writeln!(s, "pooled limits: v_max {:?}, a_max {:?}", pooled.v_max, pooled.a_max);
+        let _ = writeln!(
+            s,
+            "pooled velocity feed-forward k {:.3} ({}); ramp lag 2ζ(1 − k)/ω + τ = {:.3} s per m/s",
+            pooled.params.velocity_feedforward,
+            if self.velocity_feedforward_fitted { "fitted" } else { "held: SPEC §4 model" },
+            ramp_lag_s(&pooled.params)
+        );
         if let Some(cv) = &self.calibration.cross_validation {
             for f in &cv.folds {
                 let _ = writeln!(
                     s,
-                    "held out {:<40} rms {:6.4} m  naive {:6.4} m  ratio {:5.3}  best-offset naive {:6.4} m  ratio {:5.3}",
+                    "held out {:<40} rms {:6.4} m  naive {:6.4} m  ratio {:5.3}  best-offset naive {:6.4} m  ratio {:5.3}  \
+                     (fitted on the others: ω {:.3} ζ {:.3} τ {:.3} s k {:.3})",
                     f.held_out,
                     f.held_out_rms_m,
                     f.naive.rms_m,
                     f.ratio,
                     f.naive.best_delay_rms_m,
-                    f.ratio_best_delay
+                    f.ratio_best_delay,
+                    f.params.omega,
+                    f.params.zeta,
+                    f.params.latency,
+                    f.params.velocity_feedforward
                 );
             }
             let _ = writeln!(

@@ -91,6 +91,75 @@ fn drone_telemetry_csv_and_jsonl_recover_the_model() {
     assert!(json["calibration"]["pooled"]["params"]["omega"].as_f64().is_some());
 }
 
+/// A `t,x,y,z` CSV of the data set's layout.
+fn xyz_csv(track: &swarmgear_optimizer::calibration::Track) -> String {
+    let mut out = String::from("t,x,y,z\n");
+    for (t, p) in track.t.iter().zip(&track.p) {
+        let _ = writeln!(out, "{t},{},{},{}", p[0], p[1], p[2]);
+    }
+    out
+}
+
+#[test]
+fn velocity_feedforward_is_fitted_on_request_and_carried_by_the_model_file() {
+    // Limits out of reach: a fed-forward setpoint jump is an acceleration impulse.
+    let t = DroneParams { velocity_feedforward: 0.6, v_max: 1e3, a_max: 1e6, ..truth() };
+    let dir = tempfile::tempdir().unwrap();
+    let shape = SyntheticDrone { duration_s: 30.0, ..SyntheticDrone::default() };
+    for (k, flight) in ["f1", "f2"].iter().enumerate() {
+        let log = synthetic_drone_log(&t, &shape, flight, "cf1", 20 + k as u64).unwrap();
+        let d = dir.path().join("set").join(flight);
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("cf1_sp.csv"), xyz_csv(&log.setpoints)).unwrap();
+        std::fs::write(d.join("cf1.csv"), xyz_csv(&log.positions)).unwrap();
+    }
+    let out = dir.path().join("drone.toml");
+    let mut args = CalibrateDronesArgs {
+        dataset: vec![dir.path().join("set")],
+        output: Some(out.clone()),
+        cross_validate: true,
+        ..CalibrateDronesArgs::default()
+    };
+    args.settings.fit_velocity_feedforward = true;
+    let report = run_calibrate_drones(&args).unwrap();
+    let summary = report.summary();
+    println!("{summary}");
+    let p = report.calibration.pooled.params;
+    assert!(rel(p.omega, t.omega) < 0.02 && rel(p.zeta, t.zeta) < 0.02, "{p:?}");
+    assert!(rel(p.velocity_feedforward, 0.6) < 0.02, "{p:?}");
+    // The default 5 ms grid holds a fed-forward jump 4 ms longer than the 1 ms generator: τ comes
+    // out about 2 ms short.
+    assert!((p.latency - (t.latency - 0.002)).abs() < 0.0015, "{p:?}");
+    let lag = 2.0 * p.zeta * (1.0 - p.velocity_feedforward) / p.omega + p.latency;
+    assert!(report.velocity_feedforward_fitted && (report.ramp_lag_s - lag).abs() < 1e-12);
+    assert!(summary.contains("k 0.6") && summary.contains("fitted") && summary.contains("ramp lag"), "{summary}");
+    for f in &report.calibration.cross_validation.as_ref().unwrap().folds {
+        assert!(rel(f.params.velocity_feedforward, 0.6) < 0.03 && f.ratio < 0.1, "{f:?}");
+    }
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(text.contains("velocity_feedforward"), "{text}");
+    assert!(text.contains("velocity_feedforward_fitted = true"), "{text}");
+    assert_eq!(read_drone_model(&out).unwrap(), p);
+    // Without the option the same logs give SPEC §4's model (k = 0), which fits them worse.
+    args.settings.fit_velocity_feedforward = false;
+    args.output = None;
+    let spec = run_calibrate_drones(&args).unwrap();
+    assert_eq!(spec.calibration.pooled.params.velocity_feedforward, 0.0);
+    assert!(!spec.velocity_feedforward_fitted);
+    assert!(spec.calibration.pooled.rms_m > 2.0 * report.calibration.pooled.rms_m);
+    // A model file written before the gain existed loads with k = 0.
+    let old: String = text
+        .lines()
+        .filter(|l| !l.starts_with("velocity_feedforward") && !l.starts_with("ramp_lag_s"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let old_path = dir.path().join("old.toml");
+    std::fs::write(&old_path, old).unwrap();
+    let loaded = read_drone_model(&old_path).unwrap();
+    assert_eq!(loaded.velocity_feedforward, 0.0);
+    assert_eq!(loaded.omega, p.omega);
+}
+
 #[test]
 fn servo_telemetry_recovers_the_model_and_writes_toml() {
     let dir = tempfile::tempdir().unwrap();

@@ -14,7 +14,8 @@ use crate::calibrate::{
 /// What to calibrate.
 #[derive(Debug, Clone, Subcommand)]
 pub enum CalibrateTarget {
-    /// The follower-drone model (ω_d, ζ_d, latency, limits where the data constrain them).
+    /// The follower-drone model (ω_d, ζ_d, latency, limits where the data constrain them, and
+    /// with --velocity-feedforward the feed-forward gain k).
     Drones(DronesArgs),
     /// The servo model (rate limit, deadband, latency) from hardware-client telemetry.
     Servos(ServosArgs),
@@ -39,6 +40,10 @@ pub struct DronesArgs {
     /// the fit causal). Default 0.
     #[arg(long = "max-clock-offset", value_name = "S")]
     pub max_clock_offset: Option<f64>,
+    /// Also fit the model's setpoint-velocity feed-forward gain k in [0, 2] (outside SPEC §4: it
+    /// lets the model follow slow drifts with less lag than fast moves). Default: k = 0, SPEC §4.
+    #[arg(long = "velocity-feedforward")]
+    pub velocity_feedforward: bool,
 }
 
 /// `calibrate servos` options.
@@ -76,6 +81,7 @@ pub fn run(target: &CalibrateTarget, rep: Reporter) -> Result<(), CliError> {
             if let Some(c) = a.max_clock_offset {
                 settings.max_clock_offset_s = c;
             }
+            settings.fit_velocity_feedforward = a.velocity_feedforward;
             let report = run_calibrate_drones(&CalibrateDronesArgs {
                 dataset: a.dataset.clone(),
                 telemetry: a.telemetry.clone(),

@@ -336,6 +336,7 @@ fn drone(cx: &Ctx<'_>, spec: Option<&DroneSpec>) -> Result<DroneParams, Scenario
         a_max: s.a_max.unwrap_or(d.a_max),
         noise_std: s.noise_std.unwrap_or(d.noise_std),
         substeps: s.substeps.unwrap_or(d.substeps),
+        velocity_feedforward: s.velocity_feedforward.unwrap_or(d.velocity_feedforward),
     };
     p.validate().map_err(|e| {
         use swarmgear_model::drone::DroneError as E;
@@ -573,4 +574,33 @@ fn walk_trajectory(cx: &Ctx<'_>, w: &WalkSetup, altitude: f64) -> Result<Traject
     let positions = run.body.iter().map(|b| b.position + Vec3::new(0.0, 0.0, altitude)).collect();
     let yaws = run.body.iter().map(|b| b.yaw).collect();
     Trajectory::from_parts(times, positions, Some(yaws)).map_err(|e| cx.err("gait", e))
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use crate::scenario::{Scenario, ScenarioError};
+
+    const BASE: &str =
+        "[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"circle\"\ncount = 3\nradius = 0.6\n";
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::parse(text, Path::new("/tmp/test.toml"))
+    }
+
+    #[test]
+    fn drone_section_takes_the_velocity_feedforward_gain() {
+        let s = parse(&format!("{BASE}[drone]\nomega = 3.0\nvelocity_feedforward = 0.8\n")).unwrap();
+        assert_eq!(s.swarm.unwrap().drone.velocity_feedforward, 0.8);
+        // Absent: SPEC §4's model.
+        let s = parse(&format!("{BASE}[drone]\nomega = 3.0\n")).unwrap();
+        assert_eq!(s.swarm.unwrap().drone.velocity_feedforward, 0.0);
+        match parse(&format!("{BASE}[drone]\nvelocity_feedforward = 2.5\n")) {
+            Err(ScenarioError::Invalid { key, line, .. }) => {
+                assert_eq!((key.as_str(), line), ("drone.velocity_feedforward", 8))
+            }
+            other => panic!("expected an Invalid error, got {other:?}"),
+        }
+    }
 }

@@ -157,6 +157,9 @@ pub struct DroneSpec {
     pub noise_std: Option<f64>,
     /// Integration sub-steps. Default 1.
     pub substeps: Option<usize>,
+    /// Setpoint-velocity feed-forward gain k, dimensionless, in [0, 2] (outside SPEC §4). Default 0:
+    /// SPEC §4's model.
+    pub velocity_feedforward: Option<f64>,
 }
 
 /// `[safety]`: the per-step QP safety filter and the schedule limits.

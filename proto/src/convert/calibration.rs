@@ -7,7 +7,7 @@
 //! it (the last one before `start_s` included, since it is held).
 
 use swarmgear_optimizer::calibration::{
-    DroneFit, DroneFitSettings, DroneLog, HeldOutLog, HoldoutCalibration, Track,
+    DroneFit, DroneFitSettings, DroneLog, HeldOutLog, HoldoutCalibration, Track, ramp_lag_s,
 };
 
 use super::{ConvertError, finite, path, vec3};
@@ -20,7 +20,8 @@ pub struct CalibrationCall {
     pub logs: Vec<DroneLog>,
     /// Flights predicted, not fitted.
     pub holdout_flights: Vec<String>,
-    /// Fit settings (defaults with the request's limits switch, budget and clock-offset bound).
+    /// Fit settings (defaults with the request's limits and feed-forward switches, budget and
+    /// clock-offset bound).
     pub settings: DroneFitSettings,
     /// The request's seed (echoed).
     pub seed: u64,
@@ -37,7 +38,11 @@ pub fn calibration_request(req: &v1::CalibrateDronesRequest) -> Result<Calibrati
         .enumerate()
         .map(|(k, l)| flight_log(&format!("logs[{k}]"), l))
         .collect::<Result<Vec<_>, _>>()?;
-    let mut settings = DroneFitSettings { fit_limits: req.fit_limits, ..DroneFitSettings::default() };
+    let mut settings = DroneFitSettings {
+        fit_limits: req.fit_limits,
+        fit_velocity_feedforward: req.fit_velocity_feedforward,
+        ..DroneFitSettings::default()
+    };
     if let Some(b) = &req.budget {
         if let Some(e) = b.evaluations {
             if e < 10 {
@@ -144,6 +149,7 @@ pub fn drone_fit_to_proto(drone: &str, f: &DroneFit) -> v1::DroneFit {
         naive_best_offset_s: f.naive.best_delay_s,
         setpoint_clock_offset_s: f.clock_offset_s,
         duration_s: f.duration_s,
+        ramp_lag_s: ramp_lag_s(&f.params),
     }
 }
 
@@ -243,7 +249,9 @@ mod tests {
         let req = v1::CalibrateDronesRequest { logs: vec![log("a", 10), log("b", 10)], ..Default::default() };
         let call = calibration_request(&req).unwrap();
         assert_eq!(flight_log_to_proto(&call.logs[0]), req.logs[0]);
-        assert!(!call.settings.fit_limits);
+        assert!(!call.settings.fit_limits && !call.settings.fit_velocity_feedforward);
+        let ff = v1::CalibrateDronesRequest { fit_velocity_feedforward: true, ..req.clone() };
+        assert!(calibration_request(&ff).unwrap().settings.fit_velocity_feedforward);
         assert_eq!(call.settings.max_iters, DroneFitSettings::default().max_iters);
         let mut w = log("a", 10);
         w.start_s = Some(0.25);

@@ -208,6 +208,7 @@ pub fn swarm_setup_to_proto(
             v_max_m_s: Some(d.v_max),
             a_max_m_s2: Some(d.a_max),
             noise_std_m: Some(d.noise_std),
+            velocity_feedforward: Some(d.velocity_feedforward),
         }),
         control_period_s: Some(dt),
         safety_filter: None,

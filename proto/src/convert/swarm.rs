@@ -133,9 +133,20 @@ pub fn drone_params(field: &str, d: Option<&v1::DroneModel>) -> Result<DronePara
         a_max: positive_or(&path(field, "a_max_m_s2"), d.a_max_m_s2, base.a_max)?,
         noise_std: non_negative("noise_std_m", d.noise_std_m, base.noise_std)?,
         substeps: base.substeps,
+        velocity_feedforward: feedforward_gain(field, d.velocity_feedforward)?,
     };
     params.validate().map_err(|e| ConvertError::invalid(field, e))?;
     Ok(params)
+}
+
+/// The follower's velocity feed-forward gain: absent is 0 (SPEC §4's model), else in [0, 2].
+fn feedforward_gain(field: &str, k: Option<f64>) -> Result<f64, ConvertError> {
+    let k = k.unwrap_or(0.0);
+    if k.is_finite() && (0.0..=2.0).contains(&k) {
+        Ok(k)
+    } else {
+        Err(ConvertError::invalid(path(field, "velocity_feedforward"), format!("must be in [0, 2], got {k}")))
+    }
 }
 
 /// Impedance gains from the wire (M, D, K, K_v; the reported ω_n and ζ are ignored).
@@ -324,5 +335,19 @@ mod tests {
         assert_eq!(impedance_from_proto("p", &wire).expect("valid"), p);
         let bad = v1::ImpedanceParams { mass_kg: f64::NAN, ..wire };
         assert_eq!(impedance_from_proto("p", &bad).expect_err("NaN").field(), "p.mass_kg");
+    }
+    #[test]
+    fn drone_model_round_trips_with_the_feedforward_gain() {
+        let p = DroneParams { velocity_feedforward: 0.8, latency: 0.04, ..DroneParams::default() };
+        let wire = crate::convert::drone_model_to_proto(&p).expect("wire");
+        assert_eq!(wire.velocity_feedforward, Some(0.8));
+        assert_eq!(drone_params("swarm.drone", Some(&wire)).expect("valid"), p);
+        // Absent: SPEC §4's model.
+        let old = v1::DroneModel { velocity_feedforward: None, ..wire };
+        assert_eq!(drone_params("d", Some(&old)).expect("valid").velocity_feedforward, 0.0);
+        for bad in [-0.1, 2.5, f64::NAN] {
+            let w = v1::DroneModel { velocity_feedforward: Some(bad), ..wire };
+            assert_eq!(drone_params("d", Some(&w)).expect_err("out of range").field(), "d.velocity_feedforward");
+        }
     }
 }

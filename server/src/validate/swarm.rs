@@ -258,6 +258,9 @@ pub(crate) fn drone_model(field: &str, d: &DroneModel, report: &mut Report) {
     report.opt(&path(field, "v_max_m_s"), d.v_max_m_s, Report::positive);
     report.opt(&path(field, "a_max_m_s2"), d.a_max_m_s2, Report::positive);
     report.opt(&path(field, "noise_std_m"), d.noise_std_m, Report::non_negative);
+    if let Some(k) = d.velocity_feedforward {
+        report.within(path(field, "velocity_feedforward"), k, 0.0, 2.0);
+    }
 }
 
 /// Checks impedance gains given as input (ω_n and ζ are outputs and ignored).

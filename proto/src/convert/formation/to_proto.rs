@@ -228,6 +228,7 @@ pub(crate) fn drone_model_fields(d: &DroneParams) -> v1::DroneModel {
         v_max_m_s: Some(d.v_max),
         a_max_m_s2: Some(d.a_max),
         noise_std_m: Some(d.noise_std),
+        velocity_feedforward: Some(d.velocity_feedforward),
     }
 }
 
