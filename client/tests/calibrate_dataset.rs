@@ -98,34 +98,48 @@ fn dataset_calibration_and_cross_validation() {
         println!("{:.3} | {:.3} | {:.3} | {:.5}", p.latency_s, p.omega, p.zeta, p.rms_m);
         assert!(p.rms_m < pooled.linear_rms_m + 0.001, "{p:?} vs {}", pooled.linear_rms_m);
     }
-    // Diagnostic outside SPEC §4: setpoint-velocity feed-forward. The flights follow the slow drift
-    // with little lag and quick moves with much more, which SPEC §4's single lag cannot express;
-    // the feed-forward model can, and predicts every held-out flight better.
-    let ff = swarmgear_optimizer::calibration::cross_validate_feedforward(&logs, &args.settings).unwrap();
-    println!("feed-forward model: held-out flight | rms | naive (no offset) | ratio | ω, ζ, τ, k, ramp lag");
-    for (f, spec) in ff.iter().zip(&cv.folds) {
-        let p = &f.fit;
+    // Outside SPEC §4, on request: the model's setpoint-velocity feed-forward gain k fitted too.
+    // The flights follow the slow drift with little lag and quick moves with much more, which
+    // SPEC §4's single lag cannot express; with k the model can, and predicts every held-out
+    // flight better.
+    let ff_out = dir.path().join("drone_ff.toml");
+    let mut ff_args = CalibrateDronesArgs { output: Some(ff_out.clone()), ..args.clone() };
+    ff_args.settings.fit_velocity_feedforward = true;
+    let ff = run_calibrate_drones(&ff_args).unwrap();
+    println!("{}", ff.summary());
+    let ffp = &ff.calibration.pooled;
+    println!("pooled with k: {}", serde_json::to_string(ffp).unwrap());
+    let ff_cv = ff.calibration.cross_validation.as_ref().unwrap();
+    println!("held-out flight | SPEC k = 0: model rms | naive | ratio || fitted k: model rms | naive | ratio | ω, ζ, τ, k, ramp lag");
+    for (f, spec) in ff_cv.folds.iter().zip(&cv.folds) {
+        let p = &f.params;
         println!(
-            "{} | {:.4} | {:.4} | {:.3} | {:.3}, {:.3}, {:.3}, {:.3}, {:.3}",
+            "{} | {:.4} | {:.4} | {:.3} || {:.4} | {:.4} | {:.3} | {:.3}, {:.3}, {:.3}, {:.3}, {:.3}",
             f.held_out,
+            spec.held_out_rms_m,
+            spec.naive.rms_m,
+            spec.ratio,
             f.held_out_rms_m,
-            f.naive_rms_m,
+            f.naive.rms_m,
             f.ratio,
             p.omega,
             p.zeta,
-            p.latency_s,
-            p.velocity_gain,
-            p.ramp_lag_s
+            p.latency,
+            p.velocity_feedforward,
+            swarmgear_optimizer::calibration::ramp_lag_s(p)
         );
         assert_eq!(f.held_out, spec.held_out);
+        assert_eq!(f.naive, spec.naive, "the same held-out samples");
         assert!(
             f.ratio < spec.ratio,
-            "feed-forward {} ratio {:.3} vs SPEC {:.3}",
+            "fitted k: held-out {} ratio {:.3} vs SPEC {:.3}",
             f.held_out,
             f.ratio,
             spec.ratio
         );
     }
+    assert!(ffp.params.velocity_feedforward > 0.0 && ffp.rms_m < pooled.rms_m, "{ffp:?}");
+    assert_eq!(read_drone_model(&ff_out).unwrap(), ffp.params);
     let params = read_drone_model(&out).unwrap();
     assert_eq!(params, pooled.params);
 }

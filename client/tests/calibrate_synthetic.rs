@@ -132,7 +132,8 @@ fn velocity_feedforward_is_fitted_on_request_and_carried_by_the_model_file() {
     assert!((p.latency - (t.latency - 0.002)).abs() < 0.0015, "{p:?}");
     let lag = 2.0 * p.zeta * (1.0 - p.velocity_feedforward) / p.omega + p.latency;
     assert!(report.velocity_feedforward_fitted && (report.ramp_lag_s - lag).abs() < 1e-12);
-    assert!(summary.contains("k 0.6") && summary.contains("fitted") && summary.contains("ramp lag"), "{summary}");
+    let shown = format!("k {:5.3}  ramp lag {:5.3} s", p.velocity_feedforward, lag);
+    assert!(summary.contains(&shown) && summary.contains("(fitted)"), "{shown} in {summary}");
     for f in &report.calibration.cross_validation.as_ref().unwrap().folds {
         assert!(rel(f.params.velocity_feedforward, 0.6) < 0.03 && f.ratio < 0.1, "{f:?}");
     }
