@@ -36,11 +36,16 @@ fn truth() -> DroneParams {
 
 /// Two flights of two drones, 20 s each; flight "b" held out.
 fn request() -> CalibrateDronesRequest {
+    request_of(&truth())
+}
+
+/// [`request`] with logs flown by `model`.
+fn request_of(model: &DroneParams) -> CalibrateDronesRequest {
     let shape = SyntheticDrone { duration_s: 20.0, ..SyntheticDrone::default() };
     let mut logs = Vec::new();
     for (k, flight) in ["a", "b"].iter().enumerate() {
         for (j, drone) in ["cf1", "cf2"].iter().enumerate() {
-            let log = synthetic_drone_log(&truth(), &shape, flight, drone, 10 * k as u64 + j as u64)
+            let log = synthetic_drone_log(model, &shape, flight, drone, 10 * k as u64 + j as u64)
                 .expect("synthetic log");
             logs.push(convert::flight_log_to_proto(&log));
         }
@@ -63,9 +68,11 @@ fn same_fit(server: &v1::DroneFit, local: &v1::DroneFit) {
         (m.v_max_m_s, l.v_max_m_s, "v_max"),
         (m.a_max_m_s2, l.a_max_m_s2, "a_max"),
         (m.noise_std_m, l.noise_std_m, "noise"),
+        (m.velocity_feedforward, l.velocity_feedforward, "velocity feed-forward"),
     ] {
         close(a.expect(what), b.expect(what), what);
     }
+    close(server.ramp_lag_s, local.ramp_lag_s, "ramp lag");
     close(server.rms_error_m, local.rms_error_m, "rms");
     close(server.naive_rms_error_m, local.naive_rms_error_m, "naive rms");
     close(server.naive_best_offset_rms_error_m, local.naive_best_offset_rms_error_m, "best-offset naive");
@@ -107,6 +114,45 @@ async fn calibrate_drones_equals_the_in_process_fit() {
         assert_eq!(h.flight, "b");
         assert!(h.rms_error_m < 0.2 * h.naive_rms_error_m, "{h:?}");
     }
+}
+
+#[tokio::test]
+async fn the_feedforward_option_fits_k_over_grpc_as_in_process() {
+    // Logs flown with k = 0.7 (limits out of reach of the fed-forward jumps).
+    let model = DroneParams { velocity_feedforward: 0.7, v_max: 1e3, a_max: 1e6, ..truth() };
+    let server = ServerProcess::start(&[]).expect("server starts");
+    let mut client = client(&server).await;
+    let req = CalibrateDronesRequest { fit_velocity_feedforward: true, ..request_of(&model) };
+    let reply = client.calibrate_drones(req.clone()).await.expect("calibrates").into_inner();
+
+    let call = convert::calibration_request(&req).expect("converts");
+    assert!(call.settings.fit_velocity_feedforward);
+    let cal = calibrate_holdout(&call.logs, &call.holdout_flights, &call.settings, None).expect("fits");
+    let local = convert::calibration_response(&cal, reply.run.clone().expect("run info"));
+    for (s, l) in reply.per_drone.iter().zip(&local.per_drone) {
+        same_fit(s, l);
+    }
+    let pooled = reply.pooled.expect("pooled");
+    same_fit(&pooled, local.pooled.as_ref().expect("pooled"));
+    for (s, l) in reply.holdout.iter().zip(&local.holdout) {
+        close(s.rms_error_m, l.rms_error_m, "held-out rms");
+        assert!(s.rms_error_m < 0.1 * s.naive_rms_error_m, "{s:?}");
+    }
+    let m = pooled.model.expect("model");
+    let k = m.velocity_feedforward.expect("k");
+    assert!((k / 0.7 - 1.0).abs() < 0.02, "{m:?}");
+    let lag = 2.0 * m.zeta_d.expect("zeta") * (1.0 - k) / m.omega_d_rad_s.expect("omega") + m.latency_s.expect("tau");
+    close(pooled.ramp_lag_s, lag, "ramp lag");
+
+    // Without the option the same logs give SPEC §4's model, k = 0.
+    let spec = client
+        .calibrate_drones(CalibrateDronesRequest { fit_velocity_feedforward: false, ..req })
+        .await
+        .expect("calibrates")
+        .into_inner();
+    let sp = spec.pooled.expect("pooled");
+    assert_eq!(sp.model.expect("model").velocity_feedforward, Some(0.0));
+    assert!(sp.rms_error_m > 2.0 * pooled.rms_error_m, "{} vs {}", sp.rms_error_m, pooled.rms_error_m);
 }
 
 fn violations(status: &tonic::Status) -> Vec<String> {

@@ -479,6 +479,16 @@ mod tests {
     }
 
     #[test]
+    fn drone_feedforward_gain_is_range_checked() {
+        for (k, ok) in [(None, true), (Some(0.0), true), (Some(2.0), true), (Some(-0.1), false), (Some(2.5), false), (Some(f64::NAN), false)] {
+            let mut report = Report::new();
+            drone_model("swarm.drone", &DroneModel { velocity_feedforward: k, ..Default::default() }, &mut report);
+            let want: Vec<String> = if ok { vec![] } else { vec!["swarm.drone.velocity_feedforward".into()] };
+            assert_eq!(fields(report), want, "{k:?}");
+        }
+    }
+
+    #[test]
     fn good_samples_pass() {
         let mut report = Report::new();
         trajectory("leader", Some(&samples(&[0.0, 0.1, 0.2])), &Limits::default(), &mut report);
