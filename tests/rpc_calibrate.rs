@@ -141,7 +141,8 @@ async fn the_feedforward_option_fits_k_over_grpc_as_in_process() {
     let m = pooled.model.expect("model");
     let k = m.velocity_feedforward.expect("k");
     assert!((k / 0.7 - 1.0).abs() < 0.02, "{m:?}");
-    let lag = 2.0 * m.zeta_d.expect("zeta") * (1.0 - k) / m.omega_d_rad_s.expect("omega") + m.latency_s.expect("tau");
+    let lag = 2.0 * m.zeta_d.expect("zeta") * (1.0 - k) / m.omega_d_rad_s.expect("omega")
+        + m.latency_s.expect("tau");
     close(pooled.ramp_lag_s, lag, "ramp lag");
 
     // Without the option the same logs give SPEC §4's model, k = 0.

@@ -110,7 +110,9 @@ fn dataset_calibration_and_cross_validation() {
     let ffp = &ff.calibration.pooled;
     println!("pooled with k: {}", serde_json::to_string(ffp).unwrap());
     let ff_cv = ff.calibration.cross_validation.as_ref().unwrap();
-    println!("held-out flight | SPEC k = 0: model rms | naive | ratio || fitted k: model rms | naive | ratio | ω, ζ, τ, k, ramp lag");
+    println!(
+        "held-out flight | SPEC k = 0: model rms | naive | ratio || fitted k: model rms | naive | ratio | ω, ζ, τ, k, ramp lag"
+    );
     for (f, spec) in ff_cv.folds.iter().zip(&cv.folds) {
         let p = &f.params;
         println!(

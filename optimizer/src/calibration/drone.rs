@@ -711,15 +711,11 @@ mod tests {
         // ω²·(2ζk/ω)·jump/T, which a 1 ms generator grid makes hundreds of m/s².
         let t = DroneParams { velocity_feedforward: 0.7, v_max: 1e3, a_max: 1e6, ..truth() };
         let shape = SyntheticDrone { duration_s: 40.0, ..SyntheticDrone::default() };
-        let logs: Vec<DroneLog> = (0..2)
-            .map(|s| synthetic_drone_log(&t, &shape, &format!("f{s}"), "d", 40 + s).unwrap())
-            .collect();
+        let logs: Vec<DroneLog> =
+            (0..2).map(|s| synthetic_drone_log(&t, &shape, &format!("f{s}"), "d", 40 + s).unwrap()).collect();
         // On the generator's own 1 ms grid the fit is of exactly the model that made the logs.
-        let settings = DroneFitSettings {
-            fit_velocity_feedforward: true,
-            sim_dt: 0.001,
-            ..DroneFitSettings::default()
-        };
+        let settings =
+            DroneFitSettings { fit_velocity_feedforward: true, sim_dt: 0.001, ..DroneFitSettings::default() };
         let fit = fit_drones(&logs, &settings).unwrap();
         let p = fit.params;
         assert!(rel(p.omega, t.omega) < 0.02, "omega {} vs {}", p.omega, t.omega);

@@ -347,7 +347,10 @@ mod tests {
         assert_eq!(drone_params("d", Some(&old)).expect("valid").velocity_feedforward, 0.0);
         for bad in [-0.1, 2.5, f64::NAN] {
             let w = v1::DroneModel { velocity_feedforward: Some(bad), ..wire };
-            assert_eq!(drone_params("d", Some(&w)).expect_err("out of range").field(), "d.velocity_feedforward");
+            assert_eq!(
+                drone_params("d", Some(&w)).expect_err("out of range").field(),
+                "d.velocity_feedforward"
+            );
         }
     }
 }

@@ -480,9 +480,20 @@ mod tests {
 
     #[test]
     fn drone_feedforward_gain_is_range_checked() {
-        for (k, ok) in [(None, true), (Some(0.0), true), (Some(2.0), true), (Some(-0.1), false), (Some(2.5), false), (Some(f64::NAN), false)] {
+        for (k, ok) in [
+            (None, true),
+            (Some(0.0), true),
+            (Some(2.0), true),
+            (Some(-0.1), false),
+            (Some(2.5), false),
+            (Some(f64::NAN), false),
+        ] {
             let mut report = Report::new();
-            drone_model("swarm.drone", &DroneModel { velocity_feedforward: k, ..Default::default() }, &mut report);
+            drone_model(
+                "swarm.drone",
+                &DroneModel { velocity_feedforward: k, ..Default::default() },
+                &mut report,
+            );
             let want: Vec<String> = if ok { vec![] } else { vec!["swarm.drone.velocity_feedforward".into()] };
             assert_eq!(fields(report), want, "{k:?}");
         }
