@@ -258,6 +258,9 @@ pub(crate) fn drone_model(field: &str, d: &DroneModel, report: &mut Report) {
     report.opt(&path(field, "v_max_m_s"), d.v_max_m_s, Report::positive);
     report.opt(&path(field, "a_max_m_s2"), d.a_max_m_s2, Report::positive);
     report.opt(&path(field, "noise_std_m"), d.noise_std_m, Report::non_negative);
+    if let Some(k) = d.velocity_feedforward {
+        report.within(path(field, "velocity_feedforward"), k, 0.0, 2.0);
+    }
 }
 
 /// Checks impedance gains given as input (ω_n and ζ are outputs and ignored).
@@ -472,6 +475,27 @@ mod tests {
                 followers,
                 edges: links.iter().map(|&(a, b)| Edge { a, b }).collect(),
             })),
+        }
+    }
+
+    #[test]
+    fn drone_feedforward_gain_is_range_checked() {
+        for (k, ok) in [
+            (None, true),
+            (Some(0.0), true),
+            (Some(2.0), true),
+            (Some(-0.1), false),
+            (Some(2.5), false),
+            (Some(f64::NAN), false),
+        ] {
+            let mut report = Report::new();
+            drone_model(
+                "swarm.drone",
+                &DroneModel { velocity_feedforward: k, ..Default::default() },
+                &mut report,
+            );
+            let want: Vec<String> = if ok { vec![] } else { vec!["swarm.drone.velocity_feedforward".into()] };
+            assert_eq!(fields(report), want, "{k:?}");
         }
     }
 
