@@ -5,7 +5,8 @@
 //!   steps, so the insertion sort costs O(n + swaps) for a formation that moves coherently; the
 //!   sweep runs on the sorted coordinates copied into contiguous arrays and compares squared
 //!   distances (min and √ commute, so the result is the same as comparing norms).
-//! - a Verlet neighbour list makes most steps O(n + pairs listed). When the list is built, every
+//! - a Verlet neighbour list makes most steps O(n + pairs listed), the pairs grouped into runs of
+//!   one index offset so that they are checked by contiguous, vectorised loops. When the list is built, every
 //!   pair closer than r = b + s is listed, where b is the running minimum after that step and s
 //!   the skin (r is 1.5 × the minimum before the step). A pair left out was at least r apart; if since then no agent has moved more than s/2 relative to
 //!   the reference agent (the leader, the last point), the pair is still at least b apart (distances
@@ -33,17 +34,27 @@ const ALL_PAIRS_MAX: usize = 12;
 /// Skin of the neighbour list as a fraction of the running minimum at the build.
 const SKIN_FRACTION: f64 = 0.5;
 
+/// Pairs (i, i + offset) for i in start..start + len.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct PairRun {
+    start: usize,
+    offset: usize,
+    len: usize,
+}
+
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Separation {
-    /// This step's agent positions per axis (followers, then the reference agent), and the same
-    /// as points for the listed pairs' gathers (one index check per end instead of three).
+    /// This step's agent positions per axis (followers, then the reference agent).
     pos: [Vec<f64>; 3],
-    points: Vec<[f64; 4]>,
     order: Vec<usize>,
     /// Coordinates in x order (scratch of the sweep).
     sorted: [Vec<f64>; 3],
-    /// Listed pairs (agent indices).
+    /// Listed pairs (agent indices), scratch of the build.
     pairs: Vec<(u32, u32)>,
+    /// The listed pairs as runs: pairs (i, i + offset) for i in start..start + len. Agents that
+    /// are neighbours in the formation tend to be neighbours in index too (a ring: one run of
+    /// offset 1), so a run is checked as two contiguous slices, a loop that vectorises.
+    runs: Vec<PairRun>,
     /// Agents' positions relative to the reference agent when the list was built, per axis.
     built_rel: [Vec<f64>; 3],
     /// (s/2)² of the list in force; `None` when there is no valid list.
@@ -58,7 +69,7 @@ impl Separation {
         let axes = || -> [Vec<f64>; 3] { std::array::from_fn(|_| vec![0.0; agents]) };
         Self {
             pos: axes(),
-            points: vec![[0.0; 4]; agents],
+            runs: Vec::new(),
             order: (0..agents).collect(),
             sorted: axes(),
             pairs: Vec::new(),
@@ -74,6 +85,7 @@ impl Separation {
             *o = i;
         }
         self.pairs.clear();
+        self.runs.clear();
         self.half_skin2 = None;
         self.best2 = f64::INFINITY;
         self.best = f64::INFINITY;
@@ -146,19 +158,26 @@ impl Separation {
         if !self.list_still_valid() {
             return false;
         }
-        let m = self.order.len();
-        let [px, py, pz] = self.pos.each_ref().map(|a| &a[..m]);
-        for (p, ((x, y), z)) in self.points.iter_mut().zip(px.iter().zip(py).zip(pz)) {
-            *p = [*x, *y, *z, 0.0];
-        }
+        let [px, py, pz] = &self.pos;
         let mut best2 = self.best2;
-        for &(a, b) in &self.pairs {
-            let (Some(p), Some(q)) = (self.points.get(a as usize), self.points.get(b as usize)) else {
-                return false;
-            };
-            let d: [f64; 4] = std::array::from_fn(|j| p[j] - q[j]);
-            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-            best2 = if d2 < best2 { d2 } else { best2 };
+        for r in &self.runs {
+            let (a, b) = (r.start..r.start + r.len, r.start + r.offset..r.start + r.offset + r.len);
+            let (Some(ax), Some(bx)) = (px.get(a.clone()), px.get(b.clone())) else { return false };
+            let (Some(ay), Some(by)) = (py.get(a.clone()), py.get(b.clone())) else { return false };
+            let (Some(az), Some(bz)) = (pz.get(a), pz.get(b)) else { return false };
+            let (a, b) = ([ax, ay, az], [bx, by, bz]);
+            // Count the pairs that beat the running minimum (an integer sum vectorises, a
+            // floating-point min does not); only then find the new minimum.
+            let mut closer = 0u32;
+            for i in 0..r.len {
+                closer += u32::from(run_d2(a, b, i) < best2);
+            }
+            if closer > 0 {
+                for i in 0..r.len {
+                    let q = run_d2(a, b, i);
+                    best2 = if q < best2 { q } else { best2 };
+                }
+            }
         }
         self.best2 = best2;
         true
@@ -193,6 +212,7 @@ impl Separation {
         let mut pairs = std::mem::take(&mut self.pairs);
         pairs.clear();
         self.sweep(Some((r * r, &mut pairs)));
+        self.runs = runs_of(&mut pairs);
         self.pairs = pairs;
         let skin = r - self.best2.sqrt();
         self.half_skin2 = (r.is_finite() && skin > 0.0).then_some(0.25 * skin * skin);
@@ -256,6 +276,30 @@ impl Separation {
         }
         self.best2 = best2;
     }
+}
+
+/// |a_i − b_i|² of two per-axis slices of one length.
+#[inline(always)]
+fn run_d2(a: [&[f64]; 3], b: [&[f64]; 3], i: usize) -> f64 {
+    let (dx, dy, dz) = (a[0][i] - b[0][i], a[1][i] - b[1][i], a[2][i] - b[2][i]);
+    dx * dx + dy * dy + dz * dz
+}
+
+/// The pairs as runs of (i, i + offset) with consecutive i (sorts `pairs` by offset, then i).
+fn runs_of(pairs: &mut [(u32, u32)]) -> Vec<PairRun> {
+    for p in pairs.iter_mut() {
+        *p = (p.0.min(p.1), p.0.max(p.1));
+    }
+    pairs.sort_unstable_by_key(|&(a, b)| (b - a, a));
+    let mut runs: Vec<PairRun> = Vec::new();
+    for &(a, b) in pairs.iter() {
+        let (start, offset) = (a as usize, (b - a) as usize);
+        match runs.last_mut() {
+            Some(r) if r.offset == offset && r.start + r.len == start => r.len += 1,
+            _ => runs.push(PairRun { start, offset, len: 1 }),
+        }
+    }
+    runs
 }
 
 #[cfg(test)]
@@ -349,6 +393,16 @@ mod tests {
         }
         assert!(listed_steps > 200, "the list served only {listed_steps} of 400 steps");
         assert!(running < 0.05, "the diving follower should set the minimum: {running}");
+    }
+
+    #[test]
+    fn pairs_coalesce_into_runs_of_one_offset() {
+        let mut pairs = vec![(3, 2), (0, 1), (1, 2), (5, 2), (9, 0), (4, 7), (8, 5)];
+        let runs = runs_of(&mut pairs);
+        let expand: Vec<(usize, usize)> =
+            runs.iter().flat_map(|r| (r.start..r.start + r.len).map(move |i| (i, i + r.offset))).collect();
+        assert_eq!(expand, vec![(0, 1), (1, 2), (2, 3), (2, 5), (4, 7), (5, 8), (0, 9)]);
+        assert_eq!(runs.len(), 4, "{runs:?}");
     }
 
     #[test]
