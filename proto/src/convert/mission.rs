@@ -3,14 +3,14 @@
 //! figures (paper Tables V–VI) as `MissionMetrics` and back.
 
 use swarmgear_model::swarm::OffsetFrame;
-use swarmgear_model::topology::{Topology, TopologyKind};
+use swarmgear_model::topology::Topology;
 use swarmgear_optimizer::formation::{ControllerFamily, FormationRequest};
 use swarmgear_optimizer::mission::{
     ErrorFigure, FixedFormation, MissionRequest, SwarmFigures, TunedFormation,
 };
 use swarmgear_optimizer::schedule::{DroneLimits, ServoLimits};
 
-use super::formation::{formation_request, search_to_proto};
+use super::formation::{drone_model_fields, formation_request, search_to_proto, topology_to_proto};
 use super::gait::{gait_tuning, gait_tuning_to_proto, servo_limits, servo_limits_to_proto};
 use super::{ConvertError, vec3_to_proto};
 use crate::v1;
@@ -180,36 +180,15 @@ pub fn swarm_setup_to_proto(
     d: swarmgear_model::drone::DroneParams,
     dt: f64,
 ) -> v1::SwarmSetup {
-    let followers = t.followers() as u32;
-    let preset = |p: v1::TopologyPreset| {
-        v1::topology::Kind::Preset(v1::PresetTopology { preset: p as i32, followers })
-    };
-    let kind = match t.kind() {
-        TopologyKind::Star => preset(v1::TopologyPreset::Star),
-        TopologyKind::Ring => preset(v1::TopologyPreset::Ring),
-        TopologyKind::Tree => preset(v1::TopologyPreset::Tree),
-        _ => v1::topology::Kind::Edges(v1::EdgeList {
-            followers,
-            edges: t.edges().iter().map(|&(a, b)| v1::Edge { a: a as u32, b: b as u32 }).collect(),
-        }),
-    };
     v1::SwarmSetup {
-        topology: Some(v1::Topology { kind: Some(kind) }),
+        topology: Some(topology_to_proto(t)),
         formation: Some(v1::Formation {
             kind: Some(v1::formation::Kind::Offsets(v1::OffsetList {
                 offsets: offsets.iter().map(vec3_to_proto).collect(),
             })),
             frame: v1::OffsetFrame::World as i32,
         }),
-        drone: Some(v1::DroneModel {
-            omega_d_rad_s: Some(d.omega),
-            zeta_d: Some(d.zeta),
-            latency_s: Some(d.latency),
-            v_max_m_s: Some(d.v_max),
-            a_max_m_s2: Some(d.a_max),
-            noise_std_m: Some(d.noise_std),
-            velocity_feedforward: Some(d.velocity_feedforward),
-        }),
+        drone: Some(drone_model_fields(&d)),
         control_period_s: Some(dt),
         safety_filter: None,
     }
