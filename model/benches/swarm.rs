@@ -15,26 +15,15 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::PassThrough;
-use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, Simulator, SwarmConfig};
-use swarmgear_model::topology::Topology;
-use swarmgear_model::trajectory::{ProfileSettings, waypoints};
+use swarmgear_model::swarm::{Simulator, SwarmConfig};
 
-fn optimizer(m: MetricsOptions) -> MetricsOptions {
-    MetricsOptions { path_error: false, response_delay: false, per_drone_delay: false, ..m }
-}
-
-fn lean(m: MetricsOptions) -> MetricsOptions {
-    MetricsOptions { separation: false, ..optimizer(m) }
-}
+#[path = "support/scenarios.rs"]
+mod scenarios;
+use scenarios::{lean, optimizer};
 
 fn paper_square(c: &mut Criterion) {
-    let cfg = SwarmConfig::paper_square(Controller::Impedance {
-        params: ImpedanceParams::default(),
-        topology: Topology::star(3).expect("valid star"),
-    });
+    let cfg = scenarios::paper_square().expect("valid paper-square scenario");
     let mut sim = Simulator::new(&cfg).expect("valid paper-square config");
     let mut g = c.benchmark_group("paper_square");
     g.bench_function("all_metrics", |b| {
@@ -51,38 +40,8 @@ fn paper_square(c: &mut Criterion) {
 
 fn ring_1000(c: &mut Criterion) {
     let n = 1000;
-    // A 60 s leader path: a 12 m square flown with the paper's profile and 1 s dwells.
-    let corners = [
-        Vec3::new(0.0, 0.0, 1.0),
-        Vec3::new(12.0, 0.0, 1.0),
-        Vec3::new(12.0, 12.0, 1.0),
-        Vec3::new(0.0, 12.0, 1.0),
-        Vec3::new(0.0, 0.0, 1.0),
-    ];
-    let profile = ProfileSettings { dwell: 1.0, ..ProfileSettings::default() };
-    let path = waypoints(&corners, &profile).expect("valid waypoints");
-    let steps = 2401;
-    let leader = swarmgear_model::trajectory::Trajectory::from_parts(
-        path.times()[..steps].to_vec(),
-        path.positions()[..steps].to_vec(),
-        None,
-    )
-    .expect("prefix of a valid trajectory");
-    // Followers on a circle 0.5 m apart.
-    let r = n as f64 * 0.5 / std::f64::consts::TAU;
-    let offsets = (0..n)
-        .map(|i| {
-            let a = i as f64 / n as f64 * std::f64::consts::TAU;
-            Vec3::new(r * a.cos(), r * a.sin(), 0.0)
-        })
-        .collect();
-    let mut cfg = SwarmConfig::paper_square(Controller::Impedance {
-        params: ImpedanceParams::default(),
-        topology: Topology::ring(n).expect("valid ring"),
-    });
-    cfg.leader = leader;
-    cfg.offsets = offsets;
-    cfg.scheme = CoupledScheme::Sparse;
+    let cfg = scenarios::ring(n).expect("valid ring scenario");
+    let steps = cfg.leader.len();
     let mut g = c.benchmark_group("ring_1000_60s");
     g.sample_size(10);
     g.throughput(Throughput::Elements((n * steps) as u64));

@@ -3,64 +3,25 @@
 //!
 //! Usage: `profile_swarm <paper|ring> <all|optimizer|lean> [runs] [ring followers]` (release
 //! build); it also prints the wall time per run (use criterion for benchmark figures). The scenarios
-//! and metric sets are those of `benches/swarm.rs`; per-follower-step figures divide by
+//! and metric sets are `benches/support/scenarios.rs`, shared with `benches/swarm.rs`; per-follower-step figures divide by
 //! followers × steps × runs.
 
 use std::hint::black_box;
 use std::process::ExitCode;
 
-use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::PassThrough;
-use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, Simulator, SwarmConfig};
-use swarmgear_model::topology::Topology;
-use swarmgear_model::trajectory::{ProfileSettings, Trajectory, waypoints};
+use swarmgear_model::swarm::{MetricsOptions, Simulator};
+
+#[path = "../benches/support/scenarios.rs"]
+mod scenarios;
 
 fn metrics(set: &str, m: MetricsOptions) -> Option<MetricsOptions> {
-    let optimizer = MetricsOptions { path_error: false, response_delay: false, per_drone_delay: false, ..m };
     match set {
         "all" => Some(m),
-        "optimizer" => Some(optimizer),
-        "lean" => Some(MetricsOptions { separation: false, ..optimizer }),
+        "optimizer" => Some(scenarios::optimizer(m)),
+        "lean" => Some(scenarios::lean(m)),
         _ => None,
     }
-}
-
-fn paper_square() -> SwarmConfig {
-    SwarmConfig::paper_square(Controller::Impedance {
-        params: ImpedanceParams::default(),
-        topology: Topology::star(3).expect("a star of 3 is valid"),
-    })
-}
-
-fn ring(n: usize) -> Result<SwarmConfig, Box<dyn std::error::Error>> {
-    let corners = [
-        Vec3::new(0.0, 0.0, 1.0),
-        Vec3::new(12.0, 0.0, 1.0),
-        Vec3::new(12.0, 12.0, 1.0),
-        Vec3::new(0.0, 12.0, 1.0),
-        Vec3::new(0.0, 0.0, 1.0),
-    ];
-    let profile = ProfileSettings { dwell: 1.0, ..ProfileSettings::default() };
-    let path = waypoints(&corners, &profile)?;
-    let steps = 2401.min(path.len());
-    let leader =
-        Trajectory::from_parts(path.times()[..steps].to_vec(), path.positions()[..steps].to_vec(), None)?;
-    let r = n as f64 * 0.5 / std::f64::consts::TAU;
-    let offsets = (0..n)
-        .map(|i| {
-            let a = i as f64 / n as f64 * std::f64::consts::TAU;
-            Vec3::new(r * a.cos(), r * a.sin(), 0.0)
-        })
-        .collect();
-    let mut cfg = SwarmConfig::paper_square(Controller::Impedance {
-        params: ImpedanceParams::default(),
-        topology: Topology::ring(n)?,
-    });
-    cfg.leader = leader;
-    cfg.offsets = offsets;
-    cfg.scheme = CoupledScheme::Sparse;
-    Ok(cfg)
 }
 
 fn main() -> ExitCode {
@@ -88,8 +49,8 @@ fn main() -> ExitCode {
         }
     };
     let base = match scenario.as_str() {
-        "paper" => Ok(paper_square()),
-        "ring" => ring(followers),
+        "paper" => scenarios::paper_square(),
+        "ring" => scenarios::ring(followers),
         other => Err(format!("unknown scenario {other}").into()),
     };
     let mut cfg = match base {
