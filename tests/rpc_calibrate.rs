@@ -3,7 +3,7 @@
 
 use swarmgear_model::drone::DroneParams;
 use swarmgear_optimizer::calibration::calibrate_holdout;
-use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
+use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, linear_drone, synthetic_drone_log};
 use swarmgear_proto::convert;
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, CalibrateDronesRequest};
@@ -22,16 +22,7 @@ async fn client(server: &ServerProcess) -> TuningServiceClient<Channel> {
 }
 
 fn truth() -> DroneParams {
-    DroneParams {
-        omega: 3.4,
-        zeta: 0.6,
-        latency: 0.04,
-        v_max: 50.0,
-        a_max: 500.0,
-        noise_std: 0.0,
-        substeps: 1,
-        velocity_feedforward: 0.0,
-    }
+    linear_drone(3.4, 0.6, 0.04)
 }
 
 /// Two flights of two drones, 20 s each; flight "b" held out.

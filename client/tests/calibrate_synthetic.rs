@@ -12,21 +12,14 @@ use swarmgear_client::calibrate::{
 use swarmgear_model::drone::DroneParams;
 use swarmgear_model::servo::{ServoSpec, TrackingSettings};
 use swarmgear_optimizer::calibration::DroneLog;
-use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, synthetic_drone_log, synthetic_servo_log};
+use swarmgear_optimizer::calibration::synthetic::{
+    SyntheticDrone, linear_drone, synthetic_drone_log, synthetic_servo_log,
+};
 
 const HEADER: &str = "t_s,kind,id,cmd_x,cmd_y,cmd_z,meas_x,meas_y,meas_z,goal_ticks,present_ticks,load_raw,voltage_v,temperature_c";
 
 fn truth() -> DroneParams {
-    DroneParams {
-        omega: 4.2,
-        zeta: 0.55,
-        latency: 0.045,
-        v_max: 50.0,
-        a_max: 500.0,
-        noise_std: 0.0,
-        substeps: 1,
-        velocity_feedforward: 0.0,
-    }
+    linear_drone(4.2, 0.55, 0.045)
 }
 
 /// One telemetry row per position sample, carrying the setpoint in force then (as the hardware

@@ -3,18 +3,11 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use swarmgear_model::drone::DroneParams;
-use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
+use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, linear_drone, synthetic_drone_log};
 use swarmgear_optimizer::calibration::{DroneFitSettings, fit_drones, simulate_rms};
 
 fn bench(c: &mut Criterion) {
-    let truth = DroneParams {
-        omega: 3.6,
-        zeta: 0.62,
-        latency: 0.065,
-        v_max: 50.0,
-        a_max: 500.0,
-        ..DroneParams::default()
-    };
+    let truth = linear_drone(3.6, 0.62, 0.065);
     let log =
         synthetic_drone_log(&truth, &SyntheticDrone::default(), "bench", "d", 1).expect("synthetic log");
     let settings = DroneFitSettings::default();

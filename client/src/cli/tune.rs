@@ -539,7 +539,7 @@ pub(super) fn finish<T: Serialize>(
     run: Option<&swarmgear_model::swarm::SwarmRun>,
     walk: Option<&swarmgear_model::walker::WalkResult>,
 ) -> Result<(), CliError> {
-    finish_meta(meta(command, sc, elapsed), sc, args, rep, parameters, result, run, walk)
+    finish_on(None, sc, args, rep, command, elapsed, parameters, result, run, walk)
 }
 
 /// [`finish`], with the engine recorded in the metadata when the run was remote.

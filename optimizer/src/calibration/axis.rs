@@ -122,20 +122,11 @@ fn fit_axes(logs: &[Prepared], settings: &DroneFitSettings) -> Result<[AxisFit; 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
+    use crate::calibration::synthetic::{SyntheticDrone, linear_drone, synthetic_drone_log};
 
     #[test]
     fn a_shared_model_is_recovered_on_the_horizontal_axes() {
-        let truth = DroneParams {
-            omega: 3.6,
-            zeta: 0.62,
-            latency: 0.065,
-            v_max: 50.0,
-            a_max: 500.0,
-            noise_std: 0.0,
-            substeps: 1,
-            velocity_feedforward: 0.0,
-        };
+        let truth = linear_drone(3.6, 0.62, 0.065);
         let shape = SyntheticDrone { duration_s: 30.0, ..SyntheticDrone::default() };
         let logs: Vec<DroneLog> = ["a", "b"]
             .iter()

@@ -666,19 +666,10 @@ pub(super) fn naive_prepared(logs: &[Prepared], settings: &DroneFitSettings) -> 
 mod tests {
     use super::*;
     use crate::calibration::Track;
-    use crate::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
+    use crate::calibration::synthetic::{SyntheticDrone, linear_drone, synthetic_drone_log};
 
     fn truth() -> DroneParams {
-        DroneParams {
-            omega: 3.6,
-            zeta: 0.62,
-            latency: 0.065,
-            v_max: 50.0,
-            a_max: 500.0,
-            noise_std: 0.0,
-            substeps: 1,
-            velocity_feedforward: 0.0,
-        }
+        linear_drone(3.6, 0.62, 0.065)
     }
 
     fn rel(a: f64, b: f64) -> f64 {

@@ -192,19 +192,10 @@ pub(super) fn cross_validate_prepared(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
+    use crate::calibration::synthetic::{SyntheticDrone, linear_drone, synthetic_drone_log};
 
     fn truth() -> DroneParams {
-        DroneParams {
-            omega: 3.4,
-            zeta: 0.6,
-            latency: 0.04,
-            v_max: 50.0,
-            a_max: 500.0,
-            noise_std: 0.0,
-            substeps: 1,
-            velocity_feedforward: 0.0,
-        }
+        linear_drone(3.4, 0.6, 0.04)
     }
 
     fn logs() -> Vec<DroneLog> {

@@ -71,20 +71,11 @@ fn fit_at(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::calibration::synthetic::{SyntheticDrone, synthetic_drone_log};
+    use crate::calibration::synthetic::{SyntheticDrone, linear_drone, synthetic_drone_log};
 
     #[test]
     fn the_profile_is_lowest_at_the_true_latency() {
-        let truth = DroneParams {
-            omega: 3.6,
-            zeta: 0.62,
-            latency: 0.065,
-            v_max: 50.0,
-            a_max: 500.0,
-            noise_std: 0.0,
-            substeps: 1,
-            velocity_feedforward: 0.0,
-        };
+        let truth = linear_drone(3.6, 0.62, 0.065);
         let shape = SyntheticDrone { duration_s: 25.0, ..SyntheticDrone::default() };
         let log = synthetic_drone_log(&truth, &shape, "f", "d", 9).unwrap();
         let s = DroneFitSettings::default();

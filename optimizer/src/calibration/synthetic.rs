@@ -48,6 +48,21 @@ impl Default for SyntheticDrone {
     }
 }
 
+/// A noise-free drone whose speed and acceleration limits never bind (50 m/s, 500 m/s²), so that
+/// a synthetic log's response is the linear SPEC §4 loop with ω_d, ζ_d and latency τ.
+pub fn linear_drone(omega: f64, zeta: f64, latency: f64) -> DroneParams {
+    DroneParams {
+        omega,
+        zeta,
+        latency,
+        v_max: 50.0,
+        a_max: 500.0,
+        noise_std: 0.0,
+        substeps: 1,
+        velocity_feedforward: 0.0,
+    }
+}
+
 /// A drone log flown by the model with `params` (its `noise_std` is the measurement noise).
 pub fn synthetic_drone_log(
     params: &DroneParams,
