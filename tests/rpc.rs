@@ -6,9 +6,11 @@ use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 use prost::Message;
+use swarmgear_model::command_filter::PassThrough;
 use swarmgear_model::impedance::ImpedanceParams;
+use swarmgear_model::swarm::simulate_metrics;
 use swarmgear_optimizer::formation::{
-    Budget, CandidateParams, FormationRequest, evaluate_params, tune_formation_from,
+    Budget, CandidateParams, FormationRequest, evaluate_params, tune_formation, tune_formation_from,
 };
 use swarmgear_optimizer::run_control::RunControl;
 use swarmgear_optimizer::sweep::{SweepRequest, sweep};
@@ -16,7 +18,6 @@ use swarmgear_proto::convert::{self, BaselineReport, FormationCall};
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, simulate_request, trajectory, tune_formation_event};
 use swarmgear_tests::{ServerProcess, paper_square_simulate, paper_square_tuning};
-use tokio_util::sync::CancellationToken;
 use tonic::Code;
 use tonic::transport::Channel;
 use tonic_types::StatusExt;
@@ -46,8 +47,9 @@ async fn simulate_equals_the_in_process_model() {
 
     let Some(simulate_request::Scenario::Swarm(sim)) = &request.scenario else { unreachable!() };
     let scenario = convert::swarm_simulation("swarm", sim, 3).expect("converts");
-    let local = swarmgear_server::service::simulate_swarm(&scenario, false, 3).expect("runs");
-    assert_eq!(swarm_metrics(&reply), swarm_metrics(&local));
+    // The model itself, not the handler's code: the server's answer must be the simulator's.
+    let local = simulate_metrics(&scenario.config, &mut PassThrough).expect("runs");
+    assert_eq!(swarm_metrics(&reply), &convert::formation_metrics(&local));
 
     let m = swarm_metrics(&reply);
     assert_eq!(m.drones.len(), 3);
@@ -74,18 +76,17 @@ async fn tune_formation_and_its_stream_equal_the_in_process_optimizer() {
     let mut remote = client.tune_formation(request.clone()).await.expect("tunes").into_inner();
 
     let call = convert::formation_request(&request).expect("converts");
-    let mut local = swarmgear_server::service::tune_formation_job(&call, &CancellationToken::new(), &|_| {})
-        .expect("tunes in process");
-    // Wall time is the only field that may differ.
-    for r in [&mut remote, &mut local] {
-        r.run.as_mut().expect("run info").elapsed_s = 0.0;
-    }
+    // The optimizer itself, not the handler's code: the server's tuning must be the optimizer's.
+    let local = tune_formation(&call.request, None, RunControl::default()).expect("tunes in process");
+    let reply = convert::formation_reply_from_proto(&remote).expect("reads back");
+    assert_eq!(reply.result, local);
+    // Wall time is the only field that may differ between two runs of the server.
+    remote.run.as_mut().expect("run info").elapsed_s = 0.0;
     let zeta_in_meta = remote
         .schedule
         .as_ref()
         .and_then(|s| s.meta.as_ref())
         .and_then(|m| m.parameters.get("zeta").copied());
-    same_response(&mut remote, &mut local.clone());
     let params = remote.params.as_ref().expect("params");
     assert!((params.zeta - 1.0).abs() < 1e-9, "ζ = 1 by construction, got {}", params.zeta);
     let schedule = remote.schedule.as_ref().expect("schedule");
@@ -113,7 +114,7 @@ async fn tune_formation_and_its_stream_equal_the_in_process_optimizer() {
     assert!(progress > 0, "no progress events");
     let mut streamed = result.expect("a final result");
     streamed.run.as_mut().expect("run info").elapsed_s = 0.0;
-    same_response(&mut streamed, &mut local.clone());
+    same_response(&mut streamed, &mut remote.clone());
 }
 
 /// Asserts two responses are equal. The schedule's metadata maps are compared as sorted maps (a
@@ -257,7 +258,8 @@ async fn a_50_ms_deadline_stops_a_long_tuning_promptly() {
 
 #[tokio::test]
 async fn one_job_more_than_the_limit_is_resource_exhausted() {
-    let server = ServerProcess::start(&["--max-concurrent-jobs", "1"]).expect("server starts");
+    let server = ServerProcess::start(&["--max-concurrent-jobs", "1", "--max-queued-jobs", "0"])
+        .expect("server starts");
     let mut client = client(&server).await;
     let mut long = paper_square_tuning(50_000, 1);
     if let Some(budget) = long.tuning.as_mut().and_then(|t| t.budget.as_mut()) {

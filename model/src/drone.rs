@@ -36,6 +36,11 @@ use crate::Vec3;
 use crate::impedance::expm2;
 use crate::simd::simd_dispatch;
 
+/// Largest setpoint latency, s (see [`DroneParams::MAX_LATENCY_S`]).
+const MAX_LATENCY_S: f64 = 2.0;
+/// Most integration substeps per control period.
+const MAX_SUBSTEPS: usize = 64;
+
 /// The follower model's parameters (plain data).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DroneParams {
@@ -133,6 +138,11 @@ impl Default for DroneParams {
 
 impl DroneParams {
     /// Check finiteness and ranges.
+    /// Largest setpoint latency a follower model may have, s: beyond it the latency buffer (one
+    /// slot per control period) stops describing a radio link.
+    pub const MAX_LATENCY_S: f64 = MAX_LATENCY_S;
+
+    /// Checks every field's range, physical bounds included (latency ≤ 2 s, 1–64 substeps).
     pub fn validate(&self) -> Result<(), DroneError> {
         let fields = [
             ("omega", self.omega, true),
@@ -151,8 +161,19 @@ impl DroneParams {
                 return Err(DroneError::OutOfRange { name, value, requirement });
             }
         }
-        if self.substeps == 0 {
-            return Err(DroneError::OutOfRange { name: "substeps", value: 0.0, requirement: ">= 1" });
+        if self.latency > MAX_LATENCY_S {
+            return Err(DroneError::OutOfRange {
+                name: "latency",
+                value: self.latency,
+                requirement: "<= 2 s (a radio link that late is a lost link, not a latency)",
+            });
+        }
+        if self.substeps == 0 || self.substeps > MAX_SUBSTEPS {
+            return Err(DroneError::OutOfRange {
+                name: "substeps",
+                value: self.substeps as f64,
+                requirement: "in 1..=64",
+            });
         }
         let k = self.velocity_feedforward;
         if !k.is_finite() {

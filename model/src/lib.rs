@@ -5,6 +5,7 @@
 //! generator passed in by the caller. Units are SI; the world frame is x forward, y left, z up.
 
 pub mod apf;
+pub mod cancel;
 pub mod command_filter;
 pub mod drone;
 pub mod gait;

@@ -46,6 +46,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::Vec3;
 use crate::apf::{ApfController, ApfError, ApfParams};
+use crate::cancel::CancelToken;
 use crate::command_filter::{CommandFilter, FilterContext, FilterError};
 use crate::drone::{DroneError, DroneFleet, DroneParams};
 use crate::impedance::{ImpedanceError, ImpedanceParams};
@@ -80,6 +81,11 @@ pub enum Controller {
     /// The potential-field baseline.
     Apf(ApfParams),
 }
+
+/// Shortest control period a swarm runs at, s (1 kHz).
+pub const MIN_CONTROL_PERIOD_S: f64 = 1e-3;
+/// Longest control period a swarm runs at, s (1 Hz).
+pub const MAX_CONTROL_PERIOD_S: f64 = 1.0;
 
 /// Everything a swarm run needs (plain data; validated by [`SwarmConfig::validate`]).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -162,6 +168,9 @@ pub enum SwarmError {
     /// The command filter failed (infeasible or solver trouble).
     #[error(transparent)]
     Filter(#[from] FilterError),
+    /// The run's cancel token was cancelled; the run stopped at `t`.
+    #[error("the run was cancelled at t = {t:.3} s")]
+    Cancelled { t: f64 },
 }
 
 /// A prepared swarm simulation that can be run many times (optimisation loops).
@@ -182,6 +191,8 @@ pub struct Simulator {
     /// World frame: one path (the leader's); heading frame: one per follower (its anchor's).
     paths: Vec<Polyline>,
     buf: Buffers,
+    /// Checked every few hundred steps; a cancelled run ends with [`SwarmError::Cancelled`].
+    cancel: Option<CancelToken>,
 }
 
 #[derive(Debug, Clone)]
@@ -310,11 +321,11 @@ impl SwarmConfig {
 
     /// Check every part of the configuration.
     pub fn validate(&self) -> Result<(), SwarmError> {
-        if !(self.dt.is_finite() && self.dt > 0.0) {
+        if !(self.dt.is_finite() && (MIN_CONTROL_PERIOD_S..=MAX_CONTROL_PERIOD_S).contains(&self.dt)) {
             return Err(SwarmError::InvalidSetting {
                 field: "dt",
                 value: self.dt,
-                requirement: "finite and > 0",
+                requirement: "in [0.001, 1] s (the control loops of real followers run at 1 Hz to 1 kHz)",
             });
         }
         let m = &self.metrics;
@@ -397,6 +408,7 @@ impl Simulator {
             single: DroneFleet::new(&config.drone, dt, &[Vec3::zeros()])?,
             paths: Vec::new(),
             buf: Buffers::default(),
+            cancel: None,
         };
         if config.metrics.path_error {
             sim.paths = match config.frame {
@@ -463,6 +475,17 @@ impl Simulator {
             }
             Control::Apf(_) => Err(SwarmError::NotImpedance),
         }
+    }
+
+    /// Checks `token` inside the step loop from now on: once it is cancelled, a run stops within
+    /// [`crate::cancel::CHECK_EVERY_STEPS`] steps with [`SwarmError::Cancelled`].
+    pub fn set_cancel(&mut self, token: Option<CancelToken>) {
+        self.cancel = token;
+    }
+
+    /// The token the step loop checks, if any.
+    pub fn cancel_token(&self) -> Option<&CancelToken> {
+        self.cancel.as_ref()
     }
 
     /// Replace the drone model.
@@ -539,7 +562,17 @@ impl Simulator {
         let mut last_dir: Option<Vec3> = None;
         let world = self.heading.is_empty();
         let Self {
-            times, leader_pos, leader_vel, leader_speed, heading, control, drones, paths, buf: b, ..
+            times,
+            leader_pos,
+            leader_vel,
+            leader_speed,
+            heading,
+            control,
+            drones,
+            paths,
+            buf: b,
+            cancel,
+            ..
         } = self;
         let aos = |dst: &mut [Vec3], src: [&[f64]; 3]| {
             for (i, d) in dst.iter_mut().enumerate() {
@@ -548,6 +581,9 @@ impl Simulator {
         };
         for k in 0..steps {
             let t = times[k];
+            if CancelToken::stop_at(cancel.as_ref(), k) {
+                return Err(SwarmError::Cancelled { t });
+            }
             let leader = leader_pos[k];
             // Anchors.
             {

@@ -108,11 +108,25 @@ impl Default for LawnmowerSettings {
 }
 
 impl ProfileSettings {
+    /// Duration of one rest-to-rest move of `distance` m (trapezoidal, or triangular when too short
+    /// to reach v_max), s, without the dwell. What [`waypoints`] spends on each leg, so a caller can
+    /// predict a generated trajectory's length without generating it.
+    pub fn move_duration(&self, distance: f64) -> f64 {
+        move_duration(distance, self)
+    }
+
     /// Check every field's range.
     pub fn validate(&self) -> Result<(), TrajectoryError> {
         positive("v_max", self.v_max)?;
         positive("a_max", self.a_max)?;
         positive("period", self.period)?;
+        if self.period < MIN_PERIOD_S {
+            return Err(TrajectoryError::InvalidParameter {
+                name: "period",
+                value: self.period,
+                requirement: ">= 0.001 s (no controller here runs faster than 1 kHz)",
+            });
+        }
         if !(self.dwell.is_finite() && self.dwell >= 0.0) {
             return Err(TrajectoryError::InvalidParameter {
                 name: "dwell",
@@ -382,6 +396,13 @@ pub fn straight_line(
 /// t = 0 up to the last grid time not after the end.
 pub fn waypoints(points: &[Vec3], profile: &ProfileSettings) -> Result<Trajectory, TrajectoryError> {
     let plan = WaypointPlan::new(points, profile)?;
+    if !plan.total.is_finite() {
+        return Err(TrajectoryError::InvalidParameter {
+            name: "waypoints",
+            value: plan.total,
+            requirement: "points close enough for a finite flight time",
+        });
+    }
     let steps = (plan.total / profile.period + 1e-9).floor();
     if steps < 1.0 {
         return Err(TrajectoryError::TooFewSamples { len: 1 });
@@ -428,11 +449,26 @@ pub fn paper_square_corners() -> [Vec3; 5] {
     ]
 }
 
+/// Most lanes of a lawnmower coverage: a sane bound (a 10 km wide area at 1 m spacing), checked
+/// before any waypoint is made.
+pub const MAX_LAWNMOWER_LANES: u32 = 10_000;
+
+/// Shortest sampling period of a generated trajectory, s.
+pub const MIN_PERIOD_S: f64 = 1e-3;
+
 /// Lawnmower coverage: lanes of `length` along +x / −x alternately, `lane_spacing` apart along +y,
 /// covering `width` (the last lane is at y = width even when spacing does not divide it).
 pub fn lawnmower(area: &LawnmowerSettings, profile: &ProfileSettings) -> Result<Trajectory, TrajectoryError> {
     area.validate()?;
-    let lanes = (area.width / area.lane_spacing - 1e-9).ceil().max(0.0) as usize + 1;
+    let lanes = (area.width / area.lane_spacing - 1e-9).ceil().max(0.0) + 1.0;
+    if lanes > f64::from(MAX_LAWNMOWER_LANES) {
+        return Err(TrajectoryError::InvalidParameter {
+            name: "lane_spacing",
+            value: area.lane_spacing,
+            requirement: "at most 10 000 lanes across the width",
+        });
+    }
+    let lanes = lanes as usize;
     let mut points = Vec::with_capacity(2 * lanes);
     for lane in 0..lanes {
         let y = (lane as f64 * area.lane_spacing).min(area.width);

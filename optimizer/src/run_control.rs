@@ -11,12 +11,10 @@
 //! the shared meter only reports. The best objective in a [`Progress`] report is the best seen so
 //! far over all threads, so its sequence may differ between runs; the tuner's result does not.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::{Mutex, PoisonError};
 
-/// A cheaply clonable cancellation flag: every clone sees the same flag.
-#[derive(Debug, Clone, Default)]
-pub struct CancelToken(Arc<AtomicBool>);
+/// The model's cancellation flag: the same token reaches the simulators' step loops.
+pub use swarmgear_model::cancel::CancelToken;
 
 /// Which part of a run an evaluation belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -97,23 +95,6 @@ struct MeterState {
     best: f64,
 }
 
-impl CancelToken {
-    /// A token that is not cancelled.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// Ask every holder of a clone to stop at its next check.
-    pub fn cancel(&self) {
-        self.0.store(true, Ordering::Relaxed);
-    }
-
-    /// Whether [`CancelToken::cancel`] was called on any clone.
-    pub fn is_cancelled(&self) -> bool {
-        self.0.load(Ordering::Relaxed)
-    }
-}
-
 impl<F: Fn(&Progress) + Sync> ProgressSink for F {
     fn report(&self, progress: &Progress) {
         self(progress);
@@ -143,6 +124,11 @@ impl RunStatus {
 }
 
 impl<'a> EvaluationMeter<'a> {
+    /// The run's cancel token, for simulators to check inside their step loops.
+    pub fn cancel_token(&self) -> Option<&'a CancelToken> {
+        self.control.cancel
+    }
+
     /// A meter with no evaluations yet.
     pub fn new(control: RunControl<'a>) -> Self {
         Self { control, state: Mutex::new(MeterState { evaluations: 0, best: f64::INFINITY }) }

@@ -93,7 +93,7 @@ pub async fn serve(
     let limits = config.limits;
 
     let jobs_root = CancellationToken::new();
-    let tuner = Tuner::new(limits, JobLimiter::new(limits.max_concurrent_jobs, jobs_root.clone()));
+    let tuner = Tuner::new(limits, JobLimiter::from_limits(&limits, jobs_root.clone()));
     let tuning = TuningServiceServer::new(tuner)
         .max_decoding_message_size(limits.max_message_bytes)
         .max_encoding_message_size(limits.max_message_bytes);

@@ -2,13 +2,13 @@
 //! around them (limits, validation, job control, auth, per-call logging and deadlines).
 //!
 //! A request flows `call` (request id, deadline, panic guard) → `auth` (bearer token) →
-//! `service` (validate, take a job slot, convert, run on the blocking pool, convert back).
+//! `service` (predict the cost, convert, admit by cost, run cancellably, convert back).
 
 pub mod app;
 pub mod auth;
 pub mod call;
-pub mod convert;
+pub mod cost;
 pub mod jobs;
 pub mod limits;
 pub mod service;
-pub mod validate;
+pub mod status;

@@ -38,12 +38,30 @@ struct Args {
     /// Most followers in one request.
     #[arg(long, env = "SWARMGEAR_MAX_FOLLOWERS", default_value_t = Limits::default().max_followers)]
     max_followers: usize,
-    /// Most tuning jobs running at once.
+    /// Most calls outside the small lane (tunings, long simulations) running at once.
     #[arg(long, env = "SWARMGEAR_MAX_CONCURRENT_JOBS", default_value_t = Limits::default().max_concurrent_jobs)]
     max_concurrent_jobs: usize,
-    /// Most simulator evaluations one tuning may request.
+    /// Most calls outside the small lane waiting for a slot (then RESOURCE_EXHAUSTED).
+    #[arg(long, env = "SWARMGEAR_MAX_QUEUED_JOBS", default_value_t = Limits::default().max_queued_jobs)]
+    max_queued_jobs: usize,
+    /// Most small calls (predicted CPU ≤ --small-call-cpu-s) running at once.
+    #[arg(long, env = "SWARMGEAR_MAX_SMALL_CALLS", default_value_t = Limits::default().max_small_calls)]
+    max_small_calls: usize,
+    /// Predicted CPU seconds up to which a call runs in the small lane.
+    #[arg(long, env = "SWARMGEAR_SMALL_CALL_CPU_S", default_value_t = Limits::default().small_call_cpu_s)]
+    small_call_cpu_s: f64,
+    /// Most simulator evaluations one call's searches may make.
     #[arg(long, env = "SWARMGEAR_MAX_EVALUATIONS", default_value_t = Limits::default().max_evaluations)]
     max_evaluations: u64,
+    /// Most predicted CPU seconds of one call.
+    #[arg(long, env = "SWARMGEAR_MAX_CALL_CPU_S", default_value_t = Limits::default().max_call_cpu_s)]
+    max_call_cpu_s: f64,
+    /// Most predicted memory of one call, bytes.
+    #[arg(long, env = "SWARMGEAR_MAX_CALL_MEMORY_BYTES", default_value_t = Limits::default().max_call_memory_bytes)]
+    max_call_memory_bytes: u64,
+    /// Predicted memory of all admitted calls together, bytes.
+    #[arg(long, env = "SWARMGEAR_MAX_TOTAL_MEMORY_BYTES", default_value_t = Limits::default().max_total_memory_bytes)]
+    max_total_memory_bytes: u64,
     /// Seconds running calls may finish after SIGINT/SIGTERM before their jobs are cancelled.
     #[arg(long, env = "SWARMGEAR_SHUTDOWN_GRACE_S", default_value_t = 5.0)]
     shutdown_grace_s: f64,
@@ -87,7 +105,13 @@ fn run(args: Args) -> anyhow::Result<()> {
             max_trajectory_samples: args.max_trajectory_samples,
             max_followers: args.max_followers,
             max_concurrent_jobs: args.max_concurrent_jobs,
+            max_queued_jobs: args.max_queued_jobs,
+            max_small_calls: args.max_small_calls,
+            small_call_cpu_s: args.small_call_cpu_s,
             max_evaluations: args.max_evaluations,
+            max_call_cpu_s: args.max_call_cpu_s,
+            max_call_memory_bytes: args.max_call_memory_bytes,
+            max_total_memory_bytes: args.max_total_memory_bytes,
         },
         token: args.token,
         tls,

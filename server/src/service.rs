@@ -1,6 +1,6 @@
-//! The `TuningService` implementation: thin handlers that validate the request, take a job slot
-//! where the call is a tuning job, convert, run the domain code on the blocking pool (with the
-//! call's cancellation wired into the optimizer) and convert back.
+//! The `TuningService` implementation: thin handlers that check the request's predicted cost,
+//! convert it (validating), admit it by that cost, run the domain code off the async runtime
+//! (with the call's cancellation wired into the simulators and optimizers) and convert back.
 
 mod calibrate;
 mod gait;
@@ -9,9 +9,10 @@ mod runs;
 
 pub use calibrate::{calibrate_drones_job, calibration_status};
 pub use gait::{simulate_walk_job, tune_gait_job, tune_mission_job};
+pub use placement::plan_placement as placement_job;
 pub use runs::{simulate_swarm, tune_formation_job};
 
-use swarmgear_proto::convert::{self, ConvertError};
+use swarmgear_proto::convert;
 use swarmgear_proto::v1::tuning_service_server::TuningService;
 use swarmgear_proto::v1::{
     CalibrateDronesRequest, CalibrateDronesResponse, PlanPlacementRequest, PlanPlacementResponse,
@@ -20,14 +21,14 @@ use swarmgear_proto::v1::{
     TuneMissionResponse,
 };
 use swarmgear_proto::v1::{simulate_request, tune_formation_event, tune_gait_event, tune_mission_event};
-use tonic::{Code, Request, Response, Status};
-use tonic_types::{ErrorDetails, StatusExt};
+use tonic::{Request, Response, Status};
 
-use crate::jobs::{JobLimiter, JobStream, run_blocking, run_streaming};
+use crate::cost::{self, Estimate};
+use crate::jobs::{JobContext, JobLimiter, JobPermit, JobStream, run_blocking, run_streaming};
 use crate::limits::Limits;
-use crate::validate;
+pub use crate::status::{convert_status, invalid};
 
-/// The service's state: its limits and the tuning-job limiter.
+/// The service's state: its limits and the admission controller.
 #[derive(Debug, Clone)]
 pub struct Tuner {
     limits: Limits,
@@ -35,7 +36,7 @@ pub struct Tuner {
 }
 
 impl Tuner {
-    /// A service enforcing `limits`, running tuning jobs under `jobs`.
+    /// A service enforcing `limits`, admitting calls through `jobs`.
     pub fn new(limits: Limits, jobs: JobLimiter) -> Self {
         Self { limits, jobs }
     }
@@ -45,31 +46,22 @@ impl Tuner {
         &self.limits
     }
 
-    /// The job limiter.
+    /// The admission controller.
     pub fn jobs(&self) -> &JobLimiter {
         &self.jobs
     }
-}
 
-/// A bad field as `INVALID_ARGUMENT` with a `google.rpc.BadRequest` naming it.
-pub fn invalid(field: &str, description: &str) -> Status {
-    let details = ErrorDetails::with_bad_request_violation(field, description);
-    Status::with_error_details(
-        Code::InvalidArgument,
-        format!("invalid request: {field}: {description}"),
-        details,
-    )
-}
-
-/// A conversion error as a status: bad fields are `INVALID_ARGUMENT` with field violations; a
-/// well-formed feature this server does not run is `UNIMPLEMENTED`, naming the field.
-pub fn convert_status(e: &ConvertError) -> Status {
-    match e {
-        ConvertError::Unsupported { .. } => Status::unimplemented(e.to_string()),
-        _ => invalid(e.field(), &e.description()),
+    /// Checks a converted call's predicted cost against the limits and admits it by that cost.
+    async fn admit(&self, estimate: Estimate, subject: &str, ctx: &JobContext) -> Result<JobPermit, Status> {
+        estimate.check(&self.limits, subject)?;
+        self.jobs.admit(&estimate, ctx).await
     }
 }
 
+/// Every RPC runs the same four steps: the sizes conversion would allocate are checked on the
+/// wire (`cost::wire`), the request is converted (the one home of validity: `proto::convert` and
+/// the domain constructors), the converted call's whole cost is predicted and checked, and the
+/// call is admitted by that prediction and run cancellably.
 #[tonic::async_trait]
 impl TuningService for Tuner {
     type TuneFormationStreamStream = JobStream<TuneFormationEvent>;
@@ -80,41 +72,43 @@ impl TuningService for Tuner {
         &self,
         request: Request<SimulateRequest>,
     ) -> Result<Response<SimulateResponse>, Status> {
-        validate::simulate(request.get_ref(), &self.limits)?;
+        cost::wire::simulate(request.get_ref()).check(&self.limits, "swarm")?;
         let ctx = self.jobs.context(&request);
         let req = request.into_inner();
-        match req.scenario {
+        let (trace, seed) = (req.include_trace, req.seed);
+        let reply = match req.scenario {
             Some(simulate_request::Scenario::Swarm(sim)) => {
                 let scenario =
-                    convert::swarm_simulation("swarm", &sim, req.seed).map_err(|e| convert_status(&e))?;
+                    convert::swarm_simulation("swarm", &sim, seed).map_err(|e| convert_status(&e))?;
                 runs::check_filter("swarm.swarm.safety_filter", scenario.safety_filter.as_ref())?;
-                let (trace, seed) = (req.include_trace, req.seed);
-                let reply = run_blocking(ctx, None, move |_| simulate_swarm(&scenario, trace, seed)).await?;
-                Ok(Response::new(reply))
+                let estimate =
+                    cost::swarm_simulation(&scenario.config, scenario.safety_filter.is_some(), trace);
+                let permit = self.admit(estimate, "swarm", &ctx).await?;
+                run_blocking(ctx, permit, move |cancel| simulate_swarm(&scenario, trace, seed, &cancel.flag))
+                    .await?
             }
             Some(simulate_request::Scenario::Walk(sim)) => {
                 let (walker, gait) =
                     convert::walk_simulation("walk", &sim).map_err(|e| convert_status(&e))?;
-                let (trace, seed) = (req.include_trace, req.seed);
-                let reply =
-                    run_blocking(ctx, None, move |_| simulate_walk_job(&walker, &gait, trace, seed)).await?;
-                Ok(Response::new(reply))
+                let estimate = cost::walk_simulation(&walker, &gait, trace);
+                let permit = self.admit(estimate, "walk", &ctx).await?;
+                run_blocking(ctx, permit, move |_| simulate_walk_job(&walker, &gait, trace, seed)).await?
             }
-            None => Err(invalid("scenario", "is required")),
-        }
+            None => return Err(invalid("scenario", "is required (one of swarm or walk)")),
+        };
+        Ok(Response::new(reply))
     }
 
     async fn tune_formation(
         &self,
         request: Request<TuneFormationRequest>,
     ) -> Result<Response<TuneFormationResponse>, Status> {
-        validate::tune_formation(request.get_ref(), &self.limits)?;
-        let permit = self.jobs.try_acquire()?;
+        cost::wire::formation(request.get_ref()).check(&self.limits, "swarm")?;
         let ctx = self.jobs.context(&request);
         let call = convert::formation_request(request.get_ref()).map_err(|e| convert_status(&e))?;
-        runs::check_work(&call, self.limits.max_evaluations)?;
+        let permit = self.admit(cost::formation(&call), "tuning", &ctx).await?;
         let reply =
-            run_blocking(ctx, Some(permit), move |token| tune_formation_job(&call, token, &|_| {})).await?;
+            run_blocking(ctx, permit, move |cancel| tune_formation_job(&call, cancel, &|_| {})).await?;
         Ok(Response::new(reply))
     }
 
@@ -122,14 +116,14 @@ impl TuningService for Tuner {
         &self,
         request: Request<TuneFormationRequest>,
     ) -> Result<Response<Self::TuneFormationStreamStream>, Status> {
-        validate::tune_formation(request.get_ref(), &self.limits)?;
-        let permit = self.jobs.try_acquire()?;
+        cost::wire::formation(request.get_ref()).check(&self.limits, "swarm")?;
         let ctx = self.jobs.context(&request);
         let call = convert::formation_request(request.get_ref()).map_err(|e| convert_status(&e))?;
-        runs::check_work(&call, self.limits.max_evaluations)?;
+        let estimate = cost::formation(&call);
         // Everything the meter counts: every candidate's search and reference evaluations.
-        let budget = runs::evaluation_budget(&call) as usize;
-        let stream = run_streaming(ctx, Some(permit), move |token, sink| {
+        let budget = estimate.evaluations as usize;
+        let permit = self.admit(estimate, "tuning", &ctx).await?;
+        let stream = run_streaming(ctx, permit, move |cancel, sink| {
             let started = std::time::Instant::now();
             let on_progress = |p: &swarmgear_optimizer::run_control::Progress| {
                 let progress = convert::formation_progress(p, budget, "formation", started.elapsed());
@@ -137,7 +131,7 @@ impl TuningService for Tuner {
                     event: Some(tune_formation_event::Event::Progress(progress)),
                 });
             };
-            let result = tune_formation_job(&call, token, &on_progress)?;
+            let result = tune_formation_job(&call, cancel, &on_progress)?;
             Ok(TuneFormationEvent { event: Some(tune_formation_event::Event::Result(result)) })
         });
         Ok(Response::new(stream))
@@ -147,12 +141,11 @@ impl TuningService for Tuner {
         &self,
         request: Request<TuneGaitRequest>,
     ) -> Result<Response<TuneGaitResponse>, Status> {
-        validate::tune_gait(request.get_ref(), &self.limits)?;
-        let permit = self.jobs.try_acquire()?;
         let ctx = self.jobs.context(&request);
         let call = convert::gait_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let permit = self.admit(cost::gait(&call.request), "tuning", &ctx).await?;
         let reply =
-            run_blocking(ctx, Some(permit), move |token| tune_gait_job(&call, token, &|_| {})).await?;
+            run_blocking(ctx, permit, move |cancel| tune_gait_job(&call, &cancel.token, &|_| {})).await?;
         Ok(Response::new(reply))
     }
 
@@ -160,15 +153,14 @@ impl TuningService for Tuner {
         &self,
         request: Request<TuneGaitRequest>,
     ) -> Result<Response<Self::TuneGaitStreamStream>, Status> {
-        validate::tune_gait(request.get_ref(), &self.limits)?;
-        let permit = self.jobs.try_acquire()?;
         let ctx = self.jobs.context(&request);
         let call = convert::gait_request(request.get_ref()).map_err(|e| convert_status(&e))?;
-        let stream = run_streaming(ctx, Some(permit), move |token, sink| {
+        let permit = self.admit(cost::gait(&call.request), "tuning", &ctx).await?;
+        let stream = run_streaming(ctx, permit, move |cancel, sink| {
             let on_progress = |p: swarmgear_proto::v1::Progress| {
                 sink.send(TuneGaitEvent { event: Some(tune_gait_event::Event::Progress(p)) });
             };
-            let result = tune_gait_job(&call, token, &on_progress)?;
+            let result = tune_gait_job(&call, &cancel.token, &on_progress)?;
             Ok(TuneGaitEvent { event: Some(tune_gait_event::Event::Result(result)) })
         });
         Ok(Response::new(stream))
@@ -178,12 +170,12 @@ impl TuningService for Tuner {
         &self,
         request: Request<TuneMissionRequest>,
     ) -> Result<Response<TuneMissionResponse>, Status> {
-        validate::tune_mission(request.get_ref(), &self.limits)?;
-        let permit = self.jobs.try_acquire()?;
+        cost::wire::mission(request.get_ref()).check(&self.limits, "swarm")?;
         let ctx = self.jobs.context(&request);
         let call = convert::mission_request(request.get_ref()).map_err(|e| convert_status(&e))?;
+        let permit = self.admit(cost::mission(&call), "mission", &ctx).await?;
         let reply =
-            run_blocking(ctx, Some(permit), move |token| tune_mission_job(&call, token, &|_| {})).await?;
+            run_blocking(ctx, permit, move |cancel| tune_mission_job(&call, &cancel.token, &|_| {})).await?;
         Ok(Response::new(reply))
     }
 
@@ -191,15 +183,15 @@ impl TuningService for Tuner {
         &self,
         request: Request<TuneMissionRequest>,
     ) -> Result<Response<Self::TuneMissionStreamStream>, Status> {
-        validate::tune_mission(request.get_ref(), &self.limits)?;
-        let permit = self.jobs.try_acquire()?;
+        cost::wire::mission(request.get_ref()).check(&self.limits, "swarm")?;
         let ctx = self.jobs.context(&request);
         let call = convert::mission_request(request.get_ref()).map_err(|e| convert_status(&e))?;
-        let stream = run_streaming(ctx, Some(permit), move |token, sink| {
+        let permit = self.admit(cost::mission(&call), "mission", &ctx).await?;
+        let stream = run_streaming(ctx, permit, move |cancel, sink| {
             let on_progress = |p: swarmgear_proto::v1::Progress| {
                 sink.send(TuneMissionEvent { event: Some(tune_mission_event::Event::Progress(p)) });
             };
-            let result = tune_mission_job(&call, token, &on_progress)?;
+            let result = tune_mission_job(&call, &cancel.token, &on_progress)?;
             Ok(TuneMissionEvent { event: Some(tune_mission_event::Event::Result(result)) })
         });
         Ok(Response::new(stream))
@@ -209,10 +201,10 @@ impl TuningService for Tuner {
         &self,
         request: Request<PlanPlacementRequest>,
     ) -> Result<Response<PlanPlacementResponse>, Status> {
-        validate::plan_placement(request.get_ref(), &self.limits)?;
         let ctx = self.jobs.context(&request);
         let call = convert::placement_request(request.get_ref()).map_err(|e| convert_status(&e))?;
-        let reply = run_blocking(ctx, None, move |_| placement::plan_placement(&call)).await?;
+        let permit = self.admit(cost::placement(&call), "problem", &ctx).await?;
+        let reply = run_blocking(ctx, permit, move |_| placement::plan_placement(&call)).await?;
         Ok(Response::new(reply))
     }
 
@@ -220,11 +212,11 @@ impl TuningService for Tuner {
         &self,
         request: Request<CalibrateDronesRequest>,
     ) -> Result<Response<CalibrateDronesResponse>, Status> {
-        validate::calibrate_drones(request.get_ref(), &self.limits)?;
-        let permit = self.jobs.try_acquire()?;
         let ctx = self.jobs.context(&request);
         let call = convert::calibration_request(request.get_ref()).map_err(|e| convert_status(&e))?;
-        let reply = run_blocking(ctx, Some(permit), move |token| calibrate_drones_job(&call, token)).await?;
+        let permit = self.admit(cost::calibration(&call), "logs", &ctx).await?;
+        let reply =
+            run_blocking(ctx, permit, move |cancel| calibrate_drones_job(&call, &cancel.flag)).await?;
         Ok(Response::new(reply))
     }
 }

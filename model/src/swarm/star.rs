@@ -15,6 +15,7 @@ use super::displacement::Displacement;
 use super::metrics::ErrorAcc;
 use super::{Control, Recorder, Simulator, SwarmError, SwarmMetrics, soa};
 use crate::Vec3;
+use crate::cancel::CancelToken;
 
 impl Simulator {
     /// [`Simulator::execute_symmetric`] without a recorder.
@@ -32,7 +33,9 @@ impl Simulator {
         let opts = self.config.metrics;
         let inv_dt = 1.0 / dt;
         self.reset_state(true)?;
-        let Self { times, leader_pos, leader_vel, leader_speed, control, single, paths, buf: b, .. } = self;
+        let Self {
+            times, leader_pos, leader_vel, leader_speed, control, single, paths, buf: b, cancel, ..
+        } = self;
         let Control::Impedance(c) = control else {
             return Err(SwarmError::NotImpedance);
         };
@@ -56,6 +59,10 @@ impl Simulator {
         let mut last_dir: Option<Vec3> = None;
         for k in 0..steps {
             let t = times[k];
+            if CancelToken::stop_at(cancel.as_ref(), k) {
+                single.put_one(&drone);
+                return Err(SwarmError::Cancelled { t });
+            }
             let leader = leader_pos[k];
             let (q, v) = drone.state();
             let a = [leader.x, leader.y, leader.z];

@@ -315,7 +315,9 @@ pub(super) fn simulate(
             // buffers for one run (the APF path is not the tight 200-evaluation target).
             let mut config = sim.config().clone();
             config.controller = Controller::Apf(*p);
+            let cancel = sim.cancel_token().cloned();
             *sim = Simulator::new(&config)?;
+            sim.set_cancel(cancel);
         }
     }
     match filter {

@@ -94,7 +94,9 @@ fn tune_metered_from(
             v_max: request.bounds.apf_v_max.hi,
         }),
     };
-    let simulator = Simulator::new(&metrics_config(request, initial_controller, false))?;
+    let mut simulator = Simulator::new(&metrics_config(request, initial_controller, false))?;
+    // Each start's copy stops inside its run, not only between evaluations, once cancelled.
+    simulator.set_cancel(meter.cancel_token().cloned());
     let shares = split_budget(request.budget.max_evaluations, request.budget.starts);
     let starts = shares.len();
     let (outcomes, reference) = rayon::join(

@@ -2,7 +2,9 @@
 //! (paper-square, line, waypoints, lawnmower) through the model's trapezoidal-profile generator.
 
 use swarmgear_model::Vec3;
-use swarmgear_model::trajectory::{ProfileSettings, Sample, Trajectory, TrajectoryError, waypoints};
+use swarmgear_model::trajectory::{
+    MAX_LAWNMOWER_LANES, ProfileSettings, Sample, Trajectory, TrajectoryError, waypoints,
+};
 
 use super::{ConvertError, finite, path, vec3};
 use crate::v1;
@@ -83,8 +85,11 @@ pub fn trajectory(field: &str, t: Option<&v1::Trajectory>) -> Result<Trajectory,
             let origin = vec3(&path(&f, "origin"), l.origin.as_ref())?;
             let length = positive(&path(&f, "lane_length_m"), l.lane_length_m)?;
             let spacing = positive(&path(&f, "lane_spacing_m"), l.lane_spacing_m)?;
-            if l.lanes == 0 {
-                return Err(ConvertError::invalid(path(&f, "lanes"), "must be >= 1"));
+            if !(1..=MAX_LAWNMOWER_LANES).contains(&l.lanes) {
+                return Err(ConvertError::invalid(
+                    path(&f, "lanes"),
+                    format!("must be in 1..={MAX_LAWNMOWER_LANES}, got {}", l.lanes),
+                ));
             }
             let heading = finite(&path(&f, "heading_rad"), l.heading_rad.unwrap_or(0.0))?;
             let along = Vec3::new(heading.cos(), heading.sin(), 0.0);

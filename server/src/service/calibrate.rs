@@ -1,5 +1,5 @@
 //! The blocking work behind `CalibrateDrones`: the optimizer's held-out drone calibration, with
-//! the call's cancellation token bridged into the fit (polled before every model evaluation).
+//! the call's cancellation flag checked by the fit before every model evaluation.
 
 use std::time::Instant;
 
@@ -7,31 +7,16 @@ use swarmgear_optimizer::calibration::{CalibrationError, calibrate_holdout};
 use swarmgear_optimizer::run_control::{CancelToken, RunStatus};
 use swarmgear_proto::convert::{self, CalibrationCall};
 use swarmgear_proto::v1;
-use tokio_util::sync::CancellationToken;
 use tonic::Status;
 
 /// Fits the request's logs (held-out flights predicted, not fitted); the `CalibrateDrones`
-/// response. Runs on the blocking pool inside a tokio runtime (the token is watched by a task).
+/// response. `cancel` is the call's flag, checked before every model evaluation.
 pub fn calibrate_drones_job(
     call: &CalibrationCall,
-    token: &CancellationToken,
+    cancel: &CancelToken,
 ) -> Result<v1::CalibrateDronesResponse, Status> {
     let started = Instant::now();
-    let cancel = CancelToken::new();
-    let watcher = tokio::runtime::Handle::try_current().ok().map(|handle| {
-        let (token, cancel) = (token.clone(), cancel.clone());
-        handle.spawn(async move {
-            token.cancelled().await;
-            cancel.cancel();
-        })
-    });
-    if token.is_cancelled() {
-        cancel.cancel();
-    }
-    let result = calibrate_holdout(&call.logs, &call.holdout_flights, &call.settings, Some(&cancel));
-    if let Some(w) = watcher {
-        w.abort();
-    }
+    let result = calibrate_holdout(&call.logs, &call.holdout_flights, &call.settings, Some(cancel));
     let calibration = result.map_err(|e| calibration_status(&e))?;
     let fits = std::iter::once(&calibration.pooled).chain(calibration.per_drone.iter().map(|d| &d.fit));
     let (evaluations, exhausted) =

@@ -10,7 +10,7 @@ use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::{CommandFilter, FilterContext, FilterError, PassThrough};
 use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{
-    Controller, CoupledScheme, MetricsOptions, SwarmConfig, SwarmError, SwarmRun, simulate,
+    Controller, CoupledScheme, MetricsOptions, Simulator, SwarmConfig, SwarmError, SwarmRun, simulate,
 };
 use swarmgear_optimizer::error::OptimizerError;
 use swarmgear_optimizer::formation::{
@@ -24,8 +24,9 @@ use swarmgear_optimizer::schedule::build::drone_schedule_from_run;
 use swarmgear_optimizer::sweep::sweep;
 use swarmgear_proto::convert::{self, FormationCall, SwarmScenario};
 use swarmgear_proto::v1;
-use tokio_util::sync::CancellationToken;
 use tonic::Status;
+
+use crate::jobs::JobCancel;
 
 /// A filter whose construction failed: every step reports why, so the run fails loudly instead
 /// of silently running unfiltered.
@@ -57,9 +58,11 @@ pub fn check_filter(field: &str, settings: Option<&SafetyFilterSettings>) -> Res
 }
 
 /// A swarm run failure as a status: an infeasible filter step is FAILED_PRECONDITION with the
-/// constraint set; anything else the scenario's fault (INVALID_ARGUMENT on `field`).
+/// constraint set; a cancelled run CANCELLED (the runner answers with the cancellation's own
+/// status); anything else the scenario's fault (INVALID_ARGUMENT on `field`).
 pub fn swarm_status(field: &str, e: &SwarmError) -> Status {
     match e {
+        SwarmError::Cancelled { .. } => Status::cancelled("the simulation was cancelled"),
         SwarmError::Filter(FilterError::Infeasible { t, constraint_set }) => Status::failed_precondition(
             format!("the safety filter is infeasible at t = {t:.3} s (constraint set: {constraint_set})"),
         ),
@@ -67,57 +70,30 @@ pub fn swarm_status(field: &str, e: &SwarmError) -> Status {
     }
 }
 
-/// Simulates one swarm scenario; the response for `Simulate`.
+/// Simulates one swarm scenario; the response for `Simulate`. The run checks `cancel` inside its
+/// step loop.
 pub fn simulate_swarm(
     s: &SwarmScenario,
     include_trace: bool,
     seed: u64,
+    cancel: &CancelToken,
 ) -> Result<v1::SimulateResponse, Status> {
     let started = Instant::now();
     let mut filter = new_filter(s.safety_filter.as_ref());
-    let run = simulate(&s.config, filter.as_mut()).map_err(|e| swarm_status("swarm", &e))?;
-    let result = v1::SwarmSimulationResult {
-        metrics: Some(convert::formation_metrics(&run.metrics)),
-        trace: include_trace.then(|| convert::swarm_trace(&run)),
+    let mut sim = Simulator::new(&s.config).map_err(|e| swarm_status("swarm", &e))?;
+    sim.set_cancel(Some(cancel.clone()));
+    let (metrics, trace) = if include_trace {
+        let run = sim.run(filter.as_mut()).map_err(|e| swarm_status("swarm", &e))?;
+        (convert::formation_metrics(&run.metrics), Some(convert::swarm_trace(&run)))
+    } else {
+        let metrics = sim.run_metrics(filter.as_mut()).map_err(|e| swarm_status("swarm", &e))?;
+        (convert::formation_metrics(&metrics), None)
     };
+    let result = v1::SwarmSimulationResult { metrics: Some(metrics), trace };
     Ok(v1::SimulateResponse {
         result: Some(v1::simulate_response::Result::Swarm(result)),
         run: Some(convert::run_info(1, RunStatus::Converged, seed, started.elapsed())),
     })
-}
-
-/// Every simulator evaluation a call may make: the search budget of each tuning (each sweep
-/// candidate) plus the paper-set reference search of each impedance tuning.
-pub fn evaluation_budget(call: &FormationCall) -> u64 {
-    let b = &call.request.budget;
-    let per = |c: &ControllerFamily| {
-        let reference =
-            if matches!(c, ControllerFamily::Impedance { .. }) { b.reference_evaluations } else { 0 };
-        (b.max_evaluations + reference) as u64
-    };
-    match &call.sweep {
-        Some(s) => s.candidates.iter().map(|c| per(&c.controller)).sum(),
-        None => per(&call.request.controller),
-    }
-}
-
-/// A call whose total evaluations (sweep candidates and reference searches included) pass the
-/// server's limit is RESOURCE_EXHAUSTED with a `QuotaFailure`, before any work starts.
-pub fn check_work(call: &FormationCall, max_evaluations: u64) -> Result<(), Status> {
-    let total = evaluation_budget(call);
-    if total <= max_evaluations {
-        return Ok(());
-    }
-    let description = format!(
-        "{total} evaluations (budget × candidates + reference searches); the limit is {max_evaluations}"
-    );
-    let details =
-        tonic_types::ErrorDetails::with_quota_failure_violation("max_evaluations: tuning", &description);
-    Err(<Status as tonic_types::StatusExt>::with_error_details(
-        tonic::Code::ResourceExhausted,
-        format!("over the server limit: {description}"),
-        details,
-    ))
 }
 
 /// The swarm configuration a formation request flies with tuned `params` (impedance links over
@@ -163,26 +139,18 @@ pub fn optimizer_status(e: &OptimizerError) -> Status {
 /// reaches the optimizer at the next evaluation. `on_progress` sees every report.
 pub fn tune_formation_job(
     call: &FormationCall,
-    token: &CancellationToken,
+    job: &JobCancel,
     on_progress: &(dyn Fn(&Progress) + Sync),
 ) -> Result<v1::TuneFormationResponse, Status> {
     let started = Instant::now();
     check_filter("swarm.safety_filter", call.safety_filter.as_ref())?;
-    let cancel = CancelToken::new();
-    let sink = |p: &Progress| {
-        if token.is_cancelled() {
-            cancel.cancel();
-        }
-        on_progress(p);
-    };
-    if token.is_cancelled() {
-        cancel.cancel();
-    }
+    let (token, cancel) = (&job.token, &job.flag);
+    let sink = |p: &Progress| on_progress(p);
     let settings = call.safety_filter.clone();
     let factory = move || new_filter(settings.as_ref());
     let factory_ref: Option<&FilterFactory> =
         if call.safety_filter.is_some() { Some(&factory) } else { None };
-    let control = RunControl { cancel: Some(&cancel), progress: Some(&sink) };
+    let control = RunControl { cancel: Some(cancel), progress: Some(&sink) };
     let cancelled = |status: RunStatus| {
         if status == RunStatus::Cancelled || token.is_cancelled() {
             Err(Status::cancelled("the tuning was cancelled"))

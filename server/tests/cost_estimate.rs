@@ -1,0 +1,139 @@
+//! The cost model against what the calls really use: each request below is converted and run
+//! the way the handler runs it, under a counting allocator, and the peak memory the run holds is
+//! compared with the prediction (within 2×, as the cost model promises). Run times are compared in
+//! `benches/cost.rs` (a benchmark, not a test: wall time here depends on the machine's load).
+//!
+//! One test function runs every case in turn: the allocator counts the whole process.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use swarmgear_model::cancel::CancelToken;
+use swarmgear_proto::convert;
+use swarmgear_proto::v1;
+use swarmgear_server::cost::{self, Estimate};
+use swarmgear_server::service::{placement_job, simulate_swarm};
+
+struct Counting;
+
+static CURRENT: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged; only counts bytes.
+#[allow(unsafe_code)]
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        let now = CURRENT.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
+        PEAK.fetch_max(now, Ordering::Relaxed);
+        // SAFETY: the caller's contract is passed on unchanged.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        CURRENT.fetch_sub(layout.size(), Ordering::Relaxed);
+        // SAFETY: the caller's contract is passed on unchanged.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
+
+/// Peak bytes held above the level at the start while `f` runs.
+fn peak_of<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let base = CURRENT.load(Ordering::SeqCst);
+    PEAK.store(base, Ordering::SeqCst);
+    let out = f();
+    (out, (PEAK.load(Ordering::SeqCst) - base) as f64)
+}
+
+fn line(length_m: f64, v_max: f64) -> v1::Trajectory {
+    v1::Trajectory {
+        kind: Some(v1::trajectory::Kind::Line(v1::Line {
+            start: Some(v1::Vec3 { x: 0.0, y: 0.0, z: 1.0 }),
+            end: Some(v1::Vec3 { x: length_m, y: 0.0, z: 1.0 }),
+            profile: Some(v1::SpeedProfile { v_max_m_s: Some(v_max), a_max_m_s2: None, dwell_s: Some(1.0) }),
+        })),
+        sample_period_s: None,
+    }
+}
+
+fn swarm(preset: v1::TopologyPreset, followers: u32, leader: v1::Trajectory) -> v1::SwarmSimulation {
+    v1::SwarmSimulation {
+        leader: Some(leader),
+        swarm: Some(v1::SwarmSetup {
+            topology: Some(v1::Topology {
+                kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
+                    preset: preset as i32,
+                    followers,
+                })),
+            }),
+            ..Default::default()
+        }),
+        controller: Some(v1::swarm_simulation::Controller::Impedance(v1::ImpedanceParams {
+            mass_kg: 1.9,
+            damping_n_s_m: 12.6,
+            stiffness_n_m: 20.88,
+            velocity_gain_n_s_m: -12.0,
+            ..Default::default()
+        })),
+    }
+}
+
+/// Runs one `Simulate` the way the handler does; returns (predicted, measured peak bytes).
+fn simulate_case(sim: &v1::SwarmSimulation, trace: bool) -> (Estimate, f64) {
+    let scenario = convert::swarm_simulation("swarm", sim, 1).expect("valid");
+    let estimate = cost::swarm_simulation(&scenario.config, scenario.safety_filter.is_some(), trace);
+    let (reply, peak) = peak_of(|| {
+        let reply = simulate_swarm(&scenario, trace, 1, &CancelToken::new()).expect("runs");
+        let bytes = prost::Message::encode_to_vec(&reply);
+        (reply, bytes.len())
+    });
+    let ((_, encoded), _) = (reply, ());
+    if trace {
+        let ratio = estimate.response_bytes / encoded as f64;
+        assert!(
+            (0.5..=2.0).contains(&ratio),
+            "response predicted {} vs {encoded} B",
+            estimate.response_bytes
+        );
+    }
+    (estimate, peak)
+}
+
+fn within_2x(name: &str, predicted: f64, measured: f64) {
+    let ratio = predicted / measured;
+    println!("{name}: predicted {predicted:.0} B, measured {measured:.0} B, ratio {ratio:.2}");
+    assert!((0.5..=2.0).contains(&ratio), "{name}: predicted {predicted:.0} B vs measured {measured:.0} B");
+}
+
+#[test]
+fn predicted_memory_is_within_twice_the_measured_peak() {
+    let long_ring = swarm(v1::TopologyPreset::Ring, 100, line(400.0, 1.0));
+    let (e, peak) = simulate_case(&long_ring, true);
+    within_2x("ring of 100, 400 m line, trace", e.memory_bytes, peak);
+
+    let (e, peak) = simulate_case(&long_ring, false);
+    within_2x("ring of 100, 400 m line, metrics", e.memory_bytes, peak);
+
+    let star = swarm(v1::TopologyPreset::Star, 50, line(600.0, 0.5));
+    let (e, peak) = simulate_case(&star, true);
+    within_2x("star of 50, 600 m line, trace", e.memory_bytes, peak);
+
+    let slots = v1::PlanPlacementRequest {
+        problem: Some(v1::plan_placement_request::Problem::Slots(v1::SlotPlacementProblem {
+            leader: Some(v1::Vec3 { x: 0.0, y: 0.0, z: 2.0 }),
+            template_offsets: (0..100)
+                .map(|k| v1::Vec3 { x: f64::from(k % 10) * 0.6, y: f64::from(k / 10) * 0.6, z: 0.0 })
+                .collect(),
+            max_range_m: 20.0,
+            min_separation_m: 0.3,
+            ..Default::default()
+        })),
+        infeasible_as_status: false,
+    };
+    let call = convert::placement_request(&slots).expect("valid");
+    let e = cost::placement(&call);
+    let (_, peak) = peak_of(|| placement_job(&call).expect("solves"));
+    within_2x("100 slots", e.memory_bytes, peak);
+}
