@@ -18,9 +18,9 @@ pub mod timing;
 
 use std::sync::atomic::AtomicBool;
 
-pub use drone::{DroneLink, DroneMeasurement, MavlinkUdpLink, NedSetpoint, enu_to_ned};
+pub use drone::{DroneLink, DroneMeasurement, LandAck, MavlinkUdpLink, NedSetpoint, enu_to_ned};
 pub use options::{Backend, ExecuteOptions, ServoAbortAction, TelemetryFormat};
-pub use run::{RunOutcome, RunSummary, run};
+pub use run::{LandReport, RunOutcome, RunSummary, run};
 pub use servo::{DynamixelBus, ServoBus, ServoState};
 pub use sim::{SimDroneLink, SimServoBus};
 pub use timing::{FixedRate, JitterStats};
@@ -48,6 +48,10 @@ pub enum Fault {
     WrongModel { id: u8, model: String, expected: u16, found: u16 },
     #[error("drone {system_id}: no heartbeat for {silent_s:.2} s (limit {limit_s:.2} s)")]
     DroneLinkTimeout { system_id: u8, silent_s: f64, limit_s: f64 },
+    #[error("drone {system_id} did not acknowledge the land command after {attempts} attempts")]
+    LandNotAcknowledged { system_id: u8, attempts: u32 },
+    #[error("drone {system_id} refused the land command: {result}")]
+    LandRefused { system_id: u8, result: String },
     #[error("MAVLink: {reason}")]
     Mavlink { reason: String },
     #[error("aborted by the operator")]
@@ -167,9 +171,27 @@ pub fn preflight(
     if let Some(s) = servos {
         s.verify(&options.servo_limits)?;
         check_servo_tracks(s)?;
+        check_watchdog(s, options)?;
     }
     if let Some(d) = drones {
         d.verify(&options.drone_limits)?;
+    }
+    Ok(())
+}
+
+/// The Bus Watchdog must not fire in a healthy run: between two instructions to a servo there
+/// is at most one command period plus one reply timeout (a late reply is itself a fault).
+fn check_watchdog(schedule: &ServoSchedule, options: &ExecuteOptions) -> Result<(), HardwareError> {
+    let window = options.watchdog_window_ms();
+    let need = schedule.command_period_s * 1e3 + options.servo_timeout_ms as f64;
+    if window > 0 && (window as f64) < need {
+        return Err(HardwareError::InvalidOption {
+            field: "servo_watchdog_ms",
+            reason: format!(
+                "{window} ms is shorter than the command period plus the servo timeout ({need:.0} ms): \
+                 a healthy run would trip it"
+            ),
+        });
     }
     Ok(())
 }

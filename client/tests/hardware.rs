@@ -429,7 +429,13 @@ fn frames(ap: &AutopilotEmulator) -> Vec<(mavlink::MavHeader, mav::MavMessage)> 
     let log = ap.log();
     assert!(!log.is_empty());
     // Every datagram the client sent is one valid MAVLink 2 frame (STX, length and CRC checked).
-    log.into_iter().map(|f| f.frame.expect("valid MAVLink 2 frame")).collect()
+    log.into_iter()
+        .map(|f| {
+            let (version, h, m) = f.frame.expect("valid MAVLink frame");
+            assert_eq!(version, mavlink::MavlinkVersion::V2, "the client sends MAVLink 2 only");
+            (h, m)
+        })
+        .collect()
 }
 
 fn setpoints(frames: &[(mavlink::MavHeader, mav::MavMessage)]) -> Vec<Setpoint> {

@@ -1,5 +1,5 @@
-//! The drone-link abstraction and its MAVLink 2 over UDP backend, plus the one ENU→NED
-//! conversion every setpoint goes through.
+//! The drone-link abstraction and the MAVLink messages and framing of its UDP backend
+//! ([`udp`]), plus the one ENU→NED conversion every setpoint goes through.
 //!
 //! A Crazyflie (CRTP) backend can implement [`DroneLink`] without touching the run loop.
 //!
@@ -8,14 +8,16 @@
 //!   (setpoints streamed > 2 Hz before switching, PX4 requires them ≥ 1 s before offboard).
 //! - MAVLink common message set: HEARTBEAT, SET_POSITION_TARGET_LOCAL_NED, COMMAND_LONG.
 
-use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
 
 use mavlink::dialects::common as mav;
-use mavlink::{MavHeader, Message};
-use swarmgear_optimizer::schedule::DroneSchedule;
+use mavlink::error::MessageReadError;
+use mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkReader, MavlinkVersion, Message};
 
-use super::{ExecuteOptions, Fault};
+use super::Fault;
+
+mod udp;
+pub use udp::MavlinkUdpLink;
 
 /// A setpoint in MAVLink's local NED frame, m and m/s.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -31,8 +33,9 @@ pub struct DroneMeasurement {
     pub velocity_enu: [f64; 3],
 }
 
-/// A link to a set of drones addressed by MAVLink system id.
-pub trait DroneLink {
+/// A link to a set of drones addressed by MAVLink system id. `Send`, as the drone loop runs on
+/// its own thread.
+pub trait DroneLink: Send {
     /// Send our heartbeat (to every drone).
     fn send_heartbeat(&mut self) -> Result<(), Fault>;
     /// Send one position+velocity setpoint to `system_id`.
@@ -50,6 +53,27 @@ pub trait DroneLink {
     fn last_heartbeat(&self, system_id: u8) -> Option<Instant>;
     /// The latest measured state of `system_id`.
     fn measurement(&self, system_id: u8) -> Option<DroneMeasurement>;
+    /// What `system_id` answered to our land command, if it answered (COMMAND_ACK).
+    fn land_ack(&self, system_id: u8) -> Option<LandAck>;
+}
+
+/// A drone's answer to the land command.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub enum LandAck {
+    /// MAV_RESULT_ACCEPTED or MAV_RESULT_IN_PROGRESS: it is landing.
+    Accepted,
+    /// Any other result (denied, failed, unsupported, ...), named as MAVLink names it.
+    Refused { result: String },
+}
+
+impl LandAck {
+    /// The meaning of a COMMAND_ACK result.
+    pub fn from_result(result: mav::MavResult) -> Self {
+        match result {
+            mav::MavResult::MAV_RESULT_ACCEPTED | mav::MavResult::MAV_RESULT_IN_PROGRESS => Self::Accepted,
+            other => Self::Refused { result: format!("{other:?}") },
+        }
+    }
 }
 
 /// ENU world frame → NED local frame: (x_N, y_E, z_D) = (y, x, −z). Its own inverse.
@@ -124,172 +148,46 @@ pub fn heartbeat_message(mavtype: mav::MavType, state: mav::MavState) -> mav::Ma
     })
 }
 
-/// Encode a MAVLink 2 frame into `buf`, returning its length.
+/// Encode a MAVLink 2 frame into `buf`, returning its length (every message we send is v2).
 pub fn encode_frame(buf: &mut [u8; 280], header: MavHeader, msg: &mav::MavMessage) -> Result<usize, Fault> {
+    encode_versioned(buf, MavlinkVersion::V2, header, msg)
+}
+
+/// Encode a frame of either version (the emulator announces itself in v1 to test the client).
+pub fn encode_versioned(
+    buf: &mut [u8; 280],
+    version: MavlinkVersion,
+    header: MavHeader,
+    msg: &mav::MavMessage,
+) -> Result<usize, Fault> {
     let mut w: &mut [u8] = &mut buf[..];
-    mavlink::write_v2_msg(&mut w, header, msg)
+    mavlink::write_versioned_msg(&mut w, version, header, msg)
         .map_err(|e| Fault::Mavlink { reason: format!("encode {}: {e}", msg.message_name()) })
 }
 
-/// Decode one MAVLink 2 frame (a whole UDP datagram), checking STX, length and CRC.
-pub fn decode_frame(frame: &[u8]) -> Result<(MavHeader, mav::MavMessage), String> {
-    if frame.len() < 12 || frame[0] != mavlink::MAV_STX_V2 {
-        return Err(format!("not a MAVLink 2 frame ({} bytes)", frame.len()));
-    }
-    let len = usize::from(frame[1]);
-    let signed = frame[2] & 0x01 != 0;
-    let expected = 12 + len + if signed { 13 } else { 0 };
-    if frame.len() != expected {
-        return Err(format!("frame of {} bytes, header says {expected}", frame.len()));
-    }
-    let msgid = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
-    let crc = mavlink::calculate_crc(&frame[1..10 + len], mav::MavMessage::extra_crc(msgid));
-    let got = u16::from_le_bytes([frame[10 + len], frame[11 + len]]);
-    if crc != got {
-        return Err(format!("bad CRC on message {msgid}: {got:#06x}, computed {crc:#06x}"));
-    }
-    let header = MavHeader { system_id: u32::from(frame[5]), component_id: frame[6], sequence: frame[4] };
-    let msg = mav::MavMessage::parse(mavlink::MavlinkVersion::V2, msgid, &frame[10..10 + len])
-        .map_err(|e| format!("message {msgid}: {e}"))?;
-    Ok((header, msg))
-}
+/// One decoded datagram: the frame's version, its header and its message.
+pub type Decoded = (MavlinkVersion, MavHeader, mav::MavMessage);
 
-/// MAVLink 2 over one UDP socket; every follower is addressed by its system id.
-#[derive(Debug)]
-pub struct MavlinkUdpLink {
-    socket: UdpSocket,
-    remote: SocketAddr,
-    header: MavHeader,
-    drones: Vec<DroneSlot>,
-    buf: [u8; 280],
-}
-
-#[derive(Debug, Clone, Copy)]
-struct DroneSlot {
-    system_id: u8,
-    heartbeat: Option<Instant>,
-    measurement: Option<DroneMeasurement>,
-}
-
-impl MavlinkUdpLink {
-    /// Bind `local`, send to `remote`, for the followers of `schedule`.
-    pub fn bind(
-        local: SocketAddr,
-        remote: SocketAddr,
-        schedule: &DroneSchedule,
-        options: &ExecuteOptions,
-    ) -> Result<Self, Fault> {
-        let ids: Vec<u8> = schedule.tracks.iter().map(|t| t.system_id).collect();
-        Self::bind_ids(local, remote, &ids, options.gcs_system_id, options.gcs_component_id)
+/// Decode a datagram that must hold exactly one MAVLink 1 or 2 frame, with the crate's own
+/// reader (STX, length and CRC checked by `mavlink`); leading or trailing bytes are an error.
+pub fn decode_datagram(datagram: &[u8]) -> Result<Decoded, String> {
+    let mut reader = MavlinkReader::new(datagram);
+    let raw = reader.read_any_raw_message::<mav::MavMessage>().map_err(|e| match e {
+        MessageReadError::Io(_) => format!("no valid MAVLink frame in {} bytes", datagram.len()),
+        MessageReadError::Parse(p) => format!("unparsable frame: {p}"),
+    })?;
+    let frame_len = match &raw {
+        MAVLinkMessageRaw::V1(m) => m.raw_bytes().len(),
+        MAVLinkMessageRaw::V2(m) => m.raw_bytes().len(),
+    };
+    if frame_len != datagram.len() {
+        return Err(format!("datagram of {} bytes holds a {frame_len}-byte frame", datagram.len()));
     }
-
-    /// Bind `local`, send to `remote`, for the drones `system_ids`.
-    pub fn bind_ids(
-        local: SocketAddr,
-        remote: SocketAddr,
-        system_ids: &[u8],
-        gcs_system_id: u8,
-        gcs_component_id: u8,
-    ) -> Result<Self, Fault> {
-        let io = |what: &str| {
-            let what = what.to_owned();
-            move |e: std::io::Error| Fault::Io { what: what.clone(), message: e.to_string() }
-        };
-        let socket = UdpSocket::bind(local).map_err(io(&format!("bind UDP {local}")))?;
-        socket.set_nonblocking(true).map_err(io("set UDP non-blocking"))?;
-        Ok(Self {
-            socket,
-            remote,
-            header: MavHeader {
-                system_id: u32::from(gcs_system_id),
-                component_id: gcs_component_id,
-                sequence: 0,
-            },
-            drones: system_ids
-                .iter()
-                .map(|&system_id| DroneSlot { system_id, heartbeat: None, measurement: None })
-                .collect(),
-            buf: [0; 280],
-        })
-    }
-
-    /// The address the socket is bound to.
-    pub fn local_addr(&self) -> Result<SocketAddr, Fault> {
-        self.socket
-            .local_addr()
-            .map_err(|e| Fault::Io { what: "UDP local address".into(), message: e.to_string() })
-    }
-
-    fn send(&mut self, msg: &mav::MavMessage) -> Result<(), Fault> {
-        let n = encode_frame(&mut self.buf, self.header, msg)?;
-        self.header.sequence = self.header.sequence.wrapping_add(1);
-        self.socket
-            .send_to(&self.buf[..n], self.remote)
-            .map(|_| ())
-            .map_err(|e| Fault::Io { what: format!("UDP send to {}", self.remote), message: e.to_string() })
-    }
-
-    fn slot(&self, system_id: u8) -> Option<&DroneSlot> {
-        self.drones.iter().find(|d| d.system_id == system_id)
-    }
-}
-
-impl DroneLink for MavlinkUdpLink {
-    fn send_heartbeat(&mut self) -> Result<(), Fault> {
-        self.send(&heartbeat_message(mav::MavType::MAV_TYPE_GCS, mav::MavState::MAV_STATE_ACTIVE))
-    }
-
-    fn send_setpoint(
-        &mut self,
-        system_id: u8,
-        time_boot_ms: u32,
-        setpoint: &NedSetpoint,
-    ) -> Result<(), Fault> {
-        self.send(&setpoint_message(system_id, time_boot_ms, setpoint))
-    }
-
-    fn send_land(&mut self, system_id: u8) -> Result<(), Fault> {
-        self.send(&land_message(system_id))
-    }
-
-    fn poll(&mut self) -> Result<(), Fault> {
-        let mut rx = [0u8; 300];
-        loop {
-            match self.socket.recv_from(&mut rx) {
-                Ok((n, _)) => {
-                    // Foreign or damaged datagrams are not ours to act on; skip them.
-                    let Ok((header, msg)) = decode_frame(&rx[..n]) else { continue };
-                    let Some(slot) =
-                        self.drones.iter_mut().find(|d| u32::from(d.system_id) == header.system_id)
-                    else {
-                        continue;
-                    };
-                    match msg {
-                        mav::MavMessage::HEARTBEAT(_) => slot.heartbeat = Some(Instant::now()),
-                        mav::MavMessage::LOCAL_POSITION_NED(p) => {
-                            slot.measurement = Some(DroneMeasurement {
-                                position_enu: ned_to_enu([f64::from(p.x), f64::from(p.y), f64::from(p.z)]),
-                                velocity_enu: ned_to_enu([f64::from(p.vx), f64::from(p.vy), f64::from(p.vz)]),
-                            });
-                        }
-                        _ => {}
-                    }
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => return Ok(()),
-                // ICMP "port unreachable" surfaces here on Linux when no autopilot listens yet.
-                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => continue,
-                Err(e) => return Err(Fault::Io { what: "UDP receive".into(), message: e.to_string() }),
-            }
-        }
-    }
-
-    fn last_heartbeat(&self, system_id: u8) -> Option<Instant> {
-        self.slot(system_id).and_then(|d| d.heartbeat)
-    }
-
-    fn measurement(&self, system_id: u8) -> Option<DroneMeasurement> {
-        self.slot(system_id).and_then(|d| d.measurement)
-    }
+    let header =
+        MavHeader { system_id: raw.system_id(), component_id: raw.component_id(), sequence: raw.sequence() };
+    let msg = mav::MavMessage::parse(raw.version(), raw.message_id(), raw.payload())
+        .map_err(|e| format!("message {}: {e}", raw.message_id()))?;
+    Ok((raw.version(), header, msg))
 }
 
 #[cfg(test)]
@@ -310,12 +208,29 @@ mod tests {
         let sp = NedSetpoint { position: [2.0, 1.0, -3.0], velocity: [0.1, 0.2, -0.3] };
         let header = MavHeader { system_id: 255, component_id: 190, sequence: 7 };
         let n = encode_frame(&mut buf, header, &setpoint_message(3, 1234, &sp)).unwrap();
-        let (h, msg) = decode_frame(&buf[..n]).unwrap();
-        assert_eq!(h, header);
+        let (v, h, msg) = decode_datagram(&buf[..n]).unwrap();
+        assert_eq!((v, h), (MavlinkVersion::V2, header));
         let mav::MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) = msg else { panic!("wrong message") };
         assert_eq!((d.target_system, d.time_boot_ms, d.x, d.z, d.vz), (3, 1234, 2.0, -3.0, -0.3));
         assert_eq!(d.coordinate_frame, mav::MavFrame::MAV_FRAME_LOCAL_NED);
+        // One flipped payload bit: the crate's CRC check rejects the frame.
         buf[12] ^= 0x40;
-        assert!(decode_frame(&buf[..n]).unwrap_err().contains("bad CRC"));
+        assert!(decode_datagram(&buf[..n]).is_err());
+        buf[12] ^= 0x40;
+        // A trailing byte is not one frame per datagram.
+        assert!(decode_datagram(&buf[..=n]).unwrap_err().contains("holds a"));
+    }
+
+    #[test]
+    fn mavlink1_frames_decode() {
+        let mut buf = [0u8; 280];
+        let header = MavHeader { system_id: 2, component_id: 1, sequence: 9 };
+        let beat = heartbeat_message(mav::MavType::MAV_TYPE_QUADROTOR, mav::MavState::MAV_STATE_ACTIVE);
+        let n = encode_versioned(&mut buf, MavlinkVersion::V1, header, &beat).unwrap();
+        // A v1 heartbeat: STX 0xFE, 9-byte payload, 6 + 9 + 2 bytes in all (MAVLink serialization).
+        assert_eq!((buf[0], buf[1], n), (0xFE, 9, 17));
+        let (v, h, msg) = decode_datagram(&buf[..n]).unwrap();
+        assert_eq!((v, h), (MavlinkVersion::V1, header));
+        assert!(matches!(msg, mav::MavMessage::HEARTBEAT(_)));
     }
 }

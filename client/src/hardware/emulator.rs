@@ -5,5 +5,5 @@
 pub mod autopilot;
 pub mod servo_bus;
 
-pub use autopilot::{AutopilotEmulator, ReceivedFrame};
+pub use autopilot::{AutopilotConfig, AutopilotEmulator, ReceivedFrame};
 pub use servo_bus::{EmulatedServo, LoggedPacket, ServoEmulator, ServoFault};

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use swarmgear_optimizer::schedule::{DroneLimits, ServoLimits};
 
 use super::HardwareError;
+use super::protocol2 as p2;
 
 /// Where commands go.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -80,6 +81,15 @@ pub struct ExecuteOptions {
     pub link_timeout_s: f64,
     /// How long to wait at start-up for the first heartbeat of every drone, s (default 5).
     pub link_wait_s: f64,
+    /// Dynamixel Bus Watchdog window, ms, armed at start-up so the servos stop by themselves if
+    /// the client dies (rounded up to the register's 20 ms unit; 0 disables; default 100; at
+    /// most 2540, and at least the command period plus `servo_timeout_ms`).
+    pub servo_watchdog_ms: u64,
+    /// Land commands sent to a drone until it acknowledges (COMMAND_ACK), in all (default 5;
+    /// 1..=50).
+    pub land_attempts: u32,
+    /// Wait for a land acknowledgement before re-sending, s (default 0.25; 0.01..=5).
+    pub land_retry_s: f64,
     /// Print what would be sent instead of opening any port (default false).
     pub dry_run: bool,
     /// Telemetry file, commanded vs measured (default none).
@@ -110,6 +120,9 @@ impl Default for ExecuteOptions {
             prestream_s: 1.5,
             link_timeout_s: 3.0,
             link_wait_s: 5.0,
+            servo_watchdog_ms: 100,
+            land_attempts: 5,
+            land_retry_s: 0.25,
             dry_run: false,
             telemetry: None,
             telemetry_format: TelemetryFormat::JsonLines,
@@ -158,7 +171,29 @@ impl ExecuteOptions {
         if !positive(self.link_wait_s) {
             return bad("link_wait_s", format!("{} s is not positive", self.link_wait_s));
         }
+        if self.servo_watchdog_ms > 127 * p2::WATCHDOG_UNIT_MS {
+            return bad(
+                "servo_watchdog_ms",
+                format!("{} ms is above the register's 127 × 20 ms", self.servo_watchdog_ms),
+            );
+        }
+        if !(1..=50).contains(&self.land_attempts) {
+            return bad("land_attempts", format!("{} is outside 1..=50", self.land_attempts));
+        }
+        if !(self.land_retry_s.is_finite() && (0.01..=5.0).contains(&self.land_retry_s)) {
+            return bad("land_retry_s", format!("{} s is outside 0.01..=5", self.land_retry_s));
+        }
         Ok(())
+    }
+
+    /// The Bus Watchdog register value: the window in 20 ms units, rounded up (0: off).
+    pub fn watchdog_units(&self) -> u8 {
+        u8::try_from(self.servo_watchdog_ms.div_ceil(p2::WATCHDOG_UNIT_MS)).unwrap_or(127).min(127)
+    }
+
+    /// The window the servos are armed with, ms (a multiple of 20).
+    pub fn watchdog_window_ms(&self) -> u64 {
+        u64::from(self.watchdog_units()) * p2::WATCHDOG_UNIT_MS
     }
 
     /// The per-reply servo timeout.

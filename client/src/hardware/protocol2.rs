@@ -58,6 +58,11 @@ pub mod reg {
     pub const STATE_BLOCK: (u16, u16) = (126, 21);
 }
 
+/// Unit of the Bus Watchdog register (98), ms. 0 disables it; 0xFF reads back after it fired
+/// (Bus Watchdog Error: the servo stopped, Goal writes are refused until it is cleared with 0).
+pub const WATCHDOG_UNIT_MS: u64 = 20;
+/// The Bus Watchdog value of a servo whose watchdog fired.
+pub const WATCHDOG_FIRED: u8 = 0xFF;
 /// Operating Mode value for position control.
 pub const POSITION_MODE: u8 = 3;
 /// Bit 7 of a status packet's error byte: the servo has a Hardware Error Status set.

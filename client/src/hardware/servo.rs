@@ -30,7 +30,8 @@ pub struct ServoState {
 }
 
 /// A bus of position-controlled servos; every call either completes or reports a [`Fault`].
-pub trait ServoBus {
+/// `Send`, as the servo loop runs on its own thread.
+pub trait ServoBus: Send {
     /// Ping `id` and return its model number.
     fn ping(&mut self, id: u8) -> Result<u16, Fault>;
     /// Put `id` in position mode (torque must be off) and program its profile velocity (raw units).
@@ -43,6 +44,10 @@ pub trait ServoBus {
     fn read_states(&mut self, ids: &[u8], out: &mut [ServoState]) -> Result<(), Fault>;
     /// Read the Hardware Error Status register of `id`.
     fn hardware_error_status(&mut self, id: u8) -> Result<u8, Fault>;
+    /// Arm the Bus Watchdog of `id` at `units` × 20 ms (acknowledged write).
+    fn arm_watchdog(&mut self, id: u8, units: u8) -> Result<(), Fault>;
+    /// Disarm the Bus Watchdog of all `ids` in one Sync Write (a clean end).
+    fn disarm_watchdogs(&mut self, ids: &[u8]) -> Result<(), Fault>;
 }
 
 /// Dynamixel Protocol 2.0 over a serial port.
@@ -249,5 +254,13 @@ impl ServoBus for DynamixelBus {
     fn hardware_error_status(&mut self, id: u8) -> Result<u8, Fault> {
         self.read(id, reg::HARDWARE_ERROR_STATUS)?;
         Ok(self.body[1])
+    }
+
+    fn arm_watchdog(&mut self, id: u8, units: u8) -> Result<(), Fault> {
+        self.write(id, reg::BUS_WATCHDOG, &[units])
+    }
+
+    fn disarm_watchdogs(&mut self, ids: &[u8]) -> Result<(), Fault> {
+        self.sync_write(reg::BUS_WATCHDOG, ids.iter().map(|&id| (id, [0, 0, 0, 0])))
     }
 }

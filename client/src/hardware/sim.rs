@@ -13,7 +13,7 @@ use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule};
 
 use super::drone::{enu_to_ned, ned_to_enu};
 use super::protocol2::{self as p2, PROFILE_VELOCITY_UNIT_RPM, TICKS_PER_REV};
-use super::{DroneLink, DroneMeasurement, Fault, NedSetpoint, ServoBus, ServoState};
+use super::{DroneLink, DroneMeasurement, Fault, LandAck, NedSetpoint, ServoBus, ServoState};
 
 /// Simulated servos.
 #[derive(Debug, Clone)]
@@ -52,6 +52,8 @@ struct SimDrone {
     position: [f64; 3],
     velocity: [f64; 3],
     target: NedSetpoint,
+    /// Told to land (and so acknowledging it).
+    landing: bool,
 }
 
 impl SimServoBus {
@@ -150,6 +152,15 @@ impl ServoBus for SimServoBus {
     fn hardware_error_status(&mut self, id: u8) -> Result<u8, Fault> {
         self.servo(id).map(|_| 0)
     }
+
+    // The rehearsal's servos never lose the client; the watchdog has nothing to do here.
+    fn arm_watchdog(&mut self, id: u8, _units: u8) -> Result<(), Fault> {
+        self.servo(id).map(|_| ())
+    }
+
+    fn disarm_watchdogs(&mut self, _ids: &[u8]) -> Result<(), Fault> {
+        Ok(())
+    }
 }
 
 impl SimDroneLink {
@@ -165,6 +176,7 @@ impl SimDroneLink {
                     position: p,
                     velocity: [0.0; 3],
                     target: NedSetpoint { position: p, velocity: [0.0; 3] },
+                    landing: false,
                 }
             })
             .collect();
@@ -223,6 +235,7 @@ impl DroneLink for SimDroneLink {
         self.advance();
         let d = self.drone(system_id)?;
         d.target = NedSetpoint { position: [d.position[0], d.position[1], 0.0], velocity: [0.0; 3] };
+        d.landing = true;
         Ok(())
     }
 
@@ -233,6 +246,10 @@ impl DroneLink for SimDroneLink {
 
     fn last_heartbeat(&self, system_id: u8) -> Option<Instant> {
         self.drones.iter().any(|d| d.system_id == system_id).then(Instant::now)
+    }
+
+    fn land_ack(&self, system_id: u8) -> Option<LandAck> {
+        self.drones.iter().find(|d| d.system_id == system_id && d.landing).map(|_| LandAck::Accepted)
     }
 
     fn measurement(&self, system_id: u8) -> Option<DroneMeasurement> {

@@ -1,6 +1,13 @@
 //! A Protocol 2.0 servo-bus emulator: one control table per servo, Ping / Read / Write /
-//! Sync Read / Sync Write, first-order position response, a log of every received instruction,
-//! and fault injection (silence, bad CRC, hardware error, overheating).
+//! Sync Read / Sync Write, first-order position response, the Bus Watchdog, a log of every
+//! received instruction, and fault injection (silence, slow replies, bad CRC, hardware error,
+//! overheating).
+//!
+//! Bus Watchdog (address 98, ROBOTIS e-manual, MX 2.0 / X series): with torque on and a value
+//! of 1..=127, a servo that receives no instruction packet (its own id or broadcast) for
+//! value × 20 ms stops (Goal Position := Present Position) and the register reads 0xFF (Bus
+//! Watchdog Error); Goal Position writes are then refused (Data Range Error 0x04 on a Write,
+//! ignored in a Sync Write) until 0 is written to 98.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -31,6 +38,8 @@ pub enum ServoFault {
     HardwareError { id: u8, status: u8, after_sync_reads: u32 },
     /// The servo reports `temperature_c`.
     Overheat { id: u8, temperature_c: u8, after_sync_reads: u32 },
+    /// The servo answers, but only `delay_ms` after each instruction (a bus that hangs).
+    Slow { id: u8, delay_ms: u64, after_sync_reads: u32 },
 }
 
 /// One `(id, data)` entry of a Sync Write.
@@ -76,6 +85,8 @@ struct Servo {
     id: u8,
     table: [u8; 256],
     position: f64,
+    /// When the last instruction packet this servo receives (own id or broadcast) arrived.
+    last_instruction: Instant,
 }
 
 #[derive(Debug)]
@@ -86,6 +97,8 @@ struct State {
     sync_reads: u32,
     tau_s: f64,
     last: Instant,
+    /// How long the replies to the instruction being handled are held back (the Slow fault).
+    reply_delay: Duration,
 }
 
 impl ServoEmulator {
@@ -108,7 +121,12 @@ impl ServoEmulator {
                 put(&mut table, reg::PRESENT_POSITION, s.position_ticks as u32);
                 put(&mut table, reg::PRESENT_INPUT_VOLTAGE, 120);
                 put(&mut table, reg::PRESENT_TEMPERATURE, 35);
-                Servo { id: s.id, table, position: f64::from(s.position_ticks) }
+                Servo {
+                    id: s.id,
+                    table,
+                    position: f64::from(s.position_ticks),
+                    last_instruction: Instant::now(),
+                }
             })
             .collect();
         let shared = Arc::new(Mutex::new(State {
@@ -118,6 +136,7 @@ impl ServoEmulator {
             sync_reads: 0,
             tau_s: 0.03,
             last: Instant::now(),
+            reply_delay: Duration::ZERO,
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
@@ -176,6 +195,8 @@ fn serve(port: &SerialPort, shared: &Mutex<State>, stop: &AtomicBool) {
             Err(e) if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock) => {}
             Err(_) => return,
         }
+        // Time passes for the servos whether or not the client speaks.
+        advance(&mut lock(shared));
         loop {
             match p2::decode(&buf[..len], &mut body) {
                 Ok(Scan::Packet(d)) => {
@@ -185,7 +206,14 @@ fn serve(port: &SerialPort, shared: &Mutex<State>, stop: &AtomicBool) {
                         continue;
                     }
                     replies.clear();
-                    handle(&mut lock(shared), d.id, d.instruction, &body, &mut replies);
+                    let delay = {
+                        let mut s = lock(shared);
+                        handle(&mut s, d.id, d.instruction, &body, &mut replies);
+                        std::mem::take(&mut s.reply_delay)
+                    };
+                    if !replies.is_empty() && !delay.is_zero() {
+                        std::thread::sleep(delay);
+                    }
                     for r in &replies {
                         if port.write_all(r).is_err() {
                             return;
@@ -209,17 +237,44 @@ fn serve(port: &SerialPort, shared: &Mutex<State>, stop: &AtomicBool) {
     }
 }
 
-fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u8>>) {
+/// Move every servo with torque on towards its goal, and fire the watchdogs that are due.
+fn advance(s: &mut State) {
     let now = Instant::now();
     let dt = (now - s.last).as_secs_f64();
     s.last = now;
     let alpha = 1.0 - (-dt / s.tau_s).exp();
+    let watchdog = usize::from(reg::BUS_WATCHDOG.0);
     for servo in &mut s.servos {
-        if servo.table[usize::from(reg::TORQUE_ENABLE.0)] == 1 {
-            let goal = f64::from(i32::from_le_bytes(slice4(&servo.table, reg::GOAL_POSITION.0)));
-            servo.position += (goal - servo.position) * alpha;
-            put(&mut servo.table, reg::PRESENT_POSITION, servo.position.round() as i32 as u32);
+        if servo.table[usize::from(reg::TORQUE_ENABLE.0)] != 1 {
+            continue;
         }
+        let units = servo.table[watchdog];
+        let window = Duration::from_millis(u64::from(units) * p2::WATCHDOG_UNIT_MS);
+        if (1..=127).contains(&units) && now - servo.last_instruction > window {
+            servo.table[watchdog] = p2::WATCHDOG_FIRED;
+            // The servo stops where it is.
+            let here = servo.position.round() as i32 as u32;
+            put(&mut servo.table, reg::GOAL_POSITION, here);
+        }
+        let goal = f64::from(i32::from_le_bytes(slice4(&servo.table, reg::GOAL_POSITION.0)));
+        servo.position += (goal - servo.position) * alpha;
+        put(&mut servo.table, reg::PRESENT_POSITION, servo.position.round() as i32 as u32);
+    }
+}
+
+/// Whether a Goal Position write must be refused: the watchdog fired and was not cleared.
+fn goal_locked(servo: &Servo, addr: usize, len: usize) -> bool {
+    let goal = usize::from(reg::GOAL_POSITION.0);
+    servo.table[usize::from(reg::BUS_WATCHDOG.0)] == p2::WATCHDOG_FIRED
+        && addr < goal + 4
+        && goal < addr + len
+}
+
+fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u8>>) {
+    advance(s);
+    let now = Instant::now();
+    for servo in s.servos.iter_mut().filter(|x| x.id == id || id == p2::BROADCAST_ID) {
+        servo.last_instruction = now;
     }
     s.log.push(LoggedPacket { at: now, id, instruction: ins, params: params.to_vec() });
     if ins == instruction::SYNC_READ {
@@ -228,6 +283,7 @@ fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u
     let count = s.sync_reads;
     let mut silent = [false; 256];
     let mut corrupt = [false; 256];
+    let mut slow = [Duration::ZERO; 256];
     for f in s.faults.clone() {
         match f {
             ServoFault::Silent { id, after_sync_reads } if count > after_sync_reads => {
@@ -241,6 +297,9 @@ fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u
                     x.table[usize::from(reg::HARDWARE_ERROR_STATUS.0)] = status;
                 }
             }
+            ServoFault::Slow { id, delay_ms, after_sync_reads } if count > after_sync_reads => {
+                slow[usize::from(id)] = Duration::from_millis(delay_ms)
+            }
             ServoFault::Overheat { id, temperature_c, after_sync_reads } if count > after_sync_reads => {
                 if let Some(x) = s.servos.iter_mut().find(|x| x.id == id) {
                     x.table[usize::from(reg::PRESENT_TEMPERATURE.0)] = temperature_c;
@@ -249,10 +308,12 @@ fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u
             _ => {}
         }
     }
+    let mut delay = Duration::ZERO;
     let mut reply = |servo: &Servo, error: u8, data: &[u8]| {
         if silent[usize::from(servo.id)] {
             return;
         }
+        delay = delay.max(slow[usize::from(servo.id)]);
         let alert =
             if servo.table[usize::from(reg::HARDWARE_ERROR_STATUS.0)] != 0 { p2::ALERT_BIT } else { 0 };
         let mut out = Vec::new();
@@ -290,7 +351,7 @@ fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u
             let data = &params[2..];
             if let Some(servo) = s.servos.iter_mut().find(|x| x.id == id) {
                 let torque_on = servo.table[usize::from(reg::TORQUE_ENABLE.0)] == 1;
-                let error = if a + data.len() > 256 {
+                let error = if a + data.len() > 256 || goal_locked(servo, a, data.len()) {
                     0x04
                 } else if torque_on && a < usize::from(reg::TORQUE_ENABLE.0) {
                     // EEPROM area is locked while torque is on: Data Access Error.
@@ -308,6 +369,7 @@ fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u
                 if let Some(servo) = s.servos.iter_mut().find(|x| x.id == item[0])
                     && a + n <= 256
                     && !silent[usize::from(item[0])]
+                    && !goal_locked(servo, a, n)
                 {
                     servo.table[a..a + n].copy_from_slice(&item[1..]);
                 }
@@ -330,6 +392,7 @@ fn handle(s: &mut State, id: u8, ins: u8, params: &[u8], replies: &mut Vec<Vec<u
             }
         }
     }
+    s.reply_delay = delay;
 }
 
 fn slice4(table: &[u8; 256], addr: u16) -> [u8; 4] {

@@ -4,8 +4,18 @@ use std::fmt;
 
 use serde::Serialize;
 
-use crate::hardware::Fault;
 use crate::hardware::timing::JitterStats;
+use crate::hardware::{Fault, LandAck};
+
+/// How one drone's land command went.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LandReport {
+    pub system_id: u8,
+    /// Land commands sent (1 when the first one was acknowledged).
+    pub attempts: u32,
+    /// The drone's COMMAND_ACK, or `None` when none came after the last attempt.
+    pub ack: Option<LandAck>,
+}
 
 /// How a run ended.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -43,6 +53,10 @@ pub struct RunSummary {
     pub max_servo_error_rad: f64,
     /// Largest |setpoint − measured| position distance, m.
     pub max_drone_error_m: f64,
+    /// The land command of each drone, in schedule order (empty without drones).
+    pub land: Vec<LandReport>,
+    /// The Bus Watchdog window the servos were armed with, ms (0: not armed, or no servos).
+    pub servo_watchdog_ms: u64,
     pub telemetry_rows: u64,
     /// A telemetry write that failed during the run (the run itself was not stopped for it).
     pub telemetry_error: Option<String>,
@@ -66,6 +80,8 @@ impl RunSummary {
             setpoint_jitter: JitterStats::default(),
             max_servo_error_rad: 0.0,
             max_drone_error_m: 0.0,
+            land: Vec::new(),
+            servo_watchdog_ms: 0,
             telemetry_rows: 0,
             telemetry_error: None,
         }
@@ -106,6 +122,25 @@ impl fmt::Display for RunSummary {
             "max tracking error: servos {:.4} rad, drones {:.3} m",
             self.max_servo_error_rad, self.max_drone_error_m
         )?;
+        for l in &self.land {
+            let tries = if l.attempts == 1 { "attempt" } else { "attempts" };
+            match &l.ack {
+                Some(LandAck::Accepted) => {
+                    writeln!(f, "land: drone {} acknowledged after {} {tries}", l.system_id, l.attempts)?
+                }
+                Some(LandAck::Refused { result }) => writeln!(
+                    f,
+                    "land: drone {} REFUSED ({result}) after {} {tries}",
+                    l.system_id, l.attempts
+                )?,
+                None => {
+                    writeln!(f, "land: drone {} NOT acknowledged after {} {tries}", l.system_id, l.attempts)?
+                }
+            }
+        }
+        if self.servo_watchdog_ms > 0 {
+            writeln!(f, "servo bus watchdog: {} ms", self.servo_watchdog_ms)?;
+        }
         write!(f, "telemetry rows: {}", self.telemetry_rows)?;
         if let Some(e) = &self.telemetry_error {
             write!(f, " (telemetry failed: {e})")?;
