@@ -4,6 +4,7 @@
 //! Each row has the same columns: servo rows carry goal/present in rad in `cmd_x`/`meas_x`
 //! (plus raw ticks, load, voltage, temperature); drone rows carry ENU positions in m.
 
+use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -35,33 +36,57 @@ pub struct Record {
 /// The telemetry sink (a no-op without a file).
 #[derive(Debug)]
 pub struct Telemetry {
-    out: Option<BufWriter<File>>,
-    format: TelemetryFormat,
+    out: Option<Sink>,
     path: String,
     rows: u64,
+    /// Scratch for one CSV field, reused so a row allocates nothing.
+    field: String,
 }
 
-const CSV_HEADER: &str = "t_s,kind,id,cmd_x,cmd_y,cmd_z,meas_x,meas_y,meas_z,goal_ticks,present_ticks,load_raw,voltage_v,temperature_c";
+#[derive(Debug)]
+enum Sink {
+    JsonLines(BufWriter<File>),
+    Csv(csv::Writer<File>),
+}
+
+const CSV_HEADER: [&str; 14] = [
+    "t_s",
+    "kind",
+    "id",
+    "cmd_x",
+    "cmd_y",
+    "cmd_z",
+    "meas_x",
+    "meas_y",
+    "meas_z",
+    "goal_ticks",
+    "present_ticks",
+    "load_raw",
+    "voltage_v",
+    "temperature_c",
+];
 
 impl Telemetry {
     /// Create `path` (or a no-op sink for `None`).
     pub fn create(path: Option<&Path>, format: TelemetryFormat) -> Result<Self, HardwareError> {
-        let Some(path) = path else {
-            return Ok(Self { out: None, format, path: String::new(), rows: 0 });
-        };
+        let Some(path) = path else { return Ok(Self::disabled()) };
         let shown = path.display().to_string();
-        let err =
-            |e: std::io::Error| HardwareError::Telemetry { path: shown.clone(), message: e.to_string() };
-        let mut out = BufWriter::new(File::create(path).map_err(err)?);
-        if format == TelemetryFormat::Csv {
-            writeln!(out, "{CSV_HEADER}").map_err(err)?;
-        }
-        Ok(Self { out: Some(out), format, path: shown, rows: 0 })
+        let err = |message: String| HardwareError::Telemetry { path: shown.clone(), message };
+        let file = File::create(path).map_err(|e| err(e.to_string()))?;
+        let out = match format {
+            TelemetryFormat::JsonLines => Sink::JsonLines(BufWriter::new(file)),
+            TelemetryFormat::Csv => {
+                let mut w = csv::Writer::from_writer(file);
+                w.write_record(CSV_HEADER).map_err(|e| err(e.to_string()))?;
+                Sink::Csv(w)
+            }
+        };
+        Ok(Self { out: Some(out), path: shown, rows: 0, field: String::with_capacity(32) })
     }
 
     /// A sink that writes nothing.
     pub fn disabled() -> Self {
-        Self { out: None, format: TelemetryFormat::JsonLines, path: String::new(), rows: 0 }
+        Self { out: None, path: String::new(), rows: 0, field: String::new() }
     }
 
     /// Rows written so far.
@@ -73,40 +98,55 @@ impl Telemetry {
     pub fn write(&mut self, r: &Record) -> std::io::Result<()> {
         let Some(out) = self.out.as_mut() else { return Ok(()) };
         self.rows += 1;
-        match self.format {
-            TelemetryFormat::JsonLines => {
+        match out {
+            Sink::JsonLines(out) => {
                 serde_json::to_writer(&mut *out, r)?;
                 out.write_all(b"\n")
             }
-            TelemetryFormat::Csv => {
-                write!(out, "{:.6},{},{},{},{},{}", r.t_s, r.kind, r.id, r.cmd[0], r.cmd[1], r.cmd[2])?;
-                match r.meas {
-                    Some(m) => write!(out, ",{},{},{}", m[0], m[1], m[2])?,
-                    None => write!(out, ",,,")?,
-                }
-                fn opt<T: std::fmt::Display>(out: &mut impl Write, v: Option<T>) -> std::io::Result<()> {
-                    match v {
-                        Some(v) => write!(out, ",{v}"),
-                        None => write!(out, ","),
+            Sink::Csv(w) => {
+                let field = &mut self.field;
+                let mut put = |v: Option<&dyn std::fmt::Display>| -> csv::Result<()> {
+                    field.clear();
+                    if let Some(v) = v {
+                        // Writing into a String cannot fail.
+                        let _ = write!(field, "{v}");
                     }
-                }
-                opt(out, r.goal_ticks)?;
-                opt(out, r.present_ticks)?;
-                opt(out, r.load_raw)?;
-                opt(out, r.voltage_v)?;
-                opt(out, r.temperature_c)?;
-                out.write_all(b"\n")
+                    w.write_field(field.as_bytes())
+                };
+                let t = format_args!("{:.6}", r.t_s);
+                let meas = r.meas.map(|m| m.map(Some)).unwrap_or([None; 3]);
+                let row = (|| -> csv::Result<()> {
+                    put(Some(&t))?;
+                    put(Some(&r.kind))?;
+                    put(Some(&r.id))?;
+                    for c in &r.cmd {
+                        put(Some(c))?;
+                    }
+                    for m in &meas {
+                        put(m.as_ref().map(|m| m as &dyn std::fmt::Display))?;
+                    }
+                    put(r.goal_ticks.as_ref().map(|v| v as &dyn std::fmt::Display))?;
+                    put(r.present_ticks.as_ref().map(|v| v as &dyn std::fmt::Display))?;
+                    put(r.load_raw.as_ref().map(|v| v as &dyn std::fmt::Display))?;
+                    put(r.voltage_v.as_ref().map(|v| v as &dyn std::fmt::Display))?;
+                    put(r.temperature_c.as_ref().map(|v| v as &dyn std::fmt::Display))?;
+                    Ok(())
+                })();
+                row.map_err(std::io::Error::other)?;
+                // An empty record ends the row the fields above began.
+                w.write_record(None::<&[u8]>).map_err(std::io::Error::other)
             }
         }
     }
 
     /// Flush the file.
     pub fn finish(&mut self) -> Result<(), HardwareError> {
-        if let Some(out) = self.out.as_mut() {
-            out.flush()
-                .map_err(|e| HardwareError::Telemetry { path: self.path.clone(), message: e.to_string() })?;
-        }
-        Ok(())
+        let r = match self.out.as_mut() {
+            Some(Sink::JsonLines(out)) => out.flush(),
+            Some(Sink::Csv(w)) => w.flush(),
+            None => Ok(()),
+        };
+        r.map_err(|e| HardwareError::Telemetry { path: self.path.clone(), message: e.to_string() })
     }
 }
 
@@ -151,9 +191,13 @@ mod tests {
             let text = std::fs::read_to_string(&path).unwrap();
             let lines: Vec<&str> = text.lines().collect();
             if format == TelemetryFormat::Csv {
-                assert_eq!(lines[0], CSV_HEADER);
+                assert_eq!(lines[0], CSV_HEADER.join(","));
                 assert_eq!(lines[1], "0.500000,servo,3,0.25,0,0,0.2,0,0,2211,2178,-12,12,35");
-                assert_eq!(lines[2].split(',').count(), CSV_HEADER.split(',').count());
+                assert_eq!(lines[2], "0.500000,drone,3,0.25,0,0,,,,,,,,");
+                // Read back with the csv reader: the header names the 14 columns of every row.
+                let mut rd = csv::Reader::from_path(&path).unwrap();
+                assert_eq!(rd.headers().unwrap().len(), 14);
+                assert!(rd.records().all(|r| r.unwrap().len() == 14));
             } else {
                 let v: serde_json::Value = serde_json::from_str(lines[0]).unwrap();
                 assert_eq!(v["present_ticks"], 2178);
