@@ -78,7 +78,8 @@ fn servo_run_on_emulated_bus_sends_the_schedule() {
     // One Sync Write per command tick, carrying the schedule's ticks (zero-order hold).
     let writes = goal_writes(&log);
     assert_eq!(writes.len() as u64, summary.servo_commands);
-    assert!(writes.len() >= 51, "{} writes", writes.len());
+    // Every one of the ≥ 51 ticks was sent, or skipped for being a period late (a loaded machine).
+    assert!(summary.servo_commands + summary.servo_ticks_missed >= 51, "{summary}");
     let last = writes.last().unwrap();
     for (k, t) in schedule.tracks.iter().enumerate() {
         assert_eq!(last[k], (t.id, *t.goal_ticks.last().unwrap()));

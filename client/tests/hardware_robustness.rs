@@ -148,16 +148,16 @@ fn watchdog_is_armed_at_start_and_disarmed_on_a_clean_end() {
     let (r, log) = run_servos(&schedule, &[], &options(), &AtomicBool::new(false));
     let summary = r.unwrap();
     assert_eq!(summary.outcome, RunOutcome::Completed, "{summary}");
-    assert_eq!(summary.servo_watchdog_ms, 100);
+    assert_eq!(summary.servo_watchdog_ms, 400);
     let torque_on = log
         .iter()
         .position(|p| p.sync_write_items().is_some_and(|(a, _)| a == reg::TORQUE_ENABLE.0))
         .unwrap();
     for (id, ..) in SERVOS {
-        // 100 ms = 5 units of 20 ms, written (and acknowledged) before torque on.
+        // 400 ms = 20 units of 20 ms, written (and acknowledged) before torque on.
         assert!(log[..torque_on].iter().any(|p| p.id == id
             && p.instruction == instruction::WRITE
-            && p.params == [reg::BUS_WATCHDOG.0 as u8, 0, 5]));
+            && p.params == [reg::BUS_WATCHDOG.0 as u8, 0, 20]));
     }
     // The last packet of a clean end clears every watchdog.
     let (addr, items) = log.last().unwrap().sync_write_items().unwrap();
@@ -167,8 +167,8 @@ fn watchdog_is_armed_at_start_and_disarmed_on_a_clean_end() {
 
 #[test]
 fn watchdog_shorter_than_a_healthy_gap_is_refused() {
-    // 20 ms period + 60 ms timeout: a 60 ms window would trip in a healthy run.
-    let opts = ExecuteOptions { servo_watchdog_ms: 60, ..options() };
+    // 20 ms period + 200 ms timeout: a 200 ms window could trip in a healthy run.
+    let opts = ExecuteOptions { servo_watchdog_ms: 200, ..options() };
     let err = swarmgear_client::hardware::preflight(Some(&servo_schedule(0.2)), None, &opts).unwrap_err();
     assert!(matches!(err, HardwareError::InvalidOption { field: "servo_watchdog_ms", .. }), "{err}");
     let opts = ExecuteOptions { servo_watchdog_ms: 3000, ..options() };
@@ -242,8 +242,8 @@ fn servos_stop_by_themselves_when_the_client_dies() {
     assert!(died.is_err(), "the client loop died");
     let writes_before = goal_writes(&emulator.log()).len();
     assert_eq!(writes_before, 12, "no safe stop was sent");
-    // Past the 100 ms window every servo has fired its watchdog and stopped where it was.
-    std::thread::sleep(Duration::from_millis(250));
+    // Past the 400 ms window every servo has fired its watchdog and stopped where it was.
+    std::thread::sleep(Duration::from_millis(700));
     let mut frozen = Vec::new();
     for (id, ..) in SERVOS {
         assert_eq!(

@@ -136,6 +136,7 @@ pub fn run<'a>(
     summary.servo_watchdog_ms = if servo.is_some() { options.watchdog_window_ms() } else { 0 };
     if let Some(s) = servo {
         summary.servo_commands = s.commands;
+        summary.servo_ticks_missed = s.ticks_missed;
         summary.servo_reads = s.reads;
         summary.servo_jitter = s.jitter.stats();
         summary.max_servo_error_rad = s.max_error_rad;
@@ -143,6 +144,7 @@ pub fn run<'a>(
     }
     if let Some(d) = drone {
         summary.setpoints_sent = d.setpoints;
+        summary.setpoint_ticks_missed = d.ticks_missed;
         summary.heartbeats_sent = d.heartbeats;
         summary.setpoint_jitter = d.jitter.stats();
         summary.max_drone_error_m = d.max_error_m;

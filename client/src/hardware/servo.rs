@@ -1,7 +1,8 @@
 //! The servo-bus abstraction and its Dynamixel Protocol 2.0 backend over a serial port.
 //!
-//! The backend owns its framing (see [`super::protocol2`]), reuses its buffers across calls and
-//! treats a missing reply, a bad CRC or a status error as a typed [`Fault`].
+//! The backend frames with the `dynamixel2` crate's `Bus` (buffers allocated once, so the loop
+//! allocates nothing), and treats a missing reply, a bad CRC or a status error as a typed
+//! [`Fault`]. The register map and units stay in [`super::protocol2`].
 //!
 //! ## References
 //! - ROBOTIS e-manual, "Protocol 2.0": Sync Read / Sync Write parameter layout.
@@ -11,7 +12,7 @@ use std::time::{Duration, Instant};
 use serial2::SerialPort;
 
 use super::Fault;
-use super::protocol2::{self as p2, FrameError, Scan, instruction, reg};
+use super::protocol2::{self as p2, instruction, reg};
 
 /// One servo's measured state, from one Sync Read of the state block.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -50,17 +51,24 @@ pub trait ServoBus: Send {
     fn disarm_watchdogs(&mut self, ids: &[u8]) -> Result<(), Fault>;
 }
 
-/// Dynamixel Protocol 2.0 over a serial port.
-#[derive(Debug)]
+/// Dynamixel Protocol 2.0 over a serial port, framed by the `dynamixel2` crate (header, byte
+/// stuffing, CRC, status scan) with buffers allocated once; the timeout policy, the id check
+/// and the mapping of every failure to a [`Fault`] are ours.
 pub struct DynamixelBus {
-    port: SerialPort,
+    bus: dynamixel2::Bus<Vec<u8>, Vec<u8>>,
     timeout: Duration,
-    tx: Vec<u8>,
-    params: Vec<u8>,
-    rx: Vec<u8>,
-    rx_len: usize,
-    body: Vec<u8>,
 }
+
+impl std::fmt::Debug for DynamixelBus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("DynamixelBus").field("bus", &self.bus).field("timeout", &self.timeout).finish()
+    }
+}
+
+/// Room for the longest instruction we send (a Sync Write to 253 servos, stuffed) and for a
+/// burst of Sync Read replies.
+const WRITE_BUFFER: usize = 2048;
+const READ_BUFFER: usize = 4096;
 
 impl DynamixelBus {
     /// Open `path` at `baud` (8N1, raw) with a per-reply `timeout`.
@@ -73,187 +81,179 @@ impl DynamixelBus {
     }
 
     /// Use an already-open port (a pseudo-terminal in tests).
-    pub fn from_port(mut port: SerialPort, timeout: Duration) -> Result<Self, Fault> {
-        port.set_read_timeout(Duration::from_millis(2))
-            .map_err(|e| Fault::Io { what: "set serial read timeout".into(), message: e.to_string() })?;
-        Ok(Self {
-            port,
-            timeout,
-            tx: Vec::with_capacity(512),
-            params: Vec::with_capacity(512),
-            rx: vec![0; 4096],
-            rx_len: 0,
-            body: Vec::with_capacity(256),
+    pub fn from_port(port: SerialPort, timeout: Duration) -> Result<Self, Fault> {
+        let bus = dynamixel2::Bus::with_buffers(port, vec![0; READ_BUFFER], vec![0; WRITE_BUFFER])
+            .map_err(|e| Fault::Io { what: "serial port configuration".into(), message: e.to_string() })?;
+        Ok(Self { bus, timeout })
+    }
+
+    fn send(
+        &mut self,
+        id: u8,
+        ins: u8,
+        parameters: usize,
+        encode: impl FnOnce(&mut [u8]),
+    ) -> Result<(), Fault> {
+        self.bus.write_instruction(id, ins, parameters, encode).map_err(|e| match e {
+            dynamixel2::WriteError::BufferTooSmall(b) => {
+                Fault::Malformed { id, reason: format!("instruction too long: {b}") }
+            }
+            other => Fault::Io { what: "serial write".into(), message: other.to_string() },
         })
     }
 
-    fn send(&mut self, id: u8, ins: u8) -> Result<(), Fault> {
-        p2::encode_instruction(&mut self.tx, id, ins, &self.params);
-        // Replies to an earlier, timed-out request must not be taken for this one's.
-        self.rx_len = 0;
-        let _ = self.port.discard_input_buffer();
-        self.port
-            .write_all(&self.tx)
-            .map_err(|e| Fault::Io { what: "serial write".into(), message: e.to_string() })
-    }
-
-    /// Wait for the status packet of `id`; its parameters are left in `self.body[1..]`.
-    fn receive(&mut self, id: u8, ins: u8) -> Result<(), Fault> {
+    /// Wait (at most the timeout) for the status packet of `id` and hand `parse` its alert bit
+    /// and parameters. Packets from other ids are skipped.
+    fn receive<T>(
+        &mut self,
+        id: u8,
+        ins: u8,
+        parse: impl FnOnce(bool, &[u8]) -> Result<T, Fault>,
+    ) -> Result<T, Fault> {
         let deadline = Instant::now() + self.timeout;
         loop {
-            match p2::decode(&self.rx[..self.rx_len], &mut self.body) {
-                Ok(Scan::Packet(d)) => {
-                    self.consume(d.consumed);
-                    if d.instruction != p2::STATUS || d.id != id {
-                        continue;
-                    }
-                    let error = self.body.first().copied().unwrap_or(0);
-                    if error & 0x7F != 0 {
-                        return Err(Fault::StatusError { id, instruction: ins, error });
-                    }
+            match self.bus.read_status_response_deadline(deadline) {
+                Ok(status) if status.packet_id() != id => {}
+                Ok(status) => {
                     // Reads carry on (the caller inspects the alert); anything else stops here.
-                    if error & p2::ALERT_BIT != 0 && ins != instruction::READ && ins != instruction::SYNC_READ
-                    {
+                    if status.alert() && ins != instruction::READ && ins != instruction::SYNC_READ {
                         return Err(Fault::HardwareAlert { id });
                     }
-                    return Ok(());
+                    return parse(status.alert(), status.parameters());
                 }
-                Ok(Scan::Incomplete { discard }) => self.consume(discard),
-                Err((FrameError::BadCrc { id: from, received, computed }, skip)) => {
-                    self.consume(skip);
-                    return Err(Fault::BadCrc { id: from, received, computed });
-                }
-                Err((e, skip)) => {
-                    self.consume(skip);
-                    return Err(Fault::Malformed { id, reason: e.to_string() });
-                }
-            }
-            let now = Instant::now();
-            if now >= deadline {
-                return Err(Fault::Timeout { id, instruction: ins });
-            }
-            if self.rx_len == self.rx.len() {
-                return Err(Fault::Malformed {
-                    id,
-                    reason: FrameError::TooLong { capacity: self.rx.len() }.to_string(),
-                });
-            }
-            match self.port.read(&mut self.rx[self.rx_len..]) {
-                Ok(n) => self.rx_len += n,
-                Err(e)
-                    if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock) => {}
-                Err(e) => return Err(Fault::Io { what: "serial read".into(), message: e.to_string() }),
+                Err(e) => return Err(read_fault(id, ins, e)),
             }
         }
-    }
-
-    fn consume(&mut self, n: usize) {
-        let n = n.min(self.rx_len);
-        self.rx.copy_within(n..self.rx_len, 0);
-        self.rx_len -= n;
     }
 
     fn read(&mut self, id: u8, (addr, len): (u16, u16)) -> Result<(), Fault> {
-        self.params.clear();
-        self.params.extend_from_slice(&addr.to_le_bytes());
-        self.params.extend_from_slice(&len.to_le_bytes());
-        self.send(id, instruction::READ)?;
-        self.receive(id, instruction::READ)?;
-        self.expect_len(id, usize::from(len))
+        self.send(id, instruction::READ, 4, |b| {
+            b[..2].copy_from_slice(&addr.to_le_bytes());
+            b[2..4].copy_from_slice(&len.to_le_bytes());
+        })
+    }
+
+    fn read_u8(&mut self, id: u8, register: (u16, u16)) -> Result<u8, Fault> {
+        self.read(id, register)?;
+        self.receive(id, instruction::READ, |_, p| {
+            expect_len(id, p, 1)?;
+            Ok(p[0])
+        })
     }
 
     fn write(&mut self, id: u8, (addr, _): (u16, u16), data: &[u8]) -> Result<(), Fault> {
-        self.params.clear();
-        self.params.extend_from_slice(&addr.to_le_bytes());
-        self.params.extend_from_slice(data);
-        self.send(id, instruction::WRITE)?;
-        self.receive(id, instruction::WRITE)
+        self.send(id, instruction::WRITE, 2 + data.len(), |b| {
+            b[..2].copy_from_slice(&addr.to_le_bytes());
+            b[2..].copy_from_slice(data);
+        })?;
+        self.receive(id, instruction::WRITE, |_, _| Ok(()))
     }
 
-    fn expect_len(&self, id: u8, len: usize) -> Result<(), Fault> {
-        // body = error byte + data.
-        if self.body.len() != len + 1 {
-            return Err(Fault::Malformed {
-                id,
-                reason: format!("{} data bytes, expected {len}", self.body.len().saturating_sub(1)),
-            });
-        }
-        Ok(())
-    }
-
-    fn sync_write(
+    /// One Sync Write of `len` bytes of `value(item)` per item (no reply).
+    fn sync_write<T: Copy>(
         &mut self,
         (addr, len): (u16, u16),
-        items: impl Iterator<Item = (u8, [u8; 4])>,
+        items: &[T],
+        value: impl Fn(T) -> (u8, [u8; 4]),
     ) -> Result<(), Fault> {
-        self.params.clear();
-        self.params.extend_from_slice(&addr.to_le_bytes());
-        self.params.extend_from_slice(&len.to_le_bytes());
-        for (id, bytes) in items {
-            self.params.push(id);
-            self.params.extend_from_slice(&bytes[..usize::from(len)]);
+        let n = usize::from(len);
+        self.send(p2::BROADCAST_ID, instruction::SYNC_WRITE, 4 + items.len() * (1 + n), |b| {
+            b[..2].copy_from_slice(&addr.to_le_bytes());
+            b[2..4].copy_from_slice(&len.to_le_bytes());
+            for (k, &item) in items.iter().enumerate() {
+                let (id, bytes) = value(item);
+                let at = 4 + k * (1 + n);
+                b[at] = id;
+                b[at + 1..at + 1 + n].copy_from_slice(&bytes[..n]);
+            }
+        })
+    }
+}
+
+fn expect_len(id: u8, parameters: &[u8], len: usize) -> Result<(), Fault> {
+    if parameters.len() != len {
+        return Err(Fault::Malformed {
+            id,
+            reason: format!("{} data bytes, expected {len}", parameters.len()),
+        });
+    }
+    Ok(())
+}
+
+/// A failed status read of `id` as a fault.
+fn read_fault(id: u8, ins: u8, e: dynamixel2::ReadError) -> Fault {
+    use dynamixel2::{InvalidMessage, ReadError};
+    match e {
+        ReadError::Io(e)
+            if matches!(e.kind(), std::io::ErrorKind::TimedOut | std::io::ErrorKind::WouldBlock) =>
+        {
+            Fault::Timeout { id, instruction: ins }
         }
-        self.send(p2::BROADCAST_ID, instruction::SYNC_WRITE)
+        ReadError::Io(e) => Fault::Io { what: "serial read".into(), message: e.to_string() },
+        ReadError::InvalidMessage(InvalidMessage::InvalidChecksum(c)) => {
+            Fault::BadCrc { id, received: c.message, computed: c.computed }
+        }
+        ReadError::MotorError(m) => Fault::StatusError { id, instruction: ins, error: m.raw },
+        other => Fault::Malformed { id, reason: other.to_string() },
     }
 }
 
 impl ServoBus for DynamixelBus {
     fn ping(&mut self, id: u8) -> Result<u16, Fault> {
-        self.params.clear();
-        self.send(id, instruction::PING)?;
-        self.receive(id, instruction::PING)?;
-        self.expect_len(id, 3)?;
-        Ok(u16::from_le_bytes([self.body[1], self.body[2]]))
+        self.send(id, instruction::PING, 0, |_| {})?;
+        self.receive(id, instruction::PING, |_, p| {
+            expect_len(id, p, 3)?;
+            Ok(u16::from_le_bytes([p[0], p[1]]))
+        })
     }
 
     fn configure(&mut self, id: u8, profile_velocity_raw: u32) -> Result<(), Fault> {
-        self.read(id, reg::OPERATING_MODE)?;
-        if self.body[1] != p2::POSITION_MODE {
+        if self.read_u8(id, reg::OPERATING_MODE)? != p2::POSITION_MODE {
             self.write(id, reg::OPERATING_MODE, &[p2::POSITION_MODE])?;
         }
         self.write(id, reg::PROFILE_VELOCITY, &profile_velocity_raw.to_le_bytes())
     }
 
     fn set_torque(&mut self, ids: &[u8], on: bool) -> Result<(), Fault> {
-        self.sync_write(reg::TORQUE_ENABLE, ids.iter().map(|&id| (id, [u8::from(on), 0, 0, 0])))
+        self.sync_write(reg::TORQUE_ENABLE, ids, |id| (id, [u8::from(on), 0, 0, 0]))
     }
 
     fn write_goals(&mut self, goals: &[(u8, i32)]) -> Result<(), Fault> {
-        self.sync_write(reg::GOAL_POSITION, goals.iter().map(|&(id, ticks)| (id, ticks.to_le_bytes())))
+        self.sync_write(reg::GOAL_POSITION, goals, |(id, ticks)| (id, ticks.to_le_bytes()))
     }
 
     fn read_states(&mut self, ids: &[u8], out: &mut [ServoState]) -> Result<(), Fault> {
         let (addr, len) = reg::STATE_BLOCK;
-        self.params.clear();
-        self.params.extend_from_slice(&addr.to_le_bytes());
-        self.params.extend_from_slice(&len.to_le_bytes());
-        self.params.extend_from_slice(ids);
-        self.send(p2::BROADCAST_ID, instruction::SYNC_READ)?;
+        self.send(p2::BROADCAST_ID, instruction::SYNC_READ, 4 + ids.len(), |b| {
+            b[..2].copy_from_slice(&addr.to_le_bytes());
+            b[2..4].copy_from_slice(&len.to_le_bytes());
+            b[4..].copy_from_slice(ids);
+        })?;
         for (k, &id) in ids.iter().enumerate() {
-            self.receive(id, instruction::SYNC_READ)?;
-            self.expect_len(id, usize::from(len))?;
-            let d = &self.body[1..];
-            let at = |r: (u16, u16)| usize::from(r.0 - addr);
-            let p = at(reg::PRESENT_POSITION);
-            let l = at(reg::PRESENT_LOAD);
-            let v = at(reg::PRESENT_INPUT_VOLTAGE);
-            if let Some(slot) = out.get_mut(k) {
-                *slot = ServoState {
+            let state = self.receive(id, instruction::SYNC_READ, |alert, d| {
+                expect_len(id, d, usize::from(len))?;
+                let at = |r: (u16, u16)| usize::from(r.0 - addr);
+                let p = at(reg::PRESENT_POSITION);
+                let l = at(reg::PRESENT_LOAD);
+                let v = at(reg::PRESENT_INPUT_VOLTAGE);
+                Ok(ServoState {
                     id,
                     present_ticks: i32::from_le_bytes([d[p], d[p + 1], d[p + 2], d[p + 3]]),
                     load_raw: i16::from_le_bytes([d[l], d[l + 1]]),
                     voltage_v: f64::from(u16::from_le_bytes([d[v], d[v + 1]])) * 0.1,
                     temperature_c: f64::from(d[at(reg::PRESENT_TEMPERATURE)]),
-                    alert: self.body[0] & p2::ALERT_BIT != 0,
-                };
+                    alert,
+                })
+            })?;
+            if let Some(slot) = out.get_mut(k) {
+                *slot = state;
             }
         }
         Ok(())
     }
 
     fn hardware_error_status(&mut self, id: u8) -> Result<u8, Fault> {
-        self.read(id, reg::HARDWARE_ERROR_STATUS)?;
-        Ok(self.body[1])
+        self.read_u8(id, reg::HARDWARE_ERROR_STATUS)
     }
 
     fn arm_watchdog(&mut self, id: u8, units: u8) -> Result<(), Fault> {
@@ -261,6 +261,6 @@ impl ServoBus for DynamixelBus {
     }
 
     fn disarm_watchdogs(&mut self, ids: &[u8]) -> Result<(), Fault> {
-        self.sync_write(reg::BUS_WATCHDOG, ids.iter().map(|&id| (id, [0, 0, 0, 0])))
+        self.sync_write(reg::BUS_WATCHDOG, ids, |id| (id, [0, 0, 0, 0]))
     }
 }

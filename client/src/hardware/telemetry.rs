@@ -46,7 +46,8 @@ pub struct Telemetry {
 #[derive(Debug)]
 enum Sink {
     JsonLines(BufWriter<File>),
-    Csv(csv::Writer<File>),
+    // Boxed: the csv writer carries its own buffer state (~360 bytes).
+    Csv(Box<csv::Writer<File>>),
 }
 
 const CSV_HEADER: [&str; 14] = [
@@ -78,7 +79,7 @@ impl Telemetry {
             TelemetryFormat::Csv => {
                 let mut w = csv::Writer::from_writer(file);
                 w.write_record(CSV_HEADER).map_err(|e| err(e.to_string()))?;
-                Sink::Csv(w)
+                Sink::Csv(Box::new(w))
             }
         };
         Ok(Self { out: Some(out), path: shown, rows: 0, field: String::with_capacity(32) })

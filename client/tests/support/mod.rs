@@ -70,9 +70,12 @@ pub fn drone_schedule(duration: f64) -> DroneSchedule {
     DroneSchedule { period_s: period, tracks, meta: ScheduleMeta::default() }
 }
 
+/// Test options: timeouts long enough for a loaded 2-core machine (a 60 ms reply timeout
+/// and a 100 ms watchdog tripped there when other builds ran), rates as the defaults.
 pub fn options() -> ExecuteOptions {
     ExecuteOptions {
-        servo_timeout_ms: 60,
+        servo_timeout_ms: 200,
+        servo_watchdog_ms: 400,
         servo_read_rate_hz: 25.0,
         link_timeout_s: 0.5,
         link_wait_s: 2.0,

@@ -142,11 +142,11 @@ impl MavlinkUdpLink {
                     velocity_enu: ned_to_enu([f64::from(p.vx), f64::from(p.vy), f64::from(p.vz)]),
                 });
             }
-            mav::MavMessage::COMMAND_ACK(a) if a.command == mav::MavCmd::MAV_CMD_NAV_LAND => {
-                // A later "accepted" wins over an earlier refusal, never the other way round.
-                if slot.land_ack != Some(LandAck::Accepted) {
-                    slot.land_ack = Some(LandAck::from_result(a.result));
-                }
+            // A later "accepted" wins over an earlier refusal, never the other way round.
+            mav::MavMessage::COMMAND_ACK(a)
+                if a.command == mav::MavCmd::MAV_CMD_NAV_LAND && slot.land_ack != Some(LandAck::Accepted) =>
+            {
+                slot.land_ack = Some(LandAck::from_result(a.result));
             }
             _ => {}
         }

@@ -26,6 +26,8 @@ pub(super) struct DroneLoop<'a> {
     commanded: Vec<[f64; 3]>,
     pub(super) jitter: JitterRecorder,
     pub(super) setpoints: u64,
+    /// Setpoint deadlines skipped because the loop was more than a period late.
+    pub(super) ticks_missed: u64,
     pub(super) heartbeats: u64,
     pub(super) max_error_m: f64,
     pub(super) land: Vec<LandReport>,
@@ -45,6 +47,7 @@ impl<'a> DroneLoop<'a> {
             options,
             jitter: JitterRecorder::with_capacity(1 << 14),
             setpoints: 0,
+            ticks_missed: 0,
             heartbeats: 0,
             max_error_m: 0.0,
             land: Vec::new(),
@@ -131,8 +134,9 @@ impl<'a> DroneLoop<'a> {
             if setpoint.deadline() > end_at + period {
                 return Ok(LoopEnd::Completed);
             }
-            if let Some((_, late)) = setpoint.poll(now) {
+            if let Some((k, late)) = setpoint.poll(now) {
                 self.jitter.record(late);
+                self.ticks_missed += setpoint.index() - k - 1;
                 self.send_setpoints(clock, clock.sched_time(now - late), now, telemetry)?;
             }
             if beat.poll(now).is_some() {

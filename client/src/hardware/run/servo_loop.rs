@@ -27,6 +27,8 @@ pub(super) struct ServoLoop<'a> {
     present: Vec<Option<i32>>,
     pub(super) jitter: JitterRecorder,
     pub(super) commands: u64,
+    /// Command deadlines skipped because the loop was more than a period late.
+    pub(super) ticks_missed: u64,
     pub(super) reads: u64,
     pub(super) max_error_rad: f64,
     pub(super) telemetry_error: Option<String>,
@@ -51,6 +53,7 @@ impl<'a> ServoLoop<'a> {
             ids,
             jitter: JitterRecorder::with_capacity(1 << 14),
             commands: 0,
+            ticks_missed: 0,
             reads: 0,
             max_error_rad: 0.0,
             telemetry_error: None,
@@ -139,8 +142,9 @@ impl<'a> ServoLoop<'a> {
                 return Ok(LoopEnd::Completed);
             }
             let now = Instant::now();
-            if let Some((_, late)) = cmd.poll(now) {
+            if let Some((k, late)) = cmd.poll(now) {
                 self.jitter.record(late);
+                self.ticks_missed += cmd.index() - k - 1;
                 self.send_goals(clock.sched_time(now - late))?;
             }
             if read.poll(now).is_some() {

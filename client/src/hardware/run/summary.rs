@@ -45,6 +45,11 @@ pub struct RunSummary {
     pub servo_reads: u64,
     pub setpoints_sent: u64,
     pub heartbeats_sent: u64,
+    /// Goal-write deadlines skipped (the loop was more than a command period late: no burst of
+    /// catch-up commands is sent).
+    pub servo_ticks_missed: u64,
+    /// Setpoint deadlines skipped, likewise.
+    pub setpoint_ticks_missed: u64,
     /// Lateness of the Goal Position Sync Writes against their absolute deadlines.
     pub servo_jitter: JitterStats,
     /// Lateness of the setpoints against their absolute deadlines.
@@ -76,6 +81,8 @@ impl RunSummary {
             servo_reads: 0,
             setpoints_sent: 0,
             heartbeats_sent: 0,
+            servo_ticks_missed: 0,
+            setpoint_ticks_missed: 0,
             servo_jitter: JitterStats::default(),
             setpoint_jitter: JitterStats::default(),
             max_servo_error_rad: 0.0,
@@ -105,11 +112,15 @@ impl fmt::Display for RunSummary {
             "duration {:.3} s; {} goal writes, {} state reads, {} setpoints, {} heartbeats",
             self.duration_s, self.servo_commands, self.servo_reads, self.setpoints_sent, self.heartbeats_sent
         )?;
-        for (name, j) in [("servo command", &self.servo_jitter), ("setpoint", &self.setpoint_jitter)] {
+        let loops = [
+            ("servo command", &self.servo_jitter, self.servo_ticks_missed),
+            ("setpoint", &self.setpoint_jitter, self.setpoint_ticks_missed),
+        ];
+        for (name, j, missed) in loops {
             if j.samples > 0 {
                 writeln!(
                     f,
-                    "{name} jitter over {} ticks: p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+                    "{name} jitter over {} ticks ({missed} missed): p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
                     j.samples,
                     j.p50_s * 1e3,
                     j.p99_s * 1e3,
