@@ -111,8 +111,14 @@ pub fn execute(
     let mut telemetry = telemetry::Telemetry::create(options.telemetry.as_deref(), options.telemetry_format)?;
     match &options.backend {
         Backend::Simulation => {
-            let mut bus = servos.map(SimServoBus::for_schedule);
-            let mut link = drones.map(SimDroneLink::for_schedule);
+            let mut bus = servos
+                .map(|s| SimServoBus::for_schedule(s, options.sim_servo_tracking))
+                .transpose()
+                .map_err(HardwareError::Startup)?;
+            let mut link = drones
+                .map(|d| SimDroneLink::for_schedule(d, &options.sim_drone, 1.0 / options.setpoint_rate_hz))
+                .transpose()
+                .map_err(HardwareError::Startup)?;
             run(
                 servos,
                 drones,

@@ -27,9 +27,13 @@ pub struct ExecuteArgs {
     /// Drone schedule (JSON).
     #[arg(long, value_name = "FILE")]
     pub drones: Option<PathBuf>,
-    /// Rehearse on the in-memory simulation backend instead of real devices.
+    /// Rehearse on the model crate's servo tracker and follower drone instead of real devices.
     #[arg(long)]
     pub simulate: bool,
+    /// With --simulate: the follower model from a drone model file (`calibrate drones --out`,
+    /// TOML or JSON) instead of the default pooled fit.
+    #[arg(long, value_name = "FILE", requires = "simulate")]
+    pub drone_model: Option<PathBuf>,
     /// Print what would be sent; open no port.
     #[arg(long)]
     pub dry_run: bool,
@@ -78,7 +82,13 @@ pub(super) fn run(args: &ExecuteArgs, rep: Reporter) -> Result<(), CliError> {
     };
     let servos: Option<ServoSchedule> = pick(&args.servos, "servos.json").map(|p| read(&p)).transpose()?;
     let drones: Option<DroneSchedule> = pick(&args.drones, "drones.json").map(|p| read(&p)).transpose()?;
+    let sim_drone = match &args.drone_model {
+        Some(path) => crate::calibrate::read_drone_model(path)
+            .map_err(|e| CliError::Usage(format!("drone model {}: {e:#}", path.display())))?,
+        None => swarmgear_model::drone::DroneParams::default(),
+    };
     let options = ExecuteOptions {
+        sim_drone,
         backend: if args.simulate {
             Backend::Simulation
         } else {

@@ -6,6 +6,8 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
+use swarmgear_model::drone::DroneParams;
+use swarmgear_model::servo::TrackingSettings;
 use swarmgear_optimizer::schedule::{DroneLimits, ServoLimits};
 
 use super::HardwareError;
@@ -25,7 +27,7 @@ pub enum Backend {
         /// Where MAVLink messages are sent (default `127.0.0.1:14580`, a PX4 SITL/router port).
         mavlink_remote: SocketAddr,
     },
-    /// In-memory servos (first-order lag) and drones (second-order response), for rehearsal.
+    /// The model crate's servo tracker and follower drone, for rehearsal (see [`super::sim`]).
     Simulation,
 }
 
@@ -90,6 +92,11 @@ pub struct ExecuteOptions {
     pub land_attempts: u32,
     /// Wait for a land acknowledgement before re-sending, s (default 0.25; 0.01..=5).
     pub land_retry_s: f64,
+    /// The follower model of a simulated rehearsal (default `DroneParams::default()`, the pooled
+    /// SwarmTouch fit; the CLI reads a calibrated drone model file into it).
+    pub sim_drone: DroneParams,
+    /// The servo tracking model of a simulated rehearsal (default `TrackingSettings::default()`).
+    pub sim_servo_tracking: TrackingSettings,
     /// Print what would be sent instead of opening any port (default false).
     pub dry_run: bool,
     /// Telemetry file, commanded vs measured (default none).
@@ -123,6 +130,8 @@ impl Default for ExecuteOptions {
             servo_watchdog_ms: 100,
             land_attempts: 5,
             land_retry_s: 0.25,
+            sim_drone: DroneParams::default(),
+            sim_servo_tracking: TrackingSettings::default(),
             dry_run: false,
             telemetry: None,
             telemetry_format: TelemetryFormat::JsonLines,
@@ -176,6 +185,12 @@ impl ExecuteOptions {
                 "servo_watchdog_ms",
                 format!("{} ms is above the register's 127 × 20 ms", self.servo_watchdog_ms),
             );
+        }
+        if let Err(e) = self.sim_drone.validate() {
+            return bad("sim_drone", e.to_string());
+        }
+        if let Err(e) = self.sim_servo_tracking.validate() {
+            return bad("sim_servo_tracking", e.to_string());
         }
         if !(1..=50).contains(&self.land_attempts) {
             return bad("land_attempts", format!("{} is outside 1..=50", self.land_attempts));

@@ -140,6 +140,7 @@ pub fn run<'a>(
         summary.servo_reads = s.reads;
         summary.servo_jitter = s.jitter.stats();
         summary.max_servo_error_rad = s.max_error_rad;
+        summary.rms_servo_error_rad = rms(s.sq_error);
         summary.telemetry_error = s.telemetry_error;
     }
     if let Some(d) = drone {
@@ -148,16 +149,25 @@ pub fn run<'a>(
         summary.heartbeats_sent = d.heartbeats;
         summary.setpoint_jitter = d.jitter.stats();
         summary.max_drone_error_m = d.max_error_m;
+        summary.rms_drone_error_m = rms(d.sq_error);
         summary.land = d.land;
         if summary.telemetry_error.is_none() {
             summary.telemetry_error = d.telemetry_error;
         }
+    }
+    // What the tuner's simulation predicted, beside what this run measured.
+    for meta in servos.map(|s| &s.meta).into_iter().chain(drones.map(|d| &d.meta)) {
+        summary.predicted_metrics.extend(meta.predicted_metrics.iter().map(|(k, v)| (k.clone(), *v)));
     }
     summary.telemetry_rows = telemetry.rows();
     if let Err(e) = telemetry.finish() {
         summary.telemetry_error.get_or_insert(e.to_string());
     }
     Ok(summary)
+}
+
+fn rms((sum, n): (f64, u64)) -> f64 {
+    if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
 }
 
 /// The run's time base.

@@ -1,100 +1,125 @@
-//! In-memory simulation backend for rehearsal: servos with a first-order position lag capped
-//! by their profile velocity, drones with a second-order (mass–spring–damper) response to
-//! position+velocity setpoints. Time advances with the wall clock between calls, or explicitly
-//! with `step`.
+//! The rehearsal backend (`execute --simulate`): the model crate's own hardware models behind
+//! the client's transports, so a rehearsal predicts what the tuner optimised. Servos are
+//! `swarmgear_model::servo::ServoTracker`s (the walker's tracking model: tick quantisation,
+//! deadband, profile-velocity rate limit, gear play, seeded tracking noise); drones are one
+//! `swarmgear_model::drone::DroneFleet` (SPEC §4's follower loop, with the calibrated
+//! parameters of a drone model file when given).
 //!
-//! ## References
-//! - First-order lag `ẋ = (u − x)/τ`, integrated exactly: `x += (u − x)(1 − e^{−Δt/τ})`.
-//! - Second-order tracking `ẍ = ω²(p* − x) + 2ζω(v* − ẋ)`, semi-implicit Euler sub-steps.
+//! Time is the commands' own: each Goal Position Sync Write advances the servos by one command
+//! period (holding the previous goal over it, as a servo does); each setpoint round advances the
+//! drones to the setpoint's tick, `time_boot_ms / period`, holding the previous setpoints over
+//! the periods in between (zero-order hold, as SPEC §4 models the radio link). A rehearsal thus
+//! does not depend on how the machine's scheduler treats the loop, and a skipped tick is held
+//! exactly as a real drone holds its last setpoint. Both record their inputs and states so a
+//! test can replay them on the model directly.
 
 use std::time::Instant;
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use swarmgear_model::Vec3;
+use swarmgear_model::drone::{DroneFleet, DroneParams};
+use swarmgear_model::servo::{ServoModel, ServoSpec, ServoTracker, TrackingSettings};
 use swarmgear_optimizer::schedule::{DroneSchedule, ServoSchedule};
 
-use super::drone::{enu_to_ned, ned_to_enu};
-use super::protocol2::{self as p2, PROFILE_VELOCITY_UNIT_RPM, TICKS_PER_REV};
+use super::drone::ned_to_enu;
+use super::protocol2 as p2;
 use super::{DroneLink, DroneMeasurement, Fault, LandAck, NedSetpoint, ServoBus, ServoState};
 
-/// Simulated servos.
+/// Simulated servos: one model-crate tracker per schedule track.
 #[derive(Debug, Clone)]
 pub struct SimServoBus {
-    /// Position lag time constant, s (default 0.05).
-    pub tau_s: f64,
     servos: Vec<SimServo>,
-    last: Instant,
+    dt: f64,
+    rng: ChaCha8Rng,
+    writes: u64,
+    /// Per Sync Write after the first: the goals held over the period just simulated, rad, and
+    /// the joint angles at its end, rad (track order).
+    trace: Vec<(Vec<f64>, Vec<f64>)>,
 }
 
-/// Simulated drones.
 #[derive(Debug, Clone)]
-pub struct SimDroneLink {
-    /// Natural frequency of the position loop, rad/s (default 4).
-    pub omega_rad_s: f64,
-    /// Damping ratio (default 0.8).
-    pub zeta: f64,
-    drones: Vec<SimDrone>,
-    last: Instant,
-}
-
-#[derive(Debug, Clone, Copy)]
 struct SimServo {
     id: u8,
     model_number: u16,
-    present: f64,
-    goal: f64,
+    tracker: ServoTracker,
+    goal_rad: f64,
     torque: bool,
-    profile_raw: u32,
 }
 
-#[derive(Debug, Clone, Copy)]
-struct SimDrone {
-    system_id: u8,
-    /// NED, m and m/s.
-    position: [f64; 3],
-    velocity: [f64; 3],
-    target: NedSetpoint,
-    /// Told to land (and so acknowledging it).
-    landing: bool,
+/// Simulated drones: one model-crate fleet, stepped at the setpoint period.
+#[derive(Debug, Clone)]
+pub struct SimDroneLink {
+    fleet: DroneFleet,
+    ids: Vec<u8>,
+    /// The setpoint each drone holds, ENU (the model's world frame).
+    setpoints: Vec<Vec3>,
+    landing: Vec<bool>,
+    /// Periods simulated so far.
+    steps: u64,
+    /// Per simulated period: the setpoints held over it and the positions at its end (ENU).
+    trace: Vec<DronePeriod>,
+}
+
+/// One simulated setpoint period of the fleet: the setpoints held over it and the positions at
+/// its end (ENU, m; one entry per drone).
+pub type DronePeriod = (Vec<[f64; 3]>, Vec<[f64; 3]>);
+
+/// The model of a schedule track's servo, by its model name.
+pub fn servo_model(name: &str) -> Option<ServoModel> {
+    [ServoModel::Mx106, ServoModel::Mx64, ServoModel::Mx28, ServoModel::Ax12]
+        .into_iter()
+        .find(|m| m.name() == name)
+}
+
+fn model_fault(what: &str, e: impl std::fmt::Display) -> Fault {
+    Fault::Io { what: format!("simulation {what}"), message: e.to_string() }
 }
 
 impl SimServoBus {
-    /// One simulated servo per track, of the track's model, standing at the first goal.
-    pub fn for_schedule(schedule: &ServoSchedule) -> Self {
-        let servos = schedule
-            .tracks
-            .iter()
-            .map(|t| {
-                let start = f64::from(t.goal_ticks.first().copied().unwrap_or(2048));
-                SimServo {
-                    id: t.id,
-                    model_number: p2::model_number(&t.model).unwrap_or(0),
-                    present: start,
-                    goal: start,
-                    torque: false,
-                    profile_raw: 0,
-                }
-            })
-            .collect();
-        Self { tau_s: 0.05, servos, last: Instant::now() }
-    }
-
-    /// Advance the servos by `dt` s.
-    pub fn step(&mut self, dt: f64) {
-        let alpha = 1.0 - (-dt / self.tau_s).exp();
-        for s in self.servos.iter_mut().filter(|s| s.torque) {
-            let mut delta = (s.goal - s.present) * alpha;
-            if s.profile_raw > 0 {
-                let cap = f64::from(s.profile_raw) * PROFILE_VELOCITY_UNIT_RPM / 60.0 * TICKS_PER_REV * dt;
-                delta = delta.clamp(-cap, cap);
-            }
-            s.present += delta;
+    /// One tracker per track, of the track's servo model and profile velocity, at rest at the
+    /// first goal; the tracking noise is seeded with the schedule's seed.
+    pub fn for_schedule(schedule: &ServoSchedule, settings: TrackingSettings) -> Result<Self, Fault> {
+        let mut servos = Vec::with_capacity(schedule.tracks.len());
+        for t in &schedule.tracks {
+            let model = servo_model(&t.model)
+                .ok_or_else(|| model_fault("servo", format!("unknown servo model {:?}", t.model)))?;
+            let spec = ServoSpec::of(model);
+            let start = p2::ticks_to_rad(t.goal_ticks[0]);
+            let tracker = ServoTracker::new(spec, settings, start, t.profile_velocity_rad_s)
+                .map_err(|e| model_fault(&format!("servo {}", t.id), e))?;
+            servos.push(SimServo {
+                id: t.id,
+                model_number: spec.model_number,
+                tracker,
+                goal_rad: start,
+                torque: false,
+            });
         }
+        Ok(Self {
+            servos,
+            dt: schedule.command_period_s,
+            rng: ChaCha8Rng::seed_from_u64(schedule.meta.seed),
+            writes: 0,
+            trace: Vec::new(),
+        })
     }
 
-    fn advance(&mut self) {
-        let now = Instant::now();
-        let dt = (now - self.last).as_secs_f64();
-        self.last = now;
-        self.step(dt);
+    /// What was simulated: per command period, the goals held and the angles at its end, rad.
+    pub fn trace(&self) -> &[(Vec<f64>, Vec<f64>)] {
+        &self.trace
+    }
+
+    /// One command period with every servo holding its current goal (torque off: no motion).
+    fn step(&mut self) -> Result<(), Fault> {
+        let goals: Vec<f64> = self.servos.iter().map(|s| s.goal_rad).collect();
+        for s in self.servos.iter_mut().filter(|s| s.torque) {
+            s.tracker
+                .step(s.goal_rad, self.dt, &mut self.rng)
+                .map_err(|e| model_fault(&format!("servo {}", s.id), e))?;
+        }
+        self.trace.push((goals, self.servos.iter().map(|s| s.tracker.position_rad()).collect()));
+        Ok(())
     }
 
     fn servo(&mut self, id: u8) -> Result<&mut SimServo, Fault> {
@@ -107,13 +132,12 @@ impl ServoBus for SimServoBus {
         Ok(self.servo(id)?.model_number)
     }
 
-    fn configure(&mut self, id: u8, profile_velocity_raw: u32) -> Result<(), Fault> {
-        self.servo(id)?.profile_raw = profile_velocity_raw;
-        Ok(())
+    // The tracker's rate limit is the track's profile velocity already.
+    fn configure(&mut self, id: u8, _profile_velocity_raw: u32) -> Result<(), Fault> {
+        self.servo(id).map(|_| ())
     }
 
     fn set_torque(&mut self, ids: &[u8], on: bool) -> Result<(), Fault> {
-        self.advance();
         for s in self.servos.iter_mut().filter(|s| ids.contains(&s.id)) {
             s.torque = on;
         }
@@ -121,24 +145,27 @@ impl ServoBus for SimServoBus {
     }
 
     fn write_goals(&mut self, goals: &[(u8, i32)]) -> Result<(), Fault> {
-        self.advance();
+        // The period since the previous write ends now; this write's goals hold over the next.
+        if self.writes > 0 {
+            self.step()?;
+        }
+        self.writes += 1;
         for &(id, ticks) in goals {
             // A Sync Write to an absent id is silently ignored on a real bus too.
             if let Some(s) = self.servos.iter_mut().find(|s| s.id == id) {
-                s.goal = f64::from(ticks);
+                s.goal_rad = p2::ticks_to_rad(ticks);
             }
         }
         Ok(())
     }
 
     fn read_states(&mut self, ids: &[u8], out: &mut [ServoState]) -> Result<(), Fault> {
-        self.advance();
         for (k, &id) in ids.iter().enumerate() {
-            let s = *self.servo(id)?;
+            let angle = self.servo(id)?.tracker.position_rad();
             if let Some(slot) = out.get_mut(k) {
                 *slot = ServoState {
                     id,
-                    present_ticks: s.present.round() as i32,
+                    present_ticks: p2::rad_to_ticks(angle),
                     load_raw: 0,
                     voltage_v: 12.0,
                     temperature_c: 35.0,
@@ -164,53 +191,48 @@ impl ServoBus for SimServoBus {
 }
 
 impl SimDroneLink {
-    /// One simulated drone per track, hovering at its first setpoint.
-    pub fn for_schedule(schedule: &DroneSchedule) -> Self {
-        let drones = schedule
-            .tracks
-            .iter()
-            .map(|t| {
-                let p = enu_to_ned(t.position.first().copied().unwrap_or_default());
-                SimDrone {
-                    system_id: t.system_id,
-                    position: p,
-                    velocity: [0.0; 3],
-                    target: NedSetpoint { position: p, velocity: [0.0; 3] },
-                    landing: false,
-                }
-            })
-            .collect();
-        Self { omega_rad_s: 4.0, zeta: 0.8, drones, last: Instant::now() }
+    /// One fleet of `params` drones at rest at their first setpoints, stepped every
+    /// `setpoint_period_s` (the client's setpoint period).
+    pub fn for_schedule(
+        schedule: &DroneSchedule,
+        params: &DroneParams,
+        setpoint_period_s: f64,
+    ) -> Result<Self, Fault> {
+        let initial: Vec<Vec3> = schedule.tracks.iter().map(|t| Vec3::from(t.position[0])).collect();
+        let fleet =
+            DroneFleet::new(params, setpoint_period_s, &initial).map_err(|e| model_fault("drones", e))?;
+        Ok(Self {
+            fleet,
+            ids: schedule.tracks.iter().map(|t| t.system_id).collect(),
+            landing: vec![false; initial.len()],
+            setpoints: initial,
+            steps: 0,
+            trace: Vec::new(),
+        })
     }
 
-    /// Advance the drones by `dt` s.
-    pub fn step(&mut self, dt: f64) {
-        let n = (dt / 0.002).ceil().max(1.0) as usize;
-        let h = dt / n as f64;
-        let (w2, c) = (self.omega_rad_s * self.omega_rad_s, 2.0 * self.zeta * self.omega_rad_s);
-        for d in &mut self.drones {
-            for _ in 0..n {
-                for i in 0..3 {
-                    let a = w2 * (d.target.position[i] - d.position[i])
-                        + c * (d.target.velocity[i] - d.velocity[i]);
-                    d.velocity[i] += a * h;
-                    d.position[i] += d.velocity[i] * h;
-                }
-            }
+    /// What was simulated: per setpoint period, the setpoints held and the positions at its
+    /// end (ENU, m).
+    pub fn trace(&self) -> &[DronePeriod] {
+        &self.trace
+    }
+
+    /// Simulate up to tick `k` (the periods before it hold the current setpoints).
+    fn advance_to(&mut self, k: u64) -> Result<(), Fault> {
+        while self.steps < k {
+            self.fleet.step(&self.setpoints).map_err(|e| model_fault("drones", e))?;
+            self.steps += 1;
+            let held = self.setpoints.iter().map(|p| [p.x, p.y, p.z]).collect();
+            let at = (0..self.ids.len()).map(|i| self.fleet.position(i).into()).collect();
+            self.trace.push((held, at));
         }
+        Ok(())
     }
 
-    fn advance(&mut self) {
-        let now = Instant::now();
-        let dt = (now - self.last).as_secs_f64();
-        self.last = now;
-        self.step(dt);
-    }
-
-    fn drone(&mut self, system_id: u8) -> Result<&mut SimDrone, Fault> {
-        self.drones
-            .iter_mut()
-            .find(|d| d.system_id == system_id)
+    fn index(&self, system_id: u8) -> Result<usize, Fault> {
+        self.ids
+            .iter()
+            .position(|&id| id == system_id)
             .ok_or(Fault::Mavlink { reason: format!("no simulated drone with system id {system_id}") })
     }
 }
@@ -223,94 +245,43 @@ impl DroneLink for SimDroneLink {
     fn send_setpoint(
         &mut self,
         system_id: u8,
-        _time_boot_ms: u32,
+        time_boot_ms: u32,
         setpoint: &NedSetpoint,
     ) -> Result<(), Fault> {
-        self.advance();
-        self.drone(system_id)?.target = *setpoint;
+        let i = self.index(system_id)?;
+        // The setpoint's tick on the fleet's period grid (stamps are the ticks' deadlines).
+        let k = (f64::from(time_boot_ms) * 1e-3 / self.fleet.dt()).round() as u64;
+        self.advance_to(k)?;
+        if !self.landing[i] {
+            self.setpoints[i] = Vec3::from(ned_to_enu(setpoint.position));
+        }
         Ok(())
     }
 
     fn send_land(&mut self, system_id: u8) -> Result<(), Fault> {
-        self.advance();
-        let d = self.drone(system_id)?;
-        d.target = NedSetpoint { position: [d.position[0], d.position[1], 0.0], velocity: [0.0; 3] };
-        d.landing = true;
+        let i = self.index(system_id)?;
+        let here = self.fleet.position(i);
+        self.setpoints[i] = Vec3::new(here.x, here.y, 0.0);
+        self.landing[i] = true;
         Ok(())
     }
 
     fn poll(&mut self) -> Result<(), Fault> {
-        self.advance();
         Ok(())
     }
 
     fn last_heartbeat(&self, system_id: u8) -> Option<Instant> {
-        self.drones.iter().any(|d| d.system_id == system_id).then(Instant::now)
-    }
-
-    fn land_ack(&self, system_id: u8) -> Option<LandAck> {
-        self.drones.iter().find(|d| d.system_id == system_id && d.landing).map(|_| LandAck::Accepted)
+        self.ids.contains(&system_id).then(Instant::now)
     }
 
     fn measurement(&self, system_id: u8) -> Option<DroneMeasurement> {
-        self.drones.iter().find(|d| d.system_id == system_id).map(|d| DroneMeasurement {
-            position_enu: ned_to_enu(d.position),
-            velocity_enu: ned_to_enu(d.velocity),
-        })
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use swarmgear_optimizer::schedule::{DroneTrack, ScheduleMeta, ServoTrack};
-
-    #[test]
-    fn servo_lag_is_first_order() {
-        let track = ServoTrack {
-            id: 1,
-            joint: "j".into(),
-            model: "MX-64".into(),
-            times: vec![0.0],
-            goal_rad: vec![0.0],
-            goal_ticks: vec![2048],
-            profile_velocity_rad_s: 5.0,
-            min_rad: -1.0,
-            max_rad: 1.0,
-            max_speed_rad_s: 6.0,
-            predicted_torque_nm: vec![0.0],
-            stall_torque_nm: 6.0,
-        };
-        let mut bus = SimServoBus::for_schedule(&ServoSchedule {
-            command_period_s: 0.02,
-            tracks: vec![track],
-            meta: ScheduleMeta::default(),
-        });
-        assert_eq!(bus.ping(1).unwrap(), 311);
-        bus.servos[0].torque = true;
-        bus.servos[0].goal = 2148.0;
-        bus.step(bus.tau_s);
-        // After one time constant, 1 − 1/e of a 100-tick step.
-        assert!((bus.servos[0].present - (2048.0 + 100.0 * (1.0 - (-1.0f64).exp()))).abs() < 1e-9);
+        let i = self.index(system_id).ok()?;
+        let (p, v) = (self.fleet.position(i), self.fleet.velocity(i));
+        Some(DroneMeasurement { position_enu: [p.x, p.y, p.z], velocity_enu: [v.x, v.y, v.z] })
     }
 
-    #[test]
-    fn drone_settles_on_setpoint() {
-        let track = DroneTrack {
-            follower: 1,
-            system_id: 2,
-            times: vec![0.0],
-            position: vec![[0.0, 0.0, 1.0]],
-            velocity: vec![[0.0; 3]],
-        };
-        let mut link = SimDroneLink::for_schedule(&DroneSchedule {
-            period_s: 0.05,
-            tracks: vec![track],
-            meta: ScheduleMeta::default(),
-        });
-        link.drones[0].target = NedSetpoint { position: enu_to_ned([1.0, 0.0, 1.0]), velocity: [0.0; 3] };
-        link.step(5.0);
-        let m = link.measurement(2).unwrap();
-        assert!((m.position_enu[0] - 1.0).abs() < 1e-3 && (m.position_enu[2] - 1.0).abs() < 1e-6, "{m:?}");
+    fn land_ack(&self, system_id: u8) -> Option<LandAck> {
+        let i = self.index(system_id).ok()?;
+        self.landing[i].then_some(LandAck::Accepted)
     }
 }

@@ -30,6 +30,8 @@ pub(super) struct DroneLoop<'a> {
     pub(super) ticks_missed: u64,
     pub(super) heartbeats: u64,
     pub(super) max_error_m: f64,
+    /// Σ |setpoint − measured|², m², and the number of terms, for the RMS deviation.
+    pub(super) sq_error: (f64, u64),
     pub(super) land: Vec<LandReport>,
     pub(super) telemetry_error: Option<String>,
 }
@@ -50,6 +52,7 @@ impl<'a> DroneLoop<'a> {
             ticks_missed: 0,
             heartbeats: 0,
             max_error_m: 0.0,
+            sq_error: (0.0, 0),
             land: Vec::new(),
             telemetry_error: None,
         }
@@ -137,7 +140,8 @@ impl<'a> DroneLoop<'a> {
             if let Some((k, late)) = setpoint.poll(now) {
                 self.jitter.record(late);
                 self.ticks_missed += setpoint.index() - k - 1;
-                self.send_setpoints(clock, clock.sched_time(now - late), now, telemetry)?;
+                // Stamped with the tick's deadline: the setpoint's own time on the period grid.
+                self.send_setpoints(clock, clock.sched_time(now - late), now - late, telemetry)?;
             }
             if beat.poll(now).is_some() {
                 self.link.send_heartbeat()?;
@@ -154,10 +158,10 @@ impl<'a> DroneLoop<'a> {
         &mut self,
         clock: &Clock,
         t: f64,
-        now: Instant,
+        deadline: Instant,
         telemetry: &Mutex<&mut Telemetry>,
     ) -> Result<(), Fault> {
-        let stamp = clock.stamp_ms(now);
+        let stamp = clock.stamp_ms(deadline);
         for (i, track) in self.schedule.tracks.iter().enumerate() {
             let (p, v) = drone_setpoint_at(track, t);
             let sp = NedSetpoint { position: enu_to_ned(p), velocity: enu_to_ned(v) };
@@ -168,6 +172,8 @@ impl<'a> DroneLoop<'a> {
             if let Some(m) = meas {
                 let d = ((m[0] - p[0]).powi(2) + (m[1] - p[1]).powi(2) + (m[2] - p[2]).powi(2)).sqrt();
                 self.max_error_m = self.max_error_m.max(d);
+                self.sq_error.0 += d * d;
+                self.sq_error.1 += 1;
             }
             let row = Record {
                 t_s: t,

@@ -31,6 +31,8 @@ pub(super) struct ServoLoop<'a> {
     pub(super) ticks_missed: u64,
     pub(super) reads: u64,
     pub(super) max_error_rad: f64,
+    /// Σ (goal − present)², rad², and the number of terms, for the RMS deviation.
+    pub(super) sq_error: (f64, u64),
     pub(super) telemetry_error: Option<String>,
 }
 
@@ -56,6 +58,7 @@ impl<'a> ServoLoop<'a> {
             ticks_missed: 0,
             reads: 0,
             max_error_rad: 0.0,
+            sq_error: (0.0, 0),
             telemetry_error: None,
         }
     }
@@ -195,6 +198,8 @@ impl<'a> ServoLoop<'a> {
             let goal = self.goals[k].1;
             let (goal_rad, present_rad) = (p2::ticks_to_rad(goal), p2::ticks_to_rad(s.present_ticks));
             self.max_error_rad = self.max_error_rad.max((goal_rad - present_rad).abs());
+            self.sq_error.0 += (goal_rad - present_rad).powi(2);
+            self.sq_error.1 += 1;
             let row = Record {
                 t_s: t,
                 kind: "servo",

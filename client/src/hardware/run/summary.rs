@@ -1,5 +1,6 @@
 //! The report of one run: how it ended, what was sent, timing jitter and tracking errors.
 
+use std::collections::BTreeMap;
 use std::fmt;
 
 use serde::Serialize;
@@ -58,6 +59,13 @@ pub struct RunSummary {
     pub max_servo_error_rad: f64,
     /// Largest |setpoint − measured| position distance, m.
     pub max_drone_error_m: f64,
+    /// RMS of |goal − present| over every servo reading, rad.
+    pub rms_servo_error_rad: f64,
+    /// RMS of |setpoint − measured| over every setpoint with a measurement, m.
+    pub rms_drone_error_m: f64,
+    /// The schedules' `meta.predicted_metrics` (what the tuner's simulation predicted), to read
+    /// beside the measured deviations.
+    pub predicted_metrics: BTreeMap<String, f64>,
     /// The land command of each drone, in schedule order (empty without drones).
     pub land: Vec<LandReport>,
     /// The Bus Watchdog window the servos were armed with, ms (0: not armed, or no servos).
@@ -87,6 +95,9 @@ impl RunSummary {
             setpoint_jitter: JitterStats::default(),
             max_servo_error_rad: 0.0,
             max_drone_error_m: 0.0,
+            rms_servo_error_rad: 0.0,
+            rms_drone_error_m: 0.0,
+            predicted_metrics: BTreeMap::new(),
             land: Vec::new(),
             servo_watchdog_ms: 0,
             telemetry_rows: 0,
@@ -130,9 +141,17 @@ impl fmt::Display for RunSummary {
         }
         writeln!(
             f,
-            "max tracking error: servos {:.4} rad, drones {:.3} m",
-            self.max_servo_error_rad, self.max_drone_error_m
+            "deviation from the schedule: servos RMS {:.4} rad (max {:.4}), drones RMS {:.3} m (max {:.3})",
+            self.rms_servo_error_rad,
+            self.max_servo_error_rad,
+            self.rms_drone_error_m,
+            self.max_drone_error_m
         )?;
+        if !self.predicted_metrics.is_empty() {
+            let listed: Vec<String> =
+                self.predicted_metrics.iter().map(|(k, v)| format!("{k} {v:.4}")).collect();
+            writeln!(f, "schedule predicted: {}", listed.join(", "))?;
+        }
         for l in &self.land {
             let tries = if l.attempts == 1 { "attempt" } else { "attempts" };
             match &l.ack {
