@@ -291,6 +291,9 @@ fn dry_run_prints_packets_without_opening_ports() {
     // ENU (0, 1, 1.5) → NED (1, 0, −1.5).
     assert!(text.contains("drone 2 SET_POSITION_TARGET_LOCAL_NED x=1.000 y=0.000 z=-1.500"), "{text}");
     assert!(text.contains("MAV_CMD_NAV_LAND"));
+    // The Bus Watchdog write of id 1: Write (0x03) of 20 units to address 98.
+    assert!(text.contains("servo id 1 bus watchdog 400 ms (20 × 20 ms"), "{text}");
+    assert!(text.contains("FF FF FD 00 01 06 00 03 62 00 14"), "{text}");
 }
 
 #[test]

@@ -45,6 +45,22 @@ pub fn print(
                 p2::POSITION_MODE,
                 hex(&pkt)
             )?;
+            let units = options.watchdog_units();
+            if units > 0 {
+                p2::encode_instruction(
+                    &mut pkt,
+                    t.id,
+                    instruction::WRITE,
+                    &[reg::BUS_WATCHDOG.0 as u8, 0, units],
+                );
+                writeln!(
+                    out,
+                    "servo id {} bus watchdog {} ms ({units} × 20 ms; 0 again on a clean end): {}",
+                    t.id,
+                    options.watchdog_window_ms(),
+                    hex(&pkt)
+                )?;
+            }
         }
         writeln!(
             out,
@@ -96,7 +112,12 @@ pub fn print(
             }
         }
         for track in &d.tracks {
-            writeln!(out, "end drone {}: hold setpoint, COMMAND_LONG MAV_CMD_NAV_LAND", track.system_id)?;
+            writeln!(
+                out,
+                "end drone {}: hold setpoint, COMMAND_LONG MAV_CMD_NAV_LAND (re-sent every {} s until \
+                 COMMAND_ACK, at most {} times)",
+                track.system_id, options.land_retry_s, options.land_attempts
+            )?;
         }
     }
     Ok(())
