@@ -271,3 +271,40 @@ fn servos_stop_by_themselves_when_the_client_dies() {
     assert_eq!(emulator.register(1, reg::BUS_WATCHDOG), Some(0));
     assert_eq!(emulator.register(1, reg::GOAL_POSITION), Some(1000), "accepted once cleared");
 }
+
+#[test]
+fn a_dying_servo_loop_still_lands_the_drones() {
+    let (servos, drones) = (servo_schedule(2.0), drone_schedule(2.0));
+    let (client_end, emulator_end) = SerialPort::pair().unwrap();
+    let emulated: Vec<EmulatedServo> = servos
+        .tracks
+        .iter()
+        .zip(SERVOS)
+        .map(|(t, s)| EmulatedServo { id: t.id, model_number: s.2, position_ticks: t.goal_ticks[0] })
+        .collect();
+    let _servo_emulator = ServoEmulator::spawn(emulator_end, &emulated, &[]).unwrap();
+    let opts = options();
+    let inner = DynamixelBus::from_port(client_end, opts.servo_timeout()).unwrap();
+    let mut bus = DyingBus { inner, writes_left: 20 };
+    let ap = AutopilotEmulator::spawn_with(&initial_ned(&drones), AutopilotConfig::default()).unwrap();
+    let mut link = MavlinkUdpLink::bind("127.0.0.1:0".parse().unwrap(), ap.addr(), &drones, &opts).unwrap();
+    let died = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        run(
+            Some(&servos),
+            Some(&drones),
+            Some(&mut bus as &mut dyn ServoBus),
+            Some(&mut link as &mut dyn DroneLink),
+            &opts,
+            &AtomicBool::new(false),
+            &mut Telemetry::disabled(),
+        )
+    }));
+    assert!(died.is_err(), "the servo loop died");
+    std::thread::sleep(Duration::from_millis(150));
+    // The drone loop saw the stop and ended with hold + land for each drone, long before the
+    // 3 s the schedule would have streamed (20 goal writes are 0.4 s).
+    let frames = frames(&ap);
+    assert_hold_and_land_tail(&frames, &[2, 3]);
+    let streamed = setpoints(&frames).len();
+    assert!(streamed < 2 * 60, "{streamed} setpoints after the servo loop died");
+}

@@ -112,8 +112,18 @@ pub fn run<'a>(
     let cell = Mutex::new(&mut *telemetry);
     let (servo_errors, drone_errors) = std::thread::scope(|scope| {
         let (shared, cell, clock) = (&shared, &cell, &clock);
-        let s = servo.as_mut().map(|l| scope.spawn(move || l.run(clock, end_at, shared, cell)));
-        let d = drone.as_mut().map(|l| scope.spawn(move || l.run(clock, end_at, shared, cell)));
+        let s = servo.as_mut().map(|l| {
+            scope.spawn(move || {
+                let _guard = StopOnPanic(shared);
+                l.run(clock, end_at, shared, cell)
+            })
+        });
+        let d = drone.as_mut().map(|l| {
+            scope.spawn(move || {
+                let _guard = StopOnPanic(shared);
+                l.run(clock, end_at, shared, cell)
+            })
+        });
         // A panicking loop is a dying client: let it die (the watchdog is what covers it).
         let join = |h: std::thread::ScopedJoinHandle<'_, Vec<Fault>>| {
             h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic))
@@ -198,6 +208,18 @@ enum LoopEnd {
     Completed,
     /// The other loop reported a fault: stop now.
     Stopped,
+}
+
+/// Raises the stop flag if its loop unwinds: a bug in one loop stops the other (which then
+/// sends its own safe stop) instead of leaving it running unattended.
+struct StopOnPanic<'a, 'b>(&'a Shared<'b>);
+
+impl Drop for StopOnPanic<'_, '_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.stop.store(true, Ordering::SeqCst);
+        }
+    }
 }
 
 /// What the two loops share: the operator's abort, the stop flag, the first fault.
