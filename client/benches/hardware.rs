@@ -1,13 +1,13 @@
 //! Hardware-client hot paths: Protocol 2.0 framing of one 12-servo command tick, decoding one
-//! state reply, a 12-servo Sync Read round trip through a pseudo-terminal to the emulator, and
-//! MAVLink setpoint encoding.
+//! state reply, a 12-servo Sync Read round trip (the client's dynamixel2 bus) through a
+//! pseudo-terminal to the emulator, and MAVLink setpoint encoding and datagram decoding.
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use serial2::SerialPort;
-use swarmgear_client::hardware::drone::{encode_frame, setpoint_message};
+use swarmgear_client::hardware::drone::{decode_datagram, encode_frame, setpoint_message};
 use swarmgear_client::hardware::emulator::{EmulatedServo, ServoEmulator};
 use swarmgear_client::hardware::protocol2::{self as p2, Scan, instruction};
 use swarmgear_client::hardware::{DynamixelBus, NedSetpoint, ServoBus, ServoState};
@@ -35,6 +35,11 @@ fn framing(c: &mut Criterion) {
     let header = mavlink::MavHeader { system_id: 255, component_id: 190, sequence: 0 };
     c.bench_function("encode SET_POSITION_TARGET_LOCAL_NED frame", |b| {
         b.iter(|| encode_frame(&mut buf, header, &setpoint_message(2, 1000, black_box(&sp))))
+    });
+    let n = encode_frame(&mut buf, header, &setpoint_message(2, 1000, &sp)).unwrap_or(0);
+    let frame = buf[..n].to_vec();
+    c.bench_function("decode SET_POSITION_TARGET_LOCAL_NED datagram (mavlink reader)", |b| {
+        b.iter(|| decode_datagram(black_box(&frame)).is_ok())
     });
 }
 
