@@ -139,14 +139,22 @@ impl fmt::Display for RunSummary {
                 )?;
             }
         }
-        writeln!(
-            f,
-            "deviation from the schedule: servos RMS {:.4} rad (max {:.4}), drones RMS {:.3} m (max {:.3})",
-            self.rms_servo_error_rad,
-            self.max_servo_error_rad,
-            self.rms_drone_error_m,
-            self.max_drone_error_m
-        )?;
+        let mut parts = Vec::new();
+        if self.servo_reads > 0 {
+            parts.push(format!(
+                "servos RMS {:.4} rad (max {:.4})",
+                self.rms_servo_error_rad, self.max_servo_error_rad
+            ));
+        }
+        if self.setpoints_sent > 0 {
+            parts.push(format!(
+                "drones RMS {:.3} m (max {:.3})",
+                self.rms_drone_error_m, self.max_drone_error_m
+            ));
+        }
+        if !parts.is_empty() {
+            writeln!(f, "deviation from the schedule: {}", parts.join(", "))?;
+        }
         if !self.predicted_metrics.is_empty() {
             let listed: Vec<String> =
                 self.predicted_metrics.iter().map(|(k, v)| format!("{k} {v:.4}")).collect();
