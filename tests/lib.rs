@@ -249,3 +249,15 @@ pub fn swarmgear_binary() -> io::Result<PathBuf> {
         .clone()
         .map_err(io::Error::other)
 }
+
+/// A `TuningService` client on a fresh connection to `server`.
+pub async fn client(
+    server: &ServerProcess,
+) -> v1::tuning_service_client::TuningServiceClient<tonic::transport::Channel> {
+    let channel = tonic::transport::Channel::from_shared(server.endpoint())
+        .expect("valid URL")
+        .connect()
+        .await
+        .expect("server reachable");
+    v1::tuning_service_client::TuningServiceClient::new(channel)
+}

@@ -268,7 +268,9 @@ async fn one_job_more_than_the_limit_is_resource_exhausted() {
     let mut running = client.tune_formation_stream(long).await.expect("admitted").into_inner();
     // The first event proves the job holds its slot.
     running.message().await.expect("stream ok").expect("an event");
-    let status = client.tune_formation(paper_square_tuning(12, 1)).await.expect_err("over the limit");
+    // A tuning predicted large (a few seconds of CPU) needs a job slot; a 12-evaluation one would
+    // run in the small-call lane beside it.
+    let status = client.tune_formation(paper_square_tuning(20_000, 1)).await.expect_err("over the limit");
     assert_eq!(status.code(), Code::ResourceExhausted, "{status:?}");
     // Not a tuning job: Simulate is still served.
     client.simulate(paper_square_simulate(1)).await.expect("simulate is not a job");

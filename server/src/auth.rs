@@ -6,6 +6,7 @@
 use std::fmt;
 use std::sync::Arc;
 
+use subtle::ConstantTimeEq;
 use tonic::service::Interceptor;
 use tonic::{Request, Status};
 
@@ -66,23 +67,14 @@ impl Interceptor for BearerAuth {
             .as_bytes()
             .strip_prefix(b"Bearer ")
             .ok_or_else(|| Status::unauthenticated("authorization metadata is not a Bearer token"))?;
-        if constant_time_eq(presented, expected) {
+        // subtle's comparison takes the same time wherever a guess differs (only the length, which
+        // is no secret worth a timing channel, ends it early).
+        if bool::from(presented.ct_eq(expected)) {
             Ok(request)
         } else {
             Err(Status::unauthenticated("wrong bearer token"))
         }
     }
-}
-
-/// Compares without an early exit so the time taken does not reveal how much of a guess matched.
-fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
-    let mut diff = a.len() ^ b.len();
-    for i in 0..a.len().max(b.len()) {
-        let x = a.get(i).copied().unwrap_or(0);
-        let y = b.get(i).copied().unwrap_or(0);
-        diff |= usize::from(x ^ y);
-    }
-    diff == 0
 }
 
 #[cfg(test)]
@@ -132,9 +124,11 @@ mod tests {
     }
 
     #[test]
-    fn constant_time_eq_matches_plain_equality() {
-        for (a, b) in [("", ""), ("a", ""), ("abc", "abc"), ("abc", "abd"), ("abc", "abcd")] {
-            assert_eq!(constant_time_eq(a.as_bytes(), b.as_bytes()), a == b, "{a:?} vs {b:?}");
+    fn a_token_that_differs_anywhere_or_in_length_is_refused() {
+        let mut auth = BearerAuth::new(Some("abc")).expect("valid token");
+        assert_eq!(call(&mut auth, Some("Bearer abc")), Ok(()));
+        for wrong in ["Bearer abd", "Bearer xbc", "Bearer ab", "Bearer abcd", "Bearer "] {
+            assert_eq!(call(&mut auth, Some(wrong)), Err(Code::Unauthenticated), "{wrong}");
         }
     }
 }

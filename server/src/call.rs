@@ -29,6 +29,7 @@ pub struct Deadline(pub Instant);
 #[derive(Debug, Clone, Default)]
 pub struct CallLayer {
     next_id: Arc<AtomicU64>,
+    default_deadline: Option<Duration>,
 }
 
 /// The service [`CallLayer`] wraps around the router.
@@ -36,6 +37,7 @@ pub struct CallLayer {
 pub struct CallService<S> {
     inner: S,
     next_id: Arc<AtomicU64>,
+    default_deadline: Option<Duration>,
 }
 
 /// The header carrying the request id both ways.
@@ -54,13 +56,21 @@ impl CallLayer {
     pub fn new() -> Self {
         Self::default()
     }
+
+    /// The same layer, giving every call that sends no `grpc-timeout` this deadline, so no call
+    /// can hold a job slot for ever.
+    #[must_use]
+    pub fn with_default_deadline(mut self, deadline: Duration) -> Self {
+        self.default_deadline = Some(deadline);
+        self
+    }
 }
 
 impl<S> Layer<S> for CallLayer {
     type Service = CallService<S>;
 
     fn layer(&self, inner: S) -> Self::Service {
-        CallService { inner, next_id: Arc::clone(&self.next_id) }
+        CallService { inner, next_id: Arc::clone(&self.next_id), default_deadline: self.default_deadline }
     }
 }
 
@@ -80,7 +90,7 @@ where
 
     fn call(&mut self, mut req: http::Request<B>) -> Self::Future {
         let id = request_id(req.headers(), &self.next_id);
-        let timeout = parse_grpc_timeout(req.headers());
+        let timeout = parse_grpc_timeout(req.headers()).or(self.default_deadline);
         let deadline = timeout.map(|t| Instant::now() + t.saturating_sub(DEADLINE_LEAD));
         req.extensions_mut().insert(id.clone());
         if let Some(d) = deadline {
@@ -121,11 +131,14 @@ where
                     response.headers_mut().insert(REQUEST_ID_HEADER, value);
                 }
                 let code = response.headers().get("grpc-status").and_then(|v| v.to_str().ok()).unwrap_or("0");
-                tracing::info!(
-                    grpc_status = code,
-                    elapsed_ms = started.elapsed().as_secs_f64() * 1e3,
-                    "call answered"
-                );
+                let elapsed_ms = started.elapsed().as_secs_f64() * 1e3;
+                // One line per refused or failed call; successful ones only at debug level (at
+                // 10 000 calls/s a line each would cost more than the calls).
+                match code {
+                    "0" => tracing::debug!(grpc_status = code, elapsed_ms, "call answered"),
+                    "2" | "13" => tracing::warn!(grpc_status = code, elapsed_ms, "call answered"),
+                    _ => tracing::info!(grpc_status = code, elapsed_ms, "call answered"),
+                }
                 Ok(response)
             }
             .instrument(span),

@@ -32,13 +32,18 @@ use crate::limits::Limits;
 use crate::status::capped_quota_failure;
 
 /// What a call is predicted to cost.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Estimate {
     /// Leader samples one simulation runs on, after resampling to the control period (the largest
-    /// over the call's simulations).
+    /// over the call's simulations), or the longest series a call sends.
     pub leader_samples: f64,
+    /// Path of the field the sample count comes from, when narrower than the call's subject
+    /// (e.g. `logs[3].positions`); the `QuotaFailure` names it.
+    pub samples_field: Option<String>,
     /// Followers of the largest swarm the call simulates or places.
     pub followers: f64,
+    /// Path of the field the follower count comes from (e.g. `safety_filter.positions`).
+    pub followers_field: Option<String>,
     /// Simulator runs (evaluations × trials, schedules and references included).
     pub runs: f64,
     /// Evaluations the call's searches may make (what `max_evaluations` limits).
@@ -55,9 +60,21 @@ impl Estimate {
     /// The estimate of running `self` and then `other` (peak memory is the larger one).
     #[must_use]
     pub fn then(self, other: Self) -> Self {
+        let (leader_samples, samples_field) = if other.leader_samples > self.leader_samples {
+            (other.leader_samples, other.samples_field)
+        } else {
+            (self.leader_samples, self.samples_field)
+        };
+        let (followers, followers_field) = if other.followers > self.followers {
+            (other.followers, other.followers_field)
+        } else {
+            (self.followers, self.followers_field)
+        };
         Self {
-            leader_samples: self.leader_samples.max(other.leader_samples),
-            followers: self.followers.max(other.followers),
+            leader_samples,
+            samples_field,
+            followers,
+            followers_field,
             runs: self.runs + other.runs,
             evaluations: self.evaluations + other.evaluations,
             cpu_s: self.cpu_s + other.cpu_s,
@@ -66,38 +83,38 @@ impl Estimate {
         }
     }
 
-    /// Whether the call is small enough to run in the small-call lane (see `admission`).
-    pub fn is_small(&self, limits: &Limits) -> bool {
-        self.cpu_s <= limits.small_call_cpu_s && self.memory_bytes <= SMALL_CALL_MEMORY_BYTES
-    }
-
     /// Checks the estimate against the server's limits, before anything runs. `subject` names
     /// the part of the request the counts come from (e.g. `swarm`), for the `QuotaFailure`.
     pub fn check(&self, limits: &Limits, subject: &str) -> Result<(), Status> {
+        let samples_at = self.samples_field.as_deref().unwrap_or(subject);
+        let followers_at = self.followers_field.as_deref().unwrap_or(subject);
         let checks = [
             (
                 "max_trajectory_samples",
+                samples_at,
                 self.leader_samples,
                 limits.max_trajectory_samples as f64,
-                "leader samples after resampling to the control period",
+                "samples (after resampling to the control period)",
             ),
-            ("max_followers", self.followers, limits.max_followers as f64, "followers"),
-            ("max_evaluations", self.evaluations, limits.max_evaluations as f64, "evaluations"),
-            ("max_call_cpu_s", self.cpu_s, limits.max_call_cpu_s, "CPU seconds"),
+            ("max_followers", followers_at, self.followers, limits.max_followers as f64, "followers"),
+            ("max_evaluations", subject, self.evaluations, limits.max_evaluations as f64, "evaluations"),
+            ("max_call_cpu_s", subject, self.cpu_s, limits.max_call_cpu_s, "CPU seconds"),
             (
                 "max_call_memory_bytes",
+                subject,
                 self.memory_bytes,
                 limits.max_call_memory_bytes as f64,
                 "bytes of memory",
             ),
-            ("max_message_bytes", self.response_bytes, limits.max_message_bytes as f64, "bytes of response"),
+            ("max_message_bytes", subject, self.response_bytes, limits.max_message_bytes as f64, "response bytes"),
         ];
+        // `!(a <= b)`, so that a NaN prediction is refused too.
         let violations: Vec<(String, String)> = checks
             .iter()
-            .filter(|(_, predicted, limit, _)| !(predicted <= limit))
-            .map(|(name, predicted, limit, unit)| {
+            .filter(|(_, _, predicted, limit, _)| !(predicted <= limit))
+            .map(|(name, at, predicted, limit, unit)| {
                 (
-                    format!("{name}: {subject}"),
+                    format!("{name}: {at}"),
                     format!("predicted {} {unit}; the limit is {}", Count(*predicted), Count(*limit)),
                 )
             })

@@ -53,6 +53,16 @@ pub fn mission_request(r: &v1::TuneMissionRequest) -> Result<MissionCall, Conver
         schedule: r.drone_schedule.clone(),
     };
     let call = formation_request(&as_formation).map_err(rename)?;
+    // The mission's formation stage is one search from seeded starts on the walked leader: a
+    // start point, a baseline or a sweep would be read and then ignored, so each is refused.
+    let dropped = [
+        (call.initial.is_some(), "formation.initial", "the mission's formation stage has no start point"),
+        (call.baseline.is_some(), "formation.baseline", "the mission reports no baseline"),
+        (call.sweep.is_some(), "formation.sweep", "the mission tunes one topology, not a sweep"),
+    ];
+    if let Some((_, field, reason)) = dropped.into_iter().find(|(given, ..)| *given) {
+        return Err(ConvertError::unsupported(field, reason));
+    }
     if call.safety_filter.is_some() {
         return Err(ConvertError::unsupported(
             "swarm.safety_filter",
@@ -272,6 +282,34 @@ mod tests {
             f.mass_kg = Some(2.0);
         }
         assert!(matches!(mission_request(&wire), Err(ConvertError::Unsupported { .. })));
+    }
+
+    #[test]
+    fn a_start_point_baseline_or_sweep_is_refused_not_dropped() {
+        let paper = v1::ImpedanceParams {
+            mass_kg: 1.9,
+            damping_n_s_m: 12.6,
+            stiffness_n_m: 20.88,
+            velocity_gain_n_s_m: -12.0,
+            ..Default::default()
+        };
+        let edits: [(&str, fn(&mut v1::FormationTuning, &v1::ImpedanceParams)); 3] = [
+            ("formation.initial", |f, p| f.initial = Some(*p)),
+            ("formation.baseline", |f, p| f.baseline = Some(*p)),
+            ("formation.sweep", |f, _| {
+                f.sweep = Some(v1::FormationSweep {
+                    controllers: vec![v1::ControllerKind::Impedance as i32],
+                    ..Default::default()
+                })
+            }),
+        ];
+        for (field, edit) in edits {
+            let mut wire = mission_request_to_proto(&call()).expect("carried");
+            edit(wire.formation.get_or_insert_with(Default::default), &paper);
+            let e = mission_request(&wire).expect_err(field);
+            assert!(matches!(e, ConvertError::Unsupported { .. }), "{field}: {e:?}");
+            assert_eq!(e.field(), field);
+        }
     }
 
     #[test]

@@ -6,9 +6,12 @@ use std::f64::consts::FRAC_PI_2;
 
 use swarmgear_model::Vec3;
 use swarmgear_model::apf::ApfParams;
-use swarmgear_model::drone::DroneParams;
+use swarmgear_model::drone::{DroneError, DroneParams};
 use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, OffsetFrame, SwarmConfig};
+use swarmgear_model::swarm::{
+    Controller, CoupledScheme, MAX_CONTROL_PERIOD_S, MIN_CONTROL_PERIOD_S, MetricsOptions, OffsetFrame,
+    SwarmConfig,
+};
 use swarmgear_model::topology::{Topology, TopologyError};
 use swarmgear_optimizer::placement::{HalfSpace, SafetyFilterSettings};
 
@@ -135,7 +138,23 @@ pub fn drone_params(field: &str, d: Option<&v1::DroneModel>) -> Result<DronePara
         substeps: base.substeps,
         velocity_feedforward: feedforward_gain(field, d.velocity_feedforward)?,
     };
-    params.validate().map_err(|e| ConvertError::invalid(field, e))?;
+    params.validate().map_err(|e| {
+        // Name the wire field the model's rule is about (e.g. the latency bound).
+        let at = match &e {
+            DroneError::NonFinite { name, .. } | DroneError::OutOfRange { name, .. } => match *name {
+                "omega" => path(field, "omega_d_rad_s"),
+                "zeta" => path(field, "zeta_d"),
+                "latency" => path(field, "latency_s"),
+                "v_max" => path(field, "v_max_m_s"),
+                "a_max" => path(field, "a_max_m_s2"),
+                "noise_std" => path(field, "noise_std_m"),
+                "velocity_feedforward" => path(field, "velocity_feedforward"),
+                _ => field.to_owned(),
+            },
+            _ => field.to_owned(),
+        };
+        ConvertError::invalid(at, e)
+    })?;
     Ok(params)
 }
 
@@ -254,7 +273,13 @@ pub(crate) fn setup(field: &str, s: Option<&v1::SwarmSetup>) -> Result<Setup, Co
     let topology = topology(&path(field, "topology"), s.topology.as_ref())?;
     let (offsets, frame) = offsets(&path(field, "formation"), s.formation.as_ref(), topology.followers())?;
     let drone = drone_params(&path(field, "drone"), s.drone.as_ref())?;
-    let dt = positive_or(&path(field, "control_period_s"), s.control_period_s, DEFAULT_CONTROL_PERIOD_S)?;
+    let dt = s.control_period_s.unwrap_or(DEFAULT_CONTROL_PERIOD_S);
+    if !(dt.is_finite() && (MIN_CONTROL_PERIOD_S..=MAX_CONTROL_PERIOD_S).contains(&dt)) {
+        return Err(ConvertError::invalid(
+            path(field, "control_period_s"),
+            format!("must be in [{MIN_CONTROL_PERIOD_S}, {MAX_CONTROL_PERIOD_S}] s, got {dt}"),
+        ));
+    }
     let safety_filter = s
         .safety_filter
         .as_ref()

@@ -3,7 +3,7 @@
 
 use swarmgear_model::Vec3;
 use swarmgear_model::trajectory::{
-    MAX_LAWNMOWER_LANES, ProfileSettings, Sample, Trajectory, TrajectoryError, waypoints,
+    MAX_LAWNMOWER_LANES, MIN_PERIOD_S, ProfileSettings, Sample, Trajectory, TrajectoryError, waypoints,
 };
 
 use super::{ConvertError, finite, path, vec3};
@@ -18,10 +18,10 @@ pub fn trajectory(field: &str, t: Option<&v1::Trajectory>) -> Result<Trajectory,
     let t = t.ok_or_else(|| ConvertError::missing(field))?;
     let kind = t.kind.as_ref().ok_or_else(|| ConvertError::missing(path(field, "kind")))?;
     let period = match t.sample_period_s {
-        Some(p) if !(p.is_finite() && p > 0.0) => {
+        Some(p) if !(p.is_finite() && p >= MIN_PERIOD_S) => {
             return Err(ConvertError::invalid(
                 path(field, "sample_period_s"),
-                format!("must be > 0, got {p}"),
+                format!("must be >= {MIN_PERIOD_S} s, got {p}"),
             ));
         }
         Some(p) => p,

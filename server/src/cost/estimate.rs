@@ -110,6 +110,8 @@ pub fn swarm_simulation(config: &SwarmConfig, filter: bool, include_trace: bool)
         response += k * (TRACE_STEP_WIRE + n * TRACE_FOLLOWER_STEP_WIRE);
     }
     Estimate {
+        samples_field: None,
+        followers_field: None,
         leader_samples: k,
         followers: n,
         runs: 1.0,
@@ -148,6 +150,8 @@ fn formation_search(request: &FormationRequest, controller: &ControllerFamily, f
     };
     let k = steps(request.leader.duration(), request.dt);
     Estimate {
+        samples_field: None,
+        followers_field: None,
         leader_samples: k,
         followers,
         runs: evaluations,
@@ -169,6 +173,8 @@ fn scheduled_run(request: &FormationRequest, filter: bool, baseline: bool) -> Es
     let runs = if baseline { 2.0 } else { 1.0 };
     let one = run_cpu(k, n, false, filter) + k * n * TRACE_FOLLOWER_STEP_S;
     Estimate {
+        samples_field: None,
+        followers_field: None,
         leader_samples: k,
         followers: n,
         runs,
@@ -196,6 +202,8 @@ pub fn walk_simulation(walker: &WalkerConfig, gait: &GaitParams, include_trace: 
     let commands = walk_commands(walker, gait).unwrap_or(0.0);
     let response = CALL_WIRE + if include_trace { commands * WALK_TRACE_COMMAND_WIRE } else { 0.0 };
     Estimate {
+        samples_field: None,
+        followers_field: None,
         leader_samples: 0.0,
         followers: 0.0,
         runs: 1.0,
@@ -252,6 +260,8 @@ pub fn mission(call: &MissionCall) -> Estimate {
     let evaluations =
         (call.formation.budget.max_evaluations + call.formation.budget.reference_evaluations) as f64;
     let formation_stage = Estimate {
+        samples_field: None,
+        followers_field: None,
         leader_samples: k,
         followers: n,
         runs: evaluations + 1.0,
@@ -284,20 +294,22 @@ fn mission_walk_duration(request: &GaitTuningRequest) -> f64 {
 
 /// A placement problem: one QP (safety-filter step or slots) or a small foothold QP.
 pub fn placement(call: &PlacementRequest) -> Estimate {
-    let (n, rows, cpu) = match &call.problem {
+    let (n, rows, cpu, field) = match &call.problem {
         PlacementProblem::SafetyFilter(step) => {
             let n = step.positions.len() as f64;
             let rows = n * (n - 1.0) / 2.0 + 3.0 * n + step.settings.geofence.len() as f64 * n;
-            (n, rows, QP_FIXED_S + QP_PAIR_S * n * n)
+            (n, rows, QP_FIXED_S + QP_PAIR_S * n * n, "safety_filter.positions")
         }
         PlacementProblem::Slots(p) => {
             let n = p.template.len() as f64;
             let rows = n * (n - 1.0) / 2.0 + n * (p.settings.keep_out.len() as f64 + 4.0);
-            (n, rows, SLOT_ROW_S * rows)
+            (n, rows, SLOT_ROW_S * rows, "slots.template_offsets")
         }
-        PlacementProblem::Footholds(f) => (0.0, 64.0 * f.nominal.len() as f64, 2e-3),
+        PlacementProblem::Footholds(f) => (0.0, 64.0 * f.nominal.len() as f64, 2e-3, "footholds.nominal"),
     };
     Estimate {
+        samples_field: None,
+        followers_field: Some(field.to_owned()),
         leader_samples: 0.0,
         followers: n,
         runs: 1.0,
@@ -324,6 +336,14 @@ pub fn calibration(call: &CalibrationCall) -> Estimate {
         })
         .sum();
     let samples: f64 = call.logs.iter().map(|l| (l.positions.t.len() + l.setpoints.t.len()) as f64).sum();
+    // The longest series is what `max_trajectory_samples` limits (one log's setpoints or positions).
+    let (longest, longest_at) = call
+        .logs
+        .iter()
+        .enumerate()
+        .flat_map(|(i, l)| [(l.setpoints.t.len(), i, "setpoints"), (l.positions.t.len(), i, "positions")])
+        .max_by_key(|&(len, i, _)| (len, std::cmp::Reverse(i)))
+        .map_or((0, String::new()), |(len, i, name)| (len, format!("logs[{i}].{name}")));
     let drones =
         call.logs.iter().map(|l| l.drone.as_str()).collect::<std::collections::HashSet<_>>().len() as f64;
     // Each search: about two evaluations per iteration, each over the data it fits. Per-drone fits
@@ -334,7 +354,9 @@ pub fn calibration(call: &CalibrationCall) -> Estimate {
     let folds = if call.holdout_flights.is_empty() { 1.0 } else { 2.0 };
     let evaluations = searches * folds * s.max_iters as f64 * 2.0;
     Estimate {
-        leader_samples: 0.0,
+        samples_field: Some(longest_at),
+        followers_field: None,
+        leader_samples: longest as f64,
         followers: drones,
         runs: evaluations,
         evaluations,

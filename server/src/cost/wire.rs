@@ -56,21 +56,32 @@ pub fn followers(t: Option<&v1::Topology>) -> f64 {
     }
 }
 
-/// The conversion-time sizes of a swarm set-up and its leader.
-pub fn swarm(leader: Option<&v1::Trajectory>, setup: Option<&v1::SwarmSetup>) -> Estimate {
+/// The conversion-time sizes of a swarm set-up and its leader, named by their paths under
+/// `leader_at` and `setup_at`.
+pub fn swarm(
+    leader: Option<&v1::Trajectory>,
+    leader_at: &str,
+    setup: Option<&v1::SwarmSetup>,
+    setup_at: &str,
+) -> Estimate {
     Estimate {
         leader_samples: leader_samples(leader),
+        samples_field: Some(leader_at.to_owned()),
         followers: followers(setup.and_then(|s| s.topology.as_ref())),
+        followers_field: Some(format!("{setup_at}.topology")),
         ..Estimate::default()
     }
 }
 
 /// The conversion-time sizes of a formation tuning: its swarm and every sweep topology.
 pub fn formation(r: &v1::TuneFormationRequest) -> Estimate {
-    let mut e = swarm(r.leader.as_ref(), r.swarm.as_ref());
+    let mut e = swarm(r.leader.as_ref(), "leader", r.swarm.as_ref(), "swarm");
     if let Some(sweep) = r.tuning.as_ref().and_then(|t| t.sweep.as_ref()) {
-        for t in &sweep.topologies {
-            e.followers = e.followers.max(followers(Some(t)));
+        for (k, t) in sweep.topologies.iter().enumerate() {
+            if followers(Some(t)) > e.followers {
+                e.followers = followers(Some(t));
+                e.followers_field = Some(format!("tuning.sweep.topologies[{k}]"));
+            }
         }
     }
     e
@@ -78,13 +89,15 @@ pub fn formation(r: &v1::TuneFormationRequest) -> Estimate {
 
 /// The conversion-time sizes of a mission (its leader is walked, not sent).
 pub fn mission(r: &v1::TuneMissionRequest) -> Estimate {
-    swarm(None, r.swarm.as_ref())
+    swarm(None, "leader", r.swarm.as_ref(), "swarm")
 }
 
 /// The conversion-time sizes of a simulation.
 pub fn simulate(r: &v1::SimulateRequest) -> Estimate {
     match &r.scenario {
-        Some(v1::simulate_request::Scenario::Swarm(s)) => swarm(s.leader.as_ref(), s.swarm.as_ref()),
+        Some(v1::simulate_request::Scenario::Swarm(s)) => {
+            swarm(s.leader.as_ref(), "swarm.leader", s.swarm.as_ref(), "swarm.swarm")
+        }
         _ => Estimate::default(),
     }
 }
