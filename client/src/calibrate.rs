@@ -15,6 +15,8 @@
 //! Outputs: a report (JSON via serde, or [`DroneCalibrationReport::summary`]) and, if asked, a
 //! model file, TOML or JSON by the output's extension ([`DroneModelFile`], [`ServoModelFile`]).
 
+pub mod cascade;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 

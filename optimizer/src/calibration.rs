@@ -10,6 +10,10 @@
 //!   when the data constrain them, and on request the model's setpoint-velocity feed-forward gain
 //!   (outside SPEC §4; it removes SPEC §4's ramp lag), by Nelder–Mead on the RMS error of the
 //!   freely simulated positions, beside the naive "the drone is at its setpoint" model.
+//! - [`cascade`] fits the cascaded follower model (position → velocity loop with integral action,
+//!   feed-forward, attitude lag, latency, limits; per axis or x/y tied) by Levenberg–Marquardt on
+//!   the output error ([`lm`]), with identifiability and an AR(1) description of the residuals;
+//!   [`cascade_cv`] validates it leave-one-flight-out and scores model files without refitting.
 //! - [`holdout`] predicts flights the fit has not seen: leave-one-flight-out cross-validation and
 //!   explicitly held-out flights.
 //! - [`axis`] is a diagnostic: the model fitted per axis, to measure what SPEC §4's shared ω_d, ζ_d
@@ -22,14 +26,25 @@
 //! - L. Ljung, *System Identification: Theory for the User*, 2nd ed. (1999), §7 (output-error models).
 
 pub mod axis;
+pub mod cascade;
+pub mod cascade_cv;
 pub mod drone;
 pub mod holdout;
 pub mod latency;
+mod lm;
 pub mod segment;
 pub mod servo;
 pub mod synthetic;
 
 pub use axis::{AxisFit, AxisFold, cross_validate_per_axis, fit_per_axis};
+pub use cascade::{
+    AxisDisturbance, AxisTying, CascadeFit, CascadeFitSettings, GroupFit, Identification, ParamEstimate,
+    fit_cascade,
+};
+pub use cascade_cv::{
+    CascadeCrossValidation, CascadeEvaluation, CascadeFold, HeldOutScore, PooledScore, cross_validate_cascade,
+    evaluate_cascade, evaluate_spec, pool_scores,
+};
 pub use drone::{
     DroneCalibration, DroneFit, DroneFitSettings, LimitEstimate, NaiveFit, NamedDroneFit, calibrate_drones,
     fit_drones, naive_error, ramp_lag_s, simulate_rms,

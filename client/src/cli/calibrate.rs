@@ -44,6 +44,23 @@ pub struct DronesArgs {
     /// lets the model follow slow drifts with less lag than fast moves). Default: k = 0, SPEC §4.
     #[arg(long = "velocity-feedforward")]
     pub velocity_feedforward: bool,
+    /// Fit the cascaded follower model instead (position → velocity loop with integral action,
+    /// setpoint-velocity feed-forward, attitude lag, latency, limits): `cascade` ties x and y,
+    /// `cascade-per-axis` fits every axis on its own. Default: the SPEC §4 family above.
+    #[arg(long = "family", value_enum)]
+    pub family: Option<Family>,
+    /// Score this model file (cascaded or SPEC §4) on the logs without refitting.
+    #[arg(long = "evaluate", value_name = "MODEL_FILE", conflicts_with_all = ["family", "model_out", "cross_validate"])]
+    pub evaluate: Option<PathBuf>,
+}
+
+/// A follower model family fitted by `calibrate drones --family`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Family {
+    /// Cascaded loops, x and y sharing parameters, z its own.
+    Cascade,
+    /// Cascaded loops, every axis its own parameters.
+    CascadePerAxis,
 }
 
 /// `calibrate servos` options.
@@ -55,6 +72,33 @@ pub struct ServosArgs {
     /// Write the fitted model here (.toml or .json).
     #[arg(long = "model-out", value_name = "FILE")]
     pub model_out: Option<PathBuf>,
+}
+
+/// `calibrate drones --family …` or `--evaluate FILE`.
+fn run_cascade(a: &DronesArgs, rep: Reporter) -> anyhow::Result<()> {
+    use crate::calibrate::cascade::{read_logs, run_calibrate_cascade, run_evaluate};
+    use swarmgear_optimizer::calibration::{AxisTying, CascadeFitSettings};
+    let logs = read_logs(&a.dataset, &a.telemetry)?;
+    let mut settings = CascadeFitSettings::default();
+    if a.family == Some(Family::CascadePerAxis) {
+        settings.tying = AxisTying::PerAxis;
+    }
+    if let Some(path) = &a.evaluate {
+        let report = run_evaluate(path, &logs, &settings)?;
+        if rep.json {
+            println!("{}", serde_json::to_string_pretty(&report)?);
+        } else {
+            rep.say(report.summary());
+        }
+        return Ok(());
+    }
+    let report = run_calibrate_cascade(&logs, &settings, a.cross_validate, a.model_out.as_deref())?;
+    if rep.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        rep.say(report.summary());
+    }
+    Ok(())
 }
 
 /// Run `calibrate`.
@@ -76,6 +120,9 @@ pub fn run(target: &CalibrateTarget, rep: Reporter) -> Result<(), CliError> {
                 return Err(CliError::Usage(
                     "calibrate drones needs --dataset DIR or --telemetry FILE".into(),
                 ));
+            }
+            if a.evaluate.is_some() || a.family.is_some() {
+                return run_cascade(a, rep).map_err(bad);
             }
             let mut settings = swarmgear_optimizer::calibration::DroneFitSettings::default();
             if let Some(c) = a.max_clock_offset {

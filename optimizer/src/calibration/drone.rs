@@ -331,14 +331,14 @@ pub(super) struct Prepared {
     pub(super) drone: String,
     pub(super) segment: Segment,
     dt: f64,
-    start: Vec3,
+    pub(super) start: Vec3,
     /// Setpoint pushed at each grid step (the grid runs `max_clock_offset_s` past the segment so
     /// that a shifted measurement time still falls on it).
     cmd: Vec<Vec3>,
     /// Scored measurements: time since the segment start, s, and position.
-    obs: Vec<(f64, [f64; 3])>,
+    pub(super) obs: Vec<(f64, [f64; 3])>,
     /// Setpoint track (for the naive model) and scored measurement times.
-    setpoints: super::Track,
+    pub(super) setpoints: super::Track,
     obs_t: Vec<f64>,
 }
 

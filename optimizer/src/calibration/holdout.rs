@@ -163,8 +163,9 @@ pub(super) fn cross_validate_prepared(
     if flights.len() < 2 {
         return Err(CalibrationError::TooFewFlights { flights: flights.len() });
     }
+    // Folds are independent: in parallel, collected in flight order (deterministic).
     let folds = flights
-        .iter()
+        .par_iter()
         .map(|f| {
             let (test, train): (Vec<Prepared>, Vec<Prepared>) =
                 logs.iter().cloned().partition(|l| &l.flight == f);

@@ -1,0 +1,546 @@
+//! Identification of the cascaded follower model ([`swarmgear_model::drone::cascade`]) from
+//! setpoint and position logs, by Levenberg–Marquardt on the output error.
+//!
+//! # Method
+//!
+//! The same steady segments, warm-up and simulation grid as the SPEC §4 fit ([`super::drone`]).
+//! Per axis the model is linear between limits, so each axis (or the tied x/y pair) is fitted on
+//! its own: far fewer parameters per search and no cross-talk between z's thrust loop and the
+//! horizontal attitude loop. The input over each grid step is the logged setpoint's average over
+//! the step delayed by τ (exactly computed from the zero-order-hold track, so the cost is
+//! continuous in τ), and the setpoint velocity is the logged stream's difference quotient, held and
+//! averaged alike — the definitions [`swarmgear_model::drone::CascadeFleet`] uses at its period.
+//! Each step is advanced with [`AxisStep`], the simulator's own exact update.
+//!
+//! The residuals are the simulated minus the measured positions at the scored measurement times
+//! (the simulation runs free over the segment). Levenberg–Marquardt with forward-difference
+//! Jacobians ([`super::lm`]) minimises their squares over a physical box.
+//!
+//! # Identifiability
+//!
+//! A parameter is reported `identified` when it is off its bounds and its standard error is below
+//! half its value. The standard error is the Gauss–Newton one, σ²(JᵀJ)⁻¹, inflated by
+//! (1 + ρ)/(1 − ρ) for the residuals' lag-one autocorrelation ρ (correlated residuals carry fewer
+//! independent samples than their count). Limits are fitted only where they improve the fit
+//! (the same rule as the SPEC §4 fit); otherwise they are reported as not constrained with the
+//! linear fit's peak demand.
+//!
+//! ## References
+//! - L. Ljung, *System Identification: Theory for the User*, 2nd ed. (1999), §7.3, §9.
+//! - D. W. Marquardt, J. SIAM 11 (1963).
+
+use rayon::prelude::*;
+use swarmgear_model::drone::{AxisState, AxisStep, CascadeAxis, CascadeParams};
+
+use super::drone::{DroneFitSettings, LimitEstimate, NaiveFit, Prepared, naive_prepared, prepare};
+use super::lm::levenberg_marquardt;
+use super::{CalibrationError, DroneLog, check_setting};
+use crate::run_control::CancelToken;
+
+/// Which axes share parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AxisTying {
+    /// x and y share one set (a quadrotor's roll and pitch loops are alike), z has its own.
+    #[default]
+    Horizontal,
+    /// Every axis its own set.
+    PerAxis,
+}
+
+impl AxisTying {
+    /// The groups of axes fitted together.
+    pub fn groups(self) -> &'static [&'static [usize]] {
+        match self {
+            AxisTying::Horizontal => &[&[0, 1], &[2]],
+            AxisTying::PerAxis => &[&[0], &[1], &[2]],
+        }
+    }
+}
+
+/// How the cascaded model is fitted (plain data).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CascadeFitSettings {
+    /// Segments, grid, warm-up, latency bound, limit rules and the naive baselines (the
+    /// SPEC §4 fit's settings; its `initial` and feed-forward options are not used).
+    pub base: DroneFitSettings,
+    /// Axis tying. Default horizontal.
+    pub tying: AxisTying,
+    /// Start of the search (every axis); its limits are the fallbacks where the data do not
+    /// constrain them (raised to the peak demand).
+    pub initial: CascadeAxis,
+    /// Levenberg–Marquardt iterations per search (≥ 1). Default 60.
+    pub max_iters: u64,
+}
+
+impl Default for CascadeFitSettings {
+    fn default() -> Self {
+        Self {
+            base: DroneFitSettings::default(),
+            tying: AxisTying::Horizontal,
+            initial: CascadeAxis::default(),
+            max_iters: 60,
+        }
+    }
+}
+
+impl CascadeFitSettings {
+    /// Check every field.
+    pub fn validate(&self) -> Result<(), CalibrationError> {
+        self.base.validate()?;
+        self.initial.validate().map_err(|e| CalibrationError::Simulation(format!("initial model: {e}")))?;
+        check_setting("max_iters", self.max_iters as f64, self.max_iters >= 1, ">= 1")?;
+        check_setting(
+            "initial.latency",
+            self.initial.latency,
+            self.initial.latency <= self.base.max_latency_s,
+            "<= max_latency_s",
+        )
+    }
+}
+
+/// Whether the data pin a fitted parameter down.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Identification {
+    /// Off its bounds, standard error below half its value.
+    Identified,
+    /// On a bound of the search box.
+    AtBound,
+    /// Standard error at least half its value (e.g. an integral gain consistent with 0).
+    NotIdentified,
+}
+
+/// One fitted parameter with its uncertainty.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ParamEstimate {
+    /// `kp`, `kv`, `ki`, `lag_s`, `feedforward`, `latency`.
+    pub name: String,
+    /// Fitted value.
+    pub value: f64,
+    /// Standard error (autocorrelation-inflated Gauss–Newton).
+    pub std_error: f64,
+    /// Verdict.
+    pub status: Identification,
+}
+
+/// The residual left per axis, as a first-order Gauss–Markov (AR(1)) process.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AxisDisturbance {
+    /// Residual standard deviation, m.
+    pub sigma_m: f64,
+    /// Lag-one autocorrelation at the measurement rate.
+    pub rho: f64,
+    /// Mean measurement interval, s.
+    pub sample_dt_s: f64,
+    /// Correlation time −Δt/ln ρ, s (0 when ρ ≤ 0).
+    pub correlation_time_s: f64,
+}
+
+/// The fit of one axis group.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct GroupFit {
+    /// Axes (0 x, 1 y, 2 z).
+    pub axes: Vec<usize>,
+    /// The fitted axis model (limits fitted or fallbacks).
+    pub axis: CascadeAxis,
+    /// The six loop parameters with their uncertainty.
+    pub estimates: Vec<ParamEstimate>,
+    /// Velocity-reference limit.
+    pub v_max: LimitEstimate,
+    /// Acceleration-command limit (horizontally g·tan(tilt)).
+    pub a_max: LimitEstimate,
+    /// RMS error per axis of the group, m.
+    pub rms_m: f64,
+    /// Levenberg–Marquardt iterations and residual evaluations.
+    pub iterations: u64,
+    /// Residual evaluations (simulations of every log of the fit, this group's axes).
+    pub evaluations: u64,
+    /// Whether a search stopped on its budget.
+    pub budget_exhausted: bool,
+}
+
+/// A fitted cascaded model and how well it explains its logs.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CascadeFit {
+    /// The model; `noise_std` is the residual per-axis RMS.
+    pub params: CascadeParams,
+    /// Per group.
+    pub groups: Vec<GroupFit>,
+    /// Residual disturbance per axis.
+    pub disturbance: [AxisDisturbance; 3],
+    /// RMS 3-D error, m.
+    pub rms_m: f64,
+    /// Per axis, m.
+    pub rms_axis_m: [f64; 3],
+    /// The naive model on the same samples.
+    pub naive: NaiveFit,
+    /// `rms_m / naive.rms_m`.
+    pub ratio_to_naive: f64,
+    /// `rms_m / naive.best_delay_rms_m`.
+    pub ratio_to_best_delay_naive: f64,
+    /// Measurements scored.
+    pub samples: usize,
+    /// Steady flight used, s (sum over logs).
+    pub duration_s: f64,
+}
+
+/// A log ready for the per-axis simulation.
+#[derive(Debug, Clone)]
+pub(super) struct AxisLog {
+    pub(super) prepared: Prepared,
+    t0: f64,
+    h: f64,
+    steps: usize,
+    /// Setpoint sample times, values and the stream's difference quotients (0 for the first).
+    ts: Vec<f64>,
+    sp: Vec<[f64; 3]>,
+    slope: Vec<[f64; 3]>,
+    /// ∫ of the held setpoint and of the held slope from ts[0] to ts[i].
+    cum_sp: Vec<[f64; 3]>,
+    cum_slope: Vec<[f64; 3]>,
+}
+
+/// Sums and peaks of one axis simulation.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct AxisRun {
+    pub(super) peak_v_ref: f64,
+    pub(super) peak_a_c: f64,
+}
+
+impl AxisLog {
+    pub(super) fn new(prepared: Prepared, log: &DroneLog, settings: &DroneFitSettings) -> Self {
+        let t0 = prepared.segment.t_start;
+        let h = settings.sim_dt;
+        let last_obs = prepared.obs.last().map_or(0.0, |o| o.0);
+        let steps = (last_obs / h).floor() as usize + 2;
+        let sp = &log.setpoints;
+        let ts = sp.t.clone();
+        let mut slope = vec![[0.0; 3]; ts.len()];
+        for i in 1..ts.len() {
+            let dt = ts[i] - ts[i - 1];
+            slope[i] = std::array::from_fn(|a| (sp.p[i][a] - sp.p[i - 1][a]) / dt);
+        }
+        let cum = |v: &[[f64; 3]]| {
+            let mut c = vec![[0.0; 3]; ts.len()];
+            for i in 1..ts.len() {
+                let dt = ts[i] - ts[i - 1];
+                c[i] = std::array::from_fn(|a| c[i - 1][a] + v[i - 1][a] * dt);
+            }
+            c
+        };
+        let (cum_sp, cum_slope) = (cum(&sp.p), cum(&slope));
+        Self { prepared, t0, h, steps, ts, sp: sp.p.clone(), slope, cum_sp, cum_slope }
+    }
+
+    /// Held inputs (u, w) of axis `ax` on every grid step for latency `tau`: the averages of the
+    /// held setpoint and slope over [t0 + jh − τ, t0 + (j + 1)h − τ].
+    fn inputs(&self, ax: usize, tau: f64) -> Vec<(f64, f64)> {
+        let mut out = Vec::with_capacity(self.steps);
+        let mut k = 0;
+        let integral = |t: f64, k: &mut usize| -> (f64, f64) {
+            let ts = &self.ts;
+            if t <= ts[0] {
+                return (self.sp[0][ax] * (t - ts[0]), 0.0);
+            }
+            while *k + 1 < ts.len() && ts[*k + 1] <= t {
+                *k += 1;
+            }
+            let d = t - ts[*k];
+            (self.cum_sp[*k][ax] + self.sp[*k][ax] * d, self.cum_slope[*k][ax] + self.slope[*k][ax] * d)
+        };
+        let inv_h = 1.0 / self.h;
+        let mut prev = integral(self.t0 - tau, &mut k);
+        for j in 0..self.steps {
+            let next = integral(self.t0 + (j + 1) as f64 * self.h - tau, &mut k);
+            out.push(((next.0 - prev.0) * inv_h, (next.1 - prev.1) * inv_h));
+            prev = next;
+        }
+        out
+    }
+
+    /// Simulate axis `ax` with `axis`; residuals (simulated − measured) appended to `res`.
+    pub(super) fn simulate(&self, ax: usize, axis: &CascadeAxis, res: &mut Vec<f64>) -> AxisRun {
+        let step = AxisStep::new(axis, self.h);
+        let inputs = self.inputs(ax, axis.latency);
+        let mut s = AxisState { x: self.prepared.start[ax], ..AxisState::default() };
+        let mut run = AxisRun::default();
+        let mut xs = Vec::with_capacity(self.steps + 1);
+        xs.push(s.x);
+        for &(u, w) in &inputs {
+            let (v_ref, a_c) = step.demands(&s, u, w);
+            run.peak_v_ref = run.peak_v_ref.max(v_ref.abs());
+            run.peak_a_c = run.peak_a_c.max(a_c.abs());
+            step.step(&mut s, u, w);
+            xs.push(s.x);
+        }
+        let inv_h = 1.0 / self.h;
+        for &(t, m) in &self.prepared.obs {
+            let x = t * inv_h;
+            let j = (x.floor() as usize).min(xs.len() - 2);
+            let f = x - j as f64;
+            res.push(xs[j] + f * (xs[j + 1] - xs[j]) - m[ax]);
+        }
+        run
+    }
+}
+
+/// Prepare every log for the per-axis fit.
+pub(super) fn prepare_axis_logs(
+    logs: &[DroneLog],
+    settings: &CascadeFitSettings,
+) -> Result<Vec<AxisLog>, CalibrationError> {
+    settings.validate()?;
+    let prepared = prepare(logs, &settings.base)?;
+    Ok(prepared.into_iter().zip(logs).map(|(p, l)| AxisLog::new(p, l, &settings.base)).collect())
+}
+
+/// Residuals of `axis` on axes `axes` of every log (in log then axis order; logs in parallel) and
+/// the peak demands.
+pub(super) fn residuals(logs: &[AxisLog], axes: &[usize], axis: &CascadeAxis) -> (Vec<f64>, AxisRun) {
+    let parts: Vec<(Vec<f64>, AxisRun)> = logs
+        .par_iter()
+        .map(|l| {
+            let mut r = Vec::with_capacity(l.prepared.obs.len() * axes.len());
+            let mut run = AxisRun::default();
+            for &ax in axes {
+                let a = l.simulate(ax, axis, &mut r);
+                run.peak_v_ref = run.peak_v_ref.max(a.peak_v_ref);
+                run.peak_a_c = run.peak_a_c.max(a.peak_a_c);
+            }
+            (r, run)
+        })
+        .collect();
+    let mut all = Vec::with_capacity(parts.iter().map(|p| p.0.len()).sum());
+    let mut run = AxisRun::default();
+    for (r, a) in parts {
+        all.extend(r);
+        run.peak_v_ref = run.peak_v_ref.max(a.peak_v_ref);
+        run.peak_a_c = run.peak_a_c.max(a.peak_a_c);
+    }
+    (all, run)
+}
+
+const NAMES: [&str; 6] = ["kp", "kv", "ki", "lag_s", "feedforward", "latency"];
+
+fn to_vec(a: &CascadeAxis) -> Vec<f64> {
+    vec![a.kp, a.kv, a.ki, a.lag_s, a.feedforward, a.latency]
+}
+
+fn from_vec(x: &[f64], base: &CascadeAxis) -> CascadeAxis {
+    CascadeAxis { kp: x[0], kv: x[1], ki: x[2], lag_s: x[3], feedforward: x[4], latency: x[5], ..*base }
+}
+
+/// Fit one axis group from `start` (its limits are the fallbacks).
+fn fit_group(
+    logs: &[AxisLog],
+    axes: &[usize],
+    start: &CascadeAxis,
+    settings: &CascadeFitSettings,
+    cancel: Option<&CancelToken>,
+) -> Result<GroupFit, CalibrationError> {
+    let unlimited = CascadeAxis { v_max: 1e6, a_max: 1e9, ..*start };
+    // Physical box: loop gains of a small quadrotor, a response faster than 1 s, causal latency.
+    let lower = [0.05, 0.2, 0.0, 0.01, 0.0, 0.0];
+    let upper = [20.0, 60.0, 100.0, 1.0, 2.0, settings.base.max_latency_s];
+    let steps = [1e-4, 1e-4, 1e-4, 1e-5, 1e-5, 1e-5];
+    let r = |x: &[f64]| {
+        let a = from_vec(x, &unlimited);
+        a.validate().ok()?;
+        Some(residuals(logs, axes, &a).0)
+    };
+    let lin = levenberg_marquardt(r, &to_vec(start), &lower, &upper, &steps, settings.max_iters, cancel)?;
+    let linear = from_vec(&lin.x, &unlimited);
+    let (res, peaks) = residuals(logs, axes, &linear);
+    let m = res.len().max(1) as f64;
+    let linear_rms = (lin.sse / m).sqrt();
+    let (mut iterations, mut evaluations, mut budget) = (lin.iterations, lin.evaluations, lin.budget_exhausted);
+
+    // Identification: autocorrelation-inflated Gauss–Newton standard errors.
+    let rho = lag_one(&res);
+    let inflate = ((1.0 + rho) / (1.0 - rho).max(1e-3)).max(1.0);
+    let sigma2 = lin.sse / (m - 6.0).max(1.0) * inflate;
+    let cov = lin.jtj.clone().try_inverse();
+    let estimates = (0..6)
+        .map(|j| {
+            let value = lin.x[j];
+            let se = cov.as_ref().map_or(f64::INFINITY, |c| (c[(j, j)].max(0.0) * sigma2).sqrt());
+            let span = upper[j] - lower[j];
+            let status = if (value - lower[j]).abs() < 1e-6 * span || (upper[j] - value).abs() < 1e-6 * span {
+                Identification::AtBound
+            } else if se < 0.5 * value.abs() {
+                Identification::Identified
+            } else {
+                Identification::NotIdentified
+            };
+            ParamEstimate { name: NAMES[j].to_string(), value, std_error: se, status }
+        })
+        .collect();
+
+    let mut v_max = LimitEstimate::NotConstrained { peak_demand: peaks.peak_v_ref };
+    let mut a_max = LimitEstimate::NotConstrained { peak_demand: peaks.peak_a_c };
+    let mut axis = CascadeAxis {
+        v_max: start.v_max.max(peaks.peak_v_ref),
+        a_max: start.a_max.max(peaks.peak_a_c),
+        ..linear
+    };
+    let mut rms = linear_rms;
+    let b = &settings.base;
+    if b.fit_limits && peaks.peak_v_ref > 0.0 && peaks.peak_a_c > 0.0 {
+        let rl = |x: &[f64]| {
+            let a = CascadeAxis { v_max: x[6], a_max: x[7], ..from_vec(x, &unlimited) };
+            a.validate().ok()?;
+            Some(residuals(logs, axes, &a).0)
+        };
+        let mut x8 = lin.x.clone();
+        x8.extend([0.9 * peaks.peak_v_ref, 0.9 * peaks.peak_a_c]);
+        let mut lo8 = lower.to_vec();
+        lo8.extend([0.1 * peaks.peak_v_ref, 0.1 * peaks.peak_a_c]);
+        let mut hi8 = upper.to_vec();
+        hi8.extend([peaks.peak_v_ref, peaks.peak_a_c]);
+        let mut st8 = steps.to_vec();
+        st8.extend([1e-4, 1e-4]);
+        let lim = levenberg_marquardt(rl, &x8, &lo8, &hi8, &st8, settings.max_iters, cancel)?;
+        iterations += lim.iterations;
+        evaluations += lim.evaluations;
+        let rms8 = (lim.sse / m).sqrt();
+        if rms8 <= linear_rms * (1.0 - b.limit_min_improvement) && rms8 <= linear_rms - b.limit_min_improvement_m {
+            budget |= lim.budget_exhausted;
+            let fitted = from_vec(&lim.x, &unlimited);
+            axis = CascadeAxis { v_max: axis.v_max, a_max: axis.a_max, ..fitted };
+            if lim.x[6] < 0.999 * peaks.peak_v_ref {
+                v_max = LimitEstimate::Fitted { value: lim.x[6] };
+                axis.v_max = lim.x[6];
+            }
+            if lim.x[7] < 0.999 * peaks.peak_a_c {
+                a_max = LimitEstimate::Fitted { value: lim.x[7] };
+                axis.a_max = lim.x[7];
+            }
+            rms = rms8;
+        }
+    }
+    Ok(GroupFit {
+        axes: axes.to_vec(),
+        axis,
+        estimates,
+        v_max,
+        a_max,
+        rms_m: rms,
+        iterations,
+        evaluations,
+        budget_exhausted: budget,
+    })
+}
+
+/// Lag-one autocorrelation of a series (0 for fewer than 3 samples or no variance).
+pub(super) fn lag_one(r: &[f64]) -> f64 {
+    if r.len() < 3 {
+        return 0.0;
+    }
+    let mean = r.iter().sum::<f64>() / r.len() as f64;
+    let var: f64 = r.iter().map(|e| (e - mean).powi(2)).sum();
+    if var <= 0.0 {
+        return 0.0;
+    }
+    r.windows(2).map(|w| (w[0] - mean) * (w[1] - mean)).sum::<f64>() / var
+}
+
+/// Fit the cascaded model to prepared logs; every group starts from `start` (per axis).
+pub(super) fn fit_axis_logs(
+    logs: &[AxisLog],
+    start: &[CascadeAxis; 3],
+    settings: &CascadeFitSettings,
+    cancel: Option<&CancelToken>,
+) -> Result<CascadeFit, CalibrationError> {
+    let groups = settings
+        .tying
+        .groups()
+        .par_iter()
+        .map(|g| fit_group(logs, g, &start[g[0]], settings, cancel))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut axes = [settings.initial; 3];
+    for g in &groups {
+        for &a in &g.axes {
+            axes[a] = g.axis;
+        }
+    }
+    let mut params = CascadeParams { axes, noise_std: 0.0 };
+    let score = score_axis_logs(logs, &params);
+    params.noise_std = (score.sse_axis.iter().sum::<f64>() / (3.0 * score.n.max(1) as f64)).sqrt();
+    let prepared: Vec<Prepared> = logs.iter().map(|l| l.prepared.clone()).collect();
+    let naive = naive_prepared(&prepared, &settings.base);
+    Ok(CascadeFit {
+        params,
+        groups,
+        disturbance: score.disturbance,
+        rms_m: score.rms(),
+        rms_axis_m: score.rms_axis(),
+        naive,
+        ratio_to_naive: score.rms() / naive.rms_m,
+        ratio_to_best_delay_naive: score.rms() / naive.best_delay_rms_m,
+        samples: score.n,
+        duration_s: logs.iter().map(|l| l.prepared.segment.duration()).sum(),
+    })
+}
+
+/// Error sums of a model on logs.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Score {
+    pub(super) sse_axis: [f64; 3],
+    pub(super) n: usize,
+    pub(super) disturbance: [AxisDisturbance; 3],
+}
+
+impl Score {
+    pub(super) fn rms(&self) -> f64 {
+        (self.sse_axis.iter().sum::<f64>() / self.n.max(1) as f64).sqrt()
+    }
+    pub(super) fn rms_axis(&self) -> [f64; 3] {
+        self.sse_axis.map(|s| (s / self.n.max(1) as f64).sqrt())
+    }
+}
+
+/// Score `params` on `logs` (no fitting), with the residuals' AR(1) description per axis (ρ pooled
+/// over logs, each log's series taken separately).
+pub(super) fn score_axis_logs(logs: &[AxisLog], params: &CascadeParams) -> Score {
+    let mut sse_axis = [0.0; 3];
+    let mut disturbance = [AxisDisturbance { sigma_m: 0.0, rho: 0.0, sample_dt_s: 0.0, correlation_time_s: 0.0 }; 3];
+    let n: usize = logs.iter().map(|l| l.prepared.obs.len()).sum();
+    for (ax, d) in disturbance.iter_mut().enumerate() {
+        let per_log: Vec<Vec<f64>> = logs
+            .par_iter()
+            .map(|l| {
+                let mut r = Vec::new();
+                l.simulate(ax, &params.axes[ax], &mut r);
+                r
+            })
+            .collect();
+        let (mut num, mut den, mut span, mut gaps) = (0.0, 0.0, 0.0, 0usize);
+        for (r, l) in per_log.iter().zip(logs) {
+            let mean = r.iter().sum::<f64>() / r.len().max(1) as f64;
+            sse_axis[ax] += r.iter().map(|e| e * e).sum::<f64>();
+            den += r.iter().map(|e| (e - mean).powi(2)).sum::<f64>();
+            num += r.windows(2).map(|w| (w[0] - mean) * (w[1] - mean)).sum::<f64>();
+            let obs = &l.prepared.obs;
+            if obs.len() > 1 {
+                span += obs[obs.len() - 1].0 - obs[0].0;
+                gaps += obs.len() - 1;
+            }
+        }
+        let rho = if den > 0.0 { num / den } else { 0.0 };
+        let dt = span / gaps.max(1) as f64;
+        *d = AxisDisturbance {
+            sigma_m: (sse_axis[ax] / n.max(1) as f64).sqrt(),
+            rho,
+            sample_dt_s: dt,
+            correlation_time_s: if rho > 0.0 && rho < 1.0 { -dt / rho.ln() } else { 0.0 },
+        };
+    }
+    Score { sse_axis, n, disturbance }
+}
+
+/// Fit the cascaded model to all `logs` together.
+pub fn fit_cascade(logs: &[DroneLog], settings: &CascadeFitSettings) -> Result<CascadeFit, CalibrationError> {
+    let prepared = prepare_axis_logs(logs, settings)?;
+    fit_axis_logs(&prepared, &[settings.initial; 3], settings, None)
+}
