@@ -5,7 +5,9 @@
 
 use std::path::PathBuf;
 
-use swarmgear_client::calibrate::cascade::{read_cascade_model, read_logs, run_calibrate_cascade, run_evaluate};
+use swarmgear_client::calibrate::cascade::{
+    read_cascade_model, read_logs, run_calibrate_cascade, run_evaluate,
+};
 use swarmgear_optimizer::calibration::{AxisTying, CascadeFitSettings, Identification};
 
 /// `$SWARMGEAR_SHARED/data/swarmtouch`, else `../shared/data/swarmtouch` beside the workspace.
@@ -46,6 +48,10 @@ fn cascaded_model_on_the_real_flights() {
         assert_eq!(file.cascade, report.fit.params);
         let eval = run_evaluate(&out, &logs, &settings).unwrap();
         println!("{}", eval.summary());
-        assert!((eval.evaluation.pooled.rms_m - report.fit.rms_m).abs() < 1e-12, "{:?}", eval.evaluation.pooled);
+        assert!(
+            (eval.evaluation.pooled.rms_m - report.fit.rms_m).abs() < 1e-12,
+            "{:?}",
+            eval.evaluation.pooled
+        );
     }
 }

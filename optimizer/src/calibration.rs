@@ -42,8 +42,8 @@ pub use cascade::{
     fit_cascade,
 };
 pub use cascade_cv::{
-    CascadeCrossValidation, CascadeEvaluation, CascadeFold, HeldOutScore, PooledScore, cross_validate_cascade,
-    evaluate_cascade, evaluate_spec, pool_scores,
+    CascadeCrossValidation, CascadeEvaluation, CascadeFold, HeldOutScore, PooledScore,
+    cross_validate_cascade, evaluate_cascade, evaluate_spec, pool_scores,
 };
 pub use drone::{
     DroneCalibration, DroneFit, DroneFitSettings, LimitEstimate, NaiveFit, NamedDroneFit, calibrate_drones,

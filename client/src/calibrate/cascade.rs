@@ -133,7 +133,11 @@ pub fn read_cascade_model(path: &Path) -> anyhow::Result<CascadeModelFile> {
 }
 
 /// Score a model file (cascaded or SPEC §4 kind) on `logs` without refitting.
-pub fn run_evaluate(path: &Path, logs: &[DroneLog], settings: &CascadeFitSettings) -> anyhow::Result<EvaluationReport> {
+pub fn run_evaluate(
+    path: &Path,
+    logs: &[DroneLog],
+    settings: &CascadeFitSettings,
+) -> anyhow::Result<EvaluationReport> {
     #[derive(Deserialize)]
     struct Kind {
         kind: String,
@@ -149,7 +153,10 @@ pub fn run_evaluate(path: &Path, logs: &[DroneLog], settings: &CascadeFitSetting
             file.drone.validate().with_context(|| format!("{}: invalid drone model", path.display()))?;
             evaluate_spec(logs, &file.drone, settings)?
         }
-        other => bail!("{}: kind {other:?} is not a drone model ({DRONE_KIND:?} or {CASCADE_KIND:?})", path.display()),
+        other => bail!(
+            "{}: kind {other:?} is not a drone model ({DRONE_KIND:?} or {CASCADE_KIND:?})",
+            path.display()
+        ),
     };
     Ok(EvaluationReport { model_file: path.to_path_buf(), kind: kind.kind, evaluation })
 }
@@ -157,7 +164,9 @@ pub fn run_evaluate(path: &Path, logs: &[DroneLog], settings: &CascadeFitSetting
 fn limit(l: &LimitEstimate) -> String {
     match l {
         LimitEstimate::Fitted { value } => format!("fitted {value:.3}"),
-        LimitEstimate::NotConstrained { peak_demand } => format!("not identified (≥ {peak_demand:.3} demanded)"),
+        LimitEstimate::NotConstrained { peak_demand } => {
+            format!("not identified (≥ {peak_demand:.3} demanded)")
+        }
     }
 }
 
@@ -195,7 +204,11 @@ impl CascadeCalibrationReport {
         let _ = writeln!(
             s,
             "pooled fit: rms {:.4} m  naive {:.4} m (ratio {:.3})  best-delay naive {:.4} m at {:.3} s (ratio {:.3})",
-            f.rms_m, f.naive.rms_m, f.ratio_to_naive, f.naive.best_delay_rms_m, f.naive.best_delay_s,
+            f.rms_m,
+            f.naive.rms_m,
+            f.ratio_to_naive,
+            f.naive.best_delay_rms_m,
+            f.naive.best_delay_s,
             f.ratio_to_best_delay_naive
         );
         if let Some(cv) = &self.cross_validation {
@@ -207,12 +220,17 @@ impl CascadeCalibrationReport {
                     h.name, h.rms_m, h.naive.rms_m, h.ratio, h.naive.best_delay_rms_m, h.ratio_best_delay
                 );
             }
-            let p = &cv.held_out;
-            let _ = writeln!(
-                s,
-                "held out pooled: rms {:.4} m  ratio {:.3} (worst {:.3}) to naive; {:.3} (worst {:.3}) to best-delay naive",
-                p.rms_m, p.ratio, p.worst_ratio, p.ratio_best_delay, p.worst_ratio_best_delay
-            );
+            for (label, p) in [("", &cv.held_out), (" with per-drone offsets", &cv.held_out_with_offsets)] {
+                let _ = writeln!(
+                    s,
+                    "held out pooled{label}: rms {:.4} m  ratio {:.3} (worst {:.3}) to naive; {:.3} (worst {:.3}) to \
+                     best-delay naive",
+                    p.rms_m, p.ratio, p.worst_ratio, p.ratio_best_delay, p.worst_ratio_best_delay
+                );
+            }
+            for fold in &cv.folds {
+                let _ = writeln!(s, "fold {} offsets {:?}", fold.score.name, fold.offsets);
+            }
         }
         let _ = writeln!(
             s,

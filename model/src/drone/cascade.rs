@@ -76,7 +76,16 @@ pub struct CascadeParams {
 impl Default for CascadeAxis {
     /// A generic start (not a fit): a loop near SPEC §4's bandwidth with full feed-forward.
     fn default() -> Self {
-        Self { kp: 1.5, kv: 4.0, ki: 1.0, lag_s: 0.1, feedforward: 1.0, latency: 0.05, v_max: 1.0, a_max: 4.0 }
+        Self {
+            kp: 1.5,
+            kv: 4.0,
+            ki: 1.0,
+            lag_s: 0.1,
+            feedforward: 1.0,
+            latency: 0.05,
+            v_max: 1.0,
+            a_max: 4.0,
+        }
     }
 }
 
@@ -106,7 +115,11 @@ impl CascadeAxis {
             return Err(DroneError::NonFinite { name: "cascade.feedforward", value: k });
         }
         if !(0.0..=2.0).contains(&k) {
-            return Err(DroneError::OutOfRange { name: "cascade.feedforward", value: k, requirement: "in [0, 2]" });
+            return Err(DroneError::OutOfRange {
+                name: "cascade.feedforward",
+                value: k,
+                requirement: "in [0, 2]",
+            });
         }
         Ok(())
     }
@@ -139,7 +152,11 @@ impl CascadeParams {
             return Err(DroneError::NonFinite { name: "cascade.noise_std", value: self.noise_std });
         }
         if self.noise_std < 0.0 {
-            return Err(DroneError::OutOfRange { name: "cascade.noise_std", value: self.noise_std, requirement: ">= 0" });
+            return Err(DroneError::OutOfRange {
+                name: "cascade.noise_std",
+                value: self.noise_std,
+                requirement: ">= 0",
+            });
         }
         Ok(())
     }
@@ -289,7 +306,11 @@ impl CascadeFleet {
     pub fn reset(&mut self, initial: &[Vec3]) -> Result<(), DroneError> {
         let n = self.state.len();
         if initial.len() != n {
-            return Err(DroneError::SizeMismatch { what: "initial positions", got: initial.len(), drones: n });
+            return Err(DroneError::SizeMismatch {
+                what: "initial positions",
+                got: initial.len(),
+                drones: n,
+            });
         }
         if let Some(index) = initial.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
             return Err(DroneError::NonFiniteInitial { index });

@@ -5,7 +5,16 @@ use super::*;
 use crate::drone::{DroneFleet, DroneParams};
 
 fn axis() -> CascadeAxis {
-    CascadeAxis { kp: 1.8, kv: 5.0, ki: 2.0, lag_s: 0.08, feedforward: 0.7, latency: 0.0, v_max: 50.0, a_max: 500.0 }
+    CascadeAxis {
+        kp: 1.8,
+        kv: 5.0,
+        ki: 2.0,
+        lag_s: 0.08,
+        feedforward: 0.7,
+        latency: 0.0,
+        v_max: 50.0,
+        a_max: 500.0,
+    }
 }
 
 /// Right-hand side of the continuous, unlimited axis (x, v, a, I) for inputs (u, w).
@@ -51,7 +60,8 @@ fn exact_step_matches_a_fine_rk4_integration() {
 fn without_integral_and_lag_it_is_the_feedforward_spec_loop() {
     // k_i = 0, T_a → 0: ẍ = k_v k_p (u − x) + k_v(k_ff w − ẋ), i.e. ω² = k_v k_p, 2ζω = k_v.
     let (kp, kv, kff, tau) = (0.9, 4.2, 0.6, 0.0375);
-    let c = CascadeAxis { kp, kv, ki: 0.0, lag_s: 1e-5, feedforward: kff, latency: tau, v_max: 1e3, a_max: 1e6 };
+    let c =
+        CascadeAxis { kp, kv, ki: 0.0, lag_s: 1e-5, feedforward: kff, latency: tau, v_max: 1e3, a_max: 1e6 };
     let cp = CascadeParams { axes: [c; 3], noise_std: 0.0 };
     let omega = (kv * kp).sqrt();
     let spec = DroneParams {
@@ -83,7 +93,8 @@ fn a_ramp_is_followed_with_the_derived_lag() {
     let speed = 0.02;
     for (kff, tau) in [(0.0, 0.05), (0.7, 0.05), (1.0, 0.0375)] {
         let c = CascadeAxis { feedforward: kff, latency: tau, ..axis() };
-        let mut f = CascadeFleet::new(&CascadeParams { axes: [c; 3], noise_std: 0.0 }, dt, &[Vec3::zeros()]).unwrap();
+        let mut f =
+            CascadeFleet::new(&CascadeParams { axes: [c; 3], noise_std: 0.0 }, dt, &[Vec3::zeros()]).unwrap();
         let periods = 4000;
         for n in 1..=periods {
             f.step(&[Vec3::new(speed * (n - 1) as f64 * dt, 0.0, 0.0)]).unwrap();
@@ -97,7 +108,8 @@ fn a_ramp_is_followed_with_the_derived_lag() {
 #[test]
 fn a_held_setpoint_is_reached_and_limits_hold() {
     let c = CascadeAxis { v_max: 0.8, a_max: 2.0, latency: 0.05, ..axis() };
-    let mut f = CascadeFleet::new(&CascadeParams { axes: [c; 3], noise_std: 0.0 }, 0.02, &[Vec3::zeros()]).unwrap();
+    let mut f =
+        CascadeFleet::new(&CascadeParams { axes: [c; 3], noise_std: 0.0 }, 0.02, &[Vec3::zeros()]).unwrap();
     let target = Vec3::new(3.0, -2.0, 1.0);
     let mut saturated = false;
     for _ in 0..3000 {
@@ -125,6 +137,9 @@ fn bad_parameters_and_inputs_are_rejected() {
     assert!(matches!(CascadeFleet::new(&ok, 0.0, &[Vec3::zeros()]), Err(DroneError::InvalidPeriod { .. })));
     let mut f = CascadeFleet::new(&ok, 0.02, &[Vec3::zeros()]).unwrap();
     assert!(matches!(f.step(&[]), Err(DroneError::SizeMismatch { .. })));
-    assert!(matches!(f.reset(&[Vec3::new(f64::NAN, 0.0, 0.0)]), Err(DroneError::NonFiniteInitial { index: 0 })));
+    assert!(matches!(
+        f.reset(&[Vec3::new(f64::NAN, 0.0, 0.0)]),
+        Err(DroneError::NonFiniteInitial { index: 0 })
+    ));
     assert!((CascadeAxis { a_max: GRAVITY, ..axis() }.tilt_deg() - 45.0).abs() < 1e-12);
 }

@@ -158,16 +158,8 @@ fn one_drone_equals_the_fleet_with_feedforward() {
             fleet.step(&[sp]).unwrap();
             one.step([sp.x, sp.y, sp.z]);
             let (pos, vel) = one.state();
-            assert_eq!(
-                pos,
-                [fleet.pos[0][0], fleet.pos[1][0], fleet.pos[2][0]],
-                "τ {latency} period {j}"
-            );
-            assert_eq!(
-                vel,
-                [fleet.vel[0][0], fleet.vel[1][0], fleet.vel[2][0]],
-                "τ {latency} period {j}"
-            );
+            assert_eq!(pos, [fleet.pos[0][0], fleet.pos[1][0], fleet.pos[2][0]], "τ {latency} period {j}");
+            assert_eq!(vel, [fleet.vel[0][0], fleet.vel[1][0], fleet.vel[2][0]], "τ {latency} period {j}");
         }
         // Written back, the fleet carries on from the single drone's state and buffer.
         let mut other = fleet.clone();

@@ -71,6 +71,9 @@ pub struct CascadeFitSettings {
     pub initial: CascadeAxis,
     /// Levenberg–Marquardt iterations per search (≥ 1). Default 60.
     pub max_iters: u64,
+    /// Also start the pooled search from a slow and a fast loop and keep the best. Default true;
+    /// the leave-one-flight-out folds start from the pooled fit alone.
+    pub multi_start: bool,
 }
 
 impl Default for CascadeFitSettings {
@@ -80,6 +83,7 @@ impl Default for CascadeFitSettings {
             tying: AxisTying::Horizontal,
             initial: CascadeAxis::default(),
             max_iters: 60,
+            multi_start: true,
         }
     }
 }
@@ -349,12 +353,30 @@ fn fit_group(
         a.validate().ok()?;
         Some(residuals(logs, axes, &a).0)
     };
-    let lin = levenberg_marquardt(r, &to_vec(start), &lower, &upper, &steps, settings.max_iters, cancel)?;
+    // Several starts (the given one first, then a slow and a fast loop): the output-error cost has
+    // separate valleys for "slow loop, long latency" and "fast loop, short latency". Warm-started
+    // fits (the folds) use only their start.
+    let mut starts = vec![to_vec(start)];
+    if settings.multi_start {
+        starts.push(vec![0.2, 2.5, 0.0, 0.02, 1.0, 0.13_f64.min(settings.base.max_latency_s)]);
+        starts.push(vec![3.0, 8.0, 2.0, 0.05, 0.5, 0.05_f64.min(settings.base.max_latency_s)]);
+    }
+    let mut best: Option<super::lm::LmResult> = None;
+    let (mut iterations, mut evaluations, mut budget) = (0, 0, false);
+    for x0 in &starts {
+        let fit = levenberg_marquardt(&r, x0, &lower, &upper, &steps, settings.max_iters, cancel)?;
+        iterations += fit.iterations;
+        evaluations += fit.evaluations;
+        if best.as_ref().is_none_or(|b| fit.sse < b.sse) {
+            budget = fit.budget_exhausted;
+            best = Some(fit);
+        }
+    }
+    let lin = best.ok_or_else(|| CalibrationError::Optimiser("no start".into()))?;
     let linear = from_vec(&lin.x, &unlimited);
     let (res, peaks) = residuals(logs, axes, &linear);
     let m = res.len().max(1) as f64;
     let linear_rms = (lin.sse / m).sqrt();
-    let (mut iterations, mut evaluations, mut budget) = (lin.iterations, lin.evaluations, lin.budget_exhausted);
 
     // Identification: autocorrelation-inflated Gauss–Newton standard errors.
     let rho = lag_one(&res);
@@ -386,37 +408,43 @@ fn fit_group(
     };
     let mut rms = linear_rms;
     let b = &settings.base;
-    if b.fit_limits && peaks.peak_v_ref > 0.0 && peaks.peak_a_c > 0.0 {
+    // Demands below 1 mm/s (1 mm/s²) are an unexcited axis: nothing to fit a limit to.
+    if b.fit_limits && peaks.peak_v_ref > 1e-3 && peaks.peak_a_c > 1e-3 {
+        // Only the two limits are searched, the loop held at the linear fit: a limit the data
+        // constrain shows up as a clear drop of the error on its own.
         let rl = |x: &[f64]| {
-            let a = CascadeAxis { v_max: x[6], a_max: x[7], ..from_vec(x, &unlimited) };
+            let a = CascadeAxis { v_max: x[0], a_max: x[1], ..linear };
             a.validate().ok()?;
             Some(residuals(logs, axes, &a).0)
         };
-        let mut x8 = lin.x.clone();
-        x8.extend([0.9 * peaks.peak_v_ref, 0.9 * peaks.peak_a_c]);
-        let mut lo8 = lower.to_vec();
-        lo8.extend([0.1 * peaks.peak_v_ref, 0.1 * peaks.peak_a_c]);
-        let mut hi8 = upper.to_vec();
-        hi8.extend([peaks.peak_v_ref, peaks.peak_a_c]);
-        let mut st8 = steps.to_vec();
-        st8.extend([1e-4, 1e-4]);
-        let lim = levenberg_marquardt(rl, &x8, &lo8, &hi8, &st8, settings.max_iters, cancel)?;
+        let x2 = [0.9 * peaks.peak_v_ref, 0.9 * peaks.peak_a_c];
+        let lo2 = [0.1 * peaks.peak_v_ref, 0.1 * peaks.peak_a_c];
+        let hi2 = [peaks.peak_v_ref, peaks.peak_a_c];
+        let lim = levenberg_marquardt(
+            rl,
+            &x2,
+            &lo2,
+            &hi2,
+            &[1e-4 * peaks.peak_v_ref, 1e-4 * peaks.peak_a_c],
+            settings.max_iters,
+            cancel,
+        )?;
         iterations += lim.iterations;
         evaluations += lim.evaluations;
-        let rms8 = (lim.sse / m).sqrt();
-        if rms8 <= linear_rms * (1.0 - b.limit_min_improvement) && rms8 <= linear_rms - b.limit_min_improvement_m {
+        let rms2 = (lim.sse / m).sqrt();
+        if rms2 <= linear_rms * (1.0 - b.limit_min_improvement)
+            && rms2 <= linear_rms - b.limit_min_improvement_m
+        {
             budget |= lim.budget_exhausted;
-            let fitted = from_vec(&lim.x, &unlimited);
-            axis = CascadeAxis { v_max: axis.v_max, a_max: axis.a_max, ..fitted };
-            if lim.x[6] < 0.999 * peaks.peak_v_ref {
-                v_max = LimitEstimate::Fitted { value: lim.x[6] };
-                axis.v_max = lim.x[6];
+            if lim.x[0] < 0.999 * peaks.peak_v_ref {
+                v_max = LimitEstimate::Fitted { value: lim.x[0] };
+                axis.v_max = lim.x[0];
             }
-            if lim.x[7] < 0.999 * peaks.peak_a_c {
-                a_max = LimitEstimate::Fitted { value: lim.x[7] };
-                axis.a_max = lim.x[7];
+            if lim.x[1] < 0.999 * peaks.peak_a_c {
+                a_max = LimitEstimate::Fitted { value: lim.x[1] };
+                axis.a_max = lim.x[1];
             }
-            rms = rms8;
+            rms = rms2;
         }
     }
     Ok(GroupFit {
@@ -504,7 +532,8 @@ impl Score {
 /// over logs, each log's series taken separately).
 pub(super) fn score_axis_logs(logs: &[AxisLog], params: &CascadeParams) -> Score {
     let mut sse_axis = [0.0; 3];
-    let mut disturbance = [AxisDisturbance { sigma_m: 0.0, rho: 0.0, sample_dt_s: 0.0, correlation_time_s: 0.0 }; 3];
+    let mut disturbance =
+        [AxisDisturbance { sigma_m: 0.0, rho: 0.0, sample_dt_s: 0.0, correlation_time_s: 0.0 }; 3];
     let n: usize = logs.iter().map(|l| l.prepared.obs.len()).sum();
     for (ax, d) in disturbance.iter_mut().enumerate() {
         let per_log: Vec<Vec<f64>> = logs
@@ -543,4 +572,92 @@ pub(super) fn score_axis_logs(logs: &[AxisLog], params: &CascadeParams) -> Score
 pub fn fit_cascade(logs: &[DroneLog], settings: &CascadeFitSettings) -> Result<CascadeFit, CalibrationError> {
     let prepared = prepare_axis_logs(logs, settings)?;
     fit_axis_logs(&prepared, &[settings.initial; 3], settings, None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calibration::synthetic::{SyntheticDrone, synthetic_cascade_log};
+
+    fn truth() -> CascadeAxis {
+        CascadeAxis {
+            kp: 1.6,
+            kv: 4.5,
+            ki: 1.5,
+            lag_s: 0.09,
+            feedforward: 0.6,
+            latency: 0.05,
+            v_max: 50.0,
+            a_max: 500.0,
+        }
+    }
+
+    #[test]
+    fn synthetic_logs_recover_the_loop_and_say_z_is_not_identified() {
+        // x and y differ; z holds altitude, never excited: its gains must not be claimed.
+        let y = CascadeAxis { kp: 2.2, kv: 6.0, feedforward: 0.9, ..truth() };
+        let params = CascadeParams { axes: [truth(), y, truth()], noise_std: 0.0 };
+        let shape =
+            SyntheticDrone { duration_s: 60.0, setpoint_period_s: 0.025, ..SyntheticDrone::default() };
+        let logs: Vec<DroneLog> = (0..2)
+            .map(|s| synthetic_cascade_log(&params, &shape, &format!("f{s}"), "d", 3 + s).unwrap())
+            .collect();
+        let settings = CascadeFitSettings { tying: AxisTying::PerAxis, ..CascadeFitSettings::default() };
+        let fit = fit_cascade(&logs, &settings).unwrap();
+        for (ax, want) in [(0, truth()), (1, y)] {
+            let g = &fit.groups[ax];
+            let got = g.axis;
+            for (name, a, b) in [
+                ("kp", got.kp, want.kp),
+                ("kv", got.kv, want.kv),
+                ("ki", got.ki, want.ki),
+                ("lag", got.lag_s, want.lag_s),
+                ("kff", got.feedforward, want.feedforward),
+                ("tau", got.latency, want.latency),
+            ] {
+                assert!((a - b).abs() < 0.02 * b, "axis {ax} {name}: {a} vs {b}");
+            }
+            assert!(g.estimates.iter().all(|e| e.status == Identification::Identified), "{g:?}");
+            assert!(matches!(g.a_max, LimitEstimate::NotConstrained { .. }), "{g:?}");
+        }
+        let z = &fit.groups[2];
+        assert!(z.estimates.iter().any(|e| e.status != Identification::Identified), "{z:?}");
+        assert!(fit.rms_m < 1e-3 && fit.ratio_to_naive < 0.05, "{} vs naive {:?}", fit.rms_m, fit.naive);
+    }
+
+    #[test]
+    fn leave_one_flight_out_predicts_unseen_flights_and_evaluation_matches() {
+        let params = CascadeParams { axes: [truth(); 3], noise_std: 0.0 };
+        let shape =
+            SyntheticDrone { duration_s: 40.0, setpoint_period_s: 0.025, ..SyntheticDrone::default() };
+        let logs: Vec<DroneLog> = (0..3)
+            .map(|s| {
+                synthetic_cascade_log(&params, &shape, &format!("f{s}"), &format!("d{}", s % 2), 20 + s)
+                    .unwrap()
+            })
+            .collect();
+        let settings = CascadeFitSettings::default();
+        let cv = crate::calibration::cross_validate_cascade(&logs, &settings, None).unwrap();
+        assert_eq!(cv.folds.len(), 3);
+        for f in &cv.folds {
+            assert!(f.score.ratio < 0.05 && f.score.ratio_best_delay < 0.1, "{:?}", f.score);
+            assert!((f.params.axes[0].kp - 1.6).abs() < 0.03, "{:?}", f.params.axes[0]);
+        }
+        // Scoring the true model without refitting: near-zero error on every flight (what is left
+        // is the start at rest mid-flight, decayed over the warm-up), and the pooled error is the
+        // samples-weighted root mean square of the flights'.
+        let eval = crate::calibration::evaluate_cascade(&logs, &params, &settings).unwrap();
+        assert!(eval.pooled.rms_m < 1e-3 && eval.pooled.worst_ratio < 0.01, "{:?}", eval.pooled);
+        let n: usize = eval.flights.iter().map(|f| f.samples).sum();
+        let want =
+            (eval.flights.iter().map(|f| f.rms_m.powi(2) * f.samples as f64).sum::<f64>() / n as f64).sqrt();
+        assert!((eval.pooled.rms_m - want).abs() < 1e-15);
+        let one = &logs[..1];
+        assert!(matches!(
+            crate::calibration::cross_validate_cascade(one, &settings, None),
+            Err(CalibrationError::TooFewFlights { flights: 1 })
+        ));
+        let bad = CascadeParams { noise_std: f64::NAN, ..params };
+        assert!(crate::calibration::evaluate_cascade(&logs, &bad, &settings).is_err());
+    }
 }

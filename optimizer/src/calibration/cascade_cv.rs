@@ -13,7 +13,8 @@ use swarmgear_model::drone::{CascadeParams, DroneParams};
 use super::CalibrationError;
 use super::DroneLog;
 use super::cascade::{
-    AxisDisturbance, AxisLog, CascadeFit, CascadeFitSettings, fit_axis_logs, prepare_axis_logs, score_axis_logs,
+    AxisDisturbance, AxisLog, CascadeFit, CascadeFitSettings, fit_axis_logs, prepare_axis_logs,
+    score_axis_logs,
 };
 use super::drone::{NaiveFit, Prepared, naive_prepared, simulate_all};
 use crate::run_control::CancelToken;
@@ -63,6 +64,12 @@ pub struct CascadeFold {
     pub params: CascadeParams,
     /// Its score on the held-out flight.
     pub score: HeldOutScore,
+    /// Per-drone static position offsets (mean residual per drone name and axis on the fitting
+    /// flights, m): a hover/marker bias that belongs to the drone, not to its setpoints.
+    pub offsets: Vec<(String, [f64; 3])>,
+    /// The score on the held-out flight with each drone's offset taken off (drones the fitting
+    /// flights do not have get none).
+    pub score_with_offsets: HeldOutScore,
 }
 
 /// Leave-one-flight-out cross-validation of the cascaded model.
@@ -74,6 +81,8 @@ pub struct CascadeCrossValidation {
     pub folds: Vec<CascadeFold>,
     /// Pooled over the folds.
     pub held_out: PooledScore,
+    /// Pooled over the folds with per-drone offsets.
+    pub held_out_with_offsets: PooledScore,
 }
 
 /// A model file scored on logs without refitting.
@@ -94,7 +103,12 @@ fn flight_names(logs: &[AxisLog]) -> Vec<String> {
     names
 }
 
-fn score_part(name: &str, logs: &[AxisLog], params: &CascadeParams, settings: &CascadeFitSettings) -> HeldOutScore {
+fn score_part(
+    name: &str,
+    logs: &[AxisLog],
+    params: &CascadeParams,
+    settings: &CascadeFitSettings,
+) -> HeldOutScore {
     let s = score_axis_logs(logs, params);
     let prepared: Vec<Prepared> = logs.iter().map(|l| l.prepared.clone()).collect();
     let naive = naive_prepared(&prepared, &settings.base);
@@ -106,6 +120,62 @@ fn score_part(name: &str, logs: &[AxisLog], params: &CascadeParams, settings: &C
         naive,
         ratio: s.rms() / naive.rms_m,
         ratio_best_delay: s.rms() / naive.best_delay_rms_m,
+    }
+}
+
+/// Mean residual per drone name and axis over `logs` (names in order of first appearance).
+fn drone_offsets(logs: &[AxisLog], params: &CascadeParams) -> Vec<(String, [f64; 3])> {
+    let mut out: Vec<(String, [f64; 3], usize)> = Vec::new();
+    for l in logs {
+        let d = &l.prepared.drone;
+        let idx = match out.iter().position(|o| &o.0 == d) {
+            Some(i) => i,
+            None => {
+                out.push((d.clone(), [0.0; 3], 0));
+                out.len() - 1
+            }
+        };
+        for ax in 0..3 {
+            let mut r = Vec::new();
+            l.simulate(ax, &params.axes[ax], &mut r);
+            out[idx].1[ax] += r.iter().sum::<f64>();
+        }
+        out[idx].2 += l.prepared.obs.len();
+    }
+    out.into_iter().map(|(d, s, n)| (d, s.map(|v| v / n.max(1) as f64))).collect()
+}
+
+/// Like [`score_part`] with each log's drone offset subtracted from its residuals.
+fn score_offsets(
+    name: &str,
+    logs: &[AxisLog],
+    params: &CascadeParams,
+    offsets: &[(String, [f64; 3])],
+    settings: &CascadeFitSettings,
+) -> HeldOutScore {
+    let mut sse_axis = [0.0; 3];
+    let mut n = 0;
+    for l in logs {
+        let off = offsets.iter().find(|o| o.0 == l.prepared.drone).map_or([0.0; 3], |o| o.1);
+        for (ax, sse) in sse_axis.iter_mut().enumerate() {
+            let mut r = Vec::new();
+            l.simulate(ax, &params.axes[ax], &mut r);
+            *sse += r.iter().map(|e| (e - off[ax]).powi(2)).sum::<f64>();
+        }
+        n += l.prepared.obs.len();
+    }
+    let prepared: Vec<Prepared> = logs.iter().map(|l| l.prepared.clone()).collect();
+    let naive = naive_prepared(&prepared, &settings.base);
+    let nn = n.max(1) as f64;
+    let rms = (sse_axis.iter().sum::<f64>() / nn).sqrt();
+    HeldOutScore {
+        name: name.to_string(),
+        rms_m: rms,
+        rms_axis_m: sse_axis.map(|e| (e / nn).sqrt()),
+        samples: n,
+        naive,
+        ratio: rms / naive.rms_m,
+        ratio_best_delay: rms / naive.best_delay_rms_m,
     }
 }
 
@@ -148,12 +218,25 @@ pub fn cross_validate_cascade(
         .map(|f| {
             let (test, train): (Vec<AxisLog>, Vec<AxisLog>) =
                 prepared.iter().cloned().partition(|l| &l.prepared.flight == f);
-            let fit = fit_axis_logs(&train, &warm, settings, cancel)?;
-            Ok(CascadeFold { score: score_part(f, &test, &fit.params, settings), params: fit.params })
+            let warm_settings = CascadeFitSettings { multi_start: false, ..*settings };
+            let fit = fit_axis_logs(&train, &warm, &warm_settings, cancel)?;
+            let offsets = drone_offsets(&train, &fit.params);
+            Ok(CascadeFold {
+                score: score_part(f, &test, &fit.params, settings),
+                score_with_offsets: score_offsets(f, &test, &fit.params, &offsets, settings),
+                offsets,
+                params: fit.params,
+            })
         })
         .collect::<Result<Vec<_>, CalibrationError>>()?;
     let scores: Vec<HeldOutScore> = folds.iter().map(|f| f.score.clone()).collect();
-    Ok(CascadeCrossValidation { pooled, held_out: pool_scores(&scores), folds })
+    let with: Vec<HeldOutScore> = folds.iter().map(|f| f.score_with_offsets.clone()).collect();
+    Ok(CascadeCrossValidation {
+        pooled,
+        held_out: pool_scores(&scores),
+        held_out_with_offsets: pool_scores(&with),
+        folds,
+    })
 }
 
 /// Score `params` on `logs` per flight and pooled, without refitting.

@@ -60,7 +60,8 @@ where
     let cancelled = || cancel.is_some_and(|c| c.is_cancelled());
     let mut x = x0.to_vec();
     clamp(&mut x);
-    let mut res = r(&x).ok_or_else(|| CalibrationError::Optimiser("start point rejected by the model".into()))?;
+    let mut res =
+        r(&x).ok_or_else(|| CalibrationError::Optimiser("start point rejected by the model".into()))?;
     let sse_of = |v: &[f64]| v.iter().map(|e| e * e).sum::<f64>();
     let mut sse = sse_of(&res);
     let m = res.len();
@@ -78,27 +79,51 @@ where
         let cols: Vec<Option<(Vec<f64>, f64)>> = (0..n)
             .into_par_iter()
             .map(|j| {
-                let mut xj = x.clone();
-                let h = if x[j] + steps[j] > upper[j] { -steps[j] } else { steps[j] };
-                xj[j] += h;
-                r(&xj).map(|rj| (rj, h))
+                // Inwards at an upper bound; the other way if the model rejects the step.
+                let first = if x[j] + steps[j] > upper[j] { -steps[j] } else { steps[j] };
+                [first, -first].into_iter().find_map(|h| {
+                    let mut xj = x.clone();
+                    xj[j] += h;
+                    r(&xj).map(|rj| (rj, h))
+                })
             })
             .collect();
         evaluations += n as u64;
         let mut jac = DMatrix::<f64>::zeros(m, n);
+        // A parameter the model rejects on both sides keeps a zero column: it is held.
         for (j, c) in cols.into_iter().enumerate() {
-            let (rj, h) = c.ok_or_else(|| CalibrationError::Optimiser("difference step rejected".into()))?;
-            for i in 0..m {
-                jac[(i, j)] = (rj[i] - res[i]) / h;
+            if let Some((rj, h)) = c {
+                for i in 0..m {
+                    jac[(i, j)] = (rj[i] - res[i]) / h;
+                }
             }
         }
         jtj = jac.tr_mul(&jac);
-        let g = jac.tr_mul(&DVector::from_column_slice(&res));
+        let mut g = jac.tr_mul(&DVector::from_column_slice(&res));
+        // Active set: a parameter on a bound whose descent direction points out of the box is
+        // held this iteration (its row and column decoupled), so the others still move freely.
+        let span = |j: usize| (upper[j] - lower[j]).abs().max(f64::MIN_POSITIVE);
+        let held: Vec<bool> = (0..n)
+            .map(|j| {
+                (x[j] - lower[j] <= 1e-12 * span(j) && g[j] > 0.0)
+                    || (upper[j] - x[j] <= 1e-12 * span(j) && g[j] < 0.0)
+            })
+            .collect();
+        let mut sys = jtj.clone();
+        for j in (0..n).filter(|&j| held[j]) {
+            g[j] = 0.0;
+            for k in 0..n {
+                if k != j {
+                    sys[(j, k)] = 0.0;
+                    sys[(k, j)] = 0.0;
+                }
+            }
+        }
         let mut improved = false;
         for _ in 0..12 {
-            let mut a = jtj.clone();
+            let mut a = sys.clone();
             for j in 0..n {
-                a[(j, j)] += lambda * jtj[(j, j)].max(1e-12);
+                a[(j, j)] += lambda * sys[(j, j)].max(1e-12);
             }
             let Some(delta) = a.cholesky().map(|c| c.solve(&(-&g))) else {
                 lambda *= 4.0;
@@ -118,7 +143,8 @@ where
                 (x, res, sse) = (xn, rn, sn);
                 lambda = (lambda / 3.0).max(1e-9);
                 improved = true;
-                converged = rel < 1e-10 || moved;
+                // Relative cost change of 1e-7: far below what moves a fitted parameter visibly.
+                converged = rel < 1e-7 || moved;
                 break;
             }
             lambda *= 4.0;
@@ -140,8 +166,10 @@ mod tests {
         // y = a·exp(−b t) + c sampled without noise: the minimum is the generating parameters.
         let t: Vec<f64> = (0..50).map(|i| i as f64 * 0.1).collect();
         let y: Vec<f64> = t.iter().map(|&t| 2.0 * (-1.3 * t).exp() + 0.5).collect();
-        let r = |p: &[f64]| Some(t.iter().zip(&y).map(|(&t, &y)| p[0] * (-p[1] * t).exp() + p[2] - y).collect());
-        let fit = levenberg_marquardt(r, &[1.0, 0.5, 0.0], &[0.0; 3], &[10.0; 3], &[1e-7; 3], 200, None).unwrap();
+        let r =
+            |p: &[f64]| Some(t.iter().zip(&y).map(|(&t, &y)| p[0] * (-p[1] * t).exp() + p[2] - y).collect());
+        let fit =
+            levenberg_marquardt(r, &[1.0, 0.5, 0.0], &[0.0; 3], &[10.0; 3], &[1e-7; 3], 200, None).unwrap();
         for (got, want) in fit.x.iter().zip([2.0, 1.3, 0.5]) {
             assert!((got - want).abs() < 1e-6, "{:?}", fit.x);
         }

@@ -13,7 +13,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use swarmgear_model::Vec3;
-use swarmgear_model::drone::{DroneFleet, DroneParams};
+use swarmgear_model::drone::{CascadeFleet, CascadeParams, DroneFleet, DroneParams};
 use swarmgear_model::servo::{ServoSpec, ServoTracker, TrackingSettings};
 
 use super::{CalibrationError, DroneLog, ServoLog, Track};
@@ -72,6 +72,32 @@ pub fn synthetic_drone_log(
     seed: u64,
 ) -> Result<DroneLog, CalibrationError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let sp = setpoint_track(shape, &mut rng);
+    let h = 0.001;
+    let p0 = sp.p[0];
+    let mut fleet = DroneFleet::new(params, h, &[Vec3::new(p0[0], p0[1], p0[2])])
+        .map_err(|e| CalibrationError::Simulation(e.to_string()))?;
+    let mut pos = Track::default();
+    let every = (shape.position_period_s / h).round().max(1.0) as usize;
+    let n = (shape.duration_s / h).floor() as usize;
+    let mut meas = [Vec3::zeros()];
+    for k in 0..n {
+        if k % every == 0 {
+            fleet.measure_into(&mut rng, &mut meas);
+            pos.t.push(k as f64 * h);
+            pos.p.push([meas[0].x, meas[0].y, meas[0].z]);
+        }
+        // Midpoint of the fine step: the hold is exact to well under a millisecond.
+        let c = sp.p[sp.index_at((k as f64 + 0.5) * h)];
+        fleet
+            .step(&[Vec3::new(c[0], c[1], c[2])])
+            .map_err(|e| CalibrationError::Simulation(e.to_string()))?;
+    }
+    Ok(DroneLog { flight: flight.into(), drone: drone.into(), setpoints: sp, positions: pos })
+}
+
+/// The hand-like setpoint track of a synthetic log, drawn from `rng`.
+fn setpoint_track(shape: &SyntheticDrone, rng: &mut ChaCha8Rng) -> Track {
     let phases: [[f64; 3]; 2] =
         std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(0.0..std::f64::consts::TAU)));
     let freqs = [0.07, 0.19, 0.43];
@@ -102,22 +128,34 @@ pub fn synthetic_drone_log(
         sp.p.push(reference(t));
         t += shape.setpoint_period_s * (1.0 + rng.random_range(-shape.jitter..=shape.jitter));
     }
-    let h = 0.001;
+    sp
+}
+
+/// A cascaded-model drone log: setpoints every `shape.setpoint_period_s` exactly (set `jitter` to
+/// 0), flown by [`CascadeFleet`] stepped at that period, positions sampled at every step, noise-free
+/// (`params.noise_std` is not drawn). On this regular stream the fleet's held inputs are exactly the
+/// calibration's, so a fit should give back `params`.
+pub fn synthetic_cascade_log(
+    params: &CascadeParams,
+    shape: &SyntheticDrone,
+    flight: &str,
+    drone: &str,
+    seed: u64,
+) -> Result<DroneLog, CalibrationError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let regular = SyntheticDrone { jitter: 0.0, ..*shape };
+    let mut sp = setpoint_track(&regular, &mut rng);
+    let dt = shape.setpoint_period_s;
+    // Exact multiples of the period (no accumulated rounding in the sample times).
+    sp.t.iter_mut().enumerate().for_each(|(k, t)| *t = k as f64 * dt);
     let p0 = sp.p[0];
-    let mut fleet = DroneFleet::new(params, h, &[Vec3::new(p0[0], p0[1], p0[2])])
+    let mut fleet = CascadeFleet::new(params, dt, &[Vec3::new(p0[0], p0[1], p0[2])])
         .map_err(|e| CalibrationError::Simulation(e.to_string()))?;
     let mut pos = Track::default();
-    let every = (shape.position_period_s / h).round().max(1.0) as usize;
-    let n = (shape.duration_s / h).floor() as usize;
-    let mut meas = [Vec3::zeros()];
-    for k in 0..n {
-        if k % every == 0 {
-            fleet.measure_into(&mut rng, &mut meas);
-            pos.t.push(k as f64 * h);
-            pos.p.push([meas[0].x, meas[0].y, meas[0].z]);
-        }
-        // Midpoint of the fine step: the hold is exact to well under a millisecond.
-        let c = sp.p[sp.index_at((k as f64 + 0.5) * h)];
+    for (k, c) in sp.p.iter().enumerate() {
+        let p = fleet.position(0);
+        pos.t.push(k as f64 * dt);
+        pos.p.push([p[0], p[1], p[2]]);
         fleet
             .step(&[Vec3::new(c[0], c[1], c[2])])
             .map_err(|e| CalibrationError::Simulation(e.to_string()))?;
