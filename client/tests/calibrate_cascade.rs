@@ -42,7 +42,21 @@ fn cascaded_model_on_the_real_flights() {
             }
             assert!(g.axis.tilt_deg() < 45.0, "{g:?}");
         }
-        let _ = Identification::Identified;
+        // What the fit reliably does on these flights (the 0.5 per flight and 0.25 pooled
+        // are not met; the figures are in the report): every held-out flight well under the
+        // best-delay naive model, pooled under 0.35 × the naive model without offset.
+        for f in &cv.folds {
+            assert!(f.score.ratio_best_delay < 0.65, "{tying:?} {}: {:?}", f.score.name, f.score);
+        }
+        assert!(cv.held_out.ratio < 0.35, "{tying:?}: {:?}", cv.held_out);
+        // The feed-forward gain is pinned (not a free black-box lead): the horizontal loop
+        // follows the setpoint's velocity about fully.
+        let h = &report.fit.groups[0];
+        let kff = h.estimates.iter().find(|e| e.name == "feedforward").unwrap();
+        assert!((0.8..1.2).contains(&kff.value), "{kff:?}");
+        // z holds altitude and is never excited: its loop must not be claimed as identified.
+        let z = report.fit.groups.last().unwrap();
+        assert!(z.estimates.iter().any(|e| e.status != Identification::Identified), "{z:?}");
         // The file holds the pooled fit; scored without refitting it gives the pooled fit's error.
         let file = read_cascade_model(&out).unwrap();
         assert_eq!(file.cascade, report.fit.params);
@@ -54,4 +68,45 @@ fn cascaded_model_on_the_real_flights() {
             eval.evaluation.pooled
         );
     }
+}
+
+#[test]
+fn feedforward_fit_as_a_cascade_scores_alike() {
+    // The published feed-forward fit (ω 0.60, ζ 1.93, τ 0.136 s, k 1.03) is the cascade with
+    // k_p = ω/(2ζ), k_v = 2ζω, no integral and no lag; its u̇ is the grid difference, the
+    // cascade's the setpoint stream's slope. Both scored on the same samples without refitting.
+    use swarmgear_model::drone::{CascadeAxis, CascadeParams, DroneParams};
+    use swarmgear_optimizer::calibration::{evaluate_cascade, evaluate_spec};
+    let Some(root) = dataset() else { return };
+    let logs = read_logs(&[root], &[]).unwrap();
+    let settings = CascadeFitSettings::default();
+    let (w, z, tau, k) = (0.60, 1.93, 0.136, 1.03);
+    let ff = DroneParams {
+        omega: w,
+        zeta: z,
+        latency: tau,
+        velocity_feedforward: k,
+        v_max: 1e3,
+        a_max: 1e6,
+        ..DroneParams::default()
+    };
+    let axis = CascadeAxis {
+        kp: w / (2.0 * z),
+        kv: 2.0 * z * w,
+        ki: 0.0,
+        lag_s: 1e-3,
+        feedforward: k,
+        latency: tau,
+        v_max: 1e3,
+        a_max: 1e6,
+    };
+    let spec = evaluate_spec(&logs, &ff, &settings).unwrap();
+    let casc =
+        evaluate_cascade(&logs, &CascadeParams { axes: [axis; 3], noise_std: 0.0 }, &settings).unwrap();
+    println!("feed-forward model: {:?}\ncascade equivalent: {:?}", spec.pooled, casc.pooled);
+    // Two implementations of nearly one model: the scores agree to the feed-forward timing
+    // (a 5 ms grid impulse against a spread over the ≈ 36 ms setpoint period).
+    let r = casc.pooled.rms_m / spec.pooled.rms_m;
+    assert!((0.9..1.25).contains(&r), "cascade {:?} vs feed-forward {:?}", casc.pooled, spec.pooled);
+    assert_eq!(casc.pooled.naive_rms_m, spec.pooled.naive_rms_m, "the same samples");
 }

@@ -8,8 +8,11 @@
 //! its own: far fewer parameters per search and no cross-talk between z's thrust loop and the
 //! horizontal attitude loop. The input over each grid step is the logged setpoint's average over
 //! the step delayed by τ (exactly computed from the zero-order-hold track, so the cost is
-//! continuous in τ), and the setpoint velocity is the logged stream's difference quotient, held and
-//! averaged alike — the definitions [`swarmgear_model::drone::CascadeFleet`] uses at its period.
+//! continuous in τ), and the setpoint velocity spreads each logged setpoint change evenly over the
+//! nominal setpoint period after it (the log's median interval), averaged alike — on a regular
+//! stream exactly what [`swarmgear_model::drone::CascadeFleet`] feeds forward at its period. (A
+//! difference quotient held until the next sample would not integrate to the setpoint's change on
+//! an irregular stream: on the SwarmTouch logs that alone made the fit several times worse.)
 //! Each step is advanced with [`AxisStep`], the simulator's own exact update.
 //!
 //! The residuals are the simulated minus the measured positions at the scored measurement times
@@ -196,13 +199,14 @@ pub(super) struct AxisLog {
     t0: f64,
     h: f64,
     steps: usize,
-    /// Setpoint sample times, values and the stream's difference quotients (0 for the first).
+    /// Setpoint sample times, values and changes (p_i − p_{i−1}; 0 for the first).
     ts: Vec<f64>,
     sp: Vec<[f64; 3]>,
-    slope: Vec<[f64; 3]>,
-    /// ∫ of the held setpoint and of the held slope from ts[0] to ts[i].
+    jump: Vec<[f64; 3]>,
+    /// The nominal setpoint period (median interval), s: each change is spread over one.
+    period: f64,
+    /// ∫ of the held setpoint from ts[0] to ts[i].
     cum_sp: Vec<[f64; 3]>,
-    cum_slope: Vec<[f64; 3]>,
 }
 
 /// Sums and peaks of one axis simulation.
@@ -220,25 +224,23 @@ impl AxisLog {
         let steps = (last_obs / h).floor() as usize + 2;
         let sp = &log.setpoints;
         let ts = sp.t.clone();
-        let mut slope = vec![[0.0; 3]; ts.len()];
+        let mut jump = vec![[0.0; 3]; ts.len()];
+        let mut cum_sp = vec![[0.0; 3]; ts.len()];
         for i in 1..ts.len() {
             let dt = ts[i] - ts[i - 1];
-            slope[i] = std::array::from_fn(|a| (sp.p[i][a] - sp.p[i - 1][a]) / dt);
+            jump[i] = std::array::from_fn(|a| sp.p[i][a] - sp.p[i - 1][a]);
+            cum_sp[i] = std::array::from_fn(|a| cum_sp[i - 1][a] + sp.p[i - 1][a] * dt);
         }
-        let cum = |v: &[[f64; 3]]| {
-            let mut c = vec![[0.0; 3]; ts.len()];
-            for i in 1..ts.len() {
-                let dt = ts[i] - ts[i - 1];
-                c[i] = std::array::from_fn(|a| c[i - 1][a] + v[i - 1][a] * dt);
-            }
-            c
-        };
-        let (cum_sp, cum_slope) = (cum(&sp.p), cum(&slope));
-        Self { prepared, t0, h, steps, ts, sp: sp.p.clone(), slope, cum_sp, cum_slope }
+        let mut gaps: Vec<f64> = ts.windows(2).map(|w| w[1] - w[0]).collect();
+        gaps.sort_by(f64::total_cmp);
+        let period = gaps.get(gaps.len() / 2).copied().unwrap_or(h).max(h);
+        Self { prepared, t0, h, steps, ts, sp: sp.p.clone(), jump, period, cum_sp }
     }
 
-    /// Held inputs (u, w) of axis `ax` on every grid step for latency `tau`: the averages of the
-    /// held setpoint and slope over [t0 + jh − τ, t0 + (j + 1)h − τ].
+    /// Held inputs (u, w) of axis `ax` on every grid step for latency `tau`: the averages over
+    /// [t0 + jh − τ, t0 + (j + 1)h − τ] of the held setpoint and of the setpoint velocity, each
+    /// change spread evenly over the nominal period after it (so w integrates to the setpoint's
+    /// change however irregular the stream; on a regular stream it is the fleet's (u_k − u_{k−1})/T).
     fn inputs(&self, ax: usize, tau: f64) -> Vec<(f64, f64)> {
         let mut out = Vec::with_capacity(self.steps);
         let mut k = 0;
@@ -251,7 +253,14 @@ impl AxisLog {
                 *k += 1;
             }
             let d = t - ts[*k];
-            (self.cum_sp[*k][ax] + self.sp[*k][ax] * d, self.cum_slope[*k][ax] + self.slope[*k][ax] * d)
+            // ∫w = Σ_i jump_i · min(1, (t − t_i)/T): the full changes minus the unfinished spreads.
+            let mut w = self.sp[*k][ax] - self.sp[0][ax];
+            let mut i = *k;
+            while i >= 1 && t - ts[i] < self.period {
+                w -= self.jump[i][ax] * (1.0 - (t - ts[i]) / self.period);
+                i -= 1;
+            }
+            (self.cum_sp[*k][ax] + self.sp[*k][ax] * d, w)
         };
         let inv_h = 1.0 / self.h;
         let mut prev = integral(self.t0 - tau, &mut k);
