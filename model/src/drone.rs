@@ -37,7 +37,9 @@ use crate::impedance::expm2;
 use crate::simd::simd_dispatch;
 
 pub mod cascade;
+pub mod disturbance;
 pub use cascade::{AxisState, AxisStep, CascadeAxis, CascadeFleet, CascadeParams};
+pub use disturbance::{GaussMarkov, GaussMarkovParams};
 
 /// The follower model's parameters (plain data).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]

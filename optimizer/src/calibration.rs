@@ -39,7 +39,7 @@ pub mod synthetic;
 pub use axis::{AxisFit, AxisFold, cross_validate_per_axis, fit_per_axis};
 pub use cascade::{
     AxisDisturbance, AxisTying, CascadeFit, CascadeFitSettings, GroupFit, Identification, ParamEstimate,
-    fit_cascade,
+    fit_cascade, gauss_markov,
 };
 pub use cascade_cv::{
     CascadeCrossValidation, CascadeEvaluation, CascadeFold, HeldOutScore, PooledScore,

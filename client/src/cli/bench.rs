@@ -1,6 +1,8 @@
 //! `swarmgear bench`: headline speed figures on this machine as one JSON object (or a short table):
 //! swarm simulation steps per second (paper-square and a 100-follower ring), QP safety-filter time
-//! per step, walker run time, formation tuning time on paper-square. Each figure is the median of `--repeat` runs.
+//! per step, walker run time, formation tuning time on paper-square, and the cascaded follower
+//! model's leave-one-flight-out calibration time. Each figure is the median of `--repeat` runs
+//! (the tuning and calibration figures are one run each).
 
 use std::time::Instant;
 
@@ -37,6 +39,12 @@ pub struct BenchReport {
     pub formation_tuning_200_evals_s: f64,
     /// Evaluations that tuning run actually spent (it may converge before 200).
     pub formation_tuning_evaluations: usize,
+    /// Leave-one-flight-out cross-validation of the cascaded follower model (pooled multi-start
+    /// fit + one warm-started fold per flight, folds in parallel) over three 60 s synthetic
+    /// flights, s; one run.
+    pub cascade_cross_validation_s: f64,
+    /// The same per minute of steady flight scored, s/min (the target: ≤ 1).
+    pub cascade_cross_validation_s_per_min: f64,
     /// Repetitions behind each median.
     pub repeat: u32,
     /// Threads rayon may use.
@@ -56,6 +64,28 @@ fn time<F: FnMut() -> Result<(), CliError>>(repeat: u32, mut f: F) -> Result<f64
         v.push(t.elapsed().as_secs_f64());
     }
     Ok(median(v))
+}
+
+/// Time a cascaded-model cross-validation on three synthetic 60 s flights: (seconds, minutes of
+/// steady flight scored).
+fn cascade_cross_validation() -> Result<(f64, f64), CliError> {
+    use swarmgear_model::drone::{CascadeAxis, CascadeParams};
+    use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, synthetic_cascade_log};
+    use swarmgear_optimizer::calibration::{CascadeFitSettings, cross_validate_cascade};
+    let bad =
+        |e: swarmgear_optimizer::calibration::CalibrationError| CliError::input("cascade calibration", e);
+    let truth = CascadeParams {
+        axes: [CascadeAxis { v_max: 50.0, a_max: 500.0, ..CascadeAxis::default() }; 3],
+        noise_std: 0.0,
+    };
+    let shape = SyntheticDrone { setpoint_period_s: 0.025, ..SyntheticDrone::default() };
+    let logs = (0..3)
+        .map(|s| synthetic_cascade_log(&truth, &shape, &format!("f{s}"), "d", 7 + s))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(bad)?;
+    let t = Instant::now();
+    let cv = cross_validate_cascade(&logs, &CascadeFitSettings::default(), None).map_err(bad)?;
+    Ok((t.elapsed().as_secs_f64(), cv.pooled.duration_s / 60.0))
 }
 
 pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
@@ -115,6 +145,8 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     let tuned = tune_formation(&request, None, RunControl::default())
         .map_err(|e| CliError::input("formation tuning", e))?;
     let t_tune = t.elapsed().as_secs_f64();
+
+    let (t_cascade, cascade_minutes) = cascade_cross_validation()?;
     bar.finish_and_clear();
 
     let report = BenchReport {
@@ -126,6 +158,8 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         walker_1m_type2_ms: t_walk * 1e3,
         formation_tuning_200_evals_s: t_tune,
         formation_tuning_evaluations: tuned.evaluations,
+        cascade_cross_validation_s: t_cascade,
+        cascade_cross_validation_s_per_min: t_cascade / cascade_minutes,
         repeat: args.repeat,
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
@@ -140,6 +174,10 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         "formation tuning    {:>12.2} ms ({} evaluations)",
         report.formation_tuning_200_evals_s * 1e3,
         report.formation_tuning_evaluations
+    ));
+    rep.say(format!(
+        "cascade calibration {:>12.2} s ({:.2} s per minute of flight, leave-one-flight-out)",
+        report.cascade_cross_validation_s, report.cascade_cross_validation_s_per_min
     ));
     rep.emit(&serde_json::to_value(&report).map_err(|e| CliError::Model {
         context: "bench".into(),

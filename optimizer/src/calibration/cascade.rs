@@ -144,6 +144,17 @@ pub struct AxisDisturbance {
     pub correlation_time_s: f64,
 }
 
+/// The per-axis residual processes as the model's seeded Gauss–Markov disturbance. An axis whose
+/// residual shows no positive correlation becomes white at the measurement rate (τ_c = Δt/10).
+pub fn gauss_markov(d: &[AxisDisturbance; 3]) -> swarmgear_model::drone::GaussMarkovParams {
+    swarmgear_model::drone::GaussMarkovParams {
+        sigma_m: d.map(|a| a.sigma_m),
+        correlation_time_s: d.map(|a| {
+            if a.correlation_time_s > 0.0 { a.correlation_time_s } else { (a.sample_dt_s / 10.0).max(1e-6) }
+        }),
+    }
+}
+
 /// The fit of one axis group.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GroupFit {
@@ -373,7 +384,7 @@ fn fit_group(
     let mut best: Option<super::lm::LmResult> = None;
     let (mut iterations, mut evaluations, mut budget) = (0, 0, false);
     for x0 in &starts {
-        let fit = levenberg_marquardt(&r, x0, &lower, &upper, &steps, settings.max_iters, cancel)?;
+        let fit = levenberg_marquardt(r, x0, &lower, &upper, &steps, settings.max_iters, cancel)?;
         iterations += fit.iterations;
         evaluations += fit.evaluations;
         if best.as_ref().is_none_or(|b| fit.sse < b.sse) {
@@ -632,6 +643,32 @@ mod tests {
         let z = &fit.groups[2];
         assert!(z.estimates.iter().any(|e| e.status != Identification::Identified), "{z:?}");
         assert!(fit.rms_m < 1e-3 && fit.ratio_to_naive < 0.05, "{} vs naive {:?}", fit.rms_m, fit.naive);
+    }
+
+    #[test]
+    fn the_residual_process_round_trips_through_the_disturbance_model() {
+        // A Gauss–Markov series with known σ and τ_c: its lag-one estimate gives back τ_c, and
+        // gauss_markov turns the description into exactly those model parameters.
+        use rand::SeedableRng;
+        use swarmgear_model::drone::{GaussMarkov, GaussMarkovParams};
+        let truth = GaussMarkovParams { sigma_m: [0.012; 3], correlation_time_s: [0.8; 3] };
+        let dt = 1.0 / 60.0;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut g = GaussMarkov::new(&truth, dt, 1, &mut rng).unwrap();
+        let series: Vec<f64> = (0..200_000)
+            .map(|_| {
+                g.step(&mut rng);
+                g.value(0)[0]
+            })
+            .collect();
+        let rho = lag_one(&series);
+        let tau = -dt / rho.ln();
+        assert!((tau / 0.8 - 1.0).abs() < 0.05, "τ_c {tau}");
+        let d = AxisDisturbance { sigma_m: 0.012, rho, sample_dt_s: dt, correlation_time_s: tau };
+        let back = gauss_markov(&[d; 3]);
+        assert_eq!(back.correlation_time_s, [tau; 3]);
+        let white = AxisDisturbance { rho: -0.1, correlation_time_s: 0.0, ..d };
+        assert!(gauss_markov(&[white; 3]).validate().is_ok());
     }
 
     #[test]
