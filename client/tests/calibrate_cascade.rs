@@ -110,3 +110,87 @@ fn feedforward_fit_as_a_cascade_scores_alike() {
     assert!((0.9..1.25).contains(&r), "cascade {:?} vs feed-forward {:?}", casc.pooled, spec.pooled);
     assert_eq!(casc.pooled.naive_rms_m, spec.pooled.naive_rms_m, "the same samples");
 }
+
+/// Write `log` in the SwarmTouch layout (`<drone>.csv`, `<drone>_sp.csv`, columns t,x,y,z).
+fn write_flight(dir: &std::path::Path, log: &swarmgear_optimizer::calibration::DroneLog) {
+    use std::fmt::Write as _;
+    let flight = dir.join(&log.flight);
+    std::fs::create_dir_all(&flight).unwrap();
+    for (track, name) in
+        [(&log.positions, format!("{}.csv", log.drone)), (&log.setpoints, format!("{}_sp.csv", log.drone))]
+    {
+        let mut s = String::from("t,x,y,z\n");
+        for (t, p) in track.t.iter().zip(&track.p) {
+            let _ = writeln!(s, "{t},{},{},{}", p[0], p[1], p[2]);
+        }
+        std::fs::write(flight.join(name), s).unwrap();
+    }
+}
+
+#[test]
+fn the_binary_fits_cross_validates_and_evaluates_a_cascaded_model() {
+    use swarmgear_model::drone::{CascadeAxis, CascadeParams};
+    use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, synthetic_cascade_log};
+    let axis = CascadeAxis {
+        kp: 1.2,
+        kv: 5.0,
+        ki: 1.0,
+        lag_s: 0.08,
+        feedforward: 0.8,
+        latency: 0.05,
+        v_max: 50.0,
+        a_max: 500.0,
+    };
+    let truth = CascadeParams { axes: [axis; 3], noise_std: 0.0 };
+    let shape = SyntheticDrone { duration_s: 30.0, setpoint_period_s: 0.025, ..SyntheticDrone::default() };
+    let dir = tempfile::tempdir().unwrap();
+    for s in 0..2 {
+        let log = synthetic_cascade_log(&truth, &shape, &format!("flight{s}"), "cf1", 30 + s).unwrap();
+        write_flight(dir.path(), &log);
+    }
+    let model = dir.path().join("cascade.json");
+    let run = |args: &[&str]| {
+        let out = assert_cmd::Command::cargo_bin("swarmgear").unwrap().args(args).output().unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).to_string(),
+            String::from_utf8_lossy(&out.stderr).to_string(),
+        )
+    };
+    let data = dir.path().to_str().unwrap();
+    let (code, out, err) = run(&[
+        "calibrate",
+        "drones",
+        "--dataset",
+        data,
+        "--family",
+        "cascade",
+        "--cross-validate",
+        "--model-out",
+        model.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let held = &v["cross_validation"]["held_out"];
+    assert!(held["ratio"].as_f64().unwrap() < 0.05, "{held}");
+    let rms = v["fit"]["rms_m"].as_f64().unwrap();
+    let (code, out, err) =
+        run(&["calibrate", "drones", "--dataset", data, "--evaluate", model.to_str().unwrap(), "--json"]);
+    assert_eq!(code, Some(0), "{err}");
+    let e: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(e["kind"], "swarmgear-cascade-drone-model");
+    assert!((e["evaluation"]["pooled"]["rms_m"].as_f64().unwrap() - rms).abs() < 1e-12, "{e}");
+    // --evaluate scores, it does not fit: asking for both is a usage error (exit 2).
+    let (code, _, _) = run(&[
+        "calibrate",
+        "drones",
+        "--dataset",
+        data,
+        "--evaluate",
+        model.to_str().unwrap(),
+        "--family",
+        "cascade",
+    ]);
+    assert_eq!(code, Some(2));
+}
