@@ -37,12 +37,7 @@ fn two_samples(t_end: f64) -> v1::SimulateRequest {
 /// Each hostile request, the code it must get and what the status must name (a limit or field).
 fn hostile() -> Vec<(&'static str, v1::SimulateRequest, Code, &'static str)> {
     vec![
-        (
-            "two samples 1e12 s apart",
-            two_samples(1e12),
-            Code::ResourceExhausted,
-            "max_trajectory_samples",
-        ),
+        ("two samples 1e12 s apart", two_samples(1e12), Code::ResourceExhausted, "max_trajectory_samples"),
         ("two samples 1e5 s apart", two_samples(1e5), Code::ResourceExhausted, "max_trajectory_samples"),
         (
             "control period 1e-12 s",
@@ -93,7 +88,9 @@ fn hostile() -> Vec<(&'static str, v1::SimulateRequest, Code, &'static str)> {
         ),
         (
             "u32::MAX followers",
-            with_swarm(|s| s.swarm.as_mut().expect("setup").topology = swarmgear_tests::star_setup(u32::MAX).topology),
+            with_swarm(|s| {
+                s.swarm.as_mut().expect("setup").topology = swarmgear_tests::star_setup(u32::MAX).topology
+            }),
             Code::ResourceExhausted,
             "max_followers",
         ),
@@ -114,7 +111,10 @@ async fn hostile_requests_get_a_precise_status_and_the_server_keeps_serving() {
         let named = match code {
             Code::ResourceExhausted => {
                 let quota = status.get_details_quota_failure().expect("QuotaFailure");
-                quota.violations.iter().any(|v| v.subject.starts_with(names) && v.description.contains("predicted"))
+                quota
+                    .violations
+                    .iter()
+                    .any(|v| v.subject.starts_with(names) && v.description.contains("predicted"))
             }
             _ => {
                 let bad = status.get_details_bad_request().expect("BadRequest");
@@ -132,7 +132,8 @@ async fn hostile_requests_get_a_precise_status_and_the_server_keeps_serving() {
 async fn half_a_million_empty_flight_logs_are_refused_quickly() {
     let server = ServerProcess::start(&[]).expect("server starts");
     let mut client = client(&server).await;
-    let request = v1::CalibrateDronesRequest { logs: vec![v1::FlightLog::default(); 500_000], ..Default::default() };
+    let request =
+        v1::CalibrateDronesRequest { logs: vec![v1::FlightLog::default(); 500_000], ..Default::default() };
     let started = Instant::now();
     let status = client.calibrate_drones(request).await.expect_err("empty logs");
     let elapsed = started.elapsed();

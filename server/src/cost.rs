@@ -106,7 +106,13 @@ impl Estimate {
                 limits.max_call_memory_bytes as f64,
                 "bytes of memory",
             ),
-            ("max_message_bytes", subject, self.response_bytes, limits.max_message_bytes as f64, "response bytes"),
+            (
+                "max_message_bytes",
+                subject,
+                self.response_bytes,
+                limits.max_message_bytes as f64,
+                "response bytes",
+            ),
         ];
         // `!(a <= b)`, so that a NaN prediction is refused too.
         let violations: Vec<(String, String)> = checks

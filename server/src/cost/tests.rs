@@ -14,7 +14,11 @@ fn lawnmower(lanes: u32, length: f64, spacing: f64) -> v1::Trajectory {
             lane_spacing_m: spacing,
             lanes,
             heading_rad: None,
-            profile: Some(v1::SpeedProfile { v_max_m_s: Some(0.9), a_max_m_s2: Some(0.6), dwell_s: Some(0.5) }),
+            profile: Some(v1::SpeedProfile {
+                v_max_m_s: Some(0.9),
+                a_max_m_s2: Some(0.6),
+                dwell_s: Some(0.5),
+            }),
         })),
         sample_period_s: Some(0.02),
     }
