@@ -32,7 +32,7 @@ impl CancelToken {
     /// Whether a loop at step `k` should stop: checks the flag every [`CHECK_EVERY_STEPS`] steps.
     #[inline]
     pub fn stop_at(token: Option<&Self>, k: usize) -> bool {
-        k % CHECK_EVERY_STEPS == 0 && token.is_some_and(Self::is_cancelled)
+        k.is_multiple_of(CHECK_EVERY_STEPS) && token.is_some_and(Self::is_cancelled)
     }
 }
 

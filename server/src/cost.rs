@@ -114,10 +114,10 @@ impl Estimate {
                 "response bytes",
             ),
         ];
-        // `!(a <= b)`, so that a NaN prediction is refused too.
+        // A NaN prediction is refused too, never waved through.
         let violations: Vec<(String, String)> = checks
             .iter()
-            .filter(|(_, _, predicted, limit, _)| !(predicted <= limit))
+            .filter(|(_, _, predicted, limit, _)| predicted.is_nan() || predicted > limit)
             .map(|(name, at, predicted, limit, unit)| {
                 (
                     format!("{name}: {at}"),

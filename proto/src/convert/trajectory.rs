@@ -29,6 +29,11 @@ pub fn trajectory(field: &str, t: Option<&v1::Trajectory>) -> Result<Trajectory,
     };
     match kind {
         Kind::Samples(s) => sampled(&path(field, "samples"), s),
+        // The SPEC's own square, the most common request of all, is generated once per process.
+        Kind::PaperSquare(sq) if *sq == v1::PaperSquare::default() && t.sample_period_s.is_none() => {
+            static SPEC_SQUARE: std::sync::OnceLock<Trajectory> = std::sync::OnceLock::new();
+            Ok(SPEC_SQUARE.get_or_init(swarmgear_model::trajectory::paper_square).clone())
+        }
         Kind::PaperSquare(sq) => {
             let f = path(field, "paper_square");
             let side = positive_or(&path(&f, "side_m"), sq.side_m, 1.0)?;
@@ -187,6 +192,16 @@ mod tests {
         let t = trajectory("leader", Some(&square())).expect("valid");
         assert_eq!(t, swarmgear_model::trajectory::paper_square());
         assert_eq!(t.len(), 857);
+        // The same square spelled out goes through the generator, not the cache: same samples.
+        let explicit = v1::Trajectory {
+            kind: Some(Kind::PaperSquare(v1::PaperSquare {
+                side_m: Some(1.0),
+                altitude_m: Some(1.0),
+                ..v1::PaperSquare::default()
+            })),
+            sample_period_s: Some(0.025),
+        };
+        assert_eq!(trajectory("leader", Some(&explicit)).expect("valid"), t);
     }
 
     #[test]
