@@ -1,5 +1,6 @@
 //! Assembles the server: the tuning service behind the token check, health checking, reflection
-//! (v1 and v1alpha), the per-call layer, optional TLS, and graceful shutdown.
+//! (v1 and v1alpha), the per-call layer, optional TLS (and mutual TLS), the transport's limits
+//! (streams per connection, connections, keepalives, handshake timeout) and graceful shutdown.
 
 use std::time::Duration;
 
@@ -8,11 +9,12 @@ use swarmgear_proto::{FILE_DESCRIPTOR_SET, SERVICE_NAME};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
-use tonic::transport::{Identity, Server, ServerTlsConfig};
+use tonic::transport::{Certificate, Identity, Server, ServerTlsConfig};
 use tonic_health::ServingStatus;
 
 use crate::auth::{BearerAuth, TokenError};
 use crate::call::CallLayer;
+use crate::connections::LimitedIncoming;
 use crate::jobs::JobLimiter;
 use crate::limits::{Limits, LimitsError};
 use crate::service::Tuner;
@@ -29,6 +31,77 @@ pub struct ServerConfig {
     /// After SIGINT/SIGTERM, how long running calls may finish before their jobs are cancelled;
     /// default 5 s.
     pub shutdown_grace: Duration,
+    /// The transport's limits and timers.
+    pub transport: Transport,
+    /// The deadline of a call whose client sent no `grpc-timeout`; default 300 s (the call layer
+    /// applies it, so no call runs unbounded).
+    pub default_call_deadline: Duration,
+}
+
+/// HTTP/2 and TCP settings that bound what one client can hold open.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Transport {
+    /// Most concurrent HTTP/2 streams (calls) one connection may open (SETTINGS_MAX_CONCURRENT_
+    /// STREAMS); default 100, gRPC's usual figure. Further calls queue in the client.
+    pub max_concurrent_streams: u32,
+    /// Most open connections; past it the server stops accepting until one closes (new clients
+    /// wait in the kernel's backlog). Default 1024.
+    pub max_connections: usize,
+    /// Interval of HTTP/2 PING frames on an idle connection; default 60 s. `None` sends none.
+    pub http2_keepalive_interval: Option<Duration>,
+    /// How long a PING may go unanswered before the connection is closed; default 20 s.
+    pub http2_keepalive_timeout: Duration,
+    /// Idle time before TCP keepalive probes start (SO_KEEPALIVE); default 60 s. `None` disables.
+    pub tcp_keepalive: Option<Duration>,
+    /// How long a TLS handshake may take before the connection is dropped; default 10 s.
+    pub tls_handshake_timeout: Duration,
+    /// Largest header block a client may send (HTTP/2 SETTINGS_MAX_HEADER_LIST_SIZE); default
+    /// 64 KiB, so a flood of metadata cannot cost memory before the handler runs.
+    pub max_header_list_bytes: u32,
+}
+
+impl Default for Transport {
+    fn default() -> Self {
+        Self {
+            max_concurrent_streams: 100,
+            max_connections: 1024,
+            http2_keepalive_interval: Some(Duration::from_secs(60)),
+            http2_keepalive_timeout: Duration::from_secs(20),
+            tcp_keepalive: Some(Duration::from_secs(60)),
+            tls_handshake_timeout: Duration::from_secs(10),
+            max_header_list_bytes: 64 * 1024,
+        }
+    }
+}
+
+/// A [`Transport`] or deadline setting that cannot work.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TransportError {
+    /// A count or a duration is zero, which would refuse every call or connection.
+    #[error("{name} must be greater than zero")]
+    Zero {
+        /// The setting's name.
+        name: &'static str,
+    },
+}
+
+impl Transport {
+    /// Checks that every setting admits some traffic.
+    pub fn validate(&self) -> Result<(), TransportError> {
+        let zero = [
+            ("max_concurrent_streams", self.max_concurrent_streams == 0),
+            ("max_connections", self.max_connections == 0),
+            ("http2_keepalive_interval", self.http2_keepalive_interval == Some(Duration::ZERO)),
+            ("http2_keepalive_timeout", self.http2_keepalive_timeout.is_zero()),
+            ("tcp_keepalive", self.tcp_keepalive == Some(Duration::ZERO)),
+            ("tls_handshake_timeout", self.tls_handshake_timeout.is_zero()),
+            ("max_header_list_bytes", self.max_header_list_bytes == 0),
+        ];
+        match zero.iter().find(|(_, z)| *z) {
+            Some((name, _)) => Err(TransportError::Zero { name }),
+            None => Ok(()),
+        }
+    }
 }
 
 /// A PEM certificate chain and its private key.
@@ -38,6 +111,9 @@ pub struct TlsPem {
     pub cert: Vec<u8>,
     /// Private key, PEM.
     pub key: Vec<u8>,
+    /// CA certificate(s), PEM, that must have signed every client's certificate (mutual TLS);
+    /// default none (clients are not asked for a certificate).
+    pub client_ca: Option<Vec<u8>>,
 }
 
 /// Why the server could not start or stopped with an error.
@@ -49,17 +125,30 @@ pub enum ServeError {
     /// The bearer token cannot work.
     #[error("bad bearer token")]
     Token(#[from] TokenError),
+    /// A transport setting cannot work.
+    #[error("bad transport setting")]
+    Transport(#[from] TransportError),
     /// The reflection service could not be built from the descriptor set.
     #[error("building the reflection service")]
     Reflection(#[from] tonic_reflection::server::Error),
     /// The transport failed (TLS set-up or serving).
     #[error("serving gRPC")]
-    Transport(#[from] tonic::transport::Error),
+    Serve(#[from] tonic::transport::Error),
+    /// The listener's address could not be read.
+    #[error("reading the listener's address")]
+    Listener(#[from] std::io::Error),
 }
 
 impl Default for ServerConfig {
     fn default() -> Self {
-        Self { limits: Limits::default(), token: None, tls: None, shutdown_grace: Duration::from_secs(5) }
+        Self {
+            limits: Limits::default(),
+            token: None,
+            tls: None,
+            shutdown_grace: Duration::from_secs(5),
+            transport: Transport::default(),
+            default_call_deadline: Duration::from_secs(300),
+        }
     }
 }
 
@@ -71,13 +160,18 @@ impl std::fmt::Debug for ServerConfig {
             .field("token", &self.token.as_ref().map(|_| "<set>"))
             .field("tls", &self.tls.as_ref().map(|_| "<set>"))
             .field("shutdown_grace", &self.shutdown_grace)
+            .field("transport", &self.transport)
+            .field("default_call_deadline", &self.default_call_deadline)
             .finish()
     }
 }
 
 impl std::fmt::Debug for TlsPem {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("TlsPem").field("cert_bytes", &self.cert.len()).finish_non_exhaustive()
+        f.debug_struct("TlsPem")
+            .field("cert_bytes", &self.cert.len())
+            .field("client_ca", &self.client_ca.is_some())
+            .finish_non_exhaustive()
     }
 }
 
@@ -89,6 +183,11 @@ pub async fn serve(
     shutdown: CancellationToken,
 ) -> Result<(), ServeError> {
     config.limits.validate()?;
+    config.transport.validate()?;
+    if config.default_call_deadline.is_zero() {
+        return Err(TransportError::Zero { name: "default_call_deadline" }.into());
+    }
+    warn_if_exposed(&listener, &config)?;
     let auth = BearerAuth::new(config.token.as_deref())?;
     let limits = config.limits;
 
@@ -109,10 +208,23 @@ pub async fn serve(
     let reflection_v1 = reflection().build_v1()?;
     let reflection_v1alpha = reflection().build_v1alpha()?;
 
-    let mut builder = Server::builder();
+    let transport = config.transport;
+    let mut builder = Server::builder()
+        .max_concurrent_streams(transport.max_concurrent_streams)
+        .http2_keepalive_interval(transport.http2_keepalive_interval)
+        .http2_keepalive_timeout(Some(transport.http2_keepalive_timeout))
+        .http2_max_header_list_size(transport.max_header_list_bytes);
     if let Some(tls) = &config.tls {
-        builder =
-            builder.tls_config(ServerTlsConfig::new().identity(Identity::from_pem(&tls.cert, &tls.key)))?;
+        // tonic's acceptor runs each handshake under this timeout on the connection's own task,
+        // so a client that opens a socket and never speaks TLS holds one connection place for
+        // at most that long (and never blocks the accept loop).
+        let mut tls_config = ServerTlsConfig::new()
+            .identity(Identity::from_pem(&tls.cert, &tls.key))
+            .timeout(transport.tls_handshake_timeout);
+        if let Some(ca) = &tls.client_ca {
+            tls_config = tls_config.client_ca_root(Certificate::from_pem(ca));
+        }
+        builder = builder.tls_config(tls_config)?;
     }
     let router = builder
         .layer(CallLayer::new())
@@ -124,7 +236,10 @@ pub async fn serve(
     tracing::info!(
         limits = %limits,
         tls = config.tls.is_some(),
+        mutual_tls = config.tls.as_ref().is_some_and(|t| t.client_ca.is_some()),
         token = config.token.is_some(),
+        max_concurrent_streams = transport.max_concurrent_streams,
+        max_connections = transport.max_connections,
         "serving swarmgear.v1.TuningService"
     );
 
@@ -144,7 +259,10 @@ pub async fn serve(
         }
     };
     // TCP_NODELAY: without it small unary replies wait for the peer's delayed ACK (~40 ms each).
-    let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
+    let incoming = tonic::transport::server::TcpIncoming::from(listener)
+        .with_nodelay(Some(true))
+        .with_keepalive(transport.tcp_keepalive);
+    let incoming = LimitedIncoming::new(incoming, transport.max_connections);
     let served = router.serve_with_incoming_shutdown(incoming, drain);
     // A graceful drain waits for every connection to close, and an idle client may keep its
     // connection open for ever: past the grace period (plus time for cancelled jobs to answer)
@@ -168,3 +286,31 @@ pub async fn serve(
 /// Time between cancelling the jobs left at the end of the grace period and closing the
 /// connections, so their callers receive CANCELLED rather than a reset stream.
 const CANCELLED_JOBS_ANSWER: Duration = Duration::from_millis(500);
+
+/// The start-up warning for a server reachable from other machines with its traffic in clear
+/// text or its service open to anyone (a mutual-TLS client certificate counts as a credential).
+fn warn_if_exposed(listener: &TcpListener, config: &ServerConfig) -> Result<(), ServeError> {
+    let addr = listener.local_addr()?;
+    if addr.ip().is_loopback() {
+        return Ok(());
+    }
+    if config.tls.is_none() {
+        tracing::warn!(
+            %addr,
+            "{EXPOSED_WARNING}: listening on a non-loopback address without TLS (--tls-cert/--tls-key): \
+             requests, results and any bearer token cross the network in clear text"
+        );
+    }
+    let client_certs = config.tls.as_ref().is_some_and(|t| t.client_ca.is_some());
+    if config.token.is_none() && !client_certs {
+        tracing::warn!(
+            %addr,
+            "{EXPOSED_WARNING}: listening on a non-loopback address without a token (--token/--token-file) \
+             or client certificates (--tls-client-ca): anyone who reaches the port can run jobs"
+        );
+    }
+    Ok(())
+}
+
+/// The start of the exposure warnings (tests look for it on stderr).
+pub const EXPOSED_WARNING: &str = "insecure exposure";

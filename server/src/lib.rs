@@ -7,6 +7,7 @@
 pub mod app;
 pub mod auth;
 pub mod call;
+pub mod connections;
 pub mod convert;
 pub mod jobs;
 pub mod limits;

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
-use swarmgear_server::app::{ServerConfig, TlsPem, serve};
+use swarmgear_server::app::{ServerConfig, TlsPem, Transport, serve};
 use swarmgear_server::limits::Limits;
 use tokio_util::sync::CancellationToken;
 use tracing_subscriber::EnvFilter;
@@ -21,14 +21,46 @@ struct Args {
     #[arg(long, env = "SWARMGEAR_ADDR", default_value = "127.0.0.1:50051")]
     addr: SocketAddr,
     /// Require `authorization: Bearer TOKEN` on TuningService calls.
-    #[arg(long, env = "SWARMGEAR_TOKEN", hide_env_values = true)]
+    #[arg(long, env = "SWARMGEAR_TOKEN", hide_env_values = true, conflicts_with = "token_file")]
     token: Option<String>,
+    /// Read the bearer token from this file (one trailing newline is dropped), so it does not
+    /// appear in the process list; excludes --token.
+    #[arg(long, env = "SWARMGEAR_TOKEN_FILE")]
+    token_file: Option<PathBuf>,
     /// PEM certificate chain for TLS (with --tls-key).
     #[arg(long, env = "SWARMGEAR_TLS_CERT", requires = "tls_key")]
     tls_cert: Option<PathBuf>,
     /// PEM private key for TLS (with --tls-cert).
     #[arg(long, env = "SWARMGEAR_TLS_KEY", requires = "tls_cert")]
     tls_key: Option<PathBuf>,
+    /// PEM CA certificate(s): require every client to present a certificate signed by one
+    /// (mutual TLS; needs --tls-cert/--tls-key).
+    #[arg(long, env = "SWARMGEAR_TLS_CLIENT_CA", requires = "tls_cert")]
+    tls_client_ca: Option<PathBuf>,
+    /// Seconds a TLS handshake may take before the connection is dropped.
+    #[arg(long, env = "SWARMGEAR_TLS_HANDSHAKE_TIMEOUT_S", default_value_t = secs(Transport::default().tls_handshake_timeout))]
+    tls_handshake_timeout_s: f64,
+    /// Most concurrent calls (HTTP/2 streams) on one connection.
+    #[arg(long, env = "SWARMGEAR_MAX_CONCURRENT_STREAMS", default_value_t = Transport::default().max_concurrent_streams)]
+    max_concurrent_streams: u32,
+    /// Most open connections; further clients wait until one closes.
+    #[arg(long, env = "SWARMGEAR_MAX_CONNECTIONS", default_value_t = Transport::default().max_connections)]
+    max_connections: usize,
+    /// Seconds between HTTP/2 keepalive PINGs; 0 sends none.
+    #[arg(long, env = "SWARMGEAR_HTTP2_KEEPALIVE_INTERVAL_S", default_value_t = 60.0)]
+    http2_keepalive_interval_s: f64,
+    /// Seconds a keepalive PING may go unanswered before the connection is closed.
+    #[arg(long, env = "SWARMGEAR_HTTP2_KEEPALIVE_TIMEOUT_S", default_value_t = secs(Transport::default().http2_keepalive_timeout))]
+    http2_keepalive_timeout_s: f64,
+    /// Seconds of idleness before TCP keepalive probes; 0 disables them.
+    #[arg(long, env = "SWARMGEAR_TCP_KEEPALIVE_S", default_value_t = 60.0)]
+    tcp_keepalive_s: f64,
+    /// Largest header block (metadata) a client may send, bytes.
+    #[arg(long, env = "SWARMGEAR_MAX_HEADER_LIST_BYTES", default_value_t = Transport::default().max_header_list_bytes)]
+    max_header_list_bytes: u32,
+    /// Seconds a call may run when its client sent no deadline (grpc-timeout).
+    #[arg(long, env = "SWARMGEAR_DEFAULT_CALL_DEADLINE_S", default_value_t = secs(ServerConfig::default().default_call_deadline))]
+    default_call_deadline_s: f64,
     /// Largest request or response message, bytes.
     #[arg(long, env = "SWARMGEAR_MAX_MESSAGE_BYTES", default_value_t = Limits::default().max_message_bytes)]
     max_message_bytes: usize,
@@ -70,14 +102,73 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
-    if !(args.shutdown_grace_s.is_finite() && args.shutdown_grace_s >= 0.0) {
-        anyhow::bail!("--shutdown-grace-s must be a finite number >= 0, got {}", args.shutdown_grace_s);
+/// A default duration as the seconds a flag shows.
+fn secs(d: Duration) -> f64 {
+    d.as_secs_f64()
+}
+
+/// Seconds from a flag: finite, ≥ 0 and (unless `zero_ok`) > 0.
+fn duration_flag(name: &str, value: f64, zero_ok: bool) -> anyhow::Result<Duration> {
+    if !(value.is_finite() && value >= 0.0 && value <= 1e9) || (!zero_ok && value == 0.0) {
+        let bound = if zero_ok { ">= 0" } else { "> 0" };
+        anyhow::bail!("--{name} must be a finite number of seconds {bound} (at most 1e9), got {value}");
     }
+    Ok(Duration::from_secs_f64(value))
+}
+
+/// Seconds from a flag where 0 means "off".
+fn optional_duration_flag(name: &str, value: f64) -> anyhow::Result<Option<Duration>> {
+    let d = duration_flag(name, value, true)?;
+    Ok((!d.is_zero()).then_some(d))
+}
+
+/// The token in a `--token-file`: its contents without one trailing newline (`\n` or `\r\n`);
+/// an empty token is refused rather than silently disabling the check.
+fn read_token_file(path: &std::path::Path) -> anyhow::Result<String> {
+    let raw = std::fs::read_to_string(path)
+        .with_context(|| format!("reading --token-file {}", path.display()))?;
+    let token = raw.strip_suffix('\n').map_or(raw.as_str(), |t| t.strip_suffix('\r').unwrap_or(t));
+    if token.is_empty() {
+        anyhow::bail!("--token-file {} is empty", path.display());
+    }
+    Ok(token.to_owned())
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let shutdown_grace = duration_flag("shutdown-grace-s", args.shutdown_grace_s, true)?;
+    let transport = Transport {
+        max_concurrent_streams: args.max_concurrent_streams,
+        max_connections: args.max_connections,
+        http2_keepalive_interval: optional_duration_flag(
+            "http2-keepalive-interval-s",
+            args.http2_keepalive_interval_s,
+        )?,
+        http2_keepalive_timeout: duration_flag(
+            "http2-keepalive-timeout-s",
+            args.http2_keepalive_timeout_s,
+            false,
+        )?,
+        tcp_keepalive: optional_duration_flag("tcp-keepalive-s", args.tcp_keepalive_s)?,
+        tls_handshake_timeout: duration_flag("tls-handshake-timeout-s", args.tls_handshake_timeout_s, false)?,
+        max_header_list_bytes: args.max_header_list_bytes,
+    };
+    transport.validate().context("checking the transport settings")?;
+    let default_call_deadline =
+        duration_flag("default-call-deadline-s", args.default_call_deadline_s, false)?;
+    let token = match (&args.token, &args.token_file) {
+        (_, Some(path)) => Some(read_token_file(path)?),
+        (token, None) => token.clone(),
+    };
     let tls = match (&args.tls_cert, &args.tls_key) {
         (Some(cert), Some(key)) => Some(TlsPem {
             cert: std::fs::read(cert).with_context(|| format!("reading --tls-cert {}", cert.display()))?,
             key: std::fs::read(key).with_context(|| format!("reading --tls-key {}", key.display()))?,
+            client_ca: match &args.tls_client_ca {
+                Some(ca) => Some(
+                    std::fs::read(ca).with_context(|| format!("reading --tls-client-ca {}", ca.display()))?,
+                ),
+                None => None,
+            },
         }),
         _ => None,
     };
@@ -89,9 +180,11 @@ fn run(args: Args) -> anyhow::Result<()> {
             max_concurrent_jobs: args.max_concurrent_jobs,
             max_evaluations: args.max_evaluations,
         },
-        token: args.token,
+        token,
         tls,
-        shutdown_grace: Duration::from_secs_f64(args.shutdown_grace_s),
+        shutdown_grace,
+        transport,
+        default_call_deadline,
     };
     config.limits.validate().context("checking the limits")?;
 
