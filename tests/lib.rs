@@ -27,14 +27,36 @@ pub struct ServerProcess {
 impl ServerProcess {
     /// Starts the server on 127.0.0.1:0 with extra command-line `args` (e.g. `["--token", "t"]`).
     pub fn start(args: &[&str]) -> io::Result<Self> {
+        Self::spawn("127.0.0.1:0", args, Stdio::inherit()).map(|(server, _)| server)
+    }
+
+    /// Starts the server on `addr` with `args`, its stderr lines sent to the returned receiver
+    /// (they end when the process exits).
+    pub fn start_capturing(addr: &str, args: &[&str]) -> io::Result<(Self, mpsc::Receiver<String>)> {
+        let (server, stderr) = Self::spawn(addr, args, Stdio::piped())?;
+        stderr.ok_or_else(|| io::Error::other("no stderr pipe")).map(|rx| (server, rx))
+    }
+
+    fn spawn(addr: &str, args: &[&str], stderr: Stdio) -> io::Result<(Self, Option<mpsc::Receiver<String>>)> {
         let mut child = Command::new(server_binary()?)
-            .args(["--addr", "127.0.0.1:0"])
+            .args(["--addr", addr])
             .args(args)
             .env("RUST_LOG", std::env::var("SWARMGEAR_TEST_LOG").unwrap_or_else(|_| "warn".into()))
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
+            .stderr(stderr)
             .spawn()?;
+        let stderr_lines = child.stderr.take().map(|pipe| {
+            let (tx, rx) = mpsc::channel();
+            std::thread::spawn(move || {
+                for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+                    if tx.send(line).is_err() {
+                        break;
+                    }
+                }
+            });
+            rx
+        });
         let stdout = child.stdout.take().ok_or_else(|| io::Error::other("no stdout pipe"))?;
         // Read on a thread so a server that never prints cannot hang the test.
         let (tx, rx) = mpsc::channel();
@@ -57,7 +79,7 @@ impl ServerProcess {
             .strip_prefix("listening on ")
             .and_then(|a| a.parse().ok())
             .ok_or_else(|| io::Error::other(format!("unexpected first line {line:?}")))?;
-        Ok(Self { child: Some(child), addr })
+        Ok((Self { child: Some(child), addr }, stderr_lines))
     }
 
     /// The `http://` URL a tonic `Channel` connects to.

@@ -7,6 +7,8 @@ mod rpc;
 mod rpc_calibrate;
 mod rpc_gait;
 mod rpc_placement;
+mod tls;
+mod transport;
 
 use swarmgear_proto::SERVICE_NAME;
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;

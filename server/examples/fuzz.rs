@@ -12,7 +12,8 @@
 //! finding; default 1000), `FUZZ_HANG_S` (a worker silent this long is killed, default 60).
 //!
 //! `fuzz FILE.bin…` instead prints each corpus file's decoded request and what the handler
-//! answers now (with a 1 s deadline).
+//! answers now (with a 1 s deadline); `FUZZ_SAVE=KIND:SEED:INDEX,…` saves those inputs to
+//! `FUZZ_FOUND_DIR` without running anything (to record findings of the CI slice).
 
 #[allow(dead_code)] // shared with the tests, which use other parts
 #[path = "../fuzz/drive.rs"]
@@ -39,7 +40,19 @@ fn main() -> anyhow::Result<()> {
     if std::env::var_os("FUZZ_WORKER").is_some() {
         return worker();
     }
-    let files: Vec<PathBuf> = std::env::args_os().skip(1).filter(|a| a != "--bench").map(PathBuf::from).collect();
+    if let Ok(list) = std::env::var("FUZZ_SAVE") {
+        let schema = Schema::new();
+        for item in list.split(',') {
+            let parts: Vec<&str> = item.split(':').collect();
+            let [kind, seed, index] = parts[..] else {
+                anyhow::bail!("FUZZ_SAVE item {item:?} is not KIND:SEED:INDEX")
+            };
+            println!("{}", save(&schema, &found_dir(), seed.parse()?, index.parse()?, kind, "saved")?);
+        }
+        return Ok(());
+    }
+    let files: Vec<PathBuf> =
+        std::env::args_os().skip(1).filter(|a| a != "--bench").map(PathBuf::from).collect();
     if !files.is_empty() {
         return show(&files);
     }
@@ -56,7 +69,12 @@ fn show(files: &[PathBuf]) -> anyhow::Result<()> {
         let Some((_, input)) = drive::read_corpus(dir)?.into_iter().find(|(n, _)| n == name) else {
             anyhow::bail!("{} is not a corpus file (<Method>-….bin)", file.display());
         };
-        println!("== {name}: {} {} bytes\n{}", input.method.name(), input.bytes.len(), drive::describe(&input));
+        println!(
+            "== {name}: {} {} bytes\n{}",
+            input.method.name(),
+            input.bytes.len(),
+            drive::describe(&input)
+        );
         let started = Instant::now();
         let outcome = runtime.block_on(driver.run(&input));
         println!("-> {outcome:?} after {:.3} s", started.elapsed().as_secs_f64());
@@ -97,8 +115,7 @@ fn supervisor() -> anyhow::Result<()> {
     let seed = setting("FUZZ_SEED", 1);
     let memory_mb = setting("FUZZ_MEMORY_MB", 4096);
     let hang = Duration::from_secs(setting("FUZZ_HANG_S", 60));
-    let found_dir = std::env::var_os("FUZZ_FOUND_DIR")
-        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/found"), PathBuf::from);
+    let found_dir = found_dir();
     let schema = Schema::new();
     let exe = std::env::current_exe()?;
     let started = Instant::now();
@@ -143,7 +160,14 @@ fn supervisor() -> anyhow::Result<()> {
                         }
                         (Some("finding"), Some(i), Some(kind), detail) => {
                             let index: u64 = i.parse()?;
-                            findings.push(save(&schema, &found_dir, seed, index, kind, detail.unwrap_or(""))?);
+                            findings.push(save(
+                                &schema,
+                                &found_dir,
+                                seed,
+                                index,
+                                kind,
+                                detail.unwrap_or(""),
+                            )?);
                             *outcomes.entry(format!("finding:{kind}")).or_default() += 1;
                             current = None;
                         }
@@ -196,6 +220,11 @@ fn supervisor() -> anyhow::Result<()> {
         println!("  finding: {f}");
     }
     Ok(())
+}
+
+fn found_dir() -> PathBuf {
+    std::env::var_os("FUZZ_FOUND_DIR")
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fuzz/found"), PathBuf::from)
 }
 
 /// Saves input `index` as a corpus file; returns a one-line description.

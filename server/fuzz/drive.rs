@@ -91,7 +91,12 @@ impl Driver {
     /// A driver over a fresh service with `limits`, each call bounded by `deadline`.
     pub fn new(limits: Limits, deadline: Duration, answer_slack: Duration) -> Driver {
         let jobs = JobLimiter::new(limits.max_concurrent_jobs, CancellationToken::new());
-        Driver { tuner: Tuner::new(limits, jobs), max_message_bytes: limits.max_message_bytes, deadline, answer_slack }
+        Driver {
+            tuner: Tuner::new(limits, jobs),
+            max_message_bytes: limits.max_message_bytes,
+            deadline,
+            answer_slack,
+        }
     }
 
     /// Runs one input to its end (answer, then the blocking pool drained).
@@ -106,7 +111,8 @@ impl Driver {
             Err(_) => {
                 // Let the stuck work finish, so that the next input starts on an idle pool and
                 // its own figures are its own.
-                let _ = tokio::time::timeout(Duration::from_secs(600), tokio::task::spawn_blocking(|| ())).await;
+                let _ =
+                    tokio::time::timeout(Duration::from_secs(600), tokio::task::spawn_blocking(|| ())).await;
                 return Outcome::Finding(Finding::Hang);
             }
             Ok(Err(join)) if join.is_panic() => {
@@ -123,7 +129,8 @@ impl Driver {
         };
         let settle = std::time::Instant::now();
         // One blocking thread: this runs only after the call's queued or running work is done.
-        let drained = tokio::time::timeout(Duration::from_secs(600), tokio::task::spawn_blocking(|| ())).await;
+        let drained =
+            tokio::time::timeout(Duration::from_secs(600), tokio::task::spawn_blocking(|| ())).await;
         let overrun = settle.elapsed();
         if drained.is_err() || overrun > self.answer_slack {
             return Outcome::Finding(Finding::Overrun(overrun));

@@ -100,12 +100,15 @@ const SOFT_SIZE: usize = 2 << 20;
 impl Schema {
     /// The schema of `swarmgear.v1` from the descriptor set the proto crate embeds.
     pub fn new() -> Schema {
-        let set = FileDescriptorSet::decode(swarmgear_proto::FILE_DESCRIPTOR_SET).expect("descriptor set decodes");
+        let set =
+            FileDescriptorSet::decode(swarmgear_proto::FILE_DESCRIPTOR_SET).expect("descriptor set decodes");
         let mut schema = Schema { messages: HashMap::new(), enums: HashMap::new(), bases: base_requests() };
         for file in &set.file {
             let prefix = format!(".{}", file.package());
             for e in &file.enum_type {
-                schema.enums.insert(format!("{prefix}.{}", e.name()), e.value.iter().map(|v| v.number()).collect());
+                schema
+                    .enums
+                    .insert(format!("{prefix}.{}", e.name()), e.value.iter().map(|v| v.number()).collect());
             }
             for m in &file.message_type {
                 schema.add_message(&prefix, m);
@@ -449,7 +452,10 @@ fn base_requests() -> HashMap<Method, Vec<Vec<u8>>> {
 }
 
 fn paper_square() -> v1::Trajectory {
-    v1::Trajectory { kind: Some(v1::trajectory::Kind::PaperSquare(v1::PaperSquare::default())), sample_period_s: None }
+    v1::Trajectory {
+        kind: Some(v1::trajectory::Kind::PaperSquare(v1::PaperSquare::default())),
+        sample_period_s: None,
+    }
 }
 
 fn star(n: u32) -> v1::SwarmSetup {
@@ -555,7 +561,8 @@ fn placement() -> v1::PlanPlacementRequest {
 fn calibration() -> v1::CalibrateDronesRequest {
     use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, linear_drone, synthetic_drone_log};
     let shape = SyntheticDrone { duration_s: 5.0, ..SyntheticDrone::default() };
-    let log = synthetic_drone_log(&linear_drone(3.4, 0.6, 0.04), &shape, "a", "cf1", 1).expect("synthetic log");
+    let log =
+        synthetic_drone_log(&linear_drone(3.4, 0.6, 0.04), &shape, "a", "cf1", 1).expect("synthetic log");
     v1::CalibrateDronesRequest {
         logs: vec![swarmgear_proto::convert::flight_log_to_proto(&log)],
         seed: 1,

@@ -51,12 +51,17 @@ pub struct Report {
 }
 
 impl Report {
-    /// RSS after warm-up: (baseline = the first sample after warm-up, the largest later sample), KiB.
+    /// RSS after warm-up as (the largest sample in the first half of the rest of the run, the
+    /// largest in the second half), KiB. Peaks, not single samples: RSS swings by several MiB
+    /// with the oversized requests in flight at a sampling instant, while a leak raises the
+    /// peaks of the later half.
     pub fn rss_after_warm_up(&self, warm_up: Duration) -> Option<(u64, u64)> {
-        let after: Vec<u64> =
-            self.rss.iter().filter(|(t, _)| *t >= warm_up.as_secs_f64()).map(|(_, kib)| *kib).collect();
-        let baseline = *after.first()?;
-        Some((baseline, after.iter().copied().max().unwrap_or(baseline)))
+        let after: Vec<(f64, u64)> =
+            self.rss.iter().copied().filter(|(t, _)| *t >= warm_up.as_secs_f64()).collect();
+        let (start, end) = (after.first()?.0, after.last()?.0);
+        let middle = (start + end) / 2.0;
+        let peak = |keep: &dyn Fn(f64) -> bool| after.iter().filter(|(t, _)| keep(*t)).map(|(_, k)| *k).max();
+        Some((peak(&|t| t < middle)?, peak(&|t| t >= middle)?))
     }
 
     /// Total calls issued.
@@ -78,8 +83,9 @@ pub fn rss_kib() -> Option<u64> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
-/// The message limit of the soak's server: small, so oversized calls are cheap to send.
-const MAX_MESSAGE: usize = 128 * 1024;
+/// The message limit of the soak's server: 1 MiB, so oversized calls are cheap to send while a
+/// small tuning's answer (with its drone schedule, about 200 KiB) still fits.
+const MAX_MESSAGE: usize = 1 << 20;
 /// How long past its own deadline any call may take to be answered before it counts as lost.
 const ANSWER_BOUND: Duration = Duration::from_secs(20);
 
@@ -147,14 +153,8 @@ fn tuning(evaluations: u32) -> v1::TuneFormationRequest {
 }
 
 /// The call kinds of the mix, with their weights.
-const MIX: [(&str, u32); 6] = [
-    ("valid", 40),
-    ("invalid", 20),
-    ("oversized", 5),
-    ("cancelled", 10),
-    ("deadline", 15),
-    ("tuning", 10),
-];
+const MIX: [(&str, u32); 6] =
+    [("valid", 40), ("invalid", 20), ("oversized", 5), ("cancelled", 10), ("deadline", 15), ("tuning", 10)];
 
 /// Runs the soak and returns what it saw.
 pub async fn run(settings: Settings) -> anyhow::Result<Report> {
@@ -167,13 +167,14 @@ pub async fn run(settings: Settings) -> anyhow::Result<Report> {
     };
     let server = tokio::spawn(serve(listener, config, shutdown.clone()));
     let url = format!("http://{addr}");
-    let connect = || async { Channel::from_shared(url.clone())?.connect().await.map_err(anyhow::Error::from) };
+    let connect =
+        || async { Channel::from_shared(url.clone())?.connect().await.map_err(anyhow::Error::from) };
 
     let report = Arc::new(Mutex::new(Report::default()));
     let mut probe = TuningServiceClient::new(connect().await?);
     probe.simulate(paper_square_simulate()).await?;
     let idle = time_simulates(&mut probe, 200, None).await?;
-    let oversized = Arc::new(sampled_simulate(8_000, false));
+    let oversized = Arc::new(sampled_simulate(60_000, false));
 
     let started = Instant::now();
     let end = started + settings.duration;
@@ -201,7 +202,8 @@ pub async fn run(settings: Settings) -> anyhow::Result<Report> {
     rss_sampler.await?;
     shutdown.cancel();
     server.await??;
-    let mut report = Arc::try_unwrap(report).map_err(|_| anyhow::anyhow!("report still shared"))?.into_inner()?;
+    let mut report =
+        Arc::try_unwrap(report).map_err(|_| anyhow::anyhow!("report still shared"))?.into_inner()?;
     report.idle = idle;
     report.loaded = loaded;
     report.idle.sort();
@@ -245,14 +247,22 @@ async fn load_client(
     while Instant::now() < end {
         state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
         let mut pick = ((state >> 33) % u64::from(total)) as u32;
-        let kind = MIX.iter().find(|(_, w)| pick < *w || { pick -= w; false }).map_or("valid", |(k, _)| *k);
+        let kind = MIX
+            .iter()
+            .find(|(_, w)| {
+                pick < *w || {
+                    pick -= w;
+                    false
+                }
+            })
+            .map_or("valid", |(k, _)| *k);
         let outcome: Result<Result<(), tonic::Status>, tokio::time::error::Elapsed> = match kind {
             "valid" => bounded(client.simulate(paper_square_simulate())).await,
             "invalid" => bounded(client.simulate(sampled_simulate(3, true))).await,
             "oversized" => bounded(client.simulate((*oversized).clone())).await,
             "cancelled" => {
                 // Dropped mid-call: the server must cancel the job and free its slot.
-                let call = client.tune_formation(tuning(2_000));
+                let call = client.tune_formation(tuning(20_000));
                 match tokio::time::timeout(Duration::from_millis(30), call).await {
                     Ok(answered) => Ok(answered.map(|_| ())),
                     Err(_) => {
@@ -264,7 +274,7 @@ async fn load_client(
                 }
             }
             "deadline" => {
-                let mut request = tonic::Request::new(tuning(2_000));
+                let mut request = tonic::Request::new(tuning(20_000));
                 request.set_timeout(Duration::from_millis(100));
                 bounded(client.tune_formation(request)).await
             }
@@ -317,11 +327,19 @@ pub fn summary(report: &Report, settings: &Settings) -> String {
         let first = report.rss.first().map_or(0, |r| r.1);
         let _ = writeln!(
             s,
-            "  RSS: {first} KiB at start, {base} KiB after {:.0} s warm-up, max {max} KiB after ({:+.1} %)",
+            "  RSS: {first} KiB at start; after {:.0} s warm-up, peak {base} KiB in the first half and {max} KiB in the second ({:+.1} %)",
             settings.warm_up.as_secs_f64(),
             (max as f64 / base as f64 - 1.0) * 100.0
         );
     }
+    let step = (report.rss.len() / 12).max(1);
+    let trace: Vec<String> = report
+        .rss
+        .iter()
+        .step_by(step)
+        .map(|(t, kib)| format!("{t:.0}s {:.1}", *kib as f64 / 1024.0))
+        .collect();
+    let _ = writeln!(s, "  RSS over the run, MiB: {}", trace.join(", "));
     let _ = writeln!(
         s,
         "  Simulate(paper-square) idle: {} calls, p50 {:.2} ms, p99 {:.2} ms; under load: {} calls, p50 {:.2} ms, p99 {:.2} ms",

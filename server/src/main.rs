@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
-use swarmgear_server::app::{ServerConfig, TlsPem, Transport, serve};
+use swarmgear_server::app::{ServerConfig, TlsPem, Transport, TransportError, serve};
 use swarmgear_server::limits::Limits;
 use tokio_util::sync::CancellationToken;
 use tracing_subscriber::EnvFilter;
@@ -125,8 +125,8 @@ fn optional_duration_flag(name: &str, value: f64) -> anyhow::Result<Option<Durat
 /// The token in a `--token-file`: its contents without one trailing newline (`\n` or `\r\n`);
 /// an empty token is refused rather than silently disabling the check.
 fn read_token_file(path: &std::path::Path) -> anyhow::Result<String> {
-    let raw = std::fs::read_to_string(path)
-        .with_context(|| format!("reading --token-file {}", path.display()))?;
+    let raw =
+        std::fs::read_to_string(path).with_context(|| format!("reading --token-file {}", path.display()))?;
     let token = raw.strip_suffix('\n').map_or(raw.as_str(), |t| t.strip_suffix('\r').unwrap_or(t));
     if token.is_empty() {
         anyhow::bail!("--token-file {} is empty", path.display());
@@ -152,7 +152,10 @@ fn run(args: Args) -> anyhow::Result<()> {
         tls_handshake_timeout: duration_flag("tls-handshake-timeout-s", args.tls_handshake_timeout_s, false)?,
         max_header_list_bytes: args.max_header_list_bytes,
     };
-    transport.validate().context("checking the transport settings")?;
+    transport.validate().map_err(|e| {
+        let TransportError::Zero { name } = &e;
+        anyhow::anyhow!("--{}: {e}", name.replace('_', "-"))
+    })?;
     let default_call_deadline =
         duration_flag("default-call-deadline-s", args.default_call_deadline_s, false)?;
     let token = match (&args.token, &args.token_file) {
@@ -189,7 +192,10 @@ fn run(args: Args) -> anyhow::Result<()> {
     config.limits.validate().context("checking the limits")?;
 
     let runtime = tokio::runtime::Runtime::new().context("starting the tokio runtime")?;
-    runtime.block_on(async move {
+    let served = runtime.block_on(async move {
+        // Handlers first, then the address: a SIGTERM sent as soon as the address is printed
+        // must find them installed (else the default action kills the process at once).
+        let signals = Signals::install().context("installing the SIGINT/SIGTERM handlers")?;
         let listener = tokio::net::TcpListener::bind(args.addr)
             .await
             .with_context(|| format!("binding {}", args.addr))?;
@@ -201,33 +207,54 @@ fn run(args: Args) -> anyhow::Result<()> {
         drop(stdout);
 
         let shutdown = CancellationToken::new();
-        tokio::spawn(stop_on_signal(shutdown.clone()));
+        tokio::spawn(signals.stop_on_signal(shutdown.clone()));
         serve(listener, config, shutdown).await.context("running the server")
-    })
+    });
+    // `serve` has returned, past the grace period if it had to wait: a blocking job that ignored
+    // its cancellation must not keep the process alive (dropping a runtime waits for its
+    // blocking tasks without bound).
+    runtime.shutdown_timeout(Duration::from_millis(100));
+    served
 }
 
-/// Cancels `shutdown` on SIGINT or SIGTERM.
-async fn stop_on_signal(shutdown: CancellationToken) {
-    let ctrl_c = tokio::signal::ctrl_c();
+/// The SIGINT and SIGTERM handlers, installed before the server announces its address.
+struct Signals {
     #[cfg(unix)]
-    let terminate = async {
-        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            Ok(mut s) => {
-                s.recv().await;
-            }
-            Err(e) => {
-                tracing::warn!(error = %e, "cannot listen for SIGTERM");
-                std::future::pending::<()>().await;
-            }
-        }
-    };
-    #[cfg(not(unix))]
-    let terminate = std::future::pending::<()>();
-    tokio::select! {
-        _ = ctrl_c => tracing::info!("SIGINT received"),
-        () = terminate => tracing::info!("SIGTERM received"),
+    interrupt: tokio::signal::unix::Signal,
+    #[cfg(unix)]
+    terminate: tokio::signal::unix::Signal,
+}
+
+impl Signals {
+    #[cfg(unix)]
+    fn install() -> std::io::Result<Self> {
+        use tokio::signal::unix::{SignalKind, signal};
+        Ok(Self { interrupt: signal(SignalKind::interrupt())?, terminate: signal(SignalKind::terminate())? })
     }
-    shutdown.cancel();
+
+    #[cfg(not(unix))]
+    fn install() -> std::io::Result<Self> {
+        Ok(Self {})
+    }
+
+    /// Cancels `shutdown` on SIGINT or SIGTERM.
+    #[cfg(unix)]
+    async fn stop_on_signal(mut self, shutdown: CancellationToken) {
+        tokio::select! {
+            _ = self.interrupt.recv() => tracing::info!("SIGINT received"),
+            _ = self.terminate.recv() => tracing::info!("SIGTERM received"),
+        }
+        shutdown.cancel();
+    }
+
+    /// Cancels `shutdown` on Ctrl-C.
+    #[cfg(not(unix))]
+    async fn stop_on_signal(self, shutdown: CancellationToken) {
+        if tokio::signal::ctrl_c().await.is_ok() {
+            tracing::info!("Ctrl-C received");
+        }
+        shutdown.cancel();
+    }
 }
 
 fn init_tracing(format: LogFormat) {

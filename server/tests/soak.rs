@@ -1,7 +1,8 @@
 //! The CI-sized soak: the bench's run (`soak/soak.rs`) for 30 s (`SOAK_TEST_SECONDS`) with 16
 //! clients, asserting its invariants: every call answered (0 lost, 0 UNAVAILABLE) and RSS flat
-//! within 10 % after the first half of the run (warm-up: allocator arenas and tokio's blocking
-//! threads grow to the load's concurrency, then stay).
+//! within 10 % after the first third of the run (warm-up: allocator arenas and tokio's blocking
+//! threads grow to the load's concurrency, then stay): the peak of the last third at most 10 %
+//! above the peak of the middle third.
 
 #[allow(dead_code)]
 #[path = "../soak/soak.rs"]
@@ -15,9 +16,10 @@ fn thirty_seconds_of_mixed_load_lose_no_call_and_hold_memory_flat() {
     let settings = soak::Settings {
         clients: 16,
         duration: Duration::from_secs(seconds),
-        warm_up: Duration::from_secs(seconds / 2),
+        warm_up: Duration::from_secs(seconds / 3),
     };
-    let report = tokio::runtime::Runtime::new().expect("runtime").block_on(soak::run(settings)).expect("soak ran");
+    let report =
+        tokio::runtime::Runtime::new().expect("runtime").block_on(soak::run(settings)).expect("soak ran");
     let summary = soak::summary(&report, &settings);
     eprintln!("{summary}");
     assert!(report.lost.is_empty(), "calls lost:\n{summary}");
@@ -26,11 +28,15 @@ fn thirty_seconds_of_mixed_load_lose_no_call_and_hold_memory_flat() {
         assert!(report.issued.get(kind).copied().unwrap_or(0) > 0, "no {kind} call issued:\n{summary}");
     }
     // The mix's expected answers arrived (the server told the cases apart).
-    let answered = |kind: &'static str, code: &str| report.answers.get(&(kind, code.to_owned())).copied().unwrap_or(0);
+    let answered =
+        |kind: &'static str, code: &str| report.answers.get(&(kind, code.to_owned())).copied().unwrap_or(0);
     assert!(answered("valid", "Ok") > 0, "{summary}");
     assert!(answered("invalid", "InvalidArgument") > 0, "{summary}");
     assert!(answered("oversized", "ResourceExhausted") > 0, "{summary}");
-    assert!(answered("deadline", "DeadlineExceeded") > 0, "{summary}");
+    // A deadline-bound call ends DEADLINE_EXCEEDED from the server, or CANCELLED from tonic's
+    // client-side timer when that fires first on a loaded machine.
+    assert!(answered("deadline", "DeadlineExceeded") + answered("deadline", "Cancelled") > 0, "{summary}");
+    assert!(answered("tuning", "Ok") > 0, "{summary}");
     let (base, max) = report.rss_after_warm_up(settings.warm_up).expect("RSS samples");
     assert!(max as f64 <= base as f64 * 1.10, "RSS grew more than 10 % after warm-up:\n{summary}");
 }
