@@ -552,7 +552,6 @@ fn placement() -> v1::PlanPlacementRequest {
                 ..Default::default()
             }),
             period_s: 0.05,
-            ..Default::default()
         })),
         infeasible_as_status: false,
     }

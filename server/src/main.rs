@@ -109,7 +109,7 @@ fn secs(d: Duration) -> f64 {
 
 /// Seconds from a flag: finite, ≥ 0 and (unless `zero_ok`) > 0.
 fn duration_flag(name: &str, value: f64, zero_ok: bool) -> anyhow::Result<Duration> {
-    if !(value.is_finite() && value >= 0.0 && value <= 1e9) || (!zero_ok && value == 0.0) {
+    if !(value.is_finite() && (0.0..=1e9).contains(&value)) || (!zero_ok && value == 0.0) {
         let bound = if zero_ok { ">= 0" } else { "> 0" };
         anyhow::bail!("--{name} must be a finite number of seconds {bound} (at most 1e9), got {value}");
     }
