@@ -28,8 +28,7 @@ fn main() -> anyhow::Result<()> {
     };
     let report = tokio::runtime::Runtime::new()?.block_on(soak::run(settings))?;
     print!("{}", soak::summary(&report, &settings));
-    let (base, max) = report.rss_after_warm_up(settings.warm_up).unwrap_or((1, 1));
-    let flat = max as f64 <= base as f64 * 1.10;
+    let flat = report.rss_after_warm_up(settings.warm_up).is_some_and(|w| w.flat_within(0.10, 0));
     if !report.lost.is_empty() || report.unavailable > 0 || !flat {
         anyhow::bail!("soak invariant failed (lost {}, RSS flat {flat})", report.lost.len());
     }

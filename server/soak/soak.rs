@@ -51,22 +51,43 @@ pub struct Report {
 }
 
 impl Report {
-    /// RSS after warm-up as (the largest sample in the first half of the rest of the run, the
-    /// largest in the second half), KiB. Peaks, not single samples: RSS swings by several MiB
-    /// with the oversized requests in flight at a sampling instant, while a leak raises the
-    /// peaks of the later half.
-    pub fn rss_after_warm_up(&self, warm_up: Duration) -> Option<(u64, u64)> {
+    /// RSS after warm-up, KiB: the [`RssWindows`] of the two halves of the rest of the run.
+    pub fn rss_after_warm_up(&self, warm_up: Duration) -> Option<RssWindows> {
         let after: Vec<(f64, u64)> =
             self.rss.iter().copied().filter(|(t, _)| *t >= warm_up.as_secs_f64()).collect();
         let (start, end) = (after.first()?.0, after.last()?.0);
         let middle = (start + end) / 2.0;
-        let peak = |keep: &dyn Fn(f64) -> bool| after.iter().filter(|(t, _)| keep(*t)).map(|(_, k)| *k).max();
-        Some((peak(&|t| t < middle)?, peak(&|t| t >= middle)?))
+        let half =
+            |second: bool| after.iter().filter(move |(t, _)| (*t >= middle) == second).map(|(_, k)| *k);
+        Some(RssWindows {
+            floor: (half(false).min()?, half(true).min()?),
+            peak: (half(false).max()?, half(true).max()?),
+        })
     }
 
     /// Total calls issued.
     pub fn total(&self) -> u64 {
         self.issued.values().sum()
+    }
+}
+
+/// RSS of the first and the second half after warm-up (KiB). The floor (smallest sample) is
+/// what the process keeps between bursts: a leak raises it. The peak also counts the requests
+/// in flight at a sampling instant (each oversized one is 1.7 MB on both sides of the
+/// connection), so it swings by several MiB from sample to sample without any leak.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RssWindows {
+    /// Smallest sample of (first half, second half).
+    pub floor: (u64, u64),
+    /// Largest sample of (first half, second half).
+    pub peak: (u64, u64),
+}
+
+impl RssWindows {
+    /// Whether the floor of the second half is within `fraction` of the first half's, plus
+    /// `slack_kib`.
+    pub fn flat_within(&self, fraction: f64, slack_kib: u64) -> bool {
+        self.floor.1 as f64 <= self.floor.0 as f64 * (1.0 + fraction) + slack_kib as f64
     }
 }
 
@@ -323,13 +344,19 @@ pub fn summary(report: &Report, settings: &Settings) -> String {
     for ((kind, code), n) in &report.answers {
         let _ = writeln!(s, "  {kind:>9} {code}: {n}");
     }
-    if let Some((base, max)) = report.rss_after_warm_up(settings.warm_up) {
+    if let Some(w) = report.rss_after_warm_up(settings.warm_up) {
         let first = report.rss.first().map_or(0, |r| r.1);
+        let pct = |(a, b): (u64, u64)| (b as f64 / a as f64 - 1.0) * 100.0;
         let _ = writeln!(
             s,
-            "  RSS: {first} KiB at start; after {:.0} s warm-up, peak {base} KiB in the first half and {max} KiB in the second ({:+.1} %)",
+            "  RSS: {first} KiB at start; after {:.0} s warm-up, floor {} -> {} KiB ({:+.1} %), peak {} -> {} KiB ({:+.1} %), first half -> second half",
             settings.warm_up.as_secs_f64(),
-            (max as f64 / base as f64 - 1.0) * 100.0
+            w.floor.0,
+            w.floor.1,
+            pct(w.floor),
+            w.peak.0,
+            w.peak.1,
+            pct(w.peak),
         );
     }
     let step = (report.rss.len() / 12).max(1);
