@@ -9,7 +9,8 @@
 //! have refused aborts the worker, not the machine: the supervisor records the input that was
 //! running and restarts the worker after it. Other settings: `FUZZ_DEADLINE_MS` (each call's
 //! deadline, default 5), `FUZZ_SLACK_MS` (how late an answer, or how long work after it, is a
-//! finding; default 1000), `FUZZ_HANG_S` (a worker silent this long is killed, default 60).
+//! finding; default 1000), `FUZZ_HANG_S` (a worker silent this long is killed, default 60),
+//! `FUZZ_MAX_SECONDS` (stop after this long and report the inputs run so far; default none).
 //!
 //! `fuzz FILE.bin…` instead prints each corpus file's decoded request and what the handler
 //! answers now (with a 1 s deadline); `FUZZ_SAVE=KIND:SEED:INDEX,…` saves those inputs to
@@ -115,6 +116,7 @@ fn supervisor() -> anyhow::Result<()> {
     let seed = setting("FUZZ_SEED", 1);
     let memory_mb = setting("FUZZ_MEMORY_MB", 4096);
     let hang = Duration::from_secs(setting("FUZZ_HANG_S", 60));
+    let max_time = Duration::from_secs(setting("FUZZ_MAX_SECONDS", u64::MAX / 4));
     let found_dir = found_dir();
     let schema = Schema::new();
     let exe = std::env::current_exe()?;
@@ -122,7 +124,9 @@ fn supervisor() -> anyhow::Result<()> {
     let mut outcomes: BTreeMap<String, u64> = BTreeMap::new();
     let mut findings: Vec<String> = Vec::new();
     let mut next = 0u64;
-    while next < inputs {
+    let mut ran = 0u64;
+    let mut stopped_early = false;
+    while next < inputs && !stopped_early {
         // `ulimit -v` caps the worker's address space: a huge allocation fails (and aborts the
         // worker) instead of taking the shared machine's memory.
         let mut child = Command::new("sh")
@@ -154,9 +158,21 @@ fn supervisor() -> anyhow::Result<()> {
                     let mut parts = line.splitn(4, ' ');
                     match (parts.next(), parts.next(), parts.next(), parts.next()) {
                         (Some("at"), Some(i), _, _) => current = i.parse::<u64>().ok(),
-                        (Some("out"), Some(_), Some(code), _) => {
+                        (Some("out"), Some(i), Some(code), _) => {
                             *outcomes.entry(code.to_owned()).or_default() += 1;
                             current = None;
+                            ran += 1;
+                            if ran % 100_000 == 0 {
+                                eprintln!(
+                                    "fuzz: {ran} inputs after {:.0} s (at input {i})",
+                                    started.elapsed().as_secs_f64()
+                                );
+                            }
+                            if started.elapsed() > max_time {
+                                let _ = child.kill();
+                                stopped_early = true;
+                                break;
+                            }
                         }
                         (Some("finding"), Some(i), Some(kind), detail) => {
                             let index: u64 = i.parse()?;
@@ -170,6 +186,7 @@ fn supervisor() -> anyhow::Result<()> {
                             )?);
                             *outcomes.entry(format!("finding:{kind}")).or_default() += 1;
                             current = None;
+                            ran += 1;
                         }
                         (Some("done"), ..) => {
                             done = true;
@@ -184,13 +201,14 @@ fn supervisor() -> anyhow::Result<()> {
                     if let Some(index) = current {
                         findings.push(save(&schema, &found_dir, seed, index, "hang", "worker silent")?);
                         *outcomes.entry("finding:hang".into()).or_default() += 1;
+                        ran += 1;
                     }
                     break;
                 }
             }
         }
         let status = child.wait()?;
-        if done {
+        if done || stopped_early {
             break;
         }
         match current {
@@ -199,6 +217,7 @@ fn supervisor() -> anyhow::Result<()> {
                     let detail = format!("worker ended: {status}");
                     findings.push(save(&schema, &found_dir, seed, index, "abort", &detail)?);
                     *outcomes.entry("finding:abort".into()).or_default() += 1;
+                    ran += 1;
                 }
                 next = index + 1;
             }
@@ -207,11 +226,17 @@ fn supervisor() -> anyhow::Result<()> {
         eprintln!("fuzz: worker restarted at input {next} after {status}");
     }
     let wall = started.elapsed();
+    let cut = if stopped_early {
+        format!(" (stopped after FUZZ_MAX_SECONDS; {inputs} asked)")
+    } else {
+        String::new()
+    };
     println!(
-        "fuzz: {inputs} inputs (seed {seed}) in {:.1} s, {:.0} inputs/s, {} findings",
+        "fuzz: {ran} inputs (seed {seed}){cut} in {:.1} s, {:.0} inputs/s, {} findings, load average {}",
         wall.as_secs_f64(),
-        inputs as f64 / wall.as_secs_f64(),
-        findings.len()
+        ran as f64 / wall.as_secs_f64(),
+        findings.len(),
+        std::fs::read_to_string("/proc/loadavg").unwrap_or_default().split_whitespace().next().unwrap_or("?"),
     );
     for (outcome, n) in &outcomes {
         println!("  {outcome}: {n}");
