@@ -166,9 +166,14 @@ async fn call(tuner: &Tuner, method: Method, bytes: &[u8], deadline: Duration) -
             Some(match tuner.$method(request(message, deadline)).await {
                 Ok(response) => {
                     let mut stream = response.into_inner();
+                    // tonic ends the response at the first error item (its status becomes the
+                    // trailers), whatever the stream would yield after it.
                     let mut last = Ok(());
                     while let Some(item) = stream.next().await {
-                        last = item.map(|_| ());
+                        if let Err(status) = item {
+                            last = Err(status);
+                            break;
+                        }
                     }
                     last
                 }
