@@ -162,7 +162,7 @@ fn supervisor() -> anyhow::Result<()> {
                             *outcomes.entry(code.to_owned()).or_default() += 1;
                             current = None;
                             ran += 1;
-                            if ran % 100_000 == 0 {
+                            if ran.is_multiple_of(100_000) {
                                 eprintln!(
                                     "fuzz: {ran} inputs after {:.0} s (at input {i})",
                                     started.elapsed().as_secs_f64()
