@@ -129,11 +129,22 @@ pub(crate) fn finite(field: &str, v: f64) -> Result<f64, ConvertError> {
     if v.is_finite() { Ok(v) } else { Err(ConvertError::invalid(field, format!("must be finite, got {v}"))) }
 }
 
-/// A wire point as a domain vector (finite components).
+/// Largest coordinate of a point on the wire, m: every position, offset and velocity this
+/// service plans lies within 1000 km of its origin, and the solvers lose all precision on
+/// differences of numbers much larger than that.
+pub const MAX_COORDINATE: f64 = 1e6;
+
+/// A wire point as a domain vector (finite components within ±[`MAX_COORDINATE`]).
 pub(crate) fn vec3(field: &str, v: Option<&v1::Vec3>) -> Result<swarmgear_model::Vec3, ConvertError> {
     let v = v.ok_or_else(|| ConvertError::missing(field))?;
     if ![v.x, v.y, v.z].iter().all(|c| c.is_finite()) {
         return Err(ConvertError::invalid(field, format!("must be finite, got ({}, {}, {})", v.x, v.y, v.z)));
+    }
+    if ![v.x, v.y, v.z].iter().all(|c| c.abs() <= MAX_COORDINATE) {
+        return Err(ConvertError::invalid(
+            field,
+            format!("must lie within ±{MAX_COORDINATE} m, got ({}, {}, {})", v.x, v.y, v.z),
+        ));
     }
     Ok(swarmgear_model::Vec3::new(v.x, v.y, v.z))
 }

@@ -1,5 +1,6 @@
 //! The SwarmGear gRPC server: the `swarmgear.v1.TuningService` handlers and the infrastructure
-//! around them (limits, validation, job control, auth, per-call logging and deadlines).
+//! around them (cost model and limits, admission, job control, auth, transport, per-call logging and
+//! deadlines).
 //!
 //! A request flows `call` (request id, deadline, panic guard) → `auth` (bearer token) →
 //! `service` (predict the cost, convert, admit by cost, run cancellably, convert back).
@@ -7,6 +8,7 @@
 pub mod app;
 pub mod auth;
 pub mod call;
+pub mod connections;
 pub mod cost;
 pub mod jobs;
 pub mod limits;

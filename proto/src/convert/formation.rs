@@ -77,12 +77,12 @@ pub fn formation_request(r: &v1::TuneFormationRequest) -> Result<FormationCall, 
         weights: weights("tuning.weights", t.weights.as_ref())?,
         limits: Limits {
             d_min: positive_or("tuning.min_separation_m", t.min_separation_m, dl.d_min)?,
-            accel_fraction: positive_or(
+            accel_fraction: limit_fraction(
                 "tuning.accel_limit_fraction",
                 t.accel_limit_fraction,
                 dl.accel_fraction,
             )?,
-            speed_fraction: positive_or(
+            speed_fraction: limit_fraction(
                 "tuning.speed_limit_fraction",
                 t.speed_limit_fraction,
                 dl.speed_fraction,
@@ -354,6 +354,17 @@ fn weights(field: &str, w: Option<&v1::FormationWeights>) -> Result<Weights, Con
         return Err(ConvertError::invalid(field, "at least one weight must be > 0"));
     }
     Ok(weights)
+}
+
+/// A fraction of a drone limit the tuned setpoints may use: in [0.01, 2] (below 1 % every
+/// setpoint is an excess and the objective is not finite; above twice the limit it bounds nothing).
+fn limit_fraction(field: &str, v: Option<f64>, default: f64) -> Result<f64, ConvertError> {
+    let v = v.unwrap_or(default);
+    if v.is_finite() && (0.01..=2.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(ConvertError::invalid(field, format!("must be in [0.01, 2], got {v}")))
+    }
 }
 
 fn budget(field: &str, b: Option<&v1::Budget>) -> Result<Budget, ConvertError> {

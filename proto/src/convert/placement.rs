@@ -12,6 +12,7 @@
 
 use swarmgear_model::Vec3;
 use swarmgear_model::leg::RobotGeometry;
+use swarmgear_model::swarm::{MAX_CONTROL_PERIOD_S, MIN_CONTROL_PERIOD_S};
 use swarmgear_optimizer::placement::{
     ActiveConstraint, ConstraintSet, FootholdSettings, HalfSpace, LegGeometry, PlacementOutcome,
     SafetyFilterSettings, SlotPlacement, SlotSettings, Solved,
@@ -298,7 +299,15 @@ fn safety_step(p: &v1::SafetyFilterProblem) -> Result<SafetyStep, ConvertError> 
     let mut settings = safety_filter_settings(&sf, wire)?;
     settings.leader_clearance = None;
     settings.validate().map_err(|e| ConvertError::invalid(&sf, e))?;
-    let period_s = positive(&path(f, "period_s"), p.period_s)?;
+    let period_s = p.period_s;
+    if !(period_s.is_finite() && (MIN_CONTROL_PERIOD_S..=MAX_CONTROL_PERIOD_S).contains(&period_s)) {
+        return Err(ConvertError::invalid(
+            path(f, "period_s"),
+            format!(
+                "must be in [{MIN_CONTROL_PERIOD_S}, {MAX_CONTROL_PERIOD_S}] s (a control period), got {period_s}"
+            ),
+        ));
+    }
     Ok(SafetyStep { positions, nominal_velocities, settings, period_s })
 }
 

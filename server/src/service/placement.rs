@@ -29,9 +29,11 @@ pub fn plan_placement(request: &PlacementRequest) -> Result<v1::PlanPlacementRes
         PlacementOutcome::Infeasible { constraint_sets } if !request.infeasible_as_status => {
             Err(infeasible_status(constraint_sets))
         }
-        PlacementOutcome::NotConverged { iterations, reason } => Err(Status::internal(format!(
+        // A valid, bounded problem the interior-point solver cannot settle (numerical trouble on
+        // badly scaled data): the client must change the problem, so not a server fault.
+        PlacementOutcome::NotConverged { iterations, reason } => Err(Status::failed_precondition(format!(
             "the placement solver stopped without a solution or an infeasibility certificate after \
-             {iterations} iterations: {reason}"
+             {iterations} iterations: {reason}; rescale or simplify the problem"
         ))),
         _ => convert::placement_response(&outcome).map_err(|e| Status::internal(e.to_string())),
     }
