@@ -47,6 +47,7 @@
 //! * SwarmGear paper §IV-B, Table IV (the tuned walk: β 45°, 45 °/s, 0.025 s); SPEC §2.
 
 pub mod control;
+pub mod fidelity;
 mod problem;
 mod solve;
 #[cfg(test)]
@@ -57,6 +58,7 @@ use swarmgear_model::gait::{GaitError, GaitParams, GaitType};
 use swarmgear_model::walker::{ServoId, WalkError, WalkerConfig};
 
 pub use control::{NoControl, TuningControl, TuningProgress};
+pub use fidelity::{FidelitySettings, MultiFidelityResult, RerankedCandidate, WalkerFidelity, spearman};
 
 /// The cost the solver sees for an infeasible candidate (plus the violation measure).
 pub const INFEASIBLE_COST: f64 = 1.0e6;
@@ -146,6 +148,10 @@ pub struct GaitTuningRequest {
     pub budget: GaitBudget,
     /// Seed of the trials and of the random starts.
     pub seed: u64,
+    /// Which walker scores the search and whether the physics walker re-ranks its top
+    /// candidates (issue 14). Default: kinematic, no re-ranking.
+    #[serde(default)]
+    pub fidelity: FidelitySettings,
 }
 
 /// The objective terms of one evaluation, each already weighted; `total` is their sum.
@@ -267,6 +273,10 @@ pub struct GaitTuningResult {
     pub status: GaitTuningStatus,
     /// The request seed.
     pub seed: u64,
+    /// The physics re-ranking of the kinematic search's top candidates, when requested
+    /// (`fidelity.rerank_top_k > 0` with the kinematic inner loop).
+    #[serde(default)]
+    pub multi_fidelity: Option<MultiFidelityResult>,
 }
 
 /// Bad tuning input.
@@ -346,6 +356,7 @@ impl Default for GaitTuningRequest {
             weights: GaitWeights::default(),
             budget: GaitBudget::default(),
             seed: 0,
+            fidelity: FidelitySettings::default(),
         }
     }
 }
@@ -471,6 +482,7 @@ impl GaitTuningRequest {
                 requirement: "finite, > 0 and <= 100",
             });
         }
+        self.fidelity.validate()?;
         for (gait, base) in [(GaitType::Type1, &self.base_type1), (GaitType::Type2, &self.base_type2)] {
             if base.gait != gait {
                 return Err(GaitTuningError::BaseGait {

@@ -12,7 +12,7 @@
 use serde::{Deserialize, Serialize};
 use swarmgear_model::gait::{GaitParams, JointSchedule, generate_schedule};
 use swarmgear_model::leg::{Joint, JointAngles};
-use swarmgear_model::walker::{BodyPose, ServoId, WalkMetrics, WalkerConfig};
+use swarmgear_model::walker::{BodyPose, ServoId, WalkMetrics, WalkResult, WalkerConfig};
 
 use crate::PhysicsError;
 use crate::params::PhysicsParams;
@@ -65,6 +65,8 @@ pub struct PhysicsWalkResult {
     pub scheduled_stance: Vec<[bool; 4]>,
     /// Normal (vertical) contact force per foot per sample, N.
     pub normal_force_n: Vec<[f64; 4]>,
+    /// Largest distance a stance pad has slid since touch-down, per sample, m.
+    pub foot_slip_m: Vec<f64>,
     /// Summary.
     pub metrics: PhysicsWalkMetrics,
 }
@@ -87,9 +89,11 @@ pub fn simulate_walk(
         contact: Vec::with_capacity(rec.len()),
         scheduled_stance: Vec::with_capacity(rec.len()),
         normal_force_n: Vec::with_capacity(rec.len()),
+        foot_slip_m: Vec::with_capacity(rec.len()),
         metrics,
     };
-    for (pose, r, stance) in rec {
+    for (pose, r, stance, slip) in rec {
+        out.foot_slip_m.push(slip);
         out.body.push(pose);
         out.joints.push(r.joints);
         out.torques_nm.push(r.torques_nm);
@@ -98,6 +102,22 @@ pub fn simulate_walk(
         out.normal_force_n.push(r.contact_force_n.map(|f| f[2]));
     }
     Ok(out)
+}
+
+impl PhysicsWalkResult {
+    /// The walk in the kinematic walker's result type, for plots and reports that take one: the
+    /// stance is the *measured* foot contact (the contact phases), the torques the drives'.
+    pub fn to_walk_result(&self) -> WalkResult {
+        WalkResult {
+            schedule: self.schedule.clone(),
+            body: self.body.clone(),
+            joints: self.joints.clone(),
+            torques_nm: self.torques_nm.clone(),
+            stance: self.contact.clone(),
+            foot_slip_m: self.foot_slip_m.clone(),
+            metrics: self.metrics.walk,
+        }
+    }
 }
 
 /// Simulate a walk and return only the metrics.
@@ -139,7 +159,7 @@ impl LineFrame {
     }
 }
 
-type Sample = (BodyPose, Reading, [bool; 4]);
+type Sample = (BodyPose, Reading, [bool; 4], f64);
 
 /// An angle wrapped into (−π, π].
 fn wrap_angle(a: f64) -> f64 {
@@ -262,6 +282,7 @@ fn run(
         acc.lon_sq += lon.asin().powi(2);
         acc.lat_sq += lat.asin().powi(2);
         acc.min_height = acc.min_height.min(r.position[2]);
+        let mut sample_slip: f64 = 0.0;
         for leg in 0..4 {
             for j in 0..3 {
                 let ratio = r.peak_torque_ratio[leg][j];
@@ -279,7 +300,7 @@ fn run(
                 acc.max_normal = acc.max_normal.max(f[2]);
                 let foot = [r.feet[leg][0], r.feet[leg][1]];
                 let anchor = *anchors[leg].get_or_insert(foot);
-                acc.slip_max = acc.slip_max.max((foot[0] - anchor[0]).hypot(foot[1] - anchor[1]));
+                sample_slip = sample_slip.max((foot[0] - anchor[0]).hypot(foot[1] - anchor[1]));
                 if k > 0 {
                     acc.slip_total += (foot[0] - last_feet[leg][0]).hypot(foot[1] - last_feet[leg][1]);
                 }
@@ -288,6 +309,7 @@ fn run(
             }
         }
         last_feet = r.feet;
+        acc.slip_max = acc.slip_max.max(sample_slip);
         while boundary.peek().is_some_and(|&b| b.min(n_samples - 1) == k) {
             boundary.next();
             let p = [along, across];
@@ -300,7 +322,7 @@ fn run(
             acc.last_boundary = Some(p);
         }
         if let Some(rec) = rec.as_deref_mut() {
-            rec.push((body, *r, stance));
+            rec.push((body, *r, stance, sample_slip));
         }
     }
     let end = last_pos;

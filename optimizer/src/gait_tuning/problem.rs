@@ -5,6 +5,7 @@ use rayon::prelude::*;
 use swarmgear_model::gait::{GaitError, GaitParams, GaitType, generate_schedule};
 use swarmgear_model::walker::{WalkMetrics, simulate_schedule_metrics};
 
+use super::fidelity::WalkerFidelity;
 use super::{
     ActiveBounds, Bound, GaitEvaluation, GaitTuningRequest, INFEASIBLE_COST, Infeasibility, ObjectiveTerms,
     TrialMetrics,
@@ -166,9 +167,19 @@ pub(super) fn mix(seed: u64, j: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Evaluate a candidate: cover the distance, build the schedule once, walk every trial in
-/// parallel, reduce in trial order, check the torque constraint, weigh the terms.
+/// Evaluate a candidate on the request's inner-loop walker.
 pub(super) fn evaluate(request: &GaitTuningRequest, params: &GaitParams) -> GaitEvaluation {
+    evaluate_with(request, params, request.fidelity.inner)
+}
+
+/// Evaluate a candidate on the walker of `fidelity`: cover the distance, build the schedule once,
+/// walk every trial in parallel (the physics walker has no noise: one walk), reduce in trial
+/// order, check the torque constraint, weigh the terms.
+pub(super) fn evaluate_with(
+    request: &GaitTuningRequest,
+    params: &GaitParams,
+    fidelity: WalkerFidelity,
+) -> GaitEvaluation {
     let cfg = &request.walker;
     let infeasible = |params: GaitParams, why: Infeasibility, violation: f64| GaitEvaluation {
         params,
@@ -188,15 +199,25 @@ pub(super) fn evaluate(request: &GaitTuningRequest, params: &GaitParams) -> Gait
             return infeasible(p, Infeasibility::Gait { reason: e.to_string() }, violation);
         }
     };
-    let trials: Vec<_> = (0..request.trials)
-        .into_par_iter()
-        .map(|j| simulate_schedule_metrics(&cfg.with_seed(mix(request.seed, j as u64)), &p, &schedule))
-        .collect();
+    let trials: Vec<Result<WalkMetrics, String>> = match fidelity {
+        WalkerFidelity::Kinematic => (0..request.trials)
+            .into_par_iter()
+            .map(|j| {
+                simulate_schedule_metrics(&cfg.with_seed(mix(request.seed, j as u64)), &p, &schedule)
+                    .map_err(|e| e.to_string())
+            })
+            .collect(),
+        WalkerFidelity::Physics => vec![
+            swarmgear_physics::simulate_schedule_metrics(cfg, &request.fidelity.physics, &p, &schedule)
+                .map(|m| m.walk)
+                .map_err(|e| e.to_string()),
+        ],
+    };
     let mut runs: Vec<WalkMetrics> = Vec::with_capacity(trials.len());
     for t in trials {
         match t {
             Ok(m) => runs.push(m),
-            Err(e) => return infeasible(p, Infeasibility::Walk { reason: e.to_string() }, 1.0),
+            Err(reason) => return infeasible(p, Infeasibility::Walk { reason }, 1.0),
         }
     }
     let metrics = average(&runs);

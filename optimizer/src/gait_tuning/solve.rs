@@ -15,6 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use swarmgear_model::gait::GaitType;
 
+use super::fidelity::{self, WalkerFidelity};
 use super::problem::{DIM, Space, evaluate, mix};
 use super::{
     GaitEvaluation, GaitTuningRequest, GaitTuningResult, GaitTuningStatus, GaitTypeResult, TuningControl,
@@ -40,6 +41,8 @@ struct StartState {
     evaluations: usize,
     infeasible: usize,
     best: Option<GaitEvaluation>,
+    /// Every feasible evaluation, in evaluation order (the pool the physics walker re-ranks).
+    feasible: Vec<GaitEvaluation>,
     stop: Option<Stop>,
 }
 
@@ -50,6 +53,7 @@ struct StartProblem<'a> {
     shared: &'a Shared<'a>,
     phase: &'static str,
     budget: usize,
+    keep_feasible: bool,
     state: &'a Mutex<StartState>,
 }
 
@@ -84,8 +88,13 @@ impl CostFunction for StartProblem<'_> {
             st.evaluations += 1;
             if !feasible {
                 st.infeasible += 1;
-            } else if st.best.as_ref().is_none_or(|b| ev.cost < b.cost) {
-                st.best = Some(ev);
+            } else {
+                if self.keep_feasible {
+                    st.feasible.push(ev.clone());
+                }
+                if st.best.as_ref().is_none_or(|b| ev.cost < b.cost) {
+                    st.best = Some(ev);
+                }
             }
         }
         self.shared.report(self.phase, feasible.then_some(cost));
@@ -155,9 +164,16 @@ pub(super) fn run(request: &GaitTuningRequest, control: &dyn TuningControl) -> G
     let paper_best_in_bounds = type2_space.contains(&paper);
 
     let mut per_gait = Vec::with_capacity(request.gaits.len());
+    let mut pool = Vec::new();
     for &gait in &request.gaits {
-        per_gait.push(tune_type(request, gait, &shared));
+        let (result, feasible) = tune_type(request, gait, &shared);
+        per_gait.push(result);
+        pool.extend(feasible);
     }
+    let k = request.fidelity.rerank_top_k;
+    let multi_fidelity =
+        (k > 0 && request.fidelity.inner == WalkerFidelity::Kinematic && !control.is_cancelled())
+            .then(|| fidelity::rerank(request, &pool, k));
     let best = per_gait
         .iter()
         .filter_map(|r| r.best.as_ref())
@@ -181,10 +197,18 @@ pub(super) fn run(request: &GaitTuningRequest, control: &dyn TuningControl) -> G
         evaluations: shared.evaluations.load(Ordering::SeqCst),
         status,
         seed: request.seed,
+        multi_fidelity,
     }
 }
 
-fn tune_type(request: &GaitTuningRequest, gait: GaitType, shared: &Shared<'_>) -> GaitTypeResult {
+/// Tune one gait type; also the feasible evaluations of all its starts, in start order, when a
+/// re-ranking will need them.
+fn tune_type(
+    request: &GaitTuningRequest,
+    gait: GaitType,
+    shared: &Shared<'_>,
+) -> (GaitTypeResult, Vec<GaitEvaluation>) {
+    let keep_feasible = request.fidelity.rerank_top_k > 0;
     let space = Space::new(request, gait);
     let phase = match gait {
         GaitType::Type1 => "gait type 1",
@@ -197,8 +221,15 @@ fn tune_type(request: &GaitTuningRequest, gait: GaitType, shared: &Shared<'_>) -
         .into_par_iter()
         .map(|x0| {
             let state = Mutex::new(StartState::default());
-            let problem =
-                StartProblem { request, space: &space, shared, phase, budget: per_start, state: &state };
+            let problem = StartProblem {
+                request,
+                space: &space,
+                shared,
+                phase,
+                budget: per_start,
+                keep_feasible,
+                state: &state,
+            };
             let status = run_start(problem, &state, x0, budget.initial_step, budget.sd_tolerance, per_start);
             let mut st = state.into_inner().unwrap_or_default();
             let status = match st.stop.take() {
@@ -217,7 +248,9 @@ fn tune_type(request: &GaitTuningRequest, gait: GaitType, shared: &Shared<'_>) -
         infeasible_evaluations: 0,
         status: GaitTuningStatus::Converged,
     };
-    for (st, status) in outcomes {
+    let mut feasible = Vec::new();
+    for (mut st, status) in outcomes {
+        feasible.append(&mut st.feasible);
         result.evaluations += st.evaluations;
         result.infeasible_evaluations += st.infeasible;
         if let Some(b) = st.best
@@ -238,7 +271,7 @@ fn tune_type(request: &GaitTuningRequest, gait: GaitType, shared: &Shared<'_>) -
     if let Some(b) = &result.best {
         result.active_bounds = space.active_bounds(&b.params);
     }
-    result
+    (result, feasible)
 }
 
 /// Run argmin's Nelder–Mead from `x0`; the status argmin reached on its own.

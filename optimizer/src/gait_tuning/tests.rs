@@ -230,3 +230,110 @@ proptest! {
         }
     }
 }
+
+/// A small multi-fidelity run: type 2 only, one kinematic trial, 0.4 m walks, 12 evaluations in one
+/// start, the physics walker re-ranking the best 3.
+fn multi_fidelity_request(k: usize) -> GaitTuningRequest {
+    GaitTuningRequest {
+        gaits: vec![GaitType::Type2],
+        trials: 1,
+        distance_m: 0.4,
+        budget: GaitBudget { max_evaluations: 12, starts: 1, ..GaitBudget::default() },
+        seed: 3,
+        fidelity: FidelitySettings { rerank_top_k: k, ..FidelitySettings::default() },
+        ..GaitTuningRequest::default()
+    }
+}
+
+#[test]
+fn physics_reranks_the_kinematic_top_k() {
+    let req = multi_fidelity_request(3);
+    let r = tune_gait(&req, &NoControl).unwrap();
+    let mf = r.multi_fidelity.as_ref().expect("re-ranking requested");
+    assert!(!mf.candidates.is_empty() && mf.candidates.len() <= 3);
+    // Kinematic order is the search's cost order, and the first is the search's best.
+    for w in mf.candidates.windows(2) {
+        assert!(w[0].kinematic.cost <= w[1].kinematic.cost);
+        assert_ne!(w[0].kinematic.params, w[1].kinematic.params);
+    }
+    assert_eq!(Some(&mf.candidates[0].kinematic), r.best.as_ref());
+    // The physics evaluation of each candidate is what an independent physics evaluation of the
+    // same parameters gives.
+    let physics_req = GaitTuningRequest {
+        fidelity: FidelitySettings { inner: WalkerFidelity::Physics, ..req.fidelity },
+        ..req.clone()
+    };
+    for c in &mf.candidates {
+        let again = evaluate_gait(&physics_req, &c.kinematic.params).unwrap();
+        assert_eq!(again, c.physics);
+    }
+    // The winner has the lowest physics cost among the physics-feasible; ranks are a permutation.
+    let (_, winner) = mf.winner_evaluations().expect("a physics-feasible candidate");
+    for c in &mf.candidates {
+        if c.physics.infeasible.is_none() {
+            assert!(winner.cost <= c.physics.cost);
+        }
+    }
+    let mut ranks: Vec<usize> = mf.candidates.iter().map(|c| c.physics_rank).collect();
+    ranks.sort_unstable();
+    assert_eq!(ranks, (1..=mf.candidates.len()).collect::<Vec<_>>());
+    if let Some(rho) = mf.spearman_rho {
+        assert!((-1.0..=1.0).contains(&rho));
+    }
+    eprintln!(
+        "re-ranked {} candidates, ρ = {:?}, winner {:?} kinematic ranks {:?}",
+        mf.candidates.len(),
+        mf.spearman_rho,
+        mf.winner,
+        mf.candidates.iter().map(|c| (c.kinematic.cost, c.physics.cost)).collect::<Vec<_>>()
+    );
+    // Deterministic for a seed, whatever the thread count.
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let again = pool.install(|| tune_gait(&req, &NoControl).unwrap());
+    assert_eq!(again, r);
+}
+
+#[test]
+fn no_reranking_unless_asked_and_a_bad_k_is_refused() {
+    let r = evaluate_gait(&multi_fidelity_request(0), &GaitParams::paper_type2()).unwrap();
+    assert!(r.infeasible.is_none());
+    let bad = multi_fidelity_request(65);
+    assert!(matches!(
+        bad.validate(),
+        Err(GaitTuningError::InvalidSetting { field: "fidelity.rerank_top_k", .. })
+    ));
+    let bad_physics = GaitTuningRequest {
+        fidelity: FidelitySettings {
+            physics: swarmgear_physics::PhysicsParams { friction: -1.0, ..Default::default() },
+            ..FidelitySettings::default()
+        },
+        ..multi_fidelity_request(1)
+    };
+    assert!(matches!(bad_physics.validate(), Err(GaitTuningError::InvalidSetting { field: "friction", .. })));
+}
+
+#[test]
+fn physics_can_be_the_inner_loop() {
+    let req = GaitTuningRequest {
+        distance_m: 0.3,
+        budget: GaitBudget { max_evaluations: 6, starts: 1, ..GaitBudget::default() },
+        fidelity: FidelitySettings {
+            inner: WalkerFidelity::Physics,
+            rerank_top_k: 2,
+            ..FidelitySettings::default()
+        },
+        ..multi_fidelity_request(0)
+    };
+    let r = tune_gait(&req, &NoControl).unwrap();
+    // Nothing to re-rank when physics already scored the search.
+    assert!(r.multi_fidelity.is_none());
+    let best = r.best.expect("a feasible gait");
+    // Physics has no noise model: one walk per evaluation.
+    assert_eq!(best.metrics.trials, 1);
+    let kin = evaluate_gait(
+        &GaitTuningRequest { fidelity: FidelitySettings::default(), ..req.clone() },
+        &best.params,
+    )
+    .unwrap();
+    assert_ne!(kin.metrics, best.metrics, "the two walkers must differ");
+}
