@@ -120,6 +120,19 @@ pub struct ReproduceArgs {
     /// Trials per table row (the paper ran 3 for Tables II–III and 4 for Table IV).
     #[arg(long, default_value_t = 3)]
     pub trials: u32,
+    /// Walker of the leader's walks (Table IV and the walking-swarm tables): `kinematic` or
+    /// `physics` (rigid bodies, foot friction; noise-free, so every trial is the same walk).
+    #[arg(long, value_enum, default_value_t = FidelityArg::Kinematic)]
+    pub fidelity: FidelityArg,
+}
+
+/// `--fidelity` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FidelityArg {
+    /// `swarmgear_model::walker`.
+    Kinematic,
+    /// `swarmgear_physics`.
+    Physics,
 }
 
 /// `bench` options.

@@ -78,7 +78,7 @@ pub fn walk(path: &Path, walk: &WalkResult, cfg: &WalkerConfig, title: &str) -> 
     if walk.body.len() < 2 {
         return Err(PlotError::Empty { path: path.to_owned(), what: "the walk" });
     }
-    render(path, (1200, 520), &Figure::Walk { walk, cfg, title })
+    render(path, (1200, 680), &Figure::Walk { walk, cfg, title })
 }
 
 /// What to draw.

@@ -21,8 +21,10 @@ pub use spec::{
 use swarmgear_model::gait::GaitParams;
 use swarmgear_model::swarm::SwarmConfig;
 use swarmgear_model::walker::WalkerConfig;
+use swarmgear_optimizer::gait_tuning::WalkerFidelity;
 use swarmgear_optimizer::placement::{SafetyFilterSettings, SlotSettings};
 use swarmgear_optimizer::schedule::DroneLimits;
+use swarmgear_physics::PhysicsParams;
 
 use locate::Locator;
 
@@ -79,6 +81,48 @@ pub struct WalkSetup {
     pub gait: GaitParams,
     /// Distance to walk, m, if the scenario gives one.
     pub distance_m: Option<f64>,
+    /// Which walker simulates it (`[walker] fidelity`).
+    pub fidelity: WalkerFidelity,
+    /// Parameters of the physics walker (used when `fidelity` is physics).
+    pub physics: PhysicsParams,
+}
+
+/// Why a walk could not be simulated, by either walker.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum WalkSimError {
+    /// The kinematic walker refused or failed.
+    #[error(transparent)]
+    Kinematic(#[from] swarmgear_model::walker::WalkError),
+    /// The physics walker refused or failed (a fall included).
+    #[error(transparent)]
+    Physics(#[from] swarmgear_physics::PhysicsError),
+}
+
+impl WalkSetup {
+    /// A kinematic walk setup (the fidelity every tuner and default scenario uses).
+    pub fn kinematic(walker: WalkerConfig, gait: GaitParams, distance_m: Option<f64>) -> Self {
+        Self {
+            walker,
+            gait,
+            distance_m,
+            fidelity: WalkerFidelity::Kinematic,
+            physics: PhysicsParams::default(),
+        }
+    }
+
+    /// Simulate the walk with the chosen walker; a physics walk comes back in the kinematic result
+    /// type with its measured contacts as the stance.
+    pub fn simulate(&self) -> Result<swarmgear_model::walker::WalkResult, WalkSimError> {
+        match self.fidelity {
+            WalkerFidelity::Kinematic => {
+                Ok(swarmgear_model::walker::simulate_walk(&self.walker, &self.gait)?)
+            }
+            WalkerFidelity::Physics => {
+                Ok(swarmgear_physics::simulate_walk(&self.walker, &self.physics, &self.gait)?
+                    .to_walk_result())
+            }
+        }
+    }
 }
 
 /// A validated scenario.

@@ -183,7 +183,7 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
     for trial in 1..=walk_trials {
         let mut v = [0.0; 4];
         for (j, beta) in [30.0f64, 45.0].into_iter().enumerate() {
-            let w = walk(&model, 2, beta, u64::from(trial))?;
+            let w = walk(&model, 2, beta, u64::from(trial), args.fidelity)?;
             v[j] = w.metrics.mean_crosstrack_m;
             v[j + 2] = w.metrics.max_crosstrack_m;
             if trial == 1 {
@@ -218,7 +218,7 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
     for (gait, paper) in paper56 {
         let mut acc = [[0.0; 2]; 6];
         for trial in 1..=args.trials {
-            let w = walk(&model, gait, 45.0, u64::from(trial))?;
+            let w = walk(&model, gait, 45.0, u64::from(trial), args.fidelity)?;
             let run = walk_swarm(&model, &w, u64::from(trial))?;
             let v = walk_swarm_rows(&w, &run);
             for (a, x) in acc.iter_mut().zip(v) {
@@ -278,7 +278,7 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
             rows: delay_rows,
         },
         Table {
-            title: "Table IV — crosstrack error of 1 m type-2 walks".into(),
+            title: format!("Table IV — crosstrack error of 1 m type-2 walks ({:?} walker)", args.fidelity),
             columns: vec![
                 "mean β=30°, m".into(),
                 "mean β=45°, m".into(),
@@ -327,15 +327,28 @@ fn slug(label: &str) -> String {
     label.split(',').next_back().unwrap_or(label).trim().replace(' ', "-").to_ascii_lowercase()
 }
 
-/// A 1 m walk of the given gait type at β_init.
-fn walk(model: &ModelSet, gait: u8, beta_deg: f64, seed: u64) -> Result<WalkResult, CliError> {
+/// A 1 m walk of the given gait type at β_init, on the kinematic or the physics walker.
+fn walk(
+    model: &ModelSet,
+    gait: u8,
+    beta_deg: f64,
+    seed: u64,
+    fidelity: super::FidelityArg,
+) -> Result<WalkResult, CliError> {
     let base = if gait == 1 { GaitParams::paper_type1() } else { GaitParams::paper_type2() };
     let cfg = model.walker.with_seed(seed);
     let params = GaitParams { beta_init_rad: beta_deg.to_radians(), ..base }
         .covering(&cfg.robot, 1.0)
         .map_err(|e| CliError::input("1 m walk", e))?;
-    simulate_walk(&cfg, &params)
-        .map_err(|e| CliError::input(format!("1 m walk, gait type {gait}, β_init {beta_deg}°"), e))
+    let what = || format!("1 m walk, gait type {gait}, β_init {beta_deg}°");
+    match fidelity {
+        super::FidelityArg::Kinematic => simulate_walk(&cfg, &params).map_err(|e| CliError::input(what(), e)),
+        super::FidelityArg::Physics => {
+            swarmgear_physics::simulate_walk(&cfg, &swarmgear_physics::PhysicsParams::default(), &params)
+                .map(|w| w.to_walk_result())
+                .map_err(|e| CliError::input(format!("{} (physics)", what()), e))
+        }
+    }
 }
 
 /// Star formation on the paper's triangle, flying `walk_altitude_m` above the walking body.

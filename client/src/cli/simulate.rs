@@ -9,7 +9,7 @@ use serde::Serialize;
 use swarmgear_model::command_filter::{CommandFilter, FilterError, PassThrough};
 use swarmgear_model::gait::GaitType;
 use swarmgear_model::swarm::{Controller, SwarmError, SwarmMetrics, SwarmRun, simulate};
-use swarmgear_model::walker::{WalkMetrics, WalkResult, simulate_walk};
+use swarmgear_model::walker::{WalkMetrics, WalkResult};
 use swarmgear_optimizer::placement::SafetyFilter;
 use swarmgear_optimizer::schedule::build::{
     ScheduleBuildError, drone_schedule_from_run, servo_schedule_from_walk,
@@ -88,7 +88,7 @@ pub(crate) fn swarm_error(e: SwarmError) -> CliError {
 }
 
 pub(crate) fn run_walk(w: &WalkSetup) -> Result<WalkResult, CliError> {
-    simulate_walk(&w.walker, &w.gait).map_err(|e| CliError::input("walk simulation", e))
+    w.simulate().map_err(|e| CliError::input("walk simulation", e))
 }
 
 /// Build, verify and write the drone and servo schedules of a run (a limit broken is exit 3).

@@ -379,11 +379,7 @@ pub(super) fn gait_outputs(
         }
         return Err(CliError::Infeasible(format!("no feasible gait in {} evaluations", result.evaluations)));
     };
-    let setup = crate::scenario::WalkSetup {
-        walker: request.walker,
-        gait: best.params,
-        distance_m: Some(request.distance_m),
-    };
+    let setup = crate::scenario::WalkSetup::kinematic(request.walker, best.params, Some(request.distance_m));
     let walk = run_walk(&setup)?;
     let params = gait_parameters(&best.params);
     let mut tuned_sc = sc.clone();
@@ -496,11 +492,11 @@ pub(super) fn mission_outputs(
         "  walking swarm: leader RMSE {:.3} m, followers {:.3} m, overall {:.3} m (max {:.3} m); paper's gait overall {:.3} m",
         fig.leader.rmse_m, fig.followers_overall.rmse_m, fig.overall.rmse_m, fig.overall.max_m, result.paper_gait.figures.overall.rmse_m
     ));
-    let setup = crate::scenario::WalkSetup {
-        walker: request.gait.walker,
-        gait: result.tuned.gait,
-        distance_m: Some(request.gait.distance_m),
-    };
+    let setup = crate::scenario::WalkSetup::kinematic(
+        request.gait.walker,
+        result.tuned.gait,
+        Some(request.gait.distance_m),
+    );
     let walk = run_walk(&setup)?;
     let mut tuned_sc = sc.clone();
     tuned_sc.swarm = Some(result.tuned.scenario.clone());

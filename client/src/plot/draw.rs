@@ -191,7 +191,9 @@ fn walk_fig<DB: DrawingBackend>(
     title: &str,
 ) -> Res {
     let root = root.titled(title, (FONT, 22)).map_err(s)?;
-    let panels = root.split_evenly((1, 2));
+    let (top, strip) = root.split_vertically(root.dim_in_pixel().1.saturating_sub(150));
+    let panels = top.split_evenly((1, 2));
+    contact_phases(&strip, walk)?;
     // Feet in the body frame from the realised joint angles: the loops the gait draws.
     let feet: Vec<Vec<(f64, f64)>> = (0..4)
         .map(|leg| {
@@ -255,5 +257,54 @@ fn walk_fig<DB: DrawingBackend>(
         .border_style(BLACK)
         .draw()
         .map_err(s)?;
+    Ok(())
+}
+
+/// The gait diagram: one bar per leg over the time its foot is on the ground (the schedule's
+/// stance for the kinematic walker, the measured contact for the physics walker).
+fn contact_phases<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    walk: &swarmgear_model::walker::WalkResult,
+) -> Res {
+    let t_end = walk.body.last().map_or(1.0, |b| b.t).max(1e-9);
+    let mut ch = ChartBuilder::on(area)
+        .caption("contact phases (foot on the ground)", (FONT, 14))
+        .margin(8)
+        .x_label_area_size(30)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..t_end, -0.5..3.5)
+        .map_err(s)?;
+    ch.configure_mesh()
+        .x_desc("t [s]")
+        .y_desc("leg")
+        .y_labels(4)
+        .disable_y_mesh()
+        .label_style((FONT, 11))
+        .draw()
+        .map_err(s)?;
+    for leg in 0..4 {
+        let c = colour(leg);
+        // Runs of consecutive contact samples as bars.
+        let mut bars = Vec::new();
+        let mut start: Option<f64> = None;
+        for (b, st) in walk.body.iter().zip(&walk.stance) {
+            match (st[leg], start) {
+                (true, None) => start = Some(b.t),
+                (false, Some(t0)) => {
+                    bars.push((t0, b.t));
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+        if let Some(t0) = start {
+            bars.push((t0, t_end));
+        }
+        let y = leg as f64;
+        ch.draw_series(
+            bars.into_iter().map(|(a, b)| Rectangle::new([(a, y - 0.3), (b, y + 0.3)], c.filled())),
+        )
+        .map_err(s)?;
+    }
     Ok(())
 }

@@ -11,9 +11,11 @@ use swarmgear_model::servo::{ServoModel, ServoSpec, TrackingSettings};
 use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, OffsetFrame, SwarmConfig};
 use swarmgear_model::topology::Topology;
 use swarmgear_model::trajectory::Trajectory;
-use swarmgear_model::walker::{SwaySettings, WalkerConfig, simulate_walk};
+use swarmgear_model::walker::{SwaySettings, WalkerConfig};
+use swarmgear_optimizer::gait_tuning::WalkerFidelity;
 use swarmgear_optimizer::placement::{HalfSpace, SafetyFilterSettings, SlotSettings};
 use swarmgear_optimizer::schedule::{DroneLimits, Geofence};
+use swarmgear_physics::PhysicsParams;
 
 use super::leader::{self, LeaderIssue};
 use super::locate::Locator;
@@ -487,6 +489,24 @@ fn walk_setup(
         }
         cfg.validate().map_err(|e| cx.err("walker", e))?;
     }
+    let fidelity = match w.and_then(|w| w.fidelity.as_deref()) {
+        None | Some("kinematic") => WalkerFidelity::Kinematic,
+        Some("physics") => WalkerFidelity::Physics,
+        Some(other) => {
+            return Err(cx.err(
+                "walker.fidelity",
+                format!("unknown fidelity `{other}`; expected kinematic or physics"),
+            ));
+        }
+    };
+    let mut physics = PhysicsParams::default();
+    if let Some(mu) = w.and_then(|w| w.friction) {
+        if fidelity != WalkerFidelity::Physics {
+            return Err(cx.err("walker.friction", "`friction` needs fidelity = \"physics\""));
+        }
+        physics.friction = mu;
+        physics.validate().map_err(|e| cx.err("walker.friction", e))?;
+    }
     let gait_type = match g.gait_type.unwrap_or(2) {
         1 => GaitType::Type1,
         2 => GaitType::Type2,
@@ -546,7 +566,7 @@ fn walk_setup(
         p = p.covering(&cfg.robot, dist).map_err(|e| cx.err("gait.distance", e))?;
     }
     p.validate(&cfg.robot, &cfg.servos).map_err(|e| cx.err(&gait_key(&e), e))?;
-    Ok(WalkSetup { walker: cfg, gait: p, distance_m: g.distance })
+    Ok(WalkSetup { walker: cfg, gait: p, distance_m: g.distance, fidelity, physics })
 }
 
 fn gait_key(e: &swarmgear_model::gait::GaitError) -> String {
@@ -569,7 +589,7 @@ fn gait_key(e: &swarmgear_model::gait::GaitError) -> String {
 
 /// The walking body's path as a leader trajectory (with the body yaw), lifted by `altitude`.
 fn walk_trajectory(cx: &Ctx<'_>, w: &WalkSetup, altitude: f64) -> Result<Trajectory, ScenarioError> {
-    let run = simulate_walk(&w.walker, &w.gait).map_err(|e| cx.err("gait", e))?;
+    let run = w.simulate().map_err(|e| cx.err("gait", e))?;
     let times = run.body.iter().map(|b| b.t).collect();
     let positions = run.body.iter().map(|b| b.position + Vec3::new(0.0, 0.0, altitude)).collect();
     let yaws = run.body.iter().map(|b| b.yaw).collect();

@@ -273,6 +273,11 @@ pub struct WalkerSpec {
     pub backlash_deg: Option<f64>,
     /// Simulate platform sway. Default true.
     pub sway: Option<bool>,
+    /// Which walker simulates the walk: `kinematic` (least-squares stance, fast) or `physics`
+    /// (rigid bodies with foot friction and Dynamixel position loops). Default kinematic.
+    pub fidelity: Option<String>,
+    /// Physics walker only: foot–floor Coulomb friction. Default 0.6 (rubber on a lab floor).
+    pub friction: Option<f64>,
 }
 
 /// `[place]`: formation-slot placement (SPEC §5).

@@ -138,3 +138,21 @@ fn shapes_make_the_expected_offsets() {
         }
     }
 }
+
+#[test]
+fn walker_fidelity_selects_the_walker_and_bad_values_name_their_key() {
+    use swarmgear_optimizer::gait_tuning::WalkerFidelity;
+    let base = "[gait]\ntype = 2\nsteps = 1\n";
+    let kin = parse(base).expect("parses");
+    assert_eq!(kin.walk.as_ref().expect("walk").fidelity, WalkerFidelity::Kinematic);
+    let phys = parse(&format!("{base}[walker]\nfidelity = \"physics\"\nfriction = 0.3\n")).expect("parses");
+    let w = phys.walk.expect("walk");
+    assert_eq!(w.fidelity, WalkerFidelity::Physics);
+    assert_eq!(w.physics.friction, 0.3);
+    let (key, _, message) = invalid(&format!("{base}[walker]\nfidelity = \"warp\"\n"));
+    assert_eq!(key, "walker.fidelity", "{message}");
+    let (key, _, _) = invalid(&format!("{base}[walker]\nfriction = 0.3\n"));
+    assert_eq!(key, "walker.friction");
+    let (key, _, _) = invalid(&format!("{base}[walker]\nfidelity = \"physics\"\nfriction = -1.0\n"));
+    assert_eq!(key, "walker.friction");
+}

@@ -111,6 +111,7 @@ pub fn gait_tuning(
         weights: weights(&tf("weights"), t.weights.as_ref())?,
         budget: budget(tuning_field, t)?,
         seed,
+        fidelity: swarmgear_optimizer::gait_tuning::FidelitySettings { inner: w.fidelity, ..d.fidelity },
     };
     request.validate().map_err(|e| tuning_error(walk_field, tuning_field, &e))?;
     Ok(request)
@@ -120,7 +121,15 @@ pub fn gait_tuning(
 pub fn gait_tuning_to_proto(
     r: &GaitTuningRequest,
 ) -> Result<(v1::WalkScenario, v1::GaitTuning), ConvertError> {
-    let walk = walk_scenario_to_proto(&r.walker, r.distance_m, Some(r.trials))?;
+    let mut walk = walk_scenario_to_proto(&r.walker, r.distance_m, Some(r.trials))?;
+    // Only the inner-loop walker is on the wire (issue 14 keeps the wire change small).
+    if r.fidelity.rerank_top_k > 0 || r.fidelity.physics != swarmgear_physics::PhysicsParams::default() {
+        return Err(ConvertError::unsupported(
+            "tuning.fidelity",
+            "the physics re-ranking and non-default physics parameters are not on the wire",
+        ));
+    }
+    walk.fidelity = super::robot::walker_fidelity_to_proto(r.fidelity.inner);
     let robot = &r.walker.robot;
     let range = |b: Bound| Some(v1::Range { min: b.min, max: b.max });
     let b = &r.bounds;

@@ -13,6 +13,7 @@ use swarmgear_model::walker::{ServoId, SwaySettings, WalkMetrics, WalkResult, Wa
 
 use super::{ConvertError, finite, path};
 use crate::v1;
+use swarmgear_optimizer::gait_tuning::WalkerFidelity;
 
 /// A walk scenario in domain terms.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,6 +24,25 @@ pub struct WalkSetting {
     pub distance_m: f64,
     /// Seeded trials per evaluation; `None` = the caller's default.
     pub trials: Option<usize>,
+    /// Which walker simulates the walks.
+    pub fidelity: WalkerFidelity,
+}
+
+/// The wire's `WalkerFidelity` (an unknown number is invalid).
+pub fn walker_fidelity(field: &str, value: i32) -> Result<WalkerFidelity, ConvertError> {
+    match v1::WalkerFidelity::try_from(value) {
+        Ok(v1::WalkerFidelity::Unspecified | v1::WalkerFidelity::Kinematic) => Ok(WalkerFidelity::Kinematic),
+        Ok(v1::WalkerFidelity::Physics) => Ok(WalkerFidelity::Physics),
+        Err(_) => Err(ConvertError::invalid(field.to_owned(), format!("unknown walker fidelity {value}"))),
+    }
+}
+
+/// A walker fidelity on the wire.
+pub fn walker_fidelity_to_proto(f: WalkerFidelity) -> i32 {
+    match f {
+        WalkerFidelity::Kinematic => v1::WalkerFidelity::Kinematic as i32,
+        WalkerFidelity::Physics => v1::WalkerFidelity::Physics as i32,
+    }
 }
 
 /// A `WalkScenario` (absent = the default robot walking 1 m) as the model's walker setting.
@@ -69,7 +89,8 @@ pub fn walk_scenario(field: &str, w: Option<&v1::WalkScenario>) -> Result<WalkSe
         }
     };
     walker.validate().map_err(|e| ConvertError::invalid(path(field, "robot"), e))?;
-    Ok(WalkSetting { walker, distance_m, trials })
+    let fidelity = walker_fidelity(&path(field, "fidelity"), w.fidelity)?;
+    Ok(WalkSetting { walker, distance_m, trials, fidelity })
 }
 
 /// A `WalkSimulation` (at `field`, e.g. `walk`) as the walker and the gait to walk. Simulate
@@ -79,6 +100,12 @@ pub fn walk_simulation(
     s: &v1::WalkSimulation,
 ) -> Result<(WalkerConfig, GaitParams), ConvertError> {
     let w = walk_scenario(&path(field, "walk"), s.walk.as_ref())?;
+    if w.fidelity != WalkerFidelity::Kinematic {
+        return Err(ConvertError::unsupported(
+            path(field, "walk.fidelity"),
+            "Simulate runs the kinematic walker; the physics walker is served by gait tuning",
+        ));
+    }
     if w.trials.is_some_and(|t| t != 1) {
         return Err(ConvertError::unsupported(
             path(field, "walk.trials"),
@@ -134,6 +161,8 @@ pub fn walk_scenario_to_proto(
             noise_correlation_s: Some(t.noise_correlation_s),
         }),
         sway: Some(walker.sway.enabled),
+        // The caller sets another walker where it has one (gait tuning); a walk alone is kinematic.
+        fidelity: v1::WalkerFidelity::Kinematic as i32,
     })
 }
 
@@ -692,7 +721,10 @@ mod tests {
         let w = walker();
         let wire = walk_scenario_to_proto(&w, 1.5, Some(3)).expect("carried");
         let back = walk_scenario("walk", Some(&wire)).expect("converts");
-        assert_eq!(back, WalkSetting { walker: w, distance_m: 1.5, trials: Some(3) });
+        assert_eq!(
+            back,
+            WalkSetting { walker: w, distance_m: 1.5, trials: Some(3), fidelity: WalkerFidelity::Kinematic }
+        );
         let default = walk_scenario("walk", None).expect("defaults");
         assert_eq!(default.walker, WalkerConfig::default());
         assert_eq!((default.distance_m, default.trials), (1.0, None));

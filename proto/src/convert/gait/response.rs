@@ -297,6 +297,8 @@ pub fn gait_result_from_proto(
         evaluations: run.evaluations as usize,
         status: status_from("run.termination", run.termination)?,
         seed: run.seed,
+        // The physics re-ranking is not on the wire (yet): issue 14 keeps the wire change small.
+        multi_fidelity: None,
     })
 }
 
@@ -455,6 +457,7 @@ mod tests {
             evaluations: 13,
             status: GaitTuningStatus::BudgetExhausted,
             seed: 11,
+            multi_fidelity: None,
         };
         let schedule =
             ServoSchedule { command_period_s: 0.025, tracks: Vec::new(), meta: ScheduleMeta::default() };
