@@ -1,9 +1,7 @@
 //! The fuzzer in CI: a seeded 10 000-input slice (`FUZZ_CI_INPUTS` to change it) through every
-//! handler in-process, the regression corpus (`server/fuzz/corpus/*.bin`) replayed, and — ignored
-//! until issue 12's handler work lands — the open findings (`server/fuzz/pending/*.bin`) and the
-//! issue's own requests, each of which must get a precise status within a second while its work
-//! stops too. A fixed pending entry moves to `corpus/`; the slice skips only the pending inputs
-//! of its own seed.
+//! handler in-process, the regression corpus (`server/fuzz/corpus/*.bin`: every finding so far,
+//! each fixed) replayed, and the issue-12 requests, each of which must get a precise status within
+//! a second while its work stops too. A new finding goes to `corpus/` with its fix.
 
 #[allow(dead_code)] // shared with the harness, which uses other parts
 #[path = "../fuzz/drive.rs"]
@@ -35,11 +33,10 @@ fn a_seeded_slice_of_fuzz_inputs_finds_nothing() {
     // request alone take about a second in a debug build.
     let limits = swarmgear_server::limits::Limits { max_message_bytes: 64 << 10, ..fuzz_limits() };
     let driver = Driver::new(limits, Duration::from_millis(1), Duration::from_secs(1));
-    let pending = pending_indices(CI_SEED);
     let mut findings = Vec::new();
     let mut answered: BTreeMap<&str, BTreeSet<String>> = BTreeMap::new();
     drive::runtime().expect("runtime").block_on(async {
-        for index in (0..inputs).filter(|i| !pending.contains(i)) {
+        for index in 0..inputs {
             let input = schema.input(CI_SEED, index);
             match driver.run(&input).await {
                 Outcome::Finding(f) => {
@@ -70,21 +67,6 @@ fn fuzz_dir(name: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz").join(name)
 }
 
-/// Indices of seed `seed` with an open finding (`<Method>-<kind>-<seed>-<index>.bin` in pending/).
-fn pending_indices(seed: u64) -> BTreeSet<u64> {
-    let entries = read_corpus(&fuzz_dir("pending")).expect("pending corpus readable");
-    entries
-        .iter()
-        .filter_map(|(name, _)| {
-            let parts: Vec<&str> = name.trim_end_matches(".bin").split('-').collect();
-            match parts[..] {
-                [_, _, s, i] if s.parse() == Ok(seed) => i.parse().ok(),
-                _ => None,
-            }
-        })
-        .collect()
-}
-
 /// Replays `inputs` with a 200 ms deadline and 1 s of slack; the failures.
 fn replay(inputs: &[(String, Input)]) -> Vec<String> {
     let driver = Driver::new(fuzz_limits(), Duration::from_millis(200), Duration::from_secs(1));
@@ -106,18 +88,6 @@ fn the_regression_corpus_replays_cleanly() {
     assert!(!corpus.is_empty(), "no corpus in {}", dir.display());
     let failures = replay(&corpus);
     assert!(failures.is_empty(), "corpus entries failing:\n{}", failures.join("\n"));
-}
-
-/// Ignored until issue 12's cost model and in-loop cancellation land: these inputs overrun their
-/// deadline by seconds on the current handlers. Run with
-/// `cargo test -p swarmgear-server --test fuzz -- --ignored`.
-#[test]
-#[ignore = "fails until issue 12's handler work lands: open fuzz findings"]
-fn the_open_findings_replay_cleanly() {
-    let pending = read_corpus(&fuzz_dir("pending")).expect("pending corpus readable");
-    assert!(!pending.is_empty(), "no open findings: un-ignore nothing, delete this test");
-    let failures = replay(&pending);
-    assert!(failures.is_empty(), "open findings still failing:\n{}", failures.join("\n"));
 }
 
 /// The small requests issue 12 reports as aborting the process or costing seconds and gigabytes.
@@ -163,11 +133,9 @@ fn issue_12_requests() -> Vec<(&'static str, Input)> {
     ]
 }
 
-/// Ignored until the cost model and the single validation layer land (issue 12 items 1–3): on
-/// the current handlers these abort the test process or run for seconds. Run with
-/// `cargo test -p swarmgear-server --test fuzz -- --ignored`.
+/// Before the cost model and the single validation layer these aborted the test process or ran
+/// for seconds.
 #[test]
-#[ignore = "fails until issue 12's cost model lands: these requests abort or overrun the handlers"]
 fn issue_12_requests_get_a_precise_status_within_a_second() {
     // The default limits: the server's own, with its 16 MiB message limit (the logs request is
     // about 1 MB).
