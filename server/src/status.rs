@@ -123,7 +123,7 @@ mod tests {
         assert!(trailer_bytes(&status) <= MAX_TRAILER_BYTES, "{} bytes", trailer_bytes(&status));
         let bad = status.get_details_bad_request().expect("details");
         let listed = bad.field_violations.len() - 1;
-        assert!(listed >= 1 && listed <= MAX_VIOLATIONS, "{listed}");
+        assert!((1..=MAX_VIOLATIONS).contains(&listed), "{listed}");
         let last = bad.field_violations.last().expect("a last entry");
         assert_eq!(last.description, format!("{} more violations not listed", 1000 - listed));
     }

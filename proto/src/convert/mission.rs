@@ -293,7 +293,8 @@ mod tests {
             velocity_gain_n_s_m: -12.0,
             ..Default::default()
         };
-        let edits: [(&str, fn(&mut v1::FormationTuning, &v1::ImpedanceParams)); 3] = [
+        type Edit = fn(&mut v1::FormationTuning, &v1::ImpedanceParams);
+        let edits: [(&str, Edit); 3] = [
             ("formation.initial", |f, p| f.initial = Some(*p)),
             ("formation.baseline", |f, p| f.baseline = Some(*p)),
             ("formation.sweep", |f, _| {
