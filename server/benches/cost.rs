@@ -29,7 +29,10 @@ fn swarm(preset: v1::TopologyPreset, followers: u32, leader: v1::Trajectory) -> 
         leader: Some(leader),
         swarm: Some(v1::SwarmSetup {
             topology: Some(v1::Topology {
-                kind: Some(v1::topology::Kind::Preset(v1::PresetTopology { preset: preset as i32, followers })),
+                kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
+                    preset: preset as i32,
+                    followers,
+                })),
             }),
             ..Default::default()
         }),
