@@ -9,11 +9,32 @@ pub mod v1 {
     tonic::include_proto!("swarmgear.v1");
 }
 
+/// The vendored standard Google APIs the contract uses: `google.longrunning` (operations and their
+/// service) and `google.rpc.Status` (an operation's error).
+pub mod google {
+    /// Package `google.longrunning`, from `proto/google/longrunning/operations.proto`.
+    pub mod longrunning {
+        #![allow(clippy::all, missing_debug_implementations)]
+        tonic::include_proto!("google.longrunning");
+    }
+    /// Package `google.rpc` (`Status` only), from `proto/google/rpc/status.proto`.
+    pub mod rpc {
+        #![allow(clippy::all, missing_debug_implementations)]
+        tonic::include_proto!("google.rpc");
+    }
+}
+
 /// The encoded `FileDescriptorSet` of the contract (imports included), for server reflection.
 pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/swarmgear_descriptor.bin"));
 
 /// The fully qualified name of the service, as health checking and reflection report it.
 pub const SERVICE_NAME: &str = "swarmgear.v1.TuningService";
+
+/// The studies service's fully qualified name.
+pub const STUDY_SERVICE_NAME: &str = "swarmgear.v1.StudyService";
+
+/// The standard operations service's fully qualified name.
+pub const OPERATIONS_SERVICE_NAME: &str = "google.longrunning.Operations";
 
 #[cfg(test)]
 mod tests {
