@@ -264,6 +264,22 @@ pub struct ObjectiveTerms {
     pub total: f64,
 }
 
+impl ObjectiveTerms {
+    /// The terms by name, as a study records them: each term's weighted contribution to J under
+    /// its name and its raw value under `<name>.raw`.
+    pub fn named(&self) -> Vec<(&'static str, f64)> {
+        let terms = [
+            ("rms", "rms.raw", self.rms),
+            ("max", "max.raw", self.max),
+            ("accel_excess", "accel_excess.raw", self.accel_excess),
+            ("speed_excess", "speed_excess.raw", self.speed_excess),
+            ("separation_deficit", "separation_deficit.raw", self.separation_deficit),
+            ("overshoot", "overshoot.raw", self.overshoot),
+        ];
+        terms.iter().flat_map(|&(w, r, t)| [(w, t.weighted), (r, t.raw)]).collect()
+    }
+}
+
 /// A decision variable, for reporting active bounds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Variable {

@@ -7,6 +7,14 @@
 //! and reports progress). The meter serialises progress reports under a lock, so a sink sees the
 //! evaluation count rise by exactly one per report even when starts run on several threads.
 //!
+//! A run can also keep a [`Journal`]: every evaluation is offered to it (parameters by name,
+//! objective, terms), and before simulating a candidate the run asks it for an objective recorded
+//! earlier for the same parameters in the same scope. That is how a study resumes after a crash:
+//! the optimizer is deterministic, so a resumed run asks for the same candidates in the same
+//! order; the recorded ones are answered from the journal and the run continues with real
+//! evaluations from where the journal ends, ending with exactly the result of an uninterrupted
+//! run.
+//!
 //! Determinism does not depend on the meter: parallel starts each get their own budget share and
 //! the shared meter only reports. The best objective in a [`Progress`] report is the best seen so
 //! far over all threads, so its sequence may differ between runs; the tuner's result does not.
@@ -65,13 +73,45 @@ pub trait ProgressSink: Sync {
     fn report(&self, progress: &Progress);
 }
 
-/// What a run is told from outside: cancellation and an optional progress sink.
+/// One evaluation as a [`Journal`] sees it.
+#[derive(Debug, Clone, Copy)]
+pub struct JournalEntry<'a> {
+    /// Which objective: a sweep candidate's index, or 0 (each scope is one deterministic function
+    /// of the parameters).
+    pub scope: u32,
+    /// The phase the evaluation belongs to.
+    pub phase: Phase,
+    /// The candidate's parameters by name, in a fixed order per controller.
+    pub params: &'a [(&'static str, f64)],
+    /// The objective (+∞ when the simulator failed the candidate).
+    pub objective: f64,
+    /// The objective's terms by name (empty when failed).
+    pub terms: &'a [(&'static str, f64)],
+    /// Whether the simulator refused or failed the candidate.
+    pub failed: bool,
+}
+
+/// Records a run's evaluations and answers the ones recorded before (see the module docs).
+pub trait Journal: Sync {
+    /// The objective recorded earlier for exactly these parameter values (compared bit for bit,
+    /// in [`JournalEntry::params`] order) in `scope`. Return `None` for a failed evaluation, so
+    /// that it is simulated again and its error reported.
+    fn recorded(&self, scope: u32, params: &[f64]) -> Option<f64>;
+
+    /// Called once after each evaluation that was simulated (not after replayed ones).
+    fn record(&self, entry: &JournalEntry<'_>);
+}
+
+/// What a run is told from outside: cancellation, an optional progress sink and an optional
+/// journal.
 #[derive(Clone, Copy, Default)]
 pub struct RunControl<'a> {
     /// Checked before every evaluation.
     pub cancel: Option<&'a CancelToken>,
     /// Called after every evaluation.
     pub progress: Option<&'a dyn ProgressSink>,
+    /// Offered every evaluation; answers recorded ones.
+    pub journal: Option<&'a dyn Journal>,
 }
 
 /// Why the meter refused another evaluation.
@@ -106,6 +146,7 @@ impl std::fmt::Debug for RunControl<'_> {
         f.debug_struct("RunControl")
             .field("cancel", &self.cancel)
             .field("progress", &self.progress.map(|_| "<sink>"))
+            .field("journal", &self.journal.map(|_| "<journal>"))
             .finish()
     }
 }
@@ -132,6 +173,11 @@ impl<'a> EvaluationMeter<'a> {
     /// A meter with no evaluations yet.
     pub fn new(control: RunControl<'a>) -> Self {
         Self { control, state: Mutex::new(MeterState { evaluations: 0, best: f64::INFINITY }) }
+    }
+
+    /// The run's journal, if it keeps one.
+    pub fn journal(&self) -> Option<&'a dyn Journal> {
+        self.control.journal
     }
 
     /// Whether the run was cancelled.
@@ -207,7 +253,7 @@ mod tests {
     #[test]
     fn meter_refuses_when_cancelled_or_spent() {
         let token = CancelToken::new();
-        let meter = EvaluationMeter::new(RunControl { cancel: Some(&token), progress: None });
+        let meter = EvaluationMeter::new(RunControl { cancel: Some(&token), ..RunControl::default() });
         assert_eq!(meter.begin(0, 2), Ok(()));
         assert_eq!(meter.begin(2, 2), Err(Refusal::BudgetExhausted));
         token.cancel();
@@ -218,7 +264,7 @@ mod tests {
     fn meter_reports_monotone_counts_and_best() {
         let seen = Mutex::new(Vec::new());
         let sink = |p: &Progress| seen.lock().unwrap().push(*p);
-        let meter = EvaluationMeter::new(RunControl { cancel: None, progress: Some(&sink) });
+        let meter = EvaluationMeter::new(RunControl { progress: Some(&sink), ..RunControl::default() });
         let phase = Phase::Reference;
         for v in [3.0, 1.0, 2.0] {
             meter.finish(v, phase);

@@ -115,9 +115,11 @@ pub fn sweep(
     let results = request
         .candidates
         .par_iter()
-        .map(|c| {
+        .enumerate()
+        .map(|(index, c)| {
             let r = FormationRequest { controller: c.controller.clone(), ..request.base.clone() };
-            tune_metered(&r, filter, &meter)
+            // Each candidate is its own objective: its index scopes its journal entries.
+            tune_metered(&r, filter, &meter, u32::try_from(index).unwrap_or(u32::MAX))
         })
         .collect::<Result<Vec<_>, _>>()?;
     let mut entries: Vec<SweepEntry> = request
@@ -236,7 +238,7 @@ mod tests {
         let token = crate::run_control::CancelToken::new();
         token.cancel();
         let request = SweepRequest::standard(base()).unwrap();
-        let s = sweep(&request, None, RunControl { cancel: Some(&token), progress: None }).unwrap();
+        let s = sweep(&request, None, RunControl { cancel: Some(&token), ..RunControl::default() }).unwrap();
         assert_eq!(s.status, RunStatus::Cancelled);
         assert_eq!(s.evaluations, 0);
     }

@@ -3,11 +3,17 @@
 
 pub mod convert;
 
-/// Package `swarmgear.v1`, generated from `proto/swarmgear/v1/swarmgear.proto`.
-pub mod v1 {
-    #![allow(clippy::all, missing_debug_implementations)]
-    tonic::include_proto!("swarmgear.v1");
+/// The contract's packages, nested as their names are (the generated code refers to the
+/// `google` packages by relative paths from `swarmgear::v1`).
+pub mod swarmgear {
+    /// Package `swarmgear.v1`, generated from `proto/swarmgear/v1/{swarmgear,studies}.proto`.
+    pub mod v1 {
+        #![allow(clippy::all, missing_debug_implementations)]
+        tonic::include_proto!("swarmgear.v1");
+    }
 }
+
+pub use swarmgear::v1;
 
 /// The vendored standard Google APIs the contract uses: `google.longrunning` (operations and their
 /// service) and `google.rpc.Status` (an operation's error).

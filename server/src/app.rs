@@ -4,8 +4,10 @@
 
 use std::time::Duration;
 
+use swarmgear_proto::google::longrunning::operations_server::OperationsServer;
+use swarmgear_proto::v1::study_service_server::StudyServiceServer;
 use swarmgear_proto::v1::tuning_service_server::TuningServiceServer;
-use swarmgear_proto::{FILE_DESCRIPTOR_SET, SERVICE_NAME};
+use swarmgear_proto::{FILE_DESCRIPTOR_SET, OPERATIONS_SERVICE_NAME, SERVICE_NAME, STUDY_SERVICE_NAME};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 use tonic::service::interceptor::InterceptedService;
@@ -17,7 +19,8 @@ use crate::call::CallLayer;
 use crate::connections::LimitedIncoming;
 use crate::jobs::JobLimiter;
 use crate::limits::{Limits, LimitsError};
-use crate::service::Tuner;
+use crate::service::{StudyApi, Tuner};
+use crate::studies::Studies;
 
 /// Everything the server is started with. Plain data, filled from flags and environment.
 #[derive(Clone)]
@@ -36,6 +39,9 @@ pub struct ServerConfig {
     /// The deadline of a call whose client sent no `grpc-timeout`; default 3600 s (the call layer
     /// applies it, so no call runs unbounded).
     pub default_call_deadline: Duration,
+    /// The study store's URL (`sqlite://PATH` or `postgres://…`); default none (no studies:
+    /// the study and operations services answer FAILED_PRECONDITION).
+    pub store: Option<String>,
 }
 
 /// HTTP/2 and TCP settings that bound what one client can hold open.
@@ -137,6 +143,23 @@ pub enum ServeError {
     /// The listener's address could not be read.
     #[error("reading the listener's address")]
     Listener(#[from] std::io::Error),
+    /// The study store could not be opened or read at start-up.
+    #[error("opening the study store")]
+    Store(#[from] swarmgear_store::StoreError),
+}
+
+/// A store URL without its password, for logs.
+pub fn redact_url(url: &str) -> String {
+    match (url.find("://"), url.rfind('@')) {
+        (Some(scheme), Some(at)) if at > scheme => {
+            let credentials = &url[scheme + 3..at];
+            match credentials.split_once(':') {
+                Some((user, _)) => format!("{}{user}:***{}", &url[..scheme + 3], &url[at..]),
+                None => url.to_owned(),
+            }
+        }
+        _ => url.to_owned(),
+    }
 }
 
 impl Default for ServerConfig {
@@ -148,6 +171,7 @@ impl Default for ServerConfig {
             shutdown_grace: Duration::from_secs(5),
             transport: Transport::default(),
             default_call_deadline: Duration::from_secs(3600),
+            store: None,
         }
     }
 }
@@ -162,6 +186,7 @@ impl std::fmt::Debug for ServerConfig {
             .field("shutdown_grace", &self.shutdown_grace)
             .field("transport", &self.transport)
             .field("default_call_deadline", &self.default_call_deadline)
+            .field("store", &self.store.as_ref().map(|u| redact_url(u)))
             .finish()
     }
 }
@@ -192,13 +217,36 @@ pub async fn serve(
     let limits = config.limits;
 
     let jobs_root = CancellationToken::new();
-    let tuner = Tuner::new(limits, JobLimiter::from_limits(&limits, jobs_root.clone()));
+    let jobs = JobLimiter::from_limits(&limits, jobs_root.clone());
+    let studies = match &config.store {
+        Some(url) => {
+            let store = swarmgear_store::open(url).await?;
+            tracing::info!(store = %redact_url(url), backend = store.backend(), "study store open");
+            let studies = Studies::new(store, jobs.clone(), limits);
+            let resumed = studies.resume_unfinished().await?;
+            if resumed > 0 {
+                tracing::info!(resumed, "resumed unfinished studies");
+            }
+            Some(studies)
+        }
+        None => None,
+    };
+    let tuner = Tuner::new(limits, jobs).with_studies(studies.clone());
     let tuning = TuningServiceServer::new(tuner)
+        .max_decoding_message_size(limits.max_message_bytes)
+        .max_encoding_message_size(limits.max_message_bytes);
+    let study_api = StudyApi::new(studies);
+    let study_service = StudyServiceServer::new(study_api.clone())
+        .max_decoding_message_size(limits.max_message_bytes)
+        .max_encoding_message_size(limits.max_message_bytes);
+    let operations = OperationsServer::new(study_api)
         .max_decoding_message_size(limits.max_message_bytes)
         .max_encoding_message_size(limits.max_message_bytes);
 
     let (reporter, health) = tonic_health::server::health_reporter();
-    reporter.set_service_status(SERVICE_NAME, ServingStatus::Serving).await;
+    for name in [SERVICE_NAME, STUDY_SERVICE_NAME, OPERATIONS_SERVICE_NAME] {
+        reporter.set_service_status(name, ServingStatus::Serving).await;
+    }
 
     let reflection = || {
         tonic_reflection::server::Builder::configure()
@@ -231,7 +279,9 @@ pub async fn serve(
         .add_service(health)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
-        .add_service(InterceptedService::new(tuning, auth));
+        .add_service(InterceptedService::new(tuning, auth.clone()))
+        .add_service(InterceptedService::new(study_service, auth.clone()))
+        .add_service(InterceptedService::new(operations, auth));
 
     tracing::info!(
         limits = %limits,
@@ -250,7 +300,9 @@ pub async fn serve(
         async move {
             shutdown.cancelled().await;
             tracing::info!(grace_s = grace.as_secs_f64(), "shutting down: no new connections");
-            reporter.set_service_status(SERVICE_NAME, ServingStatus::NotServing).await;
+            for name in [SERVICE_NAME, STUDY_SERVICE_NAME, OPERATIONS_SERVICE_NAME] {
+                reporter.set_service_status(name, ServingStatus::NotServing).await;
+            }
             reporter.set_service_status("", ServingStatus::NotServing).await;
             tokio::spawn(async move {
                 tokio::time::sleep(grace).await;

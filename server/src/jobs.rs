@@ -209,6 +209,17 @@ impl JobLimiter {
         self.max_small - self.small.available_permits()
     }
 
+    /// The context of a study's operation: no deadline and no call behind it (the operation
+    /// outlives the call that started it); server shutdown cancels it.
+    pub fn operation_context(&self) -> JobContext {
+        JobContext { token: self.shutdown.child_token(), deadline: None, request_id: None, shutdown: self.shutdown.clone() }
+    }
+
+    /// Whether the server is stopping its jobs.
+    pub fn is_shutting_down(&self) -> bool {
+        self.shutdown.is_cancelled()
+    }
+
     /// The context of a call: its deadline and request id from the call layer, and a fresh
     /// token that server shutdown cancels.
     pub fn context<T>(&self, request: &Request<T>) -> JobContext {
@@ -274,6 +285,11 @@ impl JobContext {
         let flag = CancelToken::new();
         let guard = SetOnDrop(flag.clone());
         (JobCancel { token: self.token.clone(), flag }, guard)
+    }
+
+    /// Whether the server's shutdown (not the call) cancelled this context.
+    pub fn is_shutdown(&self) -> bool {
+        self.shutdown.is_cancelled()
     }
 
     /// A context outside any call (tests, in-process use).
@@ -349,6 +365,18 @@ where
     E: Send + 'static,
     F: FnOnce(&JobCancel, &ProgressSink<E>) -> Result<E, Status> + Send + 'static,
 {
+    run_streaming_then(ctx, permit, work, std::future::ready)
+}
+
+/// [`run_streaming`] with `before_final` run on the final item before it is sent (a study
+/// record commits it there, so a client that has the result can find it recorded).
+pub fn run_streaming_then<E, F, H, Fut>(ctx: JobContext, permit: JobPermit, work: F, before_final: H) -> JobStream<E>
+where
+    E: Send + 'static,
+    F: FnOnce(&JobCancel, &ProgressSink<E>) -> Result<E, Status> + Send + 'static,
+    H: FnOnce(Result<E, Status>) -> Fut + Send + 'static,
+    Fut: std::future::Future<Output = Result<E, Status>> + Send,
+{
     let (tx, rx) = mpsc::channel(PROGRESS_BUFFER);
     let sink = ProgressSink { tx: tx.clone() };
     let span = tracing::Span::current();
@@ -364,6 +392,7 @@ where
         let _stop = stop;
         tokio::select! {
             outcome = supervise(&ctx, job) => {
+                let outcome = before_final(outcome).await;
                 // The final item waits for buffer room, so it is never dropped like progress is.
                 let _ = tx.send(outcome).await;
             }

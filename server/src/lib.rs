@@ -14,3 +14,4 @@ pub mod jobs;
 pub mod limits;
 pub mod service;
 pub mod status;
+pub mod studies;

@@ -100,6 +100,16 @@ struct Args {
     /// Log format on stderr (filter with RUST_LOG, default info).
     #[arg(long, env = "SWARMGEAR_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
     log_format: LogFormat,
+    /// Study store: `sqlite://PATH` (embedded; created when missing) or
+    /// `postgres://USER@HOST:PORT/DB` (shared). Default: the SQLite file
+    /// `$SWARMGEAR_HOME/studies.db` (else `$XDG_DATA_HOME/swarmgear/`, else
+    /// `~/.local/share/swarmgear/`). Unfinished studies resume at start-up.
+    #[arg(long, env = "SWARMGEAR_STORE", conflicts_with = "no_store")]
+    store: Option<String>,
+    /// Run without a study store: tunings are not recorded and the study and operations
+    /// services answer FAILED_PRECONDITION.
+    #[arg(long, env = "SWARMGEAR_NO_STORE")]
+    no_store: bool,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -212,6 +222,14 @@ fn run(args: Args) -> anyhow::Result<()> {
         shutdown_grace,
         transport,
         default_call_deadline,
+        store: if args.no_store {
+            None
+        } else {
+            Some(match &args.store {
+                Some(url) => url.clone(),
+                None => swarmgear_store::default_url().context("choosing the default study store")?,
+            })
+        },
     };
     config.limits.validate().context("checking the limits")?;
 

@@ -6,11 +6,13 @@ mod calibrate;
 mod gait;
 mod placement;
 mod runs;
+mod studies;
 
 pub use calibrate::{calibrate_drones_job, calibration_status};
 pub use gait::{simulate_walk_job, tune_gait_job, tune_mission_job};
 pub use placement::plan_placement as placement_job;
 pub use runs::{simulate_swarm, tune_formation_job};
+pub use studies::StudyApi;
 
 use swarmgear_proto::convert;
 use swarmgear_proto::v1::tuning_service_server::TuningService;
@@ -21,10 +23,15 @@ use swarmgear_proto::v1::{
     TuneMissionResponse,
 };
 use swarmgear_proto::v1::{simulate_request, tune_formation_event, tune_gait_event, tune_mission_event};
+use swarmgear_optimizer::run_control::Journal;
+use swarmgear_proto::v1::create_study_request;
+use swarmgear_store::StudyKind;
 use tonic::{Request, Response, Status};
 
+use crate::studies::CallRecord;
+
 use crate::cost::{self, Estimate};
-use crate::jobs::{JobContext, JobLimiter, JobPermit, JobStream, run_blocking, run_streaming};
+use crate::jobs::{JobContext, JobLimiter, JobPermit, JobStream, run_blocking, run_streaming, run_streaming_then};
 use crate::limits::Limits;
 pub use crate::status::{convert_status, invalid};
 
@@ -33,12 +40,20 @@ pub use crate::status::{convert_status, invalid};
 pub struct Tuner {
     limits: Limits,
     jobs: JobLimiter,
+    studies: Option<crate::studies::Studies>,
 }
 
 impl Tuner {
     /// A service enforcing `limits`, admitting calls through `jobs`.
     pub fn new(limits: Limits, jobs: JobLimiter) -> Self {
-        Self { limits, jobs }
+        Self { limits, jobs, studies: None }
+    }
+
+    /// The same service recording its tunings as studies in `studies` (when given).
+    #[must_use]
+    pub fn with_studies(mut self, studies: Option<crate::studies::Studies>) -> Self {
+        self.studies = studies;
+        self
     }
 
     /// The limits in force.
@@ -51,12 +66,42 @@ impl Tuner {
         &self.jobs
     }
 
+    /// Records a formation tuning call as a study, when the server keeps studies.
+    async fn record_formation(&self, request: &TuneFormationRequest, sweep: bool, budget: u64) -> Option<CallRecord> {
+        let studies = self.studies.as_ref()?;
+        let kind = if sweep { StudyKind::Sweep } else { StudyKind::Formation };
+        let stage = if sweep { "sweep" } else { "formation" };
+        let spec = create_study_request::Spec::Formation(request.clone());
+        studies.begin_call(spec, kind, request.seed, stage, budget).await
+    }
+
     /// Checks a converted call's predicted cost against the limits and admits it by that cost.
     async fn admit(&self, estimate: Estimate, subject: &str, ctx: &JobContext) -> Result<JobPermit, Status> {
         estimate.check(&self.limits, subject)?;
         self.jobs.admit(&estimate, ctx).await
     }
 }
+
+/// A unary reply, after its study record (when kept) has its outcome; the reply names the study
+/// in the `x-swarmgear-study` header.
+async fn respond<M: prost::Message + Clone>(
+    record: Option<CallRecord>,
+    name: &str,
+    reply: Result<M, Status>,
+) -> Result<Response<M>, Status> {
+    let study = record.as_ref().map(CallRecord::study_name);
+    if let Some(record) = record {
+        record.finish(name, reply.as_ref()).await;
+    }
+    let mut response = Response::new(reply?);
+    if let Some(value) = study.and_then(|s| tonic::metadata::MetadataValue::try_from(s).ok()) {
+        response.metadata_mut().insert(STUDY_HEADER, value);
+    }
+    Ok(response)
+}
+
+/// The response header naming the study a unary tuning call was recorded as.
+pub const STUDY_HEADER: &str = "x-swarmgear-study";
 
 /// Every RPC runs the same four steps: the sizes conversion would allocate are checked on the
 /// wire (`cost::wire`), the request is converted (the one home of validity: `proto::convert` and
@@ -106,10 +151,16 @@ impl TuningService for Tuner {
         cost::wire::formation(request.get_ref()).check(&self.limits, "swarm")?;
         let ctx = self.jobs.context(&request);
         let call = convert::formation_request(request.get_ref()).map_err(|e| convert_status(&e))?;
-        let permit = self.admit(cost::formation(&call), "tuning", &ctx).await?;
-        let reply =
-            run_blocking(ctx, permit, move |cancel| tune_formation_job(&call, cancel, &|_| {})).await?;
-        Ok(Response::new(reply))
+        let estimate = cost::formation(&call);
+        let budget = estimate.evaluations as u64;
+        let permit = self.admit(estimate, "tuning", &ctx).await?;
+        let record = self.record_formation(request.get_ref(), call.sweep.is_some(), budget).await;
+        let journal = record.as_ref().map(CallRecord::journal);
+        let reply = run_blocking(ctx, permit, move |cancel| {
+            tune_formation_job(&call, cancel, &|_| {}, journal.as_deref().map(|j| j as &dyn Journal))
+        })
+        .await;
+        respond(record, "TuneFormationResponse", reply).await
     }
 
     async fn tune_formation_stream(
@@ -123,7 +174,9 @@ impl TuningService for Tuner {
         // Everything the meter counts: every candidate's search and reference evaluations.
         let budget = estimate.evaluations as usize;
         let permit = self.admit(estimate, "tuning", &ctx).await?;
-        let stream = run_streaming(ctx, permit, move |cancel, sink| {
+        let record = self.record_formation(request.get_ref(), call.sweep.is_some(), budget as u64).await;
+        let journal = record.as_ref().map(CallRecord::journal);
+        let work = move |cancel: &crate::jobs::JobCancel, sink: &crate::jobs::ProgressSink<TuneFormationEvent>| {
             let started = std::time::Instant::now();
             let on_progress = |p: &swarmgear_optimizer::run_control::Progress| {
                 let progress = convert::formation_progress(p, budget, "formation", started.elapsed());
@@ -131,8 +184,21 @@ impl TuningService for Tuner {
                     event: Some(tune_formation_event::Event::Progress(progress)),
                 });
             };
-            let result = tune_formation_job(&call, cancel, &on_progress)?;
+            let journal = journal.as_deref().map(|j| j as &dyn Journal);
+            let result = tune_formation_job(&call, cancel, &on_progress, journal)?;
             Ok(TuneFormationEvent { event: Some(tune_formation_event::Event::Result(result)) })
+        };
+        // The study's record gets the outcome before the client does.
+        let stream = run_streaming_then(ctx, permit, work, move |last: Result<TuneFormationEvent, Status>| async move {
+            if let Some(record) = record {
+                let outcome = match &last {
+                    Ok(TuneFormationEvent { event: Some(tune_formation_event::Event::Result(r)) }) => Ok(r),
+                    Ok(_) => Err(&Status::internal("the stream ended without a result")),
+                    Err(s) => Err(s),
+                };
+                record.finish("TuneFormationResponse", outcome).await;
+            }
+            last
         });
         Ok(Response::new(stream))
     }

@@ -38,6 +38,21 @@ pub enum StoreError {
     Invalid(String),
 }
 
+/// The default store: the SQLite file `studies.db` in `$SWARMGEAR_HOME`, else
+/// `$XDG_DATA_HOME/swarmgear`, else `$HOME/.local/share/swarmgear` (the directory is created).
+pub fn default_url() -> Result<String, StoreError> {
+    let env = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty()).map(std::path::PathBuf::from);
+    let dir = env("SWARMGEAR_HOME")
+        .or_else(|| env("XDG_DATA_HOME").map(|d| d.join("swarmgear")))
+        .or_else(|| env("HOME").map(|h| h.join(".local/share/swarmgear")))
+        .ok_or_else(|| {
+            StoreError::Invalid("no default study store: set SWARMGEAR_HOME or HOME, or pass a store URL".into())
+        })?;
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| StoreError::Refused(format!("cannot create the study directory {}: {e}", dir.display())))?;
+    Ok(format!("sqlite://{}", dir.join("studies.db").display()))
+}
+
 /// A store URL's backend.
 pub async fn open(url: &str) -> Result<std::sync::Arc<dyn Store>, StoreError> {
     if url.starts_with("sqlite:") {

@@ -180,7 +180,7 @@ fn formation(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken)
     let result = tune_formation(
         &request,
         factory.as_deref(),
-        RunControl { cancel: Some(cancel), progress: Some(&sink) },
+        RunControl { cancel: Some(cancel), progress: Some(&sink), journal: None },
     )
     .map_err(|e| CliError::input("formation tuning", e))?;
     bar.finish_and_clear();
@@ -413,7 +413,7 @@ impl FormationStage for TunerStage<'_> {
     ) -> Result<FormationChoice, MissionError> {
         let request = formation_request(self.sc, scenario, &self.sc.tune)
             .map_err(|e| MissionError::Formation(e.to_string()))?;
-        let result = tune_formation(&request, None, RunControl { cancel: Some(self.cancel), progress: None })
+        let result = tune_formation(&request, None, RunControl { cancel: Some(self.cancel), ..RunControl::default() })
             .map_err(|e| MissionError::Formation(e.to_string()))?;
         match result.best.params {
             TunedParams::Impedance(r) => Ok(FormationChoice {

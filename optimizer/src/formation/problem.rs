@@ -16,7 +16,7 @@ use super::{
     ObjectiveTerms, Side, SolverChoice, Term, Variable,
 };
 use crate::error::OptimizerError;
-use crate::run_control::{EvaluationMeter, Phase};
+use crate::run_control::{EvaluationMeter, JournalEntry, Phase};
 
 /// How a solver's parameter vector maps onto the bounded variables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -43,6 +43,8 @@ pub struct FormationProblem<'a> {
     filter: Option<&'a FilterFactory>,
     meter: &'a EvaluationMeter<'a>,
     phase: Phase,
+    /// The journal scope of this objective (a sweep candidate's index, or 0).
+    scope: u32,
     budget: usize,
     coordinates: Coordinates,
     space: [Axis; 2],
@@ -106,6 +108,7 @@ impl<'a> FormationProblem<'a> {
             filter,
             meter,
             phase,
+            scope: 0,
             budget,
             coordinates,
             space,
@@ -113,6 +116,14 @@ impl<'a> FormationProblem<'a> {
             calls: AtomicUsize::new(0),
             state: Mutex::new(state),
         }
+    }
+
+    /// Record and replay this objective's evaluations under journal scope `scope` (a sweep
+    /// candidate's index; 0 by default).
+    #[must_use]
+    pub fn with_scope(mut self, scope: u32) -> Self {
+        self.scope = scope;
+        self
     }
 
     /// Make the first `calls` calls of argmin's `cost` score a refused or failed evaluation as +∞
@@ -158,12 +169,34 @@ impl<'a> FormationProblem<'a> {
             crate::run_control::Refusal::BudgetExhausted => Stop::BudgetExhausted,
         })?;
         s.used += 1;
-        let value = match simulate(&mut s.sim, c, self.filter) {
-            Ok(m) => objective_terms(self.request, &m).total,
-            Err(e) => {
-                s.failures += 1;
-                s.last_failure = Some(e);
-                f64::INFINITY
+        let journal = self.meter.journal();
+        let params = named_params(c);
+        let values = params.map(|(_, v)| v);
+        let value = match journal.and_then(|j| j.recorded(self.scope, &values)) {
+            Some(recorded) => recorded,
+            None => {
+                let (value, terms) = match simulate(&mut s.sim, c, self.filter) {
+                    Ok(m) => {
+                        let terms = objective_terms(self.request, &m);
+                        (terms.total, terms.named())
+                    }
+                    Err(e) => {
+                        s.failures += 1;
+                        s.last_failure = Some(e);
+                        (f64::INFINITY, Vec::new())
+                    }
+                };
+                if let Some(j) = journal {
+                    j.record(&JournalEntry {
+                        scope: self.scope,
+                        phase: self.phase,
+                        params: &params,
+                        objective: value,
+                        failed: terms.is_empty(),
+                        terms: &terms,
+                    });
+                }
+                value
             }
         };
         if value < s.best.as_ref().map_or(f64::INFINITY, |b| b.1) {
@@ -260,6 +293,24 @@ impl Axis {
 }
 
 /// The scenario's swarm configuration with `controller`, and the metrics the objective needs.
+/// A candidate's parameters by name, as journals record them (a fixed order per controller).
+pub fn named_params(c: &CandidateParams) -> [(&'static str, f64); 4] {
+    match c {
+        CandidateParams::Impedance(p) => [
+            ("mass_kg", p.m),
+            ("damping_n_s_m", p.d),
+            ("stiffness_n_m", p.k),
+            ("velocity_gain_n_s_m", p.kv),
+        ],
+        CandidateParams::Apf(p) => [
+            ("attraction_gain_1_s", p.k_att),
+            ("repulsion_gain_m3_s", p.k_rep),
+            ("repulsion_range_m", p.d0),
+            ("v_max_m_s", p.v_max),
+        ],
+    }
+}
+
 pub(super) fn metrics_config(request: &FormationRequest, controller: Controller, full: bool) -> SwarmConfig {
     let metrics = if full {
         MetricsOptions::default()

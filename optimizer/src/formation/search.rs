@@ -59,16 +59,18 @@ pub(super) fn tune(
     filter: Option<&FilterFactory>,
     control: RunControl<'_>,
 ) -> Result<FormationResult, OptimizerError> {
-    tune_metered_from(request, initial, filter, &EvaluationMeter::new(control))
+    tune_metered_from(request, initial, filter, &EvaluationMeter::new(control), 0)
 }
 
-/// [`tune`] counting into a meter shared with other runs (a sweep's candidates).
+/// [`tune`] counting into a meter shared with other runs (a sweep's candidates), journalled under
+/// `scope` (the candidate's index).
 pub(crate) fn tune_metered(
     request: &FormationRequest,
     filter: Option<&FilterFactory>,
     meter: &EvaluationMeter<'_>,
+    scope: u32,
 ) -> Result<FormationResult, OptimizerError> {
-    tune_metered_from(request, None, filter, meter)
+    tune_metered_from(request, None, filter, meter, scope)
 }
 
 /// [`tune_metered`] with start 0 beginning at the physical decision values `initial`.
@@ -77,6 +79,7 @@ fn tune_metered_from(
     initial: Option<[f64; 2]>,
     filter: Option<&FilterFactory>,
     meter: &EvaluationMeter<'_>,
+    scope: u32,
 ) -> Result<FormationResult, OptimizerError> {
     request.validate()?;
     if let Some(x) = initial {
@@ -106,11 +109,11 @@ fn tune_metered_from(
                 .enumerate()
                 .map(|(i, &budget)| {
                     let start = if i == 0 { initial } else { None };
-                    run_start(request, &simulator, filter, meter, (i, start), starts, budget)
+                    run_start(request, &simulator, filter, meter, (i, start, scope), starts, budget)
                 })
                 .collect::<Result<Vec<_>, _>>()
         },
-        || reference_search(request, &simulator, filter, meter),
+        || reference_search(request, &simulator, filter, meter, scope),
     );
     let outcomes = outcomes?;
     let reference = reference?;
@@ -217,7 +220,7 @@ fn run_start<'a>(
     simulator: &Simulator,
     filter: Option<&'a FilterFactory>,
     meter: &'a EvaluationMeter<'a>,
-    (index, initial): (usize, Option<[f64; 2]>),
+    (index, initial, scope): (usize, Option<[f64; 2]>, u32),
     starts: usize,
     budget: usize,
 ) -> Result<StartOutcome, OptimizerError> {
@@ -230,7 +233,8 @@ fn run_start<'a>(
         SolverChoice::ParticleSwarm { .. } => Coordinates::Unit,
     };
     let mut problem =
-        FormationProblem::new(request, simulator.clone(), filter, meter, phase, budget, coordinates);
+        FormationProblem::new(request, simulator.clone(), filter, meter, phase, budget, coordinates)
+            .with_scope(scope);
     // The draw is made even when `initial` replaces it, so the particle swarm's stream is the
     // same with and without a given start point.
     let p0: Vec<f64> = match (initial, coordinates) {
@@ -277,6 +281,7 @@ fn reference_search(
     simulator: &Simulator,
     filter: Option<&FilterFactory>,
     meter: &EvaluationMeter<'_>,
+    scope: u32,
 ) -> Result<Option<ReferenceResult>, OptimizerError> {
     let budget = request.budget.reference_evaluations;
     if budget == 0 || !matches!(request.controller, ControllerFamily::Impedance { .. }) {
@@ -290,7 +295,8 @@ fn reference_search(
         Phase::Reference,
         budget,
         Coordinates::Unit,
-    );
+    )
+    .with_scope(scope);
     let line = KvLine { problem: &problem, base: ImpedanceParams::paper(0.0) };
     let kv = request.bounds.kv;
     let solver = BrentOpt::new(kv.lo, kv.hi).set_tolerance(f64::EPSILON.sqrt(), KV_TOLERANCE);

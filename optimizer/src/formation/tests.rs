@@ -133,7 +133,7 @@ fn a_tight_bound_is_reported_active() {
 fn cancelled_token_stops_promptly() {
     let token = CancelToken::new();
     token.cancel();
-    let control = RunControl { cancel: Some(&token), progress: None };
+    let control = RunControl { cancel: Some(&token), ..RunControl::default() };
     let r = tune_formation(&star_request(), None, control).unwrap();
     assert_eq!(r.status, RunStatus::Cancelled);
     assert_eq!(r.evaluations, 0);
@@ -147,7 +147,7 @@ fn cancelled_token_stops_promptly() {
             token.cancel();
         }
     };
-    let control = RunControl { cancel: Some(&token), progress: Some(&sink) };
+    let control = RunControl { cancel: Some(&token), progress: Some(&sink), journal: None };
     let r = tune_formation(&star_request(), None, control).unwrap();
     assert_eq!(r.status, RunStatus::Cancelled);
     let total = r.evaluations + r.reference.as_ref().map_or(0, |x| x.evaluations);
@@ -161,7 +161,7 @@ fn progress_counts_rise_by_one_to_the_total() {
     let sink = |p: &Progress| seen.lock().unwrap().push(*p);
     let mut req = star_request();
     req.budget = Budget { max_evaluations: 30, starts: 2, reference_evaluations: 10 };
-    let r = tune_formation(&req, None, RunControl { cancel: None, progress: Some(&sink) }).unwrap();
+    let r = tune_formation(&req, None, RunControl { progress: Some(&sink), ..RunControl::default() }).unwrap();
     let seen = seen.into_inner().unwrap();
     let counts: Vec<usize> = seen.iter().map(|p| p.evaluations).collect();
     assert_eq!(counts, (1..=counts.len()).collect::<Vec<_>>());
@@ -321,4 +321,75 @@ fn a_given_start_point_begins_the_first_start() {
         let e = tune_formation_from(&request, bad, None, RunControl::default()).unwrap_err();
         assert!(matches!(e, OptimizerError::InvalidSetting { .. }), "{bad:?}: {e:?}");
     }
+}
+
+/// A journal in memory: what a study store keeps, as keys and objectives in arrival order.
+#[derive(Default)]
+struct MemoryJournal {
+    replay: std::collections::HashMap<(u32, [u64; 4]), f64>,
+    recorded: Mutex<Vec<((u32, [u64; 4]), f64)>>,
+}
+
+fn journal_key(scope: u32, params: &[f64]) -> (u32, [u64; 4]) {
+    let mut bits = [0; 4];
+    for (b, v) in bits.iter_mut().zip(params) {
+        *b = v.to_bits();
+    }
+    (scope, bits)
+}
+
+impl crate::run_control::Journal for MemoryJournal {
+    fn recorded(&self, scope: u32, params: &[f64]) -> Option<f64> {
+        self.replay.get(&journal_key(scope, params)).copied()
+    }
+
+    fn record(&self, e: &crate::run_control::JournalEntry<'_>) {
+        let values: Vec<f64> = e.params.iter().map(|p| p.1).collect();
+        assert!(["mass_kg", "attraction_gain_1_s"].contains(&e.params[0].0));
+        assert_eq!(e.failed, !e.objective.is_finite());
+        let total: f64 = e.terms.iter().filter(|t| !t.0.ends_with(".raw")).map(|t| t.1).sum();
+        assert!(e.failed || (total - e.objective).abs() <= 1e-12 * e.objective.abs().max(1.0));
+        self.recorded.lock().unwrap().push((journal_key(e.scope, &values), e.objective));
+    }
+}
+
+#[test]
+fn a_run_resumed_from_any_journal_prefix_ends_exactly_like_an_uninterrupted_one() {
+    let mut req = star_request();
+    req.budget = Budget { max_evaluations: 60, starts: 3, reference_evaluations: 12 };
+    let full_journal = MemoryJournal::default();
+    let full = tune_formation(&req, None, RunControl { journal: Some(&full_journal), ..RunControl::default() })
+        .unwrap();
+    let log = full_journal.recorded.into_inner().unwrap();
+    assert_eq!(log.len(), full.evaluations + full.reference.as_ref().map_or(0, |r| r.evaluations));
+
+    // A crash after k committed evaluations (in arrival order, as a store commits them).
+    for k in [0, 1, 17, log.len() / 2, log.len() - 1, log.len()] {
+        let journal = MemoryJournal { replay: log[..k].iter().copied().collect(), ..MemoryJournal::default() };
+        let resumed =
+            tune_formation(&req, None, RunControl { journal: Some(&journal), ..RunControl::default() }).unwrap();
+        assert_eq!(resumed, full, "resumed after {k} evaluations");
+        // Only the evaluations the prefix does not hold were simulated again.
+        let simulated = journal.recorded.into_inner().unwrap();
+        let expected = log.iter().filter(|(key, _)| !journal.replay.contains_key(key)).count();
+        assert_eq!(simulated.len(), expected, "after {k}");
+    }
+}
+
+#[test]
+fn a_sweep_journals_each_candidate_under_its_own_scope() {
+    let mut base = star_request();
+    base.budget = Budget { max_evaluations: 12, starts: 1, reference_evaluations: 0 };
+    let request = crate::sweep::SweepRequest::standard(base).unwrap();
+    let journal = MemoryJournal::default();
+    let full =
+        crate::sweep::sweep(&request, None, RunControl { journal: Some(&journal), ..RunControl::default() })
+            .unwrap();
+    let log = journal.recorded.into_inner().unwrap();
+    let scopes: std::collections::BTreeSet<u32> = log.iter().map(|(k, _)| k.0).collect();
+    assert_eq!(scopes.into_iter().collect::<Vec<_>>(), vec![0, 1, 2, 3]);
+    let half = MemoryJournal { replay: log[..log.len() / 2].iter().copied().collect(), ..MemoryJournal::default() };
+    let resumed =
+        crate::sweep::sweep(&request, None, RunControl { journal: Some(&half), ..RunControl::default() }).unwrap();
+    assert_eq!(resumed, full);
 }

@@ -65,7 +65,7 @@ impl TunedFormation {
             cancel.cancel();
         }
         let result =
-            tune_formation(&request, None, RunControl { cancel: Some(&cancel), progress: Some(&sink) })
+            tune_formation(&request, None, RunControl { cancel: Some(&cancel), progress: Some(&sink), journal: None })
                 .map_err(|e| MissionError::Formation(e.to_string()))?;
         Ok((request, result))
     }

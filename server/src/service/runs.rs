@@ -18,7 +18,7 @@ use swarmgear_optimizer::formation::{
     evaluate_params, tune_formation, tune_formation_from,
 };
 use swarmgear_optimizer::placement::{SafetyFilter, SafetyFilterSettings};
-use swarmgear_optimizer::run_control::{CancelToken, Progress, RunControl, RunStatus};
+use swarmgear_optimizer::run_control::{CancelToken, Journal, Progress, RunControl, RunStatus};
 use swarmgear_optimizer::schedule::ScheduleMeta;
 use swarmgear_optimizer::schedule::build::drone_schedule_from_run;
 use swarmgear_optimizer::sweep::sweep;
@@ -136,11 +136,13 @@ pub fn optimizer_status(e: &OptimizerError) -> Status {
 
 /// Tunes a formation (or runs the call's sweep), evaluates the call's baseline and builds the
 /// verified drone schedule of the best parameters. `token` is the call's; its cancellation
-/// reaches the optimizer at the next evaluation. `on_progress` sees every report.
+/// reaches the optimizer at the next evaluation. `on_progress` sees every report; `journal`, when
+/// given, records every evaluation and answers the ones a resumed study already has.
 pub fn tune_formation_job(
     call: &FormationCall,
     job: &JobCancel,
     on_progress: &(dyn Fn(&Progress) + Sync),
+    journal: Option<&dyn Journal>,
 ) -> Result<v1::TuneFormationResponse, Status> {
     let started = Instant::now();
     check_filter("swarm.safety_filter", call.safety_filter.as_ref())?;
@@ -150,7 +152,7 @@ pub fn tune_formation_job(
     let factory = move || new_filter(settings.as_ref());
     let factory_ref: Option<&FilterFactory> =
         if call.safety_filter.is_some() { Some(&factory) } else { None };
-    let control = RunControl { cancel: Some(cancel), progress: Some(&sink) };
+    let control = RunControl { cancel: Some(cancel), progress: Some(&sink), journal };
     let cancelled = |status: RunStatus| {
         if status == RunStatus::Cancelled || token.is_cancelled() {
             Err(Status::cancelled("the tuning was cancelled"))
