@@ -13,6 +13,9 @@
 //! busy is `Unavailable` (retry later; nothing committed is lost), one that refuses the write
 //! (full disk, read-only or corrupt file) is `Refused`, and a missing study `NotFound`.
 
+#[macro_use]
+mod sql;
+mod codec;
 pub mod postgres;
 pub mod sqlite;
 mod types;
@@ -36,6 +39,25 @@ pub enum StoreError {
     /// The request is not valid for the store (a bad page token, a running study to delete).
     #[error("{0}")]
     Invalid(String),
+}
+
+/// The google.rpc.Code a cancelled study's error carries.
+pub const CANCELLED: i32 = 1;
+
+/// Classifies a migration failure: the database's errors by the backend's `classify`, a
+/// schema this build does not know as `Refused`.
+pub(crate) fn migrate_error(
+    e: sqlx::migrate::MigrateError,
+    classify: impl Fn(sqlx::Error) -> StoreError,
+) -> StoreError {
+    use sqlx::migrate::MigrateError;
+    match e {
+        MigrateError::Execute(e) | MigrateError::ExecuteMigration(e, _) => classify(e),
+        MigrateError::VersionMissing(v) => StoreError::Refused(format!(
+            "the store's schema has migration {v}, which this build does not know (a newer version wrote it)"
+        )),
+        other => StoreError::Refused(format!("the store's schema cannot be brought up to date: {other}")),
+    }
 }
 
 /// A store URL's backend.
@@ -69,7 +91,8 @@ pub trait Store: Send + Sync + std::fmt::Debug {
     async fn study_request(&self, id: &str) -> Result<Vec<u8>, StoreError>;
 
     /// Studies, newest first (by creation time, then id), matching `filter`, one page.
-    async fn list_studies(&self, filter: &StudyFilter, page: &PageRequest) -> Result<Page<Study>, StoreError>;
+    async fn list_studies(&self, filter: &StudyFilter, page: &PageRequest)
+    -> Result<Page<Study>, StoreError>;
 
     /// Deletes a study with its trials, checkpoints and operation. Refuses (`Invalid`) a study
     /// that is queued or running.
@@ -82,7 +105,12 @@ pub trait Store: Send + Sync + std::fmt::Debug {
     /// Appends a batch of trials (ids continue the study's log: the first gets
     /// `study.evaluations + 1`), updates the study's evaluation count, best objective and stage,
     /// and writes one checkpoint row — in one transaction.
-    async fn append_trials(&self, id: &str, stage: &str, trials: &[NewTrial]) -> Result<Checkpoint, StoreError>;
+    async fn append_trials(
+        &self,
+        id: &str,
+        stage: &str,
+        trials: &[NewTrial],
+    ) -> Result<Checkpoint, StoreError>;
 
     /// Every trial of a study in id order (what a resumed run replays).
     async fn all_trials(&self, id: &str) -> Result<Vec<Trial>, StoreError>;
