@@ -13,6 +13,9 @@
 //! busy is `Unavailable` (retry later; nothing committed is lost), one that refuses the write
 //! (full disk, read-only or corrupt file) is `Refused`, and a missing study `NotFound`.
 
+#[macro_use]
+mod sql;
+mod codec;
 pub mod postgres;
 pub mod sqlite;
 mod types;
@@ -53,6 +56,25 @@ pub fn default_url() -> Result<String, StoreError> {
     Ok(format!("sqlite://{}", dir.join("studies.db").display()))
 }
 
+/// The google.rpc.Code a cancelled study's error carries.
+pub const CANCELLED: i32 = 1;
+
+/// Classifies a migration failure: the database's errors by the backend's `classify`, a
+/// schema this build does not know as `Refused`.
+pub(crate) fn migrate_error(
+    e: sqlx::migrate::MigrateError,
+    classify: impl Fn(sqlx::Error) -> StoreError,
+) -> StoreError {
+    use sqlx::migrate::MigrateError;
+    match e {
+        MigrateError::Execute(e) | MigrateError::ExecuteMigration(e, _) => classify(e),
+        MigrateError::VersionMissing(v) => StoreError::Refused(format!(
+            "the store's schema has migration {v}, which this build does not know (a newer version wrote it)"
+        )),
+        other => StoreError::Refused(format!("the store's schema cannot be brought up to date: {other}")),
+    }
+}
+
 /// A store URL's backend.
 pub async fn open(url: &str) -> Result<std::sync::Arc<dyn Store>, StoreError> {
     if url.starts_with("sqlite:") {
@@ -84,7 +106,8 @@ pub trait Store: Send + Sync + std::fmt::Debug {
     async fn study_request(&self, id: &str) -> Result<Vec<u8>, StoreError>;
 
     /// Studies, newest first (by creation time, then id), matching `filter`, one page.
-    async fn list_studies(&self, filter: &StudyFilter, page: &PageRequest) -> Result<Page<Study>, StoreError>;
+    async fn list_studies(&self, filter: &StudyFilter, page: &PageRequest)
+    -> Result<Page<Study>, StoreError>;
 
     /// Deletes a study with its trials, checkpoints and operation. Refuses (`Invalid`) a study
     /// that is queued or running.
@@ -97,7 +120,12 @@ pub trait Store: Send + Sync + std::fmt::Debug {
     /// Appends a batch of trials (ids continue the study's log: the first gets
     /// `study.evaluations + 1`), updates the study's evaluation count, best objective and stage,
     /// and writes one checkpoint row — in one transaction.
-    async fn append_trials(&self, id: &str, stage: &str, trials: &[NewTrial]) -> Result<Checkpoint, StoreError>;
+    async fn append_trials(
+        &self,
+        id: &str,
+        stage: &str,
+        trials: &[NewTrial],
+    ) -> Result<Checkpoint, StoreError>;
 
     /// Every trial of a study in id order (what a resumed run replays).
     async fn all_trials(&self, id: &str) -> Result<Vec<Trial>, StoreError>;
