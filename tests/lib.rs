@@ -22,6 +22,9 @@ pub struct ServerProcess {
     child: Option<Child>,
     /// The address it listens on.
     pub addr: SocketAddr,
+    /// Its own `SWARMGEAR_HOME`: the default study store of a server started without `--store`
+    /// lives (and goes) with it, so tests never share a store by accident.
+    _home: tempfile::TempDir,
 }
 
 impl ServerProcess {
@@ -38,9 +41,12 @@ impl ServerProcess {
     }
 
     fn spawn(addr: &str, args: &[&str], stderr: Stdio) -> io::Result<(Self, Option<mpsc::Receiver<String>>)> {
+        let home = tempfile::tempdir()?;
         let mut child = Command::new(server_binary()?)
             .args(["--addr", addr])
             .args(args)
+            .env("SWARMGEAR_HOME", home.path())
+            .env_remove("SWARMGEAR_STORE")
             .env("RUST_LOG", std::env::var("SWARMGEAR_TEST_LOG").unwrap_or_else(|_| "warn".into()))
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -79,12 +85,19 @@ impl ServerProcess {
             .strip_prefix("listening on ")
             .and_then(|a| a.parse().ok())
             .ok_or_else(|| io::Error::other(format!("unexpected first line {line:?}")))?;
-        Ok((Self { child: Some(child), addr }, stderr_lines))
+        Ok((Self { child: Some(child), addr, _home: home }, stderr_lines))
     }
 
     /// The `http://` URL a tonic `Channel` connects to.
     pub fn endpoint(&self) -> String {
         format!("http://{}", self.addr)
+    }
+
+    /// Kills the process at once (SIGKILL, as `kill -9`), with no chance to clean up.
+    pub fn kill_9(mut self) -> io::Result<()> {
+        let mut child = self.child.take().ok_or_else(|| io::Error::other("already stopped"))?;
+        child.kill()?;
+        child.wait().map(|_| ())
     }
 
     /// Sends SIGTERM and waits for the graceful shutdown to finish.

@@ -8,6 +8,7 @@ mod rpc;
 mod rpc_calibrate;
 mod rpc_gait;
 mod rpc_placement;
+mod studies;
 mod tls;
 mod transport;
 

@@ -143,9 +143,6 @@ pub enum ServeError {
     /// The listener's address could not be read.
     #[error("reading the listener's address")]
     Listener(#[from] std::io::Error),
-    /// The study store could not be opened or read at start-up.
-    #[error("opening the study store")]
-    Store(#[from] swarmgear_store::StoreError),
 }
 
 /// A store URL without its password, for logs.
@@ -218,24 +215,24 @@ pub async fn serve(
 
     let jobs_root = CancellationToken::new();
     let jobs = JobLimiter::from_limits(&limits, jobs_root.clone());
-    let studies = match &config.store {
-        Some(url) => {
-            let store = swarmgear_store::open(url).await?;
-            tracing::info!(store = %redact_url(url), backend = store.backend(), "study store open");
-            let studies = Studies::new(store, jobs.clone(), limits);
-            let resumed = studies.resume_unfinished().await?;
-            if resumed > 0 {
-                tracing::info!(resumed, "resumed unfinished studies");
+    // A store that cannot be opened costs the studies, not the service: tuning calls go on
+    // unrecorded and the study services answer with the reason.
+    let (studies, store_problem) = match &config.store {
+        Some(url) => match open_studies(url, &jobs, limits).await {
+            Ok(studies) => (Some(studies), None),
+            Err(e) => {
+                let reason = format!("the study store {} cannot be used: {e}", redact_url(url));
+                tracing::error!("{reason}; serving without studies");
+                (None, Some(reason))
             }
-            Some(studies)
-        }
-        None => None,
+        },
+        None => (None, None),
     };
     let tuner = Tuner::new(limits, jobs).with_studies(studies.clone());
     let tuning = TuningServiceServer::new(tuner)
         .max_decoding_message_size(limits.max_message_bytes)
         .max_encoding_message_size(limits.max_message_bytes);
-    let study_api = StudyApi::new(studies);
+    let study_api = StudyApi::new(studies, store_problem);
     let study_service = StudyServiceServer::new(study_api.clone())
         .max_decoding_message_size(limits.max_message_bytes)
         .max_encoding_message_size(limits.max_message_bytes);
@@ -333,6 +330,18 @@ pub async fn serve(
     jobs_root.cancel();
     tracing::info!("stopped");
     Ok(result?)
+}
+
+/// Opens the store and resumes its unfinished studies.
+async fn open_studies(url: &str, jobs: &JobLimiter, limits: Limits) -> Result<Studies, swarmgear_store::StoreError> {
+    let store = swarmgear_store::open(url).await?;
+    tracing::info!(store = %redact_url(url), backend = store.backend(), "study store open");
+    let studies = Studies::new(store, jobs.clone(), limits);
+    let resumed = studies.resume_unfinished().await?;
+    if resumed > 0 {
+        tracing::info!(resumed, "resumed unfinished studies");
+    }
+    Ok(studies)
 }
 
 /// Time between cancelling the jobs left at the end of the grace period and closing the

@@ -30,17 +30,21 @@ const CONVERGENCE_POINTS: usize = 256;
 #[derive(Debug, Clone)]
 pub struct StudyApi {
     studies: Option<Studies>,
+    /// Why there are no studies, when a store was asked for but could not be used.
+    problem: Option<String>,
 }
 
 impl StudyApi {
-    /// Services over `studies`, or refusing every call when the server runs without a store.
-    pub fn new(studies: Option<Studies>) -> Self {
-        Self { studies }
+    /// Services over `studies`, or refusing every call (with `problem` as the reason when a
+    /// store was configured but could not be opened).
+    pub fn new(studies: Option<Studies>, problem: Option<String>) -> Self {
+        Self { studies, problem }
     }
 
     fn studies(&self) -> Result<&Studies, Status> {
-        self.studies.as_ref().ok_or_else(|| {
-            Status::failed_precondition("this server runs without a study store (start it with --store URL)")
+        self.studies.as_ref().ok_or_else(|| match &self.problem {
+            Some(reason) => Status::failed_precondition(crate::status::cap_message(reason)),
+            None => Status::failed_precondition("this server runs without a study store (start it with --store URL)"),
         })
     }
 }
