@@ -185,6 +185,19 @@ pub(crate) fn batch_best(trials: &[crate::NewTrial]) -> Option<f64> {
     trials.iter().map(|t| t.objective).filter(|o| o.is_finite()).reduce(f64::min)
 }
 
+/// The trials of a batch whose first id is `first` that improve the running best `best`
+/// (finite and lower, or the first finite): `(id, objective)`.
+pub(crate) fn improvements(mut best: Option<f64>, first: i64, trials: &[crate::NewTrial]) -> Vec<(i64, f64)> {
+    let mut out = Vec::new();
+    for (i, t) in trials.iter().enumerate() {
+        if t.objective.is_finite() && best.is_none_or(|b| t.objective < b) {
+            best = Some(t.objective);
+            out.push((first + i as i64, t.objective));
+        }
+    }
+    out
+}
+
 /// The lower of two optional bests.
 pub(crate) fn lower(a: Option<f64>, b: Option<f64>) -> Option<f64> {
     match (a, b) {

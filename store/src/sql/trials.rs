@@ -1,5 +1,7 @@
 //! The trial queries (appending a batch, listings, the best trial, the convergence curve) and
-//! the helpers the study queries share, as inherent methods expanded per backend.
+//! the helpers the study queries share, as inherent methods expanded per backend. The
+//! convergence curve is kept as it grows: each batch records the trials that improved the
+//! running best (table `improvements`), so reading it costs its length, not the trials.
 //!
 //! "Finite" is `objective < +inf AND objective > -inf` with the infinities bound as
 //! parameters, which both backends compare exactly.
@@ -96,6 +98,14 @@ macro_rules! trial_queries {
                         .map_err(|e| self.fail(e))?;
                 }
                 let first = evaluations - n + 1;
+                for chunk in improvements(old_best, first, trials).chunks(TRIALS_PER_INSERT) {
+                    let mut qb =
+                        sqlx::QueryBuilder::<$db>::new("INSERT INTO improvements (study_id, evaluation, best_objective) ");
+                    qb.push_values(chunk, |mut row, (evaluation, objective)| {
+                        row.push_bind(id).push_bind(*evaluation).push_bind(*objective);
+                    });
+                    qb.build().execute(&mut *tx).await.map_err(|e| self.fail(e))?;
+                }
                 for (chunk, (trials, encoded)) in
                     trials.chunks(TRIALS_PER_INSERT).zip(encoded.chunks(TRIALS_PER_INSERT)).enumerate()
                 {
@@ -219,20 +229,12 @@ macro_rules! trial_queries {
                 limit: usize,
             ) -> Result<Vec<$crate::ConvergencePoint>, $crate::StoreError> {
                 self.evaluations(id).await?;
-                // `before` is the best finite objective strictly before each trial; a trial
-                // improves the running best when it is finite and lower (or the first finite).
+                // Recorded with each batch (and by migration 0002 for older studies).
                 let rows: Vec<(i64, f64)> = sqlx::query_as(
-                    "SELECT id, objective FROM ( \
-                       SELECT id, objective, MIN(CASE WHEN objective < $2 AND objective > $3 THEN objective END) \
-                         OVER (ORDER BY id ROWS BETWEEN UNBOUNDED PRECEDING AND 1 PRECEDING) AS before \
-                       FROM trials WHERE study_id = $1 \
-                     ) AS running \
-                     WHERE objective < $2 AND objective > $3 AND (before IS NULL OR objective < before) \
-                     ORDER BY id DESC LIMIT $4",
+                    "SELECT evaluation, best_objective FROM improvements WHERE study_id = $1 \
+                     ORDER BY evaluation DESC LIMIT $2",
                 )
                 .bind(id)
-                .bind(f64::INFINITY)
-                .bind(f64::NEG_INFINITY)
                 .bind(i64::try_from(limit).unwrap_or(i64::MAX))
                 .fetch_all(self.reader())
                 .await

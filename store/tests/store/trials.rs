@@ -253,8 +253,17 @@ async fn upgrade_from_0001(_store: &dyn Store, _t: &Target) {
     let page = store.list_trials("old", &by_objective, &PageRequest::default()).await.unwrap();
     assert_eq!(page.page.items.iter().map(|t| t.id).collect::<Vec<_>>(), [1, 2]);
     assert_eq!(page.page.items[1].trial.params, vec![("mass_kg".to_string(), 2.5)]);
-    let next = trials(&mut Rng(1), 3);
+    let curve = |points: &[(u64, f64)]| {
+        points
+            .iter()
+            .map(|&(evaluation, best_objective)| ConvergencePoint { evaluation, best_objective })
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(store.convergence("old", 10).await.unwrap(), curve(&[(1, 0.25)]), "0002 filled the curve");
+    let mut next = trials(&mut Rng(1), 3);
+    next[1].objective = 0.125;
     assert_eq!(store.append_trials("old", "gait", &next).await.unwrap().evaluations, 5);
+    assert_eq!(store.convergence("old", 10).await.unwrap(), curve(&[(1, 0.25), (4, 0.125)]));
     assert_eq!(store.all_trials("old").await.unwrap()[2].id, 3);
     assert_eq!(store.unfinished().await.unwrap(), vec![store.get_study("old").await.unwrap()]);
     let again = store.create_study(new_study("new", "r-old", StudyKind::Gait, &[])).await.unwrap();
