@@ -35,7 +35,7 @@ impl Rng {
 fn batch(rng: &mut Rng, n: usize) -> Vec<NewTrial> {
     (0..n)
         .map(|i| {
-            let failed = rng.next() % 20 == 0;
+            let failed = rng.next().is_multiple_of(20);
             NewTrial {
                 scope: (i % 4) as u32,
                 phase: format!("search:{}", i % 8),

@@ -61,7 +61,7 @@ async fn concurrent_create_race(store: &dyn Store, t: &Target) {
     // second replica), all at once.
     let other: Arc<dyn Store> = swarmgear_store::open(&t.url).await.unwrap();
     let create = |i: usize| {
-        let store: &dyn Store = if i % 2 == 0 { store } else { &*other };
+        let store: &dyn Store = if i.is_multiple_of(2) { store } else { &*other };
         store.create_study(new_study(&format!("race-{i}"), "same", StudyKind::Formation, &[]))
     };
     let (a, b, c, d, e, f, g, h) =
