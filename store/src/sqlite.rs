@@ -66,9 +66,12 @@ impl SqliteStore {
         if let Some(pages) = options.max_page_count {
             write = write.pragma("max_page_count", pages.to_string());
         }
+        // One connection kept for the store's life (its per-connection pragmas stay set).
         let writer = SqlitePoolOptions::new()
             .max_connections(1)
             .min_connections(1)
+            .idle_timeout(None)
+            .max_lifetime(None)
             .connect_with(write)
             .await
             .map_err(|e| classify(&path, e))?;

@@ -29,9 +29,15 @@ pub fn pg_url() -> Option<String> {
             panic!("PostgreSQL is required in CI: set SWARMGEAR_TEST_POSTGRES (scripts/postgres.sh start)")
         }
         _ => {
-            println!(
-                "PostgreSQL tests skipped: SWARMGEAR_TEST_POSTGRES is not set (scripts/postgres.sh start)"
-            );
+            // Straight to stderr, past the test harness's capture, once: the run's output says so.
+            static SAID: std::sync::Once = std::sync::Once::new();
+            SAID.call_once(|| {
+                use std::io::Write;
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "PostgreSQL tests skipped: SWARMGEAR_TEST_POSTGRES is not set (scripts/postgres.sh start)"
+                );
+            });
             None
         }
     }
