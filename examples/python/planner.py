@@ -1,12 +1,12 @@
 #!/usr/bin/env python3
-"""An example planner that talks to swarmgear-server with stock grpcio.
+"""An example planner on the `swarmgear` Python package (client/python), against a running
+swarmgear-server.
 
-Stubs are generated at run time (grpcio-tools) from the same proto the Rust server is built
-from, into a temporary directory, so the contract is exercised from a second language. It checks
-standard health, that bad input is rejected with INVALID_ARGUMENT naming the field, and calls
-Simulate on the SPEC's paper-square scenario.
+It checks standard health, that bad input is rejected with INVALID_ARGUMENT naming the field,
+calls Simulate on the SPEC's paper-square scenario, and, when the server keeps studies, tunes
+paper-square as a study (small budget) and prints the schedule's shape.
 
-Usage: planner.py --addr 127.0.0.1:50051 [--token TOKEN]
+Usage: planner.py --addr 127.0.0.1:50051 [--token TOKEN] [--tls --ca FILE] [--no-study]
 """
 
 import argparse
@@ -14,87 +14,69 @@ import math
 import os
 import pathlib
 import sys
-import tempfile
 
 import grpc
+from google.protobuf import json_format
 from grpc_health.v1 import health_pb2, health_pb2_grpc
-from grpc_tools import protoc
+
+import swarmgear
+from swarmgear import pb
 
 SERVICE = "swarmgear.v1.TuningService"
-PROTO_ROOT = pathlib.Path(__file__).resolve().parents[2] / "proto"
-PROTO_FILE = "swarmgear/v1/swarmgear.proto"
-TIMEOUT_S = 60.0
+PAPER_SQUARE = pathlib.Path(__file__).resolve().parents[1] / "paper-square.toml"
 
 
-def generate_stubs(out_dir):
-    """Runs protoc from grpcio-tools on the contract and makes the stubs importable."""
-    include = pathlib.Path(protoc.__file__).parent / "_proto"
-    code = protoc.main([
-        "grpc_tools.protoc",
-        f"-I{PROTO_ROOT}",
-        f"-I{include}",
-        f"--python_out={out_dir}",
-        f"--grpc_python_out={out_dir}",
-        PROTO_FILE,
-    ])
-    if code != 0:
-        raise RuntimeError(f"protoc failed with exit code {code}")
-    sys.path.insert(0, str(out_dir))
-    from swarmgear.v1 import swarmgear_pb2, swarmgear_pb2_grpc  # noqa: E402
-    return swarmgear_pb2, swarmgear_pb2_grpc
-
-
-def paper_square_request(pb):
+def paper_square_request():
     """Star of three followers on the 0.6 m triangle, the paper's impedance set (SPEC §3, §6)."""
-    return pb.SimulateRequest(
-        swarm=pb.SwarmSimulation(
-            leader=pb.Trajectory(paper_square=pb.PaperSquare()),
-            swarm=pb.SwarmSetup(
-                topology=pb.Topology(
-                    preset=pb.PresetTopology(preset=pb.TOPOLOGY_PRESET_STAR, followers=3)),
-                formation=pb.Formation(polygon=pb.RegularPolygon(circumradius_m=0.6)),
+    s = pb.swarmgear
+    return s.SimulateRequest(
+        swarm=s.SwarmSimulation(
+            leader=s.Trajectory(paper_square=s.PaperSquare()),
+            swarm=s.SwarmSetup(
+                topology=s.Topology(preset=s.PresetTopology(preset=s.TOPOLOGY_PRESET_STAR, followers=3)),
+                formation=s.Formation(polygon=s.RegularPolygon(circumradius_m=0.6)),
                 control_period_s=0.025,
             ),
-            impedance=pb.ImpedanceParams(
+            impedance=s.ImpedanceParams(
                 mass_kg=1.9, damping_n_s_m=12.6, stiffness_n_m=20.88, velocity_gain_n_s_m=-12.0),
         ),
         seed=1,
     )
 
 
-def check_health(channel, metadata):
-    stub = health_pb2_grpc.HealthStub(channel)
+def check_health(client):
+    stub = health_pb2_grpc.HealthStub(client.channel)
     for name in ("", SERVICE):
-        reply = stub.Check(health_pb2.HealthCheckRequest(service=name), timeout=TIMEOUT_S,
-                           metadata=metadata)
+        reply = client.call(stub.Check, health_pb2.HealthCheckRequest(service=name))
         if reply.status != health_pb2.HealthCheckResponse.SERVING:
             raise AssertionError(f"health of {name or '<server>'!r} is {reply.status}, not SERVING")
         print(f"health {name or '<server>'}: SERVING")
 
 
-def check_bad_input(pb, stub, metadata):
+def check_bad_input(client):
     """A trajectory whose second sample goes back in time must be named in the error."""
-    request = paper_square_request(pb)
-    request.swarm.leader.CopyFrom(pb.Trajectory(samples=pb.SampledTrajectory(samples=[
-        pb.TrajectorySample(t=0.0, z=1.0),
-        pb.TrajectorySample(t=-1.0, z=1.0),
+    s = pb.swarmgear
+    request = paper_square_request()
+    request.swarm.leader.CopyFrom(s.Trajectory(samples=s.SampledTrajectory(samples=[
+        s.TrajectorySample(t=0.0, z=1.0),
+        s.TrajectorySample(t=-1.0, z=1.0),
     ])))
     try:
-        stub.Simulate(request, timeout=TIMEOUT_S, metadata=metadata)
-    except grpc.RpcError as err:
+        client.simulate(request)
+    except swarmgear.RpcError as err:
         if err.code() != grpc.StatusCode.INVALID_ARGUMENT:
             raise AssertionError(f"bad input gave {err.code()}, not INVALID_ARGUMENT") from err
         field = "swarm.leader.samples.samples[1].t"
-        if field not in err.details():
-            raise AssertionError(f"error {err.details()!r} does not name {field}") from err
+        if field not in [v.field for v in err.field_violations]:
+            raise AssertionError(f"the field violations {err.field_violations} do not name {field}") from err
         print(f"bad input: INVALID_ARGUMENT naming {field}")
         return
     raise AssertionError("a non-monotonic trajectory was accepted")
 
 
-def check_simulate(pb, stub, metadata):
+def check_simulate(client):
     """Simulates paper-square and checks the metrics are plausible (SPEC section 6)."""
-    reply = stub.Simulate(paper_square_request(pb), timeout=TIMEOUT_S, metadata=metadata)
+    reply = client.simulate(paper_square_request())
     if reply.WhichOneof("result") != "swarm":
         raise AssertionError(f"expected a swarm result, got {reply.WhichOneof('result')}")
     metrics = reply.swarm.metrics
@@ -117,7 +99,23 @@ def check_simulate(pb, stub, metadata):
     for d in metrics.drones:
         print(f"  follower {d.follower}: mean x {d.x.mean_m:.3f} y {d.y.mean_m:.3f}, "
               f"max x {d.x.max_m:.3f} y {d.y.max_m:.3f}")
-    return True
+
+
+def check_study(client):
+    """Tunes paper-square (from its TOML, 30 evaluations) as a study and reads its schedule."""
+    spec = json_format.MessageToDict(swarmgear.load_request(PAPER_SQUARE, "formation"))
+    spec["tuning"]["budget"] = {"evaluations": 30, "starts": 1}
+    spec["tuning"]["referenceEvaluations"] = 0
+
+    def progress(m):
+        print(f"  study {m.study}: {m.evaluations_done}/{m.evaluations_budget} evaluations")
+
+    result = client.tune(spec, kind="formation", display_name="planner.py paper-square",
+                         progress=progress, poll_s=0.25)
+    p = result.params
+    print(f"tuned {result.study}: omega_n {p.omega_n_rad_s:.3f} rad/s, K_v {p.velocity_gain_n_s_m:.3f} N s/m")
+    for follower, track in result.drone_schedule().items():
+        print(f"  follower {follower}: {track.position.shape[0]} setpoints over {track.t[-1]:.1f} s")
 
 
 def main():
@@ -125,32 +123,33 @@ def main():
     parser.add_argument("--addr", default="127.0.0.1:50051", help="server address host:port")
     parser.add_argument("--token", default=os.environ.get("SWARMGEAR_TOKEN"),
                         help="bearer token, if the server requires one")
+    parser.add_argument("--tls", action="store_true", help="connect with TLS")
+    parser.add_argument("--ca", help="PEM file of the CA that signed the server's certificate")
+    parser.add_argument("--no-study", action="store_true",
+                        help="skip the study check (a server without a store)")
     args = parser.parse_args()
-    metadata = [("authorization", f"Bearer {args.token}")] if args.token else None
 
     passed = failed = skipped = 0
-    with tempfile.TemporaryDirectory(prefix="swarmgear-stubs-") as tmp:
-        pb, pb_grpc = generate_stubs(pathlib.Path(tmp))
-        with grpc.insecure_channel(args.addr) as channel:
-            grpc.channel_ready_future(channel).result(timeout=TIMEOUT_S)
-            stub = pb_grpc.TuningServiceStub(channel)
-            checks = [
-                ("health", lambda: check_health(channel, metadata)),
-                ("bad input", lambda: check_bad_input(pb, stub, metadata)),
-                ("simulate", lambda: check_simulate(pb, stub, metadata)),
-            ]
-            for name, check in checks:
-                try:
-                    outcome = check()
-                except (AssertionError, grpc.RpcError) as err:
-                    failed += 1
-                    detail = f"{err.code()}: {err.details()}" if isinstance(err, grpc.RpcError) else err
-                    print(f"FAILED {name}: {detail}", file=sys.stderr)
-                    continue
-                if outcome is False:
-                    skipped += 1
-                else:
-                    passed += 1
+    with swarmgear.connect(args.addr, tls=args.tls, root_certificates=args.ca, token=args.token) as client:
+        grpc.channel_ready_future(client.channel).result(timeout=client.timeout_s)
+        checks = [
+            ("health", lambda: check_health(client)),
+            ("bad input", lambda: check_bad_input(client)),
+            ("simulate", lambda: check_simulate(client)),
+            ("study", None if args.no_study else lambda: check_study(client)),
+        ]
+        for name, check in checks:
+            if check is None:
+                skipped += 1
+                print(f"SKIPPED {name} (--no-study)")
+                continue
+            try:
+                check()
+            except (AssertionError, swarmgear.Error) as err:
+                failed += 1
+                print(f"FAILED {name}: {err}", file=sys.stderr)
+                continue
+            passed += 1
     print(f"interop: {passed} passed, {failed} failed, {skipped} skipped")
     return 1 if failed else 0
 

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Proves the gRPC contract from Python: builds swarmgear-server, creates a venv with pinned
-# grpcio packages from PyPI, starts the server on an ephemeral loopback port, runs planner.py
-# against it, then stops the server with SIGTERM and checks that it shut down cleanly.
+# Proves the gRPC contract from Python: builds swarmgear-server and the swarmgear CLI, creates a
+# fresh venv with pinned packages from PyPI and installs the swarmgear package (client/python,
+# stubs generated from proto/ at build time), runs its pytest suite (which starts its own
+# servers), then starts a server with a studies store on an ephemeral loopback port, runs
+# planner.py against it, stops the server with SIGTERM and checks that it shut down cleanly.
 # Exits non-zero on any failure.
 set -euo pipefail
 
@@ -10,17 +12,21 @@ root="$(cd "$here/../.." && pwd)"
 target="${CARGO_TARGET_DIR:-$root/target}"
 venv="${SWARMGEAR_INTEROP_VENV:-$target/interop-venv}"
 GRPC_VERSION=1.86.0
+PINS=("grpcio==$GRPC_VERSION" "grpcio-health-checking==$GRPC_VERSION" "protobuf==7.37.0"
+      "numpy==2.4.6" "pytest==9.2.0" "cryptography==51.0.1")
 
-echo "== interop: building swarmgear-server"
-cargo build --locked -p swarmgear-server --bin swarmgear-server --manifest-path "$root/Cargo.toml"
 server="$target/debug/swarmgear-server"
-
-echo "== interop: python venv with grpcio $GRPC_VERSION"
-if [ ! -x "$venv/bin/python" ]; then
-    python3 -m venv "$venv"
+cli="$target/debug/swarmgear"
+# cargo is a no-op when the binaries are fresh; SWARMGEAR_INTEROP_NO_BUILD=1 reuses existing ones.
+if [ ! -x "$server" ] || [ ! -x "$cli" ] || [ -z "${SWARMGEAR_INTEROP_NO_BUILD:-}" ]; then
+    echo "== interop: building swarmgear-server and swarmgear"
+    cargo build --locked -p swarmgear-server -p swarmgear-client --bins --manifest-path "$root/Cargo.toml"
 fi
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-    "grpcio==$GRPC_VERSION" "grpcio-tools==$GRPC_VERSION" "grpcio-health-checking==$GRPC_VERSION"
+
+echo "== interop: fresh python venv, the swarmgear package, grpcio $GRPC_VERSION"
+rm -rf "$venv"
+python3 -m venv "$venv"
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check "${PINS[@]}" "$root/client/python"
 
 logs="$(mktemp -d)"
 server_pid=""
@@ -33,7 +39,19 @@ cleanup() {
 }
 trap cleanup EXIT
 
-"$server" --addr 127.0.0.1:0 >"$logs/stdout" 2>"$logs/stderr" &
+status=0
+echo "== interop: pytest client/python/tests (real servers)"
+SWARMGEAR_SERVER="$server" SWARMGEAR_CLI="$cli" \
+    "$venv/bin/python" -m pytest -q -p no:cacheprovider "$root/client/python/tests" || status=$?
+
+store=()
+if "$server" --help | grep -q -- '--store'; then
+    store=(--store "sqlite://$logs/studies.db")
+else
+    echo "interop: this swarmgear-server has no --store; planner.py's study check will fail" >&2
+fi
+env -u SWARMGEAR_TOKEN -u SWARMGEAR_TOKEN_FILE "$server" --addr 127.0.0.1:0 "${store[@]}" \
+    >"$logs/stdout" 2>"$logs/stderr" &
 server_pid=$!
 
 addr=""
@@ -55,8 +73,7 @@ if [ -z "$addr" ]; then
 fi
 echo "== interop: server at $addr"
 
-status=0
-"$venv/bin/python" "$here/planner.py" --addr "$addr" || status=$?
+SWARMGEAR_CLI="$cli" "$venv/bin/python" "$here/planner.py" --addr "$addr" || status=$?
 
 kill -TERM "$server_pid"
 server_status=0
