@@ -9,6 +9,7 @@ mod execute;
 mod place;
 mod remote;
 mod reproduce;
+mod request;
 mod simulate;
 mod tune;
 
@@ -93,6 +94,8 @@ pub enum Command {
     /// Identify the drone or servo model from logs and write a model file.
     #[command(subcommand)]
     Calibrate(calibrate::CalibrateTarget),
+    /// Write the encoded wire request (protobuf) `--server` would send for a scenario.
+    Request(request::RequestArgs),
 }
 
 /// A scenario run with outputs.
@@ -243,6 +246,9 @@ impl Reporter {
 /// Run a parsed command line.
 pub fn run(cli: Cli) -> Result<(), CliError> {
     let rep = Reporter { quiet: cli.global.quiet, json: cli.global.json };
+    if let Command::Request(a) = &cli.command {
+        return request::run(a, rep);
+    }
     if let Some(url) = &cli.global.server {
         return remote::run(url, cli.global.token.as_deref(), &cli.command, rep);
     }
@@ -254,6 +260,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Bench(a) => bench::run(&a, rep),
         Command::Execute(a) => execute::run(&a, rep),
         Command::Calibrate(t) => calibrate::run(&t, rep),
+        Command::Request(a) => request::run(&a, rep),
     }
 }
 

@@ -8,8 +8,8 @@
 //! `bench` run locally only, and any scenario value the wire cannot carry exactly is refused as bad
 //! input with the reason, never silently run in-process.
 
-mod formation;
-mod gait;
+pub(super) mod formation;
+pub(super) mod gait;
 mod place;
 mod simulate;
 

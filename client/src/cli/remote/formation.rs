@@ -8,35 +8,21 @@ use std::time::Instant;
 
 use swarmgear_model::swarm::{OffsetFrame, SwarmConfig};
 use swarmgear_optimizer::run_control::RunStatus;
-use swarmgear_proto::convert::{FormationCall, formation_call_to_proto, formation_reply_from_proto};
+use swarmgear_proto::convert::{
+    ConvertError, FormationCall, formation_call_to_proto, formation_reply_from_proto,
+};
 use swarmgear_proto::v1;
 
 use super::super::tune::{best_controller, finish_meta, formation_request, report_formation};
 use super::super::{CliError, Reporter, RunArgs, load, meta};
 use super::{Server, remote_run, runtime, status_error};
+use crate::scenario::Scenario;
 
 pub(super) fn run(server: &Server<'_>, args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
     let sc = load(args)?;
     let config = sc.require_swarm()?;
-    let request = formation_request(&sc, config, &sc.tune)?;
-    if request.frame == OffsetFrame::LeaderHeading && request.leader.yaws().is_none() {
-        return Err(CliError::Usage(format!(
-            "--server {}: a leader-heading formation needs leader yaws to run remotely; run without --server",
-            server.url
-        )));
-    }
-    // The ids and limits the in-process outputs use, so the server verifies the same schedule.
-    let system_ids = (0..config.offsets.len()).map(|i| u8::try_from(i + 2).unwrap_or(u8::MAX)).collect();
-    let call = FormationCall {
-        request,
-        initial: None,
-        baseline: None,
-        sweep: None,
-        safety_filter: sc.safety.clone(),
-        system_ids,
-        schedule_limits: sc.drone_limits,
-    };
-    let wire = formation_call_to_proto(&call).map_err(|e| server.refused(&e))?;
+    let call = formation_call(&sc)?;
+    let wire = formation_wire(&call).map_err(|e| server.refused(&e))?;
     let total = (call.request.budget.max_evaluations + call.request.budget.reference_evaluations) as u64;
     let bar = rep.progress(total, "formation");
     let start = Instant::now();
@@ -77,4 +63,33 @@ pub(super) fn run(server: &Server<'_>, args: &RunArgs, rep: Reporter) -> Result<
     m.engine = format!("remote {}", server.url);
     finish_meta(m, &sc, args, rep, params, &result, Some(&run), None)?;
     if status == RunStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
+}
+
+/// The formation call `--server` makes for a scenario: the in-process request with the ids and
+/// limits the in-process outputs use (so the server verifies the same schedule).
+pub(crate) fn formation_call(sc: &Scenario) -> Result<FormationCall, CliError> {
+    let config = sc.require_swarm()?;
+    let request = formation_request(sc, config, &sc.tune)?;
+    let system_ids = (0..config.offsets.len()).map(|i| u8::try_from(i + 2).unwrap_or(u8::MAX)).collect();
+    Ok(FormationCall {
+        request,
+        initial: None,
+        baseline: None,
+        sweep: None,
+        safety_filter: sc.safety.clone(),
+        system_ids,
+        schedule_limits: sc.drone_limits,
+    })
+}
+
+/// `call` as the wire's `TuneFormationRequest`; a leader-heading formation on a yaw-less leader
+/// (the wire would run it in the world frame) is refused with the other values the wire lacks.
+pub(crate) fn formation_wire(call: &FormationCall) -> Result<v1::TuneFormationRequest, ConvertError> {
+    if call.request.frame == OffsetFrame::LeaderHeading && call.request.leader.yaws().is_none() {
+        return Err(ConvertError::Unsupported {
+            field: "swarm.formation.frame".into(),
+            reason: "a leader-heading formation needs leader yaws on the wire".into(),
+        });
+    }
+    formation_call_to_proto(call)
 }

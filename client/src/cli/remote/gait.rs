@@ -52,8 +52,7 @@ fn engine(url: &str) -> String {
 
 fn gait(url: &str, token: Option<&str>, args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
     let sc = load(args)?;
-    let request = tune::gait_request(&sc, &sc.tune)?;
-    let call = GaitCall { request, schedule_limits: ServoLimits::default() };
+    let call = gait_call(&sc)?;
     let wire = convert::gait_request_to_proto(&call).map_err(|e| not_carried(url, &e))?;
     let start = Instant::now();
     let reply = super::call(url, token, |mut c, req| async move { c.tune_gait(req).await }, wire)?;
@@ -62,6 +61,32 @@ fn gait(url: &str, token: Option<&str>, args: &RunArgs, rep: Reporter) -> Result
         convert::gait_result_from_proto(&reply, &call.request.walker.robot).map_err(|e| bad_reply(&e))?;
     rep.say(format!("scenario {} (seed {}), tuned remotely on {url} in {elapsed:.2} s", sc.name, sc.seed));
     tune::gait_outputs(&sc, args, rep, &call.request, &result, elapsed, Some(&engine(url)))
+}
+
+/// The gait call `--server` makes for a scenario: the in-process request, default servo limits.
+pub(crate) fn gait_call(sc: &crate::scenario::Scenario) -> Result<GaitCall, CliError> {
+    let request = tune::gait_request(sc, &sc.tune)?;
+    Ok(GaitCall { request, schedule_limits: ServoLimits::default() })
+}
+
+/// The mission call `--server` makes for a scenario: the in-process request, its formation stage,
+/// system ids 1..=n and default limits.
+pub(crate) fn mission_call(sc: &crate::scenario::Scenario) -> Result<MissionCall, CliError> {
+    let request = tune::mission_request(sc)?;
+    if !matches!(sc.require_swarm()?.controller, Controller::Impedance { .. }) {
+        return Err(sc.invalid("controller.kind", "a mission flies impedance links").into());
+    }
+    let followers = request.offsets.len();
+    let system_ids = (1..=followers)
+        .map(|i| u8::try_from(i).map_err(|_| CliError::Usage("more than 255 followers".into())))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(MissionCall {
+        request,
+        formation: formation_stage(sc)?,
+        servo_limits: ServoLimits::default(),
+        system_ids,
+        drone_limits: DroneLimits::default(),
+    })
 }
 
 /// The mission's formation stage as the in-process run configures it (the scenario's `[tune]`
@@ -81,21 +106,7 @@ fn formation_stage(sc: &crate::scenario::Scenario) -> Result<TunedFormation, Cli
 
 fn mission(url: &str, token: Option<&str>, args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
     let sc = load(args)?;
-    let request = tune::mission_request(&sc)?;
-    if !matches!(sc.require_swarm()?.controller, Controller::Impedance { .. }) {
-        return Err(sc.invalid("controller.kind", "a mission flies impedance links").into());
-    }
-    let followers = request.offsets.len();
-    let system_ids = (1..=followers)
-        .map(|i| u8::try_from(i).map_err(|_| CliError::Usage("more than 255 followers".into())))
-        .collect::<Result<Vec<_>, _>>()?;
-    let call = MissionCall {
-        request,
-        formation: formation_stage(&sc)?,
-        servo_limits: ServoLimits::default(),
-        system_ids,
-        drone_limits: DroneLimits::default(),
-    };
+    let call = mission_call(&sc)?;
     let wire = convert::mission_request_to_proto(&call).map_err(|e| not_carried(url, &e))?;
     let start = Instant::now();
     let reply = super::call(url, token, |mut c, req| async move { c.tune_mission(req).await }, wire)?;
