@@ -9,7 +9,6 @@
 //! One server process owns the studies of its store; the shared-store scale-out (several
 //! replicas leasing studies) builds on this.
 
-pub mod recorder;
 pub mod spec;
 pub mod wire;
 
@@ -20,6 +19,7 @@ use std::time::Duration;
 use prost::Message;
 use swarmgear_proto::google::longrunning::Operation;
 use swarmgear_proto::v1;
+use swarmgear_store::journal as recorder;
 use swarmgear_store::{NewStudy, Outcome, Store, StoreError, Study, StudyError};
 use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;

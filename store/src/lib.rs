@@ -16,6 +16,7 @@
 #[macro_use]
 mod sql;
 mod codec;
+pub mod journal;
 pub mod postgres;
 pub mod sqlite;
 mod types;

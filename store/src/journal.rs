@@ -1,4 +1,4 @@
-//! The journal of a running study: every evaluation the tuner simulates goes over a channel to
+//! The journal of a running study (the optimizer's `Journal`, kept in a store): every evaluation the tuner simulates goes over a channel to
 //! one writer task that appends them to the store in batches (one transaction per batch, at most
 //! [`MAX_BATCH`] trials or [`FLUSH_INTERVAL`] apart), and the trials a resumed study already has
 //! answer the tuner's `recorded` questions so it does not simulate them again.
@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
 use swarmgear_optimizer::run_control::{Journal, JournalEntry, Phase};
-use swarmgear_store::{NewTrial, Store, Trial, TrialState};
+use crate::{NewTrial, Store, Trial, TrialState};
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
