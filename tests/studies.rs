@@ -264,11 +264,83 @@ fn uuid_like() -> u128 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos() % 1_000_000_000_000
 }
 
+/// Held by the PostgreSQL tests here; the one that stops the server holds it alone.
+static PG: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 #[tokio::test]
 async fn kill_9_in_the_middle_of_a_tuning_resumes_to_the_uninterrupted_result_on_postgres() {
+    let _pg = PG.lock().await;
     if let Some(url) = postgres_database().await {
         kill_9_and_resume(&url).await;
     }
+}
+
+/// Runs `scripts/postgres.sh ACTION`.
+fn postgres_script(action: &str) -> String {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/postgres.sh");
+    let out = std::process::Command::new("bash").arg(script).arg(action).output().expect("runs");
+    assert!(out.status.success(), "postgres.sh {action}: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).trim().to_owned()
+}
+
+#[tokio::test]
+async fn postgres_going_away_mid_study_loses_no_trial_and_the_study_ends_as_if_it_had_not() {
+    let _pg = PG.lock().await;
+    let Some(url) = postgres_database().await else { return };
+    // Only a server the project's script started can be stopped and started again here.
+    let scripted = std::process::Command::new("bash")
+        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/postgres.sh"))
+        .arg("url")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+        .unwrap_or_default();
+    if Some(scripted.as_str()) != std::env::var("SWARMGEAR_TEST_POSTGRES").ok().as_deref() {
+        assert!(std::env::var_os("CI").is_none(), "CI runs PostgreSQL from scripts/postgres.sh");
+        println!("PostgreSQL restart test skipped: SWARMGEAR_TEST_POSTGRES is not scripts/postgres.sh's server");
+        return;
+    }
+    let request = long_tuning(6000, 5);
+    let server = ServerProcess::start(&["--store", &url]).expect("server starts");
+    let channel = connect(&server).await;
+    let (mut studies, mut ops) = (StudyServiceClient::new(channel.clone()), OperationsClient::new(channel));
+    let op = studies.create_study(create(request.clone(), "")).await.expect("starts").into_inner();
+    let name = format!("studies/{}", id_of(&op));
+    loop {
+        let study = studies.get_study(v1::GetStudyRequest { name: name.clone() }).await.unwrap().into_inner();
+        assert_ne!(study.state(), v1::StudyState::Succeeded, "the tuning finished before the store went away");
+        if study.evaluations >= 200 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    postgres_script("pause");
+    let away = studies.get_study(v1::GetStudyRequest { name: name.clone() }).await;
+    let unavailable = away.as_ref().err().map(tonic::Status::code);
+    // Non-storage calls go on meanwhile, and so does the tuning (its trials wait in memory).
+    let simulated = client(&server).await.simulate(paper_square_simulate(1)).await.map(|_| ());
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    postgres_script("resume");
+    assert_eq!(unavailable, Some(Code::Unavailable), "{away:?}");
+    simulated.expect("Simulate answers while the store is away");
+
+    let resumed = formation_response(&wait_done(&mut ops, &op.name).await);
+    let study = studies.get_study(v1::GetStudyRequest { name: name.clone() }).await.unwrap().into_inner();
+    let run = resumed.run.as_ref().expect("run info");
+    assert_eq!(study.evaluations, run.evaluations, "every evaluation recorded once");
+    let page = studies
+        .list_trials(v1::ListTrialsRequest {
+            study: name.clone(),
+            page_size: 10_000,
+            ..Default::default()
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let ids: Vec<u64> = page.trials.iter().map(|t| t.id).collect();
+    assert_eq!(ids, (1..=study.evaluations).collect::<Vec<_>>(), "no gap, no duplicate");
+    let mut uninterrupted = client(&server).await.tune_formation(request).await.expect("unary").into_inner();
+    without_time(&mut uninterrupted);
+    assert_eq!(resumed, uninterrupted);
 }
 
 #[tokio::test]
