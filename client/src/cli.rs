@@ -11,6 +11,7 @@ mod remote;
 mod reproduce;
 mod request;
 mod simulate;
+mod studies;
 mod tune;
 
 use std::io::IsTerminal;
@@ -67,12 +68,27 @@ pub struct GlobalArgs {
     /// Bearer token for `--server`.
     #[arg(long, global = true, env = "SWARMGEAR_TOKEN", value_name = "TOKEN", requires = "server")]
     pub token: Option<String>,
+    /// The study store in-process `tune formation` records into and `studies` reads:
+    /// `sqlite://PATH` or `postgres://USER@HOST:PORT/DB`. Default: the SQLite file `studies.db` in
+    /// `$SWARMGEAR_HOME`, else `$XDG_DATA_HOME/swarmgear`, else `~/.local/share/swarmgear`. Not
+    /// with `--server` (the server keeps its own store).
+    #[arg(long, global = true, value_name = "URL", conflicts_with = "server")]
+    pub store: Option<String>,
+    /// `tune formation` in-process: do not record the run as a study. (In-process `tune gait` and
+    /// `tune mission` are never recorded; `--server` runs are recorded by the server.)
+    #[arg(long, global = true, conflicts_with = "server")]
+    pub no_record: bool,
 }
 
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Tune a scenario: `formation`, `gait` or `mission` (gait, then formation on the walk).
+    ///
+    /// An in-process `tune formation` is recorded as a study (its request, every evaluation and
+    /// its outcome) in the study store (`--store URL`, default the local SQLite file; `--no-record`
+    /// opts out) and prints `study: studies/ID` on stderr; a store that fails only costs the
+    /// record (a warning, the tuning goes on). In-process `tune gait|mission` are not recorded.
     Tune {
         /// What to tune.
         #[arg(value_enum)]
@@ -96,6 +112,9 @@ pub enum Command {
     Calibrate(calibrate::CalibrateTarget),
     /// Write the encoded wire request (protobuf) `--server` would send for a scenario.
     Request(request::RequestArgs),
+    /// Recorded tuning studies: list, show, compare, export, rm (local store or `--server`).
+    #[command(subcommand)]
+    Studies(studies::StudiesCommand),
 }
 
 /// A scenario run with outputs.
@@ -249,11 +268,15 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
     if let Command::Request(a) = &cli.command {
         return request::run(a, rep);
     }
+    if let Command::Studies(c) = &cli.command {
+        return studies::run(c, &cli.global, rep);
+    }
     if let Some(url) = &cli.global.server {
         return remote::run(url, cli.global.token.as_deref(), &cli.command, rep);
     }
+    let record = tune::Record { store: cli.global.store.clone(), enabled: !cli.global.no_record };
     match cli.command {
-        Command::Tune { target, args } => tune::run(target, &args, rep),
+        Command::Tune { target, args } => tune::run(target, &args, rep, &record),
         Command::Simulate(a) => simulate::run(&a, rep),
         Command::Place(a) => place::run(&a, rep),
         Command::Reproduce(a) => reproduce::run(&a, rep),
@@ -261,6 +284,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Execute(a) => execute::run(&a, rep),
         Command::Calibrate(t) => calibrate::run(&t, rep),
         Command::Request(a) => request::run(&a, rep),
+        Command::Studies(c) => studies::run(&c, &cli.global, rep),
     }
 }
 

@@ -23,7 +23,10 @@ use swarmgear_optimizer::mission::{
 use swarmgear_optimizer::placement::SafetyFilter;
 use swarmgear_optimizer::run_control::{CancelToken, Progress, RunControl, RunStatus};
 
+use swarmgear_store::{NewStudy, Outcome, StudyError, StudyKind};
+
 use super::simulate::run_walk;
+use super::studies::Recorder;
 use super::{CliError, Reporter, RunArgs, load, meta};
 use crate::output::{self, RunResult};
 use crate::scenario::{Scenario, TuneSpec};
@@ -52,12 +55,25 @@ pub enum Target {
     Mission,
 }
 
-pub(super) fn run(target: Target, args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
+/// Whether and where an in-process formation tuning is recorded as a study.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Record {
+    /// `--store URL`; `None` for the default store.
+    pub store: Option<String>,
+    /// False with `--no-record`.
+    pub enabled: bool,
+}
+
+pub(super) fn run(target: Target, args: &RunArgs, rep: Reporter, record: &Record) -> Result<(), CliError> {
     let sc = load(args)?;
     let cancel = CancelToken::new();
     watch_ctrl_c(cancel.clone());
     match target {
-        Target::Formation => formation(&sc, args, rep, &cancel),
+        Target::Formation => {
+            let recorder =
+                if record.enabled { begin_formation_study(&sc, record.store.as_deref())? } else { None };
+            formation(&sc, args, rep, &cancel, recorder)
+        }
         Target::Gait => gait(&sc, args, rep, &cancel),
         Target::Mission => mission(&sc, args, rep, &cancel),
     }
@@ -157,7 +173,107 @@ pub(super) fn best_controller(result: &FormationResult, config: &SwarmConfig) ->
     }
 }
 
-fn formation(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken) -> Result<(), CliError> {
+/// Records the scenario's formation tuning as a running study (its request as the wire's
+/// `CreateStudyRequest`, what `--server` would send); `None` when the store failed (warned).
+fn begin_formation_study(sc: &Scenario, store: Option<&str>) -> Result<Option<Recorder>, CliError> {
+    use prost::Message as _;
+    let call = super::remote::formation::formation_call(sc)?;
+    let budget = (call.request.budget.max_evaluations + call.request.budget.reference_evaluations) as u64;
+    // A scenario the wire cannot carry is still tuned and recorded, without a re-runnable request.
+    let request = match super::remote::formation::formation_wire(&call) {
+        Ok(wire) => {
+            let spec = swarmgear_proto::v1::create_study_request::Spec::Formation(wire);
+            swarmgear_proto::v1::CreateStudyRequest { spec: Some(spec), ..Default::default() }.encode_to_vec()
+        }
+        Err(_) => Vec::new(),
+    };
+    let study = NewStudy {
+        id: uuid::Uuid::now_v7().simple().to_string(),
+        request_id: String::new(),
+        display_name: sc.name.clone(),
+        kind: StudyKind::Formation,
+        labels: BTreeMap::new(),
+        seed: sc.seed,
+        request,
+    };
+    Ok(Recorder::begin(store, study, "formation", budget))
+}
+
+/// The study outcome of a finished formation tuning: the wire's `TuneFormationResponse` packed
+/// as an `Any` (the server's record of the same call), its schedule left out when it fails
+/// verification (the in-process tuning still succeeded).
+fn formation_outcome(
+    sc: &Scenario,
+    request: &FormationRequest,
+    result: &FormationResult,
+    run: &swarmgear_model::swarm::SwarmRun,
+    elapsed: f64,
+) -> Outcome {
+    use prost::Message as _;
+    if result.status == RunStatus::Cancelled {
+        return Outcome::Cancelled("cancelled (Ctrl-C)".into());
+    }
+    let ids: Vec<u8> = (0..run.setpoints.len()).map(|i| u8::try_from(i + 2).unwrap_or(u8::MAX)).collect();
+    let meta = swarmgear_optimizer::schedule::ScheduleMeta { seed: sc.seed, ..Default::default() };
+    let schedule =
+        swarmgear_optimizer::schedule::build::drone_schedule_from_run(run, &ids, meta, &sc.drone_limits).ok();
+    let empty = swarmgear_optimizer::schedule::DroneSchedule {
+        period_s: request.dt,
+        tracks: Vec::new(),
+        meta: swarmgear_optimizer::schedule::ScheduleMeta::default(),
+    };
+    let mut response = swarmgear_proto::convert::formation_response(
+        request,
+        result,
+        schedule.as_ref().unwrap_or(&empty),
+        None,
+        std::time::Duration::from_secs_f64(elapsed),
+    );
+    if schedule.is_none() {
+        response.schedule = None;
+    }
+    let any = prost_types::Any {
+        type_url: "type.googleapis.com/swarmgear.v1.TuneFormationResponse".into(),
+        value: response.encode_to_vec(),
+    };
+    Outcome::Succeeded(any.encode_to_vec())
+}
+
+fn formation(
+    sc: &Scenario,
+    args: &RunArgs,
+    rep: Reporter,
+    cancel: &CancelToken,
+    recorder: Option<Recorder>,
+) -> Result<(), CliError> {
+    let mut recorder = recorder;
+    let mut name = None;
+    let done = formation_recorded(sc, args, rep, cancel, &mut recorder, &mut name);
+    if let Some(r) = recorder {
+        // The tuning failed before it had an outcome: the study failed with the error (as a
+        // google.rpc.Code: INVALID_ARGUMENT for bad input, INTERNAL otherwise).
+        let (code, message) = match &done {
+            Err(e) if e.exit_code() == super::exit::BAD_INPUT => (3, e.to_string()),
+            Err(e) => (13, e.to_string()),
+            Ok(()) => (13, "the run ended without an outcome".to_owned()),
+        };
+        name = r.finish(&Outcome::Failed(StudyError { code, message }));
+    }
+    if let Some(name) = name.filter(|_| !rep.quiet) {
+        eprintln!("study: {name}");
+    }
+    done
+}
+
+/// [`formation`], taking the recorder out of `recorder` once the tuning's outcome is recorded.
+fn formation_recorded(
+    sc: &Scenario,
+    args: &RunArgs,
+    rep: Reporter,
+    cancel: &CancelToken,
+    recorder: &mut Option<Recorder>,
+    name: &mut Option<String>,
+) -> Result<(), CliError> {
     let config = sc.require_swarm()?;
     let request = formation_request(sc, config, &sc.tune)?;
     let total = (request.budget.max_evaluations + request.budget.reference_evaluations) as u64;
@@ -177,10 +293,11 @@ fn formation(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken)
         }) as Box<FilterFactory>
     });
     let start = Instant::now();
+    let journal = recorder.as_ref().map(|r| r.journal() as &dyn swarmgear_optimizer::run_control::Journal);
     let result = tune_formation(
         &request,
         factory.as_deref(),
-        RunControl { cancel: Some(cancel), progress: Some(&sink), journal: None },
+        RunControl { cancel: Some(cancel), progress: Some(&sink), journal },
     )
     .map_err(|e| CliError::input("formation tuning", e))?;
     bar.finish_and_clear();
@@ -189,6 +306,9 @@ fn formation(sc: &Scenario, args: &RunArgs, rep: Reporter, cancel: &CancelToken)
     let mut tuned_sc = sc.clone();
     tuned_sc.swarm = Some(tuned);
     let run = super::simulate::run_swarm(&tuned_sc)?;
+    if let Some(r) = recorder.take() {
+        *name = r.finish(&formation_outcome(sc, &request, &result, &run, elapsed));
+    }
 
     let params = report_formation(rep, &result, elapsed);
     let status = result.status;
@@ -413,8 +533,9 @@ impl FormationStage for TunerStage<'_> {
     ) -> Result<FormationChoice, MissionError> {
         let request = formation_request(self.sc, scenario, &self.sc.tune)
             .map_err(|e| MissionError::Formation(e.to_string()))?;
-        let result = tune_formation(&request, None, RunControl { cancel: Some(self.cancel), ..RunControl::default() })
-            .map_err(|e| MissionError::Formation(e.to_string()))?;
+        let result =
+            tune_formation(&request, None, RunControl { cancel: Some(self.cancel), ..RunControl::default() })
+                .map_err(|e| MissionError::Formation(e.to_string()))?;
         match result.best.params {
             TunedParams::Impedance(r) => Ok(FormationChoice {
                 params: ImpedanceParams { m: r.m, d: r.d, k: r.k, kv: r.kv },
