@@ -9,11 +9,14 @@ use std::time::{Duration, Instant};
 use prost::Message;
 use swarmgear_proto::google::longrunning::operations_client::OperationsClient;
 use swarmgear_proto::google::longrunning::{
-    CancelOperationRequest, DeleteOperationRequest, GetOperationRequest, Operation, WaitOperationRequest, operation,
+    CancelOperationRequest, DeleteOperationRequest, GetOperationRequest, Operation, WaitOperationRequest,
+    operation,
 };
 use swarmgear_proto::v1::study_service_client::StudyServiceClient;
 use swarmgear_proto::v1::{self, create_study_request::Spec};
-use swarmgear_tests::{ServerProcess, client, paper_square, paper_square_simulate, paper_square_tuning, star_setup};
+use swarmgear_tests::{
+    ServerProcess, client, paper_square, paper_square_simulate, paper_square_tuning, star_setup,
+};
 use tonic::Code;
 use tonic::transport::Channel;
 
@@ -38,7 +41,10 @@ async fn wait_done(ops: &mut OperationsClient<Channel>, name: &str) -> Operation
     let started = Instant::now();
     loop {
         let op = ops
-            .wait_operation(WaitOperationRequest { name: name.into(), timeout: Some(prost_types::Duration { seconds: 5, nanos: 0 }) })
+            .wait_operation(WaitOperationRequest {
+                name: name.into(),
+                timeout: Some(prost_types::Duration { seconds: 5, nanos: 0 }),
+            })
             .await
             .expect("wait answers")
             .into_inner();
@@ -91,13 +97,15 @@ async fn a_study_ends_with_the_unary_result_records_every_evaluation_and_a_retry
     let from_study = formation_response(&done);
 
     let unary = client(&server).await.tune_formation(request).await.expect("unary answers");
-    let recorded_as = unary.metadata().get("x-swarmgear-study").expect("names its study").to_str().unwrap().to_owned();
+    let recorded_as =
+        unary.metadata().get("x-swarmgear-study").expect("names its study").to_str().unwrap().to_owned();
     let mut unary = unary.into_inner();
     without_time(&mut unary);
     assert_eq!(from_study, unary, "the operation's result is the unary call's");
 
     let id = id_of(&op).to_owned();
-    let study = studies.get_study(v1::GetStudyRequest { name: format!("studies/{id}") }).await.unwrap().into_inner();
+    let study =
+        studies.get_study(v1::GetStudyRequest { name: format!("studies/{id}") }).await.unwrap().into_inner();
     assert_eq!(study.state(), v1::StudyState::Succeeded);
     assert_eq!(study.kind(), v1::StudyKind::Formation);
     assert_eq!(study.labels.get("mission").map(String::as_str), Some("square"));
@@ -154,11 +162,18 @@ async fn a_study_ends_with_the_unary_result_records_every_evaluation_and_a_retry
     assert_eq!(compared.best_objective_delta, Some(0.0));
     assert!(compared.params.iter().all(|p| p.a == p.b && p.a.is_some()), "{:?}", compared.params);
     let convergence = &compared.a.as_ref().unwrap().convergence;
-    assert!(convergence.windows(2).all(|w| w[1].best_objective < w[0].best_objective && w[1].evaluation > w[0].evaluation));
+    assert!(
+        convergence
+            .windows(2)
+            .all(|w| w[1].best_objective < w[0].best_objective && w[1].evaluation > w[0].evaluation)
+    );
     assert_eq!(convergence.last().map(|p| p.best_objective), Some(best));
 
     let listed = studies
-        .list_studies(v1::ListStudiesRequest { labels: [("mission".to_owned(), "square".to_owned())].into(), ..Default::default() })
+        .list_studies(v1::ListStudiesRequest {
+            labels: [("mission".to_owned(), "square".to_owned())].into(),
+            ..Default::default()
+        })
         .await
         .unwrap()
         .into_inner();
@@ -201,7 +216,11 @@ async fn kill_9_and_resume(store: &str) {
     let name = format!("studies/{id}");
     let committed = loop {
         let study = studies.get_study(v1::GetStudyRequest { name: name.clone() }).await.unwrap().into_inner();
-        assert_ne!(study.state(), v1::StudyState::Succeeded, "the tuning finished before it could be interrupted");
+        assert_ne!(
+            study.state(),
+            v1::StudyState::Succeeded,
+            "the tuning finished before it could be interrupted"
+        );
         if study.evaluations >= 500 {
             break study.evaluations;
         }
@@ -215,7 +234,8 @@ async fn kill_9_and_resume(store: &str) {
     let (mut studies, mut ops2) = (StudyServiceClient::new(channel.clone()), OperationsClient::new(channel));
     // Progress past the checkpoint, from the resumed run.
     loop {
-        let op = ops2.get_operation(GetOperationRequest { name: op.name.clone() }).await.unwrap().into_inner();
+        let op =
+            ops2.get_operation(GetOperationRequest { name: op.name.clone() }).await.unwrap().into_inner();
         let meta = metadata(&op);
         if op.done || meta.evaluations_done > committed {
             assert_eq!(meta.resumed, 1, "{meta:?}");
@@ -223,7 +243,10 @@ async fn kill_9_and_resume(store: &str) {
         }
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
-    println!("kill -9 to resumed progress past the checkpoint of {committed} trials: {:.3} s", killed.elapsed().as_secs_f64());
+    println!(
+        "kill -9 to resumed progress past the checkpoint of {committed} trials: {:.3} s",
+        killed.elapsed().as_secs_f64()
+    );
     let resumed = formation_response(&wait_done(&mut ops2, &op.name).await);
     let study = studies.get_study(v1::GetStudyRequest { name: name.clone() }).await.unwrap().into_inner();
     assert_eq!(study.resumed, 1);
@@ -246,15 +269,22 @@ async fn kill_9_in_the_middle_of_a_tuning_resumes_to_the_uninterrupted_result_on
 async fn postgres_database() -> Option<String> {
     let server = match std::env::var("SWARMGEAR_TEST_POSTGRES") {
         Ok(url) if !url.is_empty() => url,
-        _ if std::env::var_os("CI").is_some() => panic!("PostgreSQL is required in CI: set SWARMGEAR_TEST_POSTGRES"),
+        _ if std::env::var_os("CI").is_some() => {
+            panic!("PostgreSQL is required in CI: set SWARMGEAR_TEST_POSTGRES")
+        }
         _ => {
-            println!("PostgreSQL test skipped: SWARMGEAR_TEST_POSTGRES is not set (scripts/postgres.sh start)");
+            println!(
+                "PostgreSQL test skipped: SWARMGEAR_TEST_POSTGRES is not set (scripts/postgres.sh start)"
+            );
             return None;
         }
     };
     let name = format!("it_{}_{}", std::process::id(), uuid_like());
     let admin = sqlx::PgPool::connect(&server).await.expect("the PostgreSQL test server answers");
-    sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}"))).execute(&admin).await.expect("created");
+    sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+        .execute(&admin)
+        .await
+        .expect("created");
     admin.close().await;
     let (base, _) = server.rsplit_once('/').expect("a URL with a database");
     Some(format!("{base}/{name}"))
@@ -296,7 +326,9 @@ async fn postgres_going_away_mid_study_loses_no_trial_and_the_study_ends_as_if_i
         .unwrap_or_default();
     if Some(scripted.as_str()) != std::env::var("SWARMGEAR_TEST_POSTGRES").ok().as_deref() {
         assert!(std::env::var_os("CI").is_none(), "CI runs PostgreSQL from scripts/postgres.sh");
-        println!("PostgreSQL restart test skipped: SWARMGEAR_TEST_POSTGRES is not scripts/postgres.sh's server");
+        println!(
+            "PostgreSQL restart test skipped: SWARMGEAR_TEST_POSTGRES is not scripts/postgres.sh's server"
+        );
         return;
     }
     let request = long_tuning(6000, 5);
@@ -307,7 +339,11 @@ async fn postgres_going_away_mid_study_loses_no_trial_and_the_study_ends_as_if_i
     let name = format!("studies/{}", id_of(&op));
     loop {
         let study = studies.get_study(v1::GetStudyRequest { name: name.clone() }).await.unwrap().into_inner();
-        assert_ne!(study.state(), v1::StudyState::Succeeded, "the tuning finished before the store went away");
+        assert_ne!(
+            study.state(),
+            v1::StudyState::Succeeded,
+            "the tuning finished before the store went away"
+        );
         if study.evaluations >= 200 {
             break;
         }
@@ -328,11 +364,7 @@ async fn postgres_going_away_mid_study_loses_no_trial_and_the_study_ends_as_if_i
     let run = resumed.run.as_ref().expect("run info");
     assert_eq!(study.evaluations, run.evaluations, "every evaluation recorded once");
     let page = studies
-        .list_trials(v1::ListTrialsRequest {
-            study: name.clone(),
-            page_size: 10_000,
-            ..Default::default()
-        })
+        .list_trials(v1::ListTrialsRequest { study: name.clone(), page_size: 10_000, ..Default::default() })
         .await
         .unwrap()
         .into_inner();
@@ -349,7 +381,8 @@ async fn a_cancelled_study_ends_cancelled_and_can_then_be_deleted() {
     let channel = connect(&server).await;
     let (mut studies, mut ops) = (StudyServiceClient::new(channel.clone()), OperationsClient::new(channel));
     let op = studies.create_study(create(long_tuning(20_000, 1), "")).await.expect("starts").into_inner();
-    let refused = ops.delete_operation(DeleteOperationRequest { name: op.name.clone() }).await.expect_err("running");
+    let refused =
+        ops.delete_operation(DeleteOperationRequest { name: op.name.clone() }).await.expect_err("running");
     assert_eq!(refused.code(), Code::FailedPrecondition, "{refused:?}");
     ops.cancel_operation(CancelOperationRequest { name: op.name.clone() }).await.expect("cancel answers");
     let done = wait_done(&mut ops, &op.name).await;
@@ -361,7 +394,8 @@ async fn a_cancelled_study_ends_cancelled_and_can_then_be_deleted() {
     ops.delete_operation(DeleteOperationRequest { name: op.name.clone() }).await.expect("deleted once ended");
     let unknown = ops.get_operation(GetOperationRequest { name: op.name.clone() }).await.expect_err("gone");
     assert_eq!(unknown.code(), Code::NotFound);
-    let bad = ops.get_operation(GetOperationRequest { name: "studies/x".into() }).await.expect_err("bad name");
+    let bad =
+        ops.get_operation(GetOperationRequest { name: "studies/x".into() }).await.expect_err("bad name");
     assert_eq!(bad.code(), Code::InvalidArgument);
 }
 
@@ -370,7 +404,8 @@ async fn an_unusable_store_costs_the_studies_not_the_tuning_service() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("studies.db");
     std::fs::write(&path, b"this is not a database, it is a text file that got in the way").unwrap();
-    let server = ServerProcess::start(&["--store", &format!("sqlite://{}", path.display())]).expect("server starts");
+    let server =
+        ServerProcess::start(&["--store", &format!("sqlite://{}", path.display())]).expect("server starts");
     let channel = connect(&server).await;
     let status = StudyServiceClient::new(channel.clone())
         .create_study(create(paper_square_tuning(20, 1), ""))
@@ -380,7 +415,8 @@ async fn an_unusable_store_costs_the_studies_not_the_tuning_service() {
     assert!(status.message().contains("studies.db"), "names the file: {}", status.message());
     // Non-storage calls go on, and a tuning still answers (unrecorded).
     client(&server).await.simulate(paper_square_simulate(1)).await.expect("simulate answers");
-    let reply = client(&server).await.tune_formation(paper_square_tuning(20, 1)).await.expect("tuning answers");
+    let reply =
+        client(&server).await.tune_formation(paper_square_tuning(20, 1)).await.expect("tuning answers");
     assert!(reply.metadata().get("x-swarmgear-study").is_none());
 
     let none = ServerProcess::start(&["--no-store"]).expect("server starts");

@@ -333,7 +333,11 @@ pub async fn serve(
 }
 
 /// Opens the store and resumes its unfinished studies.
-async fn open_studies(url: &str, jobs: &JobLimiter, limits: Limits) -> Result<Studies, swarmgear_store::StoreError> {
+async fn open_studies(
+    url: &str,
+    jobs: &JobLimiter,
+    limits: Limits,
+) -> Result<Studies, swarmgear_store::StoreError> {
     let store = swarmgear_store::open(url).await?;
     tracing::info!(store = %redact_url(url), backend = store.backend(), "study store open");
     let studies = Studies::new(store, jobs.clone(), limits);

@@ -212,7 +212,12 @@ impl JobLimiter {
     /// The context of a study's operation: no deadline and no call behind it (the operation
     /// outlives the call that started it); server shutdown cancels it.
     pub fn operation_context(&self) -> JobContext {
-        JobContext { token: self.shutdown.child_token(), deadline: None, request_id: None, shutdown: self.shutdown.clone() }
+        JobContext {
+            token: self.shutdown.child_token(),
+            deadline: None,
+            request_id: None,
+            shutdown: self.shutdown.clone(),
+        }
     }
 
     /// Whether the server is stopping its jobs.
@@ -370,7 +375,12 @@ where
 
 /// [`run_streaming`] with `before_final` run on the final item before it is sent (a study
 /// record commits it there, so a client that has the result can find it recorded).
-pub fn run_streaming_then<E, F, H, Fut>(ctx: JobContext, permit: JobPermit, work: F, before_final: H) -> JobStream<E>
+pub fn run_streaming_then<E, F, H, Fut>(
+    ctx: JobContext,
+    permit: JobPermit,
+    work: F,
+    before_final: H,
+) -> JobStream<E>
 where
     E: Send + 'static,
     F: FnOnce(&JobCancel, &ProgressSink<E>) -> Result<E, Status> + Send + 'static,

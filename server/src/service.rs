@@ -14,7 +14,9 @@ pub use placement::plan_placement as placement_job;
 pub use runs::{simulate_swarm, tune_formation_job};
 pub use studies::StudyApi;
 
+use swarmgear_optimizer::run_control::Journal;
 use swarmgear_proto::convert;
+use swarmgear_proto::v1::create_study_request;
 use swarmgear_proto::v1::tuning_service_server::TuningService;
 use swarmgear_proto::v1::{
     CalibrateDronesRequest, CalibrateDronesResponse, PlanPlacementRequest, PlanPlacementResponse,
@@ -23,15 +25,15 @@ use swarmgear_proto::v1::{
     TuneMissionResponse,
 };
 use swarmgear_proto::v1::{simulate_request, tune_formation_event, tune_gait_event, tune_mission_event};
-use swarmgear_optimizer::run_control::Journal;
-use swarmgear_proto::v1::create_study_request;
 use swarmgear_store::StudyKind;
 use tonic::{Request, Response, Status};
 
 use crate::studies::CallRecord;
 
 use crate::cost::{self, Estimate};
-use crate::jobs::{JobContext, JobLimiter, JobPermit, JobStream, run_blocking, run_streaming, run_streaming_then};
+use crate::jobs::{
+    JobContext, JobLimiter, JobPermit, JobStream, run_blocking, run_streaming, run_streaming_then,
+};
 use crate::limits::Limits;
 pub use crate::status::{convert_status, invalid};
 
@@ -67,7 +69,12 @@ impl Tuner {
     }
 
     /// Records a formation tuning call as a study, when the server keeps studies.
-    async fn record_formation(&self, request: &TuneFormationRequest, sweep: bool, budget: u64) -> Option<CallRecord> {
+    async fn record_formation(
+        &self,
+        request: &TuneFormationRequest,
+        sweep: bool,
+        budget: u64,
+    ) -> Option<CallRecord> {
         let studies = self.studies.as_ref()?;
         let kind = if sweep { StudyKind::Sweep } else { StudyKind::Formation };
         let stage = if sweep { "sweep" } else { "formation" };
@@ -176,7 +183,8 @@ impl TuningService for Tuner {
         let permit = self.admit(estimate, "tuning", &ctx).await?;
         let record = self.record_formation(request.get_ref(), call.sweep.is_some(), budget as u64).await;
         let journal = record.as_ref().map(CallRecord::journal);
-        let work = move |cancel: &crate::jobs::JobCancel, sink: &crate::jobs::ProgressSink<TuneFormationEvent>| {
+        let work = move |cancel: &crate::jobs::JobCancel,
+                         sink: &crate::jobs::ProgressSink<TuneFormationEvent>| {
             let started = std::time::Instant::now();
             let on_progress = |p: &swarmgear_optimizer::run_control::Progress| {
                 let progress = convert::formation_progress(p, budget, "formation", started.elapsed());
@@ -189,17 +197,24 @@ impl TuningService for Tuner {
             Ok(TuneFormationEvent { event: Some(tune_formation_event::Event::Result(result)) })
         };
         // The study's record gets the outcome before the client does.
-        let stream = run_streaming_then(ctx, permit, work, move |last: Result<TuneFormationEvent, Status>| async move {
-            if let Some(record) = record {
-                let outcome = match &last {
-                    Ok(TuneFormationEvent { event: Some(tune_formation_event::Event::Result(r)) }) => Ok(r),
-                    Ok(_) => Err(&Status::internal("the stream ended without a result")),
-                    Err(s) => Err(s),
-                };
-                record.finish("TuneFormationResponse", outcome).await;
-            }
-            last
-        });
+        let stream = run_streaming_then(
+            ctx,
+            permit,
+            work,
+            move |last: Result<TuneFormationEvent, Status>| async move {
+                if let Some(record) = record {
+                    let outcome = match &last {
+                        Ok(TuneFormationEvent { event: Some(tune_formation_event::Event::Result(r)) }) => {
+                            Ok(r)
+                        }
+                        Ok(_) => Err(&Status::internal("the stream ended without a result")),
+                        Err(s) => Err(s),
+                    };
+                    record.finish("TuneFormationResponse", outcome).await;
+                }
+                last
+            },
+        );
         Ok(Response::new(stream))
     }
 

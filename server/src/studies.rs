@@ -157,7 +157,8 @@ impl Studies {
                     self.spawn(study, p, true);
                 }
                 Err(status) => {
-                    let error = StudyError { code: status.code() as i32, message: status.message().to_owned() };
+                    let error =
+                        StudyError { code: status.code() as i32, message: status.message().to_owned() };
                     self.store.finish(&study.id, &Outcome::Failed(error)).await?;
                 }
             }
@@ -189,14 +190,23 @@ impl Studies {
                     this.finish_durably(&id, &outcome).await;
                 }
                 // The server is shutting down: the study stays unfinished, to be resumed.
-                None => tracing::info!(study = %id, "study interrupted by shutdown; it resumes at the next start"),
+                None => {
+                    tracing::info!(study = %id, "study interrupted by shutdown; it resumes at the next start")
+                }
             }
             this.live.lock().unwrap_or_else(PoisonError::into_inner).remove(&id);
         });
     }
 
     /// Admits and runs a study; its outcome, or `None` when the server shut down under it.
-    async fn run(&self, study: &Study, prepared: Prepared, budget: u64, resume: bool, live: &Live) -> Option<Outcome> {
+    async fn run(
+        &self,
+        study: &Study,
+        prepared: Prepared,
+        budget: u64,
+        resume: bool,
+        live: &Live,
+    ) -> Option<Outcome> {
         let ctx = self.jobs.operation_context();
         // A client's CancelOperation reaches the job through the context's token.
         let client_cancel = live.cancel.clone();
@@ -208,9 +218,18 @@ impl Studies {
         let outcome = self.admitted_run(study, prepared, budget, resume, live, ctx.clone()).await;
         forward.abort();
         match outcome {
-            Err(status) if status.code() == Code::Cancelled && !live.cancel.is_cancelled() && ctx.is_shutdown() => None,
-            Err(status) if status.code() == Code::Cancelled => Some(Outcome::Cancelled(status.message().to_owned())),
-            Err(status) => Some(Outcome::Failed(StudyError { code: status.code() as i32, message: status.message().to_owned() })),
+            Err(status)
+                if status.code() == Code::Cancelled && !live.cancel.is_cancelled() && ctx.is_shutdown() =>
+            {
+                None
+            }
+            Err(status) if status.code() == Code::Cancelled => {
+                Some(Outcome::Cancelled(status.message().to_owned()))
+            }
+            Err(status) => Some(Outcome::Failed(StudyError {
+                code: status.code() as i32,
+                message: status.message().to_owned(),
+            })),
             Ok(any) => Some(Outcome::Succeeded(any.encode_to_vec())),
         }
     }
@@ -227,8 +246,13 @@ impl Studies {
         let permit = self.jobs.admit(&prepared.estimate, &ctx).await?;
         let stage = prepared.work.stage();
         self.retry("mark running", || self.store.mark_running(&study.id, stage, budget, resume)).await?;
-        let trials = if resume { self.retry("read trials", || self.store.all_trials(&study.id)).await? } else { Vec::new() };
-        let (journal, writer) = recorder::start(Arc::clone(&self.store), study.id.clone(), stage.to_owned(), &trials);
+        let trials = if resume {
+            self.retry("read trials", || self.store.all_trials(&study.id)).await?
+        } else {
+            Vec::new()
+        };
+        let (journal, writer) =
+            recorder::start(Arc::clone(&self.store), study.id.clone(), stage.to_owned(), &trials);
         if resume {
             tracing::info!(study = %study.id, replayable = journal.replayable(), "replaying the study's checkpoint");
         }
@@ -298,7 +322,14 @@ impl Studies {
     /// Records a unary or streaming tuning call as a study, running (the call runs it itself).
     /// A store that fails here only costs the record: the call goes on unrecorded, with a
     /// warning in the log.
-    pub async fn begin_call(&self, spec: v1::create_study_request::Spec, kind: swarmgear_store::StudyKind, seed: u64, stage: &str, budget: u64) -> Option<CallRecord> {
+    pub async fn begin_call(
+        &self,
+        spec: v1::create_study_request::Spec,
+        kind: swarmgear_store::StudyKind,
+        seed: u64,
+        stage: &str,
+        budget: u64,
+    ) -> Option<CallRecord> {
         let request = v1::CreateStudyRequest { spec: Some(spec), ..Default::default() };
         let new = NewStudy {
             id: uuid::Uuid::now_v7().simple().to_string(),
@@ -367,7 +398,10 @@ impl Studies {
             if op.done || tokio::time::Instant::now() >= deadline {
                 return Ok(op);
             }
-            tokio::time::sleep_until((tokio::time::Instant::now() + Duration::from_millis(250)).min(deadline)).await;
+            tokio::time::sleep_until(
+                (tokio::time::Instant::now() + Duration::from_millis(250)).min(deadline),
+            )
+            .await;
         }
     }
 

@@ -66,11 +66,19 @@ fn main() {
             Ok(url) if !url.is_empty() => {
                 let admin = sqlx::PgPool::connect(&url).await.expect("PostgreSQL answers");
                 let name = format!("bench_recording_{}", std::process::id());
-                sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}"))).execute(&admin).await.expect("db");
+                sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+                    .execute(&admin)
+                    .await
+                    .expect("db");
                 let (base, _) = url.rsplit_once('/').expect("a database in the URL");
-                stores.push(("PostgreSQL", swarmgear_store::open(&format!("{base}/{name}")).await.expect("pg")));
+                stores.push((
+                    "PostgreSQL",
+                    swarmgear_store::open(&format!("{base}/{name}")).await.expect("pg"),
+                ));
             }
-            _ => println!("PostgreSQL skipped: SWARMGEAR_TEST_POSTGRES is not set (scripts/postgres.sh start)"),
+            _ => {
+                println!("PostgreSQL skipped: SWARMGEAR_TEST_POSTGRES is not set (scripts/postgres.sh start)")
+            }
         }
         let request = FormationRequest::default();
         let mut plain = Vec::new();

@@ -11,8 +11,8 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
-use swarmgear_optimizer::run_control::{Journal, JournalEntry, Phase};
 use crate::{NewTrial, Store, Trial, TrialState};
+use swarmgear_optimizer::run_control::{Journal, JournalEntry, Phase};
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
@@ -54,7 +54,12 @@ pub fn phase_name(phase: Phase) -> String {
 }
 
 /// A journal for study `id` replaying `trials` (the study's log so far), and its writer.
-pub fn start(store: Arc<dyn Store>, id: String, stage: String, trials: &[Trial]) -> (Arc<StudyJournal>, Writer) {
+pub fn start(
+    store: Arc<dyn Store>,
+    id: String,
+    stage: String,
+    trials: &[Trial],
+) -> (Arc<StudyJournal>, Writer) {
     let replay = trials
         .iter()
         .filter(|t| t.trial.state == TrialState::Complete && t.trial.objective.is_finite())
@@ -111,7 +116,12 @@ impl Writer {
     }
 }
 
-async fn write_loop(store: Arc<dyn Store>, id: String, stage: String, mut rx: mpsc::UnboundedReceiver<NewTrial>) {
+async fn write_loop(
+    store: Arc<dyn Store>,
+    id: String,
+    stage: String,
+    mut rx: mpsc::UnboundedReceiver<NewTrial>,
+) {
     let mut pending: Vec<NewTrial> = Vec::new();
     let mut open = true;
     let mut backoff = Duration::from_millis(50);

@@ -50,10 +50,13 @@ pub fn default_url() -> Result<String, StoreError> {
         .or_else(|| env("XDG_DATA_HOME").map(|d| d.join("swarmgear")))
         .or_else(|| env("HOME").map(|h| h.join(".local/share/swarmgear")))
         .ok_or_else(|| {
-            StoreError::Invalid("no default study store: set SWARMGEAR_HOME or HOME, or pass a store URL".into())
+            StoreError::Invalid(
+                "no default study store: set SWARMGEAR_HOME or HOME, or pass a store URL".into(),
+            )
         })?;
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| StoreError::Refused(format!("cannot create the study directory {}: {e}", dir.display())))?;
+    std::fs::create_dir_all(&dir).map_err(|e| {
+        StoreError::Refused(format!("cannot create the study directory {}: {e}", dir.display()))
+    })?;
     Ok(format!("sqlite://{}", dir.join("studies.db").display()))
 }
 

@@ -296,12 +296,9 @@ impl Axis {
 /// A candidate's parameters by name, as journals record them (a fixed order per controller).
 pub fn named_params(c: &CandidateParams) -> [(&'static str, f64); 4] {
     match c {
-        CandidateParams::Impedance(p) => [
-            ("mass_kg", p.m),
-            ("damping_n_s_m", p.d),
-            ("stiffness_n_m", p.k),
-            ("velocity_gain_n_s_m", p.kv),
-        ],
+        CandidateParams::Impedance(p) => {
+            [("mass_kg", p.m), ("damping_n_s_m", p.d), ("stiffness_n_m", p.k), ("velocity_gain_n_s_m", p.kv)]
+        }
         CandidateParams::Apf(p) => [
             ("attraction_gain_1_s", p.k_att),
             ("repulsion_gain_m3_s", p.k_rep),

@@ -161,7 +161,8 @@ fn progress_counts_rise_by_one_to_the_total() {
     let sink = |p: &Progress| seen.lock().unwrap().push(*p);
     let mut req = star_request();
     req.budget = Budget { max_evaluations: 30, starts: 2, reference_evaluations: 10 };
-    let r = tune_formation(&req, None, RunControl { progress: Some(&sink), ..RunControl::default() }).unwrap();
+    let r =
+        tune_formation(&req, None, RunControl { progress: Some(&sink), ..RunControl::default() }).unwrap();
     let seen = seen.into_inner().unwrap();
     let counts: Vec<usize> = seen.iter().map(|p| p.evaluations).collect();
     assert_eq!(counts, (1..=counts.len()).collect::<Vec<_>>());
@@ -323,14 +324,17 @@ fn a_given_start_point_begins_the_first_start() {
     }
 }
 
+/// A journal key: the scope and the parameters' bits.
+type JournalKey = (u32, [u64; 4]);
+
 /// A journal in memory: what a study store keeps, as keys and objectives in arrival order.
 #[derive(Default)]
 struct MemoryJournal {
-    replay: std::collections::HashMap<(u32, [u64; 4]), f64>,
-    recorded: Mutex<Vec<((u32, [u64; 4]), f64)>>,
+    replay: std::collections::HashMap<JournalKey, f64>,
+    recorded: Mutex<Vec<(JournalKey, f64)>>,
 }
 
-fn journal_key(scope: u32, params: &[f64]) -> (u32, [u64; 4]) {
+fn journal_key(scope: u32, params: &[f64]) -> JournalKey {
     let mut bits = [0; 4];
     for (b, v) in bits.iter_mut().zip(params) {
         *b = v.to_bits();
@@ -358,16 +362,19 @@ fn a_run_resumed_from_any_journal_prefix_ends_exactly_like_an_uninterrupted_one(
     let mut req = star_request();
     req.budget = Budget { max_evaluations: 60, starts: 3, reference_evaluations: 12 };
     let full_journal = MemoryJournal::default();
-    let full = tune_formation(&req, None, RunControl { journal: Some(&full_journal), ..RunControl::default() })
-        .unwrap();
+    let full =
+        tune_formation(&req, None, RunControl { journal: Some(&full_journal), ..RunControl::default() })
+            .unwrap();
     let log = full_journal.recorded.into_inner().unwrap();
     assert_eq!(log.len(), full.evaluations + full.reference.as_ref().map_or(0, |r| r.evaluations));
 
     // A crash after k committed evaluations (in arrival order, as a store commits them).
     for k in [0, 1, 17, log.len() / 2, log.len() - 1, log.len()] {
-        let journal = MemoryJournal { replay: log[..k].iter().copied().collect(), ..MemoryJournal::default() };
+        let journal =
+            MemoryJournal { replay: log[..k].iter().copied().collect(), ..MemoryJournal::default() };
         let resumed =
-            tune_formation(&req, None, RunControl { journal: Some(&journal), ..RunControl::default() }).unwrap();
+            tune_formation(&req, None, RunControl { journal: Some(&journal), ..RunControl::default() })
+                .unwrap();
         assert_eq!(resumed, full, "resumed after {k} evaluations");
         // Only the evaluations the prefix does not hold were simulated again.
         let simulated = journal.recorded.into_inner().unwrap();
@@ -388,8 +395,10 @@ fn a_sweep_journals_each_candidate_under_its_own_scope() {
     let log = journal.recorded.into_inner().unwrap();
     let scopes: std::collections::BTreeSet<u32> = log.iter().map(|(k, _)| k.0).collect();
     assert_eq!(scopes.into_iter().collect::<Vec<_>>(), vec![0, 1, 2, 3]);
-    let half = MemoryJournal { replay: log[..log.len() / 2].iter().copied().collect(), ..MemoryJournal::default() };
+    let half =
+        MemoryJournal { replay: log[..log.len() / 2].iter().copied().collect(), ..MemoryJournal::default() };
     let resumed =
-        crate::sweep::sweep(&request, None, RunControl { journal: Some(&half), ..RunControl::default() }).unwrap();
+        crate::sweep::sweep(&request, None, RunControl { journal: Some(&half), ..RunControl::default() })
+            .unwrap();
     assert_eq!(resumed, full);
 }

@@ -64,9 +64,12 @@ impl TunedFormation {
         if control.is_cancelled() {
             cancel.cancel();
         }
-        let result =
-            tune_formation(&request, None, RunControl { cancel: Some(&cancel), progress: Some(&sink), journal: None })
-                .map_err(|e| MissionError::Formation(e.to_string()))?;
+        let result = tune_formation(
+            &request,
+            None,
+            RunControl { cancel: Some(&cancel), progress: Some(&sink), journal: None },
+        )
+        .map_err(|e| MissionError::Formation(e.to_string()))?;
         Ok((request, result))
     }
 

@@ -44,7 +44,9 @@ impl StudyApi {
     fn studies(&self) -> Result<&Studies, Status> {
         self.studies.as_ref().ok_or_else(|| match &self.problem {
             Some(reason) => Status::failed_precondition(crate::status::cap_message(reason)),
-            None => Status::failed_precondition("this server runs without a study store (start it with --store URL)"),
+            None => Status::failed_precondition(
+                "this server runs without a study store (start it with --store URL)",
+            ),
         })
     }
 }
@@ -69,7 +71,12 @@ fn finite_or_absent(v: Option<f64>, field: &str) -> Result<Option<f64>, Status> 
 fn operations_filter(filter: &str) -> Result<StudyFilter, Status> {
     let mut out = StudyFilter::default();
     for term in filter.split(" AND ").map(str::trim).filter(|t| !t.is_empty()) {
-        let bad = || invalid("filter", &format!("unsupported term {term:?}: use state=RUNNING, kind=FORMATION, … joined by ' AND '"));
+        let bad = || {
+            invalid(
+                "filter",
+                &format!("unsupported term {term:?}: use state=RUNNING, kind=FORMATION, … joined by ' AND '"),
+            )
+        };
         let (key, value) = term.split_once('=').ok_or_else(bad)?;
         let value = value.trim().trim_matches('"').to_ascii_uppercase();
         match key.trim() {
@@ -89,7 +96,10 @@ fn operations_filter(filter: &str) -> Result<StudyFilter, Status> {
 
 #[tonic::async_trait]
 impl StudyService for StudyApi {
-    async fn create_study(&self, request: Request<v1::CreateStudyRequest>) -> Result<Response<Operation>, Status> {
+    async fn create_study(
+        &self,
+        request: Request<v1::CreateStudyRequest>,
+    ) -> Result<Response<Operation>, Status> {
         let studies = self.studies()?;
         Ok(Response::new(studies.create(request.get_ref()).await?))
     }
@@ -111,7 +121,8 @@ impl StudyService for StudyApi {
             labels: r.labels.clone().into_iter().collect(),
         };
         let page = page(r.page_size, &r.page_token, STUDY_PAGE, "page_size")?;
-        let found = self.studies()?.store().list_studies(&filter, &page).await.map_err(|e| store_status(&e))?;
+        let found =
+            self.studies()?.store().list_studies(&filter, &page).await.map_err(|e| store_status(&e))?;
         Ok(Response::new(v1::ListStudiesResponse {
             studies: found.items.iter().map(wire::study_to_proto).collect(),
             next_page_token: found.next_token,
@@ -142,7 +153,8 @@ impl StudyService for StudyApi {
             return Err(invalid("phase_prefix", "is longer than 64 bytes"));
         }
         let page = page(r.page_size, &r.page_token, TRIAL_PAGE, "page_size")?;
-        let found = self.studies()?.store().list_trials(id, &filter, &page).await.map_err(|e| store_status(&e))?;
+        let found =
+            self.studies()?.store().list_trials(id, &filter, &page).await.map_err(|e| store_status(&e))?;
         Ok(Response::new(v1::ListTrialsResponse {
             trials: found.page.items.iter().map(wire::trial_to_proto).collect(),
             next_page_token: found.page.next_token,
@@ -163,9 +175,9 @@ impl StudyService for StudyApi {
             async move {
                 let study = store.get_study(&id).await.map_err(|e| store_status(&e))?;
                 let best = store.best_trial(&id).await.map_err(|e| store_status(&e))?;
-                let convergence = store.convergence(&id, CONVERGENCE_POINTS).await.map_err(|e| store_status(&e))?;
-                Ok::<_, Status>((study, best))
-                    .map(|(study, best)| (study, best, convergence))
+                let convergence =
+                    store.convergence(&id, CONVERGENCE_POINTS).await.map_err(|e| store_status(&e))?;
+                Ok::<_, Status>((study, best)).map(|(study, best)| (study, best, convergence))
             }
         };
         let (sa, ba, ca) = summary(a).await?;
@@ -232,29 +244,43 @@ impl Operations for StudyApi {
         Ok(Response::new(ListOperationsResponse { operations, next_page_token: found.next_token }))
     }
 
-    async fn get_operation(&self, request: Request<GetOperationRequest>) -> Result<Response<Operation>, Status> {
+    async fn get_operation(
+        &self,
+        request: Request<GetOperationRequest>,
+    ) -> Result<Response<Operation>, Status> {
         let id = parse_name(&request.get_ref().name, "operations/", "name")?;
         Ok(Response::new(self.studies()?.operation(id).await?))
     }
 
-    async fn delete_operation(&self, request: Request<DeleteOperationRequest>) -> Result<Response<()>, Status> {
+    async fn delete_operation(
+        &self,
+        request: Request<DeleteOperationRequest>,
+    ) -> Result<Response<()>, Status> {
         let id = parse_name(&request.get_ref().name, "operations/", "name")?;
         self.studies()?.delete(id).await?;
         Ok(Response::new(()))
     }
 
-    async fn cancel_operation(&self, request: Request<CancelOperationRequest>) -> Result<Response<()>, Status> {
+    async fn cancel_operation(
+        &self,
+        request: Request<CancelOperationRequest>,
+    ) -> Result<Response<()>, Status> {
         let id = parse_name(&request.get_ref().name, "operations/", "name")?;
         self.studies()?.cancel(id).await?;
         Ok(Response::new(()))
     }
 
-    async fn wait_operation(&self, request: Request<WaitOperationRequest>) -> Result<Response<Operation>, Status> {
+    async fn wait_operation(
+        &self,
+        request: Request<WaitOperationRequest>,
+    ) -> Result<Response<Operation>, Status> {
         let r = request.get_ref();
         let id = parse_name(&r.name, "operations/", "name")?;
         let timeout = match &r.timeout {
             None => WAIT.0,
-            Some(d) if d.seconds < 0 || d.nanos < 0 => return Err(invalid("timeout", "must not be negative")),
+            Some(d) if d.seconds < 0 || d.nanos < 0 => {
+                return Err(invalid("timeout", "must not be negative"));
+            }
             Some(d) => Duration::new(d.seconds as u64, d.nanos as u32).min(WAIT.1),
         };
         Ok(Response::new(self.studies()?.wait(id, timeout).await?))

@@ -14,7 +14,9 @@ use tonic::Status;
 use crate::cost::{self, Estimate};
 use crate::jobs::JobCancel;
 use crate::limits::Limits;
-use crate::service::{calibrate_drones_job, convert_status, invalid, tune_formation_job, tune_gait_job, tune_mission_job};
+use crate::service::{
+    calibrate_drones_job, convert_status, invalid, tune_formation_job, tune_gait_job, tune_mission_job,
+};
 
 /// A checked, converted study spec and its predicted cost.
 #[derive(Debug)]

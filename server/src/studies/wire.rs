@@ -25,7 +25,11 @@ pub fn operation_name(id: &str) -> String {
 /// names the request field in the error.
 pub fn parse_name<'a>(name: &'a str, prefix: &str, field: &str) -> Result<&'a str, Status> {
     match name.strip_prefix(prefix) {
-        Some(id) if !id.is_empty() && id.len() <= 64 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-') => {
+        Some(id)
+            if !id.is_empty()
+                && id.len() <= 64
+                && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-') =>
+        {
             Ok(id)
         }
         _ => Err(invalid(field, &format!("must be {prefix}ID, got {:?}", truncate(name)))),
@@ -190,11 +194,14 @@ pub fn operation(s: &Study, live: Option<&Progress>, result: Option<Vec<u8>>) ->
     };
     let result = match (s.state, result, &s.error) {
         (StudyState::Succeeded, Some(bytes), _) => {
-            let any = <prost_types::Any as prost::Message>::decode(bytes.as_slice())
-                .map_err(|e| Status::internal(format!("the stored result of {} does not decode: {e}", s.id)))?;
+            let any = <prost_types::Any as prost::Message>::decode(bytes.as_slice()).map_err(|e| {
+                Status::internal(format!("the stored result of {} does not decode: {e}", s.id))
+            })?;
             Some(operation::Result::Response(any))
         }
-        (StudyState::Failed | StudyState::Cancelled, _, Some(e)) => Some(operation::Result::Error(error_to_proto(e))),
+        (StudyState::Failed | StudyState::Cancelled, _, Some(e)) => {
+            Some(operation::Result::Error(error_to_proto(e)))
+        }
         _ => None,
     };
     Ok(Operation {
