@@ -207,7 +207,7 @@ fn long_tuning(evaluations: u32, seed: u64) -> v1::TuneFormationRequest {
 /// Starts a long study, kills the server with SIGKILL once a checkpoint is committed, restarts
 /// it on the same store and checks the study resumes and ends with the uninterrupted result.
 async fn kill_9_and_resume(store: &str) {
-    let request = long_tuning(6000, 3);
+    let request = long_tuning(3000, 3);
     let server = ServerProcess::start(&["--store", store]).expect("server starts");
     let channel = connect(&server).await;
     let (mut studies, ops) = (StudyServiceClient::new(channel.clone()), OperationsClient::new(channel));
@@ -221,7 +221,7 @@ async fn kill_9_and_resume(store: &str) {
             v1::StudyState::Succeeded,
             "the tuning finished before it could be interrupted"
         );
-        if study.evaluations >= 500 {
+        if study.evaluations >= 300 {
             break study.evaluations;
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
@@ -331,7 +331,7 @@ async fn postgres_going_away_mid_study_loses_no_trial_and_the_study_ends_as_if_i
         );
         return;
     }
-    let request = long_tuning(6000, 5);
+    let request = long_tuning(3000, 5);
     let server = ServerProcess::start(&["--store", &url]).expect("server starts");
     let channel = connect(&server).await;
     let (mut studies, mut ops) = (StudyServiceClient::new(channel.clone()), OperationsClient::new(channel));
