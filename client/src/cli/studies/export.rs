@@ -12,7 +12,8 @@ use std::path::Path;
 use swarmgear_store::{PageRequest, Trial};
 
 use super::super::{CliError, Reporter};
-use super::{Backend, ExportArgs, parse_id, study_json, trial_json};
+use super::format::{study_json, trial_json};
+use super::{Backend, ExportArgs, parse_id};
 use crate::output::OutputError;
 
 /// Trials per page read.
