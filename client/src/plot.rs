@@ -87,7 +87,8 @@ pub(crate) enum Figure<'a> {
     Walk { walk: &'a WalkResult, cfg: &'a WalkerConfig, title: &'a str },
 }
 
-fn register_font() {
+/// Registers the embedded font once (plotters' registry is global); every plot calls it first.
+pub(crate) fn register_font() {
     static DONE: OnceLock<bool> = OnceLock::new();
     DONE.get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok());
 }

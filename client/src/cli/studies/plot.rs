@@ -1,19 +1,14 @@
 //! `studies show --plot FILE.png|svg`: a study's convergence (its best objective at each
 //! improving evaluation, drawn as the step curve it is), in the style of `crate::plot`: the
-//! same embedded font, palette, margins and sizes.
+//! same embedded font (registered by `crate::plot`), palette, margins and sizes.
 
 use std::path::Path;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 use swarmgear_store::ConvergencePoint;
 
 use crate::plot::{FONT, Format, PlotError};
-
-/// The same DejaVu Sans `crate::plot` embeds, registered under the same family name (plotters'
-/// font registry is global, so whichever registers first serves both).
-static FONT_BYTES: &[u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
 
 /// `crate::plot`'s first palette colour.
 const LINE: RGBColor = RGBColor(31, 119, 180);
@@ -24,7 +19,7 @@ pub(super) fn convergence(path: &Path, points: &[ConvergencePoint], title: &str)
     if points.is_empty() {
         return Err(PlotError::Empty { path: path.to_owned(), what: "the convergence (no finite trial)" });
     }
-    let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
+    crate::plot::register_font();
     let err = |message: String| PlotError::Draw { path: path.to_owned(), message };
     let size = (900, 520);
     match format {
