@@ -1,5 +1,6 @@
-//! What recording a study costs a paper-square formation tuning (the default request: SPEC §6
-//! scenario, star of three, 200 search + 40 reference evaluations): the same tuning with no
+//! What recording a study costs a paper-square formation tuning — the default request (SPEC §6
+//! scenario, star of three, Nelder–Mead from two starts, converging in ≈ 90 evaluations) and a
+//! particle-swarm tuning of the same scenario spending 2000 evaluations: the same tuning with no
 //! journal, and with a journal into a fresh study on SQLite and (when `SWARMGEAR_TEST_POSTGRES`
 //! names a server) PostgreSQL, timed from the tuning's start to the last trial committed.
 //! The runs alternate (plain, SQLite, PostgreSQL, plain, …) so machine noise hits all alike;
@@ -21,7 +22,7 @@ fn median(mut v: Vec<Duration>) -> Duration {
 }
 
 async fn recorded(store: &Arc<dyn Store>, request: &FormationRequest, n: usize) -> (Duration, u64) {
-    let id = format!("bench{n:06}{}", std::process::id());
+    let id = format!("bench{n:08}{}", std::process::id());
     let study = NewStudy {
         id: id.clone(),
         request_id: String::new(),
@@ -80,40 +81,52 @@ fn main() {
                 println!("PostgreSQL skipped: SWARMGEAR_TEST_POSTGRES is not set (scripts/postgres.sh start)")
             }
         }
-        let request = FormationRequest::default();
-        let mut plain = Vec::new();
-        let mut with: Vec<Vec<Duration>> = vec![Vec::new(); stores.len()];
-        let mut evaluations = 0;
-        for n in 0..runs + 2 {
-            let started = Instant::now();
-            let r = {
-                let request = request.clone();
-                tokio::task::spawn_blocking(move || tune_formation(&request, None, RunControl::default()))
-                    .await
-                    .expect("joined")
-                    .expect("tuned")
-            };
-            let t = started.elapsed();
-            std::hint::black_box(r);
-            for (k, (_, store)) in stores.iter().enumerate() {
-                let (t, e) = recorded(store, &request, n * stores.len() + k).await;
-                evaluations = e;
-                if n >= 2 {
-                    with[k].push(t);
-                }
-            }
-            // The first two rounds warm caches and connections.
-            if n >= 2 {
-                plain.push(t);
-            }
-        }
-        let base = median(plain);
-        println!("paper-square tuning, {evaluations} evaluations, medians of {runs} alternating runs:");
-        println!("  no recording      {:8.2} ms", base.as_secs_f64() * 1e3);
-        for ((name, _), times) in stores.iter().zip(with) {
-            let t = median(times);
-            let overhead = (t.as_secs_f64() / base.as_secs_f64() - 1.0) * 100.0;
-            println!("  {name:<10} {:8.2} ms   recording overhead {overhead:+.1} %", t.as_secs_f64() * 1e3);
+        use swarmgear_optimizer::formation::{Budget, SolverChoice};
+        let particle_swarm = FormationRequest {
+            budget: Budget { max_evaluations: 2000, starts: 2, reference_evaluations: 40 },
+            solver: SolverChoice::ParticleSwarm { particles: 10 },
+            ..FormationRequest::default()
+        };
+        for (label, request) in [("default (Nelder–Mead)", FormationRequest::default()), ("particle swarm, 2000", particle_swarm)] {
+            compare(label, &request, &stores, runs).await;
         }
     });
+}
+
+async fn compare(label: &str, request: &FormationRequest, stores: &[(&str, Arc<dyn Store>)], runs: usize) {
+    let mut plain = Vec::new();
+    let mut with: Vec<Vec<Duration>> = vec![Vec::new(); stores.len()];
+    let mut evaluations = 0;
+    let salt = label.len() * 1_000_000;
+    for n in 0..runs + 2 {
+        let started = Instant::now();
+        let r = {
+            let request = request.clone();
+            tokio::task::spawn_blocking(move || tune_formation(&request, None, RunControl::default()))
+                .await
+                .expect("joined")
+                .expect("tuned")
+        };
+        let t = started.elapsed();
+        std::hint::black_box(r);
+        for (k, (_, store)) in stores.iter().enumerate() {
+            let (t, e) = recorded(store, request, salt + n * stores.len() + k).await;
+            evaluations = e;
+            if n >= 2 {
+                with[k].push(t);
+            }
+        }
+        // The first two rounds warm caches and connections.
+        if n >= 2 {
+            plain.push(t);
+        }
+    }
+    let base = median(plain);
+    println!("paper-square, {label}: {evaluations} evaluations, medians of {runs} alternating runs:");
+    println!("  no recording      {:8.2} ms", base.as_secs_f64() * 1e3);
+    for ((name, _), times) in stores.iter().zip(with) {
+        let t = median(times);
+        let overhead = (t.as_secs_f64() / base.as_secs_f64() - 1.0) * 100.0;
+        println!("  {name:<10}        {:8.2} ms   recording overhead {overhead:+.1} %", t.as_secs_f64() * 1e3);
+    }
 }
