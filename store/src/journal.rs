@@ -1,7 +1,8 @@
-//! The journal of a running study (the optimizer's `Journal`, kept in a store): every evaluation the tuner simulates goes over a channel to
-//! one writer task that appends them to the store in batches (one transaction per batch, at most
-//! [`MAX_BATCH`] trials or [`FLUSH_INTERVAL`] apart), and the trials a resumed study already has
-//! answer the tuner's `recorded` questions so it does not simulate them again.
+//! The journal of a running study (the optimizer's `Journal`, kept in a store): the tuner's
+//! threads push every evaluation they simulate into a shared buffer, and one writer task takes the
+//! buffer every [`FLUSH_INTERVAL`] (or as soon as [`HANDOFF`] trials wait) and appends it to the
+//! store in batches (one transaction per at most [`MAX_BATCH`] trials). The trials a resumed study
+//! already has answer the tuner's `recorded` questions so it does not simulate them again.
 //!
 //! While the store is unavailable or refuses writes, the tuner goes on and the trials wait in
 //! memory; the writer retries with back-off until the store takes them, so no trial is lost
@@ -12,10 +13,11 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::Duration;
 
 use crate::{NewTrial, Store, Trial, TrialState};
+use std::sync::atomic::{AtomicBool, Ordering};
 use swarmgear_optimizer::run_control::{Journal, JournalEntry, Phase};
-use tokio::sync::mpsc;
+
+use tokio::sync::Notify;
 use tokio::task::JoinHandle;
-use tokio::time::Instant;
 
 /// Most trials in one transaction.
 pub const MAX_BATCH: usize = 2048;
@@ -27,12 +29,25 @@ const MAX_BACKOFF: Duration = Duration::from_secs(2);
 /// Replay key: the scope and the parameters' bits.
 type Key = (u32, Vec<u64>);
 
-/// The tuner's side: records into the channel, answers from the replayed trials.
+/// The tuner's side: records into a shared buffer, answers from the replayed trials.
 #[derive(Debug)]
 pub struct StudyJournal {
-    tx: Mutex<Option<mpsc::UnboundedSender<NewTrial>>>,
+    shared: Arc<Shared>,
     replay: HashMap<Key, f64>,
 }
+
+/// The buffer between the tuner's threads and the writer. The tuner only pushes (and wakes the
+/// writer once per [`HANDOFF`] trials), so recording costs it no wake-up per evaluation.
+#[derive(Debug, Default)]
+struct Shared {
+    pending: Mutex<Vec<NewTrial>>,
+    closed: AtomicBool,
+    wake: Notify,
+}
+
+/// Trials buffered before the tuner wakes the writer early (else it wakes every
+/// [`FLUSH_INTERVAL`]).
+const HANDOFF: usize = 512;
 
 /// The async side: the writer task.
 #[derive(Debug)]
@@ -65,16 +80,17 @@ pub fn start(
         .filter(|t| t.trial.state == TrialState::Complete && t.trial.objective.is_finite())
         .map(|t| (key(t.trial.scope, t.trial.params.iter().map(|p| p.1)), t.trial.objective))
         .collect();
-    let (tx, rx) = mpsc::unbounded_channel();
-    let journal = Arc::new(StudyJournal { tx: Mutex::new(Some(tx)), replay });
-    let task = tokio::spawn(write_loop(store, id, stage, rx));
+    let shared = Arc::new(Shared::default());
+    let journal = Arc::new(StudyJournal { shared: Arc::clone(&shared), replay });
+    let task = tokio::spawn(write_loop(store, id, stage, shared));
     (journal, Writer { task })
 }
 
 impl StudyJournal {
     /// Ends recording: the writer flushes what is left and stops.
     pub fn close(&self) {
-        self.tx.lock().unwrap_or_else(PoisonError::into_inner).take();
+        self.shared.closed.store(true, Ordering::Release);
+        self.shared.wake.notify_one();
     }
 
     /// Trials the journal can answer without simulating.
@@ -92,6 +108,9 @@ impl Journal for StudyJournal {
     }
 
     fn record(&self, e: &JournalEntry<'_>) {
+        if self.shared.closed.load(Ordering::Acquire) {
+            return;
+        }
         let trial = NewTrial {
             scope: e.scope,
             phase: phase_name(e.phase),
@@ -100,9 +119,10 @@ impl Journal for StudyJournal {
             terms: e.terms.iter().map(|&(n, v)| (n.to_owned(), v)).collect(),
             state: if e.failed { TrialState::Failed } else { TrialState::Complete },
         };
-        if let Some(tx) = self.tx.lock().unwrap_or_else(PoisonError::into_inner).as_ref() {
-            // The receiver lives until every sender is gone: a send cannot fail while open.
-            let _ = tx.send(trial);
+        let mut pending = self.shared.pending.lock().unwrap_or_else(PoisonError::into_inner);
+        pending.push(trial);
+        if pending.len() % HANDOFF == 0 {
+            self.shared.wake.notify_one();
         }
     }
 }
@@ -116,63 +136,41 @@ impl Writer {
     }
 }
 
-async fn write_loop(
-    store: Arc<dyn Store>,
-    id: String,
-    stage: String,
-    mut rx: mpsc::UnboundedReceiver<NewTrial>,
-) {
+async fn write_loop(store: Arc<dyn Store>, id: String, stage: String, shared: Arc<Shared>) {
     let mut pending: Vec<NewTrial> = Vec::new();
-    let mut open = true;
     let mut backoff = Duration::from_millis(50);
+    let mut failing = false;
     loop {
-        if open && pending.is_empty() {
-            match rx.recv().await {
-                Some(t) => pending.push(t),
-                None => open = false,
-            }
+        let wait = if failing { backoff } else { FLUSH_INTERVAL };
+        // Closing is checked before waiting: its notification may have come before this wait.
+        if !shared.closed.load(Ordering::Acquire) {
+            let _ = tokio::time::timeout(wait, shared.wake.notified()).await;
         }
-        if open {
-            let deadline = Instant::now() + FLUSH_INTERVAL;
-            while pending.len() < MAX_BATCH {
-                match tokio::time::timeout_at(deadline, rx.recv()).await {
-                    Ok(Some(t)) => pending.push(t),
-                    Ok(None) => {
-                        open = false;
-                        break;
+        let closed = shared.closed.load(Ordering::Acquire);
+        pending.append(&mut shared.pending.lock().unwrap_or_else(PoisonError::into_inner));
+        while !pending.is_empty() {
+            let n = pending.len().min(MAX_BATCH);
+            match store.append_trials(&id, &stage, &pending[..n]).await {
+                Ok(_) => {
+                    pending.drain(..n);
+                    failing = false;
+                    backoff = Duration::from_millis(50);
+                }
+                Err(e) => {
+                    tracing::warn!(study = %id, pending = pending.len(), error = %e, "recording trials failed; retrying");
+                    if failing {
+                        backoff = (backoff * 2).min(MAX_BACKOFF);
                     }
-                    Err(_) => break,
+                    failing = true;
+                    break;
                 }
             }
         }
-        if pending.is_empty() {
-            if open {
-                continue;
-            }
+        if closed
+            && pending.is_empty()
+            && shared.pending.lock().unwrap_or_else(PoisonError::into_inner).is_empty()
+        {
             return;
-        }
-        let n = pending.len().min(MAX_BATCH);
-        match store.append_trials(&id, &stage, &pending[..n]).await {
-            Ok(_) => {
-                pending.drain(..n);
-                backoff = Duration::from_millis(50);
-            }
-            Err(e) => {
-                tracing::warn!(study = %id, pending = pending.len(), error = %e, "recording trials failed; retrying");
-                // Keep collecting while waiting, so the channel does not grow unseen.
-                let until = Instant::now() + backoff;
-                while open {
-                    match tokio::time::timeout_at(until, rx.recv()).await {
-                        Ok(Some(t)) => pending.push(t),
-                        Ok(None) => open = false,
-                        Err(_) => break,
-                    }
-                }
-                if !open {
-                    tokio::time::sleep_until(until).await;
-                }
-                backoff = (backoff * 2).min(MAX_BACKOFF);
-            }
         }
     }
 }
