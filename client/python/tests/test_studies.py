@@ -19,15 +19,18 @@ SUCCEEDED = pb.studies.STUDY_STATE_SUCCEEDED
 
 @pytest.fixture(scope="module")
 def tuned(client):
-    """One small formation study from the paper-square TOML, with the progress it reported."""
+    """One formation study from the paper-square TOML, with the progress it reported: a particle
+    swarm spending its whole budget, so the run lasts long enough for several progress reports."""
     seen = []
+    spec = small_formation(evaluations=3000)
+    spec["tuning"]["budget"]["solver"] = "SOLVER_PARTICLE_SWARM"
     result = client.tune(
-        small_formation(evaluations=40),
+        spec,
         kind="formation",
         display_name="paper-square small",
         labels={"suite": "python", "case": "tuned"},
         progress=seen.append,
-        poll_s=0.05,
+        poll_s=0.02,
     )
     return result, seen
 
@@ -137,7 +140,7 @@ def test_cancel_a_running_study(client):
 def test_gait_study_servo_schedule(client):
     spec = {
         "walk": {"distanceM": 0.4, "trials": 1},
-        "tuning": {"gaitTypes": ["GAIT_TYPE_SHOULDER_STEP"], "budget": {"evaluations": 6}},
+        "tuning": {"gaitTypes": ["GAIT_TYPE_SHOULDER_STEP"], "budget": {"evaluations": 12, "starts": 1}},
         "seed": "1",
     }
     result = client.tune(spec, kind="gait")
