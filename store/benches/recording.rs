@@ -87,7 +87,9 @@ fn main() {
             solver: SolverChoice::ParticleSwarm { particles: 10 },
             ..FormationRequest::default()
         };
-        for (label, request) in [("default (Nelder–Mead)", FormationRequest::default()), ("particle swarm, 2000", particle_swarm)] {
+        for (label, request) in
+            [("default (Nelder–Mead)", FormationRequest::default()), ("particle swarm, 2000", particle_swarm)]
+        {
             compare(label, &request, &stores, runs).await;
         }
     });
@@ -127,6 +129,9 @@ async fn compare(label: &str, request: &FormationRequest, stores: &[(&str, Arc<d
     for ((name, _), times) in stores.iter().zip(with) {
         let t = median(times);
         let overhead = (t.as_secs_f64() / base.as_secs_f64() - 1.0) * 100.0;
-        println!("  {name:<10}        {:8.2} ms   recording overhead {overhead:+.1} %", t.as_secs_f64() * 1e3);
+        println!(
+            "  {name:<10}        {:8.2} ms   recording overhead {overhead:+.1} %",
+            t.as_secs_f64() * 1e3
+        );
     }
 }

@@ -121,7 +121,7 @@ impl Journal for StudyJournal {
         };
         let mut pending = self.shared.pending.lock().unwrap_or_else(PoisonError::into_inner);
         pending.push(trial);
-        if pending.len() % HANDOFF == 0 {
+        if pending.len().is_multiple_of(HANDOFF) {
             self.shared.wake.notify_one();
         }
     }
