@@ -305,12 +305,21 @@ async fn kill_9_in_the_middle_of_a_tuning_resumes_to_the_uninterrupted_result_on
     }
 }
 
-/// Runs `scripts/postgres.sh ACTION`.
-fn postgres_script(action: &str) -> String {
+/// Runs `scripts/postgres.sh ACTION`: its printed line, or its complaint.
+fn try_postgres_script(action: &str) -> Result<String, String> {
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/postgres.sh");
-    let out = std::process::Command::new("bash").arg(script).arg(action).output().expect("runs");
-    assert!(out.status.success(), "postgres.sh {action}: {}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).trim().to_owned()
+    let out =
+        std::process::Command::new("bash").arg(script).arg(action).output().map_err(|e| e.to_string())?;
+    if out.status.success() {
+        Ok(String::from_utf8_lossy(&out.stdout).trim().to_owned())
+    } else {
+        Err(format!("postgres.sh {action}: {}", String::from_utf8_lossy(&out.stderr)))
+    }
+}
+
+/// Runs `scripts/postgres.sh ACTION`, which must succeed.
+fn postgres_script(action: &str) -> String {
+    try_postgres_script(action).unwrap_or_else(|e| panic!("{e}"))
 }
 
 #[tokio::test]
@@ -318,12 +327,7 @@ async fn postgres_going_away_mid_study_loses_no_trial_and_the_study_ends_as_if_i
     let _pg = PG.lock().await;
     let Some(url) = postgres_database().await else { return };
     // Only a server the project's script started can be stopped and started again here.
-    let scripted = std::process::Command::new("bash")
-        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/postgres.sh"))
-        .arg("url")
-        .output()
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
-        .unwrap_or_default();
+    let scripted = try_postgres_script("url").unwrap_or_default();
     if Some(scripted.as_str()) != std::env::var("SWARMGEAR_TEST_POSTGRES").ok().as_deref() {
         assert!(std::env::var_os("CI").is_none(), "CI runs PostgreSQL from scripts/postgres.sh");
         println!(

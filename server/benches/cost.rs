@@ -13,38 +13,9 @@ use swarmgear_proto::v1;
 use swarmgear_server::cost;
 use swarmgear_server::service::{placement_job, simulate_swarm};
 
-fn line(length_m: f64) -> v1::Trajectory {
-    v1::Trajectory {
-        kind: Some(v1::trajectory::Kind::Line(v1::Line {
-            start: Some(v1::Vec3 { x: 0.0, y: 0.0, z: 1.0 }),
-            end: Some(v1::Vec3 { x: length_m, y: 0.0, z: 1.0 }),
-            profile: Some(v1::SpeedProfile { v_max_m_s: Some(1.0), a_max_m_s2: None, dwell_s: Some(1.0) }),
-        })),
-        sample_period_s: None,
-    }
-}
-
-fn swarm(preset: v1::TopologyPreset, followers: u32, leader: v1::Trajectory) -> v1::SwarmSimulation {
-    v1::SwarmSimulation {
-        leader: Some(leader),
-        swarm: Some(v1::SwarmSetup {
-            topology: Some(v1::Topology {
-                kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
-                    preset: preset as i32,
-                    followers,
-                })),
-            }),
-            ..Default::default()
-        }),
-        controller: Some(v1::swarm_simulation::Controller::Impedance(v1::ImpedanceParams {
-            mass_kg: 1.9,
-            damping_n_s_m: 12.6,
-            stiffness_n_m: 20.88,
-            velocity_gain_n_s_m: -12.0,
-            ..Default::default()
-        })),
-    }
-}
+#[path = "../tests/fixtures/mod.rs"]
+mod fixtures;
+use fixtures::{line, swarm};
 
 fn median(f: &mut dyn FnMut(), runs: usize) -> Duration {
     let mut times: Vec<Duration> = (0..runs)
@@ -79,9 +50,9 @@ fn main() {
     };
     let cases = [
         ("paper-square star of 3", swarm(v1::TopologyPreset::Star, 3, square), false),
-        ("ring of 100, 400 m line", swarm(v1::TopologyPreset::Ring, 100, line(400.0)), false),
-        ("ring of 100, 400 m line, trace", swarm(v1::TopologyPreset::Ring, 100, line(400.0)), true),
-        ("tree of 30, 200 m line", swarm(v1::TopologyPreset::Tree, 30, line(200.0)), false),
+        ("ring of 100, 400 m line", swarm(v1::TopologyPreset::Ring, 100, line(400.0, 1.0)), false),
+        ("ring of 100, 400 m line, trace", swarm(v1::TopologyPreset::Ring, 100, line(400.0, 1.0)), true),
+        ("tree of 30, 200 m line", swarm(v1::TopologyPreset::Tree, 30, line(200.0, 1.0)), false),
     ];
     for (name, sim, trace) in cases {
         let scenario = convert::swarm_simulation("swarm", &sim, 1).expect("valid");

@@ -156,11 +156,7 @@ impl Studies {
                     tracing::info!(study = %study.id, evaluations = study.evaluations, "resuming study");
                     self.spawn(study, p, true);
                 }
-                Err(status) => {
-                    let error =
-                        StudyError { code: status.code() as i32, message: status.message().to_owned() };
-                    self.store.finish(&study.id, &Outcome::Failed(error)).await?;
-                }
+                Err(status) => self.store.finish(&study.id, &outcome_of(Err(&status))).await?,
             }
         }
         Ok(count)
@@ -223,14 +219,7 @@ impl Studies {
             {
                 None
             }
-            Err(status) if status.code() == Code::Cancelled => {
-                Some(Outcome::Cancelled(status.message().to_owned()))
-            }
-            Err(status) => Some(Outcome::Failed(StudyError {
-                code: status.code() as i32,
-                message: status.message().to_owned(),
-            })),
-            Ok(any) => Some(Outcome::Succeeded(any.encode_to_vec())),
+            other => Some(outcome_of(other.as_ref().map(Message::encode_to_vec))),
         }
     }
 
@@ -443,12 +432,18 @@ impl CallRecord {
     pub async fn finish<M: Message>(self, name: &str, outcome: Result<&M, &Status>) {
         self.journal.close();
         self.writer.finished().await;
-        let outcome = match outcome {
-            Ok(m) => Outcome::Succeeded(spec::pack(name, m).encode_to_vec()),
-            Err(s) if s.code() == Code::Cancelled => Outcome::Cancelled(s.message().to_owned()),
-            Err(s) => Outcome::Failed(StudyError { code: s.code() as i32, message: s.message().to_owned() }),
-        };
+        let outcome = outcome_of(outcome.map(|m| spec::pack(name, m).encode_to_vec()));
         self.studies.finish_durably(&self.id, &outcome).await;
+    }
+}
+
+/// A study's outcome from its encoded response or its error status: CANCELLED is a cancellation,
+/// any other status a failure with its code and message.
+fn outcome_of(result: Result<Vec<u8>, &Status>) -> Outcome {
+    match result {
+        Ok(bytes) => Outcome::Succeeded(bytes),
+        Err(s) if s.code() == Code::Cancelled => Outcome::Cancelled(s.message().to_owned()),
+        Err(s) => Outcome::Failed(StudyError { code: s.code() as i32, message: s.message().to_owned() }),
     }
 }
 

@@ -14,6 +14,9 @@ use swarmgear_proto::v1;
 use swarmgear_server::cost::{self, Estimate};
 use swarmgear_server::service::{placement_job, simulate_swarm};
 
+mod fixtures;
+use fixtures::{line, swarm};
+
 struct Counting;
 
 static CURRENT: AtomicUsize = AtomicUsize::new(0);
@@ -45,39 +48,6 @@ fn peak_of<T>(f: impl FnOnce() -> T) -> (T, f64) {
     PEAK.store(base, Ordering::SeqCst);
     let out = f();
     (out, (PEAK.load(Ordering::SeqCst) - base) as f64)
-}
-
-fn line(length_m: f64, v_max: f64) -> v1::Trajectory {
-    v1::Trajectory {
-        kind: Some(v1::trajectory::Kind::Line(v1::Line {
-            start: Some(v1::Vec3 { x: 0.0, y: 0.0, z: 1.0 }),
-            end: Some(v1::Vec3 { x: length_m, y: 0.0, z: 1.0 }),
-            profile: Some(v1::SpeedProfile { v_max_m_s: Some(v_max), a_max_m_s2: None, dwell_s: Some(1.0) }),
-        })),
-        sample_period_s: None,
-    }
-}
-
-fn swarm(preset: v1::TopologyPreset, followers: u32, leader: v1::Trajectory) -> v1::SwarmSimulation {
-    v1::SwarmSimulation {
-        leader: Some(leader),
-        swarm: Some(v1::SwarmSetup {
-            topology: Some(v1::Topology {
-                kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
-                    preset: preset as i32,
-                    followers,
-                })),
-            }),
-            ..Default::default()
-        }),
-        controller: Some(v1::swarm_simulation::Controller::Impedance(v1::ImpedanceParams {
-            mass_kg: 1.9,
-            damping_n_s_m: 12.6,
-            stiffness_n_m: 20.88,
-            velocity_gain_n_s_m: -12.0,
-            ..Default::default()
-        })),
-    }
 }
 
 /// Runs one `Simulate` the way the handler does; returns (predicted, measured peak bytes).

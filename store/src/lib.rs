@@ -16,6 +16,9 @@
 #[macro_use]
 mod sql;
 mod codec;
+
+pub use codec::now_ms;
+pub mod compare;
 pub mod journal;
 pub mod postgres;
 pub mod sqlite;

@@ -318,40 +318,19 @@ async fn show(backend: &mut Backend, a: &ShowArgs, rep: Reporter) -> Result<(), 
     Ok(())
 }
 
-/// "a", "b" or "tie" by the lower best objective; "" when either has none.
-fn better(a: Option<f64>, b: Option<f64>) -> &'static str {
-    match (a, b) {
-        (Some(x), Some(y)) if x < y => "a",
-        (Some(x), Some(y)) if y < x => "b",
-        (Some(_), Some(_)) => "tie",
-        _ => "",
-    }
-}
-
 async fn compare(backend: &mut Backend, a: &str, b: &str, rep: Reporter) -> Result<(), CliError> {
     let sa = backend.summary(a).await?;
     let sb = backend.summary(b).await?;
-    let objective = |s: &Summary| s.best.as_ref().map(|t| t.trial.objective);
-    let (oa, ob) = (objective(&sa), objective(&sb));
-    let mut names: Vec<&str> = Vec::new();
-    for t in sa.best.iter().chain(sb.best.iter()) {
-        for (name, _) in &t.trial.params {
-            if !names.contains(&name.as_str()) {
-                names.push(name);
-            }
-        }
-    }
-    let value = |s: &Summary, name: &str| {
-        s.best.as_ref().and_then(|t| t.trial.params.iter().find(|p| p.0 == name).map(|p| p.1))
-    };
-    let verdict = better(oa, ob);
+    let c = swarmgear_store::compare::compare(sa.best.as_ref(), sb.best.as_ref());
+    let (oa, ob) = c.objectives;
+    let verdict = c.better.as_str();
     rep.emit(&serde_json::json!({
         "a": { "study": study_json(&sa.study), "best_trial": sa.best.as_ref().map(trial_json) },
         "b": { "study": study_json(&sb.study), "best_trial": sb.best.as_ref().map(trial_json) },
-        "params": names.iter().map(|n| serde_json::json!({
-            "name": n, "a": value(&sa, n), "b": value(&sb, n),
+        "params": c.params.iter().map(|(n, x, y)| serde_json::json!({
+            "name": n, "a": x, "b": y,
         })).collect::<Vec<_>>(),
-        "best_objective_delta": oa.zip(ob).map(|(x, y)| y - x),
+        "best_objective_delta": c.delta,
         "better": verdict,
     }))?;
     let cell = |v: Option<f64>| v.map_or_else(|| "-".to_owned(), |v| v.to_string());
@@ -366,9 +345,8 @@ async fn compare(backend: &mut Backend, a: &str, b: &str, rep: Reporter) -> Resu
             (i128::from(sb.study.evaluations) - i128::from(sa.study.evaluations)).to_string(),
         ],
     ];
-    for n in &names {
-        let (x, y) = (value(&sa, n), value(&sb, n));
-        rows.push([(*n).to_owned(), cell(x), cell(y), cell(delta(x, y))]);
+    for (n, x, y) in &c.params {
+        rows.push([n.clone(), cell(*x), cell(*y), cell(delta(*x, *y))]);
     }
     rep.say(table(&rows));
     rep.say(match verdict {
@@ -391,13 +369,5 @@ mod tests {
         for bad in ["", "studies/", "a/b", "studies/x y"] {
             assert_eq!(parse_id(bad).map_err(|e| e.exit_code()), Err(2), "{bad:?}");
         }
-    }
-
-    #[test]
-    fn the_lower_best_objective_is_better() {
-        assert_eq!(better(Some(1.0), Some(2.0)), "a");
-        assert_eq!(better(Some(2.0), Some(1.0)), "b");
-        assert_eq!(better(Some(1.5), Some(1.5)), "tie");
-        assert_eq!(better(None, Some(1.0)), "");
     }
 }

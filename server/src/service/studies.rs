@@ -177,34 +177,14 @@ impl StudyService for StudyApi {
                 let best = store.best_trial(&id).await.map_err(|e| store_status(&e))?;
                 let convergence =
                     store.convergence(&id, CONVERGENCE_POINTS).await.map_err(|e| store_status(&e))?;
-                Ok::<_, Status>((study, best)).map(|(study, best)| (study, best, convergence))
+                Ok::<_, Status>((study, best, convergence))
             }
         };
         let (sa, ba, ca) = summary(a).await?;
         let (sb, bb, cb) = summary(b).await?;
-        let mut names: Vec<String> = Vec::new();
-        for t in ba.iter().chain(bb.iter()) {
-            for (name, _) in &t.trial.params {
-                if !names.contains(name) {
-                    names.push(name.clone());
-                }
-            }
-        }
-        let value = |t: &Option<swarmgear_store::Trial>, name: &str| {
-            t.as_ref().and_then(|t| t.trial.params.iter().find(|p| p.0 == name).map(|p| p.1))
-        };
-        let params = names
-            .iter()
-            .map(|n| v1::ParameterComparison { name: n.clone(), a: value(&ba, n), b: value(&bb, n) })
-            .collect();
-        let best = |t: &Option<swarmgear_store::Trial>| t.as_ref().map(|t| t.trial.objective);
-        let (oa, ob) = (best(&ba), best(&bb));
-        let better = match (oa, ob) {
-            (Some(x), Some(y)) if x < y => "a",
-            (Some(x), Some(y)) if y < x => "b",
-            (Some(_), Some(_)) => "tie",
-            _ => "",
-        };
+        let c = swarmgear_store::compare::compare(ba.as_ref(), bb.as_ref());
+        let params =
+            c.params.into_iter().map(|(name, a, b)| v1::ParameterComparison { name, a, b }).collect();
         Ok(Response::new(v1::CompareStudiesResponse {
             a: Some(v1::StudySummary {
                 study: Some(wire::study_to_proto(&sa)),
@@ -217,8 +197,8 @@ impl StudyService for StudyApi {
                 convergence: wire::convergence_to_proto(&cb),
             }),
             params,
-            best_objective_delta: oa.zip(ob).map(|(x, y)| y - x),
-            better: better.to_owned(),
+            best_objective_delta: c.delta,
+            better: c.better.as_str().to_owned(),
         }))
     }
 }
