@@ -175,25 +175,25 @@ impl<'a> FormationProblem<'a> {
         let value = match journal.and_then(|j| j.recorded(self.scope, &values)) {
             Some(recorded) => recorded,
             None => {
-                let (value, terms) = match simulate(&mut s.sim, c, self.filter) {
-                    Ok(m) => {
-                        let terms = objective_terms(self.request, &m);
-                        (terms.total, terms.named())
-                    }
+                // Only a journal needs the terms by name (no allocation per evaluation otherwise).
+                let terms = match simulate(&mut s.sim, c, self.filter) {
+                    Ok(m) => Some(objective_terms(self.request, &m)),
                     Err(e) => {
                         s.failures += 1;
                         s.last_failure = Some(e);
-                        (f64::INFINITY, Vec::new())
+                        None
                     }
                 };
+                let value = terms.as_ref().map_or(f64::INFINITY, |t| t.total);
                 if let Some(j) = journal {
+                    let named = terms.as_ref().map(ObjectiveTerms::named).unwrap_or_default();
                     j.record(&JournalEntry {
                         scope: self.scope,
                         phase: self.phase,
                         params: &params,
                         objective: value,
-                        failed: terms.is_empty(),
-                        terms: &terms,
+                        failed: terms.is_none(),
+                        terms: &named,
                     });
                 }
                 value
