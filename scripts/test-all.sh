@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Every test, on a fresh machine with only Rust installed: installs and starts what the tests
-# need (a throw-away PostgreSQL cluster on a loopback port, from Debian's packages when missing),
-# runs the workspace tests and the Python client's suite against the real server, and stops
-# PostgreSQL again. `.ci/run` calls this script; CI=true makes a missing PostgreSQL a failure
-# rather than a skip. A SWARMGEAR_TEST_POSTGRES already set is used as it is (and left running).
+# need (a throw-away PostgreSQL cluster on a loopback port, and headless Chromium with
+# ChromeDriver for the dashboard, from Debian's packages when missing), runs the workspace tests
+# and the Python client's suite against the real server, and stops PostgreSQL again. `.ci/run`
+# calls this script; CI=true makes a missing PostgreSQL or Chromium a failure rather than a skip.
+# A SWARMGEAR_TEST_POSTGRES already set is used as it is (and left running).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -14,6 +15,10 @@ if [[ -z "${SWARMGEAR_TEST_POSTGRES:-}" ]]; then
 fi
 export SWARMGEAR_TEST_POSTGRES
 echo "   at ${SWARMGEAR_TEST_POSTGRES}"
+
+echo "== Chromium and ChromeDriver for the dashboard test (scripts/chromium.sh)"
+SWARMGEAR_TEST_CHROMEDRIVER=$(scripts/chromium.sh)
+export SWARMGEAR_TEST_CHROMEDRIVER
 
 echo "== cargo test --workspace --locked"
 cargo test --workspace --locked

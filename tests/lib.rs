@@ -130,30 +130,50 @@ impl Drop for ServerProcess {
     }
 }
 
-/// The server binary, built once per test run with the cargo that runs the tests (a test crate
-/// cannot depend on another package's binary, and `cargo test` does not build it otherwise).
+/// The server binary, as `cargo test --workspace` builds it (see [`workspace_binary`]).
 pub fn server_binary() -> io::Result<PathBuf> {
-    static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    BUILT.get_or_init(build_server).clone().map_err(io::Error::other)
+    workspace_binary("swarmgear-server")
 }
 
-fn build_server() -> Result<PathBuf, String> {
+/// The workspace's binaries, built at most once per test run by `cargo test --workspace --no-run`
+/// with the cargo that runs the tests, then found beside the test executable.
+///
+/// Why that command and not `cargo build -p <package>`: a test crate cannot depend on another
+/// package's binary, and a `-p` build resolves a different feature set from the workspace's
+/// test build, so it recompiled tokio, tonic, sqlx and the rest a second time (minutes in CI)
+/// and overwrote the binary the workspace build had just linked. `cargo test --workspace` already
+/// links every binary of a package with integration tests, with the workspace's features; run
+/// after it, this command finds them fresh and only checks, and run alone (one test crate, or a
+/// source edited since) it builds what is stale, so a test never runs an old binary.
+fn workspace_binary(name: &str) -> io::Result<PathBuf> {
+    static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    let profile_dir = BUILT.get_or_init(build_workspace).clone().map_err(io::Error::other)?;
+    let binary = profile_dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    if binary.is_file() {
+        Ok(binary)
+    } else {
+        Err(io::Error::other(format!("{} was not built", binary.display())))
+    }
+}
+
+/// Runs `cargo test --workspace --no-run` and returns the profile directory the binaries are in.
+fn build_workspace() -> Result<PathBuf, String> {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
     let status = Command::new(cargo)
-        .args(["build", "--locked", "-p", "swarmgear-server", "--bin", "swarmgear-server", "--manifest-path"])
+        .args(["test", "--workspace", "--locked", "--no-run", "--quiet", "--manifest-path"])
         .arg(&manifest)
         .status()
-        .map_err(|e| format!("running cargo build: {e}"))?;
+        .map_err(|e| format!("running cargo test --no-run: {e}"))?;
     if !status.success() {
-        return Err(format!("cargo build of swarmgear-server failed: {status}"));
+        return Err(format!("cargo test --workspace --no-run failed: {status}"));
     }
-    // The test executable lives in <target>/debug/deps; the binary in <target>/debug.
+    // The test executable lives in <target>/debug/deps; the binaries in <target>/debug.
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-    let profile_dir =
-        exe.parent().and_then(Path::parent).ok_or("test executable has no profile directory")?;
-    let binary = profile_dir.join(format!("swarmgear-server{}", std::env::consts::EXE_SUFFIX));
-    if binary.is_file() { Ok(binary) } else { Err(format!("{} was not built", binary.display())) }
+    exe.parent()
+        .and_then(Path::parent)
+        .map(Path::to_path_buf)
+        .ok_or_else(|| "test executable has no profile directory".to_owned())
 }
 
 /// Fixture: `Simulate` on the SPEC's paper-square with the paper's link (M 1.9, D 12.6, K 20.88,
@@ -252,37 +272,9 @@ pub fn small_mission_call(
     }
 }
 
-/// The `swarmgear` CLI binary, built once per test run with the cargo that runs the tests.
+/// The `swarmgear` CLI binary, as `cargo test --workspace` builds it (see [`workspace_binary`]).
 pub fn swarmgear_binary() -> io::Result<PathBuf> {
-    static BUILT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    BUILT
-        .get_or_init(|| {
-            let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
-            let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-            let status = Command::new(cargo)
-                .args([
-                    "build",
-                    "--locked",
-                    "-p",
-                    "swarmgear-client",
-                    "--bin",
-                    "swarmgear",
-                    "--manifest-path",
-                ])
-                .arg(&manifest)
-                .status()
-                .map_err(|e| format!("running cargo build: {e}"))?;
-            if !status.success() {
-                return Err(format!("cargo build of swarmgear failed: {status}"));
-            }
-            let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-            let profile_dir =
-                exe.parent().and_then(Path::parent).ok_or("test executable has no profile directory")?;
-            let binary = profile_dir.join(format!("swarmgear{}", std::env::consts::EXE_SUFFIX));
-            if binary.is_file() { Ok(binary) } else { Err(format!("{} was not built", binary.display())) }
-        })
-        .clone()
-        .map_err(io::Error::other)
+    workspace_binary("swarmgear")
 }
 
 /// A `TuningService` client on a fresh connection to `server`.

@@ -5,6 +5,7 @@
 
 mod bench;
 mod calibrate;
+mod dashboard;
 mod execute;
 mod place;
 mod remote;
@@ -115,6 +116,8 @@ pub enum Command {
     /// Recorded tuning studies: list, show, compare, export, rm (local store or `--server`).
     #[command(subcommand)]
     Studies(studies::StudiesCommand),
+    /// Serve the dashboard page over the local study store (or `--store URL`), read-only.
+    Dashboard(dashboard::DashboardArgs),
 }
 
 /// A scenario run with outputs.
@@ -271,6 +274,14 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
     if let Command::Studies(c) = &cli.command {
         return studies::run(c, &cli.global, rep);
     }
+    if let Command::Dashboard(a) = &cli.command {
+        if cli.global.server.is_some() {
+            return Err(CliError::Usage(
+                "dashboard serves a local store; a server's dashboard is at its own address".into(),
+            ));
+        }
+        return dashboard::run(a, &cli.global, rep);
+    }
     if let Some(url) = &cli.global.server {
         return remote::run(url, cli.global.token.as_deref(), &cli.command, rep);
     }
@@ -285,6 +296,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Calibrate(t) => calibrate::run(&t, rep),
         Command::Request(a) => request::run(&a, rep),
         Command::Studies(c) => studies::run(&c, &cli.global, rep),
+        Command::Dashboard(a) => dashboard::run(&a, &cli.global, rep),
     }
 }
 

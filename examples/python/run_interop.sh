@@ -20,11 +20,10 @@ cli="$target/debug/swarmgear"
 # cargo is a no-op when the binaries are fresh; SWARMGEAR_INTEROP_NO_BUILD=1 reuses existing ones.
 if [ ! -x "$server" ] || [ ! -x "$cli" ] || [ -z "${SWARMGEAR_INTEROP_NO_BUILD:-}" ]; then
     echo "== interop: building swarmgear-server and swarmgear"
-    # The same two commands the workspace tests run (tests/lib.rs), so after `cargo test` both
-    # are up to date; one command over both packages would unify their features differently and
-    # rebuild most of the tree.
-    cargo build --locked -p swarmgear-server --bin swarmgear-server --manifest-path "$root/Cargo.toml"
-    cargo build --locked -p swarmgear-client --bin swarmgear --manifest-path "$root/Cargo.toml"
+    # The command the workspace tests build their binaries with (tests/lib.rs): after
+    # `cargo test --workspace` it finds both fresh and builds nothing; a `-p` build would resolve
+    # a different feature set and rebuild most of the tree.
+    cargo test --workspace --locked --no-run --quiet --manifest-path "$root/Cargo.toml"
 fi
 
 echo "== interop: fresh python venv, the swarmgear package, grpcio $GRPC_VERSION"

@@ -1,6 +1,7 @@
 //! Assembles the server: the tuning service behind the token check, health checking, reflection
 //! (v1 and v1alpha), the per-call layer, optional TLS (and mutual TLS), the transport's limits
-//! (streams per connection, connections, keepalives, handshake timeout) and graceful shutdown.
+//! (streams per connection, connections, keepalives, handshake timeout), the dashboard on the
+//! same port (HTTP/1.1 and HTTP/2; see `dashboard::GrpcOrWeb`) and graceful shutdown.
 
 use std::time::Duration;
 
@@ -10,6 +11,7 @@ use swarmgear_proto::v1::tuning_service_server::TuningServiceServer;
 use swarmgear_proto::{FILE_DESCRIPTOR_SET, OPERATIONS_SERVICE_NAME, SERVICE_NAME, STUDY_SERVICE_NAME};
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
+use tonic::service::Routes;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Certificate, Identity, Server, ServerTlsConfig};
 use tonic_health::ServingStatus;
@@ -17,6 +19,7 @@ use tonic_health::ServingStatus;
 use crate::auth::{BearerAuth, TokenError};
 use crate::call::CallLayer;
 use crate::connections::LimitedIncoming;
+use crate::dashboard::{Dashboard, GrpcOrWeb};
 use crate::jobs::JobLimiter;
 use crate::limits::{Limits, LimitsError};
 use crate::service::{StudyApi, Tuner};
@@ -42,6 +45,8 @@ pub struct ServerConfig {
     /// The study store's URL (`sqlite://PATH` or `postgres://…`); default none (no studies:
     /// the study and operations services answer FAILED_PRECONDITION).
     pub store: Option<String>,
+    /// Serve the dashboard (the page and `/api/v1/…`) on the gRPC port; default true.
+    pub dashboard: bool,
 }
 
 /// HTTP/2 and TCP settings that bound what one client can hold open.
@@ -169,6 +174,7 @@ impl Default for ServerConfig {
             transport: Transport::default(),
             default_call_deadline: Duration::from_secs(3600),
             store: None,
+            dashboard: true,
         }
     }
 }
@@ -184,6 +190,7 @@ impl std::fmt::Debug for ServerConfig {
             .field("transport", &self.transport)
             .field("default_call_deadline", &self.default_call_deadline)
             .field("store", &self.store.as_ref().map(|u| redact_url(u)))
+            .field("dashboard", &self.dashboard)
             .finish()
     }
 }
@@ -229,10 +236,11 @@ pub async fn serve(
         None => (None, None),
     };
     let tuner = Tuner::new(limits, jobs).with_studies(studies.clone());
-    let tuning = TuningServiceServer::new(tuner)
+    let tuning = TuningServiceServer::new(tuner.clone())
         .max_decoding_message_size(limits.max_message_bytes)
         .max_encoding_message_size(limits.max_message_bytes);
     let study_api = StudyApi::new(studies, store_problem);
+    let dashboard = config.dashboard.then(|| Dashboard { studies: study_api.clone(), tuner, auth: auth.clone() });
     let study_service = StudyServiceServer::new(study_api.clone())
         .max_decoding_message_size(limits.max_message_bytes)
         .max_encoding_message_size(limits.max_message_bytes);
@@ -271,14 +279,24 @@ pub async fn serve(
         }
         builder = builder.tls_config(tls_config)?;
     }
-    let router = builder
-        .layer(CallLayer::new().with_default_deadline(config.default_call_deadline))
-        .add_service(health)
+    let grpc = Routes::new(health)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
         .add_service(InterceptedService::new(tuning, auth.clone()))
         .add_service(InterceptedService::new(study_service, auth.clone()))
         .add_service(InterceptedService::new(operations, auth));
+    let routes = match dashboard {
+        // Browsers speak HTTP/1.1 (and HTTP/2 only over TLS): accept both on the one port.
+        Some(dashboard) => {
+            builder = builder.accept_http1(true);
+            let web = crate::dashboard::router(dashboard);
+            let both = GrpcOrWeb::new(grpc.into_axum_router(), web);
+            Routes::from(axum::Router::new().fallback_service(both))
+        }
+        None => grpc,
+    };
+    let router =
+        builder.layer(CallLayer::new().with_default_deadline(config.default_call_deadline)).add_routes(routes);
 
     tracing::info!(
         limits = %limits,
@@ -287,6 +305,7 @@ pub async fn serve(
         token = config.token.is_some(),
         max_concurrent_streams = transport.max_concurrent_streams,
         max_connections = transport.max_connections,
+        dashboard = config.dashboard,
         "serving swarmgear.v1.TuningService"
     );
 

@@ -56,24 +56,26 @@ impl fmt::Debug for BearerAuth {
     }
 }
 
-impl Interceptor for BearerAuth {
-    fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
-        let Some(expected) = &self.expected else { return Ok(request) };
-        let header = request
-            .metadata()
-            .get("authorization")
-            .ok_or_else(|| Status::unauthenticated("missing authorization metadata (Bearer token)"))?;
-        let presented = header
-            .as_bytes()
-            .strip_prefix(b"Bearer ")
-            .ok_or_else(|| Status::unauthenticated("authorization metadata is not a Bearer token"))?;
+impl BearerAuth {
+    /// Checks an `authorization` header's value (`None`: absent): `Ok` when it is `Bearer <token>`
+    /// with the configured token or no token is required, else why not. The gRPC interceptor and
+    /// the dashboard's API both ask here.
+    pub fn check(&self, header: Option<&[u8]>) -> Result<(), &'static str> {
+        let Some(expected) = &self.expected else { return Ok(()) };
+        let header = header.ok_or("missing authorization metadata (Bearer token)")?;
+        let presented =
+            header.strip_prefix(b"Bearer ").ok_or("authorization metadata is not a Bearer token")?;
         // subtle's comparison takes the same time wherever a guess differs (only the length, which
         // is no secret worth a timing channel, ends it early).
-        if bool::from(presented.ct_eq(expected)) {
-            Ok(request)
-        } else {
-            Err(Status::unauthenticated("wrong bearer token"))
-        }
+        if bool::from(presented.ct_eq(expected)) { Ok(()) } else { Err("wrong bearer token") }
+    }
+}
+
+impl Interceptor for BearerAuth {
+    fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
+        let header = request.metadata().get("authorization").map(|v| v.as_bytes());
+        self.check(header).map_err(Status::unauthenticated)?;
+        Ok(request)
     }
 }
 

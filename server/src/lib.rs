@@ -10,6 +10,7 @@ pub mod auth;
 pub mod call;
 pub mod connections;
 pub mod cost;
+pub mod dashboard;
 pub mod jobs;
 pub mod limits;
 pub mod service;

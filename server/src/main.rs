@@ -110,6 +110,10 @@ struct Args {
     /// services answer FAILED_PRECONDITION.
     #[arg(long, env = "SWARMGEAR_NO_STORE")]
     no_store: bool,
+    /// Do not serve the dashboard (the page at `/` and the JSON API under `/api/v1/`) on the
+    /// gRPC port; the port then speaks HTTP/2 gRPC only.
+    #[arg(long, env = "SWARMGEAR_NO_DASHBOARD")]
+    no_dashboard: bool,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -230,6 +234,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 None => swarmgear_store::default_url().context("choosing the default study store")?,
             })
         },
+        dashboard: !args.no_dashboard,
     };
     config.limits.validate().context("checking the limits")?;
 

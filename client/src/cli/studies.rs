@@ -190,6 +190,11 @@ pub(super) fn run(command: &StudiesCommand, global: &GlobalArgs, rep: Reporter) 
     })
 }
 
+/// The local store `url` names (default: the local SQLite file), as `studies` opens it.
+pub(super) async fn open_store(url: Option<&str>) -> Result<std::sync::Arc<dyn swarmgear_store::Store>, CliError> {
+    local::open(url).await
+}
+
 /// The id of `ID` or `studies/ID`.
 fn parse_id(text: &str) -> Result<String, CliError> {
     let id = text.strip_prefix("studies/").unwrap_or(text);

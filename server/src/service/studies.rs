@@ -41,6 +41,11 @@ impl StudyApi {
         Self { studies, problem }
     }
 
+    /// The study store, or why there is none (the services' FAILED_PRECONDITION).
+    pub fn store(&self) -> Result<&std::sync::Arc<dyn swarmgear_store::Store>, Status> {
+        self.studies().map(Studies::store)
+    }
+
     fn studies(&self) -> Result<&Studies, Status> {
         self.studies.as_ref().ok_or_else(|| match &self.problem {
             Some(reason) => Status::failed_precondition(crate::status::cap_message(reason)),
