@@ -72,7 +72,12 @@ async fn channel(server: &ServerProcess) -> Channel {
     Channel::from_shared(server.endpoint()).expect("valid URL").connect().await.expect("server reachable")
 }
 
-async fn start_study(server: &ServerProcess, name: &str, labels: &[(&str, &str)], spec: v1::TuneFormationRequest) -> String {
+async fn start_study(
+    server: &ServerProcess,
+    name: &str,
+    labels: &[(&str, &str)],
+    spec: v1::TuneFormationRequest,
+) -> String {
     let op = StudyServiceClient::new(channel(server).await)
         .create_study(v1::CreateStudyRequest {
             request_id: String::new(),
@@ -119,7 +124,11 @@ fn long_tuning() -> v1::TuneFormationRequest {
         leader: Some(paper_square()),
         swarm: Some(star_setup(12)),
         tuning: Some(v1::FormationTuning {
-            budget: Some(v1::Budget { evaluations: Some(90_000), starts: Some(1), solver: v1::Solver::ParticleSwarm as i32 }),
+            budget: Some(v1::Budget {
+                evaluations: Some(90_000),
+                starts: Some(1),
+                solver: v1::Solver::ParticleSwarm as i32,
+            }),
             reference_evaluations: Some(0),
             ..Default::default()
         }),
@@ -145,13 +154,15 @@ async fn the_json_api_on_the_grpc_port_gives_the_services_numbers_and_refuses_wh
     assert_eq!(status, 200, "{one}");
     assert_eq!(number(&one["bestObjective"]), best, "the JSON best objective is the gRPC one, bit for bit");
     assert_eq!(one["state"], "STUDY_STATE_SUCCEEDED");
-    let (_, trials) = http(&server, "GET", &format!("/api/v1/studies/{id}/trials?page_size=5&order=objective"), None);
+    let (_, trials) =
+        http(&server, "GET", &format!("/api/v1/studies/{id}/trials?page_size=5&order=objective"), None);
     assert_eq!(number(&trials["totalSize"]), study.evaluations as f64);
     assert_eq!(number(&trials["trials"][0]["objective"]), best, "the best trial comes first");
     let (_, history) = http(&server, "GET", &format!("/api/v1/studies/{id}/history"), None);
     assert_eq!(history["count"], study.evaluations, "{history}");
     assert_eq!(history["reduced"], false);
-    let (_, later) = http(&server, "GET", &format!("/api/v1/studies/{id}/history?after={}", history["last"]), None);
+    let (_, later) =
+        http(&server, "GET", &format!("/api/v1/studies/{id}/history?after={}", history["last"]), None);
     assert_eq!(later["count"], 0, "nothing after the last trial");
 
     // The swarm view re-simulates the winner: its metrics are the tuned result's.
@@ -201,11 +212,16 @@ async fn with_a_token_the_api_needs_it_and_allows_changes() {
 
 /// chromedriver and chromium, or why not.
 fn browser_paths() -> Result<(PathBuf, PathBuf), String> {
-    let driver = std::env::var_os("SWARMGEAR_TEST_CHROMEDRIVER").map_or_else(|| PathBuf::from("/usr/bin/chromedriver"), PathBuf::from);
-    let chromium = std::env::var_os("SWARMGEAR_TEST_CHROMIUM").map_or_else(|| PathBuf::from("/usr/bin/chromium"), PathBuf::from);
+    let driver = std::env::var_os("SWARMGEAR_TEST_CHROMEDRIVER")
+        .map_or_else(|| PathBuf::from("/usr/bin/chromedriver"), PathBuf::from);
+    let chromium = std::env::var_os("SWARMGEAR_TEST_CHROMIUM")
+        .map_or_else(|| PathBuf::from("/usr/bin/chromium"), PathBuf::from);
     for path in [&driver, &chromium] {
         if !path.is_file() {
-            return Err(format!("{} is missing (apt-get install -y chromium chromium-driver)", path.display()));
+            return Err(format!(
+                "{} is missing (apt-get install -y chromium chromium-driver)",
+                path.display()
+            ));
         }
     }
     Ok((driver, chromium))
@@ -225,7 +241,8 @@ impl Drop for Driver {
 }
 
 fn start_driver(path: &PathBuf) -> Driver {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
+    let port =
+        std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).expect("a free port").port();
     let child = Command::new(path)
         .arg(format!("--port={port}"))
         .stdout(Stdio::null())
@@ -262,12 +279,16 @@ async fn open_browser(driver: &Driver, chromium: &std::path::Path, profile: &std
 async fn wait_ready(browser: &Client, view: &str) -> Value {
     let started = Instant::now();
     loop {
-        let ready = browser.execute("return Object.assign({}, document.body.dataset);", vec![]).await.expect("script runs");
+        let ready = browser
+            .execute("return Object.assign({}, document.body.dataset);", vec![])
+            .await
+            .expect("script runs");
         if ready["ready"] == view {
             return ready;
         }
         if ready["ready"] == "error" {
-            let message = browser.find(Locator::Id("error")).await.expect("error box").text().await.unwrap_or_default();
+            let message =
+                browser.find(Locator::Id("error")).await.expect("error box").text().await.unwrap_or_default();
             panic!("the page failed: {message}");
         }
         assert!(started.elapsed() < Duration::from_secs(30), "the {view} view never became ready: {ready}");
@@ -276,7 +297,14 @@ async fn wait_ready(browser: &Client, view: &str) -> Value {
 }
 
 async fn attribute(browser: &Client, id: &str, name: &str) -> String {
-    browser.find(Locator::Id(id)).await.expect(id).attr(name).await.expect("attribute read").unwrap_or_default()
+    browser
+        .find(Locator::Id(id))
+        .await
+        .expect(id)
+        .attr(name)
+        .await
+        .expect("attribute read")
+        .unwrap_or_default()
 }
 
 async fn screenshot(browser: &Client, name: &str) {
@@ -299,9 +327,11 @@ async fn the_page_in_chromium_shows_the_stores_numbers_follows_a_running_study_a
         Err(why) => panic!("CI must have Chromium: {why}"),
     };
     let server = ServerProcess::start(&[]).expect("server starts");
-    let done = start_study(&server, "square", &[("scenario", "paper-square")], paper_square_tuning(60, 7)).await;
+    let done =
+        start_study(&server, "square", &[("scenario", "paper-square")], paper_square_tuning(60, 7)).await;
     wait_done(&server, &done).await;
-    let hostile = start_study(&server, "labelled", &[("note", HOSTILE_LABEL)], paper_square_tuning(30, 8)).await;
+    let hostile =
+        start_study(&server, "labelled", &[("note", HOSTILE_LABEL)], paper_square_tuning(30, 8)).await;
     wait_done(&server, &hostile).await;
     let running = start_study(&server, "long", &[], long_tuning()).await;
 
@@ -319,7 +349,10 @@ async fn the_page_in_chromium_shows_the_stores_numbers_follows_a_running_study_a
     for label in labels {
         texts.push(label.text().await.expect("label text"));
     }
-    assert!(texts.iter().any(|t| t == &format!("note={HOSTILE_LABEL}")), "the label shows as text: {texts:?}");
+    assert!(
+        texts.iter().any(|t| t == &format!("note={HOSTILE_LABEL}")),
+        "the label shows as text: {texts:?}"
+    );
     let pwned = browser.execute("return window.__pwned === undefined;", vec![]).await.expect("script runs");
     assert_eq!(pwned, Value::Bool(true), "markup in a label ran");
     screenshot(&browser, "studies").await;
@@ -329,7 +362,11 @@ async fn the_page_in_chromium_shows_the_stores_numbers_follows_a_running_study_a
     wait_ready(&browser, "study").await;
     let study = get_study(&server, &done).await;
     let shown: f64 = attribute(&browser, "best-objective", "data-value").await.parse().expect("a number");
-    assert_eq!(shown, study.best_objective.expect("a best objective"), "the page's best objective is the store's");
+    assert_eq!(
+        shown,
+        study.best_objective.expect("a best objective"),
+        "the page's best objective is the store's"
+    );
     assert_eq!(attribute(&browser, "chart-convergence", "data-points").await, study.evaluations.to_string());
     assert_eq!(attribute(&browser, "chart-xy", "data-followers").await, "3");
     assert!(browser.find(Locator::Id("chart-terms")).await.is_ok(), "the winner's terms are drawn");

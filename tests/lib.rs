@@ -160,11 +160,30 @@ fn workspace_binary(name: &str) -> io::Result<PathBuf> {
 fn build_workspace() -> Result<PathBuf, String> {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let status = Command::new(cargo)
+    let mut command = Command::new(cargo);
+    command
         .args(["test", "--workspace", "--locked", "--no-run", "--quiet", "--manifest-path"])
-        .arg(&manifest)
-        .status()
-        .map_err(|e| format!("running cargo test --no-run: {e}"))?;
+        .arg(&manifest);
+    // `cargo test` runs this process with its package's variables set (CARGO_MANIFEST_DIR, …);
+    // build scripts that watch one (ring's watches CARGO_MANIFEST_DIR) would see it changed and
+    // rebuild half the tree, then the next outer `cargo test` would rebuild it back.
+    for (name, _) in std::env::vars_os() {
+        let name = name.to_string_lossy();
+        let per_package = [
+            "CARGO_MANIFEST_DIR",
+            "CARGO_MANIFEST_PATH",
+            "CARGO_CRATE_NAME",
+            "CARGO_BIN_NAME",
+            "CARGO_TARGET_TMPDIR",
+            "CARGO_PRIMARY_PACKAGE",
+            "OUT_DIR",
+        ]
+        .contains(&name.as_ref());
+        if per_package || name.starts_with("CARGO_PKG_") || name.starts_with("CARGO_BIN_EXE_") {
+            command.env_remove(name.as_ref());
+        }
+    }
+    let status = command.status().map_err(|e| format!("running cargo test --no-run: {e}"))?;
     if !status.success() {
         return Err(format!("cargo test --workspace --no-run failed: {status}"));
     }

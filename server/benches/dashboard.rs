@@ -64,7 +64,11 @@ fn get(addr: SocketAddr, path: &str) -> (f64, usize) {
     write!(stream, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").expect("sent");
     let mut body = Vec::new();
     stream.read_to_end(&mut body).expect("read");
-    assert!(body.starts_with(b"HTTP/1.1 200"), "{path}: {}", String::from_utf8_lossy(&body[..body.len().min(300)]));
+    assert!(
+        body.starts_with(b"HTTP/1.1 200"),
+        "{path}: {}",
+        String::from_utf8_lossy(&body[..body.len().min(300)])
+    );
     (started.elapsed().as_secs_f64() * 1e3, body.len())
 }
 
@@ -74,14 +78,22 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 async fn page_loads(addr: SocketAddr, id: &str) -> Result<Vec<f64>, String> {
-    let driver = PathBuf::from(std::env::var("SWARMGEAR_TEST_CHROMEDRIVER").unwrap_or("/usr/bin/chromedriver".into()));
+    let driver =
+        PathBuf::from(std::env::var("SWARMGEAR_TEST_CHROMEDRIVER").unwrap_or("/usr/bin/chromedriver".into()));
     let chromium = std::env::var("SWARMGEAR_TEST_CHROMIUM").unwrap_or("/usr/bin/chromium".into());
     if !driver.is_file() || !PathBuf::from(&chromium).is_file() {
         return Err("chromium/chromedriver not installed (scripts/chromium.sh)".into());
     }
-    let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map_err(|e| e.to_string())?.port();
-    let mut child =
-        Command::new(&driver).arg(format!("--port={port}")).stdout(Stdio::null()).stderr(Stdio::null()).spawn().map_err(|e| e.to_string())?;
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map_err(|e| e.to_string())?
+        .port();
+    let mut child = Command::new(&driver)
+        .arg(format!("--port={port}"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .map_err(|e| e.to_string())?;
     while TcpStream::connect(("127.0.0.1", port)).is_err() {
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
@@ -89,7 +101,10 @@ async fn page_loads(addr: SocketAddr, id: &str) -> Result<Vec<f64>, String> {
     let serde_json::Value::Object(caps) = serde_json::json!({ "goog:chromeOptions": { "binary": chromium, "args": [
         "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--disable-quic", "--no-first-run",
         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--window-size=1400,1800",
-        format!("--user-data-dir={}", profile.path().display())] } }) else { unreachable!() };
+        format!("--user-data-dir={}", profile.path().display())] } })
+    else {
+        unreachable!()
+    };
     let browser = ClientBuilder::new(hyper_util::client::legacy::connect::HttpConnector::new())
         .capabilities(caps)
         .connect(&format!("http://127.0.0.1:{port}"))
@@ -101,7 +116,10 @@ async fn page_loads(addr: SocketAddr, id: &str) -> Result<Vec<f64>, String> {
         let started = Instant::now();
         browser.goto(&format!("http://{addr}/#/study/{id}")).await.map_err(|e| e.to_string())?;
         loop {
-            let ready = browser.execute("return document.body && document.body.dataset.ready;", vec![]).await.map_err(|e| e.to_string())?;
+            let ready = browser
+                .execute("return document.body && document.body.dataset.ready;", vec![])
+                .await
+                .map_err(|e| e.to_string())?;
             if ready == "study" {
                 break;
             }
@@ -120,7 +138,8 @@ async fn page_loads(addr: SocketAddr, id: &str) -> Result<Vec<f64>, String> {
 
 #[tokio::main]
 async fn main() {
-    let evaluations: u32 = std::env::var("DASHBOARD_EVALUATIONS").ok().and_then(|v| v.parse().ok()).unwrap_or(100_000);
+    let evaluations: u32 =
+        std::env::var("DASHBOARD_EVALUATIONS").ok().and_then(|v| v.parse().ok()).unwrap_or(100_000);
     let home = tempfile::tempdir().expect("a store directory");
     let store = format!("sqlite://{}", home.path().join("studies.db").display());
     let listener = TcpListener::bind("127.0.0.1:0").await.expect("bind");
@@ -128,14 +147,25 @@ async fn main() {
     let shutdown = CancellationToken::new();
     let config = ServerConfig { store: Some(store), ..ServerConfig::default() };
     let server = tokio::spawn(serve(listener, config, shutdown.clone()));
-    let channel = tonic::transport::Channel::from_shared(format!("http://{addr}")).expect("url").connect().await.expect("connect");
+    let channel = tonic::transport::Channel::from_shared(format!("http://{addr}"))
+        .expect("url")
+        .connect()
+        .await
+        .expect("connect");
 
     let started = Instant::now();
-    let op = StudyServiceClient::new(channel.clone()).create_study(request(evaluations)).await.expect("created").into_inner();
+    let op = StudyServiceClient::new(channel.clone())
+        .create_study(request(evaluations))
+        .await
+        .expect("created")
+        .into_inner();
     let mut ops = OperationsClient::new(channel);
     loop {
         let now = ops
-            .wait_operation(WaitOperationRequest { name: op.name.clone(), timeout: Some(prost_types::Duration { seconds: 30, nanos: 0 }) })
+            .wait_operation(WaitOperationRequest {
+                name: op.name.clone(),
+                timeout: Some(prost_types::Duration { seconds: 30, nanos: 0 }),
+            })
             .await
             .expect("wait")
             .into_inner();
@@ -144,7 +174,10 @@ async fn main() {
         }
     }
     let id = op.name.trim_start_matches("operations/").to_owned();
-    println!("dashboard: study of {evaluations} evaluations tuned and recorded in {:.1} s", started.elapsed().as_secs_f64());
+    println!(
+        "dashboard: study of {evaluations} evaluations tuned and recorded in {:.1} s",
+        started.elapsed().as_secs_f64()
+    );
 
     for path in ["", "/operation", "/history", "/swarm"] {
         let url = format!("/api/v1/studies/{id}{path}");

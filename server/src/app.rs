@@ -240,7 +240,8 @@ pub async fn serve(
         .max_decoding_message_size(limits.max_message_bytes)
         .max_encoding_message_size(limits.max_message_bytes);
     let study_api = StudyApi::new(studies, store_problem);
-    let dashboard = config.dashboard.then(|| Dashboard { studies: study_api.clone(), tuner, auth: auth.clone() });
+    let dashboard =
+        config.dashboard.then(|| Dashboard { studies: study_api.clone(), tuner, auth: auth.clone() });
     let study_service = StudyServiceServer::new(study_api.clone())
         .max_decoding_message_size(limits.max_message_bytes)
         .max_encoding_message_size(limits.max_message_bytes);
@@ -295,8 +296,9 @@ pub async fn serve(
         }
         None => grpc,
     };
-    let router =
-        builder.layer(CallLayer::new().with_default_deadline(config.default_call_deadline)).add_routes(routes);
+    let router = builder
+        .layer(CallLayer::new().with_default_deadline(config.default_call_deadline))
+        .add_routes(routes);
 
     tracing::info!(
         limits = %limits,

@@ -92,7 +92,11 @@ impl ApiError {
 
     /// A bad query parameter.
     pub fn invalid(field: &str, problem: &str) -> Self {
-        Self { status: StatusCode::BAD_REQUEST, code: "INVALID_ARGUMENT", message: format!("{field}: {problem}") }
+        Self {
+            status: StatusCode::BAD_REQUEST,
+            code: "INVALID_ARGUMENT",
+            message: format!("{field}: {problem}"),
+        }
     }
 }
 
@@ -138,8 +142,9 @@ fn authorize(auth: &BearerAuth, headers: &HeaderMap, access: Access) -> Result<(
             Access::Change => Err(ApiError {
                 status: StatusCode::FORBIDDEN,
                 code: "PERMISSION_DENIED",
-                message: "the dashboard is read-only: start the server with --token to allow cancel and delete"
-                    .into(),
+                message:
+                    "the dashboard is read-only: start the server with --token to allow cancel and delete"
+                        .into(),
             }),
         };
     }
@@ -238,7 +243,10 @@ mod tests {
     #[test]
     fn status_codes_map_to_http() {
         let e = ApiError::from(tonic::Status::not_found("no study x"));
-        assert_eq!((e.status, e.code, e.message.as_str()), (StatusCode::NOT_FOUND, "NOT_FOUND", "no study x"));
+        assert_eq!(
+            (e.status, e.code, e.message.as_str()),
+            (StatusCode::NOT_FOUND, "NOT_FOUND", "no study x")
+        );
         let e = ApiError::from(tonic::Status::resource_exhausted("too big"));
         assert_eq!(e.status, StatusCode::TOO_MANY_REQUESTS);
     }

@@ -277,9 +277,14 @@ pub(crate) enum TrialCursor {
 /// The token after a trial in a listing of this order (objectives by their bits: exact).
 pub(crate) fn trial_token(order: TrialOrder, trial: &Trial) -> String {
     match order {
-        TrialOrder::Id => format!("i1.{}", trial.id),
+        TrialOrder::Id => id_token(trial.id),
         TrialOrder::Objective => format!("o1.{:016x}.{}", trial.trial.objective.to_bits(), trial.id),
     }
+}
+
+/// The token after trial `id` in an id-ordered listing.
+pub(crate) fn id_token(id: u64) -> String {
+    format!("i1.{id}")
 }
 
 /// The cursor a trial token holds, which must be of the listing's order; `None` for the first page.

@@ -42,6 +42,8 @@ pub(super) fn run(args: &DashboardArgs, global: &GlobalArgs, rep: Reporter) -> R
             let _ = tokio::signal::ctrl_c().await;
             stop.cancel();
         });
-        swarmgear_server::dashboard::serve_local(listener, store, shutdown).await.map_err(|e| failed("serving", &e))
+        swarmgear_server::dashboard::serve_local(listener, store, shutdown)
+            .await
+            .map_err(|e| failed("serving", &e))
     })
 }

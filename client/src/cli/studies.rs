@@ -191,7 +191,9 @@ pub(super) fn run(command: &StudiesCommand, global: &GlobalArgs, rep: Reporter) 
 }
 
 /// The local store `url` names (default: the local SQLite file), as `studies` opens it.
-pub(super) async fn open_store(url: Option<&str>) -> Result<std::sync::Arc<dyn swarmgear_store::Store>, CliError> {
+pub(super) async fn open_store(
+    url: Option<&str>,
+) -> Result<std::sync::Arc<dyn swarmgear_store::Store>, CliError> {
     local::open(url).await
 }
 

@@ -54,7 +54,10 @@ impl Params {
     pub(super) fn new(pairs: Vec<(String, String)>, known: &[&str]) -> Result<Self, ApiError> {
         for (i, (name, _)) in pairs.iter().enumerate() {
             if !known.contains(&name.as_str()) {
-                return Err(ApiError::invalid(name, &format!("unknown parameter (known: {})", known.join(", "))));
+                return Err(ApiError::invalid(
+                    name,
+                    &format!("unknown parameter (known: {})", known.join(", ")),
+                ));
             }
             if name != "label" && pairs[..i].iter().any(|(n, _)| n == name) {
                 return Err(ApiError::invalid(name, "given twice"));
@@ -103,7 +106,11 @@ fn enum_value(
     from_name: fn(&str) -> Option<i32>,
 ) -> Result<i32, ApiError> {
     let Some(text) = params.get(name) else { return Ok(0) };
-    let full = if text.starts_with(prefix) { text.to_owned() } else { format!("{prefix}{}", text.to_ascii_uppercase()) };
+    let full = if text.starts_with(prefix) {
+        text.to_owned()
+    } else {
+        format!("{prefix}{}", text.to_ascii_uppercase())
+    };
     from_name(&full).ok_or_else(|| ApiError::invalid(name, &format!("unknown value {text:?}")))
 }
 
@@ -117,7 +124,8 @@ async fn list_studies(
     let mut labels = std::collections::HashMap::new();
     for (name, value) in &p.0 {
         if name == "label" {
-            let (k, v) = value.split_once('=').ok_or_else(|| ApiError::invalid("label", "must be key=value"))?;
+            let (k, v) =
+                value.split_once('=').ok_or_else(|| ApiError::invalid("label", "must be key=value"))?;
             labels.insert(k.to_owned(), v.to_owned());
         }
     }
@@ -125,7 +133,9 @@ async fn list_studies(
         page_size: p.parse("page_size", "an integer")?.unwrap_or(0),
         page_token: p.get("page_token").unwrap_or_default().to_owned(),
         kind: enum_value(&p, "kind", "STUDY_KIND_", |n| v1::StudyKind::from_str_name(n).map(|k| k as i32))?,
-        state: enum_value(&p, "state", "STUDY_STATE_", |n| v1::StudyState::from_str_name(n).map(|s| s as i32))?,
+        state: enum_value(&p, "state", "STUDY_STATE_", |n| {
+            v1::StudyState::from_str_name(n).map(|s| s as i32)
+        })?,
         labels,
     };
     let reply = d.studies.list_studies(Request::new(request)).await?;
@@ -146,13 +156,18 @@ async fn delete_study(State(d): State<Dashboard>, headers: HeaderMap, Path(id): 
 
 async fn get_operation(State(d): State<Dashboard>, headers: HeaderMap, Path(id): Path<String>) -> ApiResult {
     authorize(&d.auth, &headers, Access::Read)?;
-    let reply = d.studies.get_operation(Request::new(GetOperationRequest { name: format!("operations/{id}") })).await?;
+    let reply = d
+        .studies
+        .get_operation(Request::new(GetOperationRequest { name: format!("operations/{id}") }))
+        .await?;
     Ok(Json(to_json("google.longrunning.Operation", reply.get_ref())?))
 }
 
 async fn cancel(State(d): State<Dashboard>, headers: HeaderMap, Path(id): Path<String>) -> ApiResult {
     authorize(&d.auth, &headers, Access::Change)?;
-    d.studies.cancel_operation(Request::new(CancelOperationRequest { name: format!("operations/{id}") })).await?;
+    d.studies
+        .cancel_operation(Request::new(CancelOperationRequest { name: format!("operations/{id}") }))
+        .await?;
     Ok(Json(json!({})))
 }
 
@@ -165,24 +180,41 @@ async fn list_trials(
     authorize(&d.auth, &headers, Access::Read)?;
     let p = Params::new(
         pairs,
-        &["page_size", "page_token", "order", "state", "scope", "phase_prefix", "min_objective", "max_objective"],
+        &[
+            "page_size",
+            "page_token",
+            "order",
+            "state",
+            "scope",
+            "phase_prefix",
+            "min_objective",
+            "max_objective",
+        ],
     )?;
     let request = v1::ListTrialsRequest {
         study: study_name(&id),
         page_size: p.parse("page_size", "an integer")?.unwrap_or(0),
         page_token: p.get("page_token").unwrap_or_default().to_owned(),
-        state: enum_value(&p, "state", "TRIAL_STATE_", |n| v1::TrialState::from_str_name(n).map(|s| s as i32))?,
+        state: enum_value(&p, "state", "TRIAL_STATE_", |n| {
+            v1::TrialState::from_str_name(n).map(|s| s as i32)
+        })?,
         min_objective: p.parse("min_objective", "a number")?,
         max_objective: p.parse("max_objective", "a number")?,
         scope: p.parse("scope", "a non-negative integer")?,
         phase_prefix: p.get("phase_prefix").unwrap_or_default().to_owned(),
-        order: enum_value(&p, "order", "TRIAL_ORDER_", |n| v1::TrialOrder::from_str_name(n).map(|o| o as i32))?,
+        order: enum_value(&p, "order", "TRIAL_ORDER_", |n| {
+            v1::TrialOrder::from_str_name(n).map(|o| o as i32)
+        })?,
     };
     let reply = d.studies.list_trials(Request::new(request)).await?;
     Ok(Json(to_json("swarmgear.v1.ListTrialsResponse", reply.get_ref())?))
 }
 
-async fn compare(State(d): State<Dashboard>, headers: HeaderMap, Query(pairs): Query<Vec<(String, String)>>) -> ApiResult {
+async fn compare(
+    State(d): State<Dashboard>,
+    headers: HeaderMap,
+    Query(pairs): Query<Vec<(String, String)>>,
+) -> ApiResult {
     authorize(&d.auth, &headers, Access::Read)?;
     let p = Params::new(pairs, &["a", "b"])?;
     let side = |name: &str| p.get(name).map(study_name).ok_or_else(|| ApiError::invalid(name, "is required"));
@@ -205,13 +237,15 @@ mod tests {
         assert!(err.message.starts_with("sise: unknown parameter"), "{}", err.message);
         let err = Params::new(pairs(&[("a", "1"), ("a", "2")]), &["a"]).expect_err("twice");
         assert_eq!(err.message, "a: given twice");
-        let ok = Params::new(pairs(&[("label", "a=1"), ("label", "b=2")]), &["label"]).expect("labels repeat");
+        let ok =
+            Params::new(pairs(&[("label", "a=1"), ("label", "b=2")]), &["label"]).expect("labels repeat");
         assert_eq!(ok.get("label"), Some("a=1"));
     }
 
     #[test]
     fn numbers_are_parsed_or_refused() {
-        let p = Params::new(pairs(&[("n", "12"), ("x", "1e3"), ("bad", "twelve")]), &["n", "x", "bad"]).expect("known");
+        let p = Params::new(pairs(&[("n", "12"), ("x", "1e3"), ("bad", "twelve")]), &["n", "x", "bad"])
+            .expect("known");
         assert_eq!(p.parse::<i32>("n", "an integer").expect("12"), Some(12));
         assert_eq!(p.parse::<f64>("x", "a number").expect("1e3"), Some(1000.0));
         assert_eq!(p.parse::<i32>("missing", "an integer").expect("absent"), None);
@@ -221,14 +255,18 @@ mod tests {
 
     #[test]
     fn enums_take_full_or_short_names() {
-        let p = Params::new(pairs(&[("kind", "sweep"), ("state", "STUDY_STATE_RUNNING")]), &["kind", "state"])
-            .expect("known");
-        let kind = enum_value(&p, "kind", "STUDY_KIND_", |n| v1::StudyKind::from_str_name(n).map(|k| k as i32));
+        let p =
+            Params::new(pairs(&[("kind", "sweep"), ("state", "STUDY_STATE_RUNNING")]), &["kind", "state"])
+                .expect("known");
+        let kind =
+            enum_value(&p, "kind", "STUDY_KIND_", |n| v1::StudyKind::from_str_name(n).map(|k| k as i32));
         assert_eq!(kind, Ok(v1::StudyKind::Sweep as i32));
-        let state = enum_value(&p, "state", "STUDY_STATE_", |n| v1::StudyState::from_str_name(n).map(|k| k as i32));
+        let state =
+            enum_value(&p, "state", "STUDY_STATE_", |n| v1::StudyState::from_str_name(n).map(|k| k as i32));
         assert_eq!(state, Ok(v1::StudyState::Running as i32));
         let p = Params::new(pairs(&[("kind", "sideways")]), &["kind"]).expect("known");
-        let err = enum_value(&p, "kind", "STUDY_KIND_", |n| v1::StudyKind::from_str_name(n).map(|k| k as i32));
+        let err =
+            enum_value(&p, "kind", "STUDY_KIND_", |n| v1::StudyKind::from_str_name(n).map(|k| k as i32));
         assert!(err.is_err());
     }
 }

@@ -17,9 +17,10 @@ struct Files;
 
 /// `/` (the page) and `/assets/{path}` (its files).
 pub(super) fn routes() -> Router<Dashboard> {
-    Router::new()
-        .route("/", get(|headers: HeaderMap| async move { file("index.html", &headers) }))
-        .route("/assets/{*path}", get(|Path(path): Path<String>, headers: HeaderMap| async move { file(&path, &headers) }))
+    Router::new().route("/", get(|headers: HeaderMap| async move { file("index.html", &headers) })).route(
+        "/assets/{*path}",
+        get(|Path(path): Path<String>, headers: HeaderMap| async move { file(&path, &headers) }),
+    )
 }
 
 /// The content type of a file by its extension (only the kinds the page uses).
@@ -37,13 +38,20 @@ fn content_type(path: &str) -> &'static str {
 /// One embedded file with its type, a strong ETag (its SHA-256) and a 304 when the browser has it.
 fn file(path: &str, headers: &HeaderMap) -> Response {
     let Some(found) = Files::get(path) else {
-        return ApiError { status: StatusCode::NOT_FOUND, code: "NOT_FOUND", message: format!("no file {path}") }
-            .into_response();
+        return ApiError {
+            status: StatusCode::NOT_FOUND,
+            code: "NOT_FOUND",
+            message: format!("no file {path}"),
+        }
+        .into_response();
     };
     let etag = format!("\"{}\"", hex(&found.metadata.sha256_hash()));
     let fresh = headers.get(header::IF_NONE_MATCH).is_some_and(|v| v.as_bytes() == etag.as_bytes());
-    let mut response =
-        if fresh { StatusCode::NOT_MODIFIED.into_response() } else { found.data.into_owned().into_response() };
+    let mut response = if fresh {
+        StatusCode::NOT_MODIFIED.into_response()
+    } else {
+        found.data.into_owned().into_response()
+    };
     let h = response.headers_mut();
     h.insert(header::CONTENT_TYPE, HeaderValue::from_static(content_type(path)));
     h.insert(header::CACHE_CONTROL, HeaderValue::from_static("no-cache"));
@@ -72,7 +80,9 @@ mod tests {
 
     #[test]
     fn the_page_and_its_library_are_embedded() {
-        for path in ["index.html", "app.js", "style.css", "vendor/echarts/echarts.min.js", "vendor/echarts/LICENSE"] {
+        for path in
+            ["index.html", "app.js", "style.css", "vendor/echarts/echarts.min.js", "vendor/echarts/LICENSE"]
+        {
             assert!(Files::get(path).is_some(), "{path} is not embedded");
         }
         assert_eq!(content_type("app.js"), "text/javascript; charset=utf-8");

@@ -38,16 +38,22 @@ pub(super) async fn route(
     let max_points = match p.parse::<usize>("max_points", "a positive integer")? {
         None => MAX_POINTS.0,
         Some(n) if (2..=MAX_POINTS.1).contains(&n) => n,
-        Some(n) => return Err(ApiError::invalid("max_points", &format!("must be 2 to {}, got {n}", MAX_POINTS.1))),
+        Some(n) => {
+            return Err(ApiError::invalid("max_points", &format!("must be 2 to {}, got {n}", MAX_POINTS.1)));
+        }
     };
     let name = study_name(&id);
     // The service's own check of the name (and a 404 for an unknown study, not an empty log).
-    let study = d.studies.get_study(tonic::Request::new(swarmgear_proto::v1::GetStudyRequest { name: name.clone() })).await?;
+    let study = d
+        .studies
+        .get_study(tonic::Request::new(swarmgear_proto::v1::GetStudyRequest { name: name.clone() }))
+        .await?;
     let store = d.studies.store()?;
     let mut trials = Vec::new();
     let mut page = PageRequest::after_trial(after, READ_PAGE);
     loop {
-        let found = store.list_trials(&id, &TrialFilter::default(), &page).await.map_err(|e| store_status(&e))?;
+        let found =
+            store.list_trials(&id, &TrialFilter::default(), &page).await.map_err(|e| store_status(&e))?;
         trials.extend(found.page.items);
         if found.page.next_token.is_empty() {
             break;
@@ -94,7 +100,9 @@ fn number(value: Option<f64>) -> Value {
 }
 
 /// Names in first-seen order, and each name's column.
-fn index_names<'a>(lists: impl Iterator<Item = &'a [(String, f64)]>) -> (Vec<String>, HashMap<String, usize>) {
+fn index_names<'a>(
+    lists: impl Iterator<Item = &'a [(String, f64)]>,
+) -> (Vec<String>, HashMap<String, usize>) {
     let mut names = Vec::new();
     let mut index = HashMap::new();
     for list in lists {
@@ -194,7 +202,13 @@ mod tests {
         assert!(kept.len() < 10_000 && kept.windows(2).all(|w| w[0] < w[1]));
         // The best-so-far curve over the kept points equals the full log's at every kept point.
         let mut best_full = f64::INFINITY;
-        let full: Vec<f64> = objectives.iter().map(|&o| { best_full = best_full.min(o); best_full }).collect();
+        let full: Vec<f64> = objectives
+            .iter()
+            .map(|&o| {
+                best_full = best_full.min(o);
+                best_full
+            })
+            .collect();
         let mut best = f64::INFINITY;
         for &i in &kept {
             best = best.min(objectives[i]);
@@ -203,7 +217,10 @@ mod tests {
         // Each bucket's spike (the highest) survives.
         let size = 10_000usize.div_ceil(100);
         for start in (0..10_000).step_by(size) {
-            assert!(kept.iter().any(|&i| (start..start + size).contains(&i) && objectives[i] == 1e6), "bucket {start}");
+            assert!(
+                kept.iter().any(|&i| (start..start + size).contains(&i) && objectives[i] == 1e6),
+                "bucket {start}"
+            );
         }
     }
 
@@ -216,7 +233,10 @@ mod tests {
         ];
         let body = columns("studies/x", 0, &trials, 100, 3);
         assert_eq!(body["paramNames"], json!(["omega_n", "k_v", "gain"]));
-        assert_eq!(body["trials"]["params"], json!([[2.0, 3.0, null], [-1.0, null, -2.0], [null, null, 0.5]]));
+        assert_eq!(
+            body["trials"]["params"],
+            json!([[2.0, 3.0, null], [-1.0, null, -2.0], [null, null, 0.5]])
+        );
         assert_eq!(body["trials"]["objective"], json!([4.0, null, 1.5]));
         assert_eq!(body["trials"]["state"], json!(["complete", "failed", "complete"]));
         assert_eq!(body["phases"], json!(["search:1", "search:0"]));

@@ -35,7 +35,11 @@ fn stored<M: Message + Default>(bytes: &[u8], what: &str) -> Result<M, ApiError>
     M::decode(bytes).map_err(|e| ApiError::internal(format!("the stored {what} does not decode: {e}")))
 }
 
-pub(super) async fn route(State(d): State<Dashboard>, headers: HeaderMap, Path(id): Path<String>) -> ApiResult {
+pub(super) async fn route(
+    State(d): State<Dashboard>,
+    headers: HeaderMap,
+    Path(id): Path<String>,
+) -> ApiResult {
     authorize(&d.auth, &headers, Access::Read)?;
     // The service's check of the name, and a 404 for an unknown study.
     d.studies.get_study(Request::new(v1::GetStudyRequest { name: study_name(&id) })).await?;
@@ -46,7 +50,9 @@ pub(super) async fn route(State(d): State<Dashboard>, headers: HeaderMap, Path(i
     let result: Vec<u8> = match store.study_result(&id).await.map_err(|e| store_status(&e))? {
         Some(bytes) => stored::<prost_types::Any>(&bytes, "result")?.value,
         None => {
-            return Err(conflict("the study has no result yet: the swarm view shows a finished study's winner".into()));
+            return Err(conflict(
+                "the study has no result yet: the swarm view shows a finished study's winner".into(),
+            ));
         }
     };
     let (scenario, seed) = match request.spec {
@@ -60,14 +66,18 @@ pub(super) async fn route(State(d): State<Dashboard>, headers: HeaderMap, Path(i
             (walk_scenario(r.walk, response.gait.and_then(|g| g.params))?, r.seed)
         }
         Some(Spec::Calibration(_)) => {
-            return Err(conflict("a calibration study has no swarm to show (its fits are in the result)".into()));
+            return Err(conflict(
+                "a calibration study has no swarm to show (its fits are in the result)".into(),
+            ));
         }
         None => return Err(ApiError::internal("the stored request has no spec".into())),
     };
     // The commanded line of a walk, as the request gave it (absent fields: the model's defaults,
     // which the page takes from the metrics' distance and heading 0).
     let commanded = match &scenario {
-        Scenario::Walk(w) => w.walk.as_ref().map(|w| json!({ "headingRad": w.heading_rad, "distanceM": w.distance_m })),
+        Scenario::Walk(w) => {
+            w.walk.as_ref().map(|w| json!({ "headingRad": w.heading_rad, "distanceM": w.distance_m }))
+        }
         Scenario::Swarm(_) => None,
     };
     let walk = commanded.is_some() || matches!(scenario, Scenario::Walk(_));
@@ -89,7 +99,10 @@ pub(super) async fn route(State(d): State<Dashboard>, headers: HeaderMap, Path(i
 
 /// The winner of a formation study (the tuned link) or of a sweep (its best candidate: topology
 /// and gains) on the study's own leader and swarm.
-fn formation_scenario(r: &v1::TuneFormationRequest, response: &v1::TuneFormationResponse) -> Result<Scenario, ApiError> {
+fn formation_scenario(
+    r: &v1::TuneFormationRequest,
+    response: &v1::TuneFormationResponse,
+) -> Result<Scenario, ApiError> {
     let mut swarm = r.swarm.clone();
     let controller = match (&response.params, response.candidates.first()) {
         (_, Some(best)) => {
@@ -136,7 +149,8 @@ fn norm(v: v1::Vec3) -> f64 {
 }
 
 fn swarm_view(result: &v1::SwarmSimulationResult) -> ApiResult {
-    let trace = result.trace.as_ref().ok_or_else(|| ApiError::internal("Simulate returned no trace".into()))?;
+    let trace =
+        result.trace.as_ref().ok_or_else(|| ApiError::internal("Simulate returned no trace".into()))?;
     let picked = thinned(trace.times_s.len());
     let followers: Vec<Value> = trace
         .followers
@@ -166,14 +180,19 @@ fn swarm_view(result: &v1::SwarmSimulationResult) -> ApiResult {
 }
 
 fn walk_view(result: &v1::WalkSimulationResult) -> ApiResult {
-    let trace = result.trace.as_ref().ok_or_else(|| ApiError::internal("Simulate returned no trace".into()))?;
+    let trace =
+        result.trace.as_ref().ok_or_else(|| ApiError::internal("Simulate returned no trace".into()))?;
     let picked = thinned(trace.times_s.len());
     let feet: Vec<Value> = trace
         .feet
         .iter()
         .map(|f| {
             let mut v = xy(&f.position, &picked);
-            v["z"] = picked.iter().map(|&i| f.position.get(i).map_or(f64::NAN, |p| p.z)).collect::<Vec<_>>().into();
+            v["z"] = picked
+                .iter()
+                .map(|&i| f.position.get(i).map_or(f64::NAN, |p| p.z))
+                .collect::<Vec<_>>()
+                .into();
             v["leg"] = f.leg.into();
             v
         })
