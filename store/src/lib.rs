@@ -137,6 +137,13 @@ pub trait Store: Send + Sync + std::fmt::Debug {
     /// Every trial of a study in id order (what a resumed run replays).
     async fn all_trials(&self, id: &str) -> Result<Vec<Trial>, StoreError>;
 
+    /// The `(id, objective)` of every trial after trial `after` (0: all), in id order: the one
+    /// column a long log's overview needs, without decoding its parameters.
+    async fn trial_objectives(&self, id: &str, after: u64) -> Result<Vec<(u64, f64)>, StoreError>;
+
+    /// The trials of a study with these ids (ids it does not have are left out), in id order.
+    async fn trials_by_id(&self, id: &str, ids: &[u64]) -> Result<Vec<Trial>, StoreError>;
+
     /// A study's trials matching `filter`, one page, with the total matching count.
     async fn list_trials(
         &self,

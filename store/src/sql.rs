@@ -189,6 +189,14 @@ macro_rules! impl_store {
                 self.trials_in_order(id).await
             }
 
+            async fn trial_objectives(&self, id: &str, after: u64) -> Result<Vec<(u64, f64)>, $crate::StoreError> {
+                self.objectives_after(id, after).await
+            }
+
+            async fn trials_by_id(&self, id: &str, ids: &[u64]) -> Result<Vec<$crate::Trial>, $crate::StoreError> {
+                self.trials_with_ids(id, ids).await
+            }
+
             async fn list_trials(
                 &self,
                 id: &str,

@@ -249,15 +249,6 @@ pub struct PageRequest {
     pub token: String,
 }
 
-impl PageRequest {
-    /// The page of an id-ordered trial listing ([`TrialOrder::Id`]) that starts after trial `id`
-    /// (0: from the first), so a reader that has seen trials up to `id` asks for the rest.
-    pub fn after_trial(id: u64, size: usize) -> Self {
-        let token = if id == 0 { String::new() } else { crate::codec::id_token(id) };
-        Self { size, token }
-    }
-}
-
 /// One page of items and the token of the next (empty on the last).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Page<T> {

@@ -13,7 +13,7 @@ use axum::Json;
 use axum::extract::{Path, Query, State};
 use axum::http::HeaderMap;
 use serde_json::{Value, json};
-use swarmgear_store::{PageRequest, Trial, TrialFilter};
+use swarmgear_store::Trial;
 
 use swarmgear_proto::v1::study_service_server::StudyService;
 
@@ -23,8 +23,6 @@ use crate::studies::store_status;
 
 /// Default and largest `max_points`.
 const MAX_POINTS: (usize, usize) = (5000, 100_000);
-/// Trials read from the store per query.
-const READ_PAGE: usize = 10_000;
 
 pub(super) async fn route(
     State(d): State<Dashboard>,
@@ -49,19 +47,28 @@ pub(super) async fn route(
         .get_study(tonic::Request::new(swarmgear_proto::v1::GetStudyRequest { name: name.clone() }))
         .await?;
     let store = d.studies.store()?;
-    let mut trials = Vec::new();
-    let mut page = PageRequest::after_trial(after, READ_PAGE);
-    loop {
-        let found =
-            store.list_trials(&id, &TrialFilter::default(), &page).await.map_err(|e| store_status(&e))?;
-        trials.extend(found.page.items);
-        if found.page.next_token.is_empty() {
-            break;
-        }
-        page.token = found.page.next_token;
-    }
-    let study = study.into_inner();
-    Ok(Json(columns(&name, after, &trials, max_points, study.evaluations)))
+    // The whole log's objectives (one column), then only the kept trials in full: decoding every
+    // trial's parameters is what a long log's page cannot afford.
+    let log = store.trial_objectives(&id, after).await.map_err(|e| store_status(&e))?;
+    let objectives: Vec<f64> = log.iter().map(|&(_, o)| o).collect();
+    let kept: Vec<u64> = keep(&objectives, max_points).into_iter().map(|i| log[i].0).collect();
+    let trials = store.trials_by_id(&id, &kept).await.map_err(|e| store_status(&e))?;
+    let last = log.last().map_or(after, |&(trial, _)| trial);
+    let evaluations = study.into_inner().evaluations;
+    Ok(Json(columns(&name, Log { after, last, count: log.len(), evaluations }, &trials)))
+}
+
+/// Where the returned trials sit in the study's log.
+#[derive(Debug, Clone, Copy)]
+struct Log {
+    /// The cursor asked for.
+    after: u64,
+    /// The last trial id read (the next cursor).
+    last: u64,
+    /// Trials after the cursor.
+    count: usize,
+    /// The study's evaluations.
+    evaluations: u64,
 }
 
 /// Which of `objectives` (in log order) a reduction to about `max_points` keeps, ascending.
@@ -128,10 +135,8 @@ fn named_columns(kept: &[&Trial], pick: fn(&Trial) -> &[(String, f64)]) -> (Vec<
     (names, columns.into_iter().map(Value::from).collect())
 }
 
-/// The response body for `trials` (the log after `after`), reduced to about `max_points`.
-fn columns(name: &str, after: u64, trials: &[Trial], max_points: usize, evaluations: u64) -> Value {
-    let objectives: Vec<f64> = trials.iter().map(|t| t.trial.objective).collect();
-    let kept: Vec<&Trial> = keep(&objectives, max_points).into_iter().map(|i| &trials[i]).collect();
+/// The response body for the `kept` trials of a log.
+fn columns(name: &str, log: Log, kept: &[Trial]) -> Value {
     let mut phases: Vec<&str> = Vec::new();
     let phase_index: Vec<usize> = kept
         .iter()
@@ -143,15 +148,16 @@ fn columns(name: &str, after: u64, trials: &[Trial], max_points: usize, evaluati
             }
         })
         .collect();
+    let kept: Vec<&Trial> = kept.iter().collect();
     let (param_names, params) = named_columns(&kept, |t| &t.trial.params);
     let (term_names, terms) = named_columns(&kept, |t| &t.trial.terms);
     json!({
         "study": name,
-        "after": after,
-        "last": trials.last().map_or(after, |t| t.id),
-        "count": trials.len(),
-        "evaluations": evaluations,
-        "reduced": kept.len() < trials.len(),
+        "after": log.after,
+        "last": log.last,
+        "count": log.count,
+        "evaluations": log.evaluations,
+        "reduced": kept.len() < log.count,
         "phases": phases,
         "paramNames": param_names,
         "termNames": term_names,
@@ -231,7 +237,7 @@ mod tests {
             trial(2, f64::INFINITY, &[("omega_n", 3.0)]),
             trial(3, 1.5, &[("k_v", -2.0), ("gain", 0.5)]),
         ];
-        let body = columns("studies/x", 0, &trials, 100, 3);
+        let body = columns("studies/x", Log { after: 0, last: 3, count: 3, evaluations: 3 }, &trials);
         assert_eq!(body["paramNames"], json!(["omega_n", "k_v", "gain"]));
         assert_eq!(
             body["trials"]["params"],

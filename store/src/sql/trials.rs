@@ -207,6 +207,42 @@ macro_rules! trial_queries {
                 Ok($crate::TrialPage { page: $crate::Page { items, next_token }, total: total as u64 })
             }
 
+            async fn objectives_after(&self, id: &str, after: u64) -> Result<Vec<(u64, f64)>, $crate::StoreError> {
+                self.evaluations(id).await?;
+                let rows: Vec<(i64, f64)> =
+                    sqlx::query_as("SELECT id, objective FROM trials WHERE study_id = $1 AND id > $2 ORDER BY id")
+                        .bind(id)
+                        .bind(i64::try_from(after).unwrap_or(i64::MAX))
+                        .fetch_all(self.reader())
+                        .await
+                        .map_err(|e| self.fail(e))?;
+                Ok(rows.into_iter().map(|(trial, objective)| (trial as u64, objective)).collect())
+            }
+
+            async fn trials_with_ids(&self, id: &str, ids: &[u64]) -> Result<Vec<$crate::Trial>, $crate::StoreError> {
+                use $crate::codec::*;
+                self.evaluations(id).await?;
+                let mut trials = Vec::with_capacity(ids.len());
+                // Chunks well under both backends' bound-parameter limits.
+                for chunk in ids.chunks(500) {
+                    let mut qb =
+                        sqlx::QueryBuilder::<$db>::new(format!("SELECT {TRIAL_COLUMNS} FROM trials WHERE study_id = "));
+                    qb.push_bind(id).push(" AND id IN (");
+                    let mut list = qb.separated(", ");
+                    for &trial in chunk {
+                        list.push_bind(i64::try_from(trial).unwrap_or(i64::MAX));
+                    }
+                    qb.push(") ORDER BY id");
+                    let rows: Vec<TrialRow> =
+                        qb.build_query_as().fetch_all(self.reader()).await.map_err(|e| self.fail(e))?;
+                    for row in rows {
+                        trials.push(row.into_trial()?);
+                    }
+                }
+                trials.sort_by_key(|t| t.id);
+                Ok(trials)
+            }
+
             async fn best(&self, id: &str) -> Result<Option<$crate::Trial>, $crate::StoreError> {
                 use $crate::codec::*;
                 self.evaluations(id).await?;

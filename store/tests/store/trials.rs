@@ -8,7 +8,14 @@ use swarmgear_store::{
 
 use crate::support::*;
 
-crate::both!(append_batches, bit_exact_round_trip, list_trials, convergence_and_best, upgrade_from_0001);
+crate::both!(
+    append_batches,
+    bit_exact_round_trip,
+    list_trials,
+    convergence_and_best,
+    objectives_and_trials_by_id,
+    upgrade_from_0001
+);
 
 async fn append_batches(store: &dyn Store, t: &Target) {
     store.create_study(new_study("s", "", StudyKind::Formation, &[])).await.unwrap();
@@ -217,6 +224,32 @@ async fn convergence_and_best(store: &dyn Store, _t: &Target) {
     assert_eq!((got.id, &got.trial), (i as u64 + 1, best_trial));
     assert!(matches!(store.convergence("nope", 3).await, Err(StoreError::NotFound(_))));
     assert!(matches!(store.best_trial("nope").await, Err(StoreError::NotFound(_))));
+}
+
+/// The objective column after a cursor and trials fetched by id equal the full log's.
+async fn objectives_and_trials_by_id(store: &dyn Store, _t: &Target) {
+    store.create_study(new_study("s", "", StudyKind::Formation, &[])).await.unwrap();
+    let mut rng = Rng(29);
+    let mut batch = trials(&mut rng, 1300);
+    batch[5].objective = f64::INFINITY;
+    batch[5].state = TrialState::Failed;
+    store.append_trials("s", "formation", &batch).await.unwrap();
+    let all = store.all_trials("s").await.unwrap();
+    let objectives = store.trial_objectives("s", 0).await.unwrap();
+    let expected: Vec<(u64, f64)> = all.iter().map(|t| (t.id, t.trial.objective)).collect();
+    assert_eq!(objectives.len(), 1300);
+    assert!(objectives.iter().zip(&expected).all(|(a, b)| a.0 == b.0 && a.1.to_bits() == b.1.to_bits()));
+    assert_eq!(store.trial_objectives("s", 1000).await.unwrap(), expected[1000..]);
+    assert_eq!(store.trial_objectives("s", 1300).await.unwrap(), vec![]);
+    // More ids than one chunk, out of order, with one the study does not have.
+    let mut ids: Vec<u64> = (1..=1300).filter(|i| i % 2 == 1).rev().collect();
+    ids.push(99_999);
+    let picked = store.trials_by_id("s", &ids).await.unwrap();
+    let want: Vec<&Trial> = all.iter().filter(|t| t.id % 2 == 1).collect();
+    assert_eq!(picked.iter().collect::<Vec<_>>(), want);
+    assert_eq!(store.trials_by_id("s", &[]).await.unwrap(), vec![]);
+    assert!(matches!(store.trial_objectives("nope", 0).await, Err(StoreError::NotFound(_))));
+    assert!(matches!(store.trials_by_id("nope", &[1]).await, Err(StoreError::NotFound(_))));
 }
 
 /// A database at schema 0001 with data written the way the previous release wrote it, opened
