@@ -16,7 +16,7 @@ pub use footholds::{
     FootholdPlacement, FootholdProblem, FootholdSettings, LegGeometry, ReachPolygon, SupportCheck,
     place_footholds,
 };
-pub use safety_filter::{SafetyFilter, SafetyFilterSettings, StepReport};
+pub use safety_filter::{FilterStrategy, SafetyFilter, SafetyFilterSettings, StepReport};
 pub use slots::{SlotPlacement, SlotSettings, place_slots};
 
 use serde::{Deserialize, Serialize};

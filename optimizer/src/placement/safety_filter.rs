@@ -26,11 +26,18 @@
 //! - **geofence**: `h = c − aᵀs` for each half-space `aᵀs ≤ c`, so `aᵀδᵢ ≤ γ(c − aᵀsᵢ⁻)`.
 //!
 //! When the nominal step satisfies every row it is returned unchanged without running the solver
-//! (it is then the optimum). With safe previous setpoints, `δ = 0` satisfies every row except leader separation (the leader
-//! moves on its own), so the filter stays feasible step after step unless the leader runs a follower
-//! down faster than `v_max` allows. Pairs out of range keep their rows with zero coefficients and
-//! right-hand side 1, so the sparsity pattern is fixed for a given follower count and the clarabel
-//! solver is built once and updated in place.
+//! (it is then the optimum). With safe previous setpoints, `δ = 0` satisfies every row except leader
+//! separation (the leader moves on its own), so the filter stays feasible step after step unless the
+//! leader runs a follower down faster than `v_max` allows.
+//!
+//! # Two ways to solve the same QP
+//!
+//! [`FilterStrategy::Decomposed`] (the default, [`decomposed`]) keeps only the separation rows that
+//! can bind within the step (pairs found with a cell list, [`pairs`]) and solves one small QP per
+//! cluster of followers whose rows interact; a follower with no conflict keeps its nominal command
+//! with no QP. [`FilterStrategy::AllInOne`] ([`all_in_one`]) is the original single QP over all
+//! n(n−1)/2 pairs with a fixed sparsity pattern; it is the reference the decomposed step is tested
+//! against (same solution to solver tolerance, same active-constraint indices).
 //!
 //! Active-constraint indices: separation by pair in the order (0,1), (0,2), …, (1,2), …; leader
 //! separation and speed by follower; geofence by `follower · n_halfspaces + halfspace`.
@@ -47,8 +54,14 @@ use serde::{Deserialize, Serialize};
 use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::{CommandFilter, FilterContext, FilterError};
 
-use super::qp::{Cone, Qp, ReusableQp, ReusableStatus, RowRef};
 use super::{ActiveConstraint, ConstraintSet, HalfSpace, PlacementError, SolverSettings, check_positive};
+
+mod all_in_one;
+mod decomposed;
+mod pairs;
+pub mod scenarios;
+#[cfg(test)]
+mod tests;
 
 /// Settings of the safety filter: plain data, validated by [`SafetyFilterSettings::validate`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -90,6 +103,22 @@ pub struct StepReport {
     pub active: Vec<ActiveConstraint>,
     /// `true` when clarabel reached only reduced accuracy.
     pub reduced_accuracy: bool,
+    /// QPs solved in the step (0 when the nominal step was safe; with the decomposed strategy,
+    /// one per cluster of conflicting followers and per re-solve).
+    pub qps: u32,
+    /// Followers in the largest QP solved in the step.
+    pub largest_qp: usize,
+}
+
+/// How the filter solves each step's QP; both give the same solution to solver tolerance.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum FilterStrategy {
+    /// Separation rows only for pairs that can bind within the step (cell list), one QP per
+    /// cluster of interacting followers, none for a follower without conflict. The default.
+    #[default]
+    Decomposed,
+    /// One QP over all followers with a row for every pair (n² rows); the reference.
+    AllInOne,
 }
 
 /// The QP safety filter; keeps its clarabel workspace between steps.
@@ -97,20 +126,28 @@ pub struct StepReport {
 pub struct SafetyFilter {
     settings: SafetyFilterSettings,
     geofence: Vec<([f64; 3], f64)>,
-    work: Option<Workspace>,
+    strategy: FilterStrategy,
+    all_in_one: Option<all_in_one::Workspace>,
+    decomposed: decomposed::Decomposed,
+    nominal: Vec<Vec3>,
     leader_prev: Option<(f64, Vec3)>,
     report: StepReport,
 }
 
-#[derive(Debug)]
-struct Workspace {
-    n: usize,
-    qp: ReusableQp,
-    pairs: Vec<(usize, usize, RowRef)>,
-    leader: Vec<RowRef>,
-    speed: Vec<RowRef>,
-    fence: Vec<RowRef>,
-    nominal: Vec<f64>,
+/// What both strategies need of one step.
+struct StepData<'a> {
+    /// Each follower's previous setpoint, m.
+    prev: &'a [Vec3],
+    /// Each follower's nominal step `δⁿ = sⁿ − s⁻`, m.
+    nominal: &'a [Vec3],
+    /// The leader's position, m.
+    leader: Vec3,
+    /// The leader's predicted displacement over the step, m.
+    leader_step: Vec3,
+    /// Barrier fraction `γ = min(λ·dt, 1)`.
+    gamma: f64,
+    /// Control period, s.
+    dt: f64,
 }
 
 impl Default for SafetyFilterSettings {
@@ -161,8 +198,16 @@ impl SafetyFilterSettings {
 }
 
 impl SafetyFilter {
-    /// A filter with validated settings.
+    /// A filter with validated settings and the default [`FilterStrategy::Decomposed`].
     pub fn new(settings: SafetyFilterSettings) -> Result<Self, PlacementError> {
+        Self::with_strategy(settings, FilterStrategy::default())
+    }
+
+    /// A filter with validated settings and the given strategy.
+    pub fn with_strategy(
+        settings: SafetyFilterSettings,
+        strategy: FilterStrategy,
+    ) -> Result<Self, PlacementError> {
         settings.validate()?;
         let geofence = settings
             .geofence
@@ -170,12 +215,26 @@ impl SafetyFilter {
             .enumerate()
             .map(|(k, h)| h.normalised("geofence half-space", k))
             .collect::<Result<_, _>>()?;
-        Ok(Self { settings, geofence, work: None, leader_prev: None, report: StepReport::default() })
+        Ok(Self {
+            settings,
+            geofence,
+            strategy,
+            all_in_one: None,
+            decomposed: decomposed::Decomposed::default(),
+            nominal: Vec::new(),
+            leader_prev: None,
+            report: StepReport::default(),
+        })
     }
 
     /// The settings in use.
     pub fn settings(&self) -> &SafetyFilterSettings {
         &self.settings
+    }
+
+    /// The strategy in use.
+    pub fn strategy(&self) -> FilterStrategy {
+        self.strategy
     }
 
     /// What the last successful step did.
@@ -191,7 +250,16 @@ impl SafetyFilter {
     fn run(&mut self, ctx: &FilterContext<'_>, setpoints: &mut [Vec3]) -> Result<(), StepFailure> {
         let n = setpoints.len();
         check_context(ctx, setpoints).map_err(StepFailure::Input)?;
-        let Self { settings: s, geofence: fence, work, leader_prev, report } = self;
+        let Self {
+            settings: s,
+            geofence: fence,
+            strategy,
+            all_in_one,
+            decomposed,
+            nominal,
+            leader_prev,
+            report,
+        } = self;
         if n == 0 {
             *report = StepReport::default();
             return Ok(());
@@ -202,95 +270,19 @@ impl SafetyFilter {
             _ => Vec3::zeros(),
         };
         *leader_prev = Some((ctx.t, ctx.leader_position));
-        if work.as_ref().is_none_or(|w| w.n != n) {
-            *work = Some(build_workspace(n, s, fence).map_err(StepFailure::Input)?);
-        }
-        let Some(w) = work.as_mut() else {
-            return Err(StepFailure::NotConverged("workspace missing".into()));
+        nominal.clear();
+        nominal.extend(setpoints.iter().zip(ctx.previous_setpoints).map(|(sp, prev)| sp - prev));
+        let data = StepData {
+            prev: ctx.previous_setpoints,
+            nominal,
+            leader: ctx.leader_position,
+            leader_step,
+            gamma: (s.barrier_rate * dt).min(1.0),
+            dt,
         };
-        let prev = ctx.previous_setpoints;
-
-        let mut constant = 0.0;
-        for (i, (sp, sprev)) in setpoints.iter().zip(prev).enumerate() {
-            let nominal = sp - sprev;
-            for k in 0..3 {
-                w.qp.set_q(3 * i + k, -2.0 * nominal[k]);
-            }
-            constant += nominal.norm_squared();
-            w.nominal[3 * i..3 * i + 3].copy_from_slice(nominal.as_slice());
-        }
-        w.qp.set_constant(constant);
-
-        let gamma = (s.barrier_rate * dt).min(1.0);
-        let big_d = s.d_min + s.tracking_margin;
-        for &(i, j, r) in &w.pairs {
-            let diff = prev[i] - prev[j];
-            let d = diff.norm();
-            if d < 1e-9 {
-                return Err(StepFailure::Input(PlacementError::Coincident {
-                    what: "previous setpoints",
-                    i,
-                    j,
-                }));
-            }
-            let live = d <= s.pair_range;
-            let nrm = diff / d;
-            for k in 0..3 {
-                let c = if live { nrm[k] } else { 0.0 };
-                w.qp.set_a(r.first_entry + k, -c);
-                w.qp.set_a(r.first_entry + 3 + k, c);
-            }
-            w.qp.set_b(r.row, if live { gamma * (d - big_d) } else { 1.0 });
-        }
-        if let Some(clearance) = s.leader_clearance {
-            for (i, r) in w.leader.iter().enumerate() {
-                let diff = prev[i] - ctx.leader_position;
-                let d = diff.norm();
-                if d < 1e-9 {
-                    let what = "follower setpoint and the leader";
-                    return Err(StepFailure::Input(PlacementError::Coincident { what, i, j: i }));
-                }
-                let live = d <= s.pair_range;
-                let nrm = if live { diff / d } else { Vec3::zeros() };
-                for k in 0..3 {
-                    w.qp.set_a(r.first_entry + k, -nrm[k]);
-                }
-                let rhs = gamma * (d - clearance) - nrm.dot(&leader_step);
-                w.qp.set_b(r.row, if live { rhs } else { 1.0 });
-            }
-        }
-        for r in &w.speed {
-            w.qp.set_b(r.row, s.v_max * dt);
-        }
-        let nh = fence.len();
-        for (idx, r) in w.fence.iter().enumerate() {
-            let (a, c) = fence[idx % nh];
-            let sp = prev[idx / nh];
-            w.qp.set_b(r.row, gamma * (c - (a[0] * sp.x + a[1] * sp.y + a[2] * sp.z)));
-        }
-
-        match w.qp.solve(Some(&w.nominal)).map_err(StepFailure::Input)? {
-            ReusableStatus::Solved { objective, iterations, reduced_accuracy } => {
-                let x = w.qp.x();
-                let mut max_correction = 0.0_f64;
-                for (i, (sp, sprev)) in setpoints.iter_mut().zip(prev).enumerate() {
-                    let filtered = sprev + Vec3::new(x[3 * i], x[3 * i + 1], x[3 * i + 2]);
-                    max_correction = max_correction.max((filtered - *sp).norm());
-                    *sp = filtered;
-                }
-                w.qp.active_into(&mut report.active);
-                report.objective = objective.max(0.0) / (dt * dt);
-                report.max_correction = max_correction;
-                report.iterations = iterations;
-                report.reduced_accuracy = reduced_accuracy;
-                Ok(())
-            }
-            ReusableStatus::Infeasible => {
-                Err(StepFailure::Infeasible(w.qp.infeasible_sets().map_err(StepFailure::Input)?))
-            }
-            ReusableStatus::NotConverged { iterations, reason } => {
-                Err(StepFailure::NotConverged(format!("{reason} after {iterations} iterations")))
-            }
+        match strategy {
+            FilterStrategy::AllInOne => all_in_one::step(all_in_one, s, fence, &data, setpoints, report),
+            FilterStrategy::Decomposed => decomposed.step(s, fence, &data, setpoints, report),
         }
     }
 }
@@ -343,264 +335,4 @@ fn check_context(ctx: &FilterContext<'_>, setpoints: &[Vec3]) -> Result<(), Plac
         }
     }
     Ok(())
-}
-
-/// The fixed sparsity pattern for `n` followers; numbers are written each step.
-fn build_workspace(
-    n: usize,
-    s: &SafetyFilterSettings,
-    fence: &[([f64; 3], f64)],
-) -> Result<Workspace, PlacementError> {
-    let mut qp = Qp::new(3 * n);
-    for v in 0..3 * n {
-        qp.add_p(v, v, 2.0);
-    }
-    let x = |i: usize, k: usize| 3 * i + k;
-    qp.begin(ConstraintSet::Separation, Cone::Nonneg);
-    let mut pairs = Vec::with_capacity(n * n.saturating_sub(1) / 2);
-    for i in 0..n {
-        for j in i + 1..n {
-            let coeffs: Vec<(usize, f64)> =
-                (0..3).map(|k| (x(i, k), 0.0)).chain((0..3).map(|k| (x(j, k), 0.0))).collect();
-            pairs.push((i, j, qp.row(&coeffs, 1.0)));
-        }
-    }
-    let mut leader = Vec::new();
-    if s.leader_clearance.is_some() {
-        qp.begin(ConstraintSet::LeaderSeparation, Cone::Nonneg);
-        for i in 0..n {
-            let coeffs: Vec<(usize, f64)> = (0..3).map(|k| (x(i, k), 0.0)).collect();
-            leader.push(qp.row(&coeffs, 1.0));
-        }
-    }
-    qp.begin(ConstraintSet::Speed, Cone::Soc(4));
-    let mut speed = Vec::with_capacity(n);
-    for i in 0..n {
-        speed.push(qp.row(&[], s.v_max));
-        for k in 0..3 {
-            qp.row(&[(x(i, k), -1.0)], 0.0);
-        }
-    }
-    let mut fence_rows = Vec::with_capacity(n * fence.len());
-    if !fence.is_empty() {
-        qp.begin(ConstraintSet::Geofence, Cone::Nonneg);
-        for i in 0..n {
-            for (a, _) in fence {
-                let coeffs: Vec<(usize, f64)> = (0..3).map(|k| (x(i, k), a[k])).collect();
-                fence_rows.push(qp.row(&coeffs, 1.0));
-            }
-        }
-    }
-    Ok(Workspace {
-        n,
-        qp: qp.into_reusable(&s.solver)?,
-        pairs,
-        leader,
-        speed,
-        fence: fence_rows,
-        nominal: vec![0.0; 3 * n],
-    })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// A follower that tracks its setpoint as a damped second-order system (SPEC §4 without delay):
-    /// ẍ = ω²(s − x) − 2ζωẋ, integrated with semi-implicit Euler in 5 substeps per control step.
-    #[derive(Clone, Copy)]
-    struct Drone {
-        p: Vec3,
-        v: Vec3,
-    }
-
-    impl Drone {
-        fn step(&mut self, setpoint: Vec3, dt: f64) {
-            let (omega, zeta) = (4.0, 0.7);
-            let h = dt / 5.0;
-            for _ in 0..5 {
-                let a = (setpoint - self.p) * (omega * omega) - self.v * (2.0 * zeta * omega);
-                self.v += a * h;
-                self.p += self.v * h;
-            }
-        }
-    }
-
-    /// Run `steps` control steps with nominal setpoints `nominal(t, i)`; return the minimum pairwise
-    /// distance of the drones and of the setpoints.
-    fn run(
-        starts: &[Vec3],
-        nominal: impl Fn(f64, usize) -> Vec3,
-        mut filter: Option<&mut SafetyFilter>,
-        steps: usize,
-    ) -> Result<(f64, f64), FilterError> {
-        let dt = 0.025;
-        let mut drones: Vec<Drone> = starts.iter().map(|&p| Drone { p, v: Vec3::zeros() }).collect();
-        let mut prev: Vec<Vec3> = starts.to_vec();
-        let (mut min_p, mut min_s) = (f64::INFINITY, f64::INFINITY);
-        for k in 0..steps {
-            let t = k as f64 * dt;
-            let positions: Vec<Vec3> = drones.iter().map(|d| d.p).collect();
-            let velocities: Vec<Vec3> = drones.iter().map(|d| d.v).collect();
-            let mut setpoints: Vec<Vec3> = (0..drones.len()).map(|i| nominal(t, i)).collect();
-            if let Some(f) = filter.as_deref_mut() {
-                let ctx = FilterContext {
-                    t,
-                    dt,
-                    leader_position: Vec3::new(0.0, 0.0, 5.0),
-                    positions: &positions,
-                    velocities: &velocities,
-                    previous_setpoints: &prev,
-                };
-                f.filter(&ctx, &mut setpoints)?;
-            }
-            for (d, s) in drones.iter_mut().zip(&setpoints) {
-                d.step(*s, dt);
-            }
-            for i in 0..drones.len() {
-                for j in i + 1..drones.len() {
-                    min_p = min_p.min((drones[i].p - drones[j].p).norm());
-                    min_s = min_s.min((setpoints[i] - setpoints[j]).norm());
-                }
-            }
-            prev = setpoints;
-        }
-        Ok((min_p, min_s))
-    }
-
-    fn ramp(from: Vec3, to: Vec3, t: f64, duration: f64) -> Vec3 {
-        from + (to - from) * (t / duration).min(1.0)
-    }
-
-    #[test]
-    fn two_followers_crossing_keep_separation_only_with_the_filter() {
-        let a = Vec3::new(-1.0, 0.02, 1.0);
-        let b = Vec3::new(1.0, -0.02, 1.0);
-        let nominal = |t: f64, i: usize| if i == 0 { ramp(a, b, t, 4.0) } else { ramp(b, a, t, 4.0) };
-        let (unfiltered, _) = run(&[a, b], nominal, None, 240).unwrap();
-        assert!(unfiltered < 0.1, "scenario must violate d_min without the filter: {unfiltered}");
-        let settings = SafetyFilterSettings::default();
-        let mut f = SafetyFilter::new(settings.clone()).unwrap();
-        let (min_p, min_s) = run(&[a, b], nominal, Some(&mut f), 400).unwrap();
-        assert!(min_s >= settings.d_min + settings.tracking_margin - 1e-6, "setpoints {min_s}");
-        assert!(min_p >= settings.d_min, "drones {min_p}");
-    }
-
-    #[test]
-    fn three_followers_converging_keep_separation() {
-        let starts: Vec<Vec3> = (0..3)
-            .map(|i| {
-                let th = 2.0 * std::f64::consts::PI * i as f64 / 3.0;
-                Vec3::new(0.6 * th.cos(), 0.6 * th.sin(), 1.0)
-            })
-            .collect();
-        let centre = Vec3::new(0.05, -0.03, 1.0);
-        let nominal = |t: f64, i: usize| ramp(starts[i], centre, t, 2.0);
-        let (unfiltered, _) = run(&starts, nominal, None, 200).unwrap();
-        assert!(unfiltered < 0.3);
-        let mut f =
-            SafetyFilter::new(SafetyFilterSettings { leader_clearance: None, ..Default::default() }).unwrap();
-        let (min_p, min_s) = run(&starts, nominal, Some(&mut f), 200).unwrap();
-        assert!(min_s >= 0.4 - 1e-6, "setpoints {min_s}");
-        assert!(min_p >= 0.3, "drones {min_p}");
-        assert!(f.last_report().active.iter().any(|c| c.set == ConstraintSet::Separation));
-    }
-
-    fn ctx_step<'a>(prev: &'a [Vec3], dt: f64) -> FilterContext<'a> {
-        FilterContext {
-            t: 0.0,
-            dt,
-            leader_position: Vec3::new(0.0, 0.0, 10.0),
-            positions: prev,
-            velocities: prev,
-            previous_setpoints: prev,
-        }
-    }
-
-    #[test]
-    fn safe_nominal_passes_unchanged_and_speed_is_bounded() {
-        let prev = [Vec3::new(0.0, 0.0, 1.0), Vec3::new(1.0, 0.0, 1.0)];
-        let mut f = SafetyFilter::new(SafetyFilterSettings::default()).unwrap();
-        let nominal = [Vec3::new(0.0, 0.01, 1.0), Vec3::new(1.0, -0.01, 1.0)];
-        let mut sp = nominal;
-        f.filter(&ctx_step(&prev, 0.025), &mut sp).unwrap();
-        for (a, b) in sp.iter().zip(&nominal) {
-            assert!((a - b).norm() < 1e-6);
-        }
-        assert!(f.last_report().objective < 1e-6);
-        assert_eq!(f.last_report().iterations, 0, "a safe nominal step skips the solver");
-        // A 1 m jump in one step is cut to v_max·dt along the same direction.
-        let mut sp = [Vec3::new(0.0, 1.0, 1.0), Vec3::new(1.0, 0.0, 1.0)];
-        f.filter(&ctx_step(&prev, 0.025), &mut sp).unwrap();
-        assert!(((sp[0] - prev[0]).norm() - 0.025).abs() < 1e-6);
-        assert!(sp[0].x.abs() < 1e-5, "{:?}", sp[0]);
-        let active = &f.last_report().active;
-        assert!(active.iter().any(|c| c.set == ConstraintSet::Speed && c.index == 0));
-        // Objective: ‖u − u_nom‖² = (40 − 1)² (m/s)² for follower 0.
-        assert!((f.last_report().objective - 39.0_f64.powi(2)).abs() < 1e-3);
-    }
-
-    #[test]
-    fn geofence_holds_the_setpoint_inside() {
-        let fence = vec![HalfSpace::new([0.0, 0.0, 1.0], 2.0)];
-        let mut f =
-            SafetyFilter::new(SafetyFilterSettings { geofence: fence, ..Default::default() }).unwrap();
-        let mut prev = vec![Vec3::new(0.0, 0.0, 1.9)];
-        for _ in 0..100 {
-            let mut sp = [prev[0] + Vec3::new(0.0, 0.0, 0.02)];
-            f.filter(&ctx_step(&prev, 0.025), &mut sp).unwrap();
-            assert!(sp[0].z <= 2.0 + 1e-9);
-            prev = sp.to_vec();
-        }
-        assert!(prev[0].z > 1.99);
-    }
-
-    #[test]
-    fn squeezed_pair_is_infeasible_and_names_separation_and_geofence() {
-        // Two followers on the walls of a 0.2 m corridor, closer than d_min: separation needs them to
-        // move apart along x, the corridor forbids it.
-        let fence = vec![HalfSpace::new([1.0, 0.0, 0.0], 0.1), HalfSpace::new([-1.0, 0.0, 0.0], 0.1)];
-        let settings = SafetyFilterSettings {
-            geofence: fence,
-            v_max: 5.0,
-            leader_clearance: None,
-            ..Default::default()
-        };
-        let mut f = SafetyFilter::new(settings).unwrap();
-        let prev = [Vec3::new(-0.1, 0.0, 1.0), Vec3::new(0.1, 0.0, 1.0)];
-        let mut sp = prev;
-        let err = f.filter(&ctx_step(&prev, 0.1), &mut sp).unwrap_err();
-        assert_eq!(err, FilterError::Infeasible { t: 0.0, constraint_set: "Separation + Geofence".into() });
-    }
-
-    #[test]
-    fn bad_input_is_a_typed_error() {
-        let mut f = SafetyFilter::new(SafetyFilterSettings::default()).unwrap();
-        let prev = [Vec3::new(0.0, 0.0, 1.0)];
-        let mut sp = [Vec3::new(f64::NAN, 0.0, 1.0)];
-        assert!(matches!(f.filter(&ctx_step(&prev, 0.025), &mut sp), Err(FilterError::Solver { .. })));
-        let mut sp = [Vec3::zeros(), Vec3::zeros()];
-        assert!(matches!(f.filter(&ctx_step(&prev, 0.025), &mut sp), Err(FilterError::Solver { .. })));
-        let mut sp = [Vec3::zeros()];
-        assert!(matches!(f.filter(&ctx_step(&prev, 0.0), &mut sp), Err(FilterError::Solver { .. })));
-        for bad in [
-            SafetyFilterSettings { barrier_rate: 0.0, ..Default::default() },
-            SafetyFilterSettings { d_min: f64::NAN, ..Default::default() },
-            SafetyFilterSettings { pair_range: 0.2, ..Default::default() },
-            SafetyFilterSettings { geofence: vec![HalfSpace::new([0.0; 3], 1.0)], ..Default::default() },
-        ] {
-            assert!(SafetyFilter::new(bad).is_err());
-        }
-    }
-
-    #[test]
-    fn workspace_follows_the_follower_count() {
-        let mut f = SafetyFilter::new(SafetyFilterSettings::default()).unwrap();
-        for n in [1usize, 3, 2] {
-            let prev: Vec<Vec3> = (0..n).map(|i| Vec3::new(i as f64, 0.0, 1.0)).collect();
-            let mut sp = prev.clone();
-            f.filter(&ctx_step(&prev, 0.025), &mut sp).unwrap();
-            assert_eq!(sp.len(), n);
-        }
-    }
 }
