@@ -10,6 +10,7 @@
 pub mod footholds;
 mod qp;
 pub mod safety_filter;
+pub mod scenarios;
 pub mod slots;
 
 pub use footholds::{

@@ -29,8 +29,9 @@
 use serde::{Deserialize, Serialize};
 use swarmgear_model::Vec3;
 
-use super::qp::{Cone, Qp};
-use super::{ConstraintSet, HalfSpace, PlacementError, PlacementOutcome, SolverSettings, check_positive};
+use super::{HalfSpace, PlacementError, PlacementOutcome, SolverSettings, check_positive};
+
+mod working;
 
 /// Settings of slot placement: plain data, validated by [`SlotSettings::validate`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -132,61 +133,15 @@ pub fn place_slots(
     if let Some(i) = template.iter().position(|o| !o.iter().all(|v| v.is_finite())) {
         return Err(PlacementError::NonFinite { what: format!("template[{i}]") });
     }
-    let n = template.len();
     let pairs = neighbour_pairs(template, settings.neighbourhood)?;
-    let mut qp = Qp::new(3 * n);
-    let x = |i: usize, k: usize| 3 * i + k;
-    for (i, o) in template.iter().enumerate() {
-        for k in 0..3 {
-            qp.add_p(x(i, k), x(i, k), 2.0);
-            qp.add_q(x(i, k), -2.0 * o[k]);
-        }
-        qp.add_constant(o.norm_squared());
-    }
-    qp.begin(ConstraintSet::Separation, Cone::Nonneg);
-    let mut coeffs = Vec::with_capacity(6);
-    for &(i, j) in &pairs {
-        let d = template[i] - template[j];
-        let nrm = d / d.norm();
-        coeffs.clear();
-        coeffs.extend((0..3).map(|k| (x(i, k), -nrm[k])));
-        coeffs.extend((0..3).map(|k| (x(j, k), nrm[k])));
-        qp.row(&coeffs, -settings.d_min);
-    }
-    if let Some(r) = settings.max_range {
-        qp.begin(ConstraintSet::Range, Cone::Soc(4));
-        for i in 0..n {
-            qp.row(&[], r);
-            for k in 0..3 {
-                qp.row(&[(x(i, k), -1.0)], 0.0);
-            }
-        }
-    }
-    if !settings.keep_out.is_empty() {
-        let halfspaces: Vec<([f64; 3], f64)> = settings
-            .keep_out
-            .iter()
-            .enumerate()
-            .map(|(k, h)| h.normalised("keep-out half-space", k))
-            .collect::<Result<_, _>>()?;
-        qp.begin(ConstraintSet::KeepOut, Cone::Nonneg);
-        for i in 0..n {
-            for (a, c) in &halfspaces {
-                let rhs = c - (a[0] * leader.x + a[1] * leader.y + a[2] * leader.z);
-                coeffs.clear();
-                coeffs.extend((0..3).map(|k| (x(i, k), a[k])));
-                qp.row(&coeffs, rhs);
-            }
-        }
-    }
-    if let Some([lo, hi]) = settings.altitude {
-        qp.begin(ConstraintSet::Altitude, Cone::Nonneg);
-        for i in 0..n {
-            qp.row(&[(x(i, 2), -1.0)], leader.z - lo);
-            qp.row(&[(x(i, 2), 1.0)], hi - leader.z);
-        }
-    }
-    Ok(match qp.solve(&settings.solver)? {
+    let halfspaces: Vec<([f64; 3], f64)> = settings
+        .keep_out
+        .iter()
+        .enumerate()
+        .map(|(k, h)| h.normalised("keep-out half-space", k))
+        .collect::<Result<_, _>>()?;
+    let rows = working::Rows::new(leader, template, settings, &pairs, &halfspaces);
+    Ok(match rows.solve()? {
         PlacementOutcome::Solved(s) => {
             let slots: Vec<Vec3> =
                 s.solution.chunks_exact(3).map(|c| leader + Vec3::new(c[0], c[1], c[2])).collect();
@@ -247,6 +202,7 @@ fn min_separation(points: &[Vec3]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::placement::ConstraintSet;
     use proptest::prelude::*;
 
     fn solved(out: PlacementOutcome<SlotPlacement>) -> super::super::Solved<SlotPlacement> {

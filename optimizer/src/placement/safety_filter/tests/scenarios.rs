@@ -2,8 +2,8 @@
 //! decomposed filter: the minimum separation of the setpoints and of the lagging drones over the
 //! whole run, and the decomposed step against the all-in-one reference on the same inputs.
 
-use super::super::scenarios::{FilterScenario as Scenario, brute_min_distance};
 use super::*;
+use crate::placement::scenarios::{FilterScenario as Scenario, brute_min_distance};
 
 fn crossing(n: usize) -> Scenario {
     Scenario::crossing(n)

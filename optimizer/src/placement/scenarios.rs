@@ -1,11 +1,14 @@
-//! Scenario fixtures for the safety filter, shared by its tests, the criterion bench and
-//! `swarmgear bench`: followers whose nominal setpoints ramp from a start to a goal, and a
-//! setpoint-only closed loop that times the filter over a whole flight.
+//! Scenario fixtures shared by the tests, the criterion bench and `swarmgear bench`: for the
+//! safety filter, followers whose nominal setpoints ramp from a start to a goal and a setpoint-only
+//! closed loop that times the filter over a whole flight; for slot placement, a jittered grid
+//! template of any size.
 
 use std::time::{Duration, Instant};
 
 use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::{CommandFilter, FilterContext, FilterError};
+
+use super::SlotSettings;
 
 /// Followers flying straight from `starts` to `goals` in `duration` seconds (then hovering).
 #[derive(Debug, Clone, PartialEq)]
@@ -135,4 +138,28 @@ pub fn brute_min_distance(points: &[Vec3]) -> f64 {
         }
     }
     best
+}
+
+/// A template of `n` followers on a jittered grid of 0.5 m pitch centred on the leader, asked to
+/// keep 0.6 m apart (neighbourhood 1.2 m) within a range that grows with the grid (4.5 m up to 100
+/// followers, × √(n/100) above) and between 0.5 and 3 m altitude: most neighbour rows and the
+/// outer range cones bind. At 100 followers this is the criterion bench's `slots_100`.
+pub fn slot_grid(n: usize) -> (Vec<Vec3>, SlotSettings) {
+    let cols = (n as f64).sqrt().ceil().max(1.0) as usize;
+    let half = (cols as f64 - 1.0) / 2.0;
+    let template = (0..n)
+        .map(|k| {
+            let (i, j) = ((k / cols) as f64, (k % cols) as f64);
+            let jitter = ((k * 37 % 11) as f64 - 5.0) * 0.01;
+            Vec3::new(0.5 * (i - half) + jitter, 0.5 * (j - half) - jitter, 0.3 * jitter)
+        })
+        .collect();
+    let settings = SlotSettings {
+        d_min: 0.6,
+        neighbourhood: 1.2,
+        max_range: Some(4.5 * (n as f64 / 100.0).sqrt().max(1.0)),
+        altitude: Some([0.5, 3.0]),
+        ..Default::default()
+    };
+    (template, settings)
 }
