@@ -328,6 +328,32 @@ impl std::fmt::Debug for ReusableQp {
 }
 
 impl ReusableQp {
+    /// Whether `qp` has this problem's variables, blocks, `P` (values included: they are not
+    /// updated) and `A` pattern, so its numbers can be [`ReusableQp::load`]ed.
+    pub fn same_pattern(&self, qp: &Qp) -> bool {
+        let (a, b) = (&self.qp, qp);
+        a.n == b.n
+            && a.b.len() == b.b.len()
+            && a.a.len() == b.a.len()
+            && a.p == b.p
+            && a.blocks.len() == b.blocks.len()
+            && a.blocks
+                .iter()
+                .zip(&b.blocks)
+                .all(|(x, y)| (x.set, x.cone, x.first_row, x.rows) == (y.set, y.cone, y.first_row, y.rows))
+            && a.a.iter().zip(&b.a).all(|(x, y)| (x.0, x.1) == (y.0, y.1))
+    }
+
+    /// Take `q`, the constant, `A`'s values and `b` from `qp` for the next solve; false (and
+    /// nothing changed) unless [`ReusableQp::same_pattern`].
+    pub fn load(&mut self, qp: Qp) -> bool {
+        if !self.same_pattern(&qp) {
+            return false;
+        }
+        self.qp = qp;
+        true
+    }
+
     /// Set `q[i]` (the linear objective term) for the next solve.
     pub fn set_q(&mut self, i: usize, v: f64) {
         if let Some(qi) = self.qp.q.get_mut(i) {

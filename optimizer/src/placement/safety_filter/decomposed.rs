@@ -28,8 +28,8 @@
 
 use swarmgear_model::Vec3;
 
-use super::super::qp::{Cone, Qp};
-use super::super::{ActiveConstraint, ConstraintSet, PlacementOutcome};
+use super::super::qp::{Cone, Qp, ReusableQp, ReusableStatus};
+use super::super::{ActiveConstraint, ConstraintSet};
 use super::pairs::{CellList, Near};
 use super::{SafetyFilterSettings, StepData, StepFailure, StepReport};
 
@@ -48,7 +48,12 @@ pub(super) struct Decomposed {
     dirty: Vec<bool>,
     cluster_of: Vec<usize>,
     multipliers: Multipliers,
+    solvers: Vec<ReusableQp>,
+    active: Vec<ActiveConstraint>,
 }
+
+/// Cluster shapes whose solvers are kept between steps.
+const SOLVER_CACHE: usize = 32;
 
 #[derive(Debug, Clone, Copy)]
 struct PairRow {
@@ -324,19 +329,36 @@ impl Decomposed {
                 qp.row(&coeffs, rows.fence_slack(i, h, Vec3::zeros()));
             }
         }
-        let solved = match qp.solve(&s.solver).map_err(StepFailure::Input)? {
-            PlacementOutcome::Solved(solved) => solved,
-            PlacementOutcome::Infeasible { constraint_sets } => {
-                return Err(StepFailure::Infeasible(constraint_sets));
+        // Clusters of one shape (two followers and one pair, above all) share one clarabel solver,
+        // updated in place: building a solver costs more than solving so small a problem.
+        let k = match self.solvers.iter().position(|re| re.same_pattern(&qp)) {
+            Some(k) => {
+                self.solvers[k].load(qp);
+                k
             }
-            PlacementOutcome::NotConverged { iterations, reason } => {
+            None => {
+                if self.solvers.len() >= SOLVER_CACHE {
+                    self.solvers.remove(0);
+                }
+                self.solvers.push(qp.into_reusable(&s.solver).map_err(StepFailure::Input)?);
+                self.solvers.len() - 1
+            }
+        };
+        let re = &mut self.solvers[k];
+        let (iterations, reduced) = match re.solve(None).map_err(StepFailure::Input)? {
+            ReusableStatus::Solved { iterations, reduced_accuracy, .. } => (iterations, reduced_accuracy),
+            ReusableStatus::Infeasible => {
+                return Err(StepFailure::Infeasible(re.infeasible_sets().map_err(StepFailure::Input)?));
+            }
+            ReusableStatus::NotConverged { iterations, reason } => {
                 return Err(StepFailure::NotConverged(format!("{reason} after {iterations} iterations")));
             }
         };
+        let solution = re.x();
         for (l, &i) in c.members.iter().enumerate() {
-            self.delta[i] =
-                Vec3::new(solved.solution[x(l, 0)], solved.solution[x(l, 1)], solved.solution[x(l, 2)]);
+            self.delta[i] = Vec3::new(solution[x(l, 0)], solution[x(l, 1)], solution[x(l, 2)]);
         }
+        re.active_into(&mut self.active);
         let mult = &mut self.multipliers;
         for &k in &c.rows {
             mult.pairs[k] = 0.0;
@@ -347,7 +369,7 @@ impl Decomposed {
             mult.speed[i] = 0.0;
             mult.fence[i * nh..(i + 1) * nh].iter_mut().for_each(|v| *v = 0.0);
         }
-        for a in &solved.active {
+        for a in &self.active {
             match a.set {
                 ConstraintSet::Separation => mult.pairs[c.rows[a.index]] = a.multiplier,
                 ConstraintSet::LeaderSeparation => mult.leader[leader_rows[a.index]] = a.multiplier,
@@ -358,7 +380,7 @@ impl Decomposed {
                 _ => {}
             }
         }
-        Ok((solved.iterations, solved.reduced_accuracy))
+        Ok((iterations, reduced))
     }
 
     /// Every row with slack at most `active_tol` at the result, indexed as the all-in-one step

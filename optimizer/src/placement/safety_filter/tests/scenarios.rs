@@ -77,7 +77,9 @@ fn check(name: &str, sc: &Scenario, steps: usize, compare: std::ops::Range<usize
     );
     assert!(min_s >= 0.4 - 1e-6, "{name}: setpoints came within {min_s} m");
     assert!(min_p >= 0.3, "{name}: drones came within {min_p} m");
-    assert!(worst < 1e-6, "{name}: decomposed and all-in-one setpoints differ by {worst} m");
+    // Interior-point primal accuracy is about the square root of the gap tolerance (1e-11 here);
+    // the mutations tried (a pair dropped, no working-set check) differ by 2e-3 to 3e-2 m.
+    assert!(worst < 1e-5, "{name}: decomposed and all-in-one setpoints differ by {worst} m");
 }
 
 #[test]
