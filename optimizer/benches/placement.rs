@@ -1,13 +1,18 @@
 //! Criterion benchmarks of constrained placement: the per-step safety filter for three followers
-//! (target ≤ 100 µs per step) and formation slot placement for 100 followers (target ≤ 50 ms).
+//! (target ≤ 100 µs per step), the filter at scale (a grid flying a 4 m line and a grid of
+//! neighbour swaps at 3, 12, 100 and 1000 followers, decomposed against the all-in-one QP; targets
+//! ≤ 1 ms per step at 100 and ≤ 15 ms at 1000) and formation slot placement (target ≤ 50 ms at 100
+//! followers, ≤ 1 s at 1000).
 
 use std::hint::black_box;
+use std::time::Duration;
 
-use criterion::{Criterion, criterion_group, criterion_main};
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::{CommandFilter, FilterContext};
+use swarmgear_optimizer::placement::scenarios::{FilterScenario, slot_grid};
 use swarmgear_optimizer::placement::{
-    HalfSpace, SafetyFilter, SafetyFilterSettings, SlotSettings, place_slots,
+    FilterStrategy, HalfSpace, SafetyFilter, SafetyFilterSettings, SlotSettings, place_slots,
 };
 
 /// Three followers on the paper-square triangle (circumradius 0.6 m), two of them squeezed so the
@@ -69,6 +74,74 @@ fn safety_filter_3(c: &mut Criterion) {
     });
 }
 
+/// The filter over whole flights: µs per step of each strategy, and the ratio to the all-in-one
+/// QP where that is affordable (its n² rows make it minutes per flight at 1000 followers).
+fn safety_filter_scale(c: &mut Criterion) {
+    let settings = SafetyFilterSettings { leader_clearance: None, ..Default::default() };
+    let mut group = c.benchmark_group("safety_filter_flight");
+    group.sample_size(10).measurement_time(Duration::from_secs(3)).warm_up_time(Duration::from_millis(500));
+    for (name, make, steps) in [
+        ("formation_line", FilterScenario::formation_line as fn(usize) -> FilterScenario, 394),
+        ("swap", FilterScenario::swap, 160),
+    ] {
+        for n in [3usize, 12, 100, 1000] {
+            let scenario = make(n);
+            let mut per_step = [f64::NAN; 2];
+            for (k, strategy) in
+                [FilterStrategy::Decomposed, FilterStrategy::AllInOne].into_iter().enumerate()
+            {
+                if strategy == FilterStrategy::AllInOne && n > 100 {
+                    continue;
+                }
+                let fly = || {
+                    let mut f =
+                        SafetyFilter::with_strategy(settings.clone(), strategy).expect("valid settings");
+                    scenario.fly(&mut f, 0.025, steps).expect("feasible flight")
+                };
+                let flight = fly();
+                per_step[k] = flight.filter_time.as_secs_f64() * 1e6 / steps as f64;
+                group.bench_function(BenchmarkId::new(format!("{name}/{strategy:?}"), n), |b| {
+                    b.iter(|| black_box(fly()))
+                });
+            }
+            eprintln!(
+                "safety filter {name:>14} n = {n:>4}: decomposed {:>9.1} µs/step, all-in-one {:>9.1} µs/step, ratio {:.3}",
+                per_step[0],
+                per_step[1],
+                per_step[0] / per_step[1]
+            );
+        }
+    }
+    group.finish();
+}
+
+/// Slot placement at 10, 100 and 1000 followers.
+fn slots_curve(c: &mut Criterion) {
+    let leader = Vec3::new(0.0, 0.0, 1.5);
+    let mut group = c.benchmark_group("slot_placement");
+    group.sample_size(10).measurement_time(Duration::from_secs(5));
+    for n in [10usize, 100, 1000] {
+        let (template, settings) = slot_grid(n);
+        let t0 = std::time::Instant::now();
+        let out = place_slots(leader, &template, &settings).expect("valid input");
+        let seconds = t0.elapsed().as_secs_f64();
+        match out.solved() {
+            Some(s) => eprintln!(
+                "slots n = {n:>4}: {seconds:.4} s, {} separation rows, {} active, min separation {:.4} m, {} iterations",
+                s.solution.pairs.len(),
+                s.active.len(),
+                s.solution.min_separation,
+                s.iterations
+            ),
+            None => eprintln!("slots n = {n:>4}: {seconds:.4} s, {out:?}"),
+        }
+        group.bench_function(BenchmarkId::from_parameter(n), |b| {
+            b.iter(|| black_box(place_slots(leader, black_box(&template), &settings)))
+        });
+    }
+    group.finish();
+}
+
 /// 100 followers on a jittered 10 × 10 grid of 0.5 m pitch, asked to keep 0.6 m apart within 4.5 m of
 /// the leader and between 0.5 and 3 m altitude: most neighbour rows and the outer range cones bind.
 fn slots_100(c: &mut Criterion) {
@@ -101,5 +174,5 @@ fn slots_100(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, safety_filter_3, slots_100);
+criterion_group!(benches, safety_filter_3, safety_filter_scale, slots_100, slots_curve);
 criterion_main!(benches);
