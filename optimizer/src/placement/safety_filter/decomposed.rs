@@ -128,6 +128,22 @@ impl Decomposed {
         for r in &mut self.pairs {
             r.working = rows.pair_slack(r, d.nominal) < 0.0;
         }
+        // A heuristic that saves rounds, not a condition of exactness (the check below is): the
+        // rows of a follower that gets a QP that are within v_max·dt of binding at the nominal
+        // step are likely to bind once it is corrected, so they join now rather than in a second
+        // round. Followers without a QP are not touched.
+        let margin = s.v_max * d.dt;
+        self.involved.clear();
+        self.involved.extend_from_slice(&self.needs_qp);
+        for r in self.pairs.iter().filter(|r| r.working) {
+            self.involved[r.i] = true;
+            self.involved[r.j] = true;
+        }
+        for r in &mut self.pairs {
+            if !r.working && (self.involved[r.i] || self.involved[r.j]) {
+                r.working = rows.pair_slack(r, d.nominal) < margin;
+            }
+        }
         let m = &mut self.multipliers;
         m.pairs.clear();
         m.pairs.resize(self.pairs.len(), 0.0);
