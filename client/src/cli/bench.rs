@@ -1,8 +1,11 @@
 //! `swarmgear bench`: headline speed figures on this machine as one JSON object (or a short table):
 //! swarm simulation steps per second (paper-square and a 100-follower ring), QP safety-filter time
 //! per step, walker run time, formation tuning time on paper-square, and the cascaded follower
-//! model's leave-one-flight-out calibration time. Each figure is the median of `--repeat` runs
-//! (the tuning and calibration figures are one run each).
+//! model's leave-one-flight-out calibration time, and the placement curves: the safety filter's
+//! µs per step at 3, 12, 100 and 1000 followers (a grid flying a 4 m line, a grid of neighbour
+//! swaps; as a ratio to the all-in-one QP measured in the same run where that is affordable) and
+//! slot placement at 10, 100 and 1000 followers. Each figure is the median of `--repeat` runs
+//! (the tuning and calibration figures are one run each, the curves the best of `--repeat`).
 
 use std::time::Instant;
 
@@ -15,7 +18,8 @@ use swarmgear_model::swarm::{Controller, Simulator, SwarmConfig};
 use swarmgear_model::topology::Topology;
 use swarmgear_model::walker::{WalkerConfig, simulate_walk_metrics};
 use swarmgear_optimizer::formation::{FormationRequest, tune_formation};
-use swarmgear_optimizer::placement::{SafetyFilter, SafetyFilterSettings};
+use swarmgear_optimizer::placement::scenarios::{FilterScenario, slot_grid};
+use swarmgear_optimizer::placement::{FilterStrategy, SafetyFilter, SafetyFilterSettings, place_slots};
 use swarmgear_optimizer::run_control::RunControl;
 
 use super::simulate::swarm_error;
@@ -45,10 +49,102 @@ pub struct BenchReport {
     pub cascade_cross_validation_s: f64,
     /// The same per minute of steady flight scored, s/min (the issue's target: ≤ 1).
     pub cascade_cross_validation_s_per_min: f64,
+    /// The safety filter by scenario and follower count (issue 19).
+    pub safety_filter_curve: Vec<FilterPoint>,
+    /// Slot placement by follower count (issue 19).
+    pub slot_placement_curve: Vec<SlotPoint>,
     /// Repetitions behind each median.
     pub repeat: u32,
     /// Threads rayon may use.
     pub threads: usize,
+}
+
+/// One point of the safety filter's curve: a whole flight, filter time only.
+#[derive(Debug, Clone, Serialize)]
+pub struct FilterPoint {
+    /// `formation_line` (a grid at 1 m pitch flying 4 m in 394 steps: nothing to correct) or
+    /// `swap` (a grid at 1.2 m pitch whose neighbours swap places in 160 steps).
+    pub scenario: &'static str,
+    /// Followers.
+    pub followers: usize,
+    /// Decomposed filter (the default), µs per control step.
+    pub us_per_step: f64,
+    /// The all-in-one QP on the same flight, µs per step; absent where it is not affordable.
+    pub all_in_one_us_per_step: Option<f64>,
+    /// `us_per_step / all_in_one_us_per_step`.
+    pub ratio_to_all_in_one: Option<f64>,
+}
+
+/// One point of the slot-placement curve.
+#[derive(Debug, Clone, Serialize)]
+pub struct SlotPoint {
+    /// Followers.
+    pub followers: usize,
+    /// Time of one `place_slots`, s.
+    pub seconds: f64,
+    /// Interior-point iterations.
+    pub iterations: u32,
+}
+
+/// The safety filter's curve: best of `repeat` flights per point.
+fn filter_curve(repeat: u32) -> Result<Vec<FilterPoint>, CliError> {
+    let settings = SafetyFilterSettings { leader_clearance: None, ..SafetyFilterSettings::default() };
+    let mut curve = Vec::new();
+    for (scenario, make, steps) in [
+        ("formation_line", FilterScenario::formation_line as fn(usize) -> FilterScenario, 394),
+        ("swap", FilterScenario::swap, 160),
+    ] {
+        for followers in [3usize, 12, 100, 1000] {
+            let flight = make(followers);
+            let per_step = |strategy| -> Result<f64, CliError> {
+                let mut best = f64::INFINITY;
+                for _ in 0..repeat {
+                    let mut f = SafetyFilter::with_strategy(settings.clone(), strategy)
+                        .map_err(|e| CliError::input("safety filter", e))?;
+                    let run = flight.fly(&mut f, 0.025, steps).map_err(|e| CliError::Model {
+                        context: format!("safety filter bench, {scenario} of {followers}"),
+                        message: e.to_string(),
+                        bad_input: false,
+                    })?;
+                    best = best.min(run.filter_time.as_secs_f64() * 1e6 / steps as f64);
+                }
+                Ok(best)
+            };
+            let us_per_step = per_step(FilterStrategy::Decomposed)?;
+            // The all-in-one QP has n(n−1)/2 rows: 17 s per swap flight at 100 followers (release),
+            // minutes at 1000; it is measured where a flight stays under a second.
+            let affordable = followers <= if scenario == "swap" { 12 } else { 100 };
+            let all_in_one = if affordable { Some(per_step(FilterStrategy::AllInOne)?) } else { None };
+            curve.push(FilterPoint {
+                scenario,
+                followers,
+                us_per_step,
+                all_in_one_us_per_step: all_in_one,
+                ratio_to_all_in_one: all_in_one.map(|a| us_per_step / a),
+            });
+        }
+    }
+    Ok(curve)
+}
+
+/// Slot placement on the jittered grid at 10, 100 and 1000 followers: best of `repeat`.
+fn slot_curve(repeat: u32) -> Result<Vec<SlotPoint>, CliError> {
+    let leader = Vec3::new(0.0, 0.0, 1.5);
+    [10usize, 100, 1000]
+        .into_iter()
+        .map(|followers| -> Result<SlotPoint, CliError> {
+            let (template, settings) = slot_grid(followers);
+            let (mut seconds, mut iterations) = (f64::INFINITY, 0);
+            for _ in 0..repeat {
+                let t = Instant::now();
+                let out =
+                    place_slots(leader, &template, &settings).map_err(|e| CliError::input("slots", e))?;
+                seconds = seconds.min(t.elapsed().as_secs_f64());
+                iterations = out.solved().map_or(0, |s| s.iterations);
+            }
+            Ok(SlotPoint { followers, seconds, iterations })
+        })
+        .collect()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -92,7 +188,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     if args.repeat == 0 {
         return Err(CliError::Usage("--repeat must be at least 1".into()));
     }
-    let bar = rep.progress(5, "bench");
+    let bar = rep.progress(7, "bench");
     let star = |n| Topology::star(n).map_err(|e| CliError::input("topology", e));
     let square = SwarmConfig::paper_square(Controller::Impedance {
         params: ImpedanceParams::default(),
@@ -147,6 +243,10 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     let t_tune = t.elapsed().as_secs_f64();
 
     let (t_cascade, cascade_minutes) = cascade_cross_validation()?;
+    bar.inc(1);
+    let safety_filter_curve = filter_curve(args.repeat)?;
+    bar.inc(1);
+    let slot_placement_curve = slot_curve(args.repeat)?;
     bar.finish_and_clear();
 
     let report = BenchReport {
@@ -160,6 +260,8 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         formation_tuning_evaluations: tuned.evaluations,
         cascade_cross_validation_s: t_cascade,
         cascade_cross_validation_s_per_min: t_cascade / cascade_minutes,
+        safety_filter_curve,
+        slot_placement_curve,
         repeat: args.repeat,
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
@@ -179,6 +281,19 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         "cascade calibration {:>12.2} s ({:.2} s per minute of flight, leave-one-flight-out)",
         report.cascade_cross_validation_s, report.cascade_cross_validation_s_per_min
     ));
+    rep.say("safety filter, µs per step   followers  decomposed  all-in-one  ratio".to_owned());
+    for p in &report.safety_filter_curve {
+        let old = p.all_in_one_us_per_step.map_or("-".to_owned(), |a| format!("{a:.1}"));
+        let ratio = p.ratio_to_all_in_one.map_or("-".to_owned(), |r| format!("{r:.3}"));
+        rep.say(format!(
+            "  {:<26} {:>9} {:>11.1} {:>11} {:>6}",
+            p.scenario, p.followers, p.us_per_step, old, ratio
+        ));
+    }
+    rep.say("slot placement               followers        s  iterations".to_owned());
+    for p in &report.slot_placement_curve {
+        rep.say(format!("  {:<26} {:>9} {:>8.4} {:>11}", "", p.followers, p.seconds, p.iterations));
+    }
     rep.emit(&serde_json::to_value(&report).map_err(|e| CliError::Model {
         context: "bench".into(),
         message: e.to_string(),
