@@ -281,7 +281,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         "cascade calibration {:>12.2} s ({:.2} s per minute of flight, leave-one-flight-out)",
         report.cascade_cross_validation_s, report.cascade_cross_validation_s_per_min
     ));
-    rep.say("safety filter, µs per step   followers  decomposed  all-in-one  ratio".to_owned());
+    rep.say("safety filter, µs per step   followers  decomposed  all-in-one  ratio");
     for p in &report.safety_filter_curve {
         let old = p.all_in_one_us_per_step.map_or("-".to_owned(), |a| format!("{a:.1}"));
         let ratio = p.ratio_to_all_in_one.map_or("-".to_owned(), |r| format!("{r:.3}"));
@@ -290,7 +290,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
             p.scenario, p.followers, p.us_per_step, old, ratio
         ));
     }
-    rep.say("slot placement               followers        s  iterations".to_owned());
+    rep.say("slot placement               followers        s  iterations");
     for p in &report.slot_placement_curve {
         rep.say(format!("  {:<26} {:>9} {:>8.4} {:>11}", "", p.followers, p.seconds, p.iterations));
     }
