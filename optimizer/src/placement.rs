@@ -10,13 +10,14 @@
 pub mod footholds;
 mod qp;
 pub mod safety_filter;
+pub mod scenarios;
 pub mod slots;
 
 pub use footholds::{
     FootholdPlacement, FootholdProblem, FootholdSettings, LegGeometry, ReachPolygon, SupportCheck,
     place_footholds,
 };
-pub use safety_filter::{SafetyFilter, SafetyFilterSettings, StepReport};
+pub use safety_filter::{FilterStrategy, SafetyFilter, SafetyFilterSettings, StepReport};
 pub use slots::{SlotPlacement, SlotSettings, place_slots};
 
 use serde::{Deserialize, Serialize};
