@@ -166,6 +166,10 @@ pub struct BenchArgs {
     /// Repetitions of each measurement (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub repeat: u32,
+    /// Largest follower count of the safety-filter and slot-placement curves (points above it are
+    /// left out; the 1000-follower swap alone takes seconds even in a release build).
+    #[arg(long, default_value_t = 1000)]
+    pub curve_max_followers: usize,
 }
 
 /// A failure, classified by exit code.

@@ -297,7 +297,7 @@ fn reproduce_prints_the_tables_and_writes_plots() {
 
 #[test]
 fn bench_json_has_the_headline_figures() {
-    let v = json_stdout(bin().args(["bench", "--repeat", "1", "--json"]));
+    let v = json_stdout(bin().args(["bench", "--repeat", "1", "--curve-max-followers", "12", "--json"]));
     for key in [
         "paper_square_steps_per_s",
         "ring100_steps_per_s",
@@ -308,6 +308,14 @@ fn bench_json_has_the_headline_figures() {
         assert!(v.get(key).is_some(), "{key} missing in {v}");
     }
     assert!(v["paper_square_steps_per_s"].as_f64().expect("number") > 0.0);
+    // The curves stop at --curve-max-followers: 3 and 12 followers for each filter flight, 10 slots.
+    let filter = v["safety_filter_curve"].as_array().expect("the filter curve");
+    assert_eq!(
+        filter.iter().map(|p| p["followers"].as_u64().expect("a count")).collect::<Vec<_>>(),
+        [3, 12, 3, 12]
+    );
+    assert!(filter.iter().all(|p| p["us_per_step"].as_f64().is_some_and(|t| t > 0.0)), "{filter:?}");
+    assert_eq!(v["slot_placement_curve"].as_array().map(Vec::len), Some(1));
 }
 
 #[test]

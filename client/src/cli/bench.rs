@@ -87,14 +87,14 @@ pub struct SlotPoint {
 }
 
 /// The safety filter's curve: best of `repeat` flights per point.
-fn filter_curve(repeat: u32) -> Result<Vec<FilterPoint>, CliError> {
+fn filter_curve(repeat: u32, max_followers: usize) -> Result<Vec<FilterPoint>, CliError> {
     let settings = SafetyFilterSettings { leader_clearance: None, ..SafetyFilterSettings::default() };
     let mut curve = Vec::new();
     for (scenario, make, steps) in [
         ("formation_line", FilterScenario::formation_line as fn(usize) -> FilterScenario, 394),
         ("swap", FilterScenario::swap, 160),
     ] {
-        for followers in [3usize, 12, 100, 1000] {
+        for followers in [3usize, 12, 100, 1000].into_iter().filter(|&n| n <= max_followers) {
             let flight = make(followers);
             let per_step = |strategy| -> Result<f64, CliError> {
                 let mut best = f64::INFINITY;
@@ -128,10 +128,11 @@ fn filter_curve(repeat: u32) -> Result<Vec<FilterPoint>, CliError> {
 }
 
 /// Slot placement on the jittered grid at 10, 100 and 1000 followers: best of `repeat`.
-fn slot_curve(repeat: u32) -> Result<Vec<SlotPoint>, CliError> {
+fn slot_curve(repeat: u32, max_followers: usize) -> Result<Vec<SlotPoint>, CliError> {
     let leader = Vec3::new(0.0, 0.0, 1.5);
     [10usize, 100, 1000]
         .into_iter()
+        .filter(|&n| n <= max_followers)
         .map(|followers| -> Result<SlotPoint, CliError> {
             let (template, settings) = slot_grid(followers);
             let (mut seconds, mut iterations) = (f64::INFINITY, 0);
@@ -244,9 +245,9 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
 
     let (t_cascade, cascade_minutes) = cascade_cross_validation()?;
     bar.inc(1);
-    let safety_filter_curve = filter_curve(args.repeat)?;
+    let safety_filter_curve = filter_curve(args.repeat, args.curve_max_followers)?;
     bar.inc(1);
-    let slot_placement_curve = slot_curve(args.repeat)?;
+    let slot_placement_curve = slot_curve(args.repeat, args.curve_max_followers)?;
     bar.finish_and_clear();
 
     let report = BenchReport {

@@ -184,7 +184,7 @@ mod tests {
             id,
             trial: NewTrial {
                 scope: 0,
-                phase: if id % 2 == 0 { "search:0".into() } else { "search:1".into() },
+                phase: if id.is_multiple_of(2) { "search:0".into() } else { "search:1".into() },
                 params: params.iter().map(|(n, v)| ((*n).to_owned(), *v)).collect(),
                 objective,
                 terms: vec![("error".into(), objective / 2.0)],
