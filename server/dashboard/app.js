@@ -332,7 +332,8 @@ async function studyView(view, id) {
   }
 
   async function pull() {
-    const h = await api(`${path}/history?after=${history.last}`);
+    // 2000 points: the charts look the same and a 10⁵-trial study still loads quickly.
+    const h = await api(`${path}/history?after=${history.last}&max_points=2000`);
     const phaseMap = h.phases.map((p) => {
       let i = history.phases.indexOf(p);
       if (i < 0) { history.phases.push(p); i = history.phases.length - 1; }
