@@ -361,3 +361,58 @@ fn studies_over_the_server() {
     let list = ok(bin(&home).args(["--server", &server.url, "--json", "studies", "list"])).stdout;
     assert_eq!(list.trim(), "[]");
 }
+
+/// One HTTP/1.1 request to `addr`: the status line's code and the body as JSON.
+fn http(addr: &str, method: &str, path: &str) -> (u16, serde_json::Value) {
+    use std::io::{Read, Write};
+    let mut stream = std::net::TcpStream::connect(addr).expect("dashboard reachable");
+    write!(
+        stream,
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
+    )
+    .expect("request sent");
+    let mut raw = String::new();
+    stream.read_to_string(&mut raw).expect("response read");
+    let (head, body) = raw.split_once("\r\n\r\n").expect("a header block");
+    assert!(!head.to_ascii_lowercase().contains("chunked"), "small bodies come whole: {head}");
+    let status = head.split(' ').nth(1).and_then(|s| s.parse().ok()).expect("a status line");
+    (status, serde_json::from_str(body).unwrap_or(serde_json::Value::Null))
+}
+
+#[test]
+fn the_dashboard_command_serves_the_local_store_read_only() {
+    let home = tempfile::tempdir().expect("tempdir");
+    let sc = scenario(home.path());
+    let (name, result) = tune(home.path(), &sc, &home.path().join("out"));
+    let mut child = Process::new(env!("CARGO_BIN_EXE_swarmgear"))
+        .args(["dashboard", "--listen", "127.0.0.1:0"])
+        .env("SWARMGEAR_HOME", home.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("dashboard starts");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().expect("stdout")).read_line(&mut line).expect("the URL line");
+    let addr = line
+        .trim()
+        .strip_prefix("http://")
+        .and_then(|a| a.strip_suffix('/'))
+        .expect("an http URL")
+        .to_owned();
+
+    let (status, study) = http(&addr, "GET", &format!("/api/v1/{name}"));
+    assert_eq!(status, 200, "{study}");
+    assert_eq!(
+        study["bestObjective"].as_f64(),
+        Some(best_objective(&result)),
+        "the store's best is the tuning's"
+    );
+    let (_, info) = http(&addr, "GET", "/api/v1/info");
+    assert_eq!(info["changesAllowed"], false);
+    let (status, _) = http(&addr, "DELETE", &format!("/api/v1/{name}"));
+    assert_eq!(status, 403, "read-only: nothing is deleted");
+    let (status, _) = http(&addr, "GET", &format!("/api/v1/{name}"));
+    assert_eq!(status, 200, "the study is still there");
+    let _ = child.kill();
+    let _ = child.wait();
+}
