@@ -20,8 +20,9 @@ echo "== Chromium and ChromeDriver for the dashboard test (scripts/chromium.sh)"
 SWARMGEAR_TEST_CHROMEDRIVER=$(scripts/chromium.sh)
 export SWARMGEAR_TEST_CHROMEDRIVER
 
-echo "== cargo test --workspace --locked"
-cargo test --workspace --locked
+echo "== cargo test --workspace --locked --no-fail-fast"
+# --no-fail-fast: every test binary runs and every failure is listed; the exit is still non-zero.
+cargo test --workspace --locked --no-fail-fast
 
 echo "== the Python client against the real server (stock pip, fresh venv)"
 bash examples/python/run_interop.sh

@@ -301,8 +301,13 @@ pub fn placement(call: &PlacementRequest) -> Estimate {
             (n, rows, QP_FIXED_S + QP_PAIR_S * n * n, "safety_filter.positions")
         }
         PlacementProblem::Slots(p) => {
+            // Slot placement solves a working set of its rows (the rows the template violates,
+            // then any violated row, until none is): on a feasible template that is about the
+            // per-slot rows, not the n²/2 separation pairs (measured peak at 100 slots 219 kB,
+            // 1000 slots 0.12 s). A working set that turns out infeasible falls back to the full
+            // problem, which this does not predict; the follower limit bounds that case.
             let n = p.template.len() as f64;
-            let rows = n * (n - 1.0) / 2.0 + n * (p.settings.keep_out.len() as f64 + 4.0);
+            let rows = n * (p.settings.keep_out.len() as f64 + 4.0);
             (n, rows, SLOT_ROW_S * rows, "slots.template_offsets")
         }
         PlacementProblem::Footholds(f) => (0.0, 64.0 * f.nominal.len() as f64, 2e-3, "footholds.nominal"),
