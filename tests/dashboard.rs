@@ -36,8 +36,11 @@ fn http(server: &ServerProcess, method: &str, path: &str, token: Option<&str>) -
         server.addr
     );
     stream.write_all(request.as_bytes()).expect("request sent");
+    // The server closes after answering (Connection: close); a reset at that point may surface as
+    // a read error after the whole response arrived, so what was read is what counts.
     let mut raw = Vec::new();
-    stream.read_to_end(&mut raw).expect("response read");
+    let read = stream.read_to_end(&mut raw);
+    assert!(raw.windows(4).any(|w| w == b"\r\n\r\n"), "no response to {method} {path}: {read:?}");
     let text = String::from_utf8_lossy(&raw);
     let (head, body) = text.split_once("\r\n\r\n").expect("a header block");
     let status: u16 = head.split(' ').nth(1).and_then(|s| s.parse().ok()).expect("a status line");

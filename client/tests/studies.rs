@@ -289,18 +289,10 @@ impl Drop for Server {
     }
 }
 
-/// Builds (`cargo build -p swarmgear-server`, as the workspace tests do) and starts the server.
+/// Starts the server binary the workspace tests use (`swarmgear_tests::server_binary`: the one
+/// `cargo test --workspace` links, never a second build with other features).
 fn start_server() -> Server {
-    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../Cargo.toml");
-    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    let status = Process::new(cargo)
-        .args(["build", "-p", "swarmgear-server", "--bin", "swarmgear-server", "--manifest-path"])
-        .arg(&manifest)
-        .status()
-        .expect("cargo build runs");
-    assert!(status.success(), "cargo build of swarmgear-server failed");
-    let exe = std::env::current_exe().expect("test exe");
-    let binary = exe.parent().and_then(Path::parent).expect("profile dir").join("swarmgear-server");
+    let binary = swarmgear_tests::server_binary().expect("the server binary");
     let home = tempfile::tempdir().expect("tempdir");
     let mut child = Process::new(binary)
         .args(["--addr", "127.0.0.1:0"])
@@ -371,8 +363,12 @@ fn http(addr: &str, method: &str, path: &str) -> (u16, serde_json::Value) {
         "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
     )
     .expect("request sent");
-    let mut raw = String::new();
-    stream.read_to_string(&mut raw).expect("response read");
+    // The server closes after answering (Connection: close); a reset at that point may surface as
+    // a read error after the whole response arrived, so what was read is what counts.
+    let mut bytes = Vec::new();
+    let read = stream.read_to_end(&mut bytes);
+    let raw = String::from_utf8_lossy(&bytes).into_owned();
+    assert!(raw.contains("\r\n\r\n"), "no response from {addr}{path}: {read:?}");
     let (head, body) = raw.split_once("\r\n\r\n").expect("a header block");
     assert!(!head.to_ascii_lowercase().contains("chunked"), "small bodies come whole: {head}");
     let status = head.split(' ').nth(1).and_then(|s| s.parse().ok()).expect("a status line");
@@ -392,7 +388,9 @@ fn the_dashboard_command_serves_the_local_store_read_only() {
         .spawn()
         .expect("dashboard starts");
     let mut line = String::new();
-    BufReader::new(child.stdout.take().expect("stdout")).read_line(&mut line).expect("the URL line");
+    // Kept open until the end: the command's stdout must not turn into a broken pipe.
+    let mut stdout = BufReader::new(child.stdout.take().expect("stdout"));
+    stdout.read_line(&mut line).expect("the URL line");
     let addr = line
         .trim()
         .strip_prefix("http://")
@@ -413,6 +411,7 @@ fn the_dashboard_command_serves_the_local_store_read_only() {
     assert_eq!(status, 403, "read-only: nothing is deleted");
     let (status, _) = http(&addr, "GET", &format!("/api/v1/{name}"));
     assert_eq!(status, 200, "the study is still there");
+    drop(stdout);
     let _ = child.kill();
     let _ = child.wait();
 }

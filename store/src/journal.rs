@@ -33,7 +33,11 @@ type Key = (u32, Vec<u64>);
 #[derive(Debug)]
 pub struct StudyJournal {
     shared: Arc<Shared>,
-    replay: HashMap<Key, f64>,
+    /// Each recorded key's objective and how many recorded evaluations it still answers: a run
+    /// that evaluates the same parameters twice (a particle pinned at a bound) has both in its
+    /// log, so a resumed run replays as many as were recorded and records the rest — a set
+    /// would answer a later, unrecorded repeat too and leave it out of the log.
+    replay: Mutex<HashMap<Key, (f64, usize)>>,
 }
 
 /// The buffer between the tuner's threads and the writer. The tuner only pushes (and wakes the
@@ -75,13 +79,16 @@ pub fn start(
     stage: String,
     trials: &[Trial],
 ) -> (Arc<StudyJournal>, Writer) {
-    let replay = trials
-        .iter()
-        .filter(|t| t.trial.state == TrialState::Complete && t.trial.objective.is_finite())
-        .map(|t| (key(t.trial.scope, t.trial.params.iter().map(|p| p.1)), t.trial.objective))
-        .collect();
+    let mut replay: HashMap<Key, (f64, usize)> = HashMap::new();
+    for t in trials.iter().filter(|t| t.trial.state == TrialState::Complete && t.trial.objective.is_finite())
+    {
+        replay
+            .entry(key(t.trial.scope, t.trial.params.iter().map(|p| p.1)))
+            .or_insert((t.trial.objective, 0))
+            .1 += 1;
+    }
     let shared = Arc::new(Shared::default());
-    let journal = Arc::new(StudyJournal { shared: Arc::clone(&shared), replay });
+    let journal = Arc::new(StudyJournal { shared: Arc::clone(&shared), replay: Mutex::new(replay) });
     let task = tokio::spawn(write_loop(store, id, stage, shared));
     (journal, Writer { task })
 }
@@ -95,16 +102,22 @@ impl StudyJournal {
 
     /// Trials the journal can answer without simulating.
     pub fn replayable(&self) -> usize {
-        self.replay.len()
+        self.replay.lock().unwrap_or_else(PoisonError::into_inner).values().map(|&(_, n)| n).sum()
     }
 }
 
 impl Journal for StudyJournal {
     fn recorded(&self, scope: u32, params: &[f64]) -> Option<f64> {
-        if self.replay.is_empty() {
+        let mut replay = self.replay.lock().unwrap_or_else(PoisonError::into_inner);
+        if replay.is_empty() {
             return None;
         }
-        self.replay.get(&key(scope, params.iter().copied())).copied()
+        let remaining = replay.get_mut(&key(scope, params.iter().copied()))?;
+        if remaining.1 == 0 {
+            return None;
+        }
+        remaining.1 -= 1;
+        Some(remaining.0)
     }
 
     fn record(&self, e: &JournalEntry<'_>) {
@@ -172,5 +185,44 @@ async fn write_loop(store: Arc<dyn Store>, id: String, stage: String, shared: Ar
         {
             return;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trial(id: u64, params: &[f64], objective: f64) -> Trial {
+        Trial {
+            id,
+            trial: NewTrial {
+                scope: 0,
+                phase: "search:0".into(),
+                params: params.iter().map(|&v| ("x".to_owned(), v)).collect(),
+                objective,
+                terms: vec![],
+                state: TrialState::Complete,
+            },
+            created_ms: 0,
+        }
+    }
+
+    #[tokio::test]
+    async fn a_repeated_evaluation_is_replayed_as_often_as_it_was_recorded() {
+        let dir = tempfile::tempdir().expect("a directory");
+        let url = format!("sqlite://{}", dir.path().join("s.db").display());
+        let store = crate::open(&url).await.expect("a store");
+        // The log so far: x = 1 twice, x = 2 once.
+        let log = [trial(1, &[1.0], 5.0), trial(2, &[2.0], 7.0), trial(3, &[1.0], 5.0)];
+        let (journal, _writer) = start(store, "s".into(), "formation".into(), &log);
+        assert_eq!(journal.replayable(), 3);
+        assert_eq!(journal.recorded(0, &[1.0]), Some(5.0));
+        assert_eq!(journal.recorded(0, &[1.0]), Some(5.0));
+        // A third x = 1 was not in the log: the run must simulate (and record) it.
+        assert_eq!(journal.recorded(0, &[1.0]), None);
+        assert_eq!(journal.recorded(1, &[2.0]), None, "another scope");
+        assert_eq!(journal.recorded(0, &[2.0]), Some(7.0));
+        assert_eq!(journal.recorded(0, &[2.0]), None);
+        assert_eq!(journal.replayable(), 0);
     }
 }

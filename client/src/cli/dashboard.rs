@@ -35,7 +35,9 @@ pub(super) fn run(args: &DashboardArgs, global: &GlobalArgs, rep: Reporter) -> R
         let addr = listener.local_addr().map_err(|e| failed("listening socket", &e))?;
         // The URL on stdout (even with --quiet: it is what the command is for), the rest on stderr.
         println!("http://{addr}/");
-        rep.say(format!("dashboard over the {} store; Ctrl-C stops it", store.backend()));
+        if !rep.quiet {
+            eprintln!("dashboard over the {} store; Ctrl-C stops it", store.backend());
+        }
         let shutdown = CancellationToken::new();
         let stop = shutdown.clone();
         tokio::spawn(async move {
