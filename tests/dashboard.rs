@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 use fantoccini::{Client, ClientBuilder, Locator};
 use serde_json::Value;
 use swarmgear_proto::google::longrunning::operations_client::OperationsClient;
-use swarmgear_proto::google::longrunning::{CancelOperationRequest, Operation, WaitOperationRequest};
+use swarmgear_proto::google::longrunning::{CancelOperationRequest, Operation};
 use swarmgear_proto::v1::study_service_client::StudyServiceClient;
 use swarmgear_proto::v1::{self, create_study_request::Spec};
 use swarmgear_tests::{ServerProcess, paper_square, paper_square_tuning, star_setup};
@@ -94,23 +94,10 @@ async fn start_study(
     op.name.strip_prefix("operations/").expect("an operations/ name").to_owned()
 }
 
+/// Waits for study `id` to finish (the studies tests' wait).
 async fn wait_done(server: &ServerProcess, id: &str) -> Operation {
     let mut ops = OperationsClient::new(channel(server).await);
-    let started = Instant::now();
-    loop {
-        let op = ops
-            .wait_operation(WaitOperationRequest {
-                name: format!("operations/{id}"),
-                timeout: Some(prost_types::Duration { seconds: 5, nanos: 0 }),
-            })
-            .await
-            .expect("wait answers")
-            .into_inner();
-        if op.done {
-            return op;
-        }
-        assert!(started.elapsed() < Duration::from_secs(300), "{id} did not finish");
-    }
+    crate::studies::wait_done(&mut ops, &format!("operations/{id}")).await
 }
 
 async fn get_study(server: &ServerProcess, id: &str) -> v1::Study {

@@ -37,7 +37,7 @@ fn id_of(op: &Operation) -> &str {
     op.name.strip_prefix("operations/").expect("an operations/ name")
 }
 
-async fn wait_done(ops: &mut OperationsClient<Channel>, name: &str) -> Operation {
+pub(crate) async fn wait_done(ops: &mut OperationsClient<Channel>, name: &str) -> Operation {
     let started = Instant::now();
     loop {
         let op = ops

@@ -38,6 +38,8 @@ pub struct StudyJournal {
     /// log, so a resumed run replays as many as were recorded and records the rest — a set
     /// would answer a later, unrecorded repeat too and leave it out of the log.
     replay: Mutex<HashMap<Key, (f64, usize)>>,
+    /// Whether the log had anything to replay: a fresh study asks per evaluation without a lock.
+    replays: bool,
 }
 
 /// The buffer between the tuner's threads and the writer. The tuner only pushes (and wakes the
@@ -88,7 +90,8 @@ pub fn start(
             .1 += 1;
     }
     let shared = Arc::new(Shared::default());
-    let journal = Arc::new(StudyJournal { shared: Arc::clone(&shared), replay: Mutex::new(replay) });
+    let replays = !replay.is_empty();
+    let journal = Arc::new(StudyJournal { shared: Arc::clone(&shared), replay: Mutex::new(replay), replays });
     let task = tokio::spawn(write_loop(store, id, stage, shared));
     (journal, Writer { task })
 }
@@ -108,10 +111,10 @@ impl StudyJournal {
 
 impl Journal for StudyJournal {
     fn recorded(&self, scope: u32, params: &[f64]) -> Option<f64> {
-        let mut replay = self.replay.lock().unwrap_or_else(PoisonError::into_inner);
-        if replay.is_empty() {
+        if !self.replays {
             return None;
         }
+        let mut replay = self.replay.lock().unwrap_or_else(PoisonError::into_inner);
         let remaining = replay.get_mut(&key(scope, params.iter().copied()))?;
         if remaining.1 == 0 {
             return None;

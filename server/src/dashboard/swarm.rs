@@ -80,7 +80,7 @@ pub(super) async fn route(
         }
         Scenario::Swarm(_) => None,
     };
-    let walk = commanded.is_some() || matches!(scenario, Scenario::Walk(_));
+    let walk = matches!(scenario, Scenario::Walk(_));
     let reply = d
         .tuner
         .simulate(Request::new(v1::SimulateRequest { scenario: Some(scenario), seed, include_trace: true }))
