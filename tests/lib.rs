@@ -93,6 +93,11 @@ impl ServerProcess {
         format!("http://{}", self.addr)
     }
 
+    /// The process id.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map_or(0, Child::id)
+    }
+
     /// Kills the process at once (SIGKILL, as `kill -9`), with no chance to clean up.
     pub fn kill_9(mut self) -> io::Result<()> {
         let mut child = self.child.take().ok_or_else(|| io::Error::other("already stopped"))?;

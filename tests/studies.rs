@@ -20,11 +20,11 @@ use swarmgear_tests::{
 use tonic::Code;
 use tonic::transport::Channel;
 
-async fn connect(server: &ServerProcess) -> Channel {
+pub(crate) async fn connect(server: &ServerProcess) -> Channel {
     Channel::from_shared(server.endpoint()).expect("valid URL").connect().await.expect("server reachable")
 }
 
-fn create(spec: v1::TuneFormationRequest, request_id: &str) -> v1::CreateStudyRequest {
+pub(crate) fn create(spec: v1::TuneFormationRequest, request_id: &str) -> v1::CreateStudyRequest {
     v1::CreateStudyRequest {
         request_id: request_id.into(),
         display_name: "paper-square".into(),
@@ -33,7 +33,7 @@ fn create(spec: v1::TuneFormationRequest, request_id: &str) -> v1::CreateStudyRe
     }
 }
 
-fn id_of(op: &Operation) -> &str {
+pub(crate) fn id_of(op: &Operation) -> &str {
     op.name.strip_prefix("operations/").expect("an operations/ name")
 }
 
@@ -57,7 +57,7 @@ pub(crate) async fn wait_done(ops: &mut OperationsClient<Channel>, name: &str) -
 
 /// The decoded response of a finished operation, with its wall time zeroed (the only field two
 /// runs of the same request and seed may differ in).
-fn formation_response(op: &Operation) -> v1::TuneFormationResponse {
+pub(crate) fn formation_response(op: &Operation) -> v1::TuneFormationResponse {
     match &op.result {
         Some(operation::Result::Response(any)) => {
             assert_eq!(any.type_url, "type.googleapis.com/swarmgear.v1.TuneFormationResponse");
@@ -69,7 +69,7 @@ fn formation_response(op: &Operation) -> v1::TuneFormationResponse {
     }
 }
 
-fn without_time(r: &mut v1::TuneFormationResponse) {
+pub(crate) fn without_time(r: &mut v1::TuneFormationResponse) {
     if let Some(run) = r.run.as_mut() {
         run.elapsed_s = 0.0;
     }
@@ -266,7 +266,7 @@ async fn kill_9_in_the_middle_of_a_tuning_resumes_to_the_uninterrupted_result_on
 }
 
 /// A fresh database on the PostgreSQL test server, or `None` (after saying so) without one.
-async fn postgres_database() -> Option<String> {
+pub(crate) async fn postgres_database() -> Option<String> {
     let server = match std::env::var("SWARMGEAR_TEST_POSTGRES") {
         Ok(url) if !url.is_empty() => url,
         _ if std::env::var_os("CI").is_some() => {
@@ -295,7 +295,7 @@ fn uuid_like() -> u128 {
 }
 
 /// Held by the PostgreSQL tests here; the one that stops the server holds it alone.
-static PG: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+pub(crate) static PG: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 #[tokio::test]
 async fn kill_9_in_the_middle_of_a_tuning_resumes_to_the_uninterrupted_result_on_postgres() {

@@ -3,6 +3,7 @@
 mod cli_remote;
 mod cli_remote_gait;
 mod cli_remote_place;
+mod cluster;
 mod dashboard;
 mod hostile;
 mod rpc;

@@ -112,16 +112,44 @@ pub fn sweep(
         return Err(OptimizerError::NoCandidates);
     }
     let meter = EvaluationMeter::new(control);
-    let results = request
-        .candidates
-        .par_iter()
-        .enumerate()
-        .map(|(index, c)| {
-            let r = FormationRequest { controller: c.controller.clone(), ..request.base.clone() };
-            // Each candidate is its own objective: its index scopes its journal entries.
-            tune_metered(&r, filter, &meter, u32::try_from(index).unwrap_or(u32::MAX))
-        })
+    let results = (0..request.candidates.len())
+        .into_par_iter()
+        .map(|index| tune_candidate_metered(request, index, filter, &meter))
         .collect::<Result<Vec<_>, _>>()?;
+    rank(request, results)
+}
+
+/// Tunes candidate `index` of `request` alone: exactly what [`sweep`] computes for it (a
+/// candidate's tuning depends on nothing but its request, its journal scope being its index),
+/// so a sweep split into one work unit per candidate, run anywhere and [`rank`]ed in candidate
+/// order, gives [`sweep`]'s result bit for bit.
+pub fn tune_candidate(
+    request: &SweepRequest,
+    index: usize,
+    filter: Option<&FilterFactory>,
+    control: RunControl<'_>,
+) -> Result<FormationResult, OptimizerError> {
+    tune_candidate_metered(request, index, filter, &EvaluationMeter::new(control))
+}
+
+fn tune_candidate_metered(
+    request: &SweepRequest,
+    index: usize,
+    filter: Option<&FilterFactory>,
+    meter: &EvaluationMeter<'_>,
+) -> Result<FormationResult, OptimizerError> {
+    let c = request.candidates.get(index).ok_or(OptimizerError::NoCandidates)?;
+    let r = FormationRequest { controller: c.controller.clone(), ..request.base.clone() };
+    // Each candidate is its own objective: its index scopes its journal entries.
+    tune_metered(&r, filter, meter, u32::try_from(index).unwrap_or(u32::MAX))
+}
+
+/// Ranks the candidates' results (`results[i]` is candidate `i`'s), lowest objective first,
+/// ties in candidate order. Refuses a result count other than the candidate count.
+pub fn rank(request: &SweepRequest, results: Vec<FormationResult>) -> Result<SweepResult, OptimizerError> {
+    if results.len() != request.candidates.len() || results.is_empty() {
+        return Err(OptimizerError::NoCandidates);
+    }
     let mut entries: Vec<SweepEntry> = request
         .candidates
         .iter()
@@ -223,6 +251,16 @@ mod tests {
         let two = pool(2).install(|| sweep(&request, None, RunControl::default())).unwrap();
         assert_eq!(one, two);
         assert!(one.entries.iter().any(|e| e.name == "chain"));
+        // One candidate at a time, last first (as units finishing on other machines would),
+        // ranked in candidate order: the same result.
+        let mut results: Vec<(usize, FormationResult)> = (0..request.candidates.len())
+            .rev()
+            .map(|i| (i, tune_candidate(&request, i, None, RunControl::default()).unwrap()))
+            .collect();
+        results.sort_by_key(|(i, _)| *i);
+        let split = rank(&request, results.into_iter().map(|(_, r)| r).collect()).unwrap();
+        assert_eq!(split, one);
+        assert_eq!(rank(&request, Vec::new()).unwrap_err(), OptimizerError::NoCandidates);
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! (streams per connection, connections, keepalives, handshake timeout), the dashboard on the
 //! same port (HTTP/1.1 and HTTP/2; see `dashboard::GrpcOrWeb`) and graceful shutdown.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use swarmgear_proto::google::longrunning::operations_server::OperationsServer;
@@ -18,6 +19,7 @@ use tonic_health::ServingStatus;
 
 use crate::auth::{BearerAuth, TokenError};
 use crate::call::CallLayer;
+use crate::cluster::{Cluster, ClusterConfig, ClusterError};
 use crate::connections::LimitedIncoming;
 use crate::dashboard::{Dashboard, GrpcOrWeb};
 use crate::jobs::JobLimiter;
@@ -47,6 +49,9 @@ pub struct ServerConfig {
     pub store: Option<String>,
     /// Serve the dashboard (the page and `/api/v1/…`) on the gRPC port; default true.
     pub dashboard: bool,
+    /// Be one replica of several sharing the (PostgreSQL) store's studies through its job
+    /// queue; default none (this process runs its studies itself).
+    pub cluster: Option<ClusterConfig>,
 }
 
 /// HTTP/2 and TCP settings that bound what one client can hold open.
@@ -145,6 +150,9 @@ pub enum ServeError {
     /// The transport failed (TLS set-up or serving).
     #[error("serving gRPC")]
     Serve(#[from] tonic::transport::Error),
+    /// The replica settings cannot work (no PostgreSQL store, a lease too short).
+    #[error("bad replica settings")]
+    Cluster(#[from] ClusterError),
     /// The listener's address could not be read.
     #[error("reading the listener's address")]
     Listener(#[from] std::io::Error),
@@ -175,6 +183,7 @@ impl Default for ServerConfig {
             default_call_deadline: Duration::from_secs(3600),
             store: None,
             dashboard: true,
+            cluster: None,
         }
     }
 }
@@ -191,6 +200,7 @@ impl std::fmt::Debug for ServerConfig {
             .field("default_call_deadline", &self.default_call_deadline)
             .field("store", &self.store.as_ref().map(|u| redact_url(u)))
             .field("dashboard", &self.dashboard)
+            .field("cluster", &self.cluster)
             .finish()
     }
 }
@@ -217,6 +227,15 @@ pub async fn serve(
         return Err(TransportError::Zero { name: "default_call_deadline" }.into());
     }
     warn_if_exposed(&listener, &config)?;
+    if let Some(cluster) = &config.cluster {
+        let url = config.store.as_deref().unwrap_or("no store");
+        if !(url.starts_with("postgres:") || url.starts_with("postgresql:")) {
+            return Err(ClusterError::NotPostgres(redact_url(url)).into());
+        }
+        if cluster.lease < Duration::from_secs(1) {
+            return Err(ClusterError::Lease(cluster.lease).into());
+        }
+    }
     let auth = BearerAuth::new(config.token.as_deref())?;
     let limits = config.limits;
 
@@ -225,7 +244,7 @@ pub async fn serve(
     // A store that cannot be opened costs the studies, not the service: tuning calls go on
     // unrecorded and the study services answer with the reason.
     let (studies, store_problem) = match &config.store {
-        Some(url) => match open_studies(url, &jobs, limits).await {
+        Some(url) => match open_studies(url, &jobs, limits, config.cluster, &shutdown, config.shutdown_grace).await {
             Ok(studies) => (Some(studies), None),
             Err(e) => {
                 let reason = format!("the study store {} cannot be used: {e}", redact_url(url));
@@ -353,15 +372,39 @@ pub async fn serve(
     Ok(result?)
 }
 
-/// Opens the store and resumes its unfinished studies.
+/// Opens the store (as a replica: joins its queue) and resumes its unfinished studies.
 async fn open_studies(
     url: &str,
     jobs: &JobLimiter,
     limits: Limits,
-) -> Result<Studies, swarmgear_store::StoreError> {
-    let store = swarmgear_store::open(url).await?;
-    tracing::info!(store = %redact_url(url), backend = store.backend(), "study store open");
-    let studies = Studies::new(store, jobs.clone(), limits);
+    cluster: Option<ClusterConfig>,
+    shutdown: &CancellationToken,
+    grace: Duration,
+) -> Result<Studies, ClusterError> {
+    let studies = match cluster {
+        None => {
+            let store = swarmgear_store::open(url).await?;
+            tracing::info!(store = %redact_url(url), backend = store.backend(), "study store open");
+            Studies::new(store, jobs.clone(), limits)
+        }
+        Some(config) => {
+            let pg = swarmgear_store::postgres::PgStore::open(url).await?;
+            tracing::info!(store = %redact_url(url), backend = "postgres", "study store open (shared)");
+            let store: Arc<dyn swarmgear_store::Store> = Arc::new(pg.clone());
+            let cluster = Cluster::start(
+                url,
+                &pg,
+                Arc::clone(&store),
+                jobs.clone(),
+                limits,
+                config,
+                shutdown.clone(),
+                grace,
+            )
+            .await?;
+            Studies::new(store, jobs.clone(), limits).with_cluster(cluster)
+        }
+    };
     let resumed = studies.resume_unfinished().await?;
     if resumed > 0 {
         tracing::info!(resumed, "resumed unfinished studies");

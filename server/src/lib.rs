@@ -8,6 +8,7 @@
 pub mod app;
 pub mod auth;
 pub mod call;
+pub mod cluster;
 pub mod connections;
 pub mod cost;
 pub mod dashboard;

@@ -114,6 +114,15 @@ struct Args {
     /// gRPC port; the port then speaks HTTP/2 gRPC only.
     #[arg(long, env = "SWARMGEAR_NO_DASHBOARD")]
     no_dashboard: bool,
+    /// Be one replica of several sharing a `postgres://` store: run this many of the shared
+    /// queue's work units at once (0: serve and plan, run none). Without it this process runs
+    /// its studies itself.
+    #[arg(long, env = "SWARMGEAR_WORKERS")]
+    workers: Option<usize>,
+    /// Seconds a replica may miss heartbeats before its units are run by the others (with
+    /// --workers); cancellation reaches running units within one lease.
+    #[arg(long, env = "SWARMGEAR_LEASE_S", default_value_t = 10.0, requires = "workers")]
+    lease_s: f64,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -235,6 +244,13 @@ fn run(args: Args) -> anyhow::Result<()> {
             })
         },
         dashboard: !args.no_dashboard,
+        cluster: match args.workers {
+            Some(workers) => Some(swarmgear_server::cluster::ClusterConfig {
+                workers,
+                lease: duration_flag("lease-s", args.lease_s, false)?,
+            }),
+            None => None,
+        },
     };
     config.limits.validate().context("checking the limits")?;
 

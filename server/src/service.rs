@@ -11,7 +11,7 @@ mod studies;
 pub use calibrate::{calibrate_drones_job, calibration_status};
 pub use gait::{simulate_walk_job, tune_gait_job, tune_mission_job};
 pub use placement::plan_placement as placement_job;
-pub use runs::{simulate_swarm, tune_formation_job};
+pub use runs::{simulate_swarm, sweep_response, tune_formation_job, tune_sweep_candidate};
 pub use studies::StudyApi;
 
 use swarmgear_optimizer::run_control::Journal;

@@ -6,8 +6,9 @@
 //! deterministic tuner continues from its last checkpoint to exactly the result of an
 //! uninterrupted run.
 //!
-//! One server process owns the studies of its store; the shared-store scale-out (several
-//! replicas leasing studies) builds on this.
+//! Alone, one server process owns the studies of its store. As a replica of a shared
+//! PostgreSQL store (`--workers K`, [`crate::cluster`]) it plans a study's work units instead of
+//! running it, and answers Get/Wait/Cancel from the store, whichever replica runs the units.
 
 pub mod spec;
 pub mod wire;
@@ -25,6 +26,7 @@ use tokio::sync::watch;
 use tokio_util::sync::CancellationToken;
 use tonic::{Code, Status};
 
+use crate::cluster::Cluster;
 use crate::jobs::{JobContext, JobLimiter, run_blocking};
 use crate::limits::Limits;
 use crate::service::invalid;
@@ -47,6 +49,8 @@ pub struct Studies {
     jobs: JobLimiter,
     limits: Limits,
     live: Arc<Mutex<HashMap<String, Live>>>,
+    /// The shared queue, when this server is one replica of several.
+    cluster: Option<Cluster>,
 }
 
 /// A study running (or waiting for admission) in this process.
@@ -108,7 +112,14 @@ fn check_meta(r: &v1::CreateStudyRequest) -> Result<(), Status> {
 impl Studies {
     /// The studies of `store`, run through `jobs` under `limits`.
     pub fn new(store: Arc<dyn Store>, jobs: JobLimiter, limits: Limits) -> Self {
-        Self { store, jobs, limits, live: Arc::new(Mutex::new(HashMap::new())) }
+        Self { store, jobs, limits, live: Arc::new(Mutex::new(HashMap::new())), cluster: None }
+    }
+
+    /// Runs studies as work units on the shared queue rather than in this process.
+    #[must_use]
+    pub fn with_cluster(mut self, cluster: Cluster) -> Self {
+        self.cluster = Some(cluster);
+        self
     }
 
     /// The store.
@@ -136,14 +147,27 @@ impl Studies {
         let created = self.store.create_study(new).await.map_err(|e| store_status(&e))?;
         if created.created {
             tracing::info!(study = %created.study.id, kind = created.study.kind.as_str(), "study created");
-            self.spawn(created.study.clone(), prepared, false);
+            match &self.cluster {
+                // A plan that fails (the store went away) leaves the study queued: any
+                // replica's reconciler plans it within a lease.
+                Some(cluster) => {
+                    if let Err(e) = cluster.plan(&created.study.id, &prepared).await {
+                        tracing::warn!(study = %created.study.id, error = %e, "planning the study failed; it stays queued");
+                    }
+                }
+                None => self.spawn(created.study.clone(), prepared, false),
+            }
         }
         self.operation(&created.study.id).await
     }
 
     /// Resumes every study the store holds as queued or running (at start-up). A study whose
-    /// request this server can no longer run (tighter limits) fails with the reason.
+    /// request this server can no longer run (tighter limits) fails with the reason. A replica
+    /// reconciles the shared queue instead (see [`Cluster::reconcile`]).
     pub async fn resume_unfinished(&self) -> Result<usize, StoreError> {
+        if let Some(cluster) = &self.cluster {
+            return cluster.reconcile().await;
+        }
         let studies = self.store.unfinished().await?;
         let count = studies.len();
         for study in studies {
@@ -439,7 +463,7 @@ impl CallRecord {
 
 /// A study's outcome from its encoded response or its error status: CANCELLED is a cancellation,
 /// any other status a failure with its code and message.
-fn outcome_of(result: Result<Vec<u8>, &Status>) -> Outcome {
+pub(crate) fn outcome_of(result: Result<Vec<u8>, &Status>) -> Outcome {
     match result {
         Ok(bytes) => Outcome::Succeeded(bytes),
         Err(s) if s.code() == Code::Cancelled => Outcome::Cancelled(s.message().to_owned()),

@@ -69,6 +69,11 @@ impl PgStore {
         &self.location
     }
 
+    /// The connection pool (the server's work units share the store's database).
+    pub fn pool(&self) -> &PgPool {
+        &self.pool
+    }
+
     /// Closes the pool.
     pub async fn close(&self) {
         self.pool.close().await;

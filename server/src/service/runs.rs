@@ -14,14 +14,14 @@ use swarmgear_model::swarm::{
 };
 use swarmgear_optimizer::error::OptimizerError;
 use swarmgear_optimizer::formation::{
-    CandidateParams, ControllerFamily, Evaluated, FilterFactory, FormationRequest, TunedParams,
+    CandidateParams, ControllerFamily, Evaluated, FilterFactory, FormationRequest, FormationResult, TunedParams,
     evaluate_params, tune_formation, tune_formation_from,
 };
 use swarmgear_optimizer::placement::{SafetyFilter, SafetyFilterSettings};
 use swarmgear_optimizer::run_control::{CancelToken, Journal, Progress, RunControl, RunStatus};
 use swarmgear_optimizer::schedule::ScheduleMeta;
 use swarmgear_optimizer::schedule::build::drone_schedule_from_run;
-use swarmgear_optimizer::sweep::sweep;
+use swarmgear_optimizer::sweep::{SweepResult, sweep, tune_candidate};
 use swarmgear_proto::convert::{self, FormationCall, SwarmScenario};
 use swarmgear_proto::v1;
 use tonic::Status;
@@ -187,20 +187,53 @@ pub fn tune_formation_job(
         Some(s) => {
             let result = sweep(s, factory_ref, control).map_err(|e| optimizer_status(&e))?;
             cancelled(result.status)?;
-            let best =
-                result.entries.first().ok_or_else(|| Status::internal("the sweep returned no candidate"))?;
-            let request = FormationRequest { controller: best.controller.clone(), ..call.request.clone() };
-            let schedule = schedule(call, &request, &best.result.best.params)?;
-            let baseline = baseline()?;
-            Ok(convert::sweep_response(
-                &call.request,
-                &result,
-                &schedule,
-                baseline.as_ref(),
-                started.elapsed(),
-            ))
+            sweep_response(call, &result, started)
         }
     }
+}
+
+/// Tunes candidate `index` of the call's sweep alone (one work unit of a sweep split across
+/// replicas): exactly what the whole sweep computes for it.
+pub fn tune_sweep_candidate(
+    call: &FormationCall,
+    index: usize,
+    job: &JobCancel,
+    journal: Option<&dyn Journal>,
+) -> Result<FormationResult, Status> {
+    let s = call.sweep.as_ref().ok_or_else(|| Status::internal("a sweep unit of a call without a sweep"))?;
+    check_filter("swarm.safety_filter", call.safety_filter.as_ref())?;
+    let settings = call.safety_filter.clone();
+    let factory = move || new_filter(settings.as_ref());
+    let factory_ref: Option<&FilterFactory> =
+        if call.safety_filter.is_some() { Some(&factory) } else { None };
+    let control = RunControl { cancel: Some(&job.flag), progress: None, journal };
+    let result = tune_candidate(s, index, factory_ref, control).map_err(|e| optimizer_status(&e))?;
+    if result.status == RunStatus::Cancelled || job.token.is_cancelled() {
+        return Err(Status::cancelled("the tuning was cancelled"));
+    }
+    Ok(result)
+}
+
+/// The response of a finished sweep: its ranking, the verified schedule of its best candidate
+/// and the call's baseline (`started`: when the sweep began, for the reported wall time).
+pub fn sweep_response(
+    call: &FormationCall,
+    result: &SweepResult,
+    started: Instant,
+) -> Result<v1::TuneFormationResponse, Status> {
+    let settings = call.safety_filter.clone();
+    let factory = move || new_filter(settings.as_ref());
+    let factory_ref: Option<&FilterFactory> =
+        if call.safety_filter.is_some() { Some(&factory) } else { None };
+    let best = result.entries.first().ok_or_else(|| Status::internal("the sweep returned no candidate"))?;
+    let request = FormationRequest { controller: best.controller.clone(), ..call.request.clone() };
+    let schedule = schedule(call, &request, &best.result.best.params)?;
+    let baseline = call
+        .baseline
+        .map(|p| evaluate_params(&call.request, &CandidateParams::Impedance(p), factory_ref))
+        .transpose()
+        .map_err(|e| optimizer_status(&e))?;
+    Ok(convert::sweep_response(&call.request, result, &schedule, baseline.as_ref(), started.elapsed()))
 }
 
 /// The verified drone schedule of `request` flown with `params` (the call's filter in the loop).
