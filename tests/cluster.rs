@@ -39,13 +39,12 @@ fn connected_graphs() -> Vec<Vec<(u32, u32)>> {
     graphs
 }
 
-/// A sweep of 24 candidates (23 link graphs and the APF) on paper-square, `evaluations` per
-/// candidate.
-fn sweep(evaluations: u32, seed: u64) -> v1::TuneFormationRequest {
+/// A sweep of `graphs` link graphs and the APF on paper-square, `evaluations` per candidate.
+fn sweep(graphs: usize, evaluations: u32, seed: u64) -> v1::TuneFormationRequest {
     let mut request = paper_square_tuning(evaluations, seed);
     let topologies = connected_graphs()
         .into_iter()
-        .take(23)
+        .take(graphs)
         .map(|edges| v1::Topology {
             kind: Some(v1::topology::Kind::Edges(v1::EdgeList {
                 followers: 3,
@@ -103,7 +102,7 @@ async fn a_sweep_split_across_three_replicas_with_one_killed_ends_exactly_as_in_
     let a = replica(&store);
     let b = replica(&store);
     let (a_pid, b_pid) = (a.pid(), b.pid());
-    let request = sweep(30, 11);
+    let request = sweep(23, 30, 11);
     let channel = connect(&a).await;
     let (mut studies, _) = (StudyServiceClient::new(channel.clone()), OperationsClient::new(channel));
     let op = studies.create_study(create(request.clone(), "cluster-sweep")).await.expect("starts").into_inner();
@@ -156,19 +155,25 @@ async fn a_cancel_sent_to_one_replica_stops_the_units_running_on_the_others() {
     let db = sqlx::PgPool::connect(&store).await.expect("test database");
     let a = replica(&store);
     let b = replica(&store);
-    // Candidates long enough to be caught running.
-    let request = sweep(4000, 5);
+    // Two candidates far too long to end by themselves during the test (2500 starts each).
+    let mut request = sweep(1, 45_000, 5);
+    if let Some(budget) = request.tuning.as_mut().and_then(|t| t.budget.as_mut()) {
+        budget.starts = Some(2500);
+    }
     let mut studies = StudyServiceClient::new(connect(&a).await);
     let op = studies.create_study(create(request, "cluster-cancel")).await.expect("starts").into_inner();
     let id = id_of(&op).to_owned();
-    until(&db, &id, "a unit running on each replica", |rows| {
+    let rows = until(&db, &id, "a unit running on each replica", |rows| {
         let running = |r: &ServerProcess| rows.iter().any(|row| row.1 == "pending" && ran_on(row, r.pid()));
         running(&a) && running(&b)
     })
     .await;
+    let in_flight: Vec<i32> = rows.iter().filter(|r| r.1 == "pending" && r.2.is_some()).map(|r| r.0).collect();
     let mut ops = OperationsClient::new(connect(&b).await);
     ops.cancel_operation(CancelOperationRequest { name: op.name.clone() }).await.expect("cancel answers");
+    let cancelled_at = Instant::now();
     let done = wait_done(&mut ops, &op.name).await;
+    println!("cancel to study done across two replicas: {:.2} s (lease {LEASE_S} s)", cancelled_at.elapsed().as_secs_f64());
     let op_now = ops.get_operation(GetOperationRequest { name: op.name.clone() }).await.unwrap().into_inner();
     assert!(op_now.done);
     match &done.result {
@@ -179,11 +184,8 @@ async fn a_cancel_sent_to_one_replica_stops_the_units_running_on_the_others() {
     }
     let rows = units(&db, &id).await;
     assert!(rows.iter().all(|r| r.1 != "pending"), "every unit ended: {rows:?}");
-    for r in [&a, &b] {
-        assert!(
-            rows.iter().any(|row| row.1 == "cancelled" && ran_on(row, r.pid())),
-            "a unit running on each replica was cancelled there: {rows:?}"
-        );
+    for i in in_flight {
+        assert_eq!(rows[i as usize].1, "cancelled", "unit {i}, running when cancelled, stopped: {rows:?}");
     }
-    assert!(rows.iter().filter(|r| r.1 == "succeeded").count() < 24, "the sweep did not run to its end");
+    assert!(rows.iter().all(|r| r.1 == "cancelled"), "no unit ran to its end: {rows:?}");
 }

@@ -179,6 +179,14 @@ impl Units {
         let last = pending == 0;
         if last {
             queue_reduce(&mut tx, id).await.map_err(|e| self.fail(e))?;
+        } else {
+            // graphile_worker's slots take one job per wake-up (a notification on its
+            // `jobs:insert` channel, else its poll): wake them, at commit, for the units left,
+            // so a worker finishing a unit starts the next at once rather than at the next poll.
+            sqlx::query("SELECT pg_notify('jobs:insert', '')")
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| self.fail(e))?;
         }
         tx.commit().await.map_err(|e| self.fail(e))?;
         Ok(Recorded::Written { last })
