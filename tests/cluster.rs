@@ -12,7 +12,9 @@ use swarmgear_proto::v1::study_service_client::StudyServiceClient;
 use swarmgear_proto::v1::{self};
 use swarmgear_tests::{ServerProcess, client, paper_square_tuning};
 
-use crate::studies::{PG, connect, create, formation_response, id_of, postgres_database, wait_done, without_time};
+use crate::studies::{
+    PG, connect, create, formation_response, id_of, postgres_database, wait_done, without_time,
+};
 
 /// Lease of the test replicas, s: short, so a killed replica's units come back quickly.
 const LEASE_S: &str = "2";
@@ -25,11 +27,13 @@ fn connected_graphs() -> Vec<Vec<(u32, u32)>> {
         let edges: Vec<(u32, u32)> =
             all.iter().enumerate().filter(|(i, _)| mask & (1 << i) != 0).map(|(_, e)| *e).collect();
         let mut reached = vec![0u32];
-        while let Some(extra) = edges.iter().find_map(|&(a, b)| match (reached.contains(&a), reached.contains(&b)) {
-            (true, false) => Some(b),
-            (false, true) => Some(a),
-            _ => None,
-        }) {
+        while let Some(extra) =
+            edges.iter().find_map(|&(a, b)| match (reached.contains(&a), reached.contains(&b)) {
+                (true, false) => Some(b),
+                (false, true) => Some(a),
+                _ => None,
+            })
+        {
             reached.push(extra);
         }
         if reached.len() == 4 {
@@ -70,11 +74,13 @@ fn replica(store: &str) -> ServerProcess {
 type UnitRow = (i32, String, Option<String>, i32, Option<i64>);
 
 async fn units(db: &sqlx::PgPool, study: &str) -> Vec<UnitRow> {
-    sqlx::query_as("SELECT idx, state, owner, claims, done_ms FROM study_units WHERE study_id = $1 ORDER BY idx")
-        .bind(study)
-        .fetch_all(db)
-        .await
-        .expect("units readable")
+    sqlx::query_as(
+        "SELECT idx, state, owner, claims, done_ms FROM study_units WHERE study_id = $1 ORDER BY idx",
+    )
+    .bind(study)
+    .fetch_all(db)
+    .await
+    .expect("units readable")
 }
 
 fn ran_on(row: &UnitRow, replica: u32) -> bool {
@@ -82,7 +88,12 @@ fn ran_on(row: &UnitRow, replica: u32) -> bool {
 }
 
 /// Polls the study's units until `done` holds (at most two minutes).
-async fn until(db: &sqlx::PgPool, study: &str, what: &str, done: impl Fn(&[UnitRow]) -> bool) -> Vec<UnitRow> {
+async fn until(
+    db: &sqlx::PgPool,
+    study: &str,
+    what: &str,
+    done: impl Fn(&[UnitRow]) -> bool,
+) -> Vec<UnitRow> {
     let started = Instant::now();
     loop {
         let rows = units(db, study).await;
@@ -105,7 +116,8 @@ async fn a_sweep_split_across_three_replicas_with_one_killed_ends_exactly_as_in_
     let request = sweep(23, 30, 11);
     let channel = connect(&a).await;
     let (mut studies, _) = (StudyServiceClient::new(channel.clone()), OperationsClient::new(channel));
-    let op = studies.create_study(create(request.clone(), "cluster-sweep")).await.expect("starts").into_inner();
+    let op =
+        studies.create_study(create(request.clone(), "cluster-sweep")).await.expect("starts").into_inner();
     let id = id_of(&op).to_owned();
     until(&db, &id, "the first units", |rows| {
         rows.len() == 24 && rows.iter().filter(|r| r.1 == "succeeded").count() >= 2
@@ -115,12 +127,14 @@ async fn a_sweep_split_across_three_replicas_with_one_killed_ends_exactly_as_in_
     // A replica started now joins and takes work.
     let c = replica(&store);
     // Kill B while it holds a unit.
-    let held = until(&db, &id, "a unit held by B", |rows| rows.iter().any(|r| r.1 == "pending" && ran_on(r, b_pid)))
-        .await
-        .into_iter()
-        .find(|r| r.1 == "pending" && ran_on(r, b_pid))
-        .map(|r| r.0)
-        .expect("a held unit");
+    let held =
+        until(&db, &id, "a unit held by B", |rows| rows.iter().any(|r| r.1 == "pending" && ran_on(r, b_pid)))
+            .await
+            .into_iter()
+            .find(|r| r.1 == "pending" && ran_on(r, b_pid))
+            .map(|r| r.0)
+            .expect("a held unit");
+    let b_endpoint = b.endpoint();
     b.kill_9().expect("killed");
 
     // Any replica answers for the study: wait on C, which did not start it.
@@ -131,7 +145,10 @@ async fn a_sweep_split_across_three_replicas_with_one_killed_ends_exactly_as_in_
     assert_eq!(rows.len(), 24);
     assert!(rows.iter().all(|r| r.1 == "succeeded"), "no unit lost or failed: {rows:?}");
     let rerun = &rows[held as usize];
-    assert!(rerun.3 >= 2 && !ran_on(rerun, b_pid), "the killed replica's unit ran again elsewhere: {rerun:?}");
+    assert!(
+        rerun.3 >= 2 && !ran_on(rerun, b_pid),
+        "the killed replica's unit ran again elsewhere: {rerun:?}"
+    );
     assert!(rows.iter().any(|r| ran_on(r, c.pid())), "the late replica took work: {rows:?}");
     assert!(rows.iter().any(|r| ran_on(r, a_pid)), "the first replica took work: {rows:?}");
     assert_eq!(distributed.candidates.len(), 24);
@@ -140,12 +157,30 @@ async fn a_sweep_split_across_three_replicas_with_one_killed_ends_exactly_as_in_
     let mut in_process = client(&a).await.tune_formation(request).await.expect("unary").into_inner();
     without_time(&mut in_process);
     assert_eq!(distributed, in_process, "the split sweep is the one-process sweep, bit for bit");
-    let study = studies.get_study(v1::GetStudyRequest { name: format!("studies/{id}") }).await.unwrap().into_inner();
+    let study =
+        studies.get_study(v1::GetStudyRequest { name: format!("studies/{id}") }).await.unwrap().into_inner();
     assert_eq!(study.state(), v1::StudyState::Succeeded);
     // B's interrupted unit may have committed some trials twice (before and after the kill,
     // when its replay had not seen them yet); every evaluation is in the log at least once.
     let run = distributed.run.as_ref().expect("run info");
-    assert!(study.evaluations >= run.evaluations, "{} trials < {} evaluations", study.evaluations, run.evaluations);
+    assert!(
+        study.evaluations >= run.evaluations,
+        "{} trials < {} evaluations",
+        study.evaluations,
+        run.evaluations
+    );
+
+    // The CLI balanced over the replicas, the killed one first in the list, sees one service.
+    let servers = format!("{b_endpoint},{},{}", a.endpoint(), c.endpoint());
+    for _ in 0..3 {
+        let out = std::process::Command::new(swarmgear_tests::swarmgear_binary().expect("the CLI builds"))
+            .args(["--server", &servers, "--json", "studies", "show", &id])
+            .output()
+            .expect("runs");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{stdout} {}", String::from_utf8_lossy(&out.stderr));
+        assert!(stdout.contains(&id) && stdout.to_lowercase().contains("succeeded"), "{stdout}");
+    }
 }
 
 #[tokio::test]
@@ -168,12 +203,16 @@ async fn a_cancel_sent_to_one_replica_stops_the_units_running_on_the_others() {
         running(&a) && running(&b)
     })
     .await;
-    let in_flight: Vec<i32> = rows.iter().filter(|r| r.1 == "pending" && r.2.is_some()).map(|r| r.0).collect();
+    let in_flight: Vec<i32> =
+        rows.iter().filter(|r| r.1 == "pending" && r.2.is_some()).map(|r| r.0).collect();
     let mut ops = OperationsClient::new(connect(&b).await);
     ops.cancel_operation(CancelOperationRequest { name: op.name.clone() }).await.expect("cancel answers");
     let cancelled_at = Instant::now();
     let done = wait_done(&mut ops, &op.name).await;
-    println!("cancel to study done across two replicas: {:.2} s (lease {LEASE_S} s)", cancelled_at.elapsed().as_secs_f64());
+    println!(
+        "cancel to study done across two replicas: {:.2} s (lease {LEASE_S} s)",
+        cancelled_at.elapsed().as_secs_f64()
+    );
     let op_now = ops.get_operation(GetOperationRequest { name: op.name.clone() }).await.unwrap().into_inner();
     assert!(op_now.done);
     match &done.result {

@@ -135,8 +135,12 @@ impl Drop for ServerProcess {
     }
 }
 
-/// The server binary, as `cargo test --workspace` builds it (see [`workspace_binary`]).
+/// The server binary, as `cargo test --workspace` builds it (see [`workspace_binary`]), or the
+/// one `SWARMGEAR_SERVER_BINARY` names (benches run a release build that way).
 pub fn server_binary() -> io::Result<PathBuf> {
+    if let Some(path) = std::env::var_os("SWARMGEAR_SERVER_BINARY") {
+        return Ok(PathBuf::from(path));
+    }
     workspace_binary("swarmgear-server")
 }
 

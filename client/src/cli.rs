@@ -5,6 +5,7 @@
 
 mod bench;
 mod calibrate;
+mod channel;
 mod dashboard;
 mod execute;
 mod place;
@@ -63,7 +64,8 @@ pub struct GlobalArgs {
     /// Print the machine-readable result as JSON on stdout (no progress, no summary).
     #[arg(long, global = true)]
     pub json: bool,
-    /// Run against a swarmgear-server at this URL instead of in-process.
+    /// Run against a swarmgear-server at this URL instead of in-process; several URLs,
+    /// comma-separated, balance the calls over replicas sharing one store.
     #[arg(long, global = true, env = "SWARMGEAR_SERVER", value_name = "URL")]
     pub server: Option<String>,
     /// Bearer token for `--server`.

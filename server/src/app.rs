@@ -244,14 +244,16 @@ pub async fn serve(
     // A store that cannot be opened costs the studies, not the service: tuning calls go on
     // unrecorded and the study services answer with the reason.
     let (studies, store_problem) = match &config.store {
-        Some(url) => match open_studies(url, &jobs, limits, config.cluster, &shutdown, config.shutdown_grace).await {
-            Ok(studies) => (Some(studies), None),
-            Err(e) => {
-                let reason = format!("the study store {} cannot be used: {e}", redact_url(url));
-                tracing::error!("{reason}; serving without studies");
-                (None, Some(reason))
+        Some(url) => {
+            match open_studies(url, &jobs, limits, config.cluster, &shutdown, config.shutdown_grace).await {
+                Ok(studies) => (Some(studies), None),
+                Err(e) => {
+                    let reason = format!("the study store {} cannot be used: {e}", redact_url(url));
+                    tracing::error!("{reason}; serving without studies");
+                    (None, Some(reason))
+                }
             }
-        },
+        }
         None => (None, None),
     };
     let tuner = Tuner::new(limits, jobs).with_studies(studies.clone());

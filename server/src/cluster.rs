@@ -90,7 +90,9 @@ enum UnitKind {
 /// How many units a prepared study splits into.
 pub fn unit_count(prepared: &Prepared) -> u32 {
     match &prepared.work {
-        Work::Formation(call) => call.sweep.as_ref().map_or(1, |s| u32::try_from(s.candidates.len()).unwrap_or(u32::MAX)),
+        Work::Formation(call) => {
+            call.sweep.as_ref().map_or(1, |s| u32::try_from(s.candidates.len()).unwrap_or(u32::MAX))
+        }
         _ => 1,
     }
 }
@@ -167,7 +169,11 @@ impl Cluster {
                 }
             }
         });
-        tracing::info!(workers = config.workers, lease_s = lease.as_secs_f64(), "joined the shared study queue");
+        tracing::info!(
+            workers = config.workers,
+            lease_s = lease.as_secs_f64(),
+            "joined the shared study queue"
+        );
         Ok(cluster)
     }
 
@@ -194,7 +200,9 @@ impl Cluster {
             match study.state {
                 StudyState::Queued => match self.prepare(&study.id).await? {
                     Ok(prepared) => self.plan(&study.id, &prepared).await?,
-                    Err(status) => self.store.finish(&study.id, &crate::studies::outcome_of(Err(&status))).await?,
+                    Err(status) => {
+                        self.store.finish(&study.id, &crate::studies::outcome_of(Err(&status))).await?
+                    }
                 },
                 _ if self.units.count(&study.id).await? > 0 => {
                     self.units.requeue_reduce_if_complete(&study.id).await?;
@@ -270,7 +278,8 @@ impl Cluster {
         if let UnitKind::Candidate(i) = kind {
             trials.retain(|t| t.trial.scope as usize == i);
         }
-        let (journal, writer) = recorder::start(Arc::clone(&self.store), id.to_owned(), stage.to_owned(), &trials);
+        let (journal, writer) =
+            recorder::start(Arc::clone(&self.store), id.to_owned(), stage.to_owned(), &trials);
         let ctx = self.jobs.operation_context();
         // Cancellation from any replica reaches this unit through the study's durable flag.
         let cancelled_by_client = CancellationToken::new();
@@ -344,7 +353,9 @@ impl Cluster {
         }
         let prepared = self.prepare(id).await.map_err(|e| e.to_string())?;
         let started = Instant::now()
-            .checked_sub(Duration::from_millis(u64::try_from(swarmgear_store::now_ms() - study.created_ms).unwrap_or(0)))
+            .checked_sub(Duration::from_millis(
+                u64::try_from(swarmgear_store::now_ms() - study.created_ms).unwrap_or(0),
+            ))
             .unwrap_or_else(Instant::now);
         let outcome = match prepared {
             Err(status) => crate::studies::outcome_of(Err(&status)),
@@ -382,7 +393,8 @@ fn failed(status: &Status) -> UnitOutcome {
 /// A candidate's result with every float's bits kept (CBOR carries NaN and infinities).
 fn encode_candidate(result: &FormationResult) -> Result<Vec<u8>, Status> {
     let mut bytes = Vec::new();
-    ciborium::into_writer(result, &mut bytes).map_err(|e| Status::internal(format!("encoding a candidate: {e}")))?;
+    ciborium::into_writer(result, &mut bytes)
+        .map_err(|e| Status::internal(format!("encoding a candidate: {e}")))?;
     Ok(bytes)
 }
 

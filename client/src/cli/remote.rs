@@ -104,14 +104,7 @@ impl Server<'_> {
     }
 
     async fn connect(&self) -> Result<TuningServiceClient<Channel>, CliError> {
-        let url = self.url;
-        let endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())
-            .map_err(|e| CliError::Usage(format!("--server {url}: {e}")))?;
-        let channel = endpoint.connect().await.map_err(|e| CliError::Model {
-            context: format!("connecting to {url}"),
-            message: e.to_string(),
-            bad_input: false,
-        })?;
+        let channel = super::channel::connect(self.url).await?;
         Ok(TuningServiceClient::new(channel))
     }
 

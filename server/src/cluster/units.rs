@@ -141,7 +141,9 @@ impl Units {
         let (state, result, code, message): (&str, Option<&[u8]>, Option<i32>, Option<&str>) = match outcome {
             UnitOutcome::Succeeded(bytes) => ("succeeded", Some(bytes), None, None),
             UnitOutcome::Failed { code, message } => ("failed", None, Some(*code), Some(message)),
-            UnitOutcome::Cancelled(message) => ("cancelled", None, Some(swarmgear_store::CANCELLED), Some(message)),
+            UnitOutcome::Cancelled(message) => {
+                ("cancelled", None, Some(swarmgear_store::CANCELLED), Some(message))
+            }
         };
         let mut tx = self.pool.begin().await.map_err(|e| self.fail(e))?;
         // The study's row serialises the outcomes of its units, so exactly one transaction
@@ -213,7 +215,17 @@ impl Units {
 
     /// Every unit of study `id`, in index order.
     pub async fn rows(&self, id: &str) -> Result<Vec<UnitRow>, StoreError> {
-        type Row = (i32, String, Option<Vec<u8>>, Option<i32>, Option<String>, Option<String>, i32, Option<i64>, Option<i64>);
+        type Row = (
+            i32,
+            String,
+            Option<Vec<u8>>,
+            Option<i32>,
+            Option<String>,
+            Option<String>,
+            i32,
+            Option<i64>,
+            Option<i64>,
+        );
         let rows: Vec<Row> = sqlx::query_as(
             "SELECT idx, state, result, error_code, error_message, owner, claims, claimed_ms, done_ms \
              FROM study_units WHERE study_id = $1 ORDER BY idx",
@@ -231,7 +243,9 @@ impl Units {
                     "failed" => Some(UnitOutcome::Failed { code: code.unwrap_or(2), message }),
                     "cancelled" => Some(UnitOutcome::Cancelled(message)),
                     other => {
-                        return Err(StoreError::Refused(format!("unit {idx} of study {id} has state {other:?}")));
+                        return Err(StoreError::Refused(format!(
+                            "unit {idx} of study {id} has state {other:?}"
+                        )));
                     }
                 };
                 Ok(UnitRow {

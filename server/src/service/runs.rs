@@ -14,8 +14,8 @@ use swarmgear_model::swarm::{
 };
 use swarmgear_optimizer::error::OptimizerError;
 use swarmgear_optimizer::formation::{
-    CandidateParams, ControllerFamily, Evaluated, FilterFactory, FormationRequest, FormationResult, TunedParams,
-    evaluate_params, tune_formation, tune_formation_from,
+    CandidateParams, ControllerFamily, Evaluated, FilterFactory, FormationRequest, FormationResult,
+    TunedParams, evaluate_params, tune_formation, tune_formation_from,
 };
 use swarmgear_optimizer::placement::{SafetyFilter, SafetyFilterSettings};
 use swarmgear_optimizer::run_control::{CancelToken, Journal, Progress, RunControl, RunStatus};

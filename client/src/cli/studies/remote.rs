@@ -28,13 +28,7 @@ fn name(id: &str) -> String {
 
 impl Client {
     pub(super) async fn connect(url: &str, token: Option<&str>) -> Result<Self, CliError> {
-        let endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())
-            .map_err(|e| CliError::Usage(format!("--server {url}: {e}")))?;
-        let channel = endpoint.connect().await.map_err(|e| CliError::Model {
-            context: format!("connecting to {url}"),
-            message: e.to_string(),
-            bad_input: false,
-        })?;
+        let channel = crate::cli::channel::connect(url).await?;
         Ok(Self {
             inner: StudyServiceClient::new(channel),
             url: url.to_owned(),
