@@ -396,7 +396,6 @@ async fn open_studies(
             let cluster = Cluster::start(
                 url,
                 &pg,
-                Arc::clone(&store),
                 jobs.clone(),
                 limits,
                 config,

@@ -104,7 +104,6 @@ impl Cluster {
     pub async fn start(
         url: &str,
         store: &PgStore,
-        shared: Arc<dyn Store>,
         jobs: JobLimiter,
         limits: Limits,
         config: ClusterConfig,
@@ -116,7 +115,8 @@ impl Cluster {
         }
         let cluster = Self {
             units: Units::new(store.pool().clone(), store.location().to_owned()),
-            store: shared,
+            // A clone of the store shares its pool.
+            store: Arc::new(store.clone()),
             jobs,
             limits,
             lease: config.lease,
