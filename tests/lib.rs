@@ -30,17 +30,27 @@ pub struct ServerProcess {
 impl ServerProcess {
     /// Starts the server on 127.0.0.1:0 with extra command-line `args` (e.g. `["--token", "t"]`).
     pub fn start(args: &[&str]) -> io::Result<Self> {
-        Self::spawn("127.0.0.1:0", args, Stdio::inherit()).map(|(server, _)| server)
+        Self::start_with_env(args, &[])
+    }
+
+    /// [`ServerProcess::start`] with extra environment variables (e.g. `RAYON_NUM_THREADS`).
+    pub fn start_with_env(args: &[&str], env: &[(&str, &str)]) -> io::Result<Self> {
+        Self::spawn("127.0.0.1:0", args, env, Stdio::inherit()).map(|(server, _)| server)
     }
 
     /// Starts the server on `addr` with `args`, its stderr lines sent to the returned receiver
     /// (they end when the process exits).
     pub fn start_capturing(addr: &str, args: &[&str]) -> io::Result<(Self, mpsc::Receiver<String>)> {
-        let (server, stderr) = Self::spawn(addr, args, Stdio::piped())?;
+        let (server, stderr) = Self::spawn(addr, args, &[], Stdio::piped())?;
         stderr.ok_or_else(|| io::Error::other("no stderr pipe")).map(|rx| (server, rx))
     }
 
-    fn spawn(addr: &str, args: &[&str], stderr: Stdio) -> io::Result<(Self, Option<mpsc::Receiver<String>>)> {
+    fn spawn(
+        addr: &str,
+        args: &[&str],
+        env: &[(&str, &str)],
+        stderr: Stdio,
+    ) -> io::Result<(Self, Option<mpsc::Receiver<String>>)> {
         let home = tempfile::tempdir()?;
         let mut child = Command::new(server_binary()?)
             .args(["--addr", addr])
@@ -48,6 +58,7 @@ impl ServerProcess {
             .env("SWARMGEAR_HOME", home.path())
             .env_remove("SWARMGEAR_STORE")
             .env("RUST_LOG", std::env::var("SWARMGEAR_TEST_LOG").unwrap_or_else(|_| "warn".into()))
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(stderr)

@@ -393,16 +393,8 @@ async fn open_studies(
             let pg = swarmgear_store::postgres::PgStore::open(url).await?;
             tracing::info!(store = %redact_url(url), backend = "postgres", "study store open (shared)");
             let store: Arc<dyn swarmgear_store::Store> = Arc::new(pg.clone());
-            let cluster = Cluster::start(
-                url,
-                &pg,
-                jobs.clone(),
-                limits,
-                config,
-                shutdown.clone(),
-                grace,
-            )
-            .await?;
+            let cluster =
+                Cluster::start(url, &pg, jobs.clone(), limits, config, shutdown.clone(), grace).await?;
             Studies::new(store, jobs.clone(), limits).with_cluster(cluster)
         }
     };

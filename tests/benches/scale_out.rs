@@ -81,10 +81,10 @@ fn sweep(evaluations: u32) -> v1::TuneFormationRequest {
     request
 }
 
-async fn sweep_seconds(server: &str, workers: usize) -> f64 {
-    let store = fresh_database(server, &format!("speedup{workers}")).await;
+async fn sweep_seconds(server: &str, workers: usize, env: &[(&str, &str)]) -> f64 {
+    let store = fresh_database(server, &format!("speedup{workers}_{}", env.len())).await;
     let args = ["--store", &store, "--workers", &workers.to_string(), "--lease-s", "5"];
-    let replica = ServerProcess::start(&args).expect("replica starts");
+    let replica = ServerProcess::start_with_env(&args, env).expect("replica starts");
     let channel =
         tonic::transport::Channel::from_shared(replica.endpoint()).unwrap().connect().await.unwrap();
     let mut studies = StudyServiceClient::new(channel.clone());
@@ -157,21 +157,37 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-async fn noop_queue(server: &str) {
-    let url = fresh_database(server, "noop").await;
-    let store = swarmgear_store::postgres::PgStore::open(&url).await.expect("store");
-    let study = store
-        .create_study(NewStudy {
-            id: "noop".into(),
-            request_id: String::new(),
-            display_name: "no-op units".into(),
-            kind: StudyKind::Sweep,
-            labels: Default::default(),
-            seed: 0,
-            request: Vec::new(),
-        })
-        .await
-        .expect("study");
+/// `studies × per_study` no-op units run by `workers` worker tasks (the store's pool sized for
+/// them): the wall time and the sorted per-unit latencies, s.
+async fn noop_queue(
+    server: &str,
+    tag: &str,
+    workers: usize,
+    studies: u32,
+    per_study: u32,
+) -> (f64, Vec<f64>) {
+    let url = fresh_database(server, tag).await;
+    let options = swarmgear_store::postgres::PgOptions {
+        max_connections: u32::try_from(workers).unwrap_or(100).min(60).max(2),
+        ..Default::default()
+    };
+    let store = swarmgear_store::postgres::PgStore::open_with(&url, &options).await.expect("store");
+    let mut ids = Vec::new();
+    for s in 0..studies {
+        let study = store
+            .create_study(NewStudy {
+                id: format!("noop{s}"),
+                request_id: String::new(),
+                display_name: "no-op units".into(),
+                kind: StudyKind::Sweep,
+                labels: Default::default(),
+                seed: 0,
+                request: Vec::new(),
+            })
+            .await
+            .expect("study");
+        ids.push(study.study.id);
+    }
     let units = Units::new(store.pool().clone(), store.location().to_owned());
     let latencies = Latencies::default();
     let pool = sqlx::postgres::PgPoolOptions::new().max_connections(20).connect(&url).await.unwrap();
@@ -179,7 +195,7 @@ async fn noop_queue(server: &str) {
     let worker = WorkerOptions::default()
         .pg_pool(pool)
         .schema("graphile_worker")
-        .concurrency(NOOP_WORKERS)
+        .concurrency(workers)
         .define_job::<NoopUnit>()
         .add_extension(Noop { units: units.clone(), latencies: latencies.clone() })
         .listen_os_shutdown_signals(false)
@@ -188,26 +204,20 @@ async fn noop_queue(server: &str) {
         .await
         .expect("queue");
     let started = Instant::now();
-    units.plan(&study.study.id, NOOP_UNITS).await.expect("planned");
+    for id in &ids {
+        units.plan(id, per_study).await.expect("planned");
+    }
     let run = tokio::spawn(async move { worker.run().await });
-    loop {
-        if latencies.0.lock().unwrap().len() >= NOOP_UNITS as usize {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(5)).await;
+    let total = (studies * per_study) as usize;
+    while latencies.0.lock().unwrap().len() < total {
+        tokio::time::sleep(Duration::from_millis(2)).await;
     }
     let wall = started.elapsed().as_secs_f64();
     shutdown.cancel();
     let _ = run.await;
     let mut l = latencies.0.lock().unwrap().clone();
     l.sort_by(f64::total_cmp);
-    println!(
-        "no-op units: {NOOP_UNITS} with {NOOP_WORKERS} worker tasks in {wall:.2} s = {:.0} units/s; \
-         claim→outcome committed p50 {:.2} ms, p99 {:.2} ms",
-        f64::from(NOOP_UNITS) / wall,
-        quantile(&l, 0.5) * 1e3,
-        quantile(&l, 0.99) * 1e3
-    );
+    (wall, l)
 }
 
 fn main() {
@@ -217,12 +227,31 @@ fn main() {
     };
     let runtime = tokio::runtime::Runtime::new().expect("runtime");
     runtime.block_on(async {
-        noop_queue(&server).await;
-        let one = sweep_seconds(&server, 1).await;
-        let two = sweep_seconds(&server, 2).await;
+        let (wall, l) = noop_queue(&server, "overhead", 1, 1, 300).await;
         println!(
-            "24-candidate sweep on one replica: --workers 1 {one:.2} s, --workers 2 {two:.2} s, speed-up {:.2}x",
-            one / two
+            "queue overhead, one worker, no compute: 300 units in {wall:.2} s; claim→outcome committed \
+             p50 {:.2} ms, p99 {:.2} ms; {:.2} ms per unit end to end (fetch, claim, record, complete)",
+            quantile(&l, 0.5) * 1e3,
+            quantile(&l, 0.99) * 1e3,
+            wall / 300.0 * 1e3
         );
+        let (wall, l) = noop_queue(&server, "throughput", NOOP_WORKERS, 20, NOOP_UNITS / 20).await;
+        println!(
+            "queue throughput, {NOOP_WORKERS} worker tasks, no compute: {NOOP_UNITS} units of 20 studies in {wall:.2} s \
+             = {:.0} units/s; claim→outcome committed p50 {:.2} ms, p99 {:.2} ms",
+            f64::from(NOOP_UNITS) / wall,
+            quantile(&l, 0.5) * 1e3,
+            quantile(&l, 0.99) * 1e3
+        );
+        for rayon in ["default", "1"] {
+            let env: &[(&str, &str)] = if rayon == "1" { &[("RAYON_NUM_THREADS", "1")] } else { &[] };
+            let one = sweep_seconds(&server, 1, env).await;
+            let two = sweep_seconds(&server, 2, env).await;
+            println!(
+                "24-candidate sweep on one replica (rayon threads per unit: {rayon}): --workers 1 {one:.2} s, \
+                 --workers 2 {two:.2} s, speed-up {:.2}x",
+                one / two
+            );
+        }
     });
 }
