@@ -43,10 +43,11 @@ def _binary(env: str, name: str) -> pathlib.Path:
 class Server:
     """A running swarmgear-server; `address` is what it reported on stdout."""
 
-    def __init__(self, binary: pathlib.Path, args: list[str], workdir: pathlib.Path):
+    def __init__(self, binary: pathlib.Path, args: list[str], workdir: pathlib.Path, env: dict | None = None):
         self.log = workdir / "server.log"
         # The test controls every option: no SWARMGEAR_* from the caller's environment.
-        env = {k: v for k, v in os.environ.items() if not k.startswith("SWARMGEAR_")}
+        extra = env or {}
+        env = {k: v for k, v in os.environ.items() if not k.startswith("SWARMGEAR_")} | extra
         self.proc = subprocess.Popen(
             [str(binary), "--addr", "127.0.0.1:0", *args],
             stdout=subprocess.PIPE,
