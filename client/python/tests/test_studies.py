@@ -122,7 +122,11 @@ def test_trials_page_through_every_evaluation(client, tuned):
 
 
 def test_cancel_a_running_study(client):
-    op = client.tune(small_formation(evaluations=5000, seed=9), kind="formation", wait=False)
+    # A particle swarm spends its whole budget (Nelder-Mead converged on paper-square within a
+    # few hundred evaluations, so the study sometimes ended before the cancel reached it).
+    spec = small_formation(evaluations=20000, seed=9)
+    spec["tuning"]["budget"]["solver"] = "SOLVER_PARTICLE_SWARM"
+    op = client.tune(spec, kind="formation", wait=False)
     op.cancel()
     with pytest.raises(swarmgear.OperationError) as info:
         op.wait(timeout_s=60)
@@ -130,7 +134,7 @@ def test_cancel_a_running_study(client):
     assert info.value.study == op.study
     study = client.study(op.study)
     assert study.state == pb.studies.STUDY_STATE_CANCELLED
-    assert study.evaluations < 5000
+    assert study.evaluations < 20000
     client.delete_study(op.study)
     with pytest.raises(swarmgear.RpcError) as gone:
         client.study(op.study)
