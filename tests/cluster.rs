@@ -13,7 +13,8 @@ use swarmgear_proto::v1::{self};
 use swarmgear_tests::{ServerProcess, client, paper_square_tuning};
 
 use crate::studies::{
-    PG, connect, create, formation_response, id_of, postgres_database, wait_done, without_time,
+    PG, connect, create, formation_response, id_of, postgres_database, postgres_script, try_postgres_script,
+    wait_done, without_time,
 };
 
 /// Lease of the test replicas, s: short, so a killed replica's units come back quickly.
@@ -227,4 +228,41 @@ async fn a_cancel_sent_to_one_replica_stops_the_units_running_on_the_others() {
         assert_eq!(rows[i as usize].1, "cancelled", "unit {i}, running when cancelled, stopped: {rows:?}");
     }
     assert!(rows.iter().all(|r| r.1 == "cancelled"), "no unit ran to its end: {rows:?}");
+}
+
+#[tokio::test]
+async fn postgres_restarting_under_two_replicas_delays_a_sweep_and_changes_nothing() {
+    let _pg = PG.lock().await;
+    let Some(store) = postgres_database().await else { return };
+    // Only a server the project's script started can be stopped and started again here.
+    let scripted = try_postgres_script("url").unwrap_or_default();
+    if Some(scripted.as_str()) != std::env::var("SWARMGEAR_TEST_POSTGRES").ok().as_deref() {
+        assert!(std::env::var_os("CI").is_none(), "CI runs PostgreSQL from scripts/postgres.sh");
+        println!(
+            "PostgreSQL restart test skipped: SWARMGEAR_TEST_POSTGRES is not scripts/postgres.sh's server"
+        );
+        return;
+    }
+    let a = replica(&store);
+    let b = replica(&store);
+    let request = sweep(11, 60, 13);
+    let mut studies = StudyServiceClient::new(connect(&a).await);
+    let op =
+        studies.create_study(create(request.clone(), "cluster-restart")).await.expect("starts").into_inner();
+    let id = id_of(&op).to_owned();
+    {
+        let db = sqlx::PgPool::connect(&store).await.expect("test database");
+        until(&db, &id, "the first unit", |rows| rows.iter().any(|r| r.1 == "succeeded")).await;
+        db.close().await;
+    }
+    postgres_script("restart");
+    let mut ops = OperationsClient::new(connect(&b).await);
+    let done = wait_done(&mut ops, &op.name).await;
+    let distributed = formation_response(&done);
+    let db = sqlx::PgPool::connect(&store).await.expect("test database");
+    let rows = units(&db, &id).await;
+    assert!(rows.len() == 12 && rows.iter().all(|r| r.1 == "succeeded"), "{rows:?}");
+    let mut in_process = client(&a).await.tune_formation(request).await.expect("unary").into_inner();
+    without_time(&mut in_process);
+    assert_eq!(distributed, in_process, "the sweep ends as if the store had not gone away");
 }

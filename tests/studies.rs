@@ -306,7 +306,7 @@ async fn kill_9_in_the_middle_of_a_tuning_resumes_to_the_uninterrupted_result_on
 }
 
 /// Runs `scripts/postgres.sh ACTION`: its printed line, or its complaint.
-fn try_postgres_script(action: &str) -> Result<String, String> {
+pub(crate) fn try_postgres_script(action: &str) -> Result<String, String> {
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/postgres.sh");
     let out =
         std::process::Command::new("bash").arg(script).arg(action).output().map_err(|e| e.to_string())?;
@@ -318,7 +318,7 @@ fn try_postgres_script(action: &str) -> Result<String, String> {
 }
 
 /// Runs `scripts/postgres.sh ACTION`, which must succeed.
-fn postgres_script(action: &str) -> String {
+pub(crate) fn postgres_script(action: &str) -> String {
     try_postgres_script(action).unwrap_or_else(|e| panic!("{e}"))
 }
 

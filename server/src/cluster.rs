@@ -128,35 +128,14 @@ impl Cluster {
             .connect(url)
             .await
             .map_err(|e| ClusterError::Store(swarmgear_store::postgres::classify(store.location(), e)))?;
-        let lease = config.lease;
-        let worker = WorkerOptions::default()
-            .pg_pool(pool)
-            .schema("graphile_worker")
-            .concurrency(config.workers.max(1))
-            .poll_interval(lease / 4)
-            .define_job::<UnitJob>()
-            .define_job::<ReduceJob>()
-            .add_extension(cluster.clone())
-            // The lease: heartbeat three times per lease; a heartbeat older than one lease
-            // makes any replica's sweeper (run twice per lease) return the jobs to the queue.
-            .heartbeat_interval(lease / 3)
-            .sweep_threshold(lease)
-            .sweep_interval(lease / 2)
-            .recovery_delay(Duration::ZERO)
-            .listen_os_shutdown_signals(false)
-            .shutdown_signal(shutdown.clone().cancelled_owned())
-            .shutdown_grace_period(grace)
-            .shutdown_interrupted_job_retry_delay(Duration::ZERO)
-            .init()
-            .await
-            .map_err(|e| ClusterError::Queue(e.to_string()))?;
+        let queue = Queue { pool, cluster: cluster.clone(), config, shutdown: shutdown.clone(), grace };
+        // The first start sets up the queue's schema and must succeed; later ones (after the
+        // database went away under a running worker) retry until it is back.
+        let worker = queue.worker().await.map_err(|e| ClusterError::Queue(e.to_string()))?;
         if config.workers > 0 {
-            tokio::spawn(async move {
-                if let Err(e) = worker.run().await {
-                    tracing::error!(error = %e, "the job queue's worker stopped");
-                }
-            });
+            tokio::spawn(queue.supervise(worker));
         }
+        let lease = config.lease;
         let reconciler = cluster.clone();
         tokio::spawn(async move {
             loop {
@@ -227,7 +206,8 @@ impl Cluster {
         // The claim names the worker and its process, so an operator (or a test) can tell
         // which replica ran which unit.
         let owner = format!("{worker}@pid{}", std::process::id());
-        let Some(token) = self.units.claim(id, index, &owner).await.map_err(|e| e.to_string())? else {
+        let claimed = self.patiently("claiming a unit", || self.units.claim(id, index, &owner)).await;
+        let Some(token) = claimed.map_err(|e| e.to_string())? else {
             return Ok(()); // done already (a duplicate or recovered job), or the study is gone
         };
         let started = Instant::now();
@@ -237,7 +217,9 @@ impl Cluster {
             UnitOutcome::Failed { .. } => "failed",
             UnitOutcome::Cancelled(_) => "cancelled",
         };
-        match self.units.record(id, index, token, &outcome).await.map_err(|e| e.to_string())? {
+        let recorded =
+            self.patiently("recording a unit", || self.units.record(id, index, token, &outcome)).await;
+        match recorded.map_err(|e| e.to_string())? {
             Recorded::Written { last } => {
                 tracing::info!(study = %id, unit = index, worker, outcome = kind, last, seconds = started.elapsed().as_secs_f64(), "unit done");
                 Ok(())
@@ -253,11 +235,11 @@ impl Cluster {
     /// store gone away, no admission yet, or this replica shutting down.
     async fn compute(&self, id: &str, index: u32, last_attempt: bool) -> Result<UnitOutcome, String> {
         let retry = |e: StoreError| e.to_string();
-        let study = self.store.get_study(id).await.map_err(retry)?;
+        let study = self.patiently("reading a study", || self.store.get_study(id)).await.map_err(retry)?;
         if study.cancel_requested || study.state.is_done() {
             return Ok(UnitOutcome::Cancelled("the study was cancelled".into()));
         }
-        let prepared = match self.prepare(id).await.map_err(retry)? {
+        let prepared = match self.patiently("reading a request", || self.prepare(id)).await.map_err(retry)? {
             Ok(p) => p,
             Err(status) => return Ok(failed(&status)),
         };
@@ -274,7 +256,8 @@ impl Cluster {
         }
         let stage = prepared.work.stage();
         let budget = prepared.estimate.evaluations.max(0.0) as u64;
-        let mut trials = self.store.all_trials(id).await.map_err(retry)?;
+        let mut trials =
+            self.patiently("reading trials", || self.store.all_trials(id)).await.map_err(retry)?;
         if let UnitKind::Candidate(i) = kind {
             trials.retain(|t| t.trial.scope as usize == i);
         }
@@ -339,7 +322,7 @@ impl Cluster {
 
     /// Combines a study's unit outcomes in index order and finishes it.
     async fn reduce(&self, id: &str) -> Result<(), String> {
-        let study = match self.store.get_study(id).await {
+        let study = match self.patiently("reading a study", || self.store.get_study(id)).await {
             Ok(s) => s,
             Err(StoreError::NotFound(_)) => return Ok(()),
             Err(e) => return Err(e.to_string()),
@@ -347,11 +330,13 @@ impl Cluster {
         if study.state.is_done() {
             return Ok(());
         }
-        let rows = self.units.rows(id).await.map_err(|e| e.to_string())?;
+        let rows =
+            self.patiently("reading units", || self.units.rows(id)).await.map_err(|e| e.to_string())?;
         if rows.is_empty() || rows.iter().any(|r| r.outcome.is_none()) {
             return Ok(()); // the last outcome queues the reduce again
         }
-        let prepared = self.prepare(id).await.map_err(|e| e.to_string())?;
+        let prepared =
+            self.patiently("reading a request", || self.prepare(id)).await.map_err(|e| e.to_string())?;
         let started = Instant::now()
             .checked_sub(Duration::from_millis(
                 u64::try_from(swarmgear_store::now_ms() - study.created_ms).unwrap_or(0),
@@ -364,7 +349,9 @@ impl Cluster {
                 Err(outcome) => outcome,
             },
         };
-        self.store.finish(id, &outcome).await.map_err(|e| e.to_string())?;
+        self.patiently("finishing a study", || self.store.finish(id, &outcome))
+            .await
+            .map_err(|e| e.to_string())?;
         tracing::info!(study = %id, units = rows.len(), "study reduced");
         Ok(())
     }
@@ -372,6 +359,29 @@ impl Cluster {
     /// The units of study `id` (tests and the bench read who ran what).
     pub async fn unit_rows(&self, id: &str) -> Result<Vec<UnitRow>, StoreError> {
         self.units.rows(id).await
+    }
+}
+
+impl Cluster {
+    /// `call` again, with back-off, while the store is unavailable (a PostgreSQL restart): a
+    /// unit's attempt waits the outage out rather than spending one of its attempts on it.
+    /// Gives up only when the replica stops its jobs.
+    async fn patiently<T, F, Fut>(&self, what: &str, mut call: F) -> Result<T, StoreError>
+    where
+        F: FnMut() -> Fut,
+        Fut: std::future::Future<Output = Result<T, StoreError>>,
+    {
+        let mut backoff = Duration::from_millis(100);
+        loop {
+            match call().await {
+                Err(StoreError::Unavailable(e)) if !self.jobs.is_shutting_down() => {
+                    tracing::warn!(error = %e, "{what}: the study store is unavailable; retrying");
+                    tokio::time::sleep(backoff).await;
+                    backoff = (backoff * 2).min(Duration::from_secs(2));
+                }
+                other => return other,
+            }
+        }
     }
 }
 
@@ -444,6 +454,72 @@ async fn combine(rows: &[UnitRow], prepared: Prepared, started: Instant) -> Resu
     .await
     .map_err(|e| internal(format!("building the sweep's response panicked: {e}")))?;
     built.map_err(|s| crate::studies::outcome_of(Err(&s)))
+}
+
+/// This replica's graphile_worker: built from the same options at start and after a failure.
+#[derive(Debug, Clone)]
+struct Queue {
+    pool: sqlx::PgPool,
+    cluster: Cluster,
+    config: ClusterConfig,
+    shutdown: CancellationToken,
+    grace: Duration,
+}
+
+impl Queue {
+    async fn worker(&self) -> Result<graphile_worker::Worker, graphile_worker::WorkerBuildError> {
+        let lease = self.config.lease;
+        WorkerOptions::default()
+            .pg_pool(self.pool.clone())
+            .schema("graphile_worker")
+            .concurrency(self.config.workers.max(1))
+            .poll_interval(lease / 4)
+            .define_job::<UnitJob>()
+            .define_job::<ReduceJob>()
+            .add_extension(self.cluster.clone())
+            // The lease: heartbeat three times per lease; a heartbeat older than one lease
+            // makes any replica's sweeper (run twice per lease) return the jobs to the queue.
+            .heartbeat_interval(lease / 3)
+            .sweep_threshold(lease)
+            .sweep_interval(lease / 2)
+            .recovery_delay(Duration::ZERO)
+            .listen_os_shutdown_signals(false)
+            .shutdown_signal(self.shutdown.clone().cancelled_owned())
+            .shutdown_grace_period(self.grace)
+            .shutdown_interrupted_job_retry_delay(Duration::ZERO)
+            .init()
+            .await
+    }
+
+    /// Runs the worker until shutdown. graphile_worker's run loop ends at the first database
+    /// error of a job slot (a PostgreSQL restart), so it is started again, with back-off, until
+    /// the replica shuts down: a store outage delays the units, it does not retire the replica.
+    async fn supervise(self, first: graphile_worker::Worker) {
+        let mut worker = Some(first);
+        let mut backoff = Duration::from_millis(200);
+        while !self.shutdown.is_cancelled() {
+            let run = match worker.take() {
+                Some(w) => w.run().await.map_err(|e| e.to_string()),
+                None => match self.worker().await {
+                    Ok(w) => {
+                        tracing::info!("the job queue's worker is back");
+                        backoff = Duration::from_millis(200);
+                        w.run().await.map_err(|e| e.to_string())
+                    }
+                    Err(e) => Err(e.to_string()),
+                },
+            };
+            if self.shutdown.is_cancelled() {
+                break;
+            }
+            tracing::warn!(error = ?run.err(), "the job queue's worker stopped; starting it again");
+            tokio::select! {
+                () = self.shutdown.cancelled() => break,
+                () = tokio::time::sleep(backoff) => {}
+            }
+            backoff = (backoff * 2).min(Duration::from_secs(5));
+        }
+    }
 }
 
 /// A queue job: one unit of a study.
