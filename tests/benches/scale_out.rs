@@ -168,7 +168,7 @@ async fn noop_queue(
 ) -> (f64, Vec<f64>) {
     let url = fresh_database(server, tag).await;
     let options = swarmgear_store::postgres::PgOptions {
-        max_connections: u32::try_from(workers).unwrap_or(100).min(60).max(2),
+        max_connections: u32::try_from(workers).unwrap_or(100).clamp(2, 60),
         ..Default::default()
     };
     let store = swarmgear_store::postgres::PgStore::open_with(&url, &options).await.expect("store");
