@@ -10,7 +10,7 @@ use swarmgear_proto::google::longrunning::operations_client::OperationsClient;
 use swarmgear_proto::google::longrunning::{CancelOperationRequest, GetOperationRequest};
 use swarmgear_proto::v1::study_service_client::StudyServiceClient;
 use swarmgear_proto::v1::{self};
-use swarmgear_tests::{ServerProcess, client, paper_square_tuning};
+use swarmgear_tests::{ServerProcess, client};
 
 use crate::studies::{
     PG, connect, create, formation_response, id_of, postgres_database, postgres_script, try_postgres_script,
@@ -20,51 +20,9 @@ use crate::studies::{
 /// Lease of the test replicas, s: short, so a killed replica's units come back quickly.
 const LEASE_S: &str = "2";
 
-/// Every connected graph over the leader and three followers (nodes 0..=3), by edge subset.
-fn connected_graphs() -> Vec<Vec<(u32, u32)>> {
-    let all = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
-    let mut graphs = Vec::new();
-    for mask in 1u32..(1 << all.len()) {
-        let edges: Vec<(u32, u32)> =
-            all.iter().enumerate().filter(|(i, _)| mask & (1 << i) != 0).map(|(_, e)| *e).collect();
-        let mut reached = vec![0u32];
-        while let Some(extra) =
-            edges.iter().find_map(|&(a, b)| match (reached.contains(&a), reached.contains(&b)) {
-                (true, false) => Some(b),
-                (false, true) => Some(a),
-                _ => None,
-            })
-        {
-            reached.push(extra);
-        }
-        if reached.len() == 4 {
-            graphs.push(edges);
-        }
-    }
-    graphs
-}
-
 /// A sweep of `graphs` link graphs and the APF on paper-square, `evaluations` per candidate.
 fn sweep(graphs: usize, evaluations: u32, seed: u64) -> v1::TuneFormationRequest {
-    let mut request = paper_square_tuning(evaluations, seed);
-    let topologies = connected_graphs()
-        .into_iter()
-        .take(graphs)
-        .map(|edges| v1::Topology {
-            kind: Some(v1::topology::Kind::Edges(v1::EdgeList {
-                followers: 3,
-                edges: edges.into_iter().map(|(a, b)| v1::Edge { a, b }).collect(),
-            })),
-        })
-        .collect();
-    if let Some(t) = request.tuning.as_mut() {
-        t.sweep = Some(v1::FormationSweep {
-            topologies,
-            controllers: vec![v1::ControllerKind::Impedance as i32, v1::ControllerKind::Apf as i32],
-            ..Default::default()
-        });
-    }
-    request
+    swarmgear_tests::paper_square_sweep(graphs, evaluations, seed)
 }
 
 fn replica(store: &str) -> ServerProcess {
@@ -106,6 +64,29 @@ async fn until(
     }
 }
 
+/// Freezes the replica `pid` (SIGSTOP) at a moment it holds units, and returns them: the
+/// pending units it claimed last. Frozen, it changes nothing, so the set is exact; a freeze that
+/// catches it between units is undone (SIGCONT) and tried again.
+async fn freeze_holding(db: &sqlx::PgPool, study: &str, pid: u32) -> Vec<usize> {
+    loop {
+        until(db, study, "a unit held by the replica", |rows| {
+            rows.iter().any(|r| r.1 == "pending" && ran_on(r, pid))
+        })
+        .await;
+        signal(pid, "STOP");
+        let held: Vec<usize> = units(db, study)
+            .await
+            .iter()
+            .filter(|r| r.1 == "pending" && ran_on(r, pid))
+            .map(|r| r.0 as usize)
+            .collect();
+        if !held.is_empty() {
+            return held;
+        }
+        signal(pid, "CONT");
+    }
+}
+
 #[tokio::test]
 async fn a_sweep_split_across_three_replicas_with_one_killed_ends_exactly_as_in_one_process() {
     let _pg = PG.lock().await;
@@ -127,14 +108,8 @@ async fn a_sweep_split_across_three_replicas_with_one_killed_ends_exactly_as_in_
 
     // A replica started now joins and takes work.
     let c = replica(&store);
-    // Kill B while it holds a unit.
-    let held =
-        until(&db, &id, "a unit held by B", |rows| rows.iter().any(|r| r.1 == "pending" && ran_on(r, b_pid)))
-            .await
-            .into_iter()
-            .find(|r| r.1 == "pending" && ran_on(r, b_pid))
-            .map(|r| r.0)
-            .expect("a held unit");
+    // Kill B while it holds a unit (frozen first, so the units it held are known exactly).
+    let held = freeze_holding(&db, &id, b_pid).await;
     let b_endpoint = b.endpoint();
     b.kill_9().expect("killed");
 
@@ -145,11 +120,13 @@ async fn a_sweep_split_across_three_replicas_with_one_killed_ends_exactly_as_in_
     let rows = units(&db, &id).await;
     assert_eq!(rows.len(), 24);
     assert!(rows.iter().all(|r| r.1 == "succeeded"), "no unit lost or failed: {rows:?}");
-    let rerun = &rows[held as usize];
-    assert!(
-        rerun.3 >= 2 && !ran_on(rerun, b_pid),
-        "the killed replica's unit ran again elsewhere: {rerun:?}"
-    );
+    for &i in &held {
+        let rerun = &rows[i];
+        assert!(
+            rerun.3 >= 2 && !ran_on(rerun, b_pid),
+            "the killed replica's unit ran again elsewhere: {rerun:?}"
+        );
+    }
     assert!(rows.iter().any(|r| ran_on(r, c.pid())), "the late replica took work: {rows:?}");
     assert!(rows.iter().any(|r| ran_on(r, a_pid)), "the first replica took work: {rows:?}");
     assert_eq!(distributed.candidates.len(), 24);
@@ -265,4 +242,55 @@ async fn postgres_restarting_under_two_replicas_delays_a_sweep_and_changes_nothi
     let mut in_process = client(&a).await.tune_formation(request).await.expect("unary").into_inner();
     without_time(&mut in_process);
     assert_eq!(distributed, in_process, "the sweep ends as if the store had not gone away");
+}
+
+/// Sends `signal` (`STOP`, `CONT`) to `pid`.
+fn signal(pid: u32, signal: &str) {
+    let ok = std::process::Command::new("kill").args([&format!("-{signal}"), &pid.to_string()]).status();
+    assert!(ok.is_ok_and(|s| s.success()), "kill -{signal} {pid}");
+}
+
+#[tokio::test]
+async fn a_frozen_replica_that_comes_back_cannot_overwrite_the_unit_it_lost() {
+    let _pg = PG.lock().await;
+    let Some(store) = postgres_database().await else { return };
+    let db = sqlx::PgPool::connect(&store).await.expect("test database");
+    let a = replica(&store);
+    let (b, b_log) = ServerProcess::start_capturing(
+        "127.0.0.1:0",
+        &["--store", &store, "--workers", "1", "--lease-s", LEASE_S],
+    )
+    .expect("replica starts");
+    // Candidates of a few seconds each, so B is caught in the middle of one.
+    let mut request = sweep(3, 12_000, 17);
+    if let Some(budget) = request.tuning.as_mut().and_then(|t| t.budget.as_mut()) {
+        budget.starts = Some(600);
+    }
+    let mut studies = StudyServiceClient::new(connect(&a).await);
+    let op =
+        studies.create_study(create(request.clone(), "cluster-zombie")).await.expect("starts").into_inner();
+    let id = id_of(&op).to_owned();
+    let b_pid = b.pid();
+    // B freezes (as a replica cut off or stalled would): no heartbeat, its attempt suspended.
+    let held = freeze_holding(&db, &id, b_pid).await[0];
+    let a_pid = a.pid();
+    until(&db, &id, "A to run the frozen replica's unit to its end", |rows| {
+        rows[held].1 == "succeeded" && ran_on(&rows[held], a_pid)
+    })
+    .await;
+    // B wakes up and finishes its stale attempt: its outcome is refused.
+    signal(b_pid, "CONT");
+    let mut ops = OperationsClient::new(connect(&a).await);
+    let distributed = formation_response(&wait_done(&mut ops, &op.name).await);
+    let fenced = (0..600).any(|_| {
+        let line = b_log.recv_timeout(Duration::from_millis(100)).unwrap_or_default();
+        line.contains("a newer attempt holds its claim")
+    });
+    let rows = units(&db, &id).await;
+    assert!(ran_on(&rows[held], a_pid) && rows[held].3 >= 2, "the unit stays A's: {:?}", rows[held]);
+    assert!(fenced, "B's stale outcome was refused (fenced)");
+    let mut in_process = client(&a).await.tune_formation(request).await.expect("unary").into_inner();
+    without_time(&mut in_process);
+    assert_eq!(distributed, in_process);
+    drop(b);
 }

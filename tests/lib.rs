@@ -271,6 +271,55 @@ pub fn paper_square_tuning(evaluations: u32, seed: u64) -> v1::TuneFormationRequ
     }
 }
 
+/// Every connected graph over the leader and three followers (nodes 0..=3), by edge subset
+/// (38 of them).
+pub fn connected_graphs() -> Vec<Vec<(u32, u32)>> {
+    let all = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
+    let mut graphs = Vec::new();
+    for mask in 1u32..(1 << all.len()) {
+        let edges: Vec<(u32, u32)> =
+            all.iter().enumerate().filter(|(i, _)| mask & (1 << i) != 0).map(|(_, e)| *e).collect();
+        let mut reached = vec![0u32];
+        while let Some(extra) =
+            edges.iter().find_map(|&(a, b)| match (reached.contains(&a), reached.contains(&b)) {
+                (true, false) => Some(b),
+                (false, true) => Some(a),
+                _ => None,
+            })
+        {
+            reached.push(extra);
+        }
+        if reached.len() == 4 {
+            graphs.push(edges);
+        }
+    }
+    graphs
+}
+
+/// Fixture: a sweep on paper-square over the first `graphs` of [`connected_graphs`] and the APF
+/// (`graphs + 1` candidates), `evaluations` per candidate in one start.
+pub fn paper_square_sweep(graphs: usize, evaluations: u32, seed: u64) -> v1::TuneFormationRequest {
+    let mut request = paper_square_tuning(evaluations, seed);
+    let topologies = connected_graphs()
+        .into_iter()
+        .take(graphs)
+        .map(|edges| v1::Topology {
+            kind: Some(v1::topology::Kind::Edges(v1::EdgeList {
+                followers: 3,
+                edges: edges.into_iter().map(|(a, b)| v1::Edge { a, b }).collect(),
+            })),
+        })
+        .collect();
+    if let Some(t) = request.tuning.as_mut() {
+        t.sweep = Some(v1::FormationSweep {
+            topologies,
+            controllers: vec![v1::ControllerKind::Impedance as i32, v1::ControllerKind::Apf as i32],
+            ..Default::default()
+        });
+    }
+    request
+}
+
 /// Fixture: a small gait tuning as the domain call — the shoulder-step gait only, one noise
 /// trial per evaluation, a 0.5 m walk, `evaluations` evaluations in one start.
 pub fn small_gait_call(evaluations: usize, seed: u64) -> swarmgear_proto::convert::GaitCall {

@@ -224,10 +224,14 @@ impl Cluster {
                 tracing::info!(study = %id, unit = index, worker, outcome = kind, last, seconds = started.elapsed().as_secs_f64(), "unit done");
                 Ok(())
             }
-            Recorded::Fenced => Err(format!(
-                "unit {index} of study {id}: a newer attempt holds its claim (this replica lost its lease); \
-                 this attempt's outcome is dropped"
-            )),
+            Recorded::Fenced => {
+                let message = format!(
+                    "unit {index} of study {id}: a newer attempt holds its claim (this replica lost its lease); \
+                     this attempt's outcome is dropped"
+                );
+                tracing::warn!("{message}");
+                Err(message)
+            }
         }
     }
 

@@ -21,7 +21,7 @@ use swarmgear_proto::v1::study_service_client::StudyServiceClient;
 use swarmgear_proto::v1::{self, create_study_request::Spec};
 use swarmgear_server::cluster::units::{UnitOutcome, Units};
 use swarmgear_store::{NewStudy, Store, StudyKind};
-use swarmgear_tests::{ServerProcess, paper_square_tuning};
+use swarmgear_tests::ServerProcess;
 
 const NOOP_UNITS: u32 = 2000;
 const NOOP_WORKERS: usize = 100;
@@ -39,44 +39,11 @@ async fn fresh_database(server: &str, tag: &str) -> String {
     format!("{base}/{name}")
 }
 
-/// 23 link graphs over three followers and the APF, `evaluations` per candidate.
+/// 23 link graphs over three followers and the APF, `evaluations` per candidate in 20 starts.
 fn sweep(evaluations: u32) -> v1::TuneFormationRequest {
-    let mut request = paper_square_tuning(evaluations, 3);
-    let all = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)];
-    let topologies = (1u32..64)
-        .map(|mask| {
-            all.iter().enumerate().filter(|(i, _)| mask & (1 << i) != 0).map(|(_, e)| *e).collect::<Vec<_>>()
-        })
-        .filter(|edges| {
-            let mut reached = vec![0u32];
-            while let Some(x) =
-                edges.iter().find_map(|&(a, b)| match (reached.contains(&a), reached.contains(&b)) {
-                    (true, false) => Some(b),
-                    (false, true) => Some(a),
-                    _ => None,
-                })
-            {
-                reached.push(x);
-            }
-            reached.len() == 4
-        })
-        .take(23)
-        .map(|edges| v1::Topology {
-            kind: Some(v1::topology::Kind::Edges(v1::EdgeList {
-                followers: 3,
-                edges: edges.into_iter().map(|(a, b)| v1::Edge { a, b }).collect(),
-            })),
-        })
-        .collect();
-    if let Some(t) = request.tuning.as_mut() {
-        t.sweep = Some(v1::FormationSweep {
-            topologies,
-            controllers: vec![v1::ControllerKind::Impedance as i32, v1::ControllerKind::Apf as i32],
-            ..Default::default()
-        });
-        if let Some(b) = t.budget.as_mut() {
-            b.starts = Some(20);
-        }
+    let mut request = swarmgear_tests::paper_square_sweep(23, evaluations, 3);
+    if let Some(b) = request.tuning.as_mut().and_then(|t| t.budget.as_mut()) {
+        b.starts = Some(20);
     }
     request
 }
