@@ -307,21 +307,8 @@ impl Cluster {
         poller.abort();
         journal.close();
         writer.finished().await;
-        match result {
-            Ok(bytes) => Ok(UnitOutcome::Succeeded(bytes)),
-            Err(s) if s.code() == Code::Cancelled && cancelled_by_client.is_cancelled() => {
-                Ok(UnitOutcome::Cancelled(s.message().to_owned()))
-            }
-            // This replica is stopping (or could not admit the unit now): another attempt runs it.
-            Err(s) if matches!(s.code(), Code::Cancelled | Code::ResourceExhausted | Code::Unavailable) => {
-                Err(format!("unit {index} of study {id} returned to the queue: {}", s.message()))
-            }
-            // A panic: retried a bounded number of times, then the study reports it.
-            Err(s) if s.code() == Code::Internal && !last_attempt => {
-                Err(format!("unit {index} of study {id} failed, to be retried: {}", s.message()))
-            }
-            Err(s) => Ok(failed(&s)),
-        }
+        disposition(result, cancelled_by_client.is_cancelled(), last_attempt)
+            .map_err(|why| format!("unit {index} of study {id} {why}"))
     }
 
     /// Combines a study's unit outcomes in index order and finishes it.
@@ -398,6 +385,31 @@ fn unit_estimate(prepared: &Prepared, count: u32) -> crate::cost::Estimate {
     e.runs /= n;
     e.evaluations /= n;
     e
+}
+
+/// What an attempt's result means for its unit: an outcome to record, or `Err` (why) to return
+/// the job to the queue for another attempt.
+fn disposition(
+    result: Result<Vec<u8>, Status>,
+    cancelled_by_client: bool,
+    last_attempt: bool,
+) -> Result<UnitOutcome, String> {
+    match result {
+        Ok(bytes) => Ok(UnitOutcome::Succeeded(bytes)),
+        Err(s) if s.code() == Code::Cancelled && cancelled_by_client => {
+            Ok(UnitOutcome::Cancelled(s.message().to_owned()))
+        }
+        // This replica is stopping (or could not admit the unit now): another attempt runs it.
+        Err(s) if matches!(s.code(), Code::Cancelled | Code::ResourceExhausted | Code::Unavailable) => {
+            Err(format!("returned to the queue: {}", s.message()))
+        }
+        // A panic: retried a bounded number of times (graphile's max attempts), then the study
+        // reports it.
+        Err(s) if s.code() == Code::Internal && !last_attempt => {
+            Err(format!("failed, to be retried: {}", s.message()))
+        }
+        Err(s) => Ok(failed(&s)),
+    }
 }
 
 fn failed(status: &Status) -> UnitOutcome {
@@ -561,3 +573,6 @@ impl TaskHandler for ReduceJob {
         cluster.reduce(&self.study).await
     }
 }
+
+#[cfg(test)]
+mod tests;
