@@ -10,10 +10,10 @@ use swarmgear_proto::google::longrunning::operations_client::OperationsClient;
 use swarmgear_proto::google::longrunning::{CancelOperationRequest, GetOperationRequest};
 use swarmgear_proto::v1::study_service_client::StudyServiceClient;
 use swarmgear_proto::v1::{self};
-use swarmgear_tests::{ServerProcess, client};
+use swarmgear_tests::{ServerProcess, client, connect};
 
 use crate::studies::{
-    PG, connect, create, formation_response, id_of, postgres_database, postgres_script, try_postgres_script,
+    PG, create, formation_response, id_of, postgres_database, postgres_script, try_postgres_script,
     wait_done, without_time,
 };
 

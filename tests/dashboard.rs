@@ -8,7 +8,6 @@
 //! by `scripts/test-all.sh`), or `SWARMGEAR_TEST_CHROMEDRIVER` / `SWARMGEAR_TEST_CHROMIUM`. When
 //! they are absent the browser test says so and passes locally; under CI it fails.
 
-use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
@@ -20,47 +19,14 @@ use swarmgear_proto::google::longrunning::operations_client::OperationsClient;
 use swarmgear_proto::google::longrunning::{CancelOperationRequest, Operation};
 use swarmgear_proto::v1::study_service_client::StudyServiceClient;
 use swarmgear_proto::v1::{self, create_study_request::Spec};
-use swarmgear_tests::{ServerProcess, paper_square, paper_square_tuning, star_setup};
-use tonic::transport::Channel;
+use swarmgear_tests::{ServerProcess, connect, paper_square, paper_square_tuning, star_setup};
 
 /// A label a careless or hostile client might give: it must show as these characters.
 const HOSTILE_LABEL: &str = "<script>window.__pwned=1</script><img src=x onerror=\"window.__pwned=2\">";
 
-/// One HTTP/1.1 request on a fresh connection: the status and the body as JSON (or a string).
+/// One HTTP/1.1 request to `server` (see [`swarmgear_tests::http::request`]).
 fn http(server: &ServerProcess, method: &str, path: &str, token: Option<&str>) -> (u16, Value) {
-    let mut stream = TcpStream::connect(server.addr).expect("server reachable");
-    stream.set_read_timeout(Some(Duration::from_secs(60))).expect("timeout set");
-    let auth = token.map(|t| format!("Authorization: Bearer {t}\r\n")).unwrap_or_default();
-    let request = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {}\r\n{auth}Content-Length: 0\r\nConnection: close\r\n\r\n",
-        server.addr
-    );
-    stream.write_all(request.as_bytes()).expect("request sent");
-    // The server closes after answering (Connection: close); a reset at that point may surface as
-    // a read error after the whole response arrived, so what was read is what counts.
-    let mut raw = Vec::new();
-    let read = stream.read_to_end(&mut raw);
-    assert!(raw.windows(4).any(|w| w == b"\r\n\r\n"), "no response to {method} {path}: {read:?}");
-    let text = String::from_utf8_lossy(&raw);
-    let (head, body) = text.split_once("\r\n\r\n").expect("a header block");
-    let status: u16 = head.split(' ').nth(1).and_then(|s| s.parse().ok()).expect("a status line");
-    let chunked = head.to_ascii_lowercase().contains("transfer-encoding: chunked");
-    let body = if chunked { dechunk(body) } else { body.to_owned() };
-    (status, serde_json::from_str(&body).unwrap_or(Value::String(body)))
-}
-
-/// The payload of a chunked HTTP/1.1 body.
-fn dechunk(mut body: &str) -> String {
-    let mut out = String::new();
-    while let Some((size, rest)) = body.split_once("\r\n") {
-        let n = usize::from_str_radix(size.trim(), 16).unwrap_or(0);
-        if n == 0 {
-            break;
-        }
-        out.push_str(&rest[..n]);
-        body = &rest[n + 2..];
-    }
-    out
+    swarmgear_tests::http::request(&server.addr.to_string(), method, path, token)
 }
 
 fn number(value: &Value) -> f64 {
@@ -71,17 +37,13 @@ fn number(value: &Value) -> f64 {
     }
 }
 
-async fn channel(server: &ServerProcess) -> Channel {
-    Channel::from_shared(server.endpoint()).expect("valid URL").connect().await.expect("server reachable")
-}
-
 async fn start_study(
     server: &ServerProcess,
     name: &str,
     labels: &[(&str, &str)],
     spec: v1::TuneFormationRequest,
 ) -> String {
-    let op = StudyServiceClient::new(channel(server).await)
+    let op = StudyServiceClient::new(connect(server).await)
         .create_study(v1::CreateStudyRequest {
             request_id: String::new(),
             display_name: name.into(),
@@ -96,12 +58,12 @@ async fn start_study(
 
 /// Waits for study `id` to finish (the studies tests' wait).
 async fn wait_done(server: &ServerProcess, id: &str) -> Operation {
-    let mut ops = OperationsClient::new(channel(server).await);
+    let mut ops = OperationsClient::new(connect(server).await);
     crate::studies::wait_done(&mut ops, &format!("operations/{id}")).await
 }
 
 async fn get_study(server: &ServerProcess, id: &str) -> v1::Study {
-    StudyServiceClient::new(channel(server).await)
+    StudyServiceClient::new(connect(server).await)
         .get_study(v1::GetStudyRequest { name: format!("studies/{id}") })
         .await
         .expect("study found")
@@ -385,7 +347,7 @@ async fn the_page_in_chromium_shows_the_stores_numbers_follows_a_running_study_a
     screenshot(&browser, "compare").await;
 
     browser.close().await.expect("browser closes");
-    OperationsClient::new(channel(&server).await)
+    OperationsClient::new(connect(&server).await)
         .cancel_operation(CancelOperationRequest { name: format!("operations/{running}") })
         .await
         .expect("cancelled");

@@ -1,6 +1,8 @@
 //! Shared helpers for the workspace integration tests: the real `swarmgear-server` binary,
 //! started on an ephemeral loopback port, its address read from its first stdout line.
 
+pub mod http;
+
 use std::io::{self, BufRead, BufReader};
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -365,14 +367,24 @@ pub fn swarmgear_binary() -> io::Result<PathBuf> {
     workspace_binary("swarmgear")
 }
 
+/// A fresh channel to `server`.
+pub async fn connect(server: &ServerProcess) -> tonic::transport::Channel {
+    tonic::transport::Channel::from_shared(server.endpoint())
+        .expect("valid URL")
+        .connect()
+        .await
+        .expect("server reachable")
+}
+
 /// A `TuningService` client on a fresh connection to `server`.
 pub async fn client(
     server: &ServerProcess,
 ) -> v1::tuning_service_client::TuningServiceClient<tonic::transport::Channel> {
-    let channel = tonic::transport::Channel::from_shared(server.endpoint())
-        .expect("valid URL")
-        .connect()
-        .await
-        .expect("server reachable");
-    v1::tuning_service_client::TuningServiceClient::new(channel)
+    v1::tuning_service_client::TuningServiceClient::new(connect(server).await)
+}
+
+/// `a` equals `b` up to floating-point noise (1e-9 relative to the larger of them, or absolute
+/// below 1): for figures computed twice, e.g. by the server and in process.
+pub fn assert_close(a: f64, b: f64, what: &str) {
+    assert!((a - b).abs() <= 1e-9 * (1.0 + a.abs().max(b.abs())), "{what}: {a} vs {b}");
 }

@@ -15,21 +15,10 @@ use swarmgear_optimizer::formation::{
 use swarmgear_optimizer::run_control::RunControl;
 use swarmgear_optimizer::sweep::{SweepRequest, sweep};
 use swarmgear_proto::convert::{self, BaselineReport, FormationCall};
-use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, simulate_request, trajectory, tune_formation_event};
-use swarmgear_tests::{ServerProcess, paper_square_simulate, paper_square_tuning};
+use swarmgear_tests::{ServerProcess, client, paper_square_simulate, paper_square_tuning};
 use tonic::Code;
-use tonic::transport::Channel;
 use tonic_types::StatusExt;
-
-async fn client(server: &ServerProcess) -> TuningServiceClient<Channel> {
-    let channel = Channel::from_shared(server.endpoint())
-        .expect("valid URL")
-        .connect()
-        .await
-        .expect("server reachable");
-    TuningServiceClient::new(channel)
-}
 
 fn swarm_metrics(reply: &v1::SimulateResponse) -> &v1::FormationMetrics {
     match &reply.result {

@@ -5,21 +5,10 @@ use swarmgear_model::drone::DroneParams;
 use swarmgear_optimizer::calibration::calibrate_holdout;
 use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, linear_drone, synthetic_drone_log};
 use swarmgear_proto::convert;
-use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, CalibrateDronesRequest};
-use swarmgear_tests::ServerProcess;
+use swarmgear_tests::{ServerProcess, assert_close, client};
 use tonic::Code;
-use tonic::transport::Channel;
 use tonic_types::StatusExt;
-
-async fn client(server: &ServerProcess) -> TuningServiceClient<Channel> {
-    let channel = Channel::from_shared(server.endpoint())
-        .expect("valid URL")
-        .connect()
-        .await
-        .expect("server reachable");
-    TuningServiceClient::new(channel)
-}
 
 fn truth() -> DroneParams {
     linear_drone(3.4, 0.6, 0.04)
@@ -44,10 +33,6 @@ fn request_of(model: &DroneParams) -> CalibrateDronesRequest {
     CalibrateDronesRequest { logs, holdout_flights: vec!["b".into()], seed: 5, ..Default::default() }
 }
 
-fn close(a: f64, b: f64, what: &str) {
-    assert!((a - b).abs() <= 1e-9 * (1.0 + b.abs()), "{what}: server {a} vs in-process {b}");
-}
-
 fn same_fit(server: &v1::DroneFit, local: &v1::DroneFit) {
     assert_eq!(server.drone, local.drone);
     assert_eq!(server.samples, local.samples);
@@ -61,13 +46,17 @@ fn same_fit(server: &v1::DroneFit, local: &v1::DroneFit) {
         (m.noise_std_m, l.noise_std_m, "noise"),
         (m.velocity_feedforward, l.velocity_feedforward, "velocity feed-forward"),
     ] {
-        close(a.expect(what), b.expect(what), what);
+        assert_close(a.expect(what), b.expect(what), what);
     }
-    close(server.ramp_lag_s, local.ramp_lag_s, "ramp lag");
-    close(server.rms_error_m, local.rms_error_m, "rms");
-    close(server.naive_rms_error_m, local.naive_rms_error_m, "naive rms");
-    close(server.naive_best_offset_rms_error_m, local.naive_best_offset_rms_error_m, "best-offset naive");
-    close(server.setpoint_clock_offset_s, local.setpoint_clock_offset_s, "clock offset");
+    assert_close(server.ramp_lag_s, local.ramp_lag_s, "ramp lag");
+    assert_close(server.rms_error_m, local.rms_error_m, "rms");
+    assert_close(server.naive_rms_error_m, local.naive_rms_error_m, "naive rms");
+    assert_close(
+        server.naive_best_offset_rms_error_m,
+        local.naive_best_offset_rms_error_m,
+        "best-offset naive",
+    );
+    assert_close(server.setpoint_clock_offset_s, local.setpoint_clock_offset_s, "clock offset");
 }
 
 #[tokio::test]
@@ -90,8 +79,8 @@ async fn calibrate_drones_equals_the_in_process_fit() {
     assert_eq!(reply.holdout.len(), 2);
     for (s, l) in reply.holdout.iter().zip(&local.holdout) {
         assert_eq!((&s.flight, &s.drone, s.samples), (&l.flight, &l.drone, l.samples));
-        close(s.rms_error_m, l.rms_error_m, "held-out rms");
-        close(s.naive_rms_error_m, l.naive_rms_error_m, "held-out naive");
+        assert_close(s.rms_error_m, l.rms_error_m, "held-out rms");
+        assert_close(s.naive_rms_error_m, l.naive_rms_error_m, "held-out naive");
     }
     assert_eq!(run.seed, 5);
     assert!(run.evaluations > 0);
@@ -126,7 +115,7 @@ async fn the_feedforward_option_fits_k_over_grpc_as_in_process() {
     let pooled = reply.pooled.expect("pooled");
     same_fit(&pooled, local.pooled.as_ref().expect("pooled"));
     for (s, l) in reply.holdout.iter().zip(&local.holdout) {
-        close(s.rms_error_m, l.rms_error_m, "held-out rms");
+        assert_close(s.rms_error_m, l.rms_error_m, "held-out rms");
         assert!(s.rms_error_m < 0.1 * s.naive_rms_error_m, "{s:?}");
     }
     let m = pooled.model.expect("model");
@@ -134,7 +123,7 @@ async fn the_feedforward_option_fits_k_over_grpc_as_in_process() {
     assert!((k / 0.7 - 1.0).abs() < 0.02, "{m:?}");
     let lag = 2.0 * m.zeta_d.expect("zeta") * (1.0 - k) / m.omega_d_rad_s.expect("omega")
         + m.latency_s.expect("tau");
-    close(pooled.ramp_lag_s, lag, "ramp lag");
+    assert_close(pooled.ramp_lag_s, lag, "ramp lag");
 
     // Without the option the same logs give SPEC §4's model, k = 0.
     let spec = client

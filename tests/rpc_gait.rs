@@ -11,26 +11,11 @@ use swarmgear_model::walker::simulate_walk;
 use swarmgear_optimizer::gait_tuning::{NoControl, tune_gait};
 use swarmgear_optimizer::mission::tune_mission;
 use swarmgear_proto::convert;
-use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, simulate_request, tune_gait_event, tune_mission_event};
-use swarmgear_tests::{ServerProcess, small_gait_call, small_mission_call};
+use swarmgear_tests::{ServerProcess, assert_close, client, small_gait_call, small_mission_call};
 use tokio_util::sync::CancellationToken;
 use tonic::Code;
-use tonic::transport::Channel;
 use tonic_types::StatusExt;
-
-async fn client(server: &ServerProcess) -> TuningServiceClient<Channel> {
-    let channel = Channel::from_shared(server.endpoint())
-        .expect("valid URL")
-        .connect()
-        .await
-        .expect("server reachable");
-    TuningServiceClient::new(channel)
-}
-
-fn close(a: f64, b: f64, what: &str) {
-    assert!((a - b).abs() <= 1e-9 * a.abs().max(1.0), "{what}: {a} vs {b}");
-}
 
 /// The schedule metadata maps (hash maps on the wire, so compared as sorted maps) and a zero
 /// wall time, so the rest can be compared byte for byte (NaN fields included).
@@ -85,13 +70,13 @@ fn check_against_optimizer(reply: &v1::TuneGaitResponse, call: &convert::GaitCal
         (params.type2.alpha_max_rad, best.params.type2.alpha_max_rad, "alpha_max"),
         (params.type2.swing_height_m, best.params.type2.swing_height_m, "swing height"),
     ] {
-        close(a, b, what);
+        assert_close(a, b, what);
     }
     let m = reply.metrics.as_ref().expect("metrics");
-    close(m.mean_crosstrack_m, best.metrics.mean_crosstrack_m, "mean crosstrack");
-    close(m.max_crosstrack_m, best.metrics.max_crosstrack_m, "max crosstrack");
-    close(m.time_per_metre_s, best.metrics.time_per_metre_s, "time per metre");
-    close(reply.objective.as_ref().expect("objective").total, best.terms.total, "objective");
+    assert_close(m.mean_crosstrack_m, best.metrics.mean_crosstrack_m, "mean crosstrack");
+    assert_close(m.max_crosstrack_m, best.metrics.max_crosstrack_m, "max crosstrack");
+    assert_close(m.time_per_metre_s, best.metrics.time_per_metre_s, "time per metre");
+    assert_close(reply.objective.as_ref().expect("objective").total, best.terms.total, "objective");
     assert_eq!(reply.run.as_ref().map(|r| r.evaluations), Some(local.evaluations as u64));
     let walk = simulate_walk(&call.request.walker.with_seed(call.request.seed), &best.params).expect("walks");
     let schedule = reply.schedule.as_ref().expect("schedule");
@@ -101,8 +86,8 @@ fn check_against_optimizer(reply: &v1::TuneGaitResponse, call: &convert::GaitCal
         assert_eq!(track.goal_rad.len(), walk.schedule.joints.len());
         let first = walk.schedule.joints.first().expect("frames")[leg].get(joint);
         let last = walk.schedule.joints.last().expect("frames")[leg].get(joint);
-        close(track.goal_rad[0], first, "first frame");
-        close(*track.goal_rad.last().expect("frames"), last, "last frame");
+        assert_close(track.goal_rad[0], first, "first frame");
+        assert_close(*track.goal_rad.last().expect("frames"), last, "last frame");
     }
 }
 
@@ -133,7 +118,7 @@ async fn simulate_walk_equals_the_model() {
         (m.duration_s.expect("a single walk has a duration"), l.duration_s, "duration"),
         (m.max_torque_ratio, l.max_torque_ratio, "torque"),
     ] {
-        close(a, b, what);
+        assert_close(a, b, what);
     }
     // SPEC §2 sanity: a type-2 step advances by about the paper's 0.19 m, and 0.5 m is covered.
     assert!(m.step_length_m > 0.1 && m.step_length_m < 0.3, "step {}", m.step_length_m);
@@ -202,14 +187,14 @@ async fn tune_mission_and_its_stream_equal_the_in_process_optimizer() {
     let direct = tune_mission(&call.request, &call.formation, &NoControl).expect("tunes in process");
     let m = remote.metrics.as_ref().expect("metrics");
     let f = &direct.tuned.figures;
-    close(m.leader_rmse_m, f.leader.rmse_m, "leader rmse");
-    close(m.followers_rmse_m, f.followers_overall.rmse_m, "followers rmse");
-    close(m.overall_rmse_m, f.overall.rmse_m, "overall rmse");
-    close(m.overall_max_error_m, f.overall.max_m, "overall max");
+    assert_close(m.leader_rmse_m, f.leader.rmse_m, "leader rmse");
+    assert_close(m.followers_rmse_m, f.followers_overall.rmse_m, "followers rmse");
+    assert_close(m.overall_rmse_m, f.overall.rmse_m, "overall rmse");
+    assert_close(m.overall_max_error_m, f.overall.max_m, "overall max");
     let formation = remote.formation.as_ref().expect("formation");
     let p = formation.params.as_ref().expect("params");
-    close(p.stiffness_n_m, direct.formation.params.k, "K");
-    close(p.velocity_gain_n_s_m, direct.formation.params.kv, "K_v");
+    assert_close(p.stiffness_n_m, direct.formation.params.k, "K");
+    assert_close(p.velocity_gain_n_s_m, direct.formation.params.kv, "K_v");
     assert_eq!(remote.formation_source, direct.formation.source);
     let drones = formation.schedule.as_ref().expect("drone schedule");
     assert_eq!(drones.tracks.len(), 3);

@@ -9,18 +9,12 @@ use swarmgear_optimizer::placement::{
     FootholdProblem, FootholdSettings, HalfSpace, LegGeometry, PlacementOutcome, SafetyFilter,
     SafetyFilterSettings, SlotSettings, SupportCheck, place_footholds, place_slots,
 };
-use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, plan_placement_request::Problem, plan_placement_response::Solution};
-use swarmgear_tests::ServerProcess;
+use swarmgear_tests::{ServerProcess, client};
 use tonic::Code;
-use tonic::transport::Channel;
 use tonic_types::StatusExt;
 
 const TOL: f64 = 1e-9;
-
-async fn client(server: &ServerProcess) -> TuningServiceClient<Channel> {
-    TuningServiceClient::new(super::connect(server).await)
-}
 
 fn w(p: Vec3) -> v1::Vec3 {
     v1::Vec3 { x: p.x, y: p.y, z: p.z }
@@ -39,7 +33,7 @@ fn values(reply: &v1::PlanPlacementResponse) -> Vec<Vec3> {
     v.iter().map(|p| Vec3::new(p.x, p.y, p.z)).collect()
 }
 
-fn assert_close(what: &str, got: &[Vec3], want: &[Vec3]) {
+fn assert_points_close(what: &str, got: &[Vec3], want: &[Vec3]) {
     assert_eq!(got.len(), want.len(), "{what}: count");
     for (k, (a, b)) in got.iter().zip(want).enumerate() {
         assert!((a - b).norm() <= TOL, "{what}[{k}]: server {a:?} vs in-process {b:?}");
@@ -125,7 +119,7 @@ async fn every_problem_kind_equals_the_in_process_solver() {
     };
     filter.filter(&ctx, &mut setpoints).expect("feasible in-process");
     let want: Vec<Vec3> = setpoints.iter().zip(&positions).map(|(s, p)| (s - p) / dt).collect();
-    assert_close("velocities", &values(&reply), &want);
+    assert_points_close("velocities", &values(&reply), &want);
     let report = filter.last_report();
     assert!(report.objective > 0.0, "the step must be corrected for the test to mean anything");
     assert!((reply.objective - report.objective).abs() <= TOL * report.objective.max(1.0));
@@ -165,7 +159,7 @@ async fn every_problem_kind_equals_the_in_process_solver() {
     let PlacementOutcome::Solved(s) = place_slots(leader, &template, &settings).expect("valid") else {
         panic!("the in-process slots are not solved")
     };
-    assert_close("slots", &values(&reply), &s.solution.slots);
+    assert_points_close("slots", &values(&reply), &s.solution.slots);
     assert!(s.objective > 0.0 && !s.active.is_empty(), "constraints must bite");
     assert!((reply.objective - s.objective).abs() <= TOL * s.objective.max(1.0));
     assert!((reply.min_separation_m - s.solution.min_separation).abs() <= TOL);
@@ -232,7 +226,7 @@ async fn every_problem_kind_equals_the_in_process_solver() {
         panic!("the in-process footholds are not solved")
     };
     let want: Vec<Vec3> = s.solution.footholds.iter().map(|f| Vec3::new(f[0], f[1], 0.0)).collect();
-    assert_close("footholds", &values(&reply), &want);
+    assert_points_close("footholds", &values(&reply), &want);
     assert!(s.objective > 1e-4, "the nominal feet must be out of reach for the test to mean anything");
     assert!((reply.objective - s.objective).abs() <= TOL * s.objective.max(1.0));
     let SupportCheck::Enforced { achieved_margin } = s.solution.support else { panic!("3 legs stand") };

@@ -15,14 +15,10 @@ use swarmgear_proto::google::longrunning::{
 use swarmgear_proto::v1::study_service_client::StudyServiceClient;
 use swarmgear_proto::v1::{self, create_study_request::Spec};
 use swarmgear_tests::{
-    ServerProcess, client, paper_square, paper_square_simulate, paper_square_tuning, star_setup,
+    ServerProcess, client, connect, paper_square, paper_square_simulate, paper_square_tuning, star_setup,
 };
 use tonic::Code;
 use tonic::transport::Channel;
-
-pub(crate) async fn connect(server: &ServerProcess) -> Channel {
-    Channel::from_shared(server.endpoint()).expect("valid URL").connect().await.expect("server reachable")
-}
 
 pub(crate) fn create(spec: v1::TuneFormationRequest, request_id: &str) -> v1::CreateStudyRequest {
     v1::CreateStudyRequest {

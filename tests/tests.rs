@@ -17,10 +17,9 @@ mod transport;
 use swarmgear_proto::SERVICE_NAME;
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
 use swarmgear_proto::v1::{self, SimulateRequest};
-use swarmgear_tests::{ServerProcess, paper_square_simulate};
+use swarmgear_tests::{ServerProcess, connect, paper_square_simulate};
 use tonic::Code;
 use tonic::metadata::MetadataValue;
-use tonic::transport::Channel;
 use tonic_health::pb::health_check_response::ServingStatus;
 use tonic_health::pb::{HealthCheckRequest, health_client::HealthClient};
 use tonic_reflection::pb::v1::ServerReflectionRequest;
@@ -28,10 +27,6 @@ use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
 use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
 use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
 use tonic_types::StatusExt;
-
-async fn connect(server: &ServerProcess) -> Channel {
-    Channel::from_shared(server.endpoint()).expect("valid URL").connect().await.expect("server reachable")
-}
 
 /// The paper-square Simulate request with a leader that goes back in time at sample 1.
 fn non_monotonic_simulate() -> SimulateRequest {

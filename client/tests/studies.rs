@@ -354,27 +354,6 @@ fn studies_over_the_server() {
     assert_eq!(list.trim(), "[]");
 }
 
-/// One HTTP/1.1 request to `addr`: the status line's code and the body as JSON.
-fn http(addr: &str, method: &str, path: &str) -> (u16, serde_json::Value) {
-    use std::io::{Read, Write};
-    let mut stream = std::net::TcpStream::connect(addr).expect("dashboard reachable");
-    write!(
-        stream,
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nContent-Length: 0\r\nConnection: close\r\n\r\n"
-    )
-    .expect("request sent");
-    // The server closes after answering (Connection: close); a reset at that point may surface as
-    // a read error after the whole response arrived, so what was read is what counts.
-    let mut bytes = Vec::new();
-    let read = stream.read_to_end(&mut bytes);
-    let raw = String::from_utf8_lossy(&bytes).into_owned();
-    assert!(raw.contains("\r\n\r\n"), "no response from {addr}{path}: {read:?}");
-    let (head, body) = raw.split_once("\r\n\r\n").expect("a header block");
-    assert!(!head.to_ascii_lowercase().contains("chunked"), "small bodies come whole: {head}");
-    let status = head.split(' ').nth(1).and_then(|s| s.parse().ok()).expect("a status line");
-    (status, serde_json::from_str(body).unwrap_or(serde_json::Value::Null))
-}
-
 #[test]
 fn the_dashboard_command_serves_the_local_store_read_only() {
     let home = tempfile::tempdir().expect("tempdir");
@@ -398,18 +377,18 @@ fn the_dashboard_command_serves_the_local_store_read_only() {
         .expect("an http URL")
         .to_owned();
 
-    let (status, study) = http(&addr, "GET", &format!("/api/v1/{name}"));
+    let (status, study) = swarmgear_tests::http::request(&addr, "GET", &format!("/api/v1/{name}"), None);
     assert_eq!(status, 200, "{study}");
     assert_eq!(
         study["bestObjective"].as_f64(),
         Some(best_objective(&result)),
         "the store's best is the tuning's"
     );
-    let (_, info) = http(&addr, "GET", "/api/v1/info");
+    let (_, info) = swarmgear_tests::http::request(&addr, "GET", "/api/v1/info", None);
     assert_eq!(info["changesAllowed"], false);
-    let (status, _) = http(&addr, "DELETE", &format!("/api/v1/{name}"));
+    let (status, _) = swarmgear_tests::http::request(&addr, "DELETE", &format!("/api/v1/{name}"), None);
     assert_eq!(status, 403, "read-only: nothing is deleted");
-    let (status, _) = http(&addr, "GET", &format!("/api/v1/{name}"));
+    let (status, _) = swarmgear_tests::http::request(&addr, "GET", &format!("/api/v1/{name}"), None);
     assert_eq!(status, 200, "the study is still there");
     drop(stdout);
     let _ = child.kill();
