@@ -1,7 +1,7 @@
 //! The cascaded follower model on the real SwarmTouch flights: leave-one-flight-out against both
 //! naive baselines (per flight and pooled), identifiability of every fitted parameter, the model
-//! file round trip and `--evaluate` scoring it without refitting. Skipped, saying so, when the
-//! data set is not there.
+//! file round trip and `--evaluate` scoring it without refitting. Ignored, with the reason in the
+//! test summary, when the data set is not there.
 
 use std::path::PathBuf;
 
@@ -10,22 +10,16 @@ use swarmgear_client::calibrate::cascade::{
 };
 use swarmgear_optimizer::calibration::{AxisTying, CascadeFitSettings, Identification};
 
-/// `$SWARMGEAR_SHARED/data/swarmtouch`, else `../shared/data/swarmtouch` beside the workspace.
-fn dataset() -> Option<PathBuf> {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let mut candidates: Vec<PathBuf> =
-        std::env::var_os("SWARMGEAR_SHARED").map(PathBuf::from).into_iter().collect();
-    candidates.extend([root.join("../shared"), root.join("../../shared")]);
-    let found = candidates.iter().map(|c| c.join("data/swarmtouch")).find(|p| p.is_dir());
-    if found.is_none() {
-        println!("SKIPPED: SwarmTouch data set not found (looked in {candidates:?}); set SWARMGEAR_SHARED");
-    }
-    found
+/// The SwarmTouch flights the build script found (`client/build.rs`); the tests that need them
+/// are ignored, with the reason in the test summary, when it did not.
+fn dataset() -> PathBuf {
+    PathBuf::from(option_env!("SWARMTOUCH_DATA").expect("set by client/build.rs with cfg(swarmtouch_data)"))
 }
 
 #[test]
+#[cfg_attr(not(swarmtouch_data), ignore = "the SwarmTouch data set is not here (client/build.rs)")]
 fn cascaded_model_on_the_real_flights() {
-    let Some(root) = dataset() else { return };
+    let root = dataset();
     let logs = read_logs(&[root], &[]).unwrap();
     let dir = tempfile::tempdir().unwrap();
     for tying in [AxisTying::Horizontal, AxisTying::PerAxis] {
@@ -71,13 +65,14 @@ fn cascaded_model_on_the_real_flights() {
 }
 
 #[test]
+#[cfg_attr(not(swarmtouch_data), ignore = "the SwarmTouch data set is not here (client/build.rs)")]
 fn feedforward_fit_as_a_cascade_scores_alike() {
     // The published feed-forward fit (ω 0.60, ζ 1.93, τ 0.136 s, k 1.03) is the cascade with
     // k_p = ω/(2ζ), k_v = 2ζω, no integral and no lag; its u̇ is the grid difference, the
     // cascade's the setpoint stream's slope. Both scored on the same samples without refitting.
     use swarmgear_model::drone::{CascadeAxis, CascadeParams, DroneParams};
     use swarmgear_optimizer::calibration::{evaluate_cascade, evaluate_spec};
-    let Some(root) = dataset() else { return };
+    let root = dataset();
     let logs = read_logs(&[root], &[]).unwrap();
     let settings = CascadeFitSettings::default();
     let (w, z, tau, k) = (0.60, 1.93, 0.136, 1.03);
@@ -128,6 +123,7 @@ fn write_flight(dir: &std::path::Path, log: &swarmgear_optimizer::calibration::D
 }
 
 #[test]
+#[cfg_attr(not(swarmtouch_data), ignore = "the SwarmTouch data set is not here (client/build.rs)")]
 fn the_binary_fits_cross_validates_and_evaluates_a_cascaded_model() {
     use swarmgear_model::drone::{CascadeAxis, CascadeParams};
     use swarmgear_optimizer::calibration::synthetic::{SyntheticDrone, synthetic_cascade_log};

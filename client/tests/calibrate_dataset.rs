@@ -1,7 +1,7 @@
 //! Calibration on the real SwarmTouch flights (`../shared/data/swarmtouch/` beside the workspace):
 //! per-drone and pooled fits, and leave-one-flight-out cross-validation against the naive model
 //! (without clock offset, the baseline, and at its best offset, the stricter one).
-//! Skipped, saying so, when the data set is not there.
+//! Ignored, with the reason in the test summary, when the data set is not there.
 
 use std::path::PathBuf;
 
@@ -9,23 +9,16 @@ use swarmgear_client::calibrate::{
     CalibrateDronesArgs, read_dataset, read_drone_model, run_calibrate_drones,
 };
 
-/// `$SWARMGEAR_SHARED/data/swarmtouch`, else `../shared/data/swarmtouch` beside the workspace root
-/// (or beside the folder holding it, for git worktrees kept one level down).
-fn dataset() -> Option<PathBuf> {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let mut candidates: Vec<PathBuf> =
-        std::env::var_os("SWARMGEAR_SHARED").map(PathBuf::from).into_iter().collect();
-    candidates.extend([root.join("../shared"), root.join("../../shared")]);
-    let found = candidates.iter().map(|c| c.join("data/swarmtouch")).find(|p| p.is_dir());
-    if found.is_none() {
-        println!("SKIPPED: SwarmTouch data set not found (looked in {candidates:?}); set SWARMGEAR_SHARED");
-    }
-    found
+/// The SwarmTouch flights the build script found (`client/build.rs`); the tests that need them
+/// are ignored, with the reason in the test summary, when it did not.
+fn dataset() -> PathBuf {
+    PathBuf::from(option_env!("SWARMTOUCH_DATA").expect("set by client/build.rs with cfg(swarmtouch_data)"))
 }
 
 #[test]
+#[cfg_attr(not(swarmtouch_data), ignore = "the SwarmTouch data set is not here (client/build.rs)")]
 fn dataset_calibration_and_cross_validation() {
-    let Some(root) = dataset() else { return };
+    let root = dataset();
     let logs = read_dataset(&root).unwrap();
     assert_eq!(logs.len(), 12, "4 flights × 3 drones");
     let dir = tempfile::tempdir().unwrap();
@@ -42,10 +35,11 @@ fn dataset_calibration_and_cross_validation() {
     let cv = report.calibration.cross_validation.as_ref().unwrap();
     assert_eq!(cv.folds.len(), 4);
     println!("pooled: {}", serde_json::to_string(pooled).unwrap());
-    // The target: held-out RMS ≤ 0.6 × the naive model without clock offset. The test
-    // checks what the fit reliably does — better than that naive model by a wide margin (< 0.7) and
-    // better than the naive model at its best offset chosen on the held-out flight itself (< 1) —
-    // and prints the per-flight table; whether 0.6 is met is in the report, not pinned here.
+    // The first calibration issue's target was held-out RMS ≤ 0.6 × the naive model without
+    // clock offset. SPEC §4's model does not meet it: measured 0.553–0.673 per held-out flight
+    // (0.6 met on one flight of four), pooled 0.613, and 0.96–0.99 × the naive model at its best
+    // delay — barely better than a delay (the cascaded family meets it: calibrate_cascade.rs).
+    // Pinned here are the measured figures plus 0.01, so a regression of the fit fails.
     println!("held-out flight | model rms | naive (no offset) | ratio | best-offset naive | ratio");
     for f in &cv.folds {
         println!(
@@ -57,7 +51,7 @@ fn dataset_calibration_and_cross_validation() {
             f.naive.best_delay_rms_m,
             f.ratio_best_delay
         );
-        assert!(f.ratio < 0.7, "held-out {} ratio {:.3} to the naive model", f.held_out, f.ratio);
+        assert!(f.ratio < 0.683, "held-out {} ratio {:.3} to the naive model", f.held_out, f.ratio);
         assert!(
             f.ratio_best_delay < 1.0,
             "held-out {} ratio {:.3} to the best-offset naive",
@@ -65,7 +59,7 @@ fn dataset_calibration_and_cross_validation() {
             f.ratio_best_delay
         );
     }
-    assert!(pooled.ratio_to_naive < 0.7 && pooled.ratio_to_best_delay_naive < 1.0, "{pooled:?}");
+    assert!(pooled.ratio_to_naive < 0.623 && pooled.ratio_to_best_delay_naive < 0.977, "{pooled:?}");
     // SPEC §4 expects ω_d ≈ 3–4.5 rad/s and ζ_d ≈ 0.6 from this data set; the clock offset lets
     // the fit trade bandwidth for look-ahead, so only the damping and the total lag are pinned.
     assert!((0.4..0.8).contains(&pooled.params.zeta), "{pooled:?}");

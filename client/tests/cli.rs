@@ -205,7 +205,33 @@ fn tune_gait_and_mission_small_budget() {
     let text = std::fs::read_to_string(&mission).expect("read").replace("distance = 1.0", "distance = 0.4");
     std::fs::write(&mission, text).expect("write");
     let v = json_stdout(bin().args(["tune", "mission", mission.to_str().expect("utf8"), "--json"]));
-    assert!(v["result"]["tuned"]["figures"]["overall"]["rmse_m"].as_f64().expect("rmse") >= 0.0);
+    let r = &v["result"];
+    // The formation stage kept ζ = 1 (D = 2√(MK)) and its budget.
+    let p = &r["formation"]["params"];
+    let (m, d, k) = (num(&p["m"]), num(&p["d"]), num(&p["k"]));
+    assert!((d - 2.0 * (m * k).sqrt()).abs() <= 1e-9 * d, "ζ = 1: D {d}, M {m}, K {k}");
+    assert!(r["formation"]["evaluations"].as_u64().is_some_and(|n| (1..=6).contains(&n)), "{r}");
+    // The walking swarm's figures: three followers, each RMS at most its max, and the overall
+    // RMS a mean of squares of the leader's and the followers' (between the two).
+    for run in ["tuned", "paper_gait"] {
+        let f = &r[run]["figures"];
+        let followers = f["followers"].as_array().expect("followers");
+        assert_eq!(followers.len(), 3, "{run}");
+        for e in followers.iter().chain([&f["leader"], &f["followers_overall"], &f["overall"]]) {
+            let (rms, max) = (num(&e["rmse_m"]), num(&e["max_m"]));
+            assert!(rms > 0.0 && rms <= max && max < 0.5, "{run}: {e}");
+        }
+        let (leader, fol, all) = (
+            num(&f["leader"]["rmse_m"]),
+            num(&f["followers_overall"]["rmse_m"]),
+            num(&f["overall"]["rmse_m"]),
+        );
+        assert!(all >= leader.min(fol) - 1e-12 && all <= leader.max(fol) + 1e-12, "{run}: {f}");
+    }
+}
+
+fn num(v: &serde_json::Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }
 
 #[test]
@@ -284,13 +310,57 @@ fn bad_files_exit_2_with_key_and_line() {
 #[test]
 fn reproduce_prints_the_tables_and_writes_plots() {
     let dir = tempfile::tempdir().expect("tempdir");
-    bin().args(["reproduce", "--trials", "1", "--out"]).arg(dir.path()).assert().success().stdout(
-        predicate::str::contains("Table II")
-            .and(predicate::str::contains("Table VI"))
-            .and(predicate::str::contains("0.027 /")),
-    );
+    bin()
+        .args(["reproduce", "--trials", "1", "--out"])
+        .arg(dir.path())
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("Table II").and(predicate::str::contains("Table VI")));
     let md = std::fs::read_to_string(dir.path().join("report.md")).expect("report");
     assert!(md.contains("| Impedance, star |"));
+    // The simulated cells are the model's own figures for the documented fixed set, trial 1 =
+    // seed 1: recompute two of them here with the model crate and compare bit for bit.
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).expect("json"))
+            .expect("report.json");
+    let cell = |table: usize, row: &str, col: usize| {
+        let rows = report["tables"][table]["rows"].as_array().expect("rows");
+        let r = rows.iter().find(|r| r["label"] == row).unwrap_or_else(|| panic!("row {row}"));
+        num(&r["simulated"][col])
+    };
+    use swarmgear_model::command_filter::PassThrough;
+    use swarmgear_model::drone::DroneParams;
+    use swarmgear_model::gait::GaitParams;
+    use swarmgear_model::impedance::ImpedanceParams;
+    use swarmgear_model::swarm::{Controller, SwarmConfig, simulate};
+    use swarmgear_model::topology::Topology;
+    use swarmgear_model::walker::{WalkerConfig, simulate_walk};
+    let star = Controller::Impedance {
+        params: ImpedanceParams::paper(-12.0),
+        topology: Topology::star(3).expect("star"),
+    };
+    let cfg = SwarmConfig {
+        drone: DroneParams { noise_std: 0.01, ..DroneParams::default() },
+        seed: 1,
+        ..SwarmConfig::paper_square(star)
+    };
+    let m = simulate(&cfg, &mut PassThrough).expect("paper-square").metrics;
+    assert_eq!(report["tables"][0]["title"].as_str().map(|t| t.starts_with("Table II")), Some(true));
+    assert_eq!(cell(0, "Impedance, star", 0), m.path.mean_abs.x);
+    assert_eq!(cell(0, "Impedance, star", 3), m.path.max_abs.y);
+    let walker = WalkerConfig::default().with_seed(1);
+    let gait = GaitParams { beta_init_rad: 30f64.to_radians(), ..GaitParams::paper_type2() }
+        .covering(&walker.robot, 1.0)
+        .expect("a 1 m walk");
+    let walk = simulate_walk(&walker, &gait).expect("walk").metrics;
+    let t4 = report["tables"]
+        .as_array()
+        .expect("tables")
+        .iter()
+        .position(|t| t["title"].as_str().is_some_and(|s| s.starts_with("Table IV")));
+    let t4 = t4.expect("Table IV");
+    assert_eq!(cell(t4, "Trial 1", 0), walk.mean_crosstrack_m);
+    assert_eq!(cell(t4, "Trial 1", 2), walk.max_crosstrack_m);
     assert_png(&dir.path().join("square-star.png"));
     assert_png(&dir.path().join("walk-type2-beta45.png"));
 }
@@ -307,7 +377,16 @@ fn bench_json_has_the_headline_figures() {
     ] {
         assert!(v.get(key).is_some(), "{key} missing in {v}");
     }
-    assert!(v["paper_square_steps_per_s"].as_f64().expect("number") > 0.0);
+    // The figures are times and rates (not pinned here), but their bookkeeping is: a ring of
+    // 100 takes 100 follower-steps per step, the tuning stops within its 200 evaluations, and the
+    // threads are the machine's.
+    let ring = num(&v["ring100_steps_per_s"]);
+    assert!(ring.is_finite() && ring > 0.0, "{v}");
+    assert!((num(&v["ring100_follower_steps_per_s"]) / ring - 100.0).abs() < 1e-9, "{v}");
+    assert!(v["formation_tuning_evaluations"].as_u64().is_some_and(|n| (1..=200).contains(&n)), "{v}");
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    assert_eq!(v["threads"].as_u64(), Some(cores as u64));
+    assert!(num(&v["paper_square_steps_per_s"]).is_finite());
     // The curves stop at --curve-max-followers: 3 and 12 followers for each filter flight, 10 slots.
     let filter = v["safety_filter_curve"].as_array().expect("the filter curve");
     assert_eq!(

@@ -2,10 +2,11 @@
 //! parameters, printed as the paper's Tables II–VI beside the simulated values (markdown), with
 //! their plots. Nothing is fitted per row: where the simulation disagrees, the table shows it.
 //!
-//! The fixed parameters ([`ModelSet::fixed`]): follower drones at the model defaults (ω_d 3.8 rad/s,
-//! ζ_d 0.6, τ 0.05 s, 1 m/s, 4 m/s²) with 1 cm position noise; impedance links at the paper's
-//! M 1.9, D 12.6, K 20.88 and the SwarmTouch K_v = −12; APF at the model defaults; the walker at its
-//! defaults (0.2° servo noise, 0.3° backlash, tick quantisation, sway). Trial t uses seed t.
+//! The fixed parameters ([`ModelSet::fixed`]): follower drones at the model defaults
+//! (`DroneParams::default()`, SPEC §4; the report's first line prints them) with 1 cm position
+//! noise; impedance links at the paper's M 1.9, D 12.6, K 20.88 and the SwarmTouch K_v = −12; APF
+//! at the model defaults; the walker at its defaults (0.2° servo noise, 0.3° backlash, tick
+//! quantisation, sway). Trial t uses seed t.
 //!
 //! ## References
 //! - Paper §IV, Tables II–VI; SPEC §2 and §6 (reference values and the paper-square scenario).

@@ -77,7 +77,7 @@ fn sparse_scheme_matches_exact_modal_scheme() {
 fn modal_scheme_on_a_star_equals_the_shared_star_state() {
     let p = ImpedanceParams::default();
     let topo = Topology::star(4).unwrap();
-    let (lambdas, u) = topo.eigen();
+    let (lambdas, u) = topo.eigen().unwrap();
     let spectral = Spectral { lambdas, u, b: topo.leader_links() };
     let mut modal = Displacement::modal(&p, &spectral, 0.025).unwrap();
     let mut star = Displacement::star(&p, 0.025).unwrap();
@@ -348,8 +348,7 @@ fn paper_square_reference_report() {
     println!(
         "control | mean x (path / anchor) | mean y | max x | max y | max v | mean v | delay s | paper (mean x, y, max x, y, max v, mean v)"
     );
-    let mut star_rms = 0.0;
-    let mut others = Vec::new();
+    let mut mean_error = Vec::new();
     for (name, controller, paper) in cases {
         let mut cfg = SwarmConfig::paper_square(controller);
         cfg.metrics.per_drone_delay = true;
@@ -381,14 +380,18 @@ fn paper_square_reference_report() {
             m.path.rms_norm <= m.anchor.rms_norm + 1e-12,
             "{name}: the path error is a nearest-point error"
         );
-        assert!(m.max_speed > 0.0 && m.mean_speed > 0.0);
-        if name == "star" {
-            star_rms = m.anchor.rms_norm;
-        } else if name != "APF" {
-            others.push(m.anchor.rms_norm);
-        }
+        // The resolved paper-square leader (SPEC §6): v_max 0.65 m/s, mean ≈ 0.19 m/s.
+        assert!((m.leader_max_speed - 0.65).abs() < 0.005, "{name}: leader max {}", m.leader_max_speed);
+        assert!((0.18..0.20).contains(&m.leader_mean_speed), "{name}: leader mean {}", m.leader_mean_speed);
+        mean_error.push((name, m.anchor.mean_abs.x + m.anchor.mean_abs.y));
     }
-    assert!(star_rms > 0.0 && others.iter().all(|&r| r > 0.0));
+    // The paper's ordering of the impedance topologies by mean error (star < ring < tree, Table
+    // II) holds in the model, and the star beats the potential field. Not asserted, because the
+    // model disagrees: the paper's potential field is the worst of all (0.22 m), the model's lies
+    // between the ring and the tree (reported in `swarmgear reproduce`).
+    let error = |n: &str| mean_error.iter().find(|(m, _)| *m == n).map(|e| e.1).expect("a row");
+    assert!(error("star") < error("ring") && error("ring") < error("tree"), "{mean_error:?}");
+    assert!(error("star") < error("APF"), "{mean_error:?}");
 }
 
 /// The fused per-step metrics pass against the same metrics recomputed naively from the recorded

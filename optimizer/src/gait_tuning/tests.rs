@@ -39,7 +39,7 @@ fn assert_feasible_and_in_bounds(req: &GaitTuningRequest, e: &GaitEvaluation) {
 }
 
 #[test]
-fn the_paper_best_is_representable_evaluated_and_not_beaten_by_a_worse_tuned_result() {
+fn the_paper_best_is_representable_evaluated_and_beaten_by_the_tuned_result() {
     let req = small_request();
     let r = tune_gait(&req, &NoControl).unwrap();
     assert!(r.paper_best_in_bounds);
@@ -54,13 +54,16 @@ fn the_paper_best_is_representable_evaluated_and_not_beaten_by_a_worse_tuned_res
 
     let best = r.best.as_ref().expect("a feasible tuned gait");
     assert_feasible_and_in_bounds(&req, best);
+    // The paper's set is start 0, so "no worse" holds by construction; 30 evaluations must find
+    // a strictly better gait elsewhere in the box (a search that never moves fails here).
     assert!(
-        best.terms.total <= r.paper_best.terms.total,
+        best.terms.total < r.paper_best.terms.total,
         "{} vs {}",
         best.terms.total,
         r.paper_best.terms.total
     );
-    assert!(r.improvement_over_paper().is_some_and(|d| d <= 0.0));
+    assert_ne!(best.params, r.paper_best.params);
+    assert!(r.improvement_over_paper().is_some_and(|d| d < 0.0));
     assert_eq!(r.per_gait.len(), 2);
     for g in &r.per_gait {
         let b = g.best.as_ref().expect("each type finds a feasible gait");
@@ -70,7 +73,7 @@ fn the_paper_best_is_representable_evaluated_and_not_beaten_by_a_worse_tuned_res
         assert!(b.cost >= best.cost);
     }
     let type2 = r.per_gait.iter().find(|g| g.gait == GaitType::Type2).and_then(|g| g.best.as_ref());
-    assert!(type2.is_some_and(|b| b.terms.total <= r.paper_best.terms.total));
+    assert!(type2.is_some_and(|b| b.terms.total < r.paper_best.terms.total));
     assert_eq!(r.evaluations, 1 + r.per_gait.iter().map(|g| g.evaluations).sum::<usize>());
 }
 
