@@ -420,6 +420,13 @@ impl Studies {
 
     /// Deletes a finished study; a queued or running one is FAILED_PRECONDITION.
     pub async fn delete(&self, id: &str) -> Result<(), Status> {
+        // A study whose outcome is already published (what a client's Wait saw) is still live
+        // until its outcome is durable: wait that moment out rather than refuse the delete.
+        let finishing = |this: &Self| this.live(id).is_some_and(|l| l.progress.borrow().outcome.is_some());
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+        while finishing(self) && tokio::time::Instant::now() < deadline {
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
         let study = self.store.get_study(id).await.map_err(|e| store_status(&e))?;
         if !study.state.is_done() || self.live(id).is_some() {
             return Err(Status::failed_precondition(format!(
