@@ -5,8 +5,13 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use swarmgear_client::cli::{self, Cli, exit};
+use tracing_subscriber::EnvFilter;
 
 fn main() -> ExitCode {
+    // Warnings of the code the CLI runs in process (a --server replica that does not answer, a
+    // study store retrying) reach stderr; RUST_LOG chooses more or less, as for the server.
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn"));
+    tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter(filter).init();
     let parsed = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

@@ -43,6 +43,9 @@ pub enum ImpedanceError {
     /// The paper's closed form was asked for a link that is not critically damped.
     #[error("the closed form needs ζ = 1, got ζ = {zeta} (tolerance {tolerance})")]
     NotCriticallyDamped { zeta: f64, tolerance: f64 },
+    /// The topology's modes could not be computed.
+    #[error(transparent)]
+    Topology(#[from] crate::topology::TopologyError),
 }
 
 /// A discrete-time 2-state system x_{k+1} = A_d x_k + B_d u_k (u held over the period).
@@ -199,7 +202,7 @@ impl NetworkModel {
     pub fn new(params: &ImpedanceParams, topology: &Topology, dt: f64) -> Result<Self, ImpedanceError> {
         params.validate()?;
         check_period(dt)?;
-        let (lambdas, u) = topology.eigen();
+        let (lambdas, u) = topology.eigen()?;
         Self::from_eigen(params, &lambdas, u, &topology.leader_links(), dt)
     }
 
@@ -256,7 +259,7 @@ impl NetworkModel {
 /// Modal analysis of a topology under given link parameters.
 pub fn modal_analysis(params: &ImpedanceParams, topology: &Topology) -> Result<Vec<Mode>, ImpedanceError> {
     params.validate()?;
-    let (lambdas, u) = topology.eigen();
+    let (lambdas, u) = topology.eigen()?;
     let b = topology.leader_links();
     let n = lambdas.len();
     Ok(lambdas

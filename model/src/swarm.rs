@@ -827,10 +827,13 @@ fn build_displacement(
         CoupledScheme::Sparse => false,
     };
     if modal {
-        let spectral = cached.unwrap_or_else(|| {
-            let (lambdas, u) = topology.eigen();
-            Spectral { lambdas, u, b: topology.leader_links() }
-        });
+        let spectral = match cached {
+            Some(s) => s,
+            None => {
+                let (lambdas, u) = topology.eigen()?;
+                Spectral { lambdas, u, b: topology.leader_links() }
+            }
+        };
         Ok((Displacement::modal(params, &spectral, dt)?, Some(spectral)))
     } else {
         Ok((Displacement::sparse(params, topology, dt)?, None))

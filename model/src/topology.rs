@@ -41,6 +41,10 @@ pub enum TopologyError {
     /// Some follower has no path to the leader: its displacement would be undetermined.
     #[error("follower node {node} has no path to the leader")]
     Disconnected { node: usize },
+    /// The eigendecomposition of L_g did not converge (not seen for a valid topology: L_g is
+    /// symmetric with small integer entries; reported rather than assumed away).
+    #[error("the eigendecomposition of the {followers}-follower grounded Laplacian did not converge")]
+    NoSpectrum { followers: usize },
 }
 
 /// An undirected graph over the agents; validated on construction.
@@ -133,31 +137,27 @@ impl Topology {
     }
 
     /// Eigenvalues of L_g in nondecreasing order (all positive for a valid topology).
-    pub fn eigenvalues(&self) -> Vec<f64> {
-        self.eigen().0
+    pub fn eigenvalues(&self) -> Result<Vec<f64>, TopologyError> {
+        Ok(self.eigen()?.0)
     }
 
     /// Eigenvalues (nondecreasing) and orthonormal eigenvectors (columns) of L_g.
-    pub fn eigen(&self) -> (Vec<f64>, DMatrix<f64>) {
+    ///
+    /// faer decomposes (the workspace's library for dynamic-size linear algebra: its self-adjoint
+    /// solver returns sorted eigenvalues and scales past the modal path's sizes); the vectors are
+    /// handed over as the nalgebra matrix the modal simulator multiplies with its fixed-size states.
+    pub fn eigen(&self) -> Result<(Vec<f64>, DMatrix<f64>), TopologyError> {
         let n = self.followers;
         let l = self.grounded_laplacian();
-        // L_g is symmetric; faer's self-adjoint solver returns sorted eigenvalues. It cannot fail on a
-        // finite symmetric matrix with small integer entries, but fall back to nalgebra rather than
-        // panic if it ever reports non-convergence.
         let fl = faer::Mat::<f64>::from_fn(n, n, |i, j| l[(i, j)]);
-        if let Ok(evd) = fl.self_adjoint_eigen(faer::Side::Lower) {
-            let s = evd.S().column_vector();
-            let u = evd.U();
-            let vals = (0..n).map(|i| s[i]).collect();
-            let vecs = DMatrix::from_fn(n, n, |i, j| u[(i, j)]);
-            return (vals, vecs);
-        }
-        let se = l.symmetric_eigen();
-        let mut order: Vec<usize> = (0..n).collect();
-        order.sort_by(|&a, &b| se.eigenvalues[a].total_cmp(&se.eigenvalues[b]));
-        let vals = order.iter().map(|&k| se.eigenvalues[k]).collect();
-        let vecs = DMatrix::from_fn(n, n, |i, j| se.eigenvectors[(i, order[j])]);
-        (vals, vecs)
+        let evd = fl
+            .self_adjoint_eigen(faer::Side::Lower)
+            .map_err(|_| TopologyError::NoSpectrum { followers: n })?;
+        let s = evd.S().column_vector();
+        let u = evd.U();
+        let vals = (0..n).map(|i| s[i]).collect();
+        let vecs = DMatrix::from_fn(n, n, |i, j| u[(i, j)]);
+        Ok((vals, vecs))
     }
 
     /// Follower-to-follower neighbour lists in compressed form (0-based followers): the neighbours
@@ -254,13 +254,13 @@ mod tests {
         let t = Topology::star(3).unwrap();
         assert_eq!(t.grounded_laplacian(), DMatrix::identity(3, 3));
         assert_eq!(t.leader_links(), vec![1.0, 1.0, 1.0]);
-        close(&t.eigenvalues(), &[1.0, 1.0, 1.0], 1e-12);
+        close(&t.eigenvalues().unwrap(), &[1.0, 1.0, 1.0], 1e-12);
     }
 
     #[test]
     fn ring_eigenvalues_match_spec() {
         let t = Topology::ring(3).unwrap();
-        close(&t.eigenvalues(), &[0.586, 2.0, 3.414], 1e-3);
+        close(&t.eigenvalues().unwrap(), &[0.586, 2.0, 3.414], 1e-3);
         assert_eq!(t.leader_links(), vec![1.0, 0.0, 1.0]);
     }
 
@@ -268,7 +268,7 @@ mod tests {
     fn tree_eigenvalues_match_spec() {
         let t = Topology::tree(3).unwrap();
         assert_eq!(t.edges(), &[(0, 1), (1, 2), (1, 3)]);
-        close(&t.eigenvalues(), &[0.268, 1.0, 3.732], 1e-3);
+        close(&t.eigenvalues().unwrap(), &[0.268, 1.0, 3.732], 1e-3);
         assert_eq!(t.leader_links(), vec![1.0, 0.0, 0.0]);
     }
 
@@ -276,7 +276,7 @@ mod tests {
     fn tree_generalises_as_binary_heap() {
         let t = Topology::tree(6).unwrap();
         assert_eq!(t.edges(), &[(0, 1), (1, 2), (1, 3), (2, 4), (2, 5), (3, 6)]);
-        assert!(t.eigenvalues().iter().all(|&l| l > 0.0));
+        assert!(t.eigenvalues().unwrap().iter().all(|&l| l > 0.0));
     }
 
     #[test]
@@ -288,7 +288,7 @@ mod tests {
     #[test]
     fn eigenvectors_diagonalise_laplacian() {
         let t = Topology::custom(4, &[(0, 2), (1, 2), (2, 3), (3, 4), (1, 4)]).unwrap();
-        let (vals, u) = t.eigen();
+        let (vals, u) = t.eigen().unwrap();
         let l = t.grounded_laplacian();
         let d = u.transpose() * &l * &u;
         for i in 0..4 {

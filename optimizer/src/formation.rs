@@ -59,9 +59,11 @@ use swarmgear_model::apf::ApfParams;
 use swarmgear_model::command_filter::CommandFilter;
 use swarmgear_model::drone::DroneParams;
 use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{OffsetFrame, SwarmMetrics, paper_square_offsets};
+use swarmgear_model::swarm::{
+    Controller, CoupledScheme, MetricsOptions, OffsetFrame, SwarmConfig, SwarmMetrics,
+};
 use swarmgear_model::topology::Topology;
-use swarmgear_model::trajectory::{Trajectory, paper_square};
+use swarmgear_model::trajectory::Trajectory;
 
 use crate::error::OptimizerError;
 use crate::run_control::{RunControl, RunStatus};
@@ -433,21 +435,40 @@ impl Default for FormationRequest {
 }
 
 impl FormationRequest {
-    /// The SPEC §6 paper-square scenario with default search settings and the given family.
+    /// The SPEC §6 paper-square scenario (`SwarmConfig::paper_square`, the one definition) with
+    /// default search settings and the given family.
     pub fn paper_square(controller: ControllerFamily) -> Self {
+        // The scenario's own controller is never flown: every run flies a candidate's.
+        let scenario = SwarmConfig::paper_square(Controller::Apf(ApfParams::default()));
         Self {
-            leader: paper_square(),
-            offsets: paper_square_offsets(),
-            frame: OffsetFrame::World,
+            leader: scenario.leader,
+            offsets: scenario.offsets,
+            frame: scenario.frame,
             controller,
-            drone: DroneParams::default(),
-            dt: 0.025,
+            drone: scenario.drone,
+            dt: scenario.dt,
             bounds: Bounds::default(),
             weights: Weights::default(),
             limits: Limits::default(),
             budget: Budget::default(),
             solver: SolverChoice::default(),
-            seed: 0,
+            seed: scenario.seed,
+        }
+    }
+
+    /// The swarm this request flies with `controller` (the one mapping from a request to a
+    /// simulator configuration; full metrics).
+    pub fn scenario(&self, controller: Controller) -> SwarmConfig {
+        SwarmConfig {
+            leader: self.leader.clone(),
+            offsets: self.offsets.clone(),
+            frame: self.frame,
+            controller,
+            drone: self.drone,
+            dt: self.dt,
+            seed: self.seed,
+            scheme: CoupledScheme::Auto,
+            metrics: MetricsOptions::default(),
         }
     }
 

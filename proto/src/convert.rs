@@ -28,7 +28,7 @@ pub use formation::{
     drone_limits, drone_model_to_proto, drone_schedule_from_proto, drone_schedule_to_proto,
     formation_call_to_proto, formation_progress, formation_reply_from_proto, formation_request,
     formation_request_to_proto, formation_response, impedance_report_from_proto, safety_filter_to_proto,
-    sweep_response, topology_to_proto, trajectory_to_proto,
+    swarm_setup_to_proto, sweep_response, topology_to_proto, trajectory_to_proto,
 };
 pub use gait::{
     GaitCall, gait_objective, gait_progress, gait_request, gait_request_to_proto, gait_response,
@@ -41,7 +41,6 @@ pub use metrics::{
 };
 pub use mission::{
     MissionCall, mission_figures_from_proto, mission_metrics, mission_request, mission_request_to_proto,
-    swarm_setup_to_proto,
 };
 pub use placement::{
     FootholdRequest, PlacementProblem, PlacementRequest, PlacementSolution, SafetyStep, SlotProblem,

@@ -16,8 +16,8 @@ mod simulate;
 use swarmgear_model::swarm::{Controller, OffsetFrame, SwarmConfig};
 use swarmgear_optimizer::placement::SafetyFilterSettings;
 use swarmgear_proto::convert::{
-    ConvertError, apf_to_proto, drone_model_to_proto, impedance_to_proto, safety_filter_to_proto,
-    topology_to_proto, trajectory_to_proto, vec3_to_proto,
+    ConvertError, apf_to_proto, impedance_to_proto, swarm_setup_to_proto, topology_to_proto,
+    trajectory_to_proto,
 };
 use swarmgear_proto::v1;
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
@@ -186,22 +186,7 @@ pub fn swarm_simulation_to_proto(
             v1::swarm_simulation::Controller::Apf(apf_to_proto(a)),
         ),
     };
-    let frame = match c.frame {
-        OffsetFrame::World => v1::OffsetFrame::World,
-        OffsetFrame::LeaderHeading => v1::OffsetFrame::LeaderHeading,
-    };
-    let swarm = v1::SwarmSetup {
-        topology: Some(topology),
-        formation: Some(v1::Formation {
-            kind: Some(v1::formation::Kind::Offsets(v1::OffsetList {
-                offsets: c.offsets.iter().map(vec3_to_proto).collect(),
-            })),
-            frame: frame as i32,
-        }),
-        drone: Some(drone_model_to_proto(&c.drone)?),
-        control_period_s: Some(c.dt),
-        safety_filter: safety.map(safety_filter_to_proto).transpose()?,
-    };
+    let swarm = swarm_setup_to_proto(topology, &c.offsets, c.frame, &c.drone, c.dt, safety)?;
     Ok(v1::SwarmSimulation {
         leader: Some(trajectory_to_proto(&c.leader)),
         swarm: Some(swarm),

@@ -309,29 +309,18 @@ pub fn named_params(c: &CandidateParams) -> [(&'static str, f64); 4] {
 }
 
 pub(super) fn metrics_config(request: &FormationRequest, controller: Controller, full: bool) -> SwarmConfig {
-    let metrics = if full {
-        MetricsOptions::default()
-    } else {
+    let mut config = request.scenario(controller);
+    if !full {
         // The path error and the response delay are not in the objective; they cost about a
         // quarter of a run.
-        MetricsOptions {
+        config.metrics = MetricsOptions {
             path_error: false,
             response_delay: false,
             per_drone_delay: false,
             ..Default::default()
-        }
-    };
-    SwarmConfig {
-        leader: request.leader.clone(),
-        offsets: request.offsets.clone(),
-        frame: request.frame,
-        controller,
-        drone: request.drone,
-        dt: request.dt,
-        seed: request.seed,
-        scheme: Default::default(),
-        metrics,
+        };
     }
+    config
 }
 
 /// The model controller of a candidate over the request's topology.

@@ -16,7 +16,7 @@ pub use response::{
 pub(crate) use to_proto::{drone_model_fields, search_to_proto};
 pub use to_proto::{
     drone_model_to_proto, formation_call_to_proto, formation_request_to_proto, safety_filter_to_proto,
-    topology_to_proto, trajectory_to_proto,
+    swarm_setup_to_proto, topology_to_proto, trajectory_to_proto,
 };
 
 use swarmgear_model::impedance::ImpedanceParams;

@@ -3,16 +3,15 @@
 //! figures (paper Tables V–VI) as `MissionMetrics` and back.
 
 use swarmgear_model::swarm::OffsetFrame;
-use swarmgear_model::topology::Topology;
 use swarmgear_optimizer::formation::{ControllerFamily, FormationRequest};
 use swarmgear_optimizer::mission::{
     ErrorFigure, FixedFormation, MissionRequest, SwarmFigures, TunedFormation,
 };
 use swarmgear_optimizer::schedule::{DroneLimits, ServoLimits};
 
-use super::formation::{drone_model_fields, formation_request, search_to_proto, topology_to_proto};
+use super::ConvertError;
+use super::formation::{formation_request, search_to_proto, swarm_setup_to_proto, topology_to_proto};
 use super::gait::{gait_tuning, gait_tuning_to_proto, servo_limits, servo_limits_to_proto};
-use super::{ConvertError, vec3_to_proto};
 use crate::v1;
 
 /// Everything a mission-tuning call needs.
@@ -165,7 +164,14 @@ pub fn mission_request_to_proto(call: &MissionCall) -> Result<v1::TuneMissionReq
     Ok(v1::TuneMissionRequest {
         walk: Some(walk),
         gait: Some(gait),
-        swarm: Some(swarm_setup_to_proto(&r.topology, &r.offsets, r.drone, r.dt)),
+        swarm: Some(swarm_setup_to_proto(
+            topology_to_proto(&r.topology),
+            &r.offsets,
+            OffsetFrame::World,
+            &r.drone,
+            r.dt,
+            None,
+        )?),
         formation: Some(formation),
         seed: r.seed,
         servo_schedule: Some(servo_limits_to_proto(&call.servo_limits)),
@@ -181,27 +187,6 @@ pub fn mission_request_to_proto(call: &MissionCall) -> Result<v1::TuneMissionReq
         }),
         altitude_offset_m: Some(r.altitude_offset_m),
     })
-}
-
-/// A world-frame swarm (topology, explicit offsets, drones, period) on the wire, no filter.
-pub fn swarm_setup_to_proto(
-    t: &Topology,
-    offsets: &[swarmgear_model::Vec3],
-    d: swarmgear_model::drone::DroneParams,
-    dt: f64,
-) -> v1::SwarmSetup {
-    v1::SwarmSetup {
-        topology: Some(topology_to_proto(t)),
-        formation: Some(v1::Formation {
-            kind: Some(v1::formation::Kind::Offsets(v1::OffsetList {
-                offsets: offsets.iter().map(vec3_to_proto).collect(),
-            })),
-            frame: v1::OffsetFrame::World as i32,
-        }),
-        drone: Some(drone_model_fields(&d)),
-        control_period_s: Some(dt),
-        safety_filter: None,
-    }
 }
 
 /// The Table V–VI figures on the wire.

@@ -61,7 +61,9 @@ pub fn topology(field: &str, t: Option<&v1::Topology>) -> Result<Topology, Conve
                     TopologyError::IndexOutOfRange { edge, .. }
                     | TopologyError::SelfLink { edge, .. }
                     | TopologyError::DuplicateEdge { edge, .. } => format!("{f}.edges[{edge}]"),
-                    TopologyError::Disconnected { .. } => path(&f, "edges"),
+                    TopologyError::Disconnected { .. } | TopologyError::NoSpectrum { .. } => {
+                        path(&f, "edges")
+                    }
                 };
                 ConvertError::invalid(at, err)
             })

@@ -9,9 +9,7 @@ use std::time::Instant;
 use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::{CommandFilter, FilterContext, FilterError, PassThrough};
 use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{
-    Controller, CoupledScheme, MetricsOptions, Simulator, SwarmConfig, SwarmError, SwarmRun, simulate,
-};
+use swarmgear_model::swarm::{Controller, Simulator, SwarmConfig, SwarmError, SwarmRun, simulate};
 use swarmgear_optimizer::error::OptimizerError;
 use swarmgear_optimizer::formation::{
     CandidateParams, ControllerFamily, Evaluated, FilterFactory, FormationRequest, FormationResult,
@@ -107,17 +105,7 @@ pub fn tuned_config(request: &FormationRequest, params: &TunedParams) -> Result<
         (TunedParams::Apf(a), ControllerFamily::Apf { .. }) => Controller::Apf(*a),
         _ => return Err(Status::internal("the tuned parameters do not match the request's controller")),
     };
-    Ok(SwarmConfig {
-        leader: request.leader.clone(),
-        offsets: request.offsets.clone(),
-        frame: request.frame,
-        controller,
-        drone: request.drone,
-        dt: request.dt,
-        seed: request.seed,
-        scheme: CoupledScheme::Auto,
-        metrics: MetricsOptions::default(),
-    })
+    Ok(request.scenario(controller))
 }
 
 /// Maps an optimizer error onto the request's fields.

@@ -10,6 +10,7 @@
 //! safety-filter settings beyond the wire's (tracking margin, leader clearance, solver settings,
 //! a geofence that is not an axis-aligned box).
 
+use swarmgear_model::Vec3;
 use swarmgear_model::drone::DroneParams;
 use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::OffsetFrame;
@@ -72,22 +73,14 @@ pub fn formation_call_to_proto(call: &FormationCall) -> Result<v1::TuneFormation
         sweep: call.sweep.as_ref().map(|s| sweep_to_proto(s, r, *mass)).transpose()?,
         ..search_to_proto("tuning", r, *mass)?
     };
-    let frame = match r.frame {
-        OffsetFrame::World => v1::OffsetFrame::World,
-        OffsetFrame::LeaderHeading => v1::OffsetFrame::LeaderHeading,
-    };
-    let swarm = v1::SwarmSetup {
-        topology: Some(topology_to_proto(topology)),
-        formation: Some(v1::Formation {
-            kind: Some(v1::formation::Kind::Offsets(v1::OffsetList {
-                offsets: r.offsets.iter().map(vec3_to_proto).collect(),
-            })),
-            frame: frame as i32,
-        }),
-        drone: Some(drone_model_to_proto(&r.drone)?),
-        control_period_s: Some(r.dt),
-        safety_filter: call.safety_filter.as_ref().map(safety_filter_to_proto).transpose()?,
-    };
+    let swarm = swarm_setup_to_proto(
+        topology_to_proto(topology),
+        &r.offsets,
+        r.frame,
+        &r.drone,
+        r.dt,
+        call.safety_filter.as_ref(),
+    )?;
     let l = &call.schedule_limits;
     let schedule = v1::DroneScheduleOptions {
         system_ids: call.system_ids.iter().map(|&id| u32::from(id)).collect(),
@@ -102,6 +95,34 @@ pub fn formation_call_to_proto(call: &FormationCall) -> Result<v1::TuneFormation
         tuning: Some(tuning),
         seed: r.seed,
         schedule: Some(schedule),
+    })
+}
+
+/// A swarm on the wire: the link graph, explicit offsets in their frame, the drones, the control
+/// period and the safety filter (the one builder of `v1::SwarmSetup`).
+pub fn swarm_setup_to_proto(
+    topology: v1::Topology,
+    offsets: &[Vec3],
+    frame: OffsetFrame,
+    drone: &DroneParams,
+    dt: f64,
+    safety_filter: Option<&SafetyFilterSettings>,
+) -> Result<v1::SwarmSetup, ConvertError> {
+    let frame = match frame {
+        OffsetFrame::World => v1::OffsetFrame::World,
+        OffsetFrame::LeaderHeading => v1::OffsetFrame::LeaderHeading,
+    };
+    Ok(v1::SwarmSetup {
+        topology: Some(topology),
+        formation: Some(v1::Formation {
+            kind: Some(v1::formation::Kind::Offsets(v1::OffsetList {
+                offsets: offsets.iter().map(vec3_to_proto).collect(),
+            })),
+            frame: frame as i32,
+        }),
+        drone: Some(drone_model_to_proto(drone)?),
+        control_period_s: Some(dt),
+        safety_filter: safety_filter.map(safety_filter_to_proto).transpose()?,
     })
 }
 
