@@ -38,61 +38,13 @@ use crate::simd::simd_dispatch;
 
 pub mod cascade;
 pub mod disturbance;
+mod one;
+mod params;
 pub use cascade::{AxisState, AxisStep, CascadeAxis, CascadeFleet, CascadeParams};
 pub use disturbance::{GaussMarkov, GaussMarkovParams};
-
-/// Largest setpoint latency, s (see [`DroneParams::MAX_LATENCY_S`]).
-const MAX_LATENCY_S: f64 = 2.0;
-/// Most integration substeps per control period.
-const MAX_SUBSTEPS: usize = 64;
-
-/// The follower model's parameters (plain data).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct DroneParams {
-    /// Closed-loop natural frequency ω_d, rad/s (> 0). Default 3.22 (pooled SwarmTouch fit).
-    pub omega: f64,
-    /// Closed-loop damping ratio ζ_d (> 0). Default 0.57 (pooled SwarmTouch fit).
-    pub zeta: f64,
-    /// Setpoint latency τ, s (≥ 0). Default 0: the pooled SwarmTouch fit sits on the lower bound
-    /// (the logged setpoints carry no latency beyond the loop's own lag).
-    pub latency: f64,
-    /// Speed limit, m/s (> 0, Euclidean norm). Default 1.0 (not constrained by the SwarmTouch
-    /// flights, which never need more than 0.62 m/s).
-    pub v_max: f64,
-    /// Acceleration limit, m/s² (> 0, Euclidean norm). Default 4.0 (not constrained by the
-    /// SwarmTouch flights, which never need more than 2.6 m/s²).
-    pub a_max: f64,
-    /// Standard deviation of the measured-position noise per axis, m (≥ 0). Default 0.
-    pub noise_std: f64,
-    /// Integration sub-steps per control period (≥ 1). Default 1: the exact transition needs none;
-    /// more resolve limit saturation more finely.
-    pub substeps: usize,
-    /// Setpoint-velocity feed-forward gain k, dimensionless (in [0, 2]). Default 0: SPEC §4's
-    /// model exactly. With k > 0 the loop is ẍ = ω_d²(u − x) + 2ζ_d ω_d(k·u̇ − ẋ) (see the module
-    /// docs): k = 1 removes the loop's own ramp lag 2ζ_d/ω_d. Absent in old model files (0).
-    #[serde(default)]
-    pub velocity_feedforward: f64,
-}
-
-/// Invalid drone input.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum DroneError {
-    /// A parameter is NaN or infinite.
-    #[error("drone parameter {name} is not finite ({value})")]
-    NonFinite { name: &'static str, value: f64 },
-    /// A parameter is out of its range.
-    #[error("drone parameter {name} = {value} is out of range ({requirement})")]
-    OutOfRange { name: &'static str, value: f64, requirement: &'static str },
-    /// The control period must be finite and > 0.
-    #[error("control period {dt} s must be finite and > 0")]
-    InvalidPeriod { dt: f64 },
-    /// A slice has the wrong number of drones.
-    #[error("{what} has {got} entries for {drones} drones")]
-    SizeMismatch { what: &'static str, got: usize, drones: usize },
-    /// An initial position is not finite.
-    #[error("initial position of drone {index} is not finite")]
-    NonFiniteInitial { index: usize },
-}
+pub(crate) use one::OneDrone;
+use one::{Limits, feedforward};
+pub use params::{DroneError, DroneParams};
 
 /// Per-axis positions and velocities, and the setpoint slot to write, of
 /// [`DroneFleet::state_and_slot`].
@@ -118,81 +70,6 @@ pub struct DroneFleet {
     cmd: [Vec<f64>; 3],
     /// Feed-forward coefficient on u_k − u_{k−1}: 2ζk/(ωT) (0: SPEC §4's path).
     ff: f64,
-}
-
-impl Default for DroneParams {
-    fn default() -> Self {
-        // Pooled fit of the 12 SwarmTouch drone logs (4 flights × 3 Crazyflies, 462.6 s of steady
-        // flight, 26 315 Vicon samples; `swarmgear calibrate drones`): ω 3.2205 rad/s, ζ 0.5696,
-        // τ 0 s, RMS 3-D error 0.0387 m (x 0.032, y 0.021, z 0.006; 0.0223 m per axis unexplained)
-        // against 0.0630 m for the naive "at the setpoint" (0.0400 m if it is granted its best
-        // clock offset, 0.365 s). Noise stays 0 by default so that
-        // simulations are deterministic unless asked.
-        Self {
-            omega: 3.22,
-            zeta: 0.57,
-            latency: 0.0,
-            v_max: 1.0,
-            a_max: 4.0,
-            noise_std: 0.0,
-            substeps: 1,
-            velocity_feedforward: 0.0,
-        }
-    }
-}
-
-impl DroneParams {
-    /// Check finiteness and ranges.
-    /// Largest setpoint latency a follower model may have, s: beyond it the latency buffer (one
-    /// slot per control period) stops describing a radio link.
-    pub const MAX_LATENCY_S: f64 = MAX_LATENCY_S;
-
-    /// Checks every field's range, physical bounds included (latency ≤ 2 s, 1–64 substeps).
-    pub fn validate(&self) -> Result<(), DroneError> {
-        let fields = [
-            ("omega", self.omega, true),
-            ("zeta", self.zeta, true),
-            ("latency", self.latency, false),
-            ("v_max", self.v_max, true),
-            ("a_max", self.a_max, true),
-            ("noise_std", self.noise_std, false),
-        ];
-        for (name, value, strict) in fields {
-            if !value.is_finite() {
-                return Err(DroneError::NonFinite { name, value });
-            }
-            if (strict && value <= 0.0) || value < 0.0 {
-                let requirement = if strict { "> 0" } else { ">= 0" };
-                return Err(DroneError::OutOfRange { name, value, requirement });
-            }
-        }
-        if self.latency > MAX_LATENCY_S {
-            return Err(DroneError::OutOfRange {
-                name: "latency",
-                value: self.latency,
-                requirement: "<= 2 s (a radio link that late is a lost link, not a latency)",
-            });
-        }
-        if self.substeps == 0 || self.substeps > MAX_SUBSTEPS {
-            return Err(DroneError::OutOfRange {
-                name: "substeps",
-                value: self.substeps as f64,
-                requirement: "in 1..=64",
-            });
-        }
-        let k = self.velocity_feedforward;
-        if !k.is_finite() {
-            return Err(DroneError::NonFinite { name: "velocity_feedforward", value: k });
-        }
-        if !(0.0..=2.0).contains(&k) {
-            return Err(DroneError::OutOfRange {
-                name: "velocity_feedforward",
-                value: k,
-                requirement: "in [0, 2]",
-            });
-        }
-        Ok(())
-    }
 }
 
 impl DroneFleet {
@@ -494,12 +371,6 @@ impl DroneFleet {
     }
 }
 
-/// The command SPEC §4's loop tracks to realise feed-forward gain `g` = 2ζk/(ωT): u + g·(u − u_prev).
-#[inline(always)]
-fn feedforward(u: f64, prev: f64, g: f64) -> f64 {
-    u + g * (u - prev)
-}
-
 simd_dispatch! {
     /// One sub-step of every drone towards the commands `c` (per-axis arrays), in the widest
     /// vector copy the CPU runs (see [`crate::simd`]).
@@ -542,134 +413,6 @@ fn substep_kernel(
         let (p, v) = lim.track([px[i], py[i], pz[i]], [vx[i], vy[i], vz[i]], [cx[i], cy[i], cz[i]]);
         (px[i], py[i], pz[i]) = (p[0], p[1], p[2]);
         (vx[i], vy[i], vz[i]) = (v[0], v[1], v[2]);
-    }
-}
-
-/// One drone as plain scalars: the same buffer, delay and sub-step arithmetic as
-/// [`DroneFleet::step`] without its per-array set-up, for a fleet of one.
-#[derive(Debug, Clone)]
-pub(crate) struct OneDrone {
-    p: [f64; 3],
-    v: [f64; 3],
-    /// Ring buffer of setpoints, one slot per period.
-    history: Vec<[f64; 3]>,
-    head: usize,
-    delay_steps: usize,
-    delay_frac: f64,
-    lim: Limits,
-    substeps: usize,
-    /// Feed-forward coefficient, as the fleet's (0: SPEC §4's path).
-    ff: f64,
-}
-
-impl OneDrone {
-    /// True position and velocity, per axis.
-    #[inline]
-    pub(crate) fn state(&self) -> ([f64; 3], [f64; 3]) {
-        (self.p, self.v)
-    }
-
-    /// One control period towards `setpoint` (delayed through the buffer, as the fleet does).
-    #[inline(always)]
-    pub(crate) fn step(&mut self, setpoint: [f64; 3]) {
-        let slots = self.history.len();
-        let wrap = |s: usize| if s >= slots { s - slots } else { s };
-        let head = self.head;
-        if let Some(h) = self.history.get_mut(head) {
-            *h = setpoint;
-        }
-        let s0 = wrap(head + slots - self.delay_steps);
-        let s1 = wrap(s0 + slots - 1);
-        self.head = wrap(head + 1);
-        let f = self.delay_frac;
-        let c0 = self.history.get(s0).copied().unwrap_or(setpoint);
-        let c = if f == 0.0 {
-            c0
-        } else {
-            let c1 = self.history.get(s1).copied().unwrap_or(setpoint);
-            std::array::from_fn(|ax| (1.0 - f) * c0[ax] + f * c1[ax])
-        };
-        let c = if self.ff == 0.0 { c } else { self.feedforward_command(c, s1, wrap(s1 + slots - 1)) };
-        let (mut p, mut v) = (self.p, self.v);
-        for _ in 0..self.substeps {
-            (p, v) = self.lim.track(p, v, c);
-        }
-        (self.p, self.v) = (p, v);
-    }
-
-    /// u_eff from the delayed command `u` and the previous period's (slots `s1`, `s2`), as
-    /// [`DroneFleet`] computes it.
-    #[inline(always)]
-    fn feedforward_command(&self, u: [f64; 3], s1: usize, s2: usize) -> [f64; 3] {
-        let f = self.delay_frac;
-        let c1 = self.history.get(s1).copied().unwrap_or(u);
-        let prev = if f == 0.0 {
-            c1
-        } else {
-            let c2 = self.history.get(s2).copied().unwrap_or(u);
-            std::array::from_fn(|ax| (1.0 - f) * c1[ax] + f * c2[ax])
-        };
-        std::array::from_fn(|ax| feedforward(u[ax], prev[ax], self.ff))
-    }
-}
-
-/// The per-sub-step constants of [`substep`].
-#[derive(Debug, Clone, Copy)]
-struct Limits {
-    p00: f64,
-    p01: f64,
-    p10: f64,
-    p11: f64,
-    dv_max: f64,
-    dv_max2: f64,
-    v_max: f64,
-    v_max2: f64,
-    half: f64,
-}
-
-impl Limits {
-    fn new(phi: Matrix2<f64>, h: f64, params: &DroneParams) -> Self {
-        let dv_max = params.a_max * h;
-        Self {
-            p00: phi[(0, 0)],
-            p01: phi[(0, 1)],
-            p10: phi[(1, 0)],
-            p11: phi[(1, 1)],
-            dv_max,
-            dv_max2: dv_max * dv_max,
-            v_max: params.v_max,
-            v_max2: params.v_max * params.v_max,
-            half: 0.5 * h,
-        }
-    }
-
-    /// One drone's sub-step from position `p`, velocity `u` towards command `c`.
-    #[inline(always)]
-    fn track(&self, p: [f64; 3], u: [f64; 3], c: [f64; 3]) -> ([f64; 3], [f64; 3]) {
-        let (ex, ey, ez) = (p[0] - c[0], p[1] - c[1], p[2] - c[2]);
-        let (ux, uy, uz) = (u[0], u[1], u[2]);
-        let (p00, p01, p10, p11) = (self.p00, self.p01, self.p10, self.p11);
-        // Exact unconstrained update.
-        let (nx, ny, nz) = (p10 * ex + p11 * ux, p10 * ey + p11 * uy, p10 * ez + p11 * uz);
-        let (xx, xy, xz) =
-            (c[0] + p00 * ex + p01 * ux, c[1] + p00 * ey + p01 * uy, c[2] + p00 * ez + p01 * uz);
-        // Limits, branch-free so the loop vectorises: scale the velocity change, then the speed.
-        // Compare squared norms; the square root is only needed on the limit.
-        let (dx, dy, dz) = (nx - ux, ny - uy, nz - uz);
-        let dv2 = dx * dx + dy * dy + dz * dz;
-        let sa = if dv2 > self.dv_max2 { self.dv_max / dv2.sqrt() } else { 1.0 };
-        let (lx, ly, lz) = (ux + dx * sa, uy + dy * sa, uz + dz * sa);
-        let speed2 = lx * lx + ly * ly + lz * lz;
-        let sv = if speed2 > self.v_max2 { self.v_max / speed2.sqrt() } else { 1.0 };
-        let (lx, ly, lz) = (lx * sv, ly * sv, lz * sv);
-        let limited = sa < 1.0 || sv < 1.0;
-        let half = self.half;
-        let pos = [
-            if limited { p[0] + half * (ux + lx) } else { xx },
-            if limited { p[1] + half * (uy + ly) } else { xy },
-            if limited { p[2] + half * (uz + lz) } else { xz },
-        ];
-        (pos, [lx, ly, lz])
     }
 }
 
