@@ -131,9 +131,9 @@ proptest! {
         let mut leg = LegGeometry::paper(yaw, 0.1);
         leg.alpha_range = [-half, half * 0.8];
         let settings = FootholdSettings { arc_segments: k, ..Default::default() };
-        let Ok(poly) = leg.reach_polygon(0, [0.3, -0.1], body_yaw, h, &settings) else {
-            return Ok(());
-        };
+        let poly = leg.reach_polygon(0, [0.3, -0.1], body_yaw, h, &settings);
+        prop_assume!(poly.is_ok());
+        let poly = poly.expect("assumed");
         let [r_in, r_out] = leg.radial_reach(0, h, settings.extension_margin).unwrap();
         let (cb, sb) = (body_yaw.cos(), body_yaw.sin());
         let axis = [0.3 + cb * leg.mount[0] - sb * leg.mount[1], -0.1 + sb * leg.mount[0] + cb * leg.mount[1]];
