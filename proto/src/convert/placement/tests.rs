@@ -1,6 +1,8 @@
 //! Round trips of the placement conversions and the paths named by bad fields.
 
+use super::slots::ALTITUDE_FAR_M;
 use super::*;
+use swarmgear_optimizer::placement::HalfSpace;
 
 fn v(x: f64, y: f64, z: f64) -> v1::Vec3 {
     v1::Vec3 { x, y, z }
