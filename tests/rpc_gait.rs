@@ -8,10 +8,12 @@ use std::collections::BTreeMap;
 use prost::Message;
 use swarmgear_model::gait::GaitParams;
 use swarmgear_model::walker::simulate_walk;
-use swarmgear_optimizer::gait_tuning::{NoControl, tune_gait};
+use swarmgear_optimizer::gait_tuning::tune_gait;
 use swarmgear_optimizer::mission::tune_mission;
+use swarmgear_optimizer::run_control::RunControl;
 use swarmgear_proto::convert;
 use swarmgear_proto::v1::{self, simulate_request, tune_gait_event, tune_mission_event};
+use swarmgear_server::jobs::JobCancel;
 use swarmgear_tests::{ServerProcess, assert_close, client, small_gait_call, small_mission_call};
 use tokio_util::sync::CancellationToken;
 use tonic::Code;
@@ -56,7 +58,7 @@ fn assert_same_gait(remote: &v1::TuneGaitResponse, local: &v1::TuneGaitResponse)
 /// The server's tuned gait against the optimizer run directly: parameters, metrics, objective,
 /// and the servo schedule (length, first and last frames) of a walk of the tuned gait.
 fn check_against_optimizer(reply: &v1::TuneGaitResponse, call: &convert::GaitCall) {
-    let local = tune_gait(&call.request, &NoControl).expect("tunes in process");
+    let local = tune_gait(&call.request, RunControl::default()).expect("tunes in process");
     let best = local.best.expect("a feasible gait");
     let robot = &call.request.walker.robot;
     let params: GaitParams =
@@ -89,6 +91,11 @@ fn check_against_optimizer(reply: &v1::TuneGaitResponse, call: &convert::GaitCal
         assert_close(track.goal_rad[0], first, "first frame");
         assert_close(*track.goal_rad.last().expect("frames"), last, "last frame");
     }
+}
+
+/// The cancellation of an in-process job that nothing cancels.
+fn never_cancelled() -> JobCancel {
+    JobCancel { token: CancellationToken::new(), flag: swarmgear_model::cancel::CancelToken::new() }
 }
 
 #[tokio::test]
@@ -139,7 +146,7 @@ async fn tune_gait_and_its_stream_equal_the_in_process_optimizer() {
 
     let local_call = convert::gait_request(&request).expect("converts");
     assert_eq!(local_call, call);
-    let local = swarmgear_server::service::tune_gait_job(&local_call, &CancellationToken::new(), &|_| {})
+    let local = swarmgear_server::service::tune_gait_job(&local_call, &never_cancelled(), &|_| {})
         .expect("tunes in process");
     assert_same_gait(&remote, &local);
     check_against_optimizer(&remote, &call);
@@ -176,15 +183,15 @@ async fn tune_mission_and_its_stream_equal_the_in_process_optimizer() {
 
     let local_call = convert::mission_request(&request).expect("converts");
     assert_eq!(local_call, call);
-    let mut local =
-        swarmgear_server::service::tune_mission_job(&local_call, &CancellationToken::new(), &|_| {})
-            .expect("tunes in process");
+    let mut local = swarmgear_server::service::tune_mission_job(&local_call, &never_cancelled(), &|_| {})
+        .expect("tunes in process");
     let mut stripped = remote.clone();
     assert_eq!(strip_mission(&mut stripped), strip_mission(&mut local));
     assert_eq!(stripped.encode_to_vec(), local.encode_to_vec());
 
     // The optimizer itself, with its own formation stage, gives the same figures.
-    let direct = tune_mission(&call.request, &call.formation, &NoControl).expect("tunes in process");
+    let direct =
+        tune_mission(&call.request, &call.formation, RunControl::default()).expect("tunes in process");
     let m = remote.metrics.as_ref().expect("metrics");
     let f = &direct.tuned.figures;
     assert_close(m.leader_rmse_m, f.leader.rmse_m, "leader rmse");

@@ -46,7 +46,6 @@
 //! * F. James, M. Roos, MINUIT (1975): bounded parameters through a smooth internal transform.
 //! * SwarmGear paper §IV-B, Table IV (the tuned walk: β 45°, 45 °/s, 0.025 s); SPEC §2.
 
-pub mod control;
 pub mod fidelity;
 mod problem;
 mod solve;
@@ -57,7 +56,8 @@ use serde::{Deserialize, Serialize};
 use swarmgear_model::gait::{GaitError, GaitParams, GaitType};
 use swarmgear_model::walker::{ServoId, WalkError, WalkerConfig};
 
-pub use control::{NoControl, TuningControl, TuningProgress};
+use crate::run_control::{RunControl, RunStatus};
+
 pub use fidelity::{FidelitySettings, MultiFidelityResult, RerankedCandidate, WalkerFidelity, spearman};
 
 /// The cost the solver sees for an infeasible candidate (plus the violation measure).
@@ -219,17 +219,6 @@ pub struct GaitEvaluation {
     pub cost: f64,
 }
 
-/// Why a run stopped.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum GaitTuningStatus {
-    /// Every start met the simplex tolerance.
-    Converged,
-    /// Some start used its whole evaluation budget.
-    BudgetExhausted,
-    /// The cancel token was set; the result holds the best found before.
-    Cancelled,
-}
-
 /// Which bounds the optimum touches (within 1 % of the range).
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct ActiveBounds {
@@ -253,7 +242,7 @@ pub struct GaitTypeResult {
     /// Of which infeasible.
     pub infeasible_evaluations: usize,
     /// Why the search stopped.
-    pub status: GaitTuningStatus,
+    pub status: RunStatus,
 }
 
 /// The outcome of [`tune_gait`].
@@ -270,7 +259,7 @@ pub struct GaitTuningResult {
     /// Total evaluations (the paper's best included).
     pub evaluations: usize,
     /// Cancelled if any type was cancelled, else budget exhausted if any was, else converged.
-    pub status: GaitTuningStatus,
+    pub status: RunStatus,
     /// The request seed.
     pub seed: u64,
     /// The physics re-ranking of the kinematic search's top candidates, when requested
@@ -535,7 +524,7 @@ pub fn evaluate_gait(
 /// Tune every requested gait type; see the module docs.
 pub fn tune_gait(
     request: &GaitTuningRequest,
-    control: &dyn TuningControl,
+    control: RunControl<'_>,
 ) -> Result<GaitTuningResult, GaitTuningError> {
     request.validate()?;
     Ok(solve::run(request, control))

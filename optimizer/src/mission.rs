@@ -47,7 +47,8 @@ use swarmgear_model::topology::Topology;
 use swarmgear_model::trajectory::{Trajectory, TrajectoryError};
 use swarmgear_model::walker::{WalkError, WalkMetrics, WalkResult, simulate_walk};
 
-use crate::gait_tuning::{GaitTuningError, GaitTuningRequest, GaitTuningResult, TuningControl, tune_gait};
+use crate::gait_tuning::{GaitTuningError, GaitTuningRequest, GaitTuningResult, tune_gait};
+use crate::run_control::{Phase, Progress, ProgressSink, RunControl};
 
 /// A mission request (plain data; [`MissionRequest::validate`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -84,10 +85,11 @@ pub struct FormationChoice {
 /// The second stage of a mission: choose formation parameters on the mission scenario.
 pub trait FormationStage: Sync {
     /// Choose the parameters for `scenario` (its controller holds the stage's starting point).
+    /// `control` is the mission's, its progress reported as [`Phase::MissionFormation`].
     fn choose(
         &self,
         scenario: &SwarmConfig,
-        control: &dyn TuningControl,
+        control: RunControl<'_>,
     ) -> Result<FormationChoice, MissionError>;
 }
 
@@ -228,7 +230,7 @@ impl FormationStage for FixedFormation {
     fn choose(
         &self,
         _scenario: &SwarmConfig,
-        _control: &dyn TuningControl,
+        _control: RunControl<'_>,
     ) -> Result<FormationChoice, MissionError> {
         self.0.validate().map_err(|e| MissionError::Formation(e.to_string()))?;
         Ok(FormationChoice { params: self.0, source: "fixed".into(), evaluations: 0 })
@@ -328,7 +330,7 @@ fn fly(
 pub fn tune_mission(
     request: &MissionRequest,
     formation: &dyn FormationStage,
-    control: &dyn TuningControl,
+    control: RunControl<'_>,
 ) -> Result<MissionResult, MissionError> {
     request.validate()?;
     let gait = tune_gait(&request.gait, control)?;
@@ -338,7 +340,19 @@ pub fn tune_mission(
     let tuned_params = best.params;
     let (walk, leader) = mission_leader(request, &tuned_params)?;
     let scenario = request.scenario(leader.clone(), FixedFormation::default().0);
-    let choice = formation.choose(&scenario, control)?;
+    // The formation stage's progress is the mission's, tagged as its second stage (no journal:
+    // a mission records no trials).
+    let stage_sink = |p: &Progress| {
+        if let Some(sink) = control.progress {
+            sink.report(&Progress { phase: Phase::MissionFormation, ..*p });
+        }
+    };
+    let stage_control = RunControl {
+        cancel: control.cancel,
+        progress: control.progress.map(|_| &stage_sink as &dyn ProgressSink),
+        journal: None,
+    };
+    let choice = formation.choose(&scenario, stage_control)?;
     let tuned = fly(request, &tuned_params, walk, leader, choice.params)?;
     let paper_gait = walking_swarm(request, &gait.paper_best.params, choice.params)?;
     Ok(MissionResult { gait, formation: choice, tuned, paper_gait })
@@ -347,7 +361,7 @@ pub fn tune_mission(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gait_tuning::{GaitBudget, NoControl};
+    use crate::gait_tuning::GaitBudget;
     use swarmgear_model::gait::GaitType;
     use swarmgear_model::walker::WalkerConfig;
 
@@ -444,7 +458,7 @@ mod tests {
     #[test]
     fn a_mission_tunes_the_gait_then_flies_the_formation_on_its_trajectory() {
         let req = small();
-        let r = tune_mission(&req, &FixedFormation::default(), &NoControl).unwrap();
+        let r = tune_mission(&req, &FixedFormation::default(), RunControl::default()).unwrap();
         let best = r.gait.best.as_ref().unwrap();
         assert_eq!(r.tuned.gait, best.params);
         assert_eq!(r.paper_gait.gait.gait, GaitType::Type2);
@@ -467,7 +481,7 @@ mod tests {
     struct Failing;
 
     impl FormationStage for Failing {
-        fn choose(&self, _: &SwarmConfig, _: &dyn TuningControl) -> Result<FormationChoice, MissionError> {
+        fn choose(&self, _: &SwarmConfig, _: RunControl<'_>) -> Result<FormationChoice, MissionError> {
             Err(MissionError::Formation("no budget".into()))
         }
     }
@@ -477,7 +491,10 @@ mod tests {
         let mut req = small();
         req.gait.budget.max_evaluations = 12;
         req.gait.gaits = vec![GaitType::Type2];
-        assert!(matches!(tune_mission(&req, &Failing, &NoControl), Err(MissionError::Formation(_))));
+        assert!(matches!(
+            tune_mission(&req, &Failing, RunControl::default()),
+            Err(MissionError::Formation(_))
+        ));
         let bad = MissionRequest { altitude_offset_m: -1.0, ..req.clone() };
         assert!(matches!(
             bad.validate(),
@@ -490,12 +507,13 @@ mod tests {
         let mut none = req;
         none.gait.walker.torque_margin = 0.01;
         assert!(matches!(
-            tune_mission(&none, &FixedFormation::default(), &NoControl),
+            tune_mission(&none, &FixedFormation::default(), RunControl::default()),
             Err(MissionError::NoFeasibleGait { .. })
         ));
         let bad_params = FixedFormation(ImpedanceParams { k: -1.0, ..ImpedanceParams::default() });
         assert!(matches!(
-            bad_params.choose(&small().scenario(leader_line(), ImpedanceParams::default()), &NoControl),
+            bad_params
+                .choose(&small().scenario(leader_line(), ImpedanceParams::default()), RunControl::default()),
             Err(MissionError::Formation(_))
         ));
     }

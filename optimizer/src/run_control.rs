@@ -1,4 +1,4 @@
-//! Run control shared by every tuner: a cancellation token checked between evaluations, a progress
+//! Run control shared by every tuner (formation, sweep, gait, mission): a cancellation token checked between evaluations, a progress
 //! sink that sees monotone evaluation counts, and the status a tuner returns with its data.
 //!
 //! A tuner counts its objective evaluations through an [`EvaluationMeter`]: one call to
@@ -20,6 +20,8 @@
 //! far over all threads, so its sequence may differ between runs; the tuner's result does not.
 
 use std::sync::{Mutex, PoisonError};
+
+use swarmgear_model::gait::GaitType;
 
 /// The model's cancellation flag: the same token reaches the simulators' step loops.
 pub use swarmgear_model::cancel::CancelToken;
@@ -43,6 +45,14 @@ pub enum Phase {
         /// Number of candidates.
         candidates: usize,
     },
+    /// The search over one gait type's parameters (all its starts).
+    Gait {
+        /// The gait type searched.
+        gait: GaitType,
+    },
+    /// The formation stage of a mission, after its gait stage (the formation tuner's own phases
+    /// folded into one; its evaluation counts start again from 1).
+    MissionFormation,
 }
 
 /// One progress report.

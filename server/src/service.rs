@@ -225,8 +225,7 @@ impl TuningService for Tuner {
         let ctx = self.jobs.context(&request);
         let call = convert::gait_request(request.get_ref()).map_err(|e| convert_status(&e))?;
         let permit = self.admit(cost::gait(&call.request), "tuning", &ctx).await?;
-        let reply =
-            run_blocking(ctx, permit, move |cancel| tune_gait_job(&call, &cancel.token, &|_| {})).await?;
+        let reply = run_blocking(ctx, permit, move |cancel| tune_gait_job(&call, cancel, &|_| {})).await?;
         Ok(Response::new(reply))
     }
 
@@ -241,7 +240,7 @@ impl TuningService for Tuner {
             let on_progress = |p: swarmgear_proto::v1::Progress| {
                 sink.send(TuneGaitEvent { event: Some(tune_gait_event::Event::Progress(p)) });
             };
-            let result = tune_gait_job(&call, &cancel.token, &on_progress)?;
+            let result = tune_gait_job(&call, cancel, &on_progress)?;
             Ok(TuneGaitEvent { event: Some(tune_gait_event::Event::Result(result)) })
         });
         Ok(Response::new(stream))
@@ -255,8 +254,7 @@ impl TuningService for Tuner {
         let ctx = self.jobs.context(&request);
         let call = convert::mission_request(request.get_ref()).map_err(|e| convert_status(&e))?;
         let permit = self.admit(cost::mission(&call), "mission", &ctx).await?;
-        let reply =
-            run_blocking(ctx, permit, move |cancel| tune_mission_job(&call, &cancel.token, &|_| {})).await?;
+        let reply = run_blocking(ctx, permit, move |cancel| tune_mission_job(&call, cancel, &|_| {})).await?;
         Ok(Response::new(reply))
     }
 
@@ -272,7 +270,7 @@ impl TuningService for Tuner {
             let on_progress = |p: swarmgear_proto::v1::Progress| {
                 sink.send(TuneMissionEvent { event: Some(tune_mission_event::Event::Progress(p)) });
             };
-            let result = tune_mission_job(&call, &cancel.token, &on_progress)?;
+            let result = tune_mission_job(&call, cancel, &on_progress)?;
             Ok(TuneMissionEvent { event: Some(tune_mission_event::Event::Result(result)) })
         });
         Ok(Response::new(stream))

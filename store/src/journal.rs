@@ -71,6 +71,8 @@ pub fn phase_name(phase: Phase) -> String {
         Phase::Search { start, .. } => format!("search:{start}"),
         Phase::Reference => "reference".to_owned(),
         Phase::Candidate { index, .. } => format!("candidate:{index}"),
+        Phase::Gait { gait } => format!("gait:{gait:?}"),
+        Phase::MissionFormation => "formation".to_owned(),
     }
 }
 

@@ -3,7 +3,6 @@
 //! argmin, results reduced in start order.
 
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use argmin::core::{
     CostFunction, Error, Executor, IterState, KV, Problem, Solver, State, TerminationReason,
@@ -17,17 +16,8 @@ use swarmgear_model::gait::GaitType;
 
 use super::fidelity::{self, WalkerFidelity};
 use super::problem::{DIM, Space, evaluate, mix};
-use super::{
-    GaitEvaluation, GaitTuningRequest, GaitTuningResult, GaitTuningStatus, GaitTypeResult, TuningControl,
-    TuningProgress,
-};
-
-/// Progress shared by all starts of a run.
-struct Shared<'a> {
-    control: &'a dyn TuningControl,
-    evaluations: AtomicUsize,
-    best: Mutex<f64>,
-}
+use super::{GaitEvaluation, GaitTuningRequest, GaitTuningResult, GaitTypeResult};
+use crate::run_control::{EvaluationMeter, Phase, RunControl, RunStatus};
 
 /// Why a start stopped before argmin decided to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,8 +40,8 @@ struct StartState {
 struct StartProblem<'a> {
     request: &'a GaitTuningRequest,
     space: &'a Space,
-    shared: &'a Shared<'a>,
-    phase: &'static str,
+    meter: &'a EvaluationMeter<'a>,
+    phase: Phase,
     budget: usize,
     keep_feasible: bool,
     state: &'a Mutex<StartState>,
@@ -72,7 +62,7 @@ impl CostFunction for StartProblem<'_> {
         if st.stop.is_some() {
             return Ok(STOPPED);
         }
-        if self.shared.control.is_cancelled() {
+        if self.meter.is_cancelled() {
             st.stop = Some(Stop::Cancelled);
             return Ok(STOPPED);
         }
@@ -97,7 +87,8 @@ impl CostFunction for StartProblem<'_> {
                 }
             }
         }
-        self.shared.report(self.phase, feasible.then_some(cost));
+        // The best objective reported is the best feasible one (∞ before the first).
+        self.meter.finish(if feasible { cost } else { f64::INFINITY }, self.phase);
         Ok(cost)
     }
 }
@@ -139,40 +130,26 @@ impl<'a> Solver<StartProblem<'a>, NmState> for Guarded<'a> {
     }
 }
 
-impl Shared<'_> {
-    /// Count one evaluation and report it. The count rises under the lock that also serialises
-    /// the callback, so a callback sees counts rising by one per call even across threads.
-    fn report(&self, phase: &'static str, feasible_cost: Option<f64>) {
-        let Ok(mut best) = self.best.lock() else {
-            return;
-        };
-        if let Some(c) = feasible_cost {
-            *best = best.min(c);
-        }
-        let evaluations = self.evaluations.fetch_add(1, Ordering::SeqCst) + 1;
-        self.control.on_progress(&TuningProgress { evaluations, best_objective: *best, phase });
-    }
-}
-
 /// Run every gait type of a validated request.
-pub(super) fn run(request: &GaitTuningRequest, control: &dyn TuningControl) -> GaitTuningResult {
-    let shared = Shared { control, evaluations: AtomicUsize::new(0), best: Mutex::new(f64::INFINITY) };
+pub(super) fn run(request: &GaitTuningRequest, control: RunControl<'_>) -> GaitTuningResult {
+    let meter = EvaluationMeter::new(control);
     let paper = request.paper_best_params();
     let paper_best = evaluate(request, &paper);
-    shared.report("paper best", paper_best.infeasible.is_none().then_some(paper_best.cost));
+    let paper_cost = if paper_best.infeasible.is_none() { paper_best.cost } else { f64::INFINITY };
+    meter.finish(paper_cost, Phase::Reference);
     let type2_space = Space::new(request, GaitType::Type2);
     let paper_best_in_bounds = type2_space.contains(&paper);
 
     let mut per_gait = Vec::with_capacity(request.gaits.len());
     let mut pool = Vec::new();
     for &gait in &request.gaits {
-        let (result, feasible) = tune_type(request, gait, &shared);
+        let (result, feasible) = tune_type(request, gait, &meter);
         per_gait.push(result);
         pool.extend(feasible);
     }
     let k = request.fidelity.rerank_top_k;
     let multi_fidelity =
-        (k > 0 && request.fidelity.inner == WalkerFidelity::Kinematic && !control.is_cancelled())
+        (k > 0 && request.fidelity.inner == WalkerFidelity::Kinematic && !meter.is_cancelled())
             .then(|| fidelity::rerank(request, &pool, k));
     let best = per_gait
         .iter()
@@ -182,19 +159,19 @@ pub(super) fn run(request: &GaitTuningRequest, control: &dyn TuningControl) -> G
             _ => Some(e),
         })
         .cloned();
-    let status = if per_gait.iter().any(|r| r.status == GaitTuningStatus::Cancelled) {
-        GaitTuningStatus::Cancelled
-    } else if per_gait.iter().any(|r| r.status == GaitTuningStatus::BudgetExhausted) {
-        GaitTuningStatus::BudgetExhausted
+    let status = if per_gait.iter().any(|r| r.status == RunStatus::Cancelled) {
+        RunStatus::Cancelled
+    } else if per_gait.iter().any(|r| r.status == RunStatus::BudgetExhausted) {
+        RunStatus::BudgetExhausted
     } else {
-        GaitTuningStatus::Converged
+        RunStatus::Converged
     };
     GaitTuningResult {
         best,
         per_gait,
         paper_best,
         paper_best_in_bounds,
-        evaluations: shared.evaluations.load(Ordering::SeqCst),
+        evaluations: meter.evaluations(),
         status,
         seed: request.seed,
         multi_fidelity,
@@ -206,25 +183,22 @@ pub(super) fn run(request: &GaitTuningRequest, control: &dyn TuningControl) -> G
 fn tune_type(
     request: &GaitTuningRequest,
     gait: GaitType,
-    shared: &Shared<'_>,
+    meter: &EvaluationMeter<'_>,
 ) -> (GaitTypeResult, Vec<GaitEvaluation>) {
     let keep_feasible = request.fidelity.rerank_top_k > 0;
     let space = Space::new(request, gait);
-    let phase = match gait {
-        GaitType::Type1 => "gait type 1",
-        GaitType::Type2 => "gait type 2",
-    };
+    let phase = Phase::Gait { gait };
     let budget = &request.budget;
     let per_start = budget.max_evaluations / budget.starts;
     let starts = start_points(request, &space);
-    let outcomes: Vec<(StartState, GaitTuningStatus)> = starts
+    let outcomes: Vec<(StartState, RunStatus)> = starts
         .into_par_iter()
         .map(|x0| {
             let state = Mutex::new(StartState::default());
             let problem = StartProblem {
                 request,
                 space: &space,
-                shared,
+                meter,
                 phase,
                 budget: per_start,
                 keep_feasible,
@@ -233,8 +207,8 @@ fn tune_type(
             let status = run_start(problem, &state, x0, budget.initial_step, budget.sd_tolerance, per_start);
             let mut st = state.into_inner().unwrap_or_default();
             let status = match st.stop.take() {
-                Some(Stop::Cancelled) => GaitTuningStatus::Cancelled,
-                Some(Stop::Budget) => GaitTuningStatus::BudgetExhausted,
+                Some(Stop::Cancelled) => RunStatus::Cancelled,
+                Some(Stop::Budget) => RunStatus::BudgetExhausted,
                 None => status,
             };
             (st, status)
@@ -246,7 +220,7 @@ fn tune_type(
         active_bounds: Default::default(),
         evaluations: 0,
         infeasible_evaluations: 0,
-        status: GaitTuningStatus::Converged,
+        status: RunStatus::Converged,
     };
     let mut feasible = Vec::new();
     for (mut st, status) in outcomes {
@@ -259,13 +233,9 @@ fn tune_type(
             result.best = Some(b);
         }
         result.status = match (result.status, status) {
-            (GaitTuningStatus::Cancelled, _) | (_, GaitTuningStatus::Cancelled) => {
-                GaitTuningStatus::Cancelled
-            }
-            (GaitTuningStatus::BudgetExhausted, _) | (_, GaitTuningStatus::BudgetExhausted) => {
-                GaitTuningStatus::BudgetExhausted
-            }
-            _ => GaitTuningStatus::Converged,
+            (RunStatus::Cancelled, _) | (_, RunStatus::Cancelled) => RunStatus::Cancelled,
+            (RunStatus::BudgetExhausted, _) | (_, RunStatus::BudgetExhausted) => RunStatus::BudgetExhausted,
+            _ => RunStatus::Converged,
         };
     }
     if let Some(b) = &result.best {
@@ -282,7 +252,7 @@ fn run_start<'a>(
     step: f64,
     tol: f64,
     budget: usize,
-) -> GaitTuningStatus {
+) -> RunStatus {
     let mut simplex = Vec::with_capacity(DIM + 1);
     simplex.push(x0.clone());
     for i in 0..DIM {
@@ -292,16 +262,16 @@ fn run_start<'a>(
         simplex.push(v);
     }
     let Ok(inner) = NelderMead::new(simplex).with_sd_tolerance(tol) else {
-        return GaitTuningStatus::Converged;
+        return RunStatus::Converged;
     };
     let solver = Guarded { inner, state };
     match Executor::new(problem, solver).configure(|s| s.max_iters(budget as u64)).run() {
         Ok(res) => match res.state().get_termination_status() {
-            TerminationStatus::Terminated(TerminationReason::SolverConverged) => GaitTuningStatus::Converged,
-            _ => GaitTuningStatus::BudgetExhausted,
+            TerminationStatus::Terminated(TerminationReason::SolverConverged) => RunStatus::Converged,
+            _ => RunStatus::BudgetExhausted,
         },
         // Not produced by this cost function; treat as a start that did not finish.
-        Err(_) => GaitTuningStatus::BudgetExhausted,
+        Err(_) => RunStatus::BudgetExhausted,
     }
 }
 

@@ -3,14 +3,13 @@
 //! counts, cancellation and progress, typed input errors, the bounded transform.
 
 use std::sync::Mutex;
-use std::sync::atomic::AtomicBool;
 
 use proptest::prelude::*;
 use swarmgear_model::gait::{GaitType, generate_schedule};
 
-use super::control::Callbacks;
 use super::problem::Space;
 use super::*;
+use crate::run_control::{CancelToken, Phase, Progress, RunControl};
 
 /// A small but real run: both gait types, 2 trials, 2 starts of 15 evaluations each, 0.6 m walks.
 fn small_request() -> GaitTuningRequest {
@@ -41,7 +40,7 @@ fn assert_feasible_and_in_bounds(req: &GaitTuningRequest, e: &GaitEvaluation) {
 #[test]
 fn the_paper_best_is_representable_evaluated_and_beaten_by_the_tuned_result() {
     let req = small_request();
-    let r = tune_gait(&req, &NoControl).unwrap();
+    let r = tune_gait(&req, RunControl::default()).unwrap();
     assert!(r.paper_best_in_bounds);
     let p = &r.paper_best.params;
     assert_eq!(p.gait, GaitType::Type2);
@@ -83,7 +82,7 @@ fn infeasible_candidates_are_never_reported() {
     // the low-β_init type-2 stances load the upper-arm servos harder.
     let mut req = small_request();
     req.walker.torque_margin = 0.33;
-    let r = tune_gait(&req, &NoControl).unwrap();
+    let r = tune_gait(&req, RunControl::default()).unwrap();
     let infeasible: usize = r.per_gait.iter().map(|g| g.infeasible_evaluations).sum();
     assert!(infeasible > 0, "the margin should bite");
     for g in &r.per_gait {
@@ -96,7 +95,7 @@ fn infeasible_candidates_are_never_reported() {
     }
     // A margin nothing meets: no best at all, never an infeasible one.
     req.walker.torque_margin = 0.01;
-    let r = tune_gait(&req, &NoControl).unwrap();
+    let r = tune_gait(&req, RunControl::default()).unwrap();
     assert!(r.best.is_none());
     assert!(r.per_gait.iter().all(|g| g.best.is_none() && g.infeasible_evaluations == g.evaluations));
     assert!(matches!(r.paper_best.infeasible, Some(Infeasibility::Torque { .. })));
@@ -119,40 +118,39 @@ fn the_result_does_not_depend_on_the_thread_count() {
     let req = GaitTuningRequest { gaits: vec![GaitType::Type2], ..small_request() };
     let run = |threads| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| tune_gait(&req, &NoControl).unwrap())
+        pool.install(|| tune_gait(&req, RunControl::default()).unwrap())
     };
     let (a, b) = (run(1), run(2));
     assert_eq!(a, b);
     // A different seed changes the trials and so the figures.
-    let c = tune_gait(&GaitTuningRequest { seed: 8, ..req.clone() }, &NoControl).unwrap();
+    let c = tune_gait(&GaitTuningRequest { seed: 8, ..req.clone() }, RunControl::default()).unwrap();
     assert_ne!(a.paper_best.metrics, c.paper_best.metrics);
 }
 
 #[test]
 fn cancellation_stops_promptly_and_progress_counts_rise_by_one() {
     let req = small_request();
-    let cancel = AtomicBool::new(true);
-    let r = tune_gait(&req, &cancel).unwrap();
-    assert_eq!(r.status, GaitTuningStatus::Cancelled);
-    assert!(r.per_gait.iter().all(|g| g.evaluations == 0 && g.status == GaitTuningStatus::Cancelled));
+    let cancel = CancelToken::new();
+    cancel.cancel();
+    let r = tune_gait(&req, RunControl { cancel: Some(&cancel), ..RunControl::default() }).unwrap();
+    assert_eq!(r.status, RunStatus::Cancelled);
+    assert!(r.per_gait.iter().all(|g| g.evaluations == 0 && g.status == RunStatus::Cancelled));
     assert_eq!(r.evaluations, 1, "only the reference evaluation ran");
 
     // Cancel from the progress callback after 10 evaluations.
     let seen = Mutex::new(Vec::new());
-    let cancel = AtomicBool::new(false);
-    let control = Callbacks {
-        cancel: &cancel,
-        progress: |p: &TuningProgress| {
-            if let Ok(mut s) = seen.lock() {
-                s.push((p.evaluations, p.best_objective));
-            }
-            if p.evaluations >= 10 {
-                cancel.store(true, std::sync::atomic::Ordering::Relaxed);
-            }
-        },
+    let cancel = CancelToken::new();
+    let sink = |p: &Progress| {
+        if let Ok(mut s) = seen.lock() {
+            s.push((p.evaluations, p.best_objective, p.phase));
+        }
+        if p.evaluations >= 10 {
+            cancel.cancel();
+        }
     };
-    let r = tune_gait(&req, &control).unwrap();
-    assert_eq!(r.status, GaitTuningStatus::Cancelled);
+    let control = RunControl { cancel: Some(&cancel), progress: Some(&sink), journal: None };
+    let r = tune_gait(&req, control).unwrap();
+    assert_eq!(r.status, RunStatus::Cancelled);
     let seen = seen.into_inner().unwrap();
     assert!(r.evaluations < 16, "{} evaluations after cancel", r.evaluations);
     assert_eq!(seen.len(), r.evaluations);
@@ -160,6 +158,9 @@ fn cancellation_stops_promptly_and_progress_counts_rise_by_one() {
         assert_eq!(w[1].0, w[0].0 + 1, "at report {k}");
         assert!(w[1].1 <= w[0].1, "best so far never rises");
     }
+    // The paper's set first, then the gait types' searches.
+    assert_eq!(seen[0].2, Phase::Reference);
+    assert!(seen[1..].iter().all(|r| matches!(r.2, Phase::Gait { .. })), "{seen:?}");
     // The best found before the cancel is still reported, feasible.
     if let Some(b) = &r.best {
         assert_feasible_and_in_bounds(&req, b);
@@ -173,7 +174,7 @@ fn bad_requests_get_typed_errors() {
     let mut r = ok.clone();
     r.bounds.beta_init_rad = Bound::new(0.9, 0.5);
     assert!(matches!(
-        tune_gait(&r, &NoControl),
+        tune_gait(&r, RunControl::default()),
         Err(GaitTuningError::InvalidBound { name: "beta_init_rad", .. })
     ));
     let mut r = ok.clone();
@@ -251,7 +252,7 @@ fn multi_fidelity_request(k: usize) -> GaitTuningRequest {
 #[test]
 fn physics_reranks_the_kinematic_top_k() {
     let req = multi_fidelity_request(3);
-    let r = tune_gait(&req, &NoControl).unwrap();
+    let r = tune_gait(&req, RunControl::default()).unwrap();
     let mf = r.multi_fidelity.as_ref().expect("re-ranking requested");
     assert!(!mf.candidates.is_empty() && mf.candidates.len() <= 3);
     // Kinematic order is the search's cost order, and the first is the search's best.
@@ -292,7 +293,7 @@ fn physics_reranks_the_kinematic_top_k() {
     );
     // Deterministic for a seed, whatever the thread count.
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let again = pool.install(|| tune_gait(&req, &NoControl).unwrap());
+    let again = pool.install(|| tune_gait(&req, RunControl::default()).unwrap());
     assert_eq!(again, r);
 }
 
@@ -327,7 +328,7 @@ fn physics_can_be_the_inner_loop() {
         },
         ..multi_fidelity_request(0)
     };
-    let r = tune_gait(&req, &NoControl).unwrap();
+    let r = tune_gait(&req, RunControl::default()).unwrap();
     // Nothing to re-rank when physics already scored the search.
     assert!(r.multi_fidelity.is_none());
     let best = r.best.expect("a feasible gait");

@@ -10,8 +10,7 @@ use crate::formation::{
     Bounds, Budget, ControllerFamily, FormationRequest, FormationResult, Limits, SolverChoice, TunedParams,
     Weights, tune_formation,
 };
-use crate::gait_tuning::{TuningControl, TuningProgress};
-use crate::run_control::{CancelToken, Progress, RunControl};
+use crate::run_control::RunControl;
 
 /// Tune the formation with [`tune_formation`]; the scenario's impedance controller gives the
 /// topology and the gauge M. Everything but the scenario comes from here.
@@ -41,35 +40,16 @@ impl Default for TunedFormation {
 }
 
 impl TunedFormation {
-    /// Run this stage's formation tuning on `scenario` with the mission's control bridged in
-    /// (progress as phase "formation"; cancellation reaches the tuner one evaluation later at most):
-    /// the request it ran and the tuner's whole result, for callers that report more than the choice.
+    /// Run this stage's formation tuning on `scenario` under the mission's `control`: the
+    /// request it ran and the tuner's whole result, for callers that report more than the choice.
     pub fn tune(
         &self,
         scenario: &SwarmConfig,
-        control: &dyn TuningControl,
+        control: RunControl<'_>,
     ) -> Result<(FormationRequest, FormationResult), MissionError> {
         let request = self.request(scenario)?;
-        let cancel = CancelToken::new();
-        let sink = |p: &Progress| {
-            control.on_progress(&TuningProgress {
-                evaluations: p.evaluations,
-                best_objective: p.best_objective,
-                phase: "formation",
-            });
-            if control.is_cancelled() {
-                cancel.cancel();
-            }
-        };
-        if control.is_cancelled() {
-            cancel.cancel();
-        }
-        let result = tune_formation(
-            &request,
-            None,
-            RunControl { cancel: Some(&cancel), progress: Some(&sink), journal: None },
-        )
-        .map_err(|e| MissionError::Formation(e.to_string()))?;
+        let result =
+            tune_formation(&request, None, control).map_err(|e| MissionError::Formation(e.to_string()))?;
         Ok((request, result))
     }
 
@@ -115,7 +95,7 @@ impl FormationStage for TunedFormation {
     fn choose(
         &self,
         scenario: &SwarmConfig,
-        control: &dyn TuningControl,
+        control: RunControl<'_>,
     ) -> Result<FormationChoice, MissionError> {
         let (_, result) = self.tune(scenario, control)?;
         self.choice(&result)
@@ -125,7 +105,6 @@ impl FormationStage for TunedFormation {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::gait_tuning::NoControl;
     use swarmgear_model::swarm::paper_square_offsets;
     use swarmgear_model::topology::Topology;
 
@@ -142,7 +121,7 @@ mod tests {
             budget: Budget { max_evaluations: 60, starts: 1, reference_evaluations: 0 },
             ..TunedFormation::default()
         };
-        let choice = stage.choose(&scenario, &NoControl).expect("tuned");
+        let choice = stage.choose(&scenario, RunControl::default()).expect("tuned");
         assert!(choice.evaluations > 0 && choice.evaluations <= 60);
         assert!((choice.params.zeta() - 1.0).abs() < 1e-12);
         let request = stage.request(&scenario).expect("request");
@@ -153,7 +132,7 @@ mod tests {
     fn an_apf_scenario_is_refused() {
         let scenario = SwarmConfig::paper_square(Controller::Apf(Default::default()));
         assert!(matches!(
-            TunedFormation::default().choose(&scenario, &NoControl),
+            TunedFormation::default().choose(&scenario, RunControl::default()),
             Err(MissionError::Formation(_))
         ));
     }

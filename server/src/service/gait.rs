@@ -1,7 +1,7 @@
 //! The blocking work behind the walking leader's calls: one walk for `Simulate`, gait tuning and
-//! mission tuning on the domain crates, with the call's cancellation token polled by the
-//! optimizer through `TuningControl` (before every evaluation) and progress reported as
-//! monotone wire events. Runs on the blocking pool, never on the async runtime.
+//! mission tuning on the domain crates, with the call's cancel flag checked by the optimizer
+//! through its `RunControl` (before every evaluation) and progress reported as monotone wire
+//! events. Runs on the blocking pool, never on the async runtime.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -12,13 +12,11 @@ use swarmgear_model::gait::{GaitError, GaitParams};
 use swarmgear_model::swarm::{SwarmConfig, simulate};
 use swarmgear_model::walker::{WalkError, WalkResult, WalkerConfig, simulate_walk};
 use swarmgear_optimizer::formation::{FormationRequest, FormationResult};
-use swarmgear_optimizer::gait_tuning::{
-    GaitTuningResult, GaitTuningStatus, TuningControl, TuningProgress, tune_gait,
-};
+use swarmgear_optimizer::gait_tuning::{GaitTuningResult, tune_gait};
 use swarmgear_optimizer::mission::{
     FormationChoice, FormationStage, MissionError, TunedFormation, tune_mission,
 };
-use swarmgear_optimizer::run_control::RunStatus;
+use swarmgear_optimizer::run_control::{Phase, Progress, ProgressSink, RunControl, RunStatus};
 use swarmgear_optimizer::schedule::build::{drone_schedule_from_run, servo_schedule_from_walk};
 use swarmgear_optimizer::schedule::{ScheduleMeta, ServoLimits, ServoSchedule};
 use swarmgear_proto::convert::{self, GaitCall, MissionCall};
@@ -26,16 +24,16 @@ use swarmgear_proto::v1;
 use tokio_util::sync::CancellationToken;
 use tonic::Status;
 
+use crate::jobs::JobCancel;
 use crate::service::invalid;
 
 /// A progress callback on the wire (the stream variants send it; unary calls drop it).
 pub type ProgressFn<'a> = &'a (dyn Fn(v1::Progress) + Sync);
 
-/// The call's token and progress sink as the tuner's control. Reports arrive from worker
-/// threads in any order; only ones that advance the evaluation count are passed on, so the
-/// events are monotone. A later stage (the mission's formation) continues the gait's count.
-struct CallControl<'a> {
-    token: &'a CancellationToken,
+/// The call's progress sink as the tuner's. The tuner's meter serialises its reports; a later
+/// stage (the mission's formation, whose count starts again) continues the gait's count, and
+/// only reports that advance the count are passed on, so the events are monotone.
+struct CallProgress<'a> {
     started: Instant,
     budget: usize,
     gait_evaluations: AtomicUsize,
@@ -43,10 +41,9 @@ struct CallControl<'a> {
     sink: ProgressFn<'a>,
 }
 
-impl<'a> CallControl<'a> {
-    fn new(token: &'a CancellationToken, budget: usize, sink: ProgressFn<'a>) -> Self {
+impl<'a> CallProgress<'a> {
+    fn new(budget: usize, sink: ProgressFn<'a>) -> Self {
         Self {
-            token,
             started: Instant::now(),
             budget,
             gait_evaluations: AtomicUsize::new(0),
@@ -56,13 +53,9 @@ impl<'a> CallControl<'a> {
     }
 }
 
-impl TuningControl for CallControl<'_> {
-    fn is_cancelled(&self) -> bool {
-        self.token.is_cancelled()
-    }
-
-    fn on_progress(&self, p: &TuningProgress) {
-        let offset = if p.phase == "formation" {
+impl ProgressSink for CallProgress<'_> {
+    fn report(&self, p: &Progress) {
+        let offset = if p.phase == Phase::MissionFormation {
             self.gait_evaluations.load(Ordering::Relaxed)
         } else {
             self.gait_evaluations.fetch_max(p.evaluations, Ordering::Relaxed);
@@ -162,27 +155,28 @@ fn servo_schedule(
     Ok((walk, schedule))
 }
 
-fn cancelled(token: &CancellationToken, status: GaitTuningStatus) -> Result<(), Status> {
-    if status == GaitTuningStatus::Cancelled || token.is_cancelled() {
+fn cancelled(token: &CancellationToken, status: RunStatus) -> Result<(), Status> {
+    if status == RunStatus::Cancelled || token.is_cancelled() {
         Err(Status::cancelled("the tuning was cancelled"))
     } else {
         Ok(())
     }
 }
 
-/// Tunes a gait and builds its verified servo schedule. `token` is the call's; the tuner polls
-/// it before every evaluation. `on_progress` sees monotone progress events.
+/// Tunes a gait and builds its verified servo schedule. The tuner checks the call's `cancel`
+/// flag before every evaluation. `on_progress` sees monotone progress events.
 pub fn tune_gait_job(
     call: &GaitCall,
-    token: &CancellationToken,
+    cancel: &JobCancel,
     on_progress: ProgressFn<'_>,
 ) -> Result<v1::TuneGaitResponse, Status> {
     let started = Instant::now();
     let r = &call.request;
     let budget = r.budget.max_evaluations * r.gaits.len() + 1;
-    let control = CallControl::new(token, budget, on_progress);
-    let result = tune_gait(r, &control).map_err(|e| invalid("tuning", &e.to_string()))?;
-    cancelled(token, result.status)?;
+    let progress = CallProgress::new(budget, on_progress);
+    let control = RunControl { cancel: Some(&cancel.flag), progress: Some(&progress), journal: None };
+    let result = tune_gait(r, control).map_err(|e| invalid("tuning", &e.to_string()))?;
+    cancelled(&cancel.token, result.status)?;
     let Some(best) = &result.best else { return Err(infeasible_gait(&result)) };
     let (_, schedule) = servo_schedule(&r.walker, &best.params, r.seed, &call.schedule_limits)?;
     convert::gait_response(r, &result, &schedule, started.elapsed())
@@ -200,7 +194,7 @@ impl FormationStage for RecordingStage<'_> {
     fn choose(
         &self,
         scenario: &SwarmConfig,
-        control: &dyn TuningControl,
+        control: RunControl<'_>,
     ) -> Result<FormationChoice, MissionError> {
         let (request, result) = self.stage.tune(scenario, control)?;
         let choice = self.stage.choice(&result)?;
@@ -226,16 +220,18 @@ fn mission_status(e: &MissionError) -> Status {
 /// verified schedules and the walking swarm's figures.
 pub fn tune_mission_job(
     call: &MissionCall,
-    token: &CancellationToken,
+    cancel: &JobCancel,
     on_progress: ProgressFn<'_>,
 ) -> Result<v1::TuneMissionResponse, Status> {
+    let token = &cancel.token;
     let started = Instant::now();
     let r = &call.request;
     let g = &r.gait;
     let budget = g.budget.max_evaluations * g.gaits.len() + 1 + call.formation.budget.max_evaluations;
-    let control = CallControl::new(token, budget, on_progress);
+    let progress = CallProgress::new(budget, on_progress);
+    let control = RunControl { cancel: Some(&cancel.flag), progress: Some(&progress), journal: None };
     let stage = RecordingStage { stage: &call.formation, record: Mutex::new(None) };
-    let result = tune_mission(r, &stage, &control);
+    let result = tune_mission(r, &stage, control);
     if token.is_cancelled() {
         return Err(Status::cancelled("the tuning was cancelled"));
     }
@@ -275,9 +271,7 @@ pub fn tune_mission_job(
         convert::formation_response(&formation_request, &formation_result, &drones, None, elapsed);
     let evaluations = result.gait.evaluations + result.formation.evaluations;
     let status = match result.gait.status {
-        GaitTuningStatus::Converged if formation_result.status == RunStatus::Converged => {
-            RunStatus::Converged
-        }
+        RunStatus::Converged if formation_result.status == RunStatus::Converged => RunStatus::Converged,
         _ => RunStatus::BudgetExhausted,
     };
     Ok(v1::TuneMissionResponse {
@@ -307,26 +301,23 @@ mod tests {
 
     #[test]
     fn progress_is_monotone_and_the_formation_continues_the_count() {
-        let token = CancellationToken::new();
         let seen = Mutex::new(Vec::new());
         let sink = |p: v1::Progress| seen.lock().expect("lock").push((p.evaluations_done, p.stage));
-        let control = CallControl::new(&token, 30, &sink);
+        let progress = CallProgress::new(30, &sink);
         let report = |evaluations, phase| {
-            control.on_progress(&TuningProgress { evaluations, best_objective: 1.0, phase });
+            progress.report(&Progress { evaluations, best_objective: 1.0, phase });
         };
-        report(2, "gait type 2");
-        report(1, "gait type 2"); // late report from another worker: dropped
-        report(5, "gait type 2");
-        report(1, "formation");
-        report(3, "formation");
+        let gait = Phase::Gait { gait: swarmgear_model::gait::GaitType::Type2 };
+        report(2, gait);
+        report(1, gait); // late report from another worker: dropped
+        report(5, gait);
+        report(1, Phase::MissionFormation);
+        report(3, Phase::MissionFormation);
         let seen = seen.lock().expect("lock").clone();
         let counts: Vec<u64> = seen.iter().map(|(n, _)| *n).collect();
         assert_eq!(counts, [2, 5, 6, 8]);
         assert_eq!(seen[0].1, "gait");
         assert_eq!(seen[3].1, "formation");
-        assert!(!control.is_cancelled());
-        token.cancel();
-        assert!(control.is_cancelled(), "the call's token reaches the tuner");
     }
 
     #[test]

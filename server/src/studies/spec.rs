@@ -127,9 +127,9 @@ impl Work {
                 let r = tune_formation_job(call, cancel, &on_progress, journal)?;
                 Ok(pack("TuneFormationResponse", &r))
             }
-            Self::Gait(call) => Ok(pack("TuneGaitResponse", &tune_gait_job(call, &cancel.token, progress)?)),
+            Self::Gait(call) => Ok(pack("TuneGaitResponse", &tune_gait_job(call, cancel, progress)?)),
             Self::Mission(call) => {
-                Ok(pack("TuneMissionResponse", &tune_mission_job(call, &cancel.token, progress)?))
+                Ok(pack("TuneMissionResponse", &tune_mission_job(call, cancel, progress)?))
             }
             Self::Calibration(call) => {
                 Ok(pack("CalibrateDronesResponse", &calibrate_drones_job(call, &cancel.flag)?))

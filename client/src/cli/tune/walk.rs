@@ -9,13 +9,11 @@ use swarmgear_model::gait::{GaitParams, GaitType};
 use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{Controller, SwarmConfig};
 use swarmgear_optimizer::formation::{TunedParams, tune_formation};
-use swarmgear_optimizer::gait_tuning::{
-    Bound, GaitTuningRequest, GaitTuningResult, GaitTuningStatus, TuningControl, TuningProgress, tune_gait,
-};
+use swarmgear_optimizer::gait_tuning::{Bound, GaitTuningRequest, GaitTuningResult, tune_gait};
 use swarmgear_optimizer::mission::{
     FormationChoice, FormationStage, MissionError, MissionRequest, MissionResult, tune_mission,
 };
-use swarmgear_optimizer::run_control::{CancelToken, RunControl};
+use swarmgear_optimizer::run_control::{CancelToken, Phase, Progress, RunControl, RunStatus};
 
 use super::{finish_on, formation_request};
 use crate::cli::simulate::run_walk;
@@ -83,19 +81,13 @@ pub(crate) fn gait_request(sc: &Scenario, tune: &TuneSpec) -> Result<GaitTuningR
     Ok(r)
 }
 
-/// The gait tuner's control: the shared cancel token and the progress bar.
-struct GaitControl<'a> {
-    cancel: &'a CancelToken,
-    bar: &'a indicatif::ProgressBar,
-}
-
-impl TuningControl for GaitControl<'_> {
-    fn is_cancelled(&self) -> bool {
-        self.cancel.is_cancelled()
-    }
-
-    fn on_progress(&self, p: &TuningProgress) {
-        self.bar.set_position(p.evaluations as u64);
+/// The gait tuner's control: the shared cancel token, and the bar following the gait stage (a
+/// mission's formation stage counts again from 1 and is not drawn).
+fn on_bar<'a>(bar: &'a indicatif::ProgressBar) -> impl Fn(&Progress) + Sync + 'a {
+    move |p: &Progress| {
+        if p.phase != Phase::MissionFormation {
+            bar.set_position(p.evaluations as u64);
+        }
     }
 }
 
@@ -136,9 +128,10 @@ pub(super) fn gait(
 ) -> Result<(), CliError> {
     let request = gait_request(sc, &sc.tune)?;
     let bar = rep.progress((request.budget.max_evaluations * request.gaits.len() + 1) as u64, "gait");
-    let control = GaitControl { cancel, bar: &bar };
+    let on_progress = on_bar(&bar);
+    let control = RunControl { cancel: Some(cancel), progress: Some(&on_progress), journal: None };
     let start = Instant::now();
-    let result = tune_gait(&request, &control).map_err(|e| CliError::input("gait tuning", e))?;
+    let result = tune_gait(&request, control).map_err(|e| CliError::input("gait tuning", e))?;
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
     gait_outputs(sc, args, rep, &request, &result, elapsed, None)
@@ -157,7 +150,7 @@ pub(crate) fn gait_outputs(
 ) -> Result<(), CliError> {
     print_gait(rep, result);
     let Some(best) = &result.best else {
-        if result.status == GaitTuningStatus::Cancelled {
+        if result.status == RunStatus::Cancelled {
             return Err(CliError::Cancelled);
         }
         return Err(CliError::Infeasible(format!("no feasible gait in {} evaluations", result.evaluations)));
@@ -169,7 +162,7 @@ pub(crate) fn gait_outputs(
     tuned_sc.walk = Some(setup);
     let status = result.status;
     finish_on(engine, &tuned_sc, args, rep, "tune gait", elapsed, params, result, None, Some(&walk))?;
-    if status == GaitTuningStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
+    if status == RunStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
 }
 
 fn gait_parameters(p: &GaitParams) -> BTreeMap<String, f64> {
@@ -185,20 +178,18 @@ fn gait_parameters(p: &GaitParams) -> BTreeMap<String, f64> {
 /// The mission's formation stage: the formation tuner on the walked trajectory.
 struct TunerStage<'a> {
     sc: &'a Scenario,
-    cancel: &'a CancelToken,
 }
 
 impl FormationStage for TunerStage<'_> {
     fn choose(
         &self,
         scenario: &SwarmConfig,
-        _control: &dyn TuningControl,
+        control: RunControl<'_>,
     ) -> Result<FormationChoice, MissionError> {
         let request = formation_request(self.sc, scenario, &self.sc.tune)
             .map_err(|e| MissionError::Formation(e.to_string()))?;
         let result =
-            tune_formation(&request, None, RunControl { cancel: Some(self.cancel), ..RunControl::default() })
-                .map_err(|e| MissionError::Formation(e.to_string()))?;
+            tune_formation(&request, None, control).map_err(|e| MissionError::Formation(e.to_string()))?;
         match result.best.params {
             TunedParams::Impedance(r) => Ok(FormationChoice {
                 params: ImpedanceParams { m: r.m, d: r.d, k: r.k, kv: r.kv },
@@ -247,13 +238,13 @@ pub(super) fn mission(
     let request = mission_request(sc)?;
     let bar =
         rep.progress((request.gait.budget.max_evaluations * request.gait.gaits.len() + 1) as u64, "mission");
-    let control = GaitControl { cancel, bar: &bar };
+    let on_progress = on_bar(&bar);
+    let control = RunControl { cancel: Some(cancel), progress: Some(&on_progress), journal: None };
     let start = Instant::now();
-    let result: MissionResult =
-        tune_mission(&request, &TunerStage { sc, cancel }, &control).map_err(|e| match e {
-            MissionError::NoFeasibleGait { .. } => CliError::Infeasible(e.to_string()),
-            other => CliError::input("mission tuning", other),
-        })?;
+    let result: MissionResult = tune_mission(&request, &TunerStage { sc }, control).map_err(|e| match e {
+        MissionError::NoFeasibleGait { .. } => CliError::Infeasible(e.to_string()),
+        other => CliError::input("mission tuning", other),
+    })?;
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
     mission_outputs(sc, args, rep, &request, &result, elapsed, None)
@@ -295,7 +286,7 @@ pub(crate) fn mission_outputs(
     for (k, v) in [("m", f.m), ("d", f.d), ("k", f.k), ("kv", f.kv)] {
         params.insert(format!("impedance.{k}"), v);
     }
-    let cancelled = result.gait.status == GaitTuningStatus::Cancelled;
+    let cancelled = result.gait.status == RunStatus::Cancelled;
     finish_on(
         engine,
         &tuned_sc,

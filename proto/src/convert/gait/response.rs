@@ -7,31 +7,23 @@ use std::time::Duration;
 use swarmgear_model::gait::GaitType;
 use swarmgear_model::leg::RobotGeometry;
 use swarmgear_optimizer::gait_tuning::{
-    ActiveBounds, GaitBounds, GaitEvaluation, GaitTuningRequest, GaitTuningResult, GaitTuningStatus,
-    GaitTypeResult, Infeasibility, ObjectiveTerms, TuningProgress,
+    ActiveBounds, GaitBounds, GaitEvaluation, GaitTuningRequest, GaitTuningResult, GaitTypeResult,
+    Infeasibility, ObjectiveTerms,
 };
-use swarmgear_optimizer::run_control::RunStatus;
+use swarmgear_optimizer::run_control::{Phase, Progress, RunStatus};
 use swarmgear_optimizer::schedule::{ScheduleMeta, ServoSchedule, ServoTrack};
 
-use super::super::metrics::run_info;
+use super::super::metrics::{run_info, termination};
 use super::super::robot::{
     gait_params, gait_params_to_proto, servo_id, trial_metrics_from_proto, trial_metrics_to_proto,
 };
 use super::super::{ConvertError, path};
 use crate::v1;
 
-fn termination(s: GaitTuningStatus) -> v1::Termination {
-    match s {
-        GaitTuningStatus::Converged => v1::Termination::Converged,
-        GaitTuningStatus::BudgetExhausted => v1::Termination::BudgetExhausted,
-        GaitTuningStatus::Cancelled => v1::Termination::Unspecified,
-    }
-}
-
-fn status_from(field: &str, t: i32) -> Result<GaitTuningStatus, ConvertError> {
+fn status_from(field: &str, t: i32) -> Result<RunStatus, ConvertError> {
     match v1::Termination::try_from(t) {
-        Ok(v1::Termination::Converged) => Ok(GaitTuningStatus::Converged),
-        Ok(v1::Termination::BudgetExhausted) => Ok(GaitTuningStatus::BudgetExhausted),
+        Ok(v1::Termination::Converged) => Ok(RunStatus::Converged),
+        Ok(v1::Termination::BudgetExhausted) => Ok(RunStatus::BudgetExhausted),
         _ => Err(ConvertError::invalid(field, format!("a finished run has a termination, got {t}"))),
     }
 }
@@ -183,11 +175,7 @@ pub fn gait_response(
     elapsed: Duration,
 ) -> Option<v1::TuneGaitResponse> {
     let best = result.best.as_ref()?;
-    let status = match result.status {
-        GaitTuningStatus::Converged => RunStatus::Converged,
-        GaitTuningStatus::BudgetExhausted => RunStatus::BudgetExhausted,
-        GaitTuningStatus::Cancelled => RunStatus::Cancelled,
-    };
+    let status = result.status;
     let top = result.per_gait.iter().find(|g| g.best.as_ref() == Some(best));
     let paper = &result.paper_best;
     Some(v1::TuneGaitResponse {
@@ -374,14 +362,14 @@ pub fn servo_schedule_from_proto(s: &v1::ServoSchedule) -> Result<ServoSchedule,
 
 /// A gait-tuner progress report on the wire; `offset` is added to its evaluations (a later
 /// stage continues the count of an earlier one).
-pub fn gait_progress(p: &TuningProgress, offset: usize, budget: usize, elapsed: Duration) -> v1::Progress {
+pub fn gait_progress(p: &Progress, offset: usize, budget: usize, elapsed: Duration) -> v1::Progress {
     v1::Progress {
         evaluations_done: (offset + p.evaluations) as u64,
         evaluations_budget: budget as u64,
         best_objective: p.best_objective,
-        // The contract names stages "gait" and "formation"; the tuner's phases (gait type 1,
-        // type 2, the paper's best) are all the gait stage.
-        stage: if p.phase == "formation" { "formation" } else { "gait" }.to_owned(),
+        // The contract names stages "gait" and "formation"; the gait tuner's phases (the paper's
+        // set, each gait type's search) are all the gait stage.
+        stage: if p.phase == Phase::MissionFormation { "formation" } else { "gait" }.to_owned(),
         elapsed_s: elapsed.as_secs_f64(),
     }
 }
@@ -450,12 +438,12 @@ mod tests {
                 },
                 evaluations: 12,
                 infeasible_evaluations: 3,
-                status: GaitTuningStatus::BudgetExhausted,
+                status: RunStatus::BudgetExhausted,
             }],
             paper_best: paper,
             paper_best_in_bounds: false,
             evaluations: 13,
-            status: GaitTuningStatus::BudgetExhausted,
+            status: RunStatus::BudgetExhausted,
             seed: 11,
             multi_fidelity: None,
         };
