@@ -34,6 +34,8 @@
 
 mod settings;
 
+use faer::Side;
+use faer::linalg::solvers::DenseSolveCore;
 use rayon::prelude::*;
 use swarmgear_model::drone::{AxisState, AxisStep, CascadeAxis, CascadeParams};
 
@@ -245,7 +247,8 @@ fn fit_group(
     let rho = lag_one(&res);
     let inflate = ((1.0 + rho) / (1.0 - rho).max(1e-3)).max(1.0);
     let sigma2 = lin.sse / (m - 6.0).max(1.0) * inflate;
-    let cov = lin.jtj.clone().try_inverse();
+    // JᵀJ is positive definite unless a parameter is held (a zero row): then no covariance.
+    let cov = lin.jtj.llt(Side::Lower).ok().map(|c| c.inverse());
     let estimates = (0..6)
         .map(|j| {
             let value = lin.x[j];

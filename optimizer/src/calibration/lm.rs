@@ -10,7 +10,8 @@
 //!   J. SIAM 11 (1963).
 //! - J. Nocedal, S. J. Wright, *Numerical Optimization*, 2nd ed. (2006), §10.3.
 
-use nalgebra::{DMatrix, DVector};
+use faer::linalg::solvers::Solve;
+use faer::{Col, Mat, Side};
 use rayon::prelude::*;
 
 use super::CalibrationError;
@@ -27,7 +28,7 @@ pub(crate) struct LmResult {
     #[cfg_attr(not(test), allow(dead_code))]
     pub residuals: usize,
     /// JᵀJ at `x` (from the last Jacobian).
-    pub jtj: DMatrix<f64>,
+    pub jtj: Mat<f64>,
     /// Outer iterations (Jacobians) used.
     pub iterations: u64,
     /// Residual evaluations used.
@@ -67,7 +68,7 @@ where
     let m = res.len();
     let mut evaluations = 1_u64;
     let mut lambda = 1e-3;
-    let mut jtj = DMatrix::zeros(n, n);
+    let mut jtj = Mat::<f64>::zeros(n, n);
     let mut iterations = 0;
     let mut converged = false;
     while iterations < max_iters {
@@ -89,7 +90,7 @@ where
             })
             .collect();
         evaluations += n as u64;
-        let mut jac = DMatrix::<f64>::zeros(m, n);
+        let mut jac = Mat::<f64>::zeros(m, n);
         // A parameter the model rejects on both sides keeps a zero column: it is held.
         for (j, c) in cols.into_iter().enumerate() {
             if let Some((rj, h)) = c {
@@ -98,8 +99,8 @@ where
                 }
             }
         }
-        jtj = jac.tr_mul(&jac);
-        let mut g = jac.tr_mul(&DVector::from_column_slice(&res));
+        jtj = jac.transpose() * &jac;
+        let mut g: Col<f64> = jac.transpose() * Col::from_fn(m, |i| res[i]);
         // Active set: a parameter on a bound whose descent direction points out of the box is
         // held this iteration (its row and column decoupled), so the others still move freely.
         let span = |j: usize| (upper[j] - lower[j]).abs().max(f64::MIN_POSITIVE);
@@ -125,11 +126,12 @@ where
             for j in 0..n {
                 a[(j, j)] += lambda * sys[(j, j)].max(1e-12);
             }
-            let Some(delta) = a.cholesky().map(|c| c.solve(&(-&g))) else {
+            let Ok(cholesky) = a.llt(Side::Lower) else {
                 lambda *= 4.0;
                 continue;
             };
-            let mut xn: Vec<f64> = x.iter().zip(delta.iter()).map(|(a, d)| a + d).collect();
+            let delta = cholesky.solve(Col::from_fn(n, |j| -g[j]));
+            let mut xn: Vec<f64> = x.iter().enumerate().map(|(j, a)| a + delta[j]).collect();
             clamp(&mut xn);
             evaluations += 1;
             let Some(rn) = r(&xn) else {
