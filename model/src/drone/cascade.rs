@@ -101,15 +101,7 @@ impl CascadeAxis {
             ("cascade.v_max", self.v_max, true),
             ("cascade.a_max", self.a_max, true),
         ];
-        for (name, value, strict) in fields {
-            if !value.is_finite() {
-                return Err(DroneError::NonFinite { name, value });
-            }
-            if (strict && value <= 0.0) || value < 0.0 {
-                let requirement = if strict { "> 0" } else { ">= 0" };
-                return Err(DroneError::OutOfRange { name, value, requirement });
-            }
-        }
+        super::params::check_fields(&fields)?;
         let k = self.feedforward;
         if !k.is_finite() {
             return Err(DroneError::NonFinite { name: "cascade.feedforward", value: k });

@@ -91,15 +91,7 @@ impl DroneParams {
             ("a_max", self.a_max, true),
             ("noise_std", self.noise_std, false),
         ];
-        for (name, value, strict) in fields {
-            if !value.is_finite() {
-                return Err(DroneError::NonFinite { name, value });
-            }
-            if (strict && value <= 0.0) || value < 0.0 {
-                let requirement = if strict { "> 0" } else { ">= 0" };
-                return Err(DroneError::OutOfRange { name, value, requirement });
-            }
-        }
+        check_fields(&fields)?;
         if self.latency > MAX_LATENCY_S {
             return Err(DroneError::OutOfRange {
                 name: "latency",
@@ -127,4 +119,19 @@ impl DroneParams {
         }
         Ok(())
     }
+}
+
+/// Each `(name, value, strictly positive)` field finite and > 0 (strict) or ≥ 0: the one range
+/// check of every follower model's parameters.
+pub(crate) fn check_fields(fields: &[(&'static str, f64, bool)]) -> Result<(), DroneError> {
+    for &(name, value, strict) in fields {
+        if !value.is_finite() {
+            return Err(DroneError::NonFinite { name, value });
+        }
+        if (strict && value <= 0.0) || value < 0.0 {
+            let requirement = if strict { "> 0" } else { ">= 0" };
+            return Err(DroneError::OutOfRange { name, value, requirement });
+        }
+    }
+    Ok(())
 }
