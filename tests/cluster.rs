@@ -13,7 +13,7 @@ use swarmgear_proto::v1::{self};
 use swarmgear_tests::{ServerProcess, client, connect};
 
 use crate::studies::{
-    PG, create, formation_response, id_of, postgres_database, postgres_script, try_postgres_script,
+    PG, create, formation_response, id_of, postgres_database, postgres_script, restartable_postgres,
     wait_done, without_time,
 };
 
@@ -211,13 +211,7 @@ async fn a_cancel_sent_to_one_replica_stops_the_units_running_on_the_others() {
 async fn postgres_restarting_under_two_replicas_delays_a_sweep_and_changes_nothing() {
     let _pg = PG.lock().await;
     let Some(store) = postgres_database().await else { return };
-    // Only a server the project's script started can be stopped and started again here.
-    let scripted = try_postgres_script("url").unwrap_or_default();
-    if Some(scripted.as_str()) != std::env::var("SWARMGEAR_TEST_POSTGRES").ok().as_deref() {
-        assert!(std::env::var_os("CI").is_none(), "CI runs PostgreSQL from scripts/postgres.sh");
-        println!(
-            "PostgreSQL restart test skipped: SWARMGEAR_TEST_POSTGRES is not scripts/postgres.sh's server"
-        );
+    if !restartable_postgres() {
         return;
     }
     let a = replica(&store);

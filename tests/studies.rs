@@ -313,6 +313,18 @@ pub(crate) fn try_postgres_script(action: &str) -> Result<String, String> {
     }
 }
 
+/// Whether the test PostgreSQL is the one `scripts/postgres.sh` started, so a test may stop and
+/// start it (CI always runs that one; elsewhere the restart tests say they are skipped).
+pub(crate) fn restartable_postgres() -> bool {
+    let scripted = try_postgres_script("url").unwrap_or_default();
+    if Some(scripted.as_str()) == std::env::var("SWARMGEAR_TEST_POSTGRES").ok().as_deref() {
+        return true;
+    }
+    assert!(std::env::var_os("CI").is_none(), "CI runs PostgreSQL from scripts/postgres.sh");
+    println!("PostgreSQL restart test skipped: SWARMGEAR_TEST_POSTGRES is not scripts/postgres.sh's server");
+    false
+}
+
 /// Runs `scripts/postgres.sh ACTION`, which must succeed.
 pub(crate) fn postgres_script(action: &str) -> String {
     try_postgres_script(action).unwrap_or_else(|e| panic!("{e}"))
@@ -322,13 +334,7 @@ pub(crate) fn postgres_script(action: &str) -> String {
 async fn postgres_going_away_mid_study_loses_no_trial_and_the_study_ends_as_if_it_had_not() {
     let _pg = PG.lock().await;
     let Some(url) = postgres_database().await else { return };
-    // Only a server the project's script started can be stopped and started again here.
-    let scripted = try_postgres_script("url").unwrap_or_default();
-    if Some(scripted.as_str()) != std::env::var("SWARMGEAR_TEST_POSTGRES").ok().as_deref() {
-        assert!(std::env::var_os("CI").is_none(), "CI runs PostgreSQL from scripts/postgres.sh");
-        println!(
-            "PostgreSQL restart test skipped: SWARMGEAR_TEST_POSTGRES is not scripts/postgres.sh's server"
-        );
+    if !restartable_postgres() {
         return;
     }
     let request = long_tuning(3000, 5);

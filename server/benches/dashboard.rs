@@ -24,32 +24,16 @@ use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 
 fn request(evaluations: u32) -> v1::CreateStudyRequest {
-    let tuning = v1::TuneFormationRequest {
-        leader: Some(v1::Trajectory {
-            kind: Some(v1::trajectory::Kind::PaperSquare(v1::PaperSquare::default())),
-            sample_period_s: None,
+    let mut tuning = swarmgear_tests::paper_square_tuning(evaluations, 11);
+    tuning.tuning = Some(v1::FormationTuning {
+        budget: Some(v1::Budget {
+            evaluations: Some(evaluations),
+            starts: Some(4),
+            solver: v1::Solver::ParticleSwarm as i32,
         }),
-        swarm: Some(v1::SwarmSetup {
-            topology: Some(v1::Topology {
-                kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
-                    preset: v1::TopologyPreset::Star as i32,
-                    followers: 3,
-                })),
-            }),
-            ..Default::default()
-        }),
-        tuning: Some(v1::FormationTuning {
-            budget: Some(v1::Budget {
-                evaluations: Some(evaluations),
-                starts: Some(4),
-                solver: v1::Solver::ParticleSwarm as i32,
-            }),
-            reference_evaluations: Some(0),
-            ..Default::default()
-        }),
-        seed: 11,
-        schedule: None,
-    };
+        reference_evaluations: Some(0),
+        ..Default::default()
+    });
     v1::CreateStudyRequest {
         display_name: "dashboard bench".into(),
         spec: Some(Spec::Formation(tuning)),

@@ -13,42 +13,13 @@
 use std::time::{Duration, Instant};
 
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
-use swarmgear_proto::v1::{self, simulate_request, swarm_simulation};
 use swarmgear_server::app::{ServerConfig, serve};
+use swarmgear_tests::paper_square_simulate;
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 use tonic::transport::Channel;
 use tonic_health::pb::HealthCheckRequest;
 use tonic_health::pb::health_client::HealthClient;
-
-fn paper_square() -> v1::SimulateRequest {
-    v1::SimulateRequest {
-        scenario: Some(simulate_request::Scenario::Swarm(v1::SwarmSimulation {
-            leader: Some(v1::Trajectory {
-                kind: Some(v1::trajectory::Kind::PaperSquare(v1::PaperSquare::default())),
-                sample_period_s: None,
-            }),
-            swarm: Some(v1::SwarmSetup {
-                topology: Some(v1::Topology {
-                    kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
-                        preset: v1::TopologyPreset::Star as i32,
-                        followers: 3,
-                    })),
-                }),
-                ..Default::default()
-            }),
-            controller: Some(swarm_simulation::Controller::Impedance(v1::ImpedanceParams {
-                mass_kg: 1.9,
-                damping_n_s_m: 12.6,
-                stiffness_n_m: 20.88,
-                velocity_gain_n_s_m: -12.0,
-                ..Default::default()
-            })),
-        })),
-        seed: 1,
-        include_trace: false,
-    }
-}
 
 fn setting(name: &str, default: u64) -> u64 {
     std::env::var(name).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
@@ -86,12 +57,12 @@ fn main() -> anyhow::Result<()> {
         let client = TuningServiceClient::new(channel.clone());
 
         // Warm-up: one call, so connection set-up is not in the numbers.
-        client.clone().simulate(paper_square()).await?;
+        client.clone().simulate(paper_square_simulate(1)).await?;
         let health = HealthClient::new(channel.clone());
         health.clone().check(HealthCheckRequest::default()).await?;
 
         let simulate = measure(calls, concurrency, max_time, client, |mut c| async move {
-            c.simulate(paper_square()).await.map(|_| ())
+            c.simulate(paper_square_simulate(1)).await.map(|_| ())
         })
         .await?;
         println!("load: {}", simulate.line("Simulate(paper-square)", concurrency));

@@ -15,6 +15,7 @@ use prost_types::{DescriptorProto, FileDescriptorSet};
 use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use swarmgear_proto::v1;
+use swarmgear_tests::{paper_square, paper_square_simulate, star_setup};
 
 /// The RPC an input is sent to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -435,7 +436,7 @@ pub fn mutate_bytes(rng: &mut ChaCha8Rng, bytes: &mut Vec<u8>) {
 /// Small valid requests for each method (the starting points of the merge mutations).
 fn base_requests() -> HashMap<Method, Vec<Vec<u8>>> {
     let mut bases = HashMap::new();
-    let simulate = vec![paper_square_simulate().encode_to_vec(), walk_simulate().encode_to_vec()];
+    let simulate = vec![paper_square_simulate(1).encode_to_vec(), walk_simulate().encode_to_vec()];
     bases.insert(Method::Simulate, simulate);
     let formation = vec![formation_tuning().encode_to_vec()];
     bases.insert(Method::TuneFormation, formation.clone());
@@ -451,47 +452,8 @@ fn base_requests() -> HashMap<Method, Vec<Vec<u8>>> {
     bases
 }
 
-fn paper_square() -> v1::Trajectory {
-    v1::Trajectory {
-        kind: Some(v1::trajectory::Kind::PaperSquare(v1::PaperSquare::default())),
-        sample_period_s: None,
-    }
-}
-
-fn star(n: u32) -> v1::SwarmSetup {
-    v1::SwarmSetup {
-        topology: Some(v1::Topology {
-            kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
-                preset: v1::TopologyPreset::Star as i32,
-                followers: n,
-            })),
-        }),
-        ..Default::default()
-    }
-}
-
 fn budget(evaluations: u32) -> Option<v1::Budget> {
     Some(v1::Budget { evaluations: Some(evaluations), starts: Some(1), solver: 0 })
-}
-
-/// The SPEC's paper-square Simulate with the paper's link.
-pub fn paper_square_simulate() -> v1::SimulateRequest {
-    use v1::{simulate_request, swarm_simulation};
-    v1::SimulateRequest {
-        scenario: Some(simulate_request::Scenario::Swarm(v1::SwarmSimulation {
-            leader: Some(paper_square()),
-            swarm: Some(star(3)),
-            controller: Some(swarm_simulation::Controller::Impedance(v1::ImpedanceParams {
-                mass_kg: 1.9,
-                damping_n_s_m: 12.6,
-                stiffness_n_m: 20.88,
-                velocity_gain_n_s_m: -12.0,
-                ..Default::default()
-            })),
-        })),
-        seed: 1,
-        include_trace: false,
-    }
 }
 
 fn walk_simulate() -> v1::SimulateRequest {
@@ -508,7 +470,7 @@ fn walk_simulate() -> v1::SimulateRequest {
 fn formation_tuning() -> v1::TuneFormationRequest {
     v1::TuneFormationRequest {
         leader: Some(paper_square()),
-        swarm: Some(star(3)),
+        swarm: Some(star_setup(3)),
         tuning: Some(v1::FormationTuning { budget: budget(8), ..Default::default() }),
         seed: 1,
         schedule: None,
@@ -533,7 +495,7 @@ fn mission_tuning() -> v1::TuneMissionRequest {
     v1::TuneMissionRequest {
         walk: gait.walk,
         gait: gait.tuning,
-        swarm: Some(star(3)),
+        swarm: Some(star_setup(3)),
         formation: Some(v1::FormationTuning { budget: budget(8), ..Default::default() }),
         seed: 1,
         ..Default::default()

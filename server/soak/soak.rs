@@ -10,9 +10,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use swarmgear_proto::v1::tuning_service_client::TuningServiceClient;
-use swarmgear_proto::v1::{self, simulate_request, swarm_simulation, trajectory};
+use swarmgear_proto::v1::{self, simulate_request, trajectory};
 use swarmgear_server::app::{ServerConfig, serve};
 use swarmgear_server::limits::Limits;
+use swarmgear_tests::paper_square_simulate;
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 use tonic::Code;
@@ -110,39 +111,10 @@ const MAX_MESSAGE: usize = 1 << 20;
 /// How long past its own deadline any call may take to be answered before it counts as lost.
 const ANSWER_BOUND: Duration = Duration::from_secs(20);
 
-fn paper_square_simulate() -> v1::SimulateRequest {
-    v1::SimulateRequest {
-        scenario: Some(simulate_request::Scenario::Swarm(v1::SwarmSimulation {
-            leader: Some(v1::Trajectory {
-                kind: Some(trajectory::Kind::PaperSquare(v1::PaperSquare::default())),
-                sample_period_s: None,
-            }),
-            swarm: Some(v1::SwarmSetup {
-                topology: Some(v1::Topology {
-                    kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
-                        preset: v1::TopologyPreset::Star as i32,
-                        followers: 3,
-                    })),
-                }),
-                ..Default::default()
-            }),
-            controller: Some(swarm_simulation::Controller::Impedance(v1::ImpedanceParams {
-                mass_kg: 1.9,
-                damping_n_s_m: 12.6,
-                stiffness_n_m: 20.88,
-                velocity_gain_n_s_m: -12.0,
-                ..Default::default()
-            })),
-        })),
-        seed: 1,
-        include_trace: false,
-    }
-}
-
 /// Paper-square Simulate with an explicit leader of `n` samples, 25 ms apart; `backwards` makes
 /// sample 1 go back in time (INVALID_ARGUMENT).
 fn sampled_simulate(n: usize, backwards: bool) -> v1::SimulateRequest {
-    let mut request = paper_square_simulate();
+    let mut request = paper_square_simulate(1);
     let samples = (0..n)
         .map(|k| {
             let t = if backwards && k == 1 { -1.0 } else { k as f64 * 0.025 };
@@ -159,7 +131,7 @@ fn sampled_simulate(n: usize, backwards: bool) -> v1::SimulateRequest {
 }
 
 fn tuning(evaluations: u32) -> v1::TuneFormationRequest {
-    let simulate = paper_square_simulate();
+    let simulate = paper_square_simulate(1);
     let Some(simulate_request::Scenario::Swarm(swarm)) = simulate.scenario else { unreachable!() };
     v1::TuneFormationRequest {
         leader: swarm.leader,
@@ -193,7 +165,7 @@ pub async fn run(settings: Settings) -> anyhow::Result<Report> {
 
     let report = Arc::new(Mutex::new(Report::default()));
     let mut probe = TuningServiceClient::new(connect().await?);
-    probe.simulate(paper_square_simulate()).await?;
+    probe.simulate(paper_square_simulate(1)).await?;
     let idle = time_simulates(&mut probe, 200, None).await?;
     let oversized = Arc::new(sampled_simulate(60_000, false));
 
@@ -244,7 +216,7 @@ async fn time_simulates(
             break;
         }
         let t = Instant::now();
-        client.simulate(paper_square_simulate()).await?;
+        client.simulate(paper_square_simulate(1)).await?;
         latencies.push(t.elapsed());
         if until.is_some() {
             // A probe, not load: a few calls per second are enough for p50/p99.
@@ -278,7 +250,7 @@ async fn load_client(
             })
             .map_or("valid", |(k, _)| *k);
         let outcome: Result<Result<(), tonic::Status>, tokio::time::error::Elapsed> = match kind {
-            "valid" => bounded(client.simulate(paper_square_simulate())).await,
+            "valid" => bounded(client.simulate(paper_square_simulate(1))).await,
             "invalid" => bounded(client.simulate(sampled_simulate(3, true))).await,
             "oversized" => bounded(client.simulate((*oversized).clone())).await,
             "cancelled" => {

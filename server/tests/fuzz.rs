@@ -15,9 +15,10 @@ use std::path::Path;
 use std::time::Duration;
 
 use drive::{Driver, Outcome, fuzz_limits, read_corpus};
-use generate::{Input, Method, Schema, paper_square_simulate};
+use generate::{Input, Method, Schema};
 use prost::Message;
 use swarmgear_proto::v1;
+use swarmgear_tests::paper_square_simulate;
 use tonic::Code;
 
 /// The CI slice's seed (the release harness defaults to seed 1, so the two cover different inputs).
@@ -94,7 +95,7 @@ fn the_regression_corpus_replays_cleanly() {
 fn issue_12_requests() -> Vec<(&'static str, Input)> {
     use v1::{simulate_request::Scenario, trajectory::Kind};
     let with_swarm = |f: &dyn Fn(&mut v1::SwarmSimulation)| {
-        let mut request = paper_square_simulate();
+        let mut request = paper_square_simulate(1);
         if let Some(Scenario::Swarm(swarm)) = request.scenario.as_mut() {
             f(swarm);
         }
