@@ -15,7 +15,7 @@ use swarmgear_server::service::{placement_job, simulate_swarm};
 
 #[path = "../tests/fixtures/mod.rs"]
 mod fixtures;
-use fixtures::{line, swarm};
+use fixtures::{hundred_slots, line, swarm};
 
 fn median(f: &mut dyn FnMut(), runs: usize) -> Duration {
     let mut times: Vec<Duration> = (0..runs)
@@ -65,18 +65,7 @@ fn main() {
         );
         report(name, estimate.cpu_s, measured);
     }
-    let slots = v1::PlanPlacementRequest {
-        problem: Some(v1::plan_placement_request::Problem::Slots(v1::SlotPlacementProblem {
-            leader: Some(v1::Vec3 { x: 0.0, y: 0.0, z: 2.0 }),
-            template_offsets: (0..100)
-                .map(|k| v1::Vec3 { x: f64::from(k % 10) * 0.6, y: f64::from(k / 10) * 0.6, z: 0.0 })
-                .collect(),
-            max_range_m: 20.0,
-            min_separation_m: 0.3,
-            ..Default::default()
-        })),
-        infeasible_as_status: false,
-    };
+    let slots = hundred_slots();
     let call = convert::placement_request(&slots).expect("valid");
     let estimate = cost::placement(&call);
     let measured = median(

@@ -15,7 +15,7 @@ use swarmgear_server::cost::{self, Estimate};
 use swarmgear_server::service::{placement_job, simulate_swarm};
 
 mod fixtures;
-use fixtures::{line, swarm};
+use fixtures::{hundred_slots, line, swarm};
 
 struct Counting;
 
@@ -90,18 +90,7 @@ fn predicted_memory_is_within_twice_the_measured_peak() {
     let (e, peak) = simulate_case(&star, true);
     within_2x("star of 50, 600 m line, trace", e.memory_bytes, peak);
 
-    let slots = v1::PlanPlacementRequest {
-        problem: Some(v1::plan_placement_request::Problem::Slots(v1::SlotPlacementProblem {
-            leader: Some(v1::Vec3 { x: 0.0, y: 0.0, z: 2.0 }),
-            template_offsets: (0..100)
-                .map(|k| v1::Vec3 { x: f64::from(k % 10) * 0.6, y: f64::from(k / 10) * 0.6, z: 0.0 })
-                .collect(),
-            max_range_m: 20.0,
-            min_separation_m: 0.3,
-            ..Default::default()
-        })),
-        infeasible_as_status: false,
-    };
+    let slots = hundred_slots();
     let call = convert::placement_request(&slots).expect("valid");
     let e = cost::placement(&call);
     let (_, peak) = peak_of(|| placement_job(&call).expect("solves"));
