@@ -13,7 +13,8 @@
 use super::accum::{OneAcc, StepView};
 use super::displacement::Displacement;
 use super::metrics::ErrorAcc;
-use super::{Control, Recorder, Simulator, SwarmError, SwarmMetrics, soa};
+use super::run::{NoRecord, Recorder, soa};
+use super::{Control, Simulator, SwarmError, SwarmMetrics};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 
@@ -21,7 +22,7 @@ impl Simulator {
     /// [`Simulator::execute_symmetric`] without a recorder.
     #[inline(always)]
     pub(super) fn symmetric_no_record(&mut self) -> Result<SwarmMetrics, SwarmError> {
-        self.execute_symmetric(&mut super::NoRecord)
+        self.execute_symmetric(&mut NoRecord)
     }
 
     /// The run of a symmetric star (the caller checked [`Simulator::symmetric`]).

@@ -2,7 +2,8 @@
 //! and the paper-square reference scenario (reported, not fitted).
 
 use super::*;
-use crate::command_filter::PassThrough;
+use crate::apf::ApfParams;
+use crate::command_filter::{FilterContext, PassThrough};
 
 fn star_cfg() -> SwarmConfig {
     SwarmConfig::paper_square(Controller::Impedance {
