@@ -12,6 +12,7 @@ mod place;
 mod remote;
 mod reproduce;
 mod request;
+mod run_output;
 mod simulate;
 mod studies;
 mod tune;

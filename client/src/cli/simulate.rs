@@ -2,7 +2,6 @@
 //! for it) and/or its walk, print the metrics, write the result, the schedules and the plots.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde::Serialize;
@@ -11,13 +10,9 @@ use swarmgear_model::gait::GaitType;
 use swarmgear_model::swarm::{Controller, SwarmError, SwarmMetrics, SwarmRun, simulate};
 use swarmgear_model::walker::{WalkMetrics, WalkResult};
 use swarmgear_optimizer::placement::SafetyFilter;
-use swarmgear_optimizer::schedule::build::{
-    ScheduleBuildError, drone_schedule_from_run, servo_schedule_from_walk,
-};
-use swarmgear_optimizer::schedule::{ScheduleMeta, ServoLimits};
 
+use super::run_output::finish;
 use super::{CliError, Reporter, RunArgs, load};
-use crate::output;
 use crate::scenario::{Scenario, WalkSetup};
 
 /// The `result` part of `simulate`'s JSON.
@@ -49,17 +44,7 @@ pub(super) fn run(args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
         safety_filter: sc.safety.is_some(),
     };
     summary(&sc, &result, rep, elapsed);
-    super::tune::finish(
-        &sc,
-        args,
-        rep,
-        "simulate",
-        elapsed,
-        parameters,
-        &result,
-        swarm.as_ref(),
-        walk.as_ref(),
-    )
+    finish(&sc, args, rep, "simulate", elapsed, parameters, &result, swarm.as_ref(), walk.as_ref())
 }
 
 /// Run the scenario's swarm with its filter; filter infeasibility is exit 3.
@@ -89,41 +74,6 @@ pub(crate) fn swarm_error(e: SwarmError) -> CliError {
 
 pub(crate) fn run_walk(w: &WalkSetup) -> Result<WalkResult, CliError> {
     w.simulate().map_err(|e| CliError::input("walk simulation", e))
-}
-
-/// Build, verify and write the drone and servo schedules of a run (a limit broken is exit 3).
-pub(crate) fn write_schedules(
-    dir: &Path,
-    sc: &Scenario,
-    parameters: &BTreeMap<String, f64>,
-    swarm: Option<&SwarmRun>,
-    walk: Option<&WalkResult>,
-) -> Result<Vec<String>, CliError> {
-    let meta = ScheduleMeta {
-        parameters: parameters.clone(),
-        predicted_metrics: BTreeMap::new(),
-        seed: sc.seed,
-        software_version: env!("CARGO_PKG_VERSION").into(),
-    };
-    let refused = |e: ScheduleBuildError| match e {
-        ScheduleBuildError::Unverified(v) => {
-            CliError::Infeasible(format!("the schedule breaks a limit: {v}"))
-        }
-        other => CliError::Model { context: "schedule".into(), message: other.to_string(), bad_input: false },
-    };
-    let mut files = Vec::new();
-    if let Some(r) = swarm {
-        let ids: Vec<u8> = (0..r.setpoints.len()).map(|i| u8::try_from(i + 2).unwrap_or(u8::MAX)).collect();
-        let s = drone_schedule_from_run(r, &ids, meta.clone(), &sc.drone_limits).map_err(refused)?;
-        files.extend(output::write_drone_schedule(dir, &s)?);
-    }
-    if let (Some(w), Some(setup)) = (walk, &sc.walk) {
-        let limits = ServoLimits { torque_margin: setup.walker.torque_margin, ..ServoLimits::default() };
-        let s = servo_schedule_from_walk(w, &setup.walker.robot, &setup.walker.servos, meta, &limits)
-            .map_err(refused)?;
-        files.extend(output::write_servo_schedule(dir, &s)?);
-    }
-    Ok(files)
 }
 
 pub(super) fn parameters(sc: &Scenario) -> BTreeMap<String, f64> {
@@ -196,32 +146,4 @@ pub(super) fn summary(sc: &Scenario, r: &SimulateResult, rep: Reporter, elapsed:
             w.torque_within_margin
         ));
     }
-}
-
-/// Draw the swarm to `plot` and the walk beside it (`<stem>-walk.<ext>` when both exist).
-pub(crate) fn draw(
-    plot: &Path,
-    sc: &Scenario,
-    swarm: Option<&SwarmRun>,
-    walk: Option<&WalkResult>,
-) -> Result<Vec<String>, CliError> {
-    crate::plot::Format::of(plot)?;
-    let mut files = Vec::new();
-    if let Some(r) = swarm {
-        crate::plot::swarm(plot, r, &sc.name)?;
-        files.push(plot.display().to_string());
-    }
-    if let (Some(w), Some(setup)) = (walk, &sc.walk) {
-        let path = if swarm.is_some() { sibling(plot, "walk") } else { plot.to_owned() };
-        crate::plot::walk(&path, w, &setup.walker, &sc.name)?;
-        files.push(path.display().to_string());
-    }
-    Ok(files)
-}
-
-/// `dir/stem-suffix.ext` beside `path`.
-pub(crate) fn sibling(path: &Path, suffix: &str) -> PathBuf {
-    let stem = path.file_stem().map_or("plot".into(), |s| s.to_string_lossy().into_owned());
-    let ext = path.extension().map_or("png".into(), |s| s.to_string_lossy().into_owned());
-    path.with_file_name(format!("{stem}-{suffix}.{ext}"))
 }

@@ -5,14 +5,11 @@
 mod formation;
 mod walk;
 
-use std::collections::BTreeMap;
-
-use serde::Serialize;
 use swarmgear_optimizer::run_control::CancelToken;
 
-use super::{CliError, Reporter, RunArgs, load, meta};
-use crate::output::{self, RunResult};
-use crate::scenario::Scenario;
+// `walk` (edited elsewhere) reaches the shared last step as `super::finish_on`.
+use super::run_output::finish_on;
+use super::{CliError, Reporter, RunArgs, load};
 
 use formation::{begin_formation_study, formation};
 pub(super) use formation::{best_controller, formation_request, report_formation};
@@ -62,72 +59,4 @@ fn watch_ctrl_c(token: CancelToken) {
             token.cancel();
         }
     });
-}
-/// Write the result, schedules and plots of a run (tuning or simulation), and the JSON to stdout.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn finish<T: Serialize>(
-    sc: &Scenario,
-    args: &RunArgs,
-    rep: Reporter,
-    command: &str,
-    elapsed: f64,
-    parameters: BTreeMap<String, f64>,
-    result: &T,
-    run: Option<&swarmgear_model::swarm::SwarmRun>,
-    walk: Option<&swarmgear_model::walker::WalkResult>,
-) -> Result<(), CliError> {
-    finish_on(None, sc, args, rep, command, elapsed, parameters, result, run, walk)
-}
-
-/// [`finish`], with the engine recorded in the metadata when the run was remote.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn finish_on<T: Serialize>(
-    engine: Option<&str>,
-    sc: &Scenario,
-    args: &RunArgs,
-    rep: Reporter,
-    command: &str,
-    elapsed: f64,
-    parameters: BTreeMap<String, f64>,
-    result: &T,
-    run: Option<&swarmgear_model::swarm::SwarmRun>,
-    walk: Option<&swarmgear_model::walker::WalkResult>,
-) -> Result<(), CliError> {
-    let mut m = meta(command, sc, elapsed);
-    if let Some(e) = engine {
-        m.engine = e.to_owned();
-    }
-    finish_meta(m, sc, args, rep, parameters, result, run, walk)
-}
-
-/// [`finish`] with the run metadata given (the remote mode names its engine).
-#[allow(clippy::too_many_arguments)]
-pub(super) fn finish_meta<T: Serialize>(
-    meta: crate::output::RunMeta,
-    sc: &Scenario,
-    args: &RunArgs,
-    rep: Reporter,
-    parameters: BTreeMap<String, f64>,
-    result: &T,
-    run: Option<&swarmgear_model::swarm::SwarmRun>,
-    walk: Option<&swarmgear_model::walker::WalkResult>,
-) -> Result<(), CliError> {
-    let mut files = Vec::new();
-    if let Some(dir) = &args.out {
-        output::ensure_dir(dir)?;
-        files.extend(super::simulate::write_schedules(dir, sc, &parameters, run, walk)?);
-    }
-    if let Some(plot) = &args.plot {
-        files.extend(super::simulate::draw(plot, sc, run, walk)?);
-    }
-    let full = RunResult { meta, parameters, result, files };
-    if let Some(dir) = &args.out {
-        output::write_json(&dir.join("result.json"), &full)?;
-        rep.say(format!("wrote {}", dir.join("result.json").display()));
-    }
-    rep.emit(&serde_json::to_value(&full).map_err(|e| CliError::Model {
-        context: "result".into(),
-        message: e.to_string(),
-        bad_input: false,
-    })?)
 }

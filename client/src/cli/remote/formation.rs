@@ -13,7 +13,8 @@ use swarmgear_proto::convert::{
 };
 use swarmgear_proto::v1;
 
-use super::super::tune::{best_controller, finish_meta, formation_request, report_formation};
+use super::super::run_output::finish_meta;
+use super::super::tune::{best_controller, formation_request, report_formation};
 use super::super::{CliError, Reporter, RunArgs, load, meta};
 use super::{Server, remote_run, runtime, status_error};
 use crate::scenario::Scenario;

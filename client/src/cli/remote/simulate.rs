@@ -6,8 +6,8 @@ use std::time::Instant;
 
 use swarmgear_model::swarm::MetricsOptions;
 
+use super::super::run_output::finish_meta;
 use super::super::simulate::{SimulateResult, parameters, summary};
-use super::super::tune::finish_meta;
 use super::super::{CliError, Reporter, RunArgs, load, meta};
 use super::{Server, remote_run, runtime};
 

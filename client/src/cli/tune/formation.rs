@@ -16,7 +16,7 @@ use swarmgear_optimizer::run_control::{CancelToken, Progress, RunControl, RunSta
 
 use swarmgear_store::{NewStudy, Outcome, StudyError, StudyKind};
 
-use super::finish;
+use crate::cli::run_output::finish;
 use crate::cli::studies::Recorder;
 use crate::cli::{CliError, Reporter, RunArgs};
 use crate::scenario::{Scenario, TuneSpec};
