@@ -40,10 +40,6 @@ fn drone_rows(log: &DroneLog, id: u8, json: bool, out: &mut String) {
     }
 }
 
-fn rel(a: f64, b: f64) -> f64 {
-    (a - b).abs() / b
-}
-
 #[test]
 fn drone_telemetry_csv_and_jsonl_recover_the_model() {
     let dir = tempfile::tempdir().unwrap();
@@ -74,7 +70,8 @@ fn drone_telemetry_csv_and_jsonl_recover_the_model() {
     // The rows re-sample the setpoints onto the 10 ms position clock, which shows each setpoint
     // change on average 5 ms late: the latency seen in these files is the truth minus 5 ms.
     let seen = t.latency - 0.005;
-    assert!(rel(p.omega, t.omega) < 0.02 && rel(p.zeta, t.zeta) < 0.02, "{p:?}");
+    approx::assert_relative_eq!(p.omega, t.omega, max_relative = 0.02);
+    approx::assert_relative_eq!(p.zeta, t.zeta, max_relative = 0.02);
     assert!((p.latency - seen).abs() < 0.02 * t.latency, "{p:?}");
     assert_eq!(report.calibration.per_drone.len(), 2);
     let cv = report.calibration.cross_validation.as_ref().unwrap();
@@ -118,8 +115,9 @@ fn velocity_feedforward_is_fitted_on_request_and_carried_by_the_model_file() {
     let summary = report.summary();
     println!("{summary}");
     let p = report.calibration.pooled.params;
-    assert!(rel(p.omega, t.omega) < 0.02 && rel(p.zeta, t.zeta) < 0.02, "{p:?}");
-    assert!(rel(p.velocity_feedforward, 0.6) < 0.02, "{p:?}");
+    approx::assert_relative_eq!(p.omega, t.omega, max_relative = 0.02);
+    approx::assert_relative_eq!(p.zeta, t.zeta, max_relative = 0.02);
+    approx::assert_relative_eq!(p.velocity_feedforward, 0.6, max_relative = 0.02);
     // The default 5 ms grid holds a fed-forward jump 4 ms longer than the 1 ms generator: τ comes
     // out about 2 ms short.
     assert!((p.latency - (t.latency - 0.002)).abs() < 0.0015, "{p:?}");
@@ -128,7 +126,8 @@ fn velocity_feedforward_is_fitted_on_request_and_carried_by_the_model_file() {
     let shown = format!("k {:5.3}  ramp lag {:5.3} s", p.velocity_feedforward, lag);
     assert!(summary.contains(&shown) && summary.contains("(fitted)"), "{shown} in {summary}");
     for f in &report.calibration.cross_validation.as_ref().unwrap().folds {
-        assert!(rel(f.params.velocity_feedforward, 0.6) < 0.03 && f.ratio < 0.1, "{f:?}");
+        approx::assert_relative_eq!(f.params.velocity_feedforward, 0.6, max_relative = 0.03);
+        assert!(f.ratio < 0.1, "{f:?}");
     }
     let text = std::fs::read_to_string(&out).unwrap();
     assert!(text.contains("velocity_feedforward"), "{text}");
@@ -176,9 +175,9 @@ fn servo_telemetry_recovers_the_model_and_writes_toml() {
     let report = run_calibrate_servos(&args).unwrap();
     let fit = &report.calibration.servos[0];
     assert_eq!(fit.servo, "servo7");
-    assert!(rel(fit.rate_limit_rad_s, 1.5) < 0.02, "{fit:?}");
-    assert!(rel(fit.latency_s, 0.05) < 0.02, "{fit:?}");
-    assert!(rel(fit.deadband_rad, spec.resolution_rad()) < 0.02, "{fit:?}");
+    approx::assert_relative_eq!(fit.rate_limit_rad_s, 1.5, max_relative = 0.02);
+    approx::assert_relative_eq!(fit.latency_s, 0.05, max_relative = 0.02);
+    approx::assert_relative_eq!(fit.deadband_rad, spec.resolution_rad(), max_relative = 0.02);
     let file = read_servo_model(&out).unwrap();
     assert_eq!(file.servos[0].rate_limit_rad_s, fit.rate_limit_rad_s);
 

@@ -304,10 +304,6 @@ fn check_period(dt: f64) -> Result<(), ImpedanceError> {
 mod tests {
     use super::*;
 
-    fn rel(a: f64, b: f64) -> f64 {
-        (a - b).abs() / b.abs()
-    }
-
     /// Truncated Taylor series of exp(A t) with scaling and squaring: an independent check.
     fn expm_taylor(a: &Matrix2<f64>, t: f64) -> Matrix2<f64> {
         let m = a * (t / 1024.0);
@@ -336,11 +332,11 @@ mod tests {
         let want_a = [[0.99675, 0.023011], [-0.25288, 0.84415]];
         for (i, row) in want_a.iter().enumerate() {
             for (j, want) in row.iter().enumerate() {
-                assert!(rel(d.ad[(i, j)], *want) < 1e-4, "{:?}", d.ad);
+                approx::assert_relative_eq!(d.ad[(i, j)], *want, max_relative = 1e-4);
             }
         }
-        assert!(rel(d.bd[0], 1.5566e-4) < 1e-4, "{:?}", d.bd);
-        assert!(rel(d.bd[1], 0.0121112) < 1e-4, "{:?}", d.bd);
+        approx::assert_relative_eq!(d.bd[0], 1.5566e-4, max_relative = 1e-4);
+        approx::assert_relative_eq!(d.bd[1], 0.0121112, max_relative = 1e-4);
     }
 
     #[test]

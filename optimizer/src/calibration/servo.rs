@@ -280,10 +280,6 @@ mod tests {
     use crate::calibration::synthetic::synthetic_servo_log;
     use swarmgear_model::servo::{ServoSpec, TrackingSettings};
 
-    fn rel(a: f64, b: f64) -> f64 {
-        (a - b).abs() / b.abs()
-    }
-
     #[test]
     fn synthetic_telemetry_recovers_rate_deadband_and_latency() {
         // AX-12: a one-tick deadband (0.0051 rad); goals not quantised so the deadband is sharp.
@@ -293,14 +289,9 @@ mod tests {
         let log = synthetic_servo_log(spec, settings, rate, periods, dt, 90.0, 11).unwrap();
         let fit = fit_servo(&log, &ServoFitSettings::default()).unwrap();
         let db = spec.resolution_rad();
-        assert!(rel(fit.rate_limit_rad_s, rate) < 0.02, "rate {}", fit.rate_limit_rad_s);
-        assert!(rel(fit.latency_s, periods as f64 * dt) < 0.02, "latency {}", fit.latency_s);
-        assert!(
-            rel(fit.deadband_rad, db) < 0.02,
-            "deadband {} vs {db} ({:?})",
-            fit.deadband_rad,
-            fit.deadband_interval_rad
-        );
+        approx::assert_relative_eq!(fit.rate_limit_rad_s, rate, max_relative = 0.02);
+        approx::assert_relative_eq!(fit.latency_s, periods as f64 * dt, max_relative = 0.02);
+        approx::assert_relative_eq!(fit.deadband_rad, db, max_relative = 0.02);
         assert!(fit.deadband_interval_rad[0] <= db && db <= fit.deadband_interval_rad[1]);
         assert!(matches!(fit.rate, LimitEstimate::Fitted { .. }));
         assert!(
@@ -318,7 +309,7 @@ mod tests {
             TrackingSettings { noise_std_rad: 0.0, backlash_rad: 0.0, ..TrackingSettings::default() };
         let log = synthetic_servo_log(spec, settings, 0.8, 2, 0.02, 60.0, 5).unwrap();
         let fit = fit_servo(&log, &ServoFitSettings::default()).unwrap();
-        assert!(rel(fit.rate_limit_rad_s, 0.8) < 0.02, "rate {}", fit.rate_limit_rad_s);
+        approx::assert_relative_eq!(fit.rate_limit_rad_s, 0.8, max_relative = 0.02);
         assert!((fit.latency_s - 0.04).abs() < 0.002, "latency {}", fit.latency_s);
         // MX: no deadband beyond the tick grid.
         assert!(fit.deadband_rad < 1.5 * spec.resolution_rad(), "deadband {}", fit.deadband_rad);

@@ -9,10 +9,6 @@ fn truth() -> DroneParams {
     linear_drone(3.6, 0.62, 0.065)
 }
 
-fn rel(a: f64, b: f64) -> f64 {
-    (a - b).abs() / b.abs()
-}
-
 #[test]
 fn synthetic_logs_recover_the_true_parameters() {
     let shape = SyntheticDrone { duration_s: 40.0, ..SyntheticDrone::default() };
@@ -22,9 +18,9 @@ fn synthetic_logs_recover_the_true_parameters() {
     let fit = fit_drones(&logs, &DroneFitSettings::default()).unwrap();
     let p = fit.params;
     let t = truth();
-    assert!(rel(p.omega, t.omega) < 0.02, "omega {} vs {}", p.omega, t.omega);
-    assert!(rel(p.zeta, t.zeta) < 0.02, "zeta {} vs {}", p.zeta, t.zeta);
-    assert!(rel(p.latency, t.latency) < 0.02, "latency {} vs {}", p.latency, t.latency);
+    approx::assert_relative_eq!(p.omega, t.omega, max_relative = 0.02);
+    approx::assert_relative_eq!(p.zeta, t.zeta, max_relative = 0.02);
+    approx::assert_relative_eq!(p.latency, t.latency, max_relative = 0.02);
     assert_eq!(fit.clock_offset_s, 0.0, "a positive delay is all latency");
     // Limits far above the flight's demands: reported as not constrained.
     assert!(matches!(fit.v_max, LimitEstimate::NotConstrained { .. }), "{:?}", fit.v_max);
@@ -46,18 +42,19 @@ fn synthetic_feedforward_logs_recover_all_four_parameters() {
         DroneFitSettings { fit_velocity_feedforward: true, sim_dt: 0.001, ..DroneFitSettings::default() };
     let fit = fit_drones(&logs, &settings).unwrap();
     let p = fit.params;
-    assert!(rel(p.omega, t.omega) < 0.02, "omega {} vs {}", p.omega, t.omega);
-    assert!(rel(p.zeta, t.zeta) < 0.02, "zeta {} vs {}", p.zeta, t.zeta);
-    assert!(rel(p.latency, t.latency) < 0.02, "latency {} vs {}", p.latency, t.latency);
-    assert!(rel(p.velocity_feedforward, 0.7) < 0.02, "k {}", p.velocity_feedforward);
-    assert!(rel(ramp_lag_s(&p), ramp_lag_s(&t)) < 0.02, "{p:?}");
+    approx::assert_relative_eq!(p.omega, t.omega, max_relative = 0.02);
+    approx::assert_relative_eq!(p.zeta, t.zeta, max_relative = 0.02);
+    approx::assert_relative_eq!(p.latency, t.latency, max_relative = 0.02);
+    approx::assert_relative_eq!(p.velocity_feedforward, 0.7, max_relative = 0.02);
+    approx::assert_relative_eq!(ramp_lag_s(&p), ramp_lag_s(&t), max_relative = 0.02);
     assert!(fit.rms_m < 0.1 * fit.naive.rms_m, "{} vs naive {}", fit.rms_m, fit.naive.rms_m);
     // On the default 5 ms grid the fed-forward impulse of a jump is held 5 ms instead of 1 ms,
     // i.e. arrives 2 ms later on average; the fit takes that out of τ, the rest stays put.
     let coarse = DroneFitSettings { sim_dt: 0.005, ..settings };
     let c = fit_drones(&logs, &coarse).unwrap().params;
-    assert!(rel(c.omega, t.omega) < 0.02 && rel(c.zeta, t.zeta) < 0.02, "{c:?}");
-    assert!(rel(c.velocity_feedforward, 0.7) < 0.02, "{c:?}");
+    approx::assert_relative_eq!(c.omega, t.omega, max_relative = 0.02);
+    approx::assert_relative_eq!(c.zeta, t.zeta, max_relative = 0.02);
+    approx::assert_relative_eq!(c.velocity_feedforward, 0.7, max_relative = 0.02);
     assert!((c.latency - (t.latency - 0.002)).abs() < 0.001, "{c:?}");
     // SPEC §4's model (k held at 0) cannot express the short ramp lag: it explains them worse.
     let spec_settings = DroneFitSettings { fit_velocity_feedforward: false, ..settings };
@@ -68,7 +65,7 @@ fn synthetic_feedforward_logs_recover_all_four_parameters() {
     let cv = crate::calibration::cross_validate(&logs, &settings).unwrap();
     let cv_spec = crate::calibration::cross_validate(&logs, &spec_settings).unwrap();
     for (f, g) in cv.folds.iter().zip(&cv_spec.folds) {
-        assert!(rel(f.params.velocity_feedforward, 0.7) < 0.02, "{f:?}");
+        approx::assert_relative_eq!(f.params.velocity_feedforward, 0.7, max_relative = 0.02);
         assert!(f.ratio < g.ratio, "{} vs {}", f.ratio, g.ratio);
     }
 }
@@ -84,7 +81,8 @@ fn spec_logs_fit_no_feedforward() {
     let fit = fit_drones(std::slice::from_ref(&log), &settings).unwrap();
     let spec = fit_drones(std::slice::from_ref(&log), &spec_settings).unwrap();
     assert!(fit.params.velocity_feedforward < 0.01, "{:?}", fit.params);
-    assert!(rel(fit.params.omega, 3.6) < 0.02 && rel(fit.params.zeta, 0.62) < 0.02, "{:?}", fit.params);
+    approx::assert_relative_eq!(fit.params.omega, 3.6, max_relative = 0.02);
+    approx::assert_relative_eq!(fit.params.zeta, 0.62, max_relative = 0.02);
     assert!(fit.rms_m <= spec.rms_m * 1.0001, "{} vs SPEC {}", fit.rms_m, spec.rms_m);
     // Without the option the gain is held at the initial one: k = 0.3 fixed, not fitted.
     let fixed = DroneFitSettings {
@@ -110,10 +108,10 @@ fn late_setpoint_timestamps_are_recovered_as_a_clock_offset() {
         .collect();
     let settings = DroneFitSettings { max_clock_offset_s: 0.3, ..DroneFitSettings::default() };
     let fit = fit_drones(&logs, &settings).unwrap();
-    assert!(rel(fit.params.omega, t.omega) < 0.02, "{:?}", fit.params);
-    assert!(rel(fit.params.zeta, t.zeta) < 0.02, "{:?}", fit.params);
+    approx::assert_relative_eq!(fit.params.omega, t.omega, max_relative = 0.02);
+    approx::assert_relative_eq!(fit.params.zeta, t.zeta, max_relative = 0.02);
     assert_eq!(fit.params.latency, 0.0);
-    assert!(rel(fit.clock_offset_s, -0.05) < 0.02, "clock offset {}", fit.clock_offset_s);
+    approx::assert_relative_eq!(fit.clock_offset_s, -0.05, max_relative = 0.02);
     let rms = simulate_rms(&logs[0], &fit.params, fit.clock_offset_s, &settings).unwrap();
     assert!(rms < 0.1 * fit.naive.rms_m, "{rms}");
 }
@@ -124,8 +122,9 @@ fn measurement_noise_shows_up_as_the_residual() {
     let noisy = DroneParams { noise_std: 0.01, ..truth() };
     let log = synthetic_drone_log(&noisy, &shape, "synthetic", "n", 7).unwrap();
     let fit = fit_drones(&[log], &DroneFitSettings::default()).unwrap();
-    assert!(rel(fit.params.noise_std, 0.01) < 0.05, "noise {}", fit.params.noise_std);
-    assert!(rel(fit.params.omega, 3.6) < 0.03 && rel(fit.params.latency, 0.065) < 0.05, "{:?}", fit.params);
+    approx::assert_relative_eq!(fit.params.noise_std, 0.01, max_relative = 0.05);
+    approx::assert_relative_eq!(fit.params.omega, 3.6, max_relative = 0.03);
+    approx::assert_relative_eq!(fit.params.latency, 0.065, max_relative = 0.05);
 }
 
 #[test]
@@ -135,10 +134,10 @@ fn an_active_speed_limit_is_detected() {
     let log = synthetic_drone_log(&limited, &shape, "synthetic", "v", 3).unwrap();
     let fit = fit_drones(&[log], &DroneFitSettings::default()).unwrap();
     match fit.v_max {
-        LimitEstimate::Fitted { value } => assert!(rel(value, 0.6) < 0.02, "v_max {value}"),
+        LimitEstimate::Fitted { value } => approx::assert_relative_eq!(value, 0.6, max_relative = 0.02),
         other => panic!("speed limit not detected: {other:?}"),
     }
-    assert!(rel(fit.params.omega, 3.6) < 0.02, "{:?}", fit.params);
+    approx::assert_relative_eq!(fit.params.omega, 3.6, max_relative = 0.02);
 }
 
 #[test]
