@@ -12,8 +12,14 @@ use swarmgear_optimizer::calibration::{AxisTying, CascadeFitSettings, Identifica
 
 /// The SwarmTouch flights the build script found (`client/build.rs`); the tests that need them
 /// are ignored, with the reason in the test summary, when it did not.
+#[cfg(swarmtouch_data)]
 fn dataset() -> PathBuf {
-    PathBuf::from(option_env!("SWARMTOUCH_DATA").expect("set by client/build.rs with cfg(swarmtouch_data)"))
+    PathBuf::from(env!("SWARMTOUCH_DATA"))
+}
+
+#[cfg(not(swarmtouch_data))]
+fn dataset() -> PathBuf {
+    panic!("the SwarmTouch data set is not here (client/build.rs looked for it); set SWARMGEAR_SHARED")
 }
 
 #[test]
