@@ -130,6 +130,17 @@ fn sampled_simulate(n: usize, backwards: bool) -> v1::SimulateRequest {
     request
 }
 
+/// A tuning that outlasts the cancelled and deadline-bound calls' 30–100 ms: a particle swarm
+/// spends its whole budget (Nelder–Mead converges on paper-square within ~50 evaluations, a few
+/// ms, so such a call was often answered before its deadline).
+fn long_tuning() -> v1::TuneFormationRequest {
+    let mut request = tuning(20_000);
+    if let Some(budget) = request.tuning.as_mut().and_then(|t| t.budget.as_mut()) {
+        budget.solver = v1::Solver::ParticleSwarm as i32;
+    }
+    request
+}
+
 fn tuning(evaluations: u32) -> v1::TuneFormationRequest {
     let simulate = paper_square_simulate(1);
     let Some(simulate_request::Scenario::Swarm(swarm)) = simulate.scenario else { unreachable!() };
@@ -255,7 +266,7 @@ async fn load_client(
             "oversized" => bounded(client.simulate((*oversized).clone())).await,
             "cancelled" => {
                 // Dropped mid-call: the server must cancel the job and free its slot.
-                let call = client.tune_formation(tuning(20_000));
+                let call = client.tune_formation(long_tuning());
                 match tokio::time::timeout(Duration::from_millis(30), call).await {
                     Ok(answered) => Ok(answered.map(|_| ())),
                     Err(_) => {
@@ -267,7 +278,7 @@ async fn load_client(
                 }
             }
             "deadline" => {
-                let mut request = tonic::Request::new(tuning(20_000));
+                let mut request = tonic::Request::new(long_tuning());
                 request.set_timeout(Duration::from_millis(100));
                 bounded(client.tune_formation(request)).await
             }
