@@ -33,6 +33,28 @@ fn request_of(model: &DroneParams) -> CalibrateDronesRequest {
     CalibrateDronesRequest { logs, holdout_flights: vec!["b".into()], seed: 5, ..Default::default() }
 }
 
+/// A fit that outlasts a 100 ms deadline by an order of magnitude on any machine: four flights
+/// of six drones, 60 s each, limits fitted too (18× the data of [`request`], whose fit converges
+/// in about 70 ms: too fast to meet a deadline reliably).
+fn long_request() -> CalibrateDronesRequest {
+    let shape = SyntheticDrone::default();
+    let mut logs = Vec::new();
+    for (k, flight) in ["a", "b", "c", "d"].iter().enumerate() {
+        for j in 0..6 {
+            let log = synthetic_drone_log(&truth(), &shape, flight, &format!("cf{j}"), 10 * k as u64 + j)
+                .expect("synthetic log");
+            logs.push(convert::flight_log_to_proto(&log));
+        }
+    }
+    CalibrateDronesRequest {
+        logs,
+        holdout_flights: vec!["d".into()],
+        fit_limits: true,
+        seed: 5,
+        ..Default::default()
+    }
+}
+
 fn same_fit(server: &v1::DroneFit, local: &v1::DroneFit) {
     assert_eq!(server.drone, local.drone);
     assert_eq!(server.samples, local.samples);
@@ -189,7 +211,7 @@ async fn a_deadline_stops_the_fit_and_frees_its_slot() {
     use std::time::{Duration, Instant};
     let server = ServerProcess::start(&["--max-concurrent-jobs", "1"]).expect("server starts");
     let mut client = client(&server).await;
-    let mut long = tonic::Request::new(request());
+    let mut long = tonic::Request::new(long_request());
     // The header alone, without tonic's client-side timer, so the code seen is the server's.
     long.metadata_mut().insert("grpc-timeout", "100m".parse().expect("ascii"));
     let started = Instant::now();
@@ -200,7 +222,7 @@ async fn a_deadline_stops_the_fit_and_frees_its_slot() {
         "{status:?} after {:?}",
         started.elapsed()
     );
-    // The fit (seconds long) really stopped: with one slot, the next call is admitted at once.
+    // The fit (3.7 s on this machine without the deadline) really stopped: with one slot, the next call is admitted at once.
     let mut small = request();
     small.logs.truncate(1);
     small.holdout_flights.clear();
