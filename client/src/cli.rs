@@ -169,10 +169,13 @@ pub struct BenchArgs {
     /// Repetitions of each measurement (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub repeat: u32,
-    /// Largest follower count of the safety-filter and slot-placement curves (points above it are
-    /// left out; the 1000-follower swap alone takes seconds even in a release build).
-    #[arg(long, default_value_t = 1000)]
+    /// Largest follower count of the safety-filter, slot-placement and swarm curves (points above
+    /// it are left out; the 1000-follower swap alone takes seconds even in a release build).
+    #[arg(long, default_value_t = 10_000)]
     pub curve_max_followers: usize,
+    /// Draw the curves into this image (.png or .svg).
+    #[arg(long)]
+    pub plot: Option<std::path::PathBuf>,
 }
 
 /// A failure, classified by exit code.

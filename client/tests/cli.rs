@@ -367,7 +367,11 @@ fn reproduce_prints_the_tables_and_writes_plots() {
 
 #[test]
 fn bench_json_has_the_headline_figures() {
-    let v = json_stdout(bin().args(["bench", "--repeat", "1", "--curve-max-followers", "12", "--json"]));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let plot = dir.path().join("curves.png");
+    let v = json_stdout(
+        bin().args(["bench", "--repeat", "1", "--curve-max-followers", "12", "--json", "--plot"]).arg(&plot),
+    );
     for key in [
         "paper_square_steps_per_s",
         "ring100_steps_per_s",
@@ -395,6 +399,49 @@ fn bench_json_has_the_headline_figures() {
     );
     assert!(filter.iter().all(|p| p["us_per_step"].as_f64().is_some_and(|t| t > 0.0)), "{filter:?}");
     assert_eq!(v["slot_placement_curve"].as_array().map(Vec::len), Some(1));
+    // The swarm curve: each links × shape at 10 followers (the only count ≤ 12), 2401 steps; the
+    // rate is the time's reciprocal, a single point is its own largest, and the separation is
+    // the model's for the same scenario, bit for bit.
+    use swarmgear_model::command_filter::PassThrough;
+    use swarmgear_model::swarm::Simulator;
+    use swarmgear_model::swarm::scale::{self, Links, Shape};
+    let swarm = v["swarm_curve"].as_array().expect("the swarm curve");
+    assert_eq!(swarm.len(), 6, "{swarm:?}");
+    let mut expected = Vec::new();
+    for links in Links::ALL {
+        for shape in Shape::ALL {
+            expected.push((links, shape));
+        }
+    }
+    for (p, (links, shape)) in swarm.iter().zip(expected) {
+        assert_eq!((p["links"].as_str(), p["shape"].as_str()), (Some(links.name()), Some(shape.name())));
+        assert_eq!((p["followers"].as_u64(), p["steps"].as_u64()), (Some(10), Some(2401)), "{p}");
+        let ns = num(&p["ns_per_follower_step"]);
+        assert!(ns > 0.0 && (ns * num(&p["follower_steps_per_s"]) / 1e9 - 1.0).abs() < 1e-9, "{p}");
+        assert!(
+            (num(&p["ratio_to_without_separation"]) - ns / num(&p["without_separation_ns"])).abs() < 1e-9
+        );
+        assert_eq!(num(&p["ratio_to_largest"]), 1.0, "{p}");
+        let cfg = scale::formation(shape, links, 10).expect("scale scenario");
+        let run = Simulator::new(&cfg).expect("valid").run_metrics(&mut PassThrough).expect("runs");
+        assert_eq!(num(&p["min_separation_m"]), run.min_separation, "{p}");
+    }
+    // The plot was drawn: a PNG of the requested size.
+    let png = std::fs::read(&plot).expect("the curves' PNG");
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    assert_eq!(
+        (
+            u32::from_be_bytes(png[16..20].try_into().unwrap()),
+            u32::from_be_bytes(png[20..24].try_into().unwrap())
+        ),
+        (1500, 500)
+    );
+    // A plot name that is neither .png nor .svg is refused before any measurement.
+    bin()
+        .args(["bench", "--plot", "curves.txt"])
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains(".png or .svg"));
 }
 
 #[test]

@@ -1,5 +1,7 @@
 //! Swarm simulator speed: the paper-square star run (3 followers, 857 steps, with drones, metrics
-//! path; target ≤ 50 µs) and a 1000-follower ring for 60 s (target ≥ 60 million follower-steps/s).
+//! path; target ≤ 50 µs), a 1000-follower ring for 60 s (target ≥ 60 million follower-steps/s)
+//! and the scale curve (`formation_scale`: circle, line and grid formations as a ring or a tree at
+//! 10 to 10 000 followers; target ≥ 50 M follower-steps/s with the optimizer's metrics, flat).
 //!
 //! Every scenario runs `Simulator::run_metrics` with three metric sets:
 //! - `all_metrics`: `MetricsOptions::default()` (anchor and planned-path errors, speeds, overshoot,
@@ -16,10 +18,17 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use swarmgear_model::command_filter::PassThrough;
+use swarmgear_model::swarm::scale::{self, Links, Shape};
 use swarmgear_model::swarm::{Simulator, SwarmConfig};
 
 #[path = "support/scenarios.rs"]
 mod scenarios;
+
+#[path = "support/memory.rs"]
+mod memory;
+
+#[global_allocator]
+static ALLOCATOR: memory::Counting = memory::Counting;
 use scenarios::{lean, optimizer};
 
 fn paper_square(c: &mut Criterion) {
@@ -58,5 +67,37 @@ fn ring_1000(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, paper_square, ring_1000);
+/// The scale curve (issue 19): every shape and links of `swarm::scale` at 10 to 10 000 followers
+/// with the optimizer's metric set; throughput in follower-steps. The simulator's peak heap per
+/// follower (building it and one run) is printed first, since criterion has no column for it.
+fn formation_scale(c: &mut Criterion) {
+    let mut g = c.benchmark_group("formation_scale");
+    g.sample_size(10);
+    for links in Links::ALL {
+        for shape in Shape::ALL {
+            for n in [10usize, 100, 1000, 10_000] {
+                let cfg = scale::formation(shape, links, n).expect("valid scale scenario");
+                let (sim, heap) = memory::peak_of(|| {
+                    let mut sim = Simulator::new(&cfg).expect("valid scale config");
+                    sim.run_metrics(&mut PassThrough).expect("runs");
+                    sim
+                });
+                let mut sim = sim;
+                let name = format!("{}_{}/{n}", shape.name(), links.name());
+                println!(
+                    "{name}: heap {:.0} kB at peak, {:.0} B per follower",
+                    heap as f64 / 1e3,
+                    heap as f64 / n as f64
+                );
+                g.throughput(Throughput::Elements((n * sim.steps()) as u64));
+                g.bench_function(name, |b| {
+                    b.iter(|| black_box(sim.run_metrics(&mut PassThrough).expect("runs")))
+                });
+            }
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, paper_square, ring_1000, formation_scale);
 criterion_main!(benches);

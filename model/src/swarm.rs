@@ -37,6 +37,7 @@ mod config;
 mod displacement;
 mod metrics;
 mod run;
+pub mod scale;
 mod separation;
 mod star;
 

@@ -5,9 +5,6 @@
 //!
 //! One test function runs every case in turn: the allocator counts the whole process.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use swarmgear_model::cancel::CancelToken;
 use swarmgear_proto::convert;
 use swarmgear_proto::v1;
@@ -15,39 +12,17 @@ use swarmgear_server::cost::{self, Estimate};
 use swarmgear_server::service::{placement_job, simulate_swarm};
 
 mod fixtures;
+#[path = "../../model/benches/support/memory.rs"]
+mod memory;
 use fixtures::{hundred_slots, line, swarm};
 
-struct Counting;
-
-static CURRENT: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards every call to the system allocator unchanged; only counts bytes.
-#[allow(unsafe_code)]
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let now = CURRENT.fetch_add(layout.size(), Ordering::Relaxed) + layout.size();
-        PEAK.fetch_max(now, Ordering::Relaxed);
-        // SAFETY: the caller's contract is passed on unchanged.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        CURRENT.fetch_sub(layout.size(), Ordering::Relaxed);
-        // SAFETY: the caller's contract is passed on unchanged.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
-static ALLOCATOR: Counting = Counting;
+static ALLOCATOR: memory::Counting = memory::Counting;
 
 /// Peak bytes held above the level at the start while `f` runs.
 fn peak_of<T>(f: impl FnOnce() -> T) -> (T, f64) {
-    let base = CURRENT.load(Ordering::SeqCst);
-    PEAK.store(base, Ordering::SeqCst);
-    let out = f();
-    (out, (PEAK.load(Ordering::SeqCst) - base) as f64)
+    let (out, peak) = memory::peak_of(f);
+    (out, peak as f64)
 }
 
 /// Runs one `Simulate` the way the handler does; returns (predicted, measured peak bytes).

@@ -4,8 +4,13 @@
 //! model's leave-one-flight-out calibration time, and the placement curves: the safety filter's
 //! µs per step at 3, 12, 100 and 1000 followers (a grid flying a 4 m line, a grid of neighbour
 //! swaps; as a ratio to the all-in-one QP measured in the same run where that is affordable) and
-//! slot placement at 10, 100 and 1000 followers. Each figure is the median of `--repeat` runs
-//! (the tuning and calibration figures are one run each, the curves the best of `--repeat`).
+//! slot placement at 10, 100 and 1000 followers; the swarm simulator's time per follower-step at
+//! 10 to 10 000 followers (`bench/swarm_curve.rs`). Each figure is the median of `--repeat` runs
+//! (the tuning and calibration figures are one run each, the curves the best of `--repeat`);
+//! `--plot FILE` draws the curves (`bench/plot.rs`).
+
+mod plot;
+mod swarm_curve;
 
 use std::time::Instant;
 
@@ -53,6 +58,8 @@ pub struct BenchReport {
     pub safety_filter_curve: Vec<FilterPoint>,
     /// Slot placement by follower count (issue 19).
     pub slot_placement_curve: Vec<SlotPoint>,
+    /// The swarm simulator by formation, links and follower count (issue 19).
+    pub swarm_curve: Vec<swarm_curve::SwarmPoint>,
     /// Repetitions behind each median.
     pub repeat: u32,
     /// Threads rayon may use.
@@ -189,7 +196,11 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     if args.repeat == 0 {
         return Err(CliError::Usage("--repeat must be at least 1".into()));
     }
-    let bar = rep.progress(7, "bench");
+    // A plot name without .png/.svg fails now, not after the minutes the curves take.
+    if let Some(path) = &args.plot {
+        crate::plot::Format::of(path)?;
+    }
+    let bar = rep.progress(8, "bench");
     let star = |n| Topology::star(n).map_err(|e| CliError::input("topology", e));
     let square = SwarmConfig::paper_square(Controller::Impedance {
         params: ImpedanceParams::default(),
@@ -248,6 +259,8 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     let safety_filter_curve = filter_curve(args.repeat, args.curve_max_followers)?;
     bar.inc(1);
     let slot_placement_curve = slot_curve(args.repeat, args.curve_max_followers)?;
+    bar.inc(1);
+    let swarm_curve = swarm_curve::swarm_curve(args.repeat, args.curve_max_followers)?;
     bar.finish_and_clear();
 
     let report = BenchReport {
@@ -263,6 +276,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         cascade_cross_validation_s_per_min: t_cascade / cascade_minutes,
         safety_filter_curve,
         slot_placement_curve,
+        swarm_curve,
         repeat: args.repeat,
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
@@ -294,6 +308,22 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     rep.say("slot placement               followers        s  iterations");
     for p in &report.slot_placement_curve {
         rep.say(format!("  {:<26} {:>9} {:>8.4} {:>11}", "", p.followers, p.seconds, p.iterations));
+    }
+    rep.say("swarm simulator              followers  ns/follower-step  M/s  vs no separation  vs largest");
+    for p in &report.swarm_curve {
+        rep.say(format!(
+            "  {:<26} {:>9} {:>17.2} {:>4.0} {:>17.3} {:>11.3}",
+            format!("{} {}", p.shape, p.links),
+            p.followers,
+            p.ns_per_follower_step,
+            p.follower_steps_per_s / 1e6,
+            p.ratio_to_without_separation,
+            p.ratio_to_largest
+        ));
+    }
+    if let Some(path) = &args.plot {
+        plot::curves(path, &report)?;
+        rep.say(format!("curves drawn into {}", path.display()));
     }
     rep.emit(&serde_json::to_value(&report).map_err(|e| CliError::Model {
         context: "bench".into(),

@@ -2,16 +2,13 @@
 //! `examples/profile_swarm.rs` (callgrind / wall-clock profiling) through `#[path]`, so that both
 //! measure the same runs.
 
-use swarmgear_model::Vec3;
 use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, SwarmConfig};
+use swarmgear_model::swarm::{Controller, MetricsOptions, SwarmConfig, scale};
 use swarmgear_model::topology::Topology;
-use swarmgear_model::trajectory::{ProfileSettings, Trajectory, waypoints};
 
-/// What the formation optimizer requests per evaluation: path errors and response delays off;
-/// anchor errors, speeds, overshoot, setpoint rates and separation on.
+/// What the formation optimizer requests per evaluation.
 pub fn optimizer(m: MetricsOptions) -> MetricsOptions {
-    MetricsOptions { path_error: false, response_delay: false, per_drone_delay: false, ..m }
+    m.objective_only()
 }
 
 /// The optimizer's set without the minimum separation.
@@ -28,33 +25,10 @@ pub fn paper_square() -> Result<SwarmConfig, Box<dyn std::error::Error>> {
 }
 
 /// A ring of `n` followers on a circle 0.5 m apart, flying 60 s (2401 steps) of a 12 m square with
-/// the paper's profile and 1 s dwells, on the sparse scheme.
+/// the paper's profile and 1 s dwells, on the sparse scheme, with every metric: the scale curve's
+/// circle-ring scenario (`swarm::scale`).
 pub fn ring(n: usize) -> Result<SwarmConfig, Box<dyn std::error::Error>> {
-    let corners = [
-        Vec3::new(0.0, 0.0, 1.0),
-        Vec3::new(12.0, 0.0, 1.0),
-        Vec3::new(12.0, 12.0, 1.0),
-        Vec3::new(0.0, 12.0, 1.0),
-        Vec3::new(0.0, 0.0, 1.0),
-    ];
-    let profile = ProfileSettings { dwell: 1.0, ..ProfileSettings::default() };
-    let path = waypoints(&corners, &profile)?;
-    let steps = 2401.min(path.len());
-    let leader =
-        Trajectory::from_parts(path.times()[..steps].to_vec(), path.positions()[..steps].to_vec(), None)?;
-    let r = n as f64 * 0.5 / std::f64::consts::TAU;
-    let offsets = (0..n)
-        .map(|i| {
-            let a = i as f64 / n as f64 * std::f64::consts::TAU;
-            Vec3::new(r * a.cos(), r * a.sin(), 0.0)
-        })
-        .collect();
-    let mut cfg = SwarmConfig::paper_square(Controller::Impedance {
-        params: ImpedanceParams::default(),
-        topology: Topology::ring(n)?,
-    });
-    cfg.leader = leader;
-    cfg.offsets = offsets;
-    cfg.scheme = CoupledScheme::Sparse;
+    let mut cfg = scale::formation(scale::Shape::Circle, scale::Links::Ring, n)?;
+    cfg.metrics = MetricsOptions::default();
     Ok(cfg)
 }

@@ -119,6 +119,15 @@ impl Default for MetricsOptions {
     }
 }
 
+impl MetricsOptions {
+    /// `self` with only what the formation tuner's objective reads: path errors and response
+    /// delays off (they cost about a quarter of a run); anchor errors, speeds, overshoot,
+    /// setpoint rates and separation as in `self`.
+    pub fn objective_only(self) -> Self {
+        Self { path_error: false, response_delay: false, per_drone_delay: false, ..self }
+    }
+}
+
 /// Accumulates an [`ErrorStats`].
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct ErrorAcc {

@@ -1,37 +1,49 @@
 //! The running minimum pairwise separation of the swarm's agents (SPEC §6 "minimum separation").
 //!
 //! Exact, with two levels of work:
-//! - a sweep and prune along x finds the minimum of one step from scratch. `order` persists between
-//!   steps, so the insertion sort costs O(n + swaps) for a formation that moves coherently; the
-//!   sweep runs on the sorted coordinates copied into contiguous arrays and compares squared
-//!   distances (min and √ commute, so the result is the same as comparing norms).
 //! - a Verlet neighbour list makes most steps O(n + pairs listed), the pairs grouped into runs of
-//!   one index offset so that they are checked by contiguous, vectorised loops. When the list is built, every
-//!   pair closer than r = b + s is listed, where b is the running minimum after that step and s
-//!   the skin (r is 1.5 × the minimum before the step). A pair left out was at least r apart; if since then no agent has moved more than s/2 relative to
-//!   the reference agent (the leader, the last point), the pair is still at least b apart (distances
-//!   do not change under a common translation, and each end moved at most s/2), so it cannot lower
-//!   the running minimum, which only decreases. Only the listed pairs are checked until an agent
-//!   has moved s/2; then the list is rebuilt by a sweep. A formation that translates with its
-//!   leader keeps its list for many steps; noise or reshaping only makes rebuilds more frequent,
-//!   never the result different.
+//!   one index offset so that they are checked by contiguous, vectorised loops. When the list is
+//!   built, every pair closer than r = b + s is listed, where b is the running minimum after that
+//!   step and s the skin (half the formation's spacing: the larger of the minimum before the step
+//!   and the first step's). A pair left out was at least r apart; if since then no agent has moved
+//!   more than s/2 relative to the agents' mean displacement, the pair is still at least b apart
+//!   (distances do not change under a common translation, and each end moved at most s/2 beside
+//!   it), so it cannot lower the running minimum, which only decreases. Only the listed pairs are
+//!   checked until an agent has moved s/2; then the list is rebuilt. A formation that translates
+//!   keeps its list for many steps; lag differences, noise or reshaping only make rebuilds more
+//!   frequent, never the result different.
+//! - a rebuild lists the pairs closer than r with a cell list ([`cells`]: any shape in O(n))
+//!   where its cells fit in memory, else with a sweep and prune along x (a spread-out formation
+//!   such as a large circle). `order` persists between sweeps, so the insertion sort costs
+//!   O(n + swaps) for a formation that moves coherently; the sweep runs on the sorted coordinates
+//!   copied into contiguous arrays. Both compare squared distances (min and √ commute, so the
+//!   result is the same as comparing norms) and give the same minimum bit for bit.
 //!
 //! ## References
 //! - Verlet, "Computer experiments on classical fluids", Phys. Rev. 159 (1967) (neighbour lists);
-//!   Baraff, "Dynamic simulation of non-penetrating rigid bodies" (1992) (sweep and prune).
+//!   Baraff, "Dynamic simulation of non-penetrating rigid bodies" (1992) (sweep and prune); Allen & Tildesley,
+//!   "Computer Simulation of Liquids" (1987), §5.3 (cell lists).
+
+mod cells;
 
 use crate::Vec3;
 use crate::simd::simd_dispatch;
+use cells::Cells;
 
 simd_dispatch! {
     /// [`Separation::list_step_kernel`], the widest vector copy the CPU runs (see [`crate::simd`]).
     fn list_step(s: &mut Separation) -> bool => Separation::list_step_kernel
 }
 
-/// Below this many agents all pairs are cheaper than the sort and the list.
-const ALL_PAIRS_MAX: usize = 12;
+/// Up to this many agents (followers and the leader) all pairs are cheaper than the list
+/// (measured on the grid-ring scale scenario, 2401 steps, release: 5 followers 0.399 ms per run
+/// with all pairs vs 0.410 ms with the list; 8 followers 0.550 vs 0.488 ms).
+const ALL_PAIRS_MAX: usize = 6;
 
-/// Skin of the neighbour list as a fraction of the running minimum at the build.
+/// Skin of the neighbour list as a fraction of the formation's spacing: the larger of the
+/// running minimum at the build and the minimum of the first step. Not of the running minimum
+/// alone: when two agents come close (a crumpling formation) a skin that shrank with them would
+/// rebuild the list nearly every step, while the pairs within the spacing's skin stay few.
 const SKIN_FRACTION: f64 = 0.5;
 
 /// Pairs (i, i + offset) for i in start..start + len.
@@ -59,6 +71,10 @@ pub(crate) struct Separation {
     built_rel: [Vec<f64>; 3],
     /// (s/2)² of the list in force; `None` when there is no valid list.
     half_skin2: Option<f64>,
+    /// The minimum of the run's first step, the formation's own spacing (∞ before it).
+    first_min: f64,
+    /// The rebuild's cell list (used where it fits in memory; see [`cells`]).
+    cells: Cells,
     /// Running minimum of the squared distance.
     best2: f64,
     pub best: f64,
@@ -75,6 +91,8 @@ impl Separation {
             pairs: Vec::new(),
             built_rel: axes(),
             half_skin2: None,
+            first_min: f64::INFINITY,
+            cells: Cells::default(),
             best2: f64::INFINITY,
             best: f64::INFINITY,
         }
@@ -87,6 +105,7 @@ impl Separation {
         self.pairs.clear();
         self.runs.clear();
         self.half_skin2 = None;
+        self.first_min = f64::INFINITY;
         self.best2 = f64::INFINITY;
         self.best = f64::INFINITY;
     }
@@ -183,46 +202,83 @@ impl Separation {
         true
     }
 
-    /// True while a list exists and no agent has moved more than half the skin relative to the
-    /// reference agent since it was built.
+    /// True while a list exists and no agent has moved more than half the skin since it was
+    /// built, relative to the agents' mean displacement (any common translation t would do:
+    /// |Δ(p_i − p_j)| ≤ |Δp_i − t| + |Δp_j − t|; the mean discounts the formation's common lag,
+    /// which moving relative to one agent, the leader, would count).
     #[inline(always)]
     fn list_still_valid(&self) -> bool {
         let Some(h2) = self.half_skin2 else { return false };
         let m = self.order.len();
         let [px, py, pz] = self.pos.each_ref().map(|a| &a[..m]);
         let [bx, by, bz] = self.built_rel.each_ref().map(|a| &a[..m]);
-        let (rx, ry, rz) = (px[m - 1], py[m - 1], pz[m - 1]);
+        let (mut tx, mut ty, mut tz) = (0.0, 0.0, 0.0);
+        for i in 0..m {
+            (tx, ty, tz) = (tx + (px[i] - bx[i]), ty + (py[i] - by[i]), tz + (pz[i] - bz[i]));
+        }
+        let inv = 1.0 / m as f64;
+        let (tx, ty, tz) = (tx * inv, ty * inv, tz * inv);
         // A count rather than a maximum: an integer sum vectorises, a floating-point max does not.
         let mut moved_too_far = 0u32;
         for i in 0..m {
-            let (dx, dy, dz) = (px[i] - rx - bx[i], py[i] - ry - by[i], pz[i] - rz - bz[i]);
+            let (dx, dy, dz) = (px[i] - bx[i] - tx, py[i] - by[i] - ty, pz[i] - bz[i] - tz);
             moved_too_far += u32::from(dx * dx + dy * dy + dz * dz >= h2);
         }
         moved_too_far == 0
     }
 
-    /// Fold this step's minimum by a sweep that also lists every pair closer than
-    /// r = (1 + skin fraction)·b, b the running minimum before this step (on the first step a plain
-    /// sweep finds b first). The skin is r minus the minimum after this step.
+    /// Fold this step's minimum by a pass that also lists every pair closer than
+    /// r = b + s, b the running minimum before this step and s the skin (a fraction of the larger
+    /// of b and the first step's minimum), and start a new list. The pass is the cell list where
+    /// its cells fit (any shape in O(n)), else the sweep. On the first step b is not known: the
+    /// cell list takes the closest pair of consecutive agents as b (an upper bound of the minimum,
+    /// so the list still holds the closest pair), the sweep finds b first.
     fn rebuild(&mut self) {
-        if !self.best2.is_finite() {
-            self.sweep(None);
+        let m = self.order.len();
+        let b2 = if self.best2.is_finite() { self.best2 } else { self.consecutive_min2() };
+        if b2 == 0.0 {
+            self.best2 = 0.0;
+            return; // two agents coincide: nothing can be closer
         }
-        let r = (1.0 + SKIN_FRACTION) * self.best2.sqrt();
+        let reach = |b: f64, first: f64| b + SKIN_FRACTION * b.max(if first.is_finite() { first } else { b });
+        let mut r = reach(b2.sqrt(), self.first_min);
         let mut pairs = std::mem::take(&mut self.pairs);
         pairs.clear();
-        self.sweep(Some((r * r, &mut pairs)));
+        let [px, py, pz] = &self.pos;
+        if let Some(q) = self.cells.pairs_within([px, py, pz], m, r, &mut pairs) {
+            self.best2 = self.best2.min(q);
+        } else {
+            if !self.best2.is_finite() {
+                self.sweep(None);
+                r = reach(self.best2.sqrt(), self.first_min);
+            }
+            self.sweep(Some((r * r, &mut pairs)));
+        }
+        if !self.first_min.is_finite() {
+            self.first_min = self.best2.sqrt();
+        }
         self.runs = runs_of(&mut pairs);
         self.pairs = pairs;
+        // The list holds every pair closer than r; none of the others can come below the running
+        // minimum before one of its ends has moved (r − minimum)/2.
         let skin = r - self.best2.sqrt();
         self.half_skin2 = (r.is_finite() && skin > 0.0).then_some(0.25 * skin * skin);
-        let m = self.order.len();
         for ax in 0..3 {
-            let reference = self.pos[ax][m - 1];
-            for (b, p) in self.built_rel[ax][..m].iter_mut().zip(&self.pos[ax][..m]) {
-                *b = p - reference;
-            }
+            self.built_rel[ax][..m].copy_from_slice(&self.pos[ax][..m]);
         }
+    }
+
+    /// The smallest squared distance between agents i and i + 1 (an upper bound of the minimum).
+    fn consecutive_min2(&self) -> f64 {
+        let [px, py, pz] = &self.pos;
+        let m = self.order.len();
+        let mut best2 = f64::INFINITY;
+        for i in 1..m {
+            let (dx, dy, dz) = (px[i] - px[i - 1], py[i] - py[i - 1], pz[i] - pz[i - 1]);
+            let q = dx * dx + dy * dy + dz * dz;
+            best2 = if q < best2 { q } else { best2 };
+        }
+        best2
     }
 
     /// Sweep and prune: fold this step's minimum into `best2`; with `collect = (r², list)`, also
@@ -393,6 +449,56 @@ mod tests {
         }
         assert!(listed_steps > 200, "the list served only {listed_steps} of 400 steps");
         assert!(running < 0.05, "the diving follower should set the minimum: {running}");
+    }
+
+    /// Steps `s` through `frames` of points, asserting the running minimum equals brute force at
+    /// every step; returns how many rebuilds took the cell list.
+    fn follow(s: &mut Separation, frames: impl Iterator<Item = Vec<Vec3>>) -> usize {
+        let mut running = f64::INFINITY;
+        for (step, pts) in frames.enumerate() {
+            s.update(&pts);
+            running = running.min(brute(&pts));
+            assert_eq!(s.best, running, "step {step}");
+        }
+        s.cells.passes
+    }
+
+    #[test]
+    fn a_line_abreast_and_a_crumpling_grid_are_exact_through_the_cell_list() {
+        // 300 agents abreast at one x (the sweep along x would check all pairs), translating and
+        // slowly bunching towards the middle, the leader ahead.
+        let n = 300;
+        let line = (0..200).map(|step| {
+            let t = step as f64 * 0.025;
+            let shift = Vec3::new(2.0 * t, 0.3 * t, 0.0);
+            let mut pts: Vec<Vec3> = (0..n)
+                .map(|i| {
+                    let y = (i as f64 - 150.0) * 0.5 * (1.0 - 0.1 * t) + 0.01 * (i as f64 * t).sin();
+                    shift + Vec3::new(-1.0, y, 0.0)
+                })
+                .collect();
+            pts.push(shift);
+            pts
+        });
+        let mut s = Separation::new(n + 1);
+        assert!(follow(&mut s, line) > 0, "the cell list never ran");
+        // A 20 × 20 grid whose rows close in on each other at different rates (the minimum
+        // falls far below the spacing, the case where a skin tied to it rebuilt every step).
+        let grid = (0..200).map(|step| {
+            let t = step as f64 * 0.025;
+            let mut pts: Vec<Vec3> = (0..400)
+                .map(|i| {
+                    let (row, col) = ((i / 20) as f64, (i % 20) as f64);
+                    let squeeze = 1.0 - 0.18 * t * (1.0 + (row * 0.7).sin());
+                    Vec3::new(-1.0 - row * 0.5 * squeeze, (col - 9.5) * 0.5, 0.02 * (t + col).sin())
+                })
+                .collect();
+            pts.push(Vec3::zeros());
+            pts
+        });
+        let mut s = Separation::new(401);
+        assert!(follow(&mut s, grid) > 0, "the cell list never ran");
+        assert!(s.best < 0.1, "the rows should have closed in: {}", s.best);
     }
 
     #[test]

@@ -311,14 +311,7 @@ pub fn named_params(c: &CandidateParams) -> [(&'static str, f64); 4] {
 pub(super) fn metrics_config(request: &FormationRequest, controller: Controller, full: bool) -> SwarmConfig {
     let mut config = request.scenario(controller);
     if !full {
-        // The path error and the response delay are not in the objective; they cost about a
-        // quarter of a run.
-        config.metrics = MetricsOptions {
-            path_error: false,
-            response_delay: false,
-            per_drone_delay: false,
-            ..Default::default()
-        };
+        config.metrics = MetricsOptions::default().objective_only();
     }
     config
 }

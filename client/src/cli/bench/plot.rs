@@ -1,0 +1,157 @@
+//! `bench --plot FILE.png|svg`: the three scale curves side by side on log–log axes — the swarm
+//! simulator's time per follower-step, the safety filter's time per step (decomposed, and the
+//! all-in-one QP where it was measured, dashed) and slot placement's time per solve — in the style
+//! of `crate::plot` (its embedded font and palette).
+
+use std::path::Path;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::BenchReport;
+use crate::plot::{FONT, Format, PlotError};
+
+/// `crate::plot`'s palette.
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+/// One line of a panel.
+struct Line {
+    label: String,
+    points: Vec<(f64, f64)>,
+    dashed: bool,
+}
+
+/// Draws the report's curves into `path` (PNG or SVG by the extension).
+pub(super) fn curves(path: &Path, report: &BenchReport) -> Result<(), PlotError> {
+    let format = Format::of(path)?;
+    let panels = panels(report);
+    if panels.iter().all(|(_, _, lines)| lines.iter().all(|l| l.points.is_empty())) {
+        return Err(PlotError::Empty { path: path.to_owned(), what: "every curve" });
+    }
+    crate::plot::register_font();
+    let err = |message: String| PlotError::Draw { path: path.to_owned(), message };
+    let size = (1500, 500);
+    match format {
+        Format::Png => {
+            let root = BitMapBackend::new(path, size).into_drawing_area();
+            draw(&root, &panels).map_err(err)?;
+            root.present().map_err(|e| err(e.to_string()))
+        }
+        Format::Svg => {
+            let root = SVGBackend::new(path, size).into_drawing_area();
+            draw(&root, &panels).map_err(err)?;
+            root.present().map_err(|e| err(e.to_string()))
+        }
+    }
+}
+
+/// (title, y label, lines) of each panel.
+fn panels(report: &BenchReport) -> [(&'static str, &'static str, Vec<Line>); 3] {
+    let mut swarm: Vec<Line> = Vec::new();
+    for p in &report.swarm_curve {
+        let label = format!("{} {}", p.shape, p.links);
+        match swarm.iter_mut().find(|l| l.label == label) {
+            Some(l) => l.points.push((p.followers as f64, p.ns_per_follower_step)),
+            None => swarm.push(Line {
+                label,
+                points: vec![(p.followers as f64, p.ns_per_follower_step)],
+                dashed: false,
+            }),
+        }
+    }
+    let mut filter: Vec<Line> = Vec::new();
+    for p in &report.safety_filter_curve {
+        for (label, value, dashed) in [
+            (p.scenario.to_owned(), Some(p.us_per_step), false),
+            (format!("{} all-in-one", p.scenario), p.all_in_one_us_per_step, true),
+        ] {
+            let Some(v) = value else { continue };
+            match filter.iter_mut().find(|l| l.label == label) {
+                Some(l) => l.points.push((p.followers as f64, v)),
+                None => filter.push(Line { label, points: vec![(p.followers as f64, v)], dashed }),
+            }
+        }
+    }
+    let slots = vec![Line {
+        label: "slot placement".into(),
+        points: report.slot_placement_curve.iter().map(|p| (p.followers as f64, p.seconds)).collect(),
+        dashed: false,
+    }];
+    [
+        ("swarm simulator", "ns per follower-step", swarm),
+        ("safety filter", "µs per control step", filter),
+        ("slot placement", "s per solve", slots),
+    ]
+}
+
+fn draw<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    panels: &[(&'static str, &'static str, Vec<Line>); 3],
+) -> Result<(), String> {
+    let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(s)?;
+    for (area, (title, y_label, lines)) in root.split_evenly((1, 3)).iter().zip(panels) {
+        let all: Vec<(f64, f64)> =
+            lines.iter().flat_map(|l| l.points.iter().copied()).filter(|&(_, y)| y > 0.0).collect();
+        if all.is_empty() {
+            continue;
+        }
+        let (x_lo, x_hi) = all.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), p| (lo.min(p.0), hi.max(p.0)));
+        let (y_lo, y_hi) = all.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+        let mut chart = ChartBuilder::on(area)
+            .caption(*title, (FONT, 18))
+            .margin(12)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d((x_lo / 1.5..x_hi * 1.5).log_scale(), (y_lo / 2.0..y_hi * 2.0).log_scale())
+            .map_err(s)?;
+        chart
+            .configure_mesh()
+            .x_desc("followers")
+            .y_desc(*y_label)
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .label_style((FONT, 12))
+            .draw()
+            .map_err(s)?;
+        for (k, line) in lines.iter().enumerate() {
+            let color = PALETTE[k % PALETTE.len()];
+            let points: Vec<(f64, f64)> = line.points.iter().copied().filter(|&(_, y)| y > 0.0).collect();
+            let style = color.stroke_width(2);
+            let series = if line.dashed {
+                chart.draw_series(DashedLineSeries::new(points.clone(), 6, 4, style)).map_err(s)?
+            } else {
+                chart.draw_series(LineSeries::new(points.clone(), style)).map_err(s)?
+            };
+            series
+                .label(line.label.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled()))).map_err(s)?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK.mix(0.3))
+            .label_font((FONT, 11))
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(s)?;
+    }
+    Ok(())
+}
+
+/// A log axis' tick: whole numbers without decimals, small ones with three significant digits.
+fn tick(v: &f64) -> String {
+    if *v >= 10.0 {
+        format!("{v:.0}")
+    } else {
+        format!("{}", format!("{v:.3e}").parse::<f64>().unwrap_or(*v))
+    }
+}
