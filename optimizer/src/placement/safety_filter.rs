@@ -59,6 +59,7 @@ use super::{ActiveConstraint, ConstraintSet, HalfSpace, PlacementError, SolverSe
 mod all_in_one;
 mod decomposed;
 mod pairs;
+mod small_qp;
 #[cfg(test)]
 mod tests;
 
