@@ -6,9 +6,9 @@
 //!   built, every pair closer than r = b + s is listed, where b is the running minimum after that
 //!   step and s the skin (half the formation's spacing: the larger of the minimum before the step
 //!   and the first step's). A pair left out was at least r apart; if since then no agent has moved
-//!   more than s/2 relative to the agents' mean displacement, the pair is still at least b apart
-//!   (distances do not change under a common translation, and each end moved at most s/2 beside
-//!   it), so it cannot lower the running minimum, which only decreases. Only the listed pairs are
+//!   more than s/2 relative to the reference agent (the leader, the last point), the pair is still
+//!   at least b apart (distances do not change under a common translation, and each end moved at
+//!   most s/2), so it cannot lower the running minimum, which only decreases. Only the listed pairs are
 //!   checked until an agent has moved s/2; then the list is rebuilt. A formation that translates
 //!   keeps its list for many steps; lag differences, noise or reshaping only make rebuilds more
 //!   frequent, never the result different.
@@ -67,7 +67,7 @@ pub(crate) struct Separation {
     /// are neighbours in the formation tend to be neighbours in index too (a ring: one run of
     /// offset 1), so a run is checked as two contiguous slices, a loop that vectorises.
     runs: Vec<PairRun>,
-    /// Agents' positions relative to the reference agent when the list was built, per axis.
+    /// Agents' positions relative to the reference agent (the leader) when the list was built.
     built_rel: [Vec<f64>; 3],
     /// (s/2)² of the list in force; `None` when there is no valid list.
     half_skin2: Option<f64>,
@@ -202,26 +202,19 @@ impl Separation {
         true
     }
 
-    /// True while a list exists and no agent has moved more than half the skin since it was
-    /// built, relative to the agents' mean displacement (any common translation t would do:
-    /// |Δ(p_i − p_j)| ≤ |Δp_i − t| + |Δp_j − t|; the mean discounts the formation's common lag,
-    /// which moving relative to one agent, the leader, would count).
+    /// True while a list exists and no agent has moved more than half the skin relative to the
+    /// reference agent (the leader, the last point) since it was built.
     #[inline(always)]
     fn list_still_valid(&self) -> bool {
         let Some(h2) = self.half_skin2 else { return false };
         let m = self.order.len();
         let [px, py, pz] = self.pos.each_ref().map(|a| &a[..m]);
         let [bx, by, bz] = self.built_rel.each_ref().map(|a| &a[..m]);
-        let (mut tx, mut ty, mut tz) = (0.0, 0.0, 0.0);
-        for i in 0..m {
-            (tx, ty, tz) = (tx + (px[i] - bx[i]), ty + (py[i] - by[i]), tz + (pz[i] - bz[i]));
-        }
-        let inv = 1.0 / m as f64;
-        let (tx, ty, tz) = (tx * inv, ty * inv, tz * inv);
+        let (rx, ry, rz) = (px[m - 1], py[m - 1], pz[m - 1]);
         // A count rather than a maximum: an integer sum vectorises, a floating-point max does not.
         let mut moved_too_far = 0u32;
         for i in 0..m {
-            let (dx, dy, dz) = (px[i] - bx[i] - tx, py[i] - by[i] - ty, pz[i] - bz[i] - tz);
+            let (dx, dy, dz) = (px[i] - rx - bx[i], py[i] - ry - by[i], pz[i] - rz - bz[i]);
             moved_too_far += u32::from(dx * dx + dy * dy + dz * dz >= h2);
         }
         moved_too_far == 0
@@ -264,7 +257,10 @@ impl Separation {
         let skin = r - self.best2.sqrt();
         self.half_skin2 = (r.is_finite() && skin > 0.0).then_some(0.25 * skin * skin);
         for ax in 0..3 {
-            self.built_rel[ax][..m].copy_from_slice(&self.pos[ax][..m]);
+            let reference = self.pos[ax][m - 1];
+            for (b, p) in self.built_rel[ax][..m].iter_mut().zip(&self.pos[ax][..m]) {
+                *b = p - reference;
+            }
         }
     }
 
