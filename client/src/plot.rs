@@ -5,9 +5,12 @@
 
 mod draw;
 
+pub(crate) use draw::colour;
+
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 use swarmgear_model::swarm::SwarmRun;
@@ -93,18 +96,33 @@ pub(crate) fn register_font() {
     DONE.get_or_init(|| plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok());
 }
 
-fn render(path: &Path, size: (u32, u32), figure: &Figure<'_>) -> Result<(), PlotError> {
+/// Something that draws itself onto any plotters backend (the one home of the PNG/SVG choice).
+pub(crate) trait Drawing {
+    /// Draws onto `root` (already sized); errors as text.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String>;
+}
+
+impl Drawing for Figure<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        draw::figure(root, self)
+    }
+}
+
+/// Draws `drawing` into `path` at `size` pixels, PNG or SVG by the extension, with the embedded
+/// font registered.
+pub(crate) fn render(path: &Path, size: (u32, u32), drawing: &impl Drawing) -> Result<(), PlotError> {
+    let format = Format::of(path)?;
     register_font();
     let draw_err = |message: String| PlotError::Draw { path: path.to_owned(), message };
-    match Format::of(path)? {
+    match format {
         Format::Png => {
             let root = BitMapBackend::new(path, size).into_drawing_area();
-            draw::figure(&root, figure).map_err(draw_err)?;
+            drawing.draw(&root).map_err(draw_err)?;
             root.present().map_err(|e| draw_err(e.to_string()))
         }
         Format::Svg => {
             let root = SVGBackend::new(path, size).into_drawing_area();
-            draw::figure(&root, figure).map_err(draw_err)?;
+            drawing.draw(&root).map_err(draw_err)?;
             root.present().map_err(|e| draw_err(e.to_string()))
         }
     }

@@ -23,7 +23,8 @@ fn s<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
 
-fn colour(i: usize) -> RGBColor {
+/// The palette's `i`-th colour (cycling), shared by every plot of the CLI.
+pub(crate) fn colour(i: usize) -> RGBColor {
     const C: [RGBColor; 8] = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),

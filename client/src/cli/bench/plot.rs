@@ -1,7 +1,7 @@
 //! `bench --plot FILE.png|svg`: the three scale curves side by side on log–log axes — the swarm
 //! simulator's time per follower-step, the safety filter's time per step (decomposed, and the
-//! all-in-one QP where it was measured, dashed) and slot placement's time per solve — in the style
-//! of `crate::plot` (its embedded font and palette).
+//! all-in-one QP where it was measured, dashed) and slot placement's time per solve — drawn by
+//! `crate::plot::render` in its font and palette.
 
 use std::path::Path;
 
@@ -9,17 +9,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::BenchReport;
-use crate::plot::{FONT, Format, PlotError};
-
-/// `crate::plot`'s palette.
-const PALETTE: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-];
+use crate::plot::{Drawing, FONT, Format, PlotError, colour};
 
 /// One line of a panel.
 struct Line {
@@ -30,25 +20,19 @@ struct Line {
 
 /// Draws the report's curves into `path` (PNG or SVG by the extension).
 pub(super) fn curves(path: &Path, report: &BenchReport) -> Result<(), PlotError> {
-    let format = Format::of(path)?;
+    Format::of(path)?;
     let panels = panels(report);
     if panels.iter().all(|(_, _, lines)| lines.iter().all(|l| l.points.is_empty())) {
         return Err(PlotError::Empty { path: path.to_owned(), what: "every curve" });
     }
-    crate::plot::register_font();
-    let err = |message: String| PlotError::Draw { path: path.to_owned(), message };
-    let size = (1500, 500);
-    match format {
-        Format::Png => {
-            let root = BitMapBackend::new(path, size).into_drawing_area();
-            draw(&root, &panels).map_err(err)?;
-            root.present().map_err(|e| err(e.to_string()))
-        }
-        Format::Svg => {
-            let root = SVGBackend::new(path, size).into_drawing_area();
-            draw(&root, &panels).map_err(err)?;
-            root.present().map_err(|e| err(e.to_string()))
-        }
+    crate::plot::render(path, (1500, 500), &Curves(panels))
+}
+
+struct Curves([(&'static str, &'static str, Vec<Line>); 3]);
+
+impl Drawing for Curves {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        draw(root, &self.0)
     }
 }
 
@@ -116,13 +100,15 @@ fn draw<DB: DrawingBackend>(
             .configure_mesh()
             .x_desc("followers")
             .y_desc(*y_label)
+            .x_labels(5)
+            .y_labels(10)
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
             .label_style((FONT, 12))
             .draw()
             .map_err(s)?;
         for (k, line) in lines.iter().enumerate() {
-            let color = PALETTE[k % PALETTE.len()];
+            let color = colour(k);
             let points: Vec<(f64, f64)> = line.points.iter().copied().filter(|&(_, y)| y > 0.0).collect();
             let style = color.stroke_width(2);
             let series = if line.dashed {

@@ -8,31 +8,25 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use swarmgear_store::ConvergencePoint;
 
-use crate::plot::{FONT, Format, PlotError};
-
-/// `crate::plot`'s first palette colour.
-const LINE: RGBColor = RGBColor(31, 119, 180);
+use crate::plot::{Drawing, FONT, Format, PlotError};
 
 /// Draws `points` into `path` (PNG or SVG by the extension).
 pub(super) fn convergence(path: &Path, points: &[ConvergencePoint], title: &str) -> Result<(), PlotError> {
-    let format = Format::of(path)?;
+    Format::of(path)?;
     if points.is_empty() {
         return Err(PlotError::Empty { path: path.to_owned(), what: "the convergence (no finite trial)" });
     }
-    crate::plot::register_font();
-    let err = |message: String| PlotError::Draw { path: path.to_owned(), message };
-    let size = (900, 520);
-    match format {
-        Format::Png => {
-            let root = BitMapBackend::new(path, size).into_drawing_area();
-            draw(&root, points, title).map_err(err)?;
-            root.present().map_err(|e| err(e.to_string()))
-        }
-        Format::Svg => {
-            let root = SVGBackend::new(path, size).into_drawing_area();
-            draw(&root, points, title).map_err(err)?;
-            root.present().map_err(|e| err(e.to_string()))
-        }
+    crate::plot::render(path, (900, 520), &Convergence { points, title })
+}
+
+struct Convergence<'a> {
+    points: &'a [ConvergencePoint],
+    title: &'a str,
+}
+
+impl Drawing for Convergence<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        draw(root, self.points, self.title)
     }
 }
 
@@ -41,6 +35,7 @@ fn draw<DB: DrawingBackend>(
     points: &[ConvergencePoint],
     title: &str,
 ) -> Result<(), String> {
+    let line = crate::plot::colour(0);
     let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(s)?;
     let last = points.last().map_or(1, |p| p.evaluation);
@@ -72,10 +67,10 @@ fn draw<DB: DrawingBackend>(
         steps.push((p.evaluation as f64, p.best_objective));
     }
     steps.push((last as f64, points[points.len() - 1].best_objective));
-    chart.draw_series(LineSeries::new(steps, LINE.stroke_width(2))).map_err(s)?;
+    chart.draw_series(LineSeries::new(steps, line.stroke_width(2))).map_err(s)?;
     chart
         .draw_series(
-            points.iter().map(|p| Circle::new((p.evaluation as f64, p.best_objective), 3, LINE.filled())),
+            points.iter().map(|p| Circle::new((p.evaluation as f64, p.best_objective), 3, line.filled())),
         )
         .map_err(s)?;
     Ok(())
