@@ -398,7 +398,13 @@ fn bench_json_has_the_headline_figures() {
         [3, 12, 3, 12]
     );
     assert!(filter.iter().all(|p| p["us_per_step"].as_f64().is_some_and(|t| t > 0.0)), "{filter:?}");
-    assert_eq!(v["slot_placement_curve"].as_array().map(Vec::len), Some(1));
+    let slots = v["slot_placement_curve"].as_array().expect("the slot curve");
+    assert_eq!(slots.len(), 1);
+    let (t, full) = (num(&slots[0]["seconds"]), num(&slots[0]["full_qp_seconds"]));
+    assert!(
+        t > 0.0 && full > 0.0 && (num(&slots[0]["ratio_to_full_qp"]) - t / full).abs() < 1e-12,
+        "{slots:?}"
+    );
     // The swarm curve: each links × shape at 10 followers (the only count ≤ 12), 2401 steps; the
     // rate is the time's reciprocal, a single point is its own largest, and the separation is
     // the model's for the same scenario, bit for bit.

@@ -18,7 +18,7 @@ pub use footholds::{
     place_footholds,
 };
 pub use safety_filter::{FilterStrategy, SafetyFilter, SafetyFilterSettings, StepReport};
-pub use slots::{SlotPlacement, SlotSettings, place_slots};
+pub use slots::{SlotPlacement, SlotSettings, SlotStrategy, place_slots, place_slots_with};
 
 use serde::{Deserialize, Serialize};
 

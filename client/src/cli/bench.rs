@@ -24,7 +24,9 @@ use swarmgear_model::topology::Topology;
 use swarmgear_model::walker::{WalkerConfig, simulate_walk_metrics};
 use swarmgear_optimizer::formation::{FormationRequest, tune_formation};
 use swarmgear_optimizer::placement::scenarios::{FilterScenario, slot_grid};
-use swarmgear_optimizer::placement::{FilterStrategy, SafetyFilter, SafetyFilterSettings, place_slots};
+use swarmgear_optimizer::placement::{
+    FilterStrategy, SafetyFilter, SafetyFilterSettings, SlotStrategy, place_slots_with,
+};
 use swarmgear_optimizer::run_control::RunControl;
 
 use super::simulate::swarm_error;
@@ -91,6 +93,10 @@ pub struct SlotPoint {
     pub seconds: f64,
     /// Interior-point iterations.
     pub iterations: u32,
+    /// The same placement as one QP over every row, s.
+    pub full_qp_seconds: f64,
+    /// `seconds / full_qp_seconds`.
+    pub ratio_to_full_qp: f64,
 }
 
 /// The safety filter's curve: best of `repeat` flights per point.
@@ -134,7 +140,8 @@ fn filter_curve(repeat: u32, max_followers: usize) -> Result<Vec<FilterPoint>, C
     Ok(curve)
 }
 
-/// Slot placement on the jittered grid at 10, 100 and 1000 followers: best of `repeat`.
+/// Slot placement on the jittered grid at 10, 100 and 1000 followers, working set and the full
+/// QP: best of `repeat` each.
 fn slot_curve(repeat: u32, max_followers: usize) -> Result<Vec<SlotPoint>, CliError> {
     let leader = Vec3::new(0.0, 0.0, 1.5);
     [10usize, 100, 1000]
@@ -142,15 +149,26 @@ fn slot_curve(repeat: u32, max_followers: usize) -> Result<Vec<SlotPoint>, CliEr
         .filter(|&n| n <= max_followers)
         .map(|followers| -> Result<SlotPoint, CliError> {
             let (template, settings) = slot_grid(followers);
-            let (mut seconds, mut iterations) = (f64::INFINITY, 0);
-            for _ in 0..repeat {
-                let t = Instant::now();
-                let out =
-                    place_slots(leader, &template, &settings).map_err(|e| CliError::input("slots", e))?;
-                seconds = seconds.min(t.elapsed().as_secs_f64());
-                iterations = out.solved().map_or(0, |s| s.iterations);
-            }
-            Ok(SlotPoint { followers, seconds, iterations })
+            let best_of = |strategy| -> Result<(f64, u32), CliError> {
+                let (mut seconds, mut iterations) = (f64::INFINITY, 0);
+                for _ in 0..repeat {
+                    let t = Instant::now();
+                    let out = place_slots_with(leader, &template, &settings, strategy)
+                        .map_err(|e| CliError::input("slots", e))?;
+                    seconds = seconds.min(t.elapsed().as_secs_f64());
+                    iterations = out.solved().map_or(0, |s| s.iterations);
+                }
+                Ok((seconds, iterations))
+            };
+            let (seconds, iterations) = best_of(SlotStrategy::WorkingSet)?;
+            let (full_qp_seconds, _) = best_of(SlotStrategy::Full)?;
+            Ok(SlotPoint {
+                followers,
+                seconds,
+                iterations,
+                full_qp_seconds,
+                ratio_to_full_qp: seconds / full_qp_seconds,
+            })
         })
         .collect()
 }
@@ -305,9 +323,12 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
             p.scenario, p.followers, p.us_per_step, old, ratio
         ));
     }
-    rep.say("slot placement               followers        s  iterations");
+    rep.say("slot placement               followers        s  iterations   full QP s  ratio");
     for p in &report.slot_placement_curve {
-        rep.say(format!("  {:<26} {:>9} {:>8.4} {:>11}", "", p.followers, p.seconds, p.iterations));
+        rep.say(format!(
+            "  {:<26} {:>9} {:>8.4} {:>11} {:>11.4} {:>6.3}",
+            "", p.followers, p.seconds, p.iterations, p.full_qp_seconds, p.ratio_to_full_qp
+        ));
     }
     rep.say("swarm simulator              followers  ns/follower-step  M/s  vs no separation  vs largest");
     for p in &report.swarm_curve {

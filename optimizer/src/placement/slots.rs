@@ -113,6 +113,17 @@ impl SlotSettings {
     }
 }
 
+/// How [`place_slots_with`] solves the placement QP.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum SlotStrategy {
+    /// Working sets (the default): the rows the template violates first, then those the result
+    /// violates, until none is; the full problem on infeasibility.
+    #[default]
+    WorkingSet,
+    /// Every row in one QP: the reference the working set is measured against.
+    Full,
+}
+
 /// Place one slot per template offset around the leader.
 ///
 /// `template[i]` is follower i's desired offset from `leader`, m (world frame). Returns the
@@ -122,6 +133,17 @@ pub fn place_slots(
     leader: Vec3,
     template: &[Vec3],
     settings: &SlotSettings,
+) -> Result<PlacementOutcome<SlotPlacement>, PlacementError> {
+    place_slots_with(leader, template, settings, SlotStrategy::WorkingSet)
+}
+
+/// [`place_slots`] with a chosen [`SlotStrategy`] (the same solution either way, to solver
+/// tolerance).
+pub fn place_slots_with(
+    leader: Vec3,
+    template: &[Vec3],
+    settings: &SlotSettings,
+    strategy: SlotStrategy,
 ) -> Result<PlacementOutcome<SlotPlacement>, PlacementError> {
     settings.validate()?;
     if template.is_empty() {
@@ -141,7 +163,11 @@ pub fn place_slots(
         .map(|(k, h)| h.normalised("keep-out half-space", k))
         .collect::<Result<_, _>>()?;
     let rows = working::Rows::new(leader, template, settings, &pairs, &halfspaces);
-    Ok(match rows.solve()? {
+    let outcome = match strategy {
+        SlotStrategy::WorkingSet => rows.solve()?,
+        SlotStrategy::Full => rows.solve_full()?,
+    };
+    Ok(match outcome {
         PlacementOutcome::Solved(s) => {
             let slots: Vec<Vec3> =
                 s.solution.chunks_exact(3).map(|c| leader + Vec3::new(c[0], c[1], c[2])).collect();

@@ -1,6 +1,7 @@
 //! `bench --plot FILE.png|svg`: the three scale curves side by side on log–log axes — the swarm
 //! simulator's time per follower-step, the safety filter's time per step (decomposed, and the
-//! all-in-one QP where it was measured, dashed) and slot placement's time per solve — drawn by
+//! all-in-one QP where it was measured, dashed) and slot placement's time per solve (working set,
+//! and the full QP dashed) — drawn by
 //! `crate::plot::render` in its font and palette.
 
 use std::path::Path;
@@ -63,11 +64,15 @@ fn panels(report: &BenchReport) -> [(&'static str, &'static str, Vec<Line>); 3] 
             }
         }
     }
-    let slots = vec![Line {
-        label: "slot placement".into(),
-        points: report.slot_placement_curve.iter().map(|p| (p.followers as f64, p.seconds)).collect(),
-        dashed: false,
-    }];
+    let slot_line = |label: &str, value: fn(&super::SlotPoint) -> f64, dashed| Line {
+        label: label.into(),
+        points: report.slot_placement_curve.iter().map(|p| (p.followers as f64, value(p))).collect(),
+        dashed,
+    };
+    let slots = vec![
+        slot_line("working set", |p| p.seconds, false),
+        slot_line("full QP", |p| p.full_qp_seconds, true),
+    ];
     [
         ("swarm simulator", "ns per follower-step", swarm),
         ("safety filter", "µs per control step", filter),

@@ -62,14 +62,8 @@ impl<'a> Rows<'a> {
 
     /// Solve by working sets; the solution is the stacked `yᵢ`.
     pub(super) fn solve(&self) -> Result<PlacementOutcome<Vec<f64>>, PlacementError> {
-        let n = self.template.len();
         let y: Vec<f64> = self.template.iter().flat_map(|o| [o.x, o.y, o.z]).collect();
-        let mut working = Working {
-            pairs: vec![false; self.pairs.len()],
-            range: vec![false; if self.settings.max_range.is_some() { n } else { 0 }],
-            keep_out: vec![false; n * self.halfspaces.len()],
-            altitude: vec![false; if self.settings.altitude.is_some() { 2 * n } else { 0 }],
-        };
+        let mut working = self.empty_working();
         self.add_violated(&y, &mut working);
         let (mut iterations, mut reduced) = (0, false);
         loop {
@@ -91,6 +85,30 @@ impl<'a> Rows<'a> {
                 }));
             }
         }
+    }
+
+    /// No row working yet.
+    fn empty_working(&self) -> Working {
+        let n = self.template.len();
+        Working {
+            pairs: vec![false; self.pairs.len()],
+            range: vec![false; if self.settings.max_range.is_some() { n } else { 0 }],
+            keep_out: vec![false; n * self.halfspaces.len()],
+            altitude: vec![false; if self.settings.altitude.is_some() { 2 * n } else { 0 }],
+        }
+    }
+
+    /// Solve the full problem in one QP (every row), the reference the working set is measured
+    /// against.
+    pub(super) fn solve_full(&self) -> Result<PlacementOutcome<Vec<f64>>, PlacementError> {
+        let all = Working::all(&self.empty_working());
+        Ok(match self.qp(&all).solve(&self.settings.solver)? {
+            PlacementOutcome::Solved(s) => {
+                let active = self.active(&s.solution, &all, &s.active);
+                PlacementOutcome::Solved(Solved { active, ..s })
+            }
+            other => other,
+        })
     }
 
     fn y(x: &[f64], i: usize) -> Vec3 {
@@ -276,13 +294,7 @@ mod tests {
             let pairs = neighbour_pairs(&template, settings.neighbourhood).unwrap();
             let rows = Rows::new(leader, &template, &settings, &pairs, &[]);
             let fast = rows.solve().unwrap();
-            let full = rows.qp(&Working::all(&Working {
-                pairs: vec![false; pairs.len()],
-                range: vec![false; n],
-                keep_out: Vec::new(),
-                altitude: vec![false; 2 * n],
-            }));
-            let full = full.solve(&settings.solver).unwrap();
+            let full = rows.solve_full().unwrap();
             let (Some(a), Some(b)) = (fast.solved(), full.solved()) else {
                 panic!("n = {n}: {fast:?} / {full:?}")
             };
