@@ -16,6 +16,7 @@
 
 #![allow(non_snake_case)] // P, A, q, b: the solver's own names, kept inside this module only
 
+mod active_set;
 mod reusable;
 
 use clarabel::algebra::CscMatrix;

@@ -59,7 +59,6 @@ use super::{ActiveConstraint, ConstraintSet, HalfSpace, PlacementError, SolverSe
 mod all_in_one;
 mod decomposed;
 mod pairs;
-mod small_qp;
 #[cfg(test)]
 mod tests;
 

@@ -1,10 +1,12 @@
 //! Re-solving one problem with new numbers: [`ReusableQp`] keeps clarabel's solver and the
-//! coefficient map of a [`Qp`]'s sparsity pattern, with a fast path for candidates that are already
-//! optimal (split out of `qp.rs`, which assembles, checks and solves problems once).
+//! coefficient map of a [`Qp`]'s sparsity pattern, with two fast paths: a candidate that is already
+//! optimal, and (opted into per solver, for small problems with an identity-like Hessian) the exact
+//! dual active-set method over the linear rows when its solution satisfies the cones
+//! ([`super::active_set`]). Split out of `qp.rs`, which assembles, checks and solves problems once.
 
 use clarabel::solver::{DefaultSolver, IPSolver};
 
-use super::{Cone, Qp, csc_with_map, map_status};
+use super::{Cone, Qp, active_set, csc_with_map, map_status};
 use crate::placement::{ActiveConstraint, ConstraintSet, PlacementError, SolverSettings};
 
 /// A problem built once and re-solved with new numbers in the same sparsity pattern (no allocation
@@ -15,11 +17,14 @@ pub(crate) struct ReusableQp {
     a_nz: Vec<f64>,
     q_scratch: Vec<f64>,
     all_blocks: Vec<bool>,
-    // Fast path: a candidate that is feasible and makes the gradient vanish is the optimum.
+    // Fast paths: a candidate that is feasible and makes the gradient vanish is the optimum; so
+    // is the active-set solution of the linear rows when it satisfies the cones.
     fast: bool,
     x_fast: Vec<f64>,
     s_fast: Vec<f64>,
-    z_zero: Vec<f64>,
+    z_fast: Vec<f64>,
+    /// Problems of at most this many variables try the active-set method first (0: never).
+    active_set_max_vars: usize,
     g_scratch: Vec<f64>,
     solver: DefaultSolver<f64>,
     settings: SolverSettings,
@@ -48,7 +53,8 @@ impl Qp {
             fast: false,
             x_fast: vec![0.0; self.n],
             s_fast: vec![0.0; self.b.len()],
-            z_zero: vec![0.0; self.b.len()],
+            z_fast: vec![0.0; self.b.len()],
+            active_set_max_vars: 0,
             g_scratch: vec![0.0; self.n],
             qp: self,
             a_map,
@@ -122,10 +128,19 @@ impl ReusableQp {
         }
     }
 
+    /// Let [`ReusableQp::solve`] try the exact dual active-set method before clarabel when the
+    /// problem has at most `max_vars` variables (and its Hessian is a positive multiple of the
+    /// identity). Off by default.
+    pub fn with_active_set_up_to(mut self, max_vars: usize) -> Self {
+        self.active_set_max_vars = max_vars;
+        self
+    }
+
     /// Solve with the current numbers. If `candidate` is given, satisfies every constraint and makes
     /// the objective's gradient vanish, it is the optimum (the problem is convex) and is returned
     /// without running the interior-point method; the usual case for a safety filter whose nominal
-    /// commands are already safe.
+    /// commands are already safe. Then, where enabled, the active-set method
+    /// ([`ReusableQp::with_active_set_up_to`]); then clarabel.
     pub fn solve(&mut self, candidate: Option<&[f64]>) -> Result<ReusableStatus, PlacementError> {
         self.qp.check()?;
         self.fast = false;
@@ -134,15 +149,17 @@ impl ReusableQp {
             && self.is_optimal(x)
         {
             self.x_fast.copy_from_slice(x);
+            self.z_fast.iter_mut().for_each(|z| *z = 0.0);
             self.fast = true;
-            let mut objective = self.qp.constant;
-            for (qi, xi) in self.qp.q.iter().zip(x) {
-                objective += qi * xi;
-            }
-            for &(i, j, v) in &self.qp.p {
-                objective += if i == j { 0.5 * v * x[i] * x[i] } else { v * x[i] * x[j] };
-            }
+            let objective = self.objective_at(x);
             return Ok(ReusableStatus::Solved { objective, iterations: 0, reduced_accuracy: false });
+        }
+        if self.qp.n <= self.active_set_max_vars
+            && let Some(steps) = self.active_set()
+        {
+            self.fast = true;
+            let objective = self.objective_at(&self.x_fast.clone());
+            return Ok(ReusableStatus::Solved { objective, iterations: steps, reduced_accuracy: false });
         }
         self.a_nz.iter_mut().for_each(|v| *v = 0.0);
         for (&nz, e) in self.a_map.iter().zip(&self.qp.a) {
@@ -166,17 +183,74 @@ impl ReusableQp {
         })
     }
 
+    /// `½ xᵀPx + qᵀx + c`.
+    fn objective_at(&self, x: &[f64]) -> f64 {
+        let mut objective = self.qp.constant;
+        for (qi, xi) in self.qp.q.iter().zip(x) {
+            objective += qi * xi;
+        }
+        for &(i, j, v) in &self.qp.p {
+            objective += if i == j { 0.5 * v * x[i] * x[i] } else { v * x[i] * x[j] };
+        }
+        objective
+    }
+
+    /// The active-set method over the nonnegative rows (`aᵀx ≤ b` as `−aᵀx ≥ −b`) from the
+    /// unconstrained minimum `x₀ = −q/α` of `P = αI`; on success `x_fast`, `s_fast` and `z_fast`
+    /// hold the solution, slacks and multipliers (clarabel's scaling: `Px + q + Aᵀz = 0`) and the
+    /// steps are returned. `None` when `P` is not such a multiple, the method gives up, or a cone
+    /// does not hold at its solution.
+    fn active_set(&mut self) -> Option<u32> {
+        let n = self.qp.n;
+        let mut diagonal = vec![0.0; n];
+        for &(i, j, v) in &self.qp.p {
+            if i != j {
+                return None;
+            }
+            diagonal[i] += v;
+        }
+        let alpha = diagonal[0];
+        if alpha.is_nan() || alpha <= 0.0 || diagonal.iter().any(|&d| d != alpha) {
+            return None;
+        }
+        let x0: Vec<f64> = self.qp.q.iter().map(|q| -q / alpha).collect();
+        let mut dense = vec![vec![0.0; n]; self.qp.b.len()];
+        for &(r, c, v) in &self.qp.a {
+            dense[r][c] -= v;
+        }
+        let (mut rows, mut rhs, mut index) = (Vec::new(), Vec::new(), Vec::new());
+        for block in self.qp.blocks.iter().filter(|b| b.cone == Cone::Nonneg) {
+            let span = block.first_row..block.first_row + block.rows;
+            for (r, row) in span.clone().zip(&mut dense[span]) {
+                rows.push(std::mem::take(row));
+                rhs.push(-self.qp.b[r]);
+                index.push(r);
+            }
+        }
+        let solution = active_set::solve(&x0, &rows, &rhs)?;
+        if !self.feasible(&solution.x, active_set::FEASIBILITY_TOL) {
+            return None;
+        }
+        self.x_fast.copy_from_slice(&solution.x);
+        self.z_fast.iter_mut().for_each(|z| *z = 0.0);
+        // The method's multipliers are those of ‖x − x₀‖² = (2/α)(½xᵀPx + qᵀx) + const.
+        for (&r, mu) in index.iter().zip(&solution.multipliers) {
+            self.z_fast[r] = 0.5 * alpha * mu;
+        }
+        Some(solution.steps)
+    }
+
     /// The primal solution of the last solve.
     pub fn x(&self) -> &[f64] {
         if self.fast { &self.x_fast } else { &self.solver.solution.x }
     }
 
     /// The active constraints of the last solve, written into `out` (its capacity is reused). On
-    /// the fast path the multipliers are zero (the constraint touches but does not push).
+    /// the candidate path the multipliers are zero (the constraint touches but does not push).
     pub fn active_into(&self, out: &mut Vec<ActiveConstraint>) {
         let tol = self.settings.active_tol;
         if self.fast {
-            self.qp.collect_active(&self.s_fast, &self.z_zero, &self.all_blocks, tol, out);
+            self.qp.collect_active(&self.s_fast, &self.z_fast, &self.all_blocks, tol, out);
         } else {
             self.qp.collect_active(
                 &self.solver.solution.s,
@@ -201,6 +275,12 @@ impl ReusableQp {
         if self.g_scratch.iter().any(|g| g.abs() > 1e-12 * (1.0 + qmax)) {
             return false;
         }
+        self.feasible(x, 0.0)
+    }
+
+    /// Whether `x` satisfies every row (the nonnegative ones to within `nonneg_tol`) and cone;
+    /// fills `s_fast` with the slacks.
+    fn feasible(&mut self, x: &[f64], nonneg_tol: f64) -> bool {
         self.s_fast.copy_from_slice(&self.qp.b);
         for &(r, c, v) in &self.qp.a {
             self.s_fast[r] -= v * x[c];
@@ -208,7 +288,7 @@ impl ReusableQp {
         self.qp.blocks.iter().all(|block| {
             let rows = &self.s_fast[block.first_row..block.first_row + block.rows];
             match block.cone {
-                Cone::Nonneg => rows.iter().all(|s| *s >= 0.0),
+                Cone::Nonneg => rows.iter().all(|s| *s >= -nonneg_tol),
                 Cone::Soc(dim) => {
                     rows.chunks_exact(dim).all(|c| c[0] >= c[1..].iter().map(|v| v * v).sum::<f64>().sqrt())
                 }

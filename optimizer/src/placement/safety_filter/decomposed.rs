@@ -13,8 +13,9 @@
 //!    keeps its nominal step with no QP at all.
 //! 3. **Clusters.** The connected components of the working rows (union–find) are solved as
 //!    separate QPs, each with its members' own rows: a cluster of up to eight followers first by
-//!    an exact dual active-set method over its linear rows ([`super::small_qp`]), kept when its
-//!    solution leaves every speed cone inactive; otherwise, and for larger clusters, by clarabel.
+//!    the exact dual active-set method over its linear rows, kept when its solution leaves every
+//!    speed cone inactive ([`ReusableQp::with_active_set_up_to`]); otherwise, and for larger
+//!    clusters, by clarabel.
 //! 4. **Check.** Every candidate row outside the working set is evaluated at the result; any that
 //!    is violated joins the working set, and only the clusters it touches are solved again.
 //!
@@ -33,7 +34,6 @@ use swarmgear_model::Vec3;
 use super::super::qp::{Cone, Qp, ReusableQp, ReusableStatus};
 use super::super::{ActiveConstraint, ConstraintSet};
 use super::pairs::{CellList, Near};
-use super::small_qp;
 use super::{SafetyFilterSettings, StepData, StepFailure, StepReport};
 
 /// Buffers kept between steps (the no-conflict path allocates nothing once they have grown).
@@ -58,16 +58,9 @@ pub(super) struct Decomposed {
 /// Cluster shapes whose solvers are kept between steps.
 const SOLVER_CACHE: usize = 32;
 
-/// Clusters of at most this many followers try the active-set method before clarabel.
+/// Clusters of at most this many followers (three variables each) try the exact active-set
+/// method before clarabel ([`ReusableQp::with_active_set_up_to`]).
 const SMALL_CLUSTER: usize = 8;
-
-/// What a row of [`small_qp`] stands for, to file its multiplier.
-#[derive(Debug, Clone, Copy)]
-enum SmallRow {
-    Pair(usize),
-    Leader(usize),
-    Fence(usize, usize),
-}
 
 #[derive(Debug, Clone, Copy)]
 struct PairRow {
@@ -308,14 +301,8 @@ impl Decomposed {
     }
 
     /// Solve one cluster's QP; write its members' steps and its rows' multipliers. Returns the
-    /// iterations and whether clarabel reached only reduced accuracy. A small cluster whose
-    /// solution leaves every speed cone inactive is solved without clarabel ([`small_qp`]).
+    /// iterations and whether clarabel reached only reduced accuracy.
     fn solve_cluster(&mut self, rows: &Rows<'_>, c: &Cluster) -> Result<(u32, bool), StepFailure> {
-        if c.members.len() <= SMALL_CLUSTER
-            && let Some(steps) = self.solve_small(rows, c)
-        {
-            return Ok((steps, false));
-        }
         let (s, d, fence) = (rows.s, rows.d, rows.fence);
         let m = c.members.len();
         let local = |i: usize| c.members.binary_search(&i).unwrap_or(0);
@@ -376,7 +363,8 @@ impl Decomposed {
                 if self.solvers.len() >= SOLVER_CACHE {
                     self.solvers.remove(0);
                 }
-                self.solvers.push(qp.into_reusable(&s.solver).map_err(StepFailure::Input)?);
+                let solver = qp.into_reusable(&s.solver).map_err(StepFailure::Input)?;
+                self.solvers.push(solver.with_active_set_up_to(3 * SMALL_CLUSTER));
                 self.solvers.len() - 1
             }
         };
@@ -417,64 +405,6 @@ impl Decomposed {
             }
         }
         Ok((iterations, reduced))
-    }
-
-    /// The cluster's linear rows by the dual active-set method; `None` (nothing written) when it
-    /// gives up or its solution breaks a speed cone, so that clarabel solves the whole cluster.
-    fn solve_small(&mut self, rows: &Rows<'_>, c: &Cluster) -> Option<u32> {
-        let (d, fence) = (rows.d, rows.fence);
-        let m = c.members.len();
-        let local = |i: usize| c.members.binary_search(&i).unwrap_or(0);
-        let x0: Vec<f64> = c.members.iter().flat_map(|&i| [0, 1, 2].map(|k| d.nominal[i][k])).collect();
-        // Rows aᵀx ≥ b, each the slack of `Rows` written out.
-        let (mut a, mut b, mut kind) = (Vec::new(), Vec::new(), Vec::new());
-        let mut row = |coeffs: &[(usize, Vec3)], rhs: f64, what: SmallRow| {
-            let mut dense = vec![0.0; 3 * m];
-            for &(l, v) in coeffs {
-                for k in 0..3 {
-                    dense[3 * l + k] += v[k];
-                }
-            }
-            a.push(dense);
-            b.push(rhs);
-            kind.push(what);
-        };
-        for &k in &c.rows {
-            let r = self.pairs[k];
-            row(&[(local(r.i), r.n), (local(r.j), -r.n)], -r.rhs, SmallRow::Pair(k));
-        }
-        for (l, &i) in c.members.iter().enumerate() {
-            if let Some((n, rhs)) = self.leader[i] {
-                row(&[(l, n)], -rhs, SmallRow::Leader(i));
-            }
-            for (h, &(normal, _)) in fence.iter().enumerate() {
-                let normal = Vec3::new(normal[0], normal[1], normal[2]);
-                row(&[(l, -normal)], -rows.fence_slack(i, h, Vec3::zeros()), SmallRow::Fence(i, h));
-            }
-        }
-        let solution = small_qp::solve(&x0, &a, &b)?;
-        let step = |l: usize| Vec3::new(solution.x[3 * l], solution.x[3 * l + 1], solution.x[3 * l + 2]);
-        if (0..m).any(|l| rows.speed_slack(step(l)) < 0.0) {
-            return None;
-        }
-        for (l, &i) in c.members.iter().enumerate() {
-            self.delta[i] = step(l);
-        }
-        let mult = &mut self.multipliers;
-        let nh = fence.len();
-        for &i in &c.members {
-            mult.leader[i] = 0.0;
-            mult.speed[i] = 0.0;
-            mult.fence[i * nh..(i + 1) * nh].iter_mut().for_each(|v| *v = 0.0);
-        }
-        for (what, &mu) in kind.iter().zip(&solution.multipliers) {
-            match *what {
-                SmallRow::Pair(k) => mult.pairs[k] = mu,
-                SmallRow::Leader(i) => mult.leader[i] = mu,
-                SmallRow::Fence(i, h) => mult.fence[i * nh + h] = mu,
-            }
-        }
-        Some(solution.steps)
     }
 
     /// Every row with slack at most `active_tol` at the result, indexed as the all-in-one step

@@ -1,15 +1,16 @@
-//! A small cluster's QP without clarabel: `min ‖x − x₀‖²  s.t.  aₖᵀx ≥ bₖ` over the cluster's
-//! linear rows (separation, leader, geofence), by the dual active-set method of Goldfarb and
-//! Idnani. With the identity Hessian its projections are solves with the Gram matrix of the active
-//! rows (a handful), so a two-follower cluster costs microseconds where an interior-point solve
-//! costs about a hundred, and the result is exact to rounding rather than to a solver tolerance.
+//! Small problems without clarabel: `min ‖x − x₀‖²  s.t.  aₖᵀx ≥ bₖ` by the dual active-set
+//! method of Goldfarb and Idnani, for [`super::ReusableQp`]'s problems whose Hessian is a multiple
+//! of the identity. Its projections are then solves with the Gram matrix of the active rows (a
+//! handful), so a two-follower safety-filter cluster costs microseconds where an interior-point
+//! solve costs about a hundred, and the result is exact to rounding rather than to a solver
+//! tolerance.
 //!
-//! The speed cones are not rows here: the caller checks them at the result, and only when they
-//! hold is it the cluster's solution (the optimum of a relaxation that satisfies the dropped
-//! constraints is the optimum of the whole problem, the objective being strictly convex).
-//! Otherwise, and whenever this method gives up (linearly dependent rows with no multiplier to
-//! release — an infeasible relaxation — a singular Gram matrix, or too many steps), the cluster goes
-//! to clarabel as before.
+//! Only the nonnegative-orthant rows are rows here: the caller checks the second-order cones at the
+//! result, and only when they hold is it the problem's solution (the optimum of a relaxation that
+//! satisfies the dropped constraints is the optimum of the whole problem, the objective being
+//! strictly convex). Otherwise, and whenever this method gives up (linearly dependent rows with no
+//! multiplier to release — an infeasible relaxation — a singular Gram matrix, or too many steps),
+//! the caller runs clarabel.
 //!
 //! ## References
 //! - Goldfarb, Idnani, "A numerically stable dual method for solving strictly convex quadratic
@@ -20,7 +21,7 @@ use faer::linalg::solvers::Solve;
 use faer::{Col, Mat, Side};
 
 /// Constraint violations below this (m) count as satisfied.
-const FEASIBILITY_TOL: f64 = 1e-12;
+pub(super) const FEASIBILITY_TOL: f64 = 1e-12;
 
 /// Active-set steps after which the method gives the cluster to clarabel.
 const MAX_STEPS: u32 = 200;
