@@ -48,6 +48,16 @@ pub struct RunMeta {
     pub elapsed_s: f64,
 }
 
+impl RunMeta {
+    /// `self` with `engine` recorded when the run was remote (`None` keeps in-process).
+    pub fn on(mut self, engine: Option<&str>) -> Self {
+        if let Some(e) = engine {
+            e.clone_into(&mut self.engine);
+        }
+        self
+    }
+}
+
 /// The JSON result of a command.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunResult<T: Serialize> {

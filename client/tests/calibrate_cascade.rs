@@ -3,24 +3,14 @@
 //! file round trip and `--evaluate` scoring it without refitting. Ignored, with the reason in the
 //! test summary, when the data set is not there.
 
-use std::path::PathBuf;
-
 use swarmgear_client::calibrate::cascade::{
     read_cascade_model, read_logs, run_calibrate_cascade, run_evaluate,
 };
 use swarmgear_optimizer::calibration::{AxisTying, CascadeFitSettings, Identification};
 
-/// The SwarmTouch flights the build script found (`client/build.rs`); the tests that need them
-/// are ignored, with the reason in the test summary, when it did not.
-#[cfg(swarmtouch_data)]
-fn dataset() -> PathBuf {
-    PathBuf::from(env!("SWARMTOUCH_DATA"))
-}
-
-#[cfg(not(swarmtouch_data))]
-fn dataset() -> PathBuf {
-    panic!("the SwarmTouch data set is not here (client/build.rs looked for it); set SWARMGEAR_SHARED")
-}
+#[path = "support/dataset.rs"]
+mod dataset;
+use dataset::dataset;
 
 #[test]
 #[cfg_attr(not(swarmtouch_data), ignore = "the SwarmTouch data set is not here (client/build.rs)")]

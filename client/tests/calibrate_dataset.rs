@@ -3,23 +3,13 @@
 //! (without clock offset, the baseline, and at its best offset, the stricter one).
 //! Ignored, with the reason in the test summary, when the data set is not there.
 
-use std::path::PathBuf;
-
 use swarmgear_client::calibrate::{
     CalibrateDronesArgs, read_dataset, read_drone_model, run_calibrate_drones,
 };
 
-/// The SwarmTouch flights the build script found (`client/build.rs`); the tests that need them
-/// are ignored, with the reason in the test summary, when it did not.
-#[cfg(swarmtouch_data)]
-fn dataset() -> PathBuf {
-    PathBuf::from(env!("SWARMTOUCH_DATA"))
-}
-
-#[cfg(not(swarmtouch_data))]
-fn dataset() -> PathBuf {
-    panic!("the SwarmTouch data set is not here (client/build.rs looked for it); set SWARMGEAR_SHARED")
-}
+#[path = "support/dataset.rs"]
+mod dataset;
+use dataset::dataset;
 
 #[test]
 #[cfg_attr(not(swarmtouch_data), ignore = "the SwarmTouch data set is not here (client/build.rs)")]

@@ -16,50 +16,14 @@ use swarmgear_optimizer::schedule::build::{
 };
 use swarmgear_optimizer::schedule::{ScheduleMeta, ServoLimits};
 
-use super::{CliError, Reporter, RunArgs, meta};
+use super::{CliError, Reporter, RunArgs};
 use crate::output::{self, RunMeta, RunResult};
 use crate::scenario::Scenario;
 
-/// Write the result, schedules and plots of a run (tuning or simulation), and the JSON to stdout.
+/// Write the result, schedules and plots of a run (tuning or simulation), and the JSON to stdout;
+/// `meta` names the command, the scenario and the engine (`RunMeta::on` for a remote one).
 #[allow(clippy::too_many_arguments)]
 pub(super) fn finish<T: Serialize>(
-    sc: &Scenario,
-    args: &RunArgs,
-    rep: Reporter,
-    command: &str,
-    elapsed: f64,
-    parameters: BTreeMap<String, f64>,
-    result: &T,
-    run: Option<&SwarmRun>,
-    walk: Option<&WalkResult>,
-) -> Result<(), CliError> {
-    finish_on(None, sc, args, rep, command, elapsed, parameters, result, run, walk)
-}
-
-/// [`finish`], with the engine recorded in the metadata when the run was remote.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn finish_on<T: Serialize>(
-    engine: Option<&str>,
-    sc: &Scenario,
-    args: &RunArgs,
-    rep: Reporter,
-    command: &str,
-    elapsed: f64,
-    parameters: BTreeMap<String, f64>,
-    result: &T,
-    run: Option<&SwarmRun>,
-    walk: Option<&WalkResult>,
-) -> Result<(), CliError> {
-    let mut m = meta(command, sc, elapsed);
-    if let Some(e) = engine {
-        m.engine = e.to_owned();
-    }
-    finish_meta(m, sc, args, rep, parameters, result, run, walk)
-}
-
-/// [`finish`] with the run metadata given (the remote mode names its engine).
-#[allow(clippy::too_many_arguments)]
-pub(super) fn finish_meta<T: Serialize>(
     meta: RunMeta,
     sc: &Scenario,
     args: &RunArgs,

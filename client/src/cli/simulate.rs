@@ -12,7 +12,7 @@ use swarmgear_model::walker::{WalkMetrics, WalkResult};
 use swarmgear_optimizer::placement::SafetyFilter;
 
 use super::run_output::finish;
-use super::{CliError, Reporter, RunArgs, load};
+use super::{CliError, Reporter, RunArgs, load, meta};
 use crate::scenario::{Scenario, WalkSetup};
 
 /// The `result` part of `simulate`'s JSON.
@@ -44,7 +44,7 @@ pub(super) fn run(args: &RunArgs, rep: Reporter) -> Result<(), CliError> {
         safety_filter: sc.safety.is_some(),
     };
     summary(&sc, &result, rep, elapsed);
-    finish(&sc, args, rep, "simulate", elapsed, parameters, &result, swarm.as_ref(), walk.as_ref())
+    finish(meta("simulate", &sc, elapsed), &sc, args, rep, parameters, &result, swarm.as_ref(), walk.as_ref())
 }
 
 /// Run the scenario's swarm with its filter; filter infeasibility is exit 3.

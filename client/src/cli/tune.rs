@@ -7,8 +7,6 @@ mod walk;
 
 use swarmgear_optimizer::run_control::CancelToken;
 
-// `walk` (edited elsewhere) reaches the shared last step as `super::finish_on`.
-use super::run_output::finish_on;
 use super::{CliError, Reporter, RunArgs, load};
 
 use formation::{begin_formation_study, formation};

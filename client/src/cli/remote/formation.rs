@@ -13,7 +13,7 @@ use swarmgear_proto::convert::{
 };
 use swarmgear_proto::v1;
 
-use super::super::run_output::finish_meta;
+use super::super::run_output::finish;
 use super::super::tune::{best_controller, formation_request, report_formation};
 use super::super::{CliError, Reporter, RunArgs, load, meta};
 use super::{Server, remote_run, runtime, status_error};
@@ -62,7 +62,7 @@ pub(super) fn run(server: &Server<'_>, args: &RunArgs, rep: Reporter) -> Result<
     let status = result.status;
     let mut m = meta("tune formation", &sc, elapsed);
     m.engine = format!("remote {}", server.url);
-    finish_meta(m, &sc, args, rep, params, &result, Some(&run), None)?;
+    finish(m, &sc, args, rep, params, &result, Some(&run), None)?;
     if status == RunStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
 }
 

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use swarmgear_model::swarm::MetricsOptions;
 
-use super::super::run_output::finish_meta;
+use super::super::run_output::finish;
 use super::super::simulate::{SimulateResult, parameters, summary};
 use super::super::{CliError, Reporter, RunArgs, load, meta};
 use super::{Server, remote_run, runtime};
@@ -40,5 +40,5 @@ pub(super) fn run(server: &Server<'_>, args: &RunArgs, rep: Reporter) -> Result<
     summary(&sc, &result, rep, elapsed);
     let mut m = meta("simulate", &sc, elapsed);
     m.engine = format!("remote {}", server.url);
-    finish_meta(m, &sc, args, rep, parameters(&sc), &result, Some(&run), None)
+    finish(m, &sc, args, rep, parameters(&sc), &result, Some(&run), None)
 }

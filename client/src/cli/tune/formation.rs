@@ -18,7 +18,7 @@ use swarmgear_store::{NewStudy, Outcome, StudyError, StudyKind};
 
 use crate::cli::run_output::finish;
 use crate::cli::studies::Recorder;
-use crate::cli::{CliError, Reporter, RunArgs};
+use crate::cli::{CliError, Reporter, RunArgs, meta};
 use crate::scenario::{Scenario, TuneSpec};
 
 /// A filter that could not be built: fails every step with the reason (never runs unfiltered).
@@ -260,7 +260,7 @@ fn formation_recorded(
 
     let params = report_formation(rep, &result, elapsed);
     let status = result.status;
-    finish(sc, args, rep, "tune formation", elapsed, params, &result, Some(&run), None)?;
+    finish(meta("tune formation", sc, elapsed), sc, args, rep, params, &result, Some(&run), None)?;
     if status == RunStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
 }
 

@@ -15,7 +15,9 @@ use swarmgear_optimizer::mission::{
 };
 use swarmgear_optimizer::run_control::{CancelToken, Phase, Progress, RunControl, RunStatus};
 
-use super::{finish_on, formation_request};
+use super::formation_request;
+use crate::cli::meta;
+use crate::cli::run_output::finish;
 use crate::cli::simulate::run_walk;
 use crate::cli::{CliError, Reporter, RunArgs};
 use crate::scenario::{Scenario, TuneSpec};
@@ -161,7 +163,8 @@ pub(crate) fn gait_outputs(
     let mut tuned_sc = sc.clone();
     tuned_sc.walk = Some(setup);
     let status = result.status;
-    finish_on(engine, &tuned_sc, args, rep, "tune gait", elapsed, params, result, None, Some(&walk))?;
+    let m = meta("tune gait", &tuned_sc, elapsed).on(engine);
+    finish(m, &tuned_sc, args, rep, params, result, None, Some(&walk))?;
     if status == RunStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
 }
 
@@ -287,13 +290,11 @@ pub(crate) fn mission_outputs(
         params.insert(format!("impedance.{k}"), v);
     }
     let cancelled = result.gait.status == RunStatus::Cancelled;
-    finish_on(
-        engine,
+    finish(
+        meta("tune mission", &tuned_sc, elapsed).on(engine),
         &tuned_sc,
         args,
         rep,
-        "tune mission",
-        elapsed,
         params,
         result,
         Some(&run),
