@@ -125,6 +125,20 @@ impl WalkSetup {
     }
 }
 
+/// The drones a robust formation tuning samples (`[drone] ensemble`), with what a
+/// leave-one-drone-out comparison needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnsembleSetup {
+    /// Members, fleets per evaluation and the risk measure.
+    pub ensemble: swarmgear_optimizer::formation::Ensemble,
+    /// The drone of each member.
+    pub drones: Vec<String>,
+    /// The log of each member (`flight/drone`).
+    pub logs: Vec<String>,
+    /// Per drone, the pooled fit of the other drones (may be empty).
+    pub without_drone: Vec<(String, swarmgear_model::drone::CascadeParams)>,
+}
+
 /// A validated scenario.
 #[derive(Debug, Clone)]
 pub struct Scenario {
@@ -138,6 +152,8 @@ pub struct Scenario {
     pub seed: u64,
     /// The swarm run, when the scenario has `[leader]` and `[formation]`.
     pub swarm: Option<SwarmConfig>,
+    /// The ensemble of `[drone] ensemble` for robust formation tuning, if given.
+    pub ensemble: Option<EnsembleSetup>,
     /// The safety filter, when `[safety]` is present and enabled.
     pub safety: Option<SafetyFilterSettings>,
     /// The walking leader, when `[gait]` is present.

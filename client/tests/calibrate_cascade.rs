@@ -21,7 +21,7 @@ fn cascaded_model_on_the_real_flights() {
     for tying in [AxisTying::Horizontal, AxisTying::PerAxis] {
         let settings = CascadeFitSettings { tying, ..CascadeFitSettings::default() };
         let out = dir.path().join(format!("cascade-{tying:?}.toml"));
-        let report = run_calibrate_cascade(&logs, &settings, true, Some(&out)).unwrap();
+        let report = run_calibrate_cascade(&logs, &settings, true, false, Some(&out)).unwrap();
         println!("== {tying:?}\n{}", report.summary());
         let cv = report.cross_validation.as_ref().unwrap();
         assert_eq!(cv.folds.len(), 4);

@@ -35,6 +35,7 @@
 mod accum;
 mod config;
 mod displacement;
+mod fidelity;
 mod metrics;
 mod run;
 pub mod scale;
@@ -45,6 +46,7 @@ pub use config::{
     Controller, MAX_CONTROL_PERIOD_S, MIN_CONTROL_PERIOD_S, OffsetFrame, SwarmConfig, paper_square_offsets,
 };
 pub use displacement::{CoupledScheme, MODAL_LIMIT};
+pub use fidelity::{Fidelity, FollowerModel};
 pub use metrics::{DroneMetrics, ErrorStats, MetricsOptions, SwarmMetrics};
 
 use crate::Vec3;
@@ -57,6 +59,7 @@ use crate::topology::{Topology, TopologyError};
 use crate::trajectory::{Trajectory, TrajectoryError};
 use accum::{Axes, FollowerAccs};
 use displacement::{Displacement, Spectral};
+use fidelity::{Followers, LeaderNoise};
 use metrics::Polyline;
 use separation::Separation;
 
@@ -135,7 +138,9 @@ pub struct Simulator {
     /// (cos ψ, sin ψ) per step, heading frame only.
     heading: Vec<(f64, f64)>,
     control: Control,
-    drones: DroneFleet,
+    drones: Followers,
+    /// The leader's measurement error (with [`Fidelity::leader_noise`] only).
+    leader_noise: Option<LeaderNoise>,
     /// One drone standing for the whole fleet in a symmetric star run (see [`Simulator::symmetric`]).
     single: DroneFleet,
     /// World frame: one path (the leader's); heading frame: one per follower (its anchor's).
@@ -242,7 +247,11 @@ impl Simulator {
             leader_speed,
             heading,
             control,
-            drones: DroneFleet::new(&config.drone, dt, &vec![Vec3::zeros(); n])?,
+            drones: Followers::new(&config.fidelity, &config.drone, dt, n)?,
+            leader_noise: match &config.fidelity.leader_noise {
+                Some(p) => Some(LeaderNoise::new(p, dt, config.seed)?),
+                None => None,
+            },
             single: DroneFleet::new(&config.drone, dt, &[Vec3::zeros()])?,
             paths: Vec::new(),
             buf: Buffers::default(),
@@ -328,7 +337,7 @@ impl Simulator {
 
     /// Replace the drone model.
     pub fn set_drone(&mut self, params: &DroneParams) -> Result<(), SwarmError> {
-        self.drones = DroneFleet::new(params, self.config.dt, &vec![Vec3::zeros(); self.n])?;
+        self.drones = Followers::new(&self.config.fidelity, params, self.config.dt, self.n)?;
         self.single = DroneFleet::new(params, self.config.dt, &[Vec3::zeros()])?;
         if let Control::Apf(c) = &mut self.control {
             *c = ApfController::new(c.params(), params)?;

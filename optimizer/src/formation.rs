@@ -45,11 +45,14 @@
 //! - James, "MINUIT" reference manual, CERN D506 (the sine transform for bounded parameters).
 //! - SPEC §3, §4, §6; Tsykunov et al., "SwarmTouch", 2019.
 
+mod ensemble;
 mod problem;
+pub mod robust;
 mod search;
 #[cfg(test)]
 mod tests;
 
+pub use ensemble::{CVAR_ALPHA, ENSEMBLE_SAMPLES, Ensemble, FleetScore, MAX_MEMBERS, MAX_SAMPLES, Risk};
 pub use problem::{CandidateParams, Coordinates, FormationProblem};
 pub(crate) use search::tune_metered;
 
@@ -60,7 +63,7 @@ use swarmgear_model::command_filter::CommandFilter;
 use swarmgear_model::drone::DroneParams;
 use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{
-    Controller, CoupledScheme, MetricsOptions, OffsetFrame, SwarmConfig, SwarmMetrics,
+    Controller, CoupledScheme, Fidelity, MetricsOptions, OffsetFrame, SwarmConfig, SwarmMetrics,
 };
 use swarmgear_model::topology::Topology;
 use swarmgear_model::trajectory::Trajectory;
@@ -196,6 +199,14 @@ pub struct FormationRequest {
     pub controller: ControllerFamily,
     /// Follower drone model. Default [`DroneParams::default`].
     pub drone: DroneParams,
+    /// What the simulated world adds to SPEC §4 (cascaded followers, disturbance, leader
+    /// measurement noise). Default nothing.
+    #[serde(default)]
+    pub fidelity: Fidelity,
+    /// Tune over an ensemble of drones instead of one model (its fleets replace the follower
+    /// model of `fidelity`). Default none.
+    #[serde(default)]
+    pub ensemble: Option<Ensemble>,
     /// Control period, s. Default 0.025.
     pub dt: f64,
     /// Search bounds.
@@ -324,8 +335,12 @@ pub struct Evaluated {
     pub params: TunedParams,
     /// The simulator's metrics with them.
     pub metrics: SwarmMetrics,
-    /// The objective, term by term.
+    /// The objective, term by term (with an ensemble: the risk measure's reduction of the fleets'
+    /// terms; `metrics` are then the first fleet's).
     pub terms: ObjectiveTerms,
+    /// Each sampled fleet's score (empty without an ensemble).
+    #[serde(default)]
+    pub fleets: Vec<FleetScore>,
 }
 
 /// What one start did.
@@ -446,6 +461,8 @@ impl FormationRequest {
             frame: scenario.frame,
             controller,
             drone: scenario.drone,
+            fidelity: scenario.fidelity,
+            ensemble: None,
             dt: scenario.dt,
             bounds: Bounds::default(),
             weights: Weights::default(),
@@ -465,6 +482,7 @@ impl FormationRequest {
             frame: self.frame,
             controller,
             drone: self.drone,
+            fidelity: self.fidelity.clone(),
             dt: self.dt,
             seed: self.seed,
             scheme: CoupledScheme::Auto,
@@ -475,6 +493,39 @@ impl FormationRequest {
     /// Check the search settings (the scenario itself is checked when its simulator is built).
     pub fn validate(&self) -> Result<(), OptimizerError> {
         problem::validate_request(self)
+    }
+}
+
+impl ActiveBound {
+    /// Why the optimum may sit on this bound: the effects that make such a link costly on real
+    /// drones which `request`'s simulated world leaves out (empty when every one is on: then the
+    /// bound itself is what limits the optimum).
+    pub fn missing_effects(&self, request: &FormationRequest) -> Vec<&'static str> {
+        let f = &request.fidelity;
+        let cascaded = request.ensemble.is_some()
+            || matches!(f.followers, swarmgear_model::swarm::FollowerModel::Cascade { .. });
+        let mut missing = Vec::new();
+        let stiffness =
+            matches!((self.variable, self.side), (Variable::OmegaN, Side::Upper) | (Variable::Kv, _));
+        if stiffness && f.leader_noise.is_none() {
+            missing.push(
+                "the leader is measured exactly: a noisy leader estimate ([leader] measurement_noise_std) is what \
+                 stiff, high-gain links pass on to the followers",
+            );
+        }
+        if f.disturbance.is_none() {
+            missing.push(
+                "the followers track without disturbance: the calibrated residual ([drone] realistic_noise) gives \
+                 the tracking error a real spectrum",
+            );
+        }
+        if !cascaded {
+            missing.push(
+                "SPEC §4's followers have one lag for slow and fast moves: the calibrated cascaded model \
+                 ([drone] model) follows drift closely and quick moves late, with tilt limits",
+            );
+        }
+        missing
     }
 }
 

@@ -218,6 +218,7 @@ impl MissionRequest {
             frame: OffsetFrame::World,
             controller: Controller::Impedance { params, topology: self.topology.clone() },
             drone: self.drone,
+            fidelity: Default::default(),
             dt: self.dt,
             seed: self.seed,
             scheme: CoupledScheme::Auto,

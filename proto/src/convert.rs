@@ -10,6 +10,7 @@
 //! proto file; protobuf types never leave this layer.
 
 mod calibration;
+mod fidelity;
 mod formation;
 mod gait;
 mod metrics;
@@ -22,6 +23,10 @@ mod trajectory;
 pub use calibration::{
     CalibrationCall, calibration_request, calibration_response, drone_fit_to_proto, flight_log,
     flight_log_to_proto, holdout_to_proto,
+};
+pub use fidelity::{
+    cascade_from_proto, cascade_to_proto, ensemble_from_proto, ensemble_to_proto, fidelity_from_proto,
+    fidelity_to_proto, fleet_score_from_proto, fleet_score_to_proto,
 };
 pub use formation::{
     BaselineReport, CandidateReport, FormationCall, FormationReply, WIRE_PARTICLES, candidate_name,

@@ -37,6 +37,72 @@ pub struct CascadeModelFile {
     pub rms_m: f64,
     /// Pooled leave-one-flight-out RMS, m, if cross-validated.
     pub held_out_rms_m: Option<f64>,
+    /// Every log fitted on its own (`--members`): the ensemble a robust tuning samples.
+    #[serde(default)]
+    pub members: Vec<MemberFit>,
+    /// Per drone, the pooled fit of every other drone's logs (`--members`): the single model a
+    /// leave-one-drone-out comparison tunes on.
+    #[serde(default)]
+    pub without_drone: Vec<DroneHoldoutFit>,
+}
+
+/// One log's own fit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MemberFit {
+    /// The log (`flight/drone`).
+    pub log: String,
+    /// The drone's name.
+    pub drone: String,
+    /// The fitted model.
+    pub cascade: CascadeParams,
+    /// RMS 3-D error on its log, m.
+    pub rms_m: f64,
+}
+
+/// The pooled fit of every drone but one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DroneHoldoutFit {
+    /// The drone left out.
+    pub drone: String,
+    /// The fit of the other drones' logs.
+    pub cascade: CascadeParams,
+}
+
+/// The ensemble fits of `--members`: every log on its own, and per drone the pooled fit of the
+/// others (in parallel; the order is the logs' and the drones' first appearance).
+pub fn fit_members(
+    logs: &[DroneLog],
+    settings: &CascadeFitSettings,
+) -> anyhow::Result<(Vec<MemberFit>, Vec<DroneHoldoutFit>)> {
+    use rayon::prelude::*;
+    let members = logs
+        .par_iter()
+        .map(|log| {
+            let fit = fit_cascade(std::slice::from_ref(log), settings)
+                .with_context(|| format!("fitting {} on its own", log.name()))?;
+            Ok(MemberFit { log: log.name(), drone: log.drone.clone(), cascade: fit.params, rms_m: fit.rms_m })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let mut drones: Vec<&str> = Vec::new();
+    for l in logs {
+        if !drones.contains(&l.drone.as_str()) {
+            drones.push(&l.drone);
+        }
+    }
+    let without = if drones.len() < 2 {
+        Vec::new()
+    } else {
+        drones
+            .par_iter()
+            .map(|&d| {
+                let others: Vec<DroneLog> = logs.iter().filter(|l| l.drone != d).cloned().collect();
+                let fit =
+                    fit_cascade(&others, settings).with_context(|| format!("fitting every drone but {d}"))?;
+                Ok(DroneHoldoutFit { drone: d.to_owned(), cascade: fit.params })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?
+    };
+    Ok((members, without))
 }
 
 /// What `calibrate drones --family cascade…` found.
@@ -54,6 +120,10 @@ pub struct CascadeCalibrationReport {
     pub elapsed_s: f64,
     /// The model file written.
     pub model_file: Option<PathBuf>,
+    /// Per-log fits (`--members`).
+    pub members: Vec<MemberFit>,
+    /// Per drone, the fit without it (`--members`).
+    pub without_drone: Vec<DroneHoldoutFit>,
 }
 
 /// What `calibrate drones --evaluate FILE` found.
@@ -87,6 +157,7 @@ pub fn run_calibrate_cascade(
     logs: &[DroneLog],
     settings: &CascadeFitSettings,
     cross_validate: bool,
+    members: bool,
     output: Option<&Path>,
 ) -> anyhow::Result<CascadeCalibrationReport> {
     let started = Instant::now();
@@ -96,6 +167,8 @@ pub fn run_calibrate_cascade(
     } else {
         (fit_cascade(logs, settings).context("cascaded calibration failed")?, None)
     };
+    let (members, without_drone) =
+        if members { fit_members(logs, settings)? } else { (Vec::new(), Vec::new()) };
     let elapsed_s = started.elapsed().as_secs_f64();
     let names: Vec<String> = logs.iter().map(DroneLog::name).collect();
     if let Some(out) = output {
@@ -108,6 +181,8 @@ pub fn run_calibrate_cascade(
             tying: settings.tying,
             rms_m: fit.rms_m,
             held_out_rms_m: cross_validation.as_ref().map(|c| c.held_out.rms_m),
+            members: members.clone(),
+            without_drone: without_drone.clone(),
         };
         write_model(out, &file)?;
     }
@@ -119,6 +194,8 @@ pub fn run_calibrate_cascade(
         cross_validation,
         elapsed_s,
         model_file: output.map(Path::to_path_buf),
+        members,
+        without_drone,
     })
 }
 
@@ -129,6 +206,14 @@ pub fn read_cascade_model(path: &Path) -> anyhow::Result<CascadeModelFile> {
         bail!("{}: kind is {:?}, expected {CASCADE_KIND:?}", path.display(), file.kind);
     }
     file.cascade.validate().with_context(|| format!("{}: invalid cascaded model", path.display()))?;
+    for m in &file.members {
+        m.cascade.validate().with_context(|| format!("{}: invalid member {}", path.display(), m.log))?;
+    }
+    for m in &file.without_drone {
+        m.cascade
+            .validate()
+            .with_context(|| format!("{}: invalid fit without {}", path.display(), m.drone))?;
+    }
     Ok(file)
 }
 
@@ -231,6 +316,22 @@ impl CascadeCalibrationReport {
             for fold in &cv.folds {
                 let _ = writeln!(s, "fold {} offsets {:?}", fold.score.name, fold.offsets);
             }
+        }
+        for m in &self.members {
+            let a = &m.cascade.axes[0];
+            let _ = writeln!(
+                s,
+                "member {:<40} k_p {:.3} k_v {:.3} k_i {:.3} k_ff {:.3} τ {:.3} s  rms {:.4} m",
+                m.log, a.kp, a.kv, a.ki, a.feedforward, a.latency, m.rms_m
+            );
+        }
+        for m in &self.without_drone {
+            let a = &m.cascade.axes[0];
+            let _ = writeln!(
+                s,
+                "without {:<8} k_p {:.3} k_v {:.3} k_i {:.3} k_ff {:.3} τ {:.3} s",
+                m.drone, a.kp, a.kv, a.ki, a.feedforward, a.latency
+            );
         }
         let _ = writeln!(
             s,

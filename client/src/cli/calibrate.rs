@@ -49,6 +49,11 @@ pub struct DronesArgs {
     /// `cascade-per-axis` fits every axis on its own. Default: the SPEC §4 family above.
     #[arg(long = "family", value_enum)]
     pub family: Option<Family>,
+    /// With `--family`: also fit every log on its own (the ensemble `[drone] ensemble` tunes over)
+    /// and, per drone, the pooled fit of the other drones (the single model of a
+    /// leave-one-drone-out comparison); both go into the model file.
+    #[arg(long = "members", requires = "family")]
+    pub members: bool,
     /// Score this model file (cascaded or SPEC §4) on the logs without refitting.
     #[arg(long = "evaluate", value_name = "MODEL_FILE", conflicts_with_all = ["family", "model_out", "cross_validate"])]
     pub evaluate: Option<PathBuf>,
@@ -92,7 +97,8 @@ fn run_cascade(a: &DronesArgs, rep: Reporter) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let report = run_calibrate_cascade(&logs, &settings, a.cross_validate, a.model_out.as_deref())?;
+    let report =
+        run_calibrate_cascade(&logs, &settings, a.cross_validate, a.members, a.model_out.as_deref())?;
     if rep.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {

@@ -186,7 +186,7 @@ pub fn swarm_simulation_to_proto(
             v1::swarm_simulation::Controller::Apf(apf_to_proto(a)),
         ),
     };
-    let swarm = swarm_setup_to_proto(topology, &c.offsets, c.frame, &c.drone, c.dt, safety)?;
+    let swarm = swarm_setup_to_proto(topology, &c.offsets, c.frame, &c.drone, &c.fidelity, c.dt, safety)?;
     Ok(v1::SwarmSimulation {
         leader: Some(trajectory_to_proto(&c.leader)),
         swarm: Some(swarm),

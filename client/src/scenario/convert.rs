@@ -1,5 +1,6 @@
 //! Raw scenario sections → validated model and optimizer types, each error tied to its key.
 
+mod fidelity;
 mod placement;
 mod walk;
 
@@ -44,8 +45,9 @@ pub(super) fn build(file: ScenarioFile, path: &Path, locator: Locator) -> Result
             None
         }
     };
+    let (fidelity, ensemble) = fidelity::fidelity(&cx, &file)?;
     let swarm = match (&file.leader, &file.formation) {
-        (Some(l), Some(f)) => Some(swarm_config(&cx, &file, l, f, walk.as_ref(), seed)?),
+        (Some(l), Some(f)) => Some(swarm_config(&cx, &file, l, f, walk.as_ref(), seed, fidelity)?),
         (Some(_), None) => return Err(cx.err("leader", "a [leader] needs a [formation] section")),
         (None, Some(_)) => return Err(cx.err("formation", "a [formation] needs a [leader] section")),
         (None, None) => None,
@@ -62,6 +64,7 @@ pub(super) fn build(file: ScenarioFile, path: &Path, locator: Locator) -> Result
         path: path.to_owned(),
         seed,
         swarm,
+        ensemble,
         safety,
         walk,
         place,
@@ -79,6 +82,7 @@ fn swarm_config(
     f: &FormationSpec,
     walk: Option<&WalkSetup>,
     seed: u64,
+    fidelity: swarmgear_model::swarm::Fidelity,
 ) -> Result<SwarmConfig, ScenarioError> {
     let base = cx.path.parent().unwrap_or(Path::new("."));
     let leader = if l.generator == "walk" {
@@ -141,6 +145,7 @@ fn swarm_config(
         frame,
         controller,
         drone,
+        fidelity,
         dt,
         seed,
         scheme: CoupledScheme::Auto,

@@ -69,6 +69,12 @@ pub struct LeaderSpec {
     pub altitude: Option<f64>,
     /// Speed profile of line / waypoints / lawnmower.
     pub profile: Option<ProfileSpec>,
+    /// Standard deviation of the error in the leader's measured position per axis, m (motion
+    /// capture, an on-board estimate, a walking leader's sway); the setpoints and links use the
+    /// measured leader, the metrics the true one. Default 0 (perfectly measured).
+    pub measurement_noise_std: Option<f64>,
+    /// Correlation time of that error, s (> 0). Default 0.1.
+    pub measurement_noise_correlation_s: Option<f64>,
 }
 
 /// `[leader.profile]`: the trapezoidal speed profile.
@@ -160,6 +166,17 @@ pub struct DroneSpec {
     /// Setpoint-velocity feed-forward gain k, dimensionless, in [0, 2] (outside SPEC §4). Default 0:
     /// SPEC §4's model.
     pub velocity_feedforward: Option<f64>,
+    /// A cascaded follower model file (`calibrate drones --family cascade --model-out`), relative
+    /// to the scenario: every follower flies its pooled fit instead of SPEC §4's loop (the SPEC
+    /// keys above then only set `noise_std` and the tuner's v_max/a_max limits). Default none.
+    pub model: Option<String>,
+    /// A cascaded model file with per-log fits (`--members`): formation tuning optimises a risk
+    /// measure over fleets sampled from them (`[tune] risk`); a plain simulation flies follower i
+    /// on member i mod count. Default none.
+    pub ensemble: Option<String>,
+    /// Add the model file's fitted residual (a Gauss–Markov disturbance per axis, its correlation
+    /// time included) to every follower's position. Needs `model` or `ensemble`. Default false.
+    pub realistic_noise: Option<bool>,
 }
 
 /// `[safety]`: the per-step QP safety filter and the schedule limits.
@@ -314,4 +331,10 @@ pub struct TuneSpec {
     pub weights: Option<BTreeMap<String, f64>>,
     /// Gait types to tune (`[1, 2]`). Default both.
     pub gaits: Option<Vec<u8>>,
+    /// Formation over `[drone] ensemble`: `mean`, `worst` or `cvar`. Default `mean`.
+    pub risk: Option<String>,
+    /// CVaR level α in [0, 1) (the mean of the worst ⌈(1 − α)·samples⌉ fleets). Default 0.75.
+    pub risk_alpha: Option<f64>,
+    /// Fleets sampled from the ensemble per evaluation. Default 8.
+    pub ensemble_samples: Option<usize>,
 }

@@ -248,17 +248,17 @@ impl AxisStep {
     }
 }
 
-/// A fleet of identical cascaded followers stepped at the control period: setpoints arrive once
-/// per period and are held; latency is a ring buffer of past setpoints (per-axis delays,
-/// interpolated between whole periods), the setpoint velocity is the difference of the last two
-/// delayed setpoints over the period.
+/// A fleet of cascaded followers stepped at the control period: setpoints arrive once per period
+/// and are held; latency is a ring buffer of past setpoints (per-axis delays, interpolated between
+/// whole periods), the setpoint velocity is the difference of the last two delayed setpoints over
+/// the period. Drones may fly different models (an ensemble of calibrated drones): each model is
+/// discretised once and every drone names its model.
 #[derive(Debug, Clone)]
 pub struct CascadeFleet {
-    params: CascadeParams,
+    models: Vec<FleetModel>,
+    /// Model index of each drone.
+    model_of: Vec<usize>,
     dt: f64,
-    steps: [AxisStep; 3],
-    /// Whole periods and fraction of each axis's delay.
-    delay: [(usize, f64); 3],
     state: Vec<[AxisState; 3]>,
     /// Ring buffer: slot s holds every drone's setpoint at `s * n + i`.
     history: Vec<Vec3>,
@@ -266,25 +266,67 @@ pub struct CascadeFleet {
     head: usize,
 }
 
+/// One model of a fleet, discretised for its period.
+#[derive(Debug, Clone)]
+struct FleetModel {
+    params: CascadeParams,
+    steps: [AxisStep; 3],
+    /// Whole periods and fraction of each axis's delay.
+    delay: [(usize, f64); 3],
+}
+
 impl CascadeFleet {
-    /// A fleet at rest at `initial`, the latency buffer filled with those positions.
+    /// A fleet of identical drones at rest at `initial`, the latency buffer filled with those
+    /// positions.
     pub fn new(params: &CascadeParams, dt: f64, initial: &[Vec3]) -> Result<Self, DroneError> {
-        params.validate()?;
+        Self::mixed(std::slice::from_ref(params), &vec![0; initial.len()], dt, initial)
+    }
+
+    /// A fleet where drone i flies `models[model_of[i]]`, at rest at `initial`.
+    pub fn mixed(
+        models: &[CascadeParams],
+        model_of: &[usize],
+        dt: f64,
+        initial: &[Vec3],
+    ) -> Result<Self, DroneError> {
+        for m in models {
+            m.validate()?;
+        }
         if !(dt.is_finite() && dt > 0.0) {
             return Err(DroneError::InvalidPeriod { dt });
         }
-        let delay = params.axes.map(|a| {
-            let d = a.latency / dt;
-            let whole = (d + 1e-9).floor();
-            (whole as usize, (d - whole).max(0.0))
-        });
+        if model_of.len() != initial.len() {
+            return Err(DroneError::SizeMismatch {
+                what: "model assignments",
+                got: model_of.len(),
+                drones: initial.len(),
+            });
+        }
+        if let Some(&bad) = model_of.iter().find(|&&m| m >= models.len()) {
+            return Err(DroneError::OutOfRange {
+                name: "cascade model index",
+                value: bad as f64,
+                requirement: "below the number of models",
+            });
+        }
+        let models: Vec<FleetModel> = models
+            .iter()
+            .map(|params| FleetModel {
+                params: *params,
+                steps: params.axes.map(|a| AxisStep::new(&a, dt)),
+                delay: params.axes.map(|a| {
+                    let d = a.latency / dt;
+                    let whole = (d + 1e-9).floor();
+                    (whole as usize, (d - whole).max(0.0))
+                }),
+            })
+            .collect();
         // u_k needs slots k − m and k − m − 1, w_k one more: m + 3 slots.
-        let slots = delay.iter().map(|d| d.0).max().unwrap_or(0) + 3;
+        let slots = models.iter().flat_map(|m| m.delay.iter().map(|d| d.0)).max().unwrap_or(0) + 3;
         let mut fleet = Self {
-            params: *params,
+            models,
+            model_of: model_of.to_vec(),
             dt,
-            steps: params.axes.map(|a| AxisStep::new(&a, dt)),
-            delay,
             state: vec![[AxisState::default(); 3]; initial.len()],
             history: vec![Vec3::zeros(); initial.len() * slots],
             slots,
@@ -317,9 +359,9 @@ impl CascadeFleet {
         Ok(())
     }
 
-    /// The parameters.
-    pub fn params(&self) -> &CascadeParams {
-        &self.params
+    /// The parameters of drone i.
+    pub fn params_of(&self, i: usize) -> &CascadeParams {
+        &self.models[self.model_of[i]].params
     }
 
     /// Number of drones.
@@ -355,24 +397,52 @@ impl CascadeFleet {
         if setpoints.len() != n {
             return Err(DroneError::SizeMismatch { what: "setpoints", got: setpoints.len(), drones: n });
         }
-        let slots = self.slots;
         let head = self.head;
         self.history[head * n..(head + 1) * n].copy_from_slice(setpoints);
+        self.advance();
+        Ok(())
+    }
+
+    /// Like [`CascadeFleet::step`] with per-axis setpoint arrays (each of length `len()`).
+    pub fn step_soa(&mut self, setpoints: [&[f64]; 3]) -> Result<(), DroneError> {
+        let n = self.state.len();
+        if let Some(s) = setpoints.iter().find(|s| s.len() != n) {
+            return Err(DroneError::SizeMismatch { what: "setpoints", got: s.len(), drones: n });
+        }
+        let base = self.head * n;
+        for (i, h) in self.history[base..base + n].iter_mut().enumerate() {
+            *h = Vec3::new(setpoints[0][i], setpoints[1][i], setpoints[2][i]);
+        }
+        self.advance();
+        Ok(())
+    }
+
+    /// Per-axis positions and velocities into `pos` and `vel` (arrays of length `len()`).
+    pub fn state_soa_into(&self, pos: [&mut [f64]; 3], vel: [&mut [f64]; 3]) {
+        for (ax, (p, v)) in pos.into_iter().zip(vel).enumerate() {
+            for ((p, v), s) in p.iter_mut().zip(v.iter_mut()).zip(&self.state) {
+                (*p, *v) = (s[ax].x, s[ax].v);
+            }
+        }
+    }
+
+    fn advance(&mut self) {
+        let n = self.state.len();
+        let (slots, head) = (self.slots, self.head);
         let back = |k: usize| (head + slots - k) % slots;
         let inv_dt = 1.0 / self.dt;
-        for (ax, step) in self.steps.iter().enumerate() {
-            let (m, f) = self.delay[ax];
-            let (s0, s1, s2) = (back(m), back(m + 1), back(m + 2));
-            for (i, st) in self.state.iter_mut().enumerate() {
-                let c = |s: usize| self.history[s * n + i][ax];
-                let (c0, c1, c2) = (c(s0), c(s1), c(s2));
+        for (i, st) in self.state.iter_mut().enumerate() {
+            let model = &self.models[self.model_of[i]];
+            for (ax, step) in model.steps.iter().enumerate() {
+                let (m, f) = model.delay[ax];
+                let c = |k: usize| self.history[back(k) * n + i][ax];
+                let (c0, c1, c2) = (c(m), c(m + 1), c(m + 2));
                 let u = (1.0 - f) * c0 + f * c1;
                 let prev = (1.0 - f) * c1 + f * c2;
                 step.step(&mut st[ax], u, (u - prev) * inv_dt);
             }
         }
         self.head = (head + 1) % slots;
-        Ok(())
     }
 }
 

@@ -4,7 +4,7 @@
 //! Plain data, separate from the simulator so that callers building or checking a configuration
 //! (scenario files, the wire conversion, the optimizers) need not read the step loop.
 
-use super::{CoupledScheme, MetricsOptions, SwarmError};
+use super::{CoupledScheme, Fidelity, MetricsOptions, SwarmError};
 use crate::Vec3;
 use crate::apf::ApfParams;
 use crate::drone::DroneParams;
@@ -52,8 +52,13 @@ pub struct SwarmConfig {
     pub frame: OffsetFrame,
     /// Formation controller.
     pub controller: Controller,
-    /// Follower drone model.
+    /// Follower drone model (SPEC §4; its `noise_std` is the white measurement noise whatever
+    /// the follower dynamics).
     pub drone: DroneParams,
+    /// What the simulated world adds to SPEC §4 (cascaded followers, disturbance, leader
+    /// measurement noise). Default nothing.
+    #[serde(default)]
+    pub fidelity: Fidelity,
     /// Control period, s (> 0). Default 0.025.
     pub dt: f64,
     /// Seed of the position noise.
@@ -87,6 +92,7 @@ impl SwarmConfig {
             frame: OffsetFrame::World,
             controller,
             drone: DroneParams::default(),
+            fidelity: Fidelity::default(),
             dt: 0.025,
             seed: 0,
             scheme: CoupledScheme::Auto,
@@ -123,6 +129,7 @@ impl SwarmConfig {
             return Err(SwarmError::NonFiniteOffset { index });
         }
         self.drone.validate()?;
+        self.fidelity.validate(self.offsets.len())?;
         match &self.controller {
             Controller::Impedance { params, topology } => {
                 params.validate()?;

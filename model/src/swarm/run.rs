@@ -93,7 +93,8 @@ impl Simulator {
         let steps = self.steps();
         let dt = self.config.dt;
         let opts = self.config.metrics;
-        let noise = self.config.drone.noise_std > 0.0;
+        let noise_std = self.config.drone.noise_std;
+        let noise = noise_std > 0.0;
         let through = filter.passes_through();
         if self.symmetric(through) {
             if !R::RECORDS {
@@ -114,6 +115,7 @@ impl Simulator {
             heading,
             control,
             drones,
+            leader_noise,
             paths,
             buf: b,
             cancel,
@@ -130,6 +132,9 @@ impl Simulator {
                 return Err(SwarmError::Cancelled { t });
             }
             let leader = leader_pos[k];
+            // The leader as measured: what the setpoints and the links use (the metrics use the
+            // true anchors).
+            let leader_error = leader_noise.as_ref().map(|l| l.error());
             // Anchors.
             {
                 let [ox, oy, oz] = soa(&b.offsets, n);
@@ -151,19 +156,30 @@ impl Simulator {
             }
             if noise {
                 let [mx, my, mz] = &mut b.measured_soa;
-                drones.measure_soa_into(&mut rng, [&mut mx[..], &mut my[..], &mut mz[..]]);
+                drones.measure_soa_into(&mut rng, noise_std, [&mut mx[..], &mut my[..], &mut mz[..]]);
             }
             let (pos, vel, slot) = drones.state_and_slot();
             let meas = if noise { soa(&b.measured_soa, n) } else { pos };
             let anchors = soa(&b.anchors_soa, n);
             // Nominal setpoints, written straight into the drones' latency buffer.
             let [sx, sy, sz] = slot;
+            let measured_leader = leader + leader_error.unwrap_or_default();
             match &*control {
-                Control::Impedance(c) => c.displacement.add_to_soa(anchors, [&mut *sx, &mut *sy, &mut *sz]),
+                Control::Impedance(c) => {
+                    c.displacement.add_to_soa(anchors, [&mut *sx, &mut *sy, &mut *sz]);
+                    if let Some(e) = leader_error {
+                        for i in 0..n {
+                            (sx[i], sy[i], sz[i]) = (sx[i] + e.x, sy[i] + e.y, sz[i] + e.z);
+                        }
+                    }
+                }
                 Control::Apf(c) => {
                     aos(&mut b.anchors, anchors);
+                    if let Some(e) = leader_error {
+                        b.anchors.iter_mut().for_each(|a| *a += e);
+                    }
                     aos(&mut b.measured, meas);
-                    c.setpoints(&b.anchors, &b.measured, leader, &mut b.setpoints)?;
+                    c.setpoints(&b.anchors, &b.measured, measured_leader, &mut b.setpoints)?;
                     for (i, p) in b.setpoints.iter().enumerate() {
                         (sx[i], sy[i], sz[i]) = (p.x, p.y, p.z);
                     }
@@ -181,7 +197,7 @@ impl Simulator {
                 let ctx = FilterContext {
                     t,
                     dt,
-                    leader_position: leader,
+                    leader_position: measured_leader,
                     positions: &b.measured,
                     velocities: &b.velocities,
                     previous_setpoints: &b.prev_setpoints,
@@ -241,9 +257,13 @@ impl Simulator {
             }
             rec.record(leader, &st);
             // Advance.
-            drones.advance_period();
+            drones.advance_period()?;
             if let Control::Impedance(c) = control {
-                c.displacement.advance(leader_vel[k]);
+                let v = leader_vel[k] + leader_noise.as_ref().map(|l| l.velocity_error()).unwrap_or_default();
+                c.displacement.advance(v);
+            }
+            if let Some(l) = leader_noise {
+                l.advance();
             }
         }
         Ok(self.finish_metrics(false))
@@ -259,6 +279,7 @@ impl Simulator {
         through
             && self.heading.is_empty()
             && self.config.drone.noise_std == 0.0
+            && self.config.fidelity.is_spec()
             && matches!(&self.control, Control::Impedance(c) if matches!(c.displacement, Displacement::Star { .. }))
     }
 
@@ -270,7 +291,10 @@ impl Simulator {
             for i in 0..n {
                 self.buf.anchors[i] = self.anchor(i, 0);
             }
-            self.drones.reset(&self.buf.anchors)?;
+            self.drones.reset(&self.buf.anchors, self.config.seed, self.config.dt)?;
+            if let Some(l) = &mut self.leader_noise {
+                l.reset(self.config.seed)?;
+            }
         }
         if let Control::Impedance(c) = &mut self.control {
             c.displacement.reset();

@@ -72,7 +72,8 @@ struct Axis {
 }
 
 struct ProblemState {
-    sim: Simulator,
+    /// One simulator per sampled fleet (one without an ensemble).
+    sims: Vec<Simulator>,
     used: usize,
     failures: usize,
     last_failure: Option<SwarmError>,
@@ -81,10 +82,11 @@ struct ProblemState {
 
 impl<'a> FormationProblem<'a> {
     /// A problem over `request`'s scenario whose evaluations count against `budget` in `meter`.
-    /// `simulator` must have been built from [`metrics_config`] of the same request.
+    /// `simulators` (one per fleet) must have been built from [`metrics_config`] of the same
+    /// request, through the ensemble's fleets.
     pub fn new(
         request: &'a FormationRequest,
-        simulator: Simulator,
+        simulators: Vec<Simulator>,
         filter: Option<&'a FilterFactory>,
         meter: &'a EvaluationMeter<'a>,
         phase: Phase,
@@ -102,7 +104,7 @@ impl<'a> FormationProblem<'a> {
                 Axis { variable: Variable::ApfVMax, interval: b.apf_v_max, log: false },
             ],
         };
-        let state = ProblemState { sim: simulator, used: 0, failures: 0, last_failure: None, best: None };
+        let state = ProblemState { sims: simulators, used: 0, failures: 0, last_failure: None, best: None };
         Self {
             request,
             filter,
@@ -176,8 +178,8 @@ impl<'a> FormationProblem<'a> {
             Some(recorded) => recorded,
             None => {
                 // Only a journal needs the terms by name (no allocation per evaluation otherwise).
-                let terms = match simulate(&mut s.sim, c, self.filter) {
-                    Ok(m) => Some(objective_terms(self.request, &m)),
+                let terms = match score(self.request, &mut s.sims, c, self.filter) {
+                    Ok((t, ..)) => Some(t),
                     Err(e) => {
                         s.failures += 1;
                         s.last_failure = Some(e);
@@ -332,6 +334,19 @@ pub(super) fn controller_of(request: &FormationRequest, c: &CandidateParams) -> 
     }
 }
 
+/// Run every fleet's simulator with candidate `c` and score it: the combined terms, and each
+/// fleet's metrics and terms.
+pub(super) fn score(
+    request: &FormationRequest,
+    sims: &mut [Simulator],
+    c: &CandidateParams,
+    filter: Option<&FilterFactory>,
+) -> Result<(ObjectiveTerms, Vec<SwarmMetrics>, Vec<ObjectiveTerms>), SwarmError> {
+    let metrics = super::ensemble::run_fleets(sims, filter, |s, f| simulate(s, c, f))?;
+    let terms: Vec<ObjectiveTerms> = metrics.iter().map(|m| objective_terms(request, m)).collect();
+    Ok((super::ensemble::combine(request, &terms), metrics, terms))
+}
+
 /// Run `sim` with candidate `c` (its controller kind must match the simulator's).
 pub(super) fn simulate(
     sim: &mut Simulator,
@@ -388,6 +403,9 @@ pub(super) fn objective_terms(request: &FormationRequest, m: &SwarmMetrics) -> O
 /// Check the request's search settings.
 pub(super) fn validate_request(r: &FormationRequest) -> Result<(), OptimizerError> {
     validate_bounds(&r.bounds)?;
+    if let Some(e) = &r.ensemble {
+        e.validate()?;
+    }
     let w = &r.weights;
     let weights = [
         ("weights.rms", w.rms),

@@ -10,11 +10,11 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use swarmgear_model::apf::ApfParams;
-use swarmgear_model::command_filter::PassThrough;
 use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{Controller, Simulator, SwarmError};
 
-use super::problem::{Stop, controller_of, metrics_config, objective_terms};
+use super::ensemble;
+use super::problem::{Stop, controller_of, metrics_config, score};
 use super::{
     CandidateParams, ControllerFamily, Coordinates, Evaluated, FilterFactory, FormationProblem,
     FormationRequest, FormationResult, ImpedanceReport, ReferenceResult, SolverChoice, StartSummary,
@@ -97,9 +97,11 @@ fn tune_metered_from(
             v_max: request.bounds.apf_v_max.hi,
         }),
     };
-    let mut simulator = Simulator::new(&metrics_config(request, initial_controller, false))?;
+    let mut simulator = ensemble::simulators(request, metrics_config(request, initial_controller, false))?;
     // Each start's copy stops inside its run, not only between evaluations, once cancelled.
-    simulator.set_cancel(meter.cancel_token().cloned());
+    for s in &mut simulator {
+        s.set_cancel(meter.cancel_token().cloned());
+    }
     let shares = split_budget(request.budget.max_evaluations, request.budget.starts);
     let starts = shares.len();
     let (outcomes, reference) = rayon::join(
@@ -202,22 +204,20 @@ pub(super) fn evaluate_full(
     c: &CandidateParams,
     filter: Option<&FilterFactory>,
 ) -> Result<Evaluated, OptimizerError> {
-    let mut sim = Simulator::new(&metrics_config(request, controller_of(request, c), true))?;
-    let metrics = match filter {
-        Some(factory) => sim.run_metrics(factory().as_mut())?,
-        None => sim.run_metrics(&mut PassThrough)?,
-    };
-    let terms = objective_terms(request, &metrics);
+    let mut sims = ensemble::simulators(request, metrics_config(request, controller_of(request, c), true))?;
+    let (terms, mut metrics, fleet_terms) = score(request, &mut sims, c, filter)?;
+    let fleets = ensemble::scores(request, &metrics, &fleet_terms);
+    let metrics = metrics.swap_remove(0);
     let params = match c {
         CandidateParams::Impedance(p) => TunedParams::Impedance(ImpedanceReport::new(p)),
         CandidateParams::Apf(p) => TunedParams::Apf(*p),
     };
-    Ok(Evaluated { params, metrics, terms })
+    Ok(Evaluated { params, metrics, terms, fleets })
 }
 
 fn run_start<'a>(
     request: &'a FormationRequest,
-    simulator: &Simulator,
+    simulator: &[Simulator],
     filter: Option<&'a FilterFactory>,
     meter: &'a EvaluationMeter<'a>,
     (index, initial, scope): (usize, Option<[f64; 2]>, u32),
@@ -233,7 +233,7 @@ fn run_start<'a>(
         SolverChoice::ParticleSwarm { .. } => Coordinates::Unit,
     };
     let mut problem =
-        FormationProblem::new(request, simulator.clone(), filter, meter, phase, budget, coordinates)
+        FormationProblem::new(request, simulator.to_vec(), filter, meter, phase, budget, coordinates)
             .with_scope(scope);
     // The draw is made even when `initial` replaces it, so the particle swarm's stream is the
     // same with and without a given start point.
@@ -278,7 +278,7 @@ fn run_start<'a>(
 /// The paper's M, D, K with the K_v that minimises the same objective (impedance requests only).
 fn reference_search(
     request: &FormationRequest,
-    simulator: &Simulator,
+    simulator: &[Simulator],
     filter: Option<&FilterFactory>,
     meter: &EvaluationMeter<'_>,
     scope: u32,
@@ -289,7 +289,7 @@ fn reference_search(
     }
     let problem = FormationProblem::new(
         request,
-        simulator.clone(),
+        simulator.to_vec(),
         filter,
         meter,
         Phase::Reference,

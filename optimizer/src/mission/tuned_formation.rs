@@ -80,6 +80,8 @@ impl TunedFormation {
             frame: scenario.frame,
             controller: ControllerFamily::Impedance { topology: topology.clone(), mass: params.m },
             drone: scenario.drone,
+            fidelity: scenario.fidelity.clone(),
+            ensemble: None,
             dt: scenario.dt,
             bounds: self.bounds,
             weights: self.weights,

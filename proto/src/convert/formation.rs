@@ -72,6 +72,12 @@ pub fn formation_request(r: &v1::TuneFormationRequest) -> Result<FormationCall, 
         frame: s.frame,
         controller: ControllerFamily::Impedance { topology: s.topology, mass },
         drone: s.drone,
+        fidelity: s.fidelity,
+        ensemble: t
+            .ensemble
+            .as_ref()
+            .map(|e| super::fidelity::ensemble_from_proto("tuning.ensemble", e))
+            .transpose()?,
         dt: s.dt,
         bounds: bounds("tuning.bounds", t.bounds.as_ref())?,
         weights: weights("tuning.weights", t.weights.as_ref())?,
@@ -98,6 +104,12 @@ pub fn formation_request(r: &v1::TuneFormationRequest) -> Result<FormationCall, 
     request.validate().map_err(|e| ConvertError::invalid("tuning", e))?;
     let sweep =
         t.sweep.as_ref().map(|sw| sweep("tuning.sweep", sw, &request, &topology, mass)).transpose()?;
+    if sweep.is_some() && request.ensemble.is_some() {
+        return Err(ConvertError::invalid(
+            "tuning.ensemble",
+            "a robust tuning applies to one tuning, not to a sweep's candidates",
+        ));
+    }
     let initial = match (&t.initial, &sweep) {
         (Some(_), Some(_)) => {
             return Err(ConvertError::invalid(

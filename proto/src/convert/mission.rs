@@ -169,6 +169,7 @@ pub fn mission_request_to_proto(call: &MissionCall) -> Result<v1::TuneMissionReq
             &r.offsets,
             OffsetFrame::World,
             &r.drone,
+            &Default::default(),
             r.dt,
             None,
         )?),

@@ -266,6 +266,7 @@ pub(crate) struct Setup {
     pub offsets: Vec<Vec3>,
     pub frame: OffsetFrame,
     pub drone: DroneParams,
+    pub fidelity: swarmgear_model::swarm::Fidelity,
     pub dt: f64,
     pub safety_filter: Option<SafetyFilterSettings>,
 }
@@ -287,7 +288,12 @@ pub(crate) fn setup(field: &str, s: Option<&v1::SwarmSetup>) -> Result<Setup, Co
         .as_ref()
         .map(|f| safety_filter_settings(&path(field, "safety_filter"), f))
         .transpose()?;
-    Ok(Setup { topology, offsets, frame, drone, dt, safety_filter })
+    let fidelity = super::fidelity::fidelity_from_proto(
+        &path(field, "fidelity"),
+        s.fidelity.as_ref(),
+        topology.followers(),
+    )?;
+    Ok(Setup { topology, offsets, frame, drone, fidelity, dt, safety_filter })
 }
 
 /// A `SwarmSimulation` (at `field`, e.g. `swarm`) as a runnable scenario with the given seed.
@@ -314,6 +320,7 @@ pub fn swarm_simulation(
         frame: setup.frame,
         controller,
         drone: setup.drone,
+        fidelity: setup.fidelity,
         dt: setup.dt,
         seed,
         scheme: CoupledScheme::Auto,

@@ -18,6 +18,9 @@ use super::Estimate;
 const STEP_S: f64 = 40e-9;
 /// CPU per follower and step of a swarm with the optimizer's metrics, s (≈ 50 M follower-steps/s).
 const FOLLOWER_STEP_S: f64 = 20e-9;
+/// Extra CPU per follower and step of a cascaded follower model (its 4-state exact step per axis
+/// against SPEC §4's 2-state one, and the disturbance), s.
+const CASCADE_FOLLOWER_STEP_S: f64 = 40e-9;
 /// CPU per follower² and step of an exact per-mode coupled topology (≤ 48 followers), s.
 const MODAL_STEP_S: f64 = 2e-9;
 /// Extra CPU per follower and step of a run that keeps its traces and turns them into messages, s.
@@ -149,17 +152,24 @@ fn formation_search(request: &FormationRequest, controller: &ControllerFamily, f
         ControllerFamily::Apf { .. } => (b.max_evaluations as f64, request.offsets.len() as f64, false),
     };
     let k = steps(request.leader.duration(), request.dt);
+    // A robust tuning flies every sampled fleet at every evaluation, and each start holds one
+    // simulator per fleet.
+    let fleets = request.ensemble.as_ref().map_or(1.0, |e| e.samples as f64);
+    let cascaded = request.ensemble.is_some() || !request.fidelity.is_spec();
+    let extra = if cascaded { k * followers * CASCADE_FOLLOWER_STEP_S } else { 0.0 };
     Estimate {
         samples_field: None,
         followers_field: None,
         leader_samples: k,
         followers,
-        runs: evaluations,
+        runs: evaluations * fleets,
         evaluations,
-        cpu_s: evaluations * run_cpu(k, followers, modal, filter),
+        cpu_s: evaluations * fleets * (run_cpu(k, followers, modal, filter) + extra),
         // Starts run in parallel, one run each at a time.
-        memory_bytes: PARALLEL_RUNS * run_memory(k, followers, request.drone.latency, request.dt, filter),
-        response_bytes: 1024.0,
+        memory_bytes: PARALLEL_RUNS
+            * fleets
+            * run_memory(k, followers, request.drone.latency, request.dt, filter),
+        response_bytes: 1024.0 + fleets * (64.0 + 4.0 * followers),
     }
 }
 

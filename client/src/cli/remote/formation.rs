@@ -58,7 +58,7 @@ pub(super) fn run(server: &Server<'_>, args: &RunArgs, rep: Reporter) -> Result<
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
     let result = response.result;
-    let params = report_formation(rep, &result, elapsed);
+    let params = report_formation(rep, &call.request, &result, elapsed);
     let status = result.status;
     let mut m = meta("tune formation", &sc, elapsed);
     m.engine = format!("remote {}", server.url);

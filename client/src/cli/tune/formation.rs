@@ -95,6 +95,8 @@ pub(crate) fn formation_request(
         frame: config.frame,
         controller,
         drone: config.drone,
+        fidelity: config.fidelity.clone(),
+        ensemble: sc.ensemble.as_ref().map(|e| e.ensemble.clone()),
         dt: config.dt,
         bounds,
         weights,
@@ -258,7 +260,7 @@ fn formation_recorded(
         *name = r.finish(&formation_outcome(sc, &request, &result, &run, elapsed));
     }
 
-    let params = report_formation(rep, &result, elapsed);
+    let params = report_formation(rep, &request, &result, elapsed);
     let status = result.status;
     finish(meta("tune formation", sc, elapsed), sc, args, rep, params, &result, Some(&run), None)?;
     if status == RunStatus::Cancelled { Err(CliError::Cancelled) } else { Ok(()) }
@@ -268,6 +270,7 @@ fn formation_recorded(
 /// `parameters` map (shared by the in-process and the remote `tune formation`).
 pub(crate) fn report_formation(
     rep: Reporter,
+    request: &FormationRequest,
     result: &FormationResult,
     elapsed: f64,
 ) -> BTreeMap<String, f64> {
@@ -301,6 +304,19 @@ pub(crate) fn report_formation(
             r.best.terms.total, r.best.metrics.overall_rms
         ));
     }
+    if !result.best.fleets.is_empty() {
+        let f = &result.best.fleets;
+        let (lo, hi) =
+            f.iter().fold((f64::INFINITY, 0.0f64), |(l, h), s| (l.min(s.objective), h.max(s.objective)));
+        rep.say(format!(
+            "  over {} sampled fleets: objective {:.4} … {:.4}, anchor RMS {:.3} … {:.3} m",
+            f.len(),
+            lo,
+            hi,
+            f.iter().map(|s| s.rms_m).fold(f64::INFINITY, f64::min),
+            f.iter().map(|s| s.rms_m).fold(0.0, f64::max)
+        ));
+    }
     rep.say(format!(
         "  {} evaluations ({} failed) in {:.2} s, status {:?}, {} active bound(s)",
         result.evaluations,
@@ -309,5 +325,15 @@ pub(crate) fn report_formation(
         result.status,
         result.active_bounds.len()
     ));
+    for b in &result.active_bounds {
+        rep.say(format!("  on the {:?} bound of {:?} ({}):", b.side, b.variable, b.bound));
+        let missing = b.missing_effects(request);
+        if missing.is_empty() {
+            rep.say("    every modelled effect is on: the bound itself limits the optimum");
+        }
+        for m in missing {
+            rep.say(format!("    missing: {m}"));
+        }
+    }
     params
 }

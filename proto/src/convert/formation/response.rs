@@ -232,6 +232,7 @@ pub fn formation_response(
         failed_evaluations: result.failed_evaluations as u64,
         starts,
         reference,
+        fleets: result.best.fleets.iter().map(crate::convert::fidelity::fleet_score_to_proto).collect(),
     }
 }
 
@@ -291,6 +292,7 @@ pub fn sweep_response(
         failed_evaluations: sweep.entries.iter().map(|e| e.result.failed_evaluations as u64).sum(),
         starts: Vec::new(),
         reference: None,
+        fleets: Vec::new(),
     }
 }
 
@@ -306,6 +308,7 @@ fn evaluated(
         params,
         metrics: swarm_metrics_from_proto(&path(field, "metrics"), m)?,
         terms: terms_from_objective(&path(field, "objective"), o)?,
+        fleets: Vec::new(),
     })
 }
 
@@ -384,8 +387,10 @@ pub fn formation_reply_from_proto(r: &v1::TuneFormationResponse) -> Result<Forma
             })
         }
     };
+    let mut best = evaluated("", params, r.metrics.as_ref(), r.objective.as_ref())?;
+    best.fleets = r.fleets.iter().map(crate::convert::fidelity::fleet_score_from_proto).collect();
     let result = FormationResult {
-        best: evaluated("", params, r.metrics.as_ref(), r.objective.as_ref())?,
+        best,
         active_bounds: r
             .active_bounds
             .iter()

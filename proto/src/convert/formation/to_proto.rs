@@ -71,6 +71,7 @@ pub fn formation_call_to_proto(call: &FormationCall) -> Result<v1::TuneFormation
         }),
         baseline: call.baseline.as_ref().map(impedance_to_proto),
         sweep: call.sweep.as_ref().map(|s| sweep_to_proto(s, r, *mass)).transpose()?,
+        ensemble: r.ensemble.as_ref().map(crate::convert::fidelity::ensemble_to_proto),
         ..search_to_proto("tuning", r, *mass)?
     };
     let swarm = swarm_setup_to_proto(
@@ -78,6 +79,7 @@ pub fn formation_call_to_proto(call: &FormationCall) -> Result<v1::TuneFormation
         &r.offsets,
         r.frame,
         &r.drone,
+        &r.fidelity,
         r.dt,
         call.safety_filter.as_ref(),
     )?;
@@ -105,6 +107,7 @@ pub fn swarm_setup_to_proto(
     offsets: &[Vec3],
     frame: OffsetFrame,
     drone: &DroneParams,
+    fidelity: &swarmgear_model::swarm::Fidelity,
     dt: f64,
     safety_filter: Option<&SafetyFilterSettings>,
 ) -> Result<v1::SwarmSetup, ConvertError> {
@@ -123,6 +126,7 @@ pub fn swarm_setup_to_proto(
         drone: Some(drone_model_to_proto(drone)?),
         control_period_s: Some(dt),
         safety_filter: safety_filter.map(safety_filter_to_proto).transpose()?,
+        fidelity: crate::convert::fidelity::fidelity_to_proto(fidelity),
     })
 }
 
@@ -221,6 +225,7 @@ pub(crate) fn search_to_proto(
         initial: None,
         baseline: None,
         sweep: None,
+        ensemble: None,
         min_separation_m: Some(r.limits.d_min),
         reference_evaluations: Some(count("reference_evaluations", r.budget.reference_evaluations)?),
         accel_limit_fraction: Some(r.limits.accel_fraction),
