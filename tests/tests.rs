@@ -10,6 +10,7 @@ mod rpc;
 mod rpc_calibrate;
 mod rpc_gait;
 mod rpc_placement;
+mod rpc_robust;
 mod studies;
 mod tls;
 mod transport;

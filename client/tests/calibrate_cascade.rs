@@ -62,6 +62,51 @@ fn cascaded_model_on_the_real_flights() {
 
 #[test]
 #[cfg_attr(not(swarmtouch_data), ignore = "the SwarmTouch data set is not here (client/build.rs)")]
+fn members_fit_every_log_and_every_drone_left_out() {
+    let logs = read_logs(&[dataset()], &[]).unwrap();
+    let settings = CascadeFitSettings::default();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("members.json");
+    let report = run_calibrate_cascade(&logs, &settings, false, true, Some(&out)).unwrap();
+    println!("{}", report.summary());
+    assert_eq!(report.members.len(), logs.len());
+    for (m, log) in report.members.iter().zip(&logs) {
+        assert_eq!((m.log.as_str(), m.drone.as_str()), (log.name().as_str(), log.drone.as_str()));
+        // Each log's own fit explains it at least as well as the pooled one (it was fitted to it):
+        // scored without refitting, the pooled model is never better by more than rounding.
+        let own = swarmgear_optimizer::calibration::evaluate_cascade(
+            std::slice::from_ref(log),
+            &m.cascade,
+            &settings,
+        )
+        .unwrap()
+        .pooled
+        .rms_m;
+        let pooled = swarmgear_optimizer::calibration::evaluate_cascade(
+            std::slice::from_ref(log),
+            &report.fit.params,
+            &settings,
+        )
+        .unwrap()
+        .pooled
+        .rms_m;
+        assert!((own - m.rms_m).abs() < 1e-9, "{}: {own} vs {}", m.log, m.rms_m);
+        assert!(own <= pooled * 1.001, "{}: own {own} pooled {pooled}", m.log);
+    }
+    // One fit per drone without it, fitted on the other drones' logs only.
+    let drones: Vec<&str> = report.without_drone.iter().map(|w| w.drone.as_str()).collect();
+    assert_eq!(drones, ["cf1", "cf2", "cf3"]);
+    for w in &report.without_drone {
+        let others: Vec<_> = logs.iter().filter(|l| l.drone != w.drone).cloned().collect();
+        let refit = swarmgear_optimizer::calibration::fit_cascade(&others, &settings).unwrap();
+        assert_eq!(refit.params, w.cascade, "without {}", w.drone);
+    }
+    let file = read_cascade_model(&out).unwrap();
+    assert_eq!((file.members, file.without_drone), (report.members, report.without_drone));
+}
+
+#[test]
+#[cfg_attr(not(swarmtouch_data), ignore = "the SwarmTouch data set is not here (client/build.rs)")]
 fn feedforward_fit_as_a_cascade_scores_alike() {
     // The published feed-forward fit (ω 0.60, ζ 1.93, τ 0.136 s, k 1.03) is the cascade with
     // k_p = ω/(2ζ), k_v = 2ζω, no integral and no lag; its u̇ is the grid difference, the

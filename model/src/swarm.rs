@@ -177,6 +177,8 @@ struct Buffers {
     anchors_soa: Axes,
     /// This step's measured positions per axis (with noise only; else the true positions are used).
     measured_soa: Axes,
+    /// This step's setpoints re-anchored on the true leader (with leader measurement noise only).
+    nominal: Axes,
     anchors: Vec<Vec3>,
     setpoints: Vec<Vec3>,
     prev_setpoints: Vec<Vec3>,
@@ -275,6 +277,7 @@ impl Simulator {
             expanded: Default::default(),
             anchors_soa: soa(),
             measured_soa: if config.drone.noise_std > 0.0 { soa() } else { Axes::default() },
+            nominal: if config.fidelity.leader_noise.is_some() { soa() } else { Axes::default() },
             anchors: z.clone(),
             setpoints: z.clone(),
             prev_setpoints: z.clone(),

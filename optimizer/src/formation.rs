@@ -48,6 +48,8 @@
 mod ensemble;
 mod problem;
 pub mod robust;
+#[cfg(test)]
+mod robust_tests;
 mod search;
 #[cfg(test)]
 mod tests;

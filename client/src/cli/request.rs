@@ -70,6 +70,11 @@ fn encode(args: &RequestArgs) -> Result<Vec<u8>, CliError> {
             let call = gait::mission_call(&sc)?;
             convert::mission_request_to_proto(&call).map_err(|e| refused(&e))?.encode_to_vec()
         }
+        Target::LeaveOneDroneOut => {
+            return Err(CliError::Usage(
+                "leave-one-drone-out is several tunings, not one request; use `formation`".into(),
+            ));
+        }
     };
     Ok(bytes)
 }

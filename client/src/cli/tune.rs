@@ -3,6 +3,7 @@
 //! simulate the best parameters to write the result, the schedules and the plots.
 
 mod formation;
+mod robust;
 mod walk;
 
 use swarmgear_optimizer::run_control::CancelToken;
@@ -23,6 +24,9 @@ pub enum Target {
     Gait,
     /// Gait, then formation on the walked trajectory.
     Mission,
+    /// Per drone of `[drone] ensemble`: a robust tuning over the other drones' fits and a
+    /// single-model tuning on their pooled fit, both scored on the drone left out.
+    LeaveOneDroneOut,
 }
 
 /// Whether and where an in-process formation tuning is recorded as a study.
@@ -46,6 +50,7 @@ pub(super) fn run(target: Target, args: &RunArgs, rep: Reporter, record: &Record
         }
         Target::Gait => gait(&sc, args, rep, &cancel),
         Target::Mission => mission(&sc, args, rep, &cancel),
+        Target::LeaveOneDroneOut => robust::leave_one_out(&sc, args, rep, &cancel),
     }
 }
 

@@ -156,3 +156,68 @@ fn walker_fidelity_selects_the_walker_and_bad_values_name_their_key() {
     let (key, _, _) = invalid(&format!("{base}[walker]\nfidelity = \"physics\"\nfriction = -1.0\n"));
     assert_eq!(key, "walker.friction");
 }
+
+#[test]
+fn robust_square_flies_the_calibrated_drones_with_their_noise() {
+    use swarmgear_model::swarm::FollowerModel;
+    use swarmgear_optimizer::formation::Risk;
+    let s = Scenario::load(&examples().join("robust-square.toml")).expect("loads");
+    let sw = s.swarm.expect("a swarm");
+    let FollowerModel::Cascade { models, assignment } = &sw.fidelity.followers else {
+        panic!("cascaded followers expected: {:?}", sw.fidelity.followers)
+    };
+    assert_eq!(models.len(), 1, "`model` gives the pooled fit");
+    assert!(assignment.is_empty());
+    let d = sw.fidelity.disturbance.expect("realistic noise");
+    assert!(d.sigma_m.iter().all(|&s| s > 0.0) && d.correlation_time_s.iter().all(|&t| t > 1.0), "{d:?}");
+    let l = sw.fidelity.leader_noise.expect("leader noise");
+    assert_eq!((l.sigma_m, l.correlation_time_s), ([0.005; 3], [0.1; 3]));
+    let e = s.ensemble.expect("an ensemble");
+    assert_eq!(e.ensemble.members.len(), 12);
+    assert_eq!((e.ensemble.samples, e.ensemble.risk), (8, Risk::Mean));
+    assert_eq!(e.drones.iter().filter(|d| *d == "cf2").count(), 4);
+    assert_eq!(e.without_drone.len(), 3);
+}
+
+#[test]
+fn fidelity_keys_are_checked_with_their_line() {
+    let model = examples().join("models/swarmtouch-cascade.json");
+    let base =
+        "[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"circle\"\ncount = 3\nradius = 0.6\n";
+    let (key, line, _) = invalid(&format!("{base}[drone]\nrealistic_noise = true\n"));
+    assert_eq!((key.as_str(), line), ("drone.realistic_noise", 8));
+    let (key, _, message) = invalid(&format!("{base}[drone]\nmodel = \"nowhere.json\"\n"));
+    assert!(key == "drone.model" && message.contains("nowhere.json"), "{message}");
+    let (key, _, _) = invalid(&format!("{base}[tune]\nrisk = \"worst\"\n"));
+    assert_eq!(key, "tune.risk");
+    let with = format!("{base}[drone]\nensemble = {:?}\n", model.display().to_string());
+    let (key, _, message) = invalid(&format!("{with}[tune]\nrisk = \"median\"\n"));
+    assert!(key == "tune.risk" && message.contains("median"), "{message}");
+    let (key, _, _) = invalid(&format!("{with}[tune]\nrisk = \"mean\"\nrisk_alpha = 0.5\n"));
+    assert_eq!(key, "tune.risk_alpha");
+    let (key, _, _) = invalid(&format!("{with}[tune]\nrisk = \"cvar\"\nrisk_alpha = 1.0\n"));
+    assert_eq!(key, "tune.risk_alpha");
+    let (key, _, _) = invalid(&format!("{with}[tune]\nensemble_samples = 0\n"));
+    assert_eq!(key, "tune.ensemble_samples");
+    let leader = base.replace(
+        "generator = \"paper_square\"\n",
+        "generator = \"paper_square\"\nmeasurement_noise_std = -0.01\n",
+    );
+    let (key, line, _) = invalid(&leader);
+    assert_eq!((key.as_str(), line), ("leader.measurement_noise_std", 3));
+    let leader = base.replace(
+        "generator = \"paper_square\"\n",
+        "generator = \"paper_square\"\nmeasurement_noise_correlation_s = 0.2\n",
+    );
+    assert_eq!(invalid(&leader).0, "leader.measurement_noise_correlation_s");
+    // A pooled-only model file is no ensemble.
+    let dir = tempfile::tempdir().unwrap();
+    let mut file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    file["members"] = serde_json::json!([]);
+    let pooled = dir.path().join("pooled.json");
+    std::fs::write(&pooled, file.to_string()).unwrap();
+    let (key, _, message) =
+        invalid(&format!("{base}[drone]\nensemble = {:?}\n", pooled.display().to_string()));
+    assert!(key == "drone.ensemble" && message.contains("--members"), "{message}");
+}

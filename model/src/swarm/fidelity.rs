@@ -324,3 +324,7 @@ impl LeaderNoise {
         self.process.step(&mut self.rng);
     }
 }
+
+#[cfg(test)]
+#[path = "fidelity_tests.rs"]
+mod tests;

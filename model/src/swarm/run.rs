@@ -207,7 +207,22 @@ impl Simulator {
                     (sx[i], sy[i], sz[i]) = (p.x, p.y, p.z);
                 }
             }
-            let st = StepView { x: meas, v: vel, a: anchors, s: [&*sx, &*sy, &*sz] };
+            let flown = StepView { x: meas, v: vel, a: anchors, s: [&*sx, &*sy, &*sz] };
+            // With a noisy leader estimate the setpoint metrics (speed and acceleration asked of
+            // the drones) take the setpoints re-anchored on the true leader: the estimate's own
+            // roughness is in every setpoint whatever the link, and would swamp what the link asks
+            // for (its noise through K_v stays in); the errors use the flown positions.
+            let st = match leader_error {
+                Some(e) => {
+                    let [nx, ny, nz] = &mut b.nominal;
+                    for i in 0..n {
+                        (nx[i], ny[i], nz[i]) =
+                            (flown.s[0][i] - e.x, flown.s[1][i] - e.y, flown.s[2][i] - e.z);
+                    }
+                    StepView { s: soa(&b.nominal, n), ..flown }
+                }
+                None => flown,
+            };
             // Metrics of this step.
             let lspeed = leader_speed[k];
             if lspeed > opts.rest_speed {
@@ -255,7 +270,7 @@ impl Simulator {
             if opts.separation {
                 b.separation.update_soa(meas, leader);
             }
-            rec.record(leader, &st);
+            rec.record(leader, &flown);
             // Advance.
             drones.advance_period()?;
             if let Control::Impedance(c) = control {

@@ -33,6 +33,10 @@ pub(super) fn tune(
         Target::Formation => Err(CliError::Usage(format!(
             "--server {url}: `tune formation` does not run remotely in this build; run without --server"
         ))),
+        Target::LeaveOneDroneOut => Err(CliError::Usage(format!(
+            "--server {url}: `tune leave-one-drone-out` runs in-process only (it is several tunings); run \
+             without --server"
+        ))),
     }
 }
 

@@ -327,3 +327,101 @@ fn a_result_round_trips_through_the_wire() {
     assert_eq!(reply.baseline, Some(BaselineReport { metrics: baseline.metrics, terms: baseline.terms }));
     assert!(reply.candidates.is_empty());
 }
+
+fn cascade(kp: f64) -> swarmgear_model::drone::CascadeParams {
+    let a = swarmgear_model::drone::CascadeAxis {
+        kp,
+        kv: 2.1,
+        ki: 0.05,
+        lag_s: 0.01,
+        feedforward: 1.02,
+        latency: 0.066,
+        v_max: 3.25,
+        a_max: 7.0,
+    };
+    swarmgear_model::drone::CascadeParams { axes: [a; 3], noise_std: 0.012 }
+}
+
+fn robust_request() -> FormationRequest {
+    use swarmgear_model::drone::GaussMarkovParams;
+    use swarmgear_model::swarm::{Fidelity, FollowerModel};
+    use swarmgear_optimizer::formation::{Ensemble, Risk};
+    FormationRequest {
+        fidelity: Fidelity {
+            followers: FollowerModel::Cascade {
+                models: vec![cascade(0.2), cascade(0.15)],
+                assignment: vec![1, 0, 1],
+            },
+            disturbance: Some(GaussMarkovParams {
+                sigma_m: [0.011, 0.013, 0.006],
+                correlation_time_s: [8.0, 11.7, 3.9],
+            }),
+            leader_noise: Some(GaussMarkovParams { sigma_m: [0.005; 3], correlation_time_s: [0.1; 3] }),
+        },
+        ensemble: Some(Ensemble {
+            members: vec![cascade(0.1), cascade(0.3)],
+            samples: 3,
+            risk: Risk::Cvar { alpha: 0.6 },
+        }),
+        budget: Budget { max_evaluations: 12, starts: 2, reference_evaluations: 0 },
+        seed: 5,
+        ..FormationRequest::default()
+    }
+}
+
+#[test]
+fn fidelity_and_ensemble_round_trip_and_bad_ones_are_named() {
+    let r = robust_request();
+    let wire = formation_request_to_proto(&r).expect("representable");
+    let back = formation_request(&wire).expect("converts back");
+    let mut expected = r.clone();
+    expected.leader = back.request.leader.clone();
+    assert_eq!(back.request, expected);
+    // The result's fleets travel too.
+    let result = tune_formation(&r, None, RunControl::default()).expect("tunes");
+    assert_eq!(result.best.fleets.len(), 3);
+    let schedule = DroneSchedule { period_s: 0.025, tracks: Vec::new(), meta: ScheduleMeta::default() };
+    let reply = formation_reply_from_proto(&formation_response(&r, &result, &schedule, None, Duration::ZERO))
+        .expect("converts back");
+    assert_eq!(reply.result, result);
+
+    let named = |edit: &dyn Fn(&mut v1::TuneFormationRequest)| {
+        let mut w = wire.clone();
+        edit(&mut w);
+        formation_request(&w).expect_err("refused").field().to_owned()
+    };
+    fn fid(w: &mut v1::TuneFormationRequest) -> &mut v1::SwarmFidelity {
+        w.swarm.as_mut().unwrap().fidelity.as_mut().unwrap()
+    }
+    assert_eq!(named(&|w| fid(w).assignment = vec![0, 2, 0]), "swarm.fidelity.assignment[1]");
+    assert_eq!(named(&|w| fid(w).assignment = vec![0]), "swarm.fidelity.assignment");
+    assert_eq!(
+        named(&|w| fid(w).cascade_models[1].y.as_mut().unwrap().kv_1_s = -1.0),
+        "swarm.fidelity.cascade_models[1].y.kv_1_s"
+    );
+    assert_eq!(named(&|w| fid(w).cascade_models[0].x = None), "swarm.fidelity.cascade_models[0].x");
+    assert_eq!(
+        named(&|w| fid(w).leader_noise.as_mut().unwrap().correlation_time_s.as_mut().unwrap().z = 0.0),
+        "swarm.fidelity.leader_noise.correlation_time_s"
+    );
+    assert_eq!(
+        named(&|w| fid(w).disturbance.as_mut().unwrap().sigma_m.as_mut().unwrap().x = f64::NAN),
+        "swarm.fidelity.disturbance.sigma_m"
+    );
+    fn ens(w: &mut v1::TuneFormationRequest) -> &mut v1::Ensemble {
+        w.tuning.as_mut().unwrap().ensemble.as_mut().unwrap()
+    }
+    assert_eq!(named(&|w| ens(w).samples = Some(0)), "tuning.ensemble.samples");
+    assert_eq!(named(&|w| ens(w).members.clear()), "tuning.ensemble.members");
+    assert_eq!(named(&|w| ens(w).cvar_alpha = Some(1.0)), "tuning.ensemble.cvar_alpha");
+    assert_eq!(named(&|w| ens(w).risk = v1::RiskMeasure::Worst as i32), "tuning.ensemble.cvar_alpha");
+    assert_eq!(named(&|w| ens(w).risk = 17), "tuning.ensemble.risk");
+    assert_eq!(
+        named(&|w| ens(w).members[1].z.as_mut().unwrap().feedforward = 2.5),
+        "tuning.ensemble.members[1].z.feedforward"
+    );
+    assert_eq!(
+        named(&|w| w.tuning.as_mut().unwrap().sweep = Some(v1::FormationSweep::default())),
+        "tuning.ensemble"
+    );
+}
