@@ -1,6 +1,6 @@
 //! Benchmarks of formation tuning on paper-square: one topology at a 200-evaluation budget
 //! (target ≤ 50 ms on 2 cores), the same with the QP safety filter in the loop, and the
-//! topology-and-controller sweep (target ≤ 0.5 s).
+//! topology-and-controller sweep (target ≤ 0.5 s), and a robust tuning over 8 sampled fleets.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use swarmgear_model::command_filter::CommandFilter;
@@ -16,6 +16,29 @@ fn full_budget() -> FormationRequest {
         solver: SolverChoice::NelderMead { sd_tolerance: 1e-300 },
         ..Default::default()
     }
+}
+
+/// [`full_budget`] over an ensemble of twelve cascaded drones spread like the SwarmTouch fits.
+fn robust_request() -> FormationRequest {
+    use swarmgear_model::drone::{CascadeAxis, CascadeParams};
+    use swarmgear_optimizer::formation::{Ensemble, Risk};
+    let members = (0..12)
+        .map(|i| {
+            let f = i as f64 / 11.0;
+            let a = CascadeAxis {
+                kp: 0.05 + 0.25 * f,
+                kv: 1.7 + 1.1 * (1.0 - f),
+                ki: 0.3 * (1.0 - f),
+                lag_s: 0.01,
+                feedforward: 1.0 + 0.04 * f,
+                latency: 0.16 * f,
+                v_max: 3.25,
+                a_max: 7.0,
+            };
+            CascadeParams { axes: [a; 3], noise_std: 0.0 }
+        })
+        .collect();
+    FormationRequest { ensemble: Some(Ensemble { members, samples: 8, risk: Risk::Mean }), ..full_budget() }
 }
 
 fn tuning(c: &mut Criterion) {
@@ -35,6 +58,11 @@ fn tuning(c: &mut Criterion) {
     g.sample_size(10);
     g.bench_function("paper_square_star_200_evaluations_safety_filter", |b| {
         b.iter(|| tune_formation(&request, Some(&factory), RunControl::default()))
+    });
+    // Robust tuning (issue 13): 8 fleets per evaluation drawn from 12 cascaded drones.
+    let robust = robust_request();
+    g.bench_function("paper_square_robust_8_fleets_200_evaluations", |b| {
+        b.iter(|| tune_formation(&robust, None, RunControl::default()))
     });
     let mut base = FormationRequest::default();
     base.budget.reference_evaluations = 0;

@@ -199,6 +199,16 @@ pub fn run_calibrate_cascade(
     })
 }
 
+/// The SwarmTouch Crazyflies' calibrated model file (`examples/models/swarmtouch-cascade.json`,
+/// pooled fit, per-log members and the fits without each drone), built into the binary for
+/// `reproduce` and `bench`.
+pub fn swarmtouch_model() -> anyhow::Result<CascadeModelFile> {
+    const TEXT: &str = include_str!("../../../examples/models/swarmtouch-cascade.json");
+    let file: CascadeModelFile = serde_json::from_str(TEXT).context("the built-in SwarmTouch model")?;
+    file.cascade.validate().context("the built-in SwarmTouch model")?;
+    Ok(file)
+}
+
 /// Load a cascaded model file and validate it.
 pub fn read_cascade_model(path: &Path) -> anyhow::Result<CascadeModelFile> {
     let file: CascadeModelFile = read_model(path)?;

@@ -50,6 +50,14 @@ pub struct BenchReport {
     pub formation_tuning_200_evals_s: f64,
     /// Evaluations that tuning run actually spent (it may converge before 200).
     pub formation_tuning_evaluations: usize,
+    /// Robust formation tuning on paper-square over the SwarmTouch ensemble (8 sampled fleets
+    /// per evaluation of the 12 per-flight fits, fitted disturbance; 200 evaluations, 2 starts,
+    /// no reference search), s; one run.
+    pub robust_tuning_8_fleets_s: f64,
+    /// Evaluations that robust tuning spent (each flies 8 fleets).
+    pub robust_tuning_evaluations: usize,
+    /// The robust tuning's time per evaluation over the single-model tuning's (same run).
+    pub robust_tuning_ratio_per_evaluation: f64,
     /// Leave-one-flight-out cross-validation of the cascaded follower model (pooled multi-start
     /// fit + one warm-started fold per flight, folds in parallel) over three 60 s synthetic
     /// flights, s; one run.
@@ -210,6 +218,35 @@ fn cascade_cross_validation() -> Result<(f64, f64), CliError> {
     Ok((t.elapsed().as_secs_f64(), cv.pooled.duration_s / 60.0))
 }
 
+/// The robust tuning of [`BenchReport::robust_tuning_8_fleets_s`]: its time and evaluations.
+fn robust_tuning() -> Result<(f64, usize), CliError> {
+    use swarmgear_model::swarm::{Fidelity, FollowerModel};
+    use swarmgear_optimizer::formation::{Ensemble, Risk};
+    let file = crate::calibrate::cascade::swarmtouch_model().map_err(|e| CliError::Model {
+        context: "bench".into(),
+        message: format!("{e:#}"),
+        bad_input: false,
+    })?;
+    let mut request = FormationRequest {
+        fidelity: Fidelity {
+            followers: FollowerModel::Cascade { models: vec![file.cascade], assignment: Vec::new() },
+            disturbance: Some(swarmgear_optimizer::calibration::gauss_markov(&file.disturbance)),
+            leader_noise: None,
+        },
+        ensemble: Some(Ensemble {
+            members: file.members.iter().map(|m| m.cascade).collect(),
+            samples: 8,
+            risk: Risk::Mean,
+        }),
+        ..FormationRequest::default()
+    };
+    request.budget.reference_evaluations = 0;
+    let t = Instant::now();
+    let tuned = tune_formation(&request, None, RunControl::default())
+        .map_err(|e| CliError::input("robust tuning", e))?;
+    Ok((t.elapsed().as_secs_f64(), tuned.evaluations))
+}
+
 pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     if args.repeat == 0 {
         return Err(CliError::Usage("--repeat must be at least 1".into()));
@@ -272,6 +309,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         .map_err(|e| CliError::input("formation tuning", e))?;
     let t_tune = t.elapsed().as_secs_f64();
 
+    let (t_robust, robust_evaluations) = robust_tuning()?;
     let (t_cascade, cascade_minutes) = cascade_cross_validation()?;
     bar.inc(1);
     let safety_filter_curve = filter_curve(args.repeat, args.curve_max_followers)?;
@@ -290,6 +328,10 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         walker_1m_type2_ms: t_walk * 1e3,
         formation_tuning_200_evals_s: t_tune,
         formation_tuning_evaluations: tuned.evaluations,
+        robust_tuning_8_fleets_s: t_robust,
+        robust_tuning_evaluations: robust_evaluations,
+        robust_tuning_ratio_per_evaluation: (t_robust / robust_evaluations.max(1) as f64)
+            / (t_tune / tuned.evaluations.max(1) as f64),
         cascade_cross_validation_s: t_cascade,
         cascade_cross_validation_s_per_min: t_cascade / cascade_minutes,
         safety_filter_curve,
@@ -309,6 +351,12 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         "formation tuning    {:>12.2} ms ({} evaluations)",
         report.formation_tuning_200_evals_s * 1e3,
         report.formation_tuning_evaluations
+    ));
+    rep.say(format!(
+        "robust tuning       {:>12.2} ms ({} evaluations × 8 fleets; {:.1}× the single model per evaluation)",
+        report.robust_tuning_8_fleets_s * 1e3,
+        report.robust_tuning_evaluations,
+        report.robust_tuning_ratio_per_evaluation
     ));
     rep.say(format!(
         "cascade calibration {:>12.2} s ({:.2} s per minute of flight, leave-one-flight-out)",

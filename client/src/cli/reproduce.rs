@@ -6,7 +6,9 @@
 //! (`DroneParams::default()`, SPEC §4; the report's first line prints them) with 1 cm position
 //! noise; impedance links at the paper's M 1.9, D 12.6, K 20.88 and the SwarmTouch K_v = −12; APF
 //! at the model defaults; the walker at its defaults (0.2° servo noise, 0.3° backlash, tick
-//! quantisation, sway). Trial t uses seed t.
+//! quantisation, sway). Trial t uses seed t. The paper gives no K_v: one table shows the star row
+//! of Table II at K_v −12, 0 and the tuned value, with SPEC §4's followers and with the SwarmTouch
+//! Crazyflies' calibrated cascaded model and fitted disturbance (`kv`).
 //!
 //! ## References
 //! - Paper §IV, Tables II–VI; SPEC §2 and §6 (reference values and the paper-square scenario).
@@ -25,6 +27,8 @@ use swarmgear_model::swarm::{Controller, SwarmConfig, SwarmRun, paper_square_off
 use swarmgear_model::topology::Topology;
 use swarmgear_model::trajectory::Trajectory;
 use swarmgear_model::walker::{WalkResult, WalkerConfig, simulate_walk};
+
+mod kv;
 
 use super::simulate::swarm_error;
 use super::{CliError, Reporter, ReproduceArgs};
@@ -289,6 +293,7 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
             rows: t4,
         },
     ];
+    tables.push(kv::kv_sensitivity(&model, args.trials)?);
     tables.extend(t56);
     let report = Report { model, trials: args.trials, tables };
     let md = markdown(&report);

@@ -264,6 +264,9 @@ pub struct CascadeFleet {
     history: Vec<Vec3>,
     slots: usize,
     head: usize,
+    /// Per model and axis, this step's three history slots (u_k's two and u_{k−1}'s extra one),
+    /// computed once per step and model rather than per drone.
+    taps: Vec<[[usize; 3]; 3]>,
 }
 
 /// One model of a fleet, discretised for its period.
@@ -324,6 +327,7 @@ impl CascadeFleet {
         // u_k needs slots k − m and k − m − 1, w_k one more: m + 3 slots.
         let slots = models.iter().flat_map(|m| m.delay.iter().map(|d| d.0)).max().unwrap_or(0) + 3;
         let mut fleet = Self {
+            taps: vec![[[0; 3]; 3]; models.len()],
             models,
             model_of: model_of.to_vec(),
             dt,
@@ -429,14 +433,18 @@ impl CascadeFleet {
     fn advance(&mut self) {
         let n = self.state.len();
         let (slots, head) = (self.slots, self.head);
-        let back = |k: usize| (head + slots - k) % slots;
+        let back = |k: usize| (head + slots - k) % slots * n;
+        for (taps, model) in self.taps.iter_mut().zip(&self.models) {
+            *taps = model.delay.map(|(m, _)| [back(m), back(m + 1), back(m + 2)]);
+        }
         let inv_dt = 1.0 / self.dt;
-        for (i, st) in self.state.iter_mut().enumerate() {
-            let model = &self.models[self.model_of[i]];
-            for (ax, step) in model.steps.iter().enumerate() {
-                let (m, f) = model.delay[ax];
-                let c = |k: usize| self.history[back(k) * n + i][ax];
-                let (c0, c1, c2) = (c(m), c(m + 1), c(m + 2));
+        let history = &self.history;
+        for (i, (st, &which)) in self.state.iter_mut().zip(&self.model_of).enumerate() {
+            let (model, taps) = (&self.models[which], &self.taps[which]);
+            for (ax, (step, tap)) in model.steps.iter().zip(taps).enumerate() {
+                let f = model.delay[ax].1;
+                let (c0, c1, c2) =
+                    (history[tap[0] + i][ax], history[tap[1] + i][ax], history[tap[2] + i][ax]);
                 let u = (1.0 - f) * c0 + f * c1;
                 let prev = (1.0 - f) * c1 + f * c2;
                 step.step(&mut st[ax], u, (u - prev) * inv_dt);

@@ -101,6 +101,11 @@ impl GaussMarkov {
         self.state[i]
     }
 
+    /// Every drone's current disturbance, m.
+    pub fn values(&self) -> &[[f64; 3]] {
+        &self.state
+    }
+
     /// Number of drones.
     pub fn len(&self) -> usize {
         self.state.len()

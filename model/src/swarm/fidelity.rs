@@ -199,9 +199,9 @@ impl Followers {
             Dynamics::Spec(f) => f.positions_soa(),
             Dynamics::Cascade { pos, .. } => pos,
         };
-        for ax in 0..3 {
-            for (i, (s, p)) in d.shown[ax].iter_mut().zip(&pos[ax]).enumerate() {
-                *s = p + d.process.value(i)[ax];
+        for (i, v) in d.process.values().iter().enumerate() {
+            for ax in 0..3 {
+                d.shown[ax][i] = pos[ax][i] + v[ax];
             }
         }
     }
