@@ -8,6 +8,7 @@ mod dashboard;
 mod hostile;
 mod rpc;
 mod rpc_calibrate;
+mod rpc_calibrate_cascade;
 mod rpc_gait;
 mod rpc_placement;
 mod rpc_robust;

@@ -28,6 +28,7 @@
 pub mod axis;
 pub mod cascade;
 pub mod cascade_cv;
+pub mod cascade_members;
 pub mod drone;
 pub mod holdout;
 pub mod latency;
@@ -39,12 +40,13 @@ pub mod synthetic;
 pub use axis::{AxisFit, AxisFold, cross_validate_per_axis, fit_per_axis};
 pub use cascade::{
     AxisDisturbance, AxisTying, CascadeFit, CascadeFitSettings, GroupFit, Identification, ParamEstimate,
-    fit_cascade, gauss_markov,
+    fit_cascade, fit_cascade_with, gauss_markov,
 };
 pub use cascade_cv::{
     CascadeCrossValidation, CascadeEvaluation, CascadeFold, HeldOutScore, PooledScore,
     cross_validate_cascade, evaluate_cascade, evaluate_spec, pool_scores,
 };
+pub use cascade_members::{DroneHoldoutFit, MemberFit, fit_cascade_members};
 pub use drone::{
     DroneCalibration, DroneFit, DroneFitSettings, LimitEstimate, NaiveFit, NamedDroneFit, calibrate_drones,
     fit_drones, naive_error, ramp_lag_s, simulate_rms,

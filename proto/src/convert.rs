@@ -21,8 +21,9 @@ mod swarm;
 mod trajectory;
 
 pub use calibration::{
-    CalibrationCall, calibration_request, calibration_response, drone_fit_to_proto, flight_log,
-    flight_log_to_proto, holdout_to_proto,
+    CalibrationCall, CalibrationMode, calibration_request, calibration_response,
+    cascade_calibration_response, drone_fit_to_proto, evaluation_response, flight_log, flight_log_to_proto,
+    held_out_score_to_proto, holdout_to_proto,
 };
 pub use fidelity::{
     cascade_from_proto, cascade_to_proto, ensemble_from_proto, ensemble_to_proto, fidelity_from_proto,

@@ -10,7 +10,8 @@ use serde::{Deserialize, Serialize};
 use swarmgear_model::drone::CascadeParams;
 use swarmgear_optimizer::calibration::{
     AxisDisturbance, AxisTying, CascadeCrossValidation, CascadeEvaluation, CascadeFit, CascadeFitSettings,
-    DroneLog, LimitEstimate, cross_validate_cascade, evaluate_cascade, evaluate_spec, fit_cascade,
+    DroneHoldoutFit, DroneLog, LimitEstimate, MemberFit, cross_validate_cascade, evaluate_cascade,
+    evaluate_spec, fit_cascade, fit_cascade_members,
 };
 
 use super::{DRONE_KIND, DroneModelFile, read_model, write_model};
@@ -44,65 +45,6 @@ pub struct CascadeModelFile {
     /// leave-one-drone-out comparison tunes on.
     #[serde(default)]
     pub without_drone: Vec<DroneHoldoutFit>,
-}
-
-/// One log's own fit.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MemberFit {
-    /// The log (`flight/drone`).
-    pub log: String,
-    /// The drone's name.
-    pub drone: String,
-    /// The fitted model.
-    pub cascade: CascadeParams,
-    /// RMS 3-D error on its log, m.
-    pub rms_m: f64,
-}
-
-/// The pooled fit of every drone but one.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DroneHoldoutFit {
-    /// The drone left out.
-    pub drone: String,
-    /// The fit of the other drones' logs.
-    pub cascade: CascadeParams,
-}
-
-/// The ensemble fits of `--members`: every log on its own, and per drone the pooled fit of the
-/// others (in parallel; the order is the logs' and the drones' first appearance).
-pub fn fit_members(
-    logs: &[DroneLog],
-    settings: &CascadeFitSettings,
-) -> anyhow::Result<(Vec<MemberFit>, Vec<DroneHoldoutFit>)> {
-    use rayon::prelude::*;
-    let members = logs
-        .par_iter()
-        .map(|log| {
-            let fit = fit_cascade(std::slice::from_ref(log), settings)
-                .with_context(|| format!("fitting {} on its own", log.name()))?;
-            Ok(MemberFit { log: log.name(), drone: log.drone.clone(), cascade: fit.params, rms_m: fit.rms_m })
-        })
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    let mut drones: Vec<&str> = Vec::new();
-    for l in logs {
-        if !drones.contains(&l.drone.as_str()) {
-            drones.push(&l.drone);
-        }
-    }
-    let without = if drones.len() < 2 {
-        Vec::new()
-    } else {
-        drones
-            .par_iter()
-            .map(|&d| {
-                let others: Vec<DroneLog> = logs.iter().filter(|l| l.drone != d).cloned().collect();
-                let fit =
-                    fit_cascade(&others, settings).with_context(|| format!("fitting every drone but {d}"))?;
-                Ok(DroneHoldoutFit { drone: d.to_owned(), cascade: fit.params })
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?
-    };
-    Ok((members, without))
 }
 
 /// What `calibrate drones --family cascade…` found.
@@ -167,8 +109,11 @@ pub fn run_calibrate_cascade(
     } else {
         (fit_cascade(logs, settings).context("cascaded calibration failed")?, None)
     };
-    let (members, without_drone) =
-        if members { fit_members(logs, settings)? } else { (Vec::new(), Vec::new()) };
+    let (members, without_drone) = if members {
+        fit_cascade_members(logs, settings, None).context("fitting the ensemble members")?
+    } else {
+        (Vec::new(), Vec::new())
+    };
     let elapsed_s = started.elapsed().as_secs_f64();
     let names: Vec<String> = logs.iter().map(DroneLog::name).collect();
     if let Some(out) = output {

@@ -436,8 +436,18 @@ pub(super) fn score_axis_logs(logs: &[AxisLog], params: &CascadeParams) -> Score
 
 /// Fit the cascaded model to all `logs` together.
 pub fn fit_cascade(logs: &[DroneLog], settings: &CascadeFitSettings) -> Result<CascadeFit, CalibrationError> {
+    fit_cascade_with(logs, settings, None)
+}
+
+/// [`fit_cascade`] stopping with [`CalibrationError::Cancelled`] once `cancel` is set (checked
+/// every Levenberg–Marquardt iteration).
+pub fn fit_cascade_with(
+    logs: &[DroneLog],
+    settings: &CascadeFitSettings,
+    cancel: Option<&CancelToken>,
+) -> Result<CascadeFit, CalibrationError> {
     let prepared = prepare_axis_logs(logs, settings)?;
-    fit_axis_logs(&prepared, &[settings.initial; 3], settings, None)
+    fit_axis_logs(&prepared, &[settings.initial; 3], settings, cancel)
 }
 
 #[cfg(test)]

@@ -6,8 +6,11 @@
 //! `start_s`/`end_s` window keeps the position samples inside it and the setpoints in force inside
 //! it (the last one before `start_s` included, since it is held).
 
+use swarmgear_model::drone::{CascadeParams, DroneParams};
 use swarmgear_optimizer::calibration::{
-    DroneFit, DroneFitSettings, DroneLog, HeldOutLog, HoldoutCalibration, Track, ramp_lag_s,
+    AxisTying, CascadeCrossValidation, CascadeEvaluation, CascadeFit, CascadeFitSettings, DroneFit,
+    DroneFitSettings, DroneHoldoutFit, DroneLog, HeldOutLog, HeldOutScore, HoldoutCalibration, MemberFit,
+    NaiveFit, PooledScore, Track, gauss_markov, ramp_lag_s,
 };
 
 use super::{ConvertError, finite, path, vec3};
@@ -25,6 +28,39 @@ pub struct CalibrationCall {
     pub settings: DroneFitSettings,
     /// The request's seed (echoed).
     pub seed: u64,
+    /// What the call does: SPEC §4's held-out fit (the fields above), a cascaded fit, or an
+    /// evaluation without refitting.
+    pub mode: CalibrationMode,
+}
+
+/// What a `CalibrateDrones` call does.
+#[derive(Debug, Clone, PartialEq)]
+pub enum CalibrationMode {
+    /// SPEC §4's held-out calibration (`holdout_flights`, `settings`).
+    Spec,
+    /// The cascaded family: the pooled fit, leave-one-flight-out if asked, members if asked.
+    Cascade {
+        /// Fit settings (axis tying from the family).
+        settings: CascadeFitSettings,
+        /// Leave-one-flight-out.
+        cross_validate: bool,
+        /// Every log on its own and every drone left out.
+        members: bool,
+    },
+    /// Score a cascaded model without refitting.
+    EvaluateCascade {
+        /// The model.
+        model: CascadeParams,
+        /// Scoring settings (segments, grid, naive baselines).
+        settings: CascadeFitSettings,
+    },
+    /// Score a SPEC §4 model without refitting, on the cascaded scoring's samples.
+    EvaluateSpec {
+        /// The model.
+        model: DroneParams,
+        /// Scoring settings.
+        settings: CascadeFitSettings,
+    },
 }
 
 /// The domain inputs of a `CalibrateDrones` request.
@@ -85,7 +121,140 @@ pub fn calibration_request(req: &v1::CalibrateDronesRequest) -> Result<Calibrati
             "holds out every flight, leaving nothing to fit",
         ));
     }
-    Ok(CalibrationCall { logs, holdout_flights: req.holdout_flights.clone(), settings, seed: req.seed })
+    let mode = mode(req)?;
+    Ok(CalibrationCall { logs, holdout_flights: req.holdout_flights.clone(), settings, seed: req.seed, mode })
+}
+
+/// The call's mode; the SPEC-only fields are refused outside SPEC §4's fit, naming the field.
+fn mode(req: &v1::CalibrateDronesRequest) -> Result<CalibrationMode, ConvertError> {
+    let family = v1::DroneFamily::try_from(req.family)
+        .map_err(|_| ConvertError::invalid("family", format!("unknown drone family {}", req.family)))?;
+    let cascade_settings = |tying| CascadeFitSettings { tying, ..CascadeFitSettings::default() };
+    let spec_only = [
+        ("holdout_flights", !req.holdout_flights.is_empty()),
+        ("budget", req.budget.is_some()),
+        ("fit_limits", req.fit_limits),
+        ("max_clock_offset_s", req.max_clock_offset_s.is_some()),
+        ("fit_velocity_feedforward", req.fit_velocity_feedforward),
+    ];
+    let refuse = |fields: &[(&str, bool)], why: &str| match fields.iter().find(|(_, set)| *set) {
+        Some((field, _)) => Err(ConvertError::invalid(*field, why.to_owned())),
+        None => Ok(()),
+    };
+    if let Some(e) = &req.evaluate {
+        refuse(&spec_only, "an evaluation scores a model as given: no fit settings")?;
+        refuse(
+            &[
+                ("family", family != v1::DroneFamily::Unspecified),
+                ("cross_validate", req.cross_validate),
+                ("fit_members", req.fit_members),
+            ],
+            "an evaluation scores a model as given: no fit settings",
+        )?;
+        let settings = cascade_settings(AxisTying::Horizontal);
+        return Ok(match e {
+            v1::calibrate_drones_request::Evaluate::EvaluateCascade(m) => CalibrationMode::EvaluateCascade {
+                model: super::fidelity::cascade_from_proto("evaluate_cascade", m)?,
+                settings,
+            },
+            v1::calibrate_drones_request::Evaluate::EvaluateDrone(m) => CalibrationMode::EvaluateSpec {
+                model: super::swarm::drone_params("evaluate_drone", Some(m))?,
+                settings,
+            },
+        });
+    }
+    let tying = match family {
+        v1::DroneFamily::Unspecified | v1::DroneFamily::Spec => {
+            refuse(
+                &[("cross_validate", req.cross_validate), ("fit_members", req.fit_members)],
+                "only the cascaded families take this (SPEC §4 cross-validates through holdout_flights)",
+            )?;
+            return Ok(CalibrationMode::Spec);
+        }
+        v1::DroneFamily::Cascade => AxisTying::Horizontal,
+        v1::DroneFamily::CascadePerAxis => AxisTying::PerAxis,
+    };
+    refuse(&spec_only, "a SPEC §4 fit setting: the cascaded families do not take it")?;
+    Ok(CalibrationMode::Cascade {
+        settings: cascade_settings(tying),
+        cross_validate: req.cross_validate,
+        members: req.fit_members,
+    })
+}
+
+/// A score on the wire.
+pub fn held_out_score_to_proto(h: &HeldOutScore) -> v1::HeldOutScore {
+    score_fields(&h.name, h.rms_m, &h.naive, h.samples)
+}
+
+fn score_fields(name: &str, rms_m: f64, naive: &NaiveFit, samples: usize) -> v1::HeldOutScore {
+    v1::HeldOutScore {
+        name: name.to_owned(),
+        rms_error_m: rms_m,
+        naive_rms_error_m: naive.rms_m,
+        naive_best_delay_rms_error_m: naive.best_delay_rms_m,
+        naive_best_delay_s: naive.best_delay_s,
+        samples: samples as u64,
+    }
+}
+
+fn pooled_to_proto(p: &PooledScore) -> v1::PooledScore {
+    v1::PooledScore {
+        rms_error_m: p.rms_m,
+        ratio: p.ratio,
+        ratio_best_delay: p.ratio_best_delay,
+        worst_ratio: p.worst_ratio,
+        worst_ratio_best_delay: p.worst_ratio_best_delay,
+    }
+}
+
+/// The response of a cascaded calibration (its fit, the folds when cross-validated, the members
+/// when fitted), with the run bookkeeping `run`.
+pub fn cascade_calibration_response(
+    fit: &CascadeFit,
+    cross_validation: Option<&CascadeCrossValidation>,
+    members: &[MemberFit],
+    without_drone: &[DroneHoldoutFit],
+    run: v1::RunInfo,
+) -> v1::CalibrateDronesResponse {
+    let gm = gauss_markov(&fit.disturbance);
+    let cascade = v1::CascadeCalibration {
+        model: Some(super::fidelity::cascade_to_proto(&fit.params)),
+        disturbance: Some(super::fidelity::gauss_markov_to_proto(&gm)),
+        fit: Some(score_fields("pooled", fit.rms_m, &fit.naive, fit.samples)),
+        duration_s: fit.duration_s,
+        folds: cross_validation
+            .map(|c| c.folds.iter().map(|f| held_out_score_to_proto(&f.score)).collect())
+            .unwrap_or_default(),
+        held_out: cross_validation.map(|c| pooled_to_proto(&c.held_out)),
+        members: members
+            .iter()
+            .map(|m| v1::CascadeMember {
+                log: m.log.clone(),
+                drone: m.drone.clone(),
+                model: Some(super::fidelity::cascade_to_proto(&m.cascade)),
+                rms_error_m: m.rms_m,
+            })
+            .collect(),
+        without_drone: without_drone
+            .iter()
+            .map(|w| v1::CascadeWithout {
+                drone: w.drone.clone(),
+                model: Some(super::fidelity::cascade_to_proto(&w.cascade)),
+            })
+            .collect(),
+    };
+    v1::CalibrateDronesResponse { cascade: Some(cascade), run: Some(run), ..Default::default() }
+}
+
+/// The response of an evaluation without refitting.
+pub fn evaluation_response(e: &CascadeEvaluation, run: v1::RunInfo) -> v1::CalibrateDronesResponse {
+    let evaluation = v1::ModelEvaluation {
+        flights: e.flights.iter().map(held_out_score_to_proto).collect(),
+        pooled: Some(pooled_to_proto(&e.pooled)),
+        disturbance: e.disturbance.as_ref().map(|d| super::fidelity::gauss_markov_to_proto(&gauss_markov(d))),
+    };
+    v1::CalibrateDronesResponse { evaluation: Some(evaluation), run: Some(run), ..Default::default() }
 }
 
 /// One wire log as a domain log (window applied; times finite and strictly increasing, points
@@ -172,6 +341,8 @@ pub fn calibration_response(c: &HoldoutCalibration, run: v1::RunInfo) -> v1::Cal
         pooled: Some(drone_fit_to_proto("pooled", &c.pooled)),
         holdout: c.held_out.iter().map(holdout_to_proto).collect(),
         run: Some(run),
+        cascade: None,
+        evaluation: None,
     }
 }
 

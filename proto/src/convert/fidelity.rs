@@ -78,7 +78,8 @@ fn wire_name(e: &DroneError) -> &'static str {
     }
 }
 
-fn gauss_markov_to_proto(g: &GaussMarkovParams) -> v1::GaussMarkov {
+/// A Gauss–Markov process on the wire.
+pub fn gauss_markov_to_proto(g: &GaussMarkovParams) -> v1::GaussMarkov {
     let v = |a: [f64; 3]| Some(vec3_to_proto(&swarmgear_model::Vec3::new(a[0], a[1], a[2])));
     v1::GaussMarkov { sigma_m: v(g.sigma_m), correlation_time_s: v(g.correlation_time_s) }
 }

@@ -6,10 +6,11 @@ use swarmgear_model::gait::{GaitParams, GaitType, generate_schedule};
 use swarmgear_model::swarm::{Controller, SwarmConfig};
 use swarmgear_model::topology::{Topology, TopologyKind};
 use swarmgear_model::walker::WalkerConfig;
+use swarmgear_optimizer::calibration::AxisTying;
 use swarmgear_optimizer::formation::{ControllerFamily, FormationRequest};
 use swarmgear_optimizer::gait_tuning::GaitTuningRequest;
 use swarmgear_proto::convert::{
-    CalibrationCall, FormationCall, MissionCall, PlacementProblem, PlacementRequest,
+    CalibrationCall, CalibrationMode, FormationCall, MissionCall, PlacementProblem, PlacementRequest,
 };
 
 use super::Estimate;
@@ -367,7 +368,24 @@ pub fn calibration(call: &CalibrationCall) -> Estimate {
     let searches =
         2.0 + if s.fit_limits { 2.0 } else { 0.0 } + if s.fit_velocity_feedforward { 2.0 } else { 0.0 };
     let folds = if call.holdout_flights.is_empty() { 1.0 } else { 2.0 };
-    let evaluations = searches * folds * s.max_iters as f64 * 2.0;
+    let flights =
+        call.logs.iter().map(|l| l.flight.as_str()).collect::<std::collections::HashSet<_>>().len() as f64;
+    let evaluations = match &call.mode {
+        CalibrationMode::Spec => searches * folds * s.max_iters as f64 * 2.0,
+        // Levenberg–Marquardt: per iteration one residual and one Jacobian column per loop
+        // parameter (6) per axis group (2 or 3); the pooled fit from three starts, each fold and
+        // each member fit from one; the data are covered once by the pooled fit and by the folds,
+        // once more by the members and once per drone left out.
+        CalibrationMode::Cascade { settings, cross_validate, members } => {
+            let groups = if settings.tying == AxisTying::PerAxis { 3.0 } else { 2.0 };
+            let per_search = settings.max_iters as f64 * 7.0 * groups;
+            let passes = 3.0
+                + if *cross_validate { flights } else { 0.0 }
+                + if *members { 1.0 + drones.max(2.0) } else { 0.0 };
+            per_search * passes
+        }
+        CalibrationMode::EvaluateCascade { .. } | CalibrationMode::EvaluateSpec { .. } => 1.0,
+    };
     Estimate {
         samples_field: Some(longest_at),
         followers_field: None,
@@ -377,6 +395,7 @@ pub fn calibration(call: &CalibrationCall) -> Estimate {
         evaluations,
         cpu_s: evaluations * data_steps * CALIBRATION_STEP_S,
         memory_bytes: CALL_BYTES + samples * 4.0 * 32.0 + data_steps * 24.0,
-        response_bytes: CALL_WIRE + drones * 512.0,
+        // The SPEC fit's per-drone fits, or the cascade's folds and members.
+        response_bytes: CALL_WIRE + (drones + call.logs.len() as f64 + flights) * 512.0,
     }
 }
