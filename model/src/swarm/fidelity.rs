@@ -246,7 +246,7 @@ impl Followers {
     }
 
     /// Positions (displaced), velocities and the coming period's setpoint slot.
-    pub(super) fn state_and_slot(&mut self) -> ([&[f64]; 3], [&[f64]; 3], [&mut [f64]; 3]) {
+    pub(super) fn state_and_slot(&mut self) -> crate::drone::StateAndSlot<'_> {
         let (pos, vel, slot) = match &mut self.dynamics {
             Dynamics::Spec(f) => f.state_and_slot(),
             Dynamics::Cascade { pos, vel, slot, .. } => {

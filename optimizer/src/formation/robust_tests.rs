@@ -19,10 +19,11 @@ fn members() -> Vec<CascadeParams> {
 }
 
 fn request(members: Vec<CascadeParams>, samples: usize, risk: Risk) -> FormationRequest {
-    let mut r = FormationRequest::default();
-    r.budget = Budget { max_evaluations: 40, starts: 2, reference_evaluations: 0 };
-    r.ensemble = Some(Ensemble { members, samples, risk });
-    r
+    FormationRequest {
+        budget: Budget { max_evaluations: 40, starts: 2, reference_evaluations: 0 },
+        ensemble: Some(Ensemble { members, samples, risk }),
+        ..FormationRequest::default()
+    }
 }
 
 #[test]

@@ -85,7 +85,7 @@ pub(super) fn fidelity(
                 correlation_time_s: [tau.unwrap_or(LEADER_NOISE_CORRELATION_S); 3],
             };
             p.validate().map_err(|e| {
-                let key = if tau.is_some_and(|t| !(t > 0.0)) {
+                let key = if tau.is_some_and(|t| t.is_nan() || t <= 0.0) {
                     "leader.measurement_noise_correlation_s"
                 } else {
                     "leader.measurement_noise_std"
