@@ -99,5 +99,43 @@ fn formation_scale(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, paper_square, ring_1000, formation_scale);
+/// Many candidates at once (issue 19): `batch/one_at_a_time/B` runs B impedance candidates through
+/// `set_impedance` + `run_metrics` (the symmetric-star kernel, one after the other), `batch/lanes/B`
+/// the same B through `run_metrics_batch` (the same bits, one candidate per lane), with the
+/// optimizer's metrics. Throughput is in candidates, so the two rates compare directly.
+fn candidates(c: &mut Criterion) {
+    use swarmgear_model::impedance::ImpedanceParams;
+    let base = scenarios::paper_square().expect("paper-square");
+    let cfg = SwarmConfig { metrics: optimizer(base.metrics), ..base };
+    let mut sim = Simulator::new(&cfg).expect("valid paper-square config");
+    let mut g = c.benchmark_group("batch");
+    for b in [8usize, 16, 32, 64] {
+        let params: Vec<ImpedanceParams> = (0..b)
+            .map(|i| {
+                let omega = 0.5 * 16f64.powf(i as f64 / b as f64);
+                ImpedanceParams::critically_damped(
+                    1.9,
+                    1.9 * omega * omega,
+                    -30.0 + 60.0 * i as f64 / b as f64,
+                )
+                .expect("valid link")
+            })
+            .collect();
+        g.throughput(Throughput::Elements(b as u64));
+        g.bench_function(format!("one_at_a_time/{b}"), |bench| {
+            bench.iter(|| {
+                for p in &params {
+                    sim.set_impedance(p).expect("valid");
+                    black_box(sim.run_metrics(&mut PassThrough).expect("runs"));
+                }
+            })
+        });
+        g.bench_function(format!("lanes/{b}"), |bench| {
+            bench.iter(|| black_box(sim.run_metrics_batch(&params).expect("runs")))
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, paper_square, ring_1000, formation_scale, candidates);
 criterion_main!(benches);

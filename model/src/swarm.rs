@@ -33,6 +33,7 @@
 //! - SPEC §3, §4, §6; paper §III-E and §IV-A; Tsykunov et al., "SwarmTouch", 2019.
 
 mod accum;
+mod batch;
 mod config;
 mod displacement;
 mod fidelity;

@@ -209,6 +209,105 @@ impl<'a> FormationProblem<'a> {
         Ok(value)
     }
 
+    /// Evaluate candidates in order, as [`FormationProblem::evaluate`] on each would — the same
+    /// admissions, journal, best and progress, the same values bit for bit — with the simulations
+    /// of an impedance problem without filter or ensemble run at once in lanes
+    /// (`Simulator::run_metrics_batch`). Returns the values of the admitted candidates and, when
+    /// one was refused, why (the candidates after it were not evaluated).
+    pub(super) fn evaluate_batch(&self, cs: &[CandidateParams]) -> (Vec<f64>, Option<Stop>) {
+        let one_by_one = || {
+            let mut values = Vec::with_capacity(cs.len());
+            for c in cs {
+                match self.evaluate(c) {
+                    Ok(v) => values.push(v),
+                    Err(stop) => return (values, Some(stop)),
+                }
+            }
+            (values, None)
+        };
+        let lanes = self.filter.is_none() && cs.iter().all(|c| matches!(c, CandidateParams::Impedance(_)));
+        if !lanes || cs.len() < 2 {
+            return one_by_one();
+        }
+        let mut s = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        if s.sims.len() != 1 {
+            drop(s);
+            return one_by_one();
+        }
+        let mut refusal = None;
+        let mut admitted = Vec::with_capacity(cs.len());
+        for c in cs {
+            match self.meter.begin(s.used, self.budget) {
+                Ok(()) => {
+                    s.used += 1;
+                    admitted.push(*c);
+                }
+                Err(r) => {
+                    refusal = Some(match r {
+                        crate::run_control::Refusal::Cancelled => Stop::Cancelled,
+                        crate::run_control::Refusal::BudgetExhausted => Stop::BudgetExhausted,
+                    });
+                    break;
+                }
+            }
+        }
+        let journal = self.meter.journal();
+        let named: Vec<[(&'static str, f64); 4]> = admitted.iter().map(named_params).collect();
+        let recorded: Vec<Option<f64>> =
+            named.iter().map(|p| journal.and_then(|j| j.recorded(self.scope, &p.map(|(_, v)| v)))).collect();
+        let to_run: Vec<swarmgear_model::impedance::ImpedanceParams> = admitted
+            .iter()
+            .zip(&recorded)
+            .filter(|(_, r)| r.is_none())
+            .filter_map(|(c, _)| match c {
+                CandidateParams::Impedance(p) => Some(*p),
+                CandidateParams::Apf(_) => None,
+            })
+            .collect();
+        let runs = match s.sims[0].run_metrics_batch(&to_run) {
+            Ok(runs) => runs,
+            // Cancelled inside the batch: every candidate of it fails, as the running one would.
+            Err(e) => to_run.iter().map(|_| Err(e.clone())).collect(),
+        };
+        let mut runs = runs.into_iter();
+        let mut values = Vec::with_capacity(admitted.len());
+        for ((c, params), recorded) in admitted.iter().zip(&named).zip(recorded) {
+            let value = match recorded {
+                Some(v) => v,
+                None => {
+                    let terms = match runs.next().unwrap_or(Err(SwarmError::NotImpedance)) {
+                        Ok(m) => Some(objective_terms(self.request, &m)),
+                        Err(e) => {
+                            s.failures += 1;
+                            s.last_failure = Some(e);
+                            None
+                        }
+                    };
+                    let value = terms.as_ref().map_or(f64::INFINITY, |t| t.total);
+                    if let Some(j) = journal {
+                        let by_name = terms.as_ref().map(ObjectiveTerms::named).unwrap_or_default();
+                        j.record(&JournalEntry {
+                            scope: self.scope,
+                            phase: self.phase,
+                            params,
+                            objective: value,
+                            failed: terms.is_none(),
+                            terms: &by_name,
+                        });
+                    }
+                    value
+                }
+            };
+            if value < s.best.as_ref().map_or(f64::INFINITY, |b| b.1) {
+                s.best = Some((*c, value));
+            }
+            self.meter.finish(value, self.phase);
+            values.push(value);
+        }
+        drop(s);
+        (values, refusal)
+    }
+
     /// Bounds the physical decision values `x` sit on.
     pub fn active_bounds(&self, x: [f64; 2]) -> Vec<ActiveBound> {
         let mut out = Vec::new();
@@ -240,6 +339,33 @@ impl<'a> FormationProblem<'a> {
 impl CostFunction for &FormationProblem<'_> {
     type Param = Vec<f64>;
     type Output = f64;
+
+    /// A particle swarm's population at once ([`FormationProblem::evaluate_batch`]).
+    fn bulk_cost<P>(&self, params: &[P]) -> Result<Vec<f64>, ArgminError>
+    where
+        P: std::borrow::Borrow<Vec<f64>> + argmin::core::SyncAlias,
+        f64: argmin::core::SendAlias,
+        Self: argmin::core::SyncAlias,
+    {
+        let first = self.calls.fetch_add(params.len(), Ordering::Relaxed);
+        let candidates = params
+            .iter()
+            .map(|p| self.candidate(self.decode(p.borrow())))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(ArgminError::new)?;
+        let (mut values, stop) = self.evaluate_batch(&candidates);
+        if let Some(stop) = stop {
+            // As `cost` call by call: a refused call within the grace scores +∞, the first one
+            // past it ends the bulk with the refusal.
+            for i in values.len()..params.len() {
+                if first + i >= self.grace {
+                    return Err(ArgminError::new(stop));
+                }
+                values.push(f64::INFINITY);
+            }
+        }
+        Ok(values)
+    }
 
     fn cost(&self, p: &Self::Param) -> Result<f64, ArgminError> {
         let call = self.calls.fetch_add(1, Ordering::Relaxed);

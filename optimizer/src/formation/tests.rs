@@ -402,3 +402,21 @@ fn a_sweep_journals_each_candidate_under_its_own_scope() {
             .unwrap();
     assert_eq!(resumed, full);
 }
+
+#[test]
+fn a_particle_swarm_population_in_lanes_equals_it_one_by_one() {
+    // The swarm's populations go to `run_metrics_batch`; a pass-through filter factory makes every
+    // evaluation run alone. Same result, journal order and progress aside, bit for bit.
+    use swarmgear_model::command_filter::PassThrough;
+    let request = FormationRequest {
+        solver: SolverChoice::ParticleSwarm { particles: 12 },
+        budget: Budget { max_evaluations: 96, starts: 2, reference_evaluations: 0 },
+        seed: 5,
+        ..star_request()
+    };
+    let lanes = tune_formation(&request, None, RunControl::default()).unwrap();
+    let alone = || -> Box<dyn CommandFilter> { Box::new(PassThrough) };
+    let one_by_one = tune_formation(&request, Some(&alone), RunControl::default()).unwrap();
+    assert_eq!(lanes, one_by_one);
+    assert_eq!(lanes.evaluations, 96);
+}

@@ -1,0 +1,127 @@
+//! The batch run against one candidate at a time, bit for bit, on every metric option, with lanes
+//! that fail and batches of every width; and the fallback for simulators that are no symmetric
+//! star.
+
+use super::*;
+use crate::drone::DroneParams;
+use crate::swarm::{MetricsOptions, SwarmConfig};
+use crate::topology::Topology;
+
+fn star(metrics: MetricsOptions, drone: DroneParams) -> Simulator {
+    let cfg = SwarmConfig {
+        metrics,
+        drone,
+        ..SwarmConfig::paper_square(Controller::Impedance {
+            params: ImpedanceParams::default(),
+            topology: Topology::star(3).unwrap(),
+        })
+    };
+    Simulator::new(&cfg).unwrap()
+}
+
+/// `count` candidates spread over ω_n 0.5–8 rad/s and K_v −30…30, ζ 1 and a few not.
+fn candidates(count: usize) -> Vec<ImpedanceParams> {
+    (0..count)
+        .map(|i| {
+            let f = i as f64 / count.max(2) as f64;
+            let omega: f64 = 0.5 * 16f64.powf(f);
+            let k = 1.9 * omega * omega;
+            let zeta = if i % 5 == 4 { 0.7 } else { 1.0 };
+            ImpedanceParams {
+                m: 1.9,
+                d: 2.0 * zeta * (1.9 * k).sqrt(),
+                k,
+                kv: -30.0 + 60.0 * ((i * 7) % count) as f64 / count as f64,
+            }
+        })
+        .collect()
+}
+
+fn one_at_a_time(sim: &mut Simulator, params: &[ImpedanceParams]) -> Vec<Result<SwarmMetrics, SwarmError>> {
+    params.iter().map(|p| sim.set_impedance(p).and_then(|()| sim.run_metrics(&mut PassThrough))).collect()
+}
+
+#[test]
+fn a_batch_equals_one_candidate_at_a_time_bit_for_bit() {
+    let options = [
+        MetricsOptions::default().objective_only(),
+        MetricsOptions::default(),
+        MetricsOptions { per_drone_delay: true, ..MetricsOptions::default() },
+    ];
+    let drones = [
+        DroneParams::default(),
+        // A fractional latency, feed-forward and limits that bind.
+        DroneParams {
+            latency: 0.037,
+            velocity_feedforward: 0.8,
+            a_max: 1.5,
+            v_max: 0.6,
+            substeps: 2,
+            ..DroneParams::default()
+        },
+    ];
+    for metrics in options {
+        for drone in drones {
+            for width in [1, 3, 8, 13, 64] {
+                let params = candidates(width);
+                let mut sim = star(metrics, drone);
+                let batch = sim.run_metrics_batch(&params).unwrap();
+                let single = one_at_a_time(&mut star(metrics, drone), &params);
+                assert_eq!(batch, single, "{metrics:?} {drone:?} width {width}");
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_lanes_fail_alone_and_the_simulator_keeps_its_parameters() {
+    let mut params = candidates(6);
+    params[2].k = -1.0;
+    params[4].m = 0.0;
+    let mut sim = star(MetricsOptions::default().objective_only(), DroneParams::default());
+    let before = sim.config().clone();
+    let batch = sim.run_metrics_batch(&params).unwrap();
+    assert!(matches!(batch[2], Err(SwarmError::Impedance(_))), "{:?}", batch[2]);
+    assert!(matches!(batch[4], Err(SwarmError::Impedance(_))), "{:?}", batch[4]);
+    assert_eq!(
+        batch,
+        one_at_a_time(&mut star(MetricsOptions::default().objective_only(), DroneParams::default()), &params)
+    );
+    assert_eq!(sim.config(), &before);
+    assert!(batch.iter().enumerate().all(|(i, r)| r.is_ok() == (i != 2 && i != 4)));
+}
+
+#[test]
+fn other_simulators_run_the_candidates_one_at_a_time() {
+    // A ring and a noisy star take the one-at-a-time path, with the same results.
+    let ring = SwarmConfig::paper_square(Controller::Impedance {
+        params: ImpedanceParams::default(),
+        topology: Topology::ring(3).unwrap(),
+    });
+    let mut noisy = SwarmConfig::paper_square(Controller::Impedance {
+        params: ImpedanceParams::default(),
+        topology: Topology::star(3).unwrap(),
+    });
+    noisy.drone.noise_std = 0.01;
+    let params = candidates(4);
+    for cfg in [ring, noisy] {
+        let mut sim = Simulator::new(&cfg).unwrap();
+        let batch = sim.run_metrics_batch(&params).unwrap();
+        assert_eq!(batch, one_at_a_time(&mut Simulator::new(&cfg).unwrap(), &params));
+        assert_eq!(sim.config(), &cfg, "its own parameters back");
+    }
+    let apf = SwarmConfig::paper_square(Controller::Apf(crate::apf::ApfParams::default()));
+    assert!(matches!(
+        Simulator::new(&apf).unwrap().run_metrics_batch(&params),
+        Err(SwarmError::NotImpedance)
+    ));
+}
+
+#[test]
+fn a_cancelled_batch_stops() {
+    let mut sim = star(MetricsOptions::default(), DroneParams::default());
+    let token = CancelToken::new();
+    token.cancel();
+    sim.set_cancel(Some(token));
+    assert!(matches!(sim.run_metrics_batch(&candidates(4)), Err(SwarmError::Cancelled { .. })));
+}
