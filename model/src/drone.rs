@@ -38,10 +38,12 @@ use crate::simd::simd_dispatch;
 
 pub mod cascade;
 pub mod disturbance;
+mod lanes;
 mod one;
 mod params;
 pub use cascade::{AxisState, AxisStep, CascadeAxis, CascadeFleet, CascadeParams};
 pub use disturbance::{GaussMarkov, GaussMarkovParams};
+pub(crate) use lanes::DroneLanes;
 pub(crate) use one::OneDrone;
 use one::{Limits, feedforward};
 pub use params::{DroneError, DroneParams};

@@ -9,6 +9,7 @@
 //! (the tuning and calibration figures are one run each, the curves the best of `--repeat`);
 //! `--plot FILE` draws the curves (`bench/plot.rs`).
 
+mod batch_curve;
 mod plot;
 mod swarm_curve;
 
@@ -70,6 +71,8 @@ pub struct BenchReport {
     pub slot_placement_curve: Vec<SlotPoint>,
     /// The swarm simulator by formation, links and follower count (issue 19).
     pub swarm_curve: Vec<swarm_curve::SwarmPoint>,
+    /// Paper-square candidates per second one at a time and in lanes (issue 19).
+    pub candidate_batch_curve: Vec<batch_curve::BatchPoint>,
     /// Repetitions behind each median.
     pub repeat: u32,
     /// Threads rayon may use.
@@ -317,6 +320,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     let slot_placement_curve = slot_curve(args.repeat, args.curve_max_followers)?;
     bar.inc(1);
     let swarm_curve = swarm_curve::swarm_curve(args.repeat, args.curve_max_followers)?;
+    let candidate_batch_curve = batch_curve::batch_curve(args.repeat)?;
     bar.finish_and_clear();
 
     let report = BenchReport {
@@ -337,6 +341,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         safety_filter_curve,
         slot_placement_curve,
         swarm_curve,
+        candidate_batch_curve,
         repeat: args.repeat,
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
@@ -379,6 +384,13 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         ));
     }
     rep.say("swarm simulator              followers  ns/follower-step  M/s  vs no separation  vs largest");
+    rep.say("paper-square candidates   batch  one at a time/s      lanes/s  ratio");
+    for p in &report.candidate_batch_curve {
+        rep.say(format!(
+            "  {:<22} {:>6} {:>16.0} {:>12.0} {:>6.2}",
+            "", p.candidates, p.one_at_a_time_per_s, p.lanes_per_s, p.ratio
+        ));
+    }
     for p in &report.swarm_curve {
         rep.say(format!(
             "  {:<26} {:>9} {:>17.2} {:>4.0} {:>17.3} {:>11.3}",

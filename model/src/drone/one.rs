@@ -81,7 +81,7 @@ impl OneDrone {
 
 /// The per-sub-step constants of [`substep`](super::substep).
 #[derive(Debug, Clone, Copy)]
-pub(super) struct Limits {
+pub(crate) struct Limits {
     p00: f64,
     p01: f64,
     p10: f64,

@@ -69,17 +69,17 @@ pub(crate) struct StepView<'a> {
 /// per-step update is scalar code on registers; stored back with [`FollowerAccs::store_one`].
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct OneAcc {
-    sum_abs: [f64; 3],
-    max_abs: [f64; 3],
-    sum_sq: [f64; 3],
-    max_norm_sq: f64,
-    prev_sp: [f64; 3],
-    prev_sp_vel: [f64; 3],
-    speed_sum: f64,
-    speed_max: f64,
-    sp_speed_max2: f64,
-    sp_accel_max2: f64,
-    overshoot: f64,
+    pub(super) sum_abs: [f64; 3],
+    pub(super) max_abs: [f64; 3],
+    pub(super) sum_sq: [f64; 3],
+    pub(super) max_norm_sq: f64,
+    pub(super) prev_sp: [f64; 3],
+    pub(super) prev_sp_vel: [f64; 3],
+    pub(super) speed_sum: f64,
+    pub(super) speed_max: f64,
+    pub(super) sp_speed_max2: f64,
+    pub(super) sp_accel_max2: f64,
+    pub(super) overshoot: f64,
 }
 
 simd_dispatch! {
@@ -283,25 +283,6 @@ impl FollowerAccs {
         );
         let speed_total = speeds.iter().sum::<f64>();
         (speed_total, if poison.is_nan() { f64::NAN } else { 0.0 })
-    }
-
-    /// Follower `lane`'s accumulators of `from` as follower 0's (a batch lane handed to the
-    /// symmetric run's finishing; the anchor errors, speeds, rates and overshoot, not the path).
-    pub(crate) fn store_lane(&mut self, from: &FollowerAccs, lane: usize) {
-        let (a, b) = (&mut self.anchor, &from.anchor);
-        for ax in 0..3 {
-            a.sum_abs[ax][0] = b.sum_abs[ax][lane];
-            a.max_abs[ax][0] = b.max_abs[ax][lane];
-            a.sum_sq[ax][0] = b.sum_sq[ax][lane];
-            self.prev_sp[ax][0] = from.prev_sp[ax][lane];
-            self.prev_sp_vel[ax][0] = from.prev_sp_vel[ax][lane];
-        }
-        a.max_norm_sq[0] = b.max_norm_sq[lane];
-        self.speed_sum[0] = from.speed_sum[lane];
-        self.speed_max[0] = from.speed_max[lane];
-        self.sp_speed_max2[0] = from.sp_speed_max2[lane];
-        self.sp_accel_max2[0] = from.sp_accel_max2[lane];
-        self.overshoot[0] = from.overshoot[lane];
     }
 
     /// Store a single drone's accumulators as follower 0's.

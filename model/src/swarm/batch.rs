@@ -1,102 +1,215 @@
 //! Many candidates at once (issue 19): the symmetric-star run ([`Simulator::symmetric`]) of a
-//! batch of impedance parameter sets, one candidate per lane. The drones of all candidates are
-//! one [`DroneFleet`] (a drone per lane, all starting on the leader, stepped by the fleet's
-//! vectorised sub-step), their metrics one [`FollowerAccs`] (a follower per lane, the vectorised
-//! passes of the general path), and every candidate's star displacement its own exact ZOH state in
-//! per-lane arrays — structure of arrays across candidates, so each step is a few loops over the
-//! lanes that the compiler vectorises (compiled for SSE2, AVX2 and AVX-512F, `crate::simd`).
+//! batch of impedance parameter sets, one candidate per lane. Candidates go in chunks of
+//! [`LANES`]; a chunk is the symmetric run's scalar code made `[f64; LANES]`-wide — the drone
+//! ([`DroneLanes`]), the accumulators, the star displacement, the separation — all in one loop per
+//! step whose per-lane bodies the compiler vectorises into one register per quantity (compiled for
+//! SSE2, AVX2 and AVX-512F, `crate::simd`), structure of arrays across candidates.
 //!
 //! Same bits as one candidate at a time ([`Simulator::set_impedance`] + [`Simulator::run_metrics`]):
-//! each lane does the one-drone run's arithmetic in its order (the fleet's sub-step and the passes
-//! are the same formulas as the one drone's, and no loop reduces across lanes), and each lane's
-//! accumulators are finished by the symmetric run's own code. A test compares every metric bit
-//! for bit. A simulator that is not a symmetric star runs the candidates one at a time.
+//! each lane does the one-drone run's arithmetic in its order, no loop reduces across lanes, and
+//! each lane's accumulators are finished by the symmetric run's own code. A test compares every
+//! metric bit for bit. A simulator that is not a symmetric star runs the candidates one at a time.
 
-use super::accum::{Axes, FollowerAccs, StepView};
+// Every loop over `0..W` indexes several parallel lane arrays: the per-lane arithmetic reads as
+// the one-drone code it must match bit for bit, which zipped iterators would hide.
+#![allow(clippy::needless_range_loop)]
+
+use super::accum::OneAcc;
 use super::displacement::Displacement;
-use super::metrics::{ErrorAcc, PathCursor};
+use super::metrics::{ErrorAcc, MetricsOptions, PathCursor, Polyline};
 use super::{Controller, Simulator, SwarmError, SwarmMetrics};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 use crate::command_filter::PassThrough;
-use crate::drone::DroneFleet;
-use crate::impedance::ImpedanceParams;
+use crate::drone::DroneLanes;
+use crate::impedance::{Discretization, ImpedanceParams};
 use crate::simd::simd_dispatch;
 
-/// Every lane's star displacement: (Δx, Δẋ) per axis, and its discretisation.
-struct StarLanes {
-    ad: [Vec<f64>; 4],
-    bd: [Vec<f64>; 2],
-    kv: Vec<f64>,
-    x: Axes,
-    v: Axes,
+/// Candidates per chunk: one AVX-512 register of `f64`.
+pub const LANES: usize = 8;
+const W: usize = LANES;
+
+/// What every chunk reads: the leader, the offsets, the metric options, the planned path.
+struct Inputs<'a> {
+    times: &'a [f64],
+    leader_pos: &'a [Vec3],
+    leader_vel: &'a [Vec3],
+    leader_speed: &'a [f64],
+    offsets: [&'a [f64]; 3],
+    opts: MetricsOptions,
+    paths: &'a [Polyline],
+    cancel: Option<&'a CancelToken>,
+    inv_dt: f64,
+    /// Keep each lane's speed series (response delays).
+    series: bool,
+}
+
+/// One chunk's lanes: their displacement and its discretisation, their drone, their running
+/// metrics (the fields of [`OneAcc`] per lane) and where each failed.
+struct Chunk {
+    ad: [[f64; W]; 4],
+    bd: [[f64; W]; 2],
+    kv: [f64; W],
+    dx: [[f64; W]; 3],
+    dv: [[f64; W]; 3],
+    drones: DroneLanes<W>,
+    sum_abs: [[f64; W]; 3],
+    max_abs: [[f64; W]; 3],
+    sum_sq: [[f64; W]; 3],
+    max_norm_sq: [f64; W],
+    prev_sp: [[f64; W]; 3],
+    prev_sp_vel: [[f64; W]; 3],
+    speed_sum: [f64; W],
+    speed_max: [f64; W],
+    sp_speed_max2: [f64; W],
+    sp_accel_max2: [f64; W],
+    overshoot: [f64; W],
+    best2: [f64; W],
+    path: [ErrorAcc; W],
+    cursors: [PathCursor; W],
+    /// Lane l's speed at step k at `l * steps + k` (with `Inputs::series`).
+    series: Vec<f64>,
+    failed: [Option<f64>; W],
+}
+
+#[inline(always)]
+fn fmax(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
 }
 
 simd_dispatch! {
-    /// One period of every lane's star displacement under the leader velocity `lv`.
-    fn advance_lanes(d: &mut StarLanes, lv: [f64; 3]) => StarLanes::advance_kernel
+    /// A chunk's whole run, the widest vector copy the CPU runs (see [`crate::simd`]).
+    fn run_chunk(inputs: &Inputs<'_>, chunk: &mut Chunk) -> Result<(), SwarmError> => run_chunk_kernel
 }
 
-impl StarLanes {
-    #[inline(always)]
-    fn advance_kernel(&mut self, lv: [f64; 3]) {
-        let n = self.kv.len();
-        let [a00, a01, a10, a11] = &self.ad;
-        let [b0, b1] = &self.bd;
-        let (a00, a01, a10, a11, b0, b1, kv) =
-            (&a00[..n], &a01[..n], &a10[..n], &a11[..n], &b0[..n], &b1[..n], &self.kv[..n]);
-        for (ax, &l) in lv.iter().enumerate() {
-            let (x, v) = (&mut self.x[ax][..n], &mut self.v[ax][..n]);
-            for c in 0..n {
-                // `star_step`'s arithmetic, in its order.
-                let f = kv[c] * l;
-                let (x0, v0) = (x[c], v[c]);
-                x[c] = a00[c] * x0 + a01[c] * v0 + b0[c] * f;
-                v[c] = a10[c] * x0 + a11[c] * v0 + b1[c] * f;
+/// The body of [`run_chunk`]: [`Simulator::execute_symmetric`]'s step, `W` lanes wide.
+#[inline(always)]
+fn run_chunk_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> {
+    let steps = inp.times.len();
+    let opts = inp.opts;
+    let inv_dt = inp.inv_dt;
+    let [ox, oy, oz] = inp.offsets;
+    let m = ox.len().min(oy.len()).min(oz.len());
+    let mut last_dir: Option<Vec3> = None;
+    for k in 0..steps {
+        let t = inp.times[k];
+        if CancelToken::stop_at(inp.cancel, k) {
+            return Err(SwarmError::Cancelled { t });
+        }
+        let leader = inp.leader_pos[k];
+        let a = [leader.x, leader.y, leader.z];
+        let (q, v) = (ch.drones.p, ch.drones.v);
+        let mut s = [[0.0; W]; 3];
+        for ax in 0..3 {
+            for l in 0..W {
+                s[ax][l] = a[ax] + ch.dx[ax][l];
+            }
+        }
+        // `OneAcc::update`.
+        let mut n2 = [0.0; W];
+        for ax in 0..3 {
+            for l in 0..W {
+                let c = q[ax][l] - a[ax];
+                ch.sum_abs[ax][l] += c.abs();
+                ch.max_abs[ax][l] = fmax(ch.max_abs[ax][l], c.abs());
+                let sq = c * c;
+                ch.sum_sq[ax][l] += sq;
+                n2[l] += sq;
+            }
+        }
+        let mut sp = [0.0; W];
+        let mut poison = [0.0; W];
+        for l in 0..W {
+            ch.max_norm_sq[l] = fmax(ch.max_norm_sq[l], n2[l]);
+            sp[l] = (v[0][l] * v[0][l] + v[1][l] * v[1][l] + v[2][l] * v[2][l]).sqrt();
+            ch.speed_sum[l] += sp[l];
+            ch.speed_max[l] = fmax(ch.speed_max[l], sp[l]);
+            poison[l] = (s[0][l] + s[1][l] + s[2][l]) * 0.0;
+        }
+        if k >= 1 {
+            for l in 0..W {
+                let w = [
+                    (s[0][l] - ch.prev_sp[0][l]) * inv_dt,
+                    (s[1][l] - ch.prev_sp[1][l]) * inv_dt,
+                    (s[2][l] - ch.prev_sp[2][l]) * inv_dt,
+                ];
+                ch.sp_speed_max2[l] = fmax(ch.sp_speed_max2[l], w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+                if k >= 2 {
+                    let c = [
+                        (w[0] - ch.prev_sp_vel[0][l]) * inv_dt,
+                        (w[1] - ch.prev_sp_vel[1][l]) * inv_dt,
+                        (w[2] - ch.prev_sp_vel[2][l]) * inv_dt,
+                    ];
+                    ch.sp_accel_max2[l] = fmax(ch.sp_accel_max2[l], c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+                }
+                for ax in 0..3 {
+                    ch.prev_sp_vel[ax][l] = w[ax];
+                }
+            }
+        }
+        ch.prev_sp = s;
+        let lspeed = inp.leader_speed[k];
+        if lspeed > opts.rest_speed {
+            last_dir = Some(inp.leader_vel[k] / lspeed);
+        }
+        if lspeed <= opts.rest_speed
+            && let Some(d) = last_dir
+        {
+            for l in 0..W {
+                let along = (q[0][l] - a[0]) * d.x + (q[1][l] - a[1]) * d.y + (q[2][l] - a[2]) * d.z;
+                ch.overshoot[l] = fmax(ch.overshoot[l], along);
+            }
+        }
+        if opts.path_error {
+            for l in 0..W {
+                let x = Vec3::new(q[0][l], q[1][l], q[2][l]);
+                let near = inp.paths[0].nearest(&mut ch.cursors[l], t, opts.path_window, x);
+                ch.path[l].add(x - near);
+            }
+        }
+        if inp.series {
+            for (l, sp) in sp.iter().enumerate() {
+                ch.series[l * steps + k] = *sp;
+            }
+        }
+        if poison.iter().any(|p| *p != 0.0) {
+            for l in 0..W {
+                if ch.failed[l].is_none() && ![s[0][l], s[1][l], s[2][l]].iter().all(|c| c.is_finite()) {
+                    ch.failed[l] = Some(t);
+                }
+            }
+        }
+        if opts.separation {
+            // The symmetric run's nearest follower to the leader per lane: a minimum, so the
+            // offsets may go outermost (the order of a minimum of non-NaN squares is immaterial).
+            let rel: [[f64; W]; 3] = std::array::from_fn(|ax| std::array::from_fn(|l| q[ax][l] - a[ax]));
+            let mut near2 = [f64::INFINITY; W];
+            for i in 0..m {
+                for l in 0..W {
+                    let (dx, dy, dz) = (rel[0][l] + ox[i], rel[1][l] + oy[i], rel[2][l] + oz[i]);
+                    let d2 = dx * dx + dy * dy + dz * dz;
+                    near2[l] = if d2 < near2[l] { d2 } else { near2[l] };
+                }
+            }
+            for l in 0..W {
+                ch.best2[l] = if near2[l] < ch.best2[l] { near2[l] } else { ch.best2[l] };
+            }
+        }
+        ch.drones.step(&s);
+        // `star_step`.
+        let lv = inp.leader_vel[k];
+        let [a00, a01, a10, a11] = &ch.ad;
+        let [b0, b1] = &ch.bd;
+        for (ax, lvx) in [lv.x, lv.y, lv.z].into_iter().enumerate() {
+            for l in 0..W {
+                let f = ch.kv[l] * lvx;
+                let (x0, v0) = (ch.dx[ax][l], ch.dv[ax][l]);
+                ch.dx[ax][l] = a00[l] * x0 + a01[l] * v0 + b0[l] * f;
+                ch.dv[ax][l] = a10[l] * x0 + a11[l] * v0 + b1[l] * f;
             }
         }
     }
-}
-
-simd_dispatch! {
-    /// Setpoints s = a + Δx of every lane, written into the fleet's slot.
-    fn setpoints_lanes(a: [f64; 3], d: [&[f64]; 3], s: [&mut [f64]; 3]) => setpoints_kernel
-}
-
-#[inline(always)]
-fn setpoints_kernel(a: [f64; 3], d: [&[f64]; 3], s: [&mut [f64]; 3]) {
-    for (ax, (s, d)) in s.into_iter().zip(d).enumerate() {
-        let n = s.len().min(d.len());
-        let (s, d) = (&mut s[..n], &d[..n]);
-        for c in 0..n {
-            s[c] = a[ax] + d[c];
-        }
-    }
-}
-
-simd_dispatch! {
-    /// Every lane's nearest squared distance to the leader among the followers (offsets `o`) into
-    /// its running minimum.
-    fn separation_lanes(q: [&[f64]; 3], a: [f64; 3], o: [&[f64]; 3], best2: &mut [f64]) => separation_kernel
-}
-
-#[inline(always)]
-fn separation_kernel(q: [&[f64]; 3], a: [f64; 3], o: [&[f64]; 3], best2: &mut [f64]) {
-    let n = best2.len();
-    let (qx, qy, qz) = (&q[0][..n], &q[1][..n], &q[2][..n]);
-    let m = o[0].len().min(o[1].len()).min(o[2].len());
-    let (ox, oy, oz) = (&o[0][..m], &o[1][..m], &o[2][..m]);
-    for c in 0..n {
-        // The symmetric run's loop: relative position, nearest follower, then the fold.
-        let rel = [qx[c] - a[0], qy[c] - a[1], qz[c] - a[2]];
-        let mut near2 = f64::INFINITY;
-        for i in 0..m {
-            let (dx, dy, dz) = (rel[0] + ox[i], rel[1] + oy[i], rel[2] + oz[i]);
-            let d2 = dx * dx + dy * dy + dz * dz;
-            near2 = if d2 < near2 { d2 } else { near2 };
-        }
-        best2[c] = if near2 < best2[c] { near2 } else { best2[c] };
-    }
+    Ok(())
 }
 
 impl Simulator {
@@ -127,7 +240,7 @@ impl Simulator {
         }
         // Each candidate's discretisation, built and checked as `set_impedance` does.
         let dt = self.config.dt;
-        let mut lanes: Vec<(ImpedanceParams, crate::impedance::Discretization)> = Vec::new();
+        let mut lanes: Vec<(ImpedanceParams, Discretization)> = Vec::new();
         let mut out: Vec<Option<Result<SwarmMetrics, SwarmError>>> = Vec::with_capacity(params.len());
         for p in params {
             match Displacement::star(p, dt) {
@@ -147,131 +260,121 @@ impl Simulator {
             .collect())
     }
 
-    /// The lanes' runs (the caller checked [`Simulator::symmetric`]).
+    /// The lanes' runs (the caller checked [`Simulator::symmetric`]), chunk by chunk.
     fn star_lanes(
         &mut self,
-        lanes: &[(ImpedanceParams, crate::impedance::Discretization)],
+        lanes: &[(ImpedanceParams, Discretization)],
     ) -> Result<Vec<Result<SwarmMetrics, SwarmError>>, SwarmError> {
-        let b = lanes.len();
-        if b == 0 {
-            return Ok(Vec::new());
+        let mut out = Vec::with_capacity(lanes.len());
+        for chunk in lanes.chunks(W) {
+            out.extend(self.star_chunk(chunk)?);
         }
+        Ok(out)
+    }
+
+    /// Up to `W` candidates at once (the spare lanes fly the first candidate again).
+    fn star_chunk(
+        &mut self,
+        lanes: &[(ImpedanceParams, Discretization)],
+    ) -> Result<Vec<Result<SwarmMetrics, SwarmError>>, SwarmError> {
+        let Some(first) = lanes.first() else { return Ok(Vec::new()) };
         let n = self.n;
         let steps = self.steps();
-        let dt = self.config.dt;
         let opts = self.config.metrics;
-        let inv_dt = 1.0 / dt;
-        let mut drones = DroneFleet::new(self.single.params(), dt, &vec![self.leader_pos[0]; b])?;
-        let mut acc = FollowerAccs::new(b, false);
-        let lane =
-            |f: fn(&crate::impedance::Discretization) -> f64| lanes.iter().map(|(_, d)| f(d)).collect();
-        let mut star = StarLanes {
-            ad: [
-                lane(|d| d.ad[(0, 0)]),
-                lane(|d| d.ad[(0, 1)]),
-                lane(|d| d.ad[(1, 0)]),
-                lane(|d| d.ad[(1, 1)]),
-            ],
-            bd: [lane(|d| d.bd[0]), lane(|d| d.bd[1])],
-            kv: lanes.iter().map(|(p, _)| p.kv).collect(),
-            x: std::array::from_fn(|_| vec![0.0; b]),
-            v: std::array::from_fn(|_| vec![0.0; b]),
-        };
-        let leader_axes = |p: Vec3| -> Axes { std::array::from_fn(|ax| vec![p[ax]; b]) };
-        let mut anchors = leader_axes(Vec3::zeros());
-        let mut best2 = vec![f64::INFINITY; b];
+        self.reset_state(true)?;
+        let lane = |l: usize| lanes.get(l).unwrap_or(first);
+        let per = |f: &dyn Fn(&Discretization) -> f64| -> [f64; W] { std::array::from_fn(|l| f(&lane(l).1)) };
+        let series = opts.per_drone_delay || opts.response_delay;
+        let mut best2 = f64::INFINITY;
         if opts.separation {
             // Followers keep their offsets between each other: one minimum for every lane.
             let off = &self.buf.offsets;
-            let mut pairs = f64::INFINITY;
             for i in 0..n {
                 for j in i + 1..n {
                     let d = [off[0][i] - off[0][j], off[1][i] - off[1][j], off[2][i] - off[2][j]];
                     let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                    pairs = if d2 < pairs { d2 } else { pairs };
+                    best2 = if d2 < best2 { d2 } else { best2 };
                 }
             }
-            best2.fill(pairs);
         }
-        let mut path = vec![ErrorAcc::default(); if opts.path_error { b } else { 0 }];
-        let mut cursors = vec![PathCursor::default(); path.len()];
-        let series = opts.per_drone_delay || opts.response_delay;
-        let mut speed_series = vec![0.0; if series { b * steps } else { 0 }];
-        let mut failed: Vec<Option<f64>> = vec![None; b];
-        let mut last_dir: Option<Vec3> = None;
-        for k in 0..steps {
-            let t = self.times[k];
-            if CancelToken::stop_at(self.cancel.as_ref(), k) {
-                return Err(SwarmError::Cancelled { t });
-            }
-            let leader = self.leader_pos[k];
-            for (a, l) in anchors.iter_mut().zip([leader.x, leader.y, leader.z]) {
-                a.fill(l);
-            }
-            let (pos, vel, slot) = drones.state_and_slot();
-            let [sx, sy, sz] = slot;
-            setpoints_lanes(
-                [leader.x, leader.y, leader.z],
-                [&star.x[0], &star.x[1], &star.x[2]],
-                [&mut *sx, &mut *sy, &mut *sz],
-            );
-            let a = [&anchors[0][..], &anchors[1][..], &anchors[2][..]];
-            let st = StepView { x: pos, v: vel, a, s: [&*sx, &*sy, &*sz] };
-            let (_, poison) = acc.update(k, inv_dt, &st);
-            let lspeed = self.leader_speed[k];
-            if lspeed > opts.rest_speed {
-                last_dir = Some(self.leader_vel[k] / lspeed);
-            }
-            if lspeed <= opts.rest_speed
-                && let Some(d) = last_dir
-            {
-                acc.overshoot(d, &st);
-            }
-            for (c, (e, cursor)) in path.iter_mut().zip(&mut cursors).enumerate() {
-                let x = Vec3::new(pos[0][c], pos[1][c], pos[2][c]);
-                let near = self.paths[0].nearest(cursor, t, opts.path_window, x);
-                e.add(x - near);
-            }
-            if series {
-                for (c, sp) in acc.speeds[..b].iter().enumerate() {
-                    speed_series[c * steps + k] = *sp;
-                }
-            }
-            if poison != 0.0 {
-                for (c, f) in failed.iter_mut().enumerate() {
-                    if f.is_none() && ![st.s[0][c], st.s[1][c], st.s[2][c]].iter().all(|v| v.is_finite()) {
-                        *f = Some(t);
-                    }
-                }
-            }
-            if opts.separation {
-                let off = [&self.buf.offsets[0][..n], &self.buf.offsets[1][..n], &self.buf.offsets[2][..n]];
-                separation_lanes(pos, [leader.x, leader.y, leader.z], off, &mut best2);
-            }
-            drones.advance_period();
-            advance_lanes(&mut star, self.leader_vel[k].into());
-        }
+        let mut ch = Chunk {
+            ad: [
+                per(&|d| d.ad[(0, 0)]),
+                per(&|d| d.ad[(0, 1)]),
+                per(&|d| d.ad[(1, 0)]),
+                per(&|d| d.ad[(1, 1)]),
+            ],
+            bd: [per(&|d| d.bd[0]), per(&|d| d.bd[1])],
+            kv: std::array::from_fn(|l| lane(l).0.kv),
+            dx: [[0.0; W]; 3],
+            dv: [[0.0; W]; 3],
+            drones: DroneLanes::new(&self.single.take_one()),
+            sum_abs: [[0.0; W]; 3],
+            max_abs: [[0.0; W]; 3],
+            sum_sq: [[0.0; W]; 3],
+            max_norm_sq: [0.0; W],
+            prev_sp: [[0.0; W]; 3],
+            prev_sp_vel: [[0.0; W]; 3],
+            speed_sum: [0.0; W],
+            speed_max: [0.0; W],
+            sp_speed_max2: [0.0; W],
+            sp_accel_max2: [0.0; W],
+            overshoot: [0.0; W],
+            best2: [best2; W],
+            path: [ErrorAcc::default(); W],
+            cursors: [PathCursor::default(); W],
+            series: vec![0.0; if series { W * steps } else { 0 }],
+            failed: [None; W],
+        };
+        let off = &self.buf.offsets;
+        let inputs = Inputs {
+            times: &self.times,
+            leader_pos: &self.leader_pos,
+            leader_vel: &self.leader_vel,
+            leader_speed: &self.leader_speed,
+            offsets: [&off[0][..n], &off[1][..n], &off[2][..n]],
+            opts,
+            paths: &self.paths,
+            cancel: self.cancel.as_ref(),
+            inv_dt: 1.0 / self.config.dt,
+            series,
+        };
+        run_chunk(&inputs, &mut ch)?;
         // Each lane finished by the symmetric run's own code.
-        let mut out = Vec::with_capacity(b);
-        for c in 0..b {
-            if let Some(t) = failed[c] {
+        let mut out = Vec::with_capacity(lanes.len());
+        for l in 0..lanes.len() {
+            if let Some(t) = ch.failed[l] {
                 out.push(Err(SwarmError::NonFiniteSetpoint { t, follower: 0 }));
                 continue;
             }
-            self.reset_state(true)?;
+            // Every accumulator `finish_metrics` reads is overwritten below (the run's reset at
+            // the start of the chunk cleared the rest).
+            let one = OneAcc {
+                sum_abs: std::array::from_fn(|ax| ch.sum_abs[ax][l]),
+                max_abs: std::array::from_fn(|ax| ch.max_abs[ax][l]),
+                sum_sq: std::array::from_fn(|ax| ch.sum_sq[ax][l]),
+                max_norm_sq: ch.max_norm_sq[l],
+                prev_sp: std::array::from_fn(|ax| ch.prev_sp[ax][l]),
+                prev_sp_vel: std::array::from_fn(|ax| ch.prev_sp_vel[ax][l]),
+                speed_sum: ch.speed_sum[l],
+                speed_max: ch.speed_max[l],
+                sp_speed_max2: ch.sp_speed_max2[l],
+                sp_accel_max2: ch.sp_accel_max2[l],
+                overshoot: ch.overshoot[l],
+            };
             let buf = &mut self.buf;
-            buf.acc.store_lane(&acc, c);
+            buf.acc.store_one(&one);
             if opts.path_error {
-                buf.acc.path.store(0, &path[c]);
+                buf.acc.path.store(0, &ch.path[l]);
             }
             if series {
-                let s = &speed_series[c * steps..(c + 1) * steps];
+                let s = &ch.series[l * steps..(l + 1) * steps];
                 buf.mean_speed_series[..steps].copy_from_slice(s);
                 if opts.per_drone_delay {
                     buf.speed_series[..steps].copy_from_slice(s);
                 }
             }
-            buf.separation.best = best2[c].sqrt();
+            buf.separation.best = ch.best2[l].sqrt();
             out.push(Ok(self.finish_metrics(true)));
         }
         Ok(out)

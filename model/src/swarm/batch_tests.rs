@@ -125,3 +125,26 @@ fn a_cancelled_batch_stops() {
     sim.set_cancel(Some(token));
     assert!(matches!(sim.run_metrics_batch(&candidates(4)), Err(SwarmError::Cancelled { .. })));
 }
+
+#[test]
+fn every_vector_tier_gives_the_portable_bits() {
+    use crate::simd::{Tier, with_tier_limit};
+    let drone = DroneParams {
+        latency: 0.037,
+        velocity_feedforward: 0.8,
+        a_max: 1.5,
+        v_max: 0.6,
+        ..DroneParams::default()
+    };
+    let params = candidates(11);
+    let run = |limit| {
+        with_tier_limit(limit, || {
+            let mut sim = star(MetricsOptions::default(), drone);
+            format!("{:?}", sim.run_metrics_batch(&params).unwrap())
+        })
+    };
+    let portable = run(Tier::Portable);
+    for limit in [Tier::Avx2, Tier::Avx512] {
+        assert!(portable == run(limit), "the {limit:?} and portable batch kernels differ");
+    }
+}
