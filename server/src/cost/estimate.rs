@@ -103,6 +103,9 @@ pub fn swarm_simulation(config: &SwarmConfig, filter: bool, include_trace: bool)
     let k = steps(config.leader.duration(), config.dt);
     let modal = matches!(&config.controller, Controller::Impedance { topology, .. } if is_modal(topology));
     let mut cpu = run_cpu(k, n, modal, filter);
+    if !config.fidelity.is_spec() {
+        cpu += k * n * CASCADE_FOLLOWER_STEP_S;
+    }
     let mut memory = run_memory(k, n, config.drone.latency, config.dt, filter);
     if config.metrics.per_drone_delay {
         memory += k * n * DELAY_FOLLOWER_STEP_BYTES;
