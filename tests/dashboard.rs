@@ -19,7 +19,7 @@ use swarmgear_proto::google::longrunning::operations_client::OperationsClient;
 use swarmgear_proto::google::longrunning::{CancelOperationRequest, Operation};
 use swarmgear_proto::v1::study_service_client::StudyServiceClient;
 use swarmgear_proto::v1::{self, create_study_request::Spec};
-use swarmgear_tests::{ServerProcess, connect, paper_square, paper_square_tuning, star_setup};
+use swarmgear_tests::{ServerProcess, connect, paper_square, paper_square_tuning, ring_setup};
 
 /// A label a careless or hostile client might give: it must show as these characters.
 const HOSTILE_LABEL: &str = "<script>window.__pwned=1</script><img src=x onerror=\"window.__pwned=2\">";
@@ -70,11 +70,12 @@ async fn get_study(server: &ServerProcess, id: &str) -> v1::Study {
         .into_inner()
 }
 
-/// A tuning that runs for minutes: a particle swarm over twelve followers.
+/// A tuning that runs for minutes: a particle swarm over a ring of 24 followers (a star would
+/// take the one-drone run and the candidate lanes and end within seconds).
 fn long_tuning() -> v1::TuneFormationRequest {
     v1::TuneFormationRequest {
         leader: Some(paper_square()),
-        swarm: Some(star_setup(12)),
+        swarm: Some(ring_setup(24)),
         tuning: Some(v1::FormationTuning {
             budget: Some(v1::Budget {
                 evaluations: Some(90_000),

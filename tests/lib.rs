@@ -259,6 +259,21 @@ pub fn star_setup(n: u32) -> v1::SwarmSetup {
     }
 }
 
+/// Fixture: `n` followers linked as a ring (the general, per-follower simulation path: a tuning
+/// over it is not sped up by the symmetric star's one-drone run or its candidate lanes, so the
+/// "long tuning" fixtures stay long).
+pub fn ring_setup(n: u32) -> v1::SwarmSetup {
+    v1::SwarmSetup {
+        topology: Some(v1::Topology {
+            kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
+                preset: v1::TopologyPreset::Ring as i32,
+                followers: n,
+            })),
+        }),
+        ..Default::default()
+    }
+}
+
 /// Fixture: a formation tuning on paper-square with `evaluations` evaluations in one start.
 pub fn paper_square_tuning(evaluations: u32, seed: u64) -> v1::TuneFormationRequest {
     v1::TuneFormationRequest {

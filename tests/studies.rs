@@ -15,7 +15,7 @@ use swarmgear_proto::google::longrunning::{
 use swarmgear_proto::v1::study_service_client::StudyServiceClient;
 use swarmgear_proto::v1::{self, create_study_request::Spec};
 use swarmgear_tests::{
-    ServerProcess, client, connect, paper_square, paper_square_simulate, paper_square_tuning, star_setup,
+    ServerProcess, client, connect, paper_square, paper_square_simulate, paper_square_tuning, ring_setup,
 };
 use tonic::Code;
 use tonic::transport::Channel;
@@ -181,11 +181,12 @@ async fn a_study_ends_with_the_unary_result_records_every_evaluation_and_a_retry
     assert_eq!(gone.code(), Code::NotFound);
 }
 
-/// A tuning long enough to interrupt: a particle swarm over paper-square with twelve followers.
+/// A tuning long enough to interrupt: a particle swarm over paper-square with a ring of twelve
+/// followers (the general simulation path; a star's candidate lanes would end it too soon).
 fn long_tuning(evaluations: u32, seed: u64) -> v1::TuneFormationRequest {
     v1::TuneFormationRequest {
         leader: Some(paper_square()),
-        swarm: Some(star_setup(12)),
+        swarm: Some(ring_setup(12)),
         tuning: Some(v1::FormationTuning {
             budget: Some(v1::Budget {
                 evaluations: Some(evaluations),

@@ -104,23 +104,12 @@ fn formation_scale(c: &mut Criterion) {
 /// the same B through `run_metrics_batch` (the same bits, one candidate per lane), with the
 /// optimizer's metrics. Throughput is in candidates, so the two rates compare directly.
 fn candidates(c: &mut Criterion) {
-    use swarmgear_model::impedance::ImpedanceParams;
     let base = scenarios::paper_square().expect("paper-square");
     let cfg = SwarmConfig { metrics: optimizer(base.metrics), ..base };
     let mut sim = Simulator::new(&cfg).expect("valid paper-square config");
     let mut g = c.benchmark_group("batch");
     for b in [8usize, 16, 32, 64] {
-        let params: Vec<ImpedanceParams> = (0..b)
-            .map(|i| {
-                let omega = 0.5 * 16f64.powf(i as f64 / b as f64);
-                ImpedanceParams::critically_damped(
-                    1.9,
-                    1.9 * omega * omega,
-                    -30.0 + 60.0 * i as f64 / b as f64,
-                )
-                .expect("valid link")
-            })
-            .collect();
+        let params = scale::impedance_candidates(b).expect("valid links");
         g.throughput(Throughput::Elements(b as u64));
         g.bench_function(format!("one_at_a_time/{b}"), |bench| {
             bench.iter(|| {

@@ -280,6 +280,16 @@ pub struct ObjectiveTerms {
 }
 
 impl ObjectiveTerms {
+    /// The sum of the weighted terms (what `total` is, NaN aside: a NaN sum is scored +∞).
+    pub fn weighted_sum(&self) -> f64 {
+        self.rms.weighted
+            + self.max.weighted
+            + self.accel_excess.weighted
+            + self.speed_excess.weighted
+            + self.separation_deficit.weighted
+            + self.overshoot.weighted
+    }
+
     /// The terms by name, as a study records them: each term's weighted contribution to J under
     /// its name and its raw value under `<name>.raw`.
     pub fn named(&self) -> Vec<(&'static str, f64)> {

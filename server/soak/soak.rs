@@ -138,6 +138,13 @@ fn long_tuning() -> v1::TuneFormationRequest {
     if let Some(budget) = request.tuning.as_mut().and_then(|t| t.budget.as_mut()) {
         budget.solver = v1::Solver::ParticleSwarm as i32;
     }
+    // Linked as a ring: a star's particle populations run in candidate lanes, four times as fast,
+    // which brings the call within reach of the shortest deadlines.
+    if let Some(v1::topology::Kind::Preset(p)) =
+        request.swarm.as_mut().and_then(|s| s.topology.as_mut()).and_then(|t| t.kind.as_mut())
+    {
+        p.preset = v1::TopologyPreset::Ring as i32;
+    }
     request
 }
 

@@ -119,3 +119,16 @@ pub fn formation(shape: Shape, links: Links, n: usize) -> Result<SwarmConfig, Sw
     cfg.metrics = cfg.metrics.objective_only();
     Ok(cfg)
 }
+
+/// `count` critically damped links at the paper's M = 1.9 spread over the formation tuner's default
+/// box (ω_n 0.5–8 rad/s on a log scale, K_v −30…30): the candidate batches of the `batch` bench
+/// and `swarmgear bench`'s candidate curve.
+pub fn impedance_candidates(count: usize) -> Result<Vec<ImpedanceParams>, SwarmError> {
+    (0..count)
+        .map(|i| {
+            let f = i as f64 / count.max(1) as f64;
+            let omega = 0.5 * 16f64.powf(f);
+            Ok(ImpedanceParams::critically_damped(1.9, 1.9 * omega * omega, -30.0 + 60.0 * f)?)
+        })
+        .collect()
+}

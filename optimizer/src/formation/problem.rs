@@ -177,36 +177,52 @@ impl<'a> FormationProblem<'a> {
         let value = match journal.and_then(|j| j.recorded(self.scope, &values)) {
             Some(recorded) => recorded,
             None => {
-                // Only a journal needs the terms by name (no allocation per evaluation otherwise).
-                let terms = match score(self.request, &mut s.sims, c, self.filter) {
-                    Ok((t, ..)) => Some(t),
-                    Err(e) => {
-                        s.failures += 1;
-                        s.last_failure = Some(e);
-                        None
-                    }
-                };
-                let value = terms.as_ref().map_or(f64::INFINITY, |t| t.total);
-                if let Some(j) = journal {
-                    let named = terms.as_ref().map(ObjectiveTerms::named).unwrap_or_default();
-                    j.record(&JournalEntry {
-                        scope: self.scope,
-                        phase: self.phase,
-                        params: &params,
-                        objective: value,
-                        failed: terms.is_none(),
-                        terms: &named,
-                    });
-                }
-                value
+                let run = score(self.request, &mut s.sims, c, self.filter).map(|(t, ..)| t);
+                self.settle(&mut s, &params, run)
             }
         };
+        self.conclude(&mut s, c, value);
+        Ok(value)
+    }
+
+    /// The value of a simulated candidate — its objective, or +∞ for a failed simulation (counted,
+    /// the error kept) — recorded in the run's journal.
+    fn settle(
+        &self,
+        s: &mut ProblemState,
+        params: &[(&'static str, f64); 4],
+        run: Result<ObjectiveTerms, SwarmError>,
+    ) -> f64 {
+        let terms = match run {
+            Ok(t) => Some(t),
+            Err(e) => {
+                s.failures += 1;
+                s.last_failure = Some(e);
+                None
+            }
+        };
+        let value = terms.as_ref().map_or(f64::INFINITY, |t| t.total);
+        if let Some(j) = self.meter.journal() {
+            // Only a journal needs the terms by name (no allocation per evaluation otherwise).
+            let named = terms.as_ref().map(ObjectiveTerms::named).unwrap_or_default();
+            j.record(&JournalEntry {
+                scope: self.scope,
+                phase: self.phase,
+                params,
+                objective: value,
+                failed: terms.is_none(),
+                terms: &named,
+            });
+        }
+        value
+    }
+
+    /// Keep `c` if it is the best so far and report the finished evaluation.
+    fn conclude(&self, s: &mut ProblemState, c: &CandidateParams, value: f64) {
         if value < s.best.as_ref().map_or(f64::INFINITY, |b| b.1) {
             s.best = Some((*c, value));
         }
-        drop(s);
         self.meter.finish(value, self.phase);
-        Ok(value)
     }
 
     /// Evaluate candidates in order, as [`FormationProblem::evaluate`] on each would — the same
@@ -275,33 +291,11 @@ impl<'a> FormationProblem<'a> {
             let value = match recorded {
                 Some(v) => v,
                 None => {
-                    let terms = match runs.next().unwrap_or(Err(SwarmError::NotImpedance)) {
-                        Ok(m) => Some(objective_terms(self.request, &m)),
-                        Err(e) => {
-                            s.failures += 1;
-                            s.last_failure = Some(e);
-                            None
-                        }
-                    };
-                    let value = terms.as_ref().map_or(f64::INFINITY, |t| t.total);
-                    if let Some(j) = journal {
-                        let by_name = terms.as_ref().map(ObjectiveTerms::named).unwrap_or_default();
-                        j.record(&JournalEntry {
-                            scope: self.scope,
-                            phase: self.phase,
-                            params,
-                            objective: value,
-                            failed: terms.is_none(),
-                            terms: &by_name,
-                        });
-                    }
-                    value
+                    let run = runs.next().unwrap_or(Err(SwarmError::NotImpedance));
+                    self.settle(&mut s, params, run.map(|m| objective_terms(self.request, &m)))
                 }
             };
-            if value < s.best.as_ref().map_or(f64::INFINITY, |b| b.1) {
-                s.best = Some((*c, value));
-            }
-            self.meter.finish(value, self.phase);
+            self.conclude(&mut s, c, value);
             values.push(value);
         }
         drop(s);
@@ -516,12 +510,7 @@ pub(super) fn objective_terms(request: &FormationRequest, m: &SwarmMetrics) -> O
         overshoot: Term { raw: m.overshoot, weighted: w.overshoot * m.overshoot },
         total: 0.0,
     };
-    let total = t.rms.weighted
-        + t.max.weighted
-        + t.accel_excess.weighted
-        + t.speed_excess.weighted
-        + t.separation_deficit.weighted
-        + t.overshoot.weighted;
+    let total = t.weighted_sum();
     // A NaN metric (it cannot come from a finite run, but never let it poison the solver's ordering).
     ObjectiveTerms { total: if total.is_nan() { f64::INFINITY } else { total }, ..t }
 }

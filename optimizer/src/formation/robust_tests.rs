@@ -80,13 +80,7 @@ fn risk_measures_order_the_same_fleets() {
     assert!(max > avg, "the fleets differ: {objectives:?}");
     // The reduced terms still add up to the objective.
     let t = &cvar.terms;
-    let sum = t.rms.weighted
-        + t.max.weighted
-        + t.accel_excess.weighted
-        + t.speed_excess.weighted
-        + t.separation_deficit.weighted
-        + t.overshoot.weighted;
-    assert!((sum - t.total).abs() < 1e-12);
+    assert!((t.weighted_sum() - t.total).abs() < 1e-12);
 }
 
 #[test]

@@ -61,13 +61,7 @@ fn terms_add_up_and_match_the_metrics() {
     req.budget = Budget { max_evaluations: 12, starts: 1, reference_evaluations: 0 };
     let r = tune_formation(&req, None, RunControl::default()).unwrap();
     let t = &r.best.terms;
-    let sum = t.rms.weighted
-        + t.max.weighted
-        + t.accel_excess.weighted
-        + t.speed_excess.weighted
-        + t.separation_deficit.weighted
-        + t.overshoot.weighted;
-    assert!((sum - t.total).abs() < 1e-12);
+    assert!((t.weighted_sum() - t.total).abs() < 1e-12);
     assert_eq!(t.rms.raw, r.best.metrics.overall_rms);
     assert_eq!(t.max.raw, r.best.metrics.anchor.max_norm);
     let a_lim = 0.5 * req.drone.a_max;

@@ -51,17 +51,7 @@ pub fn batch_curve(repeat: u32) -> Result<Vec<BatchPoint>, CliError> {
     BATCHES
         .iter()
         .map(|&b| {
-            let params = (0..b)
-                .map(|i| {
-                    let omega = 0.5 * 16f64.powf(i as f64 / b as f64);
-                    ImpedanceParams::critically_damped(
-                        1.9,
-                        1.9 * omega * omega,
-                        -30.0 + 60.0 * i as f64 / b as f64,
-                    )
-                    .map_err(|e| CliError::input("candidate", e))
-                })
-                .collect::<Result<Vec<_>, _>>()?;
+            let params = swarmgear_model::swarm::scale::impedance_candidates(b).map_err(swarm_error)?;
             let alone = best(repeat, || {
                 for p in &params {
                     sim.set_impedance(p).map_err(swarm_error)?;
