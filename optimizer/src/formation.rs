@@ -53,6 +53,7 @@ mod robust_tests;
 mod search;
 #[cfg(test)]
 mod tests;
+mod validate;
 
 pub use ensemble::{CVAR_ALPHA, ENSEMBLE_SAMPLES, Ensemble, FleetScore, MAX_MEMBERS, MAX_SAMPLES, Risk};
 pub use problem::{CandidateParams, Coordinates, FormationProblem};
@@ -504,7 +505,7 @@ impl FormationRequest {
 
     /// Check the search settings (the scenario itself is checked when its simulator is built).
     pub fn validate(&self) -> Result<(), OptimizerError> {
-        problem::validate_request(self)
+        validate::validate_request(self)
     }
 }
 

@@ -20,10 +20,12 @@ SUCCEEDED = pb.studies.STUDY_STATE_SUCCEEDED
 @pytest.fixture(scope="module")
 def tuned(client):
     """One formation study from the paper-square TOML, with the progress it reported: a particle
-    swarm spending its whole budget, so the run lasts long enough for several progress reports."""
+    swarm spending its whole budget over a ring (a star's populations run in candidate lanes and
+    end too soon), so the run lasts long enough for several progress reports."""
     seen = []
     spec = small_formation(evaluations=3000)
     spec["tuning"]["budget"]["solver"] = "SOLVER_PARTICLE_SWARM"
+    spec["swarm"]["topology"] = {"preset": {"preset": "TOPOLOGY_PRESET_RING", "followers": 3}}
     result = client.tune(
         spec,
         kind="formation",
