@@ -96,6 +96,14 @@ fn swarm_config(
     };
     let offsets = offsets(cx, f)?;
     let n = offsets.len();
+    // An ensemble file flown as it is: follower i on member i (the models beyond the followers
+    // are the robust tuning's, not this run's).
+    let mut fidelity = fidelity;
+    if let swarmgear_model::swarm::FollowerModel::Cascade { models, assignment } = &mut fidelity.followers
+        && assignment.is_empty()
+    {
+        models.truncate(n.max(1));
+    }
     let topology = match f.topology.as_deref().unwrap_or("star") {
         "star" => Topology::star(n),
         "ring" => Topology::ring(n),

@@ -172,7 +172,7 @@ pub struct DroneSpec {
     pub model: Option<String>,
     /// A cascaded model file with per-log fits (`--members`): formation tuning optimises a risk
     /// measure over fleets sampled from them (`[tune] risk`); a plain simulation flies follower i
-    /// on member i mod count. Default none.
+    /// on member i (mod count). Default none.
     pub ensemble: Option<String>,
     /// Add the model file's fitted residual (a Gauss–Markov disturbance per axis, its correlation
     /// time included) to every follower's position. Needs `model` or `ensemble`. Default false.

@@ -78,6 +78,15 @@ impl Fidelity {
                     drones: followers,
                 }));
             }
+            // More models than followers would fly some of them nowhere, and each costs a
+            // discretisation: refused, which also bounds a request's set-up work.
+            if models.len() > followers.max(1) {
+                return Err(SwarmError::InvalidSetting {
+                    field: "fidelity.followers.models",
+                    value: models.len() as f64,
+                    requirement: "at most one cascaded model per follower",
+                });
+            }
             for m in models {
                 m.validate()?;
             }

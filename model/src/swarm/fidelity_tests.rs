@@ -167,6 +167,12 @@ fn bad_fidelity_settings_are_refused() {
         Err(SwarmError::InvalidSetting { field: "fidelity.followers.assignment", .. })
     ));
     cfg.fidelity.followers =
+        FollowerModel::Cascade { models: vec![cascade(0.2, 0.0); 4], assignment: Vec::new() };
+    assert!(matches!(
+        cfg.validate(),
+        Err(SwarmError::InvalidSetting { field: "fidelity.followers.models", .. })
+    ));
+    cfg.fidelity.followers =
         FollowerModel::Cascade { models: vec![cascade(-1.0, 0.0)], assignment: Vec::new() };
     assert!(matches!(cfg.validate(), Err(SwarmError::Drone(_))));
     cfg.fidelity = Fidelity {

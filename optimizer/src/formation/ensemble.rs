@@ -149,9 +149,22 @@ pub(super) fn fleet_configs(request: &FormationRequest, base: SwarmConfig) -> Ve
     e.fleets(request.seed, request.offsets.len())
         .into_iter()
         .enumerate()
-        .map(|(s, assignment)| {
+        .map(|(s, members)| {
+            // Only the members this fleet flies, each discretised once.
+            let mut used: Vec<usize> = Vec::new();
+            let assignment = members
+                .iter()
+                .map(|m| match used.iter().position(|u| u == m) {
+                    Some(i) => i,
+                    None => {
+                        used.push(*m);
+                        used.len() - 1
+                    }
+                })
+                .collect();
+            let models = used.iter().map(|&m| e.members[m]).collect();
             let mut c = base.clone();
-            c.fidelity.followers = FollowerModel::Cascade { models: e.members.clone(), assignment };
+            c.fidelity.followers = FollowerModel::Cascade { models, assignment };
             c.seed = request.seed.wrapping_add(s as u64);
             c
         })

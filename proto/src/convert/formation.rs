@@ -102,6 +102,7 @@ pub fn formation_request(r: &v1::TuneFormationRequest) -> Result<FormationCall, 
         request.budget.reference_evaluations = n as usize;
     }
     request.validate().map_err(|e| ConvertError::invalid("tuning", e))?;
+    request.fidelity.validate(followers).map_err(|e| ConvertError::invalid("swarm.fidelity", e))?;
     let sweep =
         t.sweep.as_ref().map(|sw| sweep("tuning.sweep", sw, &request, &topology, mass)).transpose()?;
     if sweep.is_some() && request.ensemble.is_some() {

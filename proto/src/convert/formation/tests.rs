@@ -396,6 +396,15 @@ fn fidelity_and_ensemble_round_trip_and_bad_ones_are_named() {
     assert_eq!(named(&|w| fid(w).assignment = vec![0, 2, 0]), "swarm.fidelity.assignment[1]");
     assert_eq!(named(&|w| fid(w).assignment = vec![0]), "swarm.fidelity.assignment");
     assert_eq!(
+        named(&|w| {
+            let m = fid(w).cascade_models[0].clone();
+            fid(w).cascade_models.extend([m.clone(), m]);
+            fid(w).assignment.clear();
+        }),
+        "swarm.fidelity",
+        "four models for three followers"
+    );
+    assert_eq!(
         named(&|w| fid(w).cascade_models[1].y.as_mut().unwrap().kv_1_s = -1.0),
         "swarm.fidelity.cascade_models[1].y.kv_1_s"
     );
