@@ -397,8 +397,8 @@ fn fidelity_and_ensemble_round_trip_and_bad_ones_are_named() {
     assert_eq!(named(&|w| fid(w).assignment = vec![0]), "swarm.fidelity.assignment");
     assert_eq!(
         named(&|w| {
-            let m = fid(w).cascade_models[0].clone();
-            fid(w).cascade_models.extend([m.clone(), m]);
+            let m = fid(w).cascade_models[0];
+            fid(w).cascade_models.extend([m, m]);
             fid(w).assignment.clear();
         }),
         "swarm.fidelity",
