@@ -432,7 +432,19 @@ fn bench_json_has_the_headline_figures() {
         let run = Simulator::new(&cfg).expect("valid").run_metrics(&mut PassThrough).expect("runs");
         assert_eq!(num(&p["min_separation_m"]), run.min_separation, "{p}");
     }
-    // The plot was drawn: a PNG of the requested size.
+    // The candidate batch curve: both rates measured and the ratio theirs (how fast is the
+    // benchmark's business, not a test's).
+    let batch = v["candidate_batch_curve"].as_array().expect("candidate batch curve");
+    assert_eq!(
+        batch.iter().map(|p| p["candidates"].as_u64().expect("count")).collect::<Vec<_>>(),
+        [8, 16, 32, 64]
+    );
+    for p in batch {
+        let (one, lanes) = (num(&p["one_at_a_time_per_s"]), num(&p["lanes_per_s"]));
+        assert!(one > 0.0 && lanes > 0.0, "{p}");
+        assert!((num(&p["ratio"]) - lanes / one).abs() < 1e-9, "{p}");
+    }
+    // The plot was drawn: a PNG of the requested size (four panels).
     let png = std::fs::read(&plot).expect("the curves' PNG");
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     assert_eq!(
@@ -440,7 +452,7 @@ fn bench_json_has_the_headline_figures() {
             u32::from_be_bytes(png[16..20].try_into().unwrap()),
             u32::from_be_bytes(png[20..24].try_into().unwrap())
         ),
-        (1500, 500)
+        (2000, 500)
     );
     // A plot name that is neither .png nor .svg is refused before any measurement.
     bin()

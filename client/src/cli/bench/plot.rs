@@ -1,8 +1,8 @@
-//! `bench --plot FILE.png|svg`: the three scale curves side by side on log–log axes — the swarm
+//! `bench --plot FILE.png|svg`: the four curves side by side on log–log axes — the swarm
 //! simulator's time per follower-step, the safety filter's time per step (decomposed, and the
-//! all-in-one QP where it was measured, dashed) and slot placement's time per solve (working set,
-//! and the full QP dashed) — drawn by
-//! `crate::plot::render` in its font and palette.
+//! all-in-one QP where it was measured, dashed), slot placement's time per solve (working set,
+//! and the full QP dashed) and a paper-square candidate's time in lanes (one at a time dashed) —
+//! drawn by `crate::plot::render` in its font and palette.
 
 use std::path::Path;
 
@@ -23,13 +23,16 @@ struct Line {
 pub(super) fn curves(path: &Path, report: &BenchReport) -> Result<(), PlotError> {
     Format::of(path)?;
     let panels = panels(report);
-    if panels.iter().all(|(_, _, lines)| lines.iter().all(|l| l.points.is_empty())) {
+    if panels.iter().all(|(_, _, _, lines)| lines.iter().all(|l| l.points.is_empty())) {
         return Err(PlotError::Empty { path: path.to_owned(), what: "every curve" });
     }
-    crate::plot::render(path, (1500, 500), &Curves(panels))
+    crate::plot::render(path, (2000, 500), &Curves(panels))
 }
 
-struct Curves([(&'static str, &'static str, Vec<Line>); 3]);
+/// (title, x label, y label, lines) of each panel.
+type Panel = (&'static str, &'static str, &'static str, Vec<Line>);
+
+struct Curves([Panel; 4]);
 
 impl Drawing for Curves {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
@@ -37,8 +40,8 @@ impl Drawing for Curves {
     }
 }
 
-/// (title, y label, lines) of each panel.
-fn panels(report: &BenchReport) -> [(&'static str, &'static str, Vec<Line>); 3] {
+/// The panels of `report`.
+fn panels(report: &BenchReport) -> [Panel; 4] {
     let mut swarm: Vec<Line> = Vec::new();
     for p in &report.swarm_curve {
         let label = format!("{} {}", p.shape, p.links);
@@ -73,20 +76,27 @@ fn panels(report: &BenchReport) -> [(&'static str, &'static str, Vec<Line>); 3] 
         slot_line("working set", |p| p.seconds, false),
         slot_line("full QP", |p| p.full_qp_seconds, true),
     ];
+    let batch_line = |label: &str, per_s: fn(&super::batch_curve::BatchPoint) -> f64, dashed| Line {
+        label: label.into(),
+        points: report.candidate_batch_curve.iter().map(|p| (p.candidates as f64, 1e6 / per_s(p))).collect(),
+        dashed,
+    };
+    let batch = vec![
+        batch_line("in lanes", |p| p.lanes_per_s, false),
+        batch_line("one at a time", |p| p.one_at_a_time_per_s, true),
+    ];
     [
-        ("swarm simulator", "ns per follower-step", swarm),
-        ("safety filter", "µs per control step", filter),
-        ("slot placement", "s per solve", slots),
+        ("swarm simulator", "followers", "ns per follower-step", swarm),
+        ("safety filter", "followers", "µs per control step", filter),
+        ("slot placement", "followers", "s per solve", slots),
+        ("candidates at once", "candidates per batch", "µs per candidate", batch),
     ]
 }
 
-fn draw<DB: DrawingBackend>(
-    root: &DrawingArea<DB, Shift>,
-    panels: &[(&'static str, &'static str, Vec<Line>); 3],
-) -> Result<(), String> {
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels: &[Panel; 4]) -> Result<(), String> {
     let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(s)?;
-    for (area, (title, y_label, lines)) in root.split_evenly((1, 3)).iter().zip(panels) {
+    for (area, (title, x_label, y_label, lines)) in root.split_evenly((1, 4)).iter().zip(panels) {
         let all: Vec<(f64, f64)> =
             lines.iter().flat_map(|l| l.points.iter().copied()).filter(|&(_, y)| y > 0.0).collect();
         if all.is_empty() {
@@ -103,7 +113,7 @@ fn draw<DB: DrawingBackend>(
             .map_err(s)?;
         chart
             .configure_mesh()
-            .x_desc("followers")
+            .x_desc(*x_label)
             .y_desc(*y_label)
             .x_labels(5)
             .y_labels(10)
