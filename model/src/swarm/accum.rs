@@ -65,22 +65,27 @@ pub(crate) struct StepView<'a> {
     pub s: [&'a [f64]; 3],
 }
 
-/// [`FollowerAccs`] of a single simulated drone (the symmetric star) in plain fields, so the
-/// per-step update is scalar code on registers; stored back with [`FollowerAccs::store_one`].
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct OneAcc {
-    pub(super) sum_abs: [f64; 3],
-    pub(super) max_abs: [f64; 3],
-    pub(super) sum_sq: [f64; 3],
-    pub(super) max_norm_sq: f64,
-    pub(super) prev_sp: [f64; 3],
-    pub(super) prev_sp_vel: [f64; 3],
-    pub(super) speed_sum: f64,
-    pub(super) speed_max: f64,
-    pub(super) sp_speed_max2: f64,
-    pub(super) sp_accel_max2: f64,
-    pub(super) overshoot: f64,
+/// [`FollowerAccs`] of `W` simulated drones in plain arrays (one lane each): the symmetric star's
+/// one drone ([`OneAcc`]), whose per-step update is then scalar code on registers, or a batch of
+/// candidates' runs, whose update is one vectorised loop per quantity over the lanes; a lane is
+/// stored back as a follower with [`FollowerAccs::store_lane`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LaneAcc<const W: usize> {
+    sum_abs: [[f64; W]; 3],
+    max_abs: [[f64; W]; 3],
+    sum_sq: [[f64; W]; 3],
+    max_norm_sq: [f64; W],
+    prev_sp: [[f64; W]; 3],
+    prev_sp_vel: [[f64; W]; 3],
+    speed_sum: [f64; W],
+    speed_max: [f64; W],
+    sp_speed_max2: [f64; W],
+    sp_accel_max2: [f64; W],
+    overshoot: [f64; W],
 }
+
+/// The symmetric star's one drone.
+pub(crate) type OneAcc = LaneAcc<1>;
 
 simd_dispatch! {
     /// [`FollowerAccs::update`], the widest vector copy the CPU runs (see [`crate::simd`]).
@@ -169,42 +174,84 @@ impl ErrorSoa {
     }
 }
 
-impl OneAcc {
-    /// [`FollowerAccs::update`] for the one drone: same arithmetic, same order.
-    #[inline]
-    pub(crate) fn update(&mut self, k: usize, inv_dt: f64, [x, v, a, s]: [[f64; 3]; 4]) -> (f64, f64) {
-        let mut n2 = 0.0;
+// Every loop over `0..W` indexes several parallel lane arrays; the per-lane arithmetic is
+// `FollowerAccs::update`'s (see `passes`) in its order, which zipped iterators would hide.
+#[allow(clippy::needless_range_loop)]
+impl<const W: usize> LaneAcc<W> {
+    /// Nothing accumulated.
+    pub(crate) fn new() -> Self {
+        let (z, z3) = ([0.0; W], [[0.0; W]; 3]);
+        Self {
+            sum_abs: z3,
+            max_abs: z3,
+            sum_sq: z3,
+            max_norm_sq: z,
+            prev_sp: z3,
+            prev_sp_vel: z3,
+            speed_sum: z,
+            speed_max: z,
+            sp_speed_max2: z,
+            sp_accel_max2: z,
+            overshoot: z,
+        }
+    }
+
+    /// [`FollowerAccs::update`] for the lanes' positions `x`, velocities `v`, their common anchor
+    /// `a` and setpoints `s` at step `k`: same arithmetic, same order. Returns each lane's speed,
+    /// and 0 for finite setpoints, NaN otherwise.
+    #[inline(always)]
+    pub(crate) fn update(
+        &mut self,
+        k: usize,
+        inv_dt: f64,
+        [x, v, s]: [&[[f64; W]; 3]; 3],
+        a: [f64; 3],
+    ) -> ([f64; W], [f64; W]) {
+        let mut n2 = [0.0; W];
         for ax in 0..3 {
-            let c = x[ax] - a[ax];
-            self.sum_abs[ax] += c.abs();
-            self.max_abs[ax] = fmax(self.max_abs[ax], c.abs());
-            let q = c * c;
-            self.sum_sq[ax] += q;
-            n2 += q;
-        }
-        self.max_norm_sq = fmax(self.max_norm_sq, n2);
-        let sp = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-        self.speed_sum += sp;
-        self.speed_max = fmax(self.speed_max, sp);
-        let poison = (s[0] + s[1] + s[2]) * 0.0;
-        if k >= 1 {
-            let w: [f64; 3] = std::array::from_fn(|ax| (s[ax] - self.prev_sp[ax]) * inv_dt);
-            self.sp_speed_max2 = fmax(self.sp_speed_max2, w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-            if k >= 2 {
-                let c: [f64; 3] = std::array::from_fn(|ax| (w[ax] - self.prev_sp_vel[ax]) * inv_dt);
-                self.sp_accel_max2 = fmax(self.sp_accel_max2, c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+            for l in 0..W {
+                let c = x[ax][l] - a[ax];
+                self.sum_abs[ax][l] += c.abs();
+                self.max_abs[ax][l] = fmax(self.max_abs[ax][l], c.abs());
+                let q = c * c;
+                self.sum_sq[ax][l] += q;
+                n2[l] += q;
             }
-            self.prev_sp_vel = w;
         }
-        self.prev_sp = s;
+        let mut sp = [0.0; W];
+        let mut poison = [0.0; W];
+        for l in 0..W {
+            self.max_norm_sq[l] = fmax(self.max_norm_sq[l], n2[l]);
+            sp[l] = (v[0][l] * v[0][l] + v[1][l] * v[1][l] + v[2][l] * v[2][l]).sqrt();
+            self.speed_sum[l] += sp[l];
+            self.speed_max[l] = fmax(self.speed_max[l], sp[l]);
+            poison[l] = (s[0][l] + s[1][l] + s[2][l]) * 0.0;
+        }
+        if k >= 1 {
+            for l in 0..W {
+                let w: [f64; 3] = std::array::from_fn(|ax| (s[ax][l] - self.prev_sp[ax][l]) * inv_dt);
+                self.sp_speed_max2[l] = fmax(self.sp_speed_max2[l], w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+                if k >= 2 {
+                    let c: [f64; 3] = std::array::from_fn(|ax| (w[ax] - self.prev_sp_vel[ax][l]) * inv_dt);
+                    self.sp_accel_max2[l] =
+                        fmax(self.sp_accel_max2[l], c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+                }
+                for ax in 0..3 {
+                    self.prev_sp_vel[ax][l] = w[ax];
+                }
+            }
+        }
+        self.prev_sp = *s;
         (sp, poison)
     }
 
-    /// [`FollowerAccs::overshoot`] for the one drone at `x` with anchor `a`.
-    #[inline]
-    pub(crate) fn overshoot(&mut self, d: Vec3, x: [f64; 3], a: [f64; 3]) {
-        let along = (x[0] - a[0]) * d.x + (x[1] - a[1]) * d.y + (x[2] - a[2]) * d.z;
-        self.overshoot = fmax(self.overshoot, along);
+    /// [`FollowerAccs::overshoot`] for the lanes at `x` with the common anchor `a`.
+    #[inline(always)]
+    pub(crate) fn overshoot(&mut self, d: Vec3, x: &[[f64; W]; 3], a: [f64; 3]) {
+        for l in 0..W {
+            let along = (x[0][l] - a[0]) * d.x + (x[1][l] - a[1]) * d.y + (x[2][l] - a[2]) * d.z;
+            self.overshoot[l] = fmax(self.overshoot[l], along);
+        }
     }
 }
 
@@ -285,21 +332,21 @@ impl FollowerAccs {
         (speed_total, if poison.is_nan() { f64::NAN } else { 0.0 })
     }
 
-    /// Store a single drone's accumulators as follower 0's.
-    pub(crate) fn store_one(&mut self, o: &OneAcc) {
+    /// Store lane `l` of `o` as follower 0's accumulators.
+    pub(crate) fn store_lane<const W: usize>(&mut self, o: &LaneAcc<W>, l: usize) {
         for ax in 0..3 {
-            self.anchor.sum_abs[ax][0] = o.sum_abs[ax];
-            self.anchor.max_abs[ax][0] = o.max_abs[ax];
-            self.anchor.sum_sq[ax][0] = o.sum_sq[ax];
-            self.prev_sp[ax][0] = o.prev_sp[ax];
-            self.prev_sp_vel[ax][0] = o.prev_sp_vel[ax];
+            self.anchor.sum_abs[ax][0] = o.sum_abs[ax][l];
+            self.anchor.max_abs[ax][0] = o.max_abs[ax][l];
+            self.anchor.sum_sq[ax][0] = o.sum_sq[ax][l];
+            self.prev_sp[ax][0] = o.prev_sp[ax][l];
+            self.prev_sp_vel[ax][0] = o.prev_sp_vel[ax][l];
         }
-        self.anchor.max_norm_sq[0] = o.max_norm_sq;
-        self.speed_sum[0] = o.speed_sum;
-        self.speed_max[0] = o.speed_max;
-        self.sp_speed_max2[0] = o.sp_speed_max2;
-        self.sp_accel_max2[0] = o.sp_accel_max2;
-        self.overshoot[0] = o.overshoot;
+        self.anchor.max_norm_sq[0] = o.max_norm_sq[l];
+        self.speed_sum[0] = o.speed_sum[l];
+        self.speed_max[0] = o.speed_max[l];
+        self.sp_speed_max2[0] = o.sp_speed_max2[l];
+        self.sp_accel_max2[0] = o.sp_accel_max2[l];
+        self.overshoot[0] = o.overshoot[l];
     }
 
     /// Overshoot along the leader's last direction `d` while it rests.

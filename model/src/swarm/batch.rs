@@ -14,9 +14,10 @@
 // the one-drone code it must match bit for bit, which zipped iterators would hide.
 #![allow(clippy::needless_range_loop)]
 
-use super::accum::OneAcc;
+use super::accum::LaneAcc;
 use super::displacement::Displacement;
 use super::metrics::{ErrorAcc, MetricsOptions, PathCursor, Polyline};
+use super::star::offset_pairs_min2;
 use super::{Controller, Simulator, SwarmError, SwarmMetrics};
 use crate::Vec3;
 use crate::cancel::CancelToken;
@@ -45,7 +46,7 @@ struct Inputs<'a> {
 }
 
 /// One chunk's lanes: their displacement and its discretisation, their drone, their running
-/// metrics (the fields of [`OneAcc`] per lane) and where each failed.
+/// metrics and where each failed.
 struct Chunk {
     ad: [[f64; W]; 4],
     bd: [[f64; W]; 2],
@@ -53,28 +54,13 @@ struct Chunk {
     dx: [[f64; W]; 3],
     dv: [[f64; W]; 3],
     drones: DroneLanes<W>,
-    sum_abs: [[f64; W]; 3],
-    max_abs: [[f64; W]; 3],
-    sum_sq: [[f64; W]; 3],
-    max_norm_sq: [f64; W],
-    prev_sp: [[f64; W]; 3],
-    prev_sp_vel: [[f64; W]; 3],
-    speed_sum: [f64; W],
-    speed_max: [f64; W],
-    sp_speed_max2: [f64; W],
-    sp_accel_max2: [f64; W],
-    overshoot: [f64; W],
+    acc: LaneAcc<W>,
     best2: [f64; W],
     path: [ErrorAcc; W],
     cursors: [PathCursor; W],
     /// Lane l's speed at step k at `l * steps + k` (with `Inputs::series`).
     series: Vec<f64>,
     failed: [Option<f64>; W],
-}
-
-#[inline(always)]
-fn fmax(a: f64, b: f64) -> f64 {
-    if b > a { b } else { a }
 }
 
 simd_dispatch! {
@@ -105,49 +91,7 @@ fn run_chunk_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> 
                 s[ax][l] = a[ax] + ch.dx[ax][l];
             }
         }
-        // `OneAcc::update`.
-        let mut n2 = [0.0; W];
-        for ax in 0..3 {
-            for l in 0..W {
-                let c = q[ax][l] - a[ax];
-                ch.sum_abs[ax][l] += c.abs();
-                ch.max_abs[ax][l] = fmax(ch.max_abs[ax][l], c.abs());
-                let sq = c * c;
-                ch.sum_sq[ax][l] += sq;
-                n2[l] += sq;
-            }
-        }
-        let mut sp = [0.0; W];
-        let mut poison = [0.0; W];
-        for l in 0..W {
-            ch.max_norm_sq[l] = fmax(ch.max_norm_sq[l], n2[l]);
-            sp[l] = (v[0][l] * v[0][l] + v[1][l] * v[1][l] + v[2][l] * v[2][l]).sqrt();
-            ch.speed_sum[l] += sp[l];
-            ch.speed_max[l] = fmax(ch.speed_max[l], sp[l]);
-            poison[l] = (s[0][l] + s[1][l] + s[2][l]) * 0.0;
-        }
-        if k >= 1 {
-            for l in 0..W {
-                let w = [
-                    (s[0][l] - ch.prev_sp[0][l]) * inv_dt,
-                    (s[1][l] - ch.prev_sp[1][l]) * inv_dt,
-                    (s[2][l] - ch.prev_sp[2][l]) * inv_dt,
-                ];
-                ch.sp_speed_max2[l] = fmax(ch.sp_speed_max2[l], w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-                if k >= 2 {
-                    let c = [
-                        (w[0] - ch.prev_sp_vel[0][l]) * inv_dt,
-                        (w[1] - ch.prev_sp_vel[1][l]) * inv_dt,
-                        (w[2] - ch.prev_sp_vel[2][l]) * inv_dt,
-                    ];
-                    ch.sp_accel_max2[l] = fmax(ch.sp_accel_max2[l], c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
-                }
-                for ax in 0..3 {
-                    ch.prev_sp_vel[ax][l] = w[ax];
-                }
-            }
-        }
-        ch.prev_sp = s;
+        let (sp, poison) = ch.acc.update(k, inv_dt, [&q, &v, &s], a);
         let lspeed = inp.leader_speed[k];
         if lspeed > opts.rest_speed {
             last_dir = Some(inp.leader_vel[k] / lspeed);
@@ -155,10 +99,7 @@ fn run_chunk_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> 
         if lspeed <= opts.rest_speed
             && let Some(d) = last_dir
         {
-            for l in 0..W {
-                let along = (q[0][l] - a[0]) * d.x + (q[1][l] - a[1]) * d.y + (q[2][l] - a[2]) * d.z;
-                ch.overshoot[l] = fmax(ch.overshoot[l], along);
-            }
+            ch.acc.overshoot(d, &q, a);
         }
         if opts.path_error {
             for l in 0..W {
@@ -285,18 +226,8 @@ impl Simulator {
         let lane = |l: usize| lanes.get(l).unwrap_or(first);
         let per = |f: &dyn Fn(&Discretization) -> f64| -> [f64; W] { std::array::from_fn(|l| f(&lane(l).1)) };
         let series = opts.per_drone_delay || opts.response_delay;
-        let mut best2 = f64::INFINITY;
-        if opts.separation {
-            // Followers keep their offsets between each other: one minimum for every lane.
-            let off = &self.buf.offsets;
-            for i in 0..n {
-                for j in i + 1..n {
-                    let d = [off[0][i] - off[0][j], off[1][i] - off[1][j], off[2][i] - off[2][j]];
-                    let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-                    best2 = if d2 < best2 { d2 } else { best2 };
-                }
-            }
-        }
+        // Followers keep their offsets between each other: one minimum for every lane.
+        let best2 = if opts.separation { offset_pairs_min2(&self.buf.offsets, n) } else { f64::INFINITY };
         let mut ch = Chunk {
             ad: [
                 per(&|d| d.ad[(0, 0)]),
@@ -309,17 +240,7 @@ impl Simulator {
             dx: [[0.0; W]; 3],
             dv: [[0.0; W]; 3],
             drones: DroneLanes::new(&self.single.take_one()),
-            sum_abs: [[0.0; W]; 3],
-            max_abs: [[0.0; W]; 3],
-            sum_sq: [[0.0; W]; 3],
-            max_norm_sq: [0.0; W],
-            prev_sp: [[0.0; W]; 3],
-            prev_sp_vel: [[0.0; W]; 3],
-            speed_sum: [0.0; W],
-            speed_max: [0.0; W],
-            sp_speed_max2: [0.0; W],
-            sp_accel_max2: [0.0; W],
-            overshoot: [0.0; W],
+            acc: LaneAcc::new(),
             best2: [best2; W],
             path: [ErrorAcc::default(); W],
             cursors: [PathCursor::default(); W],
@@ -347,23 +268,10 @@ impl Simulator {
                 out.push(Err(SwarmError::NonFiniteSetpoint { t, follower: 0 }));
                 continue;
             }
-            // Every accumulator `finish_metrics` reads is overwritten below (the run's reset at
+            // Every accumulator `finish_metrics` reads is overwritten here (the run's reset at
             // the start of the chunk cleared the rest).
-            let one = OneAcc {
-                sum_abs: std::array::from_fn(|ax| ch.sum_abs[ax][l]),
-                max_abs: std::array::from_fn(|ax| ch.max_abs[ax][l]),
-                sum_sq: std::array::from_fn(|ax| ch.sum_sq[ax][l]),
-                max_norm_sq: ch.max_norm_sq[l],
-                prev_sp: std::array::from_fn(|ax| ch.prev_sp[ax][l]),
-                prev_sp_vel: std::array::from_fn(|ax| ch.prev_sp_vel[ax][l]),
-                speed_sum: ch.speed_sum[l],
-                speed_max: ch.speed_max[l],
-                sp_speed_max2: ch.sp_speed_max2[l],
-                sp_accel_max2: ch.sp_accel_max2[l],
-                overshoot: ch.overshoot[l],
-            };
             let buf = &mut self.buf;
-            buf.acc.store_one(&one);
+            buf.acc.store_lane(&ch.acc, l);
             if opts.path_error {
                 buf.acc.path.store(0, &ch.path[l]);
             }

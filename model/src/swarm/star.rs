@@ -10,7 +10,7 @@
 //! ## References
 //! - SPEC §3 (star: L_g = I, one shared displacement), §4 (drones), §6 (metrics).
 
-use super::accum::{OneAcc, StepView};
+use super::accum::{Axes, OneAcc, StepView};
 use super::displacement::Displacement;
 use super::metrics::ErrorAcc;
 use super::run::{NoRecord, Recorder, soa};
@@ -45,17 +45,11 @@ impl Simulator {
                 a.resize(n, 0.0);
             }
         }
-        let mut one = OneAcc::default();
+        let mut one = OneAcc::new();
         let mut path_acc = ErrorAcc::default();
         let mut drone = single.take_one();
         if opts.separation {
-            let off = &b.offsets;
-            for i in 0..n {
-                for j in i + 1..n {
-                    let d = [off[0][i] - off[0][j], off[1][i] - off[1][j], off[2][i] - off[2][j]];
-                    b.separation.fold2(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-                }
-            }
+            b.separation.fold2(offset_pairs_min2(&b.offsets, n));
         }
         let mut last_dir: Option<Vec3> = None;
         for k in 0..steps {
@@ -72,7 +66,9 @@ impl Simulator {
                 _ => return Err(SwarmError::NotImpedance),
             };
             let s = [a[0] + d[0], a[1] + d[1], a[2] + d[2]];
-            let (sp, poison) = one.update(k, inv_dt, [q, v, a, s]);
+            let lane = |c: [f64; 3]| c.map(|x| [x]);
+            let (sp, poison) = one.update(k, inv_dt, [&lane(q), &lane(v), &lane(s)], a);
+            let (sp, poison) = (sp[0], poison[0]);
             let lspeed = leader_speed[k];
             if lspeed > opts.rest_speed {
                 last_dir = Some(leader_vel[k] / lspeed);
@@ -80,7 +76,7 @@ impl Simulator {
             if lspeed <= opts.rest_speed
                 && let Some(dir) = last_dir
             {
-                one.overshoot(dir, q, a);
+                one.overshoot(dir, &lane(q), a);
             }
             let x = Vec3::new(q[0], q[1], q[2]);
             if opts.path_error {
@@ -126,10 +122,24 @@ impl Simulator {
             c.displacement.advance_star(leader_vel[k]);
         }
         single.put_one(&drone);
-        b.acc.store_one(&one);
+        b.acc.store_lane(&one, 0);
         if opts.path_error {
             b.acc.path.store(0, &path_acc);
         }
         Ok(self.finish_metrics(true))
     }
+}
+
+/// The smallest squared distance between two of the first `n` offsets (∞ for fewer than two):
+/// the followers' separations among themselves in a symmetric star run, constant over the run.
+pub(super) fn offset_pairs_min2(off: &Axes, n: usize) -> f64 {
+    let mut min2 = f64::INFINITY;
+    for i in 0..n {
+        for j in i + 1..n {
+            let d = [off[0][i] - off[0][j], off[1][i] - off[1][j], off[2][i] - off[2][j]];
+            let d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+            min2 = if d2 < min2 { d2 } else { min2 };
+        }
+    }
+    min2
 }
