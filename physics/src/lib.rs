@@ -35,7 +35,9 @@
 
 pub mod params;
 mod sim;
+mod solver;
 pub mod stand;
+mod tree;
 pub mod walk;
 mod world;
 

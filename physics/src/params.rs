@@ -93,9 +93,13 @@ pub struct PhysicsParams {
     /// inside the 0.12 m mount radius); only its inertia and the belly's collision use it.
     pub body_half_extents_m: [f64; 3],
     /// Largest physics time step, s; the step is the command period divided into whole sub-steps
-    /// no longer than this. Default 0.002.
+    /// no longer than this. Default 0.0005: the 1 m type-2 walk's metrics at 0.5 ms are within
+    /// 2 % of those at 0.25 ms, while 1 and 2 ms move the mean crosstrack by 10–20 %
+    /// (`examples/convergence.rs`).
     pub max_dt_s: f64,
-    /// Constraint solver iterations per step. Default 4.
+    /// Largest number of projected Gauss–Seidel sweeps per step (the solver stops earlier once
+    /// no impulse changes by more than 1e-9 N·s; the 1 m walk averages ~15). Default 50: 100
+    /// gives the same walk, 20 cuts some steps short.
     pub solver_iterations: usize,
     /// Multiplier on the control table's default position gain (1 = the default). Default 1.
     pub position_gain_scale: f64,
@@ -115,8 +119,8 @@ impl Default for PhysicsParams {
             restitution: 0.2,
             foot_radius_m: 0.01,
             body_half_extents_m: [0.10, 0.10, 0.04],
-            max_dt_s: 0.002,
-            solver_iterations: 4,
+            max_dt_s: 0.0005,
+            solver_iterations: 50,
             position_gain_scale: 1.0,
             armature: true,
             settle_s: 1.0,
@@ -147,7 +151,7 @@ impl PhysicsParams {
         if !self.tip_tilt_rad.is_finite() || self.tip_tilt_rad <= 0.0 || self.tip_tilt_rad > 1.5 {
             return Err(PhysicsError::Config { field: "tip_tilt_rad", value: self.tip_tilt_rad });
         }
-        if self.solver_iterations == 0 || self.solver_iterations > 100 {
+        if self.solver_iterations == 0 || self.solver_iterations > 1000 {
             return Err(PhysicsError::Config {
                 field: "solver_iterations",
                 value: self.solver_iterations as f64,

@@ -77,10 +77,9 @@ impl Sim {
             .into_iter()
             .fold(f64::INFINITY, f64::min);
         let z0 = -lowest + params.foot_radius_m;
-        let mut rw = build(robot, servos, params, q0, z0, yaw0)?;
+        let rw = build(robot, servos, params, q0, z0, yaw0)?;
         let substeps = (command_period_s / params.max_dt_s - 1e-9).ceil().max(1.0) as usize;
         let dt = command_period_s / substeps as f64;
-        rw.world.integration_parameters.dt = dt as f32;
         let setpoint = q0.map(|q| q.to_array());
         Ok(Self {
             rw,
@@ -128,12 +127,11 @@ impl Sim {
                     self.rw.command(leg, j, *sp);
                 }
             }
-            self.rw.world.step();
+            self.rw.step(self.dt)?;
             self.steps += 1;
             for leg in 0..4 {
                 for j in 0..3 {
-                    let (q, w) = self.rw.joint_state(leg, j);
-                    let tau = self.rw.drives[j].torque_nm(self.setpoint[leg][j] - q, w);
+                    let tau = self.rw.drive_torque(leg, j);
                     torques[leg][j] = tau;
                     peak[leg][j] = peak[leg][j].max(tau.abs() / self.stall[j]);
                 }
@@ -151,7 +149,7 @@ impl Sim {
         for leg in 0..4 {
             let a = [0, 1, 2].map(|j| self.rw.joint_state(leg, j).0);
             joints[leg] = JointAngles::from_array(a);
-            (contact[leg], contact_force_n[leg]) = self.rw.foot_contact(leg, self.dt);
+            (contact[leg], contact_force_n[leg]) = self.rw.foot_contact(leg);
             feet[leg] = self.rw.foot_position(leg);
         }
         Reading {

@@ -1,46 +1,48 @@
-//! The robot as a rapier3d multibody: a free-floating body box with four chains shoulder → upper
-//! arm → forearm on revolute joints (reduced coordinates, so the joints cannot drift apart), a
-//! spherical rubber pad at each forearm tip, and a fixed floor. Conversion between model's f64
-//! nalgebra types and rapier's f32 glam types happens here and nowhere else.
-//!
-//! # Frames
-//!
-//! Every link's local frame is the body frame of `swarmgear_model::leg` at the zero joint pose,
-//! moved to the link's proximal joint: so the revolute axes are written once in body coordinates
-//! (α about z; β and γ about the mount frame's −y, which raises the link for a positive angle, as
-//! in `leg`), and a joint coordinate in rapier *is* the model's joint angle.
+//! The robot on its floor: the [`Tree`](crate::tree::Tree) built from the model's geometry and the
+//! physics parameters, its servo goals, and the step that finds the foot and belly contacts,
+//! solves drives and contacts ([`crate::solver`]) and integrates. Everything the walker reads back
+//! (joint angles and speeds, drive torques, contacts and forces, body pose, feet) comes from here.
 
-use rapier3d::prelude::*;
+use nalgebra::{Matrix3, Unit, UnitQuaternion, Vector3};
 use swarmgear_model::leg::{JointAngles, RobotGeometry};
 use swarmgear_model::servo::JointServos;
 
 use crate::PhysicsError;
 use crate::params::{JointDrive, PhysicsParams};
+use crate::solver::{self, Contact, ContactSettings, Drive};
+use crate::tree::{Link, State, Tree, VecN, box_inertia, rod_inertia};
 
-/// Collision group of the floor.
-const FLOOR: Group = Group::GROUP_1;
-/// Collision group of the feet and the belly (they touch the floor, never each other).
-const ROBOT: Group = Group::GROUP_2;
+/// Radius of the links' solid-cylinder inertia, m (a Dynamixel bracket is about 30 mm across).
+const LINK_RADIUS_M: f64 = 0.015;
+/// A link lighter than this gets this mass (a massless link has no inertia to integrate), kg.
+const MIN_LINK_MASS_KG: f64 = 1e-3;
+/// Gap below which a point is handed to the solver as a contact, m: wider than any point moves
+/// towards the floor in one step, so no contact is found late.
+const CONTACT_MARGIN_M: f64 = 0.005;
+/// The solver stops sweeping when no impulse moves by more than this, N·s.
+const SOLVER_TOLERANCE_N_S: f64 = 1e-9;
 
-/// The rapier world and the handles the walker needs.
+/// The robot, its state and its servo goals.
 pub(crate) struct RobotWorld {
-    pub(crate) world: PhysicsWorld,
-    pub(crate) body: RigidBodyHandle,
-    pub(crate) belly: ColliderHandle,
-    pub(crate) floor: ColliderHandle,
-    /// Per leg: the joint handles of α, β, γ (each is the handle of the child link's body).
-    pub(crate) joints: [[MultibodyJointHandle; 3]; 4],
-    /// Per leg: the forearm body and its foot collider.
-    pub(crate) forearms: [RigidBodyHandle; 4],
-    pub(crate) feet: [ColliderHandle; 4],
+    tree: Tree,
+    state: State,
     /// Drive of α, β, γ (all legs alike).
     pub(crate) drives: [JointDrive; 3],
-    /// Foot centre in the forearm's local frame, per leg.
-    pub(crate) foot_local: [Vector; 4],
-}
-
-fn v(x: f64, y: f64, z: f64) -> Vector {
-    Vector::new(x as f32, y as f32, z as f32)
+    /// Goal of each joint's position loop, rad, leg by leg.
+    goals: [f64; 12],
+    /// Foot pad centre in the forearm's frame, per leg.
+    foot_local: [Vector3<f64>; 4],
+    foot_radius_m: f64,
+    /// The body box's corners in the body frame.
+    belly_corners: [Vector3<f64>; 8],
+    contact: ContactSettings,
+    max_sweeps: usize,
+    /// Impulses of the last step: drives, feet, belly corners (zero where there was no contact).
+    drive_impulse: [f64; 12],
+    foot_impulse: [Vector3<f64>; 4],
+    belly_impulse: [Vector3<f64>; 8],
+    /// Length of the last step, s.
+    last_dt: f64,
 }
 
 /// Build the robot standing on `q0` with its body-frame origin at height `z0` and yaw `yaw0`.
@@ -53,221 +55,216 @@ pub(crate) fn build(
     yaw0: f64,
 ) -> Result<RobotWorld, PhysicsError> {
     let leg = &robot.leg;
-    let mut world = PhysicsWorld::new();
-    world.gravity = v(0.0, 0.0, -robot.gravity_m_s2);
-    let ip = &mut world.integration_parameters;
-    ip.num_solver_iterations = params.solver_iterations;
-
-    // The floor: a thick fixed slab whose top face is z = 0.
-    let floor = world.insert_collider(
-        ColliderBuilder::cuboid(50.0, 50.0, 0.5)
-            .translation(v(0.0, 0.0, -0.5))
-            .friction(params.friction as f32)
-            .restitution(params.restitution as f32)
-            .friction_combine_rule(CoefficientCombineRule::Min)
-            .restitution_combine_rule(CoefficientCombineRule::Min)
-            .collision_groups(InteractionGroups::new(FLOOR, ROBOT, InteractionTestMode::And)),
-        None,
-    );
-
-    let [hx, hy, hz] = params.body_half_extents_m;
-    let root = world.insert_body(
-        RigidBodyBuilder::dynamic()
-            .pose(Pose::from_parts(v(0.0, 0.0, z0), Rotation::from_rotation_z(yaw0 as f32)))
-            .can_sleep(false),
-    );
-    let belly = world.insert_collider(
-        ColliderBuilder::cuboid(hx as f32, hy as f32, hz as f32)
-            .mass(robot.body_mass_kg as f32)
-            .friction(params.friction as f32)
-            .collision_groups(InteractionGroups::new(ROBOT, FLOOR, InteractionTestMode::And)),
-        Some(root),
-    );
-
     let drives = [
         JointDrive::of(&servos.alpha, params),
         JointDrive::of(&servos.beta, params),
         JointDrive::of(&servos.gamma, params),
     ];
-    let massless = InteractionGroups::none();
-    let link_radius = 0.015_f32;
-    let tip = leg.contact_forearm_m();
-    let mut joints = Vec::with_capacity(4);
-    let mut forearms = [root; 4];
-    let mut feet = Vec::with_capacity(4);
-    let mut foot_local = [Vector::ZERO; 4];
+    let mut legs = Vec::with_capacity(4);
+    let mut foot_local = [Vector3::zeros(); 4];
     for (i, &phi) in robot.mount_yaw_rad.iter().enumerate() {
         let (s, c) = phi.sin_cos();
-        let out = |d: f64| v(d * c, d * s, 0.0);
-        let pitch_axis = v(s, -c, 0.0);
-        let mount = v(robot.mount_radius_m * c, robot.mount_radius_m * s, 0.0);
-        // Links with their mass on the segment from the proximal joint outward (capsule inertia,
-        // centre at mid-length as `leg`'s static model assumes); these capsules collide with nothing.
-        let mut link = |length: f64, mass: f64| {
-            let b = world.insert_body(RigidBodyBuilder::dynamic().can_sleep(false));
-            world.insert_collider(
-                ColliderBuilder::capsule_from_endpoints(Vector::ZERO, out(length), link_radius)
-                    .mass(mass.max(1e-3) as f32)
-                    .collision_groups(massless),
-                Some(b),
-            );
-            b
+        let out_dir = Vector3::new(c, s, 0.0);
+        let out = |d: f64| out_dir * d;
+        let pitch = Unit::new_normalize(Vector3::new(s, -c, 0.0));
+        // Each link's mass on the segment from its proximal joint outward, centre at mid-length
+        // as `leg`'s static model assumes.
+        let link = |length: f64, mass: f64, axis: Unit<Vector3<f64>>, origin: Vector3<f64>| {
+            let mass_kg = mass.max(MIN_LINK_MASS_KG);
+            Link {
+                mass_kg,
+                com: out(0.5 * length),
+                inertia: rod_inertia(mass_kg, LINK_RADIUS_M, length, &out_dir),
+                axis,
+                origin,
+            }
         };
-        let shoulder = link(leg.shoulder_m, leg.shoulder_mass_kg);
-        let upper = link(leg.upper_arm_m, leg.upper_arm_mass_kg);
-        let fore = link(leg.forearm_m, leg.forearm_mass_kg);
-        foot_local[i] = out(tip);
-        feet.push(
-            world.insert_collider(
-                ColliderBuilder::ball(params.foot_radius_m as f32)
-                    .translation(out(tip))
-                    .mass(1e-3)
-                    .friction(params.friction as f32)
-                    .restitution(params.restitution as f32)
-                    .friction_combine_rule(CoefficientCombineRule::Min)
-                    .restitution_combine_rule(CoefficientCombineRule::Min)
-                    .collision_groups(InteractionGroups::new(ROBOT, FLOOR, InteractionTestMode::And)),
-                Some(fore),
-            ),
-        );
-        let revolute = |axis: Vector, anchor1: Vector, drive: &JointDrive| {
-            RevoluteJointBuilder::new(axis)
-                .local_anchor1(anchor1)
-                .local_anchor2(Vector::ZERO)
-                .contacts_enabled(false)
-                .motor_model(MotorModel::ForceBased)
-                .motor_position(0.0, drive.stiffness_nm_rad as f32, drive.damping_nm_s_rad as f32)
-                .motor_max_force(drive.max_torque_nm as f32)
-        };
-        let mut insert = |a, b, j| {
-            world
-                .insert_multibody_joint(a, b, j)
-                .ok_or(PhysicsError::Config { field: "multibody topology", value: i as f64 })
-        };
-        let ja = insert(root, shoulder, revolute(Vector::Z, mount, &drives[0]))?;
-        let jb = insert(shoulder, upper, revolute(pitch_axis, out(leg.shoulder_m), &drives[1]))?;
-        let jg = insert(upper, fore, revolute(pitch_axis, out(leg.upper_arm_m), &drives[2]))?;
-        joints.push([ja, jb, jg]);
-        forearms[i] = fore;
+        legs.push([
+            link(leg.shoulder_m, leg.shoulder_mass_kg, Vector3::z_axis(), out(robot.mount_radius_m)),
+            link(leg.upper_arm_m, leg.upper_arm_mass_kg, pitch, out(leg.shoulder_m)),
+            link(leg.forearm_m, leg.forearm_mass_kg, pitch, out(leg.upper_arm_m)),
+        ]);
+        foot_local[i] = out(leg.contact_forearm_m());
     }
-    let joints: [[MultibodyJointHandle; 3]; 4] =
-        joints.try_into().map_err(|_| PhysicsError::Config { field: "legs", value: 0.0 })?;
-    let feet: [ColliderHandle; 4] =
-        feet.try_into().map_err(|_| PhysicsError::Config { field: "legs", value: 0.0 })?;
-
-    let mut rw = RobotWorld { world, body: root, belly, floor, joints, forearms, feet, drives, foot_local };
-    rw.set_initial_pose(q0)?;
-    Ok(rw)
+    let legs: [[Link; 3]; 4] =
+        legs.try_into().map_err(|_| PhysicsError::Config { field: "legs", value: 0.0 })?;
+    let h = params.body_half_extents_m;
+    let tree = Tree {
+        body_mass_kg: robot.body_mass_kg,
+        body_inertia: box_inertia(robot.body_mass_kg, h),
+        legs,
+        armature: drives.map(|d| d.armature_kg_m2),
+        gravity: Vector3::new(0.0, 0.0, -robot.gravity_m_s2),
+    };
+    let mut joints = [0.0; 12];
+    for (l, q) in q0.iter().enumerate() {
+        joints[3 * l..3 * l + 3].copy_from_slice(&q.to_array());
+    }
+    let state = State {
+        position: Vector3::new(0.0, 0.0, z0),
+        rotation: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw0),
+        velocity: VecN::zeros(),
+        joints,
+    };
+    let corner = |k: usize| {
+        let sign = |bit: usize| if k & bit == 0 { -1.0 } else { 1.0 };
+        Vector3::new(sign(1) * h[0], sign(2) * h[1], sign(4) * h[2])
+    };
+    Ok(RobotWorld {
+        tree,
+        state,
+        drives,
+        goals: joints,
+        foot_local,
+        foot_radius_m: params.foot_radius_m,
+        belly_corners: std::array::from_fn(corner),
+        contact: ContactSettings {
+            friction: params.friction,
+            restitution: params.restitution,
+            ..ContactSettings::default()
+        },
+        max_sweeps: params.solver_iterations,
+        drive_impulse: [0.0; 12],
+        foot_impulse: [Vector3::zeros(); 4],
+        belly_impulse: [Vector3::zeros(); 8],
+        last_dt: 0.0,
+    })
 }
 
 impl RobotWorld {
-    /// Put every joint at `q` (and zero speed), set the armature, and move the links there.
-    // (leg, joint) index the poses, handles and drives alike.
-    #[allow(clippy::needless_range_loop)]
-    fn set_initial_pose(&mut self, q: &[JointAngles; 4]) -> Result<(), PhysicsError> {
-        for leg in 0..4 {
-            let a = q[leg].to_array();
-            for j in 0..3 {
-                let (mb, link) = self
-                    .world
-                    .multibody_joints
-                    .get_mut(self.joints[leg][j])
-                    .ok_or(PhysicsError::Config { field: "joint handle", value: leg as f64 })?;
-                let Some(l) = mb.link_mut(link) else {
-                    return Err(PhysicsError::Config { field: "joint link", value: link as f64 });
-                };
-                l.joint.apply_displacement(&[a[j] as f32]);
-                l.joint.data.set_motor_position(JointAxis::AngX, a[j] as f32, 0.0, 0.0);
-                let dof = l.assembly_id();
-                mb.armature_mut()[dof] = self.drives[j].armature_kg_m2 as f32;
-                mb.damping_mut()[dof] = 0.0;
-            }
-        }
-        let (mb, _) = self
-            .world
-            .multibody_joints
-            .get_mut(self.joints[0][0])
-            .ok_or(PhysicsError::Config { field: "joint handle", value: 0.0 })?;
-        mb.forward_kinematics(&self.world.bodies, true);
-        mb.update_rigid_bodies(&mut self.world.bodies, true);
-        Ok(())
-    }
-
     /// Command joint `j` of `leg` to `goal_rad` (the servo's profile setpoint).
     pub(crate) fn command(&mut self, leg: usize, j: usize, goal_rad: f64) {
-        let d = self.drives[j];
-        if let Some((mb, link)) = self.world.multibody_joints.get_mut(self.joints[leg][j])
-            && let Some(l) = mb.link_mut(link)
-        {
-            l.joint.data.set_motor(
-                JointAxis::AngX,
-                goal_rad as f32,
-                0.0,
-                d.stiffness_nm_rad as f32,
-                d.damping_nm_s_rad as f32,
-            );
+        self.goals[3 * leg + j] = goal_rad;
+    }
+
+    /// Advance by `dt` seconds.
+    pub(crate) fn step(&mut self, dt: f64) -> Result<(), PhysicsError> {
+        let frames = self.tree.frames(&self.state);
+        let mass = self.tree.mass_matrix(&frames);
+        let bias = self.tree.bias_forces(&self.state, &frames);
+        let Some(h_inv) = Tree::inverse_mass_matrix(&mass) else {
+            return Err(PhysicsError::Config { field: "mass matrix (not positive definite)", value: 0.0 });
+        };
+        let nu = self.state.velocity;
+        let nu_free = nu - h_inv * bias * dt;
+
+        let drives: [Drive; 12] = std::array::from_fn(|d| {
+            let drive = &self.drives[d % 3];
+            Drive {
+                dof: 6 + d,
+                error: self.goals[d] - self.state.joints[d],
+                stiffness: drive.stiffness_nm_rad,
+                damping: drive.damping_nm_s_rad,
+                max_torque: drive.max_torque_nm,
+            }
+        });
+        // Candidate contacts: the four pads' lowest points, then the belly's corners.
+        let mut contacts = Vec::with_capacity(12);
+        let mut owners = Vec::with_capacity(12);
+        for leg in 0..4 {
+            let centre = frames.point(leg, 2, &self.foot_local[leg]);
+            let gap = centre.z - self.foot_radius_m;
+            if gap < CONTACT_MARGIN_M {
+                let point = centre - Vector3::z() * self.foot_radius_m;
+                let jacobian = frames.point_jacobian(Some((leg, 2)), &point);
+                contacts.push(Contact { gap, jacobian, warm: self.foot_impulse[leg] });
+                owners.push(leg);
+            }
         }
+        for (k, corner) in self.belly_corners.iter().enumerate() {
+            let point = frames.body_point(corner);
+            if point.z < CONTACT_MARGIN_M {
+                let jacobian = frames.point_jacobian(None, &point);
+                contacts.push(Contact { gap: point.z, jacobian, warm: self.belly_impulse[k] });
+                owners.push(4 + k);
+            }
+        }
+        let solution = solver::solve(
+            dt,
+            &nu,
+            &nu_free,
+            &h_inv,
+            &drives,
+            &self.drive_impulse,
+            &contacts,
+            &self.contact,
+            self.max_sweeps,
+            SOLVER_TOLERANCE_N_S,
+        );
+        for (d, lambda) in solution.drive_impulse.iter().enumerate() {
+            self.drive_impulse[d] = *lambda;
+        }
+        self.foot_impulse = [Vector3::zeros(); 4];
+        self.belly_impulse = [Vector3::zeros(); 8];
+        for (owner, impulse) in owners.iter().zip(&solution.contact_impulse) {
+            match owner {
+                0..4 => self.foot_impulse[*owner] = *impulse,
+                _ => self.belly_impulse[owner - 4] = *impulse,
+            }
+        }
+        // Semi-implicit Euler: positions move with the new velocity.
+        let s = &mut self.state;
+        s.velocity = solution.velocity;
+        s.position += s.body_linear() * dt;
+        s.rotation = UnitQuaternion::from_scaled_axis(s.body_angular() * dt) * s.rotation;
+        for (q, rate) in s.joints.iter_mut().zip(s.velocity.iter().skip(6)) {
+            *q += rate * dt;
+        }
+        self.last_dt = dt;
+        if !s.velocity.iter().all(|v| v.is_finite()) {
+            return Err(PhysicsError::Config { field: "state (diverged)", value: f64::NAN });
+        }
+        Ok(())
     }
 
     /// Angle and speed of joint `j` of `leg`, rad and rad/s.
     pub(crate) fn joint_state(&self, leg: usize, j: usize) -> (f64, f64) {
-        match self.world.multibody_joints.get(self.joints[leg][j]) {
-            Some((mb, link)) => match mb.link(link) {
-                Some(l) => {
-                    let q = l.joint.coords()[3] as f64;
-                    let w = mb.joint_velocity(l).get(0).copied().unwrap_or(0.0) as f64;
-                    (q, w)
-                }
-                None => (f64::NAN, f64::NAN),
-            },
-            None => (f64::NAN, f64::NAN),
-        }
+        let d = 3 * leg + j;
+        (self.state.joints[d], self.state.velocity[6 + d])
+    }
+
+    /// The torque joint `j` of `leg`'s drive applied over the last step, N·m.
+    pub(crate) fn drive_torque(&self, leg: usize, j: usize) -> f64 {
+        if self.last_dt > 0.0 { self.drive_impulse[3 * leg + j] / self.last_dt } else { 0.0 }
     }
 
     /// Body pose: position (m), (yaw, roll, pitch) (rad), and the body's up axis in the world.
     pub(crate) fn body_pose(&self) -> ([f64; 3], [f64; 3], [f64; 3]) {
-        let rb = &self.world.bodies[self.body];
-        let t = rb.translation();
-        let r = *rb.rotation();
-        let (w, x, y, z) = (r.w as f64, r.x as f64, r.y as f64, r.z as f64);
-        // Z-Y-X (yaw, pitch, roll) Euler angles of the unit quaternion.
-        let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-        let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
-        let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
-        // The body's up axis in the world (third column of the rotation matrix).
-        let up = [2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)];
-        ([t.x as f64, t.y as f64, t.z as f64], [yaw, roll, pitch], up)
+        let r = self.state.rotation;
+        let (roll, pitch, yaw) = r.euler_angles();
+        let up: Matrix3<f64> = r.to_rotation_matrix().into_inner();
+        let t = self.state.position;
+        ([t.x, t.y, t.z], [yaw, roll, pitch], [up[(0, 2)], up[(1, 2)], up[(2, 2)]])
     }
 
     /// World position of foot `leg`'s pad centre, m.
     pub(crate) fn foot_position(&self, leg: usize) -> [f64; 3] {
-        let p = self.world.bodies[self.forearms[leg]].position().transform_point(self.foot_local[leg]);
-        [p.x as f64, p.y as f64, p.z as f64]
+        let p = self.tree.frames(&self.state).point(leg, 2, &self.foot_local[leg]);
+        [p.x, p.y, p.z]
     }
 
-    /// Whether foot `leg` touches the floor, and the normal contact force on it (world frame, N)
-    /// over the last step of length `dt` (`ContactPair::total_impulse` sums normal impulses only).
-    pub(crate) fn foot_contact(&self, leg: usize, dt: f64) -> (bool, [f64; 3]) {
-        self.pair_contact(self.feet[leg], dt)
-    }
-
-    /// Whether the belly touches the floor.
-    pub(crate) fn belly_contact(&self) -> bool {
-        self.pair_contact(self.belly, 1.0).0
-    }
-
-    fn pair_contact(&self, collider: ColliderHandle, dt: f64) -> (bool, [f64; 3]) {
-        match self.world.narrow_phase.contact_pair(collider, self.floor) {
-            Some(pair) if pair.has_any_active_contact() => {
-                // The manifold normal points from collider 1 to collider 2 and the impulse pushes
-                // them apart: the force on collider 2 is +impulse/dt, on collider 1 −impulse/dt.
-                let mut f = pair.total_impulse() / dt as f32;
-                if pair.collider1 == collider {
-                    f = -f;
-                }
-                (true, [f.x as f64, f.y as f64, f.z as f64])
-            }
-            _ => (false, [0.0; 3]),
+    /// Whether foot `leg` carried load over the last step, and the floor's force on it (world
+    /// frame: friction in x, y and the normal force in z), N.
+    pub(crate) fn foot_contact(&self, leg: usize) -> (bool, [f64; 3]) {
+        let f = self.foot_impulse[leg];
+        if f.z > 0.0 && self.last_dt > 0.0 {
+            let f = f / self.last_dt;
+            (true, [f.x, f.y, f.z])
+        } else {
+            (false, [0.0; 3])
         }
+    }
+
+    /// Whether the belly touched the floor over the last step.
+    pub(crate) fn belly_contact(&self) -> bool {
+        self.belly_impulse.iter().any(|f| f.z > 0.0)
+    }
+}
+
+#[cfg(test)]
+impl RobotWorld {
+    /// The tree and its state, for tests of the dynamics alone.
+    pub(crate) fn into_parts(self) -> (Tree, State) {
+        (self.tree, self.state)
     }
 }

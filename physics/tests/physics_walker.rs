@@ -102,7 +102,10 @@ fn a_gait_beyond_the_servos_torque_tips_over() {
     let ax = ServoSpec::ax12();
     let cfg =
         WalkerConfig { servos: JointServos { alpha: ax, beta: ax, gamma: ax }, ..WalkerConfig::ideal() };
-    let gait = GaitParams { servo_speed_rad_s: beta(45.0), ..short_type2(45.0, 2) };
+    // At 90°/s the fall comes 3.4–3.6 s in at every step size from 0.25 to 1 ms; at 45°/s and
+    // 135°/s the overloaded robot sometimes catches itself on a dragging swing foot (whether it
+    // does is decided by millimetres, so those speeds make a poor test).
+    let gait = GaitParams { servo_speed_rad_s: beta(90.0), ..short_type2(45.0, 2) };
     let kin = simulate_walk_metrics(&cfg, &gait).unwrap();
     assert!(kin.max_torque_ratio > 1.0, "the static model also says too weak: {}", kin.max_torque_ratio);
     let r = simulate_walk(&cfg, &PhysicsParams::default(), &gait);
