@@ -27,8 +27,8 @@ pub struct Reading {
     pub peak_torque_ratio: [[f64; 3]; 4],
     /// Feet touching the floor at the last sub-step.
     pub contact: [bool; 4],
-    /// Normal contact force on each foot at the last sub-step (world frame, the floor normal
-    /// times the normal impulse; rapier does not sum friction impulses into it), N.
+    /// The floor's force on each foot over the last sub-step (world frame: friction in x and y,
+    /// the normal force in z), N.
     pub contact_force_n: [[f64; 3]; 4],
     /// Foot pad centres in the world, m.
     pub feet: [[f64; 3]; 4],
@@ -36,7 +36,7 @@ pub struct Reading {
     pub belly_contact: bool,
 }
 
-/// A robot in the rapier world with its servo setpoints.
+/// A robot on its floor with its servo setpoints.
 pub(crate) struct Sim {
     rw: RobotWorld,
     /// Profile setpoint of each joint (what the position loop chases), rad.

@@ -77,13 +77,12 @@ pub(crate) struct Contact {
     pub(crate) warm: Vector3<f64>,
 }
 
-/// The solved step: new velocity, drive and contact impulses, and sweeps used.
+/// The solved step: new velocity, drive and contact impulses.
 #[derive(Debug, Clone)]
 pub(crate) struct Solution {
     pub(crate) velocity: VecN,
     pub(crate) drive_impulse: Vec<f64>,
     pub(crate) contact_impulse: Vec<Vector3<f64>>,
-    pub(crate) sweeps: usize,
 }
 
 /// Rows of one contact in the solver: Jacobian, H⁻¹Jᵀ, effective-mass inverse.
@@ -195,7 +194,6 @@ pub(crate) fn solve(
         velocity: nu_free + dv,
         drive_impulse,
         contact_impulse: rows.iter().map(|r| r.impulse).collect(),
-        sweeps,
     }
 }
 

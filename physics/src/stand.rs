@@ -22,7 +22,7 @@ pub struct StandSample {
     pub joints: [JointAngles; 4],
     /// Drive torques, N·m, `[leg][joint]`.
     pub torques_nm: [[f64; 3]; 4],
-    /// Normal contact force on each foot (world frame; friction not included), N.
+    /// The floor's force on each foot (world frame: friction in x and y, normal in z), N.
     pub contact_force_n: [[f64; 3]; 4],
     /// Feet on the floor.
     pub contact: [bool; 4],

@@ -147,8 +147,13 @@ impl Tree {
                 let q = s.joints[3 * leg + k];
                 rot *= Rotation3::from_axis_angle(&link.axis, q).into_inner();
                 w += axis * s.velocity[6 + 3 * leg + k];
-                links[leg][k] =
-                    LinkFrame { rotation: rot, origin, axis, com: origin + rot * link.com, angular_velocity: w };
+                links[leg][k] = LinkFrame {
+                    rotation: rot,
+                    origin,
+                    axis,
+                    com: origin + rot * link.com,
+                    angular_velocity: w,
+                };
             }
         }
         Frames { body_rotation, body_position: s.position, links }
@@ -198,6 +203,8 @@ impl Tree {
     /// inverse follows from the 3×3 leg inverses and the 6×6 Schur complement of the body —
     /// Featherstone's branch-induced sparsity, about a tenth of a dense 18×18 inversion. `None`
     /// if H is not positive definite.
+    // (l, m) index the leg blocks of H⁻¹ and the per-leg factors alike.
+    #[allow(clippy::needless_range_loop)]
     pub(crate) fn inverse_mass_matrix(h: &MatN) -> Option<MatN> {
         let mut inv = MatN::zeros();
         let mut schur: SMatrix<f64, 6, 6> = h.fixed_view::<6, 6>(0, 0).into_owned();
@@ -381,7 +388,11 @@ mod tests {
             for (k, link) in chain.iter().enumerate() {
                 let lf = &f.links[leg][k];
                 let rows = f.point_jacobian(Some((leg, k)), &lf.com);
-                let vc = Vector3::new(rows[0].dot(&s.velocity), rows[1].dot(&s.velocity), rows[2].dot(&s.velocity));
+                let vc = Vector3::new(
+                    rows[0].dot(&s.velocity),
+                    rows[1].dot(&s.velocity),
+                    rows[2].dot(&s.velocity),
+                );
                 let iw = lf.rotation * link.inertia * lf.rotation.transpose();
                 p += vc * link.mass_kg;
                 l += lf.com.cross(&(vc * link.mass_kg)) + iw * lf.angular_velocity;

@@ -23,6 +23,7 @@ const CONTACT_MARGIN_M: f64 = 0.005;
 const SOLVER_TOLERANCE_N_S: f64 = 1e-9;
 
 /// The robot, its state and its servo goals.
+#[derive(Debug)]
 pub(crate) struct RobotWorld {
     tree: Tree,
     state: State,
@@ -139,6 +140,13 @@ impl RobotWorld {
 
     /// Advance by `dt` seconds.
     pub(crate) fn step(&mut self, dt: f64) -> Result<(), PhysicsError> {
+        self.step_with(dt, None)
+    }
+
+    /// Advance by `dt` seconds; `forced = Some(k)` hands the solver the first k of the twelve
+    /// contact points (four pads, eight belly corners) whatever their gaps, to measure how a step's
+    /// cost grows with the contact count (a point above the floor gets no impulse).
+    fn step_with(&mut self, dt: f64, forced: Option<usize>) -> Result<(), PhysicsError> {
         let frames = self.tree.frames(&self.state);
         let mass = self.tree.mass_matrix(&frames);
         let bias = self.tree.bias_forces(&self.state, &frames);
@@ -164,7 +172,7 @@ impl RobotWorld {
         for leg in 0..4 {
             let centre = frames.point(leg, 2, &self.foot_local[leg]);
             let gap = centre.z - self.foot_radius_m;
-            if gap < CONTACT_MARGIN_M {
+            if forced.map_or(gap < CONTACT_MARGIN_M, |k| leg < k) {
                 let point = centre - Vector3::z() * self.foot_radius_m;
                 let jacobian = frames.point_jacobian(Some((leg, 2)), &point);
                 contacts.push(Contact { gap, jacobian, warm: self.foot_impulse[leg] });
@@ -173,7 +181,7 @@ impl RobotWorld {
         }
         for (k, corner) in self.belly_corners.iter().enumerate() {
             let point = frames.body_point(corner);
-            if point.z < CONTACT_MARGIN_M {
+            if forced.map_or(point.z < CONTACT_MARGIN_M, |n| 4 + k < n) {
                 let jacobian = frames.point_jacobian(None, &point);
                 contacts.push(Contact { gap: point.z, jacobian, warm: self.belly_impulse[k] });
                 owners.push(4 + k);
@@ -258,6 +266,32 @@ impl RobotWorld {
     /// Whether the belly touched the floor over the last step.
     pub(crate) fn belly_contact(&self) -> bool {
         self.belly_impulse.iter().any(|f| f.z > 0.0)
+    }
+}
+
+/// A robot standing on the paper's pose whose every step hands the solver `contacts` (0–12)
+/// contact points: the benchmark of step cost against contact count (`benches/physics_walk.rs`).
+#[doc(hidden)]
+#[derive(Debug)]
+pub struct ContactCountBench {
+    world: RobotWorld,
+    contacts: usize,
+    dt: f64,
+}
+
+impl ContactCountBench {
+    /// The robot of `cfg` standing on β_init 45°, stepping by the default step.
+    pub fn new(cfg: &swarmgear_model::walker::WalkerConfig, contacts: usize) -> Result<Self, PhysicsError> {
+        let params = PhysicsParams::default();
+        let pose = [cfg.robot.leg.standing_pose(45f64.to_radians()); 4];
+        let lowest = cfg.robot.foot_position(0, &pose[0])?.z;
+        let world = build(&cfg.robot, &cfg.servos, &params, &pose, -lowest + params.foot_radius_m, 0.0)?;
+        Ok(Self { world, contacts: contacts.min(12), dt: params.max_dt_s })
+    }
+
+    /// One physics step.
+    pub fn step(&mut self) -> Result<(), PhysicsError> {
+        self.world.step_with(self.dt, Some(self.contacts))
     }
 }
 

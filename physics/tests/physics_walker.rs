@@ -41,34 +41,47 @@ fn a_standing_robot_settles_and_holds_still() {
 
 #[test]
 fn stance_torques_match_the_static_model() {
-    // On a frictionless floor the feet carry only normal forces (on a rough floor the four splayed
-    // legs also push against each other through friction, which the static model cannot know).
+    // On a frictionless floor the feet carry only normal forces; on a rough floor the four splayed
+    // legs also push against each other through friction, which the static model takes as the
+    // measured foot force (friction included) turned into the leg's mount frame.
     let cfg = WalkerConfig::ideal();
     let leg = &cfg.robot.leg;
     let g = cfg.robot.gravity_m_s2;
-    for b in [30.0, 45.0] {
-        let pose = leg.standing_pose(beta(b));
-        let params = PhysicsParams::default().frictionless();
-        let s = simulate_stand(&cfg.robot, &cfg.servos, &params, pose, 3.0, 0.025).unwrap();
-        let last = s.last().unwrap();
-        for i in 0..4 {
-            let q: JointAngles = last.joints[i];
-            // A vertical force is the same vector in the mount frame.
-            let f = nalgebra::Vector3::new(0.0, 0.0, last.contact_force_n[i][2]);
-            let want = leg.static_torques(&q, &f, g);
-            let got = last.torques_nm[i];
-            let scale = want.iter().fold(0.0f64, |m, t| m.max(t.abs()));
-            eprintln!("β {b}° leg {i}: physics {got:.3?} static {want:.3?}");
-            for j in 0..3 {
-                assert!(
-                    (got[j] - want[j]).abs() <= 0.1 * scale,
-                    "β {b}° leg {i} joint {j}: {} vs {}",
-                    got[j],
-                    want[j]
-                );
+    for (floor, params) in
+        [("frictionless", PhysicsParams::default().frictionless()), ("rough", PhysicsParams::default())]
+    {
+        for b in [30.0, 45.0] {
+            let pose = leg.standing_pose(beta(b));
+            let s = simulate_stand(&cfg.robot, &cfg.servos, &params, pose, 3.0, 0.025).unwrap();
+            let last = s.last().unwrap();
+            let mut friction: f64 = 0.0;
+            for i in 0..4 {
+                let q: JointAngles = last.joints[i];
+                let [fx, fy, fz] = last.contact_force_n[i];
+                friction = friction.max(fx.hypot(fy));
+                let (sin, cos) = (cfg.robot.mount_yaw_rad[i] + last.yaw).sin_cos();
+                let f = nalgebra::Vector3::new(cos * fx + sin * fy, -sin * fx + cos * fy, fz);
+                let want = leg.static_torques(&q, &f, g);
+                let got = last.torques_nm[i];
+                let scale = want.iter().fold(0.0f64, |m, t| m.max(t.abs()));
+                eprintln!("{floor}, β {b}° leg {i}: physics {got:.3?} static {want:.3?}");
+                for j in 0..3 {
+                    assert!(
+                        (got[j] - want[j]).abs() <= 0.1 * scale,
+                        "{floor}, β {b}° leg {i} joint {j}: {} vs {}",
+                        got[j],
+                        want[j]
+                    );
+                }
+                // The dominant (upper-arm) torque itself within 10 %.
+                assert!((got[1] - want[1]).abs() <= 0.1 * want[1].abs(), "{} vs {}", got[1], want[1]);
             }
-            // The dominant (upper-arm) torque itself within 10 %.
-            assert!((got[1] - want[1]).abs() <= 0.1 * want[1].abs(), "{} vs {}", got[1], want[1]);
+            // The rough floor does carry friction (else its case would repeat the other).
+            if floor == "rough" {
+                assert!(friction > 0.05, "largest friction force {friction} N");
+            } else {
+                assert!(friction == 0.0, "{friction}");
+            }
         }
     }
 }
