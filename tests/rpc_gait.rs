@@ -174,6 +174,43 @@ async fn tune_gait_and_its_stream_equal_the_in_process_optimizer() {
 }
 
 #[tokio::test]
+async fn a_physics_reranking_and_a_physics_walk_over_grpc_equal_in_process() {
+    let server = ServerProcess::start(&[]).expect("server starts");
+    let mut client = client(&server).await;
+    let mut call = small_gait_call(8, 5);
+    call.request.fidelity.rerank_top_k = 2;
+    call.request.distance_m = 0.3;
+    call.request.fidelity.physics.friction = 0.5;
+    let request = convert::gait_request_to_proto(&call).expect("carried");
+    let remote = client.tune_gait(request.clone()).await.expect("tunes").into_inner();
+    let local = swarmgear_server::service::tune_gait_job(&call, &never_cancelled(), &|_| {})
+        .expect("tunes in process");
+    assert_same_gait(&remote, &local);
+    let rerank = remote.physics_rerank.as_ref().expect("re-ranked");
+    assert_eq!(rerank.candidates.len(), 2);
+    let back = convert::gait_result_from_proto(&remote, &call.request.walker.robot).expect("converts back");
+    let direct = tune_gait(&call.request, RunControl::default()).expect("tunes");
+    assert_eq!(back.multi_fidelity, direct.multi_fidelity);
+
+    // The physics walker in Simulate: the same walk as the physics crate's.
+    let walker = call.request.walker;
+    let gait = GaitParams::paper_type2().covering(&walker.robot, 0.3).expect("covers");
+    let physics = call.request.fidelity.physics;
+    let sim = convert::physics_walk_simulation_to_proto(&walker, &physics, &gait, 0.3).expect("carried");
+    let request = v1::SimulateRequest {
+        scenario: Some(simulate_request::Scenario::Walk(sim)),
+        seed: 3,
+        include_trace: false,
+    };
+    let reply = client.simulate(request).await.expect("simulates").into_inner();
+    let Some(v1::simulate_response::Result::Walk(w)) = reply.result else { panic!("a walk result") };
+    let local = swarmgear_physics::simulate_walk(&walker, &physics, &gait).expect("walks");
+    let m = w.metrics.expect("metrics");
+    assert_eq!(m.mean_crosstrack_m, local.metrics.walk.mean_crosstrack_m);
+    assert_eq!(m.distance_m, local.metrics.walk.distance_m);
+}
+
+#[tokio::test]
 async fn tune_mission_and_its_stream_equal_the_in_process_optimizer() {
     let server = ServerProcess::start(&[]).expect("server starts");
     let mut client = client(&server).await;

@@ -160,6 +160,9 @@ pub enum MissionError {
     /// The chosen gait could not be walked.
     #[error(transparent)]
     Walk(#[from] WalkError),
+    /// The chosen gait could not be walked by the physics walker (a fall included).
+    #[error(transparent)]
+    Physics(#[from] swarmgear_physics::PhysicsError),
     /// The walk does not make a trajectory.
     #[error(transparent)]
     Trajectory(#[from] TrajectoryError),
@@ -293,12 +296,19 @@ pub fn swarm_figures(run: &SwarmRun, offsets: &[Vec3], start: Vec3) -> SwarmFigu
     }
 }
 
-/// Walk `gait` with the mission's walker and seed: the leader trajectory it gives.
+/// Walk `gait` with the mission's walker and seed: the leader trajectory it gives. The walker is
+/// the physics walker when the gait stage used it (as its inner loop or to re-rank), so the
+/// formation flies behind the walk that chose the gait.
 pub fn mission_leader(
     request: &MissionRequest,
     gait: &GaitParams,
 ) -> Result<(WalkMetrics, Trajectory), MissionError> {
-    let walk = simulate_walk(&request.gait.walker.with_seed(request.seed), gait)?;
+    let fidelity = &request.gait.fidelity;
+    let walk = if fidelity.uses_physics() {
+        swarmgear_physics::simulate_walk(&request.gait.walker, &fidelity.physics, gait)?.to_walk_result()
+    } else {
+        simulate_walk(&request.gait.walker.with_seed(request.seed), gait)?
+    };
     let leader = leader_trajectory(&walk, request.altitude_offset_m)?;
     Ok((walk.metrics, leader))
 }
@@ -338,7 +348,12 @@ pub fn tune_mission(
     let Some(best) = gait.best.as_ref() else {
         return Err(MissionError::NoFeasibleGait { evaluations: gait.evaluations });
     };
-    let tuned_params = best.params;
+    // A physics re-ranking's winner is the gait the mission walks.
+    let tuned_params = gait
+        .multi_fidelity
+        .as_ref()
+        .and_then(|mf| mf.winner_evaluations())
+        .map_or(best.params, |(_, physics)| physics.params);
     let (walk, leader) = mission_leader(request, &tuned_params)?;
     let scenario = request.scenario(leader.clone(), FixedFormation::default().0);
     // The formation stage's progress is the mission's, tagged as its second stage (no journal:

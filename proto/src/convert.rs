@@ -54,9 +54,9 @@ pub use placement::{
     placement_request, placement_request_to_proto, placement_response, placement_response_from_proto,
 };
 pub use robot::{
-    WalkSetting, gait_params, gait_params_to_proto, robot_to_proto, servo_to_proto, trial_metrics_from_proto,
-    trial_metrics_to_proto, walk_metrics_to_proto, walk_scenario, walk_scenario_to_proto, walk_simulation,
-    walk_simulation_to_proto, walk_trace,
+    WalkSetting, gait_params, gait_params_to_proto, physics_walk_simulation_to_proto, robot_to_proto,
+    servo_to_proto, trial_metrics_from_proto, trial_metrics_to_proto, walk_metrics_to_proto, walk_scenario,
+    walk_scenario_to_proto, walk_simulation, walk_simulation_to_proto, walk_trace,
 };
 pub use swarm::{
     SwarmScenario, apf_from_proto, apf_to_proto, drone_params, impedance_from_proto, impedance_to_proto,

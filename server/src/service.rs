@@ -140,11 +140,11 @@ impl TuningService for Tuner {
                     .await?
             }
             Some(simulate_request::Scenario::Walk(sim)) => {
-                let (walker, gait) =
+                let (setting, gait) =
                     convert::walk_simulation("walk", &sim).map_err(|e| convert_status(&e))?;
-                let estimate = cost::walk_simulation(&walker, &gait, trace);
+                let estimate = cost::walk_simulation(&setting, &gait, trace);
                 let permit = self.admit(estimate, "walk", &ctx).await?;
-                run_blocking(ctx, permit, move |_| simulate_walk_job(&walker, &gait, trace, seed)).await?
+                run_blocking(ctx, permit, move |_| simulate_walk_job(&setting, &gait, trace, seed)).await?
             }
             None => return Err(invalid("scenario", "is required (one of swarm or walk)")),
         };

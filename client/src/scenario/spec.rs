@@ -337,4 +337,7 @@ pub struct TuneSpec {
     pub risk_alpha: Option<f64>,
     /// Fleets sampled from the ensemble per evaluation. Default 8.
     pub ensemble_samples: Option<usize>,
+    /// Gait: re-rank the kinematic search's best K distinct candidates with the physics walker
+    /// (0..=64; needs the kinematic `[walker] fidelity`). Default 0.
+    pub physics_rerank: Option<usize>,
 }

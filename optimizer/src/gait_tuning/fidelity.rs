@@ -51,6 +51,11 @@ impl Default for FidelitySettings {
 }
 
 impl FidelitySettings {
+    /// Whether the physics walker takes part (as the inner loop or to re-rank).
+    pub fn uses_physics(&self) -> bool {
+        self.inner == WalkerFidelity::Physics || self.rerank_top_k > 0
+    }
+
     /// Check the re-ranking size and the physics parameters.
     pub fn validate(&self) -> Result<(), GaitTuningError> {
         if self.rerank_top_k > 64 {

@@ -111,7 +111,11 @@ pub fn gait_tuning(
         weights: weights(&tf("weights"), t.weights.as_ref())?,
         budget: budget(tuning_field, t)?,
         seed,
-        fidelity: swarmgear_optimizer::gait_tuning::FidelitySettings { inner: w.fidelity, ..d.fidelity },
+        fidelity: swarmgear_optimizer::gait_tuning::FidelitySettings {
+            inner: w.fidelity,
+            rerank_top_k: rerank_top_k(tuning_field, t, w.fidelity)?,
+            physics: w.physics,
+        },
     };
     request.validate().map_err(|e| tuning_error(walk_field, tuning_field, &e))?;
     Ok(request)
@@ -122,14 +126,8 @@ pub fn gait_tuning_to_proto(
     r: &GaitTuningRequest,
 ) -> Result<(v1::WalkScenario, v1::GaitTuning), ConvertError> {
     let mut walk = walk_scenario_to_proto(&r.walker, r.distance_m, Some(r.trials))?;
-    // Only the inner-loop walker is on the wire (issue 14 keeps the wire change small).
-    if r.fidelity.rerank_top_k > 0 || r.fidelity.physics != swarmgear_physics::PhysicsParams::default() {
-        return Err(ConvertError::unsupported(
-            "tuning.fidelity",
-            "the physics re-ranking and non-default physics parameters are not on the wire",
-        ));
-    }
     walk.fidelity = super::robot::walker_fidelity_to_proto(r.fidelity.inner);
+    walk.physics_friction = super::robot::physics_friction_to_proto("walk.physics", &r.fidelity.physics)?;
     let robot = &r.walker.robot;
     let range = |b: Bound| Some(v1::Range { min: b.min, max: b.max });
     let b = &r.bounds;
@@ -171,8 +169,29 @@ pub fn gait_tuning_to_proto(
         base_shoulder_step: Some(gait_params_to_proto(&r.base_type2, robot)),
         sd_tolerance: Some(r.budget.sd_tolerance),
         initial_step: Some(r.budget.initial_step),
+        physics_rerank_top_k: Some(u32::try_from(r.fidelity.rerank_top_k).unwrap_or(u32::MAX)),
     };
     Ok((walk, tuning))
+}
+
+/// `physics_rerank_top_k`: at most 64, and only over a kinematic search.
+fn rerank_top_k(
+    tuning_field: &str,
+    t: &v1::GaitTuning,
+    inner: swarmgear_optimizer::gait_tuning::WalkerFidelity,
+) -> Result<usize, ConvertError> {
+    let field = path(tuning_field, "physics_rerank_top_k");
+    match t.physics_rerank_top_k.unwrap_or(0) {
+        0 => Ok(0),
+        k if k > 64 => Err(ConvertError::invalid(field, format!("must be in 0..=64, got {k}"))),
+        _ if inner == swarmgear_optimizer::gait_tuning::WalkerFidelity::Physics => {
+            Err(ConvertError::invalid(
+                field,
+                "re-ranks a kinematic search; the walk's fidelity is already PHYSICS",
+            ))
+        }
+        k => Ok(k as usize),
+    }
 }
 
 /// The servo-schedule options (absent = the defaults 0.8 and 1.0).
@@ -347,6 +366,20 @@ mod tests {
         let defaults = gait_request(&v1::TuneGaitRequest::default()).expect("defaults");
         assert_eq!(defaults.request, GaitTuningRequest::default());
         assert_eq!(defaults.schedule_limits, ServoLimits::default());
+        // The multi-fidelity settings: a re-ranking over a kinematic search on a slippery floor,
+        // and the physics walker as the inner loop.
+        let mut multi = call.clone();
+        multi.request.fidelity.rerank_top_k = 5;
+        multi.request.fidelity.physics =
+            swarmgear_physics::PhysicsParams { friction: 0.3, ..Default::default() };
+        assert_eq!(gait_request(&gait_request_to_proto(&multi).expect("carried")).expect("converts"), multi);
+        let mut inner = call.clone();
+        inner.request.fidelity.inner = swarmgear_optimizer::gait_tuning::WalkerFidelity::Physics;
+        assert_eq!(gait_request(&gait_request_to_proto(&inner).expect("carried")).expect("converts"), inner);
+        // Physics parameters the wire does not carry are refused, not dropped.
+        let mut coarse = call.clone();
+        coarse.request.fidelity.physics.max_dt_s = 0.002;
+        assert_eq!(gait_request_to_proto(&coarse).expect_err("not carried").field(), "walk.physics");
     }
 
     #[test]
@@ -399,5 +432,26 @@ mod tests {
             "schedule.torque_margin"
         );
         assert_eq!(with(&|w| w.walk.as_mut().into_iter().for_each(|k| k.trials = Some(0))), "walk.trials");
+        assert_eq!(
+            with(&|w| w.walk.as_mut().into_iter().for_each(|k| k.physics_friction = Some(-0.1))),
+            "walk.physics_friction"
+        );
+        assert_eq!(
+            with(&|w| {
+                let mut g = t(w);
+                g.physics_rerank_top_k = Some(65);
+                w.tuning = Some(g);
+            }),
+            "tuning.physics_rerank_top_k"
+        );
+        assert_eq!(
+            with(&|w| {
+                let mut g = t(w);
+                g.physics_rerank_top_k = Some(3);
+                w.tuning = Some(g);
+                w.walk.as_mut().into_iter().for_each(|k| k.fidelity = v1::WalkerFidelity::Physics as i32);
+            }),
+            "tuning.physics_rerank_top_k"
+        );
     }
 }

@@ -21,6 +21,7 @@ pub use report::{
     servo_id, trial_metrics_from_proto, trial_metrics_to_proto, walk_metrics_to_proto, walk_trace,
 };
 use swarmgear_optimizer::gait_tuning::WalkerFidelity;
+use swarmgear_physics::PhysicsParams;
 
 /// A walk scenario in domain terms.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,6 +34,8 @@ pub struct WalkSetting {
     pub trials: Option<usize>,
     /// Which walker simulates the walks.
     pub fidelity: WalkerFidelity,
+    /// The physics walker's parameters (the wire carries the foot friction; the rest default).
+    pub physics: PhysicsParams,
 }
 
 /// The wire's `WalkerFidelity` (an unknown number is invalid).
@@ -97,22 +100,26 @@ pub fn walk_scenario(field: &str, w: Option<&v1::WalkScenario>) -> Result<WalkSe
     };
     walker.validate().map_err(|e| ConvertError::invalid(path(field, "robot"), e))?;
     let fidelity = walker_fidelity(&path(field, "fidelity"), w.fidelity)?;
-    Ok(WalkSetting { walker, distance_m, trials, fidelity })
+    let mut physics = PhysicsParams::default();
+    if let Some(mu) = w.physics_friction {
+        if !(mu.is_finite() && (0.0..=5.0).contains(&mu)) {
+            return Err(ConvertError::invalid(
+                path(field, "physics_friction"),
+                format!("must be in [0, 5], got {mu}"),
+            ));
+        }
+        physics.friction = mu;
+    }
+    Ok(WalkSetting { walker, distance_m, trials, fidelity, physics })
 }
 
-/// A `WalkSimulation` (at `field`, e.g. `walk`) as the walker and the gait to walk. Simulate
-/// walks once, so `trials` must be absent or 1.
+/// A `WalkSimulation` (at `field`, e.g. `walk`) as the walker setting and the gait to walk.
+/// Simulate walks once, so `trials` must be absent or 1.
 pub fn walk_simulation(
     field: &str,
     s: &v1::WalkSimulation,
-) -> Result<(WalkerConfig, GaitParams), ConvertError> {
+) -> Result<(WalkSetting, GaitParams), ConvertError> {
     let w = walk_scenario(&path(field, "walk"), s.walk.as_ref())?;
-    if w.fidelity != WalkerFidelity::Kinematic {
-        return Err(ConvertError::unsupported(
-            path(field, "walk.fidelity"),
-            "Simulate runs the kinematic walker; the physics walker is served by gait tuning",
-        ));
-    }
     if w.trials.is_some_and(|t| t != 1) {
         return Err(ConvertError::unsupported(
             path(field, "walk.trials"),
@@ -121,10 +128,10 @@ pub fn walk_simulation(
     }
     let g = s.gait.as_ref().ok_or_else(|| ConvertError::missing(path(field, "gait")))?;
     let gait = gait_params(&path(field, "gait"), g, &w.walker.robot, w.distance_m)?;
-    Ok((w.walker, gait))
+    Ok((w, gait))
 }
 
-/// A walk simulation on the wire (domain → wire).
+/// A walk simulation on the wire (domain → wire), on the kinematic walker.
 pub fn walk_simulation_to_proto(
     walker: &WalkerConfig,
     gait: &GaitParams,
@@ -134,6 +141,22 @@ pub fn walk_simulation_to_proto(
         walk: Some(walk_scenario_to_proto(walker, distance_m, None)?),
         gait: Some(gait_params_to_proto(gait, &walker.robot)),
     })
+}
+
+/// A walk simulation on the wire on the physics walker with `physics` (of which only the foot
+/// friction is carried; another non-default parameter is refused).
+pub fn physics_walk_simulation_to_proto(
+    walker: &WalkerConfig,
+    physics: &PhysicsParams,
+    gait: &GaitParams,
+    distance_m: f64,
+) -> Result<v1::WalkSimulation, ConvertError> {
+    let mut sim = walk_simulation_to_proto(walker, gait, distance_m)?;
+    if let Some(w) = sim.walk.as_mut() {
+        w.fidelity = walker_fidelity_to_proto(WalkerFidelity::Physics);
+        w.physics_friction = physics_friction_to_proto("walk.physics", physics)?;
+    }
+    Ok(sim)
 }
 
 /// The walker setting on the wire (every field explicit). Sway details other than on/off, a
@@ -170,7 +193,21 @@ pub fn walk_scenario_to_proto(
         sway: Some(walker.sway.enabled),
         // The caller sets another walker where it has one (gait tuning); a walk alone is kinematic.
         fidelity: v1::WalkerFidelity::Kinematic as i32,
+        physics_friction: None,
     })
+}
+
+/// The physics walker's parameters on the wire: the foot friction (absent when it is the
+/// default); any other non-default parameter is not carried.
+pub fn physics_friction_to_proto(field: &str, p: &PhysicsParams) -> Result<Option<f64>, ConvertError> {
+    let default = PhysicsParams::default();
+    if *p != (PhysicsParams { friction: p.friction, ..default }) {
+        return Err(ConvertError::unsupported(
+            field,
+            "of the physics walker's parameters only the foot friction is carried",
+        ));
+    }
+    Ok((p.friction != default.friction).then_some(p.friction))
 }
 
 /// The robot geometry and servos on the wire (every field explicit; default bus ids).

@@ -8,7 +8,9 @@ use swarmgear_model::topology::{Topology, TopologyKind};
 use swarmgear_model::walker::WalkerConfig;
 use swarmgear_optimizer::calibration::AxisTying;
 use swarmgear_optimizer::formation::{ControllerFamily, FormationRequest};
-use swarmgear_optimizer::gait_tuning::GaitTuningRequest;
+use swarmgear_optimizer::gait_tuning::{GaitTuningRequest, WalkerFidelity};
+use swarmgear_physics::PhysicsParams;
+use swarmgear_proto::convert::WalkSetting;
 use swarmgear_proto::convert::{
     CalibrationCall, CalibrationMode, FormationCall, MissionCall, PlacementProblem, PlacementRequest,
 };
@@ -31,6 +33,9 @@ const QP_FIXED_S: f64 = 12e-6;
 const QP_PAIR_S: f64 = 60e-9;
 /// CPU per walk command of the walker (servo model, FK, stance fit, sway), s (1 m type 2: 1.6 ms).
 const WALK_COMMAND_S: f64 = 1.2e-6;
+/// CPU per physics step of the rigid-body walker, s (the 1 m type-2 walk: 7.4 µs per step on
+/// average over 83 950 steps of 0.5 ms, idle; 4.4 µs standing, 6.3 µs with twelve contacts).
+const PHYSICS_STEP_S: f64 = 9e-6;
 /// CPU per row of a slot-placement SOCP (interior-point iterations included), s.
 const SLOT_ROW_S: f64 = 25e-6;
 /// CPU per simulated data step of one calibration search evaluation, s.
@@ -211,10 +216,14 @@ fn walk_commands(walker: &WalkerConfig, gait: &GaitParams) -> Option<f64> {
     Some(one.len() as f64 + per_step * (gait.steps as f64 - 1.0))
 }
 
-/// One `Simulate` of a walk, with its trace when asked.
-pub fn walk_simulation(walker: &WalkerConfig, gait: &GaitParams, include_trace: bool) -> Estimate {
-    let commands = walk_commands(walker, gait).unwrap_or(0.0);
+/// One `Simulate` of a walk on the setting's walker, with its trace when asked.
+pub fn walk_simulation(setting: &WalkSetting, gait: &GaitParams, include_trace: bool) -> Estimate {
+    let commands = walk_commands(&setting.walker, gait).unwrap_or(0.0);
     let response = CALL_WIRE + if include_trace { commands * WALK_TRACE_COMMAND_WIRE } else { 0.0 };
+    let cpu_s = match setting.fidelity {
+        WalkerFidelity::Kinematic => commands * WALK_COMMAND_S,
+        WalkerFidelity::Physics => physics_walk_s(&setting.physics, commands, gait.command_period_s),
+    };
     Estimate {
         samples_field: None,
         followers_field: None,
@@ -222,7 +231,7 @@ pub fn walk_simulation(walker: &WalkerConfig, gait: &GaitParams, include_trace: 
         followers: 0.0,
         runs: 1.0,
         evaluations: 0.0,
-        cpu_s: commands * WALK_COMMAND_S,
+        cpu_s,
         memory_bytes: CALL_BYTES + commands * (WALK_COMMAND_BYTES + WALK_TRACE_COMMAND_WIRE),
         response_bytes: response,
     }
@@ -244,12 +253,29 @@ pub fn gait(request: &GaitTuningRequest) -> Estimate {
         let commands = at_base * (base.command_period_s / shortest).max(1.0);
         longest = longest.max(commands);
         let evaluations = request.budget.max_evaluations as f64 + 1.0;
-        let walks = evaluations * request.trials as f64;
+        let (walks, per_walk) = match request.fidelity.inner {
+            WalkerFidelity::Kinematic => (evaluations * request.trials as f64, commands * WALK_COMMAND_S),
+            // The physics walker walks each candidate once (it has no noise to average).
+            WalkerFidelity::Physics => {
+                (evaluations, physics_walk_s(&request.fidelity.physics, commands, shortest))
+            }
+        };
         e = e.then(Estimate {
             runs: walks,
             evaluations,
-            cpu_s: walks * commands * WALK_COMMAND_S,
+            cpu_s: walks * per_walk,
             memory_bytes: CALL_BYTES + PARALLEL_RUNS * commands * WALK_COMMAND_BYTES,
+            ..Estimate::default()
+        });
+    }
+    let rerank = request.fidelity.rerank_top_k as f64;
+    if rerank > 0.0 && request.fidelity.inner == WalkerFidelity::Kinematic {
+        let shortest = request.bounds.command_period_s.min.max(1e-3);
+        e = e.then(Estimate {
+            runs: rerank,
+            evaluations: rerank,
+            cpu_s: rerank * physics_walk_s(&request.fidelity.physics, longest, shortest),
+            memory_bytes: CALL_BYTES + PARALLEL_RUNS * longest * WALK_COMMAND_BYTES,
             ..Estimate::default()
         });
     }
@@ -260,6 +286,14 @@ pub fn gait(request: &GaitTuningRequest) -> Estimate {
         response_bytes: CALL_WIRE + longest * SERVO_COMMAND_WIRE,
         ..Estimate::default()
     })
+}
+
+/// CPU of one physics walk of `commands` commands at `period_s`: every command is its whole
+/// sub-steps of at most `max_dt_s`, plus the settling before the walk.
+fn physics_walk_s(p: &PhysicsParams, commands: f64, period_s: f64) -> f64 {
+    let substeps = (period_s / p.max_dt_s).ceil().max(1.0);
+    let settle = (p.settle_s / period_s).ceil();
+    (commands + settle) * substeps * PHYSICS_STEP_S
 }
 
 /// A mission: the gait stage, then a formation tuning on the walked leader (as long as the
@@ -285,7 +319,20 @@ pub fn mission(call: &MissionCall) -> Estimate {
             + k * n * (TRACE_FOLLOWER_STEP_BYTES + DRONE_SAMPLE_BYTES),
         response_bytes: k * n * DRONE_SAMPLE_WIRE,
     };
-    gait_stage.then(formation_stage)
+    // The tuned and the paper's gait are walked again for the leader trajectories: by the
+    // physics walker when the gait stage used it (kinematic walks are in the gait stage's last part).
+    let fidelity = &r.gait.fidelity;
+    let shortest = r.gait.bounds.command_period_s.min.max(1e-3);
+    let leader_walks = Estimate {
+        runs: 2.0,
+        cpu_s: if fidelity.uses_physics() {
+            2.0 * physics_walk_s(&fidelity.physics, walk_s / shortest, shortest)
+        } else {
+            0.0
+        },
+        ..Estimate::default()
+    };
+    gait_stage.then(formation_stage).then(leader_walks)
 }
 
 /// The longest walk the gait stage may return, s: the base gaits' walks at their duration, or

@@ -104,3 +104,30 @@ fn every_limit_passed_is_named_with_its_prediction() {
     assert!(nan.check(&Limits::default(), "x").is_err());
     assert!(Estimate::default().check(&Limits::default(), "x").is_ok());
 }
+
+#[test]
+fn physics_walks_are_counted_at_their_own_cost() {
+    use swarmgear_optimizer::gait_tuning::{FidelitySettings, GaitTuningRequest, WalkerFidelity};
+    let kinematic = GaitTuningRequest::default();
+    let physics = GaitTuningRequest {
+        fidelity: FidelitySettings { inner: WalkerFidelity::Physics, ..FidelitySettings::default() },
+        ..GaitTuningRequest::default()
+    };
+    let (k, p) = (estimate::gait(&kinematic), estimate::gait(&physics));
+    // A kinematic command costs ~1.2 µs a trial (3 trials); a physics command is, at the bounds'
+    // shortest period of 0.01 s, 20 steps of ~9 µs walked once: ~50× (less the settling's share
+    // and the final kinematic walk both count).
+    let ratio = p.cpu_s / k.cpu_s;
+    assert!(ratio > 30.0, "physics inner loop predicted only {ratio:.1}× the kinematic one");
+    // Re-ranking adds one physics walk per candidate to the kinematic search.
+    let rerank = |top_k| {
+        estimate::gait(&GaitTuningRequest {
+            fidelity: FidelitySettings { rerank_top_k: top_k, ..FidelitySettings::default() },
+            ..GaitTuningRequest::default()
+        })
+        .cpu_s
+    };
+    let one = rerank(1) - k.cpu_s;
+    assert!(one > 0.1, "one physics walk of the 1 m gaits predicted {one} s");
+    assert!(((rerank(8) - k.cpu_s) / one - 8.0).abs() < 1e-9);
+}

@@ -12,13 +12,14 @@ use swarmgear_model::gait::{GaitError, GaitParams};
 use swarmgear_model::swarm::{SwarmConfig, simulate};
 use swarmgear_model::walker::{WalkError, WalkResult, WalkerConfig, simulate_walk};
 use swarmgear_optimizer::formation::{FormationRequest, FormationResult};
-use swarmgear_optimizer::gait_tuning::{GaitTuningResult, tune_gait};
+use swarmgear_optimizer::gait_tuning::{GaitTuningResult, WalkerFidelity, tune_gait};
 use swarmgear_optimizer::mission::{
     FormationChoice, FormationStage, MissionError, TunedFormation, tune_mission,
 };
 use swarmgear_optimizer::run_control::{Phase, Progress, ProgressSink, RunControl, RunStatus};
 use swarmgear_optimizer::schedule::build::{drone_schedule_from_run, servo_schedule_from_walk};
 use swarmgear_optimizer::schedule::{ScheduleMeta, ServoLimits, ServoSchedule};
+use swarmgear_physics::PhysicsError;
 use swarmgear_proto::convert::{self, GaitCall, MissionCall};
 use swarmgear_proto::v1;
 use tokio_util::sync::CancellationToken;
@@ -100,17 +101,23 @@ fn gait_status(field: &str, e: &GaitError) -> Status {
     invalid(&name, &e.to_string())
 }
 
-/// One walk with the request's seed; the response for `Simulate`.
+/// One walk with the request's seed on the setting's walker; the response for `Simulate`.
 pub fn simulate_walk_job(
-    walker: &WalkerConfig,
+    setting: &convert::WalkSetting,
     gait: &GaitParams,
     include_trace: bool,
     seed: u64,
 ) -> Result<v1::SimulateResponse, Status> {
     let started = Instant::now();
+    let walker = &setting.walker;
     gait.validate(&walker.robot, &walker.servos).map_err(|e| gait_status("walk.gait", &e))?;
-    let walk = simulate_walk(&walker.with_seed(seed), gait)
-        .map_err(|e| walk_status("walk.walk.robot", "walk.gait", &e))?;
+    let walk = match setting.fidelity {
+        WalkerFidelity::Kinematic => simulate_walk(&walker.with_seed(seed), gait)
+            .map_err(|e| walk_status("walk.walk.robot", "walk.gait", &e))?,
+        WalkerFidelity::Physics => swarmgear_physics::simulate_walk(walker, &setting.physics, gait)
+            .map_err(|e| physics_status("walk.walk", "walk.gait", &e))?
+            .to_walk_result(),
+    };
     let result = v1::WalkSimulationResult {
         metrics: Some(convert::walk_metrics_to_proto(&walk.metrics, &walk.foot_slip_m)),
         trace: include_trace.then(|| convert::walk_trace(&walk, &walker.robot)),
@@ -119,6 +126,22 @@ pub fn simulate_walk_job(
         result: Some(v1::simulate_response::Result::Walk(result)),
         run: Some(convert::run_info(1, RunStatus::Converged, seed, started.elapsed())),
     })
+}
+
+/// A physics walk that failed: a fall is the walk's outcome (FAILED_PRECONDITION), anything else
+/// names the field it is about (under `walk_field`, the walk scenario, and `gait_field`).
+fn physics_status(walk_field: &str, gait_field: &str, e: &PhysicsError) -> Status {
+    match e {
+        PhysicsError::TipsOver { .. } => Status::failed_precondition(format!("the walk is infeasible: {e}")),
+        PhysicsError::Walk(w) => walk_status(&format!("{walk_field}.robot"), gait_field, w),
+        PhysicsError::Gait(g) => gait_status(gait_field, g),
+        PhysicsError::Config { field, .. } => {
+            invalid(&format!("{walk_field}.physics.{field}"), &e.to_string())
+        }
+        PhysicsError::Leg(_) | PhysicsError::Servo(_) => {
+            invalid(&format!("{walk_field}.robot"), &e.to_string())
+        }
+    }
 }
 
 /// Why no gait was returned: the rejections per gait type and the baseline's reason.
@@ -209,6 +232,7 @@ fn mission_status(e: &MissionError) -> Status {
         MissionError::Gait(g) => invalid("gait", &g.to_string()),
         MissionError::InvalidSetting { field, .. } => invalid(field, &e.to_string()),
         MissionError::Walk(w) => walk_status("walk.robot", "gait", w),
+        MissionError::Physics(p) => physics_status("walk", "gait", p),
         MissionError::Swarm(s) => crate::service::runs::swarm_status("swarm", s),
         MissionError::Trajectory(_) | MissionError::Formation(_) => {
             Status::failed_precondition(e.to_string())
@@ -320,9 +344,19 @@ mod tests {
         assert_eq!(seen[3].1, "formation");
     }
 
+    fn kinematic(walker: WalkerConfig) -> convert::WalkSetting {
+        convert::WalkSetting {
+            walker,
+            distance_m: 1.0,
+            trials: None,
+            fidelity: WalkerFidelity::Kinematic,
+            physics: swarmgear_physics::PhysicsParams::default(),
+        }
+    }
+
     #[test]
     fn model_gait_errors_name_the_gait_field() {
-        let walker = WalkerConfig::default();
+        let walker = kinematic(WalkerConfig::default());
         let mut g = GaitParams::paper_type2();
         g.servo_speed_rad_s = 100.0;
         let e = simulate_walk_job(&walker, &g, false, 0).expect_err("too fast");
@@ -334,5 +368,28 @@ mod tests {
         assert_eq!(field(&e), "walk.gait");
         let e = walk_status("w", "g", &WalkError::TipsOver { t_s: 1.0, com_offset_m: 0.1 });
         assert_eq!(e.code(), Code::FailedPrecondition);
+    }
+
+    #[test]
+    fn a_physics_walk_is_simulated_and_a_fall_is_its_outcome() {
+        let mut setting = kinematic(WalkerConfig::ideal());
+        setting.fidelity = WalkerFidelity::Physics;
+        let gait = GaitParams { steps: 1, ..GaitParams::paper_type2() };
+        let reply = simulate_walk_job(&setting, &gait, true, 0).expect("walks");
+        let Some(v1::simulate_response::Result::Walk(walk)) = reply.result else { panic!("a walk") };
+        // The same walk as the physics crate's (deterministic, no seed).
+        let direct =
+            swarmgear_physics::simulate_walk(&setting.walker, &setting.physics, &gait).expect("walks");
+        let m = walk.metrics.expect("metrics");
+        assert_eq!(m.mean_crosstrack_m, direct.metrics.walk.mean_crosstrack_m);
+        assert!(m.mean_crosstrack_m > 0.0, "a physics walk drifts");
+        // AX-12A servos cannot carry the robot at 90 °/s: it falls, and the call says so.
+        let ax = swarmgear_model::servo::ServoSpec::ax12();
+        setting.walker.servos = swarmgear_model::servo::JointServos { alpha: ax, beta: ax, gamma: ax };
+        let fast =
+            GaitParams { steps: 2, servo_speed_rad_s: 90f64.to_radians(), ..GaitParams::paper_type2() };
+        let e = simulate_walk_job(&setting, &fast, false, 0).expect_err("falls");
+        assert_eq!(e.code(), Code::FailedPrecondition, "{e:?}");
+        assert!(e.message().contains("tips over"), "{}", e.message());
     }
 }

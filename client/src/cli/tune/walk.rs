@@ -9,7 +9,9 @@ use swarmgear_model::gait::{GaitParams, GaitType};
 use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{Controller, SwarmConfig};
 use swarmgear_optimizer::formation::{TunedParams, tune_formation};
-use swarmgear_optimizer::gait_tuning::{Bound, GaitTuningRequest, GaitTuningResult, tune_gait};
+use swarmgear_optimizer::gait_tuning::{
+    Bound, GaitEvaluation, GaitTuningRequest, GaitTuningResult, WalkerFidelity, tune_gait,
+};
 use swarmgear_optimizer::mission::{
     FormationChoice, FormationStage, MissionError, MissionRequest, MissionResult, tune_mission,
 };
@@ -31,6 +33,20 @@ pub(crate) fn gait_request(sc: &Scenario, tune: &TuneSpec) -> Result<GaitTuningR
             GaitType::Type2 => r.base_type2 = GaitParams { steps: r.base_type2.steps, ..w.gait },
         }
         r.distance_m = w.distance_m.unwrap_or(r.distance_m);
+        // The scenario's walker is the search's inner loop.
+        r.fidelity.inner = w.fidelity;
+        r.fidelity.physics = w.physics;
+    }
+    if let Some(k) = tune.physics_rerank {
+        if r.fidelity.inner == WalkerFidelity::Physics && k > 0 {
+            return Err(sc
+                .invalid(
+                    "tune.physics_rerank",
+                    "re-ranks a kinematic search; the scenario's walker is already physics",
+                )
+                .into());
+        }
+        r.fidelity.rerank_top_k = k;
     }
     if let Some(g) = &tune.gaits {
         r.gaits =
@@ -96,23 +112,8 @@ fn on_bar<'a>(bar: &'a indicatif::ProgressBar) -> impl Fn(&Progress) + Sync + 'a
 pub(crate) fn print_gait(rep: Reporter, r: &GaitTuningResult) {
     match &r.best {
         Some(b) => {
-            let p = &b.params;
-            rep.say(format!(
-                "best gait: type {}  β_init {:.1}°  servo {:.1} °/s  period {:.3} s  ({} steps)",
-                if p.gait == GaitType::Type1 { 1 } else { 2 },
-                p.beta_init_rad.to_degrees(),
-                p.servo_speed_rad_s.to_degrees(),
-                p.command_period_s,
-                p.steps
-            ));
-            rep.say(format!(
-                "  objective {:.4}: crosstrack mean {:.4} m max {:.4} m, yaw std {:.2}°, {:.1} s/m",
-                b.cost,
-                b.metrics.mean_crosstrack_m,
-                b.metrics.max_crosstrack_m,
-                b.metrics.yaw_std_rad.to_degrees(),
-                b.metrics.time_per_metre_s
-            ));
+            rep.say(format!("best gait: {}", describe(b)));
+            rep.say(format!("  {}", scores(b)));
         }
         None => rep.say("no feasible gait found"),
     }
@@ -120,6 +121,50 @@ pub(crate) fn print_gait(rep: Reporter, r: &GaitTuningResult) {
         "  paper's best (type 2, 45°, 45 °/s, 0.025 s): objective {:.4}, crosstrack mean {:.4} m; {} evaluations, status {:?}",
         r.paper_best.cost, r.paper_best.metrics.mean_crosstrack_m, r.evaluations, r.status
     ));
+    if let Some(mf) = &r.multi_fidelity {
+        let rho =
+            mf.spearman_rho.map_or("undefined (fewer than 3 feasible in both)".into(), |v| format!("{v:.3}"));
+        rep.say(format!(
+            "physics re-rank of the {} best: {} feasible in physics, Spearman ρ (kinematic vs physics objective) {rho}",
+            mf.candidates.len(),
+            mf.physics_feasible
+        ));
+        match mf.winner.and_then(|w| mf.candidates.get(w)) {
+            Some(c) => {
+                rep.say(format!(
+                    "  physics winner (kinematic rank {}): {}",
+                    c.kinematic_rank,
+                    describe(&c.physics)
+                ));
+                rep.say(format!("    kinematic {}", scores(&c.kinematic)));
+                rep.say(format!("    physics   {}", scores(&c.physics)));
+            }
+            None => rep.say("  no re-ranked candidate is feasible in physics"),
+        }
+    }
+}
+
+fn describe(e: &GaitEvaluation) -> String {
+    let p = &e.params;
+    format!(
+        "type {}  β_init {:.1}°  servo {:.1} °/s  period {:.3} s  ({} steps)",
+        if p.gait == GaitType::Type1 { 1 } else { 2 },
+        p.beta_init_rad.to_degrees(),
+        p.servo_speed_rad_s.to_degrees(),
+        p.command_period_s,
+        p.steps
+    )
+}
+
+fn scores(e: &GaitEvaluation) -> String {
+    format!(
+        "objective {:.4}: crosstrack mean {:.4} m max {:.4} m, yaw std {:.2}°, {:.1} s/m",
+        e.cost,
+        e.metrics.mean_crosstrack_m,
+        e.metrics.max_crosstrack_m,
+        e.metrics.yaw_std_rad.to_degrees(),
+        e.metrics.time_per_metre_s
+    )
 }
 
 pub(super) fn gait(
@@ -157,9 +202,20 @@ pub(crate) fn gait_outputs(
         }
         return Err(CliError::Infeasible(format!("no feasible gait in {} evaluations", result.evaluations)));
     };
-    let setup = crate::scenario::WalkSetup::kinematic(request.walker, best.params, Some(request.distance_m));
+    // The gait the run recommends, walked by the walker that chose it: the physics winner of a
+    // re-ranking, else the search's best on the search's walker.
+    let physics_winner =
+        result.multi_fidelity.as_ref().and_then(|mf| mf.winner_evaluations()).map(|(_, p)| p);
+    let (chosen, fidelity) = match physics_winner {
+        Some(p) => (p, WalkerFidelity::Physics),
+        None => (best, request.fidelity.inner),
+    };
+    let mut setup =
+        crate::scenario::WalkSetup::kinematic(request.walker, chosen.params, Some(request.distance_m));
+    setup.fidelity = fidelity;
+    setup.physics = request.fidelity.physics;
     let walk = run_walk(&setup)?;
-    let params = gait_parameters(&best.params);
+    let params = gait_parameters(&chosen.params);
     let mut tuned_sc = sc.clone();
     tuned_sc.walk = Some(setup);
     let status = result.status;

@@ -8,7 +8,7 @@ use swarmgear_model::gait::GaitType;
 use swarmgear_model::leg::RobotGeometry;
 use swarmgear_optimizer::gait_tuning::{
     ActiveBounds, GaitBounds, GaitEvaluation, GaitTuningRequest, GaitTuningResult, GaitTypeResult,
-    Infeasibility, ObjectiveTerms,
+    Infeasibility, MultiFidelityResult, ObjectiveTerms, RerankedCandidate,
 };
 use swarmgear_optimizer::run_control::{Phase, Progress, RunStatus};
 use swarmgear_optimizer::schedule::{ScheduleMeta, ServoSchedule, ServoTrack};
@@ -206,6 +206,72 @@ pub fn gait_response(
         baseline_in_bounds: result.paper_best_in_bounds,
         baseline_cost: paper.cost,
         baseline_infeasible: paper.infeasible.as_ref().map(infeasibility_to_proto),
+        physics_rerank: result.multi_fidelity.as_ref().map(|mf| rerank_to_proto(mf, r)),
+    })
+}
+
+fn rerank_to_proto(mf: &MultiFidelityResult, r: &GaitTuningRequest) -> v1::PhysicsRerank {
+    v1::PhysicsRerank {
+        candidates: mf
+            .candidates
+            .iter()
+            .map(|c| v1::RerankedGait {
+                kinematic_rank: c.kinematic_rank as u32,
+                physics_rank: c.physics_rank as u32,
+                kinematic: Some(candidate(&c.kinematic, r)),
+                physics: Some(candidate(&c.physics, r)),
+            })
+            .collect(),
+        winner: mf.winner.map(|w| w as u32),
+        spearman_rho: mf.spearman_rho,
+        physics_feasible: mf.physics_feasible as u32,
+    }
+}
+
+fn candidate_from(
+    field: &str,
+    c: Option<&v1::GaitCandidate>,
+    robot: &RobotGeometry,
+) -> Result<GaitEvaluation, ConvertError> {
+    let c = c.ok_or_else(|| ConvertError::missing(field))?;
+    evaluation(
+        field,
+        c.params.as_ref(),
+        c.metrics.as_ref(),
+        c.objective.as_ref(),
+        c.cost,
+        c.infeasible.as_ref(),
+        robot,
+    )
+}
+
+fn rerank_from_proto(
+    p: &v1::PhysicsRerank,
+    robot: &RobotGeometry,
+) -> Result<MultiFidelityResult, ConvertError> {
+    let candidates = p
+        .candidates
+        .iter()
+        .enumerate()
+        .map(|(k, c)| {
+            let f = format!("physics_rerank.candidates[{k}]");
+            Ok(RerankedCandidate {
+                kinematic_rank: c.kinematic_rank as usize,
+                physics_rank: c.physics_rank as usize,
+                kinematic: candidate_from(&path(&f, "kinematic"), c.kinematic.as_ref(), robot)?,
+                physics: candidate_from(&path(&f, "physics"), c.physics.as_ref(), robot)?,
+            })
+        })
+        .collect::<Result<Vec<_>, ConvertError>>()?;
+    let winner = p.winner.map(|w| w as usize);
+    if winner.is_some_and(|w| w >= candidates.len()) {
+        return Err(ConvertError::invalid("physics_rerank.winner", "is not a candidate's index"));
+    }
+    Ok(MultiFidelityResult {
+        candidates,
+        winner,
+        spearman_rho: p.spearman_rho,
+        physics_feasible: p.physics_feasible as usize,
     })
 }
 
@@ -285,8 +351,7 @@ pub fn gait_result_from_proto(
         evaluations: run.evaluations as usize,
         status: status_from("run.termination", run.termination)?,
         seed: run.seed,
-        // The physics re-ranking is not on the wire (yet): issue 14 keeps the wire change small.
-        multi_fidelity: None,
+        multi_fidelity: resp.physics_rerank.as_ref().map(|p| rerank_from_proto(p, robot)).transpose()?,
     })
 }
 
@@ -447,6 +512,42 @@ mod tests {
             seed: 11,
             multi_fidelity: None,
         };
+        // With a physics re-ranking: two candidates, the second infeasible in physics.
+        let mut fallen = eval(0.8);
+        fallen.infeasible = Some(Infeasibility::Walk { reason: "the robot tips over".into() });
+        fallen.cost = 1e6 + 1.0;
+        let reranked = GaitTuningResult {
+            multi_fidelity: Some(MultiFidelityResult {
+                candidates: vec![
+                    RerankedCandidate {
+                        kinematic_rank: 1,
+                        physics_rank: 1,
+                        kinematic: eval(0.7),
+                        physics: eval(0.71),
+                    },
+                    RerankedCandidate {
+                        kinematic_rank: 2,
+                        physics_rank: 2,
+                        kinematic: eval(0.8),
+                        physics: fallen,
+                    },
+                ],
+                winner: Some(0),
+                spearman_rho: None,
+                physics_feasible: 1,
+            }),
+            ..result.clone()
+        };
+        let schedule0 =
+            ServoSchedule { command_period_s: 0.025, tracks: Vec::new(), meta: ScheduleMeta::default() };
+        let wire = gait_response(&r, &reranked, &schedule0, Duration::from_millis(5)).expect("has a best");
+        assert_eq!(gait_result_from_proto(&wire, &r.walker.robot).expect("converts"), reranked);
+        let mut bad = wire.clone();
+        bad.physics_rerank.as_mut().expect("re-ranked").winner = Some(2);
+        assert_eq!(
+            gait_result_from_proto(&bad, &r.walker.robot).expect_err("no such candidate").field(),
+            "physics_rerank.winner"
+        );
         let schedule =
             ServoSchedule { command_period_s: 0.025, tracks: Vec::new(), meta: ScheduleMeta::default() };
         let wire = gait_response(&r, &result, &schedule, Duration::from_millis(5)).expect("has a best");

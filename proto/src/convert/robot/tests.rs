@@ -25,7 +25,13 @@ fn walker_round_trips_exactly() {
     let back = walk_scenario("walk", Some(&wire)).expect("converts");
     assert_eq!(
         back,
-        WalkSetting { walker: w, distance_m: 1.5, trials: Some(3), fidelity: WalkerFidelity::Kinematic }
+        WalkSetting {
+            walker: w,
+            distance_m: 1.5,
+            trials: Some(3),
+            fidelity: WalkerFidelity::Kinematic,
+            physics: swarmgear_physics::PhysicsParams::default()
+        }
     );
     let default = walk_scenario("walk", None).expect("defaults");
     assert_eq!(default.walker, WalkerConfig::default());
