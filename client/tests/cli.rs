@@ -230,6 +230,31 @@ fn tune_gait_and_mission_small_budget() {
     }
 }
 
+#[test]
+fn tune_gait_reranks_with_the_physics_walker_and_refuses_a_rerank_of_physics() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let gait = dir.path().join("g.toml");
+    let base = "[gait]\ntype = 2\ndistance = 0.3\n[tune]\nevaluations = 6\nstarts = 1\ngaits = [2]\n";
+    std::fs::write(&gait, format!("{base}physics_rerank = 2\n")).expect("write");
+    let v = json_stdout(bin().args(["tune", "gait", gait.to_str().expect("utf8"), "--json"]));
+    let mf = &v["result"]["multi_fidelity"];
+    let candidates = mf["candidates"].as_array().expect("re-ranked candidates");
+    assert_eq!(candidates.len(), 2, "{mf}");
+    for c in candidates {
+        // The same gait under both walkers, the physics walk drifting where the kinematic one
+        // does not.
+        assert_eq!(c["kinematic"]["params"], c["physics"]["params"]);
+        assert!(num(&c["physics"]["metrics"]["mean_crosstrack_m"]) > 0.0, "{c}");
+    }
+    // A re-ranking of a search that already walks physics is refused, naming the key.
+    std::fs::write(&gait, format!("[walker]\nfidelity = \"physics\"\n{base}physics_rerank = 2\n"))
+        .expect("write");
+    let out = bin().args(["tune", "gait", gait.to_str().expect("utf8")]).output().expect("runs");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("tune.physics_rerank"), "{err}");
+}
+
 fn num(v: &serde_json::Value) -> f64 {
     v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
 }

@@ -59,6 +59,7 @@ use swarmgear_model::walker::{ServoId, WalkError, WalkerConfig};
 use crate::run_control::{RunControl, RunStatus};
 
 pub use fidelity::{FidelitySettings, MultiFidelityResult, RerankedCandidate, WalkerFidelity, spearman};
+pub use problem::physics_trials;
 
 /// The cost the solver sees for an infeasible candidate (plus the violation measure).
 pub const INFEASIBLE_COST: f64 = 1.0e6;

@@ -305,7 +305,12 @@ pub fn mission_leader(
 ) -> Result<(WalkMetrics, Trajectory), MissionError> {
     let fidelity = &request.gait.fidelity;
     let walk = if fidelity.uses_physics() {
-        swarmgear_physics::simulate_walk(&request.gait.walker, &fidelity.physics, gait)?.to_walk_result()
+        swarmgear_physics::simulate_walk(
+            &request.gait.walker.with_seed(request.seed),
+            &fidelity.physics,
+            gait,
+        )?
+        .to_walk_result()
     } else {
         simulate_walk(&request.gait.walker.with_seed(request.seed), gait)?
     };

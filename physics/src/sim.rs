@@ -2,9 +2,13 @@
 //! the physics sub-steps of one command period, and what is read back after them (joint angles,
 //! drive torques, foot contacts and forces, body pose).
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use swarmgear_model::gait::JointSchedule;
 use swarmgear_model::leg::{JointAngles, RobotGeometry};
 use swarmgear_model::servo::{JointServos, ServoSpec};
+use swarmgear_model::walker::WalkerConfig;
 
 use crate::PhysicsError;
 use crate::params::PhysicsParams;
@@ -36,6 +40,46 @@ pub struct Reading {
     pub belly_contact: bool,
 }
 
+/// What the servos add to each commanded goal before their position loops chase it: the tick
+/// grid, and the kinematic walker's tracking noise (`TrackingSettings::noise_std_rad`,
+/// `noise_correlation_s`) as a seeded Gauss–Markov error per joint, updated once per command —
+/// the encoder and transmission error the dynamics do not produce. Without it a walk is exactly
+/// mirror-symmetric whenever its gait is, and such a gait scores zero crosstrack, which no real
+/// robot does. Backlash (the gear play) is not modelled here.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct GoalErrors {
+    pub(crate) quantise: bool,
+    pub(crate) noise_std_rad: f64,
+    pub(crate) noise_correlation_s: f64,
+    pub(crate) seed: u64,
+}
+
+impl GoalErrors {
+    /// Goals exactly as commanded.
+    pub(crate) fn none() -> Self {
+        Self { quantise: false, noise_std_rad: 0.0, noise_correlation_s: 0.0, seed: 0 }
+    }
+
+    /// The walker's tracking settings and seed.
+    pub(crate) fn of(cfg: &WalkerConfig) -> Self {
+        Self {
+            quantise: cfg.tracking.quantise,
+            noise_std_rad: cfg.tracking.noise_std_rad,
+            noise_correlation_s: cfg.tracking.noise_correlation_s,
+            seed: cfg.seed,
+        }
+    }
+}
+
+/// The per-joint goal noise in use.
+struct GoalNoise {
+    rng: ChaCha8Rng,
+    /// AR(1) coefficient over one command period.
+    decay: f64,
+    std_rad: f64,
+    state: [[f64; 3]; 4],
+}
+
 /// A robot on its floor with its servo setpoints.
 pub(crate) struct Sim {
     rw: RobotWorld,
@@ -44,6 +88,7 @@ pub(crate) struct Sim {
     stall: [f64; 3],
     profile_speed_rad_s: f64,
     quantise: Option<[ServoSpec; 3]>,
+    noise: Option<GoalNoise>,
     dt: f64,
     substeps: usize,
     steps: usize,
@@ -61,7 +106,7 @@ impl Sim {
         yaw0: f64,
         command_period_s: f64,
         profile_speed_rad_s: f64,
-        quantise: bool,
+        errors: GoalErrors,
     ) -> Result<Self, PhysicsError> {
         params.validate()?;
         if !command_period_s.is_finite() || command_period_s <= 0.0 {
@@ -81,12 +126,23 @@ impl Sim {
         let substeps = (command_period_s / params.max_dt_s - 1e-9).ceil().max(1.0) as usize;
         let dt = command_period_s / substeps as f64;
         let setpoint = q0.map(|q| q.to_array());
+        let noise = (errors.noise_std_rad > 0.0).then(|| GoalNoise {
+            rng: ChaCha8Rng::seed_from_u64(errors.seed),
+            decay: if errors.noise_correlation_s > 0.0 {
+                (-command_period_s / errors.noise_correlation_s).exp()
+            } else {
+                0.0
+            },
+            std_rad: errors.noise_std_rad,
+            state: [[0.0; 3]; 4],
+        });
         Ok(Self {
             rw,
             setpoint,
             stall: [servos.alpha.stall_torque_nm, servos.beta.stall_torque_nm, servos.gamma.stall_torque_nm],
             profile_speed_rad_s,
-            quantise: quantise.then_some([servos.alpha, servos.beta, servos.gamma]),
+            quantise: errors.quantise.then_some([servos.alpha, servos.beta, servos.gamma]),
+            noise,
             dt,
             substeps,
             steps: 0,
@@ -113,6 +169,16 @@ impl Sim {
             for g in &mut goal {
                 for j in 0..3 {
                     g[j] = specs[j].quantise(g[j])?;
+                }
+            }
+        }
+        if let Some(n) = &mut self.noise {
+            let innovation = n.std_rad * (1.0 - n.decay * n.decay).sqrt();
+            for (g, e) in goal.iter_mut().zip(&mut n.state) {
+                for j in 0..3 {
+                    let w: f64 = StandardNormal.sample(&mut n.rng);
+                    e[j] = n.decay * e[j] + innovation * w;
+                    g[j] += e[j];
                 }
             }
         }

@@ -7,7 +7,7 @@ use swarmgear_model::servo::JointServos;
 
 use crate::PhysicsError;
 use crate::params::PhysicsParams;
-use crate::sim::Sim;
+use crate::sim::{GoalErrors, Sim};
 
 /// One sample of a stand.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -44,7 +44,7 @@ pub fn simulate_stand(
     }
     let q = [pose; 4];
     let profile = servos.min_no_load_speed_rad_s();
-    let mut sim = Sim::new(robot, servos, params, &q, 0.0, period_s, profile, false)?;
+    let mut sim = Sim::new(robot, servos, params, &q, 0.0, period_s, profile, GoalErrors::none())?;
     let n = (duration_s / period_s).round().max(1.0) as usize;
     let mut out = Vec::with_capacity(n);
     for k in 1..=n {

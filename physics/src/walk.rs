@@ -16,7 +16,7 @@ use swarmgear_model::walker::{BodyPose, ServoId, WalkMetrics, WalkResult, Walker
 
 use crate::PhysicsError;
 use crate::params::PhysicsParams;
-use crate::sim::{Reading, Sim, first_command};
+use crate::sim::{GoalErrors, Reading, Sim, first_command};
 
 /// What only the physics walker measures.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -212,7 +212,7 @@ fn run(
         yaw_placed,
         schedule.command_period_s,
         schedule.servo_speed_rad_s,
-        cfg.tracking.quantise,
+        GoalErrors::of(cfg),
     )?;
     let dt_cmd = schedule.command_period_s;
     let settle_periods = (params.settle_s / dt_cmd).round() as usize;

@@ -155,6 +155,19 @@ fn the_same_walk_twice_is_identical() {
 }
 
 #[test]
+fn servo_tracking_noise_is_seeded() {
+    let ideal = WalkerConfig::ideal();
+    let noisy = WalkerConfig { tracking: WalkerConfig::default().tracking, ..ideal };
+    let gait = short_type2(45.0, 1);
+    let walk = |cfg: &WalkerConfig| physics_metrics(cfg, &PhysicsParams::default(), &gait).unwrap().walk;
+    let (a, b, c) = (walk(&noisy.with_seed(1)), walk(&noisy.with_seed(1)), walk(&noisy.with_seed(2)));
+    assert_eq!(a, b, "one seed, one walk");
+    assert_ne!(a.mean_crosstrack_m, c.mean_crosstrack_m, "another seed, another walk");
+    // Ideal servos: the seed does not matter.
+    assert_eq!(walk(&ideal.with_seed(1)), walk(&ideal.with_seed(2)));
+}
+
+#[test]
 fn bad_physics_parameters_are_refused() {
     let cfg = WalkerConfig::ideal();
     let gait = short_type2(45.0, 1);

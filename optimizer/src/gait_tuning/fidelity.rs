@@ -4,9 +4,10 @@
 //! Spearman rank correlation between the two rankings. [`WalkerFidelity::Physics`] instead makes
 //! the physics walker the inner loop (then nothing is re-ranked).
 //!
-//! The physics walker has no noise model, so one walk per candidate is its whole evaluation
-//! (`trials` applies to the kinematic walker). Candidates are walked in parallel (rayon) and
-//! reduced in rank order, so the result does not depend on the thread count.
+//! The physics walker adds the walker's seeded servo tracking noise to its goals, so it walks
+//! `trials` seeded walks per candidate like the kinematic walker ([`super::physics_trials`]; one
+//! when the servos are ideal). Candidates are walked in parallel (rayon) and reduced in rank
+//! order, so the result does not depend on the thread count.
 //!
 //! ## References
 //!

@@ -175,6 +175,12 @@ pub(super) fn evaluate(request: &GaitTuningRequest, params: &GaitParams) -> Gait
 /// Evaluate a candidate on the walker of `fidelity`: cover the distance, build the schedule once,
 /// walk every trial in parallel (the physics walker has no noise: one walk), reduce in trial
 /// order, check the torque constraint, weigh the terms.
+/// Physics walks per evaluation: the request's trials when the servos have tracking noise,
+/// else one.
+pub fn physics_trials(request: &GaitTuningRequest) -> usize {
+    if request.walker.tracking.noise_std_rad > 0.0 { request.trials } else { 1 }
+}
+
 pub(super) fn evaluate_with(
     request: &GaitTuningRequest,
     params: &GaitParams,
@@ -207,11 +213,22 @@ pub(super) fn evaluate_with(
                     .map_err(|e| e.to_string())
             })
             .collect(),
-        WalkerFidelity::Physics => vec![
-            swarmgear_physics::simulate_schedule_metrics(cfg, &request.fidelity.physics, &p, &schedule)
+        // Seeded trials like the kinematic walker's when the servos have tracking noise; one
+        // walk when they have none (every trial would be the same walk).
+        WalkerFidelity::Physics => (0..physics_trials(request))
+            .into_par_iter()
+            .map(|j| {
+                let seeded = cfg.with_seed(mix(request.seed, j as u64));
+                swarmgear_physics::simulate_schedule_metrics(
+                    &seeded,
+                    &request.fidelity.physics,
+                    &p,
+                    &schedule,
+                )
                 .map(|m| m.walk)
-                .map_err(|e| e.to_string()),
-        ],
+                .map_err(|e| e.to_string())
+            })
+            .collect(),
     };
     let mut runs: Vec<WalkMetrics> = Vec::with_capacity(trials.len());
     for t in trials {

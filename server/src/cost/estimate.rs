@@ -8,7 +8,7 @@ use swarmgear_model::topology::{Topology, TopologyKind};
 use swarmgear_model::walker::WalkerConfig;
 use swarmgear_optimizer::calibration::AxisTying;
 use swarmgear_optimizer::formation::{ControllerFamily, FormationRequest};
-use swarmgear_optimizer::gait_tuning::{GaitTuningRequest, WalkerFidelity};
+use swarmgear_optimizer::gait_tuning::{GaitTuningRequest, WalkerFidelity, physics_trials};
 use swarmgear_physics::PhysicsParams;
 use swarmgear_proto::convert::WalkSetting;
 use swarmgear_proto::convert::{
@@ -255,10 +255,10 @@ pub fn gait(request: &GaitTuningRequest) -> Estimate {
         let evaluations = request.budget.max_evaluations as f64 + 1.0;
         let (walks, per_walk) = match request.fidelity.inner {
             WalkerFidelity::Kinematic => (evaluations * request.trials as f64, commands * WALK_COMMAND_S),
-            // The physics walker walks each candidate once (it has no noise to average).
-            WalkerFidelity::Physics => {
-                (evaluations, physics_walk_s(&request.fidelity.physics, commands, shortest))
-            }
+            WalkerFidelity::Physics => (
+                evaluations * physics_trials(request) as f64,
+                physics_walk_s(&request.fidelity.physics, commands, shortest),
+            ),
         };
         e = e.then(Estimate {
             runs: walks,
@@ -274,7 +274,9 @@ pub fn gait(request: &GaitTuningRequest) -> Estimate {
         e = e.then(Estimate {
             runs: rerank,
             evaluations: rerank,
-            cpu_s: rerank * physics_walk_s(&request.fidelity.physics, longest, shortest),
+            cpu_s: rerank
+                * physics_trials(request) as f64
+                * physics_walk_s(&request.fidelity.physics, longest, shortest),
             memory_bytes: CALL_BYTES + PARALLEL_RUNS * longest * WALK_COMMAND_BYTES,
             ..Estimate::default()
         });

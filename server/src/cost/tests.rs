@@ -114,11 +114,11 @@ fn physics_walks_are_counted_at_their_own_cost() {
         ..GaitTuningRequest::default()
     };
     let (k, p) = (estimate::gait(&kinematic), estimate::gait(&physics));
-    // A kinematic command costs ~1.2 µs a trial (3 trials); a physics command is, at the bounds'
-    // shortest period of 0.01 s, 20 steps of ~9 µs walked once: ~50× (less the settling's share
-    // and the final kinematic walk both count).
+    // A kinematic command costs ~1.2 µs a trial; a physics command is, at the bounds' shortest
+    // period of 0.01 s, 20 steps of ~9 µs a trial: ~150× (less: the settling's share and the final
+    // kinematic walk count in both).
     let ratio = p.cpu_s / k.cpu_s;
-    assert!(ratio > 30.0, "physics inner loop predicted only {ratio:.1}× the kinematic one");
+    assert!(ratio > 100.0, "physics inner loop predicted only {ratio:.1}× the kinematic one");
     // Re-ranking adds one physics walk per candidate to the kinematic search.
     let rerank = |top_k| {
         estimate::gait(&GaitTuningRequest {
@@ -130,4 +130,13 @@ fn physics_walks_are_counted_at_their_own_cost() {
     let one = rerank(1) - k.cpu_s;
     assert!(one > 0.1, "one physics walk of the 1 m gaits predicted {one} s");
     assert!(((rerank(8) - k.cpu_s) / one - 8.0).abs() < 1e-9);
+    // Ideal servos make every physics trial the same walk: one per candidate.
+    let ideal = |fidelity| GaitTuningRequest {
+        walker: swarmgear_model::walker::WalkerConfig::ideal(),
+        fidelity,
+        ..GaitTuningRequest::default()
+    };
+    let physics_inner = FidelitySettings { inner: WalkerFidelity::Physics, ..FidelitySettings::default() };
+    let ideal_physics = estimate::gait(&ideal(physics_inner));
+    assert!(ideal_physics.cpu_s < p.cpu_s / 2.0, "{} vs {}", ideal_physics.cpu_s, p.cpu_s);
 }
