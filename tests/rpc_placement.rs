@@ -6,8 +6,8 @@
 use swarmgear_model::Vec3;
 use swarmgear_model::command_filter::{CommandFilter, FilterContext};
 use swarmgear_optimizer::placement::{
-    FootholdProblem, FootholdSettings, HalfSpace, LegGeometry, PlacementOutcome, SafetyFilter,
-    SafetyFilterSettings, SlotSettings, SupportCheck, place_footholds, place_slots,
+    FilterStrategy, FootholdProblem, FootholdSettings, HalfSpace, LegGeometry, PlacementOutcome,
+    SafetyFilter, SafetyFilterSettings, SlotSettings, SupportCheck, place_footholds, place_slots,
 };
 use swarmgear_proto::v1::{self, plan_placement_request::Problem, plan_placement_response::Solution};
 use swarmgear_tests::{ServerProcess, client};
@@ -65,67 +65,78 @@ async fn every_problem_kind_equals_the_in_process_solver() {
     let server = ServerProcess::start(&[]).expect("server starts");
     let mut client = client(&server).await;
 
-    // Safety filter: one step with the simulator's settings and no leader.
+    // Safety filter: one step with the simulator's settings and no leader, by each strategy the
+    // server offers; the decentralised step is a feasible point of the decomposed step's problem.
     let (positions, velocities) = crowded_positions();
     let dt = 0.05;
-    let wire = v1::SafetyFilterProblem {
-        positions: positions.iter().copied().map(w).collect(),
-        nominal_velocities: velocities.iter().copied().map(w).collect(),
-        settings: Some(v1::SafetyFilterSettings {
-            min_separation_m: 0.3,
-            max_speed_m_s: 1.0,
-            activation_range_m: Some(1.5),
-            barrier_rate: Some(0.8),
-            geofence: Some(v1::Box {
-                min: Some(w(Vec3::new(-3.0, -3.0, 0.2))),
-                max: Some(w(Vec3::new(3.0, 3.0, 3.0))),
+    let mut objectives = Vec::new();
+    for (wire_strategy, strategy) in [
+        (v1::SafetyFilterStrategy::Decomposed, FilterStrategy::Decomposed),
+        (v1::SafetyFilterStrategy::Decentralized, FilterStrategy::Decentralized),
+    ] {
+        let wire = v1::SafetyFilterProblem {
+            positions: positions.iter().copied().map(w).collect(),
+            nominal_velocities: velocities.iter().copied().map(w).collect(),
+            settings: Some(v1::SafetyFilterSettings {
+                min_separation_m: 0.3,
+                max_speed_m_s: 1.0,
+                activation_range_m: Some(1.5),
+                barrier_rate: Some(0.8),
+                geofence: Some(v1::Box {
+                    min: Some(w(Vec3::new(-3.0, -3.0, 0.2))),
+                    max: Some(w(Vec3::new(3.0, 3.0, 3.0))),
+                }),
+                strategy: wire_strategy as i32,
             }),
-        }),
-        period_s: dt,
-    };
-    let reply = client
-        .plan_placement(request(Problem::SafetyFilter(wire), false))
-        .await
-        .expect("safety step solves")
-        .into_inner();
-    assert_solved(&reply);
-    let mut geofence = Vec::new();
-    for axis in 0..3 {
-        let (lo, hi) = ([-3.0, -3.0, 0.2][axis], [3.0, 3.0, 3.0][axis]);
-        let mut n = [0.0; 3];
-        n[axis] = 1.0;
-        geofence.push(HalfSpace::new(n, hi));
-        n[axis] = -1.0;
-        geofence.push(HalfSpace::new(n, -lo));
+            period_s: dt,
+        };
+        let reply = client
+            .plan_placement(request(Problem::SafetyFilter(wire), false))
+            .await
+            .expect("safety step solves")
+            .into_inner();
+        assert_solved(&reply);
+        let mut geofence = Vec::new();
+        for axis in 0..3 {
+            let (lo, hi) = ([-3.0, -3.0, 0.2][axis], [3.0, 3.0, 3.0][axis]);
+            let mut n = [0.0; 3];
+            n[axis] = 1.0;
+            geofence.push(HalfSpace::new(n, hi));
+            n[axis] = -1.0;
+            geofence.push(HalfSpace::new(n, -lo));
+        }
+        let settings = SafetyFilterSettings {
+            d_min: 0.3,
+            v_max: 1.0,
+            pair_range: 1.5,
+            barrier_rate: 0.8,
+            leader_clearance: None,
+            geofence,
+            strategy,
+            ..SafetyFilterSettings::default()
+        };
+        let mut filter = SafetyFilter::new(settings).expect("valid settings");
+        let mut setpoints: Vec<Vec3> = positions.iter().zip(&velocities).map(|(p, u)| p + u * dt).collect();
+        let ctx = FilterContext {
+            t: 0.0,
+            dt,
+            leader_position: Vec3::zeros(),
+            positions: &positions,
+            velocities: &velocities,
+            previous_setpoints: &positions,
+        };
+        filter.filter(&ctx, &mut setpoints).expect("feasible in-process");
+        let want: Vec<Vec3> = setpoints.iter().zip(&positions).map(|(s, p)| (s - p) / dt).collect();
+        assert_points_close("velocities", &values(&reply), &want);
+        let report = filter.last_report();
+        assert!(report.objective > 0.0, "the step must be corrected for the test to mean anything");
+        assert!((reply.objective - report.objective).abs() <= TOL * report.objective.max(1.0));
+        assert!((reply.max_correction_m - report.max_correction).abs() <= TOL);
+        assert_eq!(reply.iterations, report.iterations);
+        assert_eq!(reply.active_constraints.len(), report.active.len());
+        objectives.push(report.objective);
     }
-    let settings = SafetyFilterSettings {
-        d_min: 0.3,
-        v_max: 1.0,
-        pair_range: 1.5,
-        barrier_rate: 0.8,
-        leader_clearance: None,
-        geofence,
-        ..SafetyFilterSettings::default()
-    };
-    let mut filter = SafetyFilter::new(settings).expect("valid settings");
-    let mut setpoints: Vec<Vec3> = positions.iter().zip(&velocities).map(|(p, u)| p + u * dt).collect();
-    let ctx = FilterContext {
-        t: 0.0,
-        dt,
-        leader_position: Vec3::zeros(),
-        positions: &positions,
-        velocities: &velocities,
-        previous_setpoints: &positions,
-    };
-    filter.filter(&ctx, &mut setpoints).expect("feasible in-process");
-    let want: Vec<Vec3> = setpoints.iter().zip(&positions).map(|(s, p)| (s - p) / dt).collect();
-    assert_points_close("velocities", &values(&reply), &want);
-    let report = filter.last_report();
-    assert!(report.objective > 0.0, "the step must be corrected for the test to mean anything");
-    assert!((reply.objective - report.objective).abs() <= TOL * report.objective.max(1.0));
-    assert!((reply.max_correction_m - report.max_correction).abs() <= TOL);
-    assert_eq!(reply.iterations, report.iterations);
-    assert_eq!(reply.active_constraints.len(), report.active.len());
+    assert!(objectives[1] >= objectives[0] * (1.0 - 1e-6), "decentralised {objectives:?}");
 
     // Slots: a 4-slot template squeezed by the range cone, a keep-in half-space and altitude.
     let leader = Vec3::new(1.0, -2.0, 1.5);

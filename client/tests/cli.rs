@@ -423,6 +423,10 @@ fn bench_json_has_the_headline_figures() {
         [3, 12, 3, 12]
     );
     assert!(filter.iter().all(|p| p["us_per_step"].as_f64().is_some_and(|t| t > 0.0)), "{filter:?}");
+    for p in filter {
+        let (dec, cen) = (num(&p["decentralized_us_per_step"]), num(&p["us_per_step"]));
+        assert!(dec > 0.0 && (num(&p["decentralized_ratio_to_decomposed"]) - dec / cen).abs() < 1e-12, "{p}");
+    }
     let slots = v["slot_placement_curve"].as_array().expect("the slot curve");
     assert_eq!(slots.len(), 1);
     let (t, full) = (num(&slots[0]["seconds"]), num(&slots[0]["full_qp_seconds"]));

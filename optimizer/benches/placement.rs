@@ -80,16 +80,15 @@ fn safety_filter_scale(c: &mut Criterion) {
     let settings = SafetyFilterSettings { leader_clearance: None, ..Default::default() };
     let mut group = c.benchmark_group("safety_filter_flight");
     group.sample_size(10).measurement_time(Duration::from_secs(3)).warm_up_time(Duration::from_millis(500));
+    let strategies = [FilterStrategy::Decomposed, FilterStrategy::Decentralized, FilterStrategy::AllInOne];
     for (name, make, steps) in [
         ("formation_line", FilterScenario::formation_line as fn(usize) -> FilterScenario, 394),
         ("swap", FilterScenario::swap, 160),
     ] {
         for n in [3usize, 12, 100, 1000] {
             let scenario = make(n);
-            let mut per_step = [f64::NAN; 2];
-            for (k, strategy) in
-                [FilterStrategy::Decomposed, FilterStrategy::AllInOne].into_iter().enumerate()
-            {
+            let mut per_step = [f64::NAN; 3];
+            for (k, strategy) in strategies.into_iter().enumerate() {
                 if strategy == FilterStrategy::AllInOne && n > 100 {
                     continue;
                 }
@@ -105,10 +104,12 @@ fn safety_filter_scale(c: &mut Criterion) {
                 });
             }
             eprintln!(
-                "safety filter {name:>14} n = {n:>4}: decomposed {:>9.1} µs/step, all-in-one {:>9.1} µs/step, ratio {:.3}",
+                "safety filter {name:>14} n = {n:>4}: decomposed {:>9.1}, decentralised {:>8.1}, all-in-one {:>9.1} µs/step; ratios to all-in-one {:.3} / {:.3}",
                 per_step[0],
                 per_step[1],
-                per_step[0] / per_step[1]
+                per_step[2],
+                per_step[0] / per_step[2],
+                per_step[1] / per_step[2]
             );
         }
     }

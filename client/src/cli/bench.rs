@@ -89,6 +89,10 @@ pub struct FilterPoint {
     pub followers: usize,
     /// Decomposed filter (the default), µs per control step.
     pub us_per_step: f64,
+    /// Decentralised filter (each follower its own problem), µs per control step.
+    pub decentralized_us_per_step: f64,
+    /// `decentralized_us_per_step / us_per_step`.
+    pub decentralized_ratio_to_decomposed: f64,
     /// The all-in-one QP on the same flight, µs per step; absent where it is not affordable.
     pub all_in_one_us_per_step: Option<f64>,
     /// `us_per_step / all_in_one_us_per_step`.
@@ -135,6 +139,7 @@ fn filter_curve(repeat: u32, max_followers: usize) -> Result<Vec<FilterPoint>, C
                 Ok(best)
             };
             let us_per_step = per_step(FilterStrategy::Decomposed)?;
+            let decentralized = per_step(FilterStrategy::Decentralized)?;
             // The all-in-one QP has n(n−1)/2 rows: 17 s per swap flight at 100 followers (release),
             // minutes at 1000; it is measured where a flight stays under a second.
             let affordable = followers <= if scenario == "swap" { 12 } else { 100 };
@@ -143,6 +148,8 @@ fn filter_curve(repeat: u32, max_followers: usize) -> Result<Vec<FilterPoint>, C
                 scenario,
                 followers,
                 us_per_step,
+                decentralized_us_per_step: decentralized,
+                decentralized_ratio_to_decomposed: decentralized / us_per_step,
                 all_in_one_us_per_step: all_in_one,
                 ratio_to_all_in_one: all_in_one.map(|a| us_per_step / a),
             });
@@ -367,13 +374,19 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         "cascade calibration {:>12.2} s ({:.2} s per minute of flight, leave-one-flight-out)",
         report.cascade_cross_validation_s, report.cascade_cross_validation_s_per_min
     ));
-    rep.say("safety filter, µs per step   followers  decomposed  all-in-one  ratio");
+    rep.say("safety filter, µs per step   followers  decomposed  all-in-one  ratio  decentralised  ratio");
     for p in &report.safety_filter_curve {
         let old = p.all_in_one_us_per_step.map_or("-".to_owned(), |a| format!("{a:.1}"));
         let ratio = p.ratio_to_all_in_one.map_or("-".to_owned(), |r| format!("{r:.3}"));
         rep.say(format!(
-            "  {:<26} {:>9} {:>11.1} {:>11} {:>6}",
-            p.scenario, p.followers, p.us_per_step, old, ratio
+            "  {:<26} {:>9} {:>11.1} {:>11} {:>6} {:>14.1} {:>6.3}",
+            p.scenario,
+            p.followers,
+            p.us_per_step,
+            old,
+            ratio,
+            p.decentralized_us_per_step,
+            p.decentralized_ratio_to_decomposed
         ));
     }
     rep.say("slot placement               followers        s  iterations   full QP s  ratio");

@@ -203,6 +203,10 @@ pub struct SafetySpec {
     pub geofence_min: Option<[f64; 3]>,
     /// Geofence box corner, m.
     pub geofence_max: Option<[f64; 3]>,
+    /// How each step is solved: `decomposed` (the centralised optimum, per cluster of conflicting
+    /// followers) or `decentralized` (each follower its own problem, every pair's margin split in
+    /// halves: the same guarantee, far cheaper on large swarms). Default decomposed.
+    pub strategy: Option<String>,
 }
 
 /// `[simulation]`.

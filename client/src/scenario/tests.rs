@@ -140,6 +140,19 @@ fn shapes_make_the_expected_offsets() {
 }
 
 #[test]
+fn the_safety_strategy_is_chosen_by_name_and_a_bad_one_names_its_key() {
+    use swarmgear_optimizer::placement::FilterStrategy;
+    let base = include_str!("../../../examples/lawnmower-12.toml");
+    let with = |value: &str| base.replace("[safety]\n", &format!("[safety]\nstrategy = \"{value}\"\n"));
+    let strategy = |sc: &Scenario| sc.safety.as_ref().expect("filter on").strategy;
+    assert_eq!(strategy(&parse(base).expect("parses")), FilterStrategy::Decomposed);
+    assert_eq!(strategy(&parse(&with("decentralized")).expect("parses")), FilterStrategy::Decentralized);
+    let (key, line, message) = invalid(&with("greedy"));
+    assert_eq!(key, "safety.strategy");
+    assert!(line > 0 && message.contains("greedy"), "{line}: {message}");
+}
+
+#[test]
 fn walker_fidelity_selects_the_walker_and_bad_values_name_their_key() {
     use swarmgear_optimizer::gait_tuning::WalkerFidelity;
     let base = "[gait]\ntype = 2\nsteps = 1\n";

@@ -17,6 +17,7 @@
 #![allow(non_snake_case)] // P, A, q, b: the solver's own names, kept inside this module only
 
 mod active_set;
+pub(crate) mod projection;
 mod reusable;
 
 use clarabel::algebra::CscMatrix;

@@ -30,7 +30,7 @@
 //! separation (the leader moves on its own), so the filter stays feasible step after step unless the
 //! leader runs a follower down faster than `v_max` allows.
 //!
-//! # Two ways to solve the same QP
+//! # Three ways to solve it
 //!
 //! [`FilterStrategy::Decomposed`] (the default, [`decomposed`]) keeps only the separation rows that
 //! can bind within the step (pairs found with a cell list, [`pairs`]) and solves one small QP per
@@ -38,6 +38,9 @@
 //! with no QP. [`FilterStrategy::AllInOne`] ([`all_in_one`]) is the original single QP over all
 //! n(n−1)/2 pairs with a fixed sparsity pattern; it is the reference the decomposed step is tested
 //! against (same solution to solver tolerance, same active-constraint indices).
+//! [`FilterStrategy::Decentralized`] ([`decentralized`]) splits every pair's margin between its
+//! two followers and solves each follower's own problem exactly: not the centralised optimum but
+//! a feasible point of it (the same guarantee), at a per-step cost linear in the followers.
 //!
 //! Active-constraint indices: separation by pair in the order (0,1), (0,2), …, (1,2), …; leader
 //! separation and speed by follower; geofence by `follower · n_halfspaces + halfspace`.
@@ -57,6 +60,7 @@ use swarmgear_model::command_filter::{CommandFilter, FilterContext, FilterError}
 use super::{ActiveConstraint, ConstraintSet, HalfSpace, PlacementError, SolverSettings, check_positive};
 
 mod all_in_one;
+mod decentralized;
 mod decomposed;
 mod pairs;
 #[cfg(test)]
@@ -87,6 +91,9 @@ pub struct SafetyFilterSettings {
     pub geofence: Vec<HalfSpace>,
     /// Interior-point settings. Default [`SolverSettings::default`].
     pub solver: SolverSettings,
+    /// How each step is solved. Default [`FilterStrategy::Decomposed`] (the centralised optimum).
+    #[serde(default)]
+    pub strategy: FilterStrategy,
 }
 
 /// What the last filter step did.
@@ -109,7 +116,9 @@ pub struct StepReport {
     pub largest_qp: usize,
 }
 
-/// How the filter solves each step's QP; both give the same solution to solver tolerance.
+/// How the filter solves each step. `Decomposed` and `AllInOne` give the same solution (the
+/// centralised QP's optimum) to solver tolerance; `Decentralized` gives a feasible point of the
+/// same problem, with the same guarantee, at a cost that grows with the followers only.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub enum FilterStrategy {
     /// Separation rows only for pairs that can bind within the step (cell list), one QP per
@@ -118,6 +127,9 @@ pub enum FilterStrategy {
     Decomposed,
     /// One QP over all followers with a row for every pair (n² rows); the reference.
     AllInOne,
+    /// One exact three-variable projection per follower in conflict, each pair's margin split
+    /// in halves between its two followers (decentralised barrier certificates).
+    Decentralized,
 }
 
 /// The QP safety filter; keeps its clarabel workspace between steps.
@@ -128,6 +140,7 @@ pub struct SafetyFilter {
     strategy: FilterStrategy,
     all_in_one: Option<all_in_one::Workspace>,
     decomposed: decomposed::Decomposed,
+    decentralized: decentralized::Decentralized,
     nominal: Vec<Vec3>,
     leader_prev: Option<(f64, Vec3)>,
     report: StepReport,
@@ -160,6 +173,7 @@ impl Default for SafetyFilterSettings {
             leader_clearance: Some(0.3),
             geofence: Vec::new(),
             solver: SolverSettings::default(),
+            strategy: FilterStrategy::default(),
         }
     }
 }
@@ -197,16 +211,18 @@ impl SafetyFilterSettings {
 }
 
 impl SafetyFilter {
-    /// A filter with validated settings and the default [`FilterStrategy::Decomposed`].
+    /// A filter with validated settings (solved by `settings.strategy`).
     pub fn new(settings: SafetyFilterSettings) -> Result<Self, PlacementError> {
-        Self::with_strategy(settings, FilterStrategy::default())
+        let strategy = settings.strategy;
+        Self::with_strategy(settings, strategy)
     }
 
-    /// A filter with validated settings and the given strategy.
+    /// A filter with validated settings and the given strategy (which replaces the settings').
     pub fn with_strategy(
-        settings: SafetyFilterSettings,
+        mut settings: SafetyFilterSettings,
         strategy: FilterStrategy,
     ) -> Result<Self, PlacementError> {
+        settings.strategy = strategy;
         settings.validate()?;
         let geofence = settings
             .geofence
@@ -220,6 +236,7 @@ impl SafetyFilter {
             strategy,
             all_in_one: None,
             decomposed: decomposed::Decomposed::default(),
+            decentralized: decentralized::Decentralized::default(),
             nominal: Vec::new(),
             leader_prev: None,
             report: StepReport::default(),
@@ -255,6 +272,7 @@ impl SafetyFilter {
             strategy,
             all_in_one,
             decomposed,
+            decentralized,
             nominal,
             leader_prev,
             report,
@@ -282,6 +300,7 @@ impl SafetyFilter {
         match strategy {
             FilterStrategy::AllInOne => all_in_one::step(all_in_one, s, fence, &data, setpoints, report),
             FilterStrategy::Decomposed => decomposed.step(s, fence, &data, setpoints, report),
+            FilterStrategy::Decentralized => decentralized.step(s, fence, &data, setpoints, report),
         }
     }
 }

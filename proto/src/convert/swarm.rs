@@ -13,7 +13,7 @@ use swarmgear_model::swarm::{
     SwarmConfig,
 };
 use swarmgear_model::topology::{Topology, TopologyError};
-use swarmgear_optimizer::placement::{HalfSpace, SafetyFilterSettings};
+use swarmgear_optimizer::placement::{FilterStrategy, HalfSpace, SafetyFilterSettings};
 
 use super::trajectory::{positive, positive_or, trajectory};
 use super::{ConvertError, finite, path, vec3};
@@ -222,6 +222,28 @@ pub fn apf_to_proto(p: &ApfParams) -> v1::ApfParams {
     }
 }
 
+/// The wire's safety-filter strategy (an unknown number is invalid).
+pub fn filter_strategy(field: &str, value: i32) -> Result<FilterStrategy, ConvertError> {
+    match v1::SafetyFilterStrategy::try_from(value) {
+        Ok(v1::SafetyFilterStrategy::Unspecified | v1::SafetyFilterStrategy::Decomposed) => {
+            Ok(FilterStrategy::Decomposed)
+        }
+        Ok(v1::SafetyFilterStrategy::Decentralized) => Ok(FilterStrategy::Decentralized),
+        Err(_) => Err(ConvertError::invalid(field, format!("unknown safety-filter strategy {value}"))),
+    }
+}
+
+/// A safety-filter strategy on the wire; the all-in-one reference QP (n² rows) is not served.
+pub fn filter_strategy_to_proto(field: &str, s: FilterStrategy) -> Result<i32, ConvertError> {
+    match s {
+        FilterStrategy::Decomposed => Ok(v1::SafetyFilterStrategy::Decomposed as i32),
+        FilterStrategy::Decentralized => Ok(v1::SafetyFilterStrategy::Decentralized as i32),
+        FilterStrategy::AllInOne => {
+            Err(ConvertError::unsupported(field, "the all-in-one reference QP (n² rows) is not served"))
+        }
+    }
+}
+
 /// The safety filter's settings: the request's separation and speed bound, activation range
 /// (default 3·d_min) and barrier rate (default 0.5); the model's defaults for the rest.
 pub fn safety_filter_settings(
@@ -238,6 +260,7 @@ pub fn safety_filter_settings(
             s.barrier_rate,
             SafetyFilterSettings::default().barrier_rate,
         )?,
+        strategy: filter_strategy(&path(field, "strategy"), s.strategy)?,
         ..SafetyFilterSettings::default()
     };
     if let Some(b) = &s.geofence {

@@ -58,6 +58,7 @@ fn panels(report: &BenchReport) -> [Panel; 4] {
     for p in &report.safety_filter_curve {
         for (label, value, dashed) in [
             (p.scenario.to_owned(), Some(p.us_per_step), false),
+            (format!("{} decentralised", p.scenario), Some(p.decentralized_us_per_step), false),
             (format!("{} all-in-one", p.scenario), p.all_in_one_us_per_step, true),
         ] {
             let Some(v) = value else { continue };

@@ -4,7 +4,7 @@
 //! Separate from the swarm sections (`convert.rs`) because these build optimizer types, checked by
 //! the optimizer's own validation (whose errors name fields that are mapped back to keys here).
 
-use swarmgear_optimizer::placement::{HalfSpace, SafetyFilterSettings, SlotSettings};
+use swarmgear_optimizer::placement::{FilterStrategy, HalfSpace, SafetyFilterSettings, SlotSettings};
 use swarmgear_optimizer::schedule::{DroneLimits, Geofence};
 
 use super::Ctx;
@@ -56,6 +56,16 @@ pub(super) fn safety(
         },
         geofence: halfspaces,
         solver: d.solver,
+        strategy: match s.strategy.as_deref() {
+            None | Some("decomposed") => FilterStrategy::Decomposed,
+            Some("decentralized") => FilterStrategy::Decentralized,
+            Some(other) => {
+                return Err(cx.err(
+                    "safety.strategy",
+                    format!("unknown strategy `{other}`; expected decomposed or decentralized"),
+                ));
+            }
+        },
     };
     settings.validate().map_err(|e| cx.err(&placement_key("safety", &e), e))?;
     let limits = DroneLimits { min_separation_m: settings.d_min, max_speed_m_s: settings.v_max, geofence };

@@ -62,21 +62,38 @@ const SOLVER_CACHE: usize = 32;
 /// method before clarabel ([`ReusableQp::with_active_set_up_to`]).
 const SMALL_CLUSTER: usize = 8;
 
+/// A candidate separation row `rhs + nᵀ(δᵢ − δⱼ) ≥ 0` (n from j's previous setpoint to i's).
 #[derive(Debug, Clone, Copy)]
-struct PairRow {
-    i: usize,
-    j: usize,
-    n: Vec3,
-    rhs: f64,
+pub(super) struct PairRow {
+    pub(super) i: usize,
+    pub(super) j: usize,
+    pub(super) n: Vec3,
+    pub(super) rhs: f64,
+    /// In the decomposed step's working set.
     working: bool,
 }
 
+/// Multipliers of every row, for the report (zero for rows no problem held).
 #[derive(Debug, Default)]
-struct Multipliers {
-    pairs: Vec<f64>,
-    leader: Vec<f64>,
-    speed: Vec<f64>,
-    fence: Vec<f64>,
+pub(super) struct Multipliers {
+    pub(super) pairs: Vec<f64>,
+    pub(super) leader: Vec<f64>,
+    pub(super) speed: Vec<f64>,
+    pub(super) fence: Vec<f64>,
+}
+
+impl Multipliers {
+    /// Zero multipliers for `pairs` pair rows, `n` followers and `halfspaces` geofence rows each.
+    pub(super) fn reset(&mut self, pairs: usize, n: usize, halfspaces: usize) {
+        self.pairs.clear();
+        self.pairs.resize(pairs, 0.0);
+        for v in [&mut self.leader, &mut self.speed] {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+        self.fence.clear();
+        self.fence.resize(n * halfspaces, 0.0);
+    }
 }
 
 /// A cluster's members (follower indices, ascending) and its working rows (indices into `pairs`).
@@ -87,28 +104,29 @@ struct Cluster {
     dirty: bool,
 }
 
-struct Rows<'a> {
-    s: &'a SafetyFilterSettings,
-    fence: &'a [([f64; 3], f64)],
-    d: &'a StepData<'a>,
+/// One step's settings, geofence and data: what every row is computed from.
+pub(super) struct Rows<'a> {
+    pub(super) s: &'a SafetyFilterSettings,
+    pub(super) fence: &'a [([f64; 3], f64)],
+    pub(super) d: &'a StepData<'a>,
 }
 
 impl Rows<'_> {
-    fn pair_slack(&self, r: &PairRow, delta: &[Vec3]) -> f64 {
+    pub(super) fn pair_slack(&self, r: &PairRow, delta: &[Vec3]) -> f64 {
         r.rhs + r.n.dot(&(delta[r.i] - delta[r.j]))
     }
 
-    fn speed_slack(&self, delta: Vec3) -> f64 {
+    pub(super) fn speed_slack(&self, delta: Vec3) -> f64 {
         self.s.v_max * self.d.dt - delta.norm()
     }
 
-    fn fence_slack(&self, i: usize, h: usize, delta: Vec3) -> f64 {
+    pub(super) fn fence_slack(&self, i: usize, h: usize, delta: Vec3) -> f64 {
         let (a, c) = self.fence[h];
         let a = Vec3::new(a[0], a[1], a[2]);
         self.d.gamma * (c - a.dot(&self.d.prev[i])) - a.dot(&delta)
     }
 
-    fn own_rows_hold(&self, i: usize, delta: Vec3, leader: Option<(Vec3, f64)>) -> bool {
+    pub(super) fn own_rows_hold(&self, i: usize, delta: Vec3, leader: Option<(Vec3, f64)>) -> bool {
         self.speed_slack(delta) >= 0.0
             && leader.is_none_or(|(n, rhs)| rhs + n.dot(&delta) >= 0.0)
             && (0..self.fence.len()).all(|h| self.fence_slack(i, h, delta) >= 0.0)
@@ -127,7 +145,7 @@ impl Decomposed {
     ) -> Result<(), StepFailure> {
         let n = setpoints.len();
         let rows = Rows { s, fence, d };
-        self.candidates(&rows)?;
+        candidate_rows(&mut self.cells, &mut self.near, &mut self.pairs, &mut self.leader, &rows)?;
         self.delta.clear();
         self.delta.extend_from_slice(d.nominal);
         self.needs_qp.clear();
@@ -151,15 +169,7 @@ impl Decomposed {
                 r.working = rows.pair_slack(r, d.nominal) < margin;
             }
         }
-        let m = &mut self.multipliers;
-        m.pairs.clear();
-        m.pairs.resize(self.pairs.len(), 0.0);
-        for v in [&mut m.leader, &mut m.speed] {
-            v.clear();
-            v.resize(n, 0.0);
-        }
-        m.fence.clear();
-        m.fence.resize(n * fence.len(), 0.0);
+        self.multipliers.reset(self.pairs.len(), n, fence.len());
 
         let (mut qps, mut largest, mut iterations, mut reduced) = (0u32, 0usize, 0u32, false);
         let mut clusters: Vec<Cluster> = Vec::new();
@@ -199,60 +209,13 @@ impl Decomposed {
             max_correction = max_correction.max(step_change.norm());
             *sp = sprev + self.delta[i];
         }
-        self.collect_active(&rows, n, &mut report.active);
+        collect_active(&rows, &self.pairs, &self.leader, &self.delta, &self.multipliers, &mut report.active);
         report.objective = objective / dt2;
         report.max_correction = max_correction;
         report.iterations = iterations;
         report.reduced_accuracy = reduced;
         report.qps = qps;
         report.largest_qp = largest;
-        Ok(())
-    }
-
-    /// Candidate separation rows (pairs within the pruning radius) and the live leader rows.
-    fn candidates(&mut self, rows: &Rows<'_>) -> Result<(), StepFailure> {
-        let (s, d) = (rows.s, rows.d);
-        let big_d = s.d_min + s.tracking_margin;
-        let reach = big_d + (2.0 * s.v_max * d.dt + s.solver.active_tol) / d.gamma;
-        let radius = s.pair_range.min(reach) * (1.0 + 1e-12);
-        self.cells.pairs_within(d.prev, radius, &mut self.near);
-        self.pairs.clear();
-        for nb in &self.near {
-            if nb.dist < 1e-9 {
-                let what = "previous setpoints";
-                return Err(StepFailure::Input(super::PlacementError::Coincident { what, i: nb.i, j: nb.j }));
-            }
-            if nb.dist > s.pair_range {
-                continue;
-            }
-            let n = (d.prev[nb.i] - d.prev[nb.j]) / nb.dist;
-            self.pairs.push(PairRow {
-                i: nb.i,
-                j: nb.j,
-                n,
-                rhs: d.gamma * (nb.dist - big_d),
-                working: false,
-            });
-        }
-        self.leader.clear();
-        for (i, p) in d.prev.iter().enumerate() {
-            let row = match s.leader_clearance {
-                None => None,
-                Some(clearance) => {
-                    let diff = p - d.leader;
-                    let dist = diff.norm();
-                    if dist < 1e-9 {
-                        let what = "follower setpoint and the leader";
-                        return Err(StepFailure::Input(super::PlacementError::Coincident { what, i, j: i }));
-                    }
-                    (dist <= s.pair_range).then(|| {
-                        let n = diff / dist;
-                        (n, d.gamma * (dist - clearance) - n.dot(&d.leader_step))
-                    })
-                }
-            };
-            self.leader.push(row);
-        }
         Ok(())
     }
 
@@ -406,44 +369,95 @@ impl Decomposed {
         }
         Ok((iterations, reduced))
     }
+}
 
-    /// Every row with slack at most `active_tol` at the result, indexed as the all-in-one step
-    /// indexes it; multipliers from the cluster QPs (zero for rows no QP held).
-    fn collect_active(&self, rows: &Rows<'_>, n: usize, out: &mut Vec<ActiveConstraint>) {
-        out.clear();
-        let tol = rows.s.solver.active_tol;
-        let mult = &self.multipliers;
-        for (k, r) in self.pairs.iter().enumerate() {
-            if rows.pair_slack(r, &self.delta) <= tol {
-                // Pairs (0,1), (0,2), …, (1,2), …: row i starts after Σ_{a<i} (n − 1 − a) pairs.
-                let index = r.i * (2 * n - r.i - 1) / 2 + (r.j - r.i - 1);
-                out.push(ActiveConstraint {
-                    set: ConstraintSet::Separation,
-                    index,
-                    multiplier: mult.pairs[k],
-                });
-            }
+/// Candidate separation rows (pairs within the pruning radius, from the cell list) and the live
+/// leader rows, shared by the decomposed and the decentralised steps.
+pub(super) fn candidate_rows(
+    cells: &mut CellList,
+    near: &mut Vec<Near>,
+    pairs: &mut Vec<PairRow>,
+    leader: &mut Vec<Option<(Vec3, f64)>>,
+    rows: &Rows<'_>,
+) -> Result<(), StepFailure> {
+    let (s, d) = (rows.s, rows.d);
+    let big_d = s.d_min + s.tracking_margin;
+    let reach = big_d + (2.0 * s.v_max * d.dt + s.solver.active_tol) / d.gamma;
+    let radius = s.pair_range.min(reach) * (1.0 + 1e-12);
+    cells.pairs_within(d.prev, radius, near);
+    pairs.clear();
+    for nb in near.iter() {
+        if nb.dist < 1e-9 {
+            let what = "previous setpoints";
+            return Err(StepFailure::Input(super::PlacementError::Coincident { what, i: nb.i, j: nb.j }));
         }
-        for (i, row) in self.leader.iter().enumerate() {
-            if let Some((nrm, rhs)) = row
-                && rhs + nrm.dot(&self.delta[i]) <= tol
-            {
-                let set = ConstraintSet::LeaderSeparation;
-                out.push(ActiveConstraint { set, index: i, multiplier: mult.leader[i] });
-            }
+        if nb.dist > s.pair_range {
+            continue;
         }
-        for i in 0..n {
-            if rows.speed_slack(self.delta[i]) <= tol {
-                out.push(ActiveConstraint { set: ConstraintSet::Speed, index: i, multiplier: mult.speed[i] });
-            }
-        }
-        let nh = rows.fence.len();
-        for i in 0..n {
-            for h in 0..nh {
-                if rows.fence_slack(i, h, self.delta[i]) <= tol {
-                    let (set, index) = (ConstraintSet::Geofence, i * nh + h);
-                    out.push(ActiveConstraint { set, index, multiplier: mult.fence[index] });
+        let n = (d.prev[nb.i] - d.prev[nb.j]) / nb.dist;
+        pairs.push(PairRow { i: nb.i, j: nb.j, n, rhs: d.gamma * (nb.dist - big_d), working: false });
+    }
+    leader.clear();
+    for (i, p) in d.prev.iter().enumerate() {
+        let row = match s.leader_clearance {
+            None => None,
+            Some(clearance) => {
+                let diff = p - d.leader;
+                let dist = diff.norm();
+                if dist < 1e-9 {
+                    let what = "follower setpoint and the leader";
+                    return Err(StepFailure::Input(super::PlacementError::Coincident { what, i, j: i }));
                 }
+                (dist <= s.pair_range).then(|| {
+                    let n = diff / dist;
+                    (n, d.gamma * (dist - clearance) - n.dot(&d.leader_step))
+                })
+            }
+        };
+        leader.push(row);
+    }
+    Ok(())
+}
+
+/// Every row with slack at most `active_tol` at the result, indexed as the all-in-one step
+/// indexes it; multipliers from the cluster QPs (zero for rows no QP held).
+pub(super) fn collect_active(
+    rows: &Rows<'_>,
+    pairs: &[PairRow],
+    leader: &[Option<(Vec3, f64)>],
+    delta: &[Vec3],
+    mult: &Multipliers,
+    out: &mut Vec<ActiveConstraint>,
+) {
+    let n = delta.len();
+    out.clear();
+    let tol = rows.s.solver.active_tol;
+    for (k, r) in pairs.iter().enumerate() {
+        if rows.pair_slack(r, delta) <= tol {
+            // Pairs (0,1), (0,2), …, (1,2), …: row i starts after Σ_{a<i} (n − 1 − a) pairs.
+            let index = r.i * (2 * n - r.i - 1) / 2 + (r.j - r.i - 1);
+            out.push(ActiveConstraint { set: ConstraintSet::Separation, index, multiplier: mult.pairs[k] });
+        }
+    }
+    for (i, row) in leader.iter().enumerate() {
+        if let Some((nrm, rhs)) = row
+            && rhs + nrm.dot(&delta[i]) <= tol
+        {
+            let set = ConstraintSet::LeaderSeparation;
+            out.push(ActiveConstraint { set, index: i, multiplier: mult.leader[i] });
+        }
+    }
+    for (i, &d) in delta.iter().enumerate() {
+        if rows.speed_slack(d) <= tol {
+            out.push(ActiveConstraint { set: ConstraintSet::Speed, index: i, multiplier: mult.speed[i] });
+        }
+    }
+    let nh = rows.fence.len();
+    for (i, &d) in delta.iter().enumerate() {
+        for h in 0..nh {
+            if rows.fence_slack(i, h, d) <= tol {
+                let (set, index) = (ConstraintSet::Geofence, i * nh + h);
+                out.push(ActiveConstraint { set, index, multiplier: mult.fence[index] });
             }
         }
     }

@@ -298,6 +298,7 @@ pub fn safety_filter_to_proto(s: &SafetyFilterSettings) -> Result<v1::SafetyFilt
         activation_range_m: Some(s.pair_range),
         barrier_rate: Some(s.barrier_rate),
         geofence,
+        strategy: super::super::swarm::filter_strategy_to_proto(&format!("{f}.strategy"), s.strategy)?,
     })
 }
 

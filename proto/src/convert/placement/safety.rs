@@ -83,6 +83,7 @@ pub(super) fn safety_step_to_proto(s: &SafetyStep) -> Result<v1::SafetyFilterPro
             activation_range_m: Some(st.pair_range),
             barrier_rate: Some(st.barrier_rate),
             geofence: geofence_box(&path(f, "geofence"), &st.geofence)?,
+            strategy: super::super::swarm::filter_strategy_to_proto(&path(f, "strategy"), st.strategy)?,
         }),
         period_s: s.period_s,
     })

@@ -2,7 +2,7 @@
 
 use super::slots::ALTITUDE_FAR_M;
 use super::*;
-use swarmgear_optimizer::placement::HalfSpace;
+use swarmgear_optimizer::placement::{FilterStrategy, HalfSpace};
 
 fn v(x: f64, y: f64, z: f64) -> v1::Vec3 {
     v1::Vec3 { x, y, z }
@@ -19,6 +19,7 @@ fn safety_wire() -> v1::PlanPlacementRequest {
                 activation_range_m: None,
                 barrier_rate: Some(0.8),
                 geofence: Some(v1::Box { min: Some(v(-5.0, -5.0, 0.2)), max: Some(v(5.0, 5.0, 3.0)) }),
+                strategy: 0,
             }),
             period_s: 0.025,
         })),
@@ -83,6 +84,18 @@ fn safety_filter_problem_round_trips_with_the_simulator_settings() {
     assert_eq!(s.settings.leader_clearance, None, "no leader in the problem");
     assert_eq!(s.settings.geofence.len(), 6);
     assert_eq!(s.period_s, 0.025);
+    assert_eq!(s.settings.strategy, FilterStrategy::Decomposed, "unspecified is decomposed");
+    // The decentralised strategy round-trips; an unknown number is refused, naming the field.
+    let mut wire = safety_wire();
+    let Some(wire_problem::Problem::SafetyFilter(p)) = wire.problem.as_mut() else { panic!("safety") };
+    p.settings.as_mut().expect("settings").strategy = v1::SafetyFilterStrategy::Decentralized as i32;
+    let d = round_trip(&wire);
+    let PlacementProblem::SafetyFilter(s) = d.problem else { panic!("a safety step") };
+    assert_eq!(s.settings.strategy, FilterStrategy::Decentralized);
+    let Some(wire_problem::Problem::SafetyFilter(p)) = wire.problem.as_mut() else { panic!("safety") };
+    p.settings.as_mut().expect("settings").strategy = 7;
+    let e = placement_request(&wire).expect_err("unknown strategy");
+    assert!(e.field().ends_with("settings.strategy"), "{}", e.field());
 }
 
 #[test]

@@ -134,3 +134,93 @@ fn followers_without_conflict_keep_their_nominal_step_bit_for_bit() {
     let (a, b) = (m(&report).unwrap(), m(reference.last_report()).unwrap());
     assert!((a - b).abs() < 1e-4 * (1.0 + b), "multipliers {a} vs {b}");
 }
+
+/// Closed loop with the decentralised filter; on the steps in `compare` the decomposed
+/// (centralised-optimum) filter sees the same inputs. Returns (min drone distance, min setpoint
+/// distance, largest full-row violation of the decentralised step, smallest objective excess over
+/// the optimum relative to 1 + the optimum, mean distance to the goals at the end).
+fn fly_decentralized(
+    sc: &Scenario,
+    steps: usize,
+    compare: std::ops::Range<usize>,
+) -> (f64, f64, f64, f64, f64) {
+    let solver = SolverSettings { tol_gap: 1e-11, tol_feas: 1e-11, ..Default::default() };
+    let settings = SafetyFilterSettings { leader_clearance: None, solver, ..Default::default() };
+    let mut f = SafetyFilter::with_strategy(settings.clone(), FilterStrategy::Decentralized).unwrap();
+    let mut optimum = SafetyFilter::with_strategy(settings.clone(), FilterStrategy::Decomposed).unwrap();
+    let dt = 0.025;
+    let gamma = settings.barrier_rate * dt;
+    let big_d = settings.d_min + settings.tracking_margin;
+    let mut drones: Vec<Drone> = sc.starts.iter().map(|&p| Drone { p, v: Vec3::zeros() }).collect();
+    let mut prev = sc.starts.clone();
+    let (mut min_p, mut min_s, mut violation, mut excess) =
+        (f64::INFINITY, f64::INFINITY, 0.0_f64, f64::INFINITY);
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        let positions: Vec<Vec3> = drones.iter().map(|d| d.p).collect();
+        let ctx = FilterContext {
+            t,
+            dt,
+            leader_position: Vec3::new(0.0, 0.0, 50.0),
+            positions: &positions,
+            velocities: &positions,
+            previous_setpoints: &prev,
+        };
+        let nominal: Vec<Vec3> = (0..drones.len()).map(|i| sc.nominal(t, i)).collect();
+        let mut setpoints = nominal.clone();
+        f.filter(&ctx, &mut setpoints).unwrap_or_else(|e| panic!("step {k}: {e}"));
+        // Every row of the full problem holds: pairs (brute force over all of them) and speed.
+        for i in 0..prev.len() {
+            let di = setpoints[i] - prev[i];
+            violation = violation.max(di.norm() - settings.v_max * dt);
+            for j in i + 1..prev.len() {
+                let dist = (prev[i] - prev[j]).norm();
+                if dist <= settings.pair_range {
+                    let n = (prev[i] - prev[j]) / dist;
+                    let slack = gamma * (dist - big_d) + n.dot(&(di - (setpoints[j] - prev[j])));
+                    violation = violation.max(-slack);
+                }
+            }
+        }
+        if compare.contains(&k) {
+            let mut r = nominal;
+            optimum.filter(&ctx, &mut r).unwrap_or_else(|e| panic!("optimum step {k}: {e}"));
+            let (dec, opt) = (f.last_report().objective, optimum.last_report().objective);
+            excess = excess.min((dec - opt) / (1.0 + opt));
+        }
+        for (d, s) in drones.iter_mut().zip(&setpoints) {
+            d.step(*s, dt);
+        }
+        min_p = min_p.min(min_distance(drones.iter().map(|d| d.p)));
+        min_s = min_s.min(min_distance(setpoints.iter().copied()));
+        prev = setpoints;
+    }
+    let at_goal = prev.iter().zip(&sc.goals).map(|(p, g)| (p - g).norm()).sum::<f64>() / prev.len() as f64;
+    (min_p, min_s, violation, excess, at_goal)
+}
+
+fn check_decentralized(name: &str, sc: &Scenario, steps: usize, compare: std::ops::Range<usize>) {
+    let (min_p, min_s, violation, excess, at_goal) = fly_decentralized(sc, steps, compare);
+    eprintln!(
+        "{name} (decentralised): setpoints ≥ {min_s:.4} m, drones ≥ {min_p:.4} m, worst row violation {violation:.1e}, (objective − optimum)/(1 + optimum) ≥ {excess:.1e}, {at_goal:.3} m from the goals at the end"
+    );
+    assert!(violation <= 1e-9, "{name}: a row of the full problem is violated by {violation}");
+    assert!(min_s >= 0.4 - 1e-6, "{name}: setpoints came within {min_s} m");
+    assert!(min_p >= 0.3, "{name}: drones came within {min_p} m");
+    // A feasible point of the centralised problem is never better than its optimum (to the
+    // optimum's solver tolerance).
+    assert!(excess >= -1e-6, "{name}: the decentralised step beat the optimum by {}", -excess);
+}
+
+#[test]
+fn decentralized_keeps_d_min_at_3_12_100() {
+    for (kind, make, steps) in [
+        ("crossing", crossing as fn(usize) -> Scenario, 320),
+        ("swap", swap, 280),
+        ("converging", converging, 200),
+    ] {
+        check_decentralized(&format!("{kind} 3"), &make(3), steps, 0..steps);
+        check_decentralized(&format!("{kind} 12"), &make(12), steps, 0..steps);
+        check_decentralized(&format!("{kind} 100"), &make(100), steps, 20..50);
+    }
+}

@@ -1,0 +1,199 @@
+//! The decentralised filter step: every follower solves its own three-variable problem, so the
+//! cost grows with the followers and their close neighbours only, whatever the formation's shape.
+//!
+//! Each separation row `nᵢⱼᵀ(δᵢ − δⱼ) ≥ −γ(dᵢⱼ − D)` is split in halves, one per follower:
+//! `nᵢⱼᵀδᵢ ≥ −γ(dᵢⱼ − D)/2` for i and `−nᵢⱼᵀδⱼ ≥ −γ(dᵢⱼ − D)/2` for j; two steps that satisfy their
+//! halves satisfy the row (their sum). Follower i then projects its nominal step onto its half
+//! rows, its leader and geofence rows and its speed ball (`qp::projection`, exact), or keeps the
+//! nominal step when it already satisfies them. Every row of the full problem holds at the result,
+//! so the guarantee is the same as the centralised filter's (and `δ = 0` still satisfies every
+//! half row when the previous setpoints were safe, so the steps stay feasible unless the leader
+//! runs a follower down); the solution is not the centralised optimum but a feasible point of
+//! the same problem, so its objective is never lower (tested). Each follower gives way by half a
+//! pair's margin, also to a neighbour that is not moving: the price of deciding alone.
+//!
+//! Which pairs get rows is the decomposed step's pruning (cell list, rows within reach of the
+//! step). Multipliers in the report are the follower problems' (a pair's is the sum of its two
+//! halves').
+//!
+//! ## References
+//! - Wang, Ames, Egerstedt, "Safety barrier certificates for collisions-free multirobot systems",
+//!   IEEE T-RO 33(3), 2017 (§IV: the decentralised certificates with split responsibility).
+
+use swarmgear_model::Vec3;
+
+use super::super::ConstraintSet;
+use super::super::qp::projection::{HalfSpaceRow, ProjectionError, project};
+use super::decomposed::{Multipliers, PairRow, Rows, candidate_rows, collect_active};
+use super::pairs::{CellList, Near};
+use super::{SafetyFilterSettings, StepData, StepFailure, StepReport};
+
+/// Buffers kept between steps.
+#[derive(Debug, Default)]
+pub(super) struct Decentralized {
+    cells: CellList,
+    near: Vec<Near>,
+    pairs: Vec<PairRow>,
+    leader: Vec<Option<(Vec3, f64)>>,
+    /// Per follower, its half rows: `(pair index, sign of n)` from `start[i]` to `start[i + 1]`.
+    start: Vec<usize>,
+    halves: Vec<(usize, f64)>,
+    delta: Vec<Vec3>,
+    rows: Vec<HalfSpaceRow>,
+    sets: Vec<ConstraintSet>,
+    multipliers: Multipliers,
+}
+
+impl Decentralized {
+    /// One step; `setpoints` holds the nominal setpoints on entry and the filtered ones on return.
+    pub(super) fn step(
+        &mut self,
+        s: &SafetyFilterSettings,
+        fence: &[([f64; 3], f64)],
+        d: &StepData<'_>,
+        setpoints: &mut [Vec3],
+        report: &mut StepReport,
+    ) -> Result<(), StepFailure> {
+        let n = setpoints.len();
+        let rows = Rows { s, fence, d };
+        candidate_rows(&mut self.cells, &mut self.near, &mut self.pairs, &mut self.leader, &rows)?;
+        self.index_halves(n);
+        self.multipliers.reset(self.pairs.len(), n, fence.len());
+        self.delta.clear();
+        self.delta.extend_from_slice(d.nominal);
+        let radius = s.v_max * d.dt;
+        let (mut solved, mut iterations) = (0u32, 0u32);
+        for i in 0..n {
+            let nominal = d.nominal[i];
+            if self.nominal_holds(&rows, i, nominal) {
+                continue;
+            }
+            self.follower_rows(&rows, i);
+            let p = match project(&nominal, &self.rows, radius) {
+                Ok(p) => p,
+                Err(ProjectionError::Infeasible) => {
+                    return Err(StepFailure::Infeasible(self.conflict(radius)));
+                }
+                Err(ProjectionError::NotConverged) => {
+                    return Err(StepFailure::NotConverged(format!(
+                        "follower {i}'s projection did not finish (degenerate rows)"
+                    )));
+                }
+            };
+            solved += 1;
+            iterations += p.iterations;
+            self.delta[i] = p.x;
+            // The report's multipliers are of Σ‖δ − δⁿ‖² (twice the projection's ½‖x − a‖²).
+            let m = &mut self.multipliers;
+            for (k, (&set, &l)) in self.sets.iter().zip(&p.row_multipliers).enumerate() {
+                match set {
+                    ConstraintSet::Separation => m.pairs[self.halves[self.start[i] + k].0] += 2.0 * l,
+                    ConstraintSet::LeaderSeparation => m.leader[i] = 2.0 * l,
+                    ConstraintSet::Geofence => {
+                        let first = self.start[i + 1] - self.start[i] + usize::from(self.leader[i].is_some());
+                        m.fence[i * fence.len() + (k - first)] = 2.0 * l;
+                    }
+                    _ => {}
+                }
+            }
+            // The ball ½μ(‖x‖² − r²) as the cone ‖x‖ ≤ r: multiplier μ·r, doubled likewise.
+            m.speed[i] = 2.0 * p.ball_multiplier * radius;
+        }
+        let dt2 = d.dt * d.dt;
+        let (mut objective, mut max_correction) = (0.0, 0.0_f64);
+        for (i, (sp, sprev)) in setpoints.iter_mut().zip(d.prev).enumerate() {
+            let change = self.delta[i] - d.nominal[i];
+            objective += change.norm_squared();
+            max_correction = max_correction.max(change.norm());
+            *sp = sprev + self.delta[i];
+        }
+        collect_active(&rows, &self.pairs, &self.leader, &self.delta, &self.multipliers, &mut report.active);
+        report.objective = objective / dt2;
+        report.max_correction = max_correction;
+        report.iterations = iterations;
+        report.reduced_accuracy = false;
+        report.qps = solved;
+        report.largest_qp = usize::from(solved > 0);
+        Ok(())
+    }
+
+    /// Every follower's half rows, in CSR form.
+    fn index_halves(&mut self, n: usize) {
+        self.start.clear();
+        self.start.resize(n + 1, 0);
+        for r in &self.pairs {
+            self.start[r.i + 1] += 1;
+            self.start[r.j + 1] += 1;
+        }
+        for i in 0..n {
+            self.start[i + 1] += self.start[i];
+        }
+        self.halves.clear();
+        self.halves.resize(self.start[n], (0, 0.0));
+        let mut fill = self.start[..n].to_vec();
+        for (k, r) in self.pairs.iter().enumerate() {
+            self.halves[fill[r.i]] = (k, 1.0);
+            fill[r.i] += 1;
+            self.halves[fill[r.j]] = (k, -1.0);
+            fill[r.j] += 1;
+        }
+    }
+
+    /// Whether follower `i`'s nominal step satisfies its half rows and its own rows (the usual
+    /// case: checked without building its problem).
+    fn nominal_holds(&self, rows: &Rows<'_>, i: usize, nominal: Vec3) -> bool {
+        self.halves[self.start[i]..self.start[i + 1]].iter().all(|&(k, sign)| {
+            let r = &self.pairs[k];
+            sign * r.n.dot(&nominal) >= -0.5 * r.rhs
+        }) && rows.own_rows_hold(i, nominal, self.leader[i])
+    }
+
+    /// Follower `i`'s rows `gᵀδ ≥ h` (half separation rows, then leader, then geofence) and the
+    /// set of each.
+    fn follower_rows(&mut self, rows: &Rows<'_>, i: usize) {
+        self.rows.clear();
+        self.sets.clear();
+        for &(k, sign) in &self.halves[self.start[i]..self.start[i + 1]] {
+            let r = &self.pairs[k];
+            self.rows.push(HalfSpaceRow { g: r.n * sign, h: -0.5 * r.rhs });
+            self.sets.push(ConstraintSet::Separation);
+        }
+        if let Some((n, rhs)) = self.leader[i] {
+            self.rows.push(HalfSpaceRow { g: n, h: -rhs });
+            self.sets.push(ConstraintSet::LeaderSeparation);
+        }
+        for h in 0..rows.fence.len() {
+            let (a, _) = rows.fence[h];
+            // γ(c − aᵀs⁻) − aᵀδ ≥ 0.
+            let g = -Vec3::new(a[0], a[1], a[2]);
+            self.rows.push(HalfSpaceRow { g, h: -rows.fence_slack(i, h, Vec3::zeros()) });
+            self.sets.push(ConstraintSet::Geofence);
+        }
+    }
+
+    /// The constraint sets of the current follower's infeasible problem that remain infeasible
+    /// together once every set that is not needed is dropped (a deletion filter over the sets).
+    fn conflict(&self, radius: f64) -> Vec<ConstraintSet> {
+        let mut kept =
+            vec![ConstraintSet::Separation, ConstraintSet::LeaderSeparation, ConstraintSet::Geofence];
+        kept.retain(|set| self.sets.contains(set));
+        kept.push(ConstraintSet::Speed);
+        let infeasible = |sets: &[ConstraintSet]| {
+            let rows: Vec<HalfSpaceRow> =
+                self.rows.iter().zip(&self.sets).filter(|(_, s)| sets.contains(s)).map(|(r, _)| *r).collect();
+            let r = if sets.contains(&ConstraintSet::Speed) { radius } else { f64::INFINITY };
+            matches!(project(&Vec3::zeros(), &rows, r), Err(ProjectionError::Infeasible))
+        };
+        let mut k = 0;
+        while k < kept.len() {
+            let mut without = kept.clone();
+            without.remove(k);
+            if infeasible(&without) {
+                kept = without;
+            } else {
+                k += 1;
+            }
+        }
+        kept
+    }
+}
