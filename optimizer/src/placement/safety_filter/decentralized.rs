@@ -24,7 +24,7 @@ use swarmgear_model::Vec3;
 
 use super::super::ConstraintSet;
 use super::super::qp::projection::{HalfSpaceRow, ProjectionError, project};
-use super::decomposed::{Multipliers, PairRow, Rows, candidate_rows, collect_active};
+use super::decomposed::{Multipliers, PairRow, Rows, Solves, StepResult, candidate_rows};
 use super::pairs::{CellList, Near};
 use super::{SafetyFilterSettings, StepData, StepFailure, StepReport};
 
@@ -99,21 +99,10 @@ impl Decentralized {
             // The ball ½μ(‖x‖² − r²) as the cone ‖x‖ ≤ r: multiplier μ·r, doubled likewise.
             m.speed[i] = 2.0 * p.ball_multiplier * radius;
         }
-        let dt2 = d.dt * d.dt;
-        let (mut objective, mut max_correction) = (0.0, 0.0_f64);
-        for (i, (sp, sprev)) in setpoints.iter_mut().zip(d.prev).enumerate() {
-            let change = self.delta[i] - d.nominal[i];
-            objective += change.norm_squared();
-            max_correction = max_correction.max(change.norm());
-            *sp = sprev + self.delta[i];
-        }
-        collect_active(&rows, &self.pairs, &self.leader, &self.delta, &self.multipliers, &mut report.active);
-        report.objective = objective / dt2;
-        report.max_correction = max_correction;
-        report.iterations = iterations;
-        report.reduced_accuracy = false;
-        report.qps = solved;
-        report.largest_qp = usize::from(solved > 0);
+        let solves =
+            Solves { iterations, reduced_accuracy: false, qps: solved, largest_qp: usize::from(solved > 0) };
+        let result = StepResult { pairs: &self.pairs, leader: &self.leader, delta: &self.delta };
+        result.write(&rows, &self.multipliers, solves, setpoints, report);
         Ok(())
     }
 

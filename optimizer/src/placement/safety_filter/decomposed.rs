@@ -201,21 +201,9 @@ impl Decomposed {
             }
         }
 
-        let dt2 = d.dt * d.dt;
-        let (mut objective, mut max_correction) = (0.0, 0.0_f64);
-        for (i, (sp, sprev)) in setpoints.iter_mut().zip(d.prev).enumerate() {
-            let step_change = self.delta[i] - d.nominal[i];
-            objective += step_change.norm_squared();
-            max_correction = max_correction.max(step_change.norm());
-            *sp = sprev + self.delta[i];
-        }
-        collect_active(&rows, &self.pairs, &self.leader, &self.delta, &self.multipliers, &mut report.active);
-        report.objective = objective / dt2;
-        report.max_correction = max_correction;
-        report.iterations = iterations;
-        report.reduced_accuracy = reduced;
-        report.qps = qps;
-        report.largest_qp = largest;
+        let solves = Solves { iterations, reduced_accuracy: reduced, qps, largest_qp: largest };
+        let result = StepResult { pairs: &self.pairs, leader: &self.leader, delta: &self.delta };
+        result.write(&rows, &self.multipliers, solves, setpoints, report);
         Ok(())
     }
 
@@ -419,9 +407,53 @@ pub(super) fn candidate_rows(
     Ok(())
 }
 
+/// What the step's problems took.
+pub(super) struct Solves {
+    pub(super) iterations: u32,
+    pub(super) reduced_accuracy: bool,
+    pub(super) qps: u32,
+    pub(super) largest_qp: usize,
+}
+
+/// A step's rows and its solution `δ`, as the decomposed and decentralised steps end with them.
+pub(super) struct StepResult<'a> {
+    pub(super) pairs: &'a [PairRow],
+    pub(super) leader: &'a [Option<(Vec3, f64)>],
+    pub(super) delta: &'a [Vec3],
+}
+
+impl StepResult<'_> {
+    /// Write the filtered setpoints `s⁻ + δ` and the report: objective Σ‖uᵢ − uᵢⁿᵒᵐ‖², largest
+    /// correction, the active rows and the problems' counts.
+    pub(super) fn write(
+        &self,
+        rows: &Rows<'_>,
+        mult: &Multipliers,
+        solves: Solves,
+        setpoints: &mut [Vec3],
+        report: &mut StepReport,
+    ) {
+        let d = rows.d;
+        let (mut objective, mut max_correction) = (0.0, 0.0_f64);
+        for (i, (sp, sprev)) in setpoints.iter_mut().zip(d.prev).enumerate() {
+            let change = self.delta[i] - d.nominal[i];
+            objective += change.norm_squared();
+            max_correction = max_correction.max(change.norm());
+            *sp = sprev + self.delta[i];
+        }
+        collect_active(rows, self.pairs, self.leader, self.delta, mult, &mut report.active);
+        report.objective = objective / (d.dt * d.dt);
+        report.max_correction = max_correction;
+        report.iterations = solves.iterations;
+        report.reduced_accuracy = solves.reduced_accuracy;
+        report.qps = solves.qps;
+        report.largest_qp = solves.largest_qp;
+    }
+}
+
 /// Every row with slack at most `active_tol` at the result, indexed as the all-in-one step
 /// indexes it; multipliers from the cluster QPs (zero for rows no QP held).
-pub(super) fn collect_active(
+fn collect_active(
     rows: &Rows<'_>,
     pairs: &[PairRow],
     leader: &[Option<(Vec3, f64)>],

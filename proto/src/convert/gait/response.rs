@@ -317,22 +317,8 @@ pub fn gait_result_from_proto(
                 Ok(v1::GaitType::ShoulderStep) => GaitType::Type2,
                 _ => return Err(ConvertError::invalid(path(&f, "type"), "unknown gait type")),
             };
-            let best = g
-                .best
-                .as_ref()
-                .map(|c| {
-                    let bf = path(&f, "best");
-                    evaluation(
-                        &bf,
-                        c.params.as_ref(),
-                        c.metrics.as_ref(),
-                        c.objective.as_ref(),
-                        c.cost,
-                        c.infeasible.as_ref(),
-                        robot,
-                    )
-                })
-                .transpose()?;
+            let best =
+                g.best.as_ref().map(|c| candidate_from(&path(&f, "best"), Some(c), robot)).transpose()?;
             Ok(GaitTypeResult {
                 gait,
                 best,

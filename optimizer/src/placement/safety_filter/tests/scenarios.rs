@@ -17,18 +17,27 @@ fn converging(n: usize) -> Scenario {
     Scenario::converging(n)
 }
 
-/// Closed loop with the decomposed filter for `steps` steps; for the steps in `compare` an
-/// all-in-one filter sees the same inputs and the largest difference of their setpoints is
-/// returned. Returns (min drone distance, min setpoint distance, largest difference).
-fn fly(sc: &Scenario, steps: usize, compare: std::ops::Range<usize>) -> (f64, f64, f64) {
-    // Tight tolerances, so "the same solution to solver tolerance" is a sharp statement.
-    let solver = SolverSettings { tol_gap: 1e-11, tol_feas: 1e-11, ..Default::default() };
-    let settings = SafetyFilterSettings { leader_clearance: None, solver, ..Default::default() };
-    let [mut f, mut reference] = both(settings);
+/// What a closed-loop flight measured.
+struct Loop {
+    /// Smallest distance between two drones and between two setpoints over the flight, m.
+    min_drones: f64,
+    min_setpoints: f64,
+    /// The last setpoints.
+    last: Vec<Vec3>,
+}
+
+/// Closed loop with `f` for `steps` steps (lagging drones tracking the filtered setpoints, the
+/// leader far above); `each` sees every step's context, nominal and filtered setpoints.
+fn closed_loop(
+    sc: &Scenario,
+    steps: usize,
+    f: &mut SafetyFilter,
+    mut each: impl FnMut(usize, &FilterContext<'_>, &[Vec3], &[Vec3]),
+) -> Loop {
     let dt = 0.025;
     let mut drones: Vec<Drone> = sc.starts.iter().map(|&p| Drone { p, v: Vec3::zeros() }).collect();
     let mut prev = sc.starts.clone();
-    let (mut min_p, mut min_s, mut worst) = (f64::INFINITY, f64::INFINITY, 0.0_f64);
+    let (mut min_drones, mut min_setpoints) = (f64::INFINITY, f64::INFINITY);
     for k in 0..steps {
         let t = k as f64 * dt;
         let positions: Vec<Vec3> = drones.iter().map(|d| d.p).collect();
@@ -43,19 +52,37 @@ fn fly(sc: &Scenario, steps: usize, compare: std::ops::Range<usize>) -> (f64, f6
         let nominal: Vec<Vec3> = (0..drones.len()).map(|i| sc.nominal(t, i)).collect();
         let mut setpoints = nominal.clone();
         f.filter(&ctx, &mut setpoints).unwrap_or_else(|e| panic!("step {k}: {e}"));
-        if compare.contains(&k) {
-            let mut r = nominal;
-            reference.filter(&ctx, &mut r).unwrap_or_else(|e| panic!("reference step {k}: {e}"));
-            worst = setpoints.iter().zip(&r).fold(worst, |w, (a, b)| w.max((a - b).norm()));
-        }
+        each(k, &ctx, &nominal, &setpoints);
         for (d, s) in drones.iter_mut().zip(&setpoints) {
             d.step(*s, dt);
         }
-        min_p = min_p.min(min_distance(drones.iter().map(|d| d.p)));
-        min_s = min_s.min(min_distance(setpoints.iter().copied()));
+        min_drones = min_drones.min(min_distance(drones.iter().map(|d| d.p)));
+        min_setpoints = min_setpoints.min(min_distance(setpoints.iter().copied()));
         prev = setpoints;
     }
-    (min_p, min_s, worst)
+    Loop { min_drones, min_setpoints, last: prev }
+}
+
+/// Tight tolerances, so "the same solution to solver tolerance" is a sharp statement.
+fn tight() -> SafetyFilterSettings {
+    let solver = SolverSettings { tol_gap: 1e-11, tol_feas: 1e-11, ..Default::default() };
+    SafetyFilterSettings { leader_clearance: None, solver, ..Default::default() }
+}
+
+/// Closed loop with the decomposed filter for `steps` steps; for the steps in `compare` an
+/// all-in-one filter sees the same inputs and the largest difference of their setpoints is
+/// returned. Returns (min drone distance, min setpoint distance, largest difference).
+fn fly(sc: &Scenario, steps: usize, compare: std::ops::Range<usize>) -> (f64, f64, f64) {
+    let [mut f, mut reference] = both(tight());
+    let mut worst = 0.0_f64;
+    let run = closed_loop(sc, steps, &mut f, |k, ctx, nominal, setpoints| {
+        if compare.contains(&k) {
+            let mut r = nominal.to_vec();
+            reference.filter(ctx, &mut r).unwrap_or_else(|e| panic!("reference step {k}: {e}"));
+            worst = setpoints.iter().zip(&r).fold(worst, |w, (a, b)| w.max((a - b).norm()));
+        }
+    });
+    (run.min_drones, run.min_setpoints, worst)
 }
 
 fn min_distance(points: impl Iterator<Item = Vec3>) -> f64 {
@@ -144,35 +171,18 @@ fn fly_decentralized(
     steps: usize,
     compare: std::ops::Range<usize>,
 ) -> (f64, f64, f64, f64, f64) {
-    let solver = SolverSettings { tol_gap: 1e-11, tol_feas: 1e-11, ..Default::default() };
-    let settings = SafetyFilterSettings { leader_clearance: None, solver, ..Default::default() };
+    let settings = tight();
     let mut f = SafetyFilter::with_strategy(settings.clone(), FilterStrategy::Decentralized).unwrap();
     let mut optimum = SafetyFilter::with_strategy(settings.clone(), FilterStrategy::Decomposed).unwrap();
-    let dt = 0.025;
-    let gamma = settings.barrier_rate * dt;
+    let gamma = settings.barrier_rate * 0.025;
     let big_d = settings.d_min + settings.tracking_margin;
-    let mut drones: Vec<Drone> = sc.starts.iter().map(|&p| Drone { p, v: Vec3::zeros() }).collect();
-    let mut prev = sc.starts.clone();
-    let (mut min_p, mut min_s, mut violation, mut excess) =
-        (f64::INFINITY, f64::INFINITY, 0.0_f64, f64::INFINITY);
-    for k in 0..steps {
-        let t = k as f64 * dt;
-        let positions: Vec<Vec3> = drones.iter().map(|d| d.p).collect();
-        let ctx = FilterContext {
-            t,
-            dt,
-            leader_position: Vec3::new(0.0, 0.0, 50.0),
-            positions: &positions,
-            velocities: &positions,
-            previous_setpoints: &prev,
-        };
-        let nominal: Vec<Vec3> = (0..drones.len()).map(|i| sc.nominal(t, i)).collect();
-        let mut setpoints = nominal.clone();
-        f.filter(&ctx, &mut setpoints).unwrap_or_else(|e| panic!("step {k}: {e}"));
+    let (mut violation, mut excess) = (0.0_f64, f64::INFINITY);
+    let run = closed_loop(sc, steps, &mut f, |k, ctx, nominal, setpoints| {
+        let prev = ctx.previous_setpoints;
         // Every row of the full problem holds: pairs (brute force over all of them) and speed.
         for i in 0..prev.len() {
             let di = setpoints[i] - prev[i];
-            violation = violation.max(di.norm() - settings.v_max * dt);
+            violation = violation.max(di.norm() - settings.v_max * ctx.dt);
             for j in i + 1..prev.len() {
                 let dist = (prev[i] - prev[j]).norm();
                 if dist <= settings.pair_range {
@@ -183,20 +193,20 @@ fn fly_decentralized(
             }
         }
         if compare.contains(&k) {
-            let mut r = nominal;
-            optimum.filter(&ctx, &mut r).unwrap_or_else(|e| panic!("optimum step {k}: {e}"));
-            let (dec, opt) = (f.last_report().objective, optimum.last_report().objective);
-            excess = excess.min((dec - opt) / (1.0 + opt));
+            let mut r = nominal.to_vec();
+            optimum.filter(ctx, &mut r).unwrap_or_else(|e| panic!("optimum step {k}: {e}"));
+            let opt = optimum.last_report().objective;
+            excess = excess.min((f_objective(setpoints, nominal, ctx.dt) - opt) / (1.0 + opt));
         }
-        for (d, s) in drones.iter_mut().zip(&setpoints) {
-            d.step(*s, dt);
-        }
-        min_p = min_p.min(min_distance(drones.iter().map(|d| d.p)));
-        min_s = min_s.min(min_distance(setpoints.iter().copied()));
-        prev = setpoints;
-    }
-    let at_goal = prev.iter().zip(&sc.goals).map(|(p, g)| (p - g).norm()).sum::<f64>() / prev.len() as f64;
-    (min_p, min_s, violation, excess, at_goal)
+    });
+    let at_goal =
+        run.last.iter().zip(&sc.goals).map(|(p, g)| (p - g).norm()).sum::<f64>() / run.last.len() as f64;
+    (run.min_drones, run.min_setpoints, violation, excess, at_goal)
+}
+
+/// The filter's objective Σ‖uᵢ − uᵢⁿᵒᵐ‖² of filtered against nominal setpoints.
+fn f_objective(setpoints: &[Vec3], nominal: &[Vec3], dt: f64) -> f64 {
+    setpoints.iter().zip(nominal).map(|(s, n)| (s - n).norm_squared()).sum::<f64>() / (dt * dt)
 }
 
 fn check_decentralized(name: &str, sc: &Scenario, steps: usize, compare: std::ops::Range<usize>) {
