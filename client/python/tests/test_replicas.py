@@ -6,8 +6,10 @@ replicas' workers), and with one replica killed the channel goes on through the 
 Needs the PostgreSQL test server that `scripts/test-all.sh` starts (`SWARMGEAR_TEST_POSTGRES`);
 without it the module is skipped with that reason (CI always has it)."""
 
+import json
 import os
 import subprocess
+import time
 import uuid
 
 import grpc
@@ -53,10 +55,41 @@ def test_round_robin_spreads_calls_and_survives_a_dead_replica(replicas):
     addresses = ",".join(s.address for s in replicas)
     # An `ipv4:` list makes the whole list the HTTP/2 :authority, which the server's HTTP/2
     # stack refuses (a comma is not a valid authority): name one.
+    # A killed replica's connection can still take a call before the channel sees it close (seen
+    # under load: UNAVAILABLE, "Socket closed"): a client of replicas retries UNAVAILABLE, as
+    # gRPC's retry policy does, and these calls are idempotent.
+    retry = {
+        "methodConfig": [
+            {
+                "name": [{"service": "swarmgear.v1.TuningService"}, {"service": "swarmgear.v1.StudyService"}],
+                "retryPolicy": {
+                    "maxAttempts": 4,
+                    "initialBackoff": "0.05s",
+                    "maxBackoff": "0.5s",
+                    "backoffMultiplier": 2,
+                    "retryableStatusCodes": ["UNAVAILABLE"],
+                },
+            }
+        ]
+    }
     client = swarmgear.connect(
         f"ipv4:{addresses}",
-        options=[("grpc.lb_policy_name", "round_robin"), ("grpc.default_authority", "swarmgear")],
+        options=[
+            ("grpc.lb_policy_name", "round_robin"),
+            ("grpc.default_authority", "swarmgear"),
+            ("grpc.enable_retries", 1),
+            ("grpc.service_config", json.dumps(retry)),
+        ],
     )
+    # round_robin connects its subchannels in the background and sends every call to the ready
+    # ones: until the second replica's connection is up, all calls go to the first (seen in CI:
+    # [10, 0]). Call until both have answered (at most 10 s), then count the spread.
+    first = [answered(s) for s in replicas]
+    deadline = time.monotonic() + 10.0
+    while any(answered(s) == f for s, f in zip(replicas, first)):
+        assert time.monotonic() < deadline, "the balanced channel never reached both replicas"
+        client.simulate(paper_square_simulation())
+        time.sleep(0.02)
     before = [answered(s) for s in replicas]
     for _ in range(10):
         client.simulate(paper_square_simulation())
