@@ -204,10 +204,13 @@ async fn a_physics_reranking_and_a_physics_walk_over_grpc_equal_in_process() {
     };
     let reply = client.simulate(request).await.expect("simulates").into_inner();
     let Some(v1::simulate_response::Result::Walk(w)) = reply.result else { panic!("a walk result") };
-    let local = swarmgear_physics::simulate_walk(&walker, &physics, &gait).expect("walks");
+    // The default servos have tracking noise: the call's seed picks the walk.
+    let local = swarmgear_physics::simulate_walk(&walker.with_seed(3), &physics, &gait).expect("walks");
+    let other = swarmgear_physics::simulate_walk(&walker.with_seed(4), &physics, &gait).expect("walks");
     let m = w.metrics.expect("metrics");
     assert_eq!(m.mean_crosstrack_m, local.metrics.walk.mean_crosstrack_m);
     assert_eq!(m.distance_m, local.metrics.walk.distance_m);
+    assert_ne!(m.mean_crosstrack_m, other.metrics.walk.mean_crosstrack_m);
 }
 
 #[tokio::test]

@@ -114,9 +114,11 @@ pub fn simulate_walk_job(
     let walk = match setting.fidelity {
         WalkerFidelity::Kinematic => simulate_walk(&walker.with_seed(seed), gait)
             .map_err(|e| walk_status("walk.walk.robot", "walk.gait", &e))?,
-        WalkerFidelity::Physics => swarmgear_physics::simulate_walk(walker, &setting.physics, gait)
-            .map_err(|e| physics_status("walk.walk", "walk.gait", &e))?
-            .to_walk_result(),
+        WalkerFidelity::Physics => {
+            swarmgear_physics::simulate_walk(&walker.with_seed(seed), &setting.physics, gait)
+                .map_err(|e| physics_status("walk.walk", "walk.gait", &e))?
+                .to_walk_result()
+        }
     };
     let result = v1::WalkSimulationResult {
         metrics: Some(convert::walk_metrics_to_proto(&walk.metrics, &walk.foot_slip_m)),
