@@ -416,6 +416,11 @@ fn bench_json_has_the_headline_figures() {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     assert_eq!(v["threads"].as_u64(), Some(cores as u64));
     assert!(num(&v["paper_square_steps_per_s"]).is_finite());
+    // The physics walk: 1 s settling + the 1 m walk in 0.5 ms steps, its time per step the
+    // walk's time over its steps.
+    let (t, n) = (num(&v["physics_walk_1m_type2_s"]), num(&v["physics_walk_steps"]));
+    assert!(n > 80_000.0 && t > 0.0, "{n} steps in {t} s");
+    assert!((num(&v["physics_us_per_step"]) - t * 1e6 / n).abs() < 1e-6 * num(&v["physics_us_per_step"]));
     // The curves stop at --curve-max-followers: 3 and 12 followers for each filter flight, 10 slots.
     let filter = v["safety_filter_curve"].as_array().expect("the filter curve");
     assert_eq!(

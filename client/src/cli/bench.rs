@@ -1,6 +1,6 @@
 //! `swarmgear bench`: headline speed figures on this machine as one JSON object (or a short table):
 //! swarm simulation steps per second (paper-square and a 100-follower ring), QP safety-filter time
-//! per step, walker run time, formation tuning time on paper-square, and the cascaded follower
+//! per step, walker run time (kinematic and rigid-body), formation tuning time on paper-square, and the cascaded follower
 //! model's leave-one-flight-out calibration time, and the placement curves: the safety filter's
 //! µs per step at 3, 12, 100 and 1000 followers (a grid flying a 4 m line, a grid of neighbour
 //! swaps; as a ratio to the all-in-one QP measured in the same run where that is affordable) and
@@ -46,6 +46,12 @@ pub struct BenchReport {
     pub safety_filter_us_per_step: f64,
     /// One 1 m type-2 walk (metrics only), ms.
     pub walker_1m_type2_ms: f64,
+    /// The same walk on the rigid-body walker (1 s settling + the walk), s (issue 14's target: ≤ 1).
+    pub physics_walk_1m_type2_s: f64,
+    /// Its physics steps.
+    pub physics_walk_steps: usize,
+    /// Its time per physics step, µs.
+    pub physics_us_per_step: f64,
     /// Formation tuning on paper-square (200 evaluations, 2 starts in parallel, no reference
     /// search), s; one run, not a median.
     pub formation_tuning_200_evals_s: f64,
@@ -310,6 +316,13 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     let t_walk = time(args.repeat, || {
         simulate_walk_metrics(&walker, &gait).map(|_| ()).map_err(|e| CliError::input("walk", e))
     })?;
+    let physics = swarmgear_physics::PhysicsParams::default();
+    let physics_walk = || {
+        swarmgear_physics::simulate_walk_metrics(&walker, &physics, &gait)
+            .map_err(|e| CliError::input("physics walk", e))
+    };
+    let physics_steps = physics_walk()?.contacts.physics_steps;
+    let t_physics = time(args.repeat, || physics_walk().map(|_| ()))?;
     bar.inc(1);
 
     let mut request = FormationRequest::default();
@@ -337,6 +350,9 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         // The filter run includes the simulation itself; subtract it to leave the QP's share.
         safety_filter_us_per_step: ((t_filter - t_square).max(0.0) / steps) * 1e6,
         walker_1m_type2_ms: t_walk * 1e3,
+        physics_walk_1m_type2_s: t_physics,
+        physics_walk_steps: physics_steps,
+        physics_us_per_step: t_physics * 1e6 / physics_steps.max(1) as f64,
         formation_tuning_200_evals_s: t_tune,
         formation_tuning_evaluations: tuned.evaluations,
         robust_tuning_8_fleets_s: t_robust,
@@ -359,6 +375,10 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     ));
     rep.say(format!("QP safety filter    {:>12.1} µs/step", report.safety_filter_us_per_step));
     rep.say(format!("walker, 1 m type 2  {:>12.2} ms", report.walker_1m_type2_ms));
+    rep.say(format!(
+        "physics walk, 1 m   {:>12.2} s ({} steps, {:.1} µs per step)",
+        report.physics_walk_1m_type2_s, report.physics_walk_steps, report.physics_us_per_step
+    ));
     rep.say(format!(
         "formation tuning    {:>12.2} ms ({} evaluations)",
         report.formation_tuning_200_evals_s * 1e3,
