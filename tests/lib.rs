@@ -246,12 +246,12 @@ pub fn paper_square() -> v1::Trajectory {
     }
 }
 
-/// Fixture: a star of `n` followers with the default formation and drones.
-pub fn star_setup(n: u32) -> v1::SwarmSetup {
+/// Fixture: `n` followers linked by `preset`, with the default formation and drones.
+pub fn preset_setup(preset: v1::TopologyPreset, n: u32) -> v1::SwarmSetup {
     v1::SwarmSetup {
         topology: Some(v1::Topology {
             kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
-                preset: v1::TopologyPreset::Star as i32,
+                preset: preset as i32,
                 followers: n,
             })),
         }),
@@ -259,19 +259,16 @@ pub fn star_setup(n: u32) -> v1::SwarmSetup {
     }
 }
 
+/// Fixture: a star of `n` followers with the default formation and drones.
+pub fn star_setup(n: u32) -> v1::SwarmSetup {
+    preset_setup(v1::TopologyPreset::Star, n)
+}
+
 /// Fixture: `n` followers linked as a ring (the general, per-follower simulation path: a tuning
 /// over it is not sped up by the symmetric star's one-drone run or its candidate lanes, so the
 /// "long tuning" fixtures stay long).
 pub fn ring_setup(n: u32) -> v1::SwarmSetup {
-    v1::SwarmSetup {
-        topology: Some(v1::Topology {
-            kind: Some(v1::topology::Kind::Preset(v1::PresetTopology {
-                preset: v1::TopologyPreset::Ring as i32,
-                followers: n,
-            })),
-        }),
-        ..Default::default()
-    }
+    preset_setup(v1::TopologyPreset::Ring, n)
 }
 
 /// Fixture: a formation tuning on paper-square with `evaluations` evaluations in one start.

@@ -511,6 +511,16 @@ impl GaitTuningResult {
         }
         Some(best.terms.total - self.paper_best.terms.total)
     }
+
+    /// The gait the run recommends and whether the physics re-ranking chose it: the re-ranking's
+    /// winner (its physics evaluation) when there is one, else the search's best (evaluated by
+    /// the search's walker). `None` without a feasible gait.
+    pub fn recommended(&self) -> Option<(&GaitEvaluation, bool)> {
+        match self.multi_fidelity.as_ref().and_then(|mf| mf.winner_evaluations()) {
+            Some((_, physics)) => Some((physics, true)),
+            None => self.best.as_ref().map(|b| (b, false)),
+        }
+    }
 }
 
 /// Evaluate one gait on the request's simulator and trials (steps set to cover `distance_m`).

@@ -350,15 +350,11 @@ pub fn tune_mission(
 ) -> Result<MissionResult, MissionError> {
     request.validate()?;
     let gait = tune_gait(&request.gait, control)?;
-    let Some(best) = gait.best.as_ref() else {
+    // A physics re-ranking's winner, else the best, is the gait the mission walks.
+    let Some((chosen, _)) = gait.recommended() else {
         return Err(MissionError::NoFeasibleGait { evaluations: gait.evaluations });
     };
-    // A physics re-ranking's winner is the gait the mission walks.
-    let tuned_params = gait
-        .multi_fidelity
-        .as_ref()
-        .and_then(|mf| mf.winner_evaluations())
-        .map_or(best.params, |(_, physics)| physics.params);
+    let tuned_params = chosen.params;
     let (walk, leader) = mission_leader(request, &tuned_params)?;
     let scenario = request.scenario(leader.clone(), FixedFormation::default().0);
     // The formation stage's progress is the mission's, tagged as its second stage (no journal:

@@ -68,7 +68,8 @@ impl JointDrive {
     }
 
     /// The torque this drive produces with position error `error_rad` (goal − position) at joint
-    /// speed `speed_rad_s`: proportional, back-EMF damped, limited at the stall torque.
+    /// speed `speed_rad_s`: proportional, back-EMF damped, limited at the stall torque. (The
+    /// physics step applies this law implicitly in the new velocity, `solver`'s drive rows.)
     pub fn torque_nm(&self, error_rad: f64, speed_rad_s: f64) -> f64 {
         (self.stiffness_nm_rad * error_rad - self.damping_nm_s_rad * speed_rad_s)
             .clamp(-self.max_torque_nm, self.max_torque_nm)

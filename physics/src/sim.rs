@@ -85,7 +85,6 @@ pub(crate) struct Sim {
     rw: RobotWorld,
     /// Profile setpoint of each joint (what the position loop chases), rad.
     setpoint: [[f64; 3]; 4],
-    stall: [f64; 3],
     profile_speed_rad_s: f64,
     quantise: Option<[ServoSpec; 3]>,
     noise: Option<GoalNoise>,
@@ -139,7 +138,6 @@ impl Sim {
         Ok(Self {
             rw,
             setpoint,
-            stall: [servos.alpha.stall_torque_nm, servos.beta.stall_torque_nm, servos.gamma.stall_torque_nm],
             profile_speed_rad_s,
             quantise: errors.quantise.then_some([servos.alpha, servos.beta, servos.gamma]),
             noise,
@@ -199,7 +197,7 @@ impl Sim {
                 for j in 0..3 {
                     let tau = self.rw.drive_torque(leg, j);
                     torques[leg][j] = tau;
-                    peak[leg][j] = peak[leg][j].max(tau.abs() / self.stall[j]);
+                    peak[leg][j] = peak[leg][j].max(tau.abs() / self.rw.drives[j].max_torque_nm);
                 }
             }
         }

@@ -69,23 +69,18 @@ pub(crate) struct Drive {
 /// A point contact with the floor (normal +z).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Contact {
+    /// Which point it is (the caller's numbering).
+    pub(crate) owner: usize,
     /// Gap to the floor, m (negative: penetration).
     pub(crate) gap: f64,
     /// The contact point's linear Jacobian rows (x, y, z).
     pub(crate) jacobian: [VecN; 3],
-    /// Warm-start impulse (x, y, z), N·s.
-    pub(crate) warm: Vector3<f64>,
-}
-
-/// The solved step: new velocity, drive and contact impulses.
-#[derive(Debug, Clone)]
-pub(crate) struct Solution {
-    pub(crate) velocity: VecN,
-    pub(crate) drive_impulse: Vec<f64>,
-    pub(crate) contact_impulse: Vec<Vector3<f64>>,
+    /// Impulse (x, y, z), N·s: the warm start on entry, the solution on return.
+    pub(crate) impulse: Vector3<f64>,
 }
 
 /// Rows of one contact in the solver: Jacobian, H⁻¹Jᵀ, effective-mass inverse.
+#[derive(Debug, Clone, Copy)]
 struct ContactRows {
     j: [VecN; 3],
     y: [VecN; 3],
@@ -94,8 +89,18 @@ struct ContactRows {
     impulse: Vector3<f64>,
 }
 
+/// Buffers kept between steps, so a step allocates nothing.
+#[derive(Debug, Default)]
+pub(crate) struct Workspace {
+    rows: Vec<ContactRows>,
+}
+
+/// The drives, one per joint.
+pub(crate) const DRIVES: usize = 12;
+
 /// Solve one step of length `h` from velocity `nu` with the free-motion velocity `nu_free`
-/// (ν + h H⁻¹(−c)) and `h_inv` = H⁻¹.
+/// (ν + h H⁻¹(−c)) and `h_inv` = H⁻¹; returns the new velocity. `drive_impulse` and each
+/// contact's `impulse` hold the warm start on entry and the solution on return.
 // The step's inputs are the dynamics', the constraints' and the solver's settings.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn solve(
@@ -103,60 +108,57 @@ pub(crate) fn solve(
     nu: &VecN,
     nu_free: &VecN,
     h_inv: &nalgebra::SMatrix<f64, NV, NV>,
-    drives: &[Drive],
-    drive_warm: &[f64],
-    contacts: &[Contact],
+    drives: &[Drive; DRIVES],
+    drive_impulse: &mut [f64; DRIVES],
+    contacts: &mut [Contact],
     settings: &ContactSettings,
     max_sweeps: usize,
     tolerance: f64,
-) -> Solution {
+    ws: &mut Workspace,
+) -> VecN {
     let mut dv = VecN::zeros();
     // Drives: Jacobian e_d, so H⁻¹Jᵀ is column d of H⁻¹ and Jν is ν[d].
-    let mut drive_impulse = Vec::with_capacity(drives.len());
-    let drive_rows: Vec<(f64, f64, f64)> = drives
-        .iter()
-        .zip(drive_warm)
-        .map(|(d, &warm)| {
-            let denom = d.damping + h * d.stiffness;
-            let target = d.stiffness * d.error / denom;
-            let gamma = 1.0 / (h * denom);
-            let bound = h * d.max_torque;
-            let lambda = warm.clamp(-bound, bound);
-            dv += h_inv.column(d.dof) * lambda;
-            drive_impulse.push(lambda);
-            (target, gamma, bound)
-        })
-        .collect();
-    let mut rows: Vec<ContactRows> = contacts
-        .iter()
-        .map(|c| {
-            let y = c.jacobian.map(|j| h_inv * j);
-            let inv_w = [0, 1, 2].map(|i| 1.0 / c.jacobian[i].dot(&y[i]).max(1e-12));
-            let approach = c.jacobian[2].dot(nu);
-            let mut target = if c.gap > 0.0 {
-                -c.gap / h
-            } else {
-                (settings.push_out_fraction * (-c.gap - settings.slop_m).max(0.0) / h)
-                    .min(settings.max_push_out_m_s)
-            };
-            if approach < -settings.restitution_threshold_m_s {
-                target = target.max(-settings.restitution * approach);
-            }
-            let mut impulse = c.warm;
-            impulse.z = impulse.z.max(0.0);
-            clamp_disc(&mut impulse, settings.friction);
-            for (i, yi) in y.iter().enumerate() {
-                dv += yi * impulse[i];
-            }
-            ContactRows { j: c.jacobian, y, inv_w, target, impulse }
-        })
-        .collect();
+    let drive_rows: [(f64, f64, f64); DRIVES] = std::array::from_fn(|k| {
+        let d = &drives[k];
+        let denom = d.damping + h * d.stiffness;
+        let target = d.stiffness * d.error / denom;
+        let gamma = 1.0 / (h * denom);
+        let bound = h * d.max_torque;
+        let lambda = drive_impulse[k].clamp(-bound, bound);
+        dv += h_inv.column(d.dof) * lambda;
+        drive_impulse[k] = lambda;
+        (target, gamma, bound)
+    });
+    ws.rows.clear();
+    ws.rows.extend(contacts.iter().map(|c| {
+        let y = c.jacobian.map(|j| h_inv * j);
+        let inv_w = [0, 1, 2].map(|i| 1.0 / c.jacobian[i].dot(&y[i]).max(1e-12));
+        let approach = c.jacobian[2].dot(nu);
+        let mut target = if c.gap > 0.0 {
+            -c.gap / h
+        } else {
+            (settings.push_out_fraction * (-c.gap - settings.slop_m).max(0.0) / h)
+                .min(settings.max_push_out_m_s)
+        };
+        if approach < -settings.restitution_threshold_m_s {
+            target = target.max(-settings.restitution * approach);
+        }
+        let mut impulse = c.impulse;
+        impulse.z = impulse.z.max(0.0);
+        clamp_disc(&mut impulse, settings.friction);
+        for (i, yi) in y.iter().enumerate() {
+            dv += yi * impulse[i];
+        }
+        ContactRows { j: c.jacobian, y, inv_w, target, impulse }
+    }));
 
     let mut sweeps = 0;
     while sweeps < max_sweeps {
         sweeps += 1;
         let mut largest: f64 = 0.0;
-        for ((d, (target, gamma, bound)), lambda) in drives.iter().zip(&drive_rows).zip(&mut drive_impulse) {
+        for ((d, (target, gamma, bound)), lambda) in
+            drives.iter().zip(&drive_rows).zip(drive_impulse.iter_mut())
+        {
             let u = nu_free[d.dof] + dv[d.dof];
             let w = h_inv[(d.dof, d.dof)];
             let new = (*lambda - (u - target + gamma * *lambda) / (w + gamma)).clamp(-bound, *bound);
@@ -167,7 +169,7 @@ pub(crate) fn solve(
                 largest = largest.max(change.abs());
             }
         }
-        for r in &mut rows {
+        for r in &mut ws.rows {
             let before = r.impulse;
             // Normal first, then friction within the disc of the new normal impulse.
             let un = r.j[2].dot(&(nu_free + dv));
@@ -190,11 +192,10 @@ pub(crate) fn solve(
             break;
         }
     }
-    Solution {
-        velocity: nu_free + dv,
-        drive_impulse,
-        contact_impulse: rows.iter().map(|r| r.impulse).collect(),
+    for (c, r) in contacts.iter_mut().zip(&ws.rows) {
+        c.impulse = r.impulse;
     }
+    nu_free + dv
 }
 
 /// Project the tangential part (x, y) of `impulse` onto the disc of radius μ·z.

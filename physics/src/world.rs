@@ -9,7 +9,7 @@ use swarmgear_model::servo::JointServos;
 
 use crate::PhysicsError;
 use crate::params::{JointDrive, PhysicsParams};
-use crate::solver::{self, Contact, ContactSettings, Drive};
+use crate::solver::{self, Contact, ContactSettings, DRIVES, Drive, Workspace};
 use crate::tree::{Link, State, Tree, VecN, box_inertia, rod_inertia};
 
 /// Radius of the links' solid-cylinder inertia, m (a Dynamixel bracket is about 30 mm across).
@@ -38,13 +38,19 @@ pub(crate) struct RobotWorld {
     belly_corners: [Vector3<f64>; 8],
     contact: ContactSettings,
     max_sweeps: usize,
-    /// Impulses of the last step: drives, feet, belly corners (zero where there was no contact).
-    drive_impulse: [f64; 12],
-    foot_impulse: [Vector3<f64>; 4],
-    belly_impulse: [Vector3<f64>; 8],
+    /// Impulses of the last step: the drives, and the contact points — pads 0–3, belly corners
+    /// 4–11 (zero where there was no contact).
+    drive_impulse: [f64; DRIVES],
+    contact_impulse: [Vector3<f64>; CONTACT_POINTS],
     /// Length of the last step, s.
     last_dt: f64,
+    /// The step's candidate contacts and the solver's buffers, kept between steps.
+    contacts: Vec<Contact>,
+    workspace: Workspace,
 }
+
+/// Points that can touch the floor: four pads and the belly's eight corners.
+const CONTACT_POINTS: usize = 12;
 
 /// Build the robot standing on `q0` with its body-frame origin at height `z0` and yaw `yaw0`.
 pub(crate) fn build(
@@ -125,10 +131,11 @@ pub(crate) fn build(
             ..ContactSettings::default()
         },
         max_sweeps: params.solver_iterations,
-        drive_impulse: [0.0; 12],
-        foot_impulse: [Vector3::zeros(); 4],
-        belly_impulse: [Vector3::zeros(); 8],
+        drive_impulse: [0.0; DRIVES],
+        contact_impulse: [Vector3::zeros(); CONTACT_POINTS],
         last_dt: 0.0,
+        contacts: Vec::with_capacity(CONTACT_POINTS),
+        workspace: Workspace::default(),
     })
 }
 
@@ -156,7 +163,7 @@ impl RobotWorld {
         let nu = self.state.velocity;
         let nu_free = nu - h_inv * bias * dt;
 
-        let drives: [Drive; 12] = std::array::from_fn(|d| {
+        let drives: [Drive; DRIVES] = std::array::from_fn(|d| {
             let drive = &self.drives[d % 3];
             Drive {
                 dof: 6 + d,
@@ -166,53 +173,46 @@ impl RobotWorld {
                 max_torque: drive.max_torque_nm,
             }
         });
-        // Candidate contacts: the four pads' lowest points, then the belly's corners.
-        let mut contacts = Vec::with_capacity(12);
-        let mut owners = Vec::with_capacity(12);
+        // Candidate contacts: the four pads' lowest points, then the belly's corners, each
+        // warm-started from its last impulse.
+        self.contacts.clear();
         for leg in 0..4 {
             let centre = frames.point(leg, 2, &self.foot_local[leg]);
             let gap = centre.z - self.foot_radius_m;
             if forced.map_or(gap < CONTACT_MARGIN_M, |k| leg < k) {
                 let point = centre - Vector3::z() * self.foot_radius_m;
                 let jacobian = frames.point_jacobian(Some((leg, 2)), &point);
-                contacts.push(Contact { gap, jacobian, warm: self.foot_impulse[leg] });
-                owners.push(leg);
+                self.contacts.push(Contact { owner: leg, gap, jacobian, impulse: self.contact_impulse[leg] });
             }
         }
         for (k, corner) in self.belly_corners.iter().enumerate() {
             let point = frames.body_point(corner);
             if forced.map_or(point.z < CONTACT_MARGIN_M, |n| 4 + k < n) {
                 let jacobian = frames.point_jacobian(None, &point);
-                contacts.push(Contact { gap: point.z, jacobian, warm: self.belly_impulse[k] });
-                owners.push(4 + k);
+                let impulse = self.contact_impulse[4 + k];
+                self.contacts.push(Contact { owner: 4 + k, gap: point.z, jacobian, impulse });
             }
         }
-        let solution = solver::solve(
+        let velocity = solver::solve(
             dt,
             &nu,
             &nu_free,
             &h_inv,
             &drives,
-            &self.drive_impulse,
-            &contacts,
+            &mut self.drive_impulse,
+            &mut self.contacts,
             &self.contact,
             self.max_sweeps,
             SOLVER_TOLERANCE_N_S,
+            &mut self.workspace,
         );
-        for (d, lambda) in solution.drive_impulse.iter().enumerate() {
-            self.drive_impulse[d] = *lambda;
-        }
-        self.foot_impulse = [Vector3::zeros(); 4];
-        self.belly_impulse = [Vector3::zeros(); 8];
-        for (owner, impulse) in owners.iter().zip(&solution.contact_impulse) {
-            match owner {
-                0..4 => self.foot_impulse[*owner] = *impulse,
-                _ => self.belly_impulse[owner - 4] = *impulse,
-            }
+        self.contact_impulse = [Vector3::zeros(); CONTACT_POINTS];
+        for c in &self.contacts {
+            self.contact_impulse[c.owner] = c.impulse;
         }
         // Semi-implicit Euler: positions move with the new velocity.
         let s = &mut self.state;
-        s.velocity = solution.velocity;
+        s.velocity = velocity;
         s.position += s.body_linear() * dt;
         s.rotation = UnitQuaternion::from_scaled_axis(s.body_angular() * dt) * s.rotation;
         for (q, rate) in s.joints.iter_mut().zip(s.velocity.iter().skip(6)) {
@@ -254,7 +254,7 @@ impl RobotWorld {
     /// Whether foot `leg` carried load over the last step, and the floor's force on it (world
     /// frame: friction in x, y and the normal force in z), N.
     pub(crate) fn foot_contact(&self, leg: usize) -> (bool, [f64; 3]) {
-        let f = self.foot_impulse[leg];
+        let f = self.contact_impulse[leg];
         if f.z > 0.0 && self.last_dt > 0.0 {
             let f = f / self.last_dt;
             (true, [f.x, f.y, f.z])
@@ -265,7 +265,7 @@ impl RobotWorld {
 
     /// Whether the belly touched the floor over the last step.
     pub(crate) fn belly_contact(&self) -> bool {
-        self.belly_impulse.iter().any(|f| f.z > 0.0)
+        self.contact_impulse[4..].iter().any(|f| f.z > 0.0)
     }
 }
 

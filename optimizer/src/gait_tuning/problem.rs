@@ -205,31 +205,31 @@ pub(super) fn evaluate_with(
             return infeasible(p, Infeasibility::Gait { reason: e.to_string() }, violation);
         }
     };
-    let trials: Vec<Result<WalkMetrics, String>> = match fidelity {
-        WalkerFidelity::Kinematic => (0..request.trials)
-            .into_par_iter()
-            .map(|j| {
-                simulate_schedule_metrics(&cfg.with_seed(mix(request.seed, j as u64)), &p, &schedule)
-                    .map_err(|e| e.to_string())
-            })
-            .collect(),
-        // Seeded trials like the kinematic walker's when the servos have tracking noise; one
-        // walk when they have none (every trial would be the same walk).
-        WalkerFidelity::Physics => (0..physics_trials(request))
-            .into_par_iter()
-            .map(|j| {
-                let seeded = cfg.with_seed(mix(request.seed, j as u64));
-                swarmgear_physics::simulate_schedule_metrics(
+    // Seeded trials; the physics walker walks one when the servos have no tracking noise (every
+    // trial would be the same walk).
+    let count = match fidelity {
+        WalkerFidelity::Kinematic => request.trials,
+        WalkerFidelity::Physics => physics_trials(request),
+    };
+    let trials: Vec<Result<WalkMetrics, String>> = (0..count)
+        .into_par_iter()
+        .map(|j| {
+            let seeded = cfg.with_seed(mix(request.seed, j as u64));
+            match fidelity {
+                WalkerFidelity::Kinematic => {
+                    simulate_schedule_metrics(&seeded, &p, &schedule).map_err(|e| e.to_string())
+                }
+                WalkerFidelity::Physics => swarmgear_physics::simulate_schedule_metrics(
                     &seeded,
                     &request.fidelity.physics,
                     &p,
                     &schedule,
                 )
                 .map(|m| m.walk)
-                .map_err(|e| e.to_string())
-            })
-            .collect(),
-    };
+                .map_err(|e| e.to_string()),
+            }
+        })
+        .collect();
     let mut runs: Vec<WalkMetrics> = Vec::with_capacity(trials.len());
     for t in trials {
         match t {

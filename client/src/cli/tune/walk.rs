@@ -196,20 +196,14 @@ pub(crate) fn gait_outputs(
     engine: Option<&str>,
 ) -> Result<(), CliError> {
     print_gait(rep, result);
-    let Some(best) = &result.best else {
+    // The gait the run recommends, walked by the walker that chose it.
+    let Some((chosen, reranked)) = result.recommended() else {
         if result.status == RunStatus::Cancelled {
             return Err(CliError::Cancelled);
         }
         return Err(CliError::Infeasible(format!("no feasible gait in {} evaluations", result.evaluations)));
     };
-    // The gait the run recommends, walked by the walker that chose it: the physics winner of a
-    // re-ranking, else the search's best on the search's walker.
-    let physics_winner =
-        result.multi_fidelity.as_ref().and_then(|mf| mf.winner_evaluations()).map(|(_, p)| p);
-    let (chosen, fidelity) = match physics_winner {
-        Some(p) => (p, WalkerFidelity::Physics),
-        None => (best, request.fidelity.inner),
-    };
+    let fidelity = if reranked { WalkerFidelity::Physics } else { request.fidelity.inner };
     let mut setup =
         crate::scenario::WalkSetup::kinematic(request.walker, chosen.params, Some(request.distance_m));
     setup.fidelity = fidelity;

@@ -60,14 +60,15 @@ const MAX_STEPS: u32 = 200;
 /// Project `a` onto `{x : rows hold, ‖x‖ ≤ radius}`.
 pub fn project(a: &Vector3<f64>, rows: &[HalfSpaceRow], radius: f64) -> Result<Projection, ProjectionError> {
     let mut iterations = 0;
-    let at = |t: f64, its: &mut u32| -> Result<(Vector3<f64>, Vec<f64>), ProjectionError> {
+    let at = |t: f64, its: &mut u32| -> Result<(Vector3<f64>, ActiveRows), ProjectionError> {
         let (x, m, k) = project_polyhedron(&(a * t), rows)?;
         *its += k;
         Ok((x, m))
     };
-    let (x, multipliers) = at(1.0, &mut iterations)?;
+    let (x, active) = at(1.0, &mut iterations)?;
     if x.norm() <= radius {
-        return Ok(Projection { x, row_multipliers: multipliers, ball_multiplier: 0.0, iterations });
+        let row_multipliers = active.multipliers(rows.len(), 1.0);
+        return Ok(Projection { x, row_multipliers, ball_multiplier: 0.0, iterations });
     }
     let (x0, m0) = at(0.0, &mut iterations)?;
     let f0 = x0.norm() - radius;
@@ -109,21 +110,56 @@ pub fn project(a: &Vector3<f64>, rows: &[HalfSpaceRow], radius: f64) -> Result<P
     let t = lo.max(f64::MIN_POSITIVE);
     Ok(Projection {
         x,
-        row_multipliers: inner.iter().map(|l| l / t).collect(),
+        row_multipliers: inner.multipliers(rows.len(), t),
         ball_multiplier: (1.0 - t) / t,
         iterations,
     })
 }
 
-/// Project `c` onto `{x : rows hold}`: the point, every row's multiplier and the steps taken.
+/// The active rows of a polyhedron projection (at most three in R³, in the order they became
+/// active) and their multipliers.
+#[derive(Debug, Clone, Copy, Default)]
+struct ActiveRows {
+    rows: [usize; 3],
+    lambda: [f64; 3],
+    len: usize,
+}
+
+impl ActiveRows {
+    fn contains(&self, k: usize) -> bool {
+        self.rows[..self.len].contains(&k)
+    }
+
+    fn push(&mut self, k: usize, lambda: f64) {
+        self.rows[self.len] = k;
+        self.lambda[self.len] = lambda;
+        self.len += 1;
+    }
+
+    /// Drop entry `j`, keeping the others' order.
+    fn remove(&mut self, j: usize) {
+        self.rows.copy_within(j + 1..self.len, j);
+        self.lambda.copy_within(j + 1..self.len, j);
+        self.len -= 1;
+    }
+
+    /// Every row's multiplier divided by `t` (zero for rows not active).
+    fn multipliers(&self, rows: usize, t: f64) -> Vec<f64> {
+        let mut out = vec![0.0; rows];
+        for (&k, &l) in self.rows[..self.len].iter().zip(&self.lambda[..self.len]) {
+            out[k] = l.max(0.0) / t;
+        }
+        out
+    }
+}
+
+/// Project `c` onto `{x : rows hold}`: the point, the active rows and the steps taken.
 fn project_polyhedron(
     c: &Vector3<f64>,
     rows: &[HalfSpaceRow],
-) -> Result<(Vector3<f64>, Vec<f64>, u32), ProjectionError> {
+) -> Result<(Vector3<f64>, ActiveRows, u32), ProjectionError> {
     let mut x = *c;
-    // Active rows (≤ 3) and their multipliers.
-    let mut active: Vec<usize> = Vec::with_capacity(3);
-    let mut lambda: Vec<f64> = Vec::with_capacity(3);
+    let mut active = ActiveRows::default();
     let mut steps = 0;
     let slack = |x: &Vector3<f64>, r: &HalfSpaceRow| r.g.dot(x) - r.h;
     loop {
@@ -132,7 +168,7 @@ fn project_polyhedron(
         for (k, r) in rows.iter().enumerate() {
             let s = slack(&x, r);
             if s < -FEASIBILITY_TOL * (1.0 + r.h.abs())
-                && !active.contains(&k)
+                && !active.contains(k)
                 && worst.is_none_or(|(_, w)| s < w)
             {
                 worst = Some((k, s));
@@ -152,7 +188,7 @@ fn project_polyhedron(
             let full = if zz > 1e-14 * np.norm_squared() { -s / zz } else { f64::INFINITY };
             // The first active multiplier the dual step drives to zero.
             let mut block: Option<(usize, f64)> = None;
-            for (j, (&l, &rj)) in lambda.iter().zip(&r).enumerate() {
+            for (j, (&l, &rj)) in active.lambda[..active.len].iter().zip(&r).enumerate() {
                 if rj > 0.0 {
                     let tj = l / rj;
                     if block.is_none_or(|(_, b)| tj < b) {
@@ -168,43 +204,38 @@ fn project_polyhedron(
             if full.is_finite() {
                 x += z * t;
             }
-            for (l, rj) in lambda.iter_mut().zip(&r) {
+            for (l, rj) in active.lambda[..active.len].iter_mut().zip(&r) {
                 *l -= t * rj;
             }
             lambda_p += t;
             if full <= partial {
-                active.push(p);
-                lambda.push(lambda_p);
+                active.push(p, lambda_p);
                 break;
             }
             let (j, _) = block.expect("a finite partial step has a blocking row");
             active.remove(j);
-            lambda.remove(j);
         }
     }
-    let mut multipliers = vec![0.0; rows.len()];
-    for (&k, &l) in active.iter().zip(&lambda) {
-        multipliers[k] = l.max(0.0);
-    }
-    Ok((x, multipliers, steps))
+    Ok((x, active, steps))
 }
 
 /// The primal direction (the new normal projected onto the null space of the active normals)
-/// and the dual direction `(NNᵀ)⁻¹N·np` for the active rows.
-fn directions(rows: &[HalfSpaceRow], active: &[usize], np: &Vector3<f64>) -> (Vector3<f64>, Vec<f64>) {
-    let n: Vec<Vector3<f64>> = active.iter().map(|&k| rows[k].g).collect();
-    let b: Vec<f64> = n.iter().map(|g| g.dot(np)).collect();
-    let r: Vec<f64> = match n.len() {
-        0 => Vec::new(),
-        1 => vec![b[0] / n[0].norm_squared()],
+/// and the dual direction `(NNᵀ)⁻¹N·np` for the active rows (its first `active.len` entries).
+fn directions(rows: &[HalfSpaceRow], active: &ActiveRows, np: &Vector3<f64>) -> (Vector3<f64>, [f64; 3]) {
+    let n: [Vector3<f64>; 3] =
+        std::array::from_fn(|j| if j < active.len { rows[active.rows[j]].g } else { Vector3::zeros() });
+    let b: [f64; 3] = std::array::from_fn(|j| n[j].dot(np));
+    let r: [f64; 3] = match active.len {
+        0 => [0.0; 3],
+        1 => [b[0] / n[0].norm_squared(), 0.0, 0.0],
         2 => {
             let gram = Matrix2::new(n[0].dot(&n[0]), n[0].dot(&n[1]), n[1].dot(&n[0]), n[1].dot(&n[1]));
             match gram.try_inverse() {
                 Some(inv) => {
                     let v = inv * Vector2::new(b[0], b[1]);
-                    vec![v[0], v[1]]
+                    [v[0], v[1], 0.0]
                 }
-                None => vec![0.0; 2],
+                None => [0.0; 3],
             }
         }
         _ => {
@@ -213,18 +244,18 @@ fn directions(rows: &[HalfSpaceRow], active: &[usize], np: &Vector3<f64>) -> (Ve
             match m.try_inverse() {
                 Some(inv) => {
                     let v = inv * np;
-                    vec![v[0], v[1], v[2]]
+                    [v[0], v[1], v[2]]
                 }
-                None => vec![0.0; 3],
+                None => [0.0; 3],
             }
         }
     };
-    let mut z = *np;
-    for (g, rj) in n.iter().zip(&r) {
-        z -= g * *rj;
+    if active.len >= 3 {
+        return (Vector3::zeros(), r);
     }
-    if n.len() >= 3 {
-        z = Vector3::zeros();
+    let mut z = *np;
+    for (g, rj) in n.iter().zip(&r).take(active.len) {
+        z -= g * *rj;
     }
     (z, r)
 }

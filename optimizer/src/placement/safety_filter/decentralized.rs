@@ -22,8 +22,9 @@
 
 use swarmgear_model::Vec3;
 
-use super::super::ConstraintSet;
 use super::super::qp::projection::{HalfSpaceRow, ProjectionError, project};
+use super::super::qp::{Cone, Qp};
+use super::super::{ConstraintSet, PlacementOutcome};
 use super::decomposed::{Multipliers, PairRow, Rows, Solves, StepResult, candidate_rows};
 use super::pairs::{CellList, Near};
 use super::{SafetyFilterSettings, StepData, StepFailure, StepReport};
@@ -72,7 +73,7 @@ impl Decentralized {
             let p = match project(&nominal, &self.rows, radius) {
                 Ok(p) => p,
                 Err(ProjectionError::Infeasible) => {
-                    return Err(StepFailure::Infeasible(self.conflict(radius)));
+                    return Err(self.conflict(s, radius));
                 }
                 Err(ProjectionError::NotConverged) => {
                     return Err(StepFailure::NotConverged(format!(
@@ -160,29 +161,36 @@ impl Decentralized {
         }
     }
 
-    /// The constraint sets of the current follower's infeasible problem that remain infeasible
-    /// together once every set that is not needed is dropped (a deletion filter over the sets).
-    fn conflict(&self, radius: f64) -> Vec<ConstraintSet> {
-        let mut kept =
-            vec![ConstraintSet::Separation, ConstraintSet::LeaderSeparation, ConstraintSet::Geofence];
-        kept.retain(|set| self.sets.contains(set));
-        kept.push(ConstraintSet::Speed);
-        let infeasible = |sets: &[ConstraintSet]| {
-            let rows: Vec<HalfSpaceRow> =
-                self.rows.iter().zip(&self.sets).filter(|(_, s)| sets.contains(s)).map(|(r, _)| *r).collect();
-            let r = if sets.contains(&ConstraintSet::Speed) { radius } else { f64::INFINITY };
-            matches!(project(&Vec3::zeros(), &rows, r), Err(ProjectionError::Infeasible))
-        };
-        let mut k = 0;
-        while k < kept.len() {
-            let mut without = kept.clone();
-            without.remove(k);
-            if infeasible(&without) {
-                kept = without;
-            } else {
-                k += 1;
+    /// Why the current follower's problem has no solution: its rows and speed cone as a QP, whose
+    /// deletion filter (`Qp::solve`, the one every placement problem uses) names the sets that
+    /// remain infeasible together.
+    fn conflict(&self, s: &SafetyFilterSettings, radius: f64) -> StepFailure {
+        let mut qp = Qp::new(3);
+        for k in 0..3 {
+            qp.add_p(k, k, 2.0);
+        }
+        for set in [ConstraintSet::Separation, ConstraintSet::LeaderSeparation, ConstraintSet::Geofence] {
+            qp.begin(set, Cone::Nonneg);
+            // gᵀδ ≥ h as the QP's −gᵀδ ≤ −h.
+            for (r, _) in self.rows.iter().zip(&self.sets).filter(|(_, rs)| **rs == set) {
+                qp.row(&[(0, -r.g.x), (1, -r.g.y), (2, -r.g.z)], -r.h);
             }
         }
-        kept
+        qp.begin(ConstraintSet::Speed, Cone::Soc(4));
+        qp.row(&[], radius);
+        for k in 0..3 {
+            qp.row(&[(k, -1.0)], 0.0);
+        }
+        match qp.solve(&s.solver) {
+            Ok(PlacementOutcome::Infeasible { constraint_sets }) => StepFailure::Infeasible(constraint_sets),
+            Ok(PlacementOutcome::Solved(_)) => StepFailure::NotConverged(
+                "the projection found the follower's rows infeasible, the interior-point check did not"
+                    .into(),
+            ),
+            Ok(PlacementOutcome::NotConverged { iterations, reason }) => {
+                StepFailure::NotConverged(format!("{reason} after {iterations} iterations"))
+            }
+            Err(e) => StepFailure::Input(e),
+        }
     }
 }

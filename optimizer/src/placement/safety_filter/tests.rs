@@ -176,6 +176,20 @@ fn squeezed_pair_is_infeasible_and_names_separation_and_geofence() {
 }
 
 #[test]
+fn the_decentralised_step_names_the_same_conflict() {
+    // The squeezed pair above: each follower's own problem (its half of the pair row, the
+    // corridor, its speed cone) is infeasible, explained by the same deletion filter.
+    let fence = vec![HalfSpace::new([1.0, 0.0, 0.0], 0.1), HalfSpace::new([-1.0, 0.0, 0.0], 0.1)];
+    let settings =
+        SafetyFilterSettings { geofence: fence, v_max: 5.0, leader_clearance: None, ..Default::default() };
+    let mut f = SafetyFilter::with_strategy(settings, FilterStrategy::Decentralized).unwrap();
+    let prev = [Vec3::new(-0.1, 0.0, 1.0), Vec3::new(0.1, 0.0, 1.0), Vec3::new(0.0, 9.0, 1.0)];
+    let mut sp = prev;
+    let err = f.filter(&ctx_step(&prev, 0.1), &mut sp).unwrap_err();
+    assert_eq!(err, FilterError::Infeasible { t: 0.0, constraint_set: "Separation + Geofence".into() });
+}
+
+#[test]
 fn bad_input_is_a_typed_error() {
     for mut f in both(SafetyFilterSettings::default()) {
         let prev = [Vec3::new(0.0, 0.0, 1.0)];
