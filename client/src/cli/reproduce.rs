@@ -84,6 +84,9 @@ pub struct Table {
     pub rows: Vec<Row>,
 }
 
+/// Paper Table II, impedance star: mean x, mean y, max x, max y positional error, m.
+const PAPER_TABLE_II_STAR: [f64; 4] = [0.10, 0.11, 0.27, 0.29];
+
 /// The whole report.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
@@ -107,7 +110,7 @@ pub(super) fn run(args: &ReproduceArgs, rep: Reporter) -> Result<(), CliError> {
     let controllers = [
         ("Impedance, ring", Some(Topology::ring(3)), [0.13, 0.14, 0.35, 0.36], [0.69, 0.24]),
         ("Impedance, tree", Some(Topology::tree(3)), [0.14, 0.16, 0.35, 0.37], [0.70, 0.24]),
-        ("Impedance, star", Some(Topology::star(3)), [0.10, 0.11, 0.27, 0.29], [0.69, 0.22]),
+        ("Impedance, star", Some(Topology::star(3)), PAPER_TABLE_II_STAR, [0.69, 0.22]),
         ("Potential field", None, [0.22, 0.22, 0.49, 0.45], [0.47, 0.20]),
     ];
     let mut t2 = Vec::new();

@@ -12,7 +12,7 @@ use swarmgear_optimizer::calibration::gauss_markov;
 use swarmgear_optimizer::formation::{FormationRequest, TunedParams, tune_formation};
 use swarmgear_optimizer::run_control::RunControl;
 
-use super::{ModelSet, Row, Table};
+use super::{ModelSet, PAPER_TABLE_II_STAR, Row, Table};
 use crate::calibrate::cascade::swarmtouch_model;
 use crate::cli::CliError;
 use crate::cli::simulate::swarm_error;
@@ -77,7 +77,7 @@ pub(super) fn kv_sensitivity(model: &ModelSet, trials: u32) -> Result<Table, Cli
             }
             rows.push(Row {
                 label: format!("{world}, {label}"),
-                paper: [0.10, 0.11, 0.27, 0.29].map(Some).to_vec(),
+                paper: PAPER_TABLE_II_STAR.map(Some).to_vec(),
                 simulated: acc.to_vec(),
             });
         }
