@@ -5,6 +5,7 @@
 pub mod calibrate;
 pub mod cli;
 pub mod hardware;
+pub mod memory;
 pub mod output;
 pub mod plot;
 pub mod scenario;

@@ -83,6 +83,14 @@ pub struct SwarmRun {
     pub metrics: SwarmMetrics,
 }
 
+impl SwarmRun {
+    /// The least a recorded run ([`Simulator::run`]) allocates per follower and step: the four
+    /// traces above and the per-drone speed series of the response delays. What a caller checks
+    /// against the memory it has before asking for a huge formation (the rest of the simulator is
+    /// about 1 kB per follower, whatever the duration).
+    pub const BYTES_PER_FOLLOWER_STEP: usize = 4 * std::mem::size_of::<Vec3>() + std::mem::size_of::<f64>();
+}
+
 /// Why a swarm run could not be set up or completed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SwarmError {

@@ -258,11 +258,10 @@ impl Trajectory {
     /// after the end (within 1e−9 of a period).
     pub fn resample(&self, period: f64) -> Result<Self, TrajectoryError> {
         positive("period", period)?;
-        let steps = (self.duration() / period + 1e-9).floor();
-        if steps < 1.0 {
+        let count = self.resampled_len(period);
+        if count < 2 {
             return Err(TrajectoryError::TooFewSamples { len: 1 });
         }
-        let count = steps as usize + 1;
         let mut times = Vec::with_capacity(count);
         let mut positions = Vec::with_capacity(count);
         let mut yaws = self.yaws.as_ref().map(|_| Vec::with_capacity(count));
@@ -275,6 +274,12 @@ impl Trajectory {
             }
         }
         Self::from_parts(times, positions, yaws)
+    }
+
+    /// How many samples [`Trajectory::resample`] at `period` (> 0) gives: every whole period of
+    /// the duration and the start (what a swarm run over this leader steps through).
+    pub fn resampled_len(&self, period: f64) -> usize {
+        ((self.duration() / period + 1e-9).floor() as usize).saturating_add(1)
     }
 
     /// Whether samples are `period` apart (relative tolerance `tol` of a period).

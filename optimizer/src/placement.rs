@@ -147,6 +147,19 @@ pub enum PlacementError {
         /// Second follower.
         j: usize,
     },
+    /// The template packs so many slots within `neighbourhood` of each other that the separation
+    /// rows alone would take minutes and gigabytes (the sweep stops counting at the limit).
+    #[error(
+        "more than {limit} template pairs are closer than neighbourhood = {neighbourhood} m (one \
+         separation row each; the largest placement this solves in reasonable time): shrink \
+         `neighbourhood` towards d_min or spread the template"
+    )]
+    TooManyPairs {
+        /// [`slots::MAX_SEPARATION_ROWS`].
+        limit: usize,
+        /// The neighbourhood radius asked for, m.
+        neighbourhood: f64,
+    },
     /// A half-space normal has zero length.
     #[error("{what} {index} has a zero normal")]
     ZeroNormal {

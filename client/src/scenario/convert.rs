@@ -10,7 +10,7 @@ use swarmgear_model::Vec3;
 use swarmgear_model::apf::ApfParams;
 use swarmgear_model::drone::DroneParams;
 use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, OffsetFrame, SwarmConfig};
+use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, OffsetFrame, SwarmConfig, SwarmRun};
 use swarmgear_model::topology::Topology;
 use swarmgear_model::trajectory::Trajectory;
 
@@ -94,6 +94,15 @@ fn swarm_config(
             LeaderIssue::Error(e) => e,
         })?
     };
+    let sim = file.simulation.clone().unwrap_or_default();
+    let dt = match sim.dt {
+        Some(dt) => dt,
+        None => leader_period(&leader),
+    };
+    // Before the offsets are generated: `count` alone can ask for more than the machine holds.
+    let key = if f.offsets.is_some() { "formation.offsets" } else { "formation.count" };
+    let followers = f.offsets.as_ref().map(Vec::len).or(f.count).unwrap_or(0);
+    fits_in_memory(followers, &leader, dt, crate::memory::available_bytes()).map_err(|m| cx.err(key, m))?;
     let offsets = offsets(cx, f)?;
     let n = offsets.len();
     // An ensemble file flown as it is: follower i on member i (the models beyond the followers
@@ -137,11 +146,6 @@ fn swarm_config(
     };
     let controller = controller(cx, file.controller.as_ref(), topology)?;
     let drone = drone(cx, file.drone.as_ref())?;
-    let sim = file.simulation.clone().unwrap_or_default();
-    let dt = match sim.dt {
-        Some(dt) => dt,
-        None => leader_period(&leader),
-    };
     let metrics = MetricsOptions {
         per_drone_delay: sim.per_drone_delay.unwrap_or(true),
         path_error: sim.path_error.unwrap_or(true),
@@ -161,6 +165,31 @@ fn swarm_config(
     };
     config.validate().map_err(|e| cx.err(if sim.dt.is_some() { "simulation.dt" } else { "formation" }, e))?;
     Ok(config)
+}
+
+/// Refuse a formation whose recorded run cannot fit in `available` bytes (`None`: unknown, no
+/// check): a run of `followers` over the leader's steps at `dt` needs at least
+/// [`SwarmRun::BYTES_PER_FOLLOWER_STEP`] per follower-step. Without this a mistyped `count` is
+/// not an error but minutes of swapping and then the kernel's out-of-memory killer.
+pub(super) fn fits_in_memory(followers: usize, leader: &Trajectory, dt: f64, available: Option<u64>) -> Result<(), String> {
+    let Some(available) = available else { return Ok(()) };
+    if !(dt.is_finite() && dt > 0.0) {
+        return Ok(()); // the period's own check names it
+    }
+    let steps = leader.resampled_len(dt) as f64;
+    let per_follower = steps * SwarmRun::BYTES_PER_FOLLOWER_STEP as f64;
+    let needed = followers as f64 * per_follower;
+    if needed <= available as f64 {
+        return Ok(());
+    }
+    Err(format!(
+        "{followers} followers × {steps} steps need at least {} for the recorded run ({} B per follower-step), \
+         more than the {} of memory available; at most {} followers fit at this duration and period",
+        crate::memory::human_bytes(needed),
+        SwarmRun::BYTES_PER_FOLLOWER_STEP,
+        crate::memory::human_bytes(available as f64),
+        (available as f64 / per_follower).floor(),
+    ))
 }
 
 /// The median sample spacing of the leader trajectory (the generators' period).

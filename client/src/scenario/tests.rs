@@ -234,3 +234,30 @@ fn fidelity_keys_are_checked_with_their_line() {
         invalid(&format!("{base}[drone]\nensemble = {:?}\n", pooled.display().to_string()));
     assert!(key == "drone.ensemble" && message.contains("--members"), "{message}");
 }
+
+#[test]
+fn a_formation_too_big_to_record_is_refused_before_it_is_built() {
+    // 10¹² followers over the 857 steps of the paper square need about 89 PB: more than any
+    // machine has, so the key is named at once instead of the offsets being generated.
+    let base = "[leader]\ngenerator = \"paper_square\"\n[formation]\nshape = \"circle\"\nradius = 0.6\n";
+    let (key, line, msg) = invalid(&format!("{base}count = 1000000000000\n"));
+    assert_eq!((key.as_str(), line), ("formation.count", 6), "{msg}");
+    assert!(msg.contains("1000000000000 followers × 857 steps"), "{msg}");
+    assert!(msg.contains("104 B per follower-step"), "{msg}");
+    // The same formation at a size that fits loads.
+    assert_eq!(parse(&format!("{base}count = 3\n")).expect("fits").swarm.expect("swarm").offsets.len(), 3);
+}
+
+#[test]
+fn the_memory_check_compares_the_recorded_run_with_what_is_available() {
+    use swarmgear_model::trajectory::Trajectory;
+    let leader = Trajectory::from_parts(vec![0.0, 10.0], vec![Default::default(); 2], None).expect("leader");
+    // 10 s at 0.1 s: 101 steps × 104 B = 10 504 B per follower.
+    let per: u64 = 101 * 104;
+    assert_eq!(super::convert::fits_in_memory(100, &leader, 0.1, Some(100 * per)), Ok(()));
+    let msg = super::convert::fits_in_memory(101, &leader, 0.1, Some(100 * per)).expect_err("one too many");
+    assert!(msg.contains("101 followers × 101 steps"), "{msg}");
+    assert!(msg.contains("at most 100 followers fit"), "{msg}");
+    // Where the available memory is unknown nothing is refused.
+    assert_eq!(super::convert::fits_in_memory(usize::MAX, &leader, 0.1, None), Ok(()));
+}

@@ -188,7 +188,15 @@ pub fn place_slots_with(
     })
 }
 
-/// Pairs closer than `radius` in the template, by sort-and-sweep along x (O(n log n + pairs)).
+/// Most separation rows a slot placement builds. A spread-out template has a few pairs per slot
+/// (a 10 000-slot grid at 1 m spacing with the default 2 m neighbourhood: about 40 000), while a
+/// template packed inside its neighbourhood has n²/2 of them and the QP's cost grows faster than
+/// that (measured, all pairs of a 0.6 m circle: 300 slots, 45 000 rows, 2 s; 1 000 slots,
+/// 500 000 rows, 157 s and 1.1 GB; 10 000 slots would need tens of gigabytes for the pairs alone).
+pub const MAX_SEPARATION_ROWS: usize = 100_000;
+
+/// Pairs closer than `radius` in the template, by sort-and-sweep along x (O(n log n + pairs)); an
+/// error past [`MAX_SEPARATION_ROWS`].
 fn neighbour_pairs(template: &[Vec3], radius: f64) -> Result<Vec<(usize, usize)>, PlacementError> {
     let mut order: Vec<usize> = (0..template.len()).collect();
     order.sort_by(|&a, &b| template[a].x.total_cmp(&template[b].x));
@@ -206,6 +214,9 @@ fn neighbour_pairs(template: &[Vec3], radius: f64) -> Result<Vec<(usize, usize)>
                         i: a.min(b),
                         j: a.max(b),
                     });
+                }
+                if pairs.len() == MAX_SEPARATION_ROWS {
+                    return Err(PlacementError::TooManyPairs { limit: MAX_SEPARATION_ROWS, neighbourhood: radius });
                 }
                 pairs.push((a.min(b), a.max(b)));
             }
@@ -236,6 +247,26 @@ mod tests {
             PlacementOutcome::Solved(s) => s,
             other => panic!("not solved: {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_template_packed_inside_its_neighbourhood_is_refused_before_the_qp_is_built() {
+        // n slots on a 0.6 m circle are all within the default 2 m of each other: n(n − 1)/2 pairs.
+        let circle = |n: usize| -> Vec<Vec3> {
+            (0..n)
+                .map(|i| {
+                    let a = std::f64::consts::TAU * i as f64 / n as f64;
+                    Vec3::new(0.6 * a.cos(), 0.6 * a.sin(), 0.0)
+                })
+                .collect()
+        };
+        // 447 slots: 99 681 pairs, within the limit; 448: 100 128, one row too many.
+        assert_eq!(neighbour_pairs(&circle(447), 2.0).map(|p| p.len()), Ok(99_681));
+        let err = place_slots(Vec3::zeros(), &circle(448), &SlotSettings::default()).unwrap_err();
+        assert_eq!(err, PlacementError::TooManyPairs { limit: MAX_SEPARATION_ROWS, neighbourhood: 2.0 });
+        assert!(err.to_string().contains("shrink `neighbourhood`"), "{err}");
+        // The same slots with a neighbourhood that only joins near slots are no longer refused.
+        assert!(neighbour_pairs(&circle(448), 0.05).is_ok());
     }
 
     #[test]
