@@ -33,7 +33,7 @@ pub struct ApfParams {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ApfError {
     /// A gain is NaN, infinite or out of range.
-    #[error("APF parameter {name} = {value} is invalid ({requirement})")]
+    #[error("APF parameter {name} = {} is invalid ({requirement})", crate::shown::shown(.value))]
     InvalidParameter { name: &'static str, value: f64, requirement: &'static str },
     /// Slices of different lengths.
     #[error("{what} has {got} entries for {followers} followers")]

@@ -161,7 +161,7 @@ pub enum GaitError {
     #[error("gait parameter {field} is not finite: {value}")]
     NonFinite { field: &'static str, value: f64 },
     /// A parameter is outside its range.
-    #[error("gait parameter {field} = {value} is outside [{min}, {max}]")]
+    #[error("gait parameter {field} = {} is outside [{min}, {max}]", crate::shown::shown(.value))]
     OutOfRange { field: &'static str, value: f64, min: f64, max: f64 },
     /// The servo speed exceeds a joint servo's no-load speed.
     #[error(

@@ -35,7 +35,7 @@ pub enum ImpedanceError {
     #[error("impedance parameter {name} is not finite ({value})")]
     NonFinite { name: &'static str, value: f64 },
     /// M, K must be > 0 and D ≥ 0.
-    #[error("impedance parameter {name} = {value} is out of range ({requirement})")]
+    #[error("impedance parameter {name} = {} is out of range ({requirement})", crate::shown::shown(.value))]
     OutOfRange { name: &'static str, value: f64, requirement: &'static str },
     /// The discretisation period must be finite and > 0.
     #[error("discretisation period {dt} s must be finite and > 0")]

@@ -139,7 +139,7 @@ pub enum LegError {
     #[error("joint {joint:?} at {value:.4} rad is outside its limits [{min:.4}, {max:.4}]")]
     JointLimit { joint: Joint, value: f64, min: f64, max: f64 },
     /// A geometry field is invalid.
-    #[error("invalid geometry: {field} = {value} ({reason})")]
+    #[error("invalid geometry: {field} = {} ({reason})", crate::shown::shown(.value))]
     InvalidGeometry { field: &'static str, value: f64, reason: &'static str },
     /// A leg index is not 0–3.
     #[error("leg index {0} is not in 0..4")]

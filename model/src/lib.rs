@@ -12,6 +12,7 @@ pub mod gait;
 pub mod impedance;
 pub mod leg;
 pub mod servo;
+pub mod shown;
 mod simd;
 pub mod swarm;
 pub mod topology;

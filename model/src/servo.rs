@@ -122,7 +122,7 @@ pub enum ServoError {
     #[error("speed {requested_rad_s:.4} rad/s exceeds the {model:?} no-load speed {max_rad_s:.4} rad/s")]
     TooFast { model: ServoModel, requested_rad_s: f64, max_rad_s: f64 },
     /// A setting is out of range.
-    #[error("invalid servo setting {field} = {value} ({reason})")]
+    #[error("invalid servo setting {field} = {} ({reason})", crate::shown::shown(.value))]
     InvalidSetting { field: &'static str, value: f64, reason: &'static str },
 }
 

@@ -95,7 +95,7 @@ impl SwarmRun {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SwarmError {
     /// A scalar setting is out of range.
-    #[error("{field} = {value} is invalid ({requirement})")]
+    #[error("{field} = {} is invalid ({requirement})", crate::shown::shown(.value))]
     InvalidSetting { field: &'static str, value: f64, requirement: &'static str },
     /// No followers.
     #[error("a swarm needs at least one follower")]

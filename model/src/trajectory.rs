@@ -66,7 +66,7 @@ pub enum TrajectoryError {
     #[error("query time {t} is not finite")]
     NonFiniteQuery { t: f64 },
     /// A generator or resampling setting is out of range.
-    #[error("{name} = {value} is invalid ({requirement})")]
+    #[error("{name} = {} is invalid ({requirement})", crate::shown::shown(.value))]
     InvalidParameter { name: &'static str, value: f64, requirement: &'static str },
     /// A waypoint path needs at least two points.
     #[error("a waypoint path needs at least 2 points, got {len}")]

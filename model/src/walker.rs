@@ -161,7 +161,7 @@ pub struct WalkResult {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WalkError {
     /// A walker setting is out of range.
-    #[error("invalid walker setting {field} = {value}")]
+    #[error("invalid walker setting {field} = {}", crate::shown::shown(.value))]
     Config { field: &'static str, value: f64 },
     /// The gait is invalid or cannot be built.
     #[error(transparent)]

@@ -116,7 +116,7 @@ pub enum CalibrationError {
     #[error("{what}: longest steady segment is {found_s:.2} s, at least {need_s:.2} s needed")]
     NoSteadySegment { what: String, found_s: f64, need_s: f64 },
     /// A setting is out of range.
-    #[error("invalid calibration setting {field} = {value} ({requirement})")]
+    #[error("invalid calibration setting {field} = {} ({requirement})", swarmgear_model::shown::shown(.value))]
     InvalidSetting { field: &'static str, value: f64, requirement: &'static str },
     /// No logs were given.
     #[error("no {what} logs to calibrate from")]

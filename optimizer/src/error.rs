@@ -10,7 +10,7 @@ pub enum OptimizerError {
     #[error("bounds of {variable} are invalid: [{lo}, {hi}] ({requirement})")]
     InvalidBounds { variable: &'static str, lo: f64, hi: f64, requirement: &'static str },
     /// A scalar setting (weight, limit fraction, gauge mass, tolerance, ...) is out of range.
-    #[error("{field} = {value} is invalid ({requirement})")]
+    #[error("{field} = {} is invalid ({requirement})", swarmgear_model::shown::shown(.value))]
     InvalidSetting { field: &'static str, value: f64, requirement: &'static str },
     /// A budget or count is zero or too small to run the solver.
     #[error("budget {field} = {value} is too small (needs at least {minimum})")]

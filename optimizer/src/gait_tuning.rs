@@ -276,7 +276,7 @@ pub enum GaitTuningError {
     #[error("bound {name} = [{min}, {max}] is invalid ({reason})")]
     InvalidBound { name: &'static str, min: f64, max: f64, reason: &'static str },
     /// A scalar setting is out of range.
-    #[error("{field} = {value} is invalid ({requirement})")]
+    #[error("{field} = {} is invalid ({requirement})", swarmgear_model::shown::shown(.value))]
     InvalidSetting { field: &'static str, value: f64, requirement: &'static str },
     /// No gait type to tune.
     #[error("no gait type to tune")]

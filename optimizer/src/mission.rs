@@ -149,7 +149,7 @@ pub struct MissionResult {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum MissionError {
     /// A scalar setting is out of range.
-    #[error("{field} = {value} is invalid ({requirement})")]
+    #[error("{field} = {} is invalid ({requirement})", swarmgear_model::shown::shown(.value))]
     InvalidSetting { field: &'static str, value: f64, requirement: &'static str },
     /// The gait stage rejected its request.
     #[error(transparent)]

@@ -112,7 +112,7 @@ pub enum PlacementError {
         what: String,
     },
     /// A setting or input value is outside its valid range.
-    #[error("{what} = {value} is out of range: {expected}")]
+    #[error("{what} = {} is out of range: {expected}", swarmgear_model::shown::shown(.value))]
     OutOfRange {
         /// Which value.
         what: &'static str,

@@ -69,7 +69,7 @@ use swarmgear_model::walker::WalkError;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PhysicsError {
     /// A physics parameter is out of range.
-    #[error("invalid physics setting {field} = {value}")]
+    #[error("invalid physics setting {field} = {}", swarmgear_model::shown::shown(.value))]
     Config { field: &'static str, value: f64 },
     /// The walker configuration is invalid.
     #[error(transparent)]

@@ -45,7 +45,7 @@ pub enum LimitsError {
         name: &'static str,
     },
     /// A time or fraction limit that is not a finite positive number.
-    #[error("limit {name} must be finite and > 0, got {value}")]
+    #[error("limit {name} must be finite and > 0, got {}", swarmgear_model::shown::shown(.value))]
     NotPositive {
         /// The field's name.
         name: &'static str,

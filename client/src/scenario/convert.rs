@@ -10,6 +10,7 @@ use swarmgear_model::Vec3;
 use swarmgear_model::apf::ApfParams;
 use swarmgear_model::drone::DroneParams;
 use swarmgear_model::impedance::ImpedanceParams;
+use swarmgear_model::shown::shown;
 use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, OffsetFrame, SwarmConfig, SwarmRun};
 use swarmgear_model::topology::Topology;
 use swarmgear_model::trajectory::Trajectory;
@@ -171,7 +172,12 @@ fn swarm_config(
 /// check): a run of `followers` over the leader's steps at `dt` needs at least
 /// [`SwarmRun::BYTES_PER_FOLLOWER_STEP`] per follower-step. Without this a mistyped `count` is
 /// not an error but minutes of swapping and then the kernel's out-of-memory killer.
-pub(super) fn fits_in_memory(followers: usize, leader: &Trajectory, dt: f64, available: Option<u64>) -> Result<(), String> {
+pub(super) fn fits_in_memory(
+    followers: usize,
+    leader: &Trajectory,
+    dt: f64,
+    available: Option<u64>,
+) -> Result<(), String> {
     let Some(available) = available else { return Ok(()) };
     if !(dt.is_finite() && dt > 0.0) {
         return Ok(()); // the period's own check names it
@@ -234,7 +240,7 @@ fn offsets(cx: &Ctx<'_>, f: &FormationSpec) -> Result<Vec<Vec3>, ScenarioError> 
     let positive = |key: &str, v: Option<f64>| -> Result<f64, ScenarioError> {
         match v {
             Some(x) if x > 0.0 => Ok(x),
-            Some(x) => Err(cx.err(&format!("formation.{key}"), format!("{key} = {x} must be > 0"))),
+            Some(x) => Err(cx.err(&format!("formation.{key}"), format!("{key} = {} must be > 0", shown(&x)))),
             None => Err(cx.err(&format!("formation.{key}"), format!("shape `{shape}` needs `{key}`"))),
         }
     };

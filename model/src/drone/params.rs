@@ -41,7 +41,7 @@ pub enum DroneError {
     #[error("drone parameter {name} is not finite ({value})")]
     NonFinite { name: &'static str, value: f64 },
     /// A parameter is out of its range.
-    #[error("drone parameter {name} = {value} is out of range ({requirement})")]
+    #[error("drone parameter {name} = {} is out of range ({requirement})", crate::shown::shown(.value))]
     OutOfRange { name: &'static str, value: f64, requirement: &'static str },
     /// The control period must be finite and > 0.
     #[error("control period {dt} s must be finite and > 0")]

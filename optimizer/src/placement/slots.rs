@@ -216,7 +216,10 @@ fn neighbour_pairs(template: &[Vec3], radius: f64) -> Result<Vec<(usize, usize)>
                     });
                 }
                 if pairs.len() == MAX_SEPARATION_ROWS {
-                    return Err(PlacementError::TooManyPairs { limit: MAX_SEPARATION_ROWS, neighbourhood: radius });
+                    return Err(PlacementError::TooManyPairs {
+                        limit: MAX_SEPARATION_ROWS,
+                        neighbourhood: radius,
+                    });
                 }
                 pairs.push((a.min(b), a.max(b)));
             }
