@@ -103,7 +103,10 @@ fn swarm_config(
     // Before the offsets are generated: `count` alone can ask for more than the machine holds.
     let key = if f.offsets.is_some() { "formation.offsets" } else { "formation.count" };
     let followers = f.offsets.as_ref().map(Vec::len).or(f.count).unwrap_or(0);
-    fits_in_memory(followers, &leader, dt, crate::memory::available_bytes()).map_err(|m| cx.err(key, m))?;
+    fits_in_memory(followers, &leader, dt, crate::memory::available_bytes()).map_err(|e| match e {
+        TooBig::Formation(m) => cx.err(key, m),
+        TooBig::Duration(m) => cx.err(if sim.dt.is_some() { "simulation.dt" } else { "leader" }, m),
+    })?;
     let offsets = offsets(cx, f)?;
     let n = offsets.len();
     // An ensemble file flown as it is: follower i on member i (the models beyond the followers
@@ -168,16 +171,25 @@ fn swarm_config(
     Ok(config)
 }
 
+/// Why a recorded run would not fit in memory: too many followers for its duration, or a duration
+/// (at its period) too long for even one follower.
+#[derive(Debug, PartialEq)]
+pub(super) enum TooBig {
+    Formation(String),
+    Duration(String),
+}
+
 /// Refuse a formation whose recorded run cannot fit in `available` bytes (`None`: unknown, no
 /// check): a run of `followers` over the leader's steps at `dt` needs at least
-/// [`SwarmRun::BYTES_PER_FOLLOWER_STEP`] per follower-step. Without this a mistyped `count` is
-/// not an error but minutes of swapping and then the kernel's out-of-memory killer.
+/// [`SwarmRun::BYTES_PER_FOLLOWER_STEP`] per follower-step. Without this a mistyped `count` (or a
+/// leader log with a wild timestamp) is not an error but minutes of swapping and then the
+/// kernel's out-of-memory killer.
 pub(super) fn fits_in_memory(
     followers: usize,
     leader: &Trajectory,
     dt: f64,
     available: Option<u64>,
-) -> Result<(), String> {
+) -> Result<(), TooBig> {
     let Some(available) = available else { return Ok(()) };
     if !(dt.is_finite() && dt > 0.0) {
         return Ok(()); // the period's own check names it
@@ -188,14 +200,26 @@ pub(super) fn fits_in_memory(
     if needed <= available as f64 {
         return Ok(());
     }
-    Err(format!(
-        "{followers} followers × {steps} steps need at least {} for the recorded run ({} B per follower-step), \
-         more than the {} of memory available; at most {} followers fit at this duration and period",
+    let (per_step, memory) =
+        (SwarmRun::BYTES_PER_FOLLOWER_STEP, crate::memory::human_bytes(available as f64));
+    if per_follower > available as f64 {
+        return Err(TooBig::Duration(format!(
+            "the leader's {} s at dt = {} s is {} steps: one follower's recorded run alone needs at \
+             least {} ({per_step} B per step), more than the {memory} of memory available",
+            shown(&leader.duration()),
+            shown(&dt),
+            shown(&steps),
+            crate::memory::human_bytes(per_follower),
+        )));
+    }
+    Err(TooBig::Formation(format!(
+        "{followers} followers × {} steps need at least {} for the recorded run ({per_step} B per \
+         follower-step), more than the {memory} of memory available; at most {} followers fit at \
+         this duration and period",
+        shown(&steps),
         crate::memory::human_bytes(needed),
-        SwarmRun::BYTES_PER_FOLLOWER_STEP,
-        crate::memory::human_bytes(available as f64),
         (available as f64 / per_follower).floor(),
-    ))
+    )))
 }
 
 /// The median sample spacing of the leader trajectory (the generators' period).

@@ -249,15 +249,37 @@ fn a_formation_too_big_to_record_is_refused_before_it_is_built() {
 }
 
 #[test]
+fn a_leader_log_too_long_to_record_names_the_period_not_the_count() {
+    // Two samples 10¹⁵ s apart at 25 ms: 4·10¹⁶ steps, exabytes for a single follower.
+    let dir = std::env::temp_dir().join(format!("swarmgear-long-log-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    std::fs::write(dir.join("long.csv"), "t,x,y,z\n0,0,0,1\n1e15,1,0,1\n").expect("csv");
+    let text = "[leader]\ngenerator = \"csv\"\npath = \"long.csv\"\n[formation]\nshape = \"circle\"\ncount = 3\nradius = 0.6\n[simulation]\ndt = 0.025\n";
+    let err = Scenario::parse(text, &dir.join("long.toml")).expect_err("too long");
+    let _ = std::fs::remove_dir_all(&dir);
+    let ScenarioError::Invalid { key, message, .. } = err else { panic!("expected Invalid, got {err:?}") };
+    assert_eq!(key, "simulation.dt", "{message}");
+    assert!(message.contains("is 4e16 steps"), "{message}");
+}
+
+#[test]
 fn the_memory_check_compares_the_recorded_run_with_what_is_available() {
     use swarmgear_model::trajectory::Trajectory;
     let leader = Trajectory::from_parts(vec![0.0, 10.0], vec![Default::default(); 2], None).expect("leader");
     // 10 s at 0.1 s: 101 steps × 104 B = 10 504 B per follower.
     let per: u64 = 101 * 104;
-    assert_eq!(super::convert::fits_in_memory(100, &leader, 0.1, Some(100 * per)), Ok(()));
-    let msg = super::convert::fits_in_memory(101, &leader, 0.1, Some(100 * per)).expect_err("one too many");
+    use super::convert::{TooBig, fits_in_memory};
+    assert_eq!(fits_in_memory(100, &leader, 0.1, Some(100 * per)), Ok(()));
+    let Err(TooBig::Formation(msg)) = fits_in_memory(101, &leader, 0.1, Some(100 * per)) else {
+        panic!("one follower too many")
+    };
     assert!(msg.contains("101 followers × 101 steps"), "{msg}");
     assert!(msg.contains("at most 100 followers fit"), "{msg}");
+    // Not even one follower fits: the duration is to blame, not the count.
+    let Err(TooBig::Duration(msg)) = fits_in_memory(1, &leader, 0.1, Some(per - 1)) else {
+        panic!("one follower does not fit")
+    };
+    assert!(msg.contains("the leader's 10 s at dt = 0.1 s is 101 steps"), "{msg}");
     // Where the available memory is unknown nothing is refused.
-    assert_eq!(super::convert::fits_in_memory(usize::MAX, &leader, 0.1, None), Ok(()));
+    assert_eq!(fits_in_memory(usize::MAX, &leader, 0.1, None), Ok(()));
 }
