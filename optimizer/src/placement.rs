@@ -155,7 +155,7 @@ pub enum PlacementError {
          `neighbourhood` towards d_min or spread the template"
     )]
     TooManyPairs {
-        /// [`slots::MAX_SEPARATION_ROWS`].
+        /// [`slots::separation_row_limit`] of the template's size.
         limit: usize,
         /// The neighbourhood radius asked for, m.
         neighbourhood: f64,

@@ -188,18 +188,29 @@ pub fn place_slots_with(
     })
 }
 
-/// Most separation rows a slot placement builds. A spread-out template has a few pairs per slot
-/// (a 10 000-slot grid at 1 m spacing with the default 2 m neighbourhood: about 40 000), while a
-/// template packed inside its neighbourhood has n²/2 of them and the QP's cost grows faster than
-/// that (measured, all pairs of a 0.6 m circle: 300 slots, 45 000 rows, 2 s; 1 000 slots,
-/// 500 000 rows, 157 s and 1.1 GB; 10 000 slots would need tens of gigabytes for the pairs alone).
-pub const MAX_SEPARATION_ROWS: usize = 100_000;
+/// Separation rows a slot placement builds at most: [`SEPARATION_ROWS_PER_SLOT`] per slot, and
+/// never fewer than [`MIN_SEPARATION_ROW_LIMIT`].
+pub fn separation_row_limit(slots: usize) -> usize {
+    SEPARATION_ROWS_PER_SLOT.saturating_mul(slots).max(MIN_SEPARATION_ROW_LIMIT)
+}
+
+/// A spread-out template has a few pairs per slot inside its neighbourhood (a plane grid at a
+/// quarter of the neighbourhood about 25, a 3-D grid about 130), while one packed inside its
+/// neighbourhood has n/2 per slot, and the QP's cost then grows much faster than its rows
+/// (measured, all pairs of a 0.6 m circle: 300 slots, 45 000 rows, 2 s; 1 000 slots, 500 000
+/// rows, 157 s and 1.1 GB to be found infeasible; 10 000 slots passed 14 GB before they were
+/// stopped).
+pub const SEPARATION_ROWS_PER_SLOT: usize = 256;
+
+/// The row limit of small templates, whose packed worst case is still quick (see above).
+pub const MIN_SEPARATION_ROW_LIMIT: usize = 100_000;
 
 /// Pairs closer than `radius` in the template, by sort-and-sweep along x (O(n log n + pairs)); an
-/// error past [`MAX_SEPARATION_ROWS`].
+/// error past [`separation_row_limit`] (found without building more pairs than that).
 fn neighbour_pairs(template: &[Vec3], radius: f64) -> Result<Vec<(usize, usize)>, PlacementError> {
     let mut order: Vec<usize> = (0..template.len()).collect();
     order.sort_by(|&a, &b| template[a].x.total_cmp(&template[b].x));
+    let limit = separation_row_limit(template.len());
     let mut pairs = Vec::new();
     for (k, &a) in order.iter().enumerate() {
         for &b in &order[k + 1..] {
@@ -215,11 +226,8 @@ fn neighbour_pairs(template: &[Vec3], radius: f64) -> Result<Vec<(usize, usize)>
                         j: a.max(b),
                     });
                 }
-                if pairs.len() == MAX_SEPARATION_ROWS {
-                    return Err(PlacementError::TooManyPairs {
-                        limit: MAX_SEPARATION_ROWS,
-                        neighbourhood: radius,
-                    });
+                if pairs.len() == limit {
+                    return Err(PlacementError::TooManyPairs { limit, neighbourhood: radius });
                 }
                 pairs.push((a.min(b), a.max(b)));
             }
@@ -263,10 +271,21 @@ mod tests {
                 })
                 .collect()
         };
-        // 447 slots: 99 681 pairs, within the limit; 448: 100 128, one row too many.
-        assert_eq!(neighbour_pairs(&circle(447), 2.0).map(|p| p.len()), Ok(99_681));
-        let err = place_slots(Vec3::zeros(), &circle(448), &SlotSettings::default()).unwrap_err();
-        assert_eq!(err, PlacementError::TooManyPairs { limit: MAX_SEPARATION_ROWS, neighbourhood: 2.0 });
+        // The limit is 256 rows per slot past 390 slots: 513 slots make 131 328 pairs, exactly
+        // their limit; 514 make 131 841, past their 131 584.
+        assert_eq!(separation_row_limit(513), 131_328);
+        assert_eq!(neighbour_pairs(&circle(513), 2.0).map(|p| p.len()), Ok(131_328));
+        let err = place_slots(Vec3::zeros(), &circle(514), &SlotSettings::default()).unwrap_err();
+        assert_eq!(err, PlacementError::TooManyPairs { limit: 131_584, neighbourhood: 2.0 });
+        // Small templates keep 100 000 rows however packed (300 slots: 44 850 pairs).
+        assert_eq!(separation_row_limit(300), MIN_SEPARATION_ROW_LIMIT);
+        assert_eq!(neighbour_pairs(&circle(300), 2.0).map(|p| p.len()), Ok(44_850));
+        // A spread template of 10 000 slots is not refused: a plane grid at 0.5 m, a quarter of
+        // the neighbourhood, has about 24 pairs per slot.
+        let grid: Vec<Vec3> =
+            (0..10_000).map(|i| Vec3::new((i % 100) as f64 * 0.5, (i / 100) as f64 * 0.5, 0.0)).collect();
+        let pairs = neighbour_pairs(&grid, 2.0).expect("spread grid").len();
+        assert!((200_000..250_000).contains(&pairs), "{pairs}");
         assert!(err.to_string().contains("shrink `neighbourhood`"), "{err}");
         // The same slots with a neighbourhood that only joins near slots are no longer refused.
         assert!(neighbour_pairs(&circle(448), 0.05).is_ok());
