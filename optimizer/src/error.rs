@@ -25,6 +25,15 @@ pub enum OptimizerError {
     /// at every parameter set tried); `last` is the last failure.
     #[error("all {failures} evaluations failed; last: {last}")]
     NoFeasibleEvaluation { failures: usize, last: SwarmError },
+    /// Every evaluation ran but scored +∞: a metric overflowed (setpoints or their rates past
+    /// double precision), which only the request's fixed parts or bounds can cause — a virtual
+    /// mass of 1e-300 kg makes K_v/M overflow at every candidate. Not an internal error: the
+    /// request cannot be tuned as given.
+    #[error(
+        "all {evaluations} evaluations scored +∞ (a metric overflowed double precision at every candidate): \
+         check the controller's fixed parts and the bounds, e.g. a virtual mass far from 1 kg"
+    )]
+    NoFiniteObjective { evaluations: usize },
     /// The solver library reported an internal error (not a bad input).
     #[error("solver error: {reason}")]
     Solver { reason: String },

@@ -144,7 +144,7 @@ fn tune_metered_from(
         _ => {
             return Err(match last_failure {
                 Some(last) => OptimizerError::NoFeasibleEvaluation { failures: failed, last },
-                None => OptimizerError::Solver { reason: "no evaluation produced a finite objective".into() },
+                None => OptimizerError::NoFiniteObjective { evaluations },
             });
         }
     };

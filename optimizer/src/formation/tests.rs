@@ -184,6 +184,22 @@ impl CommandFilter for CountingFilter {
 }
 
 #[test]
+fn a_request_that_overflows_at_every_candidate_is_a_typed_error_not_a_solver_fault() {
+    // Found by the server's fuzz harness (seed 20261224): a virtual mass of 1e-300 kg passes the
+    // "> 0" check, every run finishes, and every objective is +∞ (K_v/M overflows).
+    let mut req = star_request();
+    let ControllerFamily::Impedance { mass, .. } = &mut req.controller else { panic!("impedance") };
+    *mass = 1e-300;
+    req.budget = Budget { max_evaluations: 8, starts: 1, reference_evaluations: 0 };
+    match tune_formation(&req, None, RunControl::default()) {
+        Err(e @ OptimizerError::NoFiniteObjective { evaluations: 8 }) => {
+            assert!(e.to_string().contains("virtual mass"), "{e}")
+        }
+        other => panic!("expected NoFiniteObjective, got {other:?}"),
+    }
+}
+
+#[test]
 fn the_filter_runs_in_the_loop_of_every_evaluation() {
     static STEPS: AtomicUsize = AtomicUsize::new(0);
     let factory = || Box::new(CountingFilter { steps: &STEPS, infeasible: false }) as Box<dyn CommandFilter>;

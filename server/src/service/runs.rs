@@ -117,7 +117,9 @@ pub fn optimizer_status(e: &OptimizerError) -> Status {
         }
         OptimizerError::NoCandidates => crate::service::invalid("tuning.sweep", &e.to_string()),
         OptimizerError::Scenario(s) => swarm_status("swarm", s),
-        OptimizerError::NoFeasibleEvaluation { .. } => Status::failed_precondition(e.to_string()),
+        OptimizerError::NoFeasibleEvaluation { .. } | OptimizerError::NoFiniteObjective { .. } => {
+            Status::failed_precondition(e.to_string())
+        }
         OptimizerError::Solver { .. } => Status::internal(e.to_string()),
     }
 }
