@@ -6,18 +6,30 @@ use std::fmt;
 
 /// `x` for an error message: plain between 10⁻⁴ and 10⁹ (and for 0, NaN and ±∞), else `1e300`.
 pub fn shown(x: &f64) -> Shown {
-    Shown(*x)
+    Shown { value: *x, decimals: None }
 }
 
-/// See [`shown`].
+/// [`shown`] with three decimals in the plain range (a measured figure rather than a typed one):
+/// `0.028`, `1e308`.
+pub fn shown3(x: &f64) -> Shown {
+    Shown { value: *x, decimals: Some(3) }
+}
+
+/// A number as [`shown`] or [`shown3`] prints it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Shown(pub f64);
+pub struct Shown {
+    value: f64,
+    decimals: Option<usize>,
+}
 
 impl fmt::Display for Shown {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let x = self.0;
+        let x = self.value;
         if x == 0.0 || !x.is_finite() || (1e-4..1e9).contains(&x.abs()) {
-            write!(f, "{x}")
+            match self.decimals {
+                Some(d) => write!(f, "{x:.d$}"),
+                None => write!(f, "{x}"),
+            }
         } else {
             write!(f, "{x:e}")
         }
@@ -40,5 +52,7 @@ mod tests {
         assert_eq!(s(0.0), "0");
         assert_eq!(s(f64::NAN), "NaN");
         assert_eq!(s(f64::NEG_INFINITY), "-inf");
+        assert_eq!(shown3(&0.027860917482187598).to_string(), "0.028");
+        assert_eq!(shown3(&1e308).to_string(), "1e308");
     }
 }

@@ -140,6 +140,13 @@ pub enum Violation {
     Separation { a: usize, b: usize, t: f64, distance_m: f64, limit_m: f64 },
     #[error("follower {follower} at t = {t:.3} s: speed {speed_m_s:.3} m/s above {limit_m_s:.3} m/s")]
     DroneSpeed { follower: usize, t: f64, speed_m_s: f64, limit_m_s: f64 },
+    #[error(
+        "follower {follower} at t = {t:.3} s: the setpoint jumps {} m in {dt_s:.3} s ({} m/s), above {limit_m_s:.3} m/s \
+         (twice the speed limit)",
+        swarmgear_model::shown::shown3(.step_m),
+        swarmgear_model::shown::shown3(.speed_m_s)
+    )]
+    DroneStep { follower: usize, t: f64, step_m: f64, dt_s: f64, speed_m_s: f64, limit_m_s: f64 },
     #[error("follower {follower} at t = {t:.3} s: setpoint {position:?} outside the geofence")]
     Geofence { follower: usize, t: f64, position: [f64; 3] },
 }
@@ -245,8 +252,13 @@ impl ServoSchedule {
     }
 }
 
+/// How far above the speed limit a step between consecutive drone setpoints may go before it is a
+/// jump, not jitter (see [`DroneSchedule::verify`]).
+pub const STEP_SPEED_FACTOR: f64 = 2.0;
+
 impl DroneSchedule {
-    /// Check setpoint speed, geofence and pairwise separation; the first violation is returned.
+    /// Check setpoint speed (the velocities and the steps between positions), geofence and
+    /// pairwise separation; the first violation is returned.
     ///
     /// Separation is checked at the sample instants of the first track; all tracks must share
     /// the same times (the optimizer emits them on one clock).
@@ -274,6 +286,27 @@ impl DroneSchedule {
                         "follower {} has a non-finite setpoint at t = {t:.3} s",
                         track.follower
                     )));
+                }
+                // The positions must not jump either: the velocity is only a feed-forward, and a
+                // jump between two setpoints is what the autopilot's position loop would chase at
+                // its own top speed (a corrupted or hand-edited file: 1e308 m became `inf` in the
+                // f32 MAVLink field). Steps a little above the limit are the leader estimate's
+                // jitter, which the velocities (checked against the limit itself) do not carry:
+                // robust-square's tuned schedule steps at up to 1.11 m/s with a 1 m/s limit.
+                if k > 0 {
+                    let (q, dt_s) = (track.position[k - 1], t - track.times[k - 1]);
+                    let step_m = (p[0] - q[0]).hypot(p[1] - q[1]).hypot(p[2] - q[2]);
+                    let speed_m_s = step_m / dt_s;
+                    if speed_m_s > STEP_SPEED_FACTOR * limits.max_speed_m_s {
+                        return Err(Violation::DroneStep {
+                            follower: track.follower,
+                            t,
+                            step_m,
+                            dt_s,
+                            speed_m_s,
+                            limit_m_s: STEP_SPEED_FACTOR * limits.max_speed_m_s,
+                        });
+                    }
                 }
                 let v = track.velocity[k];
                 let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
@@ -404,6 +437,20 @@ mod tests {
             drone_schedule([0.0, 0.5, 1.0], 1.5).verify(&limits),
             Err(Violation::DroneSpeed { .. })
         ));
+        // A jump between two setpoints whose velocities are fine: refused past twice the limit
+        // (0.1 s steps, limit 1 m/s), jitter below it passes.
+        let stepped = |dx: f64| {
+            let mut s = drone_schedule([0.0, 0.5, 1.0], 0.5);
+            s.tracks[0].position[1][0] += dx;
+            s
+        };
+        assert_eq!(stepped(0.13).verify(&limits), Ok(()), "a 1.8 m/s step is jitter");
+        assert!(matches!(
+            stepped(0.17).verify(&limits),
+            Err(Violation::DroneStep { follower: 1, limit_m_s: 2.0, .. })
+        ));
+        let jump = stepped(1e308).verify(&limits).unwrap_err();
+        assert!(jump.to_string().contains("jumps 1e308 m in 0.100 s"), "{jump}");
         let fenced =
             DroneLimits { geofence: Some(Geofence { min: [-1.0; 3], max: [1.0, 1.0, 0.9] }), ..limits };
         assert!(matches!(
