@@ -176,6 +176,32 @@ fn check_times(what: &str, times: &[f64], len_of_others: &[usize]) -> Result<(),
     Ok(())
 }
 
+/// Drone setpoints are on the schedule's clock: from t = 0 (the builders shift the run's times;
+/// `execute` streams the first setpoint for its pre-roll before t = 0) one `period` apart, to
+/// 0.1 % (a leader log on UNIX timestamps keeps its spacing to about 4·10⁻⁶). Without this a
+/// hand-edited file starting at t = 10⁹ s, or stretched to 10⁸ s between setpoints, verified and
+/// would have held the drones at the first setpoint for decades.
+fn check_clock(what: &str, times: &[f64], period: f64) -> Result<(), Violation> {
+    let malformed = |reason: String| Violation::Malformed { what: what.to_owned(), reason };
+    if times[0] != 0.0 {
+        return Err(malformed(format!(
+            "the first setpoint is at t = {} s; a drone schedule starts at 0",
+            swarmgear_model::shown::shown(&times[0])
+        )));
+    }
+    for (k, w) in times.windows(2).enumerate() {
+        let step = w[1] - w[0];
+        if (step - period).abs() > 1e-3 * period {
+            return Err(malformed(format!(
+                "step {k} lasts {} s, not the schedule's period {} s",
+                swarmgear_model::shown::shown(&step),
+                swarmgear_model::shown::shown(&period)
+            )));
+        }
+    }
+    Ok(())
+}
+
 impl ServoSchedule {
     /// Check joint limits, servo speed and torque; the first violation found is returned.
     pub fn verify(&self, limits: &ServoLimits) -> Result<(), Violation> {
@@ -273,6 +299,7 @@ impl DroneSchedule {
         for track in &self.tracks {
             let what = format!("follower {}", track.follower);
             check_times(&what, &track.times, &[track.position.len(), track.velocity.len()])?;
+            check_clock(&what, &track.times, self.period_s)?;
             if track.times != self.tracks[0].times {
                 return Err(malformed(format!(
                     "follower {} is not on the clock of follower {}",
@@ -450,6 +477,17 @@ mod tests {
             Err(Violation::DroneStep { follower: 1, limit_m_s: 2.0, .. })
         ));
         let jump = stepped(1e308).verify(&limits).unwrap_err();
+        // Off the schedule's clock: a late start, or a step that is not the period.
+        let mut late = drone_schedule([0.0, 0.5, 1.0], 0.5);
+        for t in &mut late.tracks {
+            t.times.iter_mut().for_each(|x| *x += 1e9);
+        }
+        let err = late.verify(&limits).unwrap_err();
+        assert!(err.to_string().contains("the first setpoint is at t = 1e9 s"), "{err}");
+        let mut stretched = drone_schedule([0.0, 0.5, 1.0], 0.5);
+        stretched.period_s = 0.025;
+        let err = stretched.verify(&limits).unwrap_err();
+        assert!(err.to_string().contains("step 0 lasts 0.1 s, not the schedule's period 0.025 s"), "{err}");
         assert!(jump.to_string().contains("jumps 1e308 m in 0.100 s"), "{jump}");
         let fenced =
             DroneLimits { geofence: Some(Geofence { min: [-1.0; 3], max: [1.0, 1.0, 0.9] }), ..limits };
