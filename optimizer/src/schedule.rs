@@ -176,16 +176,16 @@ fn check_times(what: &str, times: &[f64], len_of_others: &[usize]) -> Result<(),
     Ok(())
 }
 
-/// Drone setpoints are on the schedule's clock: from t = 0 (the builders shift the run's times;
-/// `execute` streams the first setpoint for its pre-roll before t = 0) one `period` apart, to
-/// 0.1 % (a leader log on UNIX timestamps keeps its spacing to about 4·10⁻⁶). Without this a
-/// hand-edited file starting at t = 10⁹ s, or stretched to 10⁸ s between setpoints, verified and
-/// would have held the drones at the first setpoint for decades.
+/// A track is on its schedule's clock: from t = 0 (the builders shift a run's or a walk's times;
+/// `execute` holds the first command for its pre-roll before t = 0) one `period` apart, to 0.1 %
+/// (a leader log on UNIX timestamps keeps its spacing to about 4·10⁻⁶). Without this a
+/// hand-edited file starting at t = 10⁹ s, or stretched to 10⁸ s between commands, verified and
+/// would have held the drones or the servos at the first command for decades.
 fn check_clock(what: &str, times: &[f64], period: f64) -> Result<(), Violation> {
     let malformed = |reason: String| Violation::Malformed { what: what.to_owned(), reason };
     if times[0] != 0.0 {
         return Err(malformed(format!(
-            "the first setpoint is at t = {} s; a drone schedule starts at 0",
+            "the first command is at t = {} s; a schedule starts at 0",
             swarmgear_model::shown::shown(&times[0])
         )));
     }
@@ -224,6 +224,7 @@ impl ServoSchedule {
                 &track.times,
                 &[track.goal_rad.len(), track.goal_ticks.len(), track.predicted_torque_nm.len()],
             )?;
+            check_clock(&what, &track.times, self.command_period_s)?;
             let speed_limit = track.max_speed_rad_s * limits.speed_margin;
             if !(track.profile_velocity_rad_s.is_finite() && track.profile_velocity_rad_s > 0.0)
                 || track.profile_velocity_rad_s > speed_limit
@@ -408,6 +409,14 @@ mod tests {
     fn a_servo_schedule_within_limits_passes() {
         let s = servo_schedule(servo_track(&[0.0, 0.01, 0.02, 0.03]));
         assert_eq!(s.verify(&ServoLimits::default()), Ok(()));
+        // Off its clock it is malformed: a late start, or commands not one period apart.
+        let mut late = s.clone();
+        late.tracks[0].times.iter_mut().for_each(|t| *t += 3600.0);
+        let err = late.verify(&ServoLimits::default()).unwrap_err();
+        assert!(err.to_string().contains("the first command is at t = 3600 s"), "{err}");
+        let slow = ServoSchedule { command_period_s: 0.02, ..s };
+        let err = slow.verify(&ServoLimits::default()).unwrap_err();
+        assert!(err.to_string().contains("not the schedule's period 0.02 s"), "{err}");
     }
 
     #[test]
@@ -483,7 +492,7 @@ mod tests {
             t.times.iter_mut().for_each(|x| *x += 1e9);
         }
         let err = late.verify(&limits).unwrap_err();
-        assert!(err.to_string().contains("the first setpoint is at t = 1e9 s"), "{err}");
+        assert!(err.to_string().contains("the first command is at t = 1e9 s"), "{err}");
         let mut stretched = drone_schedule([0.0, 0.5, 1.0], 0.5);
         stretched.period_s = 0.025;
         let err = stretched.verify(&limits).unwrap_err();
