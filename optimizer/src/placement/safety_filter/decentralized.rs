@@ -25,17 +25,13 @@ use swarmgear_model::Vec3;
 use super::super::qp::projection::{HalfSpaceRow, ProjectionError, project};
 use super::super::qp::{Cone, Qp};
 use super::super::{ConstraintSet, PlacementOutcome};
-use super::decomposed::{Multipliers, PairRow, Rows, Solves, StepResult, candidate_rows};
-use super::pairs::{CellList, Near};
+use super::decomposed::{CandidateRows, Multipliers, Rows, Solves, StepResult};
 use super::{SafetyFilterSettings, StepData, StepFailure, StepReport};
 
 /// Buffers kept between steps.
 #[derive(Debug, Default)]
 pub(super) struct Decentralized {
-    cells: CellList,
-    near: Vec<Near>,
-    pairs: Vec<PairRow>,
-    leader: Vec<Option<(Vec3, f64)>>,
+    candidates: CandidateRows,
     /// Per follower, its half rows: `(pair index, sign of n)` from `start[i]` to `start[i + 1]`.
     start: Vec<usize>,
     halves: Vec<(usize, f64)>,
@@ -57,9 +53,9 @@ impl Decentralized {
     ) -> Result<(), StepFailure> {
         let n = setpoints.len();
         let rows = Rows { s, fence, d };
-        candidate_rows(&mut self.cells, &mut self.near, &mut self.pairs, &mut self.leader, &rows)?;
+        self.candidates.find(&rows)?;
         self.index_halves(n);
-        self.multipliers.reset(self.pairs.len(), n, fence.len());
+        self.multipliers.reset(self.candidates.pairs.len(), n, fence.len());
         self.delta.clear();
         self.delta.extend_from_slice(d.nominal);
         let radius = s.v_max * d.dt;
@@ -91,7 +87,8 @@ impl Decentralized {
                     ConstraintSet::Separation => m.pairs[self.halves[self.start[i] + k].0] += 2.0 * l,
                     ConstraintSet::LeaderSeparation => m.leader[i] = 2.0 * l,
                     ConstraintSet::Geofence => {
-                        let first = self.start[i + 1] - self.start[i] + usize::from(self.leader[i].is_some());
+                        let first = self.start[i + 1] - self.start[i]
+                            + usize::from(self.candidates.leader[i].is_some());
                         m.fence[i * fence.len() + (k - first)] = 2.0 * l;
                     }
                     _ => {}
@@ -102,7 +99,8 @@ impl Decentralized {
         }
         let solves =
             Solves { iterations, reduced_accuracy: false, qps: solved, largest_qp: usize::from(solved > 0) };
-        let result = StepResult { pairs: &self.pairs, leader: &self.leader, delta: &self.delta };
+        let result =
+            StepResult { pairs: &self.candidates.pairs, leader: &self.candidates.leader, delta: &self.delta };
         result.write(&rows, &self.multipliers, solves, setpoints, report);
         Ok(())
     }
@@ -111,7 +109,7 @@ impl Decentralized {
     fn index_halves(&mut self, n: usize) {
         self.start.clear();
         self.start.resize(n + 1, 0);
-        for r in &self.pairs {
+        for r in &self.candidates.pairs {
             self.start[r.i + 1] += 1;
             self.start[r.j + 1] += 1;
         }
@@ -121,7 +119,7 @@ impl Decentralized {
         self.halves.clear();
         self.halves.resize(self.start[n], (0, 0.0));
         let mut fill = self.start[..n].to_vec();
-        for (k, r) in self.pairs.iter().enumerate() {
+        for (k, r) in self.candidates.pairs.iter().enumerate() {
             self.halves[fill[r.i]] = (k, 1.0);
             fill[r.i] += 1;
             self.halves[fill[r.j]] = (k, -1.0);
@@ -133,9 +131,9 @@ impl Decentralized {
     /// case: checked without building its problem).
     fn nominal_holds(&self, rows: &Rows<'_>, i: usize, nominal: Vec3) -> bool {
         self.halves[self.start[i]..self.start[i + 1]].iter().all(|&(k, sign)| {
-            let r = &self.pairs[k];
+            let r = &self.candidates.pairs[k];
             sign * r.n.dot(&nominal) >= -0.5 * r.rhs
-        }) && rows.own_rows_hold(i, nominal, self.leader[i])
+        }) && rows.own_rows_hold(i, nominal, self.candidates.leader[i])
     }
 
     /// Follower `i`'s rows `gᵀδ ≥ h` (half separation rows, then leader, then geofence) and the
@@ -144,11 +142,11 @@ impl Decentralized {
         self.rows.clear();
         self.sets.clear();
         for &(k, sign) in &self.halves[self.start[i]..self.start[i + 1]] {
-            let r = &self.pairs[k];
+            let r = &self.candidates.pairs[k];
             self.rows.push(HalfSpaceRow { g: r.n * sign, h: -0.5 * r.rhs });
             self.sets.push(ConstraintSet::Separation);
         }
-        if let Some((n, rhs)) = self.leader[i] {
+        if let Some((n, rhs)) = self.candidates.leader[i] {
             self.rows.push(HalfSpaceRow { g: n, h: -rhs });
             self.sets.push(ConstraintSet::LeaderSeparation);
         }

@@ -39,11 +39,7 @@ use super::{SafetyFilterSettings, StepData, StepFailure, StepReport};
 /// Buffers kept between steps (the no-conflict path allocates nothing once they have grown).
 #[derive(Debug, Default)]
 pub(super) struct Decomposed {
-    cells: CellList,
-    near: Vec<Near>,
-    pairs: Vec<PairRow>,
-    /// Per follower: the live leader row's direction and right-hand side.
-    leader: Vec<Option<(Vec3, f64)>>,
+    candidates: CandidateRows,
     delta: Vec<Vec3>,
     needs_qp: Vec<bool>,
     involved: Vec<bool>,
@@ -145,12 +141,12 @@ impl Decomposed {
     ) -> Result<(), StepFailure> {
         let n = setpoints.len();
         let rows = Rows { s, fence, d };
-        candidate_rows(&mut self.cells, &mut self.near, &mut self.pairs, &mut self.leader, &rows)?;
+        self.candidates.find(&rows)?;
         self.delta.clear();
         self.delta.extend_from_slice(d.nominal);
         self.needs_qp.clear();
-        self.needs_qp.extend((0..n).map(|i| !rows.own_rows_hold(i, d.nominal[i], self.leader[i])));
-        for r in &mut self.pairs {
+        self.needs_qp.extend((0..n).map(|i| !rows.own_rows_hold(i, d.nominal[i], self.candidates.leader[i])));
+        for r in &mut self.candidates.pairs {
             r.working = rows.pair_slack(r, d.nominal) < 0.0;
         }
         // A heuristic that saves rounds, not a condition of exactness (the check below is): the
@@ -160,16 +156,16 @@ impl Decomposed {
         let margin = s.v_max * d.dt;
         self.involved.clear();
         self.involved.extend_from_slice(&self.needs_qp);
-        for r in self.pairs.iter().filter(|r| r.working) {
+        for r in self.candidates.pairs.iter().filter(|r| r.working) {
             self.involved[r.i] = true;
             self.involved[r.j] = true;
         }
-        for r in &mut self.pairs {
+        for r in &mut self.candidates.pairs {
             if !r.working && (self.involved[r.i] || self.involved[r.j]) {
                 r.working = rows.pair_slack(r, d.nominal) < margin;
             }
         }
-        self.multipliers.reset(self.pairs.len(), n, fence.len());
+        self.multipliers.reset(self.candidates.pairs.len(), n, fence.len());
 
         let (mut qps, mut largest, mut iterations, mut reduced) = (0u32, 0usize, 0u32, false);
         let mut clusters: Vec<Cluster> = Vec::new();
@@ -187,10 +183,10 @@ impl Decomposed {
             self.dirty.clear();
             self.dirty.resize(n, false);
             let mut added = false;
-            for k in 0..self.pairs.len() {
-                let r = self.pairs[k];
+            for k in 0..self.candidates.pairs.len() {
+                let r = self.candidates.pairs[k];
                 if !r.working && rows.pair_slack(&r, &self.delta) < 0.0 {
-                    self.pairs[k].working = true;
+                    self.candidates.pairs[k].working = true;
                     self.dirty[r.i] = true;
                     self.dirty[r.j] = true;
                     added = true;
@@ -202,7 +198,8 @@ impl Decomposed {
         }
 
         let solves = Solves { iterations, reduced_accuracy: reduced, qps, largest_qp: largest };
-        let result = StepResult { pairs: &self.pairs, leader: &self.leader, delta: &self.delta };
+        let result =
+            StepResult { pairs: &self.candidates.pairs, leader: &self.candidates.leader, delta: &self.delta };
         result.write(&rows, &self.multipliers, solves, setpoints, report);
         Ok(())
     }
@@ -223,7 +220,7 @@ impl Decomposed {
         let involved = &mut self.involved;
         involved.clear();
         involved.extend_from_slice(&self.needs_qp);
-        for r in self.pairs.iter().filter(|r| r.working) {
+        for r in self.candidates.pairs.iter().filter(|r| r.working) {
             involved[r.i] = true;
             involved[r.j] = true;
             let (a, b) = (find(&mut self.parent, r.i), find(&mut self.parent, r.j));
@@ -244,7 +241,7 @@ impl Decomposed {
             c.members.push(i);
             c.dirty |= self.dirty[i];
         }
-        for (k, r) in self.pairs.iter().enumerate().filter(|(_, r)| r.working) {
+        for (k, r) in self.candidates.pairs.iter().enumerate().filter(|(_, r)| r.working) {
             let root = find(&mut self.parent, r.i);
             clusters[self.cluster_of[root]].rows.push(k);
         }
@@ -270,7 +267,7 @@ impl Decomposed {
         let mut coeffs = Vec::with_capacity(6);
         qp.begin(ConstraintSet::Separation, Cone::Nonneg);
         for &k in &c.rows {
-            let r = self.pairs[k];
+            let r = self.candidates.pairs[k];
             let (li, lj) = (local(r.i), local(r.j));
             coeffs.clear();
             coeffs.extend((0..3).map(|a| (x(li, a), -r.n[a])));
@@ -280,7 +277,7 @@ impl Decomposed {
         let mut leader_rows = Vec::new();
         qp.begin(ConstraintSet::LeaderSeparation, Cone::Nonneg);
         for (l, &i) in c.members.iter().enumerate() {
-            if let Some((n, rhs)) = self.leader[i] {
+            if let Some((n, rhs)) = self.candidates.leader[i] {
                 coeffs.clear();
                 coeffs.extend((0..3).map(|a| (x(l, a), -n[a])));
                 qp.row(&coeffs, rhs);
@@ -360,51 +357,59 @@ impl Decomposed {
 }
 
 /// Candidate separation rows (pairs within the pruning radius, from the cell list) and the live
-/// leader rows, shared by the decomposed and the decentralised steps.
-pub(super) fn candidate_rows(
-    cells: &mut CellList,
-    near: &mut Vec<Near>,
-    pairs: &mut Vec<PairRow>,
-    leader: &mut Vec<Option<(Vec3, f64)>>,
-    rows: &Rows<'_>,
-) -> Result<(), StepFailure> {
-    let (s, d) = (rows.s, rows.d);
-    let big_d = s.d_min + s.tracking_margin;
-    let reach = big_d + (2.0 * s.v_max * d.dt + s.solver.active_tol) / d.gamma;
-    let radius = s.pair_range.min(reach) * (1.0 + 1e-12);
-    cells.pairs_within(d.prev, radius, near);
-    pairs.clear();
-    for nb in near.iter() {
-        if nb.dist < 1e-9 {
-            let what = "previous setpoints";
-            return Err(StepFailure::Input(super::PlacementError::Coincident { what, i: nb.i, j: nb.j }));
-        }
-        if nb.dist > s.pair_range {
-            continue;
-        }
-        let n = (d.prev[nb.i] - d.prev[nb.j]) / nb.dist;
-        pairs.push(PairRow { i: nb.i, j: nb.j, n, rhs: d.gamma * (nb.dist - big_d), working: false });
-    }
-    leader.clear();
-    for (i, p) in d.prev.iter().enumerate() {
-        let row = match s.leader_clearance {
-            None => None,
-            Some(clearance) => {
-                let diff = p - d.leader;
-                let dist = diff.norm();
-                if dist < 1e-9 {
-                    let what = "follower setpoint and the leader";
-                    return Err(StepFailure::Input(super::PlacementError::Coincident { what, i, j: i }));
-                }
-                (dist <= s.pair_range).then(|| {
-                    let n = diff / dist;
-                    (n, d.gamma * (dist - clearance) - n.dot(&d.leader_step))
-                })
+/// leader rows, and the buffers that find them: where the decomposed and the decentralised steps
+/// both start.
+#[derive(Debug, Default)]
+pub(super) struct CandidateRows {
+    cells: CellList,
+    near: Vec<Near>,
+    pub(super) pairs: Vec<PairRow>,
+    /// Per follower: the live leader row's direction and right-hand side.
+    pub(super) leader: Vec<Option<(Vec3, f64)>>,
+}
+
+impl CandidateRows {
+    /// This step's candidate rows, from the previous setpoints.
+    pub(super) fn find(&mut self, rows: &Rows<'_>) -> Result<(), StepFailure> {
+        let Self { cells, near, pairs, leader } = self;
+        let (s, d) = (rows.s, rows.d);
+        let big_d = s.d_min + s.tracking_margin;
+        let reach = big_d + (2.0 * s.v_max * d.dt + s.solver.active_tol) / d.gamma;
+        let radius = s.pair_range.min(reach) * (1.0 + 1e-12);
+        cells.pairs_within(d.prev, radius, near);
+        pairs.clear();
+        for nb in near.iter() {
+            if nb.dist < 1e-9 {
+                let what = "previous setpoints";
+                return Err(StepFailure::Input(super::PlacementError::Coincident { what, i: nb.i, j: nb.j }));
             }
-        };
-        leader.push(row);
+            if nb.dist > s.pair_range {
+                continue;
+            }
+            let n = (d.prev[nb.i] - d.prev[nb.j]) / nb.dist;
+            pairs.push(PairRow { i: nb.i, j: nb.j, n, rhs: d.gamma * (nb.dist - big_d), working: false });
+        }
+        leader.clear();
+        for (i, p) in d.prev.iter().enumerate() {
+            let row = match s.leader_clearance {
+                None => None,
+                Some(clearance) => {
+                    let diff = p - d.leader;
+                    let dist = diff.norm();
+                    if dist < 1e-9 {
+                        let what = "follower setpoint and the leader";
+                        return Err(StepFailure::Input(super::PlacementError::Coincident { what, i, j: i }));
+                    }
+                    (dist <= s.pair_range).then(|| {
+                        let n = diff / dist;
+                        (n, d.gamma * (dist - clearance) - n.dot(&d.leader_step))
+                    })
+                }
+            };
+            leader.push(row);
+        }
+        Ok(())
     }
-    Ok(())
 }
 
 /// What the step's problems took.
