@@ -14,6 +14,11 @@
 //! When rows 1..n−1 of L_g are all the chain stencil (−1, d, −1, no leader link: a ring or a
 //! chain) the step is fused: one pass per stage applies the stencil and forms the next stage, with
 //! no coefficient arrays (same arithmetic, same order, so the same numbers as the general RK4).
+//! Other topologies whose followers have at most [`SLOT_DEGREE_MAX`] follower neighbours (a tree:
+//! 3) are fused the same way over neighbour slots: slot s of row i is its s-th listed neighbour,
+//! or a zero past the end of w when the row has fewer (subtracting +0 changes nothing), so each
+//! stage is one branch-free pass with a fixed number of gathers per row (the neighbour lists'
+//! variable-length inner loop kept the general pass scalar).
 //!
 //! ## References
 //! - SPEC §3 "Topologies" (Resolved); Butcher, "Numerical Methods for ODEs", RK4.
@@ -87,6 +92,9 @@ pub(crate) struct Sparse {
     /// (−1, diag, −1, no leader link), as in a ring or a chain: the fused RK4 applies it without
     /// coefficient arrays.
     uniform: Option<f64>,
+    /// The neighbour lists as slots for the fused RK4 of a topology that is not banded (see the
+    /// module notes), when its degree allows.
+    slots: Option<Slots>,
     // RK4 scratch.
     vs: Vec<f64>,
     w: Vec<f64>,
@@ -97,6 +105,40 @@ pub(crate) struct Sparse {
     w2: Vec<f64>,
     /// Axes that have seen input since the reset (an idle axis stays exactly zero).
     active: [bool; 3],
+}
+
+/// Most follower neighbours a follower may have for the slot-fused RK4 (beyond, a row would
+/// spend more on empty slots than the lists' loop costs; such topologies keep the general pass).
+pub(crate) const SLOT_DEGREE_MAX: usize = 8;
+
+/// Neighbour slots: `index[s * n + i]` is row i's s-th listed neighbour, or n (the zero kept past
+/// the end of the fused RK4's w buffers) when the row has fewer than `width`: the largest degree,
+/// rounded up to 8 from 5 (one kernel copy per width).
+#[derive(Debug, Clone)]
+struct Slots {
+    width: usize,
+    index: Vec<u32>,
+}
+
+impl Slots {
+    /// The slots of the neighbour lists (`offsets`, `index` as [`Topology::follower_adjacency`]),
+    /// `None` beyond [`SLOT_DEGREE_MAX`] neighbours or for a formation too large for `u32` indices.
+    fn new(offsets: &[usize], index: &[usize]) -> Option<Self> {
+        let n = offsets.len().checked_sub(1)?;
+        let sentinel = u32::try_from(n).ok()?;
+        let degree = (0..n).map(|i| offsets[i + 1] - offsets[i]).max().unwrap_or(0);
+        if degree > SLOT_DEGREE_MAX {
+            return None;
+        }
+        let width = if degree <= 4 { degree } else { SLOT_DEGREE_MAX };
+        let mut slots = vec![sentinel; width * n];
+        for i in 0..n {
+            for (s, &j) in index[offsets[i]..offsets[i + 1]].iter().enumerate() {
+                slots[s * n + i] = u32::try_from(j).ok()?;
+            }
+        }
+        Some(Self { width, index: slots })
+    }
 }
 
 /// The topology's cached spectral data, so new impedance parameters do not re-decompose L_g.
@@ -169,9 +211,14 @@ impl Displacement {
             }
             _ => None,
         };
+        let slots = if band.is_none() { Slots::new(&offsets, &index) } else { None };
+        // With slots the fused passes' w buffers keep a zero at n: the empty entries point at it.
+        let w_len = if slots.is_some() { n + 1 } else { n };
+        let zw = || vec![0.0; w_len];
         Ok(Self::Sparse(Box::new(Sparse {
             uniform,
-            w2: z(),
+            slots,
+            w2: zw(),
             n,
             offsets,
             index,
@@ -185,7 +232,7 @@ impl Displacement {
             x: std::array::from_fn(|_| z()),
             v: std::array::from_fn(|_| z()),
             vs: z(),
-            w: z(),
+            w: zw(),
             ax: z(),
             sum_x: z(),
             sum_v: z(),
@@ -284,9 +331,10 @@ impl Displacement {
                 for ax in 0..3 {
                     s.active[ax] |= leader_velocity[ax] != 0.0;
                     if s.active[ax] {
-                        match s.uniform {
-                            Some(dg) => rk4_uniform(s, ax, leader_velocity[ax], dg),
-                            None => rk4_general(s, ax, leader_velocity[ax]),
+                        match (s.uniform, &s.slots) {
+                            (Some(dg), _) => rk4_uniform(s, ax, leader_velocity[ax], dg),
+                            (None, Some(_)) => rk4_slotted(s, ax, leader_velocity[ax]),
+                            (None, None) => rk4_general(s, ax, leader_velocity[ax]),
                         }
                     }
                 }
@@ -303,6 +351,11 @@ simd_dispatch! {
 simd_dispatch! {
     /// [`Sparse::rk4_axis_uniform`], the widest vector copy the CPU runs (see [`crate::simd`]).
     fn rk4_uniform(s: &mut Sparse, ax: usize, leader_speed: f64, dg: f64) => Sparse::rk4_axis_uniform
+}
+
+simd_dispatch! {
+    /// [`Sparse::rk4_axis_slotted`], the widest vector copy the CPU runs (see [`crate::simd`]).
+    fn rk4_slotted(s: &mut Sparse, ax: usize, leader_speed: f64) => Sparse::rk4_axis_slotted
 }
 
 /// The exact zero-order-hold step of the star's shared state, per axis.
@@ -443,6 +496,131 @@ impl Sparse {
     }
 }
 
+impl Sparse {
+    /// [`Sparse::rk4_axis`] fused over neighbour slots (`slots`): each stage is one pass that
+    /// applies L_g row by row — diag·w_i, minus w_j for each slot in list order, then c·b_i minus
+    /// that, the general [`laplacian`]'s arithmetic — and forms the next stage. A copy per slot
+    /// count, so the slot loop unrolls and the row loop vectorises.
+    #[inline(always)]
+    fn rk4_axis_slotted(&mut self, ax: usize, leader_speed: f64) {
+        match self.slots.as_ref().map(|s| s.width) {
+            Some(1) => self.rk4_axis_slots::<1>(ax, leader_speed),
+            Some(2) => self.rk4_axis_slots::<2>(ax, leader_speed),
+            Some(3) => self.rk4_axis_slots::<3>(ax, leader_speed),
+            Some(4) => self.rk4_axis_slots::<4>(ax, leader_speed),
+            Some(SLOT_DEGREE_MAX) => self.rk4_axis_slots::<SLOT_DEGREE_MAX>(ax, leader_speed),
+            _ => self.rk4_axis(ax, leader_speed),
+        }
+    }
+
+    /// [`Sparse::rk4_axis_slotted`] with `D` slots per row (`slots.width`).
+    #[inline(always)]
+    fn rk4_axis_slots<const D: usize>(&mut self, ax: usize, leader_speed: f64) {
+        let n = self.n;
+        if !matches!(&self.slots, Some(s) if s.width == D && s.index.len() == D * n) {
+            return self.rk4_axis(ax, leader_speed);
+        }
+        let c = self.kv_m * leader_speed;
+        let hdk = (self.h, self.d_m, self.k_m);
+        let Sparse { x, v, vs, w, w2, ax: acc, sum_x, sum_v, diag, b, slots, .. } = self;
+        let Some(slots) = slots.as_ref() else { return };
+        let slot: [&[u32]; D] = std::array::from_fn(|s| &slots.index[s * n..][..n]);
+        let (x0, v0) = (&mut x[ax][..n], &mut v[ax][..n]);
+        let (vs, sum_x, sum_v, acc) = (&mut vs[..n], &mut sum_x[..n], &mut sum_v[..n], &mut acc[..n]);
+        let (diag, b) = (&diag[..n], &b[..n]);
+        // w with its zero at n (the slots' empty entries).
+        let (mut cur, mut next) = (&mut w[..n + 1], &mut w2[..n + 1]);
+        for i in 0..n {
+            cur[i] = hdk.1 * v0[i] + hdk.2 * x0[i];
+        }
+        macro_rules! pass {
+            ($j:literal) => {{
+                slot_pass::<$j, D>((c, hdk), cur, slot, (diag, b), [x0, v0, vs, sum_x, sum_v], acc, next);
+                std::mem::swap(&mut cur, &mut next);
+            }};
+        }
+        pass!(0);
+        pass!(1);
+        pass!(2);
+        pass!(3);
+    }
+}
+
+/// Below this many followers a slot stage is one loop (scalar: the vector loops would not reach
+/// their bodies, and one pass beats two); from it, two (the gathers vectorise in a loop of their
+/// own). Measured on the line-tree scale scenario, optimizer metrics: 10 followers 33.8 M
+/// follower-steps/s in one loop against 28.7 in two; 100 followers 55.1 against 62.5.
+const SLOT_SPLIT_FROM: usize = 32;
+
+/// One stage of [`Sparse::rk4_axis_slots`]: row i's a from [`slot_laplacian`]'s arithmetic, then
+/// [`stage_body`] into `next`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn slot_pass<const J: usize, const D: usize>(
+    (c, hdk): (f64, (f64, f64, f64)),
+    w: &[f64],
+    slot: [&[u32]; D],
+    (diag, b): (&[f64], &[f64]),
+    [x0, v0, vs, sum_x, sum_v]: [&mut [f64]; 5],
+    acc: &mut [f64],
+    next: &mut [f64],
+) {
+    let n = x0.len();
+    if n < SLOT_SPLIT_FROM {
+        for i in 0..n {
+            let a = slot_row(c, w, &slot, diag, b, i, n);
+            stage_body::<J>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
+        }
+        return;
+    }
+    slot_laplacian(c, w, slot, diag, b, acc);
+    let (v0, vs, sum_x, sum_v, next, acc) =
+        (&mut v0[..n], &mut vs[..n], &mut sum_x[..n], &mut sum_v[..n], &mut next[..n], &acc[..n]);
+    for (i, &a) in acc.iter().enumerate() {
+        stage_body::<J>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
+    }
+}
+
+/// Row i of L_g applied by slots: c·b_i − (diag_i·w_i − Σ_s w[slot_s(i)]), the slots in list
+/// order (the general [`laplacian`]'s arithmetic); w has its zero at n.
+#[inline(always)]
+fn slot_row<const D: usize>(
+    c: f64,
+    w: &[f64],
+    slot: &[&[u32]; D],
+    diag: &[f64],
+    b: &[f64],
+    i: usize,
+    n: usize,
+) -> f64 {
+    let mut lw = diag[i] * w[i];
+    for s in slot {
+        // `min` keeps the index provably in the buffer (it is at most n already).
+        lw -= w[(s[i] as usize).min(n)];
+    }
+    c * b[i] - lw
+}
+
+/// [`slot_row`] for every row into `acc`: a loop of its own over slices passed in, so that the
+/// compiler knows the arrays apart (the gathers' addresses are unknown: without that it cannot
+/// check for overlap at run time and keeps the loop scalar) and gathers into vectors.
+#[inline(always)]
+fn slot_laplacian<const D: usize>(
+    c: f64,
+    w: &[f64],
+    slot: [&[u32]; D],
+    diag: &[f64],
+    b: &[f64],
+    acc: &mut [f64],
+) {
+    let n = acc.len();
+    let (w, diag, b) = (&w[..n + 1], &diag[..n], &b[..n]);
+    let slot = slot.map(|s| &s[..n]);
+    for (i, a) in acc.iter_mut().enumerate() {
+        *a = slot_row(c, w, &slot, diag, b, i, n);
+    }
+}
+
 simd_dispatch! {
     /// [`Displacement::add_to_soa`], the widest vector copy the CPU runs (see [`crate::simd`]).
     fn add_displacements(d: &Displacement, anchors: [&[f64]; 3], out: [&mut [f64]; 3]) => Displacement::add_to_soa_kernel
@@ -522,5 +700,60 @@ mod tests {
         // A tree has no uniform stencil.
         let tree = Displacement::sparse(&p, &Topology::tree(9).unwrap(), 0.025).unwrap();
         assert!(matches!(&tree, Displacement::Sparse(s) if s.uniform.is_none()));
+    }
+
+    /// Every follower linked to the next `reach` followers (wrapping round, through the leader for
+    /// the first): degrees up to 2·reach, not banded.
+    fn web(n: usize, reach: usize) -> Topology {
+        let mut edges = vec![(0, 1)];
+        for a in 1..=n {
+            for r in 1..=reach {
+                let b = (a - 1 + r) % n + 1;
+                if a != b {
+                    edges.push((a.min(b), a.max(b)));
+                }
+            }
+        }
+        edges.sort_unstable();
+        edges.dedup();
+        Topology::custom(n, &edges).unwrap()
+    }
+
+    #[test]
+    fn slot_fused_rk4_equals_the_stage_by_stage_rk4_bit_for_bit() {
+        // Trees (3 slots) below and above the one-loop size, a web of degree 4 and one of degree
+        // 6 (run as 8 slots, two of them empty on every row): the slots subtract the listed
+        // neighbours in list order and +0 for the empty ones, the general Laplacian's arithmetic.
+        let p = ImpedanceParams::default();
+        for (topo, width) in [
+            (Topology::tree(9).unwrap(), 3),
+            (Topology::tree(100).unwrap(), 3),
+            (web(20, 2), 4),
+            (web(40, 3), SLOT_DEGREE_MAX),
+        ] {
+            let mut fused = Displacement::sparse(&p, &topo, 0.025).unwrap();
+            let mut plain = fused.clone();
+            let Displacement::Sparse(s) = &mut plain else { panic!("sparse") };
+            assert_eq!(s.slots.as_ref().map(|s| s.width), Some(width));
+            s.slots = None;
+            let n = topo.followers();
+            for k in 0..400 {
+                let t = k as f64 * 0.025;
+                let v = Vec3::new(0.5 * t.sin(), 0.3 * (2.0 * t).cos(), 0.1 * t.cos());
+                fused.advance(v);
+                plain.advance(v);
+            }
+            for i in 0..n {
+                let (a, b) = (fused.get(i), plain.get(i));
+                for ax in 0..3 {
+                    assert_eq!(a[ax].to_bits(), b[ax].to_bits(), "follower {i} of {n}, axis {ax}");
+                }
+            }
+            assert!(fused.get(n - 1).norm() > 0.0);
+        }
+        // A hub of 9 follower neighbours keeps the neighbour lists.
+        let hub: Vec<(usize, usize)> = (0..=10).filter(|&b| b != 1).map(|b| (b.min(1), b.max(1))).collect();
+        let hub = Displacement::sparse(&p, &Topology::custom(10, &hub).unwrap(), 0.025).unwrap();
+        assert!(matches!(&hub, Displacement::Sparse(s) if s.slots.is_none()));
     }
 }

@@ -42,7 +42,7 @@ fn star_setpoint_settles_at_kv_v_over_k() {
 #[test]
 fn sparse_scheme_matches_exact_modal_scheme() {
     // ring(64) runs the fused RK4 of the uniform chain stencil over many blocks (ring(3) and
-    // ring(12) take it too); the tree takes the neighbour-list stencil.
+    // ring(12) take it too); the tree takes the slot-fused RK4 of the neighbour lists.
     for (followers, topo) in [
         (3, Topology::ring(3).unwrap()),
         (12, Topology::ring(12).unwrap()),
@@ -457,7 +457,7 @@ fn streamed_metrics_equal_metrics_recomputed_from_traces() {
     }
 }
 
-/// The AVX2 and AVX-512 copies of the kernels (ring RK4, general sparse RK4, drone sub-step,
+/// The AVX2 and AVX-512 copies of the kernels (ring RK4, slot-fused sparse RK4, drone sub-step,
 /// metric passes, path errors, separation list) give the portable copies' results bit for bit: a
 /// ring and a tree with limits that bite, noise and latency between periods, and the symmetric
 /// star, compared through their full traces and metrics. (On a CPU without AVX2 or AVX-512 the
