@@ -249,15 +249,15 @@ async fn wait_ready(browser: &Client, view: &str) -> Value {
     }
 }
 
+/// Element `id`'s attribute `name` ("" when it has none), read in one script: the page redraws a
+/// running study every poll, and an element handle found before a redraw is stale after it
+/// (WebDriver's StaleElementReference, seen once in a full run).
 async fn attribute(browser: &Client, id: &str, name: &str) -> String {
-    browser
-        .find(Locator::Id(id))
-        .await
-        .expect(id)
-        .attr(name)
-        .await
-        .expect("attribute read")
-        .unwrap_or_default()
+    let script = "const e = document.getElementById(arguments[0]); \
+                  return e === null ? { missing: true } : { value: e.getAttribute(arguments[1]) };";
+    let got = browser.execute(script, vec![id.into(), name.into()]).await.expect("attribute read");
+    assert!(got["missing"] != true, "no element {id} on the page");
+    got["value"].as_str().unwrap_or_default().to_string()
 }
 
 async fn screenshot(browser: &Client, name: &str) {
