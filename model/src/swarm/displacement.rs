@@ -546,11 +546,12 @@ impl Sparse {
     }
 }
 
-/// Below this many followers a slot stage is one loop (scalar: the vector loops would not reach
-/// their bodies, and one pass beats two); from it, two (the gathers vectorise in a loop of their
-/// own). Measured on the line-tree scale scenario, optimizer metrics: 10 followers 33.8 M
-/// follower-steps/s in one loop against 28.7 in two; 100 followers 55.1 against 62.5.
-const SLOT_SPLIT_FROM: usize = 32;
+/// Below this many followers a slot stage is one loop (scalar: one pass beats two when the
+/// vector loops barely reach their bodies); from it, two (the gathers vectorise in a loop of their
+/// own). Measured on the line-tree scale scenario, optimizer metrics, the two builds alternated:
+/// one loop 5–15 % faster at 10–50 followers, two loops 3–8 % faster from 100 (and 10–15 % at
+/// 1 000 and 10 000).
+const SLOT_SPLIT_FROM: usize = 64;
 
 /// One stage of [`Sparse::rk4_axis_slots`]: row i's a from [`slot_laplacian`]'s arithmetic, then
 /// [`stage_body`] into `next`.
@@ -721,8 +722,8 @@ mod tests {
 
     #[test]
     fn slot_fused_rk4_equals_the_stage_by_stage_rk4_bit_for_bit() {
-        // Trees (3 slots) below and above the one-loop size, a web of degree 4 and one of degree
-        // 6 (run as 8 slots, two of them empty on every row): the slots subtract the listed
+        // Trees (3 slots) below and above the one-loop size, a web of degree 4 and webs of degree
+        // 6 (run as 8 slots, two of them empty on every row) on both sides: the slots subtract the listed
         // neighbours in list order and +0 for the empty ones, the general Laplacian's arithmetic.
         let p = ImpedanceParams::default();
         for (topo, width) in [
@@ -730,6 +731,7 @@ mod tests {
             (Topology::tree(100).unwrap(), 3),
             (web(20, 2), 4),
             (web(40, 3), SLOT_DEGREE_MAX),
+            (web(80, 3), SLOT_DEGREE_MAX),
         ] {
             let mut fused = Displacement::sparse(&p, &topo, 0.025).unwrap();
             let mut plain = fused.clone();

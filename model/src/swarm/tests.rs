@@ -465,9 +465,15 @@ fn streamed_metrics_equal_metrics_recomputed_from_traces() {
 #[test]
 fn vector_kernels_equal_the_portable_kernels_bit_for_bit() {
     use crate::simd::{Tier, with_tier_limit};
-    let n = 37; // not a multiple of the vector widths, so the remainder loops run too
+    // 37 and 77: not multiples of the vector widths, so the remainder loops run too; the tree of
+    // 77 takes the slot-fused RK4's two-loop pass, whose gathers vectorise (from
+    // `SLOT_SPLIT_FROM` followers).
     let mut configs = vec![star_cfg()];
-    for topology in [Topology::ring(n).unwrap(), Topology::tree(n).unwrap()] {
+    for (n, topology) in [
+        (37, Topology::ring(37).unwrap()),
+        (37, Topology::tree(37).unwrap()),
+        (77, Topology::tree(77).unwrap()),
+    ] {
         let mut cfg = star_cfg();
         cfg.offsets = (0..n)
             .map(|i| {
