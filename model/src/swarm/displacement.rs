@@ -523,7 +523,7 @@ impl Sparse {
         let c = self.kv_m * leader_speed;
         let hdk = (self.h, self.d_m, self.k_m);
         let Sparse { x, v, vs, w, w2, ax: acc, sum_x, sum_v, diag, b, slots, .. } = self;
-        let Some(slots) = slots.as_ref() else { return };
+        let Some(slots) = slots.as_ref() else { return }; // present: checked just above
         let slot: [&[u32]; D] = std::array::from_fn(|s| &slots.index[s * n..][..n]);
         let (x0, v0) = (&mut x[ax][..n], &mut v[ax][..n]);
         let (vs, sum_x, sum_v, acc) = (&mut vs[..n], &mut sum_x[..n], &mut sum_v[..n], &mut acc[..n]);
