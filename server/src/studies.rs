@@ -385,6 +385,18 @@ impl Studies {
         wire::operation(&study, live.as_ref().map(|l| &l.progress), result)
     }
 
+    /// A study as the store has it, with an outcome already published here but not yet durable
+    /// applied (as [`Studies::operation`] answers): a client that saw its operation end reads the
+    /// study's final state too, not RUNNING until the store catches up.
+    pub async fn study(&self, id: &str) -> Result<Study, Status> {
+        let mut study = self.store.get_study(id).await.map_err(|e| store_status(&e))?;
+        let outcome = self.live(id).and_then(|l| l.progress.borrow().outcome.clone());
+        if let Some(outcome) = outcome.filter(|_| !study.state.is_done()) {
+            apply_outcome(&mut study, &outcome);
+        }
+        Ok(study)
+    }
+
     /// Asks for a study's cancellation: at once when it runs here, and durably in the store.
     pub async fn cancel(&self, id: &str) -> Result<(), Status> {
         let study = self.store.get_study(id).await.map_err(|e| store_status(&e))?;
@@ -496,5 +508,42 @@ fn apply_outcome(study: &mut Study, outcome: &Outcome) -> Option<Vec<u8>> {
             study.error = Some(StudyError { code: Code::Cancelled as i32, message: message.clone() });
             None
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_study_whose_outcome_is_not_yet_durable_reads_as_finished() {
+        let dir = std::env::temp_dir().join(format!("swarmgear-studies-{}", uuid::Uuid::now_v7().simple()));
+        std::fs::create_dir_all(&dir).expect("a temporary directory");
+        let url = format!("sqlite://{}", dir.join("studies.db").display());
+        let store = swarmgear_store::open(&url).await.expect("a SQLite store");
+        let studies = Studies::new(store, JobLimiter::new(1, CancellationToken::new()), Limits::default());
+        let new = NewStudy {
+            id: "s1".to_owned(),
+            request_id: String::new(),
+            display_name: String::new(),
+            kind: swarmgear_store::StudyKind::Formation,
+            labels: BTreeMap::new(),
+            seed: 1,
+            request: Vec::new(),
+        };
+        studies.store.create_study(new).await.expect("created");
+        studies.store.mark_running("s1", "formation", 10, false).await.expect("running");
+        let running = swarmgear_store::StudyState::Running;
+        assert_eq!(studies.study("s1").await.expect("read").state, running);
+        // The run's task has published its outcome (what Wait answers) but not yet written it.
+        let live =
+            Live { cancel: CancellationToken::new(), progress: watch::channel(LiveState::default()).0 };
+        live.progress.send_modify(|s| s.outcome = Some(Outcome::Cancelled("cancelled by the client".into())));
+        studies.live.lock().unwrap_or_else(PoisonError::into_inner).insert("s1".to_owned(), live);
+        let seen = studies.study("s1").await.expect("read");
+        assert_eq!(seen.state, swarmgear_store::StudyState::Cancelled);
+        assert_eq!(seen.error.map(|e| e.code), Some(Code::Cancelled as i32));
+        assert_eq!(studies.store.get_study("s1").await.expect("read").state, running, "the store lags");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -111,7 +111,7 @@ impl StudyService for StudyApi {
 
     async fn get_study(&self, request: Request<v1::GetStudyRequest>) -> Result<Response<v1::Study>, Status> {
         let id = parse_name(&request.get_ref().name, "studies/", "name")?;
-        let study = self.studies()?.store().get_study(id).await.map_err(|e| store_status(&e))?;
+        let study = self.studies()?.study(id).await?;
         Ok(Response::new(wire::study_to_proto(&study)))
     }
 
