@@ -368,19 +368,14 @@ impl Studies {
 
     /// A study's operation as the store and, while it runs here, its live progress give it.
     pub async fn operation(&self, id: &str) -> Result<Operation, Status> {
-        let study = self.store.get_study(id).await.map_err(|e| store_status(&e))?;
-        let live = self.live(id).map(|l| l.progress.borrow().clone());
-        let result = match (&live, study.state) {
-            (Some(LiveState { outcome: Some(outcome), .. }), state) if !state.is_done() => {
-                // Done here, not yet in the store: answer from memory.
-                let mut done = study.clone();
-                let result = apply_outcome(&mut done, outcome);
-                return wire::operation(&done, live.as_ref().map(|l| &l.progress), result);
-            }
-            (_, swarmgear_store::StudyState::Succeeded) => {
+        let stored = self.store.get_study(id).await.map_err(|e| store_status(&e))?;
+        let (study, live, applied) = self.overlay(id, stored);
+        let result = match applied {
+            Some(result) => result,
+            None if study.state == swarmgear_store::StudyState::Succeeded => {
                 self.store.study_result(id).await.map_err(|e| store_status(&e))?
             }
-            _ => None,
+            None => None,
         };
         wire::operation(&study, live.as_ref().map(|l| &l.progress), result)
     }
@@ -389,12 +384,21 @@ impl Studies {
     /// applied (as [`Studies::operation`] answers): a client that saw its operation end reads the
     /// study's final state too, not RUNNING until the store catches up.
     pub async fn study(&self, id: &str) -> Result<Study, Status> {
-        let mut study = self.store.get_study(id).await.map_err(|e| store_status(&e))?;
-        let outcome = self.live(id).and_then(|l| l.progress.borrow().outcome.clone());
-        if let Some(outcome) = outcome.filter(|_| !study.state.is_done()) {
-            apply_outcome(&mut study, &outcome);
-        }
-        Ok(study)
+        let stored = self.store.get_study(id).await.map_err(|e| store_status(&e))?;
+        Ok(self.overlay(id, stored).0)
+    }
+
+    /// `study` from the store with the live state of its run here, and an outcome that is done
+    /// here but not yet in the store applied to it (then also the result that outcome carries).
+    fn overlay(&self, id: &str, mut study: Study) -> (Study, Option<LiveState>, Option<Option<Vec<u8>>>) {
+        let live = self.live(id).map(|l| l.progress.borrow().clone());
+        let applied = match &live {
+            Some(LiveState { outcome: Some(outcome), .. }) if !study.state.is_done() => {
+                Some(apply_outcome(&mut study, outcome))
+            }
+            _ => None,
+        };
+        (study, live, applied)
     }
 
     /// Asks for a study's cancellation: at once when it runs here, and durably in the store.
