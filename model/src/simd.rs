@@ -71,6 +71,11 @@ pub(crate) fn with_tier_limit<T>(limit: Tier, f: impl FnOnce() -> T) -> T {
 /// compiled with AVX-512F or AVX2 when the CPU has them, and the portable `kernel(args)`
 /// otherwise. `kernel` must be `#[inline(always)]` so that its body (and what it inlines) is
 /// compiled inside each copy.
+///
+/// A kernel's loops vectorise without run-time overlap checks only where the compiler knows its
+/// arrays apart: it knows that of the copies' own reference arguments (each `&mut` an argument of
+/// its own, not inside an array or tuple), not of references it reaches after inlining a kernel
+/// into a bigger one; a hot loop over many arrays is therefore best dispatched on its own.
 macro_rules! simd_dispatch {
     ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)? => $kernel:path) => {
         $(#[$meta])*

@@ -471,17 +471,10 @@ impl Sparse {
                 let a0 = c * b[0] - (diag[0] * cur[0] - up[0] * cur[1]);
                 stage_body::<$j>(0, a0, hdk, x0, v0, vs, sum_x, sum_v, next);
                 {
-                    // Rows 1..n−1 as slices of exactly m elements, so the loop has no bounds checks
-                    // and vectorises.
                     let m = n - 2;
-                    let (wl, wc, wr) = (&cur[..m], &cur[1..][..m], &cur[2..][..m]);
                     let (x0, v0, vs) = (&mut x0[1..][..m], &mut v0[1..][..m], &mut vs[1..][..m]);
                     let (sum_x, sum_v) = (&mut sum_x[1..][..m], &mut sum_v[1..][..m]);
-                    let next = &mut next[1..][..m];
-                    for i in 0..m {
-                        let a = -(dg * wc[i] - wl[i] - wr[i]);
-                        stage_body::<$j>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
-                    }
+                    uniform_rows($j, dg, hdk, cur, x0, v0, vs, sum_x, sum_v, &mut next[1..][..m]);
                 }
                 let l = n - 1;
                 let al = c * b[l] - (diag[l] * cur[l] - lo[l] * cur[l - 1]);
@@ -493,6 +486,62 @@ impl Sparse {
         pass!(1);
         pass!(2);
         pass!(3);
+    }
+}
+
+simd_dispatch! {
+    /// Stage `j` of [`Sparse::rk4_axis_uniform`] on the chain rows 1..n−1 (the arrays start at row
+    /// 1; `w` is the whole stage w), the widest vector copy the CPU runs. Dispatched on its own so
+    /// that the compiler knows the arrays apart (see [`crate::simd`]): inlined into the step, it
+    /// checked them for overlap at run time before every pass (about 20 checks; the ring of 100
+    /// followers ran 15–20 % slower for them).
+    #[allow(clippy::too_many_arguments)]
+    fn uniform_rows(
+        j: usize,
+        dg: f64,
+        hdk: (f64, f64, f64),
+        w: &[f64],
+        x0: &mut [f64],
+        v0: &mut [f64],
+        vs: &mut [f64],
+        sum_x: &mut [f64],
+        sum_v: &mut [f64],
+        next: &mut [f64],
+    ) => uniform_rows_kernel
+}
+
+/// [`uniform_rows`]: rows as slices of exactly m elements, so the loops have no bounds checks.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn uniform_rows_kernel(
+    j: usize,
+    dg: f64,
+    hdk: (f64, f64, f64),
+    w: &[f64],
+    x0: &mut [f64],
+    v0: &mut [f64],
+    vs: &mut [f64],
+    sum_x: &mut [f64],
+    sum_v: &mut [f64],
+    next: &mut [f64],
+) {
+    let m = next.len();
+    let (wl, wc, wr) = (&w[..m], &w[1..][..m], &w[2..][..m]);
+    let (x0, v0, vs, sum_x, sum_v) =
+        (&mut x0[..m], &mut v0[..m], &mut vs[..m], &mut sum_x[..m], &mut sum_v[..m]);
+    macro_rules! rows {
+        ($j:literal) => {
+            for i in 0..m {
+                let a = -(dg * wc[i] - wl[i] - wr[i]);
+                stage_body::<$j>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
+            }
+        };
+    }
+    match j {
+        0 => rows!(0),
+        1 => rows!(1),
+        2 => rows!(2),
+        _ => rows!(3),
     }
 }
 
