@@ -730,7 +730,12 @@ mod tests {
     fn fused_rk4_equals_the_stage_by_stage_rk4() {
         // Same arithmetic in the same order: equal up to the sign of zero, so exactly equal values.
         let p = ImpedanceParams::default();
-        for topo in [Topology::ring(3).unwrap(), Topology::ring(64).unwrap(), Topology::ring(1000).unwrap()] {
+        // Small and large rings; a chain's end rows differ from a ring's (one leader link).
+        let rings = [3, 10, 15, 16, 64, 1000].map(|n| Topology::ring(n).unwrap());
+        // A chain: the leader linked to the first follower only.
+        let chain = |n: usize| Topology::custom(n, &(0..n).map(|a| (a, a + 1)).collect::<Vec<_>>()).unwrap();
+        let chains = [4, 15, 40].map(chain);
+        for topo in rings.into_iter().chain(chains) {
             let mut fused = Displacement::sparse(&p, &topo, 0.025).unwrap();
             let mut plain = fused.clone();
             let Displacement::Sparse(s) = &mut plain else { panic!("sparse") };
