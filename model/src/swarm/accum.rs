@@ -89,7 +89,7 @@ pub(crate) type OneAcc = LaneAcc<1>;
 
 simd_dispatch! {
     /// [`FollowerAccs::update`], the widest vector copy the CPU runs (see [`crate::simd`]).
-    fn update_followers(acc: &mut FollowerAccs, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64)
+    fn update_followers(acc: &mut FollowerAccs, k: usize, inv_dt: f64, st: &StepView<'_>, total: bool) -> (f64, f64)
         => FollowerAccs::update_kernel
 }
 
@@ -291,21 +291,25 @@ impl FollowerAccs {
         }
     }
 
-    /// Accumulate step `k`: anchor errors, speeds (their sum over followers is returned), setpoint
-    /// rates, and the hand-over of the setpoints into `prev_sp`. Also returns 0 for finite
-    /// setpoints, NaN if any component is not finite.
+    /// Accumulate step `k`: anchor errors, speeds (their sum over followers is returned when
+    /// `total`, 0 otherwise), setpoint rates, and the hand-over of the setpoints into `prev_sp`.
+    /// Also returns 0 for finite setpoints, NaN if any component is not finite.
+    ///
+    /// The sum is in follower order, one dependent addition per follower (its bits are the
+    /// response delay's input), which at 1 000 followers is a chain of about 3 000 cycles: only
+    /// the response delay needs it, so a run without that metric does not ask.
     ///
     /// One small loop per quantity ([`passes`]), each over a few arrays passed as separate `&mut`
     /// slices, which the compiler vectorises without run-time alias checks (one indexed loop over
     /// all two dozen arrays stays scalar).
     #[inline]
-    pub(crate) fn update(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64) {
-        update_followers(self, k, inv_dt, st)
+    pub(crate) fn update(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>, total: bool) -> (f64, f64) {
+        update_followers(self, k, inv_dt, st, total)
     }
 
     /// The body of [`FollowerAccs::update`].
     #[inline(always)]
-    fn update_kernel(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>) -> (f64, f64) {
+    fn update_kernel(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>, total: bool) -> (f64, f64) {
         let n = st.a[0].len().min(self.n2.len());
         let (x, v, a, s) = (cut(n, &st.x), cut(n, &st.v), cut(n, &st.a), cut(n, &st.s));
         let n2 = &mut self.n2[..n];
@@ -328,7 +332,7 @@ impl FollowerAccs {
             k,
             inv_dt,
         );
-        let speed_total = speeds.iter().sum::<f64>();
+        let speed_total = if total { speeds.iter().sum::<f64>() } else { 0.0 };
         (speed_total, if poison.is_nan() { f64::NAN } else { 0.0 })
     }
 

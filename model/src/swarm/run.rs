@@ -231,7 +231,7 @@ impl Simulator {
             // 0·c is 0 for a finite c and NaN otherwise: accumulated branch-free, then a search
             // only on failure. (A huge finite sum can also overflow: the search then finds nothing
             // and the step goes on.)
-            let (speed_total, poison) = b.acc.update(k, inv_dt, &st);
+            let (speed_total, poison) = b.acc.update(k, inv_dt, &st, opts.response_delay);
             if lspeed <= opts.rest_speed
                 && let Some(d) = last_dir
             {
@@ -260,7 +260,9 @@ impl Simulator {
                     b.speed_series[i * steps + k] = Vec3::new(*x, *y, *z).norm_squared().sqrt();
                 }
             }
-            b.mean_speed_series[k] = speed_total / n as f64;
+            if opts.response_delay {
+                b.mean_speed_series[k] = speed_total / n as f64;
+            }
             if poison != 0.0
                 && let Some(follower) =
                     (0..n).position(|i| ![st.s[0][i], st.s[1][i], st.s[2][i]].iter().all(|c| c.is_finite()))
