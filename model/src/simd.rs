@@ -70,7 +70,8 @@ pub(crate) fn with_tier_limit<T>(limit: Tier, f: impl FnOnce() -> T) -> T {
 /// `simd_dispatch!(fn name(args) -> ret => kernel)` defines `name`, which calls `kernel(args)`
 /// compiled with AVX-512F or AVX2 when the CPU has them, and the portable `kernel(args)`
 /// otherwise. `kernel` must be `#[inline(always)]` so that its body (and what it inlines) is
-/// compiled inside each copy.
+/// compiled inside each copy. `simd_dispatch!(fn name(args) -> ret { body })` does the same for a
+/// kernel that is only ever called dispatched, written in place.
 ///
 /// A kernel's loops vectorise without run-time overlap checks only where the compiler knows its
 /// arrays apart: it knows that of the copies' own reference arguments (each `&mut` an argument of
@@ -80,29 +81,42 @@ macro_rules! simd_dispatch {
     ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)? => $kernel:path) => {
         $(#[$meta])*
         $vis fn $name($($arg: $ty),*) $(-> $ret)? {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx2")]
-                fn avx2($($arg: $ty),*) $(-> $ret)? {
-                    $kernel($($arg),*)
-                }
-                #[target_feature(enable = "avx512f")]
-                fn avx512($($arg: $ty),*) $(-> $ret)? {
-                    $kernel($($arg),*)
-                }
-                match $crate::simd::tier() {
-                    // SAFETY: `tier` has just confirmed that this CPU executes AVX-512F.
-                    #[allow(unsafe_code)]
-                    $crate::simd::Tier::Avx512 => return unsafe { avx512($($arg),*) },
-                    // SAFETY: `tier` has just confirmed that this CPU executes AVX2.
-                    #[allow(unsafe_code)]
-                    $crate::simd::Tier::Avx2 => return unsafe { avx2($($arg),*) },
-                    $crate::simd::Tier::Portable => {}
-                }
-            }
-            $kernel($($arg),*)
+            $crate::simd::simd_dispatch!(@copies $kernel; ($($arg: $ty),*) $(-> $ret)?)
         }
     };
+    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
+        $(#[$meta])*
+        $vis fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[inline(always)]
+            #[allow(clippy::too_many_arguments)]
+            fn kernel($($arg: $ty),*) $(-> $ret)? $body
+            $crate::simd::simd_dispatch!(@copies kernel; ($($arg: $ty),*) $(-> $ret)?)
+        }
+    };
+    // The body both forms share: the two wide copies and the choice between them.
+    (@copies $kernel:path; ($($arg:ident : $ty:ty),*) $(-> $ret:ty)?) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            fn avx2($($arg: $ty),*) $(-> $ret)? {
+                $kernel($($arg),*)
+            }
+            #[target_feature(enable = "avx512f")]
+            fn avx512($($arg: $ty),*) $(-> $ret)? {
+                $kernel($($arg),*)
+            }
+            match $crate::simd::tier() {
+                // SAFETY: `tier` has just confirmed that this CPU executes AVX-512F.
+                #[allow(unsafe_code)]
+                $crate::simd::Tier::Avx512 => return unsafe { avx512($($arg),*) },
+                // SAFETY: `tier` has just confirmed that this CPU executes AVX2.
+                #[allow(unsafe_code)]
+                $crate::simd::Tier::Avx2 => return unsafe { avx2($($arg),*) },
+                $crate::simd::Tier::Portable => {}
+            }
+        }
+        $kernel($($arg),*)
+    }};
 }
 
 pub(crate) use simd_dispatch;

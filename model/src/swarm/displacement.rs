@@ -494,7 +494,8 @@ simd_dispatch! {
     /// 1; `w` is the whole stage w), the widest vector copy the CPU runs. Dispatched on its own so
     /// that the compiler knows the arrays apart (see [`crate::simd`]): inlined into the step, it
     /// checked them for overlap at run time before every pass (about 20 checks; the ring of 100
-    /// followers ran 15–20 % slower for them).
+    /// followers ran 15–20 % slower for them). Rows as slices of exactly m elements, so the loops
+    /// have no bounds checks.
     #[allow(clippy::too_many_arguments)]
     fn uniform_rows(
         j: usize,
@@ -507,41 +508,25 @@ simd_dispatch! {
         sum_x: &mut [f64],
         sum_v: &mut [f64],
         next: &mut [f64],
-    ) => uniform_rows_kernel
-}
-
-/// [`uniform_rows`]: rows as slices of exactly m elements, so the loops have no bounds checks.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn uniform_rows_kernel(
-    j: usize,
-    dg: f64,
-    hdk: (f64, f64, f64),
-    w: &[f64],
-    x0: &mut [f64],
-    v0: &mut [f64],
-    vs: &mut [f64],
-    sum_x: &mut [f64],
-    sum_v: &mut [f64],
-    next: &mut [f64],
-) {
-    let m = next.len();
-    let (wl, wc, wr) = (&w[..m], &w[1..][..m], &w[2..][..m]);
-    let (x0, v0, vs, sum_x, sum_v) =
-        (&mut x0[..m], &mut v0[..m], &mut vs[..m], &mut sum_x[..m], &mut sum_v[..m]);
-    macro_rules! rows {
-        ($j:literal) => {
-            for i in 0..m {
-                let a = -(dg * wc[i] - wl[i] - wr[i]);
-                stage_body::<$j>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
-            }
-        };
-    }
-    match j {
-        0 => rows!(0),
-        1 => rows!(1),
-        2 => rows!(2),
-        _ => rows!(3),
+    ) {
+        let m = next.len();
+        let (wl, wc, wr) = (&w[..m], &w[1..][..m], &w[2..][..m]);
+        let (x0, v0, vs, sum_x, sum_v) =
+            (&mut x0[..m], &mut v0[..m], &mut vs[..m], &mut sum_x[..m], &mut sum_v[..m]);
+        macro_rules! rows {
+            ($j:literal) => {
+                for i in 0..m {
+                    let a = -(dg * wc[i] - wl[i] - wr[i]);
+                    stage_body::<$j>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
+                }
+            };
+        }
+        match j {
+            0 => rows!(0),
+            1 => rows!(1),
+            2 => rows!(2),
+            _ => rows!(3),
+        }
     }
 }
 

@@ -469,11 +469,8 @@ fn vector_kernels_equal_the_portable_kernels_bit_for_bit() {
     // 77 takes the slot-fused RK4's two-loop pass, whose gathers vectorise (from
     // `SLOT_SPLIT_FROM` followers).
     let mut configs = vec![star_cfg()];
-    for (n, topology) in [
-        (37, Topology::ring(37).unwrap()),
-        (37, Topology::tree(37).unwrap()),
-        (77, Topology::tree(77).unwrap()),
-    ] {
+    for topology in [Topology::ring(37).unwrap(), Topology::tree(37).unwrap(), Topology::tree(77).unwrap()] {
+        let n = topology.followers();
         let mut cfg = star_cfg();
         cfg.offsets = (0..n)
             .map(|i| {
