@@ -374,21 +374,43 @@ impl DroneFleet {
 }
 
 simd_dispatch! {
-    /// One sub-step of every drone towards the commands `c` (per-axis arrays), in the widest
-    /// vector copy the CPU runs (see [`crate::simd`]).
-    fn substep(
-        phi: Matrix2<f64>,
-        h: f64,
-        params: &DroneParams,
-        pos: &mut [Vec<f64>; 3],
-        vel: &mut [Vec<f64>; 3],
-        c: [&[f64]; 3],
-    ) => substep_kernel
+    /// One sub-step of every drone (positions `p*`, velocities `v*`, per axis) towards the commands
+    /// `c*`, in the widest vector copy the CPU runs (see [`crate::simd`]). Each array is an argument
+    /// of its own so that the loop runs without run-time overlap checks.
+    #[allow(clippy::too_many_arguments)]
+    fn substep_axes(
+        lim: &Limits,
+        px: &mut [f64],
+        py: &mut [f64],
+        pz: &mut [f64],
+        vx: &mut [f64],
+        vy: &mut [f64],
+        vz: &mut [f64],
+        cx: &[f64],
+        cy: &[f64],
+        cz: &[f64],
+    ) {
+        let n = cx.len();
+        if n == 1 {
+            // One drone (the symmetric star): scalar code without the vector loop's set-up.
+            let (p, v) = lim.track([px[0], py[0], pz[0]], [vx[0], vy[0], vz[0]], [cx[0], cy[0], cz[0]]);
+            (px[0], py[0], pz[0]) = (p[0], p[1], p[2]);
+            (vx[0], vy[0], vz[0]) = (v[0], v[1], v[2]);
+            return;
+        }
+        let (px, py, pz) = (&mut px[..n], &mut py[..n], &mut pz[..n]);
+        let (vx, vy, vz) = (&mut vx[..n], &mut vy[..n], &mut vz[..n]);
+        let (cy, cz) = (&cy[..n], &cz[..n]);
+        for i in 0..n {
+            let (p, v) = lim.track([px[i], py[i], pz[i]], [vx[i], vy[i], vz[i]], [cx[i], cy[i], cz[i]]);
+            (px[i], py[i], pz[i]) = (p[0], p[1], p[2]);
+            (vx[i], vy[i], vz[i]) = (v[0], v[1], v[2]);
+        }
+    }
 }
 
-/// The body of [`substep`].
-#[inline(always)]
-fn substep_kernel(
+/// One sub-step of every drone towards the commands `c` (per-axis arrays).
+fn substep(
     phi: Matrix2<f64>,
     h: f64,
     params: &DroneParams,
@@ -400,22 +422,7 @@ fn substep_kernel(
     let [px, py, pz] = pos;
     let [vx, vy, vz] = vel;
     let [cx, cy, cz] = c;
-    let n = cx.len();
-    if n == 1 {
-        // One drone (the symmetric star): scalar code without the vector loop's set-up.
-        let (p, v) = lim.track([px[0], py[0], pz[0]], [vx[0], vy[0], vz[0]], [cx[0], cy[0], cz[0]]);
-        (px[0], py[0], pz[0]) = (p[0], p[1], p[2]);
-        (vx[0], vy[0], vz[0]) = (v[0], v[1], v[2]);
-        return;
-    }
-    let (px, py, pz) = (&mut px[..n], &mut py[..n], &mut pz[..n]);
-    let (vx, vy, vz) = (&mut vx[..n], &mut vy[..n], &mut vz[..n]);
-    let (cx, cy, cz) = (&cx[..n], &cy[..n], &cz[..n]);
-    for i in 0..n {
-        let (p, v) = lim.track([px[i], py[i], pz[i]], [vx[i], vy[i], vz[i]], [cx[i], cy[i], cz[i]]);
-        (px[i], py[i], pz[i]) = (p[0], p[1], p[2]);
-        (vx[i], vy[i], vz[i]) = (v[0], v[1], v[2]);
-    }
+    substep_axes(&lim, px, py, pz, vx, vy, vz, cx, cy, cz);
 }
 
 #[cfg(test)]

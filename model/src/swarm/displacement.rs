@@ -332,7 +332,7 @@ impl Displacement {
                     s.active[ax] |= leader_velocity[ax] != 0.0;
                     if s.active[ax] {
                         match (s.uniform, &s.slots) {
-                            (Some(dg), _) => rk4_uniform(s, ax, leader_velocity[ax], dg),
+                            (Some(dg), _) => s.rk4_axis_uniform(ax, leader_velocity[ax], dg),
                             (None, Some(_)) => rk4_slotted(s, ax, leader_velocity[ax]),
                             (None, None) => rk4_general(s, ax, leader_velocity[ax]),
                         }
@@ -346,11 +346,6 @@ impl Displacement {
 simd_dispatch! {
     /// [`Sparse::rk4_axis`], the widest vector copy the CPU runs (see [`crate::simd`]).
     fn rk4_general(s: &mut Sparse, ax: usize, leader_speed: f64) => Sparse::rk4_axis
-}
-
-simd_dispatch! {
-    /// [`Sparse::rk4_axis_uniform`], the widest vector copy the CPU runs (see [`crate::simd`]).
-    fn rk4_uniform(s: &mut Sparse, ax: usize, leader_speed: f64, dg: f64) => Sparse::rk4_axis_uniform
 }
 
 simd_dispatch! {
@@ -450,34 +445,102 @@ fn stage_body<const J: usize>(
 }
 
 impl Sparse {
-    /// [`Sparse::rk4_axis`] for a uniform chain stencil (`uniform`): each stage is one pass that
-    /// applies the stencil and forms the next stage, so the step reads and writes every array four
-    /// times instead of about a dozen. Same arithmetic in the same order per element.
-    #[inline(always)]
+    /// [`Sparse::rk4_axis`] for a uniform chain stencil (`uniform`): the arrays of one axis handed
+    /// to [`uniform_axis`], which does the whole step in one call.
     fn rk4_axis_uniform(&mut self, ax: usize, leader_speed: f64, dg: f64) {
         let n = self.n;
         let c = self.kv_m * leader_speed;
         let hdk = (self.h, self.d_m, self.k_m);
         let Sparse { x, v, vs, w, w2, sum_x, sum_v, diag, b, band, .. } = self;
-        let Some((lo, up)) = band.as_ref() else { return self.rk4_axis(ax, leader_speed) };
-        let (x0, v0) = (&mut x[ax][..n], &mut v[ax][..n]);
-        let (vs, sum_x, sum_v) = (&mut vs[..n], &mut sum_x[..n], &mut sum_v[..n]);
+        // `uniform` is set only with a band and for n ≥ 3; the general step covers anything else.
+        let Some((lo, up)) = band.as_ref().filter(|_| n >= 3) else {
+            return rk4_general(self, ax, leader_speed);
+        };
+        let l = n - 1;
+        let ends = EndRows {
+            b0: b[0],
+            diag0: diag[0],
+            up0: up[0],
+            b_last: b[l],
+            diag_last: diag[l],
+            lo_last: lo[l],
+        };
+        uniform_axis(
+            (c, dg, hdk),
+            ends,
+            &mut x[ax][..n],
+            &mut v[ax][..n],
+            &mut vs[..n],
+            &mut sum_x[..n],
+            &mut sum_v[..n],
+            &mut w[..n],
+            &mut w2[..n],
+        );
+    }
+}
+
+/// The coefficients of a uniform chain stencil's end rows: row 0's leader link, diagonal and
+/// upper neighbour, row n − 1's leader link, diagonal and lower neighbour.
+#[derive(Debug, Clone, Copy)]
+struct EndRows {
+    b0: f64,
+    diag0: f64,
+    up0: f64,
+    b_last: f64,
+    diag_last: f64,
+    lo_last: f64,
+}
+
+simd_dispatch! {
+    /// One RK4 step of one axis under a uniform chain stencil (n ≥ 3 rows; `coef` = (c, the rows'
+    /// diagonal, (h, d, k))), the widest vector copy the CPU runs: each stage is one pass that
+    /// applies the stencil — the end rows with their coefficients, rows 1..n−1 as
+    /// −(diag·w_i − w_{i−1} − w_{i+1}) — and forms the next stage, so the step reads and writes
+    /// every array four times instead of about a dozen; same arithmetic in the same order per
+    /// element as [`Sparse::rk4_axis`]. `w` and `w2` hold the stage w in turn.
+    ///
+    /// The whole step is one call, each array an argument of its own, so that the compiler knows
+    /// the arrays apart (see [`crate::simd`]; inlined into the simulator's step, the stage loop
+    /// checked them for overlap at run time before every pass) and pays the set-up once per axis
+    /// rather than per stage: a call per stage cost about 70 instructions of slicing, dispatch and
+    /// checks, a fixed cost that 10 followers felt.
+    #[allow(clippy::too_many_arguments)]
+    fn uniform_axis(
+        coef: (f64, f64, (f64, f64, f64)),
+        ends: EndRows,
+        x0: &mut [f64],
+        v0: &mut [f64],
+        vs: &mut [f64],
+        sum_x: &mut [f64],
+        sum_v: &mut [f64],
+        w: &mut [f64],
+        w2: &mut [f64],
+    ) {
+        let (c, dg, hdk) = coef;
+        let n = x0.len();
+        // The caller passes n ≥ 3 rows (see `rk4_axis_uniform`).
+        let Some(m) = n.checked_sub(2).filter(|&m| m > 0) else { return };
+        let l = n - 1;
+        let (v0, vs, sum_x, sum_v) = (&mut v0[..n], &mut vs[..n], &mut sum_x[..n], &mut sum_v[..n]);
         let (mut cur, mut next) = (&mut w[..n], &mut w2[..n]);
         for ((w, v), x) in cur.iter_mut().zip(&*v0).zip(&*x0) {
             *w = hdk.1 * v + hdk.2 * x;
         }
         macro_rules! pass {
             ($j:literal) => {{
-                let a0 = c * b[0] - (diag[0] * cur[0] - up[0] * cur[1]);
+                let a0 = c * ends.b0 - (ends.diag0 * cur[0] - ends.up0 * cur[1]);
                 stage_body::<$j>(0, a0, hdk, x0, v0, vs, sum_x, sum_v, next);
                 {
-                    let m = n - 2;
+                    let (wl, wc, wr) = (&cur[..m], &cur[1..][..m], &cur[2..][..m]);
                     let (x0, v0, vs) = (&mut x0[1..][..m], &mut v0[1..][..m], &mut vs[1..][..m]);
                     let (sum_x, sum_v) = (&mut sum_x[1..][..m], &mut sum_v[1..][..m]);
-                    uniform_rows($j, dg, hdk, cur, x0, v0, vs, sum_x, sum_v, &mut next[1..][..m]);
+                    let next = &mut next[1..][..m];
+                    for i in 0..m {
+                        let a = -(dg * wc[i] - wl[i] - wr[i]);
+                        stage_body::<$j>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
+                    }
                 }
-                let l = n - 1;
-                let al = c * b[l] - (diag[l] * cur[l] - lo[l] * cur[l - 1]);
+                let al = c * ends.b_last - (ends.diag_last * cur[l] - ends.lo_last * cur[l - 1]);
                 stage_body::<$j>(l, al, hdk, x0, v0, vs, sum_x, sum_v, next);
                 std::mem::swap(&mut cur, &mut next);
             }};
@@ -486,47 +549,6 @@ impl Sparse {
         pass!(1);
         pass!(2);
         pass!(3);
-    }
-}
-
-simd_dispatch! {
-    /// Stage `j` of [`Sparse::rk4_axis_uniform`] on the chain rows 1..n−1 (the arrays start at row
-    /// 1; `w` is the whole stage w), the widest vector copy the CPU runs. Dispatched on its own so
-    /// that the compiler knows the arrays apart (see [`crate::simd`]): inlined into the step, it
-    /// checked them for overlap at run time before every pass (about 20 checks; the ring of 100
-    /// followers ran 15–20 % slower for them). Rows as slices of exactly m elements, so the loops
-    /// have no bounds checks.
-    #[allow(clippy::too_many_arguments)]
-    fn uniform_rows(
-        j: usize,
-        dg: f64,
-        hdk: (f64, f64, f64),
-        w: &[f64],
-        x0: &mut [f64],
-        v0: &mut [f64],
-        vs: &mut [f64],
-        sum_x: &mut [f64],
-        sum_v: &mut [f64],
-        next: &mut [f64],
-    ) {
-        let m = next.len();
-        let (wl, wc, wr) = (&w[..m], &w[1..][..m], &w[2..][..m]);
-        let (x0, v0, vs, sum_x, sum_v) =
-            (&mut x0[..m], &mut v0[..m], &mut vs[..m], &mut sum_x[..m], &mut sum_v[..m]);
-        macro_rules! rows {
-            ($j:literal) => {
-                for i in 0..m {
-                    let a = -(dg * wc[i] - wl[i] - wr[i]);
-                    stage_body::<$j>(i, a, hdk, x0, v0, vs, sum_x, sum_v, next);
-                }
-            };
-        }
-        match j {
-            0 => rows!(0),
-            1 => rows!(1),
-            2 => rows!(2),
-            _ => rows!(3),
-        }
     }
 }
 
