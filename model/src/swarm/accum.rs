@@ -314,16 +314,17 @@ impl FollowerAccs {
         let (x, v, a, s) = (cut(n, &st.x), cut(n, &st.v), cut(n, &st.a), cut(n, &st.s));
         let n2 = &mut self.n2[..n];
         let e = &mut self.anchor;
-        for ax in 0..3 {
-            let (sa, ma, sq) = (&mut e.sum_abs[ax], &mut e.max_abs[ax], &mut e.sum_sq[ax]);
-            passes::anchor_axis(x[ax], a[ax], sa, ma, sq, n2, ax == 0);
-        }
-        passes::max_into(&mut e.max_norm_sq[..n], n2);
+        let mx = &mut e.max_norm_sq;
+        let [sa0, sa1, sa2] = &mut e.sum_abs;
+        let [ma0, ma1, ma2] = &mut e.max_abs;
+        let [sq0, sq1, sq2] = &mut e.sum_sq;
+        passes::anchor_axis::<0>(x[0], a[0], sa0, ma0, sq0, n2, mx);
+        passes::anchor_axis::<1>(x[1], a[1], sa1, ma1, sq1, n2, mx);
+        passes::anchor_axis::<2>(x[2], a[2], sa2, ma2, sq2, n2, mx);
         let speeds = &mut self.speeds[..n];
         passes::speeds(v, speeds, &mut self.speed_sum, &mut self.speed_max);
-        let poison = passes::poison(s);
         let (sm, am) = (&mut self.sp_speed_max2[..n], &mut self.sp_accel_max2);
-        passes::setpoint_rates(
+        let poisoned = passes::setpoint_rates(
             s,
             cut_mut(n, &mut self.prev_sp),
             cut_mut(n, &mut self.prev_sp_vel),
@@ -333,7 +334,7 @@ impl FollowerAccs {
             inv_dt,
         );
         let speed_total = if total { speeds.iter().sum::<f64>() } else { 0.0 };
-        (speed_total, if poison.is_nan() { f64::NAN } else { 0.0 })
+        (speed_total, if poisoned > 0 { f64::NAN } else { 0.0 })
     }
 
     /// Store lane `l` of `o` as follower 0's accumulators.

@@ -248,6 +248,32 @@ impl CommandFilter for Poison {
     }
 }
 
+/// Sends an infinite setpoint to follower 2 from `from` s on (after the first steps, whose
+/// setpoint checks take another path).
+struct PoisonLater {
+    from: f64,
+}
+
+impl CommandFilter for PoisonLater {
+    fn filter(&mut self, ctx: &FilterContext<'_>, s: &mut [Vec3]) -> Result<(), FilterError> {
+        if ctx.t >= self.from {
+            s[2].y = f64::NEG_INFINITY;
+        }
+        Ok(())
+    }
+}
+
+#[test]
+fn a_setpoint_that_turns_infinite_mid_run_stops_it_there() {
+    let from = 0.5;
+    match simulate_metrics(&star_cfg(), &mut PoisonLater { from }) {
+        Err(SwarmError::NonFiniteSetpoint { follower: 2, t }) => {
+            assert!((from..from + 0.05).contains(&t), "t {t}")
+        }
+        other => panic!("expected a non-finite setpoint of follower 2, got {other:?}"),
+    }
+}
+
 #[test]
 fn filter_failures_are_reported() {
     assert!(matches!(

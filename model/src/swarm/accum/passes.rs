@@ -3,39 +3,36 @@
 //! every loop without run-time alias checks. Per follower the arithmetic and its order are those of
 //! [`super::OneAcc::update`], so the fleet and the single drone agree to the bit.
 
-/// Anchor errors of one axis: e = x − a into Σ|e|, max|e|, Σe², and e² into `n2` (set on the
-/// first axis, added on the others: (qx + qy) + qz as in the scalar sum).
+/// Anchor errors of axis `AX`: e = x − a into Σ|e|, max|e|, Σe², and e² into `n2` (set on the
+/// first axis, added on the others: (qx + qy) + qz as in the scalar sum); the last axis also
+/// folds the finished |e|² into `max_norm` (in the same pass, so n2 is not read back).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-pub(super) fn anchor_axis(
+pub(super) fn anchor_axis<const AX: usize>(
     x: &[f64],
     a: &[f64],
     sum_abs: &mut [f64],
     max_abs: &mut [f64],
     sum_sq: &mut [f64],
     n2: &mut [f64],
-    first: bool,
+    max_norm: &mut [f64],
 ) {
     let n = n2.len();
     let (x, a, sum_abs, max_abs, sum_sq) =
         (&x[..n], &a[..n], &mut sum_abs[..n], &mut max_abs[..n], &mut sum_sq[..n]);
+    let max_norm = &mut max_norm[..n];
     for i in 0..n {
         let e = x[i] - a[i];
         let q = e * e;
         sum_abs[i] += e.abs();
         max_abs[i] = fmax(max_abs[i], e.abs());
         sum_sq[i] += q;
-        n2[i] = if first { q } else { n2[i] + q };
-    }
-}
-
-/// max |e|² per follower.
-#[inline(always)]
-pub(super) fn max_into(max: &mut [f64], v: &[f64]) {
-    let n = max.len();
-    let v = &v[..n];
-    for i in 0..n {
-        max[i] = fmax(max[i], v[i]);
+        let norm2 = if AX == 0 { q } else { n2[i] + q };
+        if AX == 2 {
+            max_norm[i] = fmax(max_norm[i], norm2);
+        } else {
+            n2[i] = norm2;
+        }
     }
 }
 
@@ -53,27 +50,28 @@ pub(super) fn speeds(v: [&[f64]; 3], speeds: &mut [f64], sum: &mut [f64], max: &
     }
 }
 
-/// 0 if every setpoint component is finite, NaN otherwise (0·c is NaN exactly for a non-finite
-/// c), in four partial sums so the loop vectorises.
+/// Whether a setpoint has a component that is not finite: 0·c is NaN exactly for a non-finite c
+/// (and for the sum of an infinity and its negative, itself from a non-finite component).
 #[inline(always)]
-pub(super) fn poison(s: [&[f64]; 3]) -> f64 {
+fn poisoned(sx: f64, sy: f64, sz: f64) -> bool {
+    ((sx + sy + sz) * 0.0).is_nan()
+}
+
+/// How many setpoints have a component that is not finite (an integer count, which vectorises).
+#[inline(always)]
+pub(super) fn poison(s: [&[f64]; 3]) -> u32 {
     let n = s[0].len().min(s[1].len()).min(s[2].len());
     let (sx, sy, sz) = (&s[0][..n], &s[1][..n], &s[2][..n]);
-    let mut acc = [0.0f64; 4];
-    let whole = n - n % 4;
-    for i in (0..whole).step_by(4) {
-        for j in 0..4 {
-            acc[j] += (sx[i + j] + sy[i + j] + sz[i + j]) * 0.0;
-        }
+    let mut bad = 0u32;
+    for i in 0..n {
+        bad += u32::from(poisoned(sx[i], sy[i], sz[i]));
     }
-    for i in whole..n {
-        acc[0] += (sx[i] + sy[i] + sz[i]) * 0.0;
-    }
-    (acc[0] + acc[1]) + (acc[2] + acc[3])
+    bad
 }
 
 /// Setpoint velocity w = (s − s_prev)/dt per axis into `w`, |w|² maxima, and (from the third
-/// step) the acceleration (w − w_prev)/dt's |·|² maxima; then w_prev = w and s_prev = s.
+/// step) the acceleration (w − w_prev)/dt's |·|² maxima; then w_prev = w and s_prev = s. Returns
+/// [`poison`]'s count of the setpoints `s`, counted in the same pass.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(super) fn setpoint_rates(
@@ -84,7 +82,7 @@ pub(super) fn setpoint_rates(
     accel_max2: &mut [f64],
     k: usize,
     inv_dt: f64,
-) {
+) -> u32 {
     let n = speed_max2.len();
     let (s0, s1, s2) = (&s[0][..n], &s[1][..n], &s[2][..n]);
     let [p0, p1, p2] = prev_sp;
@@ -96,9 +94,11 @@ pub(super) fn setpoint_rates(
         p0.copy_from_slice(s0);
         p1.copy_from_slice(s1);
         p2.copy_from_slice(s2);
-        return;
+        return poison([s0, s1, s2]);
     }
+    let mut bad = 0u32;
     for i in 0..n {
+        bad += u32::from(poisoned(s0[i], s1[i], s2[i]));
         let w = [(s0[i] - p0[i]) * inv_dt, (s1[i] - p1[i]) * inv_dt, (s2[i] - p2[i]) * inv_dt];
         speed_max2[i] = fmax(speed_max2[i], w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
         if k >= 2 {
@@ -108,6 +108,7 @@ pub(super) fn setpoint_rates(
         (q0[i], q1[i], q2[i]) = (w[0], w[1], w[2]);
         (p0[i], p1[i], p2[i]) = (s0[i], s1[i], s2[i]);
     }
+    bad
 }
 
 /// `if b > a { b } else { a }`: one SIMD max (the values are finite or the run stops).
