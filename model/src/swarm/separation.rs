@@ -67,6 +67,8 @@ pub(crate) struct Separation {
     /// are neighbours in the formation tend to be neighbours in index too (a ring: one run of
     /// offset 1), so a run is checked as two contiguous slices, a loop that vectorises.
     runs: Vec<PairRun>,
+    /// Scratch of [`runs_of`].
+    runs_scratch: RunsScratch,
     /// Agents' positions relative to the reference agent (the leader) when the list was built.
     built_rel: [Vec<f64>; 3],
     /// (s/2)² of the list in force; `None` when there is no valid list.
@@ -86,6 +88,7 @@ impl Separation {
         Self {
             pos: axes(),
             runs: Vec::new(),
+            runs_scratch: RunsScratch::default(),
             order: (0..agents).collect(),
             sorted: axes(),
             pairs: Vec::new(),
@@ -250,7 +253,7 @@ impl Separation {
         if !self.first_min.is_finite() {
             self.first_min = self.best2.sqrt();
         }
-        self.runs = runs_of(&mut pairs);
+        self.runs = runs_of(&mut pairs, m, &mut self.runs_scratch);
         self.pairs = pairs;
         // The list holds every pair closer than r; none of the others can come below the running
         // minimum before one of its ends has moved (r − minimum)/2.
@@ -337,12 +340,26 @@ fn run_d2(a: [&[f64]; 3], b: [&[f64]; 3], i: usize) -> f64 {
     dx * dx + dy * dy + dz * dz
 }
 
-/// The pairs as runs of (i, i + offset) with consecutive i (sorts `pairs` by offset, then i).
-fn runs_of(pairs: &mut [(u32, u32)]) -> Vec<PairRun> {
+/// Scratch of [`runs_of`]: the counting sorts' counts and their intermediate order.
+#[derive(Debug, Clone, Default)]
+struct RunsScratch {
+    count: Vec<u32>,
+    by_start: Vec<(u32, u32)>,
+}
+
+/// The pairs of agents below `m` as runs of (i, i + offset) with consecutive i: each pair as
+/// (lower, higher), then ordered by offset and i. Two stable counting sorts (by i, then by
+/// offset), O(pairs + m): a comparison sort of the sweep's pairs (about two per agent, in x
+/// order) cost a third as much as the sweep that found them.
+fn runs_of(pairs: &mut [(u32, u32)], m: usize, scratch: &mut RunsScratch) -> Vec<PairRun> {
     for p in pairs.iter_mut() {
         *p = (p.0.min(p.1), p.0.max(p.1));
     }
-    pairs.sort_unstable_by_key(|&(a, b)| (b - a, a));
+    let RunsScratch { count, by_start } = scratch;
+    by_start.clear();
+    by_start.resize(pairs.len(), (0, 0));
+    counting_sort(pairs, by_start, count, m, |&(a, _)| a as usize);
+    counting_sort(by_start, pairs, count, m, |&(a, b)| (b - a) as usize);
     let mut runs: Vec<PairRun> = Vec::new();
     for &(a, b) in pairs.iter() {
         let (start, offset) = (a as usize, (b - a) as usize);
@@ -352,6 +369,29 @@ fn runs_of(pairs: &mut [(u32, u32)]) -> Vec<PairRun> {
         }
     }
     runs
+}
+
+/// `src` into `dst` ordered by `key` (below `keys`), stably.
+fn counting_sort(
+    src: &[(u32, u32)],
+    dst: &mut [(u32, u32)],
+    count: &mut Vec<u32>,
+    keys: usize,
+    key: impl Fn(&(u32, u32)) -> usize,
+) {
+    count.clear();
+    count.resize(keys + 1, 0);
+    for p in src {
+        count[key(p) + 1] += 1;
+    }
+    for k in 0..keys {
+        count[k + 1] += count[k];
+    }
+    for p in src {
+        let k = key(p);
+        dst[count[k] as usize] = *p;
+        count[k] += 1;
+    }
 }
 
 #[cfg(test)]
@@ -500,7 +540,7 @@ mod tests {
     #[test]
     fn pairs_coalesce_into_runs_of_one_offset() {
         let mut pairs = vec![(3, 2), (0, 1), (1, 2), (5, 2), (9, 0), (4, 7), (8, 5)];
-        let runs = runs_of(&mut pairs);
+        let runs = runs_of(&mut pairs, 10, &mut RunsScratch::default());
         let expand: Vec<(usize, usize)> =
             runs.iter().flat_map(|r| (r.start..r.start + r.len).map(move |i| (i, i + r.offset))).collect();
         assert_eq!(expand, vec![(0, 1), (1, 2), (2, 3), (2, 5), (4, 7), (5, 8), (0, 9)]);
