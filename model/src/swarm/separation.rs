@@ -14,9 +14,11 @@
 //!   frequent, never the result different.
 //! - a rebuild lists the pairs closer than r with a cell list ([`cells`]: any shape in O(n))
 //!   where its cells fit in memory, else with a sweep and prune along x (a spread-out formation
-//!   such as a large circle). `order` persists between sweeps, so the insertion sort costs
-//!   O(n + swaps) for a formation that moves coherently; the sweep runs on the sorted coordinates
-//!   copied into contiguous arrays. Both compare squared distances (min and √ commute, so the
+//!   such as a large circle). `order` persists between sweeps and is re-sorted by std's stable
+//!   sort, which merges the runs the previous order leaves: O(n) for an order that holds, O(n log n)
+//!   at worst (an insertion sort was O(n + swaps), and the swaps were most of the sweep for a
+//!   circle of 10 000, whose agents on its left and right sides share nearly one x and reorder as
+//!   the ring deforms); the sweep runs on the sorted coordinates copied into contiguous arrays. Both compare squared distances (min and √ commute, so the
 //!   result is the same as comparing norms) and give the same minimum bit for bit.
 //!
 //! ## References
@@ -286,13 +288,7 @@ impl Separation {
         let [px, py, pz] = &self.pos;
         let order = &mut self.order;
         let m = order.len();
-        for i in 1..m {
-            let mut j = i;
-            while j > 0 && px[order[j - 1]] > px[order[j]] {
-                order.swap(j - 1, j);
-                j -= 1;
-            }
-        }
+        order.sort_by(|&a, &b| px[a].total_cmp(&px[b]));
         let [xs, ys, zs] = &mut self.sorted;
         let (xs, ys, zs) = (&mut xs[..m], &mut ys[..m], &mut zs[..m]);
         for (j, &o) in order[..m].iter().enumerate() {
