@@ -197,6 +197,10 @@ impl Topology {
         }
         let agents = followers + 1;
         let mut edges = Vec::with_capacity(raw.len());
+        // A set for the duplicate check and adjacency lists for the search keep the validation
+        // O(edges) (a scan of the edges so far per edge, and of all edges per node, took about a
+        // tenth of a second for a 10 000-follower ring).
+        let mut seen = std::collections::HashSet::with_capacity(raw.len());
         for (e, &(a, b)) in raw.iter().enumerate() {
             for node in [a, b] {
                 if node >= agents {
@@ -207,27 +211,37 @@ impl Topology {
                 return Err(TopologyError::SelfLink { edge: e, node: a });
             }
             let key = (a.min(b), a.max(b));
-            if edges.contains(&key) {
+            if !seen.insert(key) {
                 return Err(TopologyError::DuplicateEdge { edge: e, a: key.0, b: key.1 });
             }
             edges.push(key);
         }
-        // Breadth-first search from the leader over the undirected edges.
+        // Depth-first search from the leader over the undirected edges, on adjacency lists
+        // (`start[u]..start[u + 1]` of `neighbours`).
+        let mut start = vec![0usize; agents + 1];
+        for &(a, b) in &edges {
+            start[a + 1] += 1;
+            start[b + 1] += 1;
+        }
+        for u in 0..agents {
+            start[u + 1] += start[u];
+        }
+        let mut fill = start.clone();
+        let mut neighbours = vec![0usize; 2 * edges.len()];
+        for &(a, b) in &edges {
+            neighbours[fill[a]] = b;
+            fill[a] += 1;
+            neighbours[fill[b]] = a;
+            fill[b] += 1;
+        }
         let mut reached = vec![false; agents];
         reached[0] = true;
-        let mut queue = vec![0usize];
-        while let Some(u) = queue.pop() {
-            for &(a, b) in &edges {
-                let other = if a == u {
-                    b
-                } else if b == u {
-                    a
-                } else {
-                    continue;
-                };
+        let mut stack = vec![0usize];
+        while let Some(u) = stack.pop() {
+            for &other in &neighbours[start[u]..start[u + 1]] {
                 if !reached[other] {
                     reached[other] = true;
-                    queue.push(other);
+                    stack.push(other);
                 }
             }
         }
@@ -320,5 +334,25 @@ mod tests {
             Err(TopologyError::DuplicateEdge { edge: 2, a: 1, b: 2 })
         );
         assert_eq!(Topology::custom(3, &[(0, 1), (2, 3)]), Err(TopologyError::Disconnected { node: 2 }));
+    }
+
+    #[test]
+    fn connectivity_follows_links_in_both_directions() {
+        // Followers 1 and 2 are reached only from follower 3, the higher end of their links.
+        assert!(Topology::custom(3, &[(0, 3), (1, 3), (3, 2)]).is_ok());
+        assert_eq!(
+            Topology::custom(4, &[(0, 3), (1, 3), (2, 4)]),
+            Err(TopologyError::Disconnected { node: 2 })
+        );
+        // A ring of 10 000 given in reverse order validates; a repeated link is found.
+        let n = 10_000;
+        let mut ring: Vec<(usize, usize)> = (0..n).map(|i| (i, i + 1)).chain([(n, 0)]).collect();
+        ring.reverse();
+        assert!(Topology::custom(n, &ring).is_ok());
+        ring.push((n / 2, n / 2 + 1));
+        assert_eq!(
+            Topology::custom(n, &ring),
+            Err(TopologyError::DuplicateEdge { edge: n + 1, a: n / 2, b: n / 2 + 1 })
+        );
     }
 }
