@@ -18,8 +18,9 @@
 //!   sort, which merges the runs the previous order leaves: O(n) for an order that holds, O(n log n)
 //!   at worst (an insertion sort was O(n + swaps), and the swaps were most of the sweep for a
 //!   circle of 10 000, whose agents on its left and right sides share nearly one x and reorder as
-//!   the ring deforms); the sweep runs on the sorted coordinates copied into contiguous arrays. Both compare squared distances (min and √ commute, so the
-//!   result is the same as comparing norms) and give the same minimum bit for bit.
+//!   the ring deforms); the sweep runs on the sorted coordinates copied into contiguous arrays.
+//!   Both compare squared distances (min and √ commute, so the result is the same as comparing
+//!   norms) and give the same minimum bit for bit.
 //!
 //! ## References
 //! - Verlet, "Computer experiments on classical fluids", Phys. Rev. 159 (1967) (neighbour lists);
