@@ -163,32 +163,8 @@ impl Topology {
     /// Follower-to-follower neighbour lists in compressed form (0-based followers): the neighbours
     /// of follower i are `index[offsets[i]..offsets[i + 1]]`. Used by the sparse simulator path.
     pub fn follower_adjacency(&self) -> (Vec<usize>, Vec<usize>) {
-        let n = self.followers;
-        let mut deg = vec![0usize; n];
-        for &(a, b) in &self.edges {
-            if a != 0 {
-                deg[a - 1] += 1;
-                deg[b - 1] += 1;
-            }
-        }
-        let mut offsets = Vec::with_capacity(n + 1);
-        offsets.push(0);
-        for d in &deg {
-            let last = offsets[offsets.len() - 1];
-            offsets.push(last + d);
-        }
-        let mut fill = offsets[..n].to_vec();
-        let mut index = vec![0usize; offsets[n]];
-        for &(a, b) in &self.edges {
-            if a != 0 {
-                let (i, j) = (a - 1, b - 1);
-                index[fill[i]] = j;
-                fill[i] += 1;
-                index[fill[j]] = i;
-                fill[j] += 1;
-            }
-        }
-        (offsets, index)
+        let links = self.edges.iter().filter(|&&(a, _)| a != 0).map(|&(a, b)| (a - 1, b - 1));
+        compressed_adjacency(self.followers, links)
     }
 
     fn build(followers: usize, kind: TopologyKind, raw: Vec<(usize, usize)>) -> Result<Self, TopologyError> {
@@ -216,24 +192,8 @@ impl Topology {
             }
             edges.push(key);
         }
-        // Depth-first search from the leader over the undirected edges, on adjacency lists
-        // (`start[u]..start[u + 1]` of `neighbours`).
-        let mut start = vec![0usize; agents + 1];
-        for &(a, b) in &edges {
-            start[a + 1] += 1;
-            start[b + 1] += 1;
-        }
-        for u in 0..agents {
-            start[u + 1] += start[u];
-        }
-        let mut fill = start.clone();
-        let mut neighbours = vec![0usize; 2 * edges.len()];
-        for &(a, b) in &edges {
-            neighbours[fill[a]] = b;
-            fill[a] += 1;
-            neighbours[fill[b]] = a;
-            fill[b] += 1;
-        }
+        // Depth-first search from the leader over the undirected edges, on adjacency lists.
+        let (start, neighbours) = compressed_adjacency(agents, edges.iter().copied());
         let mut reached = vec![false; agents];
         reached[0] = true;
         let mut stack = vec![0usize];
@@ -250,6 +210,31 @@ impl Topology {
         }
         Ok(Self { followers, kind, edges })
     }
+}
+
+/// Neighbour lists of `nodes` nodes in compressed form from undirected `links`: the neighbours of
+/// node i are `index[offsets[i]..offsets[i + 1]]`, in link order.
+fn compressed_adjacency(
+    nodes: usize,
+    links: impl Iterator<Item = (usize, usize)> + Clone,
+) -> (Vec<usize>, Vec<usize>) {
+    let mut offsets = vec![0usize; nodes + 1];
+    for (a, b) in links.clone() {
+        offsets[a + 1] += 1;
+        offsets[b + 1] += 1;
+    }
+    for i in 0..nodes {
+        offsets[i + 1] += offsets[i];
+    }
+    let mut fill = offsets[..nodes].to_vec();
+    let mut index = vec![0usize; offsets[nodes]];
+    for (a, b) in links {
+        index[fill[a]] = b;
+        fill[a] += 1;
+        index[fill[b]] = a;
+        fill[b] += 1;
+    }
+    (offsets, index)
 }
 
 #[cfg(test)]

@@ -89,7 +89,7 @@ pub(crate) type OneAcc = LaneAcc<1>;
 
 simd_dispatch! {
     /// [`FollowerAccs::update`], the widest vector copy the CPU runs (see [`crate::simd`]).
-    fn update_followers(acc: &mut FollowerAccs, k: usize, inv_dt: f64, st: &StepView<'_>, total: bool) -> (f64, f64)
+    fn update_followers(acc: &mut FollowerAccs, k: usize, inv_dt: f64, st: &StepView<'_>, total: bool) -> (f64, bool)
         => FollowerAccs::update_kernel
 }
 
@@ -198,7 +198,7 @@ impl<const W: usize> LaneAcc<W> {
 
     /// [`FollowerAccs::update`] for the lanes' positions `x`, velocities `v`, their common anchor
     /// `a` and setpoints `s` at step `k`: same arithmetic, same order. Returns each lane's speed,
-    /// and 0 for finite setpoints, NaN otherwise.
+    /// and whether its setpoint has a component that is not finite.
     #[inline(always)]
     pub(crate) fn update(
         &mut self,
@@ -206,7 +206,7 @@ impl<const W: usize> LaneAcc<W> {
         inv_dt: f64,
         [x, v, s]: [&[[f64; W]; 3]; 3],
         a: [f64; 3],
-    ) -> ([f64; W], [f64; W]) {
+    ) -> ([f64; W], [bool; W]) {
         let mut n2 = [0.0; W];
         for ax in 0..3 {
             for l in 0..W {
@@ -219,13 +219,13 @@ impl<const W: usize> LaneAcc<W> {
             }
         }
         let mut sp = [0.0; W];
-        let mut poison = [0.0; W];
+        let mut poison = [false; W];
         for l in 0..W {
             self.max_norm_sq[l] = fmax(self.max_norm_sq[l], n2[l]);
             sp[l] = (v[0][l] * v[0][l] + v[1][l] * v[1][l] + v[2][l] * v[2][l]).sqrt();
             self.speed_sum[l] += sp[l];
             self.speed_max[l] = fmax(self.speed_max[l], sp[l]);
-            poison[l] = (s[0][l] + s[1][l] + s[2][l]) * 0.0;
+            poison[l] = passes::poisoned(s[0][l], s[1][l], s[2][l]);
         }
         if k >= 1 {
             for l in 0..W {
@@ -293,7 +293,7 @@ impl FollowerAccs {
 
     /// Accumulate step `k`: anchor errors, speeds (their sum over followers is returned when
     /// `total`, 0 otherwise), setpoint rates, and the hand-over of the setpoints into `prev_sp`.
-    /// Also returns 0 for finite setpoints, NaN if any component is not finite.
+    /// Also returns whether a setpoint has a component that is not finite.
     ///
     /// The sum is in follower order, one dependent addition per follower (its bits are the
     /// response delay's input), which at 1 000 followers is a chain of about 3 000 cycles: only
@@ -303,13 +303,13 @@ impl FollowerAccs {
     /// slices, which the compiler vectorises without run-time alias checks (one indexed loop over
     /// all two dozen arrays stays scalar).
     #[inline]
-    pub(crate) fn update(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>, total: bool) -> (f64, f64) {
+    pub(crate) fn update(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>, total: bool) -> (f64, bool) {
         update_followers(self, k, inv_dt, st, total)
     }
 
     /// The body of [`FollowerAccs::update`].
     #[inline(always)]
-    fn update_kernel(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>, total: bool) -> (f64, f64) {
+    fn update_kernel(&mut self, k: usize, inv_dt: f64, st: &StepView<'_>, total: bool) -> (f64, bool) {
         let n = st.a[0].len().min(self.n2.len());
         let (x, v, a, s) = (cut(n, &st.x), cut(n, &st.v), cut(n, &st.a), cut(n, &st.s));
         let n2 = &mut self.n2[..n];
@@ -334,7 +334,7 @@ impl FollowerAccs {
             inv_dt,
         );
         let speed_total = if total { speeds.iter().sum::<f64>() } else { 0.0 };
-        (speed_total, if poisoned > 0 { f64::NAN } else { 0.0 })
+        (speed_total, poisoned > 0)
     }
 
     /// Store lane `l` of `o` as follower 0's accumulators.

@@ -228,10 +228,10 @@ impl Simulator {
             if lspeed > opts.rest_speed {
                 last_dir = Some(leader_vel[k] / lspeed);
             }
-            // 0·c is 0 for a finite c and NaN otherwise: accumulated branch-free, then a search
-            // only on failure. (A huge finite sum can also overflow: the search then finds nothing
-            // and the step goes on.)
-            let (speed_total, poison) = b.acc.update(k, inv_dt, &st, opts.response_delay);
+            // Non-finite setpoints are counted branch-free, then searched for only on failure. (A
+            // huge finite sum of components can also overflow: the search then finds nothing and
+            // the step goes on.)
+            let (speed_total, poisoned) = b.acc.update(k, inv_dt, &st, opts.response_delay);
             if lspeed <= opts.rest_speed
                 && let Some(d) = last_dir
             {
@@ -263,7 +263,7 @@ impl Simulator {
             if opts.response_delay {
                 b.mean_speed_series[k] = speed_total / n as f64;
             }
-            if poison != 0.0
+            if poisoned
                 && let Some(follower) =
                     (0..n).position(|i| ![st.s[0][i], st.s[1][i], st.s[2][i]].iter().all(|c| c.is_finite()))
             {

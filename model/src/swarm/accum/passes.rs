@@ -53,7 +53,7 @@ pub(super) fn speeds(v: [&[f64]; 3], speeds: &mut [f64], sum: &mut [f64], max: &
 /// Whether a setpoint has a component that is not finite: 0·c is NaN exactly for a non-finite c
 /// (and for the sum of an infinity and its negative, itself from a non-finite component).
 #[inline(always)]
-fn poisoned(sx: f64, sy: f64, sz: f64) -> bool {
+pub(super) fn poisoned(sx: f64, sy: f64, sz: f64) -> bool {
     ((sx + sy + sz) * 0.0).is_nan()
 }
 
