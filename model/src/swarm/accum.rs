@@ -198,7 +198,8 @@ impl<const W: usize> LaneAcc<W> {
 
     /// [`FollowerAccs::update`] for the lanes' positions `x`, velocities `v`, their common anchor
     /// `a` and setpoints `s` at step `k`: same arithmetic, same order. Returns each lane's speed,
-    /// and whether its setpoint has a component that is not finite.
+    /// and its [`passes::poison_term`] (0 for finite setpoints, NaN otherwise; a float lane, as a
+    /// bool lane cost the batch 8–9 %).
     #[inline(always)]
     pub(crate) fn update(
         &mut self,
@@ -206,7 +207,7 @@ impl<const W: usize> LaneAcc<W> {
         inv_dt: f64,
         [x, v, s]: [&[[f64; W]; 3]; 3],
         a: [f64; 3],
-    ) -> ([f64; W], [bool; W]) {
+    ) -> ([f64; W], [f64; W]) {
         let mut n2 = [0.0; W];
         for ax in 0..3 {
             for l in 0..W {
@@ -219,13 +220,13 @@ impl<const W: usize> LaneAcc<W> {
             }
         }
         let mut sp = [0.0; W];
-        let mut poison = [false; W];
+        let mut poison = [0.0; W];
         for l in 0..W {
             self.max_norm_sq[l] = fmax(self.max_norm_sq[l], n2[l]);
             sp[l] = (v[0][l] * v[0][l] + v[1][l] * v[1][l] + v[2][l] * v[2][l]).sqrt();
             self.speed_sum[l] += sp[l];
             self.speed_max[l] = fmax(self.speed_max[l], sp[l]);
-            poison[l] = passes::poisoned(s[0][l], s[1][l], s[2][l]);
+            poison[l] = passes::poison_term(s[0][l], s[1][l], s[2][l]);
         }
         if k >= 1 {
             for l in 0..W {

@@ -113,7 +113,7 @@ fn run_chunk_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> 
                 ch.series[l * steps + k] = *sp;
             }
         }
-        if poison.iter().any(|&p| p) {
+        if poison.iter().any(|p| *p != 0.0) {
             for l in 0..W {
                 if ch.failed[l].is_none() && ![s[0][l], s[1][l], s[2][l]].iter().all(|c| c.is_finite()) {
                     ch.failed[l] = Some(t);

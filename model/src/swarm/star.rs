@@ -87,7 +87,7 @@ impl Simulator {
                 b.speed_series[k] = sp;
             }
             b.mean_speed_series[k] = sp;
-            if poison && !s.iter().all(|c| c.is_finite()) {
+            if poison != 0.0 && !s.iter().all(|c| c.is_finite()) {
                 return Err(SwarmError::NonFiniteSetpoint { t, follower: 0 });
             }
             if opts.separation {

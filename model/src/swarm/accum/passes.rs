@@ -50,11 +50,18 @@ pub(super) fn speeds(v: [&[f64]; 3], speeds: &mut [f64], sum: &mut [f64], max: &
     }
 }
 
-/// Whether a setpoint has a component that is not finite: 0·c is NaN exactly for a non-finite c
-/// (and for the sum of an infinity and its negative, itself from a non-finite component).
+/// 0 for a setpoint whose components are all finite, NaN otherwise: 0·c is NaN exactly for a
+/// non-finite c (and for the sum of an infinity and its negative, itself from a non-finite
+/// component). A float, so that lanes of it vectorise as plain arithmetic.
 #[inline(always)]
-pub(super) fn poisoned(sx: f64, sy: f64, sz: f64) -> bool {
-    ((sx + sy + sz) * 0.0).is_nan()
+pub(super) fn poison_term(sx: f64, sy: f64, sz: f64) -> f64 {
+    (sx + sy + sz) * 0.0
+}
+
+/// Whether a setpoint has a component that is not finite ([`poison_term`]).
+#[inline(always)]
+fn poisoned(sx: f64, sy: f64, sz: f64) -> bool {
+    poison_term(sx, sy, sz).is_nan()
 }
 
 /// How many setpoints have a component that is not finite (an integer count, which vectorises).
