@@ -13,9 +13,10 @@
 //! IEEE operations in the same order as the scalar code. A test runs scenarios with each copy and
 //! compares the full traces bit for bit.
 //!
-//! This module holds the workspace's only `unsafe`: calling a `#[target_feature]` function is
-//! unsafe because the CPU might lack the feature; the call happens only after
-//! `is_x86_feature_detected!` has confirmed it (std caches the answer, so the check is one load).
+//! This module holds the workspace's `unsafe` with `swarm/displacement/small.rs` (the one kernel
+//! written with intrinsics): calling a `#[target_feature]` function is unsafe because the CPU
+//! might lack the feature; the call happens only after `is_x86_feature_detected!` has confirmed it
+//! (std caches the answer, so the check is one load).
 //!
 //! ## References
 //! - The Rust Reference, "The `target_feature` attribute" and `std::arch::is_x86_feature_detected`.

@@ -30,6 +30,9 @@ use crate::impedance::{Discretization, ImpedanceError, ImpedanceParams, NetworkM
 use crate::simd::simd_dispatch;
 use crate::topology::Topology;
 
+mod small;
+use small::{Lanes, SMALL_LANES, SmallStencil};
+
 /// Which integrator a coupled (non-star) topology uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum CoupledScheme {
@@ -92,6 +95,9 @@ pub(crate) struct Sparse {
     /// (−1, diag, −1, no leader link), as in a ring or a chain: the fused RK4 applies it without
     /// coefficient arrays.
     uniform: Option<f64>,
+    /// The uniform stencil as per-lane coefficients when it has at most [`SMALL_LANES`] rows, for
+    /// the register kernel ([`small::step`]); `x` and `v` are then padded to that length with zeros.
+    small: Option<Box<SmallStencil>>,
     /// The neighbour lists as slots for the fused RK4 of a topology that is not banded (see the
     /// module notes), when its degree allows.
     slots: Option<Slots>,
@@ -211,12 +217,18 @@ impl Displacement {
             }
             _ => None,
         };
+        let small = match &band {
+            Some((lo, up)) if uniform.is_some() => SmallStencil::new(&diag, &b, (lo, up)).map(Box::new),
+            _ => None,
+        };
+        let pad = if small.is_some() { SMALL_LANES } else { n };
         let slots = if band.is_none() { Slots::new(&offsets, &index) } else { None };
         // With slots the fused passes' w buffers keep a zero at n: the empty entries point at it.
         let w_len = if slots.is_some() { n + 1 } else { n };
         let zw = || vec![0.0; w_len];
         Ok(Self::Sparse(Box::new(Sparse {
             uniform,
+            small,
             slots,
             w2: zw(),
             n,
@@ -229,8 +241,8 @@ impl Displacement {
             kv_m: params.kv / params.m,
             h: dt,
             band,
-            x: std::array::from_fn(|_| z()),
-            v: std::array::from_fn(|_| z()),
+            x: std::array::from_fn(|_| vec![0.0; pad]),
+            v: std::array::from_fn(|_| vec![0.0; pad]),
             vs: z(),
             w: zw(),
             ax: z(),
@@ -330,6 +342,21 @@ impl Displacement {
             Self::Sparse(s) => {
                 for ax in 0..3 {
                     s.active[ax] |= leader_velocity[ax] != 0.0;
+                }
+                if let Some(st) = s.small.as_deref() {
+                    fn lanes(a: &mut [f64]) -> Option<&mut Lanes> {
+                        a.first_chunk_mut()
+                    }
+                    let c = [0, 1, 2].map(|ax| s.kv_m * leader_velocity[ax]);
+                    let ([x0, x1, x2], [v0, v1, v2]) = (&mut s.x, &mut s.v);
+                    if let (Some(x0), Some(x1), Some(x2), Some(v0), Some(v1), Some(v2)) =
+                        (lanes(x0), lanes(x1), lanes(x2), lanes(v0), lanes(v1), lanes(v2))
+                        && small::step(c, (s.h, s.d_m, s.k_m), st, [x0, x1, x2], [v0, v1, v2])
+                    {
+                        return;
+                    }
+                }
+                for ax in 0..3 {
                     if s.active[ax] {
                         match (s.uniform, &s.slots) {
                             (Some(dg), _) => s.rk4_axis_uniform(ax, leader_velocity[ax], dg),
@@ -747,8 +774,11 @@ mod tests {
             let mut plain = fused.clone();
             let Displacement::Sparse(s) = &mut plain else { panic!("sparse") };
             assert!(s.uniform.is_some());
-            s.uniform = None;
             let n = topo.followers();
+            // Up to 16 followers the fused step is the register kernel (on a CPU with AVX-512F;
+            // the streaming kernel otherwise, which the tier-equality test also covers).
+            assert_eq!(s.small.is_some(), n <= SMALL_LANES);
+            (s.uniform, s.small) = (None, None);
             for k in 0..400 {
                 let t = k as f64 * 0.025;
                 fused.advance(Vec3::new(0.5 * t.sin(), 0.3 * (2.0 * t).cos(), 0.0));
