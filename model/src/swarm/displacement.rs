@@ -217,10 +217,16 @@ impl Displacement {
             }
             _ => None,
         };
-        let small = match &band {
-            Some((lo, up)) if uniform.is_some() => SmallStencil::new(&diag, &b, (lo, up)).map(Box::new),
-            _ => None,
-        };
+        // Each row's neighbours in the order its Laplacian row subtracts them: lower then upper
+        // for a band, the lists' order otherwise.
+        let small = SmallStencil::new(&diag, &b, |i| match &band {
+            Some((lo, up)) => [(lo[i] != 0.0).then(|| i - 1), (up[i] != 0.0).then_some(i + 1)]
+                .into_iter()
+                .flatten()
+                .collect(),
+            None => index[offsets[i]..offsets[i + 1]].to_vec(),
+        })
+        .map(Box::new);
         let pad = if small.is_some() { SMALL_LANES } else { n };
         let slots = if band.is_none() { Slots::new(&offsets, &index) } else { None };
         // With slots the fused passes' w buffers keep a zero at n: the empty entries point at it.
@@ -816,10 +822,13 @@ mod tests {
         // Trees (3 slots) below and above the one-loop size, a web of degree 4 and webs of degree
         // 6 (run as 8 slots, two of them empty on every row) on both sides: the slots subtract the listed
         // neighbours in list order and +0 for the empty ones, the general Laplacian's arithmetic.
+        // Up to 16 followers and 4 neighbours (the tree of 9, the web of 12) the fused step is the
+        // register kernel on a CPU with AVX-512F, with the same arithmetic.
         let p = ImpedanceParams::default();
         for (topo, width) in [
             (Topology::tree(9).unwrap(), 3),
             (Topology::tree(100).unwrap(), 3),
+            (web(12, 2), 4),
             (web(20, 2), 4),
             (web(40, 3), SLOT_DEGREE_MAX),
             (web(80, 3), SLOT_DEGREE_MAX),
@@ -828,8 +837,9 @@ mod tests {
             let mut plain = fused.clone();
             let Displacement::Sparse(s) = &mut plain else { panic!("sparse") };
             assert_eq!(s.slots.as_ref().map(|s| s.width), Some(width));
-            s.slots = None;
             let n = topo.followers();
+            assert_eq!(s.small.is_some(), n <= SMALL_LANES && width <= 4);
+            (s.slots, s.small) = (None, None);
             for k in 0..400 {
                 let t = k as f64 * 0.025;
                 let v = Vec3::new(0.5 * t.sin(), 0.3 * (2.0 * t).cos(), 0.1 * t.cos());

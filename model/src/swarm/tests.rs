@@ -493,11 +493,12 @@ fn vector_kernels_equal_the_portable_kernels_bit_for_bit() {
     use crate::simd::{Tier, with_tier_limit};
     // 37 and 77: not multiples of the vector widths, so the remainder loops run too; the tree of
     // 77 takes the slot-fused RK4's two-loop pass, whose gathers vectorise (from
-    // `SLOT_SPLIT_FROM` followers). Rings of 5 and 12 take the AVX-512 register kernel of small
-    // formations (one and two registers per array) against the portable streaming kernel.
+    // `SLOT_SPLIT_FROM` followers). Rings of 5 and 12 and a tree of 10 take the AVX-512 register
+    // kernel of small formations (one and two registers per array) against the portable streaming
+    // kernels.
     let mut configs = vec![star_cfg()];
     let topologies = [5, 12, 37].map(|n| Topology::ring(n).unwrap());
-    for topology in topologies.into_iter().chain([37, 77].map(|n| Topology::tree(n).unwrap())) {
+    for topology in topologies.into_iter().chain([10, 37, 77].map(|n| Topology::tree(n).unwrap())) {
         let n = topology.followers();
         let mut cfg = star_cfg();
         cfg.offsets = (0..n)

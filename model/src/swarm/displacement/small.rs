@@ -1,29 +1,36 @@
-//! The uniform chain stencil's RK4 step for small formations (n ≤ [`SMALL_LANES`] followers), all
-//! three axes at once in AVX-512 registers.
+//! The sparse RK4 step of small formations (n ≤ [`SMALL_LANES`] followers, at most
+//! [`SMALL_SLOTS`] follower neighbours each: rings, chains, trees), all three axes at once in
+//! AVX-512 registers.
 //!
-//! At ten followers the streaming kernel ([`super::uniform_axis`]) is not limited by arithmetic
-//! but by latency: each stage of an axis needs the previous stage's w, one axis per call leaves the
-//! core waiting on that chain, and its short passes pay loop set-up, scalar end rows and reloads
-//! of what the previous stage had just stored. Here the sixteen lanes of each array are two
-//! registers, w_{i±1} are lane shifts, every row (the end rows included) is one formula with
-//! per-lane coefficients ([`SmallStencil`]), and the three axes' chains are written side by side so
+//! At ten followers the streaming kernels ([`super::uniform_axis`], the slot-fused passes) are
+//! not limited by arithmetic but by fixed costs and latency: each stage of an axis needs the
+//! previous stage's w, one axis per call leaves the core waiting on that chain, and passes of ten
+//! elements pay loop set-up, scalar remainders (the slot passes run scalar below 64 followers) and
+//! reloads of what the previous stage had just stored. Here the sixteen lanes of each array are one
+//! or two registers, each row's neighbours w_j are in-register permutes (one per neighbour slot,
+//! masked to zero where a row has fewer), and the three axes' chains are written side by side so
 //! that the core overlaps them.
 //!
-//! The arithmetic is the streaming kernel's, operation for operation (Rust does not contract
-//! `a * b + c`, and the intrinsics here are the plain IEEE add, subtract and multiply), so the
-//! results are the same bits; the tier-equality test compares this copy against the portable one.
-//! Written with intrinsics because the compiler's vectoriser did not find this form from plain
-//! fixed-length loops (it produced shuffled partial vectors and scalar code, no faster than the
-//! streaming kernel).
+//! Every row is a_i = c·b_i − (((diag_i·w_i − w_{j₀}) − w_{j₁}) − …), the neighbours in the order
+//! of [`SmallStencil`]'s slots: for a uniform chain (i − 1, i + 1), which is the streaming kernel's
+//! arithmetic operation for operation (its interior rows −((diag·w_i − w_{i−1}) − w_{i+1}) differ
+//! from c·0 − (…) at most in the sign of a zero, which no result can show: x and v never hold −0,
+//! as they start at +0 and a sum is −0 only when both terms are), otherwise the neighbour lists'
+//! order, which is the slot-fused and general passes' (`slot_row`). An absent neighbour is +0, and
+//! u − 0 is u. Rust does not contract `a * b + c` and the intrinsics here are the plain IEEE add,
+//! subtract and multiply, so the results are the streaming kernels' bits; the tier-equality test
+//! compares this copy against the portable one. Written with intrinsics because the compiler's
+//! vectoriser did not find this form from plain fixed-length loops (it produced shuffled partial
+//! vectors and scalar code, no faster than the streaming kernel).
 //!
 //! This module's `unsafe`: the unaligned loads and stores of the state arrays (the intrinsics take
-//! raw pointers; the arrays are `[f64; 16]`, so both halves are in bounds), and the call of the
-//! `#[target_feature]` kernel after `simd::tier` has confirmed AVX-512F.
+//! raw pointers to checked eight-element sub-slices), and the call of the `#[target_feature]`
+//! kernel after `simd::tier` has confirmed AVX-512F.
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::{
-    __m512d, _mm512_add_pd, _mm512_alignr_epi64, _mm512_castpd_si512, _mm512_castsi512_pd, _mm512_loadu_pd,
-    _mm512_mul_pd, _mm512_set1_pd, _mm512_setzero_si512, _mm512_storeu_pd, _mm512_sub_pd,
+    __m512d, __m512i, _mm512_add_pd, _mm512_loadu_epi64, _mm512_loadu_pd, _mm512_maskz_permutex2var_pd,
+    _mm512_maskz_permutexvar_pd, _mm512_mul_pd, _mm512_set1_pd, _mm512_storeu_pd, _mm512_sub_pd,
 };
 
 /// Formations up to this many followers take [`step`]: the displacement arrays are then padded
@@ -33,33 +40,45 @@ pub(super) const SMALL_LANES: usize = 16;
 /// One value per follower, the lanes past n being padding.
 pub(super) type Lanes = [f64; SMALL_LANES];
 
-/// The band of a uniform chain of n ≤ [`SMALL_LANES`] rows as per-lane coefficients, so that
-/// every row, the end rows included, is the one formula
-/// a_i = c·b_i − ((diag_i·w_i − lo_i·w_{i−1}) − up_i·w_{i+1}). That is the streaming kernel's
-/// arithmetic (interior rows −((diag·w_i − w_{i−1}) − w_{i+1}), end rows without their missing
-/// neighbour): 1·w is w; an end row's absent term is 0·(a zero lane), and u − 0 is u; and an
-/// interior row's c·0 − X is −X up to the sign of a zero, which no result can show (x and v never
-/// hold −0: they start at +0, and a sum is −0 only when both terms are). Padding lanes have every
-/// coefficient 0 and stay exactly zero (while the real lanes are finite).
+/// Most follower neighbours a row may have for [`step`] (a ring or chain has 2, a tree 3).
+pub(super) const SMALL_SLOTS: usize = 4;
+
+/// The grounded Laplacian of n ≤ [`SMALL_LANES`] rows as per-lane coefficients and neighbour
+/// slots: slot s of lane i is row i's s-th neighbour (`nbr`) where `has[s]` has bit i, +0 otherwise.
+/// Padding lanes have no neighbours and a zero diagonal and leader link, so they stay exactly zero
+/// (while the real lanes are finite).
 #[derive(Debug, Clone)]
 pub(super) struct SmallStencil {
     rows: usize,
+    /// Slots in use: the largest number of neighbours.
+    slots: usize,
     diag: Lanes,
-    lo: Lanes,
-    up: Lanes,
     b: Lanes,
+    nbr: [[i64; SMALL_LANES]; SMALL_SLOTS],
+    has: [u16; SMALL_SLOTS],
 }
 
 impl SmallStencil {
-    /// From a band (lo_0 = up_{n−1} = 0: the chain's ends have no outer neighbour), its diagonal
-    /// and leader links; `None` above [`SMALL_LANES`] rows.
-    pub(super) fn new(diag: &[f64], b: &[f64], (lo, up): (&[f64], &[f64])) -> Option<Self> {
+    /// From the diagonal, the leader links and each row's neighbours in the order the row
+    /// subtracts them; `None` above [`SMALL_LANES`] rows or [`SMALL_SLOTS`] neighbours.
+    pub(super) fn new(diag: &[f64], b: &[f64], neighbours: impl Fn(usize) -> Vec<usize>) -> Option<Self> {
         let n = diag.len();
-        if n > SMALL_LANES || [b.len(), lo.len(), up.len()] != [n; 3] {
+        if n > SMALL_LANES || b.len() != n {
             return None;
         }
         let lane = |a: &[f64]| std::array::from_fn(|i| a.get(i).copied().unwrap_or(0.0));
-        Some(Self { rows: n, diag: lane(diag), lo: lane(lo), up: lane(up), b: lane(b) })
+        let (mut nbr, mut has, mut slots) = ([[0; SMALL_LANES]; SMALL_SLOTS], [0u16; SMALL_SLOTS], 0);
+        for (i, list) in (0..n).map(neighbours).enumerate() {
+            if list.len() > SMALL_SLOTS || list.iter().any(|&j| j >= n) {
+                return None;
+            }
+            slots = slots.max(list.len());
+            for (s, &j) in list.iter().enumerate() {
+                nbr[s][i] = j as i64;
+                has[s] |= 1 << i;
+            }
+        }
+        Some(Self { rows: n, slots, diag: lane(diag), b: lane(b), nbr, has })
     }
 }
 
@@ -152,34 +171,24 @@ impl V8 {
         Self(_mm512_mul_pd(self.0, o.0))
     }
 
-    /// Lanes 7.. of `below` followed by lanes ..7 of `self` (`alignr`'s concatenation, shifted).
+    /// Slot `s` of every lane: w at the lane's neighbour, +0 where it has none.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn after_last_of(self, below: Self) -> Self {
-        let (a, b) = (_mm512_castpd_si512(self.0), _mm512_castpd_si512(below.0));
-        Self(_mm512_castsi512_pd(_mm512_alignr_epi64::<7>(a, b)))
+    fn neighbours(self, st: &SmallStencil, s: usize) -> Self {
+        Self(_mm512_maskz_permutexvar_pd(st.has[s] as u8, index_at(&st.nbr[s], 0), self.0))
     }
+}
 
-    /// Lanes 1.. of `self` followed by lane 0 of `above`.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn before_first_of(self, above: Self) -> Self {
-        let (a, b) = (_mm512_castpd_si512(above.0), _mm512_castpd_si512(self.0));
-        Self(_mm512_castsi512_pd(_mm512_alignr_epi64::<1>(a, b)))
-    }
-
-    /// Lane i ← lane i − 1, lane 0 ← 0 (each row's lower neighbour w_{i−1}).
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn lower(self) -> Self {
-        self.after_last_of(Self(_mm512_castsi512_pd(_mm512_setzero_si512())))
-    }
-
-    /// Lane i ← lane i + 1, the last lane ← 0 (each row's upper neighbour w_{i+1}).
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn upper(self) -> Self {
-        self.before_first_of(Self(_mm512_castsi512_pd(_mm512_setzero_si512())))
+/// Eight lane indices from `at` in `idx`.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx512f")]
+fn index_at(idx: &[i64; SMALL_LANES], at: usize) -> __m512i {
+    let p = idx[at..][..8].as_ptr();
+    // SAFETY: p..p+8 is the checked sub-slice just taken; loadu needs no alignment.
+    #[allow(unsafe_code)]
+    unsafe {
+        _mm512_loadu_epi64(p)
     }
 }
 
@@ -230,25 +239,14 @@ impl V16 {
         Self { lo: _mm512_mul_pd(self.lo, o.lo), hi: _mm512_mul_pd(self.hi, o.hi) }
     }
 
-    /// Lane i ← lane i − 1, lane 0 ← 0.
+    /// Slot `s` of every lane: w at the lane's neighbour (either register), +0 where it has none.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn lower(self) -> Self {
-        let (lo, hi) = (_mm512_castpd_si512(self.lo), _mm512_castpd_si512(self.hi));
+    fn neighbours(self, st: &SmallStencil, s: usize) -> Self {
+        let (idx, has) = (&st.nbr[s], st.has[s]);
         Self {
-            lo: _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(lo, _mm512_setzero_si512())),
-            hi: _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(hi, lo)),
-        }
-    }
-
-    /// Lane i ← lane i + 1, lane 15 ← 0.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn upper(self) -> Self {
-        let (lo, hi) = (_mm512_castpd_si512(self.lo), _mm512_castpd_si512(self.hi));
-        Self {
-            lo: _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(hi, lo)),
-            hi: _mm512_castsi512_pd(_mm512_alignr_epi64::<1>(_mm512_setzero_si512(), hi)),
+            lo: _mm512_maskz_permutex2var_pd(has as u8, self.lo, index_at(idx, 0), self.hi),
+            hi: _mm512_maskz_permutex2var_pd((has >> 8) as u8, self.lo, index_at(idx, 8), self.hi),
         }
     }
 }
@@ -276,7 +274,7 @@ macro_rules! per_axis {
 
 /// [`step`]'s kernel on vectors of type `$v` (one register for up to eight rows, two for up to
 /// sixteen; the one-register copy keeps every value of the three axes in registers). Each stage:
-/// a = c·b − ((diag·w − lo·w_{i−1}) − up·w_{i+1}), the weighted sums, and the next stage's v and
+/// a = c·b − (((diag·w − w_{j₀}) − w_{j₁}) − …), the weighted sums, and the next stage's v and
 /// w = d·v + k·(x0 + fh·v_j), in [`super::stage_body`]'s order.
 macro_rules! rk4_kernel {
     ($name:ident, $v:ident) => {
@@ -289,7 +287,7 @@ macro_rules! rk4_kernel {
             x: [&mut Lanes; 3],
             v: [&mut Lanes; 3],
         ) {
-            let (diag, lo, up, b) = ($v::load(&st.diag), $v::load(&st.lo), $v::load(&st.up), $v::load(&st.b));
+            let (diag, b) = ($v::load(&st.diag), $v::load(&st.b));
             let (d, k) = ($v::splat(d), $v::splat(k));
             let x0 = per_axis!(ax => $v::load(x[ax]));
             let v0 = per_axis!(ax => $v::load(v[ax]));
@@ -302,7 +300,13 @@ macro_rules! rk4_kernel {
                 ($j:literal) => {
                     for ax in 0..3 {
                         let wc = w[ax];
-                        let a = cb[ax].sub(diag.mul(wc).sub(lo.mul(wc.lower())).sub(up.mul(wc.upper())));
+                        let mut lw = diag.mul(wc);
+                        for s in 0..SMALL_SLOTS {
+                            if s < st.slots {
+                                lw = lw.sub(wc.neighbours(st, s));
+                            }
+                        }
+                        let a = cb[ax].sub(lw);
                         let vj = vs[ax];
                         (sum_x[ax], sum_v[ax]) = match $j {
                             0 => (vj, a),
