@@ -13,13 +13,18 @@
 //! IEEE operations in the same order as the scalar code. A test runs scenarios with each copy and
 //! compares the full traces bit for bit.
 //!
-//! This module holds the workspace's `unsafe` with `swarm/displacement/small.rs` (the one kernel
-//! written with intrinsics): calling a `#[target_feature]` function is unsafe because the CPU
-//! might lack the feature; the call happens only after `is_x86_feature_detected!` has confirmed it
-//! (std caches the answer, so the check is one load).
+//! This module holds the workspace's `unsafe`, with the kernels written with intrinsics on its
+//! [`avx512`] vectors (`swarm/displacement/small.rs`, `swarm/separation/small.rs`): calling a
+//! `#[target_feature]` function is unsafe because the CPU might lack the feature, so the call
+//! happens only after `is_x86_feature_detected!` has confirmed it (std caches the answer, so the
+//! check is one load); and the intrinsics' loads and stores take raw pointers, to checked
+//! sub-slices or masked to a slice's lanes.
 //!
 //! ## References
 //! - The Rust Reference, "The `target_feature` attribute" and `std::arch::is_x86_feature_detected`.
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx512;
 
 /// The instruction sets a kernel copy may use, narrowest first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]

@@ -21,6 +21,8 @@
 //!   the ring deforms); the sweep runs on the sorted coordinates copied into contiguous arrays.
 //!   Both compare squared distances (min and √ commute, so the result is the same as comparing
 //!   norms) and give the same minimum bit for bit.
+//! - up to 6 agents, and on a CPU with AVX-512F up to 16 ([`small`], in registers), all pairs
+//!   instead: below that the list's validity pass and runs cost more than the pairs.
 //!
 //! ## References
 //! - Verlet, "Computer experiments on classical fluids", Phys. Rev. 159 (1967) (neighbour lists);
@@ -28,6 +30,8 @@
 //!   "Computer Simulation of Liquids" (1987), §5.3 (cell lists).
 
 mod cells;
+#[cfg(target_arch = "x86_64")]
+mod small;
 
 use crate::Vec3;
 use crate::simd::simd_dispatch;
@@ -132,6 +136,12 @@ impl Separation {
     pub(crate) fn update_soa(&mut self, x: [&[f64]; 3], leader: Vec3) {
         let m = self.order.len();
         if m == 0 {
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if let Some(local) = small::min_d2(x, m - 1, leader) {
+            self.best2 = self.best2.min(local);
+            self.best = self.best2.sqrt();
             return;
         }
         for ax in 0..3 {
@@ -439,6 +449,39 @@ mod tests {
             s.update(&pts);
             running = running.min(brute(&pts));
             assert_eq!(s.best, running, "step {step}");
+        }
+    }
+
+    #[test]
+    fn small_and_large_formations_through_the_step_match_brute_force() {
+        // Through `update_soa`, as the simulator calls it: up to 16 agents the all-pairs register
+        // kernel on a CPU with AVX-512F, from 17 the neighbour list. Followers that breathe and
+        // pass one another, and a leader that comes closest to a follower on some steps.
+        for m in [2, 3, 7, 9, 11, 16, 17, 24] {
+            let mut s = Separation::new(m);
+            let mut running = f64::INFINITY;
+            let mut leader_closest = false;
+            for step in 0..40 {
+                let t = step as f64 * 0.21;
+                let mut pts: Vec<Vec3> = (0..m - 1)
+                    .map(|i| {
+                        let f = i as f64;
+                        let r = 2.0 + 0.3 * (t + f).sin();
+                        Vec3::new(r * (f + 0.2 * t).cos(), r * (f * 1.1).sin(), 0.1 * (f * t).cos())
+                    })
+                    .collect();
+                let leader = Vec3::new(1.9 * (0.5 * t).cos(), 0.3 * t.sin(), 0.0);
+                let axis = |ax: usize| pts.iter().map(|p| p[ax]).collect::<Vec<_>>();
+                let (x, y, z) = (axis(0), axis(1), axis(2));
+                s.update_soa([&x, &y, &z], leader);
+                let followers = brute(&pts);
+                pts.push(leader);
+                let all = brute(&pts);
+                leader_closest |= all < followers;
+                running = running.min(all);
+                assert_eq!(s.best, running, "{m} agents, step {step}");
+            }
+            assert!(m < 4 || leader_closest, "{m} agents: the leader never made the closest pair");
         }
     }
 

@@ -23,15 +23,17 @@
 //! vectoriser did not find this form from plain fixed-length loops (it produced shuffled partial
 //! vectors and scalar code, no faster than the streaming kernel).
 //!
-//! This module's `unsafe`: the unaligned loads and stores of the state arrays (the intrinsics take
-//! raw pointers to checked eight-element sub-slices), and the call of the `#[target_feature]`
-//! kernel after `simd::tier` has confirmed AVX-512F.
+//! The vectors are [`crate::simd::avx512`]'s. This module's `unsafe`: the loads of the neighbour
+//! indices (the intrinsic takes a raw pointer to a checked eight-element sub-slice), and the call of
+//! the `#[target_feature]` kernel after `simd::tier` has confirmed AVX-512F.
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::{
-    __m512d, __m512i, _mm512_add_pd, _mm512_loadu_epi64, _mm512_loadu_pd, _mm512_maskz_permutex2var_pd,
-    _mm512_maskz_permutexvar_pd, _mm512_mul_pd, _mm512_set1_pd, _mm512_storeu_pd, _mm512_sub_pd,
+    __m512i, _mm512_loadu_epi64, _mm512_maskz_permutex2var_pd, _mm512_maskz_permutexvar_pd,
 };
+
+#[cfg(target_arch = "x86_64")]
+use crate::simd::avx512::{V8, V16};
 
 /// Formations up to this many followers take [`step`]: the displacement arrays are then padded
 /// to this length with zeros.
@@ -106,76 +108,27 @@ pub(super) fn step(
     false
 }
 
-/// Eight lanes, one register (the first eight of a [`Lanes`]).
-#[cfg(target_arch = "x86_64")]
-#[derive(Clone, Copy)]
-struct V8(__m512d);
-
 #[cfg(target_arch = "x86_64")]
 impl V8 {
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn load_at(a: &Lanes, at: usize) -> Self {
-        let p = a[at..][..8].as_ptr();
-        // SAFETY: p..p+8 is the checked sub-slice just taken; loadu needs no alignment.
-        #[allow(unsafe_code)]
-        unsafe {
-            Self(_mm512_loadu_pd(p))
-        }
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn store_at(self, a: &mut Lanes, at: usize) {
-        let p = a[at..][..8].as_mut_ptr();
-        // SAFETY: as in `load_at`, of the exclusively borrowed array.
-        #[allow(unsafe_code)]
-        unsafe {
-            _mm512_storeu_pd(p, self.0)
-        }
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn load(a: &Lanes) -> Self {
-        Self::load_at(a, 0)
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn store(self, a: &mut Lanes) {
-        self.store_at(a, 0)
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn splat(x: f64) -> Self {
-        Self(_mm512_set1_pd(x))
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn add(self, o: Self) -> Self {
-        Self(_mm512_add_pd(self.0, o.0))
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn sub(self, o: Self) -> Self {
-        Self(_mm512_sub_pd(self.0, o.0))
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn mul(self, o: Self) -> Self {
-        Self(_mm512_mul_pd(self.0, o.0))
-    }
-
     /// Slot `s` of every lane: w at the lane's neighbour, +0 where it has none.
     #[inline]
     #[target_feature(enable = "avx512f")]
     fn neighbours(self, st: &SmallStencil, s: usize) -> Self {
         Self(_mm512_maskz_permutexvar_pd(st.has[s] as u8, index_at(&st.nbr[s], 0), self.0))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl V16 {
+    /// Slot `s` of every lane: w at the lane's neighbour (either register), +0 where it has none.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn neighbours(self, st: &SmallStencil, s: usize) -> Self {
+        let (idx, has) = (&st.nbr[s], st.has[s]);
+        Self {
+            lo: _mm512_maskz_permutex2var_pd(has as u8, self.lo, index_at(idx, 0), self.hi),
+            hi: _mm512_maskz_permutex2var_pd((has >> 8) as u8, self.lo, index_at(idx, 8), self.hi),
+        }
     }
 }
 
@@ -189,65 +142,6 @@ fn index_at(idx: &[i64; SMALL_LANES], at: usize) -> __m512i {
     #[allow(unsafe_code)]
     unsafe {
         _mm512_loadu_epi64(p)
-    }
-}
-
-/// Sixteen lanes as two registers.
-#[cfg(target_arch = "x86_64")]
-#[derive(Clone, Copy)]
-struct V16 {
-    lo: __m512d,
-    hi: __m512d,
-}
-
-#[cfg(target_arch = "x86_64")]
-impl V16 {
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn load(a: &Lanes) -> Self {
-        Self { lo: V8::load_at(a, 0).0, hi: V8::load_at(a, 8).0 }
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn store(self, a: &mut Lanes) {
-        V8(self.lo).store_at(a, 0);
-        V8(self.hi).store_at(a, 8);
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn splat(x: f64) -> Self {
-        Self { lo: _mm512_set1_pd(x), hi: _mm512_set1_pd(x) }
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn add(self, o: Self) -> Self {
-        Self { lo: _mm512_add_pd(self.lo, o.lo), hi: _mm512_add_pd(self.hi, o.hi) }
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn sub(self, o: Self) -> Self {
-        Self { lo: _mm512_sub_pd(self.lo, o.lo), hi: _mm512_sub_pd(self.hi, o.hi) }
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn mul(self, o: Self) -> Self {
-        Self { lo: _mm512_mul_pd(self.lo, o.lo), hi: _mm512_mul_pd(self.hi, o.hi) }
-    }
-
-    /// Slot `s` of every lane: w at the lane's neighbour (either register), +0 where it has none.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn neighbours(self, st: &SmallStencil, s: usize) -> Self {
-        let (idx, has) = (&st.nbr[s], st.has[s]);
-        Self {
-            lo: _mm512_maskz_permutex2var_pd(has as u8, self.lo, index_at(idx, 0), self.hi),
-            hi: _mm512_maskz_permutex2var_pd((has >> 8) as u8, self.lo, index_at(idx, 8), self.hi),
-        }
     }
 }
 
