@@ -138,6 +138,9 @@ impl Separation {
         if m == 0 {
             return;
         }
+        // Small formations on AVX-512F: all pairs straight from `x`, without the list or its copy
+        // of the positions (a list left from a lower tier's steps is checked against its build
+        // positions when next used, so the paths can alternate).
         #[cfg(target_arch = "x86_64")]
         if let Some(local) = small::min_d2(x, m - 1, leader) {
             self.best2 = self.best2.min(local);
