@@ -50,6 +50,8 @@ pub(super) const SMALL_SLOTS: usize = 4;
 /// Padding lanes have no neighbours and a zero diagonal and leader link, so they stay exactly zero
 /// (while the real lanes are finite).
 #[derive(Debug, Clone)]
+// Read only by the x86-64 kernels; elsewhere `step` declines and the streaming kernels run.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(super) struct SmallStencil {
     rows: usize,
     /// Slots in use: the largest number of neighbours.
