@@ -31,7 +31,7 @@ use crate::simd::simd_dispatch;
 use crate::topology::Topology;
 
 mod small;
-use small::{Lanes, SMALL_LANES, SmallStencil};
+use small::{SMALL_LANES, SmallStencil};
 
 /// Which integrator a coupled (non-star) topology uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -95,8 +95,9 @@ pub(crate) struct Sparse {
     /// (−1, diag, −1, no leader link), as in a ring or a chain: the fused RK4 applies it without
     /// coefficient arrays.
     uniform: Option<f64>,
-    /// The uniform stencil as per-lane coefficients when it has at most [`SMALL_LANES`] rows, for
-    /// the register kernel ([`small::step`]); `x` and `v` are then padded to that length with zeros.
+    /// The Laplacian as per-lane coefficients and neighbour slots when it has at most
+    /// [`SMALL_LANES`] rows and [`small::SMALL_SLOTS`] neighbours per row, for the register kernel
+    /// ([`small::step`]); `x` and `v` are then padded to that length with zeros.
     small: Option<Box<SmallStencil>>,
     /// The neighbour lists as slots for the fused RK4 of a topology that is not banded (see the
     /// module notes), when its degree allows.
@@ -350,15 +351,8 @@ impl Displacement {
                     s.active[ax] |= leader_velocity[ax] != 0.0;
                 }
                 if let Some(st) = s.small.as_deref() {
-                    fn lanes(a: &mut [f64]) -> Option<&mut Lanes> {
-                        a.first_chunk_mut()
-                    }
                     let c = [0, 1, 2].map(|ax| s.kv_m * leader_velocity[ax]);
-                    let ([x0, x1, x2], [v0, v1, v2]) = (&mut s.x, &mut s.v);
-                    if let (Some(x0), Some(x1), Some(x2), Some(v0), Some(v1), Some(v2)) =
-                        (lanes(x0), lanes(x1), lanes(x2), lanes(v0), lanes(v1), lanes(v2))
-                        && small::step(c, (s.h, s.d_m, s.k_m), st, [x0, x1, x2], [v0, v1, v2])
-                    {
+                    if small::step(c, (s.h, s.d_m, s.k_m), st, &mut s.x, &mut s.v) {
                         return;
                     }
                 }

@@ -143,9 +143,7 @@ impl Separation {
         // positions when next used, so the paths can alternate).
         #[cfg(target_arch = "x86_64")]
         if let Some(local) = small::min_d2(x, m - 1, leader) {
-            self.best2 = self.best2.min(local);
-            self.best = self.best2.sqrt();
-            return;
+            return self.fold_all_pairs(local);
         }
         for ax in 0..3 {
             let n = (m - 1).min(x[ax].len());
@@ -167,6 +165,12 @@ impl Separation {
         self.fold_positions();
     }
 
+    /// Fold a step's minimum squared distance over all pairs into the running minimum.
+    fn fold_all_pairs(&mut self, local2: f64) {
+        self.best2 = self.best2.min(local2);
+        self.best = self.best2.sqrt();
+    }
+
     fn fold_positions(&mut self) {
         let m = self.order.len();
         if m <= ALL_PAIRS_MAX {
@@ -177,9 +181,7 @@ impl Separation {
                     local = local.min((p(i) - p(j)).norm_squared());
                 }
             }
-            self.best2 = self.best2.min(local);
-            self.best = self.best2.sqrt();
-            return;
+            return self.fold_all_pairs(local);
         }
         if self.best2 == 0.0 {
             return; // nothing can be closer

@@ -40,7 +40,7 @@ use crate::simd::avx512::{V8, V16};
 pub(super) const SMALL_LANES: usize = 16;
 
 /// One value per follower, the lanes past n being padding.
-pub(super) type Lanes = [f64; SMALL_LANES];
+type Lanes = [f64; SMALL_LANES];
 
 /// Most follower neighbours a row may have for [`step`] (a ring or chain has 2, a tree 3).
 pub(super) const SMALL_SLOTS: usize = 4;
@@ -87,16 +87,27 @@ impl SmallStencil {
 }
 
 /// One RK4 step of the three axes (c per axis = K_v/M · leader speed, `hdk` = (h, D/M, K/M)) on
-/// the padded state arrays, when the CPU has AVX-512F; `false` (nothing done) otherwise, and the
-/// caller takes the streaming kernel. An axis that has seen no input is all zeros and stays so
-/// (c = 0), as the other kernels' skipped axes do.
+/// the state arrays `x`, `v` (per axis, padded to [`SMALL_LANES`]), when the CPU has AVX-512F;
+/// `false` (nothing done) otherwise, or for arrays shorter than that, and the caller takes the
+/// streaming kernel. An axis that has seen no input is all zeros and stays so (c = 0), as the
+/// other kernels' skipped axes do.
 pub(super) fn step(
     c: [f64; 3],
     hdk: (f64, f64, f64),
     st: &SmallStencil,
-    x: [&mut Lanes; 3],
-    v: [&mut Lanes; 3],
+    x: &mut [Vec<f64>; 3],
+    v: &mut [Vec<f64>; 3],
 ) -> bool {
+    fn lanes(a: &mut [f64]) -> Option<&mut Lanes> {
+        a.first_chunk_mut()
+    }
+    let ([x0, x1, x2], [v0, v1, v2]) = (x, v);
+    let (Some(x0), Some(x1), Some(x2), Some(v0), Some(v1), Some(v2)) =
+        (lanes(x0), lanes(x1), lanes(x2), lanes(v0), lanes(v1), lanes(v2))
+    else {
+        return false;
+    };
+    let (x, v) = ([x0, x1, x2], [v0, v1, v2]);
     #[cfg(target_arch = "x86_64")]
     if crate::simd::tier() == crate::simd::Tier::Avx512 {
         // SAFETY: `tier` has just confirmed that this CPU executes AVX-512F.
