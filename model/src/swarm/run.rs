@@ -135,24 +135,11 @@ impl Simulator {
             // The leader as measured: what the setpoints and the links use (the metrics use the
             // true anchors).
             let leader_error = leader_noise.as_ref().map(|l| l.error());
-            // Anchors.
             {
                 let [ox, oy, oz] = soa(&b.offsets, n);
                 let [ax, ay, az] = b.anchors_soa.each_mut().map(|a| &mut a[..n]);
-                if world {
-                    for i in 0..n {
-                        ax[i] = leader.x + ox[i];
-                        ay[i] = leader.y + oy[i];
-                        az[i] = leader.z + oz[i];
-                    }
-                } else {
-                    let (c, sn) = heading[k];
-                    for i in 0..n {
-                        ax[i] = leader.x + (c * ox[i] - sn * oy[i]);
-                        ay[i] = leader.y + (sn * ox[i] + c * oy[i]);
-                        az[i] = leader.z + oz[i];
-                    }
-                }
+                let turn = if world { None } else { Some(heading[k]) };
+                anchors_into(leader, turn, ox, oy, oz, ax, ay, az);
             }
             if noise {
                 let [mx, my, mz] = &mut b.measured_soa;
@@ -392,6 +379,43 @@ impl Simulator {
 simd_dispatch! {
     /// The symmetric-star run without recording, the widest vector copy the CPU runs (see [`crate::simd`]).
     fn symmetric_metrics(sim: &mut Simulator) -> Result<SwarmMetrics, SwarmError> => Simulator::symmetric_no_record
+}
+
+simd_dispatch! {
+    /// The anchors a_i = leader + o_i, the offsets o_i turned first by the heading (cos, sin)
+    /// when there is one, in the widest vector copy the CPU runs (see [`crate::simd`]). Each array
+    /// is a parameter of its own so that the compiler knows they do not overlap and vectorises
+    /// from a few followers on (the loop in the step ran scalar at ten).
+    #[allow(clippy::too_many_arguments)]
+    fn anchors_into(
+        leader: Vec3,
+        heading: Option<(f64, f64)>,
+        ox: &[f64],
+        oy: &[f64],
+        oz: &[f64],
+        ax: &mut [f64],
+        ay: &mut [f64],
+        az: &mut [f64],
+    ) {
+        let n = ax.len();
+        let (ox, oy, oz, ay, az) = (&ox[..n], &oy[..n], &oz[..n], &mut ay[..n], &mut az[..n]);
+        match heading {
+            None => {
+                for i in 0..n {
+                    ax[i] = leader.x + ox[i];
+                    ay[i] = leader.y + oy[i];
+                    az[i] = leader.z + oz[i];
+                }
+            }
+            Some((c, sn)) => {
+                for i in 0..n {
+                    ax[i] = leader.x + (c * ox[i] - sn * oy[i]);
+                    ay[i] = leader.y + (sn * ox[i] + c * oy[i]);
+                    az[i] = leader.z + oz[i];
+                }
+            }
+        }
+    }
 }
 
 /// Per-axis slices of length n.

@@ -309,17 +309,25 @@ fn bad_configurations_are_rejected() {
 
 #[test]
 fn heading_frame_rotates_offsets_with_the_leader() {
-    let mut cfg = star_cfg();
-    cfg.frame = OffsetFrame::LeaderHeading;
-    // Leader flies along +y: heading 90°, so an offset (1, 0) ends up at (0, 1).
-    let n = 200;
-    let times: Vec<f64> = (0..n).map(|k| k as f64 * 0.025).collect();
-    let pos = times.iter().map(|&t| Vec3::new(0.0, 0.3 * t, 1.0)).collect();
-    cfg.leader = Trajectory::from_parts(times, pos, None).unwrap();
-    cfg.offsets = vec![Vec3::new(1.0, 0.0, 0.0); 3];
-    let run = simulate(&cfg, &mut PassThrough).unwrap();
-    let a = run.anchors[0][100] - run.leader[100];
-    assert!((a - Vec3::new(0.0, 1.0, 0.0)).norm() < 1e-12, "{a}");
+    // The offset (1, 0.5, 0.2) turned by the leader's heading ψ: (cos ψ − 0.5 sin ψ, sin ψ +
+    // 0.5 cos ψ, 0.2). Along +y (ψ = 90°) and along the diagonal (ψ = 45°, where a sign or a
+    // swapped cosine and sine in the rotation shows).
+    let r = std::f64::consts::FRAC_1_SQRT_2;
+    for (dir, want) in [
+        (Vec3::new(0.0, 1.0, 0.0), Vec3::new(-0.5, 1.0, 0.2)),
+        (Vec3::new(r, r, 0.0), Vec3::new(0.5 * r, 1.5 * r, 0.2)),
+    ] {
+        let mut cfg = star_cfg();
+        cfg.frame = OffsetFrame::LeaderHeading;
+        let n = 200;
+        let times: Vec<f64> = (0..n).map(|k| k as f64 * 0.025).collect();
+        let pos = times.iter().map(|&t| Vec3::new(0.0, 0.0, 1.0) + dir * (0.3 * t)).collect();
+        cfg.leader = Trajectory::from_parts(times, pos, None).unwrap();
+        cfg.offsets = vec![Vec3::new(1.0, 0.5, 0.2); 3];
+        let run = simulate(&cfg, &mut PassThrough).unwrap();
+        let a = run.anchors[0][100] - run.leader[100];
+        assert!((a - want).norm() < 1e-12, "{a} for heading {dir}");
+    }
 }
 
 #[test]

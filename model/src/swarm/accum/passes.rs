@@ -92,23 +92,48 @@ pub(super) fn setpoint_rates(
 ) -> u32 {
     let n = speed_max2.len();
     let (s0, s1, s2) = (&s[0][..n], &s[1][..n], &s[2][..n]);
-    let [p0, p1, p2] = prev_sp;
-    let (p0, p1, p2) = (&mut p0[..n], &mut p1[..n], &mut p2[..n]);
-    let [q0, q1, q2] = prev_vel;
-    let (q0, q1, q2) = (&mut q0[..n], &mut q1[..n], &mut q2[..n]);
-    let accel_max2 = &mut accel_max2[..n];
+    let ([p0, p1, p2], [q0, q1, q2]) = (prev_sp, prev_vel);
     if k == 0 {
-        p0.copy_from_slice(s0);
-        p1.copy_from_slice(s1);
-        p2.copy_from_slice(s2);
+        p0[..n].copy_from_slice(s0);
+        p1[..n].copy_from_slice(s1);
+        p2[..n].copy_from_slice(s2);
         return poison([s0, s1, s2]);
     }
+    rates(s0, s1, s2, p0, p1, p2, q0, q1, q2, speed_max2, accel_max2, k >= 2, inv_dt)
+}
+
+/// [`setpoint_rates`]' loop from the third step (`accel`) or the second, each array a parameter of
+/// its own: the compiler then knows that none overlaps and vectorises from eight followers on
+/// (with the arrays grouped per axis it checked their overlap at run time, and ran scalar below
+/// 40 followers).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn rates(
+    s0: &[f64],
+    s1: &[f64],
+    s2: &[f64],
+    p0: &mut [f64],
+    p1: &mut [f64],
+    p2: &mut [f64],
+    q0: &mut [f64],
+    q1: &mut [f64],
+    q2: &mut [f64],
+    speed_max2: &mut [f64],
+    accel_max2: &mut [f64],
+    accel: bool,
+    inv_dt: f64,
+) -> u32 {
+    let n = speed_max2.len();
+    let (s0, s1, s2) = (&s0[..n], &s1[..n], &s2[..n]);
+    let (p0, p1, p2) = (&mut p0[..n], &mut p1[..n], &mut p2[..n]);
+    let (q0, q1, q2) = (&mut q0[..n], &mut q1[..n], &mut q2[..n]);
+    let accel_max2 = &mut accel_max2[..n];
     let mut bad = 0u32;
     for i in 0..n {
         bad += u32::from(poisoned(s0[i], s1[i], s2[i]));
         let w = [(s0[i] - p0[i]) * inv_dt, (s1[i] - p1[i]) * inv_dt, (s2[i] - p2[i]) * inv_dt];
         speed_max2[i] = fmax(speed_max2[i], w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-        if k >= 2 {
+        if accel {
             let c = [(w[0] - q0[i]) * inv_dt, (w[1] - q1[i]) * inv_dt, (w[2] - q2[i]) * inv_dt];
             accel_max2[i] = fmax(accel_max2[i], c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
         }
