@@ -279,14 +279,15 @@ impl DroneFleet {
         Ok(())
     }
 
-    /// Drone 0 taken out as plain scalars (state, latency buffer, limits) for a tight loop that
-    /// simulates one drone for a whole symmetric fleet; [`DroneFleet::put_one`] writes it back.
-    pub(crate) fn take_one(&self) -> OneDrone {
+    /// Drone `i` taken out as plain scalars (state, latency buffer, limits): drone 0 for a tight
+    /// loop that simulates one drone for a whole symmetric fleet ([`DroneFleet::put_one`] writes
+    /// it back), or any drone as the start of its lanes in a batch of candidates.
+    pub(crate) fn take(&self, i: usize) -> OneDrone {
         let n = self.n;
         OneDrone {
-            p: std::array::from_fn(|ax| self.pos[ax][0]),
-            v: std::array::from_fn(|ax| self.vel[ax][0]),
-            history: (0..self.slots).map(|s| std::array::from_fn(|ax| self.history[ax][s * n])).collect(),
+            p: std::array::from_fn(|ax| self.pos[ax][i]),
+            v: std::array::from_fn(|ax| self.vel[ax][i]),
+            history: (0..self.slots).map(|s| std::array::from_fn(|ax| self.history[ax][s * n + i])).collect(),
             head: self.head,
             delay_steps: self.delay_steps,
             delay_frac: self.delay_frac,
@@ -297,7 +298,7 @@ impl DroneFleet {
     }
 
     /// Drone 0's state and latency buffer from `one` (taken from this fleet by
-    /// [`DroneFleet::take_one`]).
+    /// [`DroneFleet::take`]).
     pub(crate) fn put_one(&mut self, one: &OneDrone) {
         let n = self.n;
         for ax in 0..3 {

@@ -82,17 +82,23 @@ impl<const W: usize> DroneLanes<W> {
                 }
             }
         }
+        let lim = self.lim;
         for _ in 0..self.substeps {
-            let (p, v) = (&mut self.p, &mut self.v);
+            // Whole lanes read, then written, so that the compiler vectorises across them
+            // wherever the lanes live (in place, it had to keep each lane's reads after the
+            // previous lane's writes, and ran scalar for drones held in a `Vec`).
+            let (p, v) = (self.p, self.v);
+            let (mut pn, mut vn) = ([[0.0; W]; 3], [[0.0; W]; 3]);
             for l in 0..W {
-                let (np, nv) = self.lim.track(
+                let (np, nv) = lim.track(
                     [p[0][l], p[1][l], p[2][l]],
                     [v[0][l], v[1][l], v[2][l]],
                     [c[0][l], c[1][l], c[2][l]],
                 );
-                (p[0][l], p[1][l], p[2][l]) = (np[0], np[1], np[2]);
-                (v[0][l], v[1][l], v[2][l]) = (nv[0], nv[1], nv[2]);
+                (pn[0][l], pn[1][l], pn[2][l]) = (np[0], np[1], np[2]);
+                (vn[0][l], vn[1][l], vn[2][l]) = (nv[0], nv[1], nv[2]);
             }
+            (self.p, self.v) = (pn, vn);
         }
     }
 }

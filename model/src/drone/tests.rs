@@ -150,7 +150,7 @@ fn one_drone_equals_the_fleet_with_feedforward() {
         let p = DroneParams { latency, velocity_feedforward: 0.8, substeps: 2, ..DroneParams::default() };
         let start = Vec3::new(0.2, -0.1, 1.0);
         let mut fleet = DroneFleet::new(&p, 0.025, &[start]).unwrap();
-        let mut one = fleet.take_one();
+        let mut one = fleet.take(0);
         for j in 0..400 {
             let t = j as f64 * 0.025;
             // Large moves too, so the limits engage on u_eff.

@@ -338,21 +338,21 @@ impl FollowerAccs {
         (speed_total, poisoned > 0)
     }
 
-    /// Store lane `l` of `o` as follower 0's accumulators.
-    pub(crate) fn store_lane<const W: usize>(&mut self, o: &LaneAcc<W>, l: usize) {
+    /// Store lane `l` of `o` as follower `i`'s accumulators.
+    pub(crate) fn store_lane<const W: usize>(&mut self, o: &LaneAcc<W>, l: usize, i: usize) {
         for ax in 0..3 {
-            self.anchor.sum_abs[ax][0] = o.sum_abs[ax][l];
-            self.anchor.max_abs[ax][0] = o.max_abs[ax][l];
-            self.anchor.sum_sq[ax][0] = o.sum_sq[ax][l];
-            self.prev_sp[ax][0] = o.prev_sp[ax][l];
-            self.prev_sp_vel[ax][0] = o.prev_sp_vel[ax][l];
+            self.anchor.sum_abs[ax][i] = o.sum_abs[ax][l];
+            self.anchor.max_abs[ax][i] = o.max_abs[ax][l];
+            self.anchor.sum_sq[ax][i] = o.sum_sq[ax][l];
+            self.prev_sp[ax][i] = o.prev_sp[ax][l];
+            self.prev_sp_vel[ax][i] = o.prev_sp_vel[ax][l];
         }
-        self.anchor.max_norm_sq[0] = o.max_norm_sq[l];
-        self.speed_sum[0] = o.speed_sum[l];
-        self.speed_max[0] = o.speed_max[l];
-        self.sp_speed_max2[0] = o.sp_speed_max2[l];
-        self.sp_accel_max2[0] = o.sp_accel_max2[l];
-        self.overshoot[0] = o.overshoot[l];
+        self.anchor.max_norm_sq[i] = o.max_norm_sq[l];
+        self.speed_sum[i] = o.speed_sum[l];
+        self.speed_max[i] = o.speed_max[l];
+        self.sp_speed_max2[i] = o.sp_speed_max2[l];
+        self.sp_accel_max2[i] = o.sp_accel_max2[l];
+        self.overshoot[i] = o.overshoot[l];
     }
 
     /// Overshoot along the leader's last direction `d` while it rests.

@@ -8,7 +8,9 @@
 //! Same bits as one candidate at a time ([`Simulator::set_impedance`] + [`Simulator::run_metrics`]):
 //! each lane does the one-drone run's arithmetic in its order, no loop reduces across lanes, and
 //! each lane's accumulators are finished by the symmetric run's own code. A test compares every
-//! metric bit for bit. A simulator that is not a symmetric star runs the candidates one at a time.
+//! metric bit for bit. Small coupled formations (rings, trees, any topology of up to 16 followers)
+//! run in lanes too, by the general step ([`coupled`]); any other simulator runs the candidates
+//! one at a time.
 
 // Every loop over `0..W` indexes several parallel lane arrays: the per-lane arithmetic reads as
 // the one-drone code it must match bit for bit, which zipped iterators would hide.
@@ -157,8 +159,10 @@ impl Simulator {
     /// The metrics of every candidate in `params` (each run as [`Simulator::set_impedance`] then
     /// [`Simulator::run_metrics`] with a pass-through filter would, bit for bit), a candidate's
     /// own failure (invalid parameters, a non-finite setpoint) in its slot. A symmetric star runs
-    /// them all at once in lanes; any other simulator one at a time (and is left with its own
-    /// parameters). Err for the whole batch: not an impedance simulator, or cancelled.
+    /// them all at once in lanes, and so does a small coupled formation with SPEC drones without
+    /// noise and the objective's metrics (`batch/coupled.rs`); any other simulator one at a time. The
+    /// simulator is left with its own parameters. Err for the whole batch: not an impedance
+    /// simulator, or cancelled.
     pub fn run_metrics_batch(
         &mut self,
         params: &[ImpedanceParams],
@@ -167,17 +171,13 @@ impl Simulator {
             return Err(SwarmError::NotImpedance);
         };
         if !self.symmetric(true) {
-            let mut out = Vec::with_capacity(params.len());
-            for p in params {
-                let run = self.set_impedance(p).and_then(|()| self.run_metrics(&mut PassThrough));
-                if let Err(SwarmError::Cancelled { .. }) = run {
-                    self.set_impedance(&own)?;
-                    return Err(run.err().unwrap_or(SwarmError::NotImpedance));
-                }
-                out.push(run);
-            }
+            let runs = if params.len() > 1 && self.coupled_lanes() {
+                self.coupled_batch(params)
+            } else {
+                params.iter().map(|p| self.one_candidate(p)).collect()
+            };
             self.set_impedance(&own)?;
-            return Ok(out);
+            return runs;
         }
         // Each candidate's discretisation, built and checked as `set_impedance` does.
         let dt = self.config.dt;
@@ -199,6 +199,16 @@ impl Simulator {
             .into_iter()
             .map(|o| o.unwrap_or_else(|| results.next().unwrap_or(Err(SwarmError::NotImpedance))))
             .collect())
+    }
+
+    /// One candidate as [`Simulator::set_impedance`] then [`Simulator::run_metrics`] with a
+    /// pass-through filter (which leaves the simulator with its parameters): Err for the batch
+    /// only when cancelled, the candidate's own failure inside.
+    fn one_candidate(&mut self, p: &ImpedanceParams) -> Result<Result<SwarmMetrics, SwarmError>, SwarmError> {
+        match self.set_impedance(p).and_then(|()| self.run_metrics(&mut PassThrough)) {
+            Err(e @ SwarmError::Cancelled { .. }) => Err(e),
+            run => Ok(run),
+        }
     }
 
     /// The lanes' runs (the caller checked [`Simulator::symmetric`]), chunk by chunk.
@@ -239,7 +249,7 @@ impl Simulator {
             kv: std::array::from_fn(|l| lane(l).0.kv),
             dx: [[0.0; W]; 3],
             dv: [[0.0; W]; 3],
-            drones: DroneLanes::new(&self.single.take_one()),
+            drones: DroneLanes::new(&self.single.take(0)),
             acc: LaneAcc::new(),
             best2: [best2; W],
             path: [ErrorAcc::default(); W],
@@ -271,7 +281,7 @@ impl Simulator {
             // Every accumulator `finish_metrics` reads is overwritten here (the run's reset at
             // the start of the chunk cleared the rest).
             let buf = &mut self.buf;
-            buf.acc.store_lane(&ch.acc, l);
+            buf.acc.store_lane(&ch.acc, l, 0);
             if opts.path_error {
                 buf.acc.path.store(0, &ch.path[l]);
             }
@@ -288,6 +298,8 @@ impl Simulator {
         Ok(out)
     }
 }
+
+mod coupled;
 
 #[cfg(test)]
 #[path = "batch_tests.rs"]

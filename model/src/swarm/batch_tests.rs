@@ -4,7 +4,7 @@
 
 use super::*;
 use crate::drone::DroneParams;
-use crate::swarm::{MetricsOptions, SwarmConfig};
+use crate::swarm::{CoupledScheme, MetricsOptions, SwarmConfig, scale};
 use crate::topology::Topology;
 
 fn star(metrics: MetricsOptions, drone: DroneParams) -> Simulator {
@@ -147,4 +147,119 @@ fn every_vector_tier_gives_the_portable_bits() {
     for limit in [Tier::Avx2, Tier::Avx512] {
         assert!(portable == run(limit), "the {limit:?} and portable batch kernels differ");
     }
+}
+
+/// Small coupled formations, which run in lanes across candidates (`coupled`): the scale curve's
+/// circle ring and grid tree, on the modal and the sparse scheme, in the world and the heading
+/// frame, with the objective's metrics.
+fn coupled(links: scale::Links, n: usize, scheme: CoupledScheme, drone: DroneParams) -> SwarmConfig {
+    let shape = if links == scale::Links::Ring { scale::Shape::Circle } else { scale::Shape::Grid };
+    let mut cfg = scale::formation(shape, links, n).unwrap();
+    cfg.metrics = MetricsOptions::default().objective_only();
+    cfg.scheme = scheme;
+    cfg.drone = drone;
+    cfg
+}
+
+/// The drone of the bit-for-bit tests whose limits bind, with a fractional latency and feed-forward.
+fn hard_drone() -> DroneParams {
+    DroneParams {
+        latency: 0.037,
+        velocity_feedforward: 0.8,
+        a_max: 1.5,
+        v_max: 0.6,
+        substeps: 2,
+        ..DroneParams::default()
+    }
+}
+
+#[test]
+fn a_coupled_batch_equals_one_candidate_at_a_time_bit_for_bit() {
+    let mut configs = Vec::new();
+    for links in [scale::Links::Ring, scale::Links::Tree] {
+        for scheme in [CoupledScheme::Modal, CoupledScheme::Sparse] {
+            configs.push(coupled(links, 10, scheme, DroneParams::default()));
+        }
+    }
+    let mut heading = coupled(scale::Links::Ring, 5, CoupledScheme::Sparse, hard_drone());
+    heading.frame = crate::swarm::OffsetFrame::LeaderHeading;
+    configs.push(heading);
+    configs.push(coupled(scale::Links::Tree, 16, CoupledScheme::Modal, hard_drone()));
+    configs.push(coupled(scale::Links::Ring, 2, CoupledScheme::Sparse, DroneParams::default()));
+    for cfg in configs {
+        for width in [2, 8, 13] {
+            let params = candidates(width);
+            let mut sim = Simulator::new(&cfg).unwrap();
+            assert!(sim.coupled_lanes(), "{:?} {:?}", cfg.scheme, cfg.frame);
+            let batch = sim.run_metrics_batch(&params).unwrap();
+            let single = one_at_a_time(&mut Simulator::new(&cfg).unwrap(), &params);
+            assert_eq!(
+                format!("{batch:?}"),
+                format!("{single:?}"),
+                "{:?} {:?} width {width}",
+                cfg.scheme,
+                cfg.frame
+            );
+            assert!(batch.iter().all(Result::is_ok));
+            assert_eq!(sim.config(), &cfg, "its own parameters back");
+        }
+    }
+}
+
+#[test]
+fn coupled_lanes_that_fail_fail_alone() {
+    let cfg = coupled(scale::Links::Ring, 6, CoupledScheme::Sparse, DroneParams::default());
+    let mut params = candidates(9);
+    params[1].m = -1.0;
+    // A link gain the RK4 overflows on: its setpoints stop being finite mid-run.
+    params[3].kv = 1e306;
+    params[3].k = 1e300;
+    let batch = Simulator::new(&cfg).unwrap().run_metrics_batch(&params).unwrap();
+    assert!(matches!(batch[1], Err(SwarmError::Impedance(_))), "{:?}", batch[1]);
+    assert!(matches!(batch[3], Err(SwarmError::NonFiniteSetpoint { .. })), "{:?}", batch[3]);
+    assert_eq!(batch, one_at_a_time(&mut Simulator::new(&cfg).unwrap(), &params));
+    assert!(batch.iter().enumerate().all(|(i, r)| r.is_ok() == (i != 1 && i != 3)));
+}
+
+#[test]
+fn every_vector_tier_gives_the_portable_bits_for_a_coupled_batch() {
+    use crate::simd::{Tier, with_tier_limit};
+    let params = candidates(9);
+    for scheme in [CoupledScheme::Modal, CoupledScheme::Sparse] {
+        let cfg = coupled(scale::Links::Tree, 7, scheme, hard_drone());
+        let run = |limit| {
+            with_tier_limit(limit, || {
+                format!("{:?}", Simulator::new(&cfg).unwrap().run_metrics_batch(&params).unwrap())
+            })
+        };
+        let portable = run(Tier::Portable);
+        for limit in [Tier::Avx2, Tier::Avx512] {
+            assert!(portable == run(limit), "the {limit:?} and portable coupled batches differ ({scheme:?})");
+        }
+    }
+}
+
+#[test]
+fn larger_or_noisy_coupled_formations_run_one_at_a_time() {
+    let params = candidates(3);
+    let big = coupled(scale::Links::Ring, 17, CoupledScheme::Sparse, DroneParams::default());
+    let mut noisy = coupled(scale::Links::Ring, 4, CoupledScheme::Sparse, DroneParams::default());
+    noisy.drone.noise_std = 0.01;
+    let mut paths = coupled(scale::Links::Ring, 4, CoupledScheme::Sparse, DroneParams::default());
+    paths.metrics = MetricsOptions::default();
+    for cfg in [big, noisy, paths] {
+        let mut sim = Simulator::new(&cfg).unwrap();
+        assert!(!sim.coupled_lanes());
+        assert_eq!(
+            sim.run_metrics_batch(&params).unwrap(),
+            one_at_a_time(&mut Simulator::new(&cfg).unwrap(), &params)
+        );
+    }
+    let mut sim =
+        Simulator::new(&coupled(scale::Links::Ring, 4, CoupledScheme::Modal, DroneParams::default()))
+            .unwrap();
+    let token = CancelToken::new();
+    token.cancel();
+    sim.set_cancel(Some(token));
+    assert!(matches!(sim.run_metrics_batch(&params), Err(SwarmError::Cancelled { .. })));
 }

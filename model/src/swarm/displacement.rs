@@ -218,16 +218,8 @@ impl Displacement {
             }
             _ => None,
         };
-        // Each row's neighbours in the order its Laplacian row subtracts them: lower then upper
-        // for a band, the lists' order otherwise.
-        let small = SmallStencil::new(&diag, &b, |i| match &band {
-            Some((lo, up)) => [(lo[i] != 0.0).then(|| i - 1), (up[i] != 0.0).then_some(i + 1)]
-                .into_iter()
-                .flatten()
-                .collect(),
-            None => index[offsets[i]..offsets[i + 1]].to_vec(),
-        })
-        .map(Box::new);
+        let small = SmallStencil::new(&diag, &b, |i| row_neighbours(band.as_ref(), &offsets, &index, i))
+            .map(Box::new);
         let pad = if small.is_some() { SMALL_LANES } else { n };
         let slots = if band.is_none() { Slots::new(&offsets, &index) } else { None };
         // With slots the fused passes' w buffers keep a zero at n: the empty entries point at it.
@@ -429,6 +421,55 @@ impl Sparse {
         for i in 0..n {
             x0[i] += h6 * sum_x[i];
             v0[i] += h6 * sum_v[i];
+        }
+    }
+}
+
+/// Row i's follower neighbours in the order its Laplacian row subtracts them: lower then upper
+/// for a band, the lists' order otherwise (every kernel's order, so each gives the same bits).
+fn row_neighbours(
+    band: Option<&(Vec<f64>, Vec<f64>)>,
+    offsets: &[usize],
+    index: &[usize],
+    i: usize,
+) -> Vec<usize> {
+    match band {
+        Some((lo, up)) => {
+            [(lo[i] != 0.0).then(|| i - 1), (up[i] != 0.0).then_some(i + 1)].into_iter().flatten().collect()
+        }
+        None => index[offsets[i]..offsets[i + 1]].to_vec(),
+    }
+}
+
+/// What a batch of candidates needs of one candidate's sparse displacement to run its RK4 in a
+/// lane ([`Sparse::lane_parts`]).
+pub(super) struct SparseParts<'a> {
+    /// D/M, K/M and K_v/M.
+    pub d_m: f64,
+    pub k_m: f64,
+    pub kv_m: f64,
+    /// The RK4 step (the control period).
+    pub h: f64,
+    /// L_g's diagonal and the leader links.
+    pub diag: &'a [f64],
+    pub b: &'a [f64],
+    /// Each row's neighbours, in the order the row subtracts them.
+    pub rows: Vec<Vec<usize>>,
+}
+
+impl Sparse {
+    /// This candidate's coefficients and stencil for a batch run.
+    pub(super) fn lane_parts(&self) -> SparseParts<'_> {
+        SparseParts {
+            d_m: self.d_m,
+            k_m: self.k_m,
+            kv_m: self.kv_m,
+            h: self.h,
+            diag: &self.diag,
+            b: &self.b,
+            rows: (0..self.n)
+                .map(|i| row_neighbours(self.band.as_ref(), &self.offsets, &self.index, i))
+                .collect(),
         }
     }
 }

@@ -254,6 +254,14 @@ impl Followers {
         }
     }
 
+    /// The SPEC fleet itself, when the followers are SPEC drones without a disturbance.
+    pub(super) fn spec_fleet(&self) -> Option<&DroneFleet> {
+        match (&self.dynamics, &self.disturbance) {
+            (Dynamics::Spec(f), None) => Some(f),
+            _ => None,
+        }
+    }
+
     /// Positions (displaced), velocities and the coming period's setpoint slot.
     pub(super) fn state_and_slot(&mut self) -> crate::drone::StateAndSlot<'_> {
         let (pos, vel, slot) = match &mut self.dynamics {

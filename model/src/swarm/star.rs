@@ -47,7 +47,7 @@ impl Simulator {
         }
         let mut one = OneAcc::new();
         let mut path_acc = ErrorAcc::default();
-        let mut drone = single.take_one();
+        let mut drone = single.take(0);
         if opts.separation {
             b.separation.fold2(offset_pairs_min2(&b.offsets, n));
         }
@@ -122,7 +122,7 @@ impl Simulator {
             c.displacement.advance_star(leader_vel[k]);
         }
         single.put_one(&drone);
-        b.acc.store_lane(&one, 0);
+        b.acc.store_lane(&one, 0, 0);
         if opts.path_error {
             b.acc.path.store(0, &path_acc);
         }

@@ -1,0 +1,506 @@
+//! Many candidates at once for small coupled formations (rings, chains, trees, any topology of up
+//! to [`COUPLED_MAX_FOLLOWERS`] followers): the general step of [`Simulator::run_metrics`] with one
+//! candidate per lane, so that every per-follower quantity is a `[f64; W]` across candidates.
+//!
+//! A single run of ten followers is bound by fixed costs per step (its arrays are one or two
+//! registers with lanes to spare, and each small kernel waits on the one before); here follower
+//! i's state, setpoint and metrics for eight candidates are one register, a neighbour is another
+//! follower's register (no permutes), and the step's passes are long enough to overlap.
+//!
+//! Same bits as one candidate at a time: each lane does the single run's arithmetic in its order
+//! — the anchors and setpoints, the accumulators ([`LaneAcc`], the fleet's passes per lane), the
+//! drones ([`DroneLanes`], the fleet's sub-step per lane), the modal step (the same sum, from −0
+//! as `Iterator::sum` starts) or the sparse RK4 (each row's neighbours in [`SparseParts::rows`]'
+//! order, the order of every single-run kernel), the separation over all pairs (squares as the
+//! neighbour list computes them; a minimum does not depend on its order). Axes the leader has not
+//! moved along are skipped, as the single run skips them. Every candidate's coefficients come
+//! from its own [`Simulator::set_impedance`]-built displacement, so they are the single run's to
+//! the bit. A test compares every metric, every failure and every vector tier.
+//!
+//! Applies with SPEC drones without noise, the leader without measurement noise, and the
+//! objective's metric set (no path errors or response delays, which need per-candidate series);
+//! other simulators run the candidates one at a time.
+
+use super::W;
+use crate::Vec3;
+use crate::cancel::CancelToken;
+use crate::drone::DroneLanes;
+use crate::impedance::ImpedanceParams;
+use crate::simd::simd_dispatch;
+use crate::swarm::accum::LaneAcc;
+use crate::swarm::displacement::{Displacement, SparseParts};
+use crate::swarm::{Control, Simulator, SwarmError, SwarmMetrics, build_displacement};
+
+/// Largest formation run in lanes: beyond, a single run's arrays fill the vectors themselves and
+/// the all-pairs separation would cost more than the neighbour list.
+pub(super) const COUPLED_MAX_FOLLOWERS: usize = 16;
+
+/// One value per candidate.
+type Lanes = [f64; W];
+
+/// Every lane's displacement.
+enum LaneDisplacement {
+    /// The modal scheme: per mode the exact 2×2 step; Δx = U z.
+    Modal(Box<ModalLanes>),
+    /// The sparse RK4 of [`crate::swarm::displacement`].
+    Sparse(Box<SparseLanes>),
+}
+
+struct ModalLanes {
+    /// Per mode: a_d's entries (00, 01, 10, 11) and b_d's (0, 1).
+    ad: Vec<[Lanes; 4]>,
+    bd: Vec<[Lanes; 2]>,
+    gains: Vec<Lanes>,
+    kv: Lanes,
+    /// Eigenvectors, row-major (the topology's, the same for every candidate).
+    u: Vec<f64>,
+    z: [Vec<Lanes>; 3],
+    zv: [Vec<Lanes>; 3],
+    out: [Vec<Lanes>; 3],
+}
+
+struct SparseLanes {
+    d: Lanes,
+    k: Lanes,
+    kv: Lanes,
+    h: f64,
+    diag: Vec<f64>,
+    b: Vec<f64>,
+    rows: Vec<Vec<usize>>,
+    x: [Vec<Lanes>; 3],
+    v: [Vec<Lanes>; 3],
+    // RK4 scratch: the stage velocity, its w and the next stage's, a, and the weighted sums.
+    vs: Vec<Lanes>,
+    w: Vec<Lanes>,
+    w_next: Vec<Lanes>,
+    a: Vec<Lanes>,
+    sum_x: Vec<Lanes>,
+    sum_v: Vec<Lanes>,
+}
+
+/// One chunk's lanes.
+struct Chunk {
+    displacement: LaneDisplacement,
+    drones: Vec<DroneLanes<W>>,
+    acc: Vec<LaneAcc<W>>,
+    best2: Lanes,
+    /// The time and follower of a lane's first non-finite setpoint.
+    failed: [Option<(f64, usize)>; W],
+}
+
+/// What every chunk reads.
+struct Inputs<'a> {
+    times: &'a [f64],
+    leader_pos: &'a [Vec3],
+    leader_vel: &'a [Vec3],
+    leader_speed: &'a [f64],
+    heading: &'a [(f64, f64)],
+    offsets: [&'a [f64]; 3],
+    rest_speed: f64,
+    separation: bool,
+    cancel: Option<&'a CancelToken>,
+    inv_dt: f64,
+}
+
+impl Simulator {
+    /// Whether [`Simulator::run_metrics_batch`] may run this simulator's candidates in lanes here.
+    pub(super) fn coupled_lanes(&self) -> bool {
+        let opts = self.config.metrics;
+        self.n <= COUPLED_MAX_FOLLOWERS
+            && self.config.fidelity.is_spec()
+            && self.config.drone.noise_std == 0.0
+            && self.leader_noise.is_none()
+            && self.drones.spec_fleet().is_some()
+            && !(opts.path_error || opts.response_delay || opts.per_drone_delay)
+            && matches!(&self.control, Control::Impedance(c) if !matches!(c.displacement, Displacement::Star { .. }))
+    }
+
+    /// The candidates' runs in chunks of [`W`] (the caller checked [`Simulator::coupled_lanes`]);
+    /// a candidate whose parameters are invalid gets its error.
+    pub(super) fn coupled_batch(
+        &mut self,
+        params: &[ImpedanceParams],
+    ) -> Result<Vec<Result<SwarmMetrics, SwarmError>>, SwarmError> {
+        let Control::Impedance(c) = &mut self.control else { return Err(SwarmError::NotImpedance) };
+        let (dt, scheme) = (self.config.dt, self.config.scheme);
+        let mut built = Vec::with_capacity(params.len());
+        for p in params {
+            let d = build_displacement(p, &c.topology, scheme, dt, c.spectral.clone());
+            built.push(d.map(|(d, _)| (*p, d)));
+        }
+        let good: Vec<&(ImpedanceParams, Displacement)> =
+            built.iter().filter_map(|d| d.as_ref().ok()).collect();
+        let mut runs = Vec::with_capacity(good.len());
+        for chunk in good.chunks(W) {
+            let displacements: Vec<&Displacement> = chunk.iter().map(|(_, d)| d).collect();
+            match self.coupled_chunk(&displacements)? {
+                Some(chunk_runs) => runs.extend(chunk_runs),
+                // Not reached (one topology gives every candidate the same scheme and stencil),
+                // but should the lanes not agree, each candidate runs alone.
+                None => {
+                    for (p, _) in chunk {
+                        runs.push(self.one_candidate(p)?);
+                    }
+                }
+            }
+        }
+        let mut runs = runs.into_iter();
+        Ok(built
+            .into_iter()
+            .map(|d| d.and_then(|_| runs.next().unwrap_or(Err(SwarmError::NotImpedance))))
+            .collect())
+    }
+
+    /// Up to [`W`] candidates' displacements at once (spare lanes fly the first again); `None`
+    /// when their kinds or stencils differ or the followers are not a SPEC fleet.
+    #[allow(clippy::type_complexity)]
+    fn coupled_chunk(
+        &mut self,
+        lanes: &[&Displacement],
+    ) -> Result<Option<Vec<Result<SwarmMetrics, SwarmError>>>, SwarmError> {
+        let Some(&first) = lanes.first() else { return Ok(Some(Vec::new())) };
+        let lane = |l: usize| *lanes.get(l).unwrap_or(&first);
+        let n = self.n;
+        let Some(displacement) = LaneDisplacement::new(n, &lane) else { return Ok(None) };
+        self.reset_state(false)?;
+        let Some(fleet) = self.drones.spec_fleet() else { return Ok(None) };
+        let mut ch = Chunk {
+            displacement,
+            drones: (0..n).map(|i| DroneLanes::new(&fleet.take(i))).collect(),
+            acc: vec![LaneAcc::new(); n],
+            best2: [f64::INFINITY; W],
+            failed: [None; W],
+        };
+        let off = &self.buf.offsets;
+        let inputs = Inputs {
+            times: &self.times,
+            leader_pos: &self.leader_pos,
+            leader_vel: &self.leader_vel,
+            leader_speed: &self.leader_speed,
+            heading: &self.heading,
+            offsets: [&off[0][..n], &off[1][..n], &off[2][..n]],
+            rest_speed: self.config.metrics.rest_speed,
+            separation: self.config.metrics.separation,
+            cancel: self.cancel.as_ref(),
+            inv_dt: 1.0 / self.config.dt,
+        };
+        run_coupled(&inputs, &mut ch)?;
+        // Each lane finished by the single run's own code.
+        let mut out = Vec::with_capacity(lanes.len());
+        for l in 0..lanes.len() {
+            if let Some((t, follower)) = ch.failed[l] {
+                out.push(Err(SwarmError::NonFiniteSetpoint { t, follower }));
+                continue;
+            }
+            // Every accumulator `finish_metrics` reads is overwritten here (the reset at the start
+            // of the chunk cleared the rest).
+            for (i, acc) in ch.acc.iter().enumerate() {
+                self.buf.acc.store_lane(acc, l, i);
+            }
+            self.buf.separation.best = ch.best2[l].sqrt();
+            out.push(Ok(self.finish_metrics(false)));
+        }
+        Ok(Some(out))
+    }
+}
+
+impl LaneDisplacement {
+    /// Lane l's coefficients from `lane(l)`, all of one kind (`None` for a star or a mix).
+    fn new<'a>(n: usize, lane: &dyn Fn(usize) -> &'a Displacement) -> Option<Self> {
+        let zeros = || -> [Vec<Lanes>; 3] { std::array::from_fn(|_| vec![[0.0; W]; n]) };
+        match lane(0) {
+            Displacement::Modal { u, .. } => {
+                let mut modal = Vec::with_capacity(W);
+                for l in 0..W {
+                    match lane(l) {
+                        Displacement::Modal { dis, gains, kv, u: ul, .. } if dis.len() == n && ul == u => {
+                            modal.push((dis, gains, *kv))
+                        }
+                        _ => return None,
+                    }
+                }
+                let per = |f: &dyn Fn(usize) -> f64| -> Lanes { std::array::from_fn(f) };
+                Some(Self::Modal(Box::new(ModalLanes {
+                    ad: (0..n)
+                        .map(|m| {
+                            [(0, 0), (0, 1), (1, 0), (1, 1)].map(|(r, c)| per(&|l| modal[l].0[m].ad[(r, c)]))
+                        })
+                        .collect(),
+                    bd: (0..n).map(|m| [0, 1].map(|r| per(&|l| modal[l].0[m].bd[r]))).collect(),
+                    gains: (0..n).map(|m| per(&|l| modal[l].1[m])).collect(),
+                    kv: per(&|l| modal[l].2),
+                    u: u.clone(),
+                    z: zeros(),
+                    zv: zeros(),
+                    out: zeros(),
+                })))
+            }
+            Displacement::Sparse(s0) => {
+                let base = s0.lane_parts();
+                let mut parts: Vec<SparseParts<'_>> = Vec::with_capacity(W);
+                for l in 0..W {
+                    match lane(l) {
+                        Displacement::Sparse(s) => parts.push(s.lane_parts()),
+                        _ => return None,
+                    }
+                }
+                // The stencil is the topology's: the same for every candidate.
+                if parts
+                    .iter()
+                    .any(|p| p.h != base.h || p.diag != base.diag || p.b != base.b || p.rows != base.rows)
+                {
+                    return None;
+                }
+                let per =
+                    |f: &dyn Fn(&SparseParts<'_>) -> f64| -> Lanes { std::array::from_fn(|l| f(&parts[l])) };
+                let row = || vec![[0.0; W]; n];
+                Some(Self::Sparse(Box::new(SparseLanes {
+                    d: per(&|p| p.d_m),
+                    k: per(&|p| p.k_m),
+                    kv: per(&|p| p.kv_m),
+                    h: base.h,
+                    diag: base.diag.to_vec(),
+                    b: base.b.to_vec(),
+                    rows: base.rows.clone(),
+                    x: zeros(),
+                    v: zeros(),
+                    vs: row(),
+                    w: row(),
+                    w_next: row(),
+                    a: row(),
+                    sum_x: row(),
+                    sum_v: row(),
+                })))
+            }
+            Displacement::Star { .. } => None,
+        }
+    }
+
+    /// Follower i's displacement on axis `ax`, every lane.
+    #[inline(always)]
+    fn get(&self, ax: usize, i: usize) -> &Lanes {
+        match self {
+            Self::Modal(m) => &m.out[ax][i],
+            Self::Sparse(s) => &s.x[ax][i],
+        }
+    }
+
+    /// One control period under the leader velocity `lv` on the axes that have seen input.
+    #[inline(always)]
+    fn advance(&mut self, lv: Vec3, active: [bool; 3]) {
+        match self {
+            Self::Modal(modal) => {
+                let ModalLanes { ad, bd, gains, kv, u, z, zv, out } = &mut **modal;
+                let n = ad.len();
+                for ax in (0..3).filter(|&ax| active[ax]) {
+                    let (z, zv, out) = (&mut z[ax], &mut zv[ax], &mut out[ax]);
+                    for m in 0..n {
+                        let ([a00, a01, a10, a11], [b0, b1], g) = (&ad[m], &bd[m], &gains[m]);
+                        // Whole lanes read, then written: the compiler may then vectorise across them.
+                        let (x, v) = (z[m], zv[m]);
+                        let (mut xn, mut vn) = ([0.0; W], [0.0; W]);
+                        for l in 0..W {
+                            let fk = kv[l] * lv[ax] * g[l];
+                            xn[l] = a00[l] * x[l] + a01[l] * v[l] + b0[l] * fk;
+                            vn[l] = a10[l] * x[l] + a11[l] * v[l] + b1[l] * fk;
+                        }
+                        (z[m], zv[m]) = (xn, vn);
+                    }
+                    for (i, o) in out.iter_mut().enumerate() {
+                        let row = &u[i * n..i * n + n];
+                        // `Iterator::sum`'s order and start.
+                        let mut acc = [-0.0; W];
+                        for (um, zm) in row.iter().zip(z.iter()) {
+                            for l in 0..W {
+                                acc[l] += um * zm[l];
+                            }
+                        }
+                        *o = acc;
+                    }
+                }
+            }
+            Self::Sparse(s) => {
+                for ax in (0..3).filter(|&ax| active[ax]) {
+                    s.rk4_axis(ax, lv[ax]);
+                }
+            }
+        }
+    }
+}
+
+impl SparseLanes {
+    /// [`crate::swarm::displacement`]'s RK4 of one axis, per lane: w = d·v + k·x; per stage
+    /// a = c·b − (((diag·w − w_{j₀}) − w_{j₁}) − …), the weighted sums, the next stage's v and w.
+    #[inline(always)]
+    fn rk4_axis(&mut self, ax: usize, leader_speed: f64) {
+        let n = self.diag.len();
+        let mut c = [0.0; W];
+        for l in 0..W {
+            c[l] = self.kv[l] * leader_speed;
+        }
+        for i in 0..n {
+            let (x, v) = (self.x[ax][i], self.v[ax][i]);
+            let mut w = [0.0; W];
+            for l in 0..W {
+                w[l] = self.d[l] * v[l] + self.k[l] * x[l];
+            }
+            self.w[i] = w;
+        }
+        self.stage::<0>(ax, &c);
+        self.stage::<1>(ax, &c);
+        self.stage::<2>(ax, &c);
+        self.stage::<3>(ax, &c);
+    }
+
+    /// Stage `J` of [`SparseLanes::rk4_axis`] over every row: a from this stage's w, then the
+    /// sums and the next stage's v and w (the last stage completes the step), as `stage_body`.
+    #[inline(always)]
+    fn stage<const J: usize>(&mut self, ax: usize, c: &Lanes) {
+        let n = self.diag.len();
+        for i in 0..n {
+            let w = &self.w;
+            let mut lw = [0.0; W];
+            for l in 0..W {
+                lw[l] = self.diag[i] * w[i][l];
+            }
+            for &j in &self.rows[i] {
+                let wj = w[j];
+                for l in 0..W {
+                    lw[l] -= wj[l];
+                }
+            }
+            let mut a = [0.0; W];
+            for l in 0..W {
+                a[l] = c[l] * self.b[i] - lw[l];
+            }
+            self.a[i] = a;
+        }
+        let (h, d, k) = (self.h, self.d, self.k);
+        let fh = if J == 2 { h } else { 0.5 * h };
+        let h6 = h / 6.0;
+        for i in 0..n {
+            let (x0, v0, a) = (self.x[ax][i], self.v[ax][i], self.a[i]);
+            let vj = if J == 0 { v0 } else { self.vs[i] };
+            let (mut sx, mut sv) = (self.sum_x[i], self.sum_v[i]);
+            let (mut vn, mut wn, mut xe, mut ve) = ([0.0; W], [0.0; W], [0.0; W], [0.0; W]);
+            for l in 0..W {
+                (sx[l], sv[l]) = match J {
+                    0 => (vj[l], a[l]),
+                    3 => (sx[l] + vj[l], sv[l] + a[l]),
+                    _ => (sx[l] + 2.0 * vj[l], sv[l] + 2.0 * a[l]),
+                };
+                if J < 3 {
+                    let xn = x0[l] + fh * vj[l];
+                    vn[l] = v0[l] + fh * a[l];
+                    wn[l] = d[l] * vn[l] + k[l] * xn;
+                } else {
+                    xe[l] = x0[l] + h6 * sx[l];
+                    ve[l] = v0[l] + h6 * sv[l];
+                }
+            }
+            (self.sum_x[i], self.sum_v[i]) = (sx, sv);
+            if J < 3 {
+                (self.vs[i], self.w_next[i]) = (vn, wn);
+            } else {
+                (self.x[ax][i], self.v[ax][i]) = (xe, ve);
+            }
+        }
+        std::mem::swap(&mut self.w, &mut self.w_next);
+    }
+}
+
+simd_dispatch! {
+    /// A chunk's whole run, the widest vector copy the CPU runs (see [`crate::simd`]).
+    fn run_coupled(inputs: &Inputs<'_>, chunk: &mut Chunk) -> Result<(), SwarmError> => run_coupled_kernel
+}
+
+/// The body of [`run_coupled`]: [`Simulator::run_metrics`]' step, `W` lanes wide.
+#[inline(always)]
+fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> {
+    let [ox, oy, oz] = inp.offsets;
+    let n = ch.acc.len().min(ch.drones.len()).min(ox.len()).min(oy.len()).min(oz.len());
+    let mut last_dir: Option<Vec3> = None;
+    let mut active = [false; 3];
+    let mut anchors = vec![[0.0; 3]; n];
+    let mut setpoints = vec![[[0.0; W]; 3]; n];
+    for (k, &t) in inp.times.iter().enumerate() {
+        if CancelToken::stop_at(inp.cancel, k) {
+            return Err(SwarmError::Cancelled { t });
+        }
+        let leader = inp.leader_pos[k];
+        for (i, a) in anchors.iter_mut().enumerate() {
+            *a = match inp.heading.get(k) {
+                None => [leader.x + ox[i], leader.y + oy[i], leader.z + oz[i]],
+                Some(&(c, sn)) => [
+                    leader.x + (c * ox[i] - sn * oy[i]),
+                    leader.y + (sn * ox[i] + c * oy[i]),
+                    leader.z + oz[i],
+                ],
+            };
+        }
+        for (i, s) in setpoints.iter_mut().enumerate() {
+            for ax in 0..3 {
+                let d = ch.displacement.get(ax, i);
+                for l in 0..W {
+                    s[ax][l] = anchors[i][ax] + d[l];
+                }
+            }
+        }
+        let lspeed = inp.leader_speed[k];
+        if lspeed > inp.rest_speed {
+            last_dir = Some(inp.leader_vel[k] / lspeed);
+        }
+        let mut poisoned = false;
+        for i in 0..n {
+            let (p, v) = (&ch.drones[i].p, &ch.drones[i].v);
+            let (_, poison) = ch.acc[i].update(k, inp.inv_dt, [p, v, &setpoints[i]], anchors[i]);
+            poisoned |= poison.iter().any(|p| *p != 0.0);
+            if lspeed <= inp.rest_speed
+                && let Some(d) = last_dir
+            {
+                ch.acc[i].overshoot(d, p, anchors[i]);
+            }
+        }
+        if poisoned {
+            for l in 0..W {
+                if ch.failed[l].is_none()
+                    && let Some(i) = setpoints
+                        .iter()
+                        .position(|s| ![s[0][l], s[1][l], s[2][l]].iter().all(|c| c.is_finite()))
+                {
+                    ch.failed[l] = Some((t, i));
+                }
+            }
+        }
+        if inp.separation {
+            ch.best2 = min_pair_distance2(&ch.drones, leader, ch.best2);
+        }
+        for (drone, s) in ch.drones.iter_mut().zip(&setpoints) {
+            drone.step(s);
+        }
+        let lv = inp.leader_vel[k];
+        for (ax, a) in active.iter_mut().enumerate() {
+            *a |= lv[ax] != 0.0;
+        }
+        ch.displacement.advance(lv, active);
+    }
+    Ok(())
+}
+
+/// `best2` lowered, lane by lane, to the smallest squared distance between two followers or a
+/// follower and the leader: ((dx² + dy²) + dz²), as the single run's separation computes it.
+#[inline(always)]
+fn min_pair_distance2(drones: &[DroneLanes<W>], leader: Vec3, mut best2: Lanes) -> Lanes {
+    let lead = [[leader.x; W], [leader.y; W], [leader.z; W]];
+    for (i, a) in drones.iter().enumerate() {
+        for b in drones[i + 1..].iter().map(|b| &b.p).chain([&lead]) {
+            let (p, q) = (&a.p, b);
+            for l in 0..W {
+                let (dx, dy, dz) = (p[0][l] - q[0][l], p[1][l] - q[1][l], p[2][l] - q[2][l]);
+                let d2 = dx * dx + dy * dy + dz * dz;
+                best2[l] = if d2 < best2[l] { d2 } else { best2[l] };
+            }
+        }
+    }
+    best2
+}
