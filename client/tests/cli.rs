@@ -468,15 +468,18 @@ fn bench_json_has_the_headline_figures() {
     }
     // The candidate batch curve: both rates measured and the ratio theirs (how fast is the
     // benchmark's business, not a test's).
-    let batch = v["candidate_batch_curve"].as_array().expect("candidate batch curve");
-    assert_eq!(
-        batch.iter().map(|p| p["candidates"].as_u64().expect("count")).collect::<Vec<_>>(),
-        [8, 16, 32, 64]
-    );
-    for p in batch {
-        let (one, lanes) = (num(&p["one_at_a_time_per_s"]), num(&p["lanes_per_s"]));
-        assert!(one > 0.0 && lanes > 0.0, "{p}");
-        assert!((num(&p["ratio"]) - lanes / one).abs() < 1e-9, "{p}");
+    for curve in ["candidate_batch_curve", "coupled_batch_curve"] {
+        let batch = v[curve].as_array().expect(curve);
+        assert_eq!(
+            batch.iter().map(|p| p["candidates"].as_u64().expect("count")).collect::<Vec<_>>(),
+            [8, 16, 32, 64],
+            "{curve}"
+        );
+        for p in batch {
+            let (one, lanes) = (num(&p["one_at_a_time_per_s"]), num(&p["lanes_per_s"]));
+            assert!(one > 0.0 && lanes > 0.0, "{curve} {p}");
+            assert!((num(&p["ratio"]) - lanes / one).abs() < 1e-9, "{curve} {p}");
+        }
     }
     // The plot was drawn: a PNG of the requested size (four panels).
     let png = std::fs::read(&plot).expect("the curves' PNG");

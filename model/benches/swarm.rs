@@ -102,28 +102,35 @@ fn formation_scale(c: &mut Criterion) {
 /// Many candidates at once (issue 19): `batch/one_at_a_time/B` runs B impedance candidates through
 /// `set_impedance` + `run_metrics` (the symmetric-star kernel, one after the other), `batch/lanes/B`
 /// the same B through `run_metrics_batch` (the same bits, one candidate per lane), with the
-/// optimizer's metrics. Throughput is in candidates, so the two rates compare directly.
+/// optimizer's metrics; `batch_ring10/…` the same for the scale curve's circle ring of ten
+/// followers on the scheme the formation optimizer picks (modal; the coupled batch). Throughput
+/// is in candidates, so the two rates compare directly.
 fn candidates(c: &mut Criterion) {
     let base = scenarios::paper_square().expect("paper-square");
-    let cfg = SwarmConfig { metrics: optimizer(base.metrics), ..base };
-    let mut sim = Simulator::new(&cfg).expect("valid paper-square config");
-    let mut g = c.benchmark_group("batch");
-    for b in [8usize, 16, 32, 64] {
-        let params = scale::impedance_candidates(b).expect("valid links");
-        g.throughput(Throughput::Elements(b as u64));
-        g.bench_function(format!("one_at_a_time/{b}"), |bench| {
-            bench.iter(|| {
-                for p in &params {
-                    sim.set_impedance(p).expect("valid");
-                    black_box(sim.run_metrics(&mut PassThrough).expect("runs"));
-                }
-            })
-        });
-        g.bench_function(format!("lanes/{b}"), |bench| {
-            bench.iter(|| black_box(sim.run_metrics_batch(&params).expect("runs")))
-        });
+    let square = SwarmConfig { metrics: optimizer(base.metrics), ..base };
+    let mut ring = scale::formation(scale::Shape::Circle, scale::Links::Ring, 10).expect("ring of 10");
+    ring.metrics = optimizer(ring.metrics);
+    ring.scheme = swarmgear_model::swarm::CoupledScheme::Auto;
+    for (group, cfg) in [("batch", square), ("batch_ring10", ring)] {
+        let mut sim = Simulator::new(&cfg).expect("valid config");
+        let mut g = c.benchmark_group(group);
+        for b in [8usize, 16, 32, 64] {
+            let params = scale::impedance_candidates(b).expect("valid links");
+            g.throughput(Throughput::Elements(b as u64));
+            g.bench_function(format!("one_at_a_time/{b}"), |bench| {
+                bench.iter(|| {
+                    for p in &params {
+                        sim.set_impedance(p).expect("valid");
+                        black_box(sim.run_metrics(&mut PassThrough).expect("runs"));
+                    }
+                })
+            });
+            g.bench_function(format!("lanes/{b}"), |bench| {
+                bench.iter(|| black_box(sim.run_metrics_batch(&params).expect("runs")))
+            });
+        }
+        g.finish();
     }
-    g.finish();
 }
 
 criterion_group!(benches, paper_square, ring_1000, formation_scale, candidates);

@@ -79,6 +79,8 @@ pub struct BenchReport {
     pub swarm_curve: Vec<swarm_curve::SwarmPoint>,
     /// Paper-square candidates per second one at a time and in lanes (issue 19).
     pub candidate_batch_curve: Vec<batch_curve::BatchPoint>,
+    /// The same for a ring of ten followers on the optimizer's scheme (issue 19).
+    pub coupled_batch_curve: Vec<batch_curve::BatchPoint>,
     /// Repetitions behind each median.
     pub repeat: u32,
     /// Threads rayon may use.
@@ -341,6 +343,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     bar.inc(1);
     let swarm_curve = swarm_curve::swarm_curve(args.repeat, args.curve_max_followers)?;
     let candidate_batch_curve = batch_curve::batch_curve(args.repeat)?;
+    let coupled_batch_curve = batch_curve::coupled_batch_curve(args.repeat)?;
     bar.finish_and_clear();
 
     let report = BenchReport {
@@ -365,6 +368,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         slot_placement_curve,
         swarm_curve,
         candidate_batch_curve,
+        coupled_batch_curve,
         repeat: args.repeat,
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
@@ -416,14 +420,19 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
             "", p.followers, p.seconds, p.iterations, p.full_qp_seconds, p.ratio_to_full_qp
         ));
     }
-    rep.say("swarm simulator              followers  ns/follower-step  M/s  vs no separation  vs largest");
-    rep.say("paper-square candidates   batch  one at a time/s      lanes/s  ratio");
-    for p in &report.candidate_batch_curve {
-        rep.say(format!(
-            "  {:<22} {:>6} {:>16.0} {:>12.0} {:>6.2}",
-            "", p.candidates, p.one_at_a_time_per_s, p.lanes_per_s, p.ratio
-        ));
+    let coupled = format!("ring of {}", batch_curve::COUPLED_FOLLOWERS);
+    rep.say("candidates at once        batch  one at a time/s      lanes/s  ratio");
+    for (name, curve) in
+        [("paper square", &report.candidate_batch_curve), (&coupled[..], &report.coupled_batch_curve)]
+    {
+        for p in curve {
+            rep.say(format!(
+                "  {:<22} {:>6} {:>16.0} {:>12.0} {:>6.2}",
+                name, p.candidates, p.one_at_a_time_per_s, p.lanes_per_s, p.ratio
+            ));
+        }
     }
+    rep.say("swarm simulator              followers  ns/follower-step  M/s  vs no separation  vs largest");
     for p in &report.swarm_curve {
         rep.say(format!(
             "  {:<26} {:>9} {:>17.2} {:>4.0} {:>17.3} {:>11.3}",

@@ -1,14 +1,15 @@
-//! Many candidates at once (issue 19): paper-square impedance candidates per second, one at a time
-//! (`set_impedance` + `run_metrics`, the symmetric-star kernel) against `run_metrics_batch` (the
-//! same bits, one candidate per lane), at batches of 8 to 64, with the optimizer's metric set,
-//! measured in the same run (best of `repeat`).
+//! Many candidates at once (issue 19): impedance candidates per second, one at a time
+//! (`set_impedance` + `run_metrics`) against `run_metrics_batch` (the same bits, one candidate per
+//! lane), at batches of 8 to 64, with the optimizer's metric set, measured in the same run (best of
+//! `repeat`): for the paper square (a star: the symmetric-star kernel) and for a ring of ten
+//! followers on the scheme the optimizer picks for it (modal; the coupled batch).
 
 use std::time::Instant;
 
 use serde::Serialize;
 use swarmgear_model::command_filter::PassThrough;
 use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{Controller, MetricsOptions, Simulator, SwarmConfig};
+use swarmgear_model::swarm::{Controller, CoupledScheme, MetricsOptions, Simulator, SwarmConfig, scale};
 use swarmgear_model::topology::Topology;
 
 use super::super::CliError;
@@ -40,18 +41,35 @@ fn best<F: FnMut() -> Result<(), CliError>>(repeat: u32, mut f: F) -> Result<f64
     Ok(best)
 }
 
-/// The curve.
+/// The paper square's curve.
 pub fn batch_curve(repeat: u32) -> Result<Vec<BatchPoint>, CliError> {
     let topology = Topology::star(3).map_err(|e| CliError::input("topology", e))?;
     let cfg = SwarmConfig {
         metrics: MetricsOptions::default().objective_only(),
         ..SwarmConfig::paper_square(Controller::Impedance { params: ImpedanceParams::default(), topology })
     };
-    let mut sim = Simulator::new(&cfg).map_err(swarm_error)?;
+    curve(&cfg, repeat)
+}
+
+/// Followers of the coupled formation's curve.
+pub const COUPLED_FOLLOWERS: usize = 10;
+
+/// The curve of a ring of [`COUPLED_FOLLOWERS`] (the scale curve's circle ring, on the scheme the
+/// formation optimizer picks).
+pub fn coupled_batch_curve(repeat: u32) -> Result<Vec<BatchPoint>, CliError> {
+    let mut cfg =
+        scale::formation(scale::Shape::Circle, scale::Links::Ring, COUPLED_FOLLOWERS).map_err(swarm_error)?;
+    cfg.metrics = MetricsOptions::default().objective_only();
+    cfg.scheme = CoupledScheme::Auto;
+    curve(&cfg, repeat)
+}
+
+fn curve(cfg: &SwarmConfig, repeat: u32) -> Result<Vec<BatchPoint>, CliError> {
+    let mut sim = Simulator::new(cfg).map_err(swarm_error)?;
     BATCHES
         .iter()
         .map(|&b| {
-            let params = swarmgear_model::swarm::scale::impedance_candidates(b).map_err(swarm_error)?;
+            let params = scale::impedance_candidates(b).map_err(swarm_error)?;
             let alone = best(repeat, || {
                 for p in &params {
                     sim.set_impedance(p).map_err(swarm_error)?;

@@ -1,7 +1,8 @@
 //! `bench --plot FILE.png|svg`: the four curves side by side on log–log axes — the swarm
 //! simulator's time per follower-step, the safety filter's time per step (decomposed, and the
 //! all-in-one QP where it was measured, dashed), slot placement's time per solve (working set,
-//! and the full QP dashed) and a paper-square candidate's time in lanes (one at a time dashed) —
+//! and the full QP dashed) and a candidate's time in lanes for the paper square and a ring of ten
+//! (one at a time dashed) —
 //! drawn by `crate::plot::render` in its font and palette.
 
 use std::path::Path;
@@ -77,14 +78,19 @@ fn panels(report: &BenchReport) -> [Panel; 4] {
         slot_line("working set", |p| p.seconds, false),
         slot_line("full QP", |p| p.full_qp_seconds, true),
     ];
-    let batch_line = |label: &str, per_s: fn(&super::batch_curve::BatchPoint) -> f64, dashed| Line {
-        label: label.into(),
-        points: report.candidate_batch_curve.iter().map(|p| (p.candidates as f64, 1e6 / per_s(p))).collect(),
-        dashed,
-    };
+    type Batch = [super::batch_curve::BatchPoint];
+    let batch_line =
+        |label: &str, curve: &Batch, per_s: fn(&super::batch_curve::BatchPoint) -> f64, dashed| Line {
+            label: label.into(),
+            points: curve.iter().map(|p| (p.candidates as f64, 1e6 / per_s(p))).collect(),
+            dashed,
+        };
+    let (square, ring) = (&report.candidate_batch_curve[..], &report.coupled_batch_curve[..]);
     let batch = vec![
-        batch_line("in lanes", |p| p.lanes_per_s, false),
-        batch_line("one at a time", |p| p.one_at_a_time_per_s, true),
+        batch_line("paper square in lanes", square, |p| p.lanes_per_s, false),
+        batch_line("paper square one at a time", square, |p| p.one_at_a_time_per_s, true),
+        batch_line("ring of 10 in lanes", ring, |p| p.lanes_per_s, false),
+        batch_line("ring of 10 one at a time", ring, |p| p.one_at_a_time_per_s, true),
     ];
     [
         ("swarm simulator", "followers", "ns per follower-step", swarm),
