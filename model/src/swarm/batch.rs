@@ -32,17 +32,39 @@ use crate::simd::simd_dispatch;
 pub const LANES: usize = 8;
 const W: usize = LANES;
 
-/// What every chunk reads: the leader, the offsets, the metric options, the planned path.
-struct Inputs<'a> {
+/// What a batch's chunks read of the simulator, star or coupled: the leader, the offsets, the
+/// cancel token and the period.
+struct Run<'a> {
     times: &'a [f64],
     leader_pos: &'a [Vec3],
     leader_vel: &'a [Vec3],
     leader_speed: &'a [f64],
     offsets: [&'a [f64]; 3],
-    opts: MetricsOptions,
-    paths: &'a [Polyline],
     cancel: Option<&'a CancelToken>,
     inv_dt: f64,
+}
+
+impl Simulator {
+    /// The simulator's [`Run`] inputs.
+    fn batch_run(&self) -> Run<'_> {
+        let (off, n) = (&self.buf.offsets, self.n);
+        Run {
+            times: &self.times,
+            leader_pos: &self.leader_pos,
+            leader_vel: &self.leader_vel,
+            leader_speed: &self.leader_speed,
+            offsets: [&off[0][..n], &off[1][..n], &off[2][..n]],
+            cancel: self.cancel.as_ref(),
+            inv_dt: 1.0 / self.config.dt,
+        }
+    }
+}
+
+/// What every star chunk reads: the run, the metric options, the planned path.
+struct Inputs<'a> {
+    run: Run<'a>,
+    opts: MetricsOptions,
+    paths: &'a [Polyline],
     /// Keep each lane's speed series (response delays).
     series: bool,
 }
@@ -73,18 +95,18 @@ simd_dispatch! {
 /// The body of [`run_chunk`]: [`Simulator::execute_symmetric`]'s step, `W` lanes wide.
 #[inline(always)]
 fn run_chunk_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> {
-    let steps = inp.times.len();
+    let steps = inp.run.times.len();
     let opts = inp.opts;
-    let inv_dt = inp.inv_dt;
-    let [ox, oy, oz] = inp.offsets;
+    let inv_dt = inp.run.inv_dt;
+    let [ox, oy, oz] = inp.run.offsets;
     let m = ox.len().min(oy.len()).min(oz.len());
     let mut last_dir: Option<Vec3> = None;
     for k in 0..steps {
-        let t = inp.times[k];
-        if CancelToken::stop_at(inp.cancel, k) {
+        let t = inp.run.times[k];
+        if CancelToken::stop_at(inp.run.cancel, k) {
             return Err(SwarmError::Cancelled { t });
         }
-        let leader = inp.leader_pos[k];
+        let leader = inp.run.leader_pos[k];
         let a = [leader.x, leader.y, leader.z];
         let (q, v) = (ch.drones.p, ch.drones.v);
         let mut s = [[0.0; W]; 3];
@@ -94,9 +116,9 @@ fn run_chunk_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> 
             }
         }
         let (sp, poison) = ch.acc.update(k, inv_dt, [&q, &v, &s], a);
-        let lspeed = inp.leader_speed[k];
+        let lspeed = inp.run.leader_speed[k];
         if lspeed > opts.rest_speed {
-            last_dir = Some(inp.leader_vel[k] / lspeed);
+            last_dir = Some(inp.run.leader_vel[k] / lspeed);
         }
         if lspeed <= opts.rest_speed
             && let Some(d) = last_dir
@@ -140,7 +162,7 @@ fn run_chunk_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> 
         }
         ch.drones.step(&s);
         // `star_step`.
-        let lv = inp.leader_vel[k];
+        let lv = inp.run.leader_vel[k];
         let [a00, a01, a10, a11] = &ch.ad;
         let [b0, b1] = &ch.bd;
         for (ax, lvx) in [lv.x, lv.y, lv.z].into_iter().enumerate() {
@@ -257,19 +279,7 @@ impl Simulator {
             series: vec![0.0; if series { W * steps } else { 0 }],
             failed: [None; W],
         };
-        let off = &self.buf.offsets;
-        let inputs = Inputs {
-            times: &self.times,
-            leader_pos: &self.leader_pos,
-            leader_vel: &self.leader_vel,
-            leader_speed: &self.leader_speed,
-            offsets: [&off[0][..n], &off[1][..n], &off[2][..n]],
-            opts,
-            paths: &self.paths,
-            cancel: self.cancel.as_ref(),
-            inv_dt: 1.0 / self.config.dt,
-            series,
-        };
+        let inputs = Inputs { run: self.batch_run(), opts, paths: &self.paths, series };
         run_chunk(&inputs, &mut ch)?;
         // Each lane finished by the symmetric run's own code.
         let mut out = Vec::with_capacity(lanes.len());

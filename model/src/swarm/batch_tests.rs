@@ -48,18 +48,7 @@ fn a_batch_equals_one_candidate_at_a_time_bit_for_bit() {
         MetricsOptions::default(),
         MetricsOptions { per_drone_delay: true, ..MetricsOptions::default() },
     ];
-    let drones = [
-        DroneParams::default(),
-        // A fractional latency, feed-forward and limits that bind.
-        DroneParams {
-            latency: 0.037,
-            velocity_feedforward: 0.8,
-            a_max: 1.5,
-            v_max: 0.6,
-            substeps: 2,
-            ..DroneParams::default()
-        },
-    ];
+    let drones = [DroneParams::default(), hard_drone()];
     for metrics in options {
         for drone in drones {
             for width in [1, 3, 8, 13, 64] {

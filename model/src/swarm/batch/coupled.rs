@@ -21,7 +21,7 @@
 //! objective's metric set (no path errors or response delays, which need per-candidate series);
 //! other simulators run the candidates one at a time.
 
-use super::W;
+use super::{Run, W};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 use crate::drone::DroneLanes;
@@ -88,18 +88,12 @@ struct Chunk {
     failed: [Option<(f64, usize)>; W],
 }
 
-/// What every chunk reads.
+/// What every chunk reads: the run, the heading (heading frame), two metric options.
 struct Inputs<'a> {
-    times: &'a [f64],
-    leader_pos: &'a [Vec3],
-    leader_vel: &'a [Vec3],
-    leader_speed: &'a [f64],
+    run: Run<'a>,
     heading: &'a [(f64, f64)],
-    offsets: [&'a [f64]; 3],
     rest_speed: f64,
     separation: bool,
-    cancel: Option<&'a CancelToken>,
-    inv_dt: f64,
 }
 
 impl Simulator {
@@ -171,18 +165,11 @@ impl Simulator {
             best2: [f64::INFINITY; W],
             failed: [None; W],
         };
-        let off = &self.buf.offsets;
         let inputs = Inputs {
-            times: &self.times,
-            leader_pos: &self.leader_pos,
-            leader_vel: &self.leader_vel,
-            leader_speed: &self.leader_speed,
+            run: self.batch_run(),
             heading: &self.heading,
-            offsets: [&off[0][..n], &off[1][..n], &off[2][..n]],
             rest_speed: self.config.metrics.rest_speed,
             separation: self.config.metrics.separation,
-            cancel: self.cancel.as_ref(),
-            inv_dt: 1.0 / self.config.dt,
         };
         run_coupled(&inputs, &mut ch)?;
         // Each lane finished by the single run's own code.
@@ -417,17 +404,17 @@ simd_dispatch! {
 /// The body of [`run_coupled`]: [`Simulator::run_metrics`]' step, `W` lanes wide.
 #[inline(always)]
 fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> {
-    let [ox, oy, oz] = inp.offsets;
+    let [ox, oy, oz] = inp.run.offsets;
     let n = ch.acc.len().min(ch.drones.len()).min(ox.len()).min(oy.len()).min(oz.len());
     let mut last_dir: Option<Vec3> = None;
     let mut active = [false; 3];
     let mut anchors = vec![[0.0; 3]; n];
     let mut setpoints = vec![[[0.0; W]; 3]; n];
-    for (k, &t) in inp.times.iter().enumerate() {
-        if CancelToken::stop_at(inp.cancel, k) {
+    for (k, &t) in inp.run.times.iter().enumerate() {
+        if CancelToken::stop_at(inp.run.cancel, k) {
             return Err(SwarmError::Cancelled { t });
         }
-        let leader = inp.leader_pos[k];
+        let leader = inp.run.leader_pos[k];
         for (i, a) in anchors.iter_mut().enumerate() {
             *a = match inp.heading.get(k) {
                 None => [leader.x + ox[i], leader.y + oy[i], leader.z + oz[i]],
@@ -446,14 +433,14 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
                 }
             }
         }
-        let lspeed = inp.leader_speed[k];
+        let lspeed = inp.run.leader_speed[k];
         if lspeed > inp.rest_speed {
-            last_dir = Some(inp.leader_vel[k] / lspeed);
+            last_dir = Some(inp.run.leader_vel[k] / lspeed);
         }
         let mut poisoned = false;
         for i in 0..n {
             let (p, v) = (&ch.drones[i].p, &ch.drones[i].v);
-            let (_, poison) = ch.acc[i].update(k, inp.inv_dt, [p, v, &setpoints[i]], anchors[i]);
+            let (_, poison) = ch.acc[i].update(k, inp.run.inv_dt, [p, v, &setpoints[i]], anchors[i]);
             poisoned |= poison.iter().any(|p| *p != 0.0);
             if lspeed <= inp.rest_speed
                 && let Some(d) = last_dir
@@ -478,7 +465,7 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
         for (drone, s) in ch.drones.iter_mut().zip(&setpoints) {
             drone.step(s);
         }
-        let lv = inp.leader_vel[k];
+        let lv = inp.run.leader_vel[k];
         for (ax, a) in active.iter_mut().enumerate() {
             *a |= lv[ax] != 0.0;
         }
