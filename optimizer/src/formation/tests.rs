@@ -430,3 +430,23 @@ fn a_particle_swarm_population_in_lanes_equals_it_one_by_one() {
     assert_eq!(lanes, one_by_one);
     assert_eq!(lanes.evaluations, 96);
 }
+
+#[test]
+fn a_coupled_formations_particle_swarm_in_lanes_equals_it_one_by_one() {
+    // A ring of the paper's three followers: its populations run in the coupled batch's lanes
+    // (the modal scheme), the pass-through factory's one by one; the same result bit for bit.
+    use swarmgear_model::command_filter::PassThrough;
+    let mut request = FormationRequest {
+        solver: SolverChoice::ParticleSwarm { particles: 10 },
+        budget: Budget { max_evaluations: 60, starts: 2, reference_evaluations: 0 },
+        seed: 11,
+        ..star_request()
+    };
+    let ControllerFamily::Impedance { mass, .. } = request.controller else { panic!("impedance") };
+    request.controller = ControllerFamily::Impedance { topology: Topology::ring(3).unwrap(), mass };
+    let lanes = tune_formation(&request, None, RunControl::default()).unwrap();
+    let alone = || -> Box<dyn CommandFilter> { Box::new(PassThrough) };
+    let one_by_one = tune_formation(&request, Some(&alone), RunControl::default()).unwrap();
+    assert_eq!(lanes, one_by_one);
+    assert_eq!(lanes.evaluations, 60);
+}
