@@ -8,8 +8,8 @@
 //! Same bits as one candidate at a time ([`Simulator::set_impedance`] + [`Simulator::run_metrics`]):
 //! each lane does the one-drone run's arithmetic in its order, no loop reduces across lanes, and
 //! each lane's accumulators are finished by the symmetric run's own code. A test compares every
-//! metric bit for bit. Small coupled formations (rings, trees, any topology of up to 16 followers)
-//! run in lanes too, by the general step ([`coupled`]); any other simulator runs the candidates
+//! metric bit for bit. Small coupled formations (rings, trees, any topology; up to 16 followers on
+//! the sparse scheme, 48 on the modal) run in lanes too, by the general step ([`coupled`]); any other simulator runs the candidates
 //! one at a time.
 
 // Every loop over `0..W` indexes several parallel lane arrays: the per-lane arithmetic reads as

@@ -174,6 +174,7 @@ fn a_coupled_batch_equals_one_candidate_at_a_time_bit_for_bit() {
     heading.frame = crate::swarm::OffsetFrame::LeaderHeading;
     configs.push(heading);
     configs.push(coupled(scale::Links::Tree, 16, CoupledScheme::Modal, hard_drone()));
+    configs.push(coupled(scale::Links::Ring, 48, CoupledScheme::Modal, DroneParams::default()));
     configs.push(coupled(scale::Links::Ring, 2, CoupledScheme::Sparse, DroneParams::default()));
     for cfg in configs {
         for width in [2, 8, 13] {
@@ -232,11 +233,12 @@ fn every_vector_tier_gives_the_portable_bits_for_a_coupled_batch() {
 fn larger_or_noisy_coupled_formations_run_one_at_a_time() {
     let params = candidates(3);
     let big = coupled(scale::Links::Ring, 17, CoupledScheme::Sparse, DroneParams::default());
+    let big_modal = coupled(scale::Links::Ring, 49, CoupledScheme::Modal, DroneParams::default());
     let mut noisy = coupled(scale::Links::Ring, 4, CoupledScheme::Sparse, DroneParams::default());
     noisy.drone.noise_std = 0.01;
     let mut paths = coupled(scale::Links::Ring, 4, CoupledScheme::Sparse, DroneParams::default());
     paths.metrics = MetricsOptions::default();
-    for cfg in [big, noisy, paths] {
+    for cfg in [big, big_modal, noisy, paths] {
         let mut sim = Simulator::new(&cfg).unwrap();
         assert!(!sim.coupled_lanes());
         assert_eq!(

@@ -1,5 +1,6 @@
 //! Many candidates at once for small coupled formations (rings, chains, trees, any topology of up
-//! to [`COUPLED_MAX_FOLLOWERS`] followers): the general step of [`Simulator::run_metrics`] with one
+//! to [`SPARSE_MAX_FOLLOWERS`] followers on the sparse scheme, [`MODAL_MAX_FOLLOWERS`] on the modal
+//! one): the general step of [`Simulator::run_metrics`] with one
 //! candidate per lane, so that every per-follower quantity is a `[f64; W]` across candidates.
 //!
 //! A single run of ten followers is bound by fixed costs per step (its arrays are one or two
@@ -31,9 +32,15 @@ use crate::swarm::accum::LaneAcc;
 use crate::swarm::displacement::{Displacement, SparseParts};
 use crate::swarm::{Control, Simulator, SwarmError, SwarmMetrics, build_displacement};
 
-/// Largest formation run in lanes: beyond, a single run's arrays fill the vectors themselves and
-/// the all-pairs separation would cost more than the neighbour list.
-pub(super) const COUPLED_MAX_FOLLOWERS: usize = 16;
+/// Largest formation on the sparse scheme run in lanes: beyond, a single run's arrays fill the
+/// vectors themselves (measured, ring, candidates per second in lanes against one at a time: 16
+/// followers 1.10×, 24 1.03×, 32 0.90×, 48 0.74×).
+pub(super) const SPARSE_MAX_FOLLOWERS: usize = 16;
+
+/// Largest formation on the modal scheme run in lanes: the automatic scheme's modal range, over
+/// which the lanes stay about twice as fast (16 followers 2.0×, 24 1.9×, 32 2.1×, 48 2.1×), the
+/// dense U·z being a full vector per follower and mode.
+pub(super) const MODAL_MAX_FOLLOWERS: usize = crate::swarm::MODAL_LIMIT;
 
 /// One value per candidate.
 type Lanes = [f64; W];
@@ -100,13 +107,19 @@ impl Simulator {
     /// Whether [`Simulator::run_metrics_batch`] may run this simulator's candidates in lanes here.
     pub(super) fn coupled_lanes(&self) -> bool {
         let opts = self.config.metrics;
-        self.n <= COUPLED_MAX_FOLLOWERS
-            && self.config.fidelity.is_spec()
+        let fits = match &self.control {
+            Control::Impedance(c) => match c.displacement {
+                Displacement::Modal { .. } => self.n <= MODAL_MAX_FOLLOWERS,
+                Displacement::Sparse(_) => self.n <= SPARSE_MAX_FOLLOWERS,
+                Displacement::Star { .. } => false,
+            },
+            Control::Apf(_) => false,
+        };
+        fits && self.config.fidelity.is_spec()
             && self.config.drone.noise_std == 0.0
             && self.leader_noise.is_none()
             && self.drones.spec_fleet().is_some()
             && !(opts.path_error || opts.response_delay || opts.per_drone_delay)
-            && matches!(&self.control, Control::Impedance(c) if !matches!(c.displacement, Displacement::Star { .. }))
     }
 
     /// The candidates' runs in chunks of [`W`] (the caller checked [`Simulator::coupled_lanes`]);
