@@ -9,8 +9,8 @@
 //! each lane does the one-drone run's arithmetic in its order, no loop reduces across lanes, and
 //! each lane's accumulators are finished by the symmetric run's own code. A test compares every
 //! metric bit for bit. Small coupled formations (rings, trees, any topology; up to 16 followers on
-//! the sparse scheme, 48 on the modal) run in lanes too, by the general step ([`coupled`]); any other simulator runs the candidates
-//! one at a time.
+//! the sparse scheme, 48 on the modal) run in lanes too, by the general step ([`coupled`]); any
+//! other simulator runs the candidates one at a time.
 
 // Every loop over `0..W` indexes several parallel lane arrays: the per-lane arithmetic reads as
 // the one-drone code it must match bit for bit, which zipped iterators would hide.
@@ -33,13 +33,14 @@ pub const LANES: usize = 8;
 const W: usize = LANES;
 
 /// What a batch's chunks read of the simulator, star or coupled: the leader, the offsets, the
-/// cancel token and the period.
+/// metric options, the cancel token and the period.
 struct Run<'a> {
     times: &'a [f64],
     leader_pos: &'a [Vec3],
     leader_vel: &'a [Vec3],
     leader_speed: &'a [f64],
     offsets: [&'a [f64]; 3],
+    opts: MetricsOptions,
     cancel: Option<&'a CancelToken>,
     inv_dt: f64,
 }
@@ -54,16 +55,16 @@ impl Simulator {
             leader_vel: &self.leader_vel,
             leader_speed: &self.leader_speed,
             offsets: [&off[0][..n], &off[1][..n], &off[2][..n]],
+            opts: self.config.metrics,
             cancel: self.cancel.as_ref(),
             inv_dt: 1.0 / self.config.dt,
         }
     }
 }
 
-/// What every star chunk reads: the run, the metric options, the planned path.
+/// What every star chunk reads: the run and the planned path.
 struct Inputs<'a> {
     run: Run<'a>,
-    opts: MetricsOptions,
     paths: &'a [Polyline],
     /// Keep each lane's speed series (response delays).
     series: bool,
@@ -96,7 +97,7 @@ simd_dispatch! {
 #[inline(always)]
 fn run_chunk_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> {
     let steps = inp.run.times.len();
-    let opts = inp.opts;
+    let opts = inp.run.opts;
     let inv_dt = inp.run.inv_dt;
     let [ox, oy, oz] = inp.run.offsets;
     let m = ox.len().min(oy.len()).min(oz.len());
@@ -279,7 +280,7 @@ impl Simulator {
             series: vec![0.0; if series { W * steps } else { 0 }],
             failed: [None; W],
         };
-        let inputs = Inputs { run: self.batch_run(), opts, paths: &self.paths, series };
+        let inputs = Inputs { run: self.batch_run(), paths: &self.paths, series };
         run_chunk(&inputs, &mut ch)?;
         // Each lane finished by the symmetric run's own code.
         let mut out = Vec::with_capacity(lanes.len());

@@ -442,7 +442,7 @@ fn row_neighbours(
 }
 
 /// What a batch of candidates needs of one candidate's sparse displacement to run its RK4 in a
-/// lane ([`Sparse::lane_parts`]).
+/// lane ([`Sparse::lane_parts`]; the rows' neighbours, the topology's, from [`Sparse::rows`]).
 pub(super) struct SparseParts<'a> {
     /// D/M, K/M and K_v/M.
     pub d_m: f64,
@@ -453,24 +453,17 @@ pub(super) struct SparseParts<'a> {
     /// L_g's diagonal and the leader links.
     pub diag: &'a [f64],
     pub b: &'a [f64],
-    /// Each row's neighbours, in the order the row subtracts them.
-    pub rows: Vec<Vec<usize>>,
 }
 
 impl Sparse {
     /// This candidate's coefficients and stencil for a batch run.
     pub(super) fn lane_parts(&self) -> SparseParts<'_> {
-        SparseParts {
-            d_m: self.d_m,
-            k_m: self.k_m,
-            kv_m: self.kv_m,
-            h: self.h,
-            diag: &self.diag,
-            b: &self.b,
-            rows: (0..self.n)
-                .map(|i| row_neighbours(self.band.as_ref(), &self.offsets, &self.index, i))
-                .collect(),
-        }
+        SparseParts { d_m: self.d_m, k_m: self.k_m, kv_m: self.kv_m, h: self.h, diag: &self.diag, b: &self.b }
+    }
+
+    /// Each row's neighbours, in the order the row subtracts them ([`row_neighbours`]).
+    pub(super) fn rows(&self) -> Vec<Vec<usize>> {
+        (0..self.n).map(|i| row_neighbours(self.band.as_ref(), &self.offsets, &self.index, i)).collect()
     }
 }
 

@@ -120,8 +120,8 @@ impl Separation {
         self.best = f64::INFINITY;
     }
 
-    /// Fold one squared pair distance into the running minimum (for callers that know which
-    /// pairs can be closest, such as the symmetric star).
+    /// Fold one squared distance into the running minimum: a pair's (for callers that know which
+    /// pairs can be closest, such as the symmetric star) or a step's minimum over all pairs.
     #[inline]
     pub(crate) fn fold2(&mut self, d2: f64) {
         if d2 < self.best2 {
@@ -143,7 +143,7 @@ impl Separation {
         // positions when next used, so the paths can alternate).
         #[cfg(target_arch = "x86_64")]
         if let Some(local) = small::min_d2(x, m - 1, leader) {
-            return self.fold_all_pairs(local);
+            return self.fold2(local);
         }
         for ax in 0..3 {
             let n = (m - 1).min(x[ax].len());
@@ -165,12 +165,6 @@ impl Separation {
         self.fold_positions();
     }
 
-    /// Fold a step's minimum squared distance over all pairs into the running minimum.
-    fn fold_all_pairs(&mut self, local2: f64) {
-        self.best2 = self.best2.min(local2);
-        self.best = self.best2.sqrt();
-    }
-
     fn fold_positions(&mut self) {
         let m = self.order.len();
         if m <= ALL_PAIRS_MAX {
@@ -181,7 +175,7 @@ impl Separation {
                     local = local.min((p(i) - p(j)).norm_squared());
                 }
             }
-            return self.fold_all_pairs(local);
+            return self.fold2(local);
         }
         if self.best2 == 0.0 {
             return; // nothing can be closer

@@ -95,12 +95,10 @@ struct Chunk {
     failed: [Option<(f64, usize)>; W],
 }
 
-/// What every chunk reads: the run, the heading (heading frame), two metric options.
+/// What every chunk reads: the run and the heading (heading frame).
 struct Inputs<'a> {
     run: Run<'a>,
     heading: &'a [(f64, f64)],
-    rest_speed: f64,
-    separation: bool,
 }
 
 impl Simulator {
@@ -115,10 +113,9 @@ impl Simulator {
             },
             Control::Apf(_) => false,
         };
+        // SPEC fidelity: SPEC drones without a disturbance, the leader without measurement noise.
         fits && self.config.fidelity.is_spec()
             && self.config.drone.noise_std == 0.0
-            && self.leader_noise.is_none()
-            && self.drones.spec_fleet().is_some()
             && !(opts.path_error || opts.response_delay || opts.per_drone_delay)
     }
 
@@ -142,8 +139,8 @@ impl Simulator {
             let displacements: Vec<&Displacement> = chunk.iter().map(|(_, d)| d).collect();
             match self.coupled_chunk(&displacements)? {
                 Some(chunk_runs) => runs.extend(chunk_runs),
-                // Not reached (one topology gives every candidate the same scheme and stencil),
-                // but should the lanes not agree, each candidate runs alone.
+                // Not reached (one topology gives every candidate the same kind of displacement,
+                // and SPEC fidelity a SPEC fleet), but should it happen, each candidate runs alone.
                 None => {
                     for (p, _) in chunk {
                         runs.push(self.one_candidate(p)?);
@@ -159,16 +156,17 @@ impl Simulator {
     }
 
     /// Up to [`W`] candidates' displacements at once (spare lanes fly the first again); `None`
-    /// when their kinds or stencils differ or the followers are not a SPEC fleet.
+    /// when their kinds differ or the followers are not a SPEC fleet.
     #[allow(clippy::type_complexity)]
     fn coupled_chunk(
         &mut self,
         lanes: &[&Displacement],
     ) -> Result<Option<Vec<Result<SwarmMetrics, SwarmError>>>, SwarmError> {
-        let Some(&first) = lanes.first() else { return Ok(Some(Vec::new())) };
-        let lane = |l: usize| *lanes.get(l).unwrap_or(&first);
+        if lanes.is_empty() {
+            return Ok(Some(Vec::new()));
+        }
         let n = self.n;
-        let Some(displacement) = LaneDisplacement::new(n, &lane) else { return Ok(None) };
+        let Some(displacement) = LaneDisplacement::new(n, lanes) else { return Ok(None) };
         self.reset_state(false)?;
         let Some(fleet) = self.drones.spec_fleet() else { return Ok(None) };
         let mut ch = Chunk {
@@ -178,12 +176,7 @@ impl Simulator {
             best2: [f64::INFINITY; W],
             failed: [None; W],
         };
-        let inputs = Inputs {
-            run: self.batch_run(),
-            heading: &self.heading,
-            rest_speed: self.config.metrics.rest_speed,
-            separation: self.config.metrics.separation,
-        };
+        let inputs = Inputs { run: self.batch_run(), heading: &self.heading };
         run_coupled(&inputs, &mut ch)?;
         // Each lane finished by the single run's own code.
         let mut out = Vec::with_capacity(lanes.len());
@@ -205,15 +198,18 @@ impl Simulator {
 }
 
 impl LaneDisplacement {
-    /// Lane l's coefficients from `lane(l)`, all of one kind (`None` for a star or a mix).
-    fn new<'a>(n: usize, lane: &dyn Fn(usize) -> &'a Displacement) -> Option<Self> {
+    /// Lane l's coefficients from `lanes[l]` (the first again past its end), all of one kind
+    /// (`None` for a star or a mix). The stencil and, for the modal scheme, the eigenvectors are
+    /// the topology's, the same for every candidate: they are taken from the first.
+    fn new(n: usize, lanes: &[&Displacement]) -> Option<Self> {
+        let lane = |l: usize| lanes.get(l).or(lanes.first()).copied();
         let zeros = || -> [Vec<Lanes>; 3] { std::array::from_fn(|_| vec![[0.0; W]; n]) };
-        match lane(0) {
+        match lane(0)? {
             Displacement::Modal { u, .. } => {
                 let mut modal = Vec::with_capacity(W);
                 for l in 0..W {
-                    match lane(l) {
-                        Displacement::Modal { dis, gains, kv, u: ul, .. } if dis.len() == n && ul == u => {
+                    match lane(l)? {
+                        Displacement::Modal { dis, gains, kv, .. } if dis.len() == n => {
                             modal.push((dis, gains, *kv))
                         }
                         _ => return None,
@@ -239,17 +235,10 @@ impl LaneDisplacement {
                 let base = s0.lane_parts();
                 let mut parts: Vec<SparseParts<'_>> = Vec::with_capacity(W);
                 for l in 0..W {
-                    match lane(l) {
+                    match lane(l)? {
                         Displacement::Sparse(s) => parts.push(s.lane_parts()),
                         _ => return None,
                     }
-                }
-                // The stencil is the topology's: the same for every candidate.
-                if parts
-                    .iter()
-                    .any(|p| p.h != base.h || p.diag != base.diag || p.b != base.b || p.rows != base.rows)
-                {
-                    return None;
                 }
                 let per =
                     |f: &dyn Fn(&SparseParts<'_>) -> f64| -> Lanes { std::array::from_fn(|l| f(&parts[l])) };
@@ -261,7 +250,7 @@ impl LaneDisplacement {
                     h: base.h,
                     diag: base.diag.to_vec(),
                     b: base.b.to_vec(),
-                    rows: base.rows.clone(),
+                    rows: s0.rows(),
                     x: zeros(),
                     v: zeros(),
                     vs: row(),
@@ -421,6 +410,7 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
     let n = ch.acc.len().min(ch.drones.len()).min(ox.len()).min(oy.len()).min(oz.len());
     let mut last_dir: Option<Vec3> = None;
     let mut active = [false; 3];
+    let opts = inp.run.opts;
     let mut anchors = vec![[0.0; 3]; n];
     let mut setpoints = vec![[[0.0; W]; 3]; n];
     for (k, &t) in inp.run.times.iter().enumerate() {
@@ -428,6 +418,9 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
             return Err(SwarmError::Cancelled { t });
         }
         let leader = inp.run.leader_pos[k];
+        // `run::anchors_into`'s arithmetic, follower by follower: calling that pass here (a
+        // dispatched call per step, then a gather of each follower's three axes) cost the batch
+        // 7–11 % (criterion `batch_ring10`, measured).
         for (i, a) in anchors.iter_mut().enumerate() {
             *a = match inp.heading.get(k) {
                 None => [leader.x + ox[i], leader.y + oy[i], leader.z + oz[i]],
@@ -447,18 +440,19 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
             }
         }
         let lspeed = inp.run.leader_speed[k];
-        if lspeed > inp.rest_speed {
+        if lspeed > opts.rest_speed {
             last_dir = Some(inp.run.leader_vel[k] / lspeed);
         }
         let mut poisoned = false;
         for i in 0..n {
             let (p, v) = (&ch.drones[i].p, &ch.drones[i].v);
-            let (_, poison) = ch.acc[i].update(k, inp.run.inv_dt, [p, v, &setpoints[i]], anchors[i]);
+            let a = anchors[i];
+            let (_, poison) = ch.acc[i].update(k, inp.run.inv_dt, [p, v, &setpoints[i]], a);
             poisoned |= poison.iter().any(|p| *p != 0.0);
-            if lspeed <= inp.rest_speed
+            if lspeed <= opts.rest_speed
                 && let Some(d) = last_dir
             {
-                ch.acc[i].overshoot(d, p, anchors[i]);
+                ch.acc[i].overshoot(d, p, a);
             }
         }
         if poisoned {
@@ -472,7 +466,7 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
                 }
             }
         }
-        if inp.separation {
+        if opts.separation {
             ch.best2 = min_pair_distance2(&ch.drones, leader, ch.best2);
         }
         for (drone, s) in ch.drones.iter_mut().zip(&setpoints) {
