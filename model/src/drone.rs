@@ -41,6 +41,7 @@ pub mod disturbance;
 mod lanes;
 mod one;
 mod params;
+pub(crate) use cascade::lanes::CascadeLanes;
 pub use cascade::{AxisState, AxisStep, CascadeAxis, CascadeFleet, CascadeParams};
 pub use disturbance::{GaussMarkov, GaussMarkovParams};
 pub(crate) use lanes::DroneLanes;

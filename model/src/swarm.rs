@@ -43,6 +43,7 @@ pub mod scale;
 mod separation;
 mod star;
 
+pub use batch::LANES;
 pub use config::{
     Controller, MAX_CONTROL_PERIOD_S, MIN_CONTROL_PERIOD_S, OffsetFrame, SwarmConfig, paper_square_offsets,
 };

@@ -454,6 +454,9 @@ impl CascadeFleet {
     }
 }
 
+#[path = "cascade_lanes.rs"]
+pub(crate) mod lanes;
+
 #[cfg(test)]
 #[path = "cascade_tests.rs"]
 mod tests;

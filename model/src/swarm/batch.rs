@@ -311,6 +311,7 @@ impl Simulator {
 }
 
 mod coupled;
+mod fleets;
 
 #[cfg(test)]
 #[path = "batch_tests.rs"]

@@ -254,6 +254,17 @@ impl Followers {
         }
     }
 
+    /// The cascaded fleet and, with a disturbance, its process and generator (to be continued
+    /// elsewhere, as the fleet batch does lane by lane); `None` for SPEC drones.
+    pub(super) fn cascade_parts(&self) -> Option<(&CascadeFleet, Option<(&GaussMarkov, &ChaCha8Rng)>)> {
+        match &self.dynamics {
+            Dynamics::Cascade { fleet, .. } => {
+                Some((fleet, self.disturbance.as_ref().map(|d| (&d.process, &d.rng))))
+            }
+            Dynamics::Spec(_) => None,
+        }
+    }
+
     /// The SPEC fleet itself, when the followers are SPEC drones without a disturbance.
     pub(super) fn spec_fleet(&self) -> Option<&DroneFleet> {
         match (&self.dynamics, &self.disturbance) {

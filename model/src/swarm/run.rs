@@ -387,7 +387,7 @@ simd_dispatch! {
     /// is a parameter of its own so that the compiler knows they do not overlap and vectorises
     /// from a few followers on (the loop in the step ran scalar at ten).
     #[allow(clippy::too_many_arguments)]
-    fn anchors_into(
+    pub(super) fn anchors_into(
         leader: Vec3,
         heading: Option<(f64, f64)>,
         ox: &[f64],

@@ -22,7 +22,8 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use swarmgear_model::drone::CascadeParams;
-use swarmgear_model::swarm::{FollowerModel, Simulator, SwarmConfig, SwarmError, SwarmMetrics};
+use swarmgear_model::impedance::ImpedanceParams;
+use swarmgear_model::swarm::{FollowerModel, LANES, Simulator, SwarmConfig, SwarmError, SwarmMetrics};
 
 use super::{FilterFactory, FormationRequest, ObjectiveTerms, Term};
 use crate::error::OptimizerError;
@@ -179,14 +180,26 @@ pub(super) fn simulators(
     fleet_configs(request, base).iter().map(Simulator::new).collect()
 }
 
-/// Run every fleet with `run` (in parallel when there are several), in fleet order.
+/// Run every fleet with `run` (in parallel when there are several), in fleet order. Fleets of an
+/// impedance candidate without a filter fly together in lanes instead
+/// (`Simulator::run_metrics_fleets`, [`LANES`] fleets per chunk, the chunks in parallel): the
+/// same metrics, bit for bit.
 pub(super) fn run_fleets(
     sims: &mut [Simulator],
     filter: Option<&FilterFactory>,
+    candidate: Option<&ImpedanceParams>,
     run: impl Fn(&mut Simulator, Option<&FilterFactory>) -> Result<SwarmMetrics, SwarmError> + Sync,
 ) -> Result<Vec<SwarmMetrics>, SwarmError> {
     if sims.len() == 1 {
         return Ok(vec![run(&mut sims[0], filter)?]);
+    }
+    if let (None, Some(p)) = (filter, candidate) {
+        sims.iter_mut().try_for_each(|s| s.set_impedance(p))?;
+        if Simulator::fleets_in_lanes(sims) {
+            let runs: Vec<_> =
+                sims.par_chunks_mut(LANES).flat_map_iter(Simulator::run_metrics_fleets).collect();
+            return runs.into_iter().collect();
+        }
     }
     sims.par_iter_mut().map(|s| run(s, filter)).collect()
 }

@@ -462,7 +462,11 @@ pub(super) fn score(
     c: &CandidateParams,
     filter: Option<&FilterFactory>,
 ) -> Result<(ObjectiveTerms, Vec<SwarmMetrics>, Vec<ObjectiveTerms>), SwarmError> {
-    let metrics = super::ensemble::run_fleets(sims, filter, |s, f| simulate(s, c, f))?;
+    let impedance = match c {
+        CandidateParams::Impedance(p) => Some(p),
+        CandidateParams::Apf(_) => None,
+    };
+    let metrics = super::ensemble::run_fleets(sims, filter, impedance, |s, f| simulate(s, c, f))?;
     let terms: Vec<ObjectiveTerms> = metrics.iter().map(|m| objective_terms(request, m)).collect();
     Ok((super::ensemble::combine(request, &terms), metrics, terms))
 }

@@ -467,7 +467,7 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
             }
         }
         if opts.separation {
-            ch.best2 = min_pair_distance2(&ch.drones, leader, ch.best2);
+            ch.best2 = min_pair_distance2(&ch.drones, |d| &d.p, leader, ch.best2);
         }
         for (drone, s) in ch.drones.iter_mut().zip(&setpoints) {
             drone.step(s);
@@ -481,14 +481,20 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
     Ok(())
 }
 
-/// `best2` lowered, lane by lane, to the smallest squared distance between two followers or a
-/// follower and the leader: ((dx² + dy²) + dz²), as the single run's separation computes it.
+/// `best2` lowered, lane by lane, to the smallest squared distance between two followers (at
+/// `pos` of each of `agents`) or a follower and the leader: ((dx² + dy²) + dz²), as the single
+/// run's separation computes it.
 #[inline(always)]
-fn min_pair_distance2(drones: &[DroneLanes<W>], leader: Vec3, mut best2: Lanes) -> Lanes {
+pub(super) fn min_pair_distance2<T>(
+    agents: &[T],
+    pos: impl Fn(&T) -> &[Lanes; 3],
+    leader: Vec3,
+    mut best2: Lanes,
+) -> Lanes {
     let lead = [[leader.x; W], [leader.y; W], [leader.z; W]];
-    for (i, a) in drones.iter().enumerate() {
-        for b in drones[i + 1..].iter().map(|b| &b.p).chain([&lead]) {
-            let (p, q) = (&a.p, b);
+    for (i, a) in agents.iter().enumerate() {
+        for q in agents[i + 1..].iter().map(&pos).chain([&lead]) {
+            let p = pos(a);
             for l in 0..W {
                 let (dx, dy, dz) = (p[0][l] - q[0][l], p[1][l] - q[1][l], p[2][l] - q[2][l]);
                 let d2 = dx * dx + dy * dy + dz * dz;

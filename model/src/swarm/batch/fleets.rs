@@ -1,0 +1,279 @@
+//! Many fleets at once for one candidate: the sampled fleets of a robust tuning (each follower a
+//! member of an ensemble of calibrated cascaded drones, each fleet with its own noise seed) fly
+//! the same leader, offsets and links, so they run together, one fleet per lane — item 1's
+//! "ensemble members of the robust tuning" in SIMD lanes.
+//!
+//! What the fleets share is computed once per step: without leader noise the links' displacement
+//! depends on the leader alone, so the anchors, the displacement and the setpoints are one
+//! simulation's (the first fleet's objects, advanced once). What differs runs per lane: the
+//! drones ([`CascadeLanes`], each lane its fleet's models), the disturbance and the measurement
+//! noise (each lane its fleet's generators, drawn in the single run's order), the accumulators
+//! ([`LaneAcc`]) and the separation over all pairs.
+//!
+//! Same bits as each fleet alone ([`Simulator::run_metrics`] with a pass-through filter): each
+//! lane does its fleet's arithmetic in its order, and each fleet's accumulators are finished by
+//! its own simulator. A test compares every metric and every failure.
+//!
+//! Applies to impedance fleets of cascaded followers without leader noise, with the objective's
+//! metric set (no path errors or response delays), up to [`FLEET_MAX_FOLLOWERS`] followers (the
+//! separation checks all pairs per lane), flying the same flight ([`Simulator::same_flight`]);
+//! any other set of simulators runs one at a time.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use super::coupled::min_pair_distance2;
+use super::{Run, W};
+use crate::Vec3;
+use crate::cancel::CancelToken;
+use crate::command_filter::PassThrough;
+use crate::drone::{CascadeFleet, CascadeLanes, GaussMarkov};
+use crate::swarm::displacement::Displacement;
+use crate::swarm::run::anchors_into;
+use crate::swarm::{Control, FollowerModel, SwarmConfig};
+use crate::swarm::{Simulator, SwarmError, SwarmMetrics, accum::LaneAcc};
+
+/// Largest formation whose fleets run in lanes: the lanes' separation checks every pair.
+pub(super) const FLEET_MAX_FOLLOWERS: usize = crate::swarm::MODAL_LIMIT;
+
+/// One value per fleet.
+type Lanes = [f64; W];
+
+/// One lane's generators: the measurement noise's and the disturbance with its own.
+#[derive(Clone)]
+struct LaneNoise {
+    measure: ChaCha8Rng,
+    disturbance: Option<(GaussMarkov, ChaCha8Rng)>,
+}
+
+/// One chunk's fleets.
+struct Chunk {
+    /// The fleets' common displacement (the first fleet's).
+    displacement: Displacement,
+    drones: Vec<CascadeLanes<W>>,
+    noise: Vec<LaneNoise>,
+    acc: Vec<LaneAcc<W>>,
+    best2: Lanes,
+    /// The time and follower of the first non-finite setpoint (the setpoints are common, so
+    /// every fleet fails there).
+    failed: Option<(f64, usize)>,
+}
+
+/// What the chunk reads: the run, the heading (heading frame) and the measurement noise.
+struct Inputs<'a> {
+    run: Run<'a>,
+    heading: &'a [(f64, f64)],
+    noise_std: f64,
+}
+
+impl Simulator {
+    /// Every simulator's metrics with its own parameters and a pass-through filter, in order, as
+    /// [`Simulator::run_metrics`] gives them, bit for bit. Fleets of one flight (a robust
+    /// tuning's sampled fleets at one candidate) run [`super::LANES`] at a time in lanes (see
+    /// `batch/fleets.rs`); any other simulators one at a time.
+    pub fn run_metrics_fleets(sims: &mut [Simulator]) -> Vec<Result<SwarmMetrics, SwarmError>> {
+        if !Self::fleets_in_lanes(sims) {
+            return sims.iter_mut().map(|s| s.run_metrics(&mut PassThrough)).collect();
+        }
+        let mut out = Vec::with_capacity(sims.len());
+        for chunk in sims.chunks_mut(W) {
+            out.extend(fleet_chunk(chunk));
+        }
+        out
+    }
+
+    /// Whether [`Simulator::run_metrics_fleets`] flies `sims` in lanes: several fleets of one
+    /// flight, each one that a lane can fly.
+    pub fn fleets_in_lanes(sims: &[Simulator]) -> bool {
+        sims.len() > 1 && sims.iter().all(|s| s.fleet_lanes() && s.same_flight(&sims[0]))
+    }
+
+    /// Whether this simulator's run may fly in a fleet's lane.
+    fn fleet_lanes(&self) -> bool {
+        let opts = self.config.metrics;
+        matches!(self.control, Control::Impedance(_))
+            && matches!(self.config.fidelity.followers, FollowerModel::Cascade { .. })
+            && self.config.fidelity.leader_noise.is_none()
+            && self.n <= FLEET_MAX_FOLLOWERS
+            && !(opts.path_error || opts.response_delay || opts.per_drone_delay)
+    }
+
+    /// Whether `other` flies what this simulator flies but for its followers' models, their
+    /// disturbance and the seed: the same leader, offsets, links, period and metrics.
+    fn same_flight(&self, other: &Simulator) -> bool {
+        // Every field named, so that a new one has to be placed on one side or the other.
+        let SwarmConfig {
+            leader,
+            offsets,
+            frame,
+            controller,
+            drone,
+            fidelity: _,
+            dt,
+            seed: _,
+            scheme,
+            metrics,
+        } = &self.config;
+        let o = &other.config;
+        *leader == o.leader
+            && *offsets == o.offsets
+            && *frame == o.frame
+            && *controller == o.controller
+            && *drone == o.drone
+            && *dt == o.dt
+            && *scheme == o.scheme
+            && *metrics == o.metrics
+    }
+}
+
+/// Up to [`W`] fleets of one flight at once (spare lanes fly the first again).
+fn fleet_chunk(sims: &mut [Simulator]) -> Vec<Result<SwarmMetrics, SwarmError>> {
+    let mut reset = sims.iter_mut().map(|s| s.reset_state(false));
+    if let Some(e) = reset.find_map(Result::err) {
+        return sims.iter().map(|_| Err(e.clone())).collect();
+    }
+    let Some(mut ch) = new_chunk(sims) else {
+        // Not reached (every simulator was checked to fly cascaded followers), but should it
+        // happen, each fleet runs alone.
+        return sims.iter_mut().map(|s| s.run_metrics(&mut PassThrough)).collect();
+    };
+    let first = &sims[0];
+    let inputs =
+        Inputs { run: first.batch_run(), heading: &first.heading, noise_std: first.config.drone.noise_std };
+    let run = run_fleets(&inputs, &mut ch);
+    sims.iter_mut()
+        .enumerate()
+        .map(|(l, sim)| {
+            if let Err(e) = &run {
+                return Err(e.clone());
+            }
+            if let Some((t, follower)) = ch.failed {
+                return Err(SwarmError::NonFiniteSetpoint { t, follower });
+            }
+            // Every accumulator `finish_metrics` reads is overwritten here (the reset cleared
+            // the rest).
+            for (i, acc) in ch.acc.iter().enumerate() {
+                sim.buf.acc.store_lane(acc, l, i);
+            }
+            sim.buf.separation.best = ch.best2[l].sqrt();
+            Ok(sim.finish_metrics(false))
+        })
+        .collect()
+}
+
+/// The lanes of `sims` (each just reset): `None` unless every one flies cascaded followers.
+fn new_chunk(sims: &[Simulator]) -> Option<Chunk> {
+    let parts: Vec<_> = sims.iter().map(|s| s.drones.cascade_parts()).collect::<Option<_>>()?;
+    let fleets: Vec<&CascadeFleet> = parts.iter().map(|(f, _)| *f).collect();
+    let n = sims[0].n;
+    let drones = (0..n).map(|i| CascadeLanes::new(&fleets, i)).collect::<Result<Vec<_>, _>>().ok()?;
+    let mut noise: Vec<LaneNoise> = sims
+        .iter()
+        .zip(&parts)
+        .map(|(s, (_, d))| LaneNoise {
+            // The generator each run starts with (stream 0 of its seed).
+            measure: ChaCha8Rng::seed_from_u64(s.config.seed),
+            disturbance: d.map(|(process, rng)| (process.clone(), rng.clone())),
+        })
+        .collect();
+    noise.resize(W, noise[0].clone());
+    let Control::Impedance(c) = &sims[0].control else { return None };
+    Some(Chunk {
+        displacement: c.displacement.clone(),
+        drones,
+        noise,
+        acc: vec![LaneAcc::new(); n],
+        best2: [f64::INFINITY; W],
+        failed: None,
+    })
+}
+
+crate::simd::simd_dispatch! {
+    /// A chunk's whole run, the widest vector copy the CPU runs (see [`crate::simd`]).
+    fn run_fleets(inputs: &Inputs<'_>, chunk: &mut Chunk) -> Result<(), SwarmError> => run_fleets_kernel
+}
+
+/// The body of [`run_fleets`]: [`Simulator::run_metrics`]' step with the common part once and
+/// the rest `W` lanes wide.
+#[inline(always)]
+fn run_fleets_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> {
+    let [ox, oy, oz] = inp.run.offsets;
+    let n = ch.acc.len().min(ch.drones.len()).min(ox.len()).min(oy.len()).min(oz.len());
+    let opts = inp.run.opts;
+    let mut last_dir: Option<Vec3> = None;
+    let [mut ax, mut ay, mut az] = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    let [mut sx, mut sy, mut sz] = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+    let mut meas = vec![[[0.0; W]; 3]; n];
+    for (k, &t) in inp.run.times.iter().enumerate() {
+        if CancelToken::stop_at(inp.run.cancel, k) {
+            return Err(SwarmError::Cancelled { t });
+        }
+        let leader = inp.run.leader_pos[k];
+        anchors_into(leader, inp.heading.get(k).copied(), ox, oy, oz, &mut ax, &mut ay, &mut az);
+        // The positions shown (dynamics + disturbance), then measured (+ white noise, drawn
+        // follower by follower, x, y, z), lane by lane.
+        for (i, m) in meas.iter_mut().enumerate() {
+            for (a, row) in m.iter_mut().enumerate() {
+                *row = *ch.drones[i].position(a);
+            }
+        }
+        for (l, noise) in ch.noise.iter_mut().enumerate() {
+            if let Some((process, _)) = &noise.disturbance {
+                for (m, d) in meas.iter_mut().zip(process.values()) {
+                    for a in 0..3 {
+                        m[a][l] += d[a];
+                    }
+                }
+            }
+            if inp.noise_std > 0.0 {
+                for m in meas.iter_mut() {
+                    for row in m.iter_mut() {
+                        let z: f64 =
+                            rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut noise.measure);
+                        row[l] += inp.noise_std * z;
+                    }
+                }
+            }
+        }
+        ch.displacement.add_to_soa([&ax, &ay, &az], [&mut sx, &mut sy, &mut sz]);
+        let lspeed = inp.run.leader_speed[k];
+        if lspeed > opts.rest_speed {
+            last_dir = Some(inp.run.leader_vel[k] / lspeed);
+        }
+        for i in 0..n {
+            let (a, s) = ([ax[i], ay[i], az[i]], [[sx[i]; W], [sy[i]; W], [sz[i]; W]]);
+            let d = &ch.drones[i];
+            let v = [*d.velocity(0), *d.velocity(1), *d.velocity(2)];
+            ch.acc[i].update(k, inp.run.inv_dt, [&meas[i], &v, &s], a);
+            if lspeed <= opts.rest_speed
+                && let Some(dir) = last_dir
+            {
+                ch.acc[i].overshoot(dir, &meas[i], a);
+            }
+        }
+        if let Some(i) = (0..n).position(|i| ![sx[i], sy[i], sz[i]].iter().all(|c| c.is_finite())) {
+            ch.failed = Some((t, i));
+            return Ok(());
+        }
+        if opts.separation {
+            ch.best2 = min_pair_distance2(&meas, |m| m, leader, ch.best2);
+        }
+        for (i, d) in ch.drones.iter_mut().enumerate() {
+            d.step(&[[sx[i]; W], [sy[i]; W], [sz[i]; W]]);
+        }
+        for noise in &mut ch.noise {
+            if let Some((process, rng)) = &mut noise.disturbance {
+                process.step(rng);
+            }
+        }
+        // The single run adds the leader-velocity error, zero without leader noise; the sum is
+        // kept (it turns −0 into +0).
+        let lv = inp.run.leader_vel[k] + Vec3::zeros();
+        ch.displacement.advance(lv);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+#[path = "fleets_tests.rs"]
+mod tests;
