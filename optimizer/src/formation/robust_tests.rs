@@ -109,3 +109,26 @@ fn leave_one_drone_out_scores_both_tunings_on_the_unseen_drone() {
     assert!(leave_one_drone_out(&no_ensemble, &folds, None, RunControl::default()).is_err());
     assert!(leave_one_drone_out(&base, &folds[..1], None, RunControl::default()).is_err());
 }
+
+#[test]
+fn a_candidates_fleets_in_lanes_score_as_each_fleet_alone() {
+    use super::problem::{controller_of, metrics_config, score, simulate};
+    use swarmgear_model::drone::GaussMarkovParams;
+    use swarmgear_model::swarm::Simulator;
+    // Nine fleets (a chunk of eight and one alone) with a disturbance and measurement noise.
+    let mut r = request(members(), 9, Risk::Cvar { alpha: 0.5 });
+    r.fidelity.disturbance = Some(GaussMarkovParams { sigma_m: [0.02; 3], correlation_time_s: [0.5; 3] });
+    r.drone.noise_std = 0.01;
+    let c = CandidateParams::Impedance(swarmgear_model::impedance::ImpedanceParams::paper(8.0));
+    // The simulators hold another candidate before: the batch must fly this one.
+    let before = CandidateParams::Impedance(swarmgear_model::impedance::ImpedanceParams::paper(-3.0));
+    let config = metrics_config(&r, controller_of(&r, &before), false);
+    let mut sims = ensemble::simulators(&r, config.clone()).unwrap();
+    assert!(Simulator::fleets_in_lanes(&sims), "a robust tuning's fleets fly in lanes");
+    let (terms, metrics, _) = score(&r, &mut sims, &c, None).unwrap();
+    let mut alone = ensemble::simulators(&r, config).unwrap();
+    let each: Vec<_> = alone.iter_mut().map(|s| simulate(s, &c, None).unwrap()).collect();
+    assert_eq!(format!("{metrics:?}"), format!("{each:?}"));
+    let each_terms: Vec<_> = each.iter().map(|m| super::problem::objective_terms(&r, m)).collect();
+    assert_eq!(terms, ensemble::combine(&r, &each_terms));
+}
