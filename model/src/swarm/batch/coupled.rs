@@ -46,14 +46,26 @@ pub(super) const MODAL_MAX_FOLLOWERS: usize = crate::swarm::MODAL_LIMIT;
 type Lanes = [f64; W];
 
 /// Every lane's displacement.
-enum LaneDisplacement {
+pub(super) enum LaneDisplacement {
+    /// A star's one shared state per lane (the fleet batch with leader noise, each lane's input
+    /// its own).
+    Star(Box<StarLanes>),
     /// The modal scheme: per mode the exact 2×2 step; Δx = U z.
     Modal(Box<ModalLanes>),
     /// The sparse RK4 of [`crate::swarm::displacement`].
     Sparse(Box<SparseLanes>),
 }
 
-struct ModalLanes {
+pub(super) struct StarLanes {
+    /// a_d's entries (00, 01, 10, 11) and b_d's (0, 1).
+    ad: [Lanes; 4],
+    bd: [Lanes; 2],
+    kv: Lanes,
+    x: [Lanes; 3],
+    v: [Lanes; 3],
+}
+
+pub(super) struct ModalLanes {
     /// Per mode: a_d's entries (00, 01, 10, 11) and b_d's (0, 1).
     ad: Vec<[Lanes; 4]>,
     bd: Vec<[Lanes; 2]>,
@@ -66,7 +78,7 @@ struct ModalLanes {
     out: [Vec<Lanes>; 3],
 }
 
-struct SparseLanes {
+pub(super) struct SparseLanes {
     d: Lanes,
     k: Lanes,
     kv: Lanes,
@@ -199,9 +211,9 @@ impl Simulator {
 
 impl LaneDisplacement {
     /// Lane l's coefficients from `lanes[l]` (the first again past its end), all of one kind
-    /// (`None` for a star or a mix). The stencil and, for the modal scheme, the eigenvectors are
-    /// the topology's, the same for every candidate: they are taken from the first.
-    fn new(n: usize, lanes: &[&Displacement]) -> Option<Self> {
+    /// (`None` for a mix). The stencil and, for the modal scheme, the eigenvectors are the
+    /// topology's, the same for every candidate: they are taken from the first.
+    pub(super) fn new(n: usize, lanes: &[&Displacement]) -> Option<Self> {
         let lane = |l: usize| lanes.get(l).or(lanes.first()).copied();
         let zeros = || -> [Vec<Lanes>; 3] { std::array::from_fn(|_| vec![[0.0; W]; n]) };
         match lane(0)? {
@@ -261,23 +273,52 @@ impl LaneDisplacement {
                     sum_v: row(),
                 })))
             }
-            Displacement::Star { .. } => None,
+            Displacement::Star { .. } => {
+                let mut dis = Vec::with_capacity(W);
+                for l in 0..W {
+                    match lane(l)? {
+                        Displacement::Star { dis: d, kv, .. } => dis.push((d, *kv)),
+                        _ => return None,
+                    }
+                }
+                let per = |f: &dyn Fn(usize) -> f64| -> Lanes { std::array::from_fn(f) };
+                Some(Self::Star(Box::new(StarLanes {
+                    ad: [(0, 0), (0, 1), (1, 0), (1, 1)].map(|(r, c)| per(&|l| dis[l].0.ad[(r, c)])),
+                    bd: [0, 1].map(|r| per(&|l| dis[l].0.bd[r])),
+                    kv: per(&|l| dis[l].1),
+                    x: [[0.0; W]; 3],
+                    v: [[0.0; W]; 3],
+                })))
+            }
         }
     }
 
     /// Follower i's displacement on axis `ax`, every lane.
     #[inline(always)]
-    fn get(&self, ax: usize, i: usize) -> &Lanes {
+    pub(super) fn get(&self, ax: usize, i: usize) -> &Lanes {
         match self {
+            Self::Star(s) => &s.x[ax],
             Self::Modal(m) => &m.out[ax][i],
             Self::Sparse(s) => &s.x[ax][i],
         }
     }
 
-    /// One control period under the leader velocity `lv` on the axes that have seen input.
+    /// One control period under each lane's leader velocity `lv` (per axis) on the axes that
+    /// have seen input (a star has no such skip, as its single run has none).
     #[inline(always)]
-    fn advance(&mut self, lv: Vec3, active: [bool; 3]) {
+    pub(super) fn advance(&mut self, lv: &[Lanes; 3], active: [bool; 3]) {
         match self {
+            Self::Star(star) => {
+                let StarLanes { ad: [a00, a01, a10, a11], bd: [b0, b1], kv, x, v } = &mut **star;
+                for ax in 0..3 {
+                    let (x0, v0) = (x[ax], v[ax]);
+                    for l in 0..W {
+                        let f = kv[l] * lv[ax][l];
+                        x[ax][l] = a00[l] * x0[l] + a01[l] * v0[l] + b0[l] * f;
+                        v[ax][l] = a10[l] * x0[l] + a11[l] * v0[l] + b1[l] * f;
+                    }
+                }
+            }
             Self::Modal(modal) => {
                 let ModalLanes { ad, bd, gains, kv, u, z, zv, out } = &mut **modal;
                 let n = ad.len();
@@ -289,7 +330,7 @@ impl LaneDisplacement {
                         let (x, v) = (z[m], zv[m]);
                         let (mut xn, mut vn) = ([0.0; W], [0.0; W]);
                         for l in 0..W {
-                            let fk = kv[l] * lv[ax] * g[l];
+                            let fk = kv[l] * lv[ax][l] * g[l];
                             xn[l] = a00[l] * x[l] + a01[l] * v[l] + b0[l] * fk;
                             vn[l] = a10[l] * x[l] + a11[l] * v[l] + b1[l] * fk;
                         }
@@ -310,7 +351,7 @@ impl LaneDisplacement {
             }
             Self::Sparse(s) => {
                 for ax in (0..3).filter(|&ax| active[ax]) {
-                    s.rk4_axis(ax, lv[ax]);
+                    s.rk4_axis(ax, &lv[ax]);
                 }
             }
         }
@@ -321,11 +362,11 @@ impl SparseLanes {
     /// [`crate::swarm::displacement`]'s RK4 of one axis, per lane: w = d·v + k·x; per stage
     /// a = c·b − (((diag·w − w_{j₀}) − w_{j₁}) − …), the weighted sums, the next stage's v and w.
     #[inline(always)]
-    fn rk4_axis(&mut self, ax: usize, leader_speed: f64) {
+    fn rk4_axis(&mut self, ax: usize, leader_speed: &Lanes) {
         let n = self.diag.len();
         let mut c = [0.0; W];
         for l in 0..W {
-            c[l] = self.kv[l] * leader_speed;
+            c[l] = self.kv[l] * leader_speed[l];
         }
         for i in 0..n {
             let (x, v) = (self.x[ax][i], self.v[ax][i]);
@@ -476,7 +517,7 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
         for (ax, a) in active.iter_mut().enumerate() {
             *a |= lv[ax] != 0.0;
         }
-        ch.displacement.advance(lv, active);
+        ch.displacement.advance(&[[lv.x; W], [lv.y; W], [lv.z; W]], active);
     }
     Ok(())
 }

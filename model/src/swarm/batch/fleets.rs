@@ -3,18 +3,20 @@
 //! the same leader, offsets and links, so they run together, one fleet per lane — item 1's
 //! "ensemble members of the robust tuning" in SIMD lanes.
 //!
-//! What the fleets share is computed once per step: without leader noise the links' displacement
-//! depends on the leader alone, so the anchors, the displacement and the setpoints are one
-//! simulation's (the first fleet's objects, advanced once). What differs runs per lane: the
-//! drones ([`CascadeLanes`], each lane its fleet's models), the disturbance and the measurement
-//! noise (each lane its fleet's generators, drawn in the single run's order), the accumulators
-//! ([`LaneAcc`]) and the separation over all pairs.
+//! What the fleets share is computed once per step: the anchors and, without leader noise, the
+//! links' displacement and the setpoints, which then depend on the leader alone (the first
+//! fleet's displacement, advanced once). With leader noise each fleet measures its own leader,
+//! whose velocity error drives its links: the displacement runs per lane
+//! ([`LaneDisplacement`], the coupled batch's), the setpoints carry each lane's error. What
+//! differs always runs per lane: the drones ([`CascadeLanes`], each lane its fleet's models),
+//! the disturbance, the measurement and leader noise (each lane its fleet's generators, drawn in
+//! the single run's order), the accumulators ([`LaneAcc`]) and the separation over all pairs.
 //!
 //! Same bits as each fleet alone ([`Simulator::run_metrics`] with a pass-through filter): each
 //! lane does its fleet's arithmetic in its order, and each fleet's accumulators are finished by
 //! its own simulator. A test compares every metric and every failure.
 //!
-//! Applies to impedance fleets of cascaded followers without leader noise, with the objective's
+//! Applies to impedance fleets of cascaded followers, with the objective's
 //! metric set (no path errors or response delays), up to [`FLEET_MAX_FOLLOWERS`] followers (the
 //! separation checks all pairs per lane), flying the same flight ([`Simulator::same_flight`]);
 //! any other set of simulators runs one at a time.
@@ -22,13 +24,14 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::coupled::min_pair_distance2;
+use super::coupled::{LaneDisplacement, min_pair_distance2};
 use super::{Run, W};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 use crate::command_filter::PassThrough;
 use crate::drone::{CascadeFleet, CascadeLanes, GaussMarkov};
 use crate::swarm::displacement::Displacement;
+use crate::swarm::fidelity::LeaderNoise;
 use crate::swarm::run::anchors_into;
 use crate::swarm::{Control, FollowerModel, SwarmConfig};
 use crate::swarm::{Simulator, SwarmError, SwarmMetrics, accum::LaneAcc};
@@ -46,17 +49,28 @@ struct LaneNoise {
     disturbance: Option<(GaussMarkov, ChaCha8Rng)>,
 }
 
+/// The chunk's links.
+enum Links {
+    /// Without leader noise: the first fleet's displacement, every lane's.
+    Shared(Box<Displacement>),
+    /// With leader noise: each lane's displacement, its measured leader and the axes its links
+    /// have seen input on.
+    PerLane { displacement: LaneDisplacement, leaders: Vec<LeaderNoise>, active: [[bool; W]; 3] },
+}
+
 /// One chunk's fleets.
 struct Chunk {
-    /// The fleets' common displacement (the first fleet's).
-    displacement: Displacement,
+    links: Links,
     drones: Vec<CascadeLanes<W>>,
     noise: Vec<LaneNoise>,
     acc: Vec<LaneAcc<W>>,
     best2: Lanes,
-    /// The time and follower of the first non-finite setpoint (the setpoints are common, so
-    /// every fleet fails there).
-    failed: Option<(f64, usize)>,
+    /// The time and follower of each lane's first non-finite setpoint.
+    failed: [Option<(f64, usize)>; W],
+    /// Lanes whose links started on different axes (each skips an axis until it has input, as
+    /// its single run does; with leader noise a lane could in principle start an axis alone):
+    /// the chunk's fleets then run one at a time.
+    diverged: bool,
 }
 
 /// What the chunk reads: the run, the heading (heading frame) and the measurement noise.
@@ -93,7 +107,6 @@ impl Simulator {
         let opts = self.config.metrics;
         matches!(self.control, Control::Impedance(_))
             && matches!(self.config.fidelity.followers, FollowerModel::Cascade { .. })
-            && self.config.fidelity.leader_noise.is_none()
             && self.n <= FLEET_MAX_FOLLOWERS
             && !(opts.path_error || opts.response_delay || opts.per_drone_delay)
     }
@@ -141,13 +154,16 @@ fn fleet_chunk(sims: &mut [Simulator]) -> Vec<Result<SwarmMetrics, SwarmError>> 
     let inputs =
         Inputs { run: first.batch_run(), heading: &first.heading, noise_std: first.config.drone.noise_std };
     let run = run_fleets(&inputs, &mut ch);
+    if run.is_ok() && ch.diverged {
+        return sims.iter_mut().map(|s| s.run_metrics(&mut PassThrough)).collect();
+    }
     sims.iter_mut()
         .enumerate()
         .map(|(l, sim)| {
             if let Err(e) = &run {
                 return Err(e.clone());
             }
-            if let Some((t, follower)) = ch.failed {
+            if let Some((t, follower)) = ch.failed[l] {
                 return Err(SwarmError::NonFiniteSetpoint { t, follower });
             }
             // Every accumulator `finish_metrics` reads is overwritten here (the reset cleared
@@ -177,14 +193,31 @@ fn new_chunk(sims: &[Simulator]) -> Option<Chunk> {
         })
         .collect();
     noise.resize(W, noise[0].clone());
-    let Control::Impedance(c) = &sims[0].control else { return None };
+    let mut displacements = Vec::with_capacity(sims.len());
+    for s in sims {
+        let Control::Impedance(c) = &s.control else { return None };
+        displacements.push(&c.displacement);
+    }
+    let links = match sims.iter().map(|s| s.leader_noise.clone()).collect::<Option<Vec<_>>>() {
+        Some(mut leaders) => {
+            leaders.resize(W, leaders[0].clone());
+            Links::PerLane {
+                displacement: LaneDisplacement::new(n, &displacements)?,
+                leaders,
+                active: [[false; W]; 3],
+            }
+        }
+        None if sims.iter().all(|s| s.leader_noise.is_none()) => Links::Shared(Box::new(displacements[0].clone())),
+        None => return None,
+    };
     Some(Chunk {
-        displacement: c.displacement.clone(),
+        links,
         drones,
         noise,
         acc: vec![LaneAcc::new(); n],
         best2: [f64::INFINITY; W],
-        failed: None,
+        failed: [None; W],
+        diverged: false,
     })
 }
 
@@ -204,6 +237,7 @@ fn run_fleets_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError>
     let [mut ax, mut ay, mut az] = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
     let [mut sx, mut sy, mut sz] = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
     let mut meas = vec![[[0.0; W]; 3]; n];
+    let (mut flown, mut nominal) = (vec![[[0.0; W]; 3]; n], vec![[[0.0; W]; 3]; n]);
     for (k, &t) in inp.run.times.iter().enumerate() {
         if CancelToken::stop_at(inp.run.cancel, k) {
             return Err(SwarmError::Cancelled { t });
@@ -235,41 +269,92 @@ fn run_fleets_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError>
                 }
             }
         }
-        ch.displacement.add_to_soa([&ax, &ay, &az], [&mut sx, &mut sy, &mut sz]);
+        // This step's setpoints (flown) and, with leader noise, the setpoints re-anchored on the
+        // true leader that the metrics take (as the single run does).
+        let error: Option<[Lanes; 3]> = match &ch.links {
+            Links::Shared(d) => {
+                d.add_to_soa([&ax, &ay, &az], [&mut sx, &mut sy, &mut sz]);
+                for (i, f) in flown.iter_mut().enumerate() {
+                    *f = [[sx[i]; W], [sy[i]; W], [sz[i]; W]];
+                }
+                None
+            }
+            Links::PerLane { displacement, leaders, .. } => {
+                let e: [Lanes; 3] = std::array::from_fn(|a| std::array::from_fn(|l| leaders[l].error()[a]));
+                for (i, (f, m)) in flown.iter_mut().zip(nominal.iter_mut()).enumerate() {
+                    let anchor = [ax[i], ay[i], az[i]];
+                    for a in 0..3 {
+                        let d = displacement.get(a, i);
+                        for l in 0..W {
+                            f[a][l] = (anchor[a] + d[l]) + e[a][l];
+                            m[a][l] = f[a][l] - e[a][l];
+                        }
+                    }
+                }
+                Some(e)
+            }
+        };
+        let st = if error.is_some() { &nominal } else { &flown };
         let lspeed = inp.run.leader_speed[k];
         if lspeed > opts.rest_speed {
             last_dir = Some(inp.run.leader_vel[k] / lspeed);
         }
         for i in 0..n {
-            let (a, s) = ([ax[i], ay[i], az[i]], [[sx[i]; W], [sy[i]; W], [sz[i]; W]]);
+            let a = [ax[i], ay[i], az[i]];
             let d = &ch.drones[i];
             let v = [*d.velocity(0), *d.velocity(1), *d.velocity(2)];
-            ch.acc[i].update(k, inp.run.inv_dt, [&meas[i], &v, &s], a);
+            ch.acc[i].update(k, inp.run.inv_dt, [&meas[i], &v, &st[i]], a);
             if lspeed <= opts.rest_speed
                 && let Some(dir) = last_dir
             {
                 ch.acc[i].overshoot(dir, &meas[i], a);
             }
         }
-        if let Some(i) = (0..n).position(|i| ![sx[i], sy[i], sz[i]].iter().all(|c| c.is_finite())) {
-            ch.failed = Some((t, i));
+        let finite = |s: &[Lanes; 3], l: usize| s.iter().all(|c| c[l].is_finite());
+        for l in 0..W {
+            if ch.failed[l].is_none()
+                && let Some(i) = st.iter().position(|s| !finite(s, l))
+            {
+                ch.failed[l] = Some((t, i));
+            }
+        }
+        if ch.failed.iter().all(Option::is_some) {
             return Ok(());
         }
         if opts.separation {
             ch.best2 = min_pair_distance2(&meas, |m| m, leader, ch.best2);
         }
-        for (i, d) in ch.drones.iter_mut().enumerate() {
-            d.step(&[[sx[i]; W], [sy[i]; W], [sz[i]; W]]);
+        for (d, s) in ch.drones.iter_mut().zip(&flown) {
+            d.step(s);
         }
         for noise in &mut ch.noise {
             if let Some((process, rng)) = &mut noise.disturbance {
                 process.step(rng);
             }
         }
-        // The single run adds the leader-velocity error, zero without leader noise; the sum is
-        // kept (it turns −0 into +0).
-        let lv = inp.run.leader_vel[k] + Vec3::zeros();
-        ch.displacement.advance(lv);
+        let lv = inp.run.leader_vel[k];
+        match &mut ch.links {
+            // The single run adds the leader-velocity error, zero without leader noise; the sum
+            // is kept (it turns −0 into +0).
+            Links::Shared(d) => d.advance(lv + Vec3::zeros()),
+            Links::PerLane { displacement, leaders, active } => {
+                let v: [Lanes; 3] =
+                    std::array::from_fn(|a| std::array::from_fn(|l| (lv + leaders[l].velocity_error())[a]));
+                let mut common = [false; 3];
+                for a in 0..3 {
+                    for l in 0..W {
+                        active[a][l] |= v[a][l] != 0.0;
+                    }
+                    common[a] = active[a][0];
+                    ch.diverged |= active[a].iter().any(|&x| x != common[a]);
+                }
+                if ch.diverged {
+                    return Ok(());
+                }
+                displacement.advance(&v, common);
+                leaders.iter_mut().for_each(LeaderNoise::advance);
+            }
+        }
     }
     Ok(())
 }

@@ -81,6 +81,19 @@ fn fleets_in_lanes_equal_each_fleet_alone_bit_for_bit() {
     heading.drone.noise_std = 0.01;
     configs.push(heading);
     configs.push(formation(scale::Links::Ring, FLEET_MAX_FOLLOWERS, CoupledScheme::Auto));
+    // A noisy leader estimate: each fleet's links run in its own lane (star, modal, sparse).
+    let leader =
+        Some(GaussMarkovParams { sigma_m: [0.005, 0.004, 0.002], correlation_time_s: [0.1, 0.2, 0.1] });
+    let mut square = paper_square(-12.0);
+    square.fidelity.leader_noise = leader;
+    square.fidelity.disturbance =
+        Some(GaussMarkovParams { sigma_m: [0.02; 3], correlation_time_s: [0.4; 3] });
+    configs.push(square);
+    for scheme in [CoupledScheme::Modal, CoupledScheme::Sparse] {
+        let mut ring = formation(scale::Links::Ring, 6, scheme);
+        ring.fidelity.leader_noise = leader;
+        configs.push(ring);
+    }
     for cfg in &configs {
         for count in [2, 8, 11] {
             let mut sims = fleets(cfg, count);
@@ -111,6 +124,11 @@ fn fleets_that_fail_or_are_cancelled_fail_as_each_alone_would() {
     let batch = Simulator::run_metrics_fleets(&mut fleets(&cfg, 5));
     assert!(batch.iter().all(|r| matches!(r, Err(SwarmError::NonFiniteSetpoint { .. }))), "{batch:?}");
     assert_eq!(format!("{batch:?}"), alone(&mut fleets(&cfg, 5)));
+    // With leader noise each lane's links are its own and fail on their own.
+    cfg.fidelity.leader_noise = Some(GaussMarkovParams { sigma_m: [0.01; 3], correlation_time_s: [0.2; 3] });
+    let batch = Simulator::run_metrics_fleets(&mut fleets(&cfg, 5));
+    assert!(batch.iter().all(|r| matches!(r, Err(SwarmError::NonFiniteSetpoint { .. }))), "{batch:?}");
+    assert_eq!(format!("{batch:?}"), alone(&mut fleets(&cfg, 5)));
 
     let token = CancelToken::new();
     token.cancel();
@@ -123,13 +141,10 @@ fn fleets_that_fail_or_are_cancelled_fail_as_each_alone_would() {
 #[test]
 fn other_simulators_run_alone_with_the_same_results() {
     let base = paper_square(2.0);
-    let mut leader_noise = base.clone();
-    leader_noise.fidelity.leader_noise =
-        Some(GaussMarkovParams { sigma_m: [0.01; 3], correlation_time_s: [1.0; 3] });
     let mut paths = base.clone();
     paths.metrics = MetricsOptions::default();
     let big = formation(scale::Links::Ring, FLEET_MAX_FOLLOWERS + 1, CoupledScheme::Auto);
-    for cfg in [&leader_noise, &paths, &big] {
+    for cfg in [&paths, &big] {
         let sims = fleets(cfg, 3);
         assert!(!sims[0].fleet_lanes());
     }
@@ -142,10 +157,8 @@ fn other_simulators_run_alone_with_the_same_results() {
     let mut dt = base.clone();
     dt.dt = 0.02;
     assert!(!sims[0].same_flight(&fleets(&dt, 1)[0]));
-    for cfg in [&leader_noise, &paths] {
-        let mut sims = fleets(cfg, 3);
-        assert_eq!(format!("{:?}", Simulator::run_metrics_fleets(&mut sims)), alone(&mut fleets(cfg, 3)));
-    }
+    let mut sims3 = fleets(&paths, 3);
+    assert_eq!(format!("{:?}", Simulator::run_metrics_fleets(&mut sims3)), alone(&mut fleets(&paths, 3)));
     let mixed_expected =
         format!("{:?}", [sims[0].run_metrics(&mut PassThrough), other_link.run_metrics(&mut PassThrough)]);
     let mut mixed = vec![sims.remove(0), other_link];
