@@ -481,6 +481,25 @@ fn bench_json_has_the_headline_figures() {
             assert!((num(&p["ratio"]) - lanes / one).abs() < 1e-9, "{curve} {p}");
         }
     }
+    // The fleet curve: both scenarios at 8 and 64 fleets, both rates measured, the ratio theirs.
+    let fleets = v["fleet_batch_curve"].as_array().expect("fleet_batch_curve");
+    assert_eq!(
+        fleets
+            .iter()
+            .map(|p| (p["scenario"].as_str().expect("name"), p["fleets"].as_u64().expect("count")))
+            .collect::<Vec<_>>(),
+        [
+            ("SwarmTouch fleets", 8),
+            ("SwarmTouch fleets", 64),
+            ("+ noisy leader estimate", 8),
+            ("+ noisy leader estimate", 64)
+        ]
+    );
+    for p in fleets {
+        let (one, lanes) = (num(&p["one_at_a_time_per_s"]), num(&p["lanes_per_s"]));
+        assert!(one > 0.0 && lanes > 0.0, "{p}");
+        assert!((num(&p["ratio"]) - lanes / one).abs() < 1e-9, "{p}");
+    }
     // The plot was drawn: a PNG of the requested size (four panels).
     let png = std::fs::read(&plot).expect("the curves' PNG");
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");

@@ -55,7 +55,9 @@ mod search;
 mod tests;
 mod validate;
 
-pub use ensemble::{CVAR_ALPHA, ENSEMBLE_SAMPLES, Ensemble, FleetScore, MAX_MEMBERS, MAX_SAMPLES, Risk};
+pub use ensemble::{
+    CVAR_ALPHA, ENSEMBLE_SAMPLES, Ensemble, FleetScore, MAX_MEMBERS, MAX_SAMPLES, Risk, fleet_configs,
+};
 pub use problem::{CandidateParams, Coordinates, FormationProblem};
 pub(crate) use search::tune_metered;
 

@@ -81,6 +81,8 @@ pub struct BenchReport {
     pub candidate_batch_curve: Vec<batch_curve::BatchPoint>,
     /// The same for a ring of ten followers on the optimizer's scheme (issue 19).
     pub coupled_batch_curve: Vec<batch_curve::BatchPoint>,
+    /// A robust tuning's fleets at one candidate, each alone and in lanes (issue 19).
+    pub fleet_batch_curve: Vec<batch_curve::FleetPoint>,
     /// Repetitions behind each median.
     pub repeat: u32,
     /// Threads rayon may use.
@@ -236,8 +238,12 @@ fn cascade_cross_validation() -> Result<(f64, f64), CliError> {
     Ok((t.elapsed().as_secs_f64(), cv.pooled.duration_s / 60.0))
 }
 
-/// The robust tuning of [`BenchReport::robust_tuning_8_fleets_s`]: its time and evaluations.
-fn robust_tuning() -> Result<(f64, usize), CliError> {
+/// Paper-square flown by fleets of the SwarmTouch ensemble: every follower one of the twelve
+/// per-flight cascaded fits, the fitted disturbance, 8 fleets per evaluation, the leader measured
+/// with `leader_noise`.
+fn swarmtouch_request(
+    leader_noise: Option<swarmgear_model::drone::GaussMarkovParams>,
+) -> Result<FormationRequest, CliError> {
     use swarmgear_model::swarm::{Fidelity, FollowerModel};
     use swarmgear_optimizer::formation::{Ensemble, Risk};
     let file = crate::calibrate::cascade::swarmtouch_model().map_err(|e| CliError::Model {
@@ -249,7 +255,7 @@ fn robust_tuning() -> Result<(f64, usize), CliError> {
         fidelity: Fidelity {
             followers: FollowerModel::Cascade { models: vec![file.cascade], assignment: Vec::new() },
             disturbance: Some(swarmgear_optimizer::calibration::gauss_markov(&file.disturbance)),
-            leader_noise: None,
+            leader_noise,
         },
         ensemble: Some(Ensemble {
             members: file.members.iter().map(|m| m.cascade).collect(),
@@ -259,6 +265,12 @@ fn robust_tuning() -> Result<(f64, usize), CliError> {
         ..FormationRequest::default()
     };
     request.budget.reference_evaluations = 0;
+    Ok(request)
+}
+
+/// The robust tuning of [`BenchReport::robust_tuning_8_fleets_s`]: its time and evaluations.
+fn robust_tuning() -> Result<(f64, usize), CliError> {
+    let request = swarmtouch_request(None)?;
     let t = Instant::now();
     let tuned = tune_formation(&request, None, RunControl::default())
         .map_err(|e| CliError::input("robust tuning", e))?;
@@ -344,6 +356,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     let swarm_curve = swarm_curve::swarm_curve(args.repeat, args.curve_max_followers)?;
     let candidate_batch_curve = batch_curve::batch_curve(args.repeat)?;
     let coupled_batch_curve = batch_curve::coupled_batch_curve(args.repeat)?;
+    let fleet_batch_curve = batch_curve::fleet_batch_curve(args.repeat)?;
     bar.finish_and_clear();
 
     let report = BenchReport {
@@ -369,6 +382,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         swarm_curve,
         candidate_batch_curve,
         coupled_batch_curve,
+        fleet_batch_curve,
         repeat: args.repeat,
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
@@ -431,6 +445,13 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
                 name, p.candidates, p.one_at_a_time_per_s, p.lanes_per_s, p.ratio
             ));
         }
+    }
+    rep.say("fleets at one candidate            fleets  one at a time/s      lanes/s  ratio");
+    for p in &report.fleet_batch_curve {
+        rep.say(format!(
+            "  {:<30} {:>8} {:>16.0} {:>12.0} {:>6.2}",
+            p.scenario, p.fleets, p.one_at_a_time_per_s, p.lanes_per_s, p.ratio
+        ));
     }
     rep.say("swarm simulator              followers  ns/follower-step  M/s  vs no separation  vs largest");
     for p in &report.swarm_curve {

@@ -145,7 +145,7 @@ impl Risk {
 
 /// The scenario of each fleet the request flies with `base` (its fidelity and seed replaced per
 /// fleet), or `base` alone without an ensemble.
-pub(super) fn fleet_configs(request: &FormationRequest, base: SwarmConfig) -> Vec<SwarmConfig> {
+pub fn fleet_configs(request: &FormationRequest, base: SwarmConfig) -> Vec<SwarmConfig> {
     let Some(e) = &request.ensemble else { return vec![base] };
     e.fleets(request.seed, request.offsets.len())
         .into_iter()

@@ -2,7 +2,9 @@
 //! (`set_impedance` + `run_metrics`) against `run_metrics_batch` (the same bits, one candidate per
 //! lane), at batches of 8 to 64, with the optimizer's metric set, measured in the same run (best of
 //! `repeat`): for the paper square (a star: the symmetric-star kernel) and for a ring of ten
-//! followers on the scheme the optimizer picks for it (modal; the coupled batch).
+//! followers on the scheme the optimizer picks for it (modal; the coupled batch). And a robust
+//! tuning's sampled fleets at one candidate, each alone against `run_metrics_fleets` (one fleet
+//! per lane).
 
 use std::time::Instant;
 
@@ -82,4 +84,71 @@ fn curve(cfg: &SwarmConfig, repeat: u32) -> Result<Vec<BatchPoint>, CliError> {
             Ok(BatchPoint { candidates: b, one_at_a_time_per_s: one, lanes_per_s: many, ratio: many / one })
         })
         .collect()
+}
+
+/// Fleet counts of the fleet curve (a robust tuning samples 8 by default, up to 256).
+pub const FLEETS: [usize; 2] = [8, 64];
+
+/// One point of the fleet curve: fleets per second at one candidate, both ways.
+#[derive(Debug, Clone, Serialize)]
+pub struct FleetPoint {
+    /// What the fleets fly.
+    pub scenario: &'static str,
+    /// Fleets at the candidate.
+    pub fleets: usize,
+    /// Each fleet alone, fleets/s.
+    pub one_at_a_time_per_s: f64,
+    /// In lanes, fleets/s.
+    pub lanes_per_s: f64,
+    /// `lanes_per_s / one_at_a_time_per_s`.
+    pub ratio: f64,
+}
+
+/// The robust tuning's fleets (paper square, the SwarmTouch ensemble and its fitted disturbance;
+/// with the leader measured exactly and with the robust-square example's noisy estimate, 5 mm
+/// correlated over 0.1 s) at the paper's link, on one thread, best of `repeat`.
+pub fn fleet_batch_curve(repeat: u32) -> Result<Vec<FleetPoint>, CliError> {
+    use swarmgear_model::drone::GaussMarkovParams;
+    use swarmgear_optimizer::formation::fleet_configs;
+    let noisy = GaussMarkovParams { sigma_m: [0.005; 3], correlation_time_s: [0.1; 3] };
+    let mut out = Vec::new();
+    for (scenario, leader) in [("SwarmTouch fleets", None), ("+ noisy leader estimate", Some(noisy))] {
+        let mut request = super::swarmtouch_request(leader)?;
+        let controller = Controller::Impedance {
+            params: ImpedanceParams::paper(-12.0),
+            topology: Topology::star(request.offsets.len()).map_err(|e| CliError::input("topology", e))?,
+        };
+        let mut base = request.scenario(controller);
+        base.metrics = MetricsOptions::default().objective_only();
+        for &fleets in &FLEETS {
+            if let Some(e) = &mut request.ensemble {
+                e.samples = fleets;
+            }
+            let mut sims = fleet_configs(&request, base.clone())
+                .iter()
+                .map(Simulator::new)
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(swarm_error)?;
+            let alone = best(repeat, || {
+                for s in &mut sims {
+                    s.run_metrics(&mut PassThrough).map_err(swarm_error)?;
+                }
+                Ok(())
+            })?;
+            let lanes = best(repeat, || {
+                Simulator::run_metrics_fleets(&mut sims)
+                    .into_iter()
+                    .try_for_each(|r| r.map(|_| ()).map_err(swarm_error))
+            })?;
+            let (one, many) = (fleets as f64 / alone, fleets as f64 / lanes);
+            out.push(FleetPoint {
+                scenario,
+                fleets,
+                one_at_a_time_per_s: one,
+                lanes_per_s: many,
+                ratio: many / one,
+            });
+        }
+    }
+    Ok(out)
 }

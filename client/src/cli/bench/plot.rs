@@ -86,17 +86,29 @@ fn panels(report: &BenchReport) -> [Panel; 4] {
             dashed,
         };
     let (square, ring) = (&report.candidate_batch_curve[..], &report.coupled_batch_curve[..]);
-    let batch = vec![
+    let mut batch = vec![
         batch_line("paper square in lanes", square, |p| p.lanes_per_s, false),
         batch_line("paper square one at a time", square, |p| p.one_at_a_time_per_s, true),
         batch_line("ring of 10 in lanes", ring, |p| p.lanes_per_s, false),
         batch_line("ring of 10 one at a time", ring, |p| p.one_at_a_time_per_s, true),
     ];
+    // A robust tuning's fleets at one candidate: fleets per batch on the same axes.
+    for p in &report.fleet_batch_curve {
+        for (way, per_s, dashed) in
+            [("in lanes", p.lanes_per_s, false), ("alone", p.one_at_a_time_per_s, true)]
+        {
+            let label = format!("{} {way}", p.scenario);
+            match batch.iter_mut().find(|l| l.label == label) {
+                Some(l) => l.points.push((p.fleets as f64, 1e6 / per_s)),
+                None => batch.push(Line { label, points: vec![(p.fleets as f64, 1e6 / per_s)], dashed }),
+            }
+        }
+    }
     [
         ("swarm simulator", "followers", "ns per follower-step", swarm),
         ("safety filter", "followers", "µs per control step", filter),
         ("slot placement", "followers", "s per solve", slots),
-        ("candidates at once", "candidates per batch", "µs per candidate", batch),
+        ("candidates at once", "candidates (fleets) per batch", "µs per candidate (fleet)", batch),
     ]
 }
 
