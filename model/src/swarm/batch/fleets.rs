@@ -207,7 +207,9 @@ fn new_chunk(sims: &[Simulator]) -> Option<Chunk> {
                 active: [[false; W]; 3],
             }
         }
-        None if sims.iter().all(|s| s.leader_noise.is_none()) => Links::Shared(Box::new(displacements[0].clone())),
+        None if sims.iter().all(|s| s.leader_noise.is_none()) => {
+            Links::Shared(Box::new(displacements[0].clone()))
+        }
         None => return None,
     };
     Some(Chunk {
