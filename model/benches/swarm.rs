@@ -133,5 +133,42 @@ fn candidates(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, paper_square, ring_1000, formation_scale, candidates);
+/// A robust tuning's fleets at one candidate (issue 19): `fleets/alone/…` flies 8 sampled fleets
+/// of cascaded followers one after the other (`run_metrics` each), `fleets/lanes/…` the same 8
+/// through `run_metrics_fleets` (one fleet per lane, the same bits), with the optimizer's metrics,
+/// on the paper square and the scale curve's ring of 10, without noise and with a disturbance and a
+/// noisy leader estimate. Throughput is in fleets.
+fn fleets(c: &mut Criterion) {
+    let square = scenarios::paper_square().expect("paper-square");
+    let square = SwarmConfig { metrics: optimizer(square.metrics), ..square };
+    let mut ring = scale::formation(Shape::Circle, Links::Ring, 10).expect("ring of 10");
+    ring.metrics = optimizer(ring.metrics);
+    let mut g = c.benchmark_group("fleets");
+    for (name, base) in [("square", &square), ("ring10", &ring)] {
+        for noisy in [false, true] {
+            let label = format!("{name}{}", if noisy { "_noisy" } else { "" });
+            let new = || -> Vec<Simulator> {
+                scenarios::cascade_fleets(base, 8, noisy)
+                    .iter()
+                    .map(|c| Simulator::new(c).expect("valid"))
+                    .collect()
+            };
+            let (mut alone, mut lanes) = (new(), new());
+            g.throughput(Throughput::Elements(8));
+            g.bench_function(format!("alone/{label}"), |b| {
+                b.iter(|| {
+                    for s in &mut alone {
+                        black_box(s.run_metrics(&mut PassThrough).expect("runs"));
+                    }
+                })
+            });
+            g.bench_function(format!("lanes/{label}"), |b| {
+                b.iter(|| black_box(Simulator::run_metrics_fleets(&mut lanes)))
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, paper_square, ring_1000, formation_scale, candidates, fleets);
 criterion_main!(benches);
