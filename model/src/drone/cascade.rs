@@ -433,7 +433,8 @@ impl CascadeFleet {
     fn advance(&mut self) {
         let n = self.state.len();
         let (slots, head) = (self.slots, self.head);
-        let back = |k: usize| (head + slots - k) % slots * n;
+        // k ≤ m + 2 < slots: one wrap instead of a division per tap.
+        let back = |k: usize| if head >= k { head - k } else { head + slots - k } * n;
         for (taps, model) in self.taps.iter_mut().zip(&self.models) {
             *taps = model.delay.map(|(m, _)| [back(m), back(m + 1), back(m + 2)]);
         }
@@ -450,7 +451,7 @@ impl CascadeFleet {
                 step.step(&mut st[ax], u, (u - prev) * inv_dt);
             }
         }
-        self.head = (head + 1) % slots;
+        self.head = if head + 1 == slots { 0 } else { head + 1 };
     }
 }
 
