@@ -176,6 +176,34 @@ fn a_coupled_batch_equals_one_candidate_at_a_time_bit_for_bit() {
     configs.push(coupled(scale::Links::Tree, 16, CoupledScheme::Modal, hard_drone()));
     configs.push(coupled(scale::Links::Ring, 48, CoupledScheme::Modal, DroneParams::default()));
     configs.push(coupled(scale::Links::Ring, 2, CoupledScheme::Sparse, DroneParams::default()));
+    // Noise, common to the candidates: measurement noise, a disturbance, a noisy leader estimate
+    // (each alone and all together), on both schemes and on a star that is not symmetric.
+    let gm = |sigma: f64, tau: f64| {
+        Some(crate::drone::GaussMarkovParams {
+            sigma_m: [sigma, 0.8 * sigma, 0.5 * sigma],
+            correlation_time_s: [tau; 3],
+        })
+    };
+    for scheme in [CoupledScheme::Modal, CoupledScheme::Sparse] {
+        let mut measured = coupled(scale::Links::Ring, 6, scheme, hard_drone());
+        measured.drone.noise_std = 0.01;
+        let mut displaced = coupled(scale::Links::Tree, 7, scheme, DroneParams::default());
+        displaced.fidelity.disturbance = gm(0.03, 0.5);
+        let mut leader = coupled(scale::Links::Ring, 5, scheme, DroneParams::default());
+        leader.fidelity.leader_noise = gm(0.005, 0.1);
+        let mut all = coupled(scale::Links::Ring, 8, scheme, hard_drone());
+        all.drone.noise_std = 0.02;
+        all.fidelity.disturbance = gm(0.02, 0.3);
+        all.fidelity.leader_noise = gm(0.01, 0.2);
+        configs.extend([measured, displaced, leader, all]);
+    }
+    let mut noisy_star = star(MetricsOptions::default().objective_only(), hard_drone()).config().clone();
+    noisy_star.drone.noise_std = 0.01;
+    noisy_star.fidelity.leader_noise = gm(0.005, 0.1);
+    let mut turning_star =
+        star(MetricsOptions::default().objective_only(), DroneParams::default()).config().clone();
+    turning_star.frame = crate::swarm::OffsetFrame::LeaderHeading;
+    configs.extend([noisy_star, turning_star]);
     for cfg in configs {
         for width in [2, 8, 13] {
             let params = candidates(width);
@@ -230,15 +258,18 @@ fn every_vector_tier_gives_the_portable_bits_for_a_coupled_batch() {
 }
 
 #[test]
-fn larger_or_noisy_coupled_formations_run_one_at_a_time() {
+fn larger_cascaded_or_path_metric_coupled_formations_run_one_at_a_time() {
     let params = candidates(3);
     let big = coupled(scale::Links::Ring, 17, CoupledScheme::Sparse, DroneParams::default());
     let big_modal = coupled(scale::Links::Ring, 49, CoupledScheme::Modal, DroneParams::default());
-    let mut noisy = coupled(scale::Links::Ring, 4, CoupledScheme::Sparse, DroneParams::default());
-    noisy.drone.noise_std = 0.01;
     let mut paths = coupled(scale::Links::Ring, 4, CoupledScheme::Sparse, DroneParams::default());
     paths.metrics = MetricsOptions::default();
-    for cfg in [big, big_modal, noisy, paths] {
+    let mut cascaded = coupled(scale::Links::Ring, 4, CoupledScheme::Sparse, DroneParams::default());
+    cascaded.fidelity.followers = crate::swarm::FollowerModel::Cascade {
+        models: vec![crate::drone::CascadeParams::default()],
+        assignment: Vec::new(),
+    };
+    for cfg in [big, big_modal, paths, cascaded] {
         let mut sim = Simulator::new(&cfg).unwrap();
         assert!(!sim.coupled_lanes());
         assert_eq!(

@@ -265,11 +265,12 @@ impl Followers {
         }
     }
 
-    /// The SPEC fleet itself, when the followers are SPEC drones without a disturbance.
-    pub(super) fn spec_fleet(&self) -> Option<&DroneFleet> {
-        match (&self.dynamics, &self.disturbance) {
-            (Dynamics::Spec(f), None) => Some(f),
-            _ => None,
+    /// The SPEC fleet and, with a disturbance, its process and generator; `None` for cascaded
+    /// drones.
+    pub(super) fn spec_parts(&self) -> Option<(&DroneFleet, Option<(&GaussMarkov, &ChaCha8Rng)>)> {
+        match &self.dynamics {
+            Dynamics::Spec(fleet) => Some((fleet, self.disturbance.as_ref().map(|d| (&d.process, &d.rng)))),
+            Dynamics::Cascade { .. } => None,
         }
     }
 

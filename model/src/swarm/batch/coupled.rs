@@ -18,19 +18,29 @@
 //! from its own [`Simulator::set_impedance`]-built displacement, so they are the single run's to
 //! the bit. A test compares every metric, every failure and every vector tier.
 //!
-//! Applies with SPEC drones without noise, the leader without measurement noise, and the
-//! objective's metric set (no path errors or response delays, which need per-candidate series);
-//! other simulators run the candidates one at a time.
+//! Noise is common to the candidates: a run's measurement noise, disturbance and leader error are
+//! drawn from its seed whatever its parameters (common random numbers), so every lane's draws are
+//! the same numbers, drawn once per step for the chunk in the single run's order and added to every
+//! lane (the measured positions, the displaced positions, the measured leader and its velocity,
+//! which then drive every lane's links alike). A star that is not the symmetric one (noise, the
+//! heading frame) runs here too.
+//!
+//! Applies with SPEC drones and the objective's metric set (no path errors or response delays,
+//! which need per-candidate series); other simulators run the candidates one at a time.
 
 use super::{Run, W};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 use crate::drone::DroneLanes;
+use crate::drone::GaussMarkov;
 use crate::impedance::ImpedanceParams;
 use crate::simd::simd_dispatch;
 use crate::swarm::accum::LaneAcc;
 use crate::swarm::displacement::{Displacement, SparseParts};
+use crate::swarm::fidelity::LeaderNoise;
 use crate::swarm::{Control, Simulator, SwarmError, SwarmMetrics, build_displacement};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 /// Largest formation on the sparse scheme run in lanes: beyond, a single run's arrays fill the
 /// vectors themselves (measured, ring, candidates per second in lanes against one at a time: 16
@@ -97,9 +107,18 @@ pub(super) struct SparseLanes {
     sum_v: Vec<Lanes>,
 }
 
+/// The run's noise, common to every lane (see the module documentation).
+struct SharedNoise {
+    /// The measurement noise's generator and standard deviation.
+    measure: Option<(ChaCha8Rng, f64)>,
+    disturbance: Option<(GaussMarkov, ChaCha8Rng)>,
+    leader: Option<LeaderNoise>,
+}
+
 /// One chunk's lanes.
 struct Chunk {
     displacement: LaneDisplacement,
+    noise: SharedNoise,
     drones: Vec<DroneLanes<W>>,
     acc: Vec<LaneAcc<W>>,
     best2: Lanes,
@@ -121,13 +140,12 @@ impl Simulator {
             Control::Impedance(c) => match c.displacement {
                 Displacement::Modal { .. } => self.n <= MODAL_MAX_FOLLOWERS,
                 Displacement::Sparse(_) => self.n <= SPARSE_MAX_FOLLOWERS,
-                Displacement::Star { .. } => false,
+                // Not the symmetric star (`run_metrics_batch` takes that first): each lane its state.
+                Displacement::Star { .. } => self.n <= MODAL_MAX_FOLLOWERS,
             },
             Control::Apf(_) => false,
         };
-        // SPEC fidelity: SPEC drones without a disturbance, the leader without measurement noise.
-        fits && self.config.fidelity.is_spec()
-            && self.config.drone.noise_std == 0.0
+        fits && matches!(self.config.fidelity.followers, crate::swarm::FollowerModel::Spec)
             && !(opts.path_error || opts.response_delay || opts.per_drone_delay)
     }
 
@@ -180,9 +198,17 @@ impl Simulator {
         let n = self.n;
         let Some(displacement) = LaneDisplacement::new(n, lanes) else { return Ok(None) };
         self.reset_state(false)?;
-        let Some(fleet) = self.drones.spec_fleet() else { return Ok(None) };
+        let Some((fleet, disturbance)) = self.drones.spec_parts() else { return Ok(None) };
+        let noise_std = self.config.drone.noise_std;
+        let noise = SharedNoise {
+            // The generator each run starts with (stream 0 of its seed).
+            measure: (noise_std > 0.0).then(|| (ChaCha8Rng::seed_from_u64(self.config.seed), noise_std)),
+            disturbance: disturbance.map(|(p, r)| (p.clone(), r.clone())),
+            leader: self.leader_noise.clone(),
+        };
         let mut ch = Chunk {
             displacement,
+            noise,
             drones: (0..n).map(|i| DroneLanes::new(&fleet.take(i))).collect(),
             acc: vec![LaneAcc::new(); n],
             best2: [f64::INFINITY; W],
@@ -440,13 +466,29 @@ impl SparseLanes {
 }
 
 simd_dispatch! {
-    /// A chunk's whole run, the widest vector copy the CPU runs (see [`crate::simd`]).
-    fn run_coupled(inputs: &Inputs<'_>, chunk: &mut Chunk) -> Result<(), SwarmError> => run_coupled_kernel
+    /// A chunk's whole run without noise, the widest vector copy the CPU runs (see [`crate::simd`]).
+    fn run_coupled_quiet(inputs: &Inputs<'_>, chunk: &mut Chunk) -> Result<(), SwarmError> => run_coupled_kernel::<false>
+}
+
+simd_dispatch! {
+    /// A chunk's whole run with noise, the widest vector copy the CPU runs.
+    fn run_coupled_noisy(inputs: &Inputs<'_>, chunk: &mut Chunk) -> Result<(), SwarmError> => run_coupled_kernel::<true>
+}
+
+/// A chunk's whole run: the noise-free copy has none of the noise's tests in its step (with them,
+/// a ring of 10 took 6.8 % longer, best of 6).
+fn run_coupled(inputs: &Inputs<'_>, chunk: &mut Chunk) -> Result<(), SwarmError> {
+    let n = &chunk.noise;
+    if n.measure.is_some() || n.disturbance.is_some() || n.leader.is_some() {
+        run_coupled_noisy(inputs, chunk)
+    } else {
+        run_coupled_quiet(inputs, chunk)
+    }
 }
 
 /// The body of [`run_coupled`]: [`Simulator::run_metrics`]' step, `W` lanes wide.
 #[inline(always)]
-fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> {
+fn run_coupled_kernel<const NOISY: bool>(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError> {
     let [ox, oy, oz] = inp.run.offsets;
     let n = ch.acc.len().min(ch.drones.len()).min(ox.len()).min(oy.len()).min(oz.len());
     let mut last_dir: Option<Vec3> = None;
@@ -454,6 +496,11 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
     let opts = inp.run.opts;
     let mut anchors = vec![[0.0; 3]; n];
     let mut setpoints = vec![[[0.0; W]; 3]; n];
+    // With noise: the positions as measured (displaced, then measured), and with a noisy leader
+    // the setpoints re-anchored on the true leader, which the metrics take (as the single run).
+    let noisy = NOISY && (ch.noise.measure.is_some() || ch.noise.disturbance.is_some());
+    let mut measured = vec![[[0.0; W]; 3]; if noisy { n } else { 0 }];
+    let mut nominal = vec![[[0.0; W]; 3]; if ch.noise.leader.is_some() { n } else { 0 }];
     for (k, &t) in inp.run.times.iter().enumerate() {
         if CancelToken::stop_at(inp.run.cancel, k) {
             return Err(SwarmError::Cancelled { t });
@@ -472,23 +519,55 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
                 ],
             };
         }
+        if noisy {
+            let SharedNoise { measure, disturbance, .. } = &mut ch.noise;
+            for (i, m) in measured.iter_mut().enumerate() {
+                *m = ch.drones[i].p;
+                if let Some((process, _)) = disturbance {
+                    let d = process.value(i);
+                    for ax in 0..3 {
+                        for l in 0..W {
+                            m[ax][l] += d[ax];
+                        }
+                    }
+                }
+                // One draw per follower and axis, x, y, z, added to every lane.
+                if let Some((rng, std)) = measure {
+                    for row in m.iter_mut() {
+                        let z: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut *rng);
+                        let e = *std * z;
+                        for x in row.iter_mut() {
+                            *x += e;
+                        }
+                    }
+                }
+            }
+        }
+        let error = if NOISY { ch.noise.leader.as_ref().map(LeaderNoise::error) } else { None };
         for (i, s) in setpoints.iter_mut().enumerate() {
             for ax in 0..3 {
                 let d = ch.displacement.get(ax, i);
                 for l in 0..W {
                     s[ax][l] = anchors[i][ax] + d[l];
                 }
+                if let Some(e) = error {
+                    for l in 0..W {
+                        s[ax][l] += e[ax];
+                        nominal[i][ax][l] = s[ax][l] - e[ax];
+                    }
+                }
             }
         }
+        let st = if error.is_some() { &nominal } else { &setpoints };
         let lspeed = inp.run.leader_speed[k];
         if lspeed > opts.rest_speed {
             last_dir = Some(inp.run.leader_vel[k] / lspeed);
         }
         let mut poisoned = false;
         for i in 0..n {
-            let (p, v) = (&ch.drones[i].p, &ch.drones[i].v);
+            let (p, v) = (if noisy { &measured[i] } else { &ch.drones[i].p }, &ch.drones[i].v);
             let a = anchors[i];
-            let (_, poison) = ch.acc[i].update(k, inp.run.inv_dt, [p, v, &setpoints[i]], a);
+            let (_, poison) = ch.acc[i].update(k, inp.run.inv_dt, [p, v, &st[i]], a);
             poisoned |= poison.iter().any(|p| *p != 0.0);
             if lspeed <= opts.rest_speed
                 && let Some(d) = last_dir
@@ -499,25 +578,39 @@ fn run_coupled_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError
         if poisoned {
             for l in 0..W {
                 if ch.failed[l].is_none()
-                    && let Some(i) = setpoints
-                        .iter()
-                        .position(|s| ![s[0][l], s[1][l], s[2][l]].iter().all(|c| c.is_finite()))
+                    && let Some(i) =
+                        st.iter().position(|s| ![s[0][l], s[1][l], s[2][l]].iter().all(|c| c.is_finite()))
                 {
                     ch.failed[l] = Some((t, i));
                 }
             }
         }
         if opts.separation {
-            ch.best2 = min_pair_distance2(&ch.drones, |d| &d.p, leader, ch.best2);
+            ch.best2 = if noisy {
+                min_pair_distance2(&measured, |m| m, leader, ch.best2)
+            } else {
+                min_pair_distance2(&ch.drones, |d| &d.p, leader, ch.best2)
+            };
         }
         for (drone, s) in ch.drones.iter_mut().zip(&setpoints) {
             drone.step(s);
         }
-        let lv = inp.run.leader_vel[k];
+        if NOISY && let Some((process, rng)) = &mut ch.noise.disturbance {
+            process.step(rng);
+        }
+        // The single run's links take the measured leader's velocity: the true one plus the
+        // finite-difference error (zero without leader noise).
+        let lv = match &ch.noise.leader {
+            Some(l) if NOISY => inp.run.leader_vel[k] + l.velocity_error(),
+            _ => inp.run.leader_vel[k],
+        };
         for (ax, a) in active.iter_mut().enumerate() {
             *a |= lv[ax] != 0.0;
         }
         ch.displacement.advance(&[[lv.x; W], [lv.y; W], [lv.z; W]], active);
+        if NOISY && let Some(l) = &mut ch.noise.leader {
+            l.advance();
+        }
     }
     Ok(())
 }
