@@ -449,4 +449,18 @@ fn a_coupled_formations_particle_swarm_in_lanes_equals_it_one_by_one() {
     let one_by_one = tune_formation(&request, Some(&alone), RunControl::default()).unwrap();
     assert_eq!(lanes, one_by_one);
     assert_eq!(lanes.evaluations, 60);
+    // And with noise (measurement noise, a disturbance, a noisy leader estimate), which the
+    // lanes share: the star, no longer the symmetric one, and the ring.
+    let gm = |sigma: f64| {
+        Some(swarmgear_model::drone::GaussMarkovParams { sigma_m: [sigma; 3], correlation_time_s: [0.3; 3] })
+    };
+    for topology in [Topology::star(3).unwrap(), Topology::ring(3).unwrap()] {
+        let mut noisy = request.clone();
+        noisy.controller = ControllerFamily::Impedance { topology, mass };
+        noisy.drone.noise_std = 0.01;
+        noisy.fidelity.disturbance = gm(0.02);
+        noisy.fidelity.leader_noise = gm(0.005);
+        let lanes = tune_formation(&noisy, None, RunControl::default()).unwrap();
+        assert_eq!(lanes, tune_formation(&noisy, Some(&alone), RunControl::default()).unwrap());
+    }
 }
