@@ -468,7 +468,7 @@ fn bench_json_has_the_headline_figures() {
     }
     // The candidate batch curve: both rates measured and the ratio theirs (how fast is the
     // benchmark's business, not a test's).
-    for curve in ["candidate_batch_curve", "coupled_batch_curve"] {
+    for curve in ["candidate_batch_curve", "coupled_batch_curve", "noisy_batch_curve"] {
         let batch = v[curve].as_array().expect(curve);
         assert_eq!(
             batch.iter().map(|p| p["candidates"].as_u64().expect("count")).collect::<Vec<_>>(),

@@ -18,6 +18,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use swarmgear_model::command_filter::PassThrough;
+use swarmgear_model::drone::GaussMarkovParams;
 use swarmgear_model::swarm::scale::{self, Links, Shape};
 use swarmgear_model::swarm::{Simulator, SwarmConfig};
 
@@ -103,7 +104,9 @@ fn formation_scale(c: &mut Criterion) {
 /// `set_impedance` + `run_metrics` (the symmetric-star kernel, one after the other), `batch/lanes/B`
 /// the same B through `run_metrics_batch` (the same bits, one candidate per lane), with the
 /// optimizer's metrics; `batch_ring10/…` the same for the scale curve's circle ring of ten
-/// followers on the scheme the formation optimizer picks (modal; the coupled batch). Throughput
+/// followers on the scheme the formation optimizer picks (modal; the coupled batch);
+/// `batch_noisy_square/…` the paper square with measurement noise, a disturbance and a noisy
+/// leader estimate, which the lanes share (the coupled batch's general step). Throughput
 /// is in candidates, so the two rates compare directly.
 fn candidates(c: &mut Criterion) {
     let base = scenarios::paper_square().expect("paper-square");
@@ -111,7 +114,14 @@ fn candidates(c: &mut Criterion) {
     let mut ring = scale::formation(scale::Shape::Circle, scale::Links::Ring, 10).expect("ring of 10");
     ring.metrics = optimizer(ring.metrics);
     ring.scheme = swarmgear_model::swarm::CoupledScheme::Auto;
-    for (group, cfg) in [("batch", square), ("batch_ring10", ring)] {
+    // The paper square with noise the lanes share (measurement noise, a disturbance, a noisy
+    // leader estimate): the coupled batch's general step.
+    let mut noisy = square.clone();
+    noisy.drone.noise_std = 0.01;
+    noisy.fidelity.disturbance = Some(GaussMarkovParams { sigma_m: [0.02; 3], correlation_time_s: [0.5; 3] });
+    noisy.fidelity.leader_noise =
+        Some(GaussMarkovParams { sigma_m: [0.005; 3], correlation_time_s: [0.1; 3] });
+    for (group, cfg) in [("batch", square), ("batch_ring10", ring), ("batch_noisy_square", noisy)] {
         let mut sim = Simulator::new(&cfg).expect("valid config");
         let mut g = c.benchmark_group(group);
         for b in [8usize, 16, 32, 64] {

@@ -81,6 +81,8 @@ pub struct BenchReport {
     pub candidate_batch_curve: Vec<batch_curve::BatchPoint>,
     /// The same for a ring of ten followers on the optimizer's scheme (issue 19).
     pub coupled_batch_curve: Vec<batch_curve::BatchPoint>,
+    /// The paper square's candidates with noise the lanes share (issue 19).
+    pub noisy_batch_curve: Vec<batch_curve::BatchPoint>,
     /// A robust tuning's fleets at one candidate, each alone and in lanes (issue 19).
     pub fleet_batch_curve: Vec<batch_curve::FleetPoint>,
     /// Repetitions behind each median.
@@ -356,6 +358,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     let swarm_curve = swarm_curve::swarm_curve(args.repeat, args.curve_max_followers)?;
     let candidate_batch_curve = batch_curve::batch_curve(args.repeat)?;
     let coupled_batch_curve = batch_curve::coupled_batch_curve(args.repeat)?;
+    let noisy_batch_curve = batch_curve::noisy_batch_curve(args.repeat)?;
     let fleet_batch_curve = batch_curve::fleet_batch_curve(args.repeat)?;
     bar.finish_and_clear();
 
@@ -382,6 +385,7 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         swarm_curve,
         candidate_batch_curve,
         coupled_batch_curve,
+        noisy_batch_curve,
         fleet_batch_curve,
         repeat: args.repeat,
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
@@ -436,9 +440,11 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     }
     let coupled = format!("ring of {}", batch_curve::COUPLED_FOLLOWERS);
     rep.say("candidates at once        batch  one at a time/s      lanes/s  ratio");
-    for (name, curve) in
-        [("paper square", &report.candidate_batch_curve), (&coupled[..], &report.coupled_batch_curve)]
-    {
+    for (name, curve) in [
+        ("paper square", &report.candidate_batch_curve),
+        (&coupled[..], &report.coupled_batch_curve),
+        ("paper square, noisy", &report.noisy_batch_curve),
+    ] {
         for p in curve {
             rep.say(format!(
                 "  {:<22} {:>6} {:>16.0} {:>12.0} {:>6.2}",

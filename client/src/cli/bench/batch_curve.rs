@@ -66,6 +66,23 @@ pub fn coupled_batch_curve(repeat: u32) -> Result<Vec<BatchPoint>, CliError> {
     curve(&cfg, repeat)
 }
 
+/// The paper square's curve with noise the lanes share (common random numbers): 1 cm of
+/// measurement noise, a 2 cm disturbance correlated over 0.5 s, and robust-square's noisy leader
+/// estimate (5 mm over 0.1 s) — the general step, as the noise makes the star no longer the
+/// symmetric one.
+pub fn noisy_batch_curve(repeat: u32) -> Result<Vec<BatchPoint>, CliError> {
+    use swarmgear_model::drone::GaussMarkovParams;
+    let topology = Topology::star(3).map_err(|e| CliError::input("topology", e))?;
+    let mut cfg = SwarmConfig {
+        metrics: MetricsOptions::default().objective_only(),
+        ..SwarmConfig::paper_square(Controller::Impedance { params: ImpedanceParams::default(), topology })
+    };
+    cfg.drone.noise_std = 0.01;
+    cfg.fidelity.disturbance = Some(GaussMarkovParams { sigma_m: [0.02; 3], correlation_time_s: [0.5; 3] });
+    cfg.fidelity.leader_noise = Some(GaussMarkovParams { sigma_m: [0.005; 3], correlation_time_s: [0.1; 3] });
+    curve(&cfg, repeat)
+}
+
 fn curve(cfg: &SwarmConfig, repeat: u32) -> Result<Vec<BatchPoint>, CliError> {
     let mut sim = Simulator::new(cfg).map_err(swarm_error)?;
     BATCHES

@@ -91,6 +91,8 @@ fn panels(report: &BenchReport) -> [Panel; 4] {
         batch_line("paper square one at a time", square, |p| p.one_at_a_time_per_s, true),
         batch_line("ring of 10 in lanes", ring, |p| p.lanes_per_s, false),
         batch_line("ring of 10 one at a time", ring, |p| p.one_at_a_time_per_s, true),
+        batch_line("noisy square in lanes", &report.noisy_batch_curve, |p| p.lanes_per_s, false),
+        batch_line("noisy square one at a time", &report.noisy_batch_curve, |p| p.one_at_a_time_per_s, true),
     ];
     // A robust tuning's fleets at one candidate: fleets per batch on the same axes.
     for p in &report.fleet_batch_curve {
