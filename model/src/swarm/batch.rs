@@ -9,8 +9,9 @@
 //! each lane does the one-drone run's arithmetic in its order, no loop reduces across lanes, and
 //! each lane's accumulators are finished by the symmetric run's own code. A test compares every
 //! metric bit for bit. Small coupled formations (rings, trees, any topology; up to 16 followers on
-//! the sparse scheme, 48 on the modal) run in lanes too, by the general step ([`coupled`]); any
-//! other simulator runs the candidates one at a time.
+//! the sparse scheme, 48 on the modal), noisy stars and noisy formations run in lanes too, by the
+//! general step ([`coupled`]); any other simulator runs the candidates one at a time. A robust
+//! tuning's fleets at one candidate fly in lanes by `fleets`.
 
 // Every loop over `0..W` indexes several parallel lane arrays: the per-lane arithmetic reads as
 // the one-drone code it must match bit for bit, which zipped iterators would hide.
@@ -182,8 +183,9 @@ impl Simulator {
     /// The metrics of every candidate in `params` (each run as [`Simulator::set_impedance`] then
     /// [`Simulator::run_metrics`] with a pass-through filter would, bit for bit), a candidate's
     /// own failure (invalid parameters, a non-finite setpoint) in its slot. A symmetric star runs
-    /// them all at once in lanes, and so does a small coupled formation with SPEC drones without
-    /// noise and the objective's metrics (`batch/coupled.rs`); any other simulator one at a time. The
+    /// them all at once in lanes, and so does a small coupled formation (or a star that is not
+    /// the symmetric one) with SPEC drones, noisy or not, and the objective's metrics
+    /// (`batch/coupled.rs`); any other simulator one at a time. The
     /// simulator is left with its own parameters. Err for the whole batch: not an impedance
     /// simulator, or cancelled.
     pub fn run_metrics_batch(
