@@ -146,8 +146,8 @@ fn fleet_chunk(sims: &mut [Simulator]) -> Vec<Result<SwarmMetrics, SwarmError>> 
         return sims.iter().map(|_| Err(e.clone())).collect();
     }
     let Some(mut ch) = new_chunk(sims) else {
-        // Not reached (every simulator was checked to fly cascaded followers), but should it
-        // happen, each fleet runs alone.
+        // Fleets that mix a noisy leader estimate with an exact one (or links of different
+        // kinds, which one flight rules out): each fleet runs alone.
         return sims.iter_mut().map(|s| s.run_metrics(&mut PassThrough)).collect();
     };
     let first = &sims[0];
@@ -177,7 +177,8 @@ fn fleet_chunk(sims: &mut [Simulator]) -> Vec<Result<SwarmMetrics, SwarmError>> 
         .collect()
 }
 
-/// The lanes of `sims` (each just reset): `None` unless every one flies cascaded followers.
+/// The lanes of `sims` (each just reset): `None` unless every one flies cascaded followers and
+/// all or none measure the leader with noise.
 fn new_chunk(sims: &[Simulator]) -> Option<Chunk> {
     let parts: Vec<_> = sims.iter().map(|s| s.drones.cascade_parts()).collect::<Option<_>>()?;
     let fleets: Vec<&CascadeFleet> = parts.iter().map(|(f, _)| *f).collect();

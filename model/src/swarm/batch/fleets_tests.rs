@@ -157,6 +157,14 @@ fn other_simulators_run_alone_with_the_same_results() {
     let mut dt = base.clone();
     dt.dt = 0.02;
     assert!(!sims[0].same_flight(&fleets(&dt, 1)[0]));
+    // Fleets that mix a noisy leader estimate with an exact one fly alone.
+    let mut mixed_leader = fleets(&base, 3);
+    let mut noisy_cfg = mixed_leader[1].config().clone();
+    noisy_cfg.fidelity.leader_noise =
+        Some(GaussMarkovParams { sigma_m: [0.01; 3], correlation_time_s: [0.2; 3] });
+    mixed_leader[1] = Simulator::new(&noisy_cfg).unwrap();
+    let mut expected: Vec<Simulator> = mixed_leader.clone();
+    assert_eq!(format!("{:?}", Simulator::run_metrics_fleets(&mut mixed_leader)), alone(&mut expected));
     let mut sims3 = fleets(&paths, 3);
     assert_eq!(format!("{:?}", Simulator::run_metrics_fleets(&mut sims3)), alone(&mut fleets(&paths, 3)));
     let mixed_expected =
