@@ -5,7 +5,7 @@
 //!
 //! Same bits as the fleet: the held inputs are its interpolations of the delayed setpoints, the
 //! linear step is `Φ·s + Γ·(u, w)` in nalgebra's order (Φ's columns accumulated left to right,
-//! then Γ's, then the two added), the limited step is [`AxisStep::step`]'s. Each lane computes
+//! then Γ's, then the two added), the limited step is [`super::AxisStep::step`]'s. Each lane computes
 //! both steps and keeps the one its own limits select, so the lanes never branch apart.
 
 // Every loop over `0..W` indexes several parallel lane arrays: the per-lane arithmetic reads as

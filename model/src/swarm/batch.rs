@@ -312,8 +312,33 @@ impl Simulator {
     }
 }
 
+/// `best2` lowered, lane by lane, to the smallest squared distance between two followers (at
+/// `pos` of each of `agents`) or a follower and the leader: ((dx² + dy²) + dz²), as the single
+/// run's separation computes it.
+#[inline(always)]
+fn min_pair_distance2<T>(
+    agents: &[T],
+    pos: impl Fn(&T) -> &[[f64; W]; 3],
+    leader: Vec3,
+    mut best2: [f64; W],
+) -> [f64; W] {
+    let lead = [[leader.x; W], [leader.y; W], [leader.z; W]];
+    for (i, a) in agents.iter().enumerate() {
+        for q in agents[i + 1..].iter().map(&pos).chain([&lead]) {
+            let p = pos(a);
+            for l in 0..W {
+                let (dx, dy, dz) = (p[0][l] - q[0][l], p[1][l] - q[1][l], p[2][l] - q[2][l]);
+                let d2 = dx * dx + dy * dy + dz * dz;
+                best2[l] = if d2 < best2[l] { d2 } else { best2[l] };
+            }
+        }
+    }
+    best2
+}
+
 mod coupled;
 mod fleets;
+mod lane_displacement;
 
 #[cfg(test)]
 #[path = "batch_tests.rs"]

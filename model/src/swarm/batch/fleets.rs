@@ -24,8 +24,8 @@
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::coupled::{LaneDisplacement, min_pair_distance2};
-use super::{Run, W};
+use super::lane_displacement::LaneDisplacement;
+use super::{Run, W, min_pair_distance2};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 use crate::command_filter::PassThrough;
