@@ -25,9 +25,12 @@ use super::{Controller, Simulator, SwarmError, SwarmMetrics};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 use crate::command_filter::PassThrough;
-use crate::drone::DroneLanes;
+use crate::drone::{DroneLanes, GaussMarkov};
 use crate::impedance::{Discretization, ImpedanceParams};
 use crate::simd::simd_dispatch;
+use crate::swarm::fidelity::LeaderNoise;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 /// Candidates per chunk: one AVX-512 register of `f64`.
 pub const LANES: usize = 8;
@@ -46,7 +49,28 @@ struct Run<'a> {
     inv_dt: f64,
 }
 
+/// A run's noise generators as its single run starts them (after `reset_state`): the
+/// measurement noise's (stream 0 of its seed) with its standard deviation, when the drones have
+/// any; the disturbance's process with its generator; the leader's measurement error. The coupled
+/// batch draws one for all its lanes, the fleet batch one per lane.
+#[derive(Debug, Clone)]
+struct RunNoise {
+    measure: Option<(ChaCha8Rng, f64)>,
+    disturbance: Option<(GaussMarkov, ChaCha8Rng)>,
+    leader: Option<LeaderNoise>,
+}
+
 impl Simulator {
+    /// This simulator's [`RunNoise`] (call it after `reset_state`).
+    fn run_noise(&self) -> RunNoise {
+        let std = self.config.drone.noise_std;
+        RunNoise {
+            measure: (std > 0.0).then(|| (ChaCha8Rng::seed_from_u64(self.config.seed), std)),
+            disturbance: self.drones.disturbance().map(|(p, r)| (p.clone(), r.clone())),
+            leader: self.leader_noise.clone(),
+        }
+    }
+
     /// The simulator's [`Run`] inputs.
     fn batch_run(&self) -> Run<'_> {
         let (off, n) = (&self.buf.offsets, self.n);

@@ -254,24 +254,26 @@ impl Followers {
         }
     }
 
-    /// The cascaded fleet and, with a disturbance, its process and generator (to be continued
-    /// elsewhere, as the fleet batch does lane by lane); `None` for SPEC drones.
-    pub(super) fn cascade_parts(&self) -> Option<(&CascadeFleet, Option<(&GaussMarkov, &ChaCha8Rng)>)> {
+    /// The SPEC fleet (`None` for cascaded drones).
+    pub(super) fn spec_fleet(&self) -> Option<&DroneFleet> {
         match &self.dynamics {
-            Dynamics::Cascade { fleet, .. } => {
-                Some((fleet, self.disturbance.as_ref().map(|d| (&d.process, &d.rng))))
-            }
+            Dynamics::Spec(fleet) => Some(fleet),
+            Dynamics::Cascade { .. } => None,
+        }
+    }
+
+    /// The cascaded fleet (`None` for SPEC drones).
+    pub(super) fn cascade_fleet(&self) -> Option<&CascadeFleet> {
+        match &self.dynamics {
+            Dynamics::Cascade { fleet, .. } => Some(fleet),
             Dynamics::Spec(_) => None,
         }
     }
 
-    /// The SPEC fleet and, with a disturbance, its process and generator; `None` for cascaded
-    /// drones.
-    pub(super) fn spec_parts(&self) -> Option<(&DroneFleet, Option<(&GaussMarkov, &ChaCha8Rng)>)> {
-        match &self.dynamics {
-            Dynamics::Spec(fleet) => Some((fleet, self.disturbance.as_ref().map(|d| (&d.process, &d.rng)))),
-            Dynamics::Cascade { .. } => None,
-        }
+    /// The disturbance's process and generator, if any (to be continued elsewhere, as the
+    /// batches do).
+    pub(super) fn disturbance(&self) -> Option<(&GaussMarkov, &ChaCha8Rng)> {
+        self.disturbance.as_ref().map(|d| (&d.process, &d.rng))
     }
 
     /// Positions (displaced), velocities and the coming period's setpoint slot.

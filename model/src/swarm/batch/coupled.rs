@@ -29,19 +29,16 @@
 //! which need per-candidate series); other simulators run the candidates one at a time.
 
 use super::lane_displacement::LaneDisplacement;
-use super::{Run, W, min_pair_distance2};
+use super::{Run, RunNoise, W, min_pair_distance2};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 use crate::drone::DroneLanes;
-use crate::drone::GaussMarkov;
 use crate::impedance::ImpedanceParams;
 use crate::simd::simd_dispatch;
 use crate::swarm::accum::LaneAcc;
 use crate::swarm::displacement::Displacement;
 use crate::swarm::fidelity::LeaderNoise;
 use crate::swarm::{Control, Simulator, SwarmError, SwarmMetrics, build_displacement};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 /// Largest formation on the sparse scheme run in lanes: beyond, a single run's arrays fill the
 /// vectors themselves (measured, ring, candidates per second in lanes against one at a time: 16
@@ -56,17 +53,11 @@ pub(super) const MODAL_MAX_FOLLOWERS: usize = crate::swarm::MODAL_LIMIT;
 /// One value per candidate.
 type Lanes = [f64; W];
 
-struct SharedNoise {
-    /// The measurement noise's generator and standard deviation.
-    measure: Option<(ChaCha8Rng, f64)>,
-    disturbance: Option<(GaussMarkov, ChaCha8Rng)>,
-    leader: Option<LeaderNoise>,
-}
-
 /// One chunk's lanes.
 struct Chunk {
     displacement: LaneDisplacement,
-    noise: SharedNoise,
+    /// The run's noise, common to every lane (see the module documentation).
+    noise: RunNoise,
     drones: Vec<DroneLanes<W>>,
     acc: Vec<LaneAcc<W>>,
     best2: Lanes,
@@ -146,14 +137,8 @@ impl Simulator {
         let n = self.n;
         let Some(displacement) = LaneDisplacement::new(n, lanes) else { return Ok(None) };
         self.reset_state(false)?;
-        let Some((fleet, disturbance)) = self.drones.spec_parts() else { return Ok(None) };
-        let noise_std = self.config.drone.noise_std;
-        let noise = SharedNoise {
-            // The generator each run starts with (stream 0 of its seed).
-            measure: (noise_std > 0.0).then(|| (ChaCha8Rng::seed_from_u64(self.config.seed), noise_std)),
-            disturbance: disturbance.map(|(p, r)| (p.clone(), r.clone())),
-            leader: self.leader_noise.clone(),
-        };
+        let Some(fleet) = self.drones.spec_fleet() else { return Ok(None) };
+        let noise = self.run_noise();
         let mut ch = Chunk {
             displacement,
             noise,
@@ -238,7 +223,7 @@ fn run_coupled_kernel<const NOISY: bool>(inp: &Inputs<'_>, ch: &mut Chunk) -> Re
             };
         }
         if noisy {
-            let SharedNoise { measure, disturbance, .. } = &mut ch.noise;
+            let RunNoise { measure, disturbance, .. } = &mut ch.noise;
             for (i, m) in measured.iter_mut().enumerate() {
                 *m = ch.drones[i].p;
                 if let Some((process, _)) = disturbance {

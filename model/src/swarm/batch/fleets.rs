@@ -21,15 +21,12 @@
 //! separation checks all pairs per lane), flying the same flight ([`Simulator::same_flight`]);
 //! any other set of simulators runs one at a time.
 
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
-
 use super::lane_displacement::LaneDisplacement;
-use super::{Run, W, min_pair_distance2};
+use super::{Run, RunNoise, W, min_pair_distance2};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 use crate::command_filter::PassThrough;
-use crate::drone::{CascadeFleet, CascadeLanes, GaussMarkov};
+use crate::drone::{CascadeFleet, CascadeLanes};
 use crate::swarm::displacement::Displacement;
 use crate::swarm::fidelity::LeaderNoise;
 use crate::swarm::run::anchors_into;
@@ -41,13 +38,6 @@ pub(super) const FLEET_MAX_FOLLOWERS: usize = crate::swarm::MODAL_LIMIT;
 
 /// One value per fleet.
 type Lanes = [f64; W];
-
-/// One lane's generators: the measurement noise's and the disturbance with its own.
-#[derive(Clone)]
-struct LaneNoise {
-    measure: ChaCha8Rng,
-    disturbance: Option<(GaussMarkov, ChaCha8Rng)>,
-}
 
 /// The chunk's links.
 enum Links {
@@ -62,7 +52,8 @@ enum Links {
 struct Chunk {
     links: Links,
     drones: Vec<CascadeLanes<W>>,
-    noise: Vec<LaneNoise>,
+    /// Each lane's noise (its leader's in `links`).
+    noise: Vec<RunNoise>,
     acc: Vec<LaneAcc<W>>,
     best2: Lanes,
     /// The time and follower of each lane's first non-finite setpoint.
@@ -73,11 +64,10 @@ struct Chunk {
     diverged: bool,
 }
 
-/// What the chunk reads: the run, the heading (heading frame) and the measurement noise.
+/// What the chunk reads: the run and the heading (heading frame).
 struct Inputs<'a> {
     run: Run<'a>,
     heading: &'a [(f64, f64)],
-    noise_std: f64,
 }
 
 impl Simulator {
@@ -151,8 +141,7 @@ fn fleet_chunk(sims: &mut [Simulator]) -> Vec<Result<SwarmMetrics, SwarmError>> 
         return sims.iter_mut().map(|s| s.run_metrics(&mut PassThrough)).collect();
     };
     let first = &sims[0];
-    let inputs =
-        Inputs { run: first.batch_run(), heading: &first.heading, noise_std: first.config.drone.noise_std };
+    let inputs = Inputs { run: first.batch_run(), heading: &first.heading };
     let run = run_fleets(&inputs, &mut ch);
     if run.is_ok() && ch.diverged {
         return sims.iter_mut().map(|s| s.run_metrics(&mut PassThrough)).collect();
@@ -180,34 +169,22 @@ fn fleet_chunk(sims: &mut [Simulator]) -> Vec<Result<SwarmMetrics, SwarmError>> 
 /// The lanes of `sims` (each just reset): `None` unless every one flies cascaded followers and
 /// all or none measure the leader with noise.
 fn new_chunk(sims: &[Simulator]) -> Option<Chunk> {
-    let parts: Vec<_> = sims.iter().map(|s| s.drones.cascade_parts()).collect::<Option<_>>()?;
-    let fleets: Vec<&CascadeFleet> = parts.iter().map(|(f, _)| *f).collect();
+    let fleets: Vec<&CascadeFleet> = sims.iter().map(|s| s.drones.cascade_fleet()).collect::<Option<_>>()?;
     let n = sims[0].n;
     let drones = (0..n).map(|i| CascadeLanes::new(&fleets, i)).collect::<Result<Vec<_>, _>>().ok()?;
-    let mut noise: Vec<LaneNoise> = sims
-        .iter()
-        .zip(&parts)
-        .map(|(s, (_, d))| LaneNoise {
-            // The generator each run starts with (stream 0 of its seed).
-            measure: ChaCha8Rng::seed_from_u64(s.config.seed),
-            disturbance: d.map(|(process, rng)| (process.clone(), rng.clone())),
-        })
-        .collect();
+    let mut noise: Vec<RunNoise> = sims.iter().map(Simulator::run_noise).collect();
     noise.resize(W, noise[0].clone());
     let mut displacements = Vec::with_capacity(sims.len());
     for s in sims {
         let Control::Impedance(c) = &s.control else { return None };
         displacements.push(&c.displacement);
     }
-    let links = match sims.iter().map(|s| s.leader_noise.clone()).collect::<Option<Vec<_>>>() {
-        Some(mut leaders) => {
-            leaders.resize(W, leaders[0].clone());
-            Links::PerLane {
-                displacement: LaneDisplacement::new(n, &displacements)?,
-                leaders,
-                active: [[false; W]; 3],
-            }
-        }
+    let links = match noise.iter_mut().map(|n| n.leader.take()).collect::<Option<Vec<_>>>() {
+        Some(leaders) => Links::PerLane {
+            displacement: LaneDisplacement::new(n, &displacements)?,
+            leaders,
+            active: [[false; W]; 3],
+        },
         None if sims.iter().all(|s| s.leader_noise.is_none()) => {
             Links::Shared(Box::new(displacements[0].clone()))
         }
@@ -262,12 +239,11 @@ fn run_fleets_kernel(inp: &Inputs<'_>, ch: &mut Chunk) -> Result<(), SwarmError>
                     }
                 }
             }
-            if inp.noise_std > 0.0 {
+            if let Some((rng, std)) = &mut noise.measure {
                 for m in meas.iter_mut() {
                     for row in m.iter_mut() {
-                        let z: f64 =
-                            rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut noise.measure);
-                        row[l] += inp.noise_std * z;
+                        let z: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut *rng);
+                        row[l] += *std * z;
                     }
                 }
             }
