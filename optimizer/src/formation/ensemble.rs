@@ -193,13 +193,15 @@ pub(super) fn run_fleets(
     if sims.len() == 1 {
         return Ok(vec![run(&mut sims[0], filter)?]);
     }
-    if let (None, Some(p)) = (filter, candidate) {
+    // Whether the lanes take these fleets does not depend on the candidate they all hold (the
+    // last one; fleets left holding different ones fly alone, which sets each), so it is asked
+    // before the candidate is set once, rather than set twice on the way to flying alone.
+    if let (None, Some(p)) = (filter, candidate)
+        && Simulator::fleets_in_lanes(sims)
+    {
         sims.iter_mut().try_for_each(|s| s.set_impedance(p))?;
-        if Simulator::fleets_in_lanes(sims) {
-            let runs: Vec<_> =
-                sims.par_chunks_mut(LANES).flat_map_iter(Simulator::run_metrics_fleets).collect();
-            return runs.into_iter().collect();
-        }
+        let runs: Vec<_> = sims.par_chunks_mut(LANES).flat_map_iter(Simulator::run_metrics_fleets).collect();
+        return runs.into_iter().collect();
     }
     sims.par_iter_mut().map(|s| run(s, filter)).collect()
 }
