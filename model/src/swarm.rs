@@ -145,6 +145,9 @@ pub struct Simulator {
     leader_pos: Vec<Vec3>,
     leader_vel: Vec<Vec3>,
     leader_speed: Vec<f64>,
+    /// The leader's (maximum, mean) speed, m/s: every run's metrics report them, and they depend on
+    /// the leader alone (a sequential sum over the steps, so computed once, not per run).
+    leader_speed_stats: (f64, f64),
     /// (cos ψ, sin ψ) per step, heading frame only.
     heading: Vec<(f64, f64)>,
     control: Control,
@@ -235,6 +238,10 @@ impl Simulator {
         let leader_pos = leader.positions().to_vec();
         let leader_vel = leader.sample_velocities();
         let leader_speed: Vec<f64> = leader_vel.iter().map(|v| v.norm()).collect();
+        let leader_speed_stats = (
+            leader_speed.iter().copied().fold(0.0, f64::max),
+            leader_speed.iter().sum::<f64>() / steps as f64,
+        );
         let heading = match config.frame {
             OffsetFrame::World => Vec::new(),
             OffsetFrame::LeaderHeading => headings(&leader, &leader_vel),
@@ -257,6 +264,7 @@ impl Simulator {
             leader_pos,
             leader_vel,
             leader_speed,
+            leader_speed_stats,
             heading,
             control,
             drones: Followers::new(&config.fidelity, &config.drone, dt, n)?,
