@@ -46,11 +46,13 @@
 //! - SPEC §3, §4, §6; Tsykunov et al., "SwarmTouch", 2019.
 
 mod ensemble;
+mod lockstep;
 mod problem;
 pub mod robust;
 #[cfg(test)]
 mod robust_tests;
 mod search;
+mod simplex;
 #[cfg(test)]
 mod tests;
 mod validate;

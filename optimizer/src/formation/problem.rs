@@ -2,7 +2,6 @@
 //! parameters → one swarm simulation (optionally with a command filter in the loop) → the weighted
 //! objective, counted by the run's [`EvaluationMeter`], with the best candidate kept.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError};
 
 use argmin::core::{CostFunction, Error as ArgminError};
@@ -48,9 +47,6 @@ pub struct FormationProblem<'a> {
     budget: usize,
     coordinates: Coordinates,
     space: [Axis; 2],
-    /// The first `grace` calls of `cost` never return an error (see [`FormationProblem::with_grace`]).
-    grace: usize,
-    calls: AtomicUsize,
     state: Mutex<ProblemState>,
 }
 
@@ -61,6 +57,25 @@ pub(super) enum Stop {
     Cancelled,
     #[error("evaluation budget exhausted")]
     BudgetExhausted,
+}
+
+/// Candidates admitted for evaluation ([`FormationProblem::admit`]), waiting for their runs.
+pub(super) struct Admission {
+    candidates: Vec<CandidateParams>,
+    named: Vec<[(&'static str, f64); 4]>,
+    /// The journal's value of each candidate, where a resumed run already has it.
+    recorded: Vec<Option<f64>>,
+    refusal: Option<Stop>,
+}
+
+impl Admission {
+    /// The impedance links still to simulate (admitted, not in the journal), in order.
+    pub(super) fn to_run(&self) -> impl Iterator<Item = ImpedanceParams> + '_ {
+        self.candidates.iter().zip(&self.recorded).filter(|(_, r)| r.is_none()).filter_map(|(c, _)| match c {
+            CandidateParams::Impedance(p) => Some(*p),
+            CandidateParams::Apf(_) => None,
+        })
+    }
 }
 
 /// One bounded variable and its search scale.
@@ -105,19 +120,7 @@ impl<'a> FormationProblem<'a> {
             ],
         };
         let state = ProblemState { sims: simulators, used: 0, failures: 0, last_failure: None, best: None };
-        Self {
-            request,
-            filter,
-            meter,
-            phase,
-            scope: 0,
-            budget,
-            coordinates,
-            space,
-            grace: 0,
-            calls: AtomicUsize::new(0),
-            state: Mutex::new(state),
-        }
+        Self { request, filter, meter, phase, scope: 0, budget, coordinates, space, state: Mutex::new(state) }
     }
 
     /// Record and replay this objective's evaluations under journal scope `scope` (a sweep
@@ -125,16 +128,6 @@ impl<'a> FormationProblem<'a> {
     #[must_use]
     pub fn with_scope(mut self, scope: u32) -> Self {
         self.scope = scope;
-        self
-    }
-
-    /// Make the first `calls` calls of argmin's `cost` score a refused or failed evaluation as +∞
-    /// instead of returning an error. argmin 0.11's Nelder–Mead unwraps the cost of its initial
-    /// simplex (`init`), so an error there (a cancellation) would panic; the refusal then surfaces
-    /// at the solver's next evaluation instead, which propagates errors.
-    #[must_use]
-    pub fn with_grace(mut self, calls: usize) -> Self {
-        self.grace = calls;
         self
     }
 
@@ -231,32 +224,55 @@ impl<'a> FormationProblem<'a> {
     /// (`Simulator::run_metrics_batch`). Returns the values of the admitted candidates and, when
     /// one was refused, why (the candidates after it were not evaluated).
     pub(super) fn evaluate_batch(&self, cs: &[CandidateParams]) -> (Vec<f64>, Option<Stop>) {
-        let one_by_one = || {
-            let mut values = Vec::with_capacity(cs.len());
-            for c in cs {
-                match self.evaluate(c) {
-                    Ok(v) => values.push(v),
-                    Err(stop) => return (values, Some(stop)),
-                }
+        if !self.fits_lanes(cs) || cs.len() < 2 {
+            return self.evaluate_each(cs);
+        }
+        let admission = self.admit(cs);
+        let to_run: Vec<ImpedanceParams> = admission.to_run().collect();
+        let runs = {
+            let mut s = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+            match s.sims[0].run_metrics_batch(&to_run) {
+                Ok(runs) => runs,
+                // Cancelled inside the batch: every candidate of it fails, as the running one would.
+                Err(e) => to_run.iter().map(|_| Err(e.clone())).collect(),
             }
-            (values, None)
         };
-        let lanes = self.filter.is_none() && cs.iter().all(|c| matches!(c, CandidateParams::Impedance(_)));
-        if !lanes || cs.len() < 2 {
-            return one_by_one();
+        self.settle_admitted(admission, &mut runs.into_iter())
+    }
+
+    /// [`FormationProblem::evaluate`] on each candidate in order, up to the first refusal.
+    pub(super) fn evaluate_each(&self, cs: &[CandidateParams]) -> (Vec<f64>, Option<Stop>) {
+        let mut values = Vec::with_capacity(cs.len());
+        for c in cs {
+            match self.evaluate(c) {
+                Ok(v) => values.push(v),
+                Err(stop) => return (values, Some(stop)),
+            }
         }
+        (values, None)
+    }
+
+    /// Whether these candidates' simulations can run in lanes: impedance links, no filter in the
+    /// loop, one fleet (an ensemble's fleets take the lanes themselves, `ensemble::run_fleets`).
+    pub(super) fn fits_lanes(&self, cs: &[CandidateParams]) -> bool {
+        self.filter.is_none()
+            && cs.iter().all(|c| matches!(c, CandidateParams::Impedance(_)))
+            && self.state.lock().unwrap_or_else(PoisonError::into_inner).sims.len() == 1
+    }
+
+    /// The first half of a batch's evaluation: admit candidates in order against this problem's
+    /// budget (until the first refusal) and look each up in the run's journal. The simulations of
+    /// [`Admission::to_run`] may run anywhere (any simulator of this request's scenario), then
+    /// [`FormationProblem::settle_admitted`] takes their results.
+    pub(super) fn admit(&self, cs: &[CandidateParams]) -> Admission {
         let mut s = self.state.lock().unwrap_or_else(PoisonError::into_inner);
-        if s.sims.len() != 1 {
-            drop(s);
-            return one_by_one();
-        }
         let mut refusal = None;
-        let mut admitted = Vec::with_capacity(cs.len());
+        let mut candidates = Vec::with_capacity(cs.len());
         for c in cs {
             match self.meter.begin(s.used, self.budget) {
                 Ok(()) => {
                     s.used += 1;
-                    admitted.push(*c);
+                    candidates.push(*c);
                 }
                 Err(r) => {
                     refusal = Some(match r {
@@ -268,26 +284,25 @@ impl<'a> FormationProblem<'a> {
             }
         }
         let journal = self.meter.journal();
-        let named: Vec<[(&'static str, f64); 4]> = admitted.iter().map(named_params).collect();
-        let recorded: Vec<Option<f64>> =
+        let named: Vec<[(&'static str, f64); 4]> = candidates.iter().map(named_params).collect();
+        let recorded =
             named.iter().map(|p| journal.and_then(|j| j.recorded(self.scope, &p.map(|(_, v)| v)))).collect();
-        let to_run: Vec<swarmgear_model::impedance::ImpedanceParams> = admitted
-            .iter()
-            .zip(&recorded)
-            .filter(|(_, r)| r.is_none())
-            .filter_map(|(c, _)| match c {
-                CandidateParams::Impedance(p) => Some(*p),
-                CandidateParams::Apf(_) => None,
-            })
-            .collect();
-        let runs = match s.sims[0].run_metrics_batch(&to_run) {
-            Ok(runs) => runs,
-            // Cancelled inside the batch: every candidate of it fails, as the running one would.
-            Err(e) => to_run.iter().map(|_| Err(e.clone())).collect(),
-        };
-        let mut runs = runs.into_iter();
-        let mut values = Vec::with_capacity(admitted.len());
-        for ((c, params), recorded) in admitted.iter().zip(&named).zip(recorded) {
+        Admission { candidates, named, recorded, refusal }
+    }
+
+    /// The second half: each admitted candidate's value — recorded, or from the next of `runs`
+    /// (the results of [`Admission::to_run`], in order) — journalled, kept if best and reported,
+    /// as [`FormationProblem::evaluate`] does. Returns the values and the refusal, if any.
+    pub(super) fn settle_admitted(
+        &self,
+        admission: Admission,
+        runs: &mut impl Iterator<Item = Result<SwarmMetrics, SwarmError>>,
+    ) -> (Vec<f64>, Option<Stop>) {
+        let mut s = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+        let mut values = Vec::with_capacity(admission.candidates.len());
+        for ((c, params), recorded) in
+            admission.candidates.iter().zip(&admission.named).zip(admission.recorded)
+        {
             let value = match recorded {
                 Some(v) => v,
                 None => {
@@ -298,8 +313,7 @@ impl<'a> FormationProblem<'a> {
             self.conclude(&mut s, c, value);
             values.push(value);
         }
-        drop(s);
-        (values, refusal)
+        (values, admission.refusal)
     }
 
     /// Bounds the physical decision values `x` sit on.
@@ -341,36 +355,20 @@ impl CostFunction for &FormationProblem<'_> {
         f64: argmin::core::SendAlias,
         Self: argmin::core::SyncAlias,
     {
-        let first = self.calls.fetch_add(params.len(), Ordering::Relaxed);
         let candidates = params
             .iter()
             .map(|p| self.candidate(self.decode(p.borrow())))
             .collect::<Result<Vec<_>, _>>()
             .map_err(ArgminError::new)?;
-        let (mut values, stop) = self.evaluate_batch(&candidates);
-        if let Some(stop) = stop {
-            // As `cost` call by call: a refused call within the grace scores +∞, the first one
-            // past it ends the bulk with the refusal.
-            for i in values.len()..params.len() {
-                if first + i >= self.grace {
-                    return Err(ArgminError::new(stop));
-                }
-                values.push(f64::INFINITY);
-            }
+        match self.evaluate_batch(&candidates) {
+            (values, None) => Ok(values),
+            (_, Some(stop)) => Err(ArgminError::new(stop)),
         }
-        Ok(values)
     }
 
     fn cost(&self, p: &Self::Param) -> Result<f64, ArgminError> {
-        let call = self.calls.fetch_add(1, Ordering::Relaxed);
-        let value = self
-            .candidate(self.decode(p))
-            .map_err(ArgminError::new)
-            .and_then(|c| self.evaluate(&c).map_err(ArgminError::new));
-        match value {
-            Err(_) if call < self.grace => Ok(f64::INFINITY),
-            other => other,
-        }
+        let c = self.candidate(self.decode(p)).map_err(ArgminError::new)?;
+        self.evaluate(&c).map_err(ArgminError::new)
     }
 }
 

@@ -4,7 +4,6 @@
 
 use argmin::core::{CostFunction, Error as ArgminError, Executor, State, TerminationReason};
 use argmin::solver::brent::BrentOpt;
-use argmin::solver::neldermead::NelderMead;
 use argmin::solver::particleswarm::ParticleSwarm;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -14,7 +13,9 @@ use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{Controller, Simulator, SwarmError};
 
 use super::ensemble;
+use super::lockstep::{self, SimplexStart, StartEnd, StopKind};
 use super::problem::{Stop, controller_of, metrics_config, score};
+use super::simplex::{Ending, Simplex};
 use super::{
     CandidateParams, ControllerFamily, Coordinates, Evaluated, FilterFactory, FormationProblem,
     FormationRequest, FormationResult, ImpedanceReport, ReferenceResult, SolverChoice, StartSummary,
@@ -102,19 +103,8 @@ fn tune_metered_from(
     for s in &mut simulator {
         s.set_cancel(meter.cancel_token().cloned());
     }
-    let shares = split_budget(request.budget.max_evaluations, request.budget.starts);
-    let starts = shares.len();
     let (outcomes, reference) = rayon::join(
-        || {
-            shares
-                .par_iter()
-                .enumerate()
-                .map(|(i, &budget)| {
-                    let start = if i == 0 { initial } else { None };
-                    run_start(request, &simulator, filter, meter, (i, start, scope), starts, budget)
-                })
-                .collect::<Result<Vec<_>, _>>()
-        },
+        || run_starts(request, &simulator, filter, meter, initial, scope),
         || reference_search(request, &simulator, filter, meter, scope),
     );
     let outcomes = outcomes?;
@@ -215,7 +205,10 @@ pub(super) fn evaluate_full(
     Ok(Evaluated { params, metrics, terms, fleets })
 }
 
-fn run_start<'a>(
+/// Where start `index` begins: its objective (its budget share, its progress phase), its first
+/// point in the solver's coordinates and that point's candidate, and its generator (the particle
+/// swarm's, after the draw of the first point).
+pub(super) fn start_problem<'a>(
     request: &'a FormationRequest,
     simulator: &[Simulator],
     filter: Option<&'a FilterFactory>,
@@ -223,7 +216,7 @@ fn run_start<'a>(
     (index, initial, scope): (usize, Option<[f64; 2]>, u32),
     starts: usize,
     budget: usize,
-) -> Result<StartOutcome, OptimizerError> {
+) -> Result<(FormationProblem<'a>, Vec<f64>, CandidateParams, ChaCha8Rng), OptimizerError> {
     let mut rng = ChaCha8Rng::seed_from_u64(request.seed);
     rng.set_stream(index as u64);
     let phase = Phase::Search { start: index, starts };
@@ -232,7 +225,7 @@ fn run_start<'a>(
         SolverChoice::NelderMead { .. } => Coordinates::Sine,
         SolverChoice::ParticleSwarm { .. } => Coordinates::Unit,
     };
-    let mut problem =
+    let problem =
         FormationProblem::new(request, simulator.to_vec(), filter, meter, phase, budget, coordinates)
             .with_scope(scope);
     // The draw is made even when `initial` replaces it, so the particle swarm's stream is the
@@ -242,37 +235,84 @@ fn run_start<'a>(
         (None, Coordinates::Sine) => s0.iter().map(|s| (2.0 * s - 1.0).asin()).collect(),
         (None, Coordinates::Unit) => s0.to_vec(),
     };
-    let initial = problem.candidate(problem.decode(&p0))?;
-    let iters = budget as u64 + 1;
-    let run = match request.solver {
-        SolverChoice::NelderMead { sd_tolerance } => {
-            let u0 = p0;
-            let mut simplex = vec![u0.clone()];
-            for d in 0..2 {
-                let mut v = u0.clone();
-                v[d] += SIMPLEX_STEP;
-                simplex.push(v);
-            }
-            let solver = NelderMead::new(simplex).with_sd_tolerance(sd_tolerance).map_err(solver_error)?;
-            problem = problem.with_grace(3);
-            Executor::new(&problem, solver)
-                .configure(|s| s.max_iters(iters))
-                .timer(false)
-                .run()
-                .map(|r| r.state().get_termination_reason().cloned())
-        }
-        SolverChoice::ParticleSwarm { particles } => {
-            let solver = ParticleSwarm::new((vec![0.0; 2], vec![1.0; 2]), particles).with_rng_generator(rng);
-            Executor::new(&problem, solver)
-                .configure(|s| s.max_iters(iters))
-                .timer(false)
-                .run()
-                .map(|r| r.state().get_termination_reason().cloned())
-        }
+    let first = problem.candidate(problem.decode(&p0))?;
+    Ok((problem, p0, first, rng))
+}
+
+/// Nelder–Mead's first vertices around the start point `u0`: it, and it moved by
+/// [`SIMPLEX_STEP`] along each coordinate.
+pub(super) fn initial_simplex(u0: &[f64]) -> Vec<Vec<f64>> {
+    let mut vertices = vec![u0.to_vec()];
+    for d in 0..u0.len() {
+        let mut v = u0.to_vec();
+        v[d] += SIMPLEX_STEP;
+        vertices.push(v);
+    }
+    vertices
+}
+
+/// Every start of the search, each over its budget share: Nelder–Mead's starts in lock-step (their
+/// points simulated together, [`lockstep`]), particle swarms side by side in parallel.
+fn run_starts(
+    request: &FormationRequest,
+    simulator: &[Simulator],
+    filter: Option<&FilterFactory>,
+    meter: &EvaluationMeter<'_>,
+    initial: Option<[f64; 2]>,
+    scope: u32,
+) -> Result<Vec<StartOutcome>, OptimizerError> {
+    let shares = split_budget(request.budget.max_evaluations, request.budget.starts);
+    let starts = shares.len();
+    let begin = |i: usize, budget: usize| {
+        let start = if i == 0 { initial } else { None };
+        start_problem(request, simulator, filter, meter, (i, start, scope), starts, budget)
     };
-    let status = run_status(run)?;
-    let (used, failures, last_failure) = problem.usage();
-    Ok(StartOutcome { best: problem.best(), initial, used, failures, last_failure, status })
+    match request.solver {
+        SolverChoice::NelderMead { sd_tolerance } => {
+            let mut runs = Vec::with_capacity(starts);
+            let mut initials = Vec::with_capacity(starts);
+            for (i, &budget) in shares.iter().enumerate() {
+                let (problem, u0, first, _) = begin(i, budget)?;
+                let vertices = initial_simplex(&u0);
+                // At most `budget` evaluations, and each iteration takes at least one: the cap
+                // on iterations is never what ends a start.
+                let simplex = Simplex::new(vertices, sd_tolerance, budget as u64 + 1);
+                runs.push(SimplexStart::new(problem, simplex, 3));
+                initials.push(first);
+            }
+            lockstep::run_starts(&mut runs, &simulator[0])?;
+            Ok(runs
+                .into_iter()
+                .zip(initials)
+                .map(|(run, initial)| {
+                    let status = match run.end {
+                        Some(StartEnd::Simplex(Ending::Converged)) => RunStatus::Converged,
+                        Some(StartEnd::Refused(StopKind::Cancelled)) => RunStatus::Cancelled,
+                        _ => RunStatus::BudgetExhausted,
+                    };
+                    let (used, failures, last_failure) = run.problem.usage();
+                    StartOutcome { best: run.problem.best(), initial, used, failures, last_failure, status }
+                })
+                .collect())
+        }
+        SolverChoice::ParticleSwarm { particles } => shares
+            .par_iter()
+            .enumerate()
+            .map(|(i, &budget)| {
+                let (problem, _, initial, rng) = begin(i, budget)?;
+                let solver =
+                    ParticleSwarm::new((vec![0.0; 2], vec![1.0; 2]), particles).with_rng_generator(rng);
+                let run = Executor::new(&problem, solver)
+                    .configure(|s| s.max_iters(budget as u64 + 1))
+                    .timer(false)
+                    .run()
+                    .map(|r| r.state().get_termination_reason().cloned());
+                let status = run_status(run)?;
+                let (used, failures, last_failure) = problem.usage();
+                Ok(StartOutcome { best: problem.best(), initial, used, failures, last_failure, status })
+            })
+            .collect(),
+    }
 }
 
 /// The paper's M, D, K with the K_v that minimises the same objective (impedance requests only).

@@ -464,3 +464,114 @@ fn a_coupled_formations_particle_swarm_in_lanes_equals_it_one_by_one() {
         assert_eq!(lanes, tune_formation(&noisy, Some(&alone), RunControl::default()).unwrap());
     }
 }
+
+/// A journal that keeps every simulated evaluation's phase and parameters in arrival order.
+#[derive(Default)]
+struct OrderJournal(Mutex<Vec<(Phase, [u64; 4], u64)>>);
+
+impl crate::run_control::Journal for OrderJournal {
+    fn recorded(&self, _: u32, _: &[f64]) -> Option<f64> {
+        None
+    }
+
+    fn record(&self, e: &crate::run_control::JournalEntry<'_>) {
+        let mut bits = [0; 4];
+        for (b, p) in bits.iter_mut().zip(e.params) {
+            *b = p.1.to_bits();
+        }
+        self.0.lock().unwrap().push((e.phase, bits, e.objective.to_bits()));
+    }
+}
+
+impl OrderJournal {
+    /// Start `i`'s evaluations, in its order.
+    fn start(&self, i: usize) -> Evaluations {
+        let log = self.0.lock().unwrap();
+        log.iter()
+            .filter(|(p, ..)| matches!(p, Phase::Search { start, .. } if *start == i))
+            .map(|e| (e.1, e.2))
+            .collect()
+    }
+}
+
+/// A start's evaluations in order: each candidate's parameter bits and objective bits.
+type Evaluations = Vec<([u64; 4], u64)>;
+
+/// Each start run alone by argmin's `NelderMead` and `Executor` (how the search ran before its
+/// starts went in lock-step): its summary, best candidate, and evaluations in order.
+fn argmin_start(
+    request: &FormationRequest,
+    i: usize,
+    budget: usize,
+) -> (StartSummary, Option<(CandidateParams, f64)>, Evaluations) {
+    use argmin::core::{Executor, State, TerminationReason};
+    use argmin::solver::neldermead::NelderMead;
+    let SolverChoice::NelderMead { sd_tolerance } = request.solver else { panic!("Nelder–Mead") };
+    let journal = OrderJournal::default();
+    let meter = crate::run_control::EvaluationMeter::new(RunControl {
+        journal: Some(&journal),
+        ..RunControl::default()
+    });
+    let controller = problem::controller_of(request, &CandidateParams::Impedance(Default::default()));
+    let sims = ensemble::simulators(request, problem::metrics_config(request, controller, false)).unwrap();
+    let starts = request.budget.starts;
+    let (problem, u0, ..) =
+        search::start_problem(request, &sims, None, &meter, (i, None, 0), starts, budget).unwrap();
+    let solver = NelderMead::new(search::initial_simplex(&u0)).with_sd_tolerance(sd_tolerance).unwrap();
+    let run =
+        Executor::new(&problem, solver).configure(|s| s.max_iters(budget as u64 + 1)).timer(false).run();
+    let status = match run.as_ref().map(|r| r.state().get_termination_reason().cloned()) {
+        Ok(Some(TerminationReason::SolverConverged)) => RunStatus::Converged,
+        _ => RunStatus::BudgetExhausted,
+    };
+    let best = problem.best();
+    let (used, ..) = problem.usage();
+    let summary = StartSummary { objective: best.map_or(f64::INFINITY, |b| b.1), evaluations: used, status };
+    (summary, best, journal.start(i))
+}
+
+#[test]
+fn nelder_mead_starts_in_lock_step_take_the_steps_argmin_takes_alone() {
+    // Eight starts of the paper square (their points in lanes, two chunks of four on two
+    // threads) and five of a ring of three (the coupled batch), against each start run alone by
+    // argmin: the same points in the same order, the same values, summaries and best.
+    let mut ring = star_request();
+    let ControllerFamily::Impedance { mass, .. } = ring.controller else { panic!("impedance") };
+    ring.controller = ControllerFamily::Impedance { topology: Topology::ring(3).unwrap(), mass };
+    for (request, starts, budget) in [(star_request(), 8, 8 * 24), (ring, 5, 5 * 30 + 2)] {
+        let request = FormationRequest {
+            budget: Budget { max_evaluations: budget, starts, reference_evaluations: 0 },
+            // Loose enough that some starts converge within their share and others do not.
+            solver: SolverChoice::NelderMead { sd_tolerance: 2e-3 },
+            seed: 3,
+            ..request
+        };
+        let journal = OrderJournal::default();
+        let r = pool(2)
+            .install(|| {
+                tune_formation(
+                    &request,
+                    None,
+                    RunControl { journal: Some(&journal), ..RunControl::default() },
+                )
+            })
+            .unwrap();
+        let shares = crate::run_control::split_budget(budget, starts);
+        let mut best: Option<(CandidateParams, f64)> = None;
+        for (i, &share) in shares.iter().enumerate() {
+            let (summary, start_best, steps) = argmin_start(&request, i, share);
+            assert_eq!(journal.start(i), steps, "start {i}: evaluated points or values differ");
+            assert_eq!(r.starts[i], summary, "start {i}");
+            if let Some((c, v)) = start_best
+                && best.is_none_or(|b| v < b.1)
+            {
+                best = Some((c, v));
+            }
+        }
+        let statuses: Vec<RunStatus> = r.starts.iter().map(|s| s.status).collect();
+        assert!(statuses.contains(&RunStatus::Converged), "{statuses:?}");
+        assert!(statuses.contains(&RunStatus::BudgetExhausted), "{statuses:?}");
+        let Some((CandidateParams::Impedance(p), _)) = best else { panic!("an impedance best") };
+        assert_eq!(r.best.params, TunedParams::Impedance(ImpedanceReport::new(&p)));
+    }
+}

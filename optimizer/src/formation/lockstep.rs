@@ -1,0 +1,181 @@
+//! Nelder–Mead starts in lock-step: every round, each running start's simplex says which points it
+//! wants evaluated next ([`Simplex::asks`]: its initial vertices, a reflected, expanded or
+//! contracted point, or a shrink's vertices), and the points of all starts are simulated together
+//! — in SIMD lanes across candidates when the problem allows it (`Simulator::run_metrics_batch`),
+//! the lanes' chunks spread over the cores — before each simplex is told its costs.
+//!
+//! Each start keeps its own [`FormationProblem`]: its budget share, journal scope, best, failures
+//! and progress phase are those it has when run on its own, and a candidate's value is the same
+//! bits in lanes as alone, so every start takes exactly the steps it takes alone (and that argmin's
+//! `NelderMead` takes, [`super::simplex`]). When the problem does not fit the lanes (a command
+//! filter in the loop, APF candidates, an ensemble — whose fleets take the lanes themselves) the
+//! round's starts are evaluated side by side in parallel, each one candidate at a time.
+
+use rayon::prelude::*;
+use swarmgear_model::impedance::ImpedanceParams;
+use swarmgear_model::swarm::{LANES, Simulator, SwarmError, SwarmMetrics};
+
+use super::CandidateParams;
+use super::problem::{FormationProblem, Stop, simulate};
+use super::simplex::{Ending, Simplex};
+use crate::error::OptimizerError;
+
+/// One Nelder–Mead start: its objective and its simplex.
+pub(super) struct SimplexStart<'a> {
+    pub problem: FormationProblem<'a>,
+    pub simplex: Simplex,
+    /// Points asked so far: the first `grace` score a refused or invalid evaluation as +∞ (the
+    /// initial simplex's, as argmin's `NelderMead` unwraps them) rather than ending the start.
+    asked: usize,
+    grace: usize,
+    /// Why the start ended, once it has.
+    pub end: Option<StartEnd>,
+}
+
+/// How a start ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum StartEnd {
+    /// The simplex ended (converged or out of iterations).
+    Simplex(Ending),
+    /// An evaluation past the grace was refused.
+    Refused(StopKind),
+}
+
+/// [`Stop`] as plain data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum StopKind {
+    Cancelled,
+    BudgetExhausted,
+}
+
+impl<'a> SimplexStart<'a> {
+    /// A start of `problem` from `simplex`, whose first `grace` points never end it.
+    pub(super) fn new(problem: FormationProblem<'a>, simplex: Simplex, grace: usize) -> Self {
+        Self { problem, simplex, asked: 0, grace, end: None }
+    }
+}
+
+/// Run every start to its end, rounds in lock-step; `lane_simulator` is a simulator of the
+/// requests' scenario (copied for the lanes' chunks). Errs only when a point cannot be made into a
+/// candidate past the grace (the error a start alone returns).
+pub(super) fn run_starts(
+    starts: &mut [SimplexStart<'_>],
+    lane_simulator: &Simulator,
+) -> Result<(), OptimizerError> {
+    let mut simulators = vec![lane_simulator.clone()];
+    loop {
+        let mut round: Vec<(usize, Vec<Option<CandidateParams>>)> = Vec::new();
+        for (i, start) in starts.iter_mut().enumerate() {
+            if start.end.is_some() {
+                continue;
+            }
+            if let Some(ending) = start.simplex.ending() {
+                start.end = Some(StartEnd::Simplex(ending));
+                continue;
+            }
+            let mut slots = Vec::with_capacity(start.simplex.asks().len());
+            for (k, p) in start.simplex.asks().iter().enumerate() {
+                match start.problem.candidate(start.problem.decode(p)) {
+                    Ok(c) => slots.push(Some(c)),
+                    // Within the grace an invalid point scores +∞, as a refused one does.
+                    Err(_) if start.asked + k < start.grace => slots.push(None),
+                    Err(e) => return Err(e),
+                }
+            }
+            round.push((i, slots));
+        }
+        if round.is_empty() {
+            return Ok(());
+        }
+        let candidates: Vec<Vec<CandidateParams>> =
+            round.iter().map(|(_, slots)| slots.iter().flatten().copied().collect()).collect();
+        let outcomes = evaluate_round(starts, &round, &candidates, &mut simulators);
+        for ((i, slots), (values, stop)) in round.into_iter().zip(outcomes) {
+            let start = &mut starts[i];
+            let mut values = values.into_iter();
+            let mut costs = Vec::with_capacity(slots.len());
+            for (k, slot) in slots.iter().enumerate() {
+                let value = match slot {
+                    None => Some(f64::INFINITY),
+                    Some(_) => values.next(),
+                };
+                match (value, &stop) {
+                    (Some(v), _) => costs.push(v),
+                    // Refused: within the grace it scores +∞ (and so does every later point, as
+                    // the refusal stands); past it the start ends here.
+                    (None, _) if start.asked + k < start.grace => costs.push(f64::INFINITY),
+                    (None, Some(stop)) => {
+                        start.end = Some(StartEnd::Refused(match stop {
+                            Stop::Cancelled => StopKind::Cancelled,
+                            Stop::BudgetExhausted => StopKind::BudgetExhausted,
+                        }));
+                        break;
+                    }
+                    (None, None) => unreachable!("a candidate without a value was refused"),
+                }
+            }
+            start.asked += slots.len();
+            if start.end.is_none() {
+                start.simplex.tell(&costs);
+            }
+        }
+    }
+}
+
+/// The values (and refusal) of each start's candidates this round, in `round`'s order.
+fn evaluate_round(
+    starts: &[SimplexStart<'_>],
+    round: &[(usize, Vec<Option<CandidateParams>>)],
+    candidates: &[Vec<CandidateParams>],
+    simulators: &mut Vec<Simulator>,
+) -> Vec<(Vec<f64>, Option<Stop>)> {
+    let lanes = round.iter().zip(candidates).all(|((i, _), cs)| starts[*i].problem.fits_lanes(cs));
+    if !lanes {
+        return round
+            .par_iter()
+            .zip(candidates)
+            .map(|((i, _), cs)| starts[*i].problem.evaluate_each(cs))
+            .collect();
+    }
+    let admissions: Vec<_> =
+        round.iter().zip(candidates).map(|((i, _), cs)| starts[*i].problem.admit(cs)).collect();
+    let to_run: Vec<ImpedanceParams> = admissions.iter().flat_map(|a| a.to_run()).collect();
+    let mut runs = run_spread(&to_run, simulators).into_iter();
+    round
+        .iter()
+        .zip(admissions)
+        .map(|((i, _), admission)| starts[*i].problem.settle_admitted(admission, &mut runs))
+        .collect()
+}
+
+/// Simulate `params` in chunks of lanes spread over the cores: as many chunks as threads (each of
+/// at most [`LANES`] candidates), a chunk of one flown alone (a lane chunk costs about what eight
+/// lanes do, so one candidate is cheaper on its own).
+fn run_spread(
+    params: &[ImpedanceParams],
+    simulators: &mut Vec<Simulator>,
+) -> Vec<Result<SwarmMetrics, SwarmError>> {
+    if params.is_empty() {
+        return Vec::new();
+    }
+    let width = params.len().div_ceil(rayon::current_num_threads()).clamp(1, LANES);
+    let chunks = params.len().div_ceil(width);
+    while simulators.len() < chunks {
+        simulators.push(simulators[0].clone());
+    }
+    let per_chunk: Vec<Vec<Result<SwarmMetrics, SwarmError>>> = params
+        .par_chunks(width)
+        .zip(simulators.par_iter_mut())
+        .map(|(chunk, sim)| {
+            if let [one] = chunk {
+                return vec![simulate(sim, &CandidateParams::Impedance(*one), None)];
+            }
+            match sim.run_metrics_batch(chunk) {
+                Ok(runs) => runs,
+                // Cancelled inside the batch: every candidate of it fails, as the running one would.
+                Err(e) => chunk.iter().map(|_| Err(e.clone())).collect(),
+            }
+        })
+        .collect();
+    per_chunk.into_iter().flatten().collect()
+}
