@@ -500,6 +500,31 @@ fn bench_json_has_the_headline_figures() {
         assert!(one > 0.0 && lanes > 0.0, "{p}");
         assert!((num(&p["ratio"]) - lanes / one).abs() < 1e-9, "{p}");
     }
+    // The multi-start curve: both scenarios on one thread and on every thread, 8 / 16 / 32 starts
+    // spending their 25 evaluations each both ways, the ratio theirs.
+    let threads = v["threads"].as_u64().expect("threads");
+    let multistart = v["multistart_curve"].as_array().expect("multistart_curve");
+    let mut expected = Vec::new();
+    for scenario in ["paper square", "ring of 10"] {
+        for t in if threads > 1 { vec![1, threads] } else { vec![1] } {
+            for starts in [8, 16, 32] {
+                expected.push((scenario, t, starts, 25 * starts));
+            }
+        }
+    }
+    let got: Vec<_> = multistart
+        .iter()
+        .map(|p| {
+            let count = |k: &str| p[k].as_u64().expect(k);
+            (p["scenario"].as_str().expect("name"), count("threads"), count("starts"), count("evaluations"))
+        })
+        .collect();
+    assert_eq!(got, expected);
+    for p in multistart {
+        let (one, lanes) = (num(&p["one_at_a_time_per_s"]), num(&p["lanes_per_s"]));
+        assert!(one > 0.0 && lanes > 0.0, "{p}");
+        assert!((num(&p["ratio"]) - lanes / one).abs() < 1e-9, "{p}");
+    }
     // The plot was drawn: a PNG of the requested size (four panels).
     let png = std::fs::read(&plot).expect("the curves' PNG");
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");

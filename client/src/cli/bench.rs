@@ -10,6 +10,7 @@
 //! `--plot FILE` draws the curves (`bench/plot.rs`).
 
 mod batch_curve;
+mod multistart_curve;
 mod plot;
 mod swarm_curve;
 
@@ -85,6 +86,9 @@ pub struct BenchReport {
     pub noisy_batch_curve: Vec<batch_curve::BatchPoint>,
     /// A robust tuning's fleets at one candidate, each alone and in lanes (issue 19).
     pub fleet_batch_curve: Vec<batch_curve::FleetPoint>,
+    /// Whole multi-start Nelder–Mead tunings, each evaluation alone and the starts in lock-step
+    /// in lanes (issue 19).
+    pub multistart_curve: Vec<multistart_curve::MultistartPoint>,
     /// Repetitions behind each median.
     pub repeat: u32,
     /// Threads rayon may use.
@@ -360,6 +364,8 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
     let coupled_batch_curve = batch_curve::coupled_batch_curve(args.repeat)?;
     let noisy_batch_curve = batch_curve::noisy_batch_curve(args.repeat)?;
     let fleet_batch_curve = batch_curve::fleet_batch_curve(args.repeat)?;
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let multistart_curve = multistart_curve::multistart_curve(args.repeat, threads)?;
     bar.finish_and_clear();
 
     let report = BenchReport {
@@ -387,8 +393,9 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         coupled_batch_curve,
         noisy_batch_curve,
         fleet_batch_curve,
+        multistart_curve,
         repeat: args.repeat,
-        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        threads,
     };
     rep.say(format!("paper-square        {:>12.0} steps/s", report.paper_square_steps_per_s));
     rep.say(format!(
@@ -457,6 +464,13 @@ pub(super) fn run(args: &BenchArgs, rep: Reporter) -> Result<(), CliError> {
         rep.say(format!(
             "  {:<30} {:>8} {:>16.0} {:>12.0} {:>6.2}",
             p.scenario, p.fleets, p.one_at_a_time_per_s, p.lanes_per_s, p.ratio
+        ));
+    }
+    rep.say("multi-start tuning     threads  starts  evaluations  one at a time/s  lanes/s  ratio");
+    for p in &report.multistart_curve {
+        rep.say(format!(
+            "  {:<20} {:>7} {:>7} {:>12} {:>16.0} {:>8.0} {:>6.2}",
+            p.scenario, p.threads, p.starts, p.evaluations, p.one_at_a_time_per_s, p.lanes_per_s, p.ratio
         ));
     }
     rep.say("swarm simulator              followers  ns/follower-step  M/s  vs no separation  vs largest");

@@ -106,11 +106,23 @@ fn panels(report: &BenchReport) -> [Panel; 4] {
             }
         }
     }
+    // Whole multi-start tunings: x the starts (one point per start per round), µs per evaluation.
+    for p in &report.multistart_curve {
+        for (way, per_s, dashed) in
+            [("starts in lanes", p.lanes_per_s, false), ("starts alone", p.one_at_a_time_per_s, true)]
+        {
+            let label = format!("NM {} {way}, {} thread(s)", p.scenario, p.threads);
+            match batch.iter_mut().find(|l| l.label == label) {
+                Some(l) => l.points.push((p.starts as f64, 1e6 / per_s)),
+                None => batch.push(Line { label, points: vec![(p.starts as f64, 1e6 / per_s)], dashed }),
+            }
+        }
+    }
     [
         ("swarm simulator", "followers", "ns per follower-step", swarm),
         ("safety filter", "followers", "µs per control step", filter),
         ("slot placement", "followers", "s per solve", slots),
-        ("candidates at once", "candidates (fleets) per batch", "µs per candidate (fleet)", batch),
+        ("candidates at once", "candidates (fleets, starts) per batch", "µs per candidate (fleet)", batch),
     ]
 }
 
