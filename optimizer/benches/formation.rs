@@ -1,6 +1,8 @@
 //! Benchmarks of formation tuning on paper-square: one topology at a 200-evaluation budget
 //! (target ≤ 50 ms on 2 cores), the same with the QP safety filter in the loop, and the
-//! topology-and-controller sweep (target ≤ 0.5 s), and a robust tuning over 8 sampled fleets.
+//! topology-and-controller sweep (target ≤ 0.5 s), a robust tuning over 8 sampled fleets, and 16
+//! Nelder–Mead starts in lock-step (their points in lanes) against the same starts with each
+//! evaluation alone (a pass-through filter in the loop, which the lanes do not take).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use swarmgear_model::command_filter::CommandFilter;
@@ -63,6 +65,18 @@ fn tuning(c: &mut Criterion) {
     let robust = robust_request();
     g.bench_function("paper_square_robust_8_fleets_200_evaluations", |b| {
         b.iter(|| tune_formation(&robust, None, RunControl::default()))
+    });
+    // Issue 19: multi-start Nelder–Mead, 16 starts × 25 evaluations, the same result both ways.
+    let starts = FormationRequest {
+        budget: Budget { max_evaluations: 400, starts: 16, reference_evaluations: 0 },
+        ..full_budget()
+    };
+    let alone = || -> Box<dyn CommandFilter> { Box::new(swarmgear_model::command_filter::PassThrough) };
+    g.bench_function("paper_square_16_starts_400_evaluations_lock_step", |b| {
+        b.iter(|| tune_formation(&starts, None, RunControl::default()))
+    });
+    g.bench_function("paper_square_16_starts_400_evaluations_each_alone", |b| {
+        b.iter(|| tune_formation(&starts, Some(&alone), RunControl::default()))
     });
     let mut base = FormationRequest::default();
     base.budget.reference_evaluations = 0;
