@@ -16,7 +16,7 @@ use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{LANES, Simulator, SwarmError, SwarmMetrics};
 
 use super::CandidateParams;
-use super::problem::{FormationProblem, Stop, simulate};
+use super::problem::{FormationProblem, Stop, run_lanes};
 use super::simplex::{Ending, Simplex};
 use crate::error::OptimizerError;
 
@@ -148,9 +148,8 @@ fn evaluate_round(
         .collect()
 }
 
-/// Simulate `params` in chunks of lanes spread over the cores: as many chunks as threads (each of
-/// at most [`LANES`] candidates), a chunk of one flown alone (a lane chunk costs about what eight
-/// lanes do, so one candidate is cheaper on its own).
+/// Simulate `params` in chunks of lanes spread over the cores: as many chunks as threads, each of
+/// at most [`LANES`] candidates ([`run_lanes`]: a chunk of one flies alone).
 fn run_spread(
     params: &[ImpedanceParams],
     simulators: &mut Vec<Simulator>,
@@ -166,16 +165,7 @@ fn run_spread(
     let per_chunk: Vec<Vec<Result<SwarmMetrics, SwarmError>>> = params
         .par_chunks(width)
         .zip(simulators.par_iter_mut())
-        .map(|(chunk, sim)| {
-            if let [one] = chunk {
-                return vec![simulate(sim, &CandidateParams::Impedance(*one), None)];
-            }
-            match sim.run_metrics_batch(chunk) {
-                Ok(runs) => runs,
-                // Cancelled inside the batch: every candidate of it fails, as the running one would.
-                Err(e) => chunk.iter().map(|_| Err(e.clone())).collect(),
-            }
-        })
+        .map(|(chunk, sim)| run_lanes(sim, chunk))
         .collect();
     per_chunk.into_iter().flatten().collect()
 }

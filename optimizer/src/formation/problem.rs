@@ -229,14 +229,7 @@ impl<'a> FormationProblem<'a> {
         }
         let admission = self.admit(cs);
         let to_run: Vec<ImpedanceParams> = admission.to_run().collect();
-        let runs = {
-            let mut s = self.state.lock().unwrap_or_else(PoisonError::into_inner);
-            match s.sims[0].run_metrics_batch(&to_run) {
-                Ok(runs) => runs,
-                // Cancelled inside the batch: every candidate of it fails, as the running one would.
-                Err(e) => to_run.iter().map(|_| Err(e.clone())).collect(),
-            }
-        };
+        let runs = run_lanes(&mut self.state.lock().unwrap_or_else(PoisonError::into_inner).sims[0], &to_run);
         self.settle_admitted(admission, &mut runs.into_iter())
     }
 
@@ -467,6 +460,23 @@ pub(super) fn score(
     let metrics = super::ensemble::run_fleets(sims, filter, impedance, |s, f| simulate(s, c, f))?;
     let terms: Vec<ObjectiveTerms> = metrics.iter().map(|m| objective_terms(request, m)).collect();
     Ok((super::ensemble::combine(request, &terms), metrics, terms))
+}
+
+/// Simulate impedance links on `sim` (a simulator of the request's scenario): in lanes
+/// (`Simulator::run_metrics_batch`), or alone when there is one (a lane chunk costs about what
+/// eight lanes do).
+pub(super) fn run_lanes(
+    sim: &mut Simulator,
+    params: &[ImpedanceParams],
+) -> Vec<Result<SwarmMetrics, SwarmError>> {
+    if let [one] = params {
+        return vec![simulate(sim, &CandidateParams::Impedance(*one), None)];
+    }
+    match sim.run_metrics_batch(params) {
+        Ok(runs) => runs,
+        // Cancelled inside the batch: every candidate of it fails, as the running one would.
+        Err(e) => params.iter().map(|_| Err(e.clone())).collect(),
+    }
 }
 
 /// Run `sim` with candidate `c` (its controller kind must match the simulator's).
