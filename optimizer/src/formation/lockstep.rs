@@ -38,14 +38,7 @@ pub(super) enum StartEnd {
     /// The simplex ended (converged or out of iterations).
     Simplex(Ending),
     /// An evaluation past the grace was refused.
-    Refused(StopKind),
-}
-
-/// [`Stop`] as plain data.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum StopKind {
-    Cancelled,
-    BudgetExhausted,
+    Refused(Stop),
 }
 
 impl<'a> SimplexStart<'a> {
@@ -99,16 +92,13 @@ pub(super) fn run_starts(
                     None => Some(f64::INFINITY),
                     Some(_) => values.next(),
                 };
-                match (value, &stop) {
+                match (value, stop) {
                     (Some(v), _) => costs.push(v),
                     // Refused: within the grace it scores +∞ (and so does every later point, as
                     // the refusal stands); past it the start ends here.
                     (None, _) if start.asked + k < start.grace => costs.push(f64::INFINITY),
                     (None, Some(stop)) => {
-                        start.end = Some(StartEnd::Refused(match stop {
-                            Stop::Cancelled => StopKind::Cancelled,
-                            Stop::BudgetExhausted => StopKind::BudgetExhausted,
-                        }));
+                        start.end = Some(StartEnd::Refused(stop));
                         break;
                     }
                     (None, None) => unreachable!("a candidate without a value was refused"),

@@ -51,7 +51,7 @@ pub struct FormationProblem<'a> {
 }
 
 /// Why an evaluation was refused or failed, carried through argmin's error channel.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub(super) enum Stop {
     #[error("cancelled")]
     Cancelled,

@@ -13,7 +13,7 @@ use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{Controller, Simulator, SwarmError};
 
 use super::ensemble;
-use super::lockstep::{self, SimplexStart, StartEnd, StopKind};
+use super::lockstep::{self, SimplexStart, StartEnd};
 use super::problem::{Stop, controller_of, metrics_config, score};
 use super::simplex::{Ending, Simplex};
 use super::{
@@ -287,7 +287,7 @@ fn run_starts(
                 .map(|(run, initial)| {
                     let status = match run.end {
                         Some(StartEnd::Simplex(Ending::Converged)) => RunStatus::Converged,
-                        Some(StartEnd::Refused(StopKind::Cancelled)) => RunStatus::Cancelled,
+                        Some(StartEnd::Refused(Stop::Cancelled)) => RunStatus::Cancelled,
                         _ => RunStatus::BudgetExhausted,
                     };
                     let (used, failures, last_failure) = run.problem.usage();
