@@ -13,7 +13,7 @@
 
 use rayon::prelude::*;
 use swarmgear_model::impedance::ImpedanceParams;
-use swarmgear_model::swarm::{LANES, Simulator, SwarmError, SwarmMetrics};
+use swarmgear_model::swarm::{Simulator, SwarmError, SwarmMetrics};
 
 use super::CandidateParams;
 use super::problem::{FormationProblem, Stop, run_lanes};
@@ -138,8 +138,8 @@ fn evaluate_round(
         .collect()
 }
 
-/// Simulate `params` in chunks of lanes spread over the cores: as many chunks as threads, each of
-/// at most [`LANES`] candidates ([`run_lanes`]: a chunk of one flies alone).
+/// Simulate `params` spread over the threads: one contiguous share per thread, each on its own
+/// simulator ([`run_lanes`]: in lanes, eight per chunk, or alone for a share of one).
 fn run_spread(
     params: &[ImpedanceParams],
     simulators: &mut Vec<Simulator>,
@@ -147,15 +147,15 @@ fn run_spread(
     if params.is_empty() {
         return Vec::new();
     }
-    let width = params.len().div_ceil(rayon::current_num_threads()).clamp(1, LANES);
-    let chunks = params.len().div_ceil(width);
-    while simulators.len() < chunks {
+    let share = params.len().div_ceil(rayon::current_num_threads());
+    let shares = params.len().div_ceil(share);
+    while simulators.len() < shares {
         simulators.push(simulators[0].clone());
     }
-    let per_chunk: Vec<Vec<Result<SwarmMetrics, SwarmError>>> = params
-        .par_chunks(width)
+    let per_share: Vec<Vec<Result<SwarmMetrics, SwarmError>>> = params
+        .par_chunks(share)
         .zip(simulators.par_iter_mut())
-        .map(|(chunk, sim)| run_lanes(sim, chunk))
+        .map(|(part, sim)| run_lanes(sim, part))
         .collect();
-    per_chunk.into_iter().flatten().collect()
+    per_share.into_iter().flatten().collect()
 }

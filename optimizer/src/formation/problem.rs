@@ -47,6 +47,8 @@ pub struct FormationProblem<'a> {
     budget: usize,
     coordinates: Coordinates,
     space: [Axis; 2],
+    /// The scenario's simulators, one per fleet ([`ProblemState::sims`] copies them).
+    template: &'a [Simulator],
     state: Mutex<ProblemState>,
 }
 
@@ -87,7 +89,9 @@ struct Axis {
 }
 
 struct ProblemState {
-    /// One simulator per sampled fleet (one without an ensemble).
+    /// This objective's copy of the scenario's simulators (one per sampled fleet, one without an
+    /// ensemble), made the first time it simulates on its own: a lock-step start whose points fly
+    /// in shared lanes never does.
     sims: Vec<Simulator>,
     used: usize,
     failures: usize,
@@ -98,10 +102,10 @@ struct ProblemState {
 impl<'a> FormationProblem<'a> {
     /// A problem over `request`'s scenario whose evaluations count against `budget` in `meter`.
     /// `simulators` (one per fleet) must have been built from [`metrics_config`] of the same
-    /// request, through the ensemble's fleets.
+    /// request, through the ensemble's fleets; the problem copies them when it first simulates.
     pub fn new(
         request: &'a FormationRequest,
-        simulators: Vec<Simulator>,
+        simulators: &'a [Simulator],
         filter: Option<&'a FilterFactory>,
         meter: &'a EvaluationMeter<'a>,
         phase: Phase,
@@ -119,8 +123,19 @@ impl<'a> FormationProblem<'a> {
                 Axis { variable: Variable::ApfVMax, interval: b.apf_v_max, log: false },
             ],
         };
-        let state = ProblemState { sims: simulators, used: 0, failures: 0, last_failure: None, best: None };
-        Self { request, filter, meter, phase, scope: 0, budget, coordinates, space, state: Mutex::new(state) }
+        let state = ProblemState { sims: Vec::new(), used: 0, failures: 0, last_failure: None, best: None };
+        Self {
+            request,
+            filter,
+            meter,
+            phase,
+            scope: 0,
+            budget,
+            coordinates,
+            space,
+            template: simulators,
+            state: Mutex::new(state),
+        }
     }
 
     /// Record and replay this objective's evaluations under journal scope `scope` (a sweep
@@ -170,12 +185,20 @@ impl<'a> FormationProblem<'a> {
         let value = match journal.and_then(|j| j.recorded(self.scope, &values)) {
             Some(recorded) => recorded,
             None => {
-                let run = score(self.request, &mut s.sims, c, self.filter).map(|(t, ..)| t);
+                let run = score(self.request, self.own_simulators(&mut s), c, self.filter).map(|(t, ..)| t);
                 self.settle(&mut s, &params, run)
             }
         };
         self.conclude(&mut s, c, value);
         Ok(value)
+    }
+
+    /// This objective's simulators, copied from the scenario's on first use.
+    fn own_simulators<'s>(&self, s: &'s mut ProblemState) -> &'s mut [Simulator] {
+        if s.sims.is_empty() {
+            s.sims = self.template.to_vec();
+        }
+        &mut s.sims
     }
 
     /// The value of a simulated candidate — its objective, or +∞ for a failed simulation (counted,
@@ -229,7 +252,10 @@ impl<'a> FormationProblem<'a> {
         }
         let admission = self.admit(cs);
         let to_run: Vec<ImpedanceParams> = admission.to_run().collect();
-        let runs = run_lanes(&mut self.state.lock().unwrap_or_else(PoisonError::into_inner).sims[0], &to_run);
+        let runs = {
+            let mut s = self.state.lock().unwrap_or_else(PoisonError::into_inner);
+            run_lanes(&mut self.own_simulators(&mut s)[0], &to_run)
+        };
         self.settle_admitted(admission, &mut runs.into_iter())
     }
 
@@ -250,7 +276,7 @@ impl<'a> FormationProblem<'a> {
     pub(super) fn fits_lanes(&self, cs: &[CandidateParams]) -> bool {
         self.filter.is_none()
             && cs.iter().all(|c| matches!(c, CandidateParams::Impedance(_)))
-            && self.state.lock().unwrap_or_else(PoisonError::into_inner).sims.len() == 1
+            && self.template.len() == 1
     }
 
     /// The first half of a batch's evaluation: admit candidates in order against this problem's

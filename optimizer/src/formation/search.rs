@@ -140,7 +140,7 @@ fn tune_metered_from(
     };
     let best = evaluate_full(request, &chosen, filter)?;
     let probe =
-        FormationProblem::new(request, simulator, filter, meter, Phase::Reference, 0, Coordinates::Unit);
+        FormationProblem::new(request, &simulator, filter, meter, Phase::Reference, 0, Coordinates::Unit);
     let active_bounds = probe.active_bounds(decision_values(&chosen));
     let starts = outcomes
         .iter()
@@ -210,7 +210,7 @@ pub(super) fn evaluate_full(
 /// swarm's, after the draw of the first point).
 pub(super) fn start_problem<'a>(
     request: &'a FormationRequest,
-    simulator: &[Simulator],
+    simulator: &'a [Simulator],
     filter: Option<&'a FilterFactory>,
     meter: &'a EvaluationMeter<'a>,
     (index, initial, scope): (usize, Option<[f64; 2]>, u32),
@@ -225,9 +225,8 @@ pub(super) fn start_problem<'a>(
         SolverChoice::NelderMead { .. } => Coordinates::Sine,
         SolverChoice::ParticleSwarm { .. } => Coordinates::Unit,
     };
-    let problem =
-        FormationProblem::new(request, simulator.to_vec(), filter, meter, phase, budget, coordinates)
-            .with_scope(scope);
+    let problem = FormationProblem::new(request, simulator, filter, meter, phase, budget, coordinates)
+        .with_scope(scope);
     // The draw is made even when `initial` replaces it, so the particle swarm's stream is the
     // same with and without a given start point.
     let p0: Vec<f64> = match (initial, coordinates) {
@@ -327,16 +326,9 @@ fn reference_search(
     if budget == 0 || !matches!(request.controller, ControllerFamily::Impedance { .. }) {
         return Ok(None);
     }
-    let problem = FormationProblem::new(
-        request,
-        simulator.to_vec(),
-        filter,
-        meter,
-        Phase::Reference,
-        budget,
-        Coordinates::Unit,
-    )
-    .with_scope(scope);
+    let problem =
+        FormationProblem::new(request, simulator, filter, meter, Phase::Reference, budget, Coordinates::Unit)
+            .with_scope(scope);
     let line = KvLine { problem: &problem, base: ImpedanceParams::paper(0.0) };
     let kv = request.bounds.kv;
     let solver = BrentOpt::new(kv.lo, kv.hi).set_tolerance(f64::EPSILON.sqrt(), KV_TOLERANCE);
