@@ -2,7 +2,7 @@
 //! wants evaluated next ([`Simplex::asks`]: its initial vertices, a reflected, expanded or
 //! contracted point, or a shrink's vertices), and the points of all starts are simulated together
 //! — in SIMD lanes across candidates when the problem allows it (`Simulator::run_metrics_batch`),
-//! the lanes' chunks spread over the cores — before each simplex is told its costs.
+//! one share of the round per thread — before each simplex is told its costs.
 //!
 //! Each start keeps its own [`FormationProblem`]: its budget share, journal scope, best, failures
 //! and progress phase are those it has when run on its own, and a candidate's value is the same
@@ -49,7 +49,7 @@ impl<'a> SimplexStart<'a> {
 }
 
 /// Run every start to its end, rounds in lock-step; `lane_simulator` is a simulator of the
-/// requests' scenario (copied for the lanes' chunks). Errs only when a point cannot be made into a
+/// request's scenario (copied once per thread for the rounds' shares). Errs only when a point cannot be made into a
 /// candidate past the grace (the error a start alone returns).
 pub(super) fn run_starts(
     starts: &mut [SimplexStart<'_>],
