@@ -36,6 +36,9 @@ use rand_chacha::ChaCha8Rng;
 pub const LANES: usize = 8;
 const W: usize = LANES;
 
+/// One value per lane: the batch kernels' structure of arrays across candidates or fleets.
+type Lanes = [f64; W];
+
 /// What a batch's chunks read of the simulator, star or coupled: the leader, the offsets, the
 /// metric options, the cancel token and the period.
 struct Run<'a> {

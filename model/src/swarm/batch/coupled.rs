@@ -29,7 +29,7 @@
 //! which need per-candidate series); other simulators run the candidates one at a time.
 
 use super::lane_displacement::LaneDisplacement;
-use super::{Run, RunNoise, W, min_pair_distance2};
+use super::{Lanes, Run, RunNoise, W, min_pair_distance2};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 use crate::drone::DroneLanes;
@@ -49,9 +49,6 @@ pub(super) const SPARSE_MAX_FOLLOWERS: usize = 16;
 /// which the lanes stay about twice as fast (16 followers 2.0×, 24 1.9×, 32 2.1×, 48 2.1×), the
 /// dense U·z being a full vector per follower and mode.
 pub(super) const MODAL_MAX_FOLLOWERS: usize = crate::swarm::MODAL_LIMIT;
-
-/// One value per candidate.
-type Lanes = [f64; W];
 
 /// One chunk's lanes.
 struct Chunk {

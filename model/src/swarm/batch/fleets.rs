@@ -22,7 +22,7 @@
 //! any other set of simulators runs one at a time.
 
 use super::lane_displacement::LaneDisplacement;
-use super::{Run, RunNoise, W, min_pair_distance2};
+use super::{Lanes, Run, RunNoise, W, min_pair_distance2};
 use crate::Vec3;
 use crate::cancel::CancelToken;
 use crate::command_filter::PassThrough;
@@ -35,9 +35,6 @@ use crate::swarm::{Simulator, SwarmError, SwarmMetrics, accum::LaneAcc};
 
 /// Largest formation whose fleets run in lanes: the lanes' separation checks every pair.
 pub(super) const FLEET_MAX_FOLLOWERS: usize = crate::swarm::MODAL_LIMIT;
-
-/// One value per fleet.
-type Lanes = [f64; W];
 
 /// The chunk's links.
 enum Links {

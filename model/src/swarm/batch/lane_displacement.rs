@@ -11,11 +11,8 @@
 // the single run's code it must match bit for bit, which zipped iterators would hide.
 #![allow(clippy::needless_range_loop)]
 
-use super::W;
+use super::{Lanes, W};
 use crate::swarm::displacement::{Displacement, SparseParts};
-
-/// One value per lane.
-type Lanes = [f64; W];
 
 /// Every lane's displacement.
 pub(super) enum LaneDisplacement {
