@@ -17,7 +17,7 @@ use swarmgear_model::swarm::{Simulator, SwarmError, SwarmMetrics};
 
 use super::CandidateParams;
 use super::problem::{FormationProblem, Stop, run_lanes};
-use super::simplex::{Ending, Simplex};
+use super::simplex::Simplex;
 use crate::error::OptimizerError;
 
 /// One Nelder–Mead start: its objective and its simplex.
@@ -28,23 +28,14 @@ pub(super) struct SimplexStart<'a> {
     /// initial simplex's, as argmin's `NelderMead` unwraps them) rather than ending the start.
     asked: usize,
     grace: usize,
-    /// Why the start ended, once it has.
-    pub end: Option<StartEnd>,
-}
-
-/// How a start ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum StartEnd {
-    /// The simplex ended (converged or out of iterations).
-    Simplex(Ending),
-    /// An evaluation past the grace was refused.
-    Refused(Stop),
+    /// The refusal that ended the start, if one did (otherwise it ends with its simplex).
+    pub refused: Option<Stop>,
 }
 
 impl<'a> SimplexStart<'a> {
     /// A start of `problem` from `simplex`, whose first `grace` points never end it.
     pub(super) fn new(problem: FormationProblem<'a>, simplex: Simplex, grace: usize) -> Self {
-        Self { problem, simplex, asked: 0, grace, end: None }
+        Self { problem, simplex, asked: 0, grace, refused: None }
     }
 }
 
@@ -59,11 +50,7 @@ pub(super) fn run_starts(
     loop {
         let mut round: Vec<(usize, Vec<Option<CandidateParams>>)> = Vec::new();
         for (i, start) in starts.iter_mut().enumerate() {
-            if start.end.is_some() {
-                continue;
-            }
-            if let Some(ending) = start.simplex.ending() {
-                start.end = Some(StartEnd::Simplex(ending));
+            if start.refused.is_some() || start.simplex.ending().is_some() {
                 continue;
             }
             let mut slots = Vec::with_capacity(start.simplex.asks().len());
@@ -98,14 +85,14 @@ pub(super) fn run_starts(
                     // the refusal stands); past it the start ends here.
                     (None, _) if start.asked + k < start.grace => costs.push(f64::INFINITY),
                     (None, Some(stop)) => {
-                        start.end = Some(StartEnd::Refused(stop));
+                        start.refused = Some(stop);
                         break;
                     }
                     (None, None) => unreachable!("a candidate without a value was refused"),
                 }
             }
             start.asked += slots.len();
-            if start.end.is_none() {
+            if start.refused.is_none() {
                 start.simplex.tell(&costs);
             }
         }

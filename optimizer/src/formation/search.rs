@@ -13,7 +13,7 @@ use swarmgear_model::impedance::ImpedanceParams;
 use swarmgear_model::swarm::{Controller, Simulator, SwarmError};
 
 use super::ensemble;
-use super::lockstep::{self, SimplexStart, StartEnd};
+use super::lockstep::{self, SimplexStart};
 use super::problem::{Stop, controller_of, metrics_config, score};
 use super::simplex::{Ending, Simplex};
 use super::{
@@ -284,9 +284,9 @@ fn run_starts(
                 .into_iter()
                 .zip(initials)
                 .map(|(run, initial)| {
-                    let status = match run.end {
-                        Some(StartEnd::Simplex(Ending::Converged)) => RunStatus::Converged,
-                        Some(StartEnd::Refused(Stop::Cancelled)) => RunStatus::Cancelled,
+                    let status = match (run.refused, run.simplex.ending()) {
+                        (Some(Stop::Cancelled), _) => RunStatus::Cancelled,
+                        (None, Some(Ending::Converged)) => RunStatus::Converged,
                         _ => RunStatus::BudgetExhausted,
                     };
                     let (used, failures, last_failure) = run.problem.usage();
