@@ -44,13 +44,16 @@ pub struct MultistartPoint {
     pub ratio: f64,
 }
 
-fn request(scenario: &str, starts: usize) -> Result<FormationRequest, CliError> {
+/// The scenarios: the paper square (a star) and the same flight by a ring of ten followers.
+const SCENARIOS: [(&str, bool); 2] = [("paper square", false), ("ring of 10", true)];
+
+fn request(ring: bool, starts: usize) -> Result<FormationRequest, CliError> {
     let mut request = FormationRequest {
         budget: Budget { max_evaluations: EVALUATIONS_PER_START * starts, starts, reference_evaluations: 0 },
         solver: SolverChoice::NelderMead { sd_tolerance: 1e-300 },
         ..FormationRequest::default()
     };
-    if scenario == "ring of 10" {
+    if ring {
         let ControllerFamily::Impedance { mass, .. } = request.controller else {
             unreachable!("the default request tunes an impedance link")
         };
@@ -69,14 +72,14 @@ pub fn multistart_curve(repeat: u32, threads: usize) -> Result<Vec<MultistartPoi
     if threads > 1 {
         thread_counts.push(threads);
     }
-    for scenario in ["paper square", "ring of 10"] {
+    for (scenario, ring) in SCENARIOS {
         for &t in &thread_counts {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(t)
                 .build()
                 .map_err(|e| CliError::input("bench threads", e))?;
             for &starts in &STARTS {
-                let request = request(scenario, starts)?;
+                let request = request(ring, starts)?;
                 let (mut lanes, mut one, mut evaluations) = (f64::INFINITY, f64::INFINITY, 0);
                 for _ in 0..repeat.max(1) {
                     for in_lanes in [true, false] {
