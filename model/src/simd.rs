@@ -35,7 +35,10 @@ pub(crate) enum Tier {
 }
 
 #[cfg(test)]
-static TEST_LIMIT: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(Tier::Avx512 as u8);
+thread_local! {
+    /// The widest copy a test lets this thread run (the model runs on its caller's thread).
+    static TEST_LIMIT: std::cell::Cell<Tier> = const { std::cell::Cell::new(Tier::Avx512) };
+}
 
 /// The widest copy this CPU runs (tests may lower it with [`with_tier_limit`]).
 #[inline]
@@ -51,25 +54,18 @@ pub(crate) fn tier() -> Tier {
     #[cfg(not(target_arch = "x86_64"))]
     let best = Tier::Portable;
     #[cfg(test)]
-    let best = {
-        let limit = match TEST_LIMIT.load(std::sync::atomic::Ordering::SeqCst) {
-            0 => Tier::Portable,
-            1 => Tier::Avx2,
-            _ => Tier::Avx512,
-        };
-        best.min(limit)
-    };
+    let best = best.min(TEST_LIMIT.with(std::cell::Cell::get));
     best
 }
 
-/// Run `f` with no kernel copy wider than `limit`, for the equality tests. Copies only change
-/// speed, never results, so tests running at the same time are not disturbed.
+/// Run `f` on this thread with no kernel copy wider than `limit`, for the equality tests. The
+/// limit is the thread's own: the copy also decides which batches pay in lanes
+/// (`swarm/batch/pays.rs`), which tests running at the same time count.
 #[cfg(test)]
 pub(crate) fn with_tier_limit<T>(limit: Tier, f: impl FnOnce() -> T) -> T {
-    use std::sync::atomic::Ordering;
-    let before = TEST_LIMIT.swap(limit as u8, Ordering::SeqCst);
+    let before = TEST_LIMIT.with(|l| l.replace(limit));
     let out = f();
-    TEST_LIMIT.store(before, Ordering::SeqCst);
+    TEST_LIMIT.with(|l| l.set(before));
     out
 }
 

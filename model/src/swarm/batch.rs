@@ -212,19 +212,29 @@ impl Simulator {
     /// own failure (invalid parameters, a non-finite setpoint) in its slot. A symmetric star runs
     /// them all at once in lanes, and so does a small coupled formation (or a star that is not
     /// the symmetric one) with SPEC drones, noisy or not, and the objective's metrics
-    /// (`batch/coupled.rs`); any other simulator one at a time. The
+    /// (`batch/coupled.rs`), each chunk of its candidates that pays (`batch/pays.rs`; the others
+    /// one at a time); any other simulator one at a time. The
     /// simulator is left with its own parameters. Err for the whole batch: not an impedance
     /// simulator, or cancelled.
     pub fn run_metrics_batch(
         &mut self,
         params: &[ImpedanceParams],
     ) -> Result<Vec<Result<SwarmMetrics, SwarmError>>, SwarmError> {
+        self.batch_with(params, LaneUse::WhenPaying)
+    }
+
+    /// [`Simulator::run_metrics_batch`], a coupled chunk flying in lanes as `lane_use` says.
+    fn batch_with(
+        &mut self,
+        params: &[ImpedanceParams],
+        lane_use: LaneUse,
+    ) -> Result<Vec<Result<SwarmMetrics, SwarmError>>, SwarmError> {
         let Controller::Impedance { params: own, .. } = self.config.controller.clone() else {
             return Err(SwarmError::NotImpedance);
         };
         if !self.symmetric(true) {
             let runs = if params.len() > 1 && self.coupled_lanes() {
-                self.coupled_batch(params)
+                self.coupled_batch(params, lane_use)
             } else {
                 params.iter().map(|p| self.one_candidate(p)).collect()
             };
@@ -366,6 +376,9 @@ fn min_pair_distance2<T>(
 mod coupled;
 mod fleets;
 mod lane_displacement;
+mod pays;
+
+use pays::LaneUse;
 
 #[cfg(test)]
 #[path = "batch_tests.rs"]

@@ -209,7 +209,7 @@ fn a_coupled_batch_equals_one_candidate_at_a_time_bit_for_bit() {
             let params = candidates(width);
             let mut sim = Simulator::new(&cfg).unwrap();
             assert!(sim.coupled_lanes(), "{:?} {:?}", cfg.scheme, cfg.frame);
-            let batch = sim.run_metrics_batch(&params).unwrap();
+            let batch = sim.batch_with(&params, LaneUse::Always).unwrap();
             let single = one_at_a_time(&mut Simulator::new(&cfg).unwrap(), &params);
             assert_eq!(
                 format!("{batch:?}"),
@@ -232,7 +232,7 @@ fn coupled_lanes_that_fail_fail_alone() {
     // A link gain the RK4 overflows on: its setpoints stop being finite mid-run.
     params[3].kv = 1e306;
     params[3].k = 1e300;
-    let batch = Simulator::new(&cfg).unwrap().run_metrics_batch(&params).unwrap();
+    let batch = Simulator::new(&cfg).unwrap().batch_with(&params, LaneUse::Always).unwrap();
     assert!(matches!(batch[1], Err(SwarmError::Impedance(_))), "{:?}", batch[1]);
     assert!(matches!(batch[3], Err(SwarmError::NonFiniteSetpoint { .. })), "{:?}", batch[3]);
     assert_eq!(batch, one_at_a_time(&mut Simulator::new(&cfg).unwrap(), &params));
@@ -247,7 +247,7 @@ fn every_vector_tier_gives_the_portable_bits_for_a_coupled_batch() {
         let cfg = coupled(scale::Links::Tree, 7, scheme, hard_drone());
         let run = |limit| {
             with_tier_limit(limit, || {
-                format!("{:?}", Simulator::new(&cfg).unwrap().run_metrics_batch(&params).unwrap())
+                format!("{:?}", Simulator::new(&cfg).unwrap().batch_with(&params, LaneUse::Always).unwrap())
             })
         };
         let portable = run(Tier::Portable);
@@ -284,4 +284,43 @@ fn larger_cascaded_or_path_metric_coupled_formations_run_one_at_a_time() {
     token.cancel();
     sim.set_cancel(Some(token));
     assert!(matches!(sim.run_metrics_batch(&params), Err(SwarmError::Cancelled { .. })));
+}
+
+#[test]
+fn coupled_chunks_fly_in_lanes_only_where_they_pay() {
+    use crate::simd::{Tier, with_tier_limit};
+    // A chunk costs about 4.6 single runs for a sparse ring of ten, 1.0 for a modal ring of two,
+    // 3.0 for a modal ring of ten (4.8 in the portable copy), 1.25 for a star that is not the
+    // symmetric one: k candidates go in lanes when the chunk costs less than k runs.
+    let sparse_ten = coupled(scale::Links::Ring, 10, CoupledScheme::Sparse, DroneParams::default());
+    let modal_two = coupled(scale::Links::Ring, 2, CoupledScheme::Modal, DroneParams::default());
+    let modal_ten = coupled(scale::Links::Ring, 10, CoupledScheme::Modal, DroneParams::default());
+    let mut noisy_star =
+        star(MetricsOptions::default().objective_only(), DroneParams::default()).config().clone();
+    noisy_star.drone.noise_std = 0.01;
+    let cases = [
+        (&sparse_ten, 2, 0),
+        (&sparse_ten, 4, 0),
+        (&sparse_ten, 5, 1),
+        (&sparse_ten, 8, 1),
+        // Eight in lanes, the last two alone.
+        (&sparse_ten, 10, 1),
+        (&sparse_ten, 13, 2),
+        (&modal_two, 2, 1),
+        (&modal_ten, 3, 0),
+        (&modal_ten, 4, 1),
+        (&noisy_star, 2, 1),
+    ];
+    for (cfg, width, chunks) in cases {
+        let params = candidates(width);
+        let (batch, flown) =
+            pays::chunks_flown(|| Simulator::new(cfg).unwrap().run_metrics_batch(&params).unwrap());
+        assert_eq!(flown, chunks, "{} followers {:?}, {width} candidates", cfg.offsets.len(), cfg.scheme);
+        assert_eq!(batch, one_at_a_time(&mut Simulator::new(cfg).unwrap(), &params));
+    }
+    let params = candidates(4);
+    let (_, flown) = with_tier_limit(Tier::Portable, || {
+        pays::chunks_flown(|| Simulator::new(&modal_ten).unwrap().run_metrics_batch(&params).unwrap())
+    });
+    assert_eq!(flown, 0, "four candidates of a modal ring of ten pay only in the wider copies");
 }

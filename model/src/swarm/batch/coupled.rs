@@ -29,6 +29,7 @@
 //! which need per-candidate series); other simulators run the candidates one at a time.
 
 use super::lane_displacement::LaneDisplacement;
+use super::pays::{ChunkKind, LaneUse};
 use super::{Lanes, Run, RunNoise, W, min_pair_distance2};
 use crate::Vec3;
 use crate::cancel::CancelToken;
@@ -85,11 +86,13 @@ impl Simulator {
             && !(opts.path_error || opts.response_delay || opts.per_drone_delay)
     }
 
-    /// The candidates' runs in chunks of [`W`] (the caller checked [`Simulator::coupled_lanes`]);
-    /// a candidate whose parameters are invalid gets its error.
+    /// The candidates' runs in chunks of [`W`] (the caller checked [`Simulator::coupled_lanes`]),
+    /// a chunk that does not pay ([`LaneUse`]) one candidate at a time; a candidate whose
+    /// parameters are invalid gets its error.
     pub(super) fn coupled_batch(
         &mut self,
         params: &[ImpedanceParams],
+        lane_use: LaneUse,
     ) -> Result<Vec<Result<SwarmMetrics, SwarmError>>, SwarmError> {
         let Control::Impedance(c) = &mut self.control else { return Err(SwarmError::NotImpedance) };
         let (dt, scheme) = (self.config.dt, self.config.scheme);
@@ -102,6 +105,12 @@ impl Simulator {
             built.iter().filter_map(|d| d.as_ref().ok()).collect();
         let mut runs = Vec::with_capacity(good.len());
         for chunk in good.chunks(W) {
+            if !lane_use.fly(self, ChunkKind::Candidates, chunk.len()) {
+                for (p, _) in chunk {
+                    runs.push(self.one_candidate(p)?);
+                }
+                continue;
+            }
             let displacements: Vec<&Displacement> = chunk.iter().map(|(_, d)| d).collect();
             match self.coupled_chunk(&displacements)? {
                 Some(chunk_runs) => runs.extend(chunk_runs),
@@ -145,6 +154,7 @@ impl Simulator {
             failed: [None; W],
         };
         let inputs = Inputs { run: self.batch_run(), heading: &self.heading };
+        super::pays::note_flown();
         run_coupled(&inputs, &mut ch)?;
         // Each lane finished by the single run's own code.
         let mut out = Vec::with_capacity(lanes.len());

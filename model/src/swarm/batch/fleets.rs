@@ -22,6 +22,7 @@
 //! any other set of simulators runs one at a time.
 
 use super::lane_displacement::LaneDisplacement;
+use super::pays::{ChunkKind, LaneUse};
 use super::{Lanes, Run, RunNoise, W, min_pair_distance2};
 use crate::Vec3;
 use crate::cancel::CancelToken;
@@ -71,14 +72,29 @@ impl Simulator {
     /// Every simulator's metrics with its own parameters and a pass-through filter, in order, as
     /// [`Simulator::run_metrics`] gives them, bit for bit. Fleets of one flight (a robust
     /// tuning's sampled fleets at one candidate) run [`super::LANES`] at a time in lanes (see
-    /// `batch/fleets.rs`); any other simulators one at a time.
+    /// `batch/fleets.rs`), each chunk that pays (`batch/pays.rs`; the others one fleet at a time);
+    /// any other simulators one at a time.
     pub fn run_metrics_fleets(sims: &mut [Simulator]) -> Vec<Result<SwarmMetrics, SwarmError>> {
+        Self::fleets_batch(sims, LaneUse::WhenPaying)
+    }
+
+    /// [`Simulator::run_metrics_fleets`], a chunk that does not pay ([`LaneUse`]) one fleet at a
+    /// time.
+    pub(super) fn fleets_batch(
+        sims: &mut [Simulator],
+        lane_use: LaneUse,
+    ) -> Vec<Result<SwarmMetrics, SwarmError>> {
         if !Self::fleets_in_lanes(sims) {
             return sims.iter_mut().map(|s| s.run_metrics(&mut PassThrough)).collect();
         }
         let mut out = Vec::with_capacity(sims.len());
         for chunk in sims.chunks_mut(W) {
-            out.extend(fleet_chunk(chunk));
+            // Fleets of one flight: the first one's cost stands for the chunk's.
+            if lane_use.fly(&chunk[0], ChunkKind::Fleets, chunk.len()) {
+                out.extend(fleet_chunk(chunk));
+            } else {
+                out.extend(chunk.iter_mut().map(|s| s.run_metrics(&mut PassThrough)));
+            }
         }
         out
     }
@@ -139,6 +155,7 @@ fn fleet_chunk(sims: &mut [Simulator]) -> Vec<Result<SwarmMetrics, SwarmError>> 
     };
     let first = &sims[0];
     let inputs = Inputs { run: first.batch_run(), heading: &first.heading };
+    super::pays::note_flown();
     let run = run_fleets(&inputs, &mut ch);
     if run.is_ok() && ch.diverged {
         return sims.iter_mut().map(|s| s.run_metrics(&mut PassThrough)).collect();

@@ -98,7 +98,7 @@ fn fleets_in_lanes_equal_each_fleet_alone_bit_for_bit() {
         for count in [2, 8, 11] {
             let mut sims = fleets(cfg, count);
             assert!(sims.iter().all(|s| s.fleet_lanes() && s.same_flight(&sims[0])));
-            let batch = Simulator::run_metrics_fleets(&mut sims);
+            let batch = Simulator::fleets_batch(&mut sims, LaneUse::Always);
             assert!(batch.iter().all(Result::is_ok), "{batch:?}");
             assert_eq!(
                 format!("{batch:?}"),
@@ -107,7 +107,10 @@ fn fleets_in_lanes_equal_each_fleet_alone_bit_for_bit() {
                 cfg.frame
             );
             // And again on the same simulators: each run starts afresh.
-            assert_eq!(format!("{:?}", Simulator::run_metrics_fleets(&mut sims)), format!("{batch:?}"));
+            assert_eq!(
+                format!("{:?}", Simulator::fleets_batch(&mut sims, LaneUse::Always)),
+                format!("{batch:?}")
+            );
         }
     }
 }
@@ -121,12 +124,12 @@ fn fleets_that_fail_or_are_cancelled_fail_as_each_alone_would() {
         params: ImpedanceParams { m: 1.0, d: 1.0, k: 1e300, kv: 1e306 },
         topology: Topology::ring(6).unwrap(),
     };
-    let batch = Simulator::run_metrics_fleets(&mut fleets(&cfg, 5));
+    let batch = Simulator::fleets_batch(&mut fleets(&cfg, 5), LaneUse::Always);
     assert!(batch.iter().all(|r| matches!(r, Err(SwarmError::NonFiniteSetpoint { .. }))), "{batch:?}");
     assert_eq!(format!("{batch:?}"), alone(&mut fleets(&cfg, 5)));
     // With leader noise each lane's links are its own and fail on their own.
     cfg.fidelity.leader_noise = Some(GaussMarkovParams { sigma_m: [0.01; 3], correlation_time_s: [0.2; 3] });
-    let batch = Simulator::run_metrics_fleets(&mut fleets(&cfg, 5));
+    let batch = Simulator::fleets_batch(&mut fleets(&cfg, 5), LaneUse::Always);
     assert!(batch.iter().all(|r| matches!(r, Err(SwarmError::NonFiniteSetpoint { .. }))), "{batch:?}");
     assert_eq!(format!("{batch:?}"), alone(&mut fleets(&cfg, 5)));
 
@@ -179,10 +182,30 @@ fn every_vector_tier_gives_the_portable_bits_for_fleets() {
     let mut cfg = formation(scale::Links::Tree, 7, CoupledScheme::Modal);
     cfg.drone.noise_std = 0.01;
     let run = |limit| {
-        with_tier_limit(limit, || format!("{:?}", Simulator::run_metrics_fleets(&mut fleets(&cfg, 8))))
+        with_tier_limit(limit, || {
+            format!("{:?}", Simulator::fleets_batch(&mut fleets(&cfg, 8), LaneUse::Always))
+        })
     };
     let portable = run(Tier::Portable);
     for limit in [Tier::Avx2, Tier::Avx512] {
         assert!(portable == run(limit), "the {limit:?} and portable fleet batches differ");
+    }
+}
+
+#[test]
+fn fleet_chunks_fly_in_lanes_only_where_they_pay() {
+    use super::super::pays::chunks_flown;
+    // A chunk of three-follower fleets costs about 2.1 single runs without noise and 4.0 with a
+    // disturbance: k fleets go in lanes when the chunk costs less than k runs.
+    let quiet = paper_square(-5.0);
+    let mut disturbed = quiet.clone();
+    disturbed.fidelity.disturbance =
+        Some(GaussMarkovParams { sigma_m: [0.02; 3], correlation_time_s: [0.4; 3] });
+    for (cfg, count, chunks) in
+        [(&quiet, 2, 0), (&quiet, 3, 1), (&disturbed, 4, 0), (&disturbed, 5, 1), (&disturbed, 12, 1)]
+    {
+        let (batch, flown) = chunks_flown(|| Simulator::run_metrics_fleets(&mut fleets(cfg, count)));
+        assert_eq!(flown, chunks, "{count} fleets, disturbed: {}", cfg.fidelity.disturbance.is_some());
+        assert_eq!(format!("{batch:?}"), alone(&mut fleets(cfg, count)));
     }
 }
