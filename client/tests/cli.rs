@@ -500,14 +500,14 @@ fn bench_json_has_the_headline_figures() {
         assert!(one > 0.0 && lanes > 0.0, "{p}");
         assert!((num(&p["ratio"]) - lanes / one).abs() < 1e-9, "{p}");
     }
-    // The multi-start curve: both scenarios on one thread and on every thread, 8 / 16 / 32 starts
+    // The multi-start curve: both scenarios on one thread and on every thread, 2 / 8 / 16 / 32 starts
     // spending their 25 evaluations each both ways, the ratio theirs.
     let threads = v["threads"].as_u64().expect("threads");
     let multistart = v["multistart_curve"].as_array().expect("multistart_curve");
     let mut expected = Vec::new();
     for scenario in ["paper square", "ring of 10"] {
         for t in if threads > 1 { vec![1, threads] } else { vec![1] } {
-            for starts in [8, 16, 32] {
+            for starts in [2, 8, 16, 32] {
                 expected.push((scenario, t, starts, 25 * starts));
             }
         }

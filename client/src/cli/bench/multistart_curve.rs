@@ -1,7 +1,7 @@
-//! Nelder–Mead's starts in lock-step (issue 19): a whole formation tuning of 8, 16 and 32 starts,
-//! 25 evaluations each (a tolerance the simplex cannot meet, so every start spends its share),
-//! with the starts' points simulated together in lanes, against the same tuning with each
-//! evaluation flown alone — a pass-through command filter in the loop, which the lanes do not
+//! Nelder–Mead's starts in lock-step (issue 19): a whole formation tuning of 2 (the default), 8, 16
+//! and 32 starts, 25 evaluations each (a tolerance the simplex cannot meet, so every start spends
+//! its share), with the starts' points simulated together in lanes, against the same tuning with
+//! each evaluation flown alone — a pass-through command filter in the loop, which the lanes do not
 //! take, so each round's starts run side by side, one simulation each, as the starts ran before
 //! the lock-step. Both give the same result (the optimizer's tests); on one thread and on every
 //! thread, best of `repeat`, for the paper square and a ring of ten followers.
@@ -19,8 +19,8 @@ use swarmgear_optimizer::run_control::RunControl;
 
 use super::super::CliError;
 
-/// Start counts of the curve.
-pub const STARTS: [usize; 3] = [8, 16, 32];
+/// Start counts of the curve: the default request's two, then many.
+pub const STARTS: [usize; 4] = [2, 8, 16, 32];
 
 /// Evaluations per start.
 pub const EVALUATIONS_PER_START: usize = 25;
