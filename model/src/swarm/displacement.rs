@@ -18,7 +18,9 @@
 //! 3) are fused the same way over neighbour slots: slot s of row i is its s-th listed neighbour,
 //! or a zero past the end of w when the row has fewer (subtracting +0 changes nothing), so each
 //! stage is one branch-free pass with a fixed number of gathers per row (the neighbour lists'
-//! variable-length inner loop kept the general pass scalar).
+//! variable-length inner loop kept the general pass scalar). A tree laid out as a binary heap
+//! (the preset `Topology::tree`) needs no gathers at all: its neighbours are affine in pairs of
+//! rows (`displacement/heap.rs`).
 //!
 //! ## References
 //! - SPEC §3 "Topologies" (Resolved); Butcher, "Numerical Methods for ODEs", RK4.
@@ -30,6 +32,7 @@ use crate::impedance::{Discretization, ImpedanceError, ImpedanceParams, NetworkM
 use crate::simd::simd_dispatch;
 use crate::topology::Topology;
 
+mod heap;
 mod small;
 use small::{SMALL_LANES, SmallStencil};
 
@@ -125,6 +128,9 @@ pub(crate) const SLOT_DEGREE_MAX: usize = 8;
 struct Slots {
     width: usize,
     index: Vec<u32>,
+    /// The slots are a binary heap's (`Topology::tree`): the passes from [`SLOT_SPLIT_FROM`]
+    /// rows take [`heap::laplacian`], without gathers.
+    heap: bool,
 }
 
 impl Slots {
@@ -144,7 +150,8 @@ impl Slots {
                 slots[s * n + i] = u32::try_from(j).ok()?;
             }
         }
-        Some(Self { width, index: slots })
+        let heap = width == 3 && heap::is_heap(&slots, n);
+        Some(Self { width, index: slots, heap })
     }
 }
 
@@ -222,8 +229,13 @@ impl Displacement {
             .map(Box::new);
         let pad = if small.is_some() { SMALL_LANES } else { n };
         let slots = if band.is_none() { Slots::new(&offsets, &index) } else { None };
-        // With slots the fused passes' w buffers keep a zero at n: the empty entries point at it.
-        let w_len = if slots.is_some() { n + 1 } else { n };
+        // With slots the fused passes' w buffers keep a zero at n: the empty entries point at it
+        // (a heap's, zeros up to its last child index).
+        let w_len = match &slots {
+            Some(s) if s.heap => heap::padded_len(n),
+            Some(_) => n + 1,
+            None => n,
+        };
         let zw = || vec![0.0; w_len];
         Ok(Self::Sparse(Box::new(Sparse {
             uniform,
@@ -642,17 +654,26 @@ impl Sparse {
         let Sparse { x, v, vs, w, w2, ax: acc, sum_x, sum_v, diag, b, slots, .. } = self;
         let Some(slots) = slots.as_ref() else { return }; // present: checked just above
         let slot: [&[u32]; D] = std::array::from_fn(|s| &slots.index[s * n..][..n]);
+        let (heap, w_len) = if slots.heap { (true, heap::padded_len(n)) } else { (false, n + 1) };
         let (x0, v0) = (&mut x[ax][..n], &mut v[ax][..n]);
         let (vs, sum_x, sum_v, acc) = (&mut vs[..n], &mut sum_x[..n], &mut sum_v[..n], &mut acc[..n]);
         let (diag, b) = (&diag[..n], &b[..n]);
-        // w with its zero at n (the slots' empty entries).
-        let (mut cur, mut next) = (&mut w[..n + 1], &mut w2[..n + 1]);
+        // w with its zero at n (the slots' empty entries), or a heap's zeros.
+        let (mut cur, mut next) = (&mut w[..w_len], &mut w2[..w_len]);
         for i in 0..n {
             cur[i] = hdk.1 * v0[i] + hdk.2 * x0[i];
         }
         macro_rules! pass {
             ($j:literal) => {{
-                slot_pass::<$j, D>((c, hdk), cur, slot, (diag, b), [x0, v0, vs, sum_x, sum_v], acc, next);
+                slot_pass::<$j, D>(
+                    (c, hdk),
+                    cur,
+                    (slot, heap),
+                    (diag, b),
+                    [x0, v0, vs, sum_x, sum_v],
+                    acc,
+                    next,
+                );
                 std::mem::swap(&mut cur, &mut next);
             }};
         }
@@ -677,7 +698,7 @@ const SLOT_SPLIT_FROM: usize = 64;
 fn slot_pass<const J: usize, const D: usize>(
     (c, hdk): (f64, (f64, f64, f64)),
     w: &[f64],
-    slot: [&[u32]; D],
+    (slot, heap): ([&[u32]; D], bool),
     (diag, b): (&[f64], &[f64]),
     [x0, v0, vs, sum_x, sum_v]: [&mut [f64]; 5],
     acc: &mut [f64],
@@ -691,7 +712,11 @@ fn slot_pass<const J: usize, const D: usize>(
         }
         return;
     }
-    slot_laplacian(c, w, slot, diag, b, acc);
+    if heap {
+        heap::laplacian(c, w, diag, b, &mut acc[..n]);
+    } else {
+        slot_laplacian(c, w, slot, diag, b, acc);
+    }
     let (v0, vs, sum_x, sum_v, next, acc) =
         (&mut v0[..n], &mut vs[..n], &mut sum_x[..n], &mut sum_v[..n], &mut next[..n], &acc[..n]);
     for (i, &a) in acc.iter().enumerate() {
@@ -847,7 +872,8 @@ mod tests {
 
     #[test]
     fn slot_fused_rk4_equals_the_stage_by_stage_rk4_bit_for_bit() {
-        // Trees (3 slots) below and above the one-loop size, a web of degree 4 and webs of degree
+        // Trees (3 slots) below and above the one-loop size (above it, the heap's Laplacian, for
+        // an even and an odd count), a web of degree 4 and webs of degree
         // 6 (run as 8 slots, two of them empty on every row) on both sides: the slots subtract the listed
         // neighbours in list order and +0 for the empty ones, the general Laplacian's arithmetic.
         // Up to 16 followers and 4 neighbours (the tree of 9, the web of 12) the fused step is the
@@ -856,6 +882,7 @@ mod tests {
         for (topo, width) in [
             (Topology::tree(9).unwrap(), 3),
             (Topology::tree(100).unwrap(), 3),
+            (Topology::tree(101).unwrap(), 3),
             (web(12, 2), 4),
             (web(20, 2), 4),
             (web(40, 3), SLOT_DEGREE_MAX),
@@ -865,6 +892,11 @@ mod tests {
             let mut plain = fused.clone();
             let Displacement::Sparse(s) = &mut plain else { panic!("sparse") };
             assert_eq!(s.slots.as_ref().map(|s| s.width), Some(width));
+            // From 64 rows a tree's passes take the heap's Laplacian.
+            assert_eq!(
+                s.slots.as_ref().map(|s| s.heap),
+                Some(topo.kind() == crate::topology::TopologyKind::Tree)
+            );
             let n = topo.followers();
             assert_eq!(s.small.is_some(), n <= SMALL_LANES && width <= 4);
             (s.slots, s.small) = (None, None);

@@ -499,14 +499,18 @@ fn streamed_metrics_equal_metrics_recomputed_from_traces() {
 #[test]
 fn vector_kernels_equal_the_portable_kernels_bit_for_bit() {
     use crate::simd::{Tier, with_tier_limit};
-    // 37 and 77: not multiples of the vector widths, so the remainder loops run too; the tree of
-    // 77 takes the slot-fused RK4's two-loop pass, whose gathers vectorise (from
-    // `SLOT_SPLIT_FROM` followers). Rings of 5 and 12 and a tree of 10 take the AVX-512 register
-    // kernel of small formations (one and two registers per array) against the portable streaming
-    // kernels.
+    // 37 and 77: not multiples of the vector widths, so the remainder loops run too; from
+    // `SLOT_SPLIT_FROM` followers the tree of 77 takes the heap's Laplacian, and the same tree
+    // with its edges listed backwards (its neighbours in another order, so not a heap's) the
+    // slot-fused RK4's two-loop pass, whose gathers vectorise. Rings of 5 and 12 and a tree of 10
+    // take the AVX-512 register kernel of small formations (one and two registers per array)
+    // against the portable streaming kernels.
     let mut configs = vec![star_cfg()];
     let topologies = [5, 12, 37].map(|n| Topology::ring(n).unwrap());
-    for topology in topologies.into_iter().chain([10, 37, 77].map(|n| Topology::tree(n).unwrap())) {
+    let trees = [10, 37, 77].map(|n| Topology::tree(n).unwrap());
+    let backwards: Vec<(usize, usize)> = trees[2].edges().iter().rev().copied().collect();
+    let backwards = Topology::custom(77, &backwards).unwrap();
+    for topology in topologies.into_iter().chain(trees).chain([backwards]) {
         let n = topology.followers();
         let mut cfg = star_cfg();
         cfg.offsets = (0..n)
