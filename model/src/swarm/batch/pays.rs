@@ -34,7 +34,8 @@ const SPARSE: [(f64, f64); 5] = [(2.0, 1.6), (3.0, 2.0), (5.0, 2.6), (10.0, 4.6)
 /// A fleet chunk's, by followers, without noise and with it.
 const FLEETS_QUIET: [(f64, f64); 2] = [(3.0, 2.1), (10.0, 3.7)];
 const FLEETS_NOISY: [(f64, f64); 2] = [(3.0, 4.0), (10.0, 6.6)];
-/// Stars (the symmetric one-drone kernel, or a star run as a coupled formation).
+/// A star run as a coupled formation (noise, the heading frame). The symmetric star's one-drone
+/// kernel (0.9–1.3) flies every chunk without asking: it pays from two lanes.
 const STAR: f64 = 1.25;
 /// How many more single runs a chunk costs in the portable (SSE2) copy.
 const PORTABLE_FACTOR: f64 = 1.6;
