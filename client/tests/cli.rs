@@ -525,7 +525,7 @@ fn bench_json_has_the_headline_figures() {
         assert!(one > 0.0 && lanes > 0.0, "{p}");
         assert!((num(&p["ratio"]) - lanes / one).abs() < 1e-9, "{p}");
     }
-    // The plot was drawn: a PNG of the requested size (four panels).
+    // The plot was drawn: a PNG of the requested size (five panels).
     let png = std::fs::read(&plot).expect("the curves' PNG");
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
     assert_eq!(
@@ -533,7 +533,7 @@ fn bench_json_has_the_headline_figures() {
             u32::from_be_bytes(png[16..20].try_into().unwrap()),
             u32::from_be_bytes(png[20..24].try_into().unwrap())
         ),
-        (2000, 500)
+        (2500, 500)
     );
     // A plot name that is neither .png nor .svg is refused before any measurement.
     bin()

@@ -1,9 +1,10 @@
-//! `bench --plot FILE.png|svg`: the four curves side by side on log–log axes — the swarm
+//! `bench --plot FILE.png|svg`: the five curves side by side on log–log axes — the swarm
 //! simulator's time per follower-step, the safety filter's time per step (decomposed, and the
 //! all-in-one QP where it was measured, dashed), slot placement's time per solve (working set,
-//! and the full QP dashed) and a candidate's time in lanes for the paper square and a ring of ten
-//! (one at a time dashed) —
-//! drawn by `crate::plot::render` in its font and palette.
+//! and the full QP dashed), a candidate's (or fleet's) time in lanes for the paper square, a ring
+//! of ten and the robust tuning's fleets (one at a time dashed), and a multi-start tuning's time
+//! per evaluation with its starts in lock-step (each evaluation alone dashed) — drawn by
+//! `crate::plot::render` in its font and palette, each panel's legend above its data.
 
 use std::path::Path;
 
@@ -27,13 +28,13 @@ pub(super) fn curves(path: &Path, report: &BenchReport) -> Result<(), PlotError>
     if panels.iter().all(|(_, _, _, lines)| lines.iter().all(|l| l.points.is_empty())) {
         return Err(PlotError::Empty { path: path.to_owned(), what: "every curve" });
     }
-    crate::plot::render(path, (2000, 500), &Curves(panels))
+    crate::plot::render(path, (2500, 500), &Curves(panels))
 }
 
 /// (title, x label, y label, lines) of each panel.
 type Panel = (&'static str, &'static str, &'static str, Vec<Line>);
 
-struct Curves([Panel; 4]);
+struct Curves([Panel; 5]);
 
 impl Drawing for Curves {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
@@ -42,7 +43,7 @@ impl Drawing for Curves {
 }
 
 /// The panels of `report`.
-fn panels(report: &BenchReport) -> [Panel; 4] {
+fn panels(report: &BenchReport) -> [Panel; 5] {
     let mut swarm: Vec<Line> = Vec::new();
     for p in &report.swarm_curve {
         let label = format!("{} {}", p.shape, p.links);
@@ -107,14 +108,15 @@ fn panels(report: &BenchReport) -> [Panel; 4] {
         }
     }
     // Whole multi-start tunings: x the starts (one point per start per round), µs per evaluation.
+    let mut starts: Vec<Line> = Vec::new();
     for p in &report.multistart_curve {
         for (way, per_s, dashed) in
-            [("starts in lanes", p.lanes_per_s, false), ("starts alone", p.one_at_a_time_per_s, true)]
+            [("in lock-step", p.lanes_per_s, false), ("alone", p.one_at_a_time_per_s, true)]
         {
-            let label = format!("NM {} {way}, {} thread(s)", p.scenario, p.threads);
-            match batch.iter_mut().find(|l| l.label == label) {
+            let label = format!("{} {way}, {} thread(s)", p.scenario, p.threads);
+            match starts.iter_mut().find(|l| l.label == label) {
                 Some(l) => l.points.push((p.starts as f64, 1e6 / per_s)),
-                None => batch.push(Line { label, points: vec![(p.starts as f64, 1e6 / per_s)], dashed }),
+                None => starts.push(Line { label, points: vec![(p.starts as f64, 1e6 / per_s)], dashed }),
             }
         }
     }
@@ -122,14 +124,20 @@ fn panels(report: &BenchReport) -> [Panel; 4] {
         ("swarm simulator", "followers", "ns per follower-step", swarm),
         ("safety filter", "followers", "µs per control step", filter),
         ("slot placement", "followers", "s per solve", slots),
-        ("candidates at once", "candidates (fleets, starts) per batch", "µs per candidate (fleet)", batch),
+        ("candidates at once", "candidates (fleets) per batch", "µs per candidate (fleet)", batch),
+        ("multi-start Nelder–Mead", "starts", "µs per evaluation", starts),
     ]
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels: &[Panel; 4]) -> Result<(), String> {
+/// Height of the plotting area the legends share, px (the panel's 500 less caption and labels),
+/// and of one legend row.
+const PLOT_PX: f64 = 400.0;
+const LEGEND_ROW_PX: f64 = 16.0;
+
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels: &[Panel; 5]) -> Result<(), String> {
     let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(s)?;
-    for (area, (title, x_label, y_label, lines)) in root.split_evenly((1, 4)).iter().zip(panels) {
+    for (area, (title, x_label, y_label, lines)) in root.split_evenly((1, 5)).iter().zip(panels) {
         let all: Vec<(f64, f64)> =
             lines.iter().flat_map(|l| l.points.iter().copied()).filter(|&(_, y)| y > 0.0).collect();
         if all.is_empty() {
@@ -137,12 +145,16 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, panels: &[Panel; 4]) 
         }
         let (x_lo, x_hi) = all.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), p| (lo.min(p.0), hi.max(p.0)));
         let (y_lo, y_hi) = all.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), p| (lo.min(p.1), hi.max(p.1)));
+        // Room above the data for the legend (the upper fraction `f` of a log axis).
+        let (y_lo, y_hi) = (y_lo / 2.0, y_hi * 2.0);
+        let f = (lines.len() as f64 * LEGEND_ROW_PX / PLOT_PX).min(0.6);
+        let y_hi = y_hi * (y_hi / y_lo).powf(f / (1.0 - f));
         let mut chart = ChartBuilder::on(area)
             .caption(*title, (FONT, 18))
             .margin(12)
             .x_label_area_size(35)
             .y_label_area_size(60)
-            .build_cartesian_2d((x_lo / 1.5..x_hi * 1.5).log_scale(), (y_lo / 2.0..y_hi * 2.0).log_scale())
+            .build_cartesian_2d((x_lo / 1.5..x_hi * 1.5).log_scale(), (y_lo..y_hi).log_scale())
             .map_err(s)?;
         chart
             .configure_mesh()
