@@ -40,7 +40,7 @@ pub(super) fn padded_len(n: usize) -> usize {
 #[inline(always)]
 pub(super) fn laplacian(c: f64, w: &[f64], diag: &[f64], b: &[f64], acc: &mut [f64]) {
     let n = acc.len();
-    if n < 3 {
+    if n == 0 {
         return;
     }
     let (w, diag, b) = (&w[..padded_len(n)], &diag[..n], &b[..n]);
@@ -100,7 +100,7 @@ mod tests {
 
     #[test]
     fn the_heap_laplacian_is_the_slot_rows_bit_for_bit() {
-        for n in [3, 4, 7, 8, 100, 101] {
+        for n in [1, 2, 3, 4, 7, 8, 100, 101] {
             let t = Topology::tree(n).unwrap();
             let s = slots(&t);
             let b = t.leader_links();
