@@ -39,6 +39,14 @@ struct StartOutcome {
     status: RunStatus,
 }
 
+impl StartOutcome {
+    /// How a start over `problem`, begun at `initial`, ended with `status`.
+    fn of(problem: &FormationProblem<'_>, initial: CandidateParams, status: RunStatus) -> Self {
+        let (used, failures, last_failure) = problem.usage();
+        Self { best: problem.best(), initial, used, failures, last_failure, status }
+    }
+}
+
 /// The paper's set along the K_v line: the 1-D problem Brent solves.
 struct KvLine<'p, 'a> {
     problem: &'p FormationProblem<'a>,
@@ -289,8 +297,7 @@ fn run_starts(
                         (None, Some(Ending::Converged)) => RunStatus::Converged,
                         _ => RunStatus::BudgetExhausted,
                     };
-                    let (used, failures, last_failure) = run.problem.usage();
-                    StartOutcome { best: run.problem.best(), initial, used, failures, last_failure, status }
+                    StartOutcome::of(&run.problem, initial, status)
                 })
                 .collect())
         }
@@ -306,9 +313,7 @@ fn run_starts(
                     .timer(false)
                     .run()
                     .map(|r| r.state().get_termination_reason().cloned());
-                let status = run_status(run)?;
-                let (used, failures, last_failure) = problem.usage();
-                Ok(StartOutcome { best: problem.best(), initial, used, failures, last_failure, status })
+                Ok(StartOutcome::of(&problem, initial, run_status(run)?))
             })
             .collect(),
     }
