@@ -210,10 +210,10 @@ impl Simulator {
     /// The metrics of every candidate in `params` (each run as [`Simulator::set_impedance`] then
     /// [`Simulator::run_metrics`] with a pass-through filter would, bit for bit), a candidate's
     /// own failure (invalid parameters, a non-finite setpoint) in its slot. A symmetric star runs
-    /// them all at once in lanes, and so does a small coupled formation (or a star that is not
-    /// the symmetric one) with SPEC drones, noisy or not, and the objective's metrics
-    /// (`batch/coupled.rs`), each chunk of its candidates that pays (`batch/pays.rs`; the others
-    /// one at a time); any other simulator one at a time. The
+    /// them at once in lanes, and so does a small coupled formation (or a star that is not the
+    /// symmetric one) with SPEC drones, noisy or not, and the objective's metrics
+    /// (`batch/coupled.rs`): each chunk of candidates that pays (`batch/pays.rs`; a lone candidate
+    /// never does), the others one at a time; any other simulator one at a time. The
     /// simulator is left with its own parameters. Err for the whole batch: not an impedance
     /// simulator, or cancelled.
     pub fn run_metrics_batch(
@@ -223,7 +223,7 @@ impl Simulator {
         self.batch_with(params, LaneUse::WhenPaying)
     }
 
-    /// [`Simulator::run_metrics_batch`], a coupled chunk flying in lanes as `lane_use` says.
+    /// [`Simulator::run_metrics_batch`], a chunk flying in lanes as `lane_use` says.
     fn batch_with(
         &mut self,
         params: &[ImpedanceParams],
@@ -233,7 +233,7 @@ impl Simulator {
             return Err(SwarmError::NotImpedance);
         };
         if !self.symmetric(true) {
-            let runs = if params.len() > 1 && self.coupled_lanes() {
+            let runs = if self.coupled_lanes() {
                 self.coupled_batch(params, lane_use)
             } else {
                 params.iter().map(|p| self.one_candidate(p)).collect()
@@ -255,8 +255,10 @@ impl Simulator {
                 Err(e) => out.push(Some(Err(e.into()))),
             }
         }
-        let results = self.star_lanes(&lanes)?;
-        let mut results = results.into_iter();
+        let results = self.star_lanes(&lanes, lane_use);
+        // A chunk that did not pay ran its candidates through `set_impedance`.
+        self.set_impedance(&own)?;
+        let mut results = results?.into_iter();
         Ok(out
             .into_iter()
             .map(|o| o.unwrap_or_else(|| results.next().unwrap_or(Err(SwarmError::NotImpedance))))
@@ -273,14 +275,22 @@ impl Simulator {
         }
     }
 
-    /// The lanes' runs (the caller checked [`Simulator::symmetric`]), chunk by chunk.
+    /// The lanes' runs (the caller checked [`Simulator::symmetric`]), chunk by chunk, a chunk that
+    /// does not pay ([`LaneUse`]) one candidate at a time.
     fn star_lanes(
         &mut self,
         lanes: &[(ImpedanceParams, Discretization)],
+        lane_use: LaneUse,
     ) -> Result<Vec<Result<SwarmMetrics, SwarmError>>, SwarmError> {
         let mut out = Vec::with_capacity(lanes.len());
         for chunk in lanes.chunks(W) {
-            out.extend(self.star_chunk(chunk)?);
+            if lane_use.fly(self, ChunkKind::Candidates, chunk.len()) {
+                out.extend(self.star_chunk(chunk)?);
+            } else {
+                for (p, _) in chunk {
+                    out.push(self.one_candidate(p)?);
+                }
+            }
         }
         Ok(out)
     }
@@ -320,6 +330,7 @@ impl Simulator {
             failed: [None; W],
         };
         let inputs = Inputs { run: self.batch_run(), paths: &self.paths, series };
+        pays::note_flown();
         run_chunk(&inputs, &mut ch)?;
         // Each lane finished by the symmetric run's own code.
         let mut out = Vec::with_capacity(lanes.len());
@@ -378,7 +389,7 @@ mod fleets;
 mod lane_displacement;
 mod pays;
 
-use pays::LaneUse;
+use pays::{ChunkKind, LaneUse};
 
 #[cfg(test)]
 #[path = "batch_tests.rs"]

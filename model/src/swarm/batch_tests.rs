@@ -54,7 +54,7 @@ fn a_batch_equals_one_candidate_at_a_time_bit_for_bit() {
             for width in [1, 3, 8, 13, 64] {
                 let params = candidates(width);
                 let mut sim = star(metrics, drone);
-                let batch = sim.run_metrics_batch(&params).unwrap();
+                let batch = sim.batch_with(&params, LaneUse::Always).unwrap();
                 let single = one_at_a_time(&mut star(metrics, drone), &params);
                 assert_eq!(batch, single, "{metrics:?} {drone:?} width {width}");
             }
@@ -287,18 +287,23 @@ fn larger_cascaded_or_path_metric_coupled_formations_run_one_at_a_time() {
 }
 
 #[test]
-fn coupled_chunks_fly_in_lanes_only_where_they_pay() {
+fn chunks_of_candidates_fly_in_lanes_only_where_they_pay() {
     use crate::simd::{Tier, with_tier_limit};
     // A chunk costs about 4.6 single runs for a sparse ring of ten, 1.0 for a modal ring of two,
-    // 3.0 for a modal ring of ten (4.8 in the portable copy), 1.25 for a star that is not the
-    // symmetric one: k candidates go in lanes when the chunk costs less than k runs.
+    // 3.0 for a modal ring of ten (4.8 in the portable copy), 1.25 for a star, symmetric or not:
+    // k candidates go in lanes when the chunk costs less than k runs (a ninth star candidate
+    // alone).
     let sparse_ten = coupled(scale::Links::Ring, 10, CoupledScheme::Sparse, DroneParams::default());
     let modal_two = coupled(scale::Links::Ring, 2, CoupledScheme::Modal, DroneParams::default());
     let modal_ten = coupled(scale::Links::Ring, 10, CoupledScheme::Modal, DroneParams::default());
-    let mut noisy_star =
+    let symmetric_star =
         star(MetricsOptions::default().objective_only(), DroneParams::default()).config().clone();
+    let mut noisy_star = symmetric_star.clone();
     noisy_star.drone.noise_std = 0.01;
     let cases = [
+        (&symmetric_star, 1, 0),
+        (&symmetric_star, 2, 1),
+        (&symmetric_star, 9, 1),
         (&sparse_ten, 2, 0),
         (&sparse_ten, 4, 0),
         (&sparse_ten, 5, 1),

@@ -126,7 +126,7 @@ fn evaluate_round(
 }
 
 /// Simulate `params` spread over the threads: one contiguous share per thread, each on its own
-/// simulator ([`run_lanes`]: in lanes, eight per chunk, or alone for a share of one).
+/// simulator ([`run_lanes`]: in lanes, eight per chunk, where a chunk pays).
 fn run_spread(
     params: &[ImpedanceParams],
     simulators: &mut Vec<Simulator>,

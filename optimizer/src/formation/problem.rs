@@ -247,7 +247,7 @@ impl<'a> FormationProblem<'a> {
     /// (`Simulator::run_metrics_batch`). Returns the values of the admitted candidates and, when
     /// one was refused, why (the candidates after it were not evaluated).
     pub(super) fn evaluate_batch(&self, cs: &[CandidateParams]) -> (Vec<f64>, Option<Stop>) {
-        if !self.fits_lanes(cs) || cs.len() < 2 {
+        if !self.fits_lanes(cs) {
             return self.evaluate_each(cs);
         }
         let admission = self.admit(cs);
@@ -488,16 +488,12 @@ pub(super) fn score(
     Ok((super::ensemble::combine(request, &terms), metrics, terms))
 }
 
-/// Simulate impedance links on `sim` (a simulator of the request's scenario): in lanes
-/// (`Simulator::run_metrics_batch`), or alone when there is one (a lane chunk costs about what
-/// eight lanes do).
+/// Simulate impedance links on `sim` (a simulator of the request's scenario) through
+/// `Simulator::run_metrics_batch`: in lanes where a chunk pays, alone otherwise.
 pub(super) fn run_lanes(
     sim: &mut Simulator,
     params: &[ImpedanceParams],
 ) -> Vec<Result<SwarmMetrics, SwarmError>> {
-    if let [one] = params {
-        return vec![simulate(sim, &CandidateParams::Impedance(*one), None)];
-    }
     match sim.run_metrics_batch(params) {
         Ok(runs) => runs,
         // Cancelled inside the batch: every candidate of it fails, as the running one would.

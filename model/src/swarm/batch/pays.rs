@@ -34,8 +34,8 @@ const SPARSE: [(f64, f64); 5] = [(2.0, 1.6), (3.0, 2.0), (5.0, 2.6), (10.0, 4.6)
 /// A fleet chunk's, by followers, without noise and with it.
 const FLEETS_QUIET: [(f64, f64); 2] = [(3.0, 2.1), (10.0, 3.7)];
 const FLEETS_NOISY: [(f64, f64); 2] = [(3.0, 4.0), (10.0, 6.6)];
-/// A star run as a coupled formation (noise, the heading frame). The symmetric star's one-drone
-/// kernel (0.9–1.3) flies every chunk without asking: it pays from two lanes.
+/// A star: the symmetric one-drone kernel (0.9–1.3) or a star run as a coupled formation (noise,
+/// the heading frame; 1.15–1.26). Both pay from two lanes.
 const STAR: f64 = 1.25;
 /// How many more single runs a chunk costs in the portable (SSE2) copy.
 const PORTABLE_FACTOR: f64 = 1.6;
@@ -43,7 +43,8 @@ const PORTABLE_FACTOR: f64 = 1.6;
 /// What kind of chunk.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum ChunkKind {
-    /// Candidates of one simulator ([`Simulator::run_metrics_batch`]).
+    /// Candidates of one simulator ([`Simulator::run_metrics_batch`]: the symmetric star's
+    /// kernel or the coupled one).
     Candidates,
     /// Fleets of one flight ([`Simulator::run_metrics_fleets`]).
     Fleets,
